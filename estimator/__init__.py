@@ -1,0 +1,1 @@
+"""Estimator: detections to tracks (Kalman filters, gating, association, track life cycle, metrics)."""

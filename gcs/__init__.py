@@ -1,0 +1,1 @@
+"""Ground station: wire protocol, link, GCS application, console, viewer, trial store, the cuas command."""

@@ -1,0 +1,1 @@
+"""Policies: tactics, drone actor/critic, experts and the HITL learner of the paper."""

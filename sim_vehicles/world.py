@@ -1,0 +1,307 @@
+"""The counter-drone world of the paper (Section V): truth state, dynamics, sensing, reward.
+
+One ``World`` holds every entity as numpy arrays and one seeded ``numpy.random.Generator``; the
+same scenario and seed give the same trial bit for bit. ``step`` applies the allies' actions
+``u_t`` to the state ``x_t`` and returns the reward ``r(x_t, u_t)``; the state becomes ``x_{t+1}``
+and the sensors observe it. See ``docs/model.md`` for the equations and the choices made where
+the paper is silent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim_vehicles.attacker import EnemyState, enemy_velocity, spawn_enemies
+from sim_vehicles.params import WorldParams
+from sim_vehicles.scenario import Scenario
+from sim_vehicles.sensors import SensorTable, Detections, sense, wrap_angle
+
+OUTCOMES = ("success", "defeat", "timeout")
+
+
+@dataclass
+class AllyActions:
+    """The action u_t of every ally (paper Section V-A3) and of the ground radars.
+
+    Arrays of length n_allies (``gr_rate``: n_ground_radars). Out-of-range values are clipped and
+    NaN is read as 0 / off, so that a bad command can never corrupt the state.
+    """
+
+    speed_ratio: np.ndarray  # u^SR in [0, 1]
+    move_angle_rad: np.ndarray  # u^MA in [-pi, pi]
+    heading_rate: np.ndarray  # u^heading in [-1, 1]
+    eo_rate: np.ndarray  # u^EO in [-1, 1]
+    radar_on: np.ndarray  # u^ER
+    emp: np.ndarray  # u^EMP
+    jam: np.ndarray  # u^EJ
+    spoof: np.ndarray  # u^GPSS
+    hack: np.ndarray  # u^EH
+    gr_rate: np.ndarray  # u^GR in [-1, 1]
+
+    @staticmethod
+    def hold(n_allies: int, n_gr: int = 1) -> "AllyActions":
+        """Hover in place, radars on and scanning, no effector."""
+        z = np.zeros(n_allies)
+        f = np.zeros(n_allies, dtype=bool)
+        return AllyActions(
+            speed_ratio=z.copy(), move_angle_rad=z.copy(), heading_rate=z.copy(), eo_rate=z.copy(),
+            radar_on=np.ones(n_allies, dtype=bool), emp=f.copy(), jam=f.copy(), spoof=f.copy(),
+            hack=f.copy(), gr_rate=np.ones(n_gr),
+        )
+
+    def sanitized(self) -> "AllyActions":
+        def unit(x, lo, hi):
+            return np.clip(np.nan_to_num(np.asarray(x, dtype=float), nan=0.0, posinf=hi, neginf=lo), lo, hi)
+
+        def flag(x):
+            return np.nan_to_num(np.asarray(x, dtype=float), nan=0.0) > 0.5
+
+        return AllyActions(
+            speed_ratio=unit(self.speed_ratio, 0.0, 1.0),
+            move_angle_rad=wrap_angle(np.nan_to_num(np.asarray(self.move_angle_rad, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)),
+            heading_rate=unit(self.heading_rate, -1.0, 1.0),
+            eo_rate=unit(self.eo_rate, -1.0, 1.0),
+            radar_on=flag(self.radar_on), emp=flag(self.emp), jam=flag(self.jam),
+            spoof=flag(self.spoof), hack=flag(self.hack),
+            gr_rate=unit(self.gr_rate, -1.0, 1.0),
+        )
+
+
+@dataclass
+class AllyState:
+    """Truth state of the ally drones (paper Section V-A3), one row per ally."""
+
+    pos_m: np.ndarray  # (N, 2) p^i
+    heading_rad: np.ndarray  # (N,) phi^i
+    eo_rad: np.ndarray  # (N,) phi^{i,EO} relative to the heading
+    functional: np.ndarray  # (N,) f^i
+    gcs_controlled: np.ndarray  # (N,) g^i: within the ally GCS's operating range
+    gcs_pos_m: np.ndarray  # (N, 2) p^{i,GC}
+    radar_on: np.ndarray  # (N,) radar-enabled^i
+    emp_used: np.ndarray  # (N,) emp-used^i
+    home_m: np.ndarray  # (N, 2) spawn point (return-home target of the MAVLink failsafe)
+    vel_m_s: np.ndarray  # (N, 2) velocity of the last tick
+
+
+@dataclass
+class StepResult:
+    """What one tick produced."""
+
+    reward: float  # team reward x_ab (r_tracking + r_neutralization)
+    ally_rewards: np.ndarray  # (N,) the same, decomposed per ally
+    neutralized: np.ndarray  # enemy indices neutralized by an effector this tick
+    lost_link: np.ndarray  # enemy indices that died leaving their GCS's range this tick
+    emp_destroyed: np.ndarray  # ally indices destroyed by their own EMP this tick
+    terminated: bool
+    truncated: bool
+    outcome: str | None  # success | defeat | timeout, once terminated or truncated
+
+
+@dataclass
+class World:
+    """The simulated world of one trial. ``reset`` draws a configuration; ``step`` advances a tick."""
+
+    scenario: Scenario
+    seed: int | None = None
+    allies: AllyState = field(init=False)
+    enemies: EnemyState = field(init=False)
+    gr_heading_rad: np.ndarray = field(init=False)
+    tick: int = field(init=False)
+    alive: bool = field(init=False)  # x_ab
+    outcome: str | None = field(init=False)
+    detections: Detections = field(init=False)
+    sensors: SensorTable = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.reset(self.seed)
+
+    @property
+    def params(self) -> WorldParams:
+        return self.scenario.params
+
+    @property
+    def n_allies(self) -> int:
+        return self.allies.pos_m.shape[0]
+
+    @property
+    def n_enemies(self) -> int:
+        return self.enemies.pos_m.shape[0]
+
+    @property
+    def n_gr(self) -> int:
+        return self.gr_heading_rad.shape[0]
+
+    @property
+    def t_s(self) -> float:
+        return self.tick * self.params.dt_s
+
+    def reset(self, seed: int | None = None) -> None:
+        """Draw a new configuration from the scenario with a fresh generator seeded by ``seed``."""
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        p = self.params
+        spec = self.scenario.allies
+        rng = self.rng
+        n = int(rng.integers(spec.count[0], spec.count[1] + 1))
+        r = rng.uniform(*spec.spawn_radius_m, size=n)
+        a = rng.uniform(-math.pi, math.pi, size=n)
+        gc = np.asarray(p.p_gc_m, dtype=float)
+        pos = gc + r[:, None] * np.stack((np.cos(a), np.sin(a)), axis=1)
+        self.allies = AllyState(
+            pos_m=pos,
+            heading_rad=rng.uniform(-math.pi, math.pi, size=n),
+            eo_rad=np.zeros(n),
+            functional=np.ones(n, dtype=bool),
+            gcs_controlled=np.ones(n, dtype=bool),
+            gcs_pos_m=np.repeat(gc[None, :], n, axis=0),
+            radar_on=np.ones(n, dtype=bool),
+            emp_used=np.zeros(n, dtype=bool),
+            home_m=pos.copy(),
+            vel_m_s=np.zeros((n, 2)),
+        )
+        self.enemies = spawn_enemies(rng, self.scenario.enemies, p)
+        self.gr_heading_rad = rng.uniform(-math.pi, math.pi, size=len(p.p_gr_m))
+        self.sensors = SensorTable.build(p, n)
+        self._gr_pos = np.asarray(p.p_gr_m, dtype=float).reshape(-1, 2)
+        self.tick = 1
+        self.alive = True
+        self.outcome = None
+        self._update_control()
+        self.detections = self._sense()
+
+    # -- dynamics -------------------------------------------------------------------------
+
+    def _update_control(self) -> None:
+        a = self.allies
+        d = np.linalg.norm(a.pos_m - a.gcs_pos_m, axis=1)
+        a.gcs_controlled = d <= self.params.r_gc_m
+
+    def effective(self, act: AllyActions) -> np.ndarray:
+        """u^{i,j}_t of eq. (nut_action): may ally i neutralize enemy j this tick? (N, E) bool."""
+        e = self.enemies
+        spoof = act.spoof[:, None] & ~e.spoof_immune[None, :]
+        link = (act.jam | act.hack)[:, None] & e.gcs_controlled[None, :]
+        return act.emp[:, None] | spoof | link
+
+    def step(self, actions: AllyActions) -> StepResult:
+        """Apply u_t to x_t: reward r(x_t, u_t), then x_{t+1}, then the sensors' o_{t+1}."""
+        n, ne = self.n_allies, self.n_enemies
+        if not self.alive:  # absorbing state: nothing moves, nothing is earned
+            empty = np.zeros(0, dtype=np.int64)
+            return StepResult(0.0, np.zeros(n), empty, empty, empty, True, False, self.outcome)
+        p = self.params
+        act = actions.sanitized()
+        a, e = self.allies, self.enemies
+        # an ally out of its GCS's range is not controlled (g = 0): it flies back toward the GCS
+        lost = ~a.gcs_controlled
+        if lost.any():
+            back = a.gcs_pos_m[lost] - a.pos_m[lost]
+            act.speed_ratio[lost] = 1.0
+            act.move_angle_rad[lost] = np.arctan2(back[:, 1], back[:, 0])
+            act.emp[lost] = act.jam[lost] = act.spoof[lost] = act.hack[lost] = False
+        f_a = a.functional
+        act.emp &= f_a
+        act.jam &= f_a
+        act.spoof &= f_a
+        act.hack &= f_a
+
+        # reward r(x_t, u_t) and neutralization f^ED_{t+1}
+        rel = a.pos_m[:, None, :] - e.pos_m[None, :, :]  # dp^{i,j}
+        d1 = np.abs(rel).sum(axis=2)
+        d2 = np.sqrt((rel * rel).sum(axis=2))
+        weight = (f_a[:, None] & e.functional[None, :]) * e.payload[None, :]
+        u_ij = self.effective(act)
+        in_range = d2 <= p.r_n_m
+        r_track = -(weight * np.tanh(d1 / p.tanh_scale_m)).sum(axis=1)
+        r_track -= f_a * np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio))
+        r_neut = (weight * (u_ij & in_range)).sum(axis=1)
+        ally_rewards = r_track + r_neut
+        hit = (u_ij & in_range & f_a[:, None]).any(axis=0) & e.functional
+        out_of_link = e.gcs_controlled & e.functional & (
+            np.linalg.norm(e.pos_m - np.nan_to_num(e.gcs_pos_m), axis=1) > p.r_egcs_m
+        )
+        e.functional = e.functional & ~hit & ~out_of_link
+
+        # EMP auto-destruction: one Bernoulli draw per firing (see docs/model.md)
+        fired = np.flatnonzero(act.emp)
+        survive = self.rng.random(fired.size) >= p.pr_empd
+        destroyed = fired[~survive]
+        a.emp_used = a.emp_used | act.emp
+        a.functional = a.functional.copy()
+        a.functional[destroyed] = False
+
+        # motion of the allies (only functional ones move)
+        speed = p.v_sr_max_m_s * act.speed_ratio * f_a
+        a.vel_m_s = np.stack((np.cos(act.move_angle_rad), np.sin(act.move_angle_rad)), axis=1) * speed[:, None]
+        a.pos_m = a.pos_m + a.vel_m_s * p.dt_s
+        a.heading_rad = wrap_angle(a.heading_rad + p.v_as_max_rad_s * act.heading_rate * p.dt_s * f_a)
+        a.eo_rad = np.clip(a.eo_rad + p.v_eo_max_rad_s * act.eo_rate * p.dt_s * f_a, -p.eo_max_rad, p.eo_max_rad)
+        a.radar_on = act.radar_on.copy()
+
+        # motion of the enemies (the scripted attacker) and of the ground radars
+        e.vel_m_s = enemy_velocity(e, self.tick, a.pos_m, a.functional, self.scenario.enemies, p)
+        e.pos_m = e.pos_m + e.vel_m_s * p.dt_s
+        self.gr_heading_rad = wrap_angle(self.gr_heading_rad + p.v_gr_max_rad_s * act.gr_rate * p.dt_s)
+        self.tick += 1
+        self._update_control()
+
+        # termination on x_{t+1}
+        in_ra = e.functional & (np.linalg.norm(e.pos_m - np.asarray(p.p_ra_m), axis=1) <= p.r_ra_m)
+        terminated = truncated = False
+        if in_ra.any():
+            self.outcome, terminated = "defeat", True
+        elif not e.functional.any():
+            self.outcome, terminated = "success", True
+        elif self.tick > p.timeout_ticks:
+            self.outcome, truncated = "timeout", True
+        self.alive = not (terminated or truncated)
+        self.detections = self._sense()
+        return StepResult(
+            reward=float(ally_rewards.sum()),
+            ally_rewards=ally_rewards,
+            neutralized=np.flatnonzero(hit),
+            lost_link=np.flatnonzero(out_of_link),
+            emp_destroyed=destroyed,
+            terminated=terminated,
+            truncated=truncated,
+            outcome=self.outcome,
+        )
+
+    # -- sensing --------------------------------------------------------------------------
+
+    def _sense(self) -> Detections:
+        a, e = self.allies, self.enemies
+        n = self.n_allies
+        owner_pos = np.repeat(a.pos_m, 3, axis=0)
+        heading = np.repeat(a.heading_rad, 3)
+        heading[1::3] += a.eo_rad  # EO rows: heading + EO angle
+        sensor_pos = np.concatenate((self._gr_pos, owner_pos))
+        sensor_heading = np.concatenate((self.gr_heading_rad, wrap_angle(heading)))
+        active = np.ones(len(self.sensors), dtype=bool)
+        drone_active = np.repeat(a.functional, 3)
+        drone_active[0::3] &= a.radar_on
+        active[self.n_gr :] = drone_active
+        flying = e.functional & (e.launch_tick <= self.tick)
+        target_pos = np.concatenate((a.pos_m, e.pos_m))
+        visible = np.concatenate((a.functional, flying))
+        rf = np.concatenate((np.zeros(n, dtype=bool), e.gcs_controlled))
+        owner = np.concatenate((np.arange(n), np.full(self.n_enemies, -2)))
+        payload = np.concatenate((np.full(n, -1), e.payload))
+        return sense(self.rng, self.params, self.sensors, self.t_s, sensor_pos, sensor_heading, active,
+                     target_pos, visible, rf, owner, payload, n)
+
+    # -- views ----------------------------------------------------------------------------
+
+    def summary(self) -> dict:
+        """Counts of the trial so far (for printing and JSON)."""
+        return {
+            "outcome": self.outcome,
+            "ticks": self.tick - 1,
+            "allies": self.n_allies,
+            "enemies": self.n_enemies,
+            "neutralized": int((~self.enemies.functional).sum()),
+            "allies_lost": int((~self.allies.functional).sum()),
+        }
