@@ -186,8 +186,22 @@ class World:
         link = (act.jam | act.hack)[:, None] & e.gcs_controlled[None, :]
         return act.emp[:, None] | spoof | link
 
-    def step(self, actions: AllyActions) -> StepResult:
-        """Apply u_t to x_t: reward r(x_t, u_t), then x_{t+1}, then the sensors' o_{t+1}."""
+    def attacker_command(self) -> np.ndarray:
+        """The scripted attacker's velocity command for every enemy at this tick, (E, 2) m/s.
+
+        The red link carries exactly this to the enemy vehicles; ``step`` uses it when it is not
+        given an ``enemy_vel_m_s`` of its own.
+        """
+        a = self.allies
+        return enemy_velocity(self.enemies, self.tick, a.pos_m, a.functional, self.scenario.enemies, self.params)
+
+    def step(self, actions: AllyActions, enemy_vel_m_s: np.ndarray | None = None) -> StepResult:
+        """Apply u_t to x_t: reward r(x_t, u_t), then x_{t+1}, then the sensors' o_{t+1}.
+
+        ``enemy_vel_m_s`` is the enemies' commanded velocity as it arrived over the red link;
+        by default the scripted attacker's command of this tick. Dead or grounded enemies and
+        speeds above each enemy's own top speed are held to what the enemy can do.
+        """
         n, ne = self.n_allies, self.n_enemies
         if not self.alive:  # absorbing state: nothing moves, nothing is earned
             empty = np.zeros(0, dtype=np.int64)
@@ -195,6 +209,7 @@ class World:
         p = self.params
         act = actions.sanitized()
         a, e = self.allies, self.enemies
+        enemy_cmd = self.attacker_command() if enemy_vel_m_s is None else enemy_vel_m_s
         # an ally out of its GCS's range is not controlled (g = 0): it flies back toward the GCS
         lost = ~a.gcs_controlled
         if lost.any():
@@ -241,8 +256,12 @@ class World:
         a.eo_rad = np.clip(a.eo_rad + p.v_eo_max_rad_s * act.eo_rate * p.dt_s * f_a, -p.eo_max_rad, p.eo_max_rad)
         a.radar_on = act.radar_on.copy()
 
-        # motion of the enemies (the scripted attacker) and of the ground radars
-        e.vel_m_s = enemy_velocity(e, self.tick, a.pos_m, a.functional, self.scenario.enemies, p)
+        # motion of the enemies (the attacker's command, computed on x_t) and of the ground radars
+        vel = np.nan_to_num(np.array(enemy_cmd, dtype=float).reshape(ne, 2))
+        norm = np.linalg.norm(vel, axis=1)
+        vel *= (np.minimum(norm, e.speed_m_s) / np.maximum(norm, 1e-12))[:, None]
+        vel[~(e.functional & (e.launch_tick <= self.tick))] = 0.0
+        e.vel_m_s = vel
         e.pos_m = e.pos_m + e.vel_m_s * p.dt_s
         self.gr_heading_rad = wrap_angle(self.gr_heading_rad + p.v_gr_max_rad_s * act.gr_rate * p.dt_s)
         self.tick += 1
