@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_vehicles.geometry import norm2d
 from sim_vehicles.params import WorldParams
 from sim_vehicles.scenario import EnemySpec
 
@@ -74,7 +75,7 @@ def spawn_enemies(rng: np.random.Generator, spec: EnemySpec, params: WorldParams
     pos = p_ra + dist[:, None] * _unit(bearing)
     sites = p_ra + gcs_dist[:, None] * _unit(gcs_bearing)
     # each controlled enemy is flown by its nearest GCS; out of every GCS's range it is pre-programmed
-    d_site = np.linalg.norm(pos[:, None, :] - sites[None, :, :], axis=2)
+    d_site = norm2d(pos[:, None, :] - sites[None, :, :])
     nearest = np.argmin(d_site, axis=1)
     controlled &= d_site[np.arange(n), nearest] <= params.r_egcs_m
     gcs_pos = np.where(controlled[:, None], sites[nearest], np.nan)
@@ -104,7 +105,7 @@ def enemy_velocity(
     """The attacker's command for every enemy this tick (m/s, zero for the grounded or dead)."""
     p_ra = np.asarray(params.p_ra_m, dtype=float)
     to_ra = p_ra - enemies.pos_m
-    dist = np.linalg.norm(to_ra, axis=1)
+    dist = norm2d(to_ra)
     step = np.minimum(enemies.speed_m_s, dist / params.dt_s)
     vel = to_ra / np.maximum(dist, 1e-9)[:, None] * step[:, None]
     decoy = enemies.role == ROLE_DECOY
@@ -115,11 +116,11 @@ def enemy_velocity(
         out = -to_ra[idx] / np.maximum(dist[idx], 1e-9)[:, None]
         goal = p_ra + out * d.standoff_m
         to_goal = goal - p
-        gd = np.linalg.norm(to_goal, axis=1)
+        gd = norm2d(to_goal)
         v = to_goal / np.maximum(gd, 1e-9)[:, None] * np.minimum(enemies.speed_m_s[idx], gd / params.dt_s)[:, None]
         if ally_functional.any():
             rel = p[:, None, :] - ally_pos_m[ally_functional][None, :, :]
-            rd = np.linalg.norm(rel, axis=2)
+            rd = norm2d(rel)
             j = np.argmin(rd, axis=1)
             near = rd[np.arange(idx.size), j]
             flee = near < d.evade_range_m

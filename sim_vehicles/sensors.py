@@ -20,6 +20,7 @@ from typing import Iterator
 
 import numpy as np
 
+from sim_vehicles.geometry import TWO_PI, wrap_angle  # noqa: F401  (re-exported)
 from sim_vehicles.params import WorldParams
 
 GROUND_RADAR, DRONE_RADAR, EO, RF = 0, 1, 2, 3
@@ -29,12 +30,6 @@ KIND_PREFIX = ("gr", "dr", "eo", "rf")
 TRUTH_ALLY, TRUTH_ENEMY, TRUTH_CLUTTER = 0, 1, 2
 NO_PAYLOAD = -1
 
-TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap to [-pi, pi)."""
-    return (np.asarray(angle) + math.pi) % TWO_PI - math.pi
 
 
 @dataclass(frozen=True)
@@ -47,6 +42,9 @@ class SensorTable:
     range_m: np.ndarray  # (S,)
     half_fov_rad: np.ndarray  # (S,) pi or more = omnidirectional
     prob: np.ndarray  # (S,)
+    range2_m2: np.ndarray  # (S,) range squared
+    cos_half_fov: np.ndarray  # (S,) -1 for omnidirectional sensors
+    is_rf: np.ndarray  # (S,) bool
 
     @staticmethod
     def build(params: WorldParams, n_allies: int) -> "SensorTable":
@@ -63,13 +61,17 @@ class SensorTable:
         per_kind_range = np.array([params.r_gr_m, params.r_ad_m, params.r_eo_m, params.r_rf_m])
         per_kind_fov = np.array([params.rho_gr_rad, params.rho_ad_rad, params.rho_eo_rad, TWO_PI])
         per_kind_prob = np.array([params.pr_gr, params.pr_dr, params.pr_eo, params.pr_rf])
+        half_fov = np.minimum(per_kind_fov[kind] / 2.0, math.pi)
         return SensorTable(
             ids=tuple(ids),
             kind=kind,
             owner=np.array(owners, dtype=np.int64),
             range_m=per_kind_range[kind],
-            half_fov_rad=per_kind_fov[kind] / 2.0,
+            half_fov_rad=half_fov,
             prob=per_kind_prob[kind],
+            range2_m2=per_kind_range[kind] ** 2,
+            cos_half_fov=np.where(half_fov >= math.pi, -1.0, np.cos(half_fov)),
+            is_rf=kind == RF,
         )
 
     def __len__(self) -> int:
@@ -166,21 +168,24 @@ def sense(
     of a target (to keep a drone's sensors from reporting the drone itself), -1 for enemies.
     """
     kind = table.kind
-    dp_all = target_pos_m[None, :, :] - sensor_pos_m[:, None, :]
-    d2 = np.einsum("stk,stk->st", dp_all, dp_all)
-    mask = d2 <= (table.range_m * table.range_m)[:, None]
+    n_t = target_pos_m.shape[0]
+    dx = target_pos_m[None, :, 0] - sensor_pos_m[:, 0, None]
+    dy = target_pos_m[None, :, 1] - sensor_pos_m[:, 1, None]
+    d2 = dx * dx + dy * dy
+    mask = d2 <= table.range2_m2[:, None]
     mask &= sensor_active[:, None] & target_visible[None, :]
     mask &= table.owner[:, None] != target_owner[None, :]
-    mask[kind == RF] &= target_rf[None, :]
-    si, ti = np.nonzero(mask)
-    dp = dp_all[si, ti]
-    dist = np.sqrt(d2[si, ti])
-    bearing = np.arctan2(dp[:, 1], dp[:, 0])
-    off = (bearing - sensor_heading_rad[si] + math.pi) % TWO_PI - math.pi
-    keep = np.abs(off) <= table.half_fov_rad[si]
+    mask[table.is_rf] &= target_rf[None, :]
+    idx = np.flatnonzero(mask)
+    si, ti = np.divmod(idx, n_t)
+    dp = np.stack((dx.ravel()[idx], dy.ravel()[idx]), axis=1)
+    dist = np.sqrt(d2.ravel()[idx])
+    # field of view: the angle between dp and the boresight is at most half the field of view,
+    # i.e. cos(angle) >= cos(half_fov); omnidirectional sensors have cos(half_fov) = -1
+    along = dp[:, 0] * np.cos(sensor_heading_rad[si]) + dp[:, 1] * np.sin(sensor_heading_rad[si])
+    keep = along >= dist * table.cos_half_fov[si]
+    keep &= rng.random(si.shape[0]) < table.prob[si]
     si, ti, dp, dist = si[keep], ti[keep], dp[keep], dist[keep]
-    hit = rng.random(si.shape[0]) < table.prob[si]
-    si, ti, dp, dist = si[hit], ti[hit], dp[hit], dist[hit]
     u = rng.random((si.shape[0], 2))
     pos = target_pos_m[ti] + noise(dp, np.maximum(dist, 1e-9), u, params)
     is_enemy = ti >= n_allies

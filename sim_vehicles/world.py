@@ -17,7 +17,8 @@ import numpy as np
 from sim_vehicles.attacker import EnemyState, enemy_velocity, spawn_enemies
 from sim_vehicles.params import WorldParams
 from sim_vehicles.scenario import Scenario
-from sim_vehicles.sensors import SensorTable, Detections, sense, wrap_angle
+from sim_vehicles.geometry import norm2d, wrap_angle
+from sim_vehicles.sensors import Detections, SensorTable, sense
 
 OUTCOMES = ("success", "defeat", "timeout")
 
@@ -53,15 +54,21 @@ class AllyActions:
         )
 
     def sanitized(self) -> "AllyActions":
+        """A copy with every value in its domain: clipped, angles wrapped, NaN read as 0 / off."""
+
         def unit(x, lo, hi):
-            return np.clip(np.nan_to_num(np.asarray(x, dtype=float), nan=0.0, posinf=hi, neginf=lo), lo, hi)
+            x = np.clip(np.asarray(x, dtype=float), lo, hi)
+            x[x != x] = 0.0
+            return x
 
         def flag(x):
-            return np.nan_to_num(np.asarray(x, dtype=float), nan=0.0) > 0.5
+            return np.asarray(x, dtype=float) > 0.5  # NaN compares False
 
+        angle = wrap_angle(np.asarray(self.move_angle_rad, dtype=float))  # inf wraps to NaN
+        angle[angle != angle] = 0.0
         return AllyActions(
             speed_ratio=unit(self.speed_ratio, 0.0, 1.0),
-            move_angle_rad=wrap_angle(np.nan_to_num(np.asarray(self.move_angle_rad, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)),
+            move_angle_rad=angle,
             heading_rate=unit(self.heading_rate, -1.0, 1.0),
             eo_rate=unit(self.eo_rate, -1.0, 1.0),
             radar_on=flag(self.radar_on), emp=flag(self.emp), jam=flag(self.jam),
@@ -164,11 +171,38 @@ class World:
         )
         self.enemies = spawn_enemies(rng, self.scenario.enemies, p)
         self.gr_heading_rad = rng.uniform(-math.pi, math.pi, size=len(p.p_gr_m))
-        self.sensors = SensorTable.build(p, n)
-        self._gr_pos = np.asarray(p.p_gr_m, dtype=float).reshape(-1, 2)
         self.tick = 1
         self.alive = True
         self.outcome = None
+        self._derive()
+
+    def set_state(self, allies: AllyState | None = None, enemies: EnemyState | None = None,
+                  gr_heading_rad: np.ndarray | None = None, tick: int | None = None) -> None:
+        """Replace parts of the truth state (hand-built test cases, replays); the rest is kept."""
+        if allies is not None:
+            self.allies = allies
+        if enemies is not None:
+            self.enemies = enemies
+        if gr_heading_rad is not None:
+            self.gr_heading_rad = np.asarray(gr_heading_rad, dtype=float)
+        if tick is not None:
+            self.tick = tick
+        self.alive, self.outcome = True, None
+        self._derive()
+
+    def _derive(self) -> None:
+        """Caches that depend on the configuration, and the sensors' view of tick 1."""
+        p = self.params
+        n, ne = self.n_allies, self.n_enemies
+        self.sensors = SensorTable.build(p, n)
+        self._gr_pos = np.asarray(p.p_gr_m, dtype=float).reshape(-1, 2)
+        self._p_ra = np.asarray(p.p_ra_m, dtype=float)
+        self._egcs_pos = np.nan_to_num(self.enemies.gcs_pos_m)
+        self._target_consts = (  # per target row: seen by RF, owning ally, payload class
+            np.concatenate((np.zeros(n, dtype=bool), self.enemies.gcs_controlled)),
+            np.concatenate((np.arange(n), np.full(ne, -2))),
+            np.concatenate((np.full(n, -1), self.enemies.payload)),
+        )
         self._update_control()
         self.detections = self._sense()
 
@@ -176,7 +210,7 @@ class World:
 
     def _update_control(self) -> None:
         a = self.allies
-        d = np.linalg.norm(a.pos_m - a.gcs_pos_m, axis=1)
+        d = norm2d(a.pos_m - a.gcs_pos_m)
         a.gcs_controlled = d <= self.params.r_gc_m
 
     def effective(self, act: AllyActions) -> np.ndarray:
@@ -218,25 +252,23 @@ class World:
             act.move_angle_rad[lost] = np.arctan2(back[:, 1], back[:, 0])
             act.emp[lost] = act.jam[lost] = act.spoof[lost] = act.hack[lost] = False
         f_a = a.functional
-        act.emp &= f_a
-        act.jam &= f_a
-        act.spoof &= f_a
-        act.hack &= f_a
+        act.emp &= f_a  # a dead ally fires nothing (and, below, does not move)
 
         # reward r(x_t, u_t) and neutralization f^ED_{t+1}
-        rel = a.pos_m[:, None, :] - e.pos_m[None, :, :]  # dp^{i,j}
-        d1 = np.abs(rel).sum(axis=2)
-        d2 = np.sqrt((rel * rel).sum(axis=2))
+        dx = a.pos_m[:, 0, None] - e.pos_m[None, :, 0]  # dp^{i,j}
+        dy = a.pos_m[:, 1, None] - e.pos_m[None, :, 1]
+        d1 = np.abs(dx) + np.abs(dy)
+        d2 = np.hypot(dx, dy)
         weight = (f_a[:, None] & e.functional[None, :]) * e.payload[None, :]
-        u_ij = self.effective(act)
+        u_ij = self.effective(act) & f_a[:, None]
         in_range = d2 <= p.r_n_m
         r_track = -(weight * np.tanh(d1 / p.tanh_scale_m)).sum(axis=1)
         r_track -= f_a * np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio))
         r_neut = (weight * (u_ij & in_range)).sum(axis=1)
         ally_rewards = r_track + r_neut
-        hit = (u_ij & in_range & f_a[:, None]).any(axis=0) & e.functional
+        hit = (u_ij & in_range).any(axis=0) & e.functional
         out_of_link = e.gcs_controlled & e.functional & (
-            np.linalg.norm(e.pos_m - np.nan_to_num(e.gcs_pos_m), axis=1) > p.r_egcs_m
+            norm2d(e.pos_m - self._egcs_pos) > p.r_egcs_m
         )
         e.functional = e.functional & ~hit & ~out_of_link
 
@@ -257,8 +289,9 @@ class World:
         a.radar_on = act.radar_on.copy()
 
         # motion of the enemies (the attacker's command, computed on x_t) and of the ground radars
-        vel = np.nan_to_num(np.array(enemy_cmd, dtype=float).reshape(ne, 2))
-        norm = np.linalg.norm(vel, axis=1)
+        vel = np.array(enemy_cmd, dtype=float).reshape(ne, 2)
+        vel[vel != vel] = 0.0
+        norm = norm2d(vel)
         vel *= (np.minimum(norm, e.speed_m_s) / np.maximum(norm, 1e-12))[:, None]
         vel[~(e.functional & (e.launch_tick <= self.tick))] = 0.0
         e.vel_m_s = vel
@@ -268,7 +301,7 @@ class World:
         self._update_control()
 
         # termination on x_{t+1}
-        in_ra = e.functional & (np.linalg.norm(e.pos_m - np.asarray(p.p_ra_m), axis=1) <= p.r_ra_m)
+        in_ra = e.functional & (norm2d(e.pos_m - self._p_ra) <= p.r_ra_m)
         terminated = truncated = False
         if in_ra.any():
             self.outcome, terminated = "defeat", True
@@ -306,9 +339,7 @@ class World:
         flying = e.functional & (e.launch_tick <= self.tick)
         target_pos = np.concatenate((a.pos_m, e.pos_m))
         visible = np.concatenate((a.functional, flying))
-        rf = np.concatenate((np.zeros(n, dtype=bool), e.gcs_controlled))
-        owner = np.concatenate((np.arange(n), np.full(self.n_enemies, -2)))
-        payload = np.concatenate((np.full(n, -1), e.payload))
+        rf, owner, payload = self._target_consts
         return sense(self.rng, self.params, self.sensors, self.t_s, sensor_pos, sensor_heading, active,
                      target_pos, visible, rf, owner, payload, n)
 
