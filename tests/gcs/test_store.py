@@ -1,0 +1,152 @@
+"""The trial store: round trips, the demonstration export, the CLI, and survival of SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.cli import main as cuas
+from gcs.store import TrialStore, load_demonstrations
+from sim_vehicles.config import UserError
+
+
+def _record_trial(root: Path, ticks: int = 10, n: int = 3, demo: tuple[int, int] | None = (3, 6)) -> int:
+    with TrialStore(root) as store:
+        rec = store.begin_trial(scenario="decoy", seed=7, tactic="closest", policy="heuristic", tlog_path=root / "t.tlog")
+        for t in range(1, ticks + 1):
+            if demo and t == demo[0]:
+                rec.demo_start(t)
+                rec.add_intervention(t, "demo start", "demo")
+            in_demo = bool(demo) and demo[0] <= t <= demo[1]
+            source = np.array(["operator" if (in_demo and i == 0) else "ai" for i in range(n)])
+            obs = np.stack([np.array([t, i, 0.5]) for i in range(n)])
+            rec.add_samples(t, np.arange(n), obs, np.full((n, 2), 0.1 * t), np.full(n, -1.0), obs + 1,
+                            t == ticks, source)
+            if demo and t == demo[1]:
+                rec.demo_stop(t)
+            rec.end_tick(t)
+        rec.finish("success", ticks, neutralized=3)
+        return rec.trial_id
+
+
+def test_round_trip(tmp_path):
+    tid = _record_trial(tmp_path)
+    with TrialStore.open(tmp_path) as store:
+        assert store._con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        t = store.trial(tid)
+        assert (t.scenario, t.seed, t.tactic, t.policy, t.outcome, t.ticks) == ("decoy", 7, "closest", "heuristic", "success", 10)
+        assert t.info == {"neutralized": 3} and t.ended_at and t.tlog_path.endswith("t.tlog")
+        s = store.samples(tid)
+        assert len(s) == 30 and s.obs.shape == (30, 3) and s.action.shape == (30, 2)
+        assert s.done.sum() == 3 and set(s.source) == {"ai", "operator"}
+        assert store.sample_counts(tid) == {"operator": 4, "expert": 0, "ai": 26}
+        demo = store.samples(tid, demonstrations_only=True, sources=("operator",))
+        assert demo.tick.tolist() == [3, 4, 5, 6] and (demo.drone == 0).all()
+        assert store.demonstrations(tid) == [{"start_tick": 3, "stop_tick": 6}]
+        assert store.interventions(tid)[0]["kind"] == "demo"
+        with pytest.raises(UserError, match="no trial 99"):
+            store.trial(99)
+
+
+def test_export_and_load(tmp_path):
+    tid = _record_trial(tmp_path)
+    _record_trial(tmp_path, demo=None)  # no demonstration: contributes nothing
+    out = tmp_path / "demo" / "human"  # no suffix: the file is written exactly there
+    with TrialStore.open(tmp_path) as store:
+        assert store.export_demonstrations(out) == 4
+    d = load_demonstrations(out)
+    assert len(d) == 4 and d.human.all() and (d.trial == tid).all()
+    np.testing.assert_allclose(d.next_obs, d.obs + 1)
+    np.testing.assert_allclose(d.action[:, 0], 0.1 * d.tick)
+    with pytest.raises(UserError):
+        load_demonstrations(tmp_path / "missing.npz")
+
+
+def test_missing_store_is_a_user_error(tmp_path):
+    with pytest.raises(UserError, match="no trial store"):
+        TrialStore.open(tmp_path / "nowhere")
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_cli(tmp_path, capsys):
+    tid = _record_trial(tmp_path)
+    assert cuas(["trials", "list", "--record", str(tmp_path), "--json"]) == 0
+    listed = json.loads(capsys.readouterr().out)
+    assert [t["id"] for t in listed["trials"]] == [tid] and listed["trials"][0]["samples"] == 30
+    assert cuas(["trials", "show", str(tid), "--record", str(tmp_path), "--json"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["trial"]["outcome"] == "success" and shown["samples"]["operator"] == 4
+    assert cuas(["trials", "show", str(tid), "--record", str(tmp_path)]) == 0
+    assert "interventions 1" in capsys.readouterr().out
+    out = tmp_path / "d.npz"
+    assert cuas(["trials", "export", "--demonstrations", str(out), "--record", str(tmp_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["samples"] == 4 and len(load_demonstrations(out)) == 4
+    assert cuas(["trials", "list", "--record", str(tmp_path)]) == 0
+    assert "decoy" in capsys.readouterr().out
+    # one-line errors, exit 2
+    assert cuas(["trials", "show", "42", "--record", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no trial 42" in err and len(err.strip().splitlines()) == 1
+    assert cuas(["trials", "list", "--record", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err
+    assert "no trial store" in err and len(err.strip().splitlines()) == 1
+
+
+CHILD = textwrap.dedent(
+    """
+    import sys, time
+    import numpy as np
+    from gcs.store import TrialStore
+    store = TrialStore(sys.argv[1])
+    rec = store.begin_trial(scenario="default", seed=1, tactic="closest", policy="heuristic")
+    n = 4
+    for t in range(1, 10_000):
+        rec.add_samples(t, np.arange(n), np.full((n, 3), t), np.zeros((n, 2)), 0.0, np.full((n, 3), t + 1), False, "ai")
+        rec.add_intervention(t, f"vel 1 0.5 {t}", "vel", 1)
+        if t == 5:
+            rec.demo_start(t)
+        if t == 25:
+            # half of this tick is buffered, then the process dies before end_tick
+            print("pending", t, flush=True)
+            time.sleep(60)
+        rec.end_tick(t)
+        print("committed", t, flush=True)
+    """
+)
+
+
+def test_sigkill_loses_at_most_the_current_tick(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path)], stdout=subprocess.PIPE, text=True, env=env)
+    last = 0
+    try:
+        deadline = time.monotonic() + 60
+        for line in proc.stdout:
+            word, t = line.split()
+            if word == "committed":
+                last = int(t)
+            else:
+                break
+            assert time.monotonic() < deadline
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    assert proc.returncode == -signal.SIGKILL and last == 24
+    with TrialStore.open(tmp_path) as store:
+        (t,) = store.trials()
+        assert t.ticks == 24 and t.outcome is None
+        s = store.samples(t.id)
+        assert len(s) == 4 * 24 and s.tick.max() == 24  # every committed tick whole, the pending one absent
+        assert np.bincount(s.tick)[1:].tolist() == [4] * 24
+        assert len(store.interventions(t.id)) == 24
+        assert store.demonstrations(t.id) == [{"start_tick": 5, "stop_tick": None}]
+        assert len(store.samples(t.id, demonstrations_only=True, sources=("ai",))) == 4 * 20
