@@ -1,0 +1,50 @@
+"""Classification of tracks: the payload class from EO reports, and GCS control from RF.
+
+Payload: a small Bayesian update per track over the four classes (0 safe, 1 unknown,
+2 moderate, 3 dangerous), starting uniform. An EO report of class ``c`` has likelihood
+``p`` for the true class ``c`` and ``(1 - p)/3`` for each other class (``p`` =
+``payload_correct_prob``), so one report gives ``p`` and agreeing reports accumulate; a wrong
+report (a detection given to the wrong track) is outvoted instead of overwriting the class.
+Probabilities are floored at 1e-6 so that a track can always change its mind. The reported
+``payload`` is the most probable class once its probability reaches ``payload_confident_prob``,
+-1 (unknown) before.
+
+GCS control: a track that has been given an RF detection is GCS-controlled (``g = 1``) from then
+on (RF sensors only hear drones flown by a GCS; the flag is kept, not decayed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+N_CLASSES = 4
+PROB_FLOOR = 1e-6
+
+
+def prior(n: int) -> np.ndarray:
+    """Uniform log-probabilities, (n, 4)."""
+    return np.full((n, N_CLASSES), -np.log(N_CLASSES))
+
+
+def payload_update(logp: np.ndarray, track: np.ndarray, cls: np.ndarray, correct_prob: float) -> np.ndarray:
+    """Fold EO reports ``cls`` (values 0..3) of tracks ``track`` into ``logp`` (M, 4); returns new logp."""
+    if track.size == 0:
+        return logp
+    m = logp.shape[0]
+    counts = np.bincount(track * N_CLASSES + cls, minlength=m * N_CLASSES).reshape(m, N_CLASSES).astype(float)
+    n = counts.sum(axis=1, keepdims=True)
+    lp, lq = np.log(correct_prob), np.log((1.0 - correct_prob) / (N_CLASSES - 1) + 1e-300)
+    out = logp + counts * lp + (n - counts) * lq
+    out -= out.max(axis=1, keepdims=True)
+    out -= np.log(np.exp(out).sum(axis=1, keepdims=True))
+    out = np.maximum(out, np.log(PROB_FLOOR))
+    out -= np.log(np.exp(out).sum(axis=1, keepdims=True))
+    return out
+
+
+def payload_decision(logp: np.ndarray, confident_prob: float) -> tuple[np.ndarray, np.ndarray]:
+    """``payload`` (M,) with -1 below the confidence, and the class probabilities (M, 4)."""
+    prob = np.exp(logp)
+    best = prob.argmax(axis=1) if prob.shape[0] else np.zeros(0, dtype=np.int64)
+    conf = prob[np.arange(prob.shape[0]), best] if prob.shape[0] else np.zeros(0)
+    return np.where(conf >= confident_prob, best, -1).astype(np.int64), prob

@@ -1,0 +1,380 @@
+"""The tracker: detections of every sensor in, tracks of the enemy drones out.
+
+Composed from the small parts of this package, in the manner of Stone Soup's
+``MultiTargetTracker``; each ``step(t, scans, ally_pos)``:
+
+1. checks and flattens the scans (bad scans and detections are dropped and counted, never raised);
+2. predicts every track to ``t`` (``filters``);
+3. gives each detection its covariance from its sensor's position (``measurement``);
+4. gates detections against the tracks and against the allies' own reported positions
+   (``gating``), and assigns them per scan by global nearest neighbour (``association``);
+   a detection assigned to an ally is friendly and dropped (friend or foe);
+5. fuses each track's detections of the tick and updates the track (``kalman``); classifies
+   (``classify``: payload from EO, GCS control from RF);
+6. starts tracks from the detections nobody took (``initiator``), except those inside an ally's
+   gate;
+7. runs the life cycle: M-of-N confirmation, deletion after ``max_coast_s`` without detection
+   (confirmed) or N ticks unconfirmed (tentative) or when the position covariance passes
+   ``max_pos_std_m``, and merging of duplicate tracks. Ids are never reused.
+
+With ``fusion: sequential`` steps 3-6 run once per scan, each scan seeing the tracks updated by
+the scans before it; with ``batch`` (the default) once for the whole tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from estimator import classify, initiator
+from estimator.association import assign
+from estimator.config import SensorNoise, TrackerConfig
+from estimator.filters import IMMCV, KalmanCV
+from estimator.gating import gate, mahalanobis2, strip_pairs
+from estimator.kalman import fuse_measurements
+from estimator.measurement import detection_cov
+from estimator.types import SENSOR_KINDS, Scan
+
+KIND_CODE = {k: i for i, k in enumerate(SENSOR_KINDS)}
+EO_CODE, RF_CODE = KIND_CODE["eo"], KIND_CODE["rf"]
+_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Tracks:
+    """A snapshot of the tracks after one step, as arrays (row m is one track).
+
+    ``cov`` is the full state covariance over ``[x, y, vx, vy]``; ``pos_cov_m2`` its position
+    block. ``payload`` is -1 while unknown; ``payload_prob`` the class probabilities (M, 4).
+    """
+
+    t_s: float
+    ids: np.ndarray  # (M,) int, stable, never reused
+    pos_m: np.ndarray  # (M, 2)
+    vel_m_s: np.ndarray  # (M, 2)
+    cov: np.ndarray  # (M, 4, 4)
+    payload: np.ndarray  # (M,) int, -1 unknown
+    payload_prob: np.ndarray  # (M, 4)
+    gcs_controlled: np.ndarray  # (M,) bool: heard by an RF sensor
+    confirmed: np.ndarray  # (M,) bool
+    age_ticks: np.ndarray  # (M,) ticks since birth (1 at birth)
+    hits: np.ndarray  # (M,) ticks with at least one detection
+    t_last_update_s: np.ndarray  # (M,)
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    @property
+    def pos_cov_m2(self) -> np.ndarray:
+        """(M, 2, 2) position covariance (for ellipses)."""
+        return self.cov[:, :2, :2]
+
+    @property
+    def payload_confidence(self) -> np.ndarray:
+        """(M,) probability of the most probable class."""
+        return self.payload_prob.max(axis=1) if len(self) else np.zeros(0)
+
+    def select(self, mask: np.ndarray) -> "Tracks":
+        """The tracks where ``mask`` (bool or index array) holds."""
+        return Tracks(self.t_s, *(getattr(self, f)[mask] for f in _ARRAY_FIELDS))
+
+    def confirmed_only(self) -> "Tracks":
+        return self.select(self.confirmed)
+
+    def records(self, confirmed_only: bool = False) -> list[dict]:
+        """Track dicts in the output format of DESIGN section 5."""
+        out = []
+        for m in range(len(self)):
+            if confirmed_only and not self.confirmed[m]:
+                continue
+            out.append({
+                "id": int(self.ids[m]),
+                "pos": [float(self.pos_m[m, 0]), float(self.pos_m[m, 1])],
+                "vel": [float(self.vel_m_s[m, 0]), float(self.vel_m_s[m, 1])],
+                "payload": int(self.payload[m]),
+                "confirmed": bool(self.confirmed[m]),
+            })
+        return out
+
+
+_ARRAY_FIELDS = ("ids", "pos_m", "vel_m_s", "cov", "payload", "payload_prob", "gcs_controlled", "confirmed",
+                 "age_ticks", "hits", "t_last_update_s")
+
+
+@dataclass
+class TrackerStats:
+    """Counters of what the tracker dropped or did (since construction)."""
+
+    ticks: int = 0
+    bad_ticks: int = 0  # step() with a non-finite time or a time going backwards
+    bad_scans: int = 0  # unknown sensor kind, bad sensor position or shapes
+    bad_detections: int = 0  # non-finite positions
+    friendly_detections: int = 0  # assigned to an ally
+    detections: int = 0  # accepted detections
+    births: int = 0
+    deletions: int = 0
+    merges: int = 0
+    ambiguous_pairs: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class _Batch:
+    """Flat detections of one tick (or one scan in sequential mode)."""
+
+    pos: np.ndarray  # (K, 2)
+    spos: np.ndarray  # (K, 2)
+    scan: np.ndarray  # (K,) scan index
+    kind: np.ndarray  # (K,)
+    payload: np.ndarray  # (K,)
+
+    def take(self, idx: np.ndarray) -> "_Batch":
+        return _Batch(self.pos[idx], self.spos[idx], self.scan[idx], self.kind[idx], self.payload[idx])
+
+
+class Tracker:
+    """Multi-sensor multi-target tracker of the enemy drones.
+
+    ``sensor_params`` is anything with ``d_de_m`` and ``d_ae_rad`` (``WorldParams`` or
+    ``SensorNoise``). ``step`` never raises on bad detections; it counts them in ``stats``.
+    """
+
+    def __init__(self, config: TrackerConfig | None = None, sensor_params=None) -> None:
+        self.config = config or TrackerConfig()
+        self.noise = SensorNoise.from_params(sensor_params) if sensor_params is not None else SensorNoise()
+        c = self.config
+        if c.motion_model == "imm":
+            self.filter = IMMCV((c.accel_std_m_s2, c.imm_manoeuvre_accel_std_m_s2), c.imm_switch_prob, c.init_speed_std_m_s)
+        else:
+            self.filter = KalmanCV(c.accel_std_m_s2, c.init_speed_std_m_s)
+        self.stats = TrackerStats()
+        self.t_s: float | None = None
+        self._next_id = 1
+        self._st = self.filter.empty()
+        self._cols = self._empty_cols()
+        self._snapshot = self._make_snapshot(0.0)
+
+    # -- state ------------------------------------------------------------------------------
+
+    @staticmethod
+    def _empty_cols() -> dict[str, np.ndarray]:
+        return {
+            "ids": np.zeros(0, dtype=np.int64), "hist": np.zeros(0, dtype=np.int64),
+            "age": np.zeros(0, dtype=np.int64), "hits": np.zeros(0, dtype=np.int64),
+            "confirmed": np.zeros(0, dtype=bool), "t_hit": np.zeros(0), "logp": classify.prior(0),
+            "gcs": np.zeros(0, dtype=bool), "hit_now": np.zeros(0, dtype=bool),
+        }
+
+    @property
+    def n_tracks(self) -> int:
+        return int(self._cols["ids"].shape[0])
+
+    @property
+    def tracks(self) -> Tracks:
+        """The tracks after the last step."""
+        return self._snapshot
+
+    def _keep(self, mask: np.ndarray) -> None:
+        for d in (self._st, self._cols):
+            for k in d:
+                d[k] = d[k][mask]
+
+    def _append(self, st_new: dict, n: int, t_s: float) -> np.ndarray:
+        """Append n new tracks; returns their indices."""
+        m0 = self.n_tracks
+        for k in self._st:
+            self._st[k] = np.concatenate((self._st[k], st_new[k]))
+        ids = np.arange(self._next_id, self._next_id + n)
+        self._next_id += n
+        new = {
+            "ids": ids, "hist": np.zeros(n, dtype=np.int64), "age": np.zeros(n, dtype=np.int64),
+            "hits": np.zeros(n, dtype=np.int64), "confirmed": np.zeros(n, dtype=bool), "t_hit": np.full(n, t_s),
+            "logp": classify.prior(n), "gcs": np.zeros(n, dtype=bool), "hit_now": np.ones(n, dtype=bool),
+        }
+        for k in self._cols:
+            self._cols[k] = np.concatenate((self._cols[k], new[k]))
+        self.stats.births += n
+        return np.arange(m0, m0 + n)
+
+    # -- input ------------------------------------------------------------------------------
+
+    def _flatten(self, scans: list[Scan]) -> _Batch:
+        pos, spos, scan_i, kind, payload = [], [], [], [], []
+        for i, s in enumerate(scans):
+            try:
+                code = KIND_CODE.get(s.sensor_kind)
+                sp = np.asarray(s.sensor_pos_m, dtype=float).reshape(2)
+                p = np.asarray(s.pos_m, dtype=float)
+                if p.size == 0:
+                    continue
+                p = p.reshape(-1, 2)
+                pl = np.asarray(s.payload).reshape(-1) if s.payload is not None else np.full(p.shape[0], -1)
+                if code is None or not np.isfinite(sp).all() or pl.shape[0] != p.shape[0]:
+                    raise ValueError
+                pl = np.where(np.isfinite(pl.astype(float)), pl, -1).astype(np.int64)
+                pl = np.where((pl >= 0) & (pl <= 3), pl, -1)
+            except (ValueError, TypeError, AttributeError):
+                self.stats.bad_scans += 1
+                continue
+            pos.append(p)
+            spos.append(np.broadcast_to(sp, p.shape))
+            scan_i.append(np.full(p.shape[0], i, dtype=np.int64))
+            kind.append(np.full(p.shape[0], code, dtype=np.int64))
+            payload.append(pl)
+        if not pos:
+            e = np.zeros(0, dtype=np.int64)
+            return _Batch(np.zeros((0, 2)), np.zeros((0, 2)), e, e, e)
+        b = _Batch(np.concatenate(pos), np.concatenate(spos), np.concatenate(scan_i), np.concatenate(kind),
+                   np.concatenate(payload))
+        ok = np.isfinite(b.pos).all(axis=1)
+        if not ok.all():
+            self.stats.bad_detections += int((~ok).sum())
+            b = b.take(ok)
+        return b
+
+    # -- one tick ---------------------------------------------------------------------------
+
+    def step(self, t_s: float, scans: list[Scan], ally_pos_m: np.ndarray | None = None) -> Tracks:
+        """Fuse the scans of time ``t_s`` given the allies' own positions (N, 2); returns the tracks."""
+        self.stats.ticks += 1
+        try:
+            t_s = float(t_s)
+        except (TypeError, ValueError):
+            t_s = float("nan")
+        if not np.isfinite(t_s) or (self.t_s is not None and t_s < self.t_s):
+            self.stats.bad_ticks += 1
+            return self._snapshot
+        allies = np.zeros((0, 2)) if ally_pos_m is None else np.asarray(ally_pos_m, dtype=float).reshape(-1, 2)
+        allies = allies[np.isfinite(allies).all(axis=1)]
+        batch = self._flatten(list(scans or []))
+        self.stats.detections += batch.pos.shape[0]
+
+        if self.t_s is not None and t_s > self.t_s and self.n_tracks:
+            self.filter.predict(self._st, t_s - self.t_s)
+        self.t_s = t_s
+        self._cols["hit_now"][:] = False
+        cov = detection_cov(batch.spos, batch.pos, self.noise)
+        if self.config.fusion == "sequential" and batch.pos.shape[0]:
+            bounds = np.flatnonzero(np.diff(batch.scan)) + 1
+            for idx in np.split(np.arange(batch.pos.shape[0]), bounds):
+                self._process(batch.take(idx), cov[idx], allies, t_s)
+        else:
+            self._process(batch, cov, allies, t_s)
+        self._life_cycle(t_s)
+        self._snapshot = self._make_snapshot(t_s)
+        return self._snapshot
+
+    def _process(self, b: _Batch, cov: np.ndarray, allies: np.ndarray, t_s: float) -> None:
+        c = self.config
+        k = b.pos.shape[0]
+        if k == 0:
+            return
+        m = self.n_tracks
+        x, p = self.filter.combined(self._st)
+        tgt_pos = np.concatenate((x[:, :2], allies))
+        tgt_cov = np.concatenate((np.stack((p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]), axis=1), np.zeros((allies.shape[0], 3))))
+        g = max(c.gate_chi2, c.ally_gate_chi2)
+        d, t, d2, logdet = gate(b.pos, cov, tgt_pos, tgt_cov, g)
+        is_ally = t >= m
+        keep = np.where(is_ally, d2 <= c.ally_gate_chi2, d2 <= c.gate_chi2)
+        d, t, d2, logdet, is_ally = d[keep], t[keep], d2[keep], logdet[keep], is_ally[keep]
+        n_t = m + allies.shape[0]
+        col_of_det, st = assign(d, b.scan[d] * n_t + t, d2 + logdet, k)
+        self.stats.ambiguous_pairs += st["ambiguous_pairs"]
+        tgt_of_det = np.where(col_of_det >= 0, col_of_det % max(n_t, 1), -1)
+        friendly = tgt_of_det >= m
+        self.stats.friendly_detections += int(friendly.sum())
+        near_ally = np.zeros(k, dtype=bool)
+        near_ally[d[is_ally]] = True
+
+        # update the tracks that got detections
+        on_track = (tgt_of_det >= 0) & ~friendly
+        if on_track.any():
+            di = np.flatnonzero(on_track)
+            ti = tgt_of_det[di]
+            zf, rf, count = fuse_measurements(ti, b.pos[di], cov[di], m)
+            upd = np.flatnonzero(count > 0)
+            self.filter.update(self._st, upd, zf[upd], rf[upd])
+            self._classify(ti, b.kind[di], b.payload[di])
+            self._cols["hit_now"][upd] = True
+            self._cols["t_hit"][upd] = t_s
+
+        # new tracks from what is left (not next to an ally)
+        free = np.flatnonzero((tgt_of_det < 0) & ~near_ally)
+        if free.size:
+            z, r, member = initiator.births(b.pos[free], cov[free], b.scan[free], c.gate_chi2)
+            if z.shape[0]:
+                new_idx = self._append(self.filter.init(z, r), z.shape[0], t_s)
+                used = member >= 0
+                self._classify(new_idx[member[used]], b.kind[free][used], b.payload[free][used])
+
+    def _classify(self, track: np.ndarray, kind: np.ndarray, payload: np.ndarray) -> None:
+        eo = (kind == EO_CODE) & (payload >= 0)
+        if eo.any():
+            self._cols["logp"] = classify.payload_update(self._cols["logp"], track[eo], payload[eo],
+                                                         self.config.payload_correct_prob)
+        rf = kind == RF_CODE
+        if rf.any():
+            self._cols["gcs"][track[rf]] = True
+
+    def _life_cycle(self, t_s: float) -> None:
+        c = self.config
+        cols = self._cols
+        if self.n_tracks == 0:
+            return
+        hit = cols["hit_now"]
+        cols["hist"] = ((cols["hist"] << 1) | hit) & ((1 << c.confirm_n) - 1)
+        cols["age"] += 1
+        cols["hits"] += hit
+        cols["confirmed"] |= _POPCOUNT[cols["hist"]] >= c.confirm_m
+        x, p = self.filter.combined(self._st)
+        a, bb, cc = p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]
+        lam = 0.5 * (a + cc) + np.hypot(0.5 * (a - cc), bb)
+        finite = np.isfinite(x).all(axis=1) & np.isfinite(p).all(axis=(1, 2))
+        keep = finite & (lam <= c.max_pos_std_m**2)
+        keep &= cols["confirmed"] | (cols["age"] < c.confirm_n)
+        keep &= ~cols["confirmed"] | (t_s - cols["t_hit"] <= c.max_coast_s)
+        keep &= ~self._duplicates(x, p, keep)
+        self.stats.deletions += int((~keep).sum())
+        if not keep.all():
+            self._keep(keep)
+
+    def _duplicates(self, x: np.ndarray, p: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        """Tracks that duplicate a better one (more hits, then older): close in position and velocity."""
+        c = self.config
+        out = np.zeros(x.shape[0], dtype=bool)
+        if c.merge_chi2 <= 0 or x.shape[0] < 2:
+            return out
+        cov = np.stack((p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]), axis=1)
+        lam = 0.5 * (cov[:, 0] + cov[:, 2]) + np.hypot(0.5 * (cov[:, 0] - cov[:, 2]), cov[:, 1])
+        lam = np.where(np.isfinite(lam), lam, 0.0)
+        radius = float(np.sqrt(c.merge_chi2 * 2.0 * lam.max()))
+        i, j = strip_pairs(x[:, :2], x[:, :2], radius)
+        sel = (i < j) & alive[i] & alive[j]
+        i, j = i[sel], j[sel]
+        if i.size == 0:
+            return out
+        d2, _ = mahalanobis2(x[i, :2] - x[j, :2], cov[i] + cov[j])
+        vcov = np.stack((p[:, 2, 2], p[:, 2, 3], p[:, 3, 3]), axis=1)
+        v2, _ = mahalanobis2(x[i, 2:] - x[j, 2:], vcov[i] + vcov[j])
+        close = (d2 <= c.merge_chi2) & (v2 <= c.merge_chi2)
+        i, j = i[close], j[close]
+        if i.size == 0:
+            return out
+        hits, ids = self._cols["hits"], self._cols["ids"]
+        j_better = (hits[j] > hits[i]) | ((hits[j] == hits[i]) & (ids[j] < ids[i]))
+        out[np.where(j_better, i, j)] = True
+        self.stats.merges += int(out.sum())
+        return out
+
+    def _make_snapshot(self, t_s: float) -> Tracks:
+        x, p = self.filter.combined(self._st)
+        cols = self._cols
+        payload, prob = classify.payload_decision(cols["logp"], self.config.payload_confident_prob)
+        return Tracks(
+            t_s=t_s, ids=cols["ids"].copy(), pos_m=x[:, :2].copy(), vel_m_s=x[:, 2:].copy(), cov=p.copy(),
+            payload=payload, payload_prob=prob, gcs_controlled=cols["gcs"].copy(),
+            confirmed=cols["confirmed"].copy(), age_ticks=cols["age"].copy(), hits=cols["hits"].copy(),
+            t_last_update_s=cols["t_hit"].copy(),
+        )
