@@ -139,11 +139,27 @@ class Detections:
 
 
 def noise(dp: np.ndarray, dist: np.ndarray, u: np.ndarray, params: WorldParams) -> np.ndarray:
-    """The paper's h(dp) for rows of relative positions ``dp`` with uniform draws ``u`` in [0,1)^2."""
-    along = dp / dist[:, None] * (params.d_de_m * (u[:, 0:1] - 0.5))
-    perp = np.stack((dp[:, 1], -dp[:, 0]), axis=1)
-    across = perp * (params.d_ae_rad * (u[:, 1:2] - 0.5))
-    return along + across
+    """The paper's h(dp) for rows of relative positions ``dp`` with uniform draws ``u`` in [0,1)^2.
+
+    h = dp / |dp| * d_DE * (u0 - 1/2) + (dp_y, -dp_x) * d_AE * (u1 - 1/2)
+    """
+    a = (u[:, 0] - 0.5) * params.d_de_m / dist
+    b = (u[:, 1] - 0.5) * params.d_ae_rad
+    out = np.empty_like(dp)
+    out[:, 0] = dp[:, 0] * a + dp[:, 1] * b
+    out[:, 1] = dp[:, 1] * a - dp[:, 0] * b
+    return out
+
+
+def allowed_pairs(table: SensorTable, target_rf: np.ndarray, target_owner: np.ndarray) -> np.ndarray:
+    """(S, T) pairs a sensor may ever report: not its own drone; RF only GCS-controlled enemies.
+
+    ``target_rf`` marks the targets an RF sensor can see; ``target_owner`` is the ally index of a
+    target, -2 for enemies. Constant during a trial.
+    """
+    allowed = table.owner[:, None] != target_owner[None, :]
+    allowed[table.is_rf] &= target_rf[None, :]
+    return allowed
 
 
 def sense(
@@ -156,16 +172,14 @@ def sense(
     sensor_active: np.ndarray,
     target_pos_m: np.ndarray,
     target_visible: np.ndarray,
-    target_rf: np.ndarray,
-    target_owner: np.ndarray,
+    pair_allowed: np.ndarray,
     target_payload: np.ndarray,
     n_allies: int,
 ) -> Detections:
     """Run every sensor against every target once.
 
-    Targets are the allies (rows ``0..n_allies-1``) followed by the enemies. ``target_rf`` marks
-    the targets an RF sensor can see (GCS-controlled enemies); ``target_owner`` is the ally index
-    of a target (to keep a drone's sensors from reporting the drone itself), -1 for enemies.
+    Targets are the allies (rows ``0..n_allies-1``) followed by the enemies; ``pair_allowed`` is
+    ``allowed_pairs(...)`` of the trial.
     """
     kind = table.kind
     n_t = target_pos_m.shape[0]
@@ -173,9 +187,9 @@ def sense(
     dy = target_pos_m[None, :, 1] - sensor_pos_m[:, 1, None]
     d2 = dx * dx + dy * dy
     mask = d2 <= table.range2_m2[:, None]
-    mask &= sensor_active[:, None] & target_visible[None, :]
-    mask &= table.owner[:, None] != target_owner[None, :]
-    mask[table.is_rf] &= target_rf[None, :]
+    mask &= pair_allowed
+    mask &= sensor_active[:, None]
+    mask &= target_visible[None, :]
     idx = np.flatnonzero(mask)
     si, ti = np.divmod(idx, n_t)
     dp = np.stack((dx.ravel()[idx], dy.ravel()[idx]), axis=1)

@@ -18,7 +18,7 @@ from sim_vehicles.attacker import EnemyState, enemy_velocity, spawn_enemies
 from sim_vehicles.params import WorldParams
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.geometry import norm2d, wrap_angle
-from sim_vehicles.sensors import Detections, SensorTable, sense
+from sim_vehicles.sensors import Detections, SensorTable, allowed_pairs, sense
 
 OUTCOMES = ("success", "defeat", "timeout")
 
@@ -55,25 +55,18 @@ class AllyActions:
 
     def sanitized(self) -> "AllyActions":
         """A copy with every value in its domain: clipped, angles wrapped, NaN read as 0 / off."""
-
-        def unit(x, lo, hi):
-            x = np.clip(np.asarray(x, dtype=float), lo, hi)
-            x[x != x] = 0.0
-            return x
-
-        def flag(x):
-            return np.asarray(x, dtype=float) > 0.5  # NaN compares False
-
-        angle = wrap_angle(np.asarray(self.move_angle_rad, dtype=float))  # inf wraps to NaN
+        rates = np.array((self.speed_ratio, self.heading_rate, self.eo_rate), dtype=float)
+        np.clip(rates, -1.0, 1.0, out=rates)
+        rates[rates != rates] = 0.0
+        np.maximum(rates[0], 0.0, out=rates[0])
+        angle = wrap_angle(self.move_angle_rad)  # inf wraps to NaN
         angle[angle != angle] = 0.0
+        flags = np.array((self.radar_on, self.emp, self.jam, self.spoof, self.hack), dtype=float) > 0.5
+        gr = np.clip(np.asarray(self.gr_rate, dtype=float), -1.0, 1.0)
+        gr[gr != gr] = 0.0
         return AllyActions(
-            speed_ratio=unit(self.speed_ratio, 0.0, 1.0),
-            move_angle_rad=angle,
-            heading_rate=unit(self.heading_rate, -1.0, 1.0),
-            eo_rate=unit(self.eo_rate, -1.0, 1.0),
-            radar_on=flag(self.radar_on), emp=flag(self.emp), jam=flag(self.jam),
-            spoof=flag(self.spoof), hack=flag(self.hack),
-            gr_rate=unit(self.gr_rate, -1.0, 1.0),
+            speed_ratio=rates[0], move_angle_rad=angle, heading_rate=rates[1], eo_rate=rates[2],
+            radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr,
         )
 
 
@@ -198,11 +191,10 @@ class World:
         self._gr_pos = np.asarray(p.p_gr_m, dtype=float).reshape(-1, 2)
         self._p_ra = np.asarray(p.p_ra_m, dtype=float)
         self._egcs_pos = np.nan_to_num(self.enemies.gcs_pos_m)
-        self._target_consts = (  # per target row: seen by RF, owning ally, payload class
-            np.concatenate((np.zeros(n, dtype=bool), self.enemies.gcs_controlled)),
-            np.concatenate((np.arange(n), np.full(ne, -2))),
-            np.concatenate((np.full(n, -1), self.enemies.payload)),
-        )
+        rf = np.concatenate((np.zeros(n, dtype=bool), self.enemies.gcs_controlled))
+        owner = np.concatenate((np.arange(n), np.full(ne, -2)))
+        self._pair_allowed = allowed_pairs(self.sensors, rf, owner)
+        self._target_payload = np.concatenate((np.full(n, -1), self.enemies.payload))
         self._update_control()
         self.detections = self._sense()
 
@@ -289,10 +281,13 @@ class World:
         a.radar_on = act.radar_on.copy()
 
         # motion of the enemies (the attacker's command, computed on x_t) and of the ground radars
-        vel = np.array(enemy_cmd, dtype=float).reshape(ne, 2)
-        vel[vel != vel] = 0.0
-        norm = norm2d(vel)
-        vel *= (np.minimum(norm, e.speed_m_s) / np.maximum(norm, 1e-12))[:, None]
+        if enemy_vel_m_s is None:
+            vel = enemy_cmd  # the attacker's own command: within each enemy's speed already
+        else:
+            vel = np.array(enemy_cmd, dtype=float).reshape(ne, 2)
+            vel[vel != vel] = 0.0
+            norm = norm2d(vel)
+            vel *= (np.minimum(norm, e.speed_m_s) / np.maximum(norm, 1e-12))[:, None]
         vel[~(e.functional & (e.launch_tick <= self.tick))] = 0.0
         e.vel_m_s = vel
         e.pos_m = e.pos_m + e.vel_m_s * p.dt_s
@@ -339,9 +334,8 @@ class World:
         flying = e.functional & (e.launch_tick <= self.tick)
         target_pos = np.concatenate((a.pos_m, e.pos_m))
         visible = np.concatenate((a.functional, flying))
-        rf, owner, payload = self._target_consts
         return sense(self.rng, self.params, self.sensors, self.t_s, sensor_pos, sensor_heading, active,
-                     target_pos, visible, rf, owner, payload, n)
+                     target_pos, visible, self._pair_allowed, self._target_payload, n)
 
     # -- views ----------------------------------------------------------------------------
 
