@@ -1,0 +1,391 @@
+"""The operator console: parsing, track designations, scripts, the line reader, the printouts."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import os
+import pty
+import select
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from gcs import console as C
+from sim_vehicles.config import UserError
+from sim_vehicles.scenario import load_scenario
+from sim_vehicles.world import AllyActions, World
+
+
+# -- parsing ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "line, expected",
+    [
+        ("status", C.Status()),
+        ("  tracks   # what do we see", C.Tracks()),
+        ("takeover 2", C.Takeover(drone=2)),
+        ("release 5", C.Release(drone=5)),
+        ("vel 1 0.5 -90", C.Vel(drone=1, speed_ratio=0.5, angle_deg=-90.0)),
+        ("goto 3 2500 3100.5", C.Goto(drone=3, x_m=2500.0, y_m=3100.5)),
+        ("assign 1 7", C.Assign(drone=1, target=C.TrackId(id=7))),
+        ("assign 1 nearest 4400 3000", C.Assign(drone=1, target=C.NearestTrack(x_m=4400.0, y_m=3000.0))),
+        ("assign 2 bearing 0", C.Assign(drone=2, target=C.BearingTrack(bearing_deg=0.0))),
+        ("assign 2 bearing 180 20", C.Assign(drone=2, target=C.BearingTrack(bearing_deg=180.0, tol_deg=20.0))),
+        ("unassign 4", C.Unassign(drone=4)),
+        ("FIRE 1 Jam", C.Fire(drone=1, effector="jam")),
+        ("reward 2 +1", C.Reward(drone=2, value=1)),
+        ("reward 2 -1", C.Reward(drone=2, value=-1)),
+        ("pause", C.Pause()),
+        ("resume", C.Resume()),
+        ("demo start", C.Demo(action="start")),
+        ("demo stop", C.Demo(action="stop")),
+        ("help", C.Help()),
+        ("help vel", C.Help(topic="vel")),
+        ("quit", C.Quit()),
+        ("exit", C.Quit()),
+    ],
+)
+def test_parse(line, expected):
+    cmd = C.parse_command(line, n_drones=5)
+    assert cmd == expected and type(cmd) is type(expected)
+    assert cmd.text == line.split("#")[0].strip()
+    assert cmd.kind == type(expected).kind
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cmd.drone = 3  # type: ignore[misc]
+
+
+def test_blank_and_comment_lines():
+    assert C.parse_command("") is None and C.parse_command("   # just a note") is None
+
+
+def test_index_and_angle():
+    cmd = C.parse_command("vel 3 1 270")
+    assert cmd.index == 2 and cmd.angle_rad == pytest.approx(-math.pi / 2)
+    assert C.parse_command("status").index is None
+
+
+@pytest.mark.parametrize(
+    "line, words",
+    [
+        ("launch 1", "unknown command"),
+        ("takeover", "expected 1 argument"),
+        ("takeover 6", "no drone 6"),
+        ("takeover 0", "no drone 0"),
+        ("takeover one", "sysid"),
+        ("vel 1 1.5 0", "SPEED_RATIO must be in [0, 1]"),
+        ("vel 1 -0.1 0", "SPEED_RATIO must be in [0, 1]"),
+        ("vel 1 0.5 400", "ANGLE_DEG"),
+        ("vel 1 0.5 nan", "finite"),
+        ("vel 1 fast 0", "must be a number"),
+        ("goto 1 3000", "expected 3 arguments"),
+        ("fire 1 laser", "no effector"),
+        ("reward 1 +2", "+1 or -1"),
+        ("assign 1", "expected D TRACK"),
+        ("assign 1 nearest 3", "'nearest' takes X Y"),
+        ("assign 1 bearing 0 0", "TOL"),
+        ("assign 1 left", "TRACK must be"),
+        ("assign 1 -3", "not negative"),
+        ("demo go", "start or stop"),
+        ("help nothing", "no command"),
+        ("pause now", "expected 0 arguments"),
+        ('goto 1 "3000', "cannot read"),
+    ],
+)
+def test_bad_lines_give_one_line_of_help(line, words):
+    with pytest.raises(C.CommandError) as info:
+        C.parse_command(line, n_drones=5)
+    msg = str(info.value)
+    assert words in msg and "\n" not in msg
+    assert "usage:" in msg or "commands:" in msg
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(max_size=40))
+def test_parser_never_raises_anything_else(line):
+    try:
+        C.parse_command(line, n_drones=3)
+    except C.CommandError as exc:
+        assert "\n" not in str(exc)
+
+
+def test_help_text_covers_every_command():
+    assert len(C.help_text().splitlines()) == len(C.USAGE)
+    assert C.help_text("assign").startswith("assign D TRACK")
+
+
+# -- track designations ----------------------------------------------------------------------
+
+
+IDS = np.array([4, 9, 12, 15])
+POS = np.array([[4300.0, 3100.0], [2650.0, 3100.0], [2600.0, 2900.0], [3000.0, 1000.0]])
+
+
+def test_resolve_by_id():
+    assert C.resolve_track(C.TrackId(id=9), IDS, POS) == 9
+    assert C.resolve_track(C.TrackId(id=10), IDS, POS) is None
+
+
+def test_resolve_nearest_only_confirmed():
+    ref = C.NearestTrack(x_m=2600.0, y_m=3000.0)
+    assert C.resolve_track(ref, IDS, POS) in (9, 12)
+    assert C.resolve_track(ref, IDS, POS, confirmed=np.array([True, False, True, True])) == 12
+    assert C.resolve_track(ref, IDS, POS, confirmed=np.zeros(4, bool)) is None
+    assert C.resolve_track(ref, IDS[:0], POS[:0]) is None
+
+
+def test_resolve_bearing():
+    east = C.BearingTrack(bearing_deg=0.0, tol_deg=45.0)
+    assert C.resolve_track(east, IDS, POS, center_m=(3000.0, 3000.0)) == 4
+    west = C.BearingTrack(bearing_deg=-179.0, tol_deg=30.0)  # wraps around +-180
+    assert C.resolve_track(west, IDS, POS, center_m=(3000.0, 3000.0)) in (9, 12)
+    north = C.BearingTrack(bearing_deg=90.0, tol_deg=10.0)
+    assert C.resolve_track(north, IDS, POS, center_m=(3000.0, 3000.0)) is None
+    south = C.BearingTrack(bearing_deg=270.0, tol_deg=5.0)
+    assert C.resolve_track(south, IDS, POS, center_m=(3000.0, 3000.0)) == 15
+
+
+# -- scripts ---------------------------------------------------------------------------------
+
+
+SCRIPT = """
+# a comment
+takeover 1            # no stamp yet: at once
+@10 vel 1 1 90
+    goto 2 100 200    # same stamp as above
+@T=12.5s demo start
+@20 release 1
+"""
+
+
+def test_script_timeline():
+    s = C.ScriptSource(SCRIPT, "x.cuas", n_drones=2)
+    assert [c.kind for c in s.poll(1, 1.0)] == ["takeover"]
+    assert s.poll(9, 9.0) == []
+    assert [c.kind for c in s.poll(10, 10.0)] == ["vel", "goto"]
+    assert s.poll(12, 12.0) == []
+    assert [c.kind for c in s.poll(13, 13.0)] == ["demo"]
+    assert not s.finished
+    assert [c.kind for c in s.poll(50, 50.0)] == ["release"]  # late polls catch up, in order
+    assert s.finished and s.poll(60, 60.0) == []
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("@10 fly 1", "x.cuas:1: unknown command"),
+        ("status\n@ten status", "x.cuas:2: bad stamp"),
+        ("@10", "a stamp without a command"),
+        ("@T=3 status", "bad stamp"),
+        ("takeover 3", "no drone 3"),
+    ],
+)
+def test_bad_script_fails_on_load(text, words):
+    with pytest.raises(UserError, match=words):
+        C.ScriptSource(text, "x.cuas", n_drones=2)
+
+
+def test_script_drones_checked_once_known():
+    s = C.ScriptSource("@5 takeover 4", "x.cuas")
+    s.check_drones(5)
+    with pytest.raises(UserError, match="x.cuas:1: no drone 4"):
+        s.check_drones(3)
+
+
+def test_load_shipped_and_file(tmp_path):
+    assert "decoy-operator" in C.shipped_scripts()
+    s = C.ScriptSource.load("decoy-operator", n_drones=5)
+    assert s.name == "decoy-operator.cuas" and len(s.lines) > 5
+    assert any(isinstance(l.command, C.Assign) and isinstance(l.command.target, C.BearingTrack) for l in s.lines)
+    f = tmp_path / "mine.cuas"
+    f.write_text("@3 pause\n")
+    assert [c.kind for c in C.ScriptSource.load(f).poll(3, 3.0)] == ["pause"]
+    with pytest.raises(UserError, match="no script 'nope'.*decoy-operator"):
+        C.ScriptSource.load("nope")
+
+
+# -- line sources ----------------------------------------------------------------------------
+
+
+def _poll_until(src, n, timeout=5.0):
+    got, deadline = [], time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < deadline:
+        got += src.poll(0, 0.0)
+        time.sleep(0.01)
+    return got
+
+
+def test_piped_lines():
+    r, w = os.pipe()
+    reader, out = os.fdopen(r, "r"), io.StringIO()
+    src = C.LineSource(reader, n_drones=3, out=out)
+    t0 = time.perf_counter()
+    assert src.poll(1, 1.0) == []  # nothing typed: returns at once
+    assert time.perf_counter() - t0 < 0.05
+    os.write(w, b"takeover 1\nwarp 9\nhelp goto\n\nvel 1 2 0\nvel 1 0.3 45\n")
+    got = _poll_until(src, 2)
+    assert got == [C.Takeover(drone=1), C.Vel(drone=1, speed_ratio=0.3, angle_deg=45.0)]
+    text = out.getvalue().splitlines()
+    assert text[0].startswith("? unknown command 'warp'")
+    assert text[1].startswith("goto D X Y")
+    assert text[2].startswith("? SPEED_RATIO must be in [0, 1]")
+    os.close(w)
+    assert src.eof.wait(5)
+    src.close()
+
+
+CHILD = textwrap.dedent(
+    """
+    import sys, time
+    from gcs.console import open_sources
+    src = open_sources(console=True, n_drones=2)
+    print("ready", flush=True)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        for c in src.poll(0, 0.0):
+            print("GOT", c.kind, c.drone, flush=True)
+            if c.kind == "quit":
+                sys.exit(0)
+        time.sleep(0.02)
+    sys.exit(3)
+    """
+)
+
+
+def test_interactive_terminal():
+    """In a pseudo-terminal (what a plain terminal or tmux gives): a prompt, input() line editing."""
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-c", CHILD], stdin=slave, stdout=slave, stderr=slave, close_fds=True)
+    os.close(slave)
+    buf = b""
+
+    def read_until(token: bytes, timeout: float = 10.0) -> bytes:
+        nonlocal buf
+        deadline = time.monotonic() + timeout
+        while token not in buf and time.monotonic() < deadline:
+            ready, _, _ = select.select([master], [], [], 0.1)
+            if ready:
+                try:
+                    buf += os.read(master, 4096)
+                except OSError:
+                    break
+        return buf
+
+    try:
+        assert b"cuas> " in read_until(b"cuas> ")
+        os.write(master, b"takeover 2\r")
+        assert b"GOT takeover 2" in read_until(b"GOT takeover 2")
+        os.write(master, b"takeover 7\r")
+        assert b"no drone 7" in read_until(b"no drone 7")
+        os.write(master, b"quit\r")
+        assert b"GOT quit" in read_until(b"GOT quit")
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        os.close(master)
+
+
+def test_sources_together():
+    r, w = os.pipe()
+    line = C.LineSource(os.fdopen(r, "r"), n_drones=2, out=io.StringIO())
+    both = C.Sources([C.ScriptSource("@2 pause", "s"), line])
+    os.write(w, b"resume\n")
+    time.sleep(0.2)
+    assert [c.kind for c in both.poll(2, 2.0)] == ["pause", "resume"]
+    os.close(w)
+    both.close()
+
+
+def test_open_sources_script_only():
+    src = C.open_sources(script="decoy-operator", n_drones=5)
+    assert len(src.sources) == 1 and isinstance(src.sources[0], C.ScriptSource)
+
+
+# -- printouts -------------------------------------------------------------------------------
+
+
+def test_format_status_and_tracks():
+    text = C.format_status(12, 12.0, np.array([[3000.0, 3000.0], [2500.0, 2900.0]]), np.array([True, False]),
+                           controller=["operator", "ai"], target=np.array([7, -1]), paused=True)
+    lines = text.splitlines()
+    assert lines[0].startswith("tick 12") and "PAUSED" in lines[0] and "1 up" in lines[0]
+    assert "D1" in lines[1] and "operator" in lines[1] and "track 7" in lines[1]
+    assert "down" in lines[2]
+    t = C.format_tracks(IDS, POS, payload=np.array([3, 1, -1, 0]), confirmed=np.array([True, True, False, True]),
+                        vel_m_s=np.zeros((4, 2)))
+    rows = t.splitlines()
+    assert rows[0].startswith("4 tracks") and len(rows) == 5
+    assert "T9" in rows[1] and "unknown" in rows[1]  # nearest the area first
+    assert any("T4" in r and "dangerous" in r and "    4 deg" in r for r in rows)
+    assert C.format_tracks(np.zeros(0), np.zeros((0, 2))) == "no tracks"
+
+
+# -- the shipped decoy script, applied on truth ------------------------------------------------
+
+
+def _run_decoy(seed: int, script: C.ScriptSource | None) -> tuple[str, bool]:
+    """A minimal reference of the supervision semantics (docs/gcs.md) on perfect tracks.
+
+    Tracks are the living enemies (id = index); each drone flies pure pursuit at its target:
+    the operator's (an ``assign`` designation is resolved once and kept while its track lives,
+    resolved again when it is gone, and the tactic's choice is used while it resolves to
+    nothing), else the closest enemy (the ``closest`` tactic). ``takeover`` holds, ``goto`` flies
+    to a point, ``release`` gives the drone back to the tactic.
+    """
+    w = World(load_scenario("decoy"), seed=seed)
+    p, n = w.params, w.n_allies
+    ref: list = [None] * n
+    locked: list = [None] * n
+    hold: list = [None] * n
+    while w.alive:
+        e, a = w.enemies, w.allies
+        ids = np.flatnonzero(e.functional & (e.launch_tick <= w.tick))
+        for c in script.poll(w.tick, w.t_s) if script else []:
+            i = c.index
+            if isinstance(c, C.Assign):
+                ref[i], locked[i], hold[i] = c.target, None, None
+            elif isinstance(c, (C.Release, C.Unassign)):
+                ref[i], locked[i], hold[i] = None, None, None
+            elif isinstance(c, C.Goto):
+                hold[i], ref[i] = np.array([c.x_m, c.y_m]), None
+            elif isinstance(c, C.Takeover):
+                hold[i], ref[i] = a.pos_m[i].copy(), None
+        act = AllyActions.hold(n, w.n_gr)
+        for i in range(n):
+            if hold[i] is not None:
+                v = hold[i] - a.pos_m[i]
+            else:
+                tid = None
+                if ref[i] is not None:
+                    if locked[i] is None or locked[i] not in ids:
+                        locked[i] = C.resolve_track(ref[i], ids, e.pos_m[ids], center_m=p.p_ra_m)
+                    tid = locked[i]
+                if tid is None:
+                    if ids.size == 0:
+                        continue
+                    tid = ids[np.argmin(np.hypot(*(e.pos_m[ids] - a.pos_m[i]).T))]
+                v = e.pos_m[tid] - a.pos_m[i]
+            d = float(np.hypot(*v))
+            act.move_angle_rad[i] = math.atan2(v[1], v[0])
+            act.speed_ratio[i] = min(1.0, d / p.v_sr_max_m_s)
+            act.spoof[i] = act.jam[i] = hold[i] is None and d <= p.r_n_m
+        w.step(act)
+    threat_alive = bool(w.enemies.functional[w.enemies.role == 0].any())
+    return w.outcome, threat_alive
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_decoy_operator_script_defeats_the_attack_on_truth(seed):
+    outcome, threat_alive = _run_decoy(seed, None)
+    assert outcome == "defeat" and threat_alive  # the closest tactic alone is drawn off
+    outcome, threat_alive = _run_decoy(seed, C.ScriptSource.load("decoy-operator", n_drones=5))
+    assert outcome == "success" and not threat_alive
