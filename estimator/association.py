@@ -20,7 +20,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 INFEASIBLE = 1e9
-DENSE_LIMIT = 40_000  # entries of one dense problem before splitting into clusters
+DENSE_LIMIT = 10_000  # entries of one dense problem before splitting into clusters
 
 
 def _solve_dense(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -33,21 +33,53 @@ def _solve_dense(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray) -> tuple[
     return ur[a[ok]], uc[b[ok]]
 
 
+def _first_per_group(group: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """Index of the cheapest entry of each group."""
+    order = np.lexsort((cost, group))
+    g = group[order]
+    first = np.ones(g.size, dtype=bool)
+    first[1:] = g[1:] != g[:-1]
+    return order[first]
+
+
 def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tuple[np.ndarray, dict]:
-    """Assign detections to columns; returns ``col_of_det`` (n_det,) with -1 for none, and stats."""
+    """Assign detections to columns; returns ``col_of_det`` (n_det,) with -1 for none, and stats.
+
+    Stars are solved without a solver: a detection whose every column is its own takes the
+    cheapest; a column whose every detection is its own takes the cheapest.
+    """
     out = np.full(n_det, -1, dtype=np.int64)
     stats = {"pairs": int(det.size), "ambiguous_pairs": 0, "clusters": 0}
     if det.size == 0:
         return out, stats
     n_cand = np.bincount(det, minlength=n_det)
     ucol, cinv, ccount = np.unique(col, return_inverse=True, return_counts=True)
-    trivial = (n_cand[det] == 1) & (ccount[cinv] == 1)
+    pair_cc = ccount[cinv]
+    trivial = (n_cand[det] == 1) & (pair_cc == 1)
     out[det[trivial]] = col[trivial]
     amb = ~trivial
     if not amb.any():
         return out, stats
-    d, c, w = det[amb], col[amb], cost[amb]
-    stats["ambiguous_pairs"] = int(d.size)
+    stats["ambiguous_pairs"] = int(amb.sum())
+    # stars
+    max_cc = np.zeros(n_det, dtype=np.int64)
+    np.maximum.at(max_cc, det[amb], pair_cc[amb])
+    max_nc = np.zeros(ucol.size, dtype=np.int64)
+    np.maximum.at(max_nc, cinv[amb], n_cand[det[amb]])
+    det_star = amb & (max_cc[det] == 1)
+    col_star = amb & (max_nc[cinv] == 1)
+    if det_star.any():
+        i = np.flatnonzero(det_star)
+        j = i[_first_per_group(det[i], cost[i])]
+        out[det[j]] = col[j]
+    if col_star.any():
+        i = np.flatnonzero(col_star)
+        j = i[_first_per_group(cinv[i], cost[i])]
+        out[det[j]] = col[j]
+    rest = amb & ~det_star & ~col_star
+    if not rest.any():
+        return out, stats
+    d, c, w = det[rest], col[rest], cost[rest]
     nr, nc = np.unique(d).size, np.unique(c).size
     if nr * nc <= DENSE_LIMIT:
         r_idx, c_idx = _solve_dense(d, c, w)

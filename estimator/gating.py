@@ -13,8 +13,11 @@ from __future__ import annotations
 import numpy as np
 
 
-def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """All (detection, target) index pairs with ``|dx| <= radius`` and ``|dy| <= radius``."""
+def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All (detection, target) index pairs with ``|dx| <= radius`` and ``|dy| <= radius``.
+
+    ``radius_m`` is one value or one per detection.
+    """
     if det_pos_m.shape[0] == 0 or tgt_pos_m.shape[0] == 0:
         e = np.zeros(0, dtype=np.int64)
         return e, e
@@ -28,8 +31,17 @@ def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float) -
     start = np.cumsum(counts) - counts
     sorted_idx = np.repeat(lo - start, counts) + np.arange(total)
     tgt = order[sorted_idx]
-    keep = np.abs(det_pos_m[det, 1] - tgt_pos_m[tgt, 1]) <= radius_m
+    r = radius_m[det] if np.ndim(radius_m) else radius_m
+    keep = np.abs(det_pos_m[det, 1] - tgt_pos_m[tgt, 1]) <= r
     return det[keep], tgt[keep]
+
+
+TARGET_GROUPS_M2 = np.array([25.0, 400.0])  # bounds of the targets' largest position variance per search
+
+
+def max_eig(c: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of ``(n, 3)`` symmetric 2x2 matrices ``[xx, xy, yy]``."""
+    return 0.5 * (c[:, 0] + c[:, 2]) + np.hypot(0.5 * (c[:, 0] - c[:, 2]), c[:, 1])
 
 
 def mahalanobis2(y: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -50,10 +62,18 @@ def gate(
     if det_pos_m.shape[0] == 0 or tgt_pos_m.shape[0] == 0:
         e = np.zeros(0, dtype=np.int64)
         return e, e, np.zeros(0), np.zeros(0)
-    lam_d = 0.5 * (det_cov[:, 0] + det_cov[:, 2]) + np.hypot(0.5 * (det_cov[:, 0] - det_cov[:, 2]), det_cov[:, 1])
-    lam_t = 0.5 * (tgt_cov[:, 0] + tgt_cov[:, 2]) + np.hypot(0.5 * (tgt_cov[:, 0] - tgt_cov[:, 2]), tgt_cov[:, 1])
-    radius = float(np.sqrt(gate_chi2 * (lam_d.max() + lam_t.max())))
-    d, t = strip_pairs(det_pos_m, tgt_pos_m, radius)
+    lam_d = max_eig(det_cov)
+    lam_t = max_eig(tgt_cov)
+    # targets in groups of similar spread, so that one wide track does not widen every search
+    group = np.searchsorted(TARGET_GROUPS_M2, lam_t)
+    ds, ts = [], []
+    for g in np.unique(group):
+        sel = np.flatnonzero(group == g)
+        radius = np.sqrt(gate_chi2 * (lam_d + lam_t[sel].max()))
+        d, t = strip_pairs(det_pos_m, tgt_pos_m[sel], radius)
+        ds.append(d)
+        ts.append(sel[t])
+    d, t = (np.concatenate(ds), np.concatenate(ts)) if len(ds) > 1 else (ds[0], ts[0])
     y = det_pos_m[d] - tgt_pos_m[t]
     s = det_cov[d] + tgt_cov[t]
     d2, det = mahalanobis2(y, s)

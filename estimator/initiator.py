@@ -15,7 +15,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from estimator.gating import mahalanobis2, strip_pairs
+from estimator.gating import mahalanobis2, max_eig, strip_pairs
 from estimator.kalman import fuse_measurements
 
 
@@ -24,8 +24,8 @@ def cluster(pos_m: np.ndarray, cov: np.ndarray, scan: np.ndarray, gate_chi2: flo
     n = pos_m.shape[0]
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    lam = 0.5 * (cov[:, 0] + cov[:, 2]) + np.hypot(0.5 * (cov[:, 0] - cov[:, 2]), cov[:, 1])
-    radius = float(np.sqrt(gate_chi2 * 2.0 * lam.max()))
+    lam = max_eig(cov)
+    radius = np.sqrt(gate_chi2 * (lam + lam.max()))
     a, b = strip_pairs(pos_m, pos_m, radius)
     keep = (a < b) & (scan[a] != scan[b])
     a, b = a[keep], b[keep]

@@ -200,6 +200,38 @@ class Tracker:
     # -- input ------------------------------------------------------------------------------
 
     def _flatten(self, scans: list[Scan]) -> _Batch:
+        """Scans to flat arrays: a vectorised path for well-formed input, a checking one otherwise."""
+        try:
+            b = self._flatten_fast(scans)
+        except (ValueError, TypeError, AttributeError, IndexError):
+            b = None
+        if b is None:
+            b = self._flatten_checked(scans)
+        ok = np.isfinite(b.pos).all(axis=1)
+        if not ok.all():
+            self.stats.bad_detections += int((~ok).sum())
+            b = b.take(ok)
+        return b
+
+    @staticmethod
+    def _flatten_fast(scans: list[Scan]) -> _Batch | None:
+        if not scans:
+            return None
+        kinds = np.array([KIND_CODE.get(s.sensor_kind, -1) for s in scans])
+        spos = np.array([s.sensor_pos_m for s in scans], dtype=float)
+        lens = np.array([s.pos_m.shape[0] for s in scans])
+        plens = np.array([s.payload.shape[0] for s in scans])
+        if (kinds < 0).any() or spos.shape != (len(scans), 2) or not np.isfinite(spos).all() or (lens != plens).any():
+            return None
+        pos = np.concatenate([s.pos_m for s in scans]).astype(float, copy=False)
+        payload = np.concatenate([s.payload for s in scans])
+        if pos.shape != (int(lens.sum()), 2) or payload.shape != (pos.shape[0],) or payload.dtype.kind not in "iu":
+            return None
+        payload = np.where((payload >= 0) & (payload <= 3), payload, -1).astype(np.int64, copy=False)
+        scan_i = np.repeat(np.arange(len(scans)), lens)
+        return _Batch(pos, spos[scan_i], scan_i, kinds[scan_i], payload)
+
+    def _flatten_checked(self, scans: list[Scan]) -> _Batch:
         pos, spos, scan_i, kind, payload = [], [], [], [], []
         for i, s in enumerate(scans):
             try:
@@ -225,13 +257,8 @@ class Tracker:
         if not pos:
             e = np.zeros(0, dtype=np.int64)
             return _Batch(np.zeros((0, 2)), np.zeros((0, 2)), e, e, e)
-        b = _Batch(np.concatenate(pos), np.concatenate(spos), np.concatenate(scan_i), np.concatenate(kind),
-                   np.concatenate(payload))
-        ok = np.isfinite(b.pos).all(axis=1)
-        if not ok.all():
-            self.stats.bad_detections += int((~ok).sum())
-            b = b.take(ok)
-        return b
+        return _Batch(np.concatenate(pos), np.concatenate(spos), np.concatenate(scan_i), np.concatenate(kind),
+                      np.concatenate(payload))
 
     # -- one tick ---------------------------------------------------------------------------
 

@@ -1,0 +1,168 @@
+"""Tracking metrics: GOSPA and OSPA, and the figures of a run scored against the truth.
+
+GOSPA (Rahmathullah, Garcia-Fernandez and Svensson 2017) with ``alpha = 2``, cut-off ``c`` and
+order ``p`` between the truth set X (n points) and the estimate Y (m points):
+
+    GOSPA = ( min_gamma sum_{(i,j) in gamma} d(x_i, y_j)^p + c^p / 2 (n + m - 2 |gamma|) )^(1/p)
+
+over partial assignments ``gamma`` whose pairs have ``d < c``; it splits into localisation,
+missed (``c^p/2`` each) and false (``c^p/2`` each) parts. OSPA (Schuhmacher, Vo and Vo 2008),
+for ``n <= m``:
+
+    OSPA = ( (min_pi sum_i min(d(x_i, y_pi(i)), c)^p + c^p (m - n)) / m )^(1/p)
+
+Both assignments are solved with ``scipy.optimize.linear_sum_assignment`` on ``min(d, c)^p``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+
+def _dist(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=float).reshape(-1, 2)
+    y = np.asarray(y, dtype=float).reshape(-1, 2)
+    return np.linalg.norm(x[:, None, :] - y[None, :, :], axis=2)
+
+
+def match(x: np.ndarray, y: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Optimal pairs (i, j, d) between X and Y with ``d < c`` (the GOSPA assignment)."""
+    d = _dist(x, y)
+    if d.size == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e, np.zeros(0)
+    i, j = linear_sum_assignment(np.minimum(d, c))
+    ok = d[i, j] < c
+    return i[ok], j[ok], d[i[ok], j[ok]]
+
+
+@dataclass(frozen=True)
+class Gospa:
+    """GOSPA and its decomposition (each part already raised to the power p)."""
+
+    gospa: float
+    localisation: float  # sum of d^p over the assigned pairs
+    missed: int
+    false: int
+
+
+def gospa(x: np.ndarray, y: np.ndarray, c: float = 50.0, p: float = 2.0) -> Gospa:
+    """GOSPA with alpha = 2 between truth ``x`` (n, 2) and estimate ``y`` (m, 2)."""
+    x = np.asarray(x, dtype=float).reshape(-1, 2)
+    y = np.asarray(y, dtype=float).reshape(-1, 2)
+    i, j, d = match(x, y, c)
+    loc = float((d**p).sum())
+    missed, false = x.shape[0] - i.size, y.shape[0] - j.size
+    total = loc + c**p / 2.0 * (missed + false)
+    return Gospa(total ** (1.0 / p), loc, int(missed), int(false))
+
+
+def ospa(x: np.ndarray, y: np.ndarray, c: float = 50.0, p: float = 2.0) -> float:
+    """OSPA between ``x`` and ``y``: 0 when both are empty, ``c`` when exactly one is."""
+    x = np.asarray(x, dtype=float).reshape(-1, 2)
+    y = np.asarray(y, dtype=float).reshape(-1, 2)
+    n, m = x.shape[0], y.shape[0]
+    if n == 0 and m == 0:
+        return 0.0
+    if n == 0 or m == 0:
+        return float(c)
+    if n > m:
+        x, y, n, m = y, x, m, n
+    d = np.minimum(_dist(x, y), c) ** p
+    i, j = linear_sum_assignment(d)
+    return float(((d[i, j].sum() + c**p * (m - n)) / m) ** (1.0 / p))
+
+
+def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float = 10.0, confirm_within: int = 3) -> dict:
+    """Run ``tracker`` over recorded ticks (``estimator.scenario_run.TickData``) and score it.
+
+    - ``gospa_mean``: mean GOSPA (c, p) of the confirmed tracks per tick;
+    - ``track_rmse_m`` / ``raw_rmse_m``: position RMSE of the confirmed tracks matched to an
+      enemy (the GOSPA assignment), and of every raw detection of those same enemies in those
+      same ticks; ``rmse_ratio`` the quotient;
+    - ``confirmed_within_3``: fraction of enemies with a matched confirmed track at most
+      ``confirm_within`` ticks after their first detection;
+    - ``false_track_rate``: confirmed track-ticks matched to no enemy / confirmed track-ticks;
+    - ``missed_target_rate``: enemy-ticks with a detection but no matched confirmed track / enemy-ticks with a detection;
+    - ``ally_track_ticks``: confirmed track-ticks closer to an ally (within ``ally_m``) than to any enemy;
+    - ``id_changes``: changes of the matched track id of an enemy between its matched ticks;
+    - ``payload_accuracy``, ``gcs_accuracy``: of matched tracks that report a payload / of all matched tracks.
+    """
+    g_sum = 0.0
+    n_ticks = 0
+    se_track, n_track = 0.0, 0
+    se_raw, n_raw = 0.0, 0
+    conf_tt, false_tt = 0, 0
+    det_et, missed_et = 0, 0
+    ally_tt = 0
+    first_det: dict[int, int] = {}
+    first_match: dict[int, int] = {}
+    last_id: dict[int, int] = {}
+    id_changes = 0
+    pay_n = pay_ok = gcs_n = gcs_ok = 0
+    for k, td in enumerate(ticks):
+        tr = tracker.step(td.t_s, td.scans, td.ally_pos_m).confirmed_only()
+        n_ticks += 1
+        truth = td.enemy_pos_m
+        g = gospa(truth, tr.pos_m, c, p)
+        g_sum += g.gospa
+        i, j, d = match(truth, tr.pos_m, c)
+        se_track += float((d**2).sum())
+        n_track += d.size
+        conf_tt += len(tr)
+        false_tt += len(tr) - j.size
+        # raw detections of the matched enemies
+        is_enemy = td.det_truth_kind == 1
+        row_of_enemy = {int(e): r for r, e in enumerate(td.enemy_index)}
+        matched_rows = set(int(r) for r in i)
+        if is_enemy.any():
+            ei = td.det_truth_index[is_enemy]
+            rows = np.array([row_of_enemy.get(int(e), -1) for e in ei])
+            sel = np.array([r in matched_rows for r in rows], dtype=bool) if rows.size else np.zeros(0, bool)
+            if sel.any():
+                err = td.det_pos_m[is_enemy][sel] - truth[rows[sel]]
+                se_raw += float((err**2).sum())
+                n_raw += int(sel.sum())
+            seen = np.unique(ei)
+            for e in seen:
+                first_det.setdefault(int(e), k)
+            seen_rows = {row_of_enemy[int(e)] for e in seen if int(e) in row_of_enemy}
+            det_et += len(seen_rows)
+            missed_et += len(seen_rows - matched_rows)
+        for r, m in zip(i, j):
+            e = int(td.enemy_index[r])
+            first_match.setdefault(e, k)
+            tid = int(tr.ids[m])
+            if e in last_id and last_id[e] != tid:
+                id_changes += 1
+            last_id[e] = tid
+            if tr.payload[m] >= 0:
+                pay_n += 1
+                pay_ok += int(tr.payload[m] == td.enemy_payload[r])
+            gcs_n += 1
+            gcs_ok += int(bool(tr.gcs_controlled[m]) == bool(td.enemy_gcs[r]))
+        if len(tr) and td.ally_pos_m.shape[0]:
+            da = _dist(tr.pos_m, td.ally_pos_m).min(axis=1)
+            de = _dist(tr.pos_m, truth).min(axis=1) if truth.shape[0] else np.full(len(tr), np.inf)
+            ally_tt += int(((da < ally_m) & (da < de)).sum())
+    within = [int(e in first_match and first_match[e] - first_det[e] <= confirm_within) for e in first_det]
+    track_rmse = float(np.sqrt(se_track / max(n_track, 1)))
+    raw_rmse = float(np.sqrt(se_raw / max(n_raw, 1)))
+    return {
+        "ticks": n_ticks,
+        "gospa_mean": g_sum / max(n_ticks, 1),
+        "track_rmse_m": track_rmse,
+        "raw_rmse_m": raw_rmse,
+        "rmse_ratio": track_rmse / raw_rmse if raw_rmse > 0 else float("nan"),
+        "confirmed_within_3": float(np.mean(within)) if within else float("nan"),
+        "enemies_detected": len(first_det),
+        "false_track_rate": false_tt / max(conf_tt, 1),
+        "missed_target_rate": missed_et / max(det_et, 1),
+        "ally_track_ticks": ally_tt,
+        "id_changes": id_changes,
+        "payload_accuracy": pay_ok / pay_n if pay_n else float("nan"),
+        "gcs_accuracy": gcs_ok / gcs_n if gcs_n else float("nan"),
+    }
