@@ -45,7 +45,7 @@ class TrackerConfig:
 
     motion_model: Literal["cv", "imm"] = "cv"
     """cv: constant velocity with white-noise acceleration; imm: two CV models (quiet, manoeuvre) mixed by an IMM."""
-    accel_std_m_s2: float = field(default=0.3, metadata=POS)
+    accel_std_m_s2: float = field(default=0.02, metadata=POS)
     """Process noise of the CV model: standard deviation of the white-noise acceleration."""
     imm_manoeuvre_accel_std_m_s2: float = field(default=3.0, metadata=POS)
     """IMM only: acceleration standard deviation of the manoeuvre model (the quiet one uses accel_std_m_s2)."""
@@ -71,6 +71,15 @@ class TrackerConfig:
     """A confirmed track is deleted after this long without a detection (about one turn of the ground radar)."""
     max_pos_std_m: float = field(default=100.0, metadata={"range": (1e-3, None)})
     """A track is deleted when the largest standard deviation of its position exceeds this."""
+    rescue_speed_m_s: float = field(default=20.0, metadata=POS)
+    """Manoeuvre rescue: a confirmed track that no detection gated is tried once more against the
+    leftover detections with its covariance widened by this velocity change over one tick
+    (a decoy reversing at 10 m/s jumps 20 m); 0 turns it off."""
+    rf_range_m: float = field(default=2000.0, metadata=POS)
+    """RF sensor range (r_RF; taken from the sensor parameters when they have ``r_rf_m``)."""
+    rf_max_misses: int = field(default=3, metadata={"range": (0, 1000)})
+    """A GCS-controlled track is deleted after this many ticks in a row in which an RF sensor was
+    within ``rf_range_m`` and none heard it (RF is omnidirectional: the drone is gone); 0: off."""
     merge_chi2: float = field(default=4.0, metadata=POS)
     """Two tracks closer than this (d^2 with both covariances) are one target: the younger is deleted."""
 

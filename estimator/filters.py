@@ -65,6 +65,14 @@ class KalmanCV:
     def combined(self, st: State) -> tuple[np.ndarray, np.ndarray]:
         return st["x"], st["P"]
 
+    def inflate(self, st: State, idx: np.ndarray, dv_m_s: float) -> None:
+        """Widen the covariance of tracks ``idx`` by a velocity change ``dv`` over one tick."""
+        st["P"][idx] += _inflation(dv_m_s)
+
+
+def _inflation(dv: float) -> np.ndarray:
+    return np.diag([dv * dv, dv * dv, dv * dv, dv * dv])
+
 
 class IMMCV:
     """IMM of two constant-velocity models (quiet and manoeuvre), batched over tracks."""
@@ -109,6 +117,11 @@ class IMMCV:
         w = np.exp(logw)
         mu = w / w.sum(axis=1, keepdims=True)
         st["xm"][idx], st["Pm"][idx], st["mu"][idx] = xm, pm, np.clip(mu, 1e-6, 1.0)
+        self._combine(st)
+
+    def inflate(self, st: State, idx: np.ndarray, dv_m_s: float) -> None:
+        """Widen every model's covariance of tracks ``idx`` (see ``KalmanCV.inflate``)."""
+        st["Pm"][idx] += _inflation(dv_m_s)
         self._combine(st)
 
     @staticmethod

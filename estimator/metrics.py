@@ -83,6 +83,8 @@ def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float =
     - ``track_rmse_m`` / ``raw_rmse_m``: position RMSE of the confirmed tracks matched to an
       enemy (the GOSPA assignment), and of every raw detection of those same enemies in those
       same ticks; ``rmse_ratio`` the quotient;
+    - ``track_rmse_detected_m`` / ``rmse_ratio_detected``: the same over the track-ticks whose
+      enemy was detected in that tick (like for like with the raw detections; coasting excluded);
     - ``confirmed_within_3``: fraction of enemies with a matched confirmed track at most
       ``confirm_within`` ticks after their first detection;
     - ``false_track_rate``: confirmed track-ticks matched to no enemy / confirmed track-ticks;
@@ -95,6 +97,7 @@ def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float =
     n_ticks = 0
     se_track, n_track = 0.0, 0
     se_raw, n_raw = 0.0, 0
+    se_det, n_det = 0.0, 0
     conf_tt, false_tt = 0, 0
     det_et, missed_et = 0, 0
     ally_tt = 0
@@ -120,6 +123,9 @@ def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float =
         matched_rows = set(int(r) for r in i)
         if is_enemy.any():
             ei = td.det_truth_index[is_enemy]
+            seen_now = np.isin(td.enemy_index[i], ei)
+            se_det += float((d[seen_now] ** 2).sum())
+            n_det += int(seen_now.sum())
             rows = np.array([row_of_enemy.get(int(e), -1) for e in ei])
             sel = np.array([r in matched_rows for r in rows], dtype=bool) if rows.size else np.zeros(0, bool)
             if sel.any():
@@ -157,6 +163,8 @@ def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float =
         "track_rmse_m": track_rmse,
         "raw_rmse_m": raw_rmse,
         "rmse_ratio": track_rmse / raw_rmse if raw_rmse > 0 else float("nan"),
+        "track_rmse_detected_m": float(np.sqrt(se_det / max(n_det, 1))),
+        "rmse_ratio_detected": float(np.sqrt(se_det / max(n_det, 1))) / raw_rmse if raw_rmse > 0 else float("nan"),
         "confirmed_within_3": float(np.mean(within)) if within else float("nan"),
         "enemies_detected": len(first_det),
         "false_track_rate": false_tt / max(conf_tt, 1),

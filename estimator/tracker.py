@@ -115,6 +115,7 @@ class TrackerStats:
     births: int = 0
     deletions: int = 0
     merges: int = 0
+    rescues: int = 0
     ambiguous_pairs: int = 0
     extra: dict = field(default_factory=dict)
 
@@ -144,6 +145,8 @@ class Tracker:
         self.config = config or TrackerConfig()
         self.noise = SensorNoise.from_params(sensor_params) if sensor_params is not None else SensorNoise()
         c = self.config
+        self.rf_range_m = float(getattr(sensor_params, "r_rf_m", c.rf_range_m))
+        self._rf_sensors = np.zeros((0, 2))
         if c.motion_model == "imm":
             self.filter = IMMCV((c.accel_std_m_s2, c.imm_manoeuvre_accel_std_m_s2), c.imm_switch_prob, c.init_speed_std_m_s)
         else:
@@ -164,6 +167,7 @@ class Tracker:
             "age": np.zeros(0, dtype=np.int64), "hits": np.zeros(0, dtype=np.int64),
             "confirmed": np.zeros(0, dtype=bool), "t_hit": np.zeros(0), "logp": classify.prior(0),
             "gcs": np.zeros(0, dtype=bool), "hit_now": np.zeros(0, dtype=bool),
+            "rf_now": np.zeros(0, dtype=bool), "rf_miss": np.zeros(0, dtype=np.int64),
         }
 
     @property
@@ -191,6 +195,7 @@ class Tracker:
             "ids": ids, "hist": np.zeros(n, dtype=np.int64), "age": np.zeros(n, dtype=np.int64),
             "hits": np.zeros(n, dtype=np.int64), "confirmed": np.zeros(n, dtype=bool), "t_hit": np.full(n, t_s),
             "logp": classify.prior(n), "gcs": np.zeros(n, dtype=bool), "hit_now": np.ones(n, dtype=bool),
+            "rf_now": np.zeros(n, dtype=bool), "rf_miss": np.zeros(n, dtype=np.int64),
         }
         for k in self._cols:
             self._cols[k] = np.concatenate((self._cols[k], new[k]))
@@ -260,6 +265,19 @@ class Tracker:
         return _Batch(np.concatenate(pos), np.concatenate(spos), np.concatenate(scan_i), np.concatenate(kind),
                       np.concatenate(payload))
 
+    @staticmethod
+    def _rf_positions(scans: list[Scan]) -> np.ndarray:
+        out = []
+        for s in scans:
+            if getattr(s, "sensor_kind", None) == "rf":
+                try:
+                    sp = np.asarray(s.sensor_pos_m, dtype=float).reshape(2)
+                except (ValueError, TypeError):
+                    continue
+                if np.isfinite(sp).all():
+                    out.append(sp)
+        return np.array(out).reshape(-1, 2)
+
     # -- one tick ---------------------------------------------------------------------------
 
     def step(self, t_s: float, scans: list[Scan], ally_pos_m: np.ndarray | None = None) -> Tracks:
@@ -274,13 +292,16 @@ class Tracker:
             return self._snapshot
         allies = np.zeros((0, 2)) if ally_pos_m is None else np.asarray(ally_pos_m, dtype=float).reshape(-1, 2)
         allies = allies[np.isfinite(allies).all(axis=1)]
-        batch = self._flatten(list(scans or []))
+        scans = list(scans or [])
+        batch = self._flatten(scans)
+        self._rf_sensors = self._rf_positions(scans)
         self.stats.detections += batch.pos.shape[0]
 
         if self.t_s is not None and t_s > self.t_s and self.n_tracks:
             self.filter.predict(self._st, t_s - self.t_s)
         self.t_s = t_s
         self._cols["hit_now"][:] = False
+        self._cols["rf_now"][:] = False
         cov = detection_cov(batch.spos, batch.pos, self.noise)
         if self.config.fusion == "sequential" and batch.pos.shape[0]:
             bounds = np.flatnonzero(np.diff(batch.scan)) + 1
@@ -327,14 +348,46 @@ class Tracker:
             self._cols["hit_now"][upd] = True
             self._cols["t_hit"][upd] = t_s
 
-        # new tracks from what is left (not next to an ally)
+        # new tracks from what is left (not next to an ally), after a manoeuvre rescue
         free = np.flatnonzero((tgt_of_det < 0) & ~near_ally)
+        if free.size and c.rescue_speed_m_s > 0 and m:
+            free = self._rescue(b, cov, free, m, t_s)
         if free.size:
             z, r, member = initiator.births(b.pos[free], cov[free], b.scan[free], c.gate_chi2)
             if z.shape[0]:
                 new_idx = self._append(self.filter.init(z, r), z.shape[0], t_s)
                 used = member >= 0
                 self._classify(new_idx[member[used]], b.kind[free][used], b.payload[free][used])
+
+    def _rescue(self, b: _Batch, cov: np.ndarray, free: np.ndarray, m: int, t_s: float) -> np.ndarray:
+        """Second chance for confirmed tracks without a detection: a wider gate, then an update
+        from the widened covariance (the track jumps to the manoeuvring target). Returns the
+        detections still free."""
+        c = self.config
+        cand = np.flatnonzero(self._cols["confirmed"][:m] & ~self._cols["hit_now"][:m])
+        if cand.size == 0:
+            return free
+        x, p = self.filter.combined(self._st)
+        dv2 = c.rescue_speed_m_s**2
+        tcov = np.stack((p[cand, 0, 0] + dv2, p[cand, 0, 1], p[cand, 1, 1] + dv2), axis=1)
+        d, t, d2, logdet = gate(b.pos[free], cov[free], x[cand, :2], tcov, c.gate_chi2)
+        if d.size == 0:
+            return free
+        col_of, _ = assign(d, b.scan[free][d] * cand.size + t, d2 + logdet, free.size)
+        got = col_of >= 0
+        if not got.any():
+            return free
+        ti = cand[col_of[got] % cand.size]
+        di = free[got]
+        zf, rf, count = fuse_measurements(ti, b.pos[di], cov[di], m)
+        upd = np.flatnonzero(count > 0)
+        self.filter.inflate(self._st, upd, c.rescue_speed_m_s)
+        self.filter.update(self._st, upd, zf[upd], rf[upd])
+        self._classify(ti, b.kind[di], b.payload[di])
+        self._cols["hit_now"][upd] = True
+        self._cols["t_hit"][upd] = t_s
+        self.stats.rescues += int(upd.size)
+        return free[~got]
 
     def _classify(self, track: np.ndarray, kind: np.ndarray, payload: np.ndarray) -> None:
         eo = (kind == EO_CODE) & (payload >= 0)
@@ -344,6 +397,7 @@ class Tracker:
         rf = kind == RF_CODE
         if rf.any():
             self._cols["gcs"][track[rf]] = True
+            self._cols["rf_now"][track[rf]] = True
 
     def _life_cycle(self, t_s: float) -> None:
         c = self.config
@@ -362,6 +416,16 @@ class Tracker:
         keep = finite & (lam <= c.max_pos_std_m**2)
         keep &= cols["confirmed"] | (cols["age"] < c.confirm_n)
         keep &= ~cols["confirmed"] | (t_s - cols["t_hit"] <= c.max_coast_s)
+        if c.rf_max_misses > 0:
+            rf_expected = cols["gcs"] & ~cols["rf_now"]
+            if rf_expected.any() and self._rf_sensors.shape[0]:
+                idx = np.flatnonzero(rf_expected)
+                d = np.linalg.norm(x[idx, None, :2] - self._rf_sensors[None], axis=2).min(axis=1)
+                rf_expected[idx[d > self.rf_range_m]] = False
+            else:
+                rf_expected[:] = False
+            cols["rf_miss"] = np.where(cols["rf_now"], 0, cols["rf_miss"] + rf_expected)
+            keep &= cols["rf_miss"] < c.rf_max_misses
         keep &= ~self._duplicates(x, p, keep)
         self.stats.deletions += int((~keep).sum())
         if not keep.all():
