@@ -1,0 +1,106 @@
+"""``cuas train``: headless HITL training of the drone layer (``policies.learner``).
+
+Every field of ``policies.learner.TrainConfig`` is a flag (``--name-with-dashes``) and a key of the
+``--config FILE.yaml``; flags override the file, the file overrides the defaults. The run
+directory gets ``config.yaml``, ``metrics.csv``/``metrics.jsonl`` (one row per trial),
+``updates.jsonl`` (first updates' losses), ``last.pt`` (resumable), ``policy.pt`` (the actor)
+and ``checkpoints/trial_NNNNNN.pt`` every ``--checkpoint-every`` trials.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+import typing
+from pathlib import Path
+
+from sim_vehicles.config import UserError, load_yaml
+
+_SKIP_HELP = ("phi_h", "reward_advice")
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def add_config_arguments(p: argparse.ArgumentParser, cls) -> None:
+    """One flag per field of the frozen config dataclass ``cls`` (defaults suppressed: we merge)."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        tp = hints[f.name]
+        origin, args = typing.get_origin(tp), typing.get_args(tp)
+        doc = f"(default {f.default!r})" if f.default is not dataclasses.MISSING else ""
+        kw: dict = {"dest": f.name, "default": argparse.SUPPRESS, "help": doc}
+        if tp is bool:
+            p.add_argument(_flag(f.name), action=argparse.BooleanOptionalAction, **kw)
+        elif origin is typing.Literal:
+            p.add_argument(_flag(f.name), choices=list(args), **kw)
+        elif origin is tuple:
+            p.add_argument(_flag(f.name), nargs="+", type=int, metavar="N", **kw)
+        elif type(None) in args:  # float | None
+            inner = next(a for a in args if a is not type(None))
+            p.add_argument(_flag(f.name), type=inner, **kw)
+        else:
+            p.add_argument(_flag(f.name), type=tp, **kw)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from policies.learner import TrainConfig
+
+    p.add_argument("--config", metavar="FILE.yaml", help="training configuration (keys = the flags' names with _)")
+    p.add_argument("--out", metavar="DIR", help="run directory (must not exist or be empty); default runs/train-TIME")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_config_arguments(p, TrainConfig)
+
+
+def config_from_args(args: argparse.Namespace):
+    from policies.learner import TrainConfig, config_from
+
+    data: dict = {}
+    if getattr(args, "config", None):
+        loaded = load_yaml(args.config)
+        if not isinstance(loaded, dict):
+            raise UserError(f"{args.config}: expected a mapping at the top level")
+        data.update(loaded)
+    for f in dataclasses.fields(TrainConfig):
+        if hasattr(args, f.name):
+            v = getattr(args, f.name)
+            data[f.name] = tuple(v) if isinstance(v, list) else v
+    where = args.config if getattr(args, "config", None) else "train"
+    return config_from(data, where)
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from policies.learner import train
+
+    torch.set_num_threads(1)
+    if args.resume:
+        if args.out and Path(args.out) != Path(args.resume):
+            raise UserError("--resume DIR and --out DIR name different directories")
+        out = Path(args.resume)
+        if not out.is_dir():
+            raise UserError(f"--resume {out}: no such run directory")
+        result = train(None, out, resume=True, progress=not args.no_progress)  # type: ignore[arg-type]
+    else:
+        cfg = config_from_args(args)
+        out = Path(args.out) if args.out else Path("runs") / time.strftime("train-%Y%m%d-%H%M%S")
+        result = train(cfg, out, progress=not args.no_progress)
+    summary = {k: v for k, v in result.items() if k not in ("update_log", "learner")}
+    summary["out"] = str(out)
+    summary["ticks_per_s"] = summary["ticks"] / max(summary["wall_s"], 1e-9)
+    if args.json:
+        from gcs.cli import emit_json
+
+        emit_json(summary)
+    else:
+        print(f"trained {summary['trials']} trials ({summary['ticks']} ticks, {summary['updates']} updates, "
+              f"{summary['ticks_per_s']:.0f} ticks/s): success over the last 20 trials "
+              f"{summary['success_rate_last_20']:.0%}; policy in {out / 'policy.pt'}")
+    return 0

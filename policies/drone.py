@@ -1,0 +1,194 @@
+"""Drone layer (paper Section VI): one small actor/critic pair shared by every drone, and the rules.
+
+Learned: the motion (speed ratio u^SR in [0, 1], moving angle u^MA in [-pi, pi]) from the
+relative position of the drone to its assigned track. One network, applied row-wise, serves any
+number of drones (the state and action spaces do not depend on how many there are).
+
+By rule (not learned): the effectors fire when the track is within ``r_N`` (what works on that
+target: jamming and hacking on a GCS-controlled track, i.e. one an RF sensor sees, spoofing
+otherwise; after a few ticks without effect every non-EMP effector; the EMP last, because it may
+destroy the drone); heading and EO camera are pointed at the target; radars stay on; a drone
+without a target scans (turns its heading) and returns to its station.
+
+Encodings (documented in docs/learning.md):
+
+- observation x = [dx/d, dy/d, tanh(d/10 m), tanh(d/100 m), tanh(d/1000 m)] with (dx, dy) the
+  track's position minus the drone's and d its norm; optionally the track's velocity / 10 m/s.
+  The same relative position at three scales, so that both the approach (kilometres) and the
+  final metres before r_N are resolved.
+- action a = [u^SR, cos u^MA, sin u^MA]: the angle as a unit vector, so that the network has no
+  discontinuity at +-pi. ``to_command`` and ``from_command`` convert.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from policies.tracks import TrackArrays
+
+ACT_DIM = 3
+
+
+def obs_dim(obs_velocity: bool) -> int:
+    return 7 if obs_velocity else 5
+
+
+def observe(rel_m: np.ndarray, target_vel_m_s: np.ndarray | None = None) -> np.ndarray:
+    """Observation rows from relative positions ``rel_m`` (M, 2) = target - drone."""
+    rel = np.asarray(rel_m, dtype=float).reshape(-1, 2)
+    d = np.linalg.norm(rel, axis=1)
+    unit = rel / np.maximum(d, 1e-6)[:, None]
+    cols = [unit, np.tanh(d / 10.0)[:, None], np.tanh(d / 100.0)[:, None], np.tanh(d / 1000.0)[:, None]]
+    if target_vel_m_s is not None:
+        cols.append(np.asarray(target_vel_m_s, dtype=float).reshape(-1, 2) / 10.0)
+    return np.concatenate(cols, axis=1).astype(np.float32)
+
+
+def to_command(a: np.ndarray) -> np.ndarray:
+    """Network action rows (M, 3) -> (speed ratio, moving angle) rows (M, 2)."""
+    a = np.asarray(a, dtype=float).reshape(-1, ACT_DIM)
+    return np.stack((np.clip(a[:, 0], 0.0, 1.0), np.arctan2(a[:, 2], a[:, 1])), axis=1)
+
+
+def from_command(cmd: np.ndarray) -> np.ndarray:
+    """(speed ratio, moving angle) rows (M, 2) -> network action rows (M, 3)."""
+    cmd = np.asarray(cmd, dtype=float).reshape(-1, 2)
+    return np.stack((np.clip(cmd[:, 0], 0.0, 1.0), np.cos(cmd[:, 1]), np.sin(cmd[:, 1])), axis=1).astype(np.float32)
+
+
+def mlp(n_in: int, n_out: int, hidden: tuple[int, ...]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    last = n_in
+    for h in hidden:
+        layers += [nn.Linear(last, h), nn.ReLU()]
+        last = h
+    layers.append(nn.Linear(last, n_out))
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """g(x): observation -> action [u^SR, cos u^MA, sin u^MA]."""
+
+    def __init__(self, n_obs: int, hidden: tuple[int, ...] = (64, 64)) -> None:
+        super().__init__()
+        self.net = mlp(n_obs, ACT_DIM, hidden)
+
+    def forward_raw(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action, pre-activation output); the latter is what lambda_g regularises."""
+        z = self.net(x)
+        sr = torch.sigmoid(z[:, :1])
+        direction = z[:, 1:] / torch.sqrt((z[:, 1:] ** 2).sum(dim=1, keepdim=True) + 1e-6)
+        return torch.cat((sr, direction), dim=1), z
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.forward_raw(x)[0]
+
+
+class Critic(nn.Module):
+    """Q(x, u)."""
+
+    def __init__(self, n_obs: int, hidden: tuple[int, ...] = (64, 64)) -> None:
+        super().__init__()
+        self.net = mlp(n_obs + ACT_DIM, 1, hidden)
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat((x, a), dim=1)).squeeze(1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RuleParams:
+    """Knobs of the rule-based part of the drone layer."""
+
+    fire_range_m: float = 10.0  # r_N: fire when the track is this close
+    escalate_ticks: int = 3  # ticks in range without effect before every non-EMP effector fires
+    emp_ticks: int = 8  # ticks in range without effect before the EMP (last resort)
+    station_radius_m: float = 300.0  # a drone without a target returns within this of its station
+
+
+@dataclass
+class Effectors:
+    """Effector and pointing commands for N drones (arrays)."""
+
+    emp: np.ndarray
+    jam: np.ndarray
+    spoof: np.ndarray
+    hack: np.ndarray
+    heading_rate: np.ndarray
+    eo_rate: np.ndarray
+
+
+def wrap(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+class DroneRules:
+    """Effectors and pointing by rule; keeps per-drone engagement counters across ticks."""
+
+    def __init__(self, prm: RuleParams, v_as_max_rad_s: float, v_eo_max_rad_s: float, eo_max_rad: float, dt_s: float) -> None:
+        self.prm = prm
+        self.v_as = v_as_max_rad_s
+        self.v_eo = v_eo_max_rad_s
+        self.eo_max = eo_max_rad
+        self.dt = dt_s
+        self.engaged = np.zeros(0, dtype=np.int64)
+        self.engaged_id = np.zeros(0, dtype=np.int64)
+
+    def reset(self) -> None:
+        self.engaged = np.zeros(0, dtype=np.int64)
+        self.engaged_id = np.zeros(0, dtype=np.int64)
+
+    def apply(
+        self,
+        heading_rad: np.ndarray,
+        eo_rad: np.ndarray,
+        ally_pos_m: np.ndarray,
+        ally_ok: np.ndarray,
+        emp_allowed: np.ndarray,
+        target_row: np.ndarray,
+        tracks: TrackArrays,
+    ) -> Effectors:
+        n = heading_rad.shape[0]
+        if self.engaged.shape[0] != n:
+            self.engaged = np.zeros(n, dtype=np.int64)
+            self.engaged_id = np.full(n, -1, dtype=np.int64)
+        has = (target_row >= 0) & ally_ok
+        rows = np.maximum(target_row, 0)
+        rel = np.zeros((n, 2))
+        if len(tracks):
+            rel[has] = tracks.pos_m[rows[has]] - ally_pos_m[has]
+        d = np.linalg.norm(rel, axis=1)
+        in_range = has & (d <= self.prm.fire_range_m)
+        tid = np.where(has, tracks.ids[rows] if len(tracks) else -1, -1)
+        same = tid == self.engaged_id
+        self.engaged = np.where(in_range, np.where(same, self.engaged + 1, 1), 0)
+        self.engaged_id = np.where(in_range, tid, -1)
+        rf = np.zeros(n, dtype=bool)
+        if len(tracks):
+            rf[has] = tracks.gcs_controlled[rows[has]]
+        esc = self.engaged > self.prm.escalate_ticks
+        link = in_range & (rf | esc)
+        spoof = in_range & (~rf | esc)
+        emp = in_range & (self.engaged > self.prm.emp_ticks) & emp_allowed
+
+        # pointing: heading and EO at the target; without a target, scan (turn at full rate)
+        bearing = np.arctan2(rel[:, 1], rel[:, 0])
+        turn = wrap(bearing - heading_rad) / max(self.v_as * self.dt, 1e-9)
+        heading_rate = np.where(has, np.clip(turn, -1.0, 1.0), 1.0)
+        new_heading = heading_rad + self.v_as * self.dt * heading_rate
+        eo_want = np.where(has, np.clip(wrap(bearing - new_heading), -self.eo_max, self.eo_max), 0.0)
+        eo_rate = np.clip((eo_want - eo_rad) / max(self.v_eo * self.dt, 1e-9), -1.0, 1.0)
+        return Effectors(emp=emp, jam=link, spoof=spoof, hack=link.copy(), heading_rate=heading_rate, eo_rate=eo_rate)
+
+
+def station_motion(ally_pos_m: np.ndarray, station_m, radius_m: float, v_max_m_s: float, dt_s: float) -> np.ndarray:
+    """(speed ratio, angle) that brings a drone without a target back within ``radius_m`` of its station."""
+    to = np.asarray(station_m, dtype=float)[None, :] - ally_pos_m
+    d = np.linalg.norm(to, axis=1)
+    far = d > radius_m
+    speed = np.where(far, np.clip((d - radius_m * 0.5) / (v_max_m_s * dt_s), 0.0, 1.0), 0.0)
+    return np.stack((speed, np.arctan2(to[:, 1], to[:, 0])), axis=1)

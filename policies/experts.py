@@ -1,0 +1,91 @@
+"""Experts (pseudo-humans) for the drone layer: they act through supervision as Source.EXPERT.
+
+Every expert maps rows of (relative position target - drone, target velocity) to
+(speed ratio, moving angle) commands, like the actor, so that any of them can advise the
+learner or fly the drones in evaluation (``--policy heuristic``).
+
+- ``Heuristic``: the analytical interceptor: lead pursuit to the intercept point computed from
+  the track's velocity and the drone's top speed; in the last step it aims at where the target
+  will be after one tick, at the speed that lands it there.
+- ``CheckpointExpert``: a trained actor (any checkpoint can advise another run).
+- ``Away``: a deliberately bad expert (flies away from the target), to test the Q-filter.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from policies import checkpoint
+from policies.drone import observe, to_command
+from policies.tactics import intercept_time
+from sim_vehicles.config import UserError
+
+
+class Expert(Protocol):
+    name: str
+
+    def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
+        """(M, 2) relative positions and target velocities -> (M, 2) (speed ratio, angle)."""
+        ...
+
+
+class Heuristic:
+    """Lead pursuit to the intercept point at top speed (see the module docstring)."""
+
+    name = "heuristic"
+
+    def __init__(self, v_max_m_s: float = 10.0, dt_s: float = 1.0) -> None:
+        self.v_max = v_max_m_s
+        self.dt = dt_s
+
+    def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
+        rel = np.asarray(rel_m, dtype=float).reshape(-1, 2)
+        vel = np.asarray(target_vel_m_s, dtype=float).reshape(-1, 2)
+        tau = intercept_time(rel, vel, self.v_max)
+        lead = np.where(np.isfinite(tau), np.maximum(tau, self.dt), self.dt)
+        aim = rel + vel * lead[:, None]
+        dist = np.linalg.norm(aim, axis=1)
+        speed = np.clip(dist / (self.v_max * self.dt), 0.0, 1.0)
+        return np.stack((speed, np.arctan2(aim[:, 1], aim[:, 0])), axis=1)
+
+
+class Away:
+    """Bad advice: full speed straight away from the target."""
+
+    name = "away"
+
+    def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
+        rel = np.asarray(rel_m, dtype=float).reshape(-1, 2)
+        return np.stack((np.ones(rel.shape[0]), np.arctan2(-rel[:, 1], -rel[:, 0])), axis=1)
+
+
+class ActorPolicy:
+    """A torch actor as a command source (the AI of an evaluation, or an expert)."""
+
+    def __init__(self, actor: torch.nn.Module, obs_velocity: bool, name: str = "actor") -> None:
+        self.actor = actor
+        self.obs_velocity = obs_velocity
+        self.name = name
+
+    def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
+        obs = observe(rel_m, target_vel_m_s if self.obs_velocity else None)
+        with torch.no_grad():
+            a = self.actor(torch.from_numpy(obs)).numpy()
+        return to_command(a)
+
+
+def load_expert(spec: str, v_max_m_s: float = 10.0, dt_s: float = 1.0) -> Expert:
+    """``heuristic``, ``away``, ``pretrained`` or a checkpoint path; UserError if it cannot load."""
+    if spec == "heuristic":
+        return Heuristic(v_max_m_s, dt_s)
+    if spec == "away":
+        return Away()
+    path = checkpoint.pretrained_path() if spec == "pretrained" else Path(spec)
+    if spec != "pretrained" and path.suffix != ".pt" and not path.exists():
+        raise UserError(f"expert {spec!r}: not heuristic, away, pretrained or a checkpoint file")
+    actor, obs_velocity, _ = checkpoint.load_policy(path)
+    return ActorPolicy(actor, obs_velocity, name=str(spec))

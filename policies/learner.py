@@ -1,0 +1,587 @@
+"""The HITL learner of the paper (Section III, steps 1-3) for the drone layer, top to bottom.
+
+Read it like a CleanRL script: ``TrainConfig`` holds every knob (it is also the ``cuas train``
+flags and the YAML), ``Learner`` holds the networks and the update (step 3), and ``train`` is the
+loop: trials over a ``Link``, each tick link -> tracker -> ``DecisionStack`` -> commands, the
+per-drone samples routed to B_H or B_A by their source tag (step 2), epsilon-greedy with expert
+advice (step 1), a gradient update every ``train_every`` ticks, metrics and checkpoints.
+
+Names follow the paper: ``epsilon_k`` (exploration probability, diminishing per trial), ``phi_h``
+(probability that the expert acts during exploration), ``B_H``/``B_A`` (human and AI buffers),
+``advice`` (probability that a batch row is drawn from B_H), ``r_h`` (the expert's reward
+advice), ``lambda_q`` (critic regularisation), ``beta`` (self learning vs imitation),
+``lambda_g`` (actor regularisation).
+
+Step 3, as implemented (the stabilisers beyond the paper are marked +):
+
+    y    = r + r_H + gamma (1 - done) min_{q=1,2} Q'_q(x', g'(x'))        + twin critics, target nets
+    L_Q  = sum_q mean (Q_q(x, u) - y)^2 + lambda_q mean Q_q(x, u)^2
+    L_g  = beta * mean(-Q_1(x, g(x))) / mean|Q_1|                          + Q scale normalisation
+         + (1 - beta) * mean_{human rows [, Q-filter]} ||g(x) - u||^2
+         + lambda_g * mean ||z(x)||^2                                     (z: actor pre-activation)
+
+with the actor and the target networks updated every ``policy_delay`` critic updates (+, TD3)
+and Polyak averaging ``tau`` (+). The Q-filter (+, Nair et al. 2018) keeps a human row in the
+imitation term only where Q_1(x, u_H) > Q_1(x, g(x)), so bad advice cannot drag the actor down.
+The reward the learner optimises is documented in ``docs/learning.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from policies import checkpoint
+from policies.drone import ACT_DIM, Actor, Critic, obs_dim
+from policies.experts import ActorPolicy, load_expert
+from policies.rollout import Observer, make_link
+from policies.stack import DecisionStack
+from policies.supervision import is_human
+from sim_vehicles.config import ConfigError, UserError, from_mapping, to_mapping
+from sim_vehicles.scenario import load_scenario
+
+PROB = {"range": (0.0, 1.0)}
+POS = {"range": (0.0, None)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """Every knob of ``cuas train`` (flag ``--name-with-dashes``, YAML key ``name``)."""
+
+    # -- the run ---------------------------------------------------------------------------
+    scenario: str = "default"
+    """Scenario name or YAML path."""
+    trials: int = field(default=300, metadata={"range": (1, 10_000_000)})
+    """Number of training trials (episodes)."""
+    seed: int = field(default=0, metadata={"range": (0, 2**31 - 1)})
+    """Seeds the learner (torch, numpy) and the trials' world seeds."""
+    link: Literal["mavlink", "inproc"] = "mavlink"
+    """Which link drives the world: lockstep MAVLink/UDP or in-process calls."""
+    observation: Literal["tracks", "truth"] = "tracks"
+    """Where the drone layer's relative positions come from (truth: in-process ablation only)."""
+    tactic: Literal["closest", "threat"] = "threat"
+    """Tactics layer used while training."""
+    expert: str = "heuristic"
+    """The pseudo-human: heuristic, away (deliberately bad), pretrained, or a checkpoint path."""
+    device: str = "cpu"
+    """torch device for the updates (cpu, cuda, cuda:1, ...)."""
+    checkpoint_every: int = field(default=10, metadata={"range": (1, None)})
+    """Save a resumable checkpoint every this many trials."""
+    log_updates: int = field(default=100, metadata={"range": (0, None)})
+    """Write the losses of the first this many updates to updates.jsonl (determinism checks)."""
+
+    # -- step 1: data generation -----------------------------------------------------------
+    advice: float = field(default=0.2, metadata=PROB)
+    """Advice probability: share of every batch drawn from B_H; also the default phi_h and reward advice."""
+    phi_h: float | None = field(default=None, metadata=PROB)
+    """phi_H: probability that the expert acts when a drone explores (default: advice)."""
+    reward_advice: float | None = field(default=None, metadata=PROB)
+    """Probability that the expert grades a sample with r_H (default: advice)."""
+    eps_start: float = field(default=1.0, metadata=PROB)
+    """epsilon_0: exploration probability of the first trial."""
+    eps_end: float = field(default=0.05, metadata=PROB)
+    """Floor of epsilon_k."""
+    eps_decay_trials: int = field(default=100, metadata={"range": (1, None)})
+    """epsilon_k decreases linearly from eps_start to eps_end over this many trials."""
+    noise_speed: float = field(default=0.2, metadata=POS)
+    """w^en on the speed ratio (Gaussian std)."""
+    noise_angle_rad: float = field(default=0.6, metadata=POS)
+    """w^en on the moving angle (Gaussian std, rad)."""
+
+    # -- reward ----------------------------------------------------------------------------
+    reward: Literal["shaped", "paper"] = "shaped"
+    """shaped: progress toward the target + kill bonus (docs/learning.md); paper: the world's r^i."""
+    kill_bonus: float = field(default=2.0, metadata=POS)
+    """Shaped reward for neutralizing the assigned target."""
+    r_h_scale: float = field(default=0.25, metadata=POS)
+    """r_H = -r_h_scale * ||u - u_H||^2 on the samples the expert grades."""
+
+    # -- step 2 and 3: learning --------------------------------------------------------------
+    gamma: float = field(default=0.95, metadata=PROB)
+    beta: float = field(default=0.5, metadata=PROB)
+    """beta: 1 = pure self learning (-Q), 0 = pure imitation (BC on B_H rows)."""
+    lambda_q: float = field(default=1e-4, metadata=POS)
+    lambda_g: float = field(default=1e-3, metadata=POS)
+    q_filter: bool = False
+    """Imitate a human row only where the critic rates the advice above the actor's action."""
+    lr_actor: float = field(default=1e-3, metadata={"range": (1e-8, 1.0)})
+    lr_critic: float = field(default=1e-3, metadata={"range": (1e-8, 1.0)})
+    batch_size: int = field(default=128, metadata={"range": (1, 1_000_000)})
+    buffer_size: int = field(default=200_000, metadata={"range": (1, 100_000_000)})
+    """Capacity of each of B_H and B_A (samples)."""
+    learning_starts: int = field(default=1000, metadata={"range": (0, None)})
+    """Samples collected before the first update."""
+    train_every: int = field(default=4, metadata={"range": (1, None)})
+    """Ticks between updates."""
+    policy_delay: int = field(default=2, metadata={"range": (1, None)})
+    """Critic updates per actor and target update."""
+    tau: float = field(default=0.01, metadata=PROB)
+    """Polyak coefficient of the target networks."""
+    grad_clip: float = field(default=10.0, metadata=POS)
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the actor and the critics."""
+    obs_velocity: bool = False
+    """Add the target track's velocity to the observation."""
+
+    # -- offline pre-training from demonstrations --------------------------------------------
+    demonstrations: str = ""
+    """A demonstrations .npz (``cuas trials export``): loaded into B_H before training."""
+    pretrain_updates: int = field(default=0, metadata={"range": (0, None)})
+    """Updates on the demonstrations alone (all rows from B_H) before the first trial."""
+
+    def validate(self, where: str = "") -> None:
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ConfigError(f"{where + '.' if where else ''}hidden: positive layer widths expected")
+        if self.pretrain_updates and not self.demonstrations:
+            raise ConfigError("pretrain_updates: needs demonstrations")
+
+    @property
+    def phi(self) -> float:
+        return self.advice if self.phi_h is None else self.phi_h
+
+    @property
+    def grade(self) -> float:
+        return self.advice if self.reward_advice is None else self.reward_advice
+
+
+def epsilon(cfg: TrainConfig, k: int) -> float:
+    """epsilon_k for trial k (0-based): linear decay to eps_end."""
+    frac = min(1.0, k / cfg.eps_decay_trials)
+    return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * frac
+
+
+def trial_seed(seed: int, k: int) -> int:
+    """World seed of training trial k: disjoint from the evaluation seeds (0 .. 2^31)."""
+    return 2**31 + seed * 1_000_003 + k
+
+
+class Buffer:
+    """A ring buffer of per-drone transitions (x, u, r, r_H, x', done)."""
+
+    FIELDS = ("obs", "act", "rew", "rew_h", "next_obs", "done")
+
+    def __init__(self, capacity: int, n_obs: int) -> None:
+        self.capacity = capacity
+        self.obs = np.zeros((capacity, n_obs), dtype=np.float32)
+        self.act = np.zeros((capacity, ACT_DIM), dtype=np.float32)
+        self.rew = np.zeros(capacity, dtype=np.float32)
+        self.rew_h = np.zeros(capacity, dtype=np.float32)
+        self.next_obs = np.zeros((capacity, n_obs), dtype=np.float32)
+        self.done = np.zeros(capacity, dtype=np.float32)
+        self.size = 0
+        self.ptr = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, **rows: np.ndarray) -> None:
+        m = len(rows["rew"])
+        if m == 0:
+            return
+        idx = (self.ptr + np.arange(m)) % self.capacity
+        for name in self.FIELDS:
+            getattr(self, name)[idx] = rows[name]
+        self.ptr = int((self.ptr + m) % self.capacity)
+        self.size = int(min(self.capacity, self.size + m))
+
+    def get(self, idx: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name)[idx] for name in self.FIELDS}
+
+    def state(self) -> dict[str, Any]:
+        return {"size": self.size, "ptr": self.ptr, **{n: getattr(self, n)[: self.size].copy() for n in self.FIELDS}}
+
+    def load(self, st: dict[str, Any]) -> None:
+        self.size, self.ptr = int(st["size"]), int(st["ptr"])
+        for n in self.FIELDS:
+            getattr(self, n)[: self.size] = st[n]
+
+
+class Learner:
+    """Actor g, twin critics Q_1, Q_2, their target networks, and step 3's update."""
+
+    def __init__(self, cfg: TrainConfig, device: torch.device) -> None:
+        self.cfg = cfg
+        self.device = device
+        n_obs = obs_dim(cfg.obs_velocity)
+        self.actor = Actor(n_obs, cfg.hidden).to(device)
+        self.q1, self.q2 = Critic(n_obs, cfg.hidden).to(device), Critic(n_obs, cfg.hidden).to(device)
+        self.actor_t = Actor(n_obs, cfg.hidden).to(device)
+        self.q1_t, self.q2_t = Critic(n_obs, cfg.hidden).to(device), Critic(n_obs, cfg.hidden).to(device)
+        for src, dst in ((self.actor, self.actor_t), (self.q1, self.q1_t), (self.q2, self.q2_t)):
+            dst.load_state_dict(src.state_dict())
+        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
+        self.opt_critic = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=cfg.lr_critic)
+        self.updates = 0
+        self._online = [*self.actor.parameters(), *self.q1.parameters(), *self.q2.parameters()]
+        self._target = [*self.actor_t.parameters(), *self.q1_t.parameters(), *self.q2_t.parameters()]
+        self.last: dict[str, float] = {}
+
+    def update(self, batch: dict[str, np.ndarray], human: np.ndarray) -> dict[str, float]:
+        """One step-3 update on a batch; ``human`` marks the rows drawn from B_H."""
+        cfg, dev = self.cfg, self.device
+        t = {k: torch.as_tensor(v, device=dev) for k, v in batch.items()}
+        h = torch.as_tensor(human, device=dev, dtype=torch.float32)
+        x, u, x2 = t["obs"], t["act"], t["next_obs"]
+        with torch.no_grad():
+            u2 = self.actor_t(x2)
+            q_next = torch.minimum(self.q1_t(x2, u2), self.q2_t(x2, u2))
+            y = t["rew"] + t["rew_h"] + cfg.gamma * (1.0 - t["done"]) * q_next
+        q1, q2 = self.q1(x, u), self.q2(x, u)
+        critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y) + cfg.lambda_q * ((q1 * q1).mean() + (q2 * q2).mean())
+        self.opt_critic.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        if cfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_([*self.q1.parameters(), *self.q2.parameters()], cfg.grad_clip)
+        self.opt_critic.step()
+        self.updates += 1
+        out = {"update": self.updates, "critic_loss": critic_loss.item(), "q": q1.detach().mean().item()}
+
+        if self.updates % cfg.policy_delay == 0:
+            g, z = self.actor.forward_raw(x)
+            q_g = self.q1(x, g)
+            self_term = -q_g.mean() / (q_g.abs().mean().detach() + 1e-6)
+            keep = h
+            if cfg.q_filter:
+                with torch.no_grad():
+                    keep = h * (self.q1(x, u) > q_g).float()
+            n_keep = keep.sum()
+            bc = (keep * ((g - u) ** 2).sum(dim=1)).sum() / torch.clamp(n_keep, min=1.0)
+            actor_loss = cfg.beta * self_term + (1.0 - cfg.beta) * bc + cfg.lambda_g * (z * z).sum(dim=1).mean()
+            self.opt_actor.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
+            self.opt_actor.step()
+            with torch.no_grad():
+                torch._foreach_mul_(self._target, 1.0 - cfg.tau)
+                torch._foreach_add_(self._target, self._online, alpha=cfg.tau)
+            n_h = float(h.sum())
+            out.update(actor_loss=actor_loss.item(), bc_loss=bc.item(),
+                       q_filter_pass=float(n_keep) / n_h if n_h > 0 else float("nan"))
+        self.last = out
+        return out
+
+    def state(self) -> dict[str, Any]:
+        return {name: getattr(self, name).state_dict() for name in
+                ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t", "opt_actor", "opt_critic")}
+
+    def load(self, st: dict[str, Any]) -> None:
+        for name in ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t", "opt_actor", "opt_critic"):
+            getattr(self, name).load_state_dict(st[name])
+
+
+def sample_batch(rng: np.random.Generator, b_h: Buffer, b_a: Buffer, n: int, advice: float) -> tuple[dict, np.ndarray]:
+    """Step 2: each row from B_H with probability ``advice`` (from B_A when B_H is empty, and back)."""
+    n_h = int(rng.binomial(n, advice)) if len(b_h) else 0
+    if len(b_a) == 0:
+        n_h = n
+    n_a = n - n_h
+    parts, human = [], []
+    if n_h:
+        parts.append(b_h.get(rng.integers(0, len(b_h), size=n_h)))
+        human.append(np.ones(n_h, dtype=bool))
+    if n_a:
+        parts.append(b_a.get(rng.integers(0, len(b_a), size=n_a)))
+        human.append(np.zeros(n_a, dtype=bool))
+    batch = {k: np.concatenate([p[k] for p in parts]) for k in Buffer.FIELDS}
+    return batch, np.concatenate(human)
+
+
+# -- the run directory -------------------------------------------------------------------------
+
+METRICS = ("trial", "seed", "outcome", "ticks", "team_return", "neutralized", "allies_lost", "epsilon",
+           "b_h", "b_a", "updates", "critic_loss", "actor_loss", "bc_loss", "q_filter_pass",
+           "success_rate_20", "ticks_total", "wall_s")
+
+
+def config_from(data: dict[str, Any], where: str = "config") -> TrainConfig:
+    return from_mapping(TrainConfig, data, where)
+
+
+def prepare(cfg: TrainConfig):
+    """Everything that can fail on bad input, before anything is written."""
+    scenario = load_scenario(cfg.scenario)
+    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError(f"--device {cfg.device}: CUDA is not available on this machine")
+    try:
+        device = torch.device(cfg.device)
+    except RuntimeError:
+        raise UserError(f"--device {cfg.device!r}: not a torch device") from None
+    expert = load_expert(cfg.expert, scenario.params.v_sr_max_m_s, scenario.params.dt_s)
+    demos = None
+    if cfg.demonstrations:
+        from gcs.store import load_demonstrations
+
+        demos = load_demonstrations(cfg.demonstrations)
+        if len(demos) and demos.obs.shape[1] != obs_dim(cfg.obs_velocity):
+            raise UserError(f"{cfg.demonstrations}: observations of size {demos.obs.shape[1]}, this drone layer uses {obs_dim(cfg.obs_velocity)}")
+        if len(demos) and demos.action.shape[1] != ACT_DIM:
+            raise UserError(f"{cfg.demonstrations}: actions of size {demos.action.shape[1]}, this drone layer uses {ACT_DIM}")
+    return scenario, device, expert, demos
+
+
+def _read_checkpoint_for_resume(out: Path) -> dict[str, Any]:
+    last = out / "last.pt"
+    if not last.exists():
+        raise UserError(f"--resume {out}: no checkpoint (last.pt) in that directory")
+    return checkpoint.read(last)
+
+
+def _truncate_metrics(out: Path, n_trials: int) -> None:
+    """Keep the first ``n_trials`` rows of the metrics files (the trials the checkpoint contains)."""
+    csv_path, jl_path = out / "metrics.csv", out / "metrics.jsonl"
+    if csv_path.exists():
+        lines = csv_path.read_text().splitlines(keepends=True)
+        csv_path.write_text("".join(lines[: 1 + n_trials]))
+    if jl_path.exists():
+        lines = jl_path.read_text().splitlines(keepends=True)
+        jl_path.write_text("".join(lines[:n_trials]))
+
+
+class _Progress:
+    """A tqdm bar on stderr with the running success rate (silent when disabled)."""
+
+    def __init__(self, total: int, initial: int, enabled: bool) -> None:
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit="trial", file=sys.stderr, dynamic_ncols=True)
+
+    def update(self, success: float, eps: float) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"success {success:.0%} eps {eps:.2f}")
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# -- the loop ----------------------------------------------------------------------------------
+
+def train(cfg: TrainConfig, out: str | Path | None, *, resume: bool = False, progress: bool = False,
+          link=None) -> dict[str, Any]:
+    """Run (or resume) a training; returns a summary. ``out=None`` writes nothing (tests, bench)."""
+    out_dir = Path(out) if out is not None else None
+    ckpt = None
+    if resume:
+        assert out_dir is not None
+        ckpt = _read_checkpoint_for_resume(out_dir)
+        cfg = config_from(ckpt["config"], f"{out_dir}/last.pt config")
+    scenario, device, expert, demos = prepare(cfg)
+    if out_dir is not None and not resume and out_dir.exists() and any(out_dir.iterdir()):
+        raise UserError(f"--out {out_dir}: exists and is not empty (use --resume {out_dir} to continue it)")
+    own_link = link is None
+    link = make_link(cfg.link, scenario) if link is None else link
+    try:
+        observer = Observer(cfg.observation, link, scenario)
+        if out_dir is not None:
+            (out_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+            import yaml
+
+            (out_dir / "config.yaml").write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+        return _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, progress)
+    finally:
+        if own_link:
+            link.close()
+
+
+def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, progress) -> dict[str, Any]:
+    # seeding
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    p = scenario.params
+    learner = Learner(cfg, device)
+    n_obs = obs_dim(cfg.obs_velocity)
+    b_h, b_a = Buffer(cfg.buffer_size, n_obs), Buffer(cfg.buffer_size, n_obs)
+    start, ticks_total, history, update_log = 0, 0, [], []
+    if ckpt is not None:
+        learner.load(ckpt["learner"])
+        b_h.load(ckpt["b_h"])
+        b_a.load(ckpt["b_a"])
+        rng.bit_generator.state = ckpt["numpy_rng"]
+        torch.set_rng_state(ckpt["torch_rng"])
+        start, ticks_total, history = ckpt["trials_done"], ckpt["ticks_total"], list(ckpt["history"])
+        learner.updates = ckpt["updates"]
+        _truncate_metrics(out_dir, start)
+    elif demos is not None and len(demos):
+        b_h.add(obs=demos.obs, act=demos.action, rew=demos.reward, rew_h=np.zeros(len(demos)),
+                next_obs=demos.next_obs, done=demos.done.astype(np.float32))
+        for _ in range(cfg.pretrain_updates):  # offline pre-training: every row from B_H
+            batch, human = sample_batch(rng, b_h, b_a, cfg.batch_size, 1.0)
+            learner.update(batch, human)
+
+    ai = ActorPolicy(learner.actor, cfg.obs_velocity, name="learner")
+    stack = DecisionStack(p, ai, tactic=cfg.tactic, expert=expert, obs_velocity=cfg.obs_velocity)
+    grader = expert  # reward advice r_H comes from the same pseudo-human
+    bar = _Progress(cfg.trials, start, progress)
+    csv_file = jl_file = upd_file = None
+    if out_dir is not None:
+        new_csv = not (out_dir / "metrics.csv").exists()
+        csv_file = open(out_dir / "metrics.csv", "a", newline="")
+        writer = csv.writer(csv_file)
+        if new_csv:
+            writer.writerow(METRICS)
+        jl_file = open(out_dir / "metrics.jsonl", "a")
+        if start == 0 and cfg.log_updates:
+            upd_file = open(out_dir / "updates.jsonl", "w")
+    t0 = time.perf_counter()
+    v_step = p.v_sr_max_m_s * p.dt_s
+    try:
+        for k in range(start, cfg.trials):
+            eps = epsilon(cfg, k)
+            seed = trial_seed(cfg.seed, k)
+            tick = link.reset(seed)
+            stack.reset()
+            observer.reset()
+            tracks = observer(tick)
+            n = len(tick.allies)
+            losses: dict[str, list[float]] = {"critic_loss": [], "actor_loss": [], "bc_loss": [], "q_filter_pass": []}
+            team_return, ticks = 0.0, 0
+
+            def draw(n: int):
+                """Step 1 for every drone: explore w.p. eps_k; then the expert w.p. phi_H, else noise."""
+                explore = rng.random(n) < eps
+                by_expert = explore & (rng.random(n) < cfg.phi)
+                noisy = explore & ~by_expert
+                noise = np.zeros((n, 2))
+                noise[noisy] = rng.normal(size=(int(noisy.sum()), 2)) * (cfg.noise_speed, cfg.noise_angle_rad)
+                return by_expert, noise
+
+            by_expert, noise = draw(n)
+            actions, dec = stack.act(tick, tracks, expert_on=by_expert, noise=noise)
+            while True:
+                nxt = link.step(actions)
+                ticks += 1
+                ticks_total += 1
+                team_return += nxt.status.team_reward
+                done_trial = nxt.status.done
+                tracks2 = observer(nxt)
+                if not done_trial:
+                    by_expert, noise = draw(n)
+                    actions2, dec2 = stack.act(nxt, tracks2, expert_on=by_expert, noise=noise)
+                    killed_ids = dec2.killed_ids
+                else:
+                    actions2 = dec2 = None
+                    killed_ids = stack._assess(nxt.status.neutralized)
+                    tracks2 = stack.live_tracks(tracks2)
+
+                # per-drone transitions of tick t (drones that had a target)
+                i = np.flatnonzero(dec.has_target & nxt.allies.functional)
+                if i.size:
+                    tid = dec.target_id[i]
+                    row = tracks2.index_of(tid)
+                    killed = np.isin(tid, killed_ids) | (
+                        (row < 0) & dec.fired[i] & (nxt.status.neutralized > tick.status.neutralized))
+                    keep = (row >= 0) | killed
+                    i, tid, row, killed = i[keep], tid[keep], row[keep], killed[keep]
+                if i.size:
+                    rel2 = np.zeros((i.size, 2))
+                    vel2 = np.zeros((i.size, 2))
+                    alive = row >= 0
+                    rel2[alive] = tracks2.pos_m[row[alive]] - nxt.allies.pos_m[i[alive]]
+                    vel2[alive] = tracks2.vel_m_s[row[alive]]
+                    from policies.drone import observe
+
+                    obs2 = observe(rel2, vel2 if cfg.obs_velocity else None)
+                    if cfg.reward == "shaped":
+                        d1 = np.linalg.norm(dec.rel_m[i], axis=1)
+                        d2 = np.where(alive, np.linalg.norm(rel2, axis=1), 0.0)
+                        rew = np.where(killed, cfg.kill_bonus, (d1 - d2) / v_step)
+                    else:
+                        rew = np.asarray(nxt.status.ally_rewards, dtype=float)[i]
+                    terminal = killed | (nxt.status.outcome in ("success", "defeat"))
+                    rew_h = np.zeros(i.size)
+                    graded = rng.random(i.size) < cfg.grade
+                    if graded.any() and grader is not None:
+                        from policies.drone import from_command
+
+                        u_h = from_command(grader.act(dec.rel_m[i[graded]], dec.target_vel_m_s[i[graded]]))
+                        rew_h[graded] = -cfg.r_h_scale * ((dec.action[i[graded]] - u_h) ** 2).sum(axis=1)
+                    human = is_human(dec.motion_source[i])
+                    rows = dict(obs=dec.obs[i], act=dec.action[i], rew=rew, rew_h=rew_h, next_obs=obs2,
+                                done=terminal.astype(np.float32))
+                    b_h.add(**{kk: v[human] for kk, v in rows.items()})
+                    b_a.add(**{kk: v[~human] for kk, v in rows.items()})
+
+                # step 3 every train_every ticks
+                if ticks_total % cfg.train_every == 0 and len(b_h) + len(b_a) >= max(cfg.learning_starts, 1):
+                    batch, human_rows = sample_batch(rng, b_h, b_a, cfg.batch_size, cfg.advice)
+                    res = learner.update(batch, human_rows)
+                    for kk in losses:
+                        if kk in res and not math.isnan(res[kk]):
+                            losses[kk].append(res[kk])
+                    if len(update_log) < cfg.log_updates:
+                        update_log.append(res)
+                        if upd_file is not None:
+                            upd_file.write(json.dumps(res) + "\n")
+                            if len(update_log) == cfg.log_updates:
+                                upd_file.close()
+                                upd_file = None
+                if done_trial:
+                    break
+                tick, tracks, actions, dec = nxt, tracks2, actions2, dec2
+
+            history.append(nxt.status.outcome == "success")
+            recent = history[-20:]
+            row_out = {
+                "trial": k + 1, "seed": seed, "outcome": nxt.status.outcome, "ticks": ticks,
+                "team_return": round(team_return, 4), "neutralized": nxt.status.neutralized,
+                "allies_lost": nxt.status.allies_lost, "epsilon": round(eps, 4), "b_h": len(b_h), "b_a": len(b_a),
+                "updates": learner.updates,
+                **{kk: (round(float(np.mean(v)), 6) if v else "") for kk, v in losses.items()},
+                "success_rate_20": round(float(np.mean(recent)), 4), "ticks_total": ticks_total,
+                "wall_s": round(time.perf_counter() - t0, 3),
+            }
+            if csv_file is not None:
+                writer.writerow([row_out[m] for m in METRICS])
+                csv_file.flush()
+                jl_file.write(json.dumps(row_out) + "\n")
+                jl_file.flush()
+            bar.update(row_out["success_rate_20"], eps)
+            if out_dir is not None and ((k + 1) % cfg.checkpoint_every == 0 or k + 1 == cfg.trials):
+                _save(out_dir, cfg, learner, b_h, b_a, rng, k + 1, ticks_total, history)
+    finally:
+        bar.close()
+        for f in (csv_file, jl_file, upd_file):
+            if f is not None:
+                f.close()
+    wall = time.perf_counter() - t0
+    return {
+        "trials": cfg.trials, "updates": learner.updates, "ticks": ticks_total, "wall_s": wall,
+        "success_rate_last_20": float(np.mean(history[-20:])) if history else 0.0,
+        "success_rate_all": float(np.mean(history)) if history else 0.0,
+        "update_log": update_log, "learner": learner,
+    }
+
+
+def _save(out_dir: Path, cfg: TrainConfig, learner: Learner, b_h: Buffer, b_a: Buffer, rng, trials_done: int,
+          ticks_total: int, history: list[bool]) -> None:
+    """Checkpoint (resumable) plus the small policy file, both atomically."""
+    conf = to_mapping(cfg)
+    data = {
+        "config": conf, "learner": learner.state(), "actor": learner.actor.state_dict(),
+        "b_h": b_h.state(), "b_a": b_a.state(), "numpy_rng": rng.bit_generator.state,
+        "torch_rng": torch.get_rng_state(), "trials_done": trials_done, "ticks_total": ticks_total,
+        "history": list(history), "updates": learner.updates,
+    }
+    ck = out_dir / "checkpoints" / f"trial_{trials_done:06d}.pt"
+    checkpoint.write(ck, {"config": conf, "actor": learner.actor.state_dict(), "trials_done": trials_done})
+    checkpoint.write(out_dir / "last.pt", data)
+    checkpoint.write(out_dir / "policy.pt", {"config": conf, "actor": learner.actor.state_dict(), "trials_done": trials_done})
+
+
+def config_fields() -> list[dataclasses.Field]:
+    return [f for f in dataclasses.fields(TrainConfig) if f.init]

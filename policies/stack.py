@@ -1,0 +1,172 @@
+"""The per-tick decision of the GCS: supervision > tactics > drone layer, as one reusable object.
+
+``DecisionStack.act(tick_data, tracks)`` turns what the link delivered (ally telemetry, status)
+and the current enemy tracks into the ally commands of this tick, and reports in a ``Decision``
+who decided what (``policies.supervision.Source`` per drone, for the assignment and the motion).
+Training (``policies.learner``), evaluation and the live GCS application all call this same
+object; only the command sources plugged into it differ:
+
+- ``ai``: the drone layer's actor (or any policy with ``act(rel_m, target_vel_m_s)``);
+- ``expert``: a pseudo-human, used on the drones named by ``expert_on`` (the learner's
+  action advice, or a console's "let the expert fly these");
+- ``supervisor``: the operator's standing orders (assignment and motion), highest priority.
+
+Battle damage assessment: when the status reports more enemies neutralized than before and no
+more drones fired than the increase, the tracks those drones fired on are taken as destroyed
+and ignored from then on (their tracks may coast in the tracker for a few ticks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.link.base import TickData
+from policies.drone import DroneRules, RuleParams, from_command, observe, station_motion
+from policies.supervision import Source, Supervisor
+from policies.tactics import Tactic, ThreatParams
+from policies.tracks import TrackArrays
+from sim_vehicles.params import WorldParams
+from sim_vehicles.world import AllyActions
+
+
+@dataclass
+class Decision:
+    """What the stack decided this tick, per drone (N rows), for learners, recorders and consoles."""
+
+    target_id: np.ndarray  # (N,) track id pursued, -1 none
+    assign_source: np.ndarray  # (N,) Source of the assignment
+    rel_m: np.ndarray  # (N, 2) target track position - drone position (0 without target)
+    target_vel_m_s: np.ndarray  # (N, 2)
+    obs: np.ndarray  # (N, obs_dim) drone-layer observation (0 rows without target)
+    motion: np.ndarray  # (N, 2) commanded (speed ratio, moving angle)
+    action: np.ndarray  # (N, 3) the same in the network's action space
+    motion_source: np.ndarray  # (N,) Source of the motion
+    has_target: np.ndarray  # (N,) bool: functional, commandable, with a target
+    fired: np.ndarray  # (N,) bool: an effector fired this tick
+    killed_ids: np.ndarray  # track ids assessed destroyed at this tick (by last tick's fire)
+
+
+class DecisionStack:
+    """Supervision > tactics > drone layer for one team of drones."""
+
+    def __init__(
+        self,
+        params: WorldParams,
+        ai,
+        *,
+        tactic: str = "threat",
+        expert=None,
+        supervisor: Supervisor | None = None,
+        rules: RuleParams | None = None,
+        obs_velocity: bool = False,
+        threat: ThreatParams = ThreatParams(),
+    ) -> None:
+        self.params = params
+        self.ai = ai
+        self.expert = expert
+        self.supervisor = supervisor if supervisor is not None else Supervisor()
+        self.obs_velocity = obs_velocity
+        self.tactic = Tactic(tactic, params.v_sr_max_m_s, params.p_ra_m, params.r_ra_m, threat)
+        rules = rules if rules is not None else RuleParams(fire_range_m=params.r_n_m)
+        self.rules = DroneRules(rules, params.v_as_max_rad_s, params.v_eo_max_rad_s, params.eo_max_rad, params.dt_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new trial: forget assignments, engagement counters, destroyed tracks, operator orders."""
+        self.tactic.reset()
+        self.rules.reset()
+        self.dead_ids: set[int] = set()
+        self._neutralized = 0
+        self._fired_ids = np.zeros(0, dtype=np.int64)
+        self.supervisor.clear(0)
+
+    def _assess(self, neutralized: int) -> np.ndarray:
+        gained = neutralized - self._neutralized
+        self._neutralized = neutralized
+        fired = np.unique(self._fired_ids)
+        if gained > 0 and 0 < fired.size <= gained:
+            self.dead_ids.update(int(i) for i in fired)
+            return fired
+        return np.zeros(0, dtype=np.int64)
+
+    def live_tracks(self, tracks: TrackArrays) -> TrackArrays:
+        if not self.dead_ids or len(tracks) == 0:
+            return tracks
+        dead = np.isin(tracks.ids, np.fromiter(self.dead_ids, dtype=np.int64))
+        return tracks.select(~dead)
+
+    def act(
+        self,
+        tick: TickData,
+        tracks: TrackArrays,
+        *,
+        expert_on: np.ndarray | None = None,
+        noise: np.ndarray | None = None,
+    ) -> tuple[AllyActions, Decision]:
+        """The commands of this tick. ``expert_on`` (N,) bool: drones the expert flies;
+        ``noise`` (N, 2): exploration noise added to the AI's (speed ratio, angle)."""
+        p = self.params
+        allies = tick.allies
+        n = len(allies)
+        if self.supervisor.orders.target_id.shape[0] != n:
+            self.supervisor.resize(n)
+        self.supervisor.expire(tick.t_s)
+        killed = self._assess(tick.status.neutralized)
+        tracks = self.live_tracks(tracks)
+        ok = allies.functional & allies.link_up
+
+        # tactics, then supervision of the assignment
+        ai_rows = self.tactic.assign(allies.pos_m, ok, tracks)
+        rows, assign_src = self.supervisor.assignment(ai_rows, tracks.ids)
+        has = ok & (rows >= 0)
+        r = np.maximum(rows, 0)
+        rel = np.zeros((n, 2))
+        vel = np.zeros((n, 2))
+        if len(tracks):
+            rel[has] = tracks.pos_m[r[has]] - allies.pos_m[has]
+            vel[has] = tracks.vel_m_s[r[has]]
+        target_id = np.where(has, tracks.ids[r] if len(tracks) else -1, -1)
+
+        # drone layer: AI motion for drones with a target, station keeping for the others
+        ai_motion = station_motion(allies.pos_m, p.p_gc_m, self.rules.prm.station_radius_m, p.v_sr_max_m_s, p.dt_s)
+        idx = np.flatnonzero(has)
+        if idx.size:
+            cmd = np.asarray(self.ai.act(rel[idx], vel[idx]), dtype=float)
+            if noise is not None:
+                cmd = cmd + np.asarray(noise, dtype=float)[idx]
+            ai_motion[idx] = cmd
+        expert_motion = None
+        exp_on = None
+        if self.expert is not None and expert_on is not None:
+            exp_on = np.asarray(expert_on, dtype=bool) & has
+            expert_motion = np.zeros((n, 2))
+            e_idx = np.flatnonzero(exp_on)
+            if e_idx.size:
+                expert_motion[e_idx] = self.expert.act(rel[e_idx], vel[e_idx])
+        motion, motion_src = self.supervisor.motion(ai_motion, ok, expert_motion, exp_on)
+        motion[:, 0] = np.clip(motion[:, 0], 0.0, 1.0)
+        motion[:, 1] = (motion[:, 1] + np.pi) % (2 * np.pi) - np.pi
+        motion[~allies.functional] = 0.0
+
+        fx = self.rules.apply(allies.heading_rad, allies.eo_rad, allies.pos_m, ok, np.ones(n, dtype=bool), rows, tracks)
+        fired = fx.emp | fx.jam | fx.spoof | fx.hack
+        self._fired_ids = target_id[fired]
+        actions = AllyActions(
+            speed_ratio=motion[:, 0].copy(), move_angle_rad=motion[:, 1].copy(),
+            heading_rate=fx.heading_rate, eo_rate=fx.eo_rate, radar_on=np.ones(n, dtype=bool),
+            emp=fx.emp, jam=fx.jam, spoof=fx.spoof, hack=fx.hack, gr_rate=np.ones(len(p.p_gr_m)),
+        )
+        obs = np.zeros((n, 7 if self.obs_velocity else 5), dtype=np.float32)
+        if idx.size:
+            obs[idx] = observe(rel[idx], vel[idx] if self.obs_velocity else None)
+        decision = Decision(
+            target_id=target_id, assign_source=assign_src, rel_m=rel, target_vel_m_s=vel, obs=obs,
+            motion=motion, action=from_command(motion), motion_source=motion_src, has_target=has,
+            fired=fired, killed_ids=killed,
+        )
+        return actions, decision
+
+
+__all__ = ["Decision", "DecisionStack", "Source"]

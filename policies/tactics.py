@@ -1,0 +1,169 @@
+"""Tactics layer (paper Section VI): which enemy track each ally drone pursues.
+
+Two rules, both working on tracks (``TrackArrays``), never on truth:
+
+- ``closest``: the paper's closest-enemy rule; every drone pursues the track nearest to it.
+- ``threat``: an optimal assignment (``scipy.optimize.linear_sum_assignment``) over a
+  threat-weighted cost. Round 1 gives every track one drone (if there are fewer drones than
+  tracks, the most threatening tracks are covered); later rounds give the remaining drones to
+  the worst threats, one more drone per track per round ("cover every threat, then double up").
+
+Threat of track j (what its value V_j weighs):
+
+    w_j   = 1 + payload_j            (payload unknown: the prior mean 2, so w = 3)
+    tta_j = (|p_j - p_RA| - r_RA) / max(closing speed toward p_RA, v_min)   time to the area
+    V_j   = w_j * (1 + T_ref / max(tta_j, 1 s))
+
+Cost of drone i on track j (seconds):
+
+    c_ij = tau_ij + P * [tau_ij >= tta_j] - M * V_j * (1 + h [j is i's current target])
+           - H * [j is i's current target]
+
+with tau_ij the intercept time of drone i at its top speed against j's constant velocity
+(``intercept_time``), P a penalty for an intercept that comes after the track reaches the area,
+M a weight large enough that the choice of *which* tracks to cover follows the threat, and H a
+hysteresis bonus (H seconds, and h as a fraction of the threat value) that keeps a drone on its
+target unless another assignment is clearly better.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from policies.tracks import TrackArrays
+
+TACTICS = ("closest", "threat")
+UNASSIGNED = -1
+
+
+def intercept_time(rel_m: np.ndarray, target_vel_m_s: np.ndarray, speed_m_s: float) -> np.ndarray:
+    """Smallest tau >= 0 with |rel + v tau| = s tau (rel = target - pursuer); inf if none.
+
+    ``rel_m`` (..., 2), ``target_vel_m_s`` broadcastable to it.
+    """
+    v = np.broadcast_to(target_vel_m_s, rel_m.shape)
+    a = (v * v).sum(-1) - speed_m_s * speed_m_s
+    b = 2.0 * (rel_m * v).sum(-1)
+    c = (rel_m * rel_m).sum(-1)
+    disc = b * b - 4.0 * a * c
+    out = np.full(a.shape, np.inf)
+    ok = disc >= 0.0
+    sq = np.sqrt(np.where(ok, disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        quad = np.abs(a) > 1e-9
+        r1 = (-b - sq) / (2.0 * a)
+        r2 = (-b + sq) / (2.0 * a)
+        lin = np.where(b < 0.0, -c / b, np.inf)
+    big = np.inf
+    r1 = np.where(ok & quad & (r1 >= 0.0), r1, big)
+    r2 = np.where(ok & quad & (r2 >= 0.0), r2, big)
+    out = np.where(quad, np.minimum(r1, r2), np.where(np.abs(b) > 0, lin, np.where(c == 0, 0.0, big)))
+    out = np.where(c <= 1e-12, 0.0, out)
+    return np.where(np.isfinite(out) & (out >= 0.0), out, np.inf)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ThreatParams:
+    """Knobs of the threat-weighted assignment (seconds unless said)."""
+
+    t_ref_s: float = 300.0  # urgency scale in V_j
+    v_min_m_s: float = 0.5  # closing speed floor in tta
+    late_penalty_s: float = 1e4  # P
+    threat_weight_s: float = 1e3  # M
+    hysteresis_s: float = 20.0  # H
+    hysteresis_frac: float = 0.25  # h
+    unknown_payload: float = 2.0  # prior mean payload class of an unidentified track
+
+
+def threat_value(tracks: TrackArrays, p_ra_m, r_ra_m: float, prm: ThreatParams = ThreatParams()) -> tuple[np.ndarray, np.ndarray]:
+    """(V_j, tta_j) of every track."""
+    to = tracks.pos_m - np.asarray(p_ra_m, dtype=float)
+    dist = np.linalg.norm(to, axis=1)
+    closing = -(tracks.vel_m_s * to).sum(axis=1) / np.maximum(dist, 1e-9)
+    tta = np.maximum(dist - r_ra_m, 0.0) / np.maximum(closing, prm.v_min_m_s)
+    payload = np.where(tracks.payload >= 0, tracks.payload, prm.unknown_payload).astype(float)
+    w = 1.0 + payload
+    value = w * (1.0 + prm.t_ref_s / np.maximum(tta, 1.0))
+    return value, tta
+
+
+def closest(ally_pos_m: np.ndarray, ally_ok: np.ndarray, tracks: TrackArrays) -> np.ndarray:
+    """Row of the nearest track for every drone (UNASSIGNED for drones not ok or no track)."""
+    n = ally_pos_m.shape[0]
+    out = np.full(n, UNASSIGNED, dtype=np.int64)
+    if len(tracks) == 0:
+        return out
+    d = np.linalg.norm(ally_pos_m[:, None, :] - tracks.pos_m[None, :, :], axis=2)
+    out[ally_ok] = d.argmin(axis=1)[ally_ok]
+    return out
+
+
+def threat(
+    ally_pos_m: np.ndarray,
+    ally_ok: np.ndarray,
+    tracks: TrackArrays,
+    *,
+    speed_m_s: float,
+    p_ra_m,
+    r_ra_m: float,
+    current_rows: np.ndarray | None = None,
+    prm: ThreatParams = ThreatParams(),
+) -> np.ndarray:
+    """Threat-weighted optimal assignment; ``current_rows`` (N,) is each drone's current target row."""
+    n = ally_pos_m.shape[0]
+    out = np.full(n, UNASSIGNED, dtype=np.int64)
+    k = len(tracks)
+    free = np.flatnonzero(ally_ok)
+    if k == 0 or free.size == 0:
+        return out
+    value, tta = threat_value(tracks, p_ra_m, r_ra_m, prm)
+    rel = tracks.pos_m[None, :, :] - ally_pos_m[:, None, :]
+    tau = intercept_time(rel, tracks.vel_m_s[None, :, :], speed_m_s)
+    tau = np.minimum(tau, 1e5)
+    cost = tau + prm.late_penalty_s * (tau >= tta[None, :]) - prm.threat_weight_s * value[None, :]
+    if current_rows is not None:
+        cur = np.asarray(current_rows)
+        keep = (cur >= 0) & (cur < k)
+        rows_k, cols_k = np.flatnonzero(keep), cur[keep]
+        cost[rows_k, cols_k] -= prm.hysteresis_s + prm.hysteresis_frac * prm.threat_weight_s * value[cols_k]
+    while free.size:
+        rows, cols = linear_sum_assignment(cost[free])
+        out[free[rows]] = cols
+        free = np.delete(free, rows)
+    return out
+
+
+@dataclass
+class Tactic:
+    """A tactics rule with its state (the current assignment, by track id, for hysteresis)."""
+
+    name: str
+    speed_m_s: float
+    p_ra_m: tuple[float, float]
+    r_ra_m: float
+    prm: ThreatParams = ThreatParams()
+
+    def __post_init__(self) -> None:
+        if self.name not in TACTICS:
+            raise ValueError(f"tactic {self.name!r}: not one of {', '.join(TACTICS)}")
+        self.current_ids = np.zeros(0, dtype=np.int64)
+
+    def reset(self) -> None:
+        self.current_ids = np.zeros(0, dtype=np.int64)
+
+    def assign(self, ally_pos_m: np.ndarray, ally_ok: np.ndarray, tracks: TrackArrays) -> np.ndarray:
+        """Track row per drone (UNASSIGNED: none)."""
+        n = ally_pos_m.shape[0]
+        if self.name == "closest":
+            rows = closest(ally_pos_m, ally_ok, tracks)
+        else:
+            cur = None
+            if self.current_ids.shape[0] == n:
+                cur = tracks.index_of(self.current_ids)
+            rows = threat(ally_pos_m, ally_ok, tracks, speed_m_s=self.speed_m_s, p_ra_m=self.p_ra_m,
+                          r_ra_m=self.r_ra_m, current_rows=cur, prm=self.prm)
+        self.current_ids = np.where(rows >= 0, tracks.ids[np.maximum(rows, 0)] if len(tracks) else -1, -1)
+        return rows

@@ -1,0 +1,80 @@
+"""What the policy layers see of the enemy: tracks as arrays (never truth, unless asked for).
+
+``TrackArrays`` is the one input of tactics and of the drone layer. It is built either from the
+estimator's tracker output (the default: confirmed tracks only) or, as a development and ablation
+option, from the world's truth (``--observation truth``, in-process link only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+UNKNOWN_PAYLOAD = -1
+
+
+@dataclass(frozen=True)
+class TrackArrays:
+    """Enemy tracks, one row each (K rows)."""
+
+    ids: np.ndarray  # (K,) int, stable across ticks
+    pos_m: np.ndarray  # (K, 2)
+    vel_m_s: np.ndarray  # (K, 2)
+    payload: np.ndarray  # (K,) 0..3, -1 unknown
+    gcs_controlled: np.ndarray  # (K,) bool: seen by an RF sensor (so jamming and hacking work)
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    @staticmethod
+    def empty() -> "TrackArrays":
+        return TrackArrays(
+            ids=np.zeros(0, dtype=np.int64), pos_m=np.zeros((0, 2)), vel_m_s=np.zeros((0, 2)),
+            payload=np.zeros(0, dtype=np.int64), gcs_controlled=np.zeros(0, dtype=bool),
+        )
+
+    def select(self, mask: np.ndarray) -> "TrackArrays":
+        return TrackArrays(
+            ids=self.ids[mask], pos_m=self.pos_m[mask], vel_m_s=self.vel_m_s[mask],
+            payload=self.payload[mask], gcs_controlled=self.gcs_controlled[mask],
+        )
+
+    def index_of(self, ids: np.ndarray) -> np.ndarray:
+        """Row of each id in ``ids`` (-1 where absent)."""
+        ids = np.asarray(ids, dtype=np.int64)
+        out = np.full(ids.shape, -1, dtype=np.int64)
+        if len(self) == 0 or ids.size == 0:
+            return out
+        order = np.argsort(self.ids, kind="stable")
+        sorted_ids = self.ids[order]
+        pos = np.clip(np.searchsorted(sorted_ids, ids), 0, len(self) - 1)
+        hit = sorted_ids[pos] == ids
+        out[hit] = order[pos[hit]]
+        return out
+
+
+def from_tracker(tracks, confirmed_only: bool = True) -> TrackArrays:
+    """Adapt the estimator's track view (array attributes) to ``TrackArrays``."""
+    ids = np.asarray(tracks.ids, dtype=np.int64)
+    k = ids.shape[0]
+    get = lambda name, default: np.asarray(getattr(tracks, name)) if hasattr(tracks, name) else default  # noqa: E731
+    pos = np.asarray(tracks.pos_m, dtype=float).reshape(k, 2)
+    vel = np.asarray(get("vel_m_s", np.zeros((k, 2))), dtype=float).reshape(k, 2)
+    payload = np.asarray(get("payload", np.full(k, UNKNOWN_PAYLOAD)), dtype=np.int64).reshape(k)
+    rf = np.asarray(get("gcs_controlled", np.zeros(k, dtype=bool)), dtype=bool).reshape(k)
+    out = TrackArrays(ids=ids, pos_m=pos, vel_m_s=vel, payload=payload, gcs_controlled=rf)
+    if confirmed_only and hasattr(tracks, "confirmed"):
+        out = out.select(np.asarray(tracks.confirmed, dtype=bool).reshape(k))
+    return out
+
+
+def from_truth(world) -> TrackArrays:
+    """Perfect 'tracks' from a World's truth: ids are enemy indices (an ablation, never the default)."""
+    e = world.enemies
+    flying = e.functional & (e.launch_tick <= world.tick)
+    idx = np.flatnonzero(flying)
+    return TrackArrays(
+        ids=idx.astype(np.int64), pos_m=e.pos_m[idx].copy(), vel_m_s=e.vel_m_s[idx].copy(),
+        payload=e.payload[idx].astype(np.int64), gcs_controlled=e.gcs_controlled[idx].copy(),
+    )
