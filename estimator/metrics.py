@@ -76,13 +76,15 @@ def ospa(x: np.ndarray, y: np.ndarray, c: float = 50.0, p: float = 2.0) -> float
     return float(((d[i, j].sum() + c**p * (m - n)) / m) ** (1.0 / p))
 
 
-def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float = 10.0, confirm_within: int = 3) -> dict:
-    """Run ``tracker`` over recorded ticks (``estimator.scenario_run.TickData``) and score it.
+class Scorer:
+    """Scores confirmed tracks against the truth tick by tick; ``figures()`` gives the totals.
 
-    - ``gospa_mean``: mean GOSPA (c, p) of the confirmed tracks per tick;
+    Figures (c, p of GOSPA; matching is the GOSPA assignment, pairs closer than c):
+
+    - ``gospa_mean``: mean GOSPA of the confirmed tracks per tick;
     - ``track_rmse_m`` / ``raw_rmse_m``: position RMSE of the confirmed tracks matched to an
-      enemy (the GOSPA assignment), and of every raw detection of those same enemies in those
-      same ticks; ``rmse_ratio`` the quotient;
+      enemy, and of every raw detection of those same enemies in those same ticks;
+      ``rmse_ratio`` the quotient;
     - ``track_rmse_detected_m`` / ``rmse_ratio_detected``: the same over the track-ticks whose
       enemy was detected in that tick (like for like with the raw detections; coasting excluded);
     - ``confirmed_within_3``: fraction of enemies with a matched confirmed track at most
@@ -93,84 +95,102 @@ def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float =
     - ``id_changes``: changes of the matched track id of an enemy between its matched ticks;
     - ``payload_accuracy``, ``gcs_accuracy``: of matched tracks that report a payload / of all matched tracks.
     """
-    g_sum = 0.0
-    n_ticks = 0
-    se_track, n_track = 0.0, 0
-    se_raw, n_raw = 0.0, 0
-    se_det, n_det = 0.0, 0
-    conf_tt, false_tt = 0, 0
-    det_et, missed_et = 0, 0
-    ally_tt = 0
-    first_det: dict[int, int] = {}
-    first_match: dict[int, int] = {}
-    last_id: dict[int, int] = {}
-    id_changes = 0
-    pay_n = pay_ok = gcs_n = gcs_ok = 0
-    for k, td in enumerate(ticks):
-        tr = tracker.step(td.t_s, td.scans, td.ally_pos_m).confirmed_only()
-        n_ticks += 1
-        truth = td.enemy_pos_m
-        g = gospa(truth, tr.pos_m, c, p)
-        g_sum += g.gospa
+
+    def __init__(self, c: float = 50.0, p: float = 2.0, ally_m: float = 10.0, confirm_within: int = 3) -> None:
+        self.c, self.p, self.ally_m, self.confirm_within = c, p, ally_m, confirm_within
+        self.k = 0
+        self.g_sum = 0.0
+        self.se_track = self.se_raw = self.se_det = 0.0
+        self.n_track = self.n_raw = self.n_det = 0
+        self.conf_tt = self.false_tt = self.det_et = self.missed_et = self.ally_tt = 0
+        self.first_det: dict[int, int] = {}
+        self.first_match: dict[int, int] = {}
+        self.last_id: dict[int, int] = {}
+        self.id_changes = 0
+        self.pay_n = self.pay_ok = self.gcs_n = self.gcs_ok = 0
+
+    def add(self, tr, enemy_pos_m, enemy_index, enemy_payload, enemy_gcs, ally_pos_m, det_pos_m, det_truth_kind,
+            det_truth_index) -> None:
+        """One tick: confirmed ``tr`` (a ``Tracks``), the flying enemies and the tick's detections with their causes."""
+        k = self.k
+        self.k += 1
+        c, p = self.c, self.p
+        truth = np.asarray(enemy_pos_m, dtype=float).reshape(-1, 2)
+        self.g_sum += gospa(truth, tr.pos_m, c, p).gospa
         i, j, d = match(truth, tr.pos_m, c)
-        se_track += float((d**2).sum())
-        n_track += d.size
-        conf_tt += len(tr)
-        false_tt += len(tr) - j.size
-        # raw detections of the matched enemies
-        is_enemy = td.det_truth_kind == 1
-        row_of_enemy = {int(e): r for r, e in enumerate(td.enemy_index)}
+        self.se_track += float((d**2).sum())
+        self.n_track += d.size
+        self.conf_tt += len(tr)
+        self.false_tt += len(tr) - j.size
+        is_enemy = np.asarray(det_truth_kind) == 1
+        row_of_enemy = {int(e): r for r, e in enumerate(enemy_index)}
         matched_rows = set(int(r) for r in i)
         if is_enemy.any():
-            ei = td.det_truth_index[is_enemy]
-            seen_now = np.isin(td.enemy_index[i], ei)
-            se_det += float((d[seen_now] ** 2).sum())
-            n_det += int(seen_now.sum())
+            ei = np.asarray(det_truth_index)[is_enemy]
+            seen_now = np.isin(np.asarray(enemy_index)[i], ei)
+            self.se_det += float((d[seen_now] ** 2).sum())
+            self.n_det += int(seen_now.sum())
             rows = np.array([row_of_enemy.get(int(e), -1) for e in ei])
-            sel = np.array([r in matched_rows for r in rows], dtype=bool) if rows.size else np.zeros(0, bool)
+            sel = np.array([r in matched_rows for r in rows], dtype=bool)
             if sel.any():
-                err = td.det_pos_m[is_enemy][sel] - truth[rows[sel]]
-                se_raw += float((err**2).sum())
-                n_raw += int(sel.sum())
+                err = np.asarray(det_pos_m)[is_enemy][sel] - truth[rows[sel]]
+                self.se_raw += float((err**2).sum())
+                self.n_raw += int(sel.sum())
             seen = np.unique(ei)
             for e in seen:
-                first_det.setdefault(int(e), k)
+                self.first_det.setdefault(int(e), k)
             seen_rows = {row_of_enemy[int(e)] for e in seen if int(e) in row_of_enemy}
-            det_et += len(seen_rows)
-            missed_et += len(seen_rows - matched_rows)
+            self.det_et += len(seen_rows)
+            self.missed_et += len(seen_rows - matched_rows)
         for r, m in zip(i, j):
-            e = int(td.enemy_index[r])
-            first_match.setdefault(e, k)
+            e = int(enemy_index[r])
+            self.first_match.setdefault(e, k)
             tid = int(tr.ids[m])
-            if e in last_id and last_id[e] != tid:
-                id_changes += 1
-            last_id[e] = tid
+            if e in self.last_id and self.last_id[e] != tid:
+                self.id_changes += 1
+            self.last_id[e] = tid
             if tr.payload[m] >= 0:
-                pay_n += 1
-                pay_ok += int(tr.payload[m] == td.enemy_payload[r])
-            gcs_n += 1
-            gcs_ok += int(bool(tr.gcs_controlled[m]) == bool(td.enemy_gcs[r]))
-        if len(tr) and td.ally_pos_m.shape[0]:
-            da = _dist(tr.pos_m, td.ally_pos_m).min(axis=1)
+                self.pay_n += 1
+                self.pay_ok += int(tr.payload[m] == enemy_payload[r])
+            self.gcs_n += 1
+            self.gcs_ok += int(bool(tr.gcs_controlled[m]) == bool(enemy_gcs[r]))
+        allies = np.asarray(ally_pos_m, dtype=float).reshape(-1, 2)
+        if len(tr) and allies.shape[0]:
+            da = _dist(tr.pos_m, allies).min(axis=1)
             de = _dist(tr.pos_m, truth).min(axis=1) if truth.shape[0] else np.full(len(tr), np.inf)
-            ally_tt += int(((da < ally_m) & (da < de)).sum())
-    within = [int(e in first_match and first_match[e] - first_det[e] <= confirm_within) for e in first_det]
-    track_rmse = float(np.sqrt(se_track / max(n_track, 1)))
-    raw_rmse = float(np.sqrt(se_raw / max(n_raw, 1)))
-    return {
-        "ticks": n_ticks,
-        "gospa_mean": g_sum / max(n_ticks, 1),
-        "track_rmse_m": track_rmse,
-        "raw_rmse_m": raw_rmse,
-        "rmse_ratio": track_rmse / raw_rmse if raw_rmse > 0 else float("nan"),
-        "track_rmse_detected_m": float(np.sqrt(se_det / max(n_det, 1))),
-        "rmse_ratio_detected": float(np.sqrt(se_det / max(n_det, 1))) / raw_rmse if raw_rmse > 0 else float("nan"),
-        "confirmed_within_3": float(np.mean(within)) if within else float("nan"),
-        "enemies_detected": len(first_det),
-        "false_track_rate": false_tt / max(conf_tt, 1),
-        "missed_target_rate": missed_et / max(det_et, 1),
-        "ally_track_ticks": ally_tt,
-        "id_changes": id_changes,
-        "payload_accuracy": pay_ok / pay_n if pay_n else float("nan"),
-        "gcs_accuracy": gcs_ok / gcs_n if gcs_n else float("nan"),
-    }
+            self.ally_tt += int(((da < self.ally_m) & (da < de)).sum())
+
+    def figures(self) -> dict:
+        within = [int(e in self.first_match and self.first_match[e] - self.first_det[e] <= self.confirm_within)
+                  for e in self.first_det]
+        track_rmse = float(np.sqrt(self.se_track / max(self.n_track, 1)))
+        raw_rmse = float(np.sqrt(self.se_raw / max(self.n_raw, 1)))
+        det_rmse = float(np.sqrt(self.se_det / max(self.n_det, 1)))
+        nan = float("nan")
+        return {
+            "ticks": self.k,
+            "gospa_mean": self.g_sum / max(self.k, 1),
+            "track_rmse_m": track_rmse,
+            "raw_rmse_m": raw_rmse,
+            "rmse_ratio": track_rmse / raw_rmse if raw_rmse > 0 else nan,
+            "track_rmse_detected_m": det_rmse,
+            "rmse_ratio_detected": det_rmse / raw_rmse if raw_rmse > 0 else nan,
+            "confirmed_within_3": float(np.mean(within)) if within else nan,
+            "enemies_detected": len(self.first_det),
+            "false_track_rate": self.false_tt / max(self.conf_tt, 1),
+            "missed_target_rate": self.missed_et / max(self.det_et, 1),
+            "ally_track_ticks": self.ally_tt,
+            "id_changes": self.id_changes,
+            "payload_accuracy": self.pay_ok / self.pay_n if self.pay_n else nan,
+            "gcs_accuracy": self.gcs_ok / self.gcs_n if self.gcs_n else nan,
+        }
+
+
+def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float = 10.0, confirm_within: int = 3) -> dict:
+    """Run ``tracker`` over recorded ticks (``estimator.scenario_run.TickData``) and score it (``Scorer``)."""
+    sc = Scorer(c, p, ally_m, confirm_within)
+    for td in ticks:
+        tr = tracker.step(td.t_s, td.scans, td.ally_pos_m).confirmed_only()
+        sc.add(tr, td.enemy_pos_m, td.enemy_index, td.enemy_payload, td.enemy_gcs, td.ally_pos_m, td.det_pos_m,
+               td.det_truth_kind, td.det_truth_index)
+    return sc.figures()
