@@ -87,6 +87,14 @@ def _blob(x: np.ndarray) -> bytes:
     return np.ascontiguousarray(x, dtype="<f8").tobytes()
 
 
+def _rows(x: np.ndarray) -> list[bytes]:
+    """One float64 blob per row of a (K, D) array."""
+    x = np.ascontiguousarray(x, dtype="<f8")
+    step = x.shape[1] * 8
+    whole = x.tobytes()
+    return [whole[i : i + step] for i in range(0, len(whole), step)] if step else [b""] * x.shape[0]
+
+
 def _vec(b: bytes) -> np.ndarray:
     return np.frombuffer(b, dtype="<f8")
 
@@ -154,6 +162,9 @@ def _connect(path: Path) -> sqlite3.Connection:
     con.execute("PRAGMA journal_mode=WAL")
     con.execute("PRAGMA synchronous=NORMAL")
     con.execute("PRAGMA busy_timeout=10000")
+    # no checkpoint inside a tick's commit (a 10 ms stall every 1000 pages): the recorder
+    # checkpoints when a trial finishes, and SQLite when the last connection closes
+    con.execute("PRAGMA wal_autocheckpoint=0")
     return con
 
 
@@ -362,12 +373,11 @@ class TrialRecorder:
         bad = [s for s in set(source.tolist()) if s not in SOURCES]
         if bad:
             raise ValueError(f"unknown sample source {bad[0]!r} (known: {', '.join(SOURCES)})")
-        t = int(tick)
-        self._samples.extend(
-            (self.trial_id, t, int(drone[i]), _blob(obs[i]), _blob(action[i]), float(reward[i]),
-             _blob(next_obs[i]), int(done[i]), str(source[i]))
-            for i in range(k)
+        rows = zip(
+            [self.trial_id] * k, [int(tick)] * k, drone.tolist(), _rows(obs), _rows(action), reward.tolist(),
+            _rows(next_obs), done.astype(int).tolist(), [str(x) for x in source.tolist()],
         )
+        self._samples.extend(rows)
 
     def add_intervention(self, tick: int, command: str, kind: str, drone: int | None = None,
                          wall_time: float | None = None) -> None:
@@ -427,6 +437,7 @@ class TrialRecorder:
         merged = {**json.loads(row[0] or "{}"), **info}
         self._con.execute("UPDATE trials SET outcome = ?, ended_at = ?, info = ? WHERE id = ?",
                           (outcome, _now(), json.dumps(merged), self.trial_id))
+        self._con.execute("PRAGMA wal_checkpoint(PASSIVE)")
         self.finished = True
 
 
