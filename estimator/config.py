@@ -43,8 +43,9 @@ class SensorNoise:
 class TrackerConfig:
     """Every parameter of ``estimator.tracker.Tracker`` (defaults tuned on the ``overloaded`` scenario)."""
 
-    motion_model: Literal["cv", "imm"] = "cv"
-    """cv: constant velocity with white-noise acceleration; imm: two CV models (quiet, manoeuvre) mixed by an IMM."""
+    motion_model: Literal["cv", "imm", "cv-filterpy"] = "cv"
+    """cv: constant velocity with white-noise acceleration; imm: two CV models (quiet, manoeuvre)
+    mixed by an IMM; cv-filterpy: cv through a loop of filterpy objects (reference, slow)."""
     accel_std_m_s2: float = field(default=0.02, metadata=POS)
     """Process noise of the CV model: standard deviation of the white-noise acceleration."""
     imm_manoeuvre_accel_std_m_s2: float = field(default=3.0, metadata=POS)
@@ -81,7 +82,13 @@ class TrackerConfig:
     """A GCS-controlled track is deleted after this many ticks in a row in which an RF sensor was
     within ``rf_range_m`` and none heard it (RF is omnidirectional: the drone is gone); 0: off."""
     merge_chi2: float = field(default=4.0, metadata=POS)
-    """Two tracks closer than this (d^2 with both covariances) are one target: the younger is deleted."""
+    """Two tracks closer than this in position and in velocity (each d^2 with both covariances
+    plus the floors below) are one target: the one with fewer hits (then the younger) is deleted."""
+    merge_pos_std_m: float = field(default=3.0, metadata=POS)
+    """Position floor of the merge test: two tracks a sensor cannot tell apart (the range error
+    is about 3 m) can split one target's detections between them and both stay tight."""
+    merge_vel_std_m_s: float = field(default=1.0, metadata=POS)
+    """Velocity floor of the merge test."""
 
     payload_correct_prob: float = field(default=0.9, metadata={"range": (0.25, 1.0)})
     """Bayesian payload update: probability that an EO report names the true class (the rest spread evenly)."""

@@ -134,3 +134,50 @@ class IMMCV:
 
     def combined(self, st: State) -> tuple[np.ndarray, np.ndarray]:
         return st["x"], st["P"]
+
+
+class FilterpyCV:
+    """The same constant-velocity filter as ``KalmanCV`` through a Python loop of filterpy
+    ``KalmanFilter`` objects, one per track: the reference for the agreement test and the
+    baseline of ``cuas bench track``."""
+
+    def __init__(self, accel_std_m_s2: float, init_speed_std_m_s: float) -> None:
+        from filterpy.kalman import KalmanFilter
+
+        self._kf_class = KalmanFilter
+        self.model = ConstantVelocity(accel_std_m_s2)
+        self.init_speed_std = init_speed_std_m_s
+
+    def empty(self) -> State:
+        return {"x": np.zeros((0, 4)), "P": np.zeros((0, 4, 4)), "kf": np.zeros(0, dtype=object)}
+
+    def init(self, z: np.ndarray, r: np.ndarray) -> State:
+        x, p = _init_state(z, r, self.init_speed_std)
+        kfs = np.empty(z.shape[0], dtype=object)
+        for i in range(z.shape[0]):
+            kf = self._kf_class(dim_x=4, dim_z=2)
+            kf.x, kf.P = x[i].copy(), p[i].copy()
+            kf.H = np.hstack((np.eye(2), np.zeros((2, 2))))
+            kfs[i] = kf
+        return {"x": x, "P": p, "kf": kfs}
+
+    def predict(self, st: State, dt_s: float) -> None:
+        f, q = self.model.transition(dt_s), self.model.noise(dt_s)
+        for i, kf in enumerate(st["kf"]):
+            kf.predict(F=f, Q=q)
+            st["x"][i], st["P"][i] = kf.x, kf.P
+
+    def update(self, st: State, idx: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
+        for k, i in enumerate(idx):
+            kf = st["kf"][i]
+            kf.update(z[k], R=np.array([[r[k, 0], r[k, 1]], [r[k, 1], r[k, 2]]]))
+            st["x"][i], st["P"][i] = kf.x, kf.P
+
+    def inflate(self, st: State, idx: np.ndarray, dv_m_s: float) -> None:
+        for i in idx:
+            kf = st["kf"][i]
+            kf.P = kf.P + _inflation(dv_m_s)
+            st["P"][i] = kf.P
+
+    def combined(self, st: State) -> tuple[np.ndarray, np.ndarray]:
+        return st["x"], st["P"]

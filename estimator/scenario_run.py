@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.types import Scan
-from sim_vehicles.scenario import load_scenario
+from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.sensors import SENSOR_KINDS, Detections
 from sim_vehicles.world import AllyActions, World
 
@@ -67,9 +67,9 @@ def pursuit_actions(world: World, chase_fraction: float) -> AllyActions:
     return act
 
 
-def record(scenario: str = "overloaded", seed: int = 0, ticks: int = 300, chase_fraction: float = 0.0) -> list[TickData]:
+def record(scenario: str | Scenario = "overloaded", seed: int = 0, ticks: int = 300, chase_fraction: float = 0.0) -> list[TickData]:
     """Run a world for up to ``ticks`` ticks (stops at the end of the trial) and keep every tick."""
-    w = World(load_scenario(scenario), seed=seed)
+    w = World(load_scenario(scenario) if isinstance(scenario, str) else scenario, seed=seed)
     out = []
     for _ in range(ticks):
         det = w.detections

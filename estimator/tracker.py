@@ -30,7 +30,7 @@ import numpy as np
 from estimator import classify, initiator
 from estimator.association import assign
 from estimator.config import SensorNoise, TrackerConfig
-from estimator.filters import IMMCV, KalmanCV
+from estimator.filters import IMMCV, FilterpyCV, KalmanCV
 from estimator.gating import gate, mahalanobis2, strip_pairs
 from estimator.kalman import fuse_measurements
 from estimator.measurement import detection_cov
@@ -149,6 +149,8 @@ class Tracker:
         self._rf_sensors = np.zeros((0, 2))
         if c.motion_model == "imm":
             self.filter = IMMCV((c.accel_std_m_s2, c.imm_manoeuvre_accel_std_m_s2), c.imm_switch_prob, c.init_speed_std_m_s)
+        elif c.motion_model == "cv-filterpy":
+            self.filter = FilterpyCV(c.accel_std_m_s2, c.init_speed_std_m_s)
         else:
             self.filter = KalmanCV(c.accel_std_m_s2, c.init_speed_std_m_s)
         self.stats = TrackerStats()
@@ -440,15 +442,17 @@ class Tracker:
         cov = np.stack((p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]), axis=1)
         lam = 0.5 * (cov[:, 0] + cov[:, 2]) + np.hypot(0.5 * (cov[:, 0] - cov[:, 2]), cov[:, 1])
         lam = np.where(np.isfinite(lam), lam, 0.0)
-        radius = float(np.sqrt(c.merge_chi2 * 2.0 * lam.max()))
+        radius = float(np.sqrt(c.merge_chi2 * (2.0 * lam.max() + c.merge_pos_std_m**2)))
         i, j = strip_pairs(x[:, :2], x[:, :2], radius)
         sel = (i < j) & alive[i] & alive[j]
         i, j = i[sel], j[sel]
         if i.size == 0:
             return out
-        d2, _ = mahalanobis2(x[i, :2] - x[j, :2], cov[i] + cov[j])
+        fp = np.array([c.merge_pos_std_m**2, 0.0, c.merge_pos_std_m**2])
+        fv = np.array([c.merge_vel_std_m_s**2, 0.0, c.merge_vel_std_m_s**2])
+        d2, _ = mahalanobis2(x[i, :2] - x[j, :2], cov[i] + cov[j] + fp)
         vcov = np.stack((p[:, 2, 2], p[:, 2, 3], p[:, 3, 3]), axis=1)
-        v2, _ = mahalanobis2(x[i, 2:] - x[j, 2:], vcov[i] + vcov[j])
+        v2, _ = mahalanobis2(x[i, 2:] - x[j, 2:], vcov[i] + vcov[j] + fv)
         close = (d2 <= c.merge_chi2) & (v2 <= c.merge_chi2)
         i, j = i[close], j[close]
         if i.size == 0:

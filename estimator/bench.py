@@ -1,0 +1,71 @@
+"""``cuas bench track``: time per tick of the tracker on recorded workloads (one process, one core).
+
+- ``track_ms_per_tick_100``: the ``overloaded`` scenario (100 enemies, 1 ground radar and the
+  radar, EO and RF sensors of 50 hovering drones: about 2000-3500 detections per tick, a third
+  of them of allies);
+- ``track_ms_per_tick_10``: the same sensors of 50 drones against 10 enemies;
+- ``filterpy_ms_per_tick_100`` and ``filterpy_ratio``: the 100-target workload with the batched
+  filter replaced by a loop of filterpy ``KalmanFilter`` objects (same gating, association and
+  life cycle; the ratio is filterpy / batched).
+
+The workload is recorded first; only ``Tracker.step`` is timed. Each figure is the mean over the
+ticks of the run, the best of ``repeats`` runs (the machine may be shared).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from estimator.config import TrackerConfig
+from estimator.scenario_run import record
+from estimator.tracker import Tracker
+from sim_vehicles.params import WorldParams
+
+
+def _workload(n_enemies: int, ticks: int, seed: int = 0):
+    from sim_vehicles.scenario import load_scenario, scenario_from_mapping
+    from sim_vehicles.config import to_mapping
+
+    sc = to_mapping(load_scenario("overloaded"))
+    sc["enemies"]["count"] = [n_enemies, n_enemies]
+    sc["name"] = f"bench-{n_enemies}"
+    return record(scenario_from_mapping(sc), seed=seed, ticks=ticks), WorldParams()
+
+
+def _time(data, config: TrackerConfig, params, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        tr = Tracker(config, params)
+        total = 0.0
+        for td in data:
+            t0 = time.perf_counter()
+            tr.step(td.t_s, td.scans, td.ally_pos_m)
+            total += time.perf_counter() - t0
+        best = min(best, total / len(data))
+    return best * 1e3
+
+
+def run(quick: bool = False) -> dict:
+    ticks = 40 if quick else 200
+    repeats = 1 if quick else 3
+    data100, params = _workload(100, ticks)
+    data10, _ = _workload(10, ticks)
+    cfg = TrackerConfig()
+    ms100 = _time(data100, cfg, params, repeats)
+    ms10 = _time(data10, cfg, params, repeats)
+    fp = _time(data100[: max(10, ticks // 4)], TrackerConfig(motion_model="cv-filterpy"), params, 1)
+    ms100_same = _time(data100[: max(10, ticks // 4)], cfg, params, repeats)
+    dets = float(np.mean([sum(len(s) for s in td.scans) for td in data100]))
+    return {
+        "track_ms_per_tick_100": ms100,
+        "track_ms_per_tick_10": ms10,
+        "filterpy_ms_per_tick_100": fp,
+        "filterpy_ratio": fp / ms100_same,
+        "detections_per_tick_100": dets,
+        "ticks": ticks,
+        "cpus": os.cpu_count() or 1,
+        "load_avg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan"),
+    }
