@@ -329,58 +329,61 @@ def test_format_status_and_tracks():
     assert C.format_tracks(np.zeros(0), np.zeros((0, 2))) == "no tracks"
 
 
-# -- the shipped decoy script, applied on truth ------------------------------------------------
+# -- standing orders and the shipped decoy script, applied on truth ------------------------------
 
 
 def _run_decoy(seed: int, script: C.ScriptSource | None) -> tuple[str, bool]:
-    """A minimal reference of the supervision semantics (docs/gcs.md) on perfect tracks.
+    """The script through ``StandingOrders`` on perfect tracks (the living enemies, id = index).
 
-    Tracks are the living enemies (id = index); each drone flies pure pursuit at its target:
-    the operator's (an ``assign`` designation is resolved once and kept while its track lives,
-    resolved again when it is gone, and the tactic's choice is used while it resolves to
-    nothing), else the closest enemy (the ``closest`` tactic). ``takeover`` holds, ``goto`` flies
-    to a point, ``release`` gives the drone back to the tactic.
+    Each drone flies pure pursuit at its target: the operator's designation when it resolves,
+    else the closest enemy (the ``closest`` tactic); where the operator flies it, its motion.
     """
     w = World(load_scenario("decoy"), seed=seed)
     p, n = w.params, w.n_allies
-    ref: list = [None] * n
-    locked: list = [None] * n
-    hold: list = [None] * n
+    orders = C.StandingOrders(n)
     while w.alive:
         e, a = w.enemies, w.allies
         ids = np.flatnonzero(e.functional & (e.launch_tick <= w.tick))
         for c in script.poll(w.tick, w.t_s) if script else []:
-            i = c.index
-            if isinstance(c, C.Assign):
-                ref[i], locked[i], hold[i] = c.target, None, None
-            elif isinstance(c, (C.Release, C.Unassign)):
-                ref[i], locked[i], hold[i] = None, None, None
-            elif isinstance(c, C.Goto):
-                hold[i], ref[i] = np.array([c.x_m, c.y_m]), None
-            elif isinstance(c, C.Takeover):
-                hold[i], ref[i] = a.pos_m[i].copy(), None
+            orders.apply(c, a.pos_m)
+        op_target = orders.targets(ids, e.pos_m[ids], center_m=p.p_ra_m)
+        op_motion, flown = orders.motion(a.pos_m, p.v_sr_max_m_s, p.dt_s)
         act = AllyActions.hold(n, w.n_gr)
         for i in range(n):
-            if hold[i] is not None:
-                v = hold[i] - a.pos_m[i]
-            else:
-                tid = None
-                if ref[i] is not None:
-                    if locked[i] is None or locked[i] not in ids:
-                        locked[i] = C.resolve_track(ref[i], ids, e.pos_m[ids], center_m=p.p_ra_m)
-                    tid = locked[i]
-                if tid is None:
-                    if ids.size == 0:
-                        continue
-                    tid = ids[np.argmin(np.hypot(*(e.pos_m[ids] - a.pos_m[i]).T))]
-                v = e.pos_m[tid] - a.pos_m[i]
+            if ids.size == 0:
+                break
+            tid = op_target[i] if op_target[i] >= 0 else ids[np.argmin(np.hypot(*(e.pos_m[ids] - a.pos_m[i]).T))]
+            v = e.pos_m[tid] - a.pos_m[i]
             d = float(np.hypot(*v))
             act.move_angle_rad[i] = math.atan2(v[1], v[0])
             act.speed_ratio[i] = min(1.0, d / p.v_sr_max_m_s)
-            act.spoof[i] = act.jam[i] = hold[i] is None and d <= p.r_n_m
+            act.spoof[i] = act.jam[i] = d <= p.r_n_m
+        act.speed_ratio[flown], act.move_angle_rad[flown] = op_motion[flown, 0], op_motion[flown, 1]
+        act.spoof[flown] = act.jam[flown] = False
         w.step(act)
     threat_alive = bool(w.enemies.functional[w.enemies.role == 0].any())
     return w.outcome, threat_alive
+
+
+def test_standing_orders():
+    o = C.StandingOrders(3)
+    pos = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]])
+    assert o.apply(C.parse_command("takeover 1"), pos) and o.apply(C.parse_command("goto 2 100 50"), pos)
+    assert o.apply(C.parse_command("vel 3 0.5 90"), pos) and not o.apply(C.parse_command("fire 1 jam"), pos)
+    motion, flown = o.motion(pos, 10.0, 1.0)
+    assert flown.all()
+    np.testing.assert_allclose(motion, [[0.0, 0.0], [1.0, math.pi / 2], [0.5, math.pi / 2]], atol=1e-12)
+    o.apply(C.parse_command("assign 2 nearest 0 0"), pos)  # ends the goto: the drone layer flies
+    assert o.flown.tolist() == [True, False, True]
+    ids, tpos = np.array([5, 6]), np.array([[10.0, 0.0], [500.0, 0.0]])
+    assert o.targets(ids, tpos).tolist() == [-1, 5, -1]
+    tpos = np.array([[900.0, 0.0], [1.0, 0.0]])  # track 6 is now nearer the point: the lock holds
+    assert o.targets(ids, tpos).tolist() == [-1, 5, -1]
+    assert o.targets(ids[1:], tpos[1:]).tolist() == [-1, 6, -1]  # 5 is gone: resolved again
+    assert o.targets(ids[:0], tpos[:0]).tolist() == [-1, -1, -1]
+    o.apply(C.parse_command("release 2"), pos)
+    o.apply(C.parse_command("release 1"), pos)
+    assert not o.designated.any() and o.flown.tolist() == [False, False, True]
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
