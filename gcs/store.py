@@ -20,6 +20,7 @@ import json
 import os
 import sqlite3
 import time
+import zipfile
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -59,7 +60,8 @@ CREATE TABLE IF NOT EXISTS samples (
     reward REAL NOT NULL,
     next_obs BLOB NOT NULL,
     done INTEGER NOT NULL,
-    source TEXT NOT NULL CHECK (source IN ('operator', 'expert', 'ai'))
+    source TEXT NOT NULL CHECK (source IN ('operator', 'expert', 'ai')),
+    reward_h REAL NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS samples_trial_tick ON samples(trial_id, tick);
 CREATE TABLE IF NOT EXISTS interventions (
@@ -128,10 +130,11 @@ class Samples:
     drone: np.ndarray  # (K,) int, the drone's index (sysid - 1)
     obs: np.ndarray  # (K, D) float
     action: np.ndarray  # (K, A) float
-    reward: np.ndarray  # (K,) float
+    reward: np.ndarray  # (K,) float: the world's reward
     next_obs: np.ndarray  # (K, D) float
     done: np.ndarray  # (K,) bool
     source: np.ndarray  # (K,) str: operator | expert | ai
+    reward_h: np.ndarray  # (K,) float: the human reward advice r_H (``reward D +1|-1``), 0 without
 
     def __len__(self) -> int:
         return int(self.tick.shape[0])
@@ -146,7 +149,7 @@ def _empty_samples(obs_dim: int = 0, act_dim: int = 0) -> Samples:
     z = np.zeros(0, dtype=np.int64)
     return Samples(trial=z, tick=z.copy(), drone=z.copy(), obs=np.zeros((0, obs_dim)),
                    action=np.zeros((0, act_dim)), reward=np.zeros(0), next_obs=np.zeros((0, obs_dim)),
-                   done=np.zeros(0, dtype=bool), source=np.zeros(0, dtype="<U8"))
+                   done=np.zeros(0, dtype=bool), source=np.zeros(0, dtype="<U8"), reward_h=np.zeros(0))
 
 
 def _stack(blobs: Sequence[bytes], what: str) -> np.ndarray:
@@ -295,7 +298,7 @@ class TrialStore:
                     params += [s["start_tick"], s["stop_tick"]]
             where += f" AND ({' OR '.join(ors)})"
         rows = self._con.execute(
-            f"SELECT tick, drone, obs, action, reward, next_obs, done, source FROM samples WHERE {where}"
+            f"SELECT tick, drone, obs, action, reward, next_obs, done, source, reward_h FROM samples WHERE {where}"
             " ORDER BY tick, drone, rowid", params).fetchall()
         if not rows:
             return _empty_samples()
@@ -309,6 +312,7 @@ class TrialStore:
             next_obs=_stack([r[5] for r in rows], "observation"),
             done=np.array([bool(r[6]) for r in rows]),
             source=np.array([r[7] for r in rows], dtype="<U8"),
+            reward_h=np.array([r[8] for r in rows], dtype=float),
         )
 
     def export_demonstrations(
@@ -360,8 +364,12 @@ class TrialRecorder:
         next_obs: np.ndarray,
         done: np.ndarray | bool,
         source: np.ndarray | Sequence[str] | str,
+        reward_h: np.ndarray | float = 0.0,
     ) -> None:
-        """Buffer one sample per drone: ``obs``/``next_obs`` (K, D), ``action`` (K, A), the rest (K,) or scalars."""
+        """Buffer one sample per drone: ``obs``/``next_obs`` (K, D), ``action`` (K, A), the rest (K,) or scalars.
+
+        ``reward_h``: the human reward advice r_H given for that drone at that tick (0 without).
+        """
         drone = np.atleast_1d(np.asarray(drone, dtype=np.int64))
         k = drone.shape[0]
         obs = np.asarray(obs, dtype=float).reshape(k, -1)
@@ -369,13 +377,14 @@ class TrialRecorder:
         action = np.asarray(action, dtype=float).reshape(k, -1)
         reward = np.broadcast_to(np.asarray(reward, dtype=float), (k,))
         done = np.broadcast_to(np.asarray(done, dtype=bool), (k,))
+        reward_h = np.broadcast_to(np.asarray(reward_h, dtype=float), (k,))
         source = np.broadcast_to(np.asarray(source, dtype=object), (k,))
         bad = [s for s in set(source.tolist()) if s not in SOURCES]
         if bad:
             raise ValueError(f"unknown sample source {bad[0]!r} (known: {', '.join(SOURCES)})")
         rows = zip(
             [self.trial_id] * k, [int(tick)] * k, drone.tolist(), _rows(obs), _rows(action), reward.tolist(),
-            _rows(next_obs), done.astype(int).tolist(), [str(x) for x in source.tolist()],
+            _rows(next_obs), done.astype(int).tolist(), [str(x) for x in source.tolist()], reward_h.tolist(),
         )
         self._samples.extend(rows)
 
@@ -410,7 +419,7 @@ class TrialRecorder:
         con.execute("BEGIN")
         try:
             if self._samples:
-                con.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)", self._samples)
+                con.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", self._samples)
             if self._interventions:
                 con.executemany("INSERT INTO interventions VALUES (?, ?, ?, ?, ?, ?)", self._interventions)
             for sql, params in self._demo_rows:
@@ -452,7 +461,7 @@ def save_demonstrations(out: str | Path, samples: Samples) -> None:
         with open(out, "wb") as f:  # a file object: numpy does not append ".npz" to the name
             np.savez(f, format=np.array(DEMO_FORMAT), trial=samples.trial, tick=samples.tick, drone=samples.drone,
                      obs=samples.obs, action=samples.action, reward=samples.reward, next_obs=samples.next_obs,
-                     done=samples.done, source=samples.source.astype("<U8"))
+                     done=samples.done, source=samples.source.astype("<U8"), reward_h=samples.reward_h)
     except OSError as exc:
         raise UserError(f"cannot write {out} ({exc.strerror})") from None
 
@@ -464,6 +473,8 @@ def load_demonstrations(path: str | Path) -> Samples:
         with np.load(path, allow_pickle=False) as z:
             if "format" not in z.files or str(z["format"]) != DEMO_FORMAT:
                 raise UserError(f"{path}: not a demonstration file ({DEMO_FORMAT})")
-            return Samples(**{k: z[k] for k in Samples.__dataclass_fields__})
-    except (OSError, ValueError) as exc:
+            data = {k: z[k] for k in Samples.__dataclass_fields__ if k in z.files}
+            data.setdefault("reward_h", np.zeros(len(data["tick"])))
+            return Samples(**data)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
         raise UserError(f"{path}: cannot read demonstrations ({exc})") from None

@@ -30,7 +30,7 @@ def _record_trial(root: Path, ticks: int = 10, n: int = 3, demo: tuple[int, int]
             source = np.array(["operator" if (in_demo and i == 0) else "ai" for i in range(n)])
             obs = np.stack([np.array([t, i, 0.5]) for i in range(n)])
             rec.add_samples(t, np.arange(n), obs, np.full((n, 2), 0.1 * t), np.full(n, -1.0), obs + 1,
-                            t == ticks, source)
+                            t == ticks, source, reward_h=np.where(source == "operator", 1.0, 0.0))
             if demo and t == demo[1]:
                 rec.demo_stop(t)
             rec.end_tick(t)
@@ -67,8 +67,15 @@ def test_export_and_load(tmp_path):
     assert len(d) == 4 and d.human.all() and (d.trial == tid).all()
     np.testing.assert_allclose(d.next_obs, d.obs + 1)
     np.testing.assert_allclose(d.action[:, 0], 0.1 * d.tick)
+    assert (d.reward == -1).all() and (d.reward_h == 1).all() and d.done.dtype == bool
     with pytest.raises(UserError):
         load_demonstrations(tmp_path / "missing.npz")
+    (tmp_path / "junk.npz").write_bytes(b"PK not a zip")
+    with pytest.raises(UserError):
+        load_demonstrations(tmp_path / "junk.npz")
+    np.savez(tmp_path / "other.npz", obs=np.zeros(3))
+    with pytest.raises(UserError, match="not a demonstration file"):
+        load_demonstrations(tmp_path / "other.npz")
 
 
 def test_missing_store_is_a_user_error(tmp_path):
