@@ -31,6 +31,9 @@ import numpy as np
 from sim_vehicles.config import UserError
 
 SOURCES = ("operator", "expert", "ai")
+# integer codes of policies.supervision.Source (NONE 0, AI 1, EXPERT 2, OPERATOR 3) -> tag;
+# a drone nobody commanded (NONE: it holds) is the system's own doing, so it counts as "ai"
+_SOURCE_BY_CODE = np.array(["ai", "ai", "expert", "operator"])
 HUMAN_SOURCES = ("operator", "expert")
 DB_NAME = "trials.sqlite"
 SCHEMA_VERSION = 1
@@ -368,6 +371,8 @@ class TrialRecorder:
     ) -> None:
         """Buffer one sample per drone: ``obs``/``next_obs`` (K, D), ``action`` (K, A), the rest (K,) or scalars.
 
+        ``source``: tags ``operator | expert | ai``, or the integer codes of
+        ``policies.supervision.Source`` (NONE and AI are recorded as ``ai``).
         ``reward_h``: the human reward advice r_H given for that drone at that tick (0 without).
         """
         drone = np.atleast_1d(np.asarray(drone, dtype=np.int64))
@@ -378,7 +383,12 @@ class TrialRecorder:
         reward = np.broadcast_to(np.asarray(reward, dtype=float), (k,))
         done = np.broadcast_to(np.asarray(done, dtype=bool), (k,))
         reward_h = np.broadcast_to(np.asarray(reward_h, dtype=float), (k,))
-        source = np.broadcast_to(np.asarray(source, dtype=object), (k,))
+        source = np.asarray(source)
+        if source.dtype.kind in "iu":
+            if source.size and (source.min() < 0 or source.max() >= _SOURCE_BY_CODE.size):
+                raise ValueError(f"unknown sample source code in {np.unique(source).tolist()}")
+            source = _SOURCE_BY_CODE[source]
+        source = np.broadcast_to(source.astype(object), (k,))
         bad = [s for s in set(source.tolist()) if s not in SOURCES]
         if bad:
             raise ValueError(f"unknown sample source {bad[0]!r} (known: {', '.join(SOURCES)})")

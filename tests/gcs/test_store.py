@@ -78,6 +78,19 @@ def test_export_and_load(tmp_path):
         load_demonstrations(tmp_path / "other.npz")
 
 
+def test_source_codes_and_bad_sources(tmp_path):
+    with TrialStore(tmp_path) as store:
+        rec = store.begin_trial(scenario="default")
+        rec.add_samples(1, np.arange(4), np.zeros((4, 2)), np.zeros((4, 3)), 0.0, np.zeros((4, 2)), False,
+                        np.array([0, 1, 2, 3], dtype=np.int8))  # policies.supervision.Source codes
+        with pytest.raises(ValueError):
+            rec.add_samples(1, [0], np.zeros((1, 2)), np.zeros((1, 3)), 0.0, np.zeros((1, 2)), False, "human")
+        with pytest.raises(ValueError):
+            rec.add_samples(1, [0], np.zeros((1, 2)), np.zeros((1, 3)), 0.0, np.zeros((1, 2)), False, np.array([7]))
+        rec.end_tick(1)
+        assert store.samples(rec.trial_id).source.tolist() == ["ai", "ai", "expert", "operator"]
+
+
 def test_missing_store_is_a_user_error(tmp_path):
     with pytest.raises(UserError, match="no trial store"):
         TrialStore.open(tmp_path / "nowhere")
