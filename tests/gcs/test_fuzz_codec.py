@@ -1,0 +1,365 @@
+"""Fuzzing the codec (``gcs.protocol.codec``): generated and mutated MAVLink 2 frames.
+
+- every message of the dialect (``cuas.xml`` + ``common.xml``) with random field values survives
+  encode -> ``decode_datagram`` unchanged, unsigned and signed;
+- random bytes, bit flips, truncations, insertions and splices of valid frames never raise out of
+  ``decode_datagram`` (its contract: bad packets are counted, never an exception), every damaged
+  frame is counted as bad, and every frame left intact still decodes;
+- with signing, frames signed with another key, unsigned frames and replays are rejected and counted.
+
+Hypothesis runs derandomized (fixed examples), so a run is reproducible in CI.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from gcs.protocol import codec
+
+D = codec.dialect()
+CLASSES = sorted(D.mavlink_map.values(), key=lambda c: c.id)
+KEY = bytes(range(32))
+OTHER_KEY = bytes(range(1, 33))
+
+INT_RANGES = {
+    "int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1), "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1),
+}
+
+FUZZ = settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _field_specs(cls) -> list[tuple[str, str, int]]:
+    """(name, type, array length or 0) in constructor order."""
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    return [(n, t, lengths[n]) for n, t in zip(cls.fieldnames, cls.fieldtypes)]
+
+
+def _scalar(t: str):
+    if t in INT_RANGES:
+        lo, hi = INT_RANGES[t]
+        return st.integers(lo, hi)
+    if t == "float":
+        return st.floats(width=32, allow_nan=True, allow_infinity=True)
+    if t == "double":
+        return st.floats(allow_nan=True, allow_infinity=True)
+    raise AssertionError(f"unknown MAVLink type {t}")
+
+
+def _value(t: str, n: int):
+    if t == "char":
+        return st.binary(max_size=max(n, 1)).map(lambda b: b.replace(b"\x00", b"a"))
+    if n:
+        return st.lists(_scalar(t), min_size=n, max_size=n)
+    return _scalar(t)
+
+
+@st.composite
+def messages(draw, classes=CLASSES):
+    cls = draw(st.sampled_from(classes))
+    vals = {name: draw(_value(t, n)) for name, t, n in _field_specs(cls)}
+    return cls, vals
+
+
+def _same(t: str, sent, got) -> bool:
+    if t == "char":
+        return got == sent.decode("ascii", errors="replace") or got == sent.decode("utf-8", errors="replace")
+    if isinstance(sent, list):
+        return len(sent) == len(got) and all(_same(t, a, b) for a, b in zip(sent, got))
+    if t in ("float", "double") and math.isnan(sent):
+        return math.isnan(got)
+    return sent == got
+
+
+def _frame(cls, vals, mav) -> bytes:
+    return codec.pack(mav, cls(**vals))
+
+
+def _known(out: list) -> list:
+    """The decoded messages of the dialect (pymavlink's MAVLink_unknown has an id below 0)."""
+    return [m for m in out if m.get_msgId() >= 0]
+
+
+def _sender(key: bytes | None = None, sysid: int = 1, compid: int = 1):
+    return codec.make_mav(sysid, compid, key)
+
+
+def _receiver(key: bytes | None = None):
+    """A receiving endpoint as both ends set it up: with a key, unsigned is refused and counted."""
+    mav = codec.make_mav(codec.GCS_SYSID, codec.GCS_COMPID, key)
+    if key is not None:
+        mav.signing.allow_unsigned_callback = lambda m, msgid: False
+    return mav
+
+
+def test_every_message_of_the_dialect_is_covered():
+    ids = {c.id for c in CLASSES}
+    for mid in (0, 1, 11, 20, 21, 23, 30, 32, 33, 76, 77, 84, 148, 242, 246):  # the standard ones we use
+        assert mid in ids
+    assert set(range(54000, 54008)) <= ids  # the dialect's own
+
+
+# -- round trips ----------------------------------------------------------------------------------
+
+
+@FUZZ
+@given(messages())
+def test_roundtrip_every_message_unsigned(msg):
+    cls, vals = msg
+    buf = _frame(cls, vals, _sender())
+    out, bad = codec.decode_datagram(_receiver(), buf)
+    assert bad == 0 and len(out) == 1
+    m = out[0]
+    assert m.get_msgId() == cls.id
+    for name, t, _ in _field_specs(cls):
+        assert _same(t, vals[name], getattr(m, name)), name
+
+
+@FUZZ
+@given(messages(), st.integers(1, 254), st.integers(0, 255))
+def test_roundtrip_signed(msg, sysid, compid):
+    cls, vals = msg
+    buf = _frame(cls, vals, _sender(KEY, sysid, compid))
+    assert buf[2] & 1  # the signed flag
+    rx = _receiver(KEY)
+    out, bad = codec.decode_datagram(rx, buf)
+    assert bad == 0 and len(out) == 1
+    assert (out[0].get_srcSystem(), out[0].get_srcComponent()) == (sysid, compid)
+
+
+@FUZZ
+@given(st.lists(messages(), min_size=1, max_size=8))
+def test_several_frames_in_one_datagram(msgs):
+    tx = _sender()
+    frames = [_frame(c, v, tx) for c, v in msgs]
+    out, bad = codec.decode_datagram(_receiver(), b"".join(frames))
+    assert bad == 0
+    assert [m.get_msgId() for m in out] == [c.id for c, _ in msgs]
+    assert [m.get_seq() for m in out] == list(range(len(msgs)))
+
+
+# -- bad input ---------------------------------------------------------------------------------------
+
+
+@FUZZ
+@given(st.binary(max_size=600))
+def test_random_bytes_never_raise_and_are_counted(data):
+    out, bad = codec.decode_datagram(_receiver(), data)
+    assert isinstance(bad, int) and bad >= 0
+    if data and not out:
+        assert bad >= 1  # nothing decoded from something: counted
+
+
+@FUZZ
+@given(st.binary(min_size=1, max_size=300))
+def test_random_bytes_after_a_stx_never_raise(tail):
+    """Junk that looks like the start of a MAVLink 2 frame (0xFD, plausible length and flags)."""
+    for data in (b"\xfd" + tail, b"\xfd" + bytes([len(tail) % 256, 0, 0]) + tail, b"\xfe" + tail):
+        out, bad = codec.decode_datagram(_receiver(), data)
+        if not out:
+            assert bad >= 1
+
+
+def _mutated(draw, frames: list[bytes]) -> tuple[bytes, set[int], bool]:
+    """One mutation of a datagram made of ``frames``.
+
+    Returns the new datagram, the indices of the frames it damaged or cut off, and whether the
+    codec must count something bad (a damaged frame or junk bytes).
+    """
+    data = bytearray(b"".join(frames))
+    starts = [0]
+    for f in frames:
+        starts.append(starts[-1] + len(f))
+    kind = draw(st.sampled_from(["flip", "flips", "truncate", "insert", "delete", "overwrite"]))
+
+    def frame_of(pos: int) -> int:
+        return max(k for k in range(len(frames)) if starts[k] <= pos)
+
+    def changed() -> set[int]:
+        return {k for k in range(len(frames)) if bytes(data[starts[k]:starts[k + 1]]) != frames[k]}
+
+    if kind in ("flip", "flips"):
+        for _ in range(1 if kind == "flip" else draw(st.integers(2, 8))):
+            data[draw(st.integers(0, len(data) - 1))] ^= 1 << draw(st.integers(0, 7))
+        hit = changed()  # two flips of the same bit cancel out
+        return bytes(data), hit, bool(hit)
+    if kind == "truncate":
+        cut = draw(st.integers(0, len(data) - 1))
+        lost = {k for k in range(len(frames)) if starts[k + 1] > cut}
+        return bytes(data[:cut]), lost, cut > starts[frame_of(cut)]
+    pos = draw(st.integers(0, len(data) - 1))
+    k = frame_of(pos)
+    if kind == "insert":
+        junk = draw(st.binary(min_size=1, max_size=20))
+        return bytes(data[:pos] + junk + data[pos:]), (set() if pos == starts[k] else {k}), True
+    if kind == "delete":
+        end = min(pos + draw(st.integers(1, 20)), len(data))
+        return bytes(data[:pos] + data[end:]), {frame_of(j) for j in range(pos, end)}, True
+    junk = draw(st.binary(min_size=1, max_size=20))
+    end = min(pos + len(junk), len(data))
+    data[pos:end] = junk[: end - pos]
+    hit = changed()
+    return bytes(data), hit, bool(hit)
+
+
+@FUZZ
+@given(st.lists(messages(), min_size=1, max_size=4), st.data())
+def test_mutated_frames_never_raise_damage_is_counted_intact_frames_survive(msgs, data):
+    tx = _sender()
+    frames = [_frame(c, v, tx) for c, v in msgs]
+    buf, damaged, expect_bad = _mutated(data.draw, frames)
+    out, bad = codec.decode_datagram(_receiver(), buf)
+    # a damaged frame whose message id became one the dialect does not know comes back as
+    # pymavlink's MAVLink_unknown (id < 0, no CRC check possible): see test_unknown_message_id_is_counted
+    unknown = sum(m.get_msgId() < 0 for m in out)
+    assume(unknown == 0)  # that case has its own tests below
+    got = [bytes(m.get_msgbuf()) for m in out if m.get_msgId() >= 0]
+    # nothing made up: every message decoded is one of the frames sent, unchanged
+    for g in got:
+        assert g in frames
+    # every intact frame still decodes (a damaged neighbour costs only itself)
+    for k, f in enumerate(frames):
+        if k not in damaged:
+            assert f in got
+    # every damaged frame, and any junk, is counted
+    if expect_bad:
+        assert bad >= 1
+    assert len(got) <= len(frames)
+
+
+@FUZZ
+@given(messages(), st.integers(0, 40))
+def test_truncated_frame_is_counted_not_decoded(msg, keep):
+    cls, vals = msg
+    buf = _frame(cls, vals, _sender())
+    cut = buf[: min(keep, len(buf) - 1)]
+    out, bad = codec.decode_datagram(_receiver(), cut)
+    assert out == []
+    assert (bad >= 1) == bool(cut)
+
+
+# -- signing ------------------------------------------------------------------------------------------
+
+
+@FUZZ
+@given(messages())
+def test_wrong_key_and_unsigned_rejected_and_counted(msg):
+    cls, vals = msg
+    rx = _receiver(KEY)
+    for tx in (_sender(OTHER_KEY), _sender(None)):
+        out, bad = codec.decode_datagram(rx, _frame(cls, vals, tx))
+        assert _known(out) == [] and bad >= 1
+    assert rx.signing.reject_count == 2
+
+
+@FUZZ
+@given(messages(), st.integers(0, 12))
+def test_tampered_signature_rejected(msg, pos):
+    cls, vals = msg
+    buf = bytearray(_frame(cls, vals, _sender(KEY)))
+    buf[-13 + pos] ^= 0x01  # link id, timestamp or signature
+    out, bad = codec.decode_datagram(_receiver(KEY), bytes(buf))
+    assert _known(out) == [] and bad >= 1
+
+
+def test_replayed_signed_frame_is_rejected_and_counted():
+    tx = _sender(KEY)
+    rx = _receiver(KEY)
+    sp = D.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 5.0, 0.0, 0, 0, 0, 0, 0, 0)
+    first = codec.pack(tx, sp)
+    out, bad = codec.decode_datagram(rx, first)
+    assert len(out) == 1 and bad == 0
+    for _ in range(3):
+        out, bad = codec.decode_datagram(rx, first)  # the very same bytes again
+        assert out == [] and bad >= 1
+    assert getattr(rx, "replays", 0) == 3
+    # a fresh frame from the same sender still goes through
+    out, bad = codec.decode_datagram(rx, codec.pack(tx, sp))
+    assert len(out) == 1 and bad == 0
+
+
+def test_old_signed_frame_from_a_new_stream_is_rejected():
+    """A capture older than the replay window (60 s) from a stream the receiver never saw."""
+    tx = _sender(KEY)
+    tx.signing.timestamp -= 100 * 60 * 100_000  # 100 minutes ago
+    rx = _receiver(KEY)
+    out, bad = codec.decode_datagram(rx, codec.pack(tx, D.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)))
+    assert out == [] and bad >= 1
+
+
+def test_bad_key_files(tmp_path):
+    p = tmp_path / "k"
+    p.write_bytes(b"short")
+    with pytest.raises(codec.SigningError, match="32 bytes"):
+        codec.load_signing_key(p)
+    with pytest.raises(codec.SigningError, match="cannot read"):
+        codec.load_signing_key(tmp_path / "missing")
+    p.write_text(KEY.hex() + "\n")
+    assert codec.load_signing_key(p) == KEY
+
+
+def test_signed_header_mutation_counted_with_signing_on():
+    """Any single bit flip in a signed frame is refused by a signing endpoint."""
+    tx = _sender(KEY)
+    frame = codec.pack(tx, D.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+    flips = 0
+    for pos in range(len(frame)):
+        for bit in range(8):
+            b = bytearray(frame)
+            b[pos] ^= 1 << bit
+            out, bad = codec.decode_datagram(_receiver(KEY), bytes(b))
+            assert _known(out) == [] and bad >= 1, (pos, bit)
+            flips += 1
+    assert flips == 8 * len(frame)
+
+
+def test_all_single_bit_flips_of_an_unsigned_frame_are_caught():
+    frame = codec.pack(_sender(), D.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+    for pos in range(len(frame)):
+        for bit in range(8):
+            b = bytearray(frame)
+            b[pos] ^= 1 << bit
+            out, bad = codec.decode_datagram(_receiver(), bytes(b))
+            assert _known(out) == [] and bad >= 1, (pos, bit)
+
+
+def _unknown_id_frame(key: bytes | None) -> bytes:
+    """A well-formed frame with a message id the dialect does not define (a bit flip in msgid does this)."""
+    frame = bytearray(codec.pack(_sender(key), D.MAVLink_mission_item_reached_message(0)))
+    assert frame[7:10] == bytes([46, 0, 0])
+    frame[8] ^= 0x01  # msgid 46 -> 302, not in common.xml nor cuas.xml
+    assert 302 not in D.mavlink_map
+    return bytes(frame)
+
+
+@pytest.mark.parametrize("key", [None, KEY], ids=["unsigned-endpoint", "signing-endpoint"])
+def test_unknown_message_id_is_counted(key):
+    """A frame with an unknown message id cannot be CRC- or signature-checked: it must count as bad.
+
+    pymavlink returns ``MAVLink_unknown`` for it before checking the CRC or the signature, and
+    ``decode_datagram`` passes it on with ``bad == 0``; the swarm then drops it without counting
+    (``Swarm._handle``: ``if m.get_msgId() < 0: return``). So a corrupted frame, or an unsigned
+    frame at a signing endpoint, goes uncounted.
+    """
+    out, bad = codec.decode_datagram(_receiver(key), _unknown_id_frame(None))
+    assert [m for m in out if m.get_msgId() >= 0] == []
+    assert bad >= 1, f"unknown message id: decoded as {out!r}, bad={bad}"
+
+
+def test_a_corrupt_frame_does_not_swallow_the_next_intact_one():
+    """Two bytes cut from a HEARTBEAT: the bogus 12-byte 'frame' left at its start reads as an
+    unknown message id, is accepted unchecked, and its length runs over the next frame's start, so
+    the intact second HEARTBEAT is lost too (found by the mutation test above)."""
+    tx = _sender()
+    hb = D.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 0)
+    f0, f1 = codec.pack(tx, hb), codec.pack(tx, hb)
+    buf = f0[:1] + f0[3:] + f1
+    out, bad = codec.decode_datagram(_receiver(), buf)
+    assert bad >= 1
+    assert [bytes(m.get_msgbuf()) for m in out if m.get_msgId() >= 0] == [f1]
