@@ -13,8 +13,11 @@ from typing import Protocol
 import numpy as np
 
 from estimator.types import Scan
+from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.world import AllyActions
+
+SLOT_KINDS = (("dr", "drone_radar", codec.A_RADAR_ACTIVE), ("eo", "eo", codec.A_EO_ACTIVE), ("rf", "rf", codec.A_RF_ACTIVE))
 
 
 @dataclass
@@ -77,3 +80,68 @@ class Link(Protocol):
 
     def close(self) -> None:
         ...
+
+
+class LinkError(RuntimeError):
+    """The other end stopped answering (after the bounded retries)."""
+
+
+def tick_data_from_wire(
+    tick: int,
+    dt_s: float,
+    allies: codec.AllyWire,
+    gr_pos_m: np.ndarray,
+    gr_active: np.ndarray,
+    det: codec.DetWire,
+    outcome: str | None,
+    team_reward: float,
+    neutralized: int,
+    allies_lost: int,
+    link_up: np.ndarray | None = None,
+    since_heartbeat_s: np.ndarray | None = None,
+) -> TickData:
+    """Build what the GCS sees from the values that crossed the wire (both links use this)."""
+    n = allies.north_m.shape[0]
+    n_gr = int(np.asarray(gr_pos_m).reshape(-1, 2).shape[0])
+    t_s = tick * dt_s
+    pos = codec.wire_pos_local(allies)
+    flags = allies.flags.astype(np.int64)
+    view = AlliesView(
+        sysid=np.arange(1, n + 1),
+        pos_m=pos,
+        vel_m_s=codec.wire_vel_local(allies),
+        heading_rad=codec.yaw_to_heading(allies.yaw_rad),
+        eo_rad=allies.eo_rad.copy(),
+        functional=(flags & codec.A_FUNCTIONAL) > 0,
+        radar_on=(flags & codec.A_RADAR_ON) > 0,
+        emp_used=(flags & codec.A_EMP_USED) > 0,
+        link_up=np.ones(n, dtype=bool) if link_up is None else link_up,
+        since_heartbeat_s=np.zeros(n) if since_heartbeat_s is None else since_heartbeat_s,
+    )
+    gr_pos_m = np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2)
+    spos = np.empty((det.endpoint.size, 2))
+    is_gr = det.endpoint < n_gr
+    spos[is_gr] = gr_pos_m[det.endpoint[is_gr]]
+    spos[~is_gr] = pos[det.endpoint[~is_gr] - n_gr]
+    det_pos = codec.offsets_to_local(det.offsets, spos, det.res_mm)
+    slot = codec.info_slot(det.info)
+    payload = codec.info_payload(det.info)
+    b = det.bounds
+    scans: list[Scan] = []
+    for g in range(n_gr):
+        if gr_active[g]:
+            lo, hi = b[g], b[g + 1]
+            scans.append(Scan(t_s=t_s, sensor_id=f"gr-{g + 1}", sensor_kind="ground_radar",
+                              sensor_pos_m=gr_pos_m[g].copy(), pos_m=det_pos[lo:hi], payload=payload[lo:hi]))
+    for i in range(n):
+        lo, hi = b[n_gr + i], b[n_gr + i + 1]
+        for s, (prefix, kind, bit) in enumerate(SLOT_KINDS):
+            if flags[i] & bit:
+                sel = slice(lo, hi) if hi == lo else np.flatnonzero(slot[lo:hi] == s) + lo
+                scans.append(Scan(t_s=t_s, sensor_id=f"{prefix}-{i + 1}", sensor_kind=kind,
+                                  sensor_pos_m=pos[i].copy(), pos_m=det_pos[sel], payload=payload[sel]))
+    status = TrialStatus(
+        tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=allies.reward.astype(float),
+        neutralized=int(neutralized), allies_lost=int(allies_lost),
+    )
+    return TickData(t_s=t_s, allies=view, scans=scans, status=status)

@@ -1,7 +1,9 @@
 """The in-process link: the GCS-side stack drives a ``World`` by direct calls (``--link inproc``).
 
-It gives exactly what the MAVLink link gives for the same seed: the same telemetry, scans and
-trial status (the equivalence test in ``tests/gcs`` checks it), only without sockets.
+It gives exactly what the MAVLink link gives for the same seed: commands, telemetry, detections
+and the red link's enemy commands go through the same rounding functions of the codec as on the
+wire (``gcs.protocol.codec``), so the trajectories are bit-identical; only the sockets are gone.
+The equivalence test in ``tests/gcs/test_link_equivalence.py`` checks it.
 """
 
 from __future__ import annotations
@@ -9,14 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 from estimator.types import Scan
-from gcs.link.base import AlliesView, TickData, TrialStatus
+from gcs.link.base import TickData, tick_data_from_wire
+from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.sensors import SENSOR_KINDS, Detections
+from sim_vehicles.vehicles import world_wire
 from sim_vehicles.world import AllyActions, World
 
 
 def scans_from_detections(det: Detections) -> list[Scan]:
-    """The active sensors' scans of one tick, without the truth columns."""
+    """The active sensors' scans of one tick at full precision, without the truth columns."""
     bounds = det.scan_bounds()
     out = []
     for s in np.flatnonzero(det.sensor_active):
@@ -34,23 +38,6 @@ def scans_from_detections(det: Detections) -> list[Scan]:
     return out
 
 
-def allies_view(world: World) -> AlliesView:
-    a = world.allies
-    n = world.n_allies
-    return AlliesView(
-        sysid=np.arange(1, n + 1),
-        pos_m=a.pos_m.copy(),
-        vel_m_s=a.vel_m_s.copy(),
-        heading_rad=a.heading_rad.copy(),
-        eo_rad=a.eo_rad.copy(),
-        functional=a.functional.copy(),
-        radar_on=a.radar_on.copy(),
-        emp_used=a.emp_used.copy(),
-        link_up=np.ones(n, dtype=bool),
-        since_heartbeat_s=np.zeros(n),
-    )
-
-
 class InprocLink:
     """A ``Link`` that owns a ``World`` in this process."""
 
@@ -61,24 +48,24 @@ class InprocLink:
     def _data(self, reward: float, ally_rewards: np.ndarray) -> TickData:
         w = self.world
         assert w is not None
-        status = TrialStatus(
-            tick=w.tick,
-            outcome=w.outcome,
-            team_reward=float(reward),
-            ally_rewards=np.asarray(ally_rewards, dtype=float),
-            neutralized=int((~w.enemies.functional).sum()),
-            allies_lost=int((~w.allies.functional).sum()),
+        allies, gr_pos, gr_active, det = world_wire(w, ally_rewards)
+        return tick_data_from_wire(
+            w.tick, w.params.dt_s, allies, gr_pos, gr_active, det, w.outcome, float(reward),
+            int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()),
         )
-        return TickData(t_s=w.t_s, allies=allies_view(w), scans=scans_from_detections(w.detections), status=status)
 
     def reset(self, seed: int | None) -> TickData:
         self.world = World(self.scenario, seed=seed)
         return self._data(0.0, np.zeros(self.world.n_allies))
 
     def step(self, commands: AllyActions) -> TickData:
-        if self.world is None:
+        w = self.world
+        if w is None:
             raise RuntimeError("InprocLink.step before reset")
-        res = self.world.step(commands)
+        p = w.params
+        acts = codec.roundtrip_actions(commands, p.v_sr_max_m_s, p.v_as_max_rad_s)
+        enemy = codec.fleet_roundtrip(w.attacker_command())
+        res = w.step(acts, enemy)
         return self._data(res.reward, res.ally_rewards)
 
     def close(self) -> None:

@@ -1,0 +1,77 @@
+"""``cuas swarm``: launch the SITL swarm of a scenario (one MAVLink endpoint per vehicle)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from sim_vehicles.config import UserError
+
+
+def host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not (0 < int(port) < 65536):
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return (host or "127.0.0.1", int(port))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="default", help="scenario NAME or FILE.yaml (default: default)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the first trial (a reset from the GCS picks its own)")
+    p.add_argument("--gcs", type=host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
+                   help="where the vehicles send (the GCS listens there; default 127.0.0.1:14550)")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_true", help="advance one tick per step request of the GCS")
+    clock.add_argument("--speedup", type=float, default=None, metavar="X", help="real time: one tick every dt/X seconds")
+    p.add_argument("--host", default="127.0.0.1", help="address the endpoints bind to (default loopback)")
+    p.add_argument("--port-base", type=int, default=0,
+                   help="fixed ports: ally i at BASE+i, radar g at BASE+200+g, clock at BASE+250 (default: ephemeral)")
+    p.add_argument("--red-port", type=int, default=0, help="port of the red link's attacker endpoint (default: ephemeral)")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 bytes)")
+    p.add_argument("--tlog", metavar="FILE", help="record the blue link as a .tlog (mavlogdump.py reads it)")
+    p.add_argument("--detections-log", metavar="FILE", help="write every tick's sensor scans (DESIGN section 5)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds of wall time")
+    p.add_argument("--json", action="store_true", help="print the endpoints' ports, and the counts at exit, as JSON lines")
+
+
+def run(args: argparse.Namespace) -> int:
+    from gcs.protocol import codec
+    from sim_vehicles.swarm import Swarm, SwarmConfig
+
+    key = None
+    if args.signing_key:
+        try:
+            key = codec.load_signing_key(args.signing_key)
+        except codec.SigningError as exc:
+            raise UserError(str(exc)) from None
+    if args.speedup is not None and not (args.speedup > 0):
+        raise UserError(f"--speedup: must be positive, got {args.speedup}")
+    cfg = SwarmConfig(
+        scenario=args.scenario, seed=args.seed, gcs=args.gcs, host=args.host, port_base=args.port_base,
+        red_port=args.red_port, lockstep=args.speedup is None, speedup=args.speedup or 1.0,
+        signing_key=key, tlog=args.tlog, detections_log=args.detections_log,
+    )
+    try:
+        swarm = Swarm(cfg)
+    except OSError as exc:
+        raise UserError(f"cannot open the endpoints: {exc.strerror or exc}") from None
+    if key is None:
+        print("cuas swarm: MAVLink link is unauthenticated (no --signing-key)", file=sys.stderr)
+    info = {"event": "ready", "gcs": f"{cfg.gcs[0]}:{cfg.gcs[1]}", "mode": "lockstep" if cfg.lockstep else f"speedup {cfg.speedup:g}",
+            "scenario": swarm.scenario.name, **swarm.addresses()}
+    if args.json:
+        print(json.dumps(info), flush=True)
+    else:
+        print(f"cuas swarm: {swarm.scenario.name}, {swarm.world.n_allies} allies, {swarm.world.n_enemies} enemies, "
+              f"{info['mode']}, sending to {info['gcs']} (clock port {info['clock']})", flush=True)
+    try:
+        swarm.run(duration_s=args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stats = swarm.stats()
+        swarm.close()
+        if args.json:
+            print(json.dumps({"event": "exit", **stats}), flush=True)
+    return 0

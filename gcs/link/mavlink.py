@@ -1,0 +1,536 @@
+"""The ground station's MAVLink link (``--link mavlink``): one UDP endpoint, state per sysid.
+
+``MavlinkLink`` binds the GCS port (default 127.0.0.1:14550, sysid 255), learns every vehicle
+from what it sends (allies sysid 1..200, ground radars 201.., the simulation clock 250), keeps
+per-vehicle state (last telemetry, mode, armed, link up/down with the time since the last
+heartbeat: lost after 3 s, found again when heartbeats return), sends the GCS heartbeat at
+1 Hz, sends setpoints and commands (COMMAND_LONG with ACK tracking and bounded retries), and
+drives the simulation clock.
+
+Lockstep (default): ``step(commands)`` sends every ally's SET_POSITION_TARGET_LOCAL_NED and
+CUAS_ALLY_COMMAND and every radar's CUAS_SENSOR_COMMAND stamped with the current tick, then a
+CUAS_CLOCK step request, and waits for the tick's whole batch; a lost datagram is a timeout and
+a retry with the same request id (the swarm answers a repeated id with the same batch).
+Real time (``realtime=True``): ``step(commands)`` sends the commands and returns the next tick
+the swarm produced by itself.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from gcs.link.base import LinkError, TickData, tick_data_from_wire
+from gcs.protocol import codec
+from sim_vehicles.scenario import Scenario, load_scenario
+from sim_vehicles.world import AllyActions
+
+LOST_AFTER_S = 3.0
+TYPE_MASK_VELOCITY = 1 | 2 | 4 | 64 | 128 | 256 | 1024  # ignore position, acceleration, yaw; use velocity and yaw rate
+MAX_DATAGRAM = 1400
+ID_HEARTBEAT, ID_ATTITUDE, ID_LPN, ID_ACK, ID_PARAM_VALUE = 0, 30, 32, 77, 22
+ID_DET, ID_ALLY, ID_SENSOR, ID_STATUS = 54000, 54001, 54002, 54006
+
+
+@dataclass
+class VehicleState:
+    """What the GCS knows of one system."""
+
+    sysid: int
+    compid: int = 0
+    addr: tuple | None = None
+    last_heartbeat: float = -1e9  # monotonic seconds
+    mav_type: int = -1
+    autopilot: int = -1
+    mode: int = -1
+    armed: bool = False
+    system_status: int = 0
+    last: dict = field(default_factory=dict)  # message name -> last message
+    params: dict = field(default_factory=dict)
+
+    @property
+    def since_heartbeat_s(self) -> float:
+        return time.monotonic() - self.last_heartbeat
+
+    @property
+    def link_up(self) -> bool:
+        return self.since_heartbeat_s < LOST_AFTER_S
+
+    @property
+    def mode_name(self) -> str:
+        return codec.MODE_NAMES.get(self.mode, str(self.mode))
+
+
+class Status(NamedTuple):
+    """CUAS_TRIAL_STATUS: the clock's report that closes a tick's batch."""
+
+    request_id: int
+    tick: int
+    team_reward: float
+    dt_s: float
+    n_allies: int
+    n_sensors: int
+    neutralized: int
+    allies_lost: int
+    n_msgs: int
+    outcome: int
+    state: int
+
+
+class _Batch:
+    __slots__ = ("lpn", "att", "ally", "sensor", "det", "count")
+
+    def __init__(self) -> None:
+        self.lpn: dict = {}
+        self.att: dict = {}
+        self.ally: dict = {}
+        self.sensor: dict = {}
+        self.det: dict = {}
+
+    def size(self) -> int:
+        return len(self.lpn) + len(self.att) + len(self.ally) + len(self.sensor) + len(self.det)
+
+
+class MavlinkLink:
+    """A ``Link`` over MAVLink 2 / UDP to a running ``cuas swarm``."""
+
+    def __init__(
+        self,
+        scenario: Scenario | str,
+        *,
+        listen: tuple[str, int] = ("127.0.0.1", 14550),
+        signing_key: bytes | None = None,
+        realtime: bool = False,
+        step_timeout_s: float = 0.25,
+        retries: int = 40,
+        connect_timeout_s: float = 10.0,
+        quiet: bool = False,
+    ) -> None:
+        self.scenario_ref = scenario if isinstance(scenario, str) else scenario.name
+        self.scenario = load_scenario(scenario) if isinstance(scenario, str) else scenario
+        self.realtime = realtime
+        self.step_timeout_s = step_timeout_s
+        self.retries = retries
+        self.connect_timeout_s = connect_timeout_s
+        self.d = codec.dialect()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.sock.bind(listen)
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        # the clock's requests and replies use a socket of their own, so that waiting for a
+        # tick wakes this process once (on the status that closes the batch), not per datagram
+        self.ctrl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.ctrl.bind((listen[0], 0))
+        self.ctrl.setblocking(False)
+        self.mav = codec.make_mav(codec.GCS_SYSID, codec.GCS_COMPID, signing_key)
+        self.fr = codec.Framer(self.mav, raw_ids=(ID_ATTITUDE, ID_LPN, ID_DET, ID_ALLY, ID_SENSOR, ID_STATUS))
+        sp = self.fr.spec
+        self._ix_ally = tuple(sp(ID_ALLY).index(n) for n in ("tick", "eo_rad", "reward", "flags", "det_parts"))
+        self._ix_det = tuple(sp(ID_DET).index(n) for n in ("tick", "res_mm", "part", "count", "dx", "dy", "info"))
+        self._ix_status = tuple(sp(ID_STATUS).index(n) for n in Status._fields)
+        if signing_key is None and not quiet:
+            print("cuas gcs: MAVLink link is unauthenticated (no --signing-key)", file=sys.stderr)
+        self.vehicles: dict[int, VehicleState] = {}
+        self.counters: dict[str, int] = {}
+        self._logged: set = set()
+        self.request_id = 0
+        self.tick: int | None = None
+        self.n_allies = 0
+        self.n_sensors = 0
+        self.dt_s = self.scenario.params.dt_s
+        self._batches: dict[int, _Batch] = {}
+        self._status: dict[int, object] = {}  # request id -> last CUAS_TRIAL_STATUS
+        self._rt_status: dict[int, object] = {}  # tick -> status (real time)
+        self._acks: dict[tuple[int, int], int] = {}
+        self._next_heartbeat = 0.0
+        self.messages_received = 0
+        self.bytes_received = 0
+        self.messages_sent = 0
+        self.bytes_sent = 0
+        self.retransmits = 0
+
+    # -- bookkeeping ------------------------------------------------------------------------
+
+    def _bump(self, kind: str, detail: str = "") -> None:
+        self.counters[kind] = self.counters.get(kind, 0) + 1
+        if kind not in self._logged:
+            self._logged.add(kind)
+            print(f"cuas gcs: ignored {kind}{': ' + detail if detail else ''} (counted; logged once)", file=sys.stderr)
+
+    def vehicle(self, sysid: int) -> VehicleState:
+        v = self.vehicles.get(sysid)
+        if v is None:
+            v = self.vehicles[sysid] = VehicleState(sysid)
+        return v
+
+    def allies_online(self) -> list[int]:
+        return sorted(s for s, v in self.vehicles.items() if 1 <= s <= codec.MAX_ALLIES and v.link_up)
+
+    # -- receiving ----------------------------------------------------------------------------
+
+    def pump(self, timeout_s: float = 0.0) -> int:
+        """Receive and handle everything that arrives within ``timeout_s``; returns datagrams read."""
+        n = 0
+        deadline = time.monotonic() + timeout_s
+        self._heartbeat()
+        recv = self.sock.recvfrom
+        while True:
+            try:
+                data, addr = recv(65536)
+            except BlockingIOError:
+                if n:
+                    return n  # drained what had arrived
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return n
+                select.select([self.sock], [], [], min(left, 0.5))
+                self._heartbeat()
+                continue
+            n += 1
+            self._datagram(data, addr)
+
+    def _wait_ctrl(self, timeout_s: float) -> None:
+        """Wait for the clock's reply on the control socket and handle it."""
+        try:
+            data, addr = self.ctrl.recvfrom(65536)
+        except BlockingIOError:
+            r, _, _ = select.select([self.ctrl, self.sock], [], [], timeout_s)
+            if self.ctrl not in r:
+                return
+            try:
+                data, addr = self.ctrl.recvfrom(65536)
+            except BlockingIOError:
+                return
+        self._datagram(data, addr, clock=True)
+        while True:
+            try:
+                data, addr = self.ctrl.recvfrom(65536)
+            except BlockingIOError:
+                return
+            self._datagram(data, addr, clock=True)
+
+    def _datagram(self, data: bytes, addr, clock: bool = False) -> None:
+        self.bytes_received += len(data)
+        items, bad = self.fr.parse(data)
+        if bad:
+            self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
+        self.messages_received += len(items)
+        for item in items:
+            self._handle(item, addr, clock)
+
+    def _handle(self, item, addr, clock: bool = False) -> None:
+        mid, s, comp, m = item
+        if not (1 <= s <= codec.MAX_ALLIES or codec.SENSOR_SYSID_BASE < s <= codec.CLOCK_SYSID):
+            if s != codec.GCS_SYSID:
+                self._bump("packet from an unknown system", f"sysid {s}")
+            return
+        v = self.vehicles.get(s)
+        if v is None:
+            v = self.vehicle(s)
+        if not clock:
+            v.addr = addr
+        v.compid = comp
+        if mid == ID_LPN or mid == ID_ATTITUDE:  # wire tuples: time_boot_ms first
+            t = int(round(m[0] / (self.dt_s * 1000.0)))
+            b = self._batches.get(t)
+            if b is None:
+                b = self._batches[t] = _Batch()
+            if mid == ID_LPN:
+                b.lpn[s] = m
+                v.last["LOCAL_POSITION_NED"] = m
+            else:
+                b.att[s] = m
+                v.last["ATTITUDE"] = m
+        elif mid == ID_DET or mid == ID_ALLY or mid == ID_SENSOR:
+            tick = m[self._ix_det[0]] if mid == ID_DET else (m[self._ix_ally[0]] if mid == ID_ALLY else m[0])
+            b = self._batches.get(tick)
+            if b is None:
+                b = self._batches[tick] = _Batch()
+            if mid == ID_DET:
+                b.det[(s, m[self._ix_det[2]])] = m
+            elif mid == ID_ALLY:
+                b.ally[s] = m
+            else:
+                b.sensor[s] = m
+        elif mid == ID_STATUS:
+            st = Status(*[m[k] for k in self._ix_status])
+            self._status[st.request_id] = st
+            if st.request_id == 0:
+                self._rt_status[st.tick] = st
+        elif mid == ID_HEARTBEAT:
+            v.last_heartbeat = time.monotonic()
+            v.mav_type, v.autopilot = m.type, m.autopilot
+            v.mode, v.system_status = m.custom_mode, m.system_status
+            v.armed = bool(m.base_mode & 128)
+        elif mid == ID_ACK:
+            self._acks[(s, m.command)] = m.result
+        elif mid == ID_PARAM_VALUE:
+            pid = m.param_id.decode() if isinstance(m.param_id, bytes) else m.param_id
+            v.params[pid.rstrip("\x00")] = m.param_value
+        else:
+            v.last[m.msgname] = m
+
+    # -- sending ------------------------------------------------------------------------------
+
+    def _send(self, addr, msgs: list, sock: socket.socket | None = None) -> None:
+        sock = sock or self.sock
+        buf = b""
+        fr = self.fr
+        for m in msgs:
+            p = fr.encode(m[0], *m[1]) if type(m) is tuple else fr.pack(m)
+            if buf and len(buf) + len(p) > MAX_DATAGRAM:
+                sock.sendto(buf, addr)
+                self.bytes_sent += len(buf)
+                buf = b""
+            buf += p
+        if buf:
+            sock.sendto(buf, addr)
+            self.bytes_sent += len(buf)
+        self.messages_sent += len(msgs)
+
+    def _heartbeat(self) -> None:
+        now = time.monotonic()
+        if now < self._next_heartbeat:
+            return
+        self._next_heartbeat = now + 1.0
+        d = self.d
+        hb = d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3)
+        for v in list(self.vehicles.values()):
+            if v.addr is not None and v.link_up:
+                self._send(v.addr, [hb])
+
+    def command_long(self, sysid: int, command: int, params=(0, 0, 0, 0, 0, 0, 0), *, timeout_s: float = 0.5,
+                     retries: int = 3, component: int = codec.AUTOPILOT_COMPID) -> int | None:
+        """Send a COMMAND_LONG and wait for its ACK (bounded retries); the MAV_RESULT or None."""
+        v = self.vehicles.get(sysid)
+        if v is None or v.addr is None:
+            raise LinkError(f"no vehicle with sysid {sysid}")
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(retries + 1):
+            self._acks.pop((sysid, command), None)
+            msg = self.d.MAVLink_command_long_message(sysid, component, command, attempt, *p)
+            self._send(v.addr, [msg])
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                self.pump(min(0.02, deadline - time.monotonic()))
+                if (sysid, command) in self._acks:
+                    return self._acks.pop((sysid, command))
+        return None
+
+    # -- the clock ----------------------------------------------------------------------------
+
+    def wait_for_clock(self, timeout_s: float | None = None) -> None:
+        deadline = time.monotonic() + (self.connect_timeout_s if timeout_s is None else timeout_s)
+        while codec.CLOCK_SYSID not in self.vehicles or self.vehicles[codec.CLOCK_SYSID].addr is None:
+            if time.monotonic() >= deadline:
+                raise LinkError(f"no swarm heard on {self.address[0]}:{self.address[1]} "
+                                f"within {self.connect_timeout_s:g} s (is `cuas swarm` running with --gcs to this port?)")
+            self.pump(0.05)
+
+    def _clock(self, op: int, *, seed: int | None = None, tick: int = 0, n_commands: int = 0, scenario: str = ""):
+        return self.d.MAVLink_cuas_clock_message(
+            0 if seed is None else int(seed) & 0xFFFFFFFFFFFFFFFF, self.request_id, tick, n_commands,
+            codec.CLOCK_SYSID, codec.CLOCK_COMPID, op, int(seed is not None), scenario.encode()[:64])
+
+    def _exchange(self, sends: list, tick_expected: int | None) -> tuple:
+        """Send, wait for the status of ``self.request_id`` and its full batch; retry on loss."""
+        rid = self.request_id
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.retransmits += 1
+            for addr, msgs in sends[:-1]:
+                self._send(addr, msgs)
+            self._send(sends[-1][0], sends[-1][1], sock=self.ctrl)
+            deadline = time.monotonic() + self.step_timeout_s
+            while True:
+                st = self._status.get(rid)
+                if st is not None:
+                    if st.state == 1:  # INCOMPLETE: commands lost, resend them
+                        del self._status[rid]
+                        break
+                    if st.state in (2, 3):
+                        raise LinkError(f"swarm refused request {rid} (state {st.state}, tick {st.tick})")
+                    b = self._batches.get(st.tick)
+                    if (b.size() if b else 0) >= st.n_msgs and self._batch_complete(st, b):
+                        return st, b
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                if st is None:
+                    self._wait_ctrl(min(left, 0.05))
+                    self.pump(0.0)
+                else:  # status here, batch not yet: give stragglers a moment
+                    self.pump(min(left, 0.01))
+            if st is not None and st.state == 0:
+                sends = sends[-1:]  # the batch was incomplete: the repeated request gets it again
+        raise LinkError(f"swarm not answering request {rid} after {self.retries} retries")
+
+    def _batch_complete(self, st, b) -> bool:
+        if b is None:
+            return st.n_allies == 0 and st.n_sensors == 0
+        n, g = st.n_allies, st.n_sensors
+        if len(b.ally) < n or len(b.lpn) < n or len(b.att) < n or len(b.sensor) < g:
+            return False
+        ip = self._ix_ally[4]
+        for s in range(1, n + 1):
+            a = b.ally.get(s)
+            if a is None or s not in b.lpn or s not in b.att:
+                return False
+            for p in range(a[ip]):
+                if (s, p) not in b.det:
+                    return False
+        for k in range(g):
+            s = codec.SENSOR_SYSID_BASE + 1 + k
+            ss = b.sensor.get(s)
+            if ss is None:
+                return False
+            for p in range(ss[5]):
+                if (s, p) not in b.det:
+                    return False
+        return True
+
+    def _tick_data(self, st, b: _Batch) -> TickData:
+        n, g = st.n_allies, st.n_sensors
+        self.n_allies, self.n_sensors = n, g
+        self.dt_s = st.dt_s
+        self.tick = st.tick
+        lpn = [b.lpn[s] for s in range(1, n + 1)]
+        att = [b.att[s] for s in range(1, n + 1)]
+        ally = [b.ally[s] for s in range(1, n + 1)]
+        lp = np.array(lpn, dtype=np.float64).reshape(-1, 7)
+        ia = self._ix_ally
+        al = np.array([(m[ia[1]], m[ia[2]], m[ia[3]]) for m in ally], dtype=np.float64).reshape(-1, 3)
+        aw = codec.AllyWire(
+            north_m=lp[:, 1], east_m=lp[:, 2], vn_m_s=lp[:, 4], ve_m_s=lp[:, 5],
+            yaw_rad=np.array([m[3] for m in att], dtype=np.float64),
+            eo_rad=al[:, 0], reward=al[:, 1], flags=al[:, 2].astype(np.uint8),
+        )
+        sens = [b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] for k in range(g)]
+        gr_pos = np.array([[m[1], m[2]] for m in sens], dtype=np.float64).reshape(-1, 2)
+        gr_active = np.array([bool(m[4]) for m in sens], dtype=bool)
+        _, i_res, _, i_count, i_dx, i_dy, i_info = self._ix_det
+        per = codec.DET_PER_MSG
+        dx: list = []
+        dy: list = []
+        info: list = []
+        counts = []
+        res_mm = 100
+        owners = [(codec.SENSOR_SYSID_BASE + 1 + k, sens[k][5]) for k in range(g)]
+        owners += [(s, ally[s - 1][ia[4]]) for s in range(1, n + 1)]
+        det_msgs = b.det
+        for s, parts in owners:
+            c = 0
+            for p in range(parts):
+                m = det_msgs[(s, p)]
+                k = min(m[i_count], per)
+                dx += m[i_dx : i_dx + k]
+                dy += m[i_dy : i_dy + k]
+                info += m[i_info : i_info + k]
+                c += k
+                res_mm = m[i_res]
+            counts.append(c)
+        bounds = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+        det = codec.DetWire(
+            res_mm=res_mm,
+            endpoint=np.repeat(np.arange(g + n), counts),
+            offsets=np.stack((np.array(dx, dtype=np.int16), np.array(dy, dtype=np.int16)), axis=1).reshape(-1, 2),
+            info=np.array(info, dtype=np.uint8),
+            bounds=bounds,
+        )
+        vs = [self.vehicles.get(s) for s in range(1, n + 1)]
+        link_up = np.array([v is not None and v.link_up for v in vs], dtype=bool)
+        since = np.array([v.since_heartbeat_s if v is not None else np.inf for v in vs])
+        for t in [t for t in self._batches if t <= st.tick]:
+            del self._batches[t]
+        return tick_data_from_wire(
+            st.tick, st.dt_s, aw, gr_pos, gr_active, det, codec.OUTCOME_NAMES.get(st.outcome), st.team_reward,
+            st.neutralized, st.allies_lost, link_up, since)
+
+    def reset(self, seed: int | None) -> TickData:
+        """Start a new trial of the link's scenario with ``seed``; returns tick 1's data."""
+        self.wait_for_clock()
+        self.request_id += 1
+        self._batches.clear()
+        self._rt_status.clear()
+        clock = self.vehicles[codec.CLOCK_SYSID].addr
+        msg = self._clock(1, seed=seed, scenario=self.scenario_ref)
+        st, b = self._exchange([(clock, [msg])], None)
+        return self._tick_data(st, b)
+
+    def step(self, commands: AllyActions) -> TickData:
+        """Send this tick's commands; lockstep: advance one tick; real time: the next tick."""
+        if self.tick is None:
+            raise LinkError("MavlinkLink.step before reset")
+        k = self.tick
+        d = self.d
+        p = self.scenario.params
+        w = codec.command_wire(commands, p.v_sr_max_m_s, p.v_as_max_rad_s)
+        t_ms = codec.tick_ms(k, self.dt_s)
+        vn, ve, yr, eo = w["vn"].tolist(), w["ve"].tolist(), w["yaw_rate"].tolist(), w["eo_rate"].tolist()
+        fl = w["flags"].tolist()
+        sends = []
+        n = min(self.n_allies, len(w["vn"]))
+        for i in range(n):
+            v = self.vehicles.get(i + 1)
+            if v is None or v.addr is None:
+                continue
+            sends.append((v.addr, [
+                (84, (t_ms, i + 1, codec.AUTOPILOT_COMPID, 1, TYPE_MASK_VELOCITY, 0.0, 0.0, 0.0,
+                      vn[i], ve[i], 0.0, 0.0, 0.0, 0.0, 0.0, yr[i])),
+                (54003, (k, eo[i], i + 1, codec.AUTOPILOT_COMPID, fl[i])),
+            ]))
+        for g in range(min(self.n_sensors, len(w["gr_rate"]))):
+            s = codec.SENSOR_SYSID_BASE + 1 + g
+            v = self.vehicles.get(s)
+            if v is None or v.addr is None:
+                continue
+            sends.append((v.addr, [(54004, (k, float(w["gr_rate"][g]), s, codec.PERIPHERAL_COMPID))]))
+        if self.realtime:
+            for addr, msgs in sends:
+                self._send(addr, msgs)
+            return self.wait_tick(after=k)
+        self.request_id += 1
+        clock = self.vehicles[codec.CLOCK_SYSID].addr
+        sends.append((clock, [self._clock(0, tick=k, n_commands=len(sends))]))
+        st, b = self._exchange(sends, k + 1)
+        return self._tick_data(st, b)
+
+    def wait_tick(self, after: int, timeout_s: float | None = None) -> TickData:
+        """Real time: the first complete tick later than ``after``."""
+        deadline = time.monotonic() + (timeout_s if timeout_s is not None else max(5.0, 3 * self.dt_s * 10))
+        while time.monotonic() < deadline:
+            for t in sorted(self._rt_status):
+                if t > after:
+                    st = self._rt_status[t]
+                    b = self._batches.get(t)
+                    if b is not None and self._batch_complete(st, b):
+                        for old in [x for x in self._rt_status if x <= t]:
+                            del self._rt_status[old]
+                        return self._tick_data(st, b)
+            self.pump(0.02)
+        raise LinkError(f"no tick after {after} within the timeout")
+
+    def stats(self) -> dict:
+        return {
+            "messages_received": self.messages_received,
+            "bytes_received": self.bytes_received,
+            "messages_sent": self.messages_sent,
+            "bytes_sent": self.bytes_sent,
+            "retransmits": self.retransmits,
+            "ignored": dict(self.counters),
+            "signing_rejected": self.fr.rejected,
+        }
+
+    def close(self) -> None:
+        for sock in (self.sock, self.ctrl):
+            try:
+                sock.close()
+            except OSError:
+                pass

@@ -1,0 +1,1 @@
+"""The wire protocol both processes share: the ``cuas.xml`` dialect and its one codec module."""

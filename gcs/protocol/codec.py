@@ -1,0 +1,664 @@
+"""The one codec both processes import: the generated dialect, framing, signing, and units.
+
+The dialect ``cuas.xml`` (which includes ``common.xml``) is generated with pymavlink's mavgen at
+first use into ``~/.cache/hitl-cuas/mavlink/<hash>/`` (``$HITL_CUAS_CACHE`` overrides the root),
+keyed by a hash of the XML files and the pymavlink version: never into git or site-packages.
+
+Units change only here, at the MAVLink boundary. The world's local frame is x east, y north,
+angles counter-clockwise from east; MAVLink's local frame is NED with yaw clockwise from north.
+Every value that crosses the wire is rounded the way the wire rounds it (``float32`` fields,
+``int16`` detection offsets), and the in-process link applies the very same functions, so one
+seed gives bit-identical trajectories over both links.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import importlib.util
+import math
+import os
+import struct
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+XML_PATH = Path(__file__).with_name("cuas.xml")
+GCS_SYSID = 255
+GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER
+AUTOPILOT_COMPID = 1
+SENSOR_SYSID_BASE = 200  # ground sensor k (0-based) is sysid 201 + k
+CLOCK_SYSID = 250
+PERIPHERAL_COMPID = 158  # MAV_COMP_ID_PERIPHERAL: ground radars
+CLOCK_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulation clock
+MAX_ALLIES = SENSOR_SYSID_BASE  # sysids 1..200 are ally vehicles
+
+# a fixed geodetic origin for the local frame's (0, 0): ArduPilot SITL's default home (CMAC)
+ORIGIN_LAT_DEG = -35.363261
+ORIGIN_LON_DEG = 149.165230
+ORIGIN_ALT_M = 584.0
+FLIGHT_ALT_M = 50.0  # the world is 2-D: every drone flies at this height above home
+EARTH_RADIUS_M = 6378137.0
+
+DET_PER_MSG = 48
+FLEET_PER_MSG = 30
+OUTCOME_CODES = {None: 0, "success": 1, "defeat": 2, "timeout": 3}
+OUTCOME_NAMES = {v: k for k, v in OUTCOME_CODES.items()}
+
+# ArduCopter flight modes (HEARTBEAT custom_mode with MAV_AUTOPILOT_ARDUPILOTMEGA)
+MODE_GUIDED, MODE_LOITER, MODE_RTL, MODE_BRAKE = 4, 5, 6, 17
+MODE_NAMES = {MODE_GUIDED: "GUIDED", MODE_LOITER: "LOITER", MODE_RTL: "RTL", MODE_BRAKE: "BRAKE"}
+
+# CUAS_ALLY_FLAGS / CUAS_EFFECTOR_FLAGS
+A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED = 1, 2, 4, 8
+A_RADAR_ACTIVE, A_EO_ACTIVE, A_RF_ACTIVE = 16, 32, 64
+E_RADAR_ON, E_EMP, E_JAM, E_SPOOF, E_HACK = 1, 2, 4, 8, 16
+
+
+# -- the generated dialect -----------------------------------------------------------------
+
+
+def cache_root() -> Path:
+    return Path(os.environ.get("HITL_CUAS_CACHE") or Path.home() / ".cache" / "hitl-cuas") / "mavlink"
+
+
+def _source_files() -> list[Path]:
+    import pymavlink
+
+    defs = Path(pymavlink.__file__).parent / "dialects" / "v20"
+    return [XML_PATH] + [defs / f"{name}.xml" for name in ("common", "standard", "minimal")]
+
+
+def dialect_hash() -> str:
+    import pymavlink
+
+    h = hashlib.sha256()
+    h.update(getattr(pymavlink, "__version__", "").encode())
+    for path in _source_files():
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _generate(out_dir: Path) -> None:
+    from pymavlink.generator import mavgen
+
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix="gen-", dir=out_dir.parent))
+    for src in _source_files():
+        (tmp / src.name).write_bytes(src.read_bytes())
+    opts = mavgen.Opts(str(tmp / "cuas"), wire_protocol="2.0", language="Python3", validate=False)
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        ok = mavgen.mavgen(opts, [str(tmp / "cuas.xml")])
+    if ok is False or not (tmp / "cuas.py").exists():
+        raise RuntimeError("mavgen failed to generate the cuas dialect")
+    try:
+        os.replace(tmp, out_dir)
+    except OSError:  # another process won the race: use its copy
+        pass
+
+
+_DIALECT: ModuleType | None = None
+
+
+def dialect() -> ModuleType:
+    """The generated pymavlink module for ``cuas.xml`` (generated once, then imported)."""
+    global _DIALECT
+    if _DIALECT is not None:
+        return _DIALECT
+    key = dialect_hash()
+    out_dir = cache_root() / key
+    if not (out_dir / "cuas.py").exists():
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        with open(out_dir.parent / ".lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not (out_dir / "cuas.py").exists():
+                _generate(out_dir)
+    name = f"hitl_cuas_mavlink_{key}"
+    spec = importlib.util.spec_from_file_location(name, out_dir / "cuas.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    _DIALECT = mod
+    return mod
+
+
+# -- endpoints: framing and signing ----------------------------------------------------------
+
+
+class SigningError(ValueError):
+    """The signing key file is unusable."""
+
+
+def load_signing_key(path: str | os.PathLike) -> bytes:
+    """A 32-byte MAVLink 2 signing key from a file (raw 32 bytes, or 64 hex digits)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise SigningError(f"signing key {p}: cannot read ({exc.strerror})") from None
+    if len(data) != 32:
+        text = data.strip()
+        try:
+            if len(text) == 64:
+                return bytes.fromhex(text.decode("ascii"))
+        except (ValueError, UnicodeDecodeError):
+            pass
+        raise SigningError(f"signing key {p}: expected 32 bytes (or 64 hex digits), got {len(data)} bytes")
+    return data
+
+
+def signing_timestamp() -> int:
+    """MAVLink 2 signing time: 10 us units since 2015-01-01."""
+    return int((time.time() - 1420070400) * 100000)
+
+
+def make_mav(src_system: int, src_component: int, key: bytes | None = None, link_id: int = 0):
+    """A pymavlink ``MAVLink`` object of the dialect for one local endpoint.
+
+    With ``key`` it signs what it packs and accepts only correctly signed, fresh messages.
+    """
+    mav = _mav_class()(None, srcSystem=src_system, srcComponent=src_component)
+    mav.robust_parsing = True
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = link_id
+        mav.signing.timestamp = signing_timestamp()
+    return mav
+
+
+_MAV_CLASS = None
+
+
+def _mav_class():
+    global _MAV_CLASS
+    if _MAV_CLASS is None:
+        d = dialect()
+
+        class Mav(d.MAVLink):
+            """pymavlink's parser with the signature checked before the replay window moves."""
+
+            def check_signature(self, msgbuf, srcSystem, srcComponent):  # noqa: N802, N803
+                h = hashlib.new("sha256")
+                h.update(self.signing.secret_key)
+                h.update(msgbuf[:-6])
+                if h.digest()[:6] != bytes(msgbuf[-6:]):
+                    return False
+                tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+                timestamp = tlow + (thigh << 32)
+                stream = (msgbuf[-13], srcSystem, srcComponent)
+                last = self.signing.stream_timestamps.get(stream)
+                if last is not None and timestamp <= last:
+                    self.replays = getattr(self, "replays", 0) + 1
+                    return False
+                if last is None and timestamp + 6000 * 1000 < self.signing.timestamp:
+                    return False
+                self.signing.stream_timestamps[stream] = timestamp
+                self.signing.timestamp = max(self.signing.timestamp, timestamp)
+                return True
+
+        _MAV_CLASS = Mav
+    return _MAV_CLASS
+
+
+def pack(mav, msg) -> bytes:
+    """Frame ``msg`` from the endpoint ``mav`` (advances its sequence number)."""
+    buf = msg.pack(mav)
+    mav.seq = (mav.seq + 1) & 0xFF
+    return buf
+
+
+_HDR = struct.Struct("<BBB")
+
+
+def decode_datagram(mav, data: bytes) -> tuple[list, int]:
+    """Every MAVLink 2 packet of one UDP datagram: (messages, number of bad packets).
+
+    A datagram is parsed on its own (no bytes carried over to the next one), so a malformed or
+    truncated datagram costs only itself. Bad CRC, bad signature, unknown framing: counted.
+    """
+    out = []
+    bad = 0
+    n = len(data)
+    i = 0
+    decode = mav.decode
+    MAVError = _mav_error()
+    while i < n:
+        if data[i] != 0xFD:
+            bad += 1
+            j = data.find(b"\xfd", i + 1)
+            if j < 0:
+                break
+            i = j
+            continue
+        if i + 10 > n:
+            bad += 1
+            break
+        _, plen, iflags = _HDR.unpack_from(data, i)
+        total = 12 + plen + (13 if iflags & 1 else 0)
+        if iflags & ~1 or i + total > n:
+            bad += 1
+            i += 1
+            continue
+        try:
+            m = decode(bytearray(data[i : i + total]))
+        except MAVError:
+            bad += 1
+            i += 1
+            continue
+        except Exception:  # a packet pymavlink cannot make sense of: never a crash
+            bad += 1
+            i += 1
+            continue
+        i += total
+        out.append(m)
+    return out, bad
+
+
+_MAVERROR = None
+
+
+def _mav_error():
+    global _MAVERROR
+    if _MAVERROR is None:
+        _MAVERROR = dialect().MAVError
+    return _MAVERROR
+
+
+# -- units at the boundary ---------------------------------------------------------------------
+
+
+def f32(x) -> np.ndarray:
+    """What a MAVLink ``float`` field keeps of ``x`` (as float64 again)."""
+    return np.asarray(x, dtype=np.float64).astype(np.float32).astype(np.float64)
+
+
+def wrap(angle):
+    return (np.asarray(angle, dtype=np.float64) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def heading_to_yaw(heading_rad):
+    """Local heading (counter-clockwise from east) to NED yaw (clockwise from north)."""
+    return wrap(math.pi / 2.0 - np.asarray(heading_rad, dtype=np.float64))
+
+
+def yaw_to_heading(yaw_rad):
+    return wrap(math.pi / 2.0 - np.asarray(yaw_rad, dtype=np.float64))
+
+
+def tick_ms(tick: int, dt_s: float) -> int:
+    """The vehicles' ``time_boot_ms``: the simulation clock, in ms (stamps a tick's messages)."""
+    return int(round(tick * dt_s * 1000.0)) & 0xFFFFFFFF
+
+
+@dataclass
+class AllyWire:
+    """The per-tick ally telemetry exactly as it crosses the wire (NED, float32-rounded)."""
+
+    north_m: np.ndarray
+    east_m: np.ndarray
+    vn_m_s: np.ndarray
+    ve_m_s: np.ndarray
+    yaw_rad: np.ndarray
+    eo_rad: np.ndarray
+    reward: np.ndarray  # double on the wire
+    flags: np.ndarray  # uint8
+
+
+def ally_wire(pos_m, vel_m_s, heading_rad, eo_rad, reward, flags) -> AllyWire:
+    pos_m = np.asarray(pos_m, dtype=np.float64).reshape(-1, 2)
+    vel_m_s = np.asarray(vel_m_s, dtype=np.float64).reshape(-1, 2)
+    return AllyWire(
+        north_m=f32(pos_m[:, 1]), east_m=f32(pos_m[:, 0]),
+        vn_m_s=f32(vel_m_s[:, 1]), ve_m_s=f32(vel_m_s[:, 0]),
+        yaw_rad=f32(heading_to_yaw(heading_rad)), eo_rad=f32(eo_rad),
+        reward=np.asarray(reward, dtype=np.float64).copy(), flags=np.asarray(flags, dtype=np.uint8).copy(),
+    )
+
+
+def ally_flags(functional, radar_on, emp_used, gcs_controlled) -> np.ndarray:
+    functional = np.asarray(functional, dtype=bool)
+    radar_on = np.asarray(radar_on, dtype=bool)
+    f = (functional * A_FUNCTIONAL + radar_on * A_RADAR_ON + np.asarray(emp_used, dtype=bool) * A_EMP_USED
+         + np.asarray(gcs_controlled, dtype=bool) * A_GCS_CONTROLLED)
+    f += (functional & radar_on) * A_RADAR_ACTIVE + functional * (A_EO_ACTIVE + A_RF_ACTIVE)
+    return f.astype(np.uint8)
+
+
+def wire_pos_local(w: AllyWire) -> np.ndarray:
+    """(N, 2) local x east, y north of the wire's NED position."""
+    return np.stack((w.east_m, w.north_m), axis=1)
+
+
+def wire_vel_local(w: AllyWire) -> np.ndarray:
+    return np.stack((w.ve_m_s, w.vn_m_s), axis=1)
+
+
+def local_to_geodetic(pos_m) -> tuple[np.ndarray, np.ndarray]:
+    """Flat-earth map of local metres to (lat_deg, lon_deg) around the fixed origin."""
+    pos_m = np.asarray(pos_m, dtype=np.float64).reshape(-1, 2)
+    lat = ORIGIN_LAT_DEG + np.degrees(pos_m[:, 1] / EARTH_RADIUS_M)
+    lon = ORIGIN_LON_DEG + np.degrees(pos_m[:, 0] / (EARTH_RADIUS_M * math.cos(math.radians(ORIGIN_LAT_DEG))))
+    return lat, lon
+
+
+def geodetic_to_local(lat_deg, lon_deg) -> np.ndarray:
+    y = np.radians(np.asarray(lat_deg, dtype=np.float64) - ORIGIN_LAT_DEG) * EARTH_RADIUS_M
+    x = np.radians(np.asarray(lon_deg, dtype=np.float64) - ORIGIN_LON_DEG) * EARTH_RADIUS_M * math.cos(math.radians(ORIGIN_LAT_DEG))
+    return np.stack((np.atleast_1d(x), np.atleast_1d(y)), axis=1)
+
+
+# -- commands ------------------------------------------------------------------------------------
+
+
+def velocity_setpoint(speed_ratio, move_angle_rad, v_max_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's (speed ratio, moving angle) as a NED velocity setpoint (vn, ve), float32."""
+    sr = np.asarray(speed_ratio, dtype=np.float64)
+    a = np.asarray(move_angle_rad, dtype=np.float64)
+    speed = sr * v_max_m_s
+    return f32(speed * np.sin(a)), f32(speed * np.cos(a))
+
+
+def setpoint_action(vn_m_s, ve_m_s, v_max_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """A NED velocity setpoint as (speed ratio in [0, 1], moving angle); NaN is the caller's job."""
+    vn = np.asarray(vn_m_s, dtype=np.float64)
+    ve = np.asarray(ve_m_s, dtype=np.float64)
+    speed = np.hypot(vn, ve)
+    sr = np.clip(speed / v_max_m_s, 0.0, 1.0) if v_max_m_s > 0 else np.zeros_like(speed)
+    return sr, np.arctan2(vn, ve)
+
+
+def effector_flags(radar_on, emp, jam, spoof, hack) -> np.ndarray:
+    b = [np.asarray(x, dtype=float) > 0.5 for x in (radar_on, emp, jam, spoof, hack)]
+    return (b[0] * E_RADAR_ON + b[1] * E_EMP + b[2] * E_JAM + b[3] * E_SPOOF + b[4] * E_HACK).astype(np.uint8)
+
+
+def command_wire(actions, v_max_m_s: float, v_as_max_rad_s: float) -> dict[str, np.ndarray]:
+    """``AllyActions`` as the values our GCS puts on the wire (sanitised first: no NaN leaves)."""
+    act = actions.sanitized()
+    vn, ve = velocity_setpoint(act.speed_ratio, act.move_angle_rad, v_max_m_s)
+    yaw_rate = f32(-act.heading_rate * v_as_max_rad_s)
+    return {
+        "vn": vn, "ve": ve, "yaw_rate": yaw_rate, "eo_rate": f32(act.eo_rate),
+        "flags": effector_flags(act.radar_on, act.emp, act.jam, act.spoof, act.hack),
+        "gr_rate": f32(act.gr_rate),
+    }
+
+
+def actions_from_wire(wire: dict[str, np.ndarray], v_max_m_s: float, v_as_max_rad_s: float):
+    """What a vehicle makes of the wire values: the ``AllyActions`` the world is stepped with."""
+    from sim_vehicles.world import AllyActions
+
+    sr, angle = setpoint_action(wire["vn"], wire["ve"], v_max_m_s)
+    rate = -np.asarray(wire["yaw_rate"], dtype=np.float64) / v_as_max_rad_s if v_as_max_rad_s > 0 else np.zeros(len(sr))
+    fl = np.asarray(wire["flags"], dtype=np.uint8)
+    return AllyActions(
+        speed_ratio=sr, move_angle_rad=angle, heading_rate=np.clip(rate, -1.0, 1.0),
+        eo_rate=np.clip(np.asarray(wire["eo_rate"], dtype=np.float64), -1.0, 1.0),
+        radar_on=(fl & E_RADAR_ON) > 0, emp=(fl & E_EMP) > 0, jam=(fl & E_JAM) > 0,
+        spoof=(fl & E_SPOOF) > 0, hack=(fl & E_HACK) > 0,
+        gr_rate=np.clip(np.asarray(wire["gr_rate"], dtype=np.float64), -1.0, 1.0),
+    )
+
+
+def roundtrip_actions(actions, v_max_m_s: float, v_as_max_rad_s: float):
+    """The actions as they arrive at the vehicles after crossing the wire."""
+    return actions_from_wire(command_wire(actions, v_max_m_s, v_as_max_rad_s), v_max_m_s, v_as_max_rad_s)
+
+
+def fleet_roundtrip(vel_m_s) -> np.ndarray:
+    """Red link: the attacker's (E, 2) local velocity command as the enemy vehicles receive it."""
+    v = np.asarray(vel_m_s, dtype=np.float64).reshape(-1, 2)
+    return np.stack((f32(v[:, 0]), f32(v[:, 1])), axis=1)
+
+
+# -- detections ----------------------------------------------------------------------------------
+
+
+def det_resolution_mm(max_range_m: float) -> int:
+    """Length of one int16 unit of a detection offset: 0.1 m unless a sensor reaches further."""
+    need = (max_range_m * 1.25 + 50.0) / 32767.0 * 1000.0
+    return int(max(100, math.ceil(need)))
+
+
+def quantise_offsets(det_pos_m, sensor_pos_m, res_mm: int) -> np.ndarray:
+    """(K, 2) int16 offsets of detections from their sensors' (wire) positions."""
+    rel = (np.asarray(det_pos_m, dtype=np.float64) - np.asarray(sensor_pos_m, dtype=np.float64)) * (1000.0 / res_mm)
+    return np.clip(np.rint(rel), -32767, 32767).astype(np.int16)
+
+
+def offsets_to_local(offsets, sensor_pos_m, res_mm: int) -> np.ndarray:
+    return np.asarray(sensor_pos_m, dtype=np.float64) + np.asarray(offsets, dtype=np.float64) * (res_mm / 1000.0)
+
+
+def det_info(slot, payload) -> np.ndarray:
+    """Low nibble: sensor slot of the endpoint; high nibble: payload + 1 (0 = not identified)."""
+    return ((np.asarray(payload, dtype=np.int64) + 1) << 4 | np.asarray(slot, dtype=np.int64)).astype(np.uint8)
+
+
+def info_slot(info) -> np.ndarray:
+    return np.asarray(info, dtype=np.int64) & 0x0F
+
+
+def info_payload(info) -> np.ndarray:
+    return (np.asarray(info, dtype=np.int64) >> 4) - 1
+
+
+@dataclass
+class DetWire:
+    """One tick's detections as they cross the wire, grouped by endpoint.
+
+    ``bounds[e]:bounds[e+1]`` are the rows of endpoint ``e`` (ground sensors first, then allies),
+    in the sensor order of the world; ``offsets`` are relative to the sensor's wire position.
+    """
+
+    res_mm: int
+    endpoint: np.ndarray  # (K,) endpoint index: ground sensor g -> g, ally i -> n_gr + i
+    offsets: np.ndarray  # (K, 2) int16 (east, north)
+    info: np.ndarray  # (K,) uint8
+    bounds: np.ndarray  # (n_gr + N + 1,)
+
+
+def det_wire(det_sensor, det_pos_m, det_payload, sensor_kind, sensor_owner, n_gr: int, n_allies: int,
+             gr_pos_wire_m, ally_pos_wire_m, res_mm: int) -> DetWire:
+    """Quantise one tick's detections (a ``Detections``' flat arrays) for the wire.
+
+    Ground radar ``g`` is sensor row ``g``; ally ``i``'s radar, EO and RF are rows
+    ``n_gr + 3 i + (0, 1, 2)`` and go in slots 0, 1, 2 of that ally's messages.
+    """
+    det_sensor = np.asarray(det_sensor, dtype=np.int64)
+    is_gr = det_sensor < n_gr
+    owner = np.asarray(sensor_owner)[det_sensor]
+    endpoint = np.where(is_gr, det_sensor, n_gr + owner)
+    slot = np.where(is_gr, 0, np.asarray(sensor_kind)[det_sensor] - 1)
+    spos = np.empty((det_sensor.size, 2))
+    if det_sensor.size:
+        gr = np.asarray(gr_pos_wire_m, dtype=np.float64).reshape(-1, 2)
+        al = np.asarray(ally_pos_wire_m, dtype=np.float64).reshape(-1, 2)
+        spos[is_gr] = gr[det_sensor[is_gr]]
+        spos[~is_gr] = al[owner[~is_gr]]
+    return DetWire(
+        res_mm=res_mm,
+        endpoint=endpoint,
+        offsets=quantise_offsets(det_pos_m, spos, res_mm),
+        info=det_info(slot, det_payload),
+        bounds=np.searchsorted(endpoint, np.arange(n_gr + n_allies + 1)),
+    )
+
+
+# -- fast framing ----------------------------------------------------------------------------------
+
+
+class _Spec:
+    """What the fast path needs of one message class: its struct, CRC extra, field layout."""
+
+    __slots__ = ("cls", "msgid", "struct", "crc_extra", "size", "layout", "flat", "names", "perm")
+
+    def __init__(self, cls) -> None:
+        self.cls = cls
+        self.msgid = cls.id
+        self.struct = cls.unpacker
+        self.crc_extra = bytes([cls.crc_extra])
+        self.size = cls.unpacker.size
+        lengths = cls.lengths
+        starts = [sum(lengths[:o]) for o in range(len(lengths))]
+        # declared field i -> (start in the flat wire tuple, length; 1 = scalar)
+        self.layout = [(starts[o], lengths[o], lengths[o] > 1) for o in cls.orders]
+        self.flat = sum(lengths)
+        self.names = list(cls.fieldnames)
+        # no numeric arrays: the wire tuple is a permutation of the declared values
+        self.perm = None
+        if all(length == 1 for length in lengths) and "s" not in cls.unpacker.format:
+            inv = [0] * len(cls.orders)
+            for i, o in enumerate(cls.orders):
+                inv[o] = i
+            self.perm = inv
+
+    def index(self, name: str) -> int:
+        return self.layout[self.names.index(name)][0]
+
+
+class Framer:
+    """Fast MAVLink 2 framing for one endpoint: struct and fastcrc instead of pymavlink's parser.
+
+    It shares the sequence number and the signing state (key, timestamp, replay window) with the
+    endpoint's pymavlink object ``mav``. ``parse`` returns, per packet, ``(msgid, sysid, compid,
+    value)`` where ``value`` is the flat wire-order tuple for the ids in ``raw_ids`` (the per-tick
+    hot path, read with ``spec(msgid).index(name)``) and a pymavlink message for every other id.
+    """
+
+    _HDR = struct.Struct("<BBBBBBBHB")
+    _SIGN = struct.Struct("<BQ")
+
+    def __init__(self, mav, raw_ids: tuple[int, ...] = ()) -> None:
+        from fastcrc import crc16
+
+        d = dialect()
+        self.mav = mav
+        self.crc = crc16.mcrf4xx
+        self.specs: dict[int, _Spec] = {}
+        self.raw_ids = frozenset(raw_ids)
+        self.plain = d.MAVLink(None)  # decodes what is not on the hot path (signature checked here)
+        self.plain.robust_parsing = True
+        self.map = d.mavlink_map
+        self.rejected = 0  # unsigned or wrongly signed, with a key
+        self.bad = 0
+
+    def spec(self, msgid: int) -> _Spec:
+        s = self.specs.get(msgid)
+        if s is None:
+            s = self.specs[msgid] = _Spec(self.map[msgid])
+        return s
+
+    # -- packing -----------------------------------------------------------------------------
+
+    def encode(self, msgid: int, *declared) -> bytes:
+        """Frame a message from its field values in declaration order (arrays as sequences)."""
+        sp = self.specs.get(msgid) or self.spec(msgid)
+        if sp.perm is not None:
+            return self._frame(sp, sp.struct.pack(*[declared[j] for j in sp.perm]))
+        flat = [0] * sp.flat
+        for (start, length, is_array), v in zip(sp.layout, declared):
+            if is_array and not isinstance(v, (bytes, str)):
+                flat[start : start + length] = v
+            else:
+                flat[start] = v.encode() if isinstance(v, str) else v
+        return self._frame(sp, sp.struct.pack(*flat))
+
+    def pack(self, msg) -> bytes:
+        """Frame a pymavlink message object."""
+        sp = self.spec(msg.id)
+        return self.encode(msg.id, *[getattr(msg, n) for n in sp.names])
+
+    def _frame(self, sp: _Spec, payload: bytes) -> bytes:
+        payload = payload.rstrip(b"\x00") or b"\x00"
+        mav = self.mav
+        signing = mav.signing
+        sign = signing.sign_outgoing
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        hdr = self._HDR.pack(0xFD, len(payload), 1 if sign else 0, 0, seq, mav.srcSystem, mav.srcComponent,
+                             sp.msgid & 0xFFFF, sp.msgid >> 16)
+        body = hdr + payload
+        crc = self.crc(sp.crc_extra, self.crc(body[1:], 0xFFFF))
+        pkt = body + struct.pack("<H", crc)
+        if sign:
+            pkt += self._SIGN.pack(signing.link_id, signing.timestamp)[:7]
+            signing.timestamp += 1
+            pkt += hashlib.sha256(signing.secret_key + pkt).digest()[:6]
+        return pkt
+
+    # -- parsing -----------------------------------------------------------------------------
+
+    def parse(self, data: bytes) -> tuple[list, int]:
+        """Every packet of one datagram: ``([(msgid, sysid, compid, value), ...], bad packets)``."""
+        out = []
+        bad = 0
+        n = len(data)
+        i = 0
+        key = self.mav.signing.secret_key
+        crcf = self.crc
+        hdr = self._HDR
+        while i < n:
+            if data[i] != 0xFD:
+                bad += 1
+                j = data.find(b"\xfd", i + 1)
+                if j < 0:
+                    break
+                i = j
+                continue
+            if i + 12 > n:
+                bad += 1
+                break
+            _, plen, iflags, _, _, sysid, compid, lo, hi = hdr.unpack_from(data, i)
+            signed = iflags & 1
+            total = 12 + plen + (13 if signed else 0)
+            if iflags & ~1 or i + total > n:
+                bad += 1
+                i += 1
+                continue
+            msgid = lo | hi << 16
+            cls = self.map.get(msgid)
+            if cls is None:  # not in the dialect: skip the packet
+                i += total
+                continue
+            sp = self.specs.get(msgid) or self.spec(msgid)
+            crc = data[i + 10 + plen] | data[i + 11 + plen] << 8
+            if crcf(sp.crc_extra, crcf(data[i + 1 : i + 10 + plen], 0xFFFF)) != crc:
+                bad += 1
+                i += 1
+                continue
+            if key is not None:
+                if not signed or not self.mav.check_signature(bytearray(data[i : i + total]), sysid, compid):
+                    self.rejected += 1
+                    bad += 1
+                    i += total
+                    continue
+            if msgid in self.raw_ids:
+                payload = data[i + 10 : i + 10 + plen]
+                if plen < sp.size:
+                    payload = payload + bytes(sp.size - plen)
+                elif plen > sp.size:
+                    payload = payload[: sp.size]
+                out.append((msgid, sysid, compid, sp.struct.unpack(payload)))
+            else:
+                try:
+                    m = self.plain.decode(bytearray(data[i : i + total]))
+                except Exception:
+                    bad += 1
+                    i += total
+                    continue
+                out.append((msgid, sysid, compid, m))
+            i += total
+        self.bad += bad
+        return out, bad

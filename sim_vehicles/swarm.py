@@ -1,0 +1,534 @@
+"""The SITL swarm (``cuas swarm``): one world, one MAVLink 2 endpoint per vehicle over UDP.
+
+Endpoints, each its own socket on loopback (DESIGN section 3):
+
+- ally ``i``: sysid ``i + 1``, component 1, an ArduCopter-like autopilot (``vehicles``);
+- ground radar ``g``: sysid ``201 + g``, component 158 (peripheral), ``MAV_AUTOPILOT_INVALID``;
+- the simulation clock: sysid 250, component 250: lockstep steps, resets, trial status.
+
+Every endpoint sends to the GCS address (``--gcs``, default 127.0.0.1:14550) and answers whoever
+talks to it. The enemies are on the red link (``redlink``), inside this process.
+
+Clock. In lockstep the world advances one tick per CUAS_CLOCK step request whose commands have
+all arrived (else the reply says INCOMPLETE and the GCS resends); a repeated request id gets the
+same batch again, so a lost datagram costs a retry, never a divergence. In real time the world
+ticks every ``dt / speedup`` of wall time with whatever setpoints the vehicles hold. Each tick's
+batch is: per ground radar CUAS_SENSOR_STATE + CUAS_DETECTIONS, per ally LOCAL_POSITION_NED +
+ATTITUDE + CUAS_ALLY_STATE + CUAS_DETECTIONS, then the clock's CUAS_TRIAL_STATUS (which counts
+the batch's messages). HEARTBEAT, SYS_STATUS, GLOBAL_POSITION_INT flow at wall-time rates.
+"""
+
+from __future__ import annotations
+
+import selectors
+import socket
+import struct
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gcs.protocol import codec
+from sim_vehicles.redlink import RedLink
+from sim_vehicles.scenario import Scenario, load_scenario
+from sim_vehicles.vehicles import (
+    GLOBAL_POSITION_INT, HEARTBEAT, SYS_STATUS, AllyAutopilots, Counters, detection_messages, world_wire,
+)
+from sim_vehicles.world import World
+
+MAX_DATAGRAM = 1400
+RAW_IDS = (84, 54003, 54004)  # the per-tick commands: parsed to wire tuples, no message objects
+STATE_OK, STATE_INCOMPLETE, STATE_STALE, STATE_ERROR, STATE_REALTIME = 0, 1, 2, 3, 4
+OP_STEP, OP_RESET, OP_QUERY = 0, 1, 2
+POLL_S = 0.01  # lockstep: how often the vehicle sockets are read between step requests
+DEFAULT_STREAMS_S = {HEARTBEAT: 1.0, SYS_STATUS: 1.0, GLOBAL_POSITION_INT: 0.25}
+
+
+@dataclass(frozen=True, kw_only=True)
+class SwarmConfig:
+    """How ``cuas swarm`` runs."""
+
+    scenario: str = "default"
+    seed: int | None = None
+    gcs: tuple[str, int] = ("127.0.0.1", 14550)
+    """Where every endpoint sends (the GCS listens there)."""
+    host: str = "127.0.0.1"
+    """Address the endpoints bind to (loopback only by default)."""
+    port_base: int = 0
+    """0: ephemeral ports; else ally i binds port_base + i, radar g port_base + 200 + g, clock port_base + 250."""
+    red_port: int = 0
+    """Port of the red link's attacker endpoint (0: ephemeral)."""
+    lockstep: bool = True
+    speedup: float = 1.0
+    signing_key: bytes | None = None
+    tlog: str | None = None
+    detections_log: str | None = None
+    quiet: bool = False
+
+
+class Endpoint:
+    """One MAVLink endpoint: its socket, its pymavlink state, who it talks to."""
+
+    __slots__ = ("sock", "mav", "fr", "sysid", "compid", "peers", "kind", "index")
+
+    def __init__(self, host: str, port: int, sysid: int, compid: int, key: bytes | None, kind: str, index: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.mav = codec.make_mav(sysid, compid, key)
+        self.fr = codec.Framer(self.mav, raw_ids=RAW_IDS if kind != "clock" else ())
+        self.sysid = sysid
+        self.compid = compid
+        self.peers: dict[tuple, float] = {}
+        self.kind = kind
+        self.index = index
+
+
+class TlogWriter:
+    """A ``.tlog``: each packet preceded by its time as a big-endian uint64 of microseconds."""
+
+    def __init__(self, path: str) -> None:
+        self.f = open(path, "wb")
+        self.stamp = struct.Struct(">Q")
+
+    def write(self, packet: bytes) -> None:
+        self.f.write(self.stamp.pack(int(time.time() * 1e6)))
+        self.f.write(packet)
+
+    def close(self) -> None:
+        self.f.close()
+
+
+class Swarm:
+    """The swarm process: the world, its endpoints, the clock and the red link."""
+
+    def __init__(self, cfg: SwarmConfig) -> None:
+        self.cfg = cfg
+        self.d = codec.dialect()
+        self.scenario: Scenario = load_scenario(cfg.scenario)
+        self.world = World(self.scenario, seed=cfg.seed)
+        self.counters = Counters()
+        self.fleet = AllyAutopilots(self.d, self.world, self.counters, lockstep=cfg.lockstep)
+        self.red = RedLink(cfg.host, cfg.red_port)
+        self.sel = selectors.DefaultSelector()
+        self.allies: list[Endpoint] = []
+        self.sensors: list[Endpoint] = []
+        self.clock = self._endpoint("clock", 0, codec.CLOCK_SYSID, codec.CLOCK_COMPID, 250)
+        self.tlog = TlogWriter(cfg.tlog) if cfg.tlog else None
+        self.detlog = None
+        if cfg.detections_log:
+            self.detlog = _open_detlog(cfg.detections_log)
+        self.gcs_addr = cfg.gcs
+        self.last_request = 0
+        self.last_batch: tuple | None = None
+        self.stream_due: dict[tuple[str, int, int], float] = {}
+        self.messages_sent = 0
+        self.bytes_sent = 0
+        self.ticks = 0
+        self.running = True
+        self._next_poll = 0.0
+        self.requester = None
+        self._new_trial()
+        self._send_batch(0.0, np.zeros(self.world.n_allies), 0)
+
+    # -- endpoints ------------------------------------------------------------------------
+
+    def _endpoint(self, kind: str, index: int, sysid: int, compid: int, offset: int) -> Endpoint:
+        port = self.cfg.port_base + offset if self.cfg.port_base else 0
+        ep = Endpoint(self.cfg.host, port, sysid, compid, self.cfg.signing_key, kind, index)
+        # lockstep: only the clock wakes the loop; vehicle sockets are drained at each step
+        # request and every POLL_S (one wake-up per tick instead of one per datagram)
+        if kind == "clock" or not self.cfg.lockstep:
+            self.sel.register(ep.sock, selectors.EVENT_READ, ep)
+        return ep
+
+    def _new_trial(self) -> None:
+        w = self.world
+        while len(self.allies) < w.n_allies:
+            i = len(self.allies)
+            if i + 1 > codec.MAX_ALLIES:
+                raise ValueError(f"at most {codec.MAX_ALLIES} allies fit the sysid plan")
+            self.allies.append(self._endpoint("ally", i, i + 1, codec.AUTOPILOT_COMPID, i))
+        while len(self.sensors) < w.n_gr:
+            g = len(self.sensors)
+            self.sensors.append(self._endpoint("sensor", g, codec.SENSOR_SYSID_BASE + 1 + g, codec.PERIPHERAL_COMPID, 200 + g))
+        self.fleet.reset(w)
+        self.red.reset(w.n_enemies)
+        self.gr_rate = np.ones(w.n_gr)
+        self.gr_cmd_tick = np.full(w.n_gr, -1, dtype=np.int64)
+        self.res_mm = codec.det_resolution_mm(float(w.sensors.range_m.max()))
+        self.dt_s = w.params.dt_s
+
+    def addresses(self) -> dict:
+        """The ports the endpoints are bound to (printed at start)."""
+        return {
+            "clock": self.clock.sock.getsockname()[1],
+            "allies": [ep.sock.getsockname()[1] for ep in self.allies[: self.world.n_allies]],
+            "sensors": [ep.sock.getsockname()[1] for ep in self.sensors[: self.world.n_gr]],
+            "red_attacker": self.red.attacker_addr[1],
+        }
+
+    def send(self, ep: Endpoint, msgs: list, to: tuple | None = None) -> None:
+        """Frame ``msgs`` from ``ep`` into datagrams and send them to the GCS (and its peers)."""
+        if not msgs:
+            return
+        fr = ep.fr
+        pkts = [fr.encode(m[0], *m[1]) if type(m) is tuple else fr.pack(m) for m in msgs]
+        dests = [to] if to is not None else self._dests(ep)
+        buf = b""
+        out = []
+        for p in pkts:
+            if buf and len(buf) + len(p) > MAX_DATAGRAM:
+                out.append(buf)
+                buf = b""
+            buf += p
+        out.append(buf)
+        sendto = ep.sock.sendto
+        for dest in dests:
+            for dg in out:
+                try:
+                    sendto(dg, dest)
+                except OSError:
+                    self.counters.bump("send error", str(dest))
+        self.messages_sent += len(pkts) * len(dests)
+        self.bytes_sent += sum(map(len, out)) * len(dests)
+        if self.tlog is not None:
+            for p in pkts:
+                self.tlog.write(p)
+
+    def _dests(self, ep: Endpoint) -> list:
+        if not ep.peers:
+            return [self.gcs_addr]
+        now = time.monotonic()
+        dests = [self.gcs_addr]
+        for addr, seen in list(ep.peers.items()):
+            if now - seen > 10.0:
+                del ep.peers[addr]
+            elif addr != self.gcs_addr:
+                dests.append(addr)
+        return dests
+
+    # -- incoming -------------------------------------------------------------------------
+
+    def _drain(self, ep: Endpoint) -> None:
+        while True:
+            try:
+                data, addr = ep.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            if self.tlog is not None:
+                self.tlog.write(data)
+            items, bad = ep.fr.parse(data)
+            if bad:
+                self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
+            if not items:
+                continue
+            ep.peers[addr] = time.monotonic()
+            for item in items:
+                self._handle(ep, item, addr)
+
+    def _handle(self, ep: Endpoint, item, addr) -> None:
+        msgid, _, _, m = item
+        if ep.kind == "ally":
+            if ep.index >= self.world.n_allies:
+                self.counters.bump("message for a drone that does not exist", f"sysid {ep.sysid}")
+                return
+            if type(m) is tuple:
+                self.fleet.raw(ep.index, msgid, m)
+                return
+            replies = self.fleet.handle(ep.index, m, time.monotonic())
+            if replies:
+                self.send(ep, replies, to=addr if addr != self.gcs_addr else None)
+        elif ep.kind == "sensor":
+            self._handle_sensor(ep, msgid, m, addr)
+        else:
+            self._handle_clock(m, addr)
+
+    def _handle_sensor(self, ep: Endpoint, mid: int, m, addr) -> None:
+        d = self.d
+        g = ep.index
+        if g >= self.world.n_gr:
+            self.counters.bump("message for a sensor that does not exist", f"sysid {ep.sysid}")
+            return
+        if type(m) is tuple:  # CUAS_SENSOR_COMMAND: tick, rate, target_system, target_component
+            tick, rate, target = m[0], m[1], m[2]
+        else:
+            target = getattr(m, "target_system", None)
+        if target is not None and target not in (0, ep.sysid):
+            self.counters.bump("message for another system", f"target {target} at sensor {ep.sysid}")
+            return
+        if mid == 54004:
+            if np.isfinite(rate):
+                self.gr_rate[g] = min(max(rate, -1.0), 1.0)
+                self.gr_cmd_tick[g] = tick
+            else:
+                self.counters.bump("NaN command", f"sensor {ep.sysid}")
+        elif mid == 76:
+            res = d.MAV_RESULT_UNSUPPORTED
+            extra = []
+            if m.command == d.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == HEARTBEAT:
+                res, extra = d.MAV_RESULT_ACCEPTED, [self._sensor_heartbeat()]
+            self.send(ep, [d.MAVLink_command_ack_message(m.command, res, 0, 0, m.get_srcSystem(), m.get_srcComponent())] + extra, to=addr)
+        elif mid == 21:  # no parameters on a radar
+            pass
+
+    def _handle_clock(self, m, addr) -> None:
+        if type(m) is tuple or m.get_msgId() != 54005:
+            if type(m) is tuple:
+                return
+            if m.get_msgId() == 76:
+                d = self.d
+                self.send(self.clock, [d.MAVLink_command_ack_message(m.command, d.MAV_RESULT_UNSUPPORTED, 0, 0, m.get_srcSystem(), m.get_srcComponent())], to=addr)
+            return
+        self.requester = addr
+        rid = m.request_id
+        if self.last_batch is not None and rid == self.last_batch[0] and rid != 0:
+            self._resend(addr)
+            return
+        if rid < self.last_request:
+            self.counters.bump("stale clock request", f"request {rid} after {self.last_request}")
+            self._status(rid, STATE_STALE, 0, addr)
+            return
+        if m.op == OP_RESET:
+            self._reset(m, addr)
+        elif m.op == OP_STEP:
+            if not self.cfg.lockstep:
+                self._status(rid, STATE_REALTIME, 0, addr)
+                return
+            self._step(m, addr)
+        else:
+            self._status(rid, STATE_REALTIME if not self.cfg.lockstep else STATE_OK, 0, addr)
+
+    def _reset(self, m, addr) -> None:
+        name = m.scenario.decode("utf-8", "replace") if isinstance(m.scenario, bytes) else m.scenario
+        name = name.rstrip("\x00")
+        if name and name != self.scenario.name and name != self.cfg.scenario:
+            try:
+                self.scenario = load_scenario(name)
+            except Exception as exc:  # a UserError from the scenario loader: answer, never crash
+                self.counters.bump("bad scenario in reset", str(exc))
+                self._status(m.request_id, STATE_ERROR, 0, addr)
+                return
+        self.last_request = m.request_id
+        self.world = World(self.scenario, seed=int(m.seed) if m.has_seed else None)
+        self._new_trial()
+        self._send_batch(0.0, np.zeros(self.world.n_allies), m.request_id)
+
+    def _step(self, m, addr) -> None:
+        w = self.world
+        k = w.tick
+        if m.tick != k:
+            self._status(m.request_id, STATE_STALE, 0, addr)
+            return
+        have = lambda: int(self.fleet.commanded(k, self.dt_s).sum() + (self.gr_cmd_tick == k).sum())  # noqa: E731
+        if have() < m.n_commands:
+            for ep in self.sensors[: w.n_gr] + self.allies[: w.n_allies]:
+                self._drain(ep)
+            if have() < m.n_commands:
+                self._status(m.request_id, STATE_INCOMPLETE, 0, addr)
+                return
+        self.last_request = m.request_id
+        self._tick(m.request_id)
+
+    # -- the tick -------------------------------------------------------------------------
+
+    def _tick(self, request_id: int) -> None:
+        w = self.world
+        self.fleet.failsafe(time.monotonic())
+        acts = self.fleet.actions(self.gr_rate)
+        enemy = self.red.command(w)
+        res = w.step(acts, enemy)
+        self.ticks += 1
+        self._send_batch(res.reward, res.ally_rewards, request_id)
+
+    def _send_batch(self, reward: float, ally_rewards: np.ndarray, request_id: int) -> None:
+        d = self.d
+        w = self.world
+        allies, gr_pos, gr_active, det = world_wire(w, ally_rewards)
+        tick = w.tick
+        t_ms = codec.tick_ms(tick, self.dt_s)
+        batch = []
+        n_gr = w.n_gr
+        for g in range(n_gr):
+            parts = detection_messages(d, tick, det, det.bounds[g], det.bounds[g + 1])
+            state = (54002, (tick, gr_pos[g, 0], gr_pos[g, 1], float(w.gr_heading_rad[g]), int(gr_active[g]), len(parts)))
+            batch.append((self.sensors[g], [state] + parts))
+        for i in range(w.n_allies):
+            batch.append((self.allies[i], self.fleet.tick_messages(i, allies, tick, t_ms, det, n_gr)))
+        n_msgs = sum(len(ms) for _, ms in batch)
+        status = (54006, (
+            request_id, tick, float(reward), self.dt_s, w.n_allies, n_gr,
+            int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()), n_msgs,
+            codec.OUTCOME_CODES[w.outcome], STATE_OK if self.cfg.lockstep else STATE_REALTIME))
+        self.last_batch = (request_id, batch, status)
+        for ep, msgs in batch:
+            self.send(ep, msgs)
+        self._send_status(status)
+        if self.detlog is not None:
+            self.detlog.write(w.detections)
+
+    def _send_status(self, status) -> None:
+        """The status closes the batch; a lockstep reply goes to whoever asked (the GCS's clock socket)."""
+        to = self.requester if status[1][0] and self.requester is not None else None
+        self.send(self.clock, [status], to=to)
+
+    def _resend(self, addr) -> None:
+        assert self.last_batch is not None
+        for ep, msgs in self.last_batch[1]:
+            self.send(ep, msgs)
+        self._send_status(self.last_batch[2])
+
+    def _status(self, request_id: int, state: int, n_msgs: int, addr) -> None:
+        w = self.world
+        self.send(self.clock, [(54006, (
+            request_id, w.tick, 0.0, self.dt_s, w.n_allies, w.n_gr, int((~w.enemies.functional).sum()),
+            int((~w.allies.functional).sum()), n_msgs, codec.OUTCOME_CODES[w.outcome], state))], to=addr)
+
+    # -- wall-time streams ------------------------------------------------------------------
+
+    def _sensor_heartbeat(self):
+        d = self.d
+        return d.MAVLink_heartbeat_message(d.MAV_TYPE_ONBOARD_CONTROLLER, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3)
+
+    def _streams(self, now: float) -> float:
+        """Send what is due; returns the time of the next due stream."""
+        nxt = now + 1.0
+        w = self.world
+        for i in range(w.n_allies):
+            ep = self.allies[i]
+            custom = self.fleet.intervals[i]
+            due = []
+            for mid in set(DEFAULT_STREAMS_S) | set(custom):
+                period = custom.get(mid, DEFAULT_STREAMS_S.get(mid))
+                if period is None or period == float("inf"):
+                    continue
+                key = ("a", i, mid)
+                t = self.stream_due.get(key, 0.0)
+                if now >= t:
+                    m = self.fleet.message(i, mid)
+                    if m is not None:
+                        due.append(m)
+                    t = now + period
+                    self.stream_due[key] = t
+                nxt = min(nxt, t)
+            if due:
+                self.send(ep, due)
+        for ep in self.sensors[: w.n_gr] + [self.clock]:
+            key = ("s", ep.sysid, 0)
+            t = self.stream_due.get(key, 0.0)
+            if now >= t:
+                self.send(ep, [self._sensor_heartbeat()])
+                t = now + 1.0
+                self.stream_due[key] = t
+            nxt = min(nxt, t)
+        self.red.heartbeats(now, w)
+        return nxt
+
+    # -- main loop --------------------------------------------------------------------------
+
+    def run(self, duration_s: float | None = None, stop=None) -> None:
+        """Serve until ``duration_s`` of wall time passed, ``stop()`` is true, or interrupted."""
+        start = time.monotonic()
+        period = self.dt_s / self.cfg.speedup if not self.cfg.lockstep else None
+        next_tick = start + period if period else None
+        next_stream = start
+        while self.running:
+            now = time.monotonic()
+            if duration_s is not None and now - start >= duration_s:
+                break
+            if stop is not None and stop():
+                break
+            if now >= next_stream:
+                next_stream = self._streams(now)
+            if next_tick is not None and now >= next_tick:
+                if self.world.alive:
+                    self._tick(0)
+                next_tick += period
+                if now - next_tick > 1.0:  # far behind: do not try to catch up
+                    next_tick = now + period
+            wake = next_stream if next_tick is None else min(next_stream, next_tick)
+            if duration_s is not None:
+                wake = min(wake, start + duration_s)
+            if self.cfg.lockstep:
+                wake = min(wake, self._next_poll)
+                if now >= self._next_poll:
+                    self._next_poll = now + POLL_S
+                    for ep in self.sensors + self.allies:
+                        self._drain(ep)
+            timeout = max(0.0, min(wake - time.monotonic(), 0.5))
+            for key, _ in self.sel.select(timeout):
+                self._drain(key.data)
+
+    def close(self) -> None:
+        self.running = False
+        for ep in self.allies + self.sensors + [self.clock]:
+            try:
+                self.sel.unregister(ep.sock)
+            except (KeyError, ValueError):
+                pass
+            ep.sock.close()
+        self.red.close()
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.detlog is not None:
+            self.detlog.close()
+
+    def stats(self) -> dict:
+        c = dict(self.counters.counts)
+        for ep in self.allies + self.sensors + [self.clock]:
+            s = ep.mav.signing
+            if s.secret_key is not None:
+                c["signing_rejected"] = c.get("signing_rejected", 0) + ep.fr.rejected
+                c["replays_rejected"] = c.get("replays_rejected", 0) + getattr(ep.mav, "replays", 0)
+        return {"ticks": self.ticks, "messages_sent": self.messages_sent, "bytes_sent": self.bytes_sent, "ignored": c}
+
+
+def _open_detlog(path: str):
+    """The detection-log writer of ``sim_vehicles.detlog`` (DESIGN section 5), when it exists."""
+    try:
+        from sim_vehicles import detlog  # written by another helper
+    except ImportError:
+        return _JsonlScans(path)
+    for name in ("DetectionLogWriter", "DetectionLog", "Writer"):
+        cls = getattr(detlog, name, None)
+        if cls is not None:
+            return _DetlogAdapter(cls, path)
+    return _JsonlScans(path)
+
+
+class _JsonlScans:
+    """Fallback: DESIGN section 5 scans, one JSON object per line."""
+
+    def __init__(self, path: str) -> None:
+        self.f = open(path, "w")
+
+    def write(self, det) -> None:
+        import json
+
+        for scan in det.scans():
+            self.f.write(json.dumps(scan) + "\n")
+
+    def close(self) -> None:
+        self.f.close()
+
+
+class _DetlogAdapter:
+    def __init__(self, cls, path: str) -> None:
+        self.w = cls(Path(path))
+
+    def write(self, det) -> None:
+        self.w.write(det)
+
+    def close(self) -> None:
+        close = getattr(self.w, "close", None)
+        if close:
+            close()
+
+
+def log(msg: str) -> None:
+    print(f"cuas swarm: {msg}", file=sys.stderr, flush=True)
