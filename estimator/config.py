@@ -70,6 +70,9 @@ class TrackerConfig:
     """N of the M-of-N confirmation rule (a tentative track not confirmed after N ticks is deleted)."""
     max_coast_s: float = field(default=35.0, metadata=POS)
     """A confirmed track is deleted after this long without a detection (about one turn of the ground radar)."""
+    confirmed_max_pos_std_m: float = field(default=15.0, metadata={"range": (1e-3, None)})
+    """A confirmed track whose position standard deviation (largest axis) has grown past this
+    while coasting is reported unconfirmed until a detection tightens it again (it keeps its id)."""
     max_pos_std_m: float = field(default=100.0, metadata={"range": (1e-3, None)})
     """A track is deleted when the largest standard deviation of its position exceeds this."""
     rescue_speed_m_s: float = field(default=20.0, metadata=POS)

@@ -41,6 +41,11 @@ EO_CODE, RF_CODE = KIND_CODE["eo"], KIND_CODE["rf"]
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
 
 
+def _max_pos_var(p: np.ndarray) -> np.ndarray:
+    a, b, c = p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]
+    return 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)
+
+
 @dataclass(frozen=True)
 class Tracks:
     """A snapshot of the tracks after one step, as arrays (row m is one track).
@@ -412,8 +417,7 @@ class Tracker:
         cols["hits"] += hit
         cols["confirmed"] |= _POPCOUNT[cols["hist"]] >= c.confirm_m
         x, p = self.filter.combined(self._st)
-        a, bb, cc = p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]
-        lam = 0.5 * (a + cc) + np.hypot(0.5 * (a - cc), bb)
+        lam = _max_pos_var(p)
         finite = np.isfinite(x).all(axis=1) & np.isfinite(p).all(axis=(1, 2))
         keep = finite & (lam <= c.max_pos_std_m**2)
         keep &= cols["confirmed"] | (cols["age"] < c.confirm_n)
@@ -470,6 +474,6 @@ class Tracker:
         return Tracks(
             t_s=t_s, ids=cols["ids"].copy(), pos_m=x[:, :2].copy(), vel_m_s=x[:, 2:].copy(), cov=p.copy(),
             payload=payload, payload_prob=prob, gcs_controlled=cols["gcs"].copy(),
-            confirmed=cols["confirmed"].copy(), age_ticks=cols["age"].copy(), hits=cols["hits"].copy(),
+            confirmed=cols["confirmed"] & (_max_pos_var(p) <= self.config.confirmed_max_pos_std_m**2), age_ticks=cols["age"].copy(), hits=cols["hits"].copy(),
             t_last_update_s=cols["t_hit"].copy(),
         )

@@ -1,0 +1,96 @@
+"""Gating and global-nearest-neighbour association: fast paths agree with a brute-force solution."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from estimator.association import assign
+from estimator.gating import gate, strip_pairs
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(0, 40), t=st.integers(0, 15), r=st.floats(1.0, 500.0))
+def test_strip_pairs_equals_brute_force(seed, k, t, r):
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(0, 1000, (k, 2))
+    b = rng.uniform(0, 1000, (t, 2))
+    d, j = strip_pairs(a, b, r)
+    got = set(zip(d.tolist(), j.tolist()))
+    want = {(i, m) for i in range(k) for m in range(t) if np.all(np.abs(a[i] - b[m]) <= r)}
+    assert got == want
+
+
+def test_gate_keeps_exactly_the_pairs_inside_the_mahalanobis_gate():
+    rng = np.random.default_rng(4)
+    det = rng.uniform(0, 200, (30, 2))
+    tgt = rng.uniform(0, 200, (10, 2))
+    dcov = np.tile([25.0, 5.0, 16.0], (30, 1))
+    tcov = np.tile([9.0, -2.0, 4.0], (10, 1))
+    d, t, d2, _ = gate(det, dcov, tgt, tcov, 9.0)
+    s = np.array([[34.0, 3.0], [3.0, 20.0]])
+    si = np.linalg.inv(s)
+    want = {(i, m) for i in range(30) for m in range(10) if (det[i] - tgt[m]) @ si @ (det[i] - tgt[m]) <= 9.0}
+    assert set(zip(d.tolist(), t.tolist())) == want
+
+
+def _brute(det, col, cost, n_det):
+    """Max-cardinality then min-cost matching by enumeration (tiny problems only)."""
+    pairs = list(zip(det.tolist(), col.tolist(), cost.tolist()))
+    best = (0, 0.0, {})
+    for r in range(len(pairs), 0, -1):
+        for sub in itertools.combinations(pairs, r):
+            ds = [p[0] for p in sub]
+            cs = [p[1] for p in sub]
+            if len(set(ds)) < r or len(set(cs)) < r:
+                continue
+            c = sum(p[2] for p in sub)
+            if r > best[0] or (r == best[0] and c < best[1] - 1e-12):
+                best = (r, c, {p[0]: p[1] for p in sub})
+        if best[0] == r:
+            break
+    return best
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n_det=st.integers(1, 6), n_col=st.integers(1, 5), density=st.floats(0.1, 0.9))
+def test_assignment_matches_brute_force(seed, n_det, n_col, density):
+    rng = np.random.default_rng(seed)
+    mask = rng.random((n_det, n_col)) < density
+    det, col = np.nonzero(mask)
+    if det.size > 10:
+        det, col = det[:10], col[:10]
+    cost = rng.uniform(0, 10, det.size)
+    out, _ = assign(det, col, cost, n_det)
+    n, c, _ = _brute(det, col, cost, n_det)
+    got = [(d, out[d]) for d in range(n_det) if out[d] >= 0]
+    assert len(got) == n
+    lookup = {(a, b): w for a, b, w in zip(det.tolist(), col.tolist(), cost.tolist())}
+    assert len({b for _, b in got}) == len(got)
+    assert abs(sum(lookup[g] for g in got) - c) < 1e-9
+
+
+def test_two_crossing_targets_are_not_swapped():
+    # detections 0, 1 and columns 0, 1: the crossed assignment costs more
+    det = np.array([0, 0, 1, 1])
+    col = np.array([0, 1, 0, 1])
+    cost = np.array([1.0, 4.0, 4.0, 1.0])
+    out, _ = assign(det, col, cost, 2)
+    assert out.tolist() == [0, 1]
+
+
+def test_one_detection_wanted_by_two_columns_goes_to_the_cheaper():
+    out, _ = assign(np.array([0, 0]), np.array([3, 7]), np.array([5.0, 2.0]), 1)
+    assert out.tolist() == [7]
+
+
+def test_max_cardinality_before_cost():
+    # det 0 prefers column 0, but only det 0 can take column 1: both must be assigned
+    det = np.array([0, 0, 1])
+    col = np.array([0, 1, 0])
+    cost = np.array([0.1, 9.0, 5.0])
+    out, _ = assign(det, col, cost, 2)
+    assert out.tolist() == [1, 0]

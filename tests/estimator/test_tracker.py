@@ -1,0 +1,196 @@
+"""The tracker on small hand-built cases: life cycle, fusion, friend or foe, classification, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from estimator.config import TrackerConfig
+from estimator.tracker import Tracker
+from estimator.types import Scan
+
+GR = np.array([0.0, 0.0])
+
+
+def scan(t, pos, kind="ground_radar", sensor=GR, payload=None, sid=None):
+    pos = np.asarray(pos, dtype=float).reshape(-1, 2)
+    pl = np.full(pos.shape[0], -1) if payload is None else np.asarray(payload)
+    return Scan(t_s=t, sensor_id=sid or f"{kind}-x", sensor_kind=kind, sensor_pos_m=np.asarray(sensor, dtype=float),
+                pos_m=pos, payload=pl)
+
+
+def straight(t, start=(1000.0, 500.0), vel=(-4.0, 3.0)):
+    return np.asarray(start) + t * np.asarray(vel)
+
+
+def test_one_target_is_confirmed_on_the_second_hit_and_keeps_its_id():
+    tr = Tracker(TrackerConfig(), None)
+    rng = np.random.default_rng(0)
+    ids = set()
+    for k in range(30):
+        t = float(k)
+        tracks = tr.step(t, [scan(t, straight(t) + rng.uniform(-2, 2, 2))], np.zeros((0, 2)))
+        assert len(tracks) == 1
+        assert tracks.confirmed[0] == (k >= 1)
+        ids.add(int(tracks.ids[0]))
+    assert ids == {1}
+    np.testing.assert_allclose(tracks.pos_m[0], straight(29.0), atol=3.0)
+    np.testing.assert_allclose(tracks.vel_m_s[0], [-4.0, 3.0], atol=0.5)
+    assert tracks.cov.shape == (1, 4, 4) and tracks.pos_cov_m2.shape == (1, 2, 2)
+
+
+def test_several_sensors_in_one_tick_make_one_track():
+    tr = Tracker(TrackerConfig(), None)
+    for k in range(5):
+        t = float(k)
+        p = straight(t)
+        scans = [scan(t, p + [1.0, 0.0], "rf", sensor=(0, 0), sid="rf-1"),
+                 scan(t, p - [0.0, 1.5], "rf", sensor=(2000, 0), sid="rf-2"),
+                 scan(t, p + [0.5, 0.5], "drone_radar", sensor=p + [100, 0], sid="dr-1")]
+        tracks = tr.step(t, scans, np.zeros((0, 2)))
+        assert len(tracks) == 1
+    assert tracks.gcs_controlled[0]
+
+
+def test_fusion_modes_agree_when_nothing_is_ambiguous():
+    rng = np.random.default_rng(1)
+    batches = []
+    for k in range(15):
+        t = float(k)
+        a, b = straight(t), straight(t, start=(-800.0, 900.0), vel=(5.0, -1.0))
+        batches.append((t, [scan(t, [a + rng.uniform(-2, 2, 2), b + rng.uniform(-2, 2, 2)], sid="gr-1"),
+                            scan(t, [b + rng.uniform(-2, 2, 2)], "drone_radar", sensor=b + [50, 0], sid="dr-1"),
+                            scan(t, [a + rng.uniform(-2, 2, 2)], "rf", sensor=(300, 300), sid="rf-1")]))
+    out = {}
+    for mode in ("batch", "sequential"):
+        tr = Tracker(TrackerConfig(fusion=mode), None)
+        for t, scans in batches:
+            tracks = tr.step(t, scans, np.zeros((0, 2)))
+        out[mode] = tracks
+    assert len(out["batch"]) == len(out["sequential"]) == 2
+    order = [np.argsort(out[m].pos_m[:, 0]) for m in ("batch", "sequential")]
+    np.testing.assert_allclose(out["batch"].pos_m[order[0]], out["sequential"].pos_m[order[1]], atol=1e-6)
+    np.testing.assert_allclose(out["batch"].cov[order[0]], out["sequential"].cov[order[1]], atol=1e-6)
+
+
+def test_detections_of_allies_are_dropped():
+    tr = Tracker(TrackerConfig(), None)
+    ally = np.array([[500.0, 500.0], [520.0, 480.0]])
+    for k in range(10):
+        t = float(k)
+        ally = ally + [1.0, 0.0]
+        enemy = straight(t)
+        dets = np.vstack((ally + [0.8, -1.0], enemy))
+        tracks = tr.step(t, [scan(t, dets, "drone_radar", sensor=(400.0, 400.0))], ally)
+    assert len(tracks) == 1
+    np.testing.assert_allclose(tracks.pos_m[0], straight(9.0), atol=3.0)
+    assert tr.stats.friendly_detections == 20
+
+
+def test_an_enemy_next_to_an_ally_is_still_tracked():
+    tr = Tracker(TrackerConfig(), None)
+    for k in range(10):
+        t = float(k)
+        enemy = straight(t)
+        ally = enemy + [12.0, 0.0]  # escorting at 12 m
+        sensor = enemy + [150.0, 150.0]
+        tracks = tr.step(t, [scan(t, np.vstack((enemy + [0.5, 0.2], ally + [-0.3, 0.4])), "drone_radar", sensor=sensor)],
+                         ally[None])
+    assert len(tracks) == 1 and tracks.confirmed[0]
+    np.testing.assert_allclose(tracks.pos_m[0], straight(9.0), atol=2.0)
+
+
+def test_payload_from_eo_reports_and_the_bayesian_rule():
+    tr = Tracker(TrackerConfig(payload_correct_prob=0.9, payload_confident_prob=0.8), None)
+    p = straight(0.0)
+    tracks = tr.step(0.0, [scan(0.0, p, "ground_radar")], None)
+    assert tracks.payload[0] == -1
+    tracks = tr.step(1.0, [scan(1.0, straight(1.0), "eo", sensor=straight(1.0) + [80, 0], payload=[3])], None)
+    assert tracks.payload[0] == 3
+    assert tracks.payload_prob[0, 3] == pytest.approx(0.9)
+    # one contradicting report does not flip a class confirmed twice
+    tr.step(2.0, [scan(2.0, straight(2.0), "eo", sensor=straight(2.0) + [80, 0], payload=[3])], None)
+    tracks = tr.step(3.0, [scan(3.0, straight(3.0), "eo", sensor=straight(3.0) + [80, 0], payload=[0])], None)
+    assert tracks.payload[0] == 3
+
+
+def test_a_coasting_track_is_deleted_after_max_coast():
+    tr = Tracker(TrackerConfig(max_coast_s=5.0), None)
+    for k in range(3):
+        tr.step(float(k), [scan(float(k), straight(float(k)))], None)
+    for k in range(3, 9):
+        tracks = tr.step(float(k), [], None)
+        assert len(tracks) == (1 if k - 2 <= 5 else 0)
+
+
+def test_a_tentative_track_without_a_second_hit_is_deleted():
+    tr = Tracker(TrackerConfig(confirm_m=2, confirm_n=3), None)
+    tr.step(0.0, [scan(0.0, [[100.0, 100.0]])], None)
+    assert len(tr.step(1.0, [], None)) == 1
+    assert len(tr.step(2.0, [], None)) == 0
+
+
+def test_a_gcs_track_no_rf_sensor_hears_any_more_is_deleted():
+    tr = Tracker(TrackerConfig(rf_max_misses=3), None)
+    for k in range(4):
+        t = float(k)
+        tracks = tr.step(t, [scan(t, straight(t), "rf", sensor=(0, 0))], None)
+    assert tracks.gcs_controlled[0]
+    for k in range(4, 7):
+        t = float(k)
+        tracks = tr.step(t, [scan(t, np.zeros((0, 2)), "rf", sensor=(0, 0))], None)
+    assert len(tracks) == 0
+
+
+def test_ids_are_never_reused():
+    tr = Tracker(TrackerConfig(), None)
+    tr.step(0.0, [scan(0.0, [[100.0, 100.0]])], None)
+    tr.step(1.0, [], None)
+    tr.step(2.0, [], None)
+    tracks = tr.step(3.0, [scan(3.0, [[-900.0, 100.0]])], None)
+    assert tracks.ids.tolist() == [2]
+
+
+def test_bad_input_never_raises_and_is_counted():
+    tr = Tracker(TrackerConfig(), None)
+    tr.step(0.0, [scan(0.0, [[100.0, 100.0], [np.nan, 5.0]])], None)
+    assert tr.stats.bad_detections == 1
+    bad_kind = Scan(t_s=1.0, sensor_id="x", sensor_kind="sonar", sensor_pos_m=np.zeros(2), pos_m=np.ones((1, 2)),
+                    payload=np.array([-1]))
+    bad_pos = Scan(t_s=1.0, sensor_id="y", sensor_kind="eo", sensor_pos_m=np.array([np.inf, 0.0]),
+                   pos_m=np.ones((1, 2)), payload=np.array([-1]))
+    ragged = Scan(t_s=1.0, sensor_id="z", sensor_kind="eo", sensor_pos_m=np.zeros(2), pos_m=np.ones((2, 2)),
+                  payload=np.array([-1]))
+    tracks = tr.step(1.0, [bad_kind, bad_pos, ragged, scan(1.0, [[101.0, 100.0]])], np.array([[np.nan, 1.0]]))
+    assert tr.stats.bad_scans == 3
+    assert len(tracks) == 1 and tracks.confirmed[0]
+    before = tr.step(0.5, [scan(0.5, [[0.0, 0.0]])], None)  # time going backwards
+    assert tr.stats.bad_ticks == 1 and len(before) == 1
+    tr.step(float("nan"), [], None)
+    assert tr.stats.bad_ticks == 2
+    tr.step(2.0, None, None)
+
+
+@pytest.mark.parametrize("model", ["cv", "imm", "cv-filterpy"])
+def test_every_motion_model_tracks_a_turning_target(model):
+    tr = Tracker(TrackerConfig(motion_model=model), None)
+    pos, vel = np.array([500.0, 0.0]), np.array([0.0, 5.0])
+    rng = np.random.default_rng(2)
+    ids = set()
+    for k in range(40):
+        if k == 20:
+            vel = np.array([-5.0, 0.0])
+        pos = pos + vel
+        sensor = pos + [200.0, 0.0]
+        tracks = tr.step(float(k), [scan(float(k), pos + rng.uniform(-2, 2, 2), "drone_radar", sensor=sensor)], None)
+        ids.update(tracks.ids[tracks.confirmed].tolist())
+    assert len(ids) == 1
+    np.testing.assert_allclose(tracks.pos_m[0], pos, atol=4.0)
+
+
+def test_records_have_the_section_5_fields():
+    tr = Tracker(TrackerConfig(), None)
+    tr.step(0.0, [scan(0.0, [[100.0, 100.0]])], None)
+    rec = tr.step(1.0, [scan(1.0, [[101.0, 100.0]])], None).records()
+    assert set(rec[0]) == {"id", "pos", "vel", "payload", "confirmed"}
+    assert rec[0]["confirmed"] is True and rec[0]["payload"] == -1
