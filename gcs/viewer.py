@@ -337,24 +337,32 @@ class Viewer:
         ally = self._xy(s.ally_pos_m)
         n = ally.shape[0]
         ok = np.ones(n, dtype=bool) if s.ally_functional is None else np.asarray(s.ally_functional, dtype=bool)
-        verts, faces = arrow_mesh(ally, np.asarray(s.ally_heading_rad, dtype=float).reshape(-1), m, z_air)
-        rgb = np.repeat(np.where(ok[:, None], BLUE, LOST), 4, axis=0)
+        heading = np.asarray(s.ally_heading_rad, dtype=float).reshape(-1)
+        fin = np.isfinite(ally).all(axis=1) & np.isfinite(heading)  # a drone without a fix is not drawn
+        verts, faces = arrow_mesh(ally[fin], heading[fin], m, z_air)
+        rgb = np.repeat(np.where(ok[fin, None], BLUE, LOST), 4, axis=0)
         self._mesh("/cuas/allies", verts, faces, rgb)
 
         ids = np.zeros(0, dtype=np.int64) if s.track_ids is None else np.asarray(s.track_ids, dtype=np.int64).reshape(-1)
         tpos = self._xy(s.track_pos_m) if ids.size else np.zeros((0, 2))
+        keep = np.isfinite(tpos).all(axis=1)
+        payload_all = None if s.track_payload is None else np.asarray(s.track_payload).reshape(-1)
+        cov_all = None if s.track_cov is None else np.asarray(s.track_cov, dtype=float).reshape(-1, 2, 2)
+        if not keep.all():
+            ids, tpos = ids[keep], tpos[keep]
+            payload_all = None if payload_all is None else payload_all[keep]
+            cov_all = None if cov_all is None else cov_all[keep]
         centers = np.column_stack((tpos, np.full(ids.size, z_air)))
         verts, faces = _instances(SPHERE_V * (0.7 * m), SPHERE_F, centers)
         self._mesh("/cuas/tracks", verts, faces, np.ones_like(verts) if verts.size else None)
 
         # covariance ellipses and a payload ring around each track, one line set
         if ids.size:
-            payload = (np.full(ids.size, -1) if s.track_payload is None
-                       else np.clip(np.asarray(s.track_payload, dtype=int).reshape(-1), -1, 3))
+            payload = np.full(ids.size, -1) if payload_all is None else np.clip(payload_all.astype(int), -1, 3)
             colour = PAYLOAD_RGB[payload + 1]
             parts = [circle_segments(tpos, 1.4 * m)]
-            if s.track_cov is not None:
-                cov = np.asarray(s.track_cov, dtype=float).reshape(-1, 2, 2) * (KM * KM)
+            if cov_all is not None:
+                cov = np.nan_to_num(cov_all, nan=0.0, posinf=0.0, neginf=0.0) * (KM * KM)
                 parts.append(ellipse_segments(tpos, cov, self.sigma))
             pts = np.concatenate([_lift(p, 0.004) for p in parts])
             per_track = np.concatenate([np.repeat(colour, p.shape[1] * 2, axis=0) for p in parts])
@@ -368,7 +376,7 @@ class Viewer:
             order = np.argsort(ids)
             k = np.clip(np.searchsorted(ids, target, sorter=order), 0, ids.size - 1)
             j = order[k]
-            has = (target >= 0) & (ids[j] == target) & ok
+            has = (target >= 0) & (ids[j] == target) & ok & fin
             seg = np.stack((ally[has], tpos[j[has]]), axis=1)
             self._lines("/cuas/assign", _lift(seg, z_air), ASSIGN)
         else:
@@ -380,7 +388,7 @@ class Viewer:
             if len(hist) >= 2:
                 h = np.stack(hist)  # (T, K, 2)
                 seg = np.stack((h[:-1], h[1:]), axis=2).reshape(-1, 2, 2)
-                seg = (seg - self.origin_m) * KM
+                seg = (seg[np.isfinite(seg).all(axis=(1, 2))] - self.origin_m) * KM
                 segs.append(_lift(seg, 0.01))
                 cols.append(np.broadcast_to(np.asarray(col, dtype=float), (seg.shape[0] * 2, 3)))
         if segs:
@@ -392,7 +400,7 @@ class Viewer:
         if self.truth and s.enemy_pos_m is not None:
             epos = self._xy(s.enemy_pos_m)
             alive = (np.ones(epos.shape[0], dtype=bool) if s.enemy_functional is None
-                     else np.asarray(s.enemy_functional, dtype=bool))
+                     else np.asarray(s.enemy_functional, dtype=bool)) & np.isfinite(epos).all(axis=1)
             centers = np.column_stack((epos[alive], np.full(int(alive.sum()), z_air)))
             verts, faces = _instances(SPHERE_V * (0.45 * m), SPHERE_F, centers)
             self._mesh("/cuas/truth", verts, faces, np.broadcast_to(RED, verts.shape).copy() if verts.size else None)

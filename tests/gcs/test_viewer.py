@@ -21,6 +21,7 @@ class FakeVis:
 
     def __init__(self) -> None:
         self.log: list[tuple[str, str]] = []
+        self.objects: dict[str, tuple] = {}
 
     def __getitem__(self, path: str) -> "FakeVis._Node":
         return FakeVis._Node(self, path)
@@ -31,6 +32,7 @@ class FakeVis:
 
         def set_object(self, *args) -> None:
             self.vis.log.append(("set_object", self.path))
+            self.vis.objects[self.path] = args
 
         def set_transform(self, *args) -> None:
             self.vis.log.append(("set_transform", self.path))
@@ -135,6 +137,30 @@ def test_empty_parts_are_hidden_and_truth_only_when_asked():
     vis.log.clear()
     v.update(make_scene(4, 0, t_s=2.0))
     assert ("set_property visible=False", "/cuas/tracks") in vis.log
+
+
+def test_missing_values_are_not_drawn():
+    vis = FakeVis()
+    v = Viewer(WorldParams(), truth=True, visualizer=vis, clock=Clock())
+    sc = make_scene(4, 3)
+    pos, tpos = sc.ally_pos_m.copy(), sc.track_pos_m.copy()
+    pos[1] = np.nan
+    tpos[0] = np.inf
+    cov = sc.track_cov.copy()
+    cov[2] = np.nan
+    import dataclasses
+
+    v.update(dataclasses.replace(sc, ally_pos_m=pos, track_pos_m=tpos, track_cov=cov))
+    v.update(dataclasses.replace(sc, t_s=1.0, ally_pos_m=pos, track_pos_m=tpos, track_cov=cov))
+    v.flush()
+    assert v.frames >= 1
+    for path in ("/cuas/allies", "/cuas/tracks", "/cuas/ellipses", "/cuas/trails", "/cuas/assign"):
+        if path not in vis.objects:
+            continue
+        obj = vis.objects[path][0]
+        pts = obj.vertices if hasattr(obj, "vertices") else obj.geometry.position
+        assert np.isfinite(pts).all(), path
+    assert vis.objects["/cuas/allies"][0].vertices.shape[0] == 3 * 4  # 3 of 4 allies have a fix
 
 
 def test_trails_are_short_and_restart_with_a_new_trial():
