@@ -519,6 +519,9 @@ class CommandSource(Protocol):
     def poll(self, tick: int, t_s: float) -> list[Command]:
         ...
 
+    def set_drones(self, n_drones: int) -> None:
+        ...
+
     def close(self) -> None:
         ...
 
@@ -591,6 +594,10 @@ class ScriptSource:
             res = resources.files("gcs").joinpath("scripts", f"{name}.cuas")
             return cls(res.read_text(), f"{name}.cuas", n_drones)
         raise UserError(f"no script {name!r}: not a file, nor a shipped script ({', '.join(shipped) or 'none'})")
+
+    def set_drones(self, n_drones: int) -> None:
+        """Once the number of allies is known: every drone the script names must exist (UserError)."""
+        self.check_drones(n_drones)
 
     def check_drones(self, n_drones: int) -> None:
         """Once the number of allies is known: every drone the script names must exist."""
@@ -693,6 +700,10 @@ class LineSource:
             self._queue.put(cmd)
         self.eof.set()
 
+    def set_drones(self, n_drones: int) -> None:
+        """From now on a sysid above ``n_drones`` is refused with a line of help."""
+        self.n_drones = int(n_drones)
+
     def poll(self, tick: int, t_s: float) -> list[Command]:
         out = []
         while True:
@@ -714,6 +725,11 @@ class Sources:
 
     def poll(self, tick: int, t_s: float) -> list[Command]:
         return [c for s in self.sources for c in s.poll(tick, t_s)]
+
+    def set_drones(self, n_drones: int) -> None:
+        """Tell every source the number of allies of this trial (a script naming more is a UserError)."""
+        for s in self.sources:
+            getattr(s, "set_drones", lambda n: None)(n_drones)
 
     def close(self) -> None:
         for s in self.sources:

@@ -306,8 +306,23 @@ def test_sources_together():
 
 
 def test_open_sources_script_only():
-    src = C.open_sources(script="decoy-operator", n_drones=5)
+    src = C.open_sources(script="decoy-operator")
     assert len(src.sources) == 1 and isinstance(src.sources[0], C.ScriptSource)
+    src.set_drones(5)
+    with pytest.raises(UserError, match="no drone 5"):
+        src.set_drones(4)
+
+
+def test_line_source_learns_the_number_of_drones():
+    r, w = os.pipe()
+    out = io.StringIO()
+    src = C.LineSource(os.fdopen(r, "r"), out=out)
+    src.set_drones(2)
+    os.write(w, b"takeover 3\ntakeover 2\n")
+    assert _poll_until(src, 1) == [C.Takeover(drone=2)]
+    assert "no drone 3" in out.getvalue()
+    os.close(w)
+    src.close()
 
 
 # -- printouts -------------------------------------------------------------------------------
