@@ -6,13 +6,12 @@ import math
 import shutil
 import subprocess
 import tempfile
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from gcs.viewer import KM, Scene, Viewer, arrow_mesh, circle_segments, ellipse_segments
+from gcs.viewer import Scene, Viewer, arrow_mesh, circle_segments, ellipse_segments
 from sim_vehicles.params import WorldParams
 
 
