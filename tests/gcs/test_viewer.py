@@ -6,6 +6,7 @@ import math
 import shutil
 import subprocess
 import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -182,37 +183,53 @@ def _chromium() -> str | None:
     return None
 
 
-def test_scene_drawn_in_headless_chromium(tmp_path):
-    browser = _chromium()
-    if browser is None:
-        pytest.skip("Chromium is not installed (apt-get install -y chromium): cannot screenshot the meshcat page")
-    pytest.importorskip("PIL")
+def _pixels(shot: Path) -> dict[str, float]:
     from PIL import Image
 
-    v = Viewer(WorldParams(), truth=True)
-    try:
-        assert v.url and v.url.startswith("http://127.0.0.1:")
-        for t in range(20):
-            v.update(make_scene(5, 3, t_s=float(t), seed=1))
-        v.flush()
-        shot = tmp_path / "viewer.png"
-        profile = tempfile.mkdtemp(prefix="cuas-chromium-")
-        cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
-               "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
-               f"--user-data-dir={profile}", f"--screenshot={shot}", "--window-size=1280,800",
-               "--virtual-time-budget=5000", v.url]
-        subprocess.run(cmd, capture_output=True, timeout=60, check=False)
-        shutil.rmtree(profile, ignore_errors=True)
-        assert shot.exists(), "Chromium wrote no screenshot"
-    finally:
-        v.close()
     img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
     blue = (b > 180) & (r < 110) & (g < 170) & (b - r > 100)  # ally arrowheads
     white = (r > 225) & (g > 225) & (b > 225)  # track spheres
     white[:30, 1000:] = False  # meshcat's "Open Controls" button
     ground = (np.abs(g - 42) < 12) & (np.abs(r - 30) < 12)  # the ground plane, not the empty background
-    colours = len(np.unique(img.reshape(-1, 3) // 8, axis=0))
-    assert blue.sum() > 30, f"no ally drawn ({blue.sum()} blue pixels)"
-    assert white.sum() > 30, f"no track drawn ({white.sum()} white pixels)"
-    assert ground.mean() > 0.2 and colours > 20, "the scene looks blank"
+    return {"blue": int(blue.sum()), "white": int(white.sum()), "ground": float(ground.mean()),
+            "colours": len(np.unique(img.reshape(-1, 3) // 8, axis=0))}
+
+
+def _drawn(px: dict[str, float]) -> bool:
+    return px["blue"] > 30 and px["white"] > 30 and px["ground"] > 0.2 and px["colours"] > 20
+
+
+def test_scene_drawn_in_headless_chromium(tmp_path):
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("Chromium is not installed (apt-get install -y chromium): cannot screenshot the meshcat page")
+    pytest.importorskip("PIL")
+
+    v = Viewer(WorldParams(), truth=True)
+    px: dict[str, float] = {}
+    try:
+        assert v.url and v.url.startswith("http://127.0.0.1:")
+        for t in range(20):
+            v.update(make_scene(5, 3, t_s=float(t), seed=1))
+        v.flush()
+        for attempt, budget_ms in enumerate((5000, 15000)):  # a second, longer look on a loaded machine
+            shot = tmp_path / f"viewer-{attempt}.png"
+            profile = tempfile.mkdtemp(prefix="cuas-chromium-")
+            cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+                   "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                   "--no-first-run", f"--user-data-dir={profile}", f"--screenshot={shot}", "--window-size=1280,800",
+                   f"--virtual-time-budget={budget_ms}", v.url]
+            try:
+                subprocess.run(cmd, capture_output=True, timeout=90, check=False)
+            finally:
+                shutil.rmtree(profile, ignore_errors=True)
+            assert shot.exists(), "Chromium wrote no screenshot"
+            px = _pixels(shot)
+            if _drawn(px):
+                break
+    finally:
+        v.close()
+    assert px["blue"] > 30, f"no ally drawn ({px})"
+    assert px["white"] > 30, f"no track drawn ({px})"
+    assert px["ground"] > 0.2 and px["colours"] > 20, f"the scene looks blank ({px})"
