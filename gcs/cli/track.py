@@ -52,10 +52,10 @@ def run(args: argparse.Namespace) -> int:
     if not Path(args.detections).exists():
         raise UserError(f"{args.detections}: no such file")
     allies = None
+    ap = args.allies or (_sibling(args.detections, "allies") if _sibling(args.detections, "allies").exists() else None)
+    telemetry = AllyTrack(ap) if ap is not None else None
     if not args.no_allies:
-        ap = args.allies or (_sibling(args.detections, "allies") if _sibling(args.detections, "allies").exists() else None)
-        if ap is not None:
-            allies = AllyTrack(ap)
+        allies = telemetry
     scorer = truth = None
     if args.truth:
         t_times, t_recs = read_keyed(args.truth, "enemies")
@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
             out.write(json.dumps(track_line(shown)) + "\n")
             n_ticks += 1
             if scorer is not None and t in truth:
-                _score(scorer, tracks.confirmed_only(), truth[t], scans, ally_pos)
+                truth_allies = telemetry.at(t) if telemetry is not None else ally_pos
+                _score(scorer, tracks.confirmed_only(), truth[t], scans, truth_allies)
     finally:
         if out is not sys.stdout:
             out.close()
