@@ -1,0 +1,48 @@
+"""``cuas experiment``: reproduce the paper's experiments and plots (``policies.experiment``).
+
+``--profile paper`` is the protocol of Section VII, ``quick`` the same scaled down to about half
+an hour on two cores, ``smoke`` a few trials for tests. Jobs run in ``--workers N`` local worker
+processes (0: in this process) or on a Ray cluster (``--ray ADDRESS``, ``--ray local``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from policies.experiment import PROFILES
+
+    p.add_argument("--profile", choices=list(PROFILES), default="quick", help="scale of the sweep (default quick)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory (results.json, summary.md, plots/, runs/, jobs/)")
+    p.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="local worker processes (default 2; 0 runs the jobs in this process)")
+    p.add_argument("--ray", metavar="ADDRESS", help="run the jobs on the Ray cluster at ADDRESS (host:port, auto, or local)")
+    p.add_argument("--resume", action="store_true", help="continue the sweep in --out without redoing finished jobs")
+    p.add_argument("--json", action="store_true", help="print the claims and the time as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def run(args: argparse.Namespace) -> int:
+    from policies.experiment import get_profile, run_sweep
+    from policies.jobs import make_executor
+    from sim_vehicles.config import UserError
+
+    profile = get_profile(args.profile)
+    if args.workers < 0:
+        raise UserError(f"--workers {args.workers}: 0 (this process) or more")
+    if args.ray is not None and not args.ray.strip():
+        raise UserError("--ray: an address (host:port, auto) or local")
+    executor = make_executor(args.workers, args.ray)
+    figures = run_sweep(profile, args.out, executor, resume=args.resume, stream=None if args.quiet else sys.stderr)
+    if args.json:
+        from gcs.cli import emit_json
+
+        emit_json({"out": args.out, "profile": profile.name, "scale": figures["scale"], "complete": figures["complete"],
+                   "claims": {k: {kk: vv for kk, vv in v.items() if kk not in ("claim", "criterion")}
+                              for k, v in figures["claims"].items()},
+                   "time": figures["time"], "failed": sorted(figures["failed"])})
+    else:
+        print(f"{figures['scale']}\nresults in {args.out}/results.json, summary in {args.out}/summary.md")
+    return 0 if figures["complete"] else 1
