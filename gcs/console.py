@@ -509,6 +509,33 @@ class StandingOrders:
         out[vel] = self.vel[vel]
         return out, self.flown
 
+    def to_supervisor(
+        self,
+        supervisor,
+        track_ids: np.ndarray,
+        track_pos_m: np.ndarray,
+        ally_pos_m: np.ndarray,
+        *,
+        v_max_m_s: float,
+        dt_s: float,
+        confirmed: np.ndarray | None = None,
+        center_m: Sequence[float] = (3000.0, 3000.0),
+    ) -> None:
+        """Write this tick's operator orders into a ``policies.supervision.Supervisor``.
+
+        The standing orders own the supervisor's operator orders: every drone's target and
+        motion order is set from them (none where the operator gave none), in arrays.
+        """
+        if supervisor.orders.target_id.shape[0] != self.n:
+            supervisor.resize(self.n)
+        o = supervisor.orders
+        o.target_id[:] = self.targets(track_ids, track_pos_m, confirmed=confirmed, center_m=center_m)
+        o.assign_until_t_s[:] = np.inf
+        motion, flown = self.motion(ally_pos_m, v_max_m_s, dt_s)
+        o.motion[flown] = motion[flown]
+        o.motion_on[:] = flown
+        o.motion_until_t_s[:] = np.inf
+
 
 # -- sources -------------------------------------------------------------------------------
 

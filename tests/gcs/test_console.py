@@ -407,3 +407,38 @@ def test_decoy_operator_script_defeats_the_attack_on_truth(seed):
     assert outcome == "defeat" and threat_alive  # the closest tactic alone is drawn off
     outcome, threat_alive = _run_decoy(seed, C.ScriptSource.load("decoy-operator", n_drones=5))
     assert outcome == "success" and not threat_alive
+
+
+@pytest.mark.parametrize("observation", ["truth", "tracks"])
+def test_decoy_operator_script_with_the_decision_stack(observation):
+    """The script through the real stack: tracker (or truth), closest tactic, heuristic drone layer."""
+    pytest.importorskip("policies.stack")
+    from policies.experts import Heuristic
+    from policies.rollout import Observer, make_link
+    from policies.stack import DecisionStack
+
+    sc = load_scenario("decoy")
+    p = sc.params
+    outcomes = []
+    for script in (None, C.ScriptSource.load("decoy-operator")):
+        link = make_link("inproc", sc)
+        stack = DecisionStack(p, Heuristic(p.v_sr_max_m_s, p.dt_s), tactic="closest")
+        obs = Observer(observation, link, sc)
+        tick = link.reset(0)
+        stack.reset()
+        obs.reset()
+        orders = C.StandingOrders(len(tick.allies))
+        if script is not None:
+            script.set_drones(len(tick.allies))
+        while not tick.status.done:
+            tracks = obs(tick)
+            if script is not None:
+                for c in script.poll(tick.status.tick, tick.t_s):
+                    orders.apply(c, tick.allies.pos_m)
+                live = stack.live_tracks(tracks)  # not the tracks already assessed destroyed
+                orders.to_supervisor(stack.supervisor, live.ids, live.pos_m, tick.allies.pos_m,
+                                     v_max_m_s=p.v_sr_max_m_s, dt_s=p.dt_s, center_m=p.p_ra_m)
+            actions, _ = stack.act(tick, tracks)
+            tick = link.step(actions)
+        outcomes.append(tick.status.outcome)
+    assert outcomes == ["defeat", "success"]
