@@ -13,7 +13,9 @@ turns a designation into a track id on the tracks of the tick.
 
 Sources: ``LineSource`` (a reader thread over a text stream: the interactive ``--console`` or
 piped stdin), ``ScriptSource`` (``--script NAME|FILE``, lines ``@TICK command`` or
-``@T=SECONDSs command``) and ``Sources`` (several at once). See ``docs/gcs.md``.
+``@T=SECONDSs command``) and ``Sources`` (several at once). ``StandingOrders`` keeps what the
+commands leave standing (designations, takeover, vel, goto) and re-evaluates it each tick for
+the supervision layer. See ``docs/gcs.md``.
 """
 
 from __future__ import annotations
