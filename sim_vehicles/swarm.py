@@ -27,6 +27,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -39,7 +40,7 @@ from sim_vehicles.vehicles import (
 from sim_vehicles.world import World
 
 MAX_DATAGRAM = 1400
-RAW_IDS = (84, 54003, 54004)  # the per-tick commands: parsed to wire tuples, no message objects
+RAW_IDS = (84, 54003, 54004, 54005)  # the per-tick commands: parsed to wire tuples, no message objects
 STATE_OK, STATE_INCOMPLETE, STATE_STALE, STATE_ERROR, STATE_REALTIME = 0, 1, 2, 3, 4
 OP_STEP, OP_RESET, OP_QUERY = 0, 1, 2
 POLL_S = 0.01  # lockstep: how often the vehicle sockets are read between step requests
@@ -68,6 +69,30 @@ class SwarmConfig:
     quiet: bool = False
 
 
+class Clock(NamedTuple):
+    """CUAS_CLOCK, the GCS's request to the simulation clock."""
+
+    seed: int
+    request_id: int
+    tick: int
+    n_commands: int
+    target_system: int
+    target_component: int
+    op: int
+    has_seed: int
+    scenario: bytes
+
+
+_CLOCK_IX: tuple | None = None
+
+
+def _clock(fr: codec.Framer, t: tuple) -> Clock:
+    global _CLOCK_IX
+    if _CLOCK_IX is None:
+        _CLOCK_IX = tuple(fr.spec(54005).index(n) for n in Clock._fields)
+    return Clock(*[t[k] for k in _CLOCK_IX])
+
+
 class Endpoint:
     """One MAVLink endpoint: its socket, its pymavlink state, who it talks to."""
 
@@ -79,7 +104,7 @@ class Endpoint:
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.mav = codec.make_mav(sysid, compid, key)
-        self.fr = codec.Framer(self.mav, raw_ids=RAW_IDS if kind != "clock" else ())
+        self.fr = codec.Framer(self.mav, raw_ids=RAW_IDS)
         self.sysid = sysid
         self.compid = compid
         self.peers: dict[tuple, float] = {}
@@ -246,8 +271,11 @@ class Swarm:
                 self.send(ep, replies, to=addr if addr != self.gcs_addr else None)
         elif ep.kind == "sensor":
             self._handle_sensor(ep, msgid, m, addr)
-        else:
-            self._handle_clock(m, addr)
+        elif msgid == 54005:
+            self._handle_clock(_clock(ep.fr, m), addr)
+        elif msgid == 76:
+            d = self.d
+            self.send(self.clock, [d.MAVLink_command_ack_message(m.command, d.MAV_RESULT_UNSUPPORTED, 0, 0, m.get_srcSystem(), m.get_srcComponent())], to=addr)
 
     def _handle_sensor(self, ep: Endpoint, mid: int, m, addr) -> None:
         d = self.d
@@ -256,6 +284,9 @@ class Swarm:
             self.counters.bump("message for a sensor that does not exist", f"sysid {ep.sysid}")
             return
         if type(m) is tuple:  # CUAS_SENSOR_COMMAND: tick, rate, target_system, target_component
+            if mid != 54004:
+                self.counters.bump("message a sensor does not take", f"msgid {mid} at sensor {ep.sysid}")
+                return
             tick, rate, target = m[0], m[1], m[2]
         else:
             target = getattr(m, "target_system", None)
@@ -277,14 +308,7 @@ class Swarm:
         elif mid == 21:  # no parameters on a radar
             pass
 
-    def _handle_clock(self, m, addr) -> None:
-        if type(m) is tuple or m.get_msgId() != 54005:
-            if type(m) is tuple:
-                return
-            if m.get_msgId() == 76:
-                d = self.d
-                self.send(self.clock, [d.MAVLink_command_ack_message(m.command, d.MAV_RESULT_UNSUPPORTED, 0, 0, m.get_srcSystem(), m.get_srcComponent())], to=addr)
-            return
+    def _handle_clock(self, m: "Clock", addr) -> None:
         self.requester = addr
         rid = m.request_id
         if self.last_batch is not None and rid == self.last_batch[0] and rid != 0:

@@ -186,6 +186,8 @@ class AllyAutopilots:
                 self.counters.bump("message for another system", f"target {target} at vehicle {i + 1}")
                 return
             self.setpoint(i, t[0], t[15], t[12], t[4], t[5], t[11])
+        elif msgid != 54003:
+            self.counters.bump("message a vehicle does not take", f"msgid {msgid} at vehicle {i + 1}")
         else:
             target = t[2]
             if target not in (0, i + 1):

@@ -124,22 +124,24 @@ def tick_data_from_wire(
     spos[is_gr] = gr_pos_m[det.endpoint[is_gr]]
     spos[~is_gr] = pos[det.endpoint[~is_gr] - n_gr]
     det_pos = codec.offsets_to_local(det.offsets, spos, det.res_mm)
-    slot = codec.info_slot(det.info)
     payload = codec.info_payload(det.info)
-    b = det.bounds
+    # rows are sorted by endpoint, then by slot within an endpoint: one search finds every scan
+    key = det.endpoint * 4 + codec.info_slot(det.info)
+    b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1)).tolist()
     scans: list[Scan] = []
     for g in range(n_gr):
         if gr_active[g]:
-            lo, hi = b[g], b[g + 1]
+            lo, hi = b[4 * g], b[4 * g + 4]
             scans.append(Scan(t_s=t_s, sensor_id=f"gr-{g + 1}", sensor_kind="ground_radar",
                               sensor_pos_m=gr_pos_m[g].copy(), pos_m=det_pos[lo:hi], payload=payload[lo:hi]))
+    fl = flags.tolist()
     for i in range(n):
-        lo, hi = b[n_gr + i], b[n_gr + i + 1]
+        e = 4 * (n_gr + i)
         for s, (prefix, kind, bit) in enumerate(SLOT_KINDS):
-            if flags[i] & bit:
-                sel = slice(lo, hi) if hi == lo else np.flatnonzero(slot[lo:hi] == s) + lo
+            if fl[i] & bit:
+                lo, hi = b[e + s], b[e + s + 1]
                 scans.append(Scan(t_s=t_s, sensor_id=f"{prefix}-{i + 1}", sensor_kind=kind,
-                                  sensor_pos_m=pos[i].copy(), pos_m=det_pos[sel], payload=payload[sel]))
+                                  sensor_pos_m=pos[i].copy(), pos_m=det_pos[lo:hi], payload=payload[lo:hi]))
     status = TrialStatus(
         tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=allies.reward.astype(float),
         neutralized=int(neutralized), allies_lost=int(allies_lost),

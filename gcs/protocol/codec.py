@@ -260,6 +260,10 @@ def decode_datagram(mav, data: bytes) -> tuple[list, int]:
             bad += 1
             i += 1
             continue
+        if m.get_msgId() < 0:  # MAVLink_unknown: unchecked (no CRC extra), so resync byte by byte
+            bad += 1
+            i += 1
+            continue
         i += total
         out.append(m)
     return out, bad
@@ -629,8 +633,9 @@ class Framer:
                 continue
             msgid = lo | hi << 16
             cls = self.map.get(msgid)
-            if cls is None:  # not in the dialect: skip the packet
-                i += total
+            if cls is None:  # not in the dialect: cannot be checked, count it and resync
+                bad += 1
+                i += 1
                 continue
             sp = self.specs.get(msgid) or self.spec(msgid)
             crc = data[i + 10 + plen] | data[i + 11 + plen] << 8
