@@ -291,7 +291,7 @@ class Swarm:
         else:
             target = getattr(m, "target_system", None)
         if target is not None and target not in (0, ep.sysid):
-            self.counters.bump("message for another system", f"target {target} at sensor {ep.sysid}")
+            self.fleet._elsewhere(target, ep.sysid)
             return
         if mid == 54004:
             if np.isfinite(rate):

@@ -140,7 +140,7 @@ class AllyAutopilots:
             return []
         target = getattr(msg, "target_system", None)
         if target is not None and target not in (0, sysid):
-            self.counters.bump("message for another system", f"target {target} at vehicle {sysid}")
+            self._elsewhere(target, sysid)
             return []
         if mid == 84:  # SET_POSITION_TARGET_LOCAL_NED
             self.setpoint(i, msg.time_boot_ms, msg.coordinate_frame, msg.type_mask, msg.vx, msg.vy, msg.yaw_rate)
@@ -177,13 +177,20 @@ class AllyAutopilots:
             return [d.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0))]
         return []
 
+    def _elsewhere(self, target: int, sysid: int) -> None:
+        """A message for another system reached this vehicle (UDP clients broadcast to every peer)."""
+        if 1 <= target <= self.n or target > codec.SENSOR_SYSID_BASE:
+            self.counters.counts["for another system"] = self.counters.counts.get("for another system", 0) + 1
+        else:
+            self.counters.bump("command for a drone that does not exist", f"target {target} at vehicle {sysid}")
+
     # wire positions of the hot-path messages (flat tuples of ``codec.Framer.parse``)
     def raw(self, i: int, msgid: int, t: tuple) -> None:
         """SET_POSITION_TARGET_LOCAL_NED (84) or CUAS_ALLY_COMMAND (54003) as a wire tuple."""
         if msgid == 84:
             target = t[13]
             if target not in (0, i + 1):
-                self.counters.bump("message for another system", f"target {target} at vehicle {i + 1}")
+                self._elsewhere(target, i + 1)
                 return
             self.setpoint(i, t[0], t[15], t[12], t[4], t[5], t[11])
         elif msgid != 54003:
@@ -191,7 +198,7 @@ class AllyAutopilots:
         else:
             target = t[2]
             if target not in (0, i + 1):
-                self.counters.bump("message for another system", f"target {target} at vehicle {i + 1}")
+                self._elsewhere(target, i + 1)
                 return
             self.ally_command(i, t[0], t[1], t[4])
 

@@ -1,0 +1,118 @@
+"""In-process equivalence (DESIGN section 1): the same seed gives the same trial over both links.
+
+3 seeds x 500 ticks of ``decoy`` with a fixed simple policy that reads the scans and uses every
+command channel: ``InprocLink`` and ``MavlinkLink`` (a ``cuas swarm --lockstep`` subprocess over
+UDP) must give bit-identical telemetry, scans, rewards and outcome.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs.link.base import TickData
+from gcs.link.bench import start_swarm, stop
+from gcs.link.inproc import InprocLink
+from gcs.link.mavlink import MavlinkLink
+from sim_vehicles.world import AllyActions
+
+
+def chase_policy(data: TickData, n_gr: int) -> AllyActions:
+    """Each ally flies at the nearest detection that is not an ally; jams and spoofs when close."""
+    a = data.allies
+    n = len(a)
+    act = AllyActions.hold(n, n_gr)
+    dets = [s.pos_m for s in data.scans if len(s)]
+    if dets:
+        pts = np.concatenate(dets)
+        d_ally = np.linalg.norm(pts[:, None, :] - a.pos_m[None, :, :], axis=2)
+        pts = pts[d_ally.min(axis=1) > 15.0]
+    else:
+        pts = np.zeros((0, 2))
+    if len(pts):
+        rel = pts[None, :, :] - a.pos_m[:, None, :]
+        dist = np.linalg.norm(rel, axis=2)
+        j = dist.argmin(axis=1)
+        tgt = rel[np.arange(n), j]
+        act.move_angle_rad = np.arctan2(tgt[:, 1], tgt[:, 0])
+        act.speed_ratio = np.clip(dist[np.arange(n), j] / 10.0, 0.0, 1.0)
+        close = dist[np.arange(n), j] < 12.0
+        act.jam, act.spoof = close.copy(), close.copy()
+    act.heading_rate = np.full(n, 0.3)
+    act.eo_rate = np.full(n, 0.5)
+    act.gr_rate = np.full(n_gr, -0.5)
+    return act
+
+
+def assert_same(x: TickData, y: TickData, k: int) -> None:
+    ax, ay = x.allies, y.allies
+    for f in ("sysid", "pos_m", "vel_m_s", "heading_rad", "eo_rad", "functional", "radar_on", "emp_used"):
+        assert np.array_equal(getattr(ax, f), getattr(ay, f)), (k, f)
+    assert x.t_s == y.t_s, k
+    sx, sy = x.status, y.status
+    assert (sx.tick, sx.outcome, sx.team_reward, sx.neutralized, sx.allies_lost) == (
+        sy.tick, sy.outcome, sy.team_reward, sy.neutralized, sy.allies_lost), k
+    assert np.array_equal(sx.ally_rewards, sy.ally_rewards), k
+    assert [s.sensor_id for s in x.scans] == [s.sensor_id for s in y.scans], k
+    for p, q in zip(x.scans, y.scans):
+        assert p.sensor_kind == q.sensor_kind and p.t_s == q.t_s
+        assert np.array_equal(p.sensor_pos_m, q.sensor_pos_m), (k, p.sensor_id)
+        assert np.array_equal(p.pos_m, q.pos_m), (k, p.sensor_id)
+        assert np.array_equal(p.payload, q.payload), (k, p.sensor_id)
+
+
+def run_both(mav: MavlinkLink, inp: InprocLink, seed: int, ticks: int) -> tuple[int, str | None, int]:
+    x, y = mav.reset(seed), inp.reset(seed)
+    assert_same(x, y, 0)
+    n_gr = len(inp.scenario.params.p_gr_m)
+    dets = 0
+    for k in range(1, ticks + 1):
+        cmd = chase_policy(y, n_gr)
+        x, y = mav.step(cmd), inp.step(cmd)
+        assert_same(x, y, k)
+        dets += sum(len(s) for s in y.scans)
+        if y.status.done:
+            break
+    return k, y.status.outcome, dets
+
+
+def test_inproc_and_mavlink_give_the_same_trials():
+    mav = MavlinkLink("decoy", listen=("127.0.0.1", 0), quiet=True, step_timeout_s=0.5)
+    proc = start_swarm("decoy", mav.address[1], seed=99)
+    try:
+        inp = InprocLink("decoy")
+        results = [run_both(mav, inp, seed, 500) for seed in (0, 1, 2)]
+    finally:
+        stop(proc)
+        mav.close()
+    for ticks, outcome, dets in results:
+        assert ticks > 50 and dets > 100  # the trials did something: the policy saw detections
+    assert mav.retransmits == 0
+
+
+def test_equivalence_survives_lost_datagrams():
+    """10 % of the datagrams in each direction dropped at the GCS: retries, same trajectory."""
+    mav = MavlinkLink("decoy", listen=("127.0.0.1", 0), quiet=True, step_timeout_s=0.05, retries=200)
+    rng = np.random.default_rng(5)
+    real_send = mav._send
+    real_datagram = mav._datagram
+
+    def lossy_send(addr, msgs, sock=None):
+        if rng.random() >= 0.1:
+            real_send(addr, msgs, sock)
+
+    def lossy_datagram(data, addr, clock=False):
+        if rng.random() >= 0.1:
+            real_datagram(data, addr, clock)
+
+    proc = start_swarm("decoy", mav.address[1], seed=0)
+    try:
+        inp = InprocLink("decoy")
+        mav.wait_for_clock()
+        mav._send, mav._datagram = lossy_send, lossy_datagram
+        ticks, _, _ = run_both(mav, inp, 7, 150)
+    finally:
+        stop(proc)
+        mav.close()
+    assert ticks >= 100
+    assert mav.retransmits > 0
