@@ -8,8 +8,10 @@
   filter replaced by a loop of filterpy ``KalmanFilter`` objects (same gating, association and
   life cycle; the ratio is filterpy / batched).
 
-The workload is recorded first; only ``Tracker.step`` is timed. Each figure is the mean over the
-ticks of the run, the best of ``repeats`` runs (the machine may be shared).
+The workload is recorded first; only ``Tracker.step`` is timed, as CPU time of the calling
+thread (``time.thread_time``: one core, and robust to other processes sharing the machine) and
+as wall time (``*_wall_*``). Each figure is the mean over the ticks of a run, the best of
+``repeats`` runs.
 """
 
 from __future__ import annotations
@@ -35,17 +37,20 @@ def _workload(n_enemies: int, ticks: int, seed: int = 0):
     return record(scenario_from_mapping(sc), seed=seed, ticks=ticks), WorldParams()
 
 
-def _time(data, config: TrackerConfig, params, repeats: int) -> float:
-    best = float("inf")
+def _time(data, config: TrackerConfig, params, repeats: int) -> tuple[float, float]:
+    """(CPU ms, wall ms) per tick of ``Tracker.step``, the best run of ``repeats``."""
+    best_cpu = best_wall = float("inf")
     for _ in range(repeats):
         tr = Tracker(config, params)
-        total = 0.0
+        cpu = wall = 0.0
         for td in data:
-            t0 = time.perf_counter()
+            c0, w0 = time.thread_time(), time.perf_counter()
             tr.step(td.t_s, td.scans, td.ally_pos_m)
-            total += time.perf_counter() - t0
-        best = min(best, total / len(data))
-    return best * 1e3
+            cpu += time.thread_time() - c0
+            wall += time.perf_counter() - w0
+        best_cpu = min(best_cpu, cpu / len(data))
+        best_wall = min(best_wall, wall / len(data))
+    return best_cpu * 1e3, best_wall * 1e3
 
 
 def run(quick: bool = False) -> dict:
@@ -54,16 +59,19 @@ def run(quick: bool = False) -> dict:
     data100, params = _workload(100, ticks)
     data10, _ = _workload(10, ticks)
     cfg = TrackerConfig()
-    ms100 = _time(data100, cfg, params, repeats)
-    ms10 = _time(data10, cfg, params, repeats)
-    fp = _time(data100[: max(10, ticks // 4)], TrackerConfig(motion_model="cv-filterpy"), params, 1)
-    ms100_same = _time(data100[: max(10, ticks // 4)], cfg, params, repeats)
+    cpu100, wall100 = _time(data100, cfg, params, repeats)
+    cpu10, wall10 = _time(data10, cfg, params, repeats)
+    short = data100[: max(10, ticks // 4)]
+    fp_cpu, fp_wall = _time(short, TrackerConfig(motion_model="cv-filterpy"), params, 1)
+    same_cpu, _ = _time(short, cfg, params, repeats)
     dets = float(np.mean([sum(len(s) for s in td.scans) for td in data100]))
     return {
-        "track_ms_per_tick_100": ms100,
-        "track_ms_per_tick_10": ms10,
-        "filterpy_ms_per_tick_100": fp,
-        "filterpy_ratio": fp / ms100_same,
+        "track_ms_per_tick_100": cpu100,
+        "track_ms_per_tick_10": cpu10,
+        "track_wall_ms_per_tick_100": wall100,
+        "track_wall_ms_per_tick_10": wall10,
+        "filterpy_ms_per_tick_100": fp_cpu,
+        "filterpy_ratio": fp_cpu / same_cpu,
         "detections_per_tick_100": dets,
         "ticks": ticks,
         "cpus": os.cpu_count() or 1,

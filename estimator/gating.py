@@ -13,29 +13,54 @@ from __future__ import annotations
 import numpy as np
 
 
+def rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a[idx]`` for a row gather: ``np.take`` is several times faster than fancy indexing of 2-D rows."""
+    if idx.dtype == bool:
+        return np.compress(idx, a, axis=0)
+    return np.take(a, idx, axis=0)
+
+
 def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All (detection, target) index pairs with ``|dx| <= radius`` and ``|dy| <= radius``.
 
-    ``radius_m`` is one value or one per detection.
+    ``radius_m`` is one value or one per detection. Targets are sorted by x and cut into bins
+    of a regular x grid; each detection finds the targets of its strip through the bin table by
+    arithmetic (no binary search per detection), then the pairs are checked exactly.
     """
-    if det_pos_m.shape[0] == 0 or tgt_pos_m.shape[0] == 0:
+    n_det, n_tgt = det_pos_m.shape[0], tgt_pos_m.shape[0]
+    if n_det == 0 or n_tgt == 0:
         e = np.zeros(0, dtype=np.int64)
         return e, e
+    r = np.broadcast_to(np.asarray(radius_m, dtype=float), (n_det,))
     order = np.argsort(tgt_pos_m[:, 0], kind="stable")
-    xs = tgt_pos_m[order, 0]
-    lo = np.searchsorted(xs, det_pos_m[:, 0] - radius_m, "left")
-    hi = np.searchsorted(xs, det_pos_m[:, 0] + radius_m, "right")
+    xs = np.take(tgt_pos_m[:, 0], order)
+    x0, span = float(xs[0]), float(xs[-1] - xs[0])
+    n_bins = int(min(max(span / max(float(r.min()), 1e-6), 1.0), 4 * n_tgt + 16))
+    width = span / n_bins if span > 0 else 1.0
+    # edges[b]: first target (in x order) with x >= x0 + b * width; bins 0..n_bins, n_bins + 1 = end
+    edges = np.searchsorted(xs, x0 + width * np.arange(n_bins + 2), "left")
+    edges[-1] = n_tgt
+    xd = det_pos_m[:, 0]
+    inv_w = 1.0 / width
+    # clip to [0, n_bins + 1] first, then truncation is the floor (float // is much slower)
+    lo_bin = np.clip((xd - r - x0) * inv_w, 0, n_bins + 1).astype(np.int64)
+    hi_bin = np.clip((xd + r - x0) * inv_w + 1.0, 0, n_bins + 1).astype(np.int64)
+    lo, hi = np.take(edges, lo_bin), np.take(edges, hi_bin)
     counts = hi - lo
     total = int(counts.sum())
-    det = np.repeat(np.arange(det_pos_m.shape[0]), counts)
+    if total == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e
+    det = np.repeat(np.arange(n_det), counts)
     start = np.cumsum(counts) - counts
-    sorted_idx = np.repeat(lo - start, counts) + np.arange(total)
-    tgt = order[sorted_idx]
-    r = radius_m[det] if np.ndim(radius_m) else radius_m
-    keep = np.abs(det_pos_m[det, 1] - tgt_pos_m[tgt, 1]) <= r
+    tgt = np.take(order, np.repeat(lo - start, counts) + np.arange(total))
+    rr = np.take(r, det)
+    keep = np.abs(np.take(xd, det) - np.take(tgt_pos_m[:, 0], tgt)) <= rr
+    keep &= np.abs(np.take(det_pos_m[:, 1], det) - np.take(tgt_pos_m[:, 1], tgt)) <= rr
     return det[keep], tgt[keep]
 
 
+DENSE_TARGETS = 8  # a group this small is searched by a dense comparison
 TARGET_GROUPS_M2 = np.array([25.0, 400.0])  # bounds of the targets' largest position variance per search
 
 
@@ -70,12 +95,16 @@ def gate(
     for g in np.unique(group):
         sel = np.flatnonzero(group == g)
         radius = np.sqrt(gate_chi2 * (lam_d + lam_t[sel].max()))
-        d, t = strip_pairs(det_pos_m, tgt_pos_m[sel], radius)
+        if sel.size <= DENSE_TARGETS:
+            near = np.abs(det_pos_m[:, None, :] - tgt_pos_m[sel][None, :, :]).max(axis=2) <= radius[:, None]
+            d, t = np.nonzero(near)
+        else:
+            d, t = strip_pairs(det_pos_m, tgt_pos_m[sel], radius)
         ds.append(d)
         ts.append(sel[t])
     d, t = (np.concatenate(ds), np.concatenate(ts)) if len(ds) > 1 else (ds[0], ts[0])
-    y = det_pos_m[d] - tgt_pos_m[t]
-    s = det_cov[d] + tgt_cov[t]
+    y = rows(det_pos_m, d) - rows(tgt_pos_m, t)
+    s = rows(det_cov, d) + rows(tgt_cov, t)
     d2, det = mahalanobis2(y, s)
     keep = d2 <= gate_chi2
     return d[keep], t[keep], d2[keep], np.log(det[keep])

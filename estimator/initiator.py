@@ -15,7 +15,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from estimator.gating import mahalanobis2, max_eig, strip_pairs
+from estimator.gating import mahalanobis2, max_eig, rows, strip_pairs
 from estimator.kalman import fuse_measurements
 
 
@@ -29,7 +29,7 @@ def cluster(pos_m: np.ndarray, cov: np.ndarray, scan: np.ndarray, gate_chi2: flo
     a, b = strip_pairs(pos_m, pos_m, radius)
     keep = (a < b) & (scan[a] != scan[b])
     a, b = a[keep], b[keep]
-    d2, _ = mahalanobis2(pos_m[a] - pos_m[b], cov[a] + cov[b])
+    d2, _ = mahalanobis2(rows(pos_m, a) - rows(pos_m, b), rows(cov, a) + rows(cov, b))
     keep = d2 <= gate_chi2
     a, b = a[keep], b[keep]
     if a.size == 0:
@@ -62,7 +62,7 @@ def births(pos_m: np.ndarray, cov: np.ndarray, scan: np.ndarray, gate_chi2: floa
     if not used.any():
         return np.zeros((0, 2)), np.zeros((0, 3)), np.full(pos_m.shape[0], -1, dtype=np.int64)
     ulab, inv = np.unique(labels[used], return_inverse=True)
-    z, r, _ = fuse_measurements(inv, pos_m[used], cov[used], ulab.size)
+    z, r, _ = fuse_measurements(inv, rows(pos_m, used), rows(cov, used), ulab.size)
     member = np.full(pos_m.shape[0], -1, dtype=np.int64)
     member[used] = inv
     return z, r, member

@@ -31,7 +31,7 @@ from estimator import classify, initiator
 from estimator.association import assign
 from estimator.config import SensorNoise, TrackerConfig
 from estimator.filters import IMMCV, FilterpyCV, KalmanCV
-from estimator.gating import gate, mahalanobis2, strip_pairs
+from estimator.gating import gate, mahalanobis2, rows, strip_pairs
 from estimator.kalman import fuse_measurements
 from estimator.measurement import detection_cov
 from estimator.types import SENSOR_KINDS, Scan
@@ -136,7 +136,8 @@ class _Batch:
     payload: np.ndarray  # (K,)
 
     def take(self, idx: np.ndarray) -> "_Batch":
-        return _Batch(self.pos[idx], self.spos[idx], self.scan[idx], self.kind[idx], self.payload[idx])
+        return _Batch(rows(self.pos, idx), rows(self.spos, idx), rows(self.scan, idx), rows(self.kind, idx),
+                      rows(self.payload, idx))
 
 
 class Tracker:
@@ -214,11 +215,12 @@ class Tracker:
     def _flatten(self, scans: list[Scan]) -> _Batch:
         """Scans to flat arrays: a vectorised path for well-formed input, a checking one otherwise."""
         try:
-            b = self._flatten_fast(scans)
+            b, self._rf_sensors = self._flatten_fast(scans)
         except (ValueError, TypeError, AttributeError, IndexError):
             b = None
         if b is None:
             b = self._flatten_checked(scans)
+            self._rf_sensors = self._rf_positions(scans)
         ok = np.isfinite(b.pos).all(axis=1)
         if not ok.all():
             self.stats.bad_detections += int((~ok).sum())
@@ -226,22 +228,23 @@ class Tracker:
         return b
 
     @staticmethod
-    def _flatten_fast(scans: list[Scan]) -> _Batch | None:
+    def _flatten_fast(scans: list[Scan]) -> tuple[_Batch | None, np.ndarray]:
         if not scans:
-            return None
-        kinds = np.array([KIND_CODE.get(s.sensor_kind, -1) for s in scans])
-        spos = np.array([s.sensor_pos_m for s in scans], dtype=float)
-        lens = np.array([s.pos_m.shape[0] for s in scans])
-        plens = np.array([s.payload.shape[0] for s in scans])
-        if (kinds < 0).any() or spos.shape != (len(scans), 2) or not np.isfinite(spos).all() or (lens != plens).any():
-            return None
+            return None, np.zeros((0, 2))
+        cols = [(KIND_CODE.get(s.sensor_kind, -1), s.sensor_pos_m, s.pos_m.shape[0], s.payload.shape[0]) for s in scans]
+        kinds_l, spos_l, lens_l, plens_l = zip(*cols)
+        kinds = np.array(kinds_l)
+        spos = np.array(spos_l, dtype=float)
+        lens = np.array(lens_l)
+        if (kinds < 0).any() or spos.shape != (len(scans), 2) or not np.isfinite(spos).all() or lens_l != plens_l:
+            return None, np.zeros((0, 2))
         pos = np.concatenate([s.pos_m for s in scans]).astype(float, copy=False)
         payload = np.concatenate([s.payload for s in scans])
         if pos.shape != (int(lens.sum()), 2) or payload.shape != (pos.shape[0],) or payload.dtype.kind not in "iu":
-            return None
+            return None, np.zeros((0, 2))
         payload = np.where((payload >= 0) & (payload <= 3), payload, -1).astype(np.int64, copy=False)
         scan_i = np.repeat(np.arange(len(scans)), lens)
-        return _Batch(pos, spos[scan_i], scan_i, kinds[scan_i], payload)
+        return _Batch(pos, spos[scan_i], scan_i, kinds[scan_i], payload), spos[kinds == RF_CODE]
 
     def _flatten_checked(self, scans: list[Scan]) -> _Batch:
         pos, spos, scan_i, kind, payload = [], [], [], [], []
@@ -301,7 +304,6 @@ class Tracker:
         allies = allies[np.isfinite(allies).all(axis=1)]
         scans = list(scans or [])
         batch = self._flatten(scans)
-        self._rf_sensors = self._rf_positions(scans)
         self.stats.detections += batch.pos.shape[0]
 
         if self.t_s is not None and t_s > self.t_s and self.n_tracks:
@@ -313,7 +315,7 @@ class Tracker:
         if self.config.fusion == "sequential" and batch.pos.shape[0]:
             bounds = np.flatnonzero(np.diff(batch.scan)) + 1
             for idx in np.split(np.arange(batch.pos.shape[0]), bounds):
-                self._process(batch.take(idx), cov[idx], allies, t_s)
+                self._process(batch.take(idx), rows(cov, idx), allies, t_s)
         else:
             self._process(batch, cov, allies, t_s)
         self._life_cycle(t_s)
@@ -348,10 +350,10 @@ class Tracker:
         if on_track.any():
             di = np.flatnonzero(on_track)
             ti = tgt_of_det[di]
-            zf, rf, count = fuse_measurements(ti, b.pos[di], cov[di], m)
+            zf, rf, count = fuse_measurements(ti, rows(b.pos, di), rows(cov, di), m)
             upd = np.flatnonzero(count > 0)
-            self.filter.update(self._st, upd, zf[upd], rf[upd])
-            self._classify(ti, b.kind[di], b.payload[di])
+            self.filter.update(self._st, upd, rows(zf, upd), rows(rf, upd))
+            self._classify(ti, np.take(b.kind, di), np.take(b.payload, di))
             self._cols["hit_now"][upd] = True
             self._cols["t_hit"][upd] = t_s
 
@@ -360,7 +362,7 @@ class Tracker:
         if free.size and c.rescue_speed_m_s > 0 and m:
             free = self._rescue(b, cov, free, m, t_s)
         if free.size:
-            z, r, member = initiator.births(b.pos[free], cov[free], b.scan[free], c.gate_chi2)
+            z, r, member = initiator.births(rows(b.pos, free), rows(cov, free), np.take(b.scan, free), c.gate_chi2)
             if z.shape[0]:
                 new_idx = self._append(self.filter.init(z, r), z.shape[0], t_s)
                 used = member >= 0
@@ -377,7 +379,7 @@ class Tracker:
         x, p = self.filter.combined(self._st)
         dv2 = c.rescue_speed_m_s**2
         tcov = np.stack((p[cand, 0, 0] + dv2, p[cand, 0, 1], p[cand, 1, 1] + dv2), axis=1)
-        d, t, d2, logdet = gate(b.pos[free], cov[free], x[cand, :2], tcov, c.gate_chi2)
+        d, t, d2, logdet = gate(rows(b.pos, free), rows(cov, free), x[cand, :2], tcov, c.gate_chi2)
         if d.size == 0:
             return free
         col_of, _ = assign(d, b.scan[free][d] * cand.size + t, d2 + logdet, free.size)
@@ -386,7 +388,7 @@ class Tracker:
             return free
         ti = cand[col_of[got] % cand.size]
         di = free[got]
-        zf, rf, count = fuse_measurements(ti, b.pos[di], cov[di], m)
+        zf, rf, count = fuse_measurements(ti, rows(b.pos, di), rows(cov, di), m)
         upd = np.flatnonzero(count > 0)
         self.filter.inflate(self._st, upd, c.rescue_speed_m_s)
         self.filter.update(self._st, upd, zf[upd], rf[upd])
