@@ -53,21 +53,24 @@ def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tu
     if det.size == 0:
         return out, stats
     n_cand = np.bincount(det, minlength=n_det)
-    ucol, cinv, ccount = np.unique(col, return_inverse=True, return_counts=True)
-    pair_cc = ccount[cinv]
-    trivial = (n_cand[det] == 1) & (pair_cc == 1)
+    pair_nc = np.take(n_cand, det)
+    if int(col.max()) <= 64 * max(det.size, 1024):
+        c_count = np.bincount(col)
+        cinv = col
+    else:
+        _, cinv, c_count = np.unique(col, return_inverse=True, return_counts=True)
+    pair_cc = np.take(c_count, cinv)
+    trivial = (pair_nc == 1) & (pair_cc == 1)
     out[det[trivial]] = col[trivial]
     amb = ~trivial
     if not amb.any():
         return out, stats
     stats["ambiguous_pairs"] = int(amb.sum())
-    # stars
-    max_cc = np.zeros(n_det, dtype=np.int64)
-    np.maximum.at(max_cc, det[amb], pair_cc[amb])
-    max_nc = np.zeros(ucol.size, dtype=np.int64)
-    np.maximum.at(max_nc, cinv[amb], n_cand[det[amb]])
-    det_star = amb & (max_cc[det] == 1)
-    col_star = amb & (max_nc[cinv] == 1)
+    # stars: a detection whose every column is its own; a column whose every detection is its own
+    shared_col = np.bincount(det, weights=(pair_cc > 1), minlength=n_det)
+    shared_det = np.bincount(cinv, weights=(pair_nc > 1), minlength=c_count.size)
+    det_star = amb & (np.take(shared_col, det) == 0)
+    col_star = amb & (np.take(shared_det, cinv) == 0)
     if det_star.any():
         i = np.flatnonzero(det_star)
         j = i[_first_per_group(det[i], cost[i])]

@@ -38,6 +38,7 @@ from estimator.types import SENSOR_KINDS, Scan
 
 KIND_CODE = {k: i for i, k in enumerate(SENSOR_KINDS)}
 EO_CODE, RF_CODE = KIND_CODE["eo"], KIND_CODE["rf"]
+MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
 
 
@@ -114,7 +115,7 @@ class TrackerStats:
     ticks: int = 0
     bad_ticks: int = 0  # step() with a non-finite time or a time going backwards
     bad_scans: int = 0  # unknown sensor kind, bad sensor position or shapes
-    bad_detections: int = 0  # non-finite positions
+    bad_detections: int = 0  # non-finite or absurd (> 1e7 m) positions
     friendly_detections: int = 0  # assigned to an ally
     detections: int = 0  # accepted detections
     births: int = 0
@@ -221,7 +222,7 @@ class Tracker:
         if b is None:
             b = self._flatten_checked(scans)
             self._rf_sensors = self._rf_positions(scans)
-        ok = np.isfinite(b.pos).all(axis=1)
+        ok = (np.abs(b.pos) <= MAX_ABS_POS_M).all(axis=1) & (np.abs(b.spos) <= MAX_ABS_POS_M).all(axis=1)
         if not ok.all():
             self.stats.bad_detections += int((~ok).sum())
             b = b.take(ok)
@@ -234,9 +235,9 @@ class Tracker:
         cols = [(KIND_CODE.get(s.sensor_kind, -1), s.sensor_pos_m, s.pos_m.shape[0], s.payload.shape[0]) for s in scans]
         kinds_l, spos_l, lens_l, plens_l = zip(*cols)
         kinds = np.array(kinds_l)
-        spos = np.array(spos_l, dtype=float)
+        spos = np.concatenate(spos_l).astype(float, copy=False).reshape(-1, 2)
         lens = np.array(lens_l)
-        if (kinds < 0).any() or spos.shape != (len(scans), 2) or not np.isfinite(spos).all() or lens_l != plens_l:
+        if (kinds < 0).any() or spos.shape != (len(scans), 2) or not (np.abs(spos) <= MAX_ABS_POS_M).all() or lens_l != plens_l:
             return None, np.zeros((0, 2))
         pos = np.concatenate([s.pos_m for s in scans]).astype(float, copy=False)
         payload = np.concatenate([s.payload for s in scans])
@@ -257,7 +258,7 @@ class Tracker:
                     continue
                 p = p.reshape(-1, 2)
                 pl = np.asarray(s.payload).reshape(-1) if s.payload is not None else np.full(p.shape[0], -1)
-                if code is None or not np.isfinite(sp).all() or pl.shape[0] != p.shape[0]:
+                if code is None or not (np.abs(sp) <= MAX_ABS_POS_M).all() or pl.shape[0] != p.shape[0]:
                     raise ValueError
                 pl = np.where(np.isfinite(pl.astype(float)), pl, -1).astype(np.int64)
                 pl = np.where((pl >= 0) & (pl <= 3), pl, -1)

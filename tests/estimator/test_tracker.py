@@ -194,3 +194,36 @@ def test_records_have_the_section_5_fields():
     rec = tr.step(1.0, [scan(1.0, [[101.0, 100.0]])], None).records()
     assert set(rec[0]) == {"id", "pos", "vel", "payload", "confirmed"}
     assert rec[0]["confirmed"] is True and rec[0]["payload"] == -1
+
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+_val = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e4, 1e4), st.just(1e300))
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    data=st.lists(
+        st.tuples(
+            st.sampled_from(["ground_radar", "drone_radar", "eo", "rf", "sonar", "", None]),
+            st.lists(_val, min_size=0, max_size=3),
+            st.lists(st.lists(_val, min_size=2, max_size=2), min_size=0, max_size=6),
+            st.lists(st.integers(-5, 9), min_size=0, max_size=6),
+        ),
+        max_size=6,
+    ),
+    t=st.one_of(st.floats(-1.0, 100.0), st.just(float("nan"))),
+    allies=st.lists(st.lists(_val, min_size=2, max_size=2), max_size=4),
+)
+def test_step_never_raises_on_garbage(data, t, allies):
+    tr = Tracker(TrackerConfig(), None)
+    tr.step(0.0, [scan(0.0, [[100.0, 100.0]])], None)
+    scans = []
+    for kind, spos, pos, payload in data:
+        scans.append(Scan(t_s=t, sensor_id="g", sensor_kind=kind, sensor_pos_m=np.array(spos, dtype=float),
+                          pos_m=np.array(pos, dtype=float).reshape(-1, 2) if pos else np.zeros((0, 2)),
+                          payload=np.array(payload, dtype=np.int64)))
+    out = tr.step(t, scans, np.array(allies, dtype=float).reshape(-1, 2) if allies else None)
+    assert np.isfinite(out.pos_m).all() and np.isfinite(out.cov).all()
+    tr.step(t + 1.0 if np.isfinite(t) else 1.0, scans, None)
