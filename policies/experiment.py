@@ -66,6 +66,8 @@ class Profile:
     decoy_episodes: int = 20
     heuristic_episodes: int = 50
     """Episodes of the heuristic expert alone per test configuration (the reference line)."""
+    attacks: tuple[str, ...] = ("overloaded-threat", "overloaded-closest", "decoy-ai", "decoy-ai-threat", "decoy-hitl")
+    """Which attack runs the sweep includes (keys of the ``episodes`` jobs of ``plan``)."""
 
     def train_overrides(self) -> dict[str, Any]:
         return dict(self.train)
@@ -97,6 +99,7 @@ PROFILES: dict[str, Profile] = {
         test_configs=("seen", "fast"),
         train=(("eps_decay_trials", 2), ("learning_starts", 100), ("batch_size", 32)),
         overloaded_episodes=1, decoy_episodes=1, heuristic_episodes=1,
+        attacks=("overloaded-threat", "decoy-ai", "decoy-hitl"),
     ),
 }
 
@@ -174,7 +177,7 @@ def plan(profile: Profile, out: Path) -> list[dict]:
         jobs.append({"kind": "eval", "key": f"eval-heuristic-{c}", "deps": [], "cost": 0.5 * profile.heuristic_episodes,
                      "test": c, "policy": "heuristic", "scenario": scenarios[c], "tactic": profile.tactic,
                      "episodes": profile.heuristic_episodes, "seed": EVAL_SEED[c]})
-    if profile.transfer_advice in profile.advice:
+    if profile.transfer_advice in profile.advice and profile.attacks:
         name = run_name(profile.transfer_advice, 0)
         pol = str(out / "runs" / name / "checkpoints" / f"trial_{profile.trials:06d}.pt")
         dep = [f"train-{name}"]
@@ -203,6 +206,7 @@ def plan(profile: Profile, out: Path) -> list[dict]:
              "script": "decoy-operator", "plot": str(plots / "fig7_decoy_hitl.png"),
              "title": f"Fig. 7: decoy attack, operator (decoy-operator script) + AI ({tag})"},
         ]
+        jobs = [j for j in jobs if j["kind"] != "episodes" or j["key"] in profile.attacks]
     return jobs
 
 
@@ -330,9 +334,15 @@ def _note(job: dict, res: dict | None, err: str | None) -> str:
 
 def run_sweep(profile: Profile, out: str | Path, executor, *, resume: bool = False,
               stream: TextIO | None = sys.stderr, on_result: Callable[[dict, dict], None] | None = None) -> dict:
-    """Run every unfinished job of the sweep, then write the figures; returns the figures."""
+    """Run every unfinished job of the sweep, then write the figures; returns the figures.
+
+    ``executor`` is an executor of ``policies.jobs`` or a function that makes one (called once
+    the output directory has been checked, so that bad input starts no workers).
+    """
     out = Path(out).resolve()
     _check_out_dir(profile, out, resume)
+    if callable(executor) and not hasattr(executor, "submit"):
+        executor = executor()
     jobs = plan(profile, out)
     by_key = {j["key"]: j for j in jobs}
     done = load_done(out, jobs)

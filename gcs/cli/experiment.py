@@ -34,8 +34,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--workers {args.workers}: 0 (this process) or more")
     if args.ray is not None and not args.ray.strip():
         raise UserError("--ray: an address (host:port, auto) or local")
-    executor = make_executor(args.workers, args.ray)
-    figures = run_sweep(profile, args.out, executor, resume=args.resume, stream=None if args.quiet else sys.stderr)
+    figures = run_sweep(profile, args.out, lambda: make_executor(args.workers, args.ray), resume=args.resume, stream=None if args.quiet else sys.stderr)
     if args.json:
         from gcs.cli import emit_json
 
