@@ -146,6 +146,8 @@ class MavlinkLink:
         self.n_sensors = 0
         self.dt_s = self.scenario.params.dt_s
         self._batches: dict[int, _Batch] = {}
+        # systems we accept: before the first reset every ally and sensor id, then the trial's
+        self._max_ally, self._max_sensor = codec.MAX_ALLIES, codec.CLOCK_SYSID - 1
         self._status: dict[int, object] = {}  # request id -> last CUAS_TRIAL_STATUS
         self._rt_status: dict[int, object] = {}  # tick -> status (real time)
         self._acks: dict[tuple[int, int], int] = {}
@@ -227,9 +229,8 @@ class MavlinkLink:
 
     def _handle(self, item, addr, clock: bool = False) -> None:
         mid, s, comp, m = item
-        if not (1 <= s <= codec.MAX_ALLIES or codec.SENSOR_SYSID_BASE < s <= codec.CLOCK_SYSID):
-            if s != codec.GCS_SYSID:
-                self._bump("packet from an unknown system", f"sysid {s}")
+        if s > self._max_ally and s != codec.CLOCK_SYSID and not (codec.SENSOR_SYSID_BASE < s <= self._max_sensor):
+            self._bump("packet from an unknown system", f"sysid {s}")
             return
         v = self.vehicles.get(s)
         if v is None:
@@ -399,6 +400,7 @@ class MavlinkLink:
     def _tick_data(self, st, b: _Batch) -> TickData:
         n, g = st.n_allies, st.n_sensors
         self.n_allies, self.n_sensors = n, g
+        self._max_ally, self._max_sensor = n, codec.SENSOR_SYSID_BASE + g
         self.dt_s = st.dt_s
         self.tick = st.tick
         lpn = [b.lpn[s] for s in range(1, n + 1)]
