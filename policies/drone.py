@@ -82,7 +82,7 @@ class Actor(nn.Module):
         """(action, pre-activation output); the latter is what lambda_g regularises."""
         z = self.net(x)
         sr = torch.sigmoid(z[:, :1])
-        direction = z[:, 1:] / torch.sqrt((z[:, 1:] ** 2).sum(dim=1, keepdim=True) + 1e-6)
+        direction = z[:, 1:] / torch.clamp(torch.linalg.vector_norm(z[:, 1:], dim=1, keepdim=True), min=1e-6)
         return torch.cat((sr, direction), dim=1), z
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

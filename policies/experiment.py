@@ -473,6 +473,7 @@ def build_figures(profile: Profile, out: Path, jobs: list[dict], done: dict[str,
         "heuristic": heuristic,
         "attacks": attacks,
         "time": {"wall_s_this_session": round(wall_s, 1), "core_s": core_s, "core_s_total": round(sum(core_s.values()), 1),
+                 "core_s_planned_estimate": round(sum(j["cost"] for j in jobs), 1),
                  "executor": executor, "slots": slots, "jobs": len(jobs), "jobs_skipped_as_done": skipped},
         "failed": failed,
         "complete": not failed and all(j["key"] in done for j in jobs),
@@ -483,9 +484,13 @@ def build_figures(profile: Profile, out: Path, jobs: list[dict], done: dict[str,
 
 
 def _slim(res: dict | None) -> dict | None:
+    """A job result without its host and pid; attacks also get the share of trials not lost."""
     if res is None:
         return None
-    return {k: v for k, v in res.items() if k not in ("host", "pid")}
+    out = {k: v for k, v in res.items() if k not in ("host", "pid")}
+    if "outcomes" in out and out["outcomes"]:
+        out["not_defeated_rate"] = round(1.0 - out["defeats"] / len(out["outcomes"]), 4)
+    return out
 
 
 def _first_at(trials: list[int], mean: np.ndarray, level: float) -> int | None:
@@ -547,6 +552,7 @@ def claims(profile: Profile, f: dict) -> dict:
                 "criterion": "AI alone (closest enemy) succeeds in under half the trials, operator + AI in at least half",
                 "success_ai": ai and ai["success_rate"], "success_ai_threat": ait and ait["success_rate"],
                 "success_hitl": hitl and hitl["success_rate"], "episodes": hitl and hitl["episodes"],
+                "not_defeated_ai": ai and ai.get("not_defeated_rate"), "not_defeated_hitl": hitl and hitl.get("not_defeated_rate"),
                 "operator": "gcs/scripts/decoy-operator.cuas applied in-process to the policies' Supervisor (policies/script_operator.py)",
                 "holds": bool(ai["success_rate"] < 0.5 and hitl["success_rate"] >= 0.5) if (ai and hitl) else None}
     return out
@@ -682,7 +688,10 @@ def summary_markdown(profile: Profile, f: dict) -> str:
                      + (f"{np.mean(tw):.0f} s" if tw else "—") + " |")
     hs = " | ".join(_pct((f['heuristic'].get(c) or {}).get('success_rate')) for c in tests)
     lines += ["", f"Heuristic expert alone (the pseudo-human), per test configuration ({', '.join(tests)}): {hs}.", ""]
-    lines += ["## Attacks", "", "| attack | tactic | drone layer | operator | episodes | success | first trial (plot) |", "|---|---|---|---|---|---|---|"]
+    lines += ["## Attacks", "", "Success: every enemy neutralized before the time-out; not defeated: no enemy reached the "
+              "restricted area (success or time-out).", "",
+              "| attack | tactic | drone layer | operator | episodes | success | not defeated | first trial (plot) |",
+              "|---|---|---|---|---|---|---|---|"]
     names = {"overloaded-threat": ("overloaded 50 vs 100", "threat", "—"),
              "overloaded-closest": ("overloaded 50 vs 100", "closest", "—"),
              "decoy-ai": ("decoy 5 vs 3", "closest", "—"),
@@ -691,10 +700,10 @@ def summary_markdown(profile: Profile, f: dict) -> str:
     for key, (att, tac, op) in names.items():
         r = f["attacks"].get(key)
         if r is None:
-            lines.append(f"| {att} | {tac} | — | {op} | — | not run | — |")
+            lines.append(f"| {att} | {tac} | — | {op} | — | not run | — | — |")
             continue
         lines.append(f"| {att} | {tac} | {adv_tag(profile.transfer_advice * 100)} % advice, run 0 | {op} | {r['episodes']} | "
-                     f"{_pct(r['success_rate'])} | {r.get('plot_outcome', '—')}, {r.get('plot_enemies_neutralized', '—')}/"
+                     f"{_pct(r['success_rate'])} | {_pct(r.get('not_defeated_rate'))} | {r.get('plot_outcome', '—')}, {r.get('plot_enemies_neutralized', '—')}/"
                      f"{r.get('plot_enemies', '—')} enemies neutralized (`{r.get('plot', '')}`) |")
     lines += ["", "## The paper's claims", "", "| claim | criterion | verdict |", "|---|---|---|"]
     for c, d in f["claims"].items():

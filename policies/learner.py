@@ -43,7 +43,7 @@ import torch
 import torch.nn.functional as F
 
 from policies import checkpoint
-from policies.drone import ACT_DIM, Actor, Critic, obs_dim
+from policies.drone import ACT_DIM, Actor, Critic, from_command, obs_dim, observe
 from policies.experts import ActorPolicy, load_expert
 from policies.rollout import Observer, make_link
 from policies.stack import DecisionStack
@@ -76,6 +76,8 @@ class TrainConfig:
     """The pseudo-human: heuristic, away (deliberately bad), pretrained, or a checkpoint path."""
     device: str = "cpu"
     """torch device for the updates (cpu, cuda, cuda:1, ...)."""
+    threads: int = field(default=1, metadata={"range": (1, 256)})
+    """torch CPU threads (networks this small are fastest on one)."""
     checkpoint_every: int = field(default=10, metadata={"range": (1, None)})
     """Save a resumable checkpoint every this many trials."""
     log_updates: int = field(default=100, metadata={"range": (0, None)})
@@ -400,6 +402,7 @@ def train(cfg: TrainConfig, out: str | Path | None, *, resume: bool = False, pro
 
 def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, progress) -> dict[str, Any]:
     # seeding
+    torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     p = scenario.params
@@ -493,8 +496,6 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                     alive = row >= 0
                     rel2[alive] = tracks2.pos_m[row[alive]] - nxt.allies.pos_m[i[alive]]
                     vel2[alive] = tracks2.vel_m_s[row[alive]]
-                    from policies.drone import observe
-
                     obs2 = observe(rel2, vel2 if cfg.obs_velocity else None)
                     if cfg.reward == "shaped":
                         d1 = np.linalg.norm(dec.rel_m[i], axis=1)
@@ -506,8 +507,6 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                     rew_h = np.zeros(i.size)
                     graded = rng.random(i.size) < cfg.grade
                     if graded.any() and grader is not None:
-                        from policies.drone import from_command
-
                         u_h = from_command(grader.act(dec.rel_m[i[graded]], dec.target_vel_m_s[i[graded]]))
                         rew_h[graded] = -cfg.r_h_scale * ((dec.action[i[graded]] - u_h) ** 2).sum(axis=1)
                     human = is_human(dec.motion_source[i])

@@ -1,0 +1,83 @@
+"""Drone layer: encodings, one network for any number of drones, effectors and pointing by rule."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from policies.drone import Actor, Critic, DroneRules, RuleParams, from_command, observe, to_command
+from policies.experts import Away, Heuristic
+from policies.tracks import TrackArrays
+
+
+def test_command_round_trip():
+    cmd = np.array([[0.3, 0.5], [1.0, -3.0], [0.0, math.pi - 1e-3]])
+    assert np.allclose(to_command(from_command(cmd)), cmd)
+
+
+def test_observation_is_the_relative_position_at_three_scales():
+    x = observe(np.array([[30.0, 40.0]]))[0]
+    assert x[:2] == pytest.approx([0.6, 0.8])
+    assert x[2:] == pytest.approx([math.tanh(5.0), math.tanh(0.5), math.tanh(0.05)], abs=1e-6)
+    assert observe(np.zeros((1, 2)), np.array([[5.0, 0.0]])).shape == (1, 7)
+
+
+@pytest.mark.parametrize("n", [1, 5, 150])
+def test_one_network_for_any_number_of_drones(n):
+    actor, critic = Actor(5), Critic(5)
+    x = torch.from_numpy(observe(np.random.default_rng(0).normal(size=(n, 2)) * 100))
+    a = actor(x)
+    assert a.shape == (n, 3) and critic(x, a).shape == (n,)
+    assert torch.all((a[:, 0] >= 0) & (a[:, 0] <= 1))
+    assert torch.allclose((a[:, 1:] ** 2).sum(dim=1), torch.ones(n), atol=1e-4)
+
+
+def tr(pos, rf):
+    k = len(pos)
+    return TrackArrays(ids=np.arange(k) + 7, pos_m=np.asarray(pos, dtype=float), vel_m_s=np.zeros((k, 2)),
+                       payload=np.full(k, -1), gcs_controlled=np.asarray(rf))
+
+
+def rules():
+    return DroneRules(RuleParams(fire_range_m=10.0, escalate_ticks=2, emp_ticks=4), 0.2, math.pi, 5.0, 1.0)
+
+
+def test_effector_follows_what_works_on_the_target():
+    r = rules()
+    allies = np.zeros((3, 2))
+    tracks = tr([[5.0, 0.0], [0.0, 8.0], [50.0, 0.0]], [True, False, False])
+    fx = r.apply(np.zeros(3), np.zeros(3), allies, np.ones(3, dtype=bool), np.ones(3, dtype=bool), np.array([0, 1, 2]), tracks)
+    assert fx.jam.tolist() == [True, False, False] and fx.hack.tolist() == [True, False, False]
+    assert fx.spoof.tolist() == [False, True, False]  # pre-programmed: spoofing
+    assert not fx.emp.any()  # the third is out of range: nothing fires
+
+
+def test_escalation_then_emp_last():
+    r = rules()
+    tracks = tr([[5.0, 0.0]], [False])
+    seen = []
+    for _ in range(6):
+        fx = r.apply(np.zeros(1), np.zeros(1), np.zeros((1, 2)), np.ones(1, dtype=bool), np.ones(1, dtype=bool), np.array([0]), tracks)
+        seen.append((bool(fx.spoof[0]), bool(fx.jam[0]), bool(fx.emp[0])))
+    assert seen[0] == (True, False, False)
+    assert seen[2] == (True, True, False)  # after escalate_ticks: every non-EMP effector
+    assert seen[4] == (True, True, True)  # EMP only after emp_ticks
+
+
+def test_heading_and_eo_point_at_the_target():
+    r = rules()
+    tracks = tr([[0.0, 100.0]], [False])  # bearing pi/2, heading 0: turn left at full rate
+    fx = r.apply(np.zeros(1), np.zeros(1), np.zeros((1, 2)), np.ones(1, dtype=bool), np.ones(1, dtype=bool), np.array([0]), tracks)
+    assert fx.heading_rate[0] == 1.0
+    # EO: the remaining angle after this tick's turn (pi/2 - 0.2), reachable at pi rad/s in one tick
+    assert fx.eo_rate[0] == pytest.approx((math.pi / 2 - 0.2) / math.pi)
+
+
+def test_heuristic_leads_the_target_and_lands_on_it():
+    h = Heuristic(10.0, 1.0)
+    cmd = h.act(np.array([[0.0, 100.0], [3.0, 0.0]]), np.array([[5.0, 0.0], [0.0, 0.0]]))
+    assert cmd[0, 0] == 1.0 and 0 < cmd[0, 1] < math.pi / 2  # aims ahead of a target moving +x
+    assert cmd[1] == pytest.approx([0.3, 0.0])  # 3 m away, stationary: 0.3 of top speed, straight at it
+    away = Away().act(np.array([[1.0, 0.0]]), np.zeros((1, 2)))
+    assert away[0, 1] == pytest.approx(math.pi) or away[0, 1] == pytest.approx(-math.pi)
