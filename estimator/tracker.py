@@ -38,6 +38,7 @@ from estimator.types import SENSOR_KINDS, Scan
 
 KIND_CODE = {k: i for i, k in enumerate(SENSOR_KINDS)}
 EO_CODE, RF_CODE = KIND_CODE["eo"], KIND_CODE["rf"]
+WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance are gated in a second pass, against the leftovers
 MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
 
@@ -324,44 +325,46 @@ class Tracker:
         return self._snapshot
 
     def _process(self, b: _Batch, cov: np.ndarray, allies: np.ndarray, t_s: float) -> None:
+        """Associate and update for one batch of detections (the tick, or one scan)."""
         c = self.config
         k = b.pos.shape[0]
         if k == 0:
             return
         m = self.n_tracks
         x, p = self.filter.combined(self._st)
-        tgt_pos = np.concatenate((x[:, :2], allies))
-        tgt_cov = np.concatenate((np.stack((p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]), axis=1), np.zeros((allies.shape[0], 3))))
+        # pass 1: tracks of moderate spread and the allies; wide (coasting) tracks wait for pass 2
+        tight = np.flatnonzero(_max_pos_var(p) <= WIDE_TRACK_M2)
+        n_tight = tight.size
+        tgt_pos = np.concatenate((rows(x[:, :2], tight), allies))
+        tgt_cov = np.concatenate((np.stack((p[tight, 0, 0], p[tight, 0, 1], p[tight, 1, 1]), axis=1),
+                                  np.zeros((allies.shape[0], 3))))
         g = max(c.gate_chi2, c.ally_gate_chi2)
         d, t, d2, logdet = gate(b.pos, cov, tgt_pos, tgt_cov, g)
-        is_ally = t >= m
+        is_ally = t >= n_tight
         keep = np.where(is_ally, d2 <= c.ally_gate_chi2, d2 <= c.gate_chi2)
         d, t, d2, logdet, is_ally = d[keep], t[keep], d2[keep], logdet[keep], is_ally[keep]
-        n_t = m + allies.shape[0]
-        col_of_det, st = assign(d, b.scan[d] * n_t + t, d2 + logdet, k)
+        n_t = n_tight + allies.shape[0]
+        col_of_det, st = assign(d, np.take(b.scan, d) * n_t + t, d2 + logdet, k)
         self.stats.ambiguous_pairs += st["ambiguous_pairs"]
         tgt_of_det = np.where(col_of_det >= 0, col_of_det % max(n_t, 1), -1)
-        friendly = tgt_of_det >= m
+        friendly = tgt_of_det >= n_tight
         self.stats.friendly_detections += int(friendly.sum())
         near_ally = np.zeros(k, dtype=bool)
         near_ally[d[is_ally]] = True
+        on_track = np.flatnonzero((tgt_of_det >= 0) & ~friendly)
+        if on_track.size:
+            self._update(b, cov, on_track, np.take(tight, np.take(tgt_of_det, on_track)), m, t_s, 0.0)
 
-        # update the tracks that got detections
-        on_track = (tgt_of_det >= 0) & ~friendly
-        if on_track.any():
-            di = np.flatnonzero(on_track)
-            ti = tgt_of_det[di]
-            zf, rf, count = fuse_measurements(ti, rows(b.pos, di), rows(cov, di), m)
-            upd = np.flatnonzero(count > 0)
-            self.filter.update(self._st, upd, rows(zf, upd), rows(rf, upd))
-            self._classify(ti, np.take(b.kind, di), np.take(b.payload, di))
-            self._cols["hit_now"][upd] = True
-            self._cols["t_hit"][upd] = t_s
-
-        # new tracks from what is left (not next to an ally), after a manoeuvre rescue
         free = np.flatnonzero((tgt_of_det < 0) & ~near_ally)
+        # pass 2: the wide tracks against what is left
+        if free.size and n_tight < m:
+            wide = np.setdiff1d(np.arange(m), tight, assume_unique=True)
+            free = self._second_pass(b, cov, free, wide, m, t_s, 0.0)
+        # pass 3: manoeuvre rescue of confirmed tracks still without a detection
         if free.size and c.rescue_speed_m_s > 0 and m:
-            free = self._rescue(b, cov, free, m, t_s)
+            cand = np.flatnonzero(self._cols["confirmed"][:m] & ~self._cols["hit_now"][:m])
+            free = self._second_pass(b, cov, free, cand, m, t_s, c.rescue_speed_m_s)
+        # new tracks from what is left (not next to an ally)
         if free.size:
             z, r, member = initiator.births(rows(b.pos, free), rows(cov, free), np.take(b.scan, free), c.gate_chi2)
             if z.shape[0]:
@@ -369,34 +372,39 @@ class Tracker:
                 used = member >= 0
                 self._classify(new_idx[member[used]], b.kind[free][used], b.payload[free][used])
 
-    def _rescue(self, b: _Batch, cov: np.ndarray, free: np.ndarray, m: int, t_s: float) -> np.ndarray:
-        """Second chance for confirmed tracks without a detection: a wider gate, then an update
-        from the widened covariance (the track jumps to the manoeuvring target). Returns the
+    def _update(self, b: _Batch, cov: np.ndarray, di: np.ndarray, ti: np.ndarray, m: int, t_s: float,
+                inflate_m_s: float) -> None:
+        """Fuse detections ``di`` into their tracks ``ti`` and update those tracks."""
+        zf, rf, count = fuse_measurements(ti, rows(b.pos, di), rows(cov, di), m)
+        upd = np.flatnonzero(count > 0)
+        if inflate_m_s > 0:
+            self.filter.inflate(self._st, upd, inflate_m_s)
+            self.stats.rescues += int(upd.size)
+        self.filter.update(self._st, upd, rows(zf, upd), rows(rf, upd))
+        self._classify(ti, np.take(b.kind, di), np.take(b.payload, di))
+        self._cols["hit_now"][upd] = True
+        self._cols["t_hit"][upd] = t_s
+
+    def _second_pass(self, b: _Batch, cov: np.ndarray, free: np.ndarray, cand: np.ndarray, m: int, t_s: float,
+                     inflate_m_s: float) -> np.ndarray:
+        """Associate the free detections to the tracks ``cand``, their covariance widened by a
+        velocity change ``inflate_m_s`` over one tick (0: as they are); update those that get
+        one (from the widened covariance: a manoeuvring target's track jumps to it). Returns the
         detections still free."""
-        c = self.config
-        cand = np.flatnonzero(self._cols["confirmed"][:m] & ~self._cols["hit_now"][:m])
         if cand.size == 0:
             return free
+        c = self.config
         x, p = self.filter.combined(self._st)
-        dv2 = c.rescue_speed_m_s**2
+        dv2 = inflate_m_s**2
         tcov = np.stack((p[cand, 0, 0] + dv2, p[cand, 0, 1], p[cand, 1, 1] + dv2), axis=1)
-        d, t, d2, logdet = gate(rows(b.pos, free), rows(cov, free), x[cand, :2], tcov, c.gate_chi2)
+        d, t, d2, logdet = gate(rows(b.pos, free), rows(cov, free), rows(x[:, :2], cand), tcov, c.gate_chi2)
         if d.size == 0:
             return free
-        col_of, _ = assign(d, b.scan[free][d] * cand.size + t, d2 + logdet, free.size)
+        col_of, _ = assign(d, np.take(b.scan, free)[d] * cand.size + t, d2 + logdet, free.size)
         got = col_of >= 0
         if not got.any():
             return free
-        ti = cand[col_of[got] % cand.size]
-        di = free[got]
-        zf, rf, count = fuse_measurements(ti, rows(b.pos, di), rows(cov, di), m)
-        upd = np.flatnonzero(count > 0)
-        self.filter.inflate(self._st, upd, c.rescue_speed_m_s)
-        self.filter.update(self._st, upd, zf[upd], rf[upd])
-        self._classify(ti, b.kind[di], b.payload[di])
-        self._cols["hit_now"][upd] = True
-        self._cols["t_hit"][upd] = t_s
-        self.stats.rescues += int(upd.size)
+        self._update(b, cov, free[got], cand[col_of[got] % cand.size], m, t_s, inflate_m_s)
         return free[~got]
 
     def _classify(self, track: np.ndarray, kind: np.ndarray, payload: np.ndarray) -> None:
