@@ -1,0 +1,197 @@
+"""Lockstep trials over a lossy MAVLink link: 20 % loss and 100 ms jitter both ways (``gcs.faults``).
+
+The swarm (``cuas swarm --lockstep``, a subprocess) sends to the proxy, the proxy forwards to the
+GCS link (``MavlinkLink``), and the GCS-side stack of ``policies.evaluate`` (tracker, ``threat``
+tactic, ``heuristic`` drone layer) plays whole trials through it. What is checked: every trial
+reaches its end (no hang: each test has a wall-time budget, and the link's retries are bounded),
+the swarm never dies, the proxy really dropped about 20 % of the datagrams in each direction,
+and the success rate stays within 10 points of the clean link's.
+
+Under loss the trial is not bit-identical to the clean one: heartbeats run on wall time, and a
+vehicle whose heartbeats are lost for 3 s is marked lost, so the decision stack leaves it out of
+the assignment for a while (``DecisionStack.act``: ``functional & link_up``). The tests count
+those ticks.
+
+The default run keeps one short variant (two trials of a small scenario with close enemies);
+``-m slow`` runs the 30 trials of ``default`` the issue asks for, on parallel lanes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from gcs.faults import DOWN, UP, FaultConfig, LossyProxy
+from gcs.link.bench import start_swarm, stop
+from gcs.link.mavlink import MavlinkLink
+from policies.evaluate import eval_seed, load_drone_policy
+from policies.rollout import Observer, run_episode
+from policies.stack import DecisionStack
+from sim_vehicles.scenario import load_scenario
+
+LOSSY = FaultConfig(loss=0.2, jitter_ms=100.0, seed=2026)
+SHORT_SCENARIO = """\
+description: short trials for the lossy-link smoke test (the default's randomness, enemies spawn close)
+allies:
+  count: [3, 4]
+  spawn_radius_m: [0.0, 200.0]
+enemies:
+  count: [1, 3]
+  spawn_distance_m: [420.0, 520.0]
+  speed_m_s: [3.0, 6.0]
+  payload_probs: [0.1, 0.2, 0.3, 0.4]
+  gcs_controlled_prob: 0.5
+  plan: direct
+"""
+
+
+class OverBudget(RuntimeError):
+    pass
+
+
+@dataclass
+class Trial:
+    seed: int
+    outcome: str
+    ticks: int
+    lost_ticks: int  # ticks on which some functional ally was seen with its link down
+    wall_s: float
+
+
+class Lane:
+    """A swarm subprocess, optionally a lossy proxy, and a GCS link: one lockstep session."""
+
+    def __init__(self, scenario_spec: str, faults: FaultConfig | None, *, step_timeout_s: float = 0.15) -> None:
+        self.scenario = load_scenario(scenario_spec)
+        self.link = MavlinkLink(self.scenario, listen=("127.0.0.1", 0), quiet=True,
+                                step_timeout_s=step_timeout_s, retries=400, connect_timeout_s=20.0)
+        self.proxy = LossyProxy(self.link.address, faults, duration_s=3600.0).start() if faults else None
+        port = self.proxy.listen[1] if self.proxy else self.link.address[1]
+        self.proc = start_swarm(scenario_spec, port, seed=0)
+
+    def play(self, seeds: list[int], deadline: float) -> list[Trial]:
+        sc = self.scenario
+        ai, obs_velocity = load_drone_policy("heuristic", sc)
+        observer = Observer("tracks", self.link, sc)
+        stack = DecisionStack(sc.params, ai, tactic="threat", obs_velocity=obs_velocity)
+        out = []
+        for seed in seeds:
+            lost = 0
+            t0 = time.monotonic()
+
+            def on_tick(tick, tracks, decision):
+                nonlocal lost
+                a = tick.allies
+                lost += bool((a.functional & ~a.link_up).any())
+                if time.monotonic() > deadline:
+                    raise OverBudget(f"trial {seed} still running at tick {tick.status.tick}")
+
+            r = run_episode(self.link, stack, observer, seed, on_tick=on_tick)
+            out.append(Trial(seed, r.outcome, r.ticks, lost, time.monotonic() - t0))
+        return out
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def close(self) -> None:
+        stop(self.proc)
+        if self.proxy is not None:
+            self.proxy.close()
+        self.link.close()
+
+
+def _run_lanes(scenario_spec: str, faults: FaultConfig | None, seeds: list[int], lanes: int, budget_s: float):
+    """Play ``seeds`` split over ``lanes`` parallel sessions; returns trials, proxy stats, link stats."""
+    deadline = time.monotonic() + budget_s
+    parts = [seeds[k::lanes] for k in range(lanes)]
+    sessions = [Lane(scenario_spec, faults) for _ in parts]
+    results: list = [None] * lanes
+    errors: list = []
+
+    def work(k: int) -> None:
+        try:
+            results[k] = sessions[k].play(parts[k], deadline)
+        except BaseException as exc:  # reported below, with the lane
+            errors.append((k, exc))
+
+    threads = [threading.Thread(target=work, args=(k,), daemon=True) for k in range(lanes)]
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(max(1.0, deadline + 30.0 - time.monotonic()))
+        assert not any(t.is_alive() for t in threads), "a lane hung past its budget"
+        assert not errors, f"lane errors: {errors!r}"
+        assert all(s.alive() for s in sessions), "a swarm process died"
+        trials = sorted((t for r in results for t in r), key=lambda t: t.seed)
+        proxy = [s.proxy.stats() for s in sessions if s.proxy is not None]
+        link = [s.link.stats() for s in sessions]
+        return trials, proxy, link
+    finally:
+        for s in sessions:
+            s.close()
+
+
+def _loss_held(proxy_stats: list[dict]) -> dict:
+    out = {}
+    for d in (UP, DOWN):
+        rec = sum(p[d]["received"] for p in proxy_stats)
+        drop = sum(p[d]["dropped"] for p in proxy_stats)
+        out[d] = {"received": rec, "dropped": drop, "loss_rate": drop / rec if rec else 0.0,
+                  "delay_ms_max": max(p[d]["delay_ms_max"] for p in proxy_stats)}
+    return out
+
+
+def _report(name: str, figures: dict) -> None:
+    """Print the figures (``-s``) and append them to $CUAS_RELIABILITY_OUT when set (docs/reliability.md)."""
+    line = json.dumps({"test": name, **figures})
+    print(line)
+    path = os.environ.get("CUAS_RELIABILITY_OUT")
+    if path:
+        with open(path, "a") as f:
+            f.write(line + "\n")
+
+
+def _success(trials: list[Trial]) -> float:
+    return sum(t.outcome == "success" for t in trials) / len(trials)
+
+
+def _compare(name: str, spec: str, n: int, lanes: int, budget_s: float) -> None:
+    seeds = [eval_seed(0, i) for i in range(n)]
+    clean, _, clean_link = _run_lanes(spec, None, seeds, min(lanes, 2), budget_s)
+    lossy, proxy, lossy_link = _run_lanes(spec, LOSSY, seeds, lanes, budget_s)
+    assert [t.seed for t in lossy] == seeds and len(clean) == n  # every trial reached its end
+    held = _loss_held(proxy)
+    for d in (UP, DOWN):
+        tol = 4.0 * (0.2 * 0.8 / held[d]["received"]) ** 0.5  # 4 sigma of a binomial
+        assert abs(held[d]["loss_rate"] - 0.2) < tol, held
+        assert held[d]["delay_ms_max"] > 80.0  # the jitter was there
+    retransmits = sum(s["retransmits"] for s in lossy_link)
+    assert retransmits > 0 and sum(s["retransmits"] for s in clean_link) == 0
+    s_clean, s_lossy = _success(clean), _success(lossy)
+    _report(name, {
+        "episodes": n, "success_clean": s_clean, "success_lossy": s_lossy,
+        "same_outcome": sum(a.outcome == b.outcome for a, b in zip(clean, lossy)),
+        "ticks_clean": sum(t.ticks for t in clean), "ticks_lossy": sum(t.ticks for t in lossy),
+        "ticks_with_an_ally_link_down": sum(t.lost_ticks for t in lossy),
+        "retransmits": retransmits, "loss": held,
+        "wall_s_per_tick_lossy": sum(t.wall_s for t in lossy) / max(1, sum(t.ticks for t in lossy)),
+    })
+    assert s_lossy >= s_clean - 0.10, f"success {s_clean:.0%} clean vs {s_lossy:.0%} at 20 % loss"
+
+
+def test_short_trials_survive_20_percent_loss_and_100ms_jitter(tmp_path: Path):
+    spec = tmp_path / "short.yaml"
+    spec.write_text(SHORT_SCENARIO)
+    _compare("short", str(spec), n=2, lanes=2, budget_s=120.0)
+
+
+@pytest.mark.slow
+def test_default_30_trials_success_within_10_points_at_20_percent_loss():
+    _compare("default-30", "default", n=30, lanes=10, budget_s=1500.0)
