@@ -91,7 +91,8 @@ class Scorer:
       ``confirm_within`` ticks after their first detection;
     - ``false_track_rate``: confirmed track-ticks matched to no enemy / confirmed track-ticks;
     - ``missed_target_rate``: enemy-ticks with a detection but no matched confirmed track / enemy-ticks with a detection;
-    - ``ally_track_ticks``: confirmed track-ticks closer to an ally (within ``ally_m``) than to any enemy;
+    - ``ally_track_ticks``: confirmed track-ticks within ``ally_m`` of an ally and not within
+      ``ally_m`` of any enemy (an ally tracked as an enemy; an ally sitting on an enemy is not counted);
     - ``id_changes``: changes of the matched track id of an enemy between its matched ticks;
     - ``payload_accuracy``, ``gcs_accuracy``: of matched tracks that report a payload / of all matched tracks.
     """
@@ -158,7 +159,7 @@ class Scorer:
         if len(tr) and allies.shape[0]:
             da = _dist(tr.pos_m, allies).min(axis=1)
             de = _dist(tr.pos_m, truth).min(axis=1) if truth.shape[0] else np.full(len(tr), np.inf)
-            self.ally_tt += int(((da < self.ally_m) & (da < de)).sum())
+            self.ally_tt += int(((da < self.ally_m) & (de >= self.ally_m)).sum())
 
     def figures(self) -> dict:
         within = [int(e in self.first_match and self.first_match[e] - self.first_det[e] <= self.confirm_within)
