@@ -257,8 +257,37 @@ class Swarm:
             for item in items:
                 self._handle(ep, item, addr)
 
+    def _route(self, ep: Endpoint, item, addr) -> Endpoint | None:
+        """MAVLink routing: a message for another of our systems that reached this endpoint is
+        handed to that system's endpoint, unless its sender also talks to that endpoint directly
+        (clients such as MAVSDK send to every peer; mavutil's udpin only to the last one)."""
+        msgid, _, _, m = item
+        if type(m) is tuple:
+            pos = {84: 13, 54003: 2, 54004: 2, 54005: 4}.get(msgid)
+            target = m[pos] if pos is not None else None
+        else:
+            target = getattr(m, "target_system", None)
+        if not target or target == ep.sysid:
+            return ep
+        w = self.world
+        if 1 <= target <= w.n_allies:
+            dest = self.allies[target - 1]
+        elif codec.SENSOR_SYSID_BASE < target <= codec.SENSOR_SYSID_BASE + w.n_gr:
+            dest = self.sensors[target - codec.SENSOR_SYSID_BASE - 1]
+        elif target == codec.CLOCK_SYSID:
+            dest = self.clock
+        else:
+            return ep  # the vehicle counts it: a command for a drone that does not exist
+        if addr in dest.peers:
+            return None  # it got its own copy
+        return dest
+
     def _handle(self, ep: Endpoint, item, addr) -> None:
         msgid, _, _, m = item
+        routed = self._route(ep, item, addr)
+        if routed is None:
+            return
+        ep = routed
         if ep.kind == "ally":
             if ep.index >= self.world.n_allies:
                 self.counters.bump("message for a drone that does not exist", f"sysid {ep.sysid}")
