@@ -117,11 +117,25 @@ def _episodes(job: Job) -> dict:
         traj, r = first
         title = f"{job.get('title', sc.name)}: {r.outcome} after {r.ticks} ticks"
         png = plot_trajectory(traj, job["plot"], title)
+        shrink_png(Path(png))
         out["plot"] = Path(png).name
         out["plot_outcome"] = r.outcome
         out["plot_enemies_neutralized"] = int(r.neutralized)
         out["plot_enemies"] = int(np.stack(traj.enemy_alive).shape[1])
     return out
+
+
+def shrink_png(path: Path, limit_bytes: int = 250_000) -> None:
+    """Re-save a PNG above ``limit_bytes`` with a 64-colour palette (dense trajectory plots)."""
+    if path.stat().st_size <= limit_bytes:
+        return
+    from PIL import Image
+
+    with Image.open(path) as im:
+        small = im.convert("RGB").quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+    tmp = path.with_name(path.name + ".tmp.png")
+    small.save(tmp, optimize=True)
+    os.replace(tmp, path)
 
 
 def _play(link, stack, observer, seed: int, operator, traj):
