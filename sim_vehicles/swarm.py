@@ -26,7 +26,6 @@ import struct
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -423,7 +422,7 @@ class Swarm:
             self.send(ep, msgs)
         self._send_status(status)
         if self.detlog is not None:
-            self.detlog.write(w.detections)
+            self.detlog.write_tick(w)
 
     def _send_status(self, status) -> None:
         """The status closes the batch; a lockstep reply goes to whoever asked (the GCS's clock socket)."""
@@ -542,45 +541,10 @@ class Swarm:
 
 
 def _open_detlog(path: str):
-    """The detection-log writer of ``sim_vehicles.detlog`` (DESIGN section 5), when it exists."""
-    try:
-        from sim_vehicles import detlog  # written by another helper
-    except ImportError:
-        return _JsonlScans(path)
-    for name in ("DetectionLogWriter", "DetectionLog", "Writer"):
-        cls = getattr(detlog, name, None)
-        if cls is not None:
-            return _DetlogAdapter(cls, path)
-    return _JsonlScans(path)
+    """The detection log (DESIGN section 5) with its ally-telemetry and truth siblings."""
+    from sim_vehicles.detlog import DetectionLogWriter
 
-
-class _JsonlScans:
-    """Fallback: DESIGN section 5 scans, one JSON object per line."""
-
-    def __init__(self, path: str) -> None:
-        self.f = open(path, "w")
-
-    def write(self, det) -> None:
-        import json
-
-        for scan in det.scans():
-            self.f.write(json.dumps(scan) + "\n")
-
-    def close(self) -> None:
-        self.f.close()
-
-
-class _DetlogAdapter:
-    def __init__(self, cls, path: str) -> None:
-        self.w = cls(Path(path))
-
-    def write(self, det) -> None:
-        self.w.write(det)
-
-    def close(self) -> None:
-        close = getattr(self.w, "close", None)
-        if close:
-            close()
+    return DetectionLogWriter(path)
 
 
 def log(msg: str) -> None:

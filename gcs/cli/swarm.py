@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 
 from sim_vehicles.config import UserError
@@ -65,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"cuas swarm: {swarm.scenario.name}, {swarm.world.n_allies} allies, {swarm.world.n_enemies} enemies, "
               f"{info['mode']}, sending to {info['gcs']} (clock port {info['clock']})", flush=True)
+    def _terminate(signum, frame):  # SIGTERM: stop serving, close the logs, print the counts
+        swarm.running = False
+
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         swarm.run(duration_s=args.duration)
     except KeyboardInterrupt:
