@@ -53,13 +53,13 @@ def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tu
     if det.size == 0:
         return out, stats
     n_cand = np.bincount(det, minlength=n_det)
-    pair_nc = np.take(n_cand, det)
+    pair_nc = n_cand.take(det)
     if int(col.max()) <= 64 * max(det.size, 1024):
         c_count = np.bincount(col)
         cinv = col
     else:
         _, cinv, c_count = np.unique(col, return_inverse=True, return_counts=True)
-    pair_cc = np.take(c_count, cinv)
+    pair_cc = c_count.take(cinv)
     trivial = (pair_nc == 1) & (pair_cc == 1)
     out[det[trivial]] = col[trivial]
     amb = ~trivial
@@ -69,8 +69,8 @@ def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tu
     # stars: a detection whose every column is its own; a column whose every detection is its own
     shared_col = np.bincount(det, weights=(pair_cc > 1), minlength=n_det)
     shared_det = np.bincount(cinv, weights=(pair_nc > 1), minlength=c_count.size)
-    det_star = amb & (np.take(shared_col, det) == 0)
-    col_star = amb & (np.take(shared_det, cinv) == 0)
+    det_star = amb & (shared_col.take(det) == 0)
+    col_star = amb & (shared_det.take(cinv) == 0)
     if det_star.any():
         i = np.flatnonzero(det_star)
         j = i[_first_per_group(det[i], cost[i])]

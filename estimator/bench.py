@@ -6,7 +6,8 @@
 - ``track_ms_per_tick_10``: the same sensors of 50 drones against 10 enemies;
 - ``filterpy_ms_per_tick_100`` and ``filterpy_ratio``: the 100-target workload with the batched
   filter replaced by a loop of filterpy ``KalmanFilter`` objects (same gating, association and
-  life cycle; the ratio is filterpy / batched).
+  life cycle; the ratio is filterpy / batched), and the filter alone (predict and update of 100
+  tracks per tick: ``filter_ms_per_tick_100``, ``filterpy_filter_ms_per_tick_100``, ``filter_only_ratio``).
 
 The workload is recorded first; only ``Tracker.step`` is timed, as CPU time of the calling
 thread (``time.thread_time``: one core, and robust to other processes sharing the machine) and
@@ -53,6 +54,25 @@ def _time(data, config: TrackerConfig, params, repeats: int) -> tuple[float, flo
     return best_cpu * 1e3, best_wall * 1e3
 
 
+def _filter_only(n_tracks: int, ticks: int) -> tuple[float, float]:
+    """CPU ms per tick of predict + update of ``n_tracks`` tracks: batched numpy vs filterpy loop."""
+    from estimator.filters import FilterpyCV, KalmanCV
+
+    rng = np.random.default_rng(0)
+    z0 = rng.uniform(0, 5000, (n_tracks, 2))
+    r = np.tile([9.0, 1.0, 16.0], (n_tracks, 1))
+    idx = np.arange(n_tracks)
+    out = []
+    for filt in (KalmanCV(0.02, 6.0), FilterpyCV(0.02, 6.0)):
+        st = filt.init(z0, r)
+        c0 = time.thread_time()
+        for _ in range(ticks):
+            filt.predict(st, 1.0)
+            filt.update(st, idx, st["x"][:, :2] + 1.0, r)
+        out.append((time.thread_time() - c0) / ticks * 1e3)
+    return out[0], out[1]
+
+
 def run(quick: bool = False) -> dict:
     ticks = 40 if quick else 200
     repeats = 1 if quick else 3
@@ -65,6 +85,7 @@ def run(quick: bool = False) -> dict:
     fp_cpu, fp_wall = _time(short, TrackerConfig(motion_model="cv-filterpy"), params, 1)
     same_cpu, _ = _time(short, cfg, params, repeats)
     dets = float(np.mean([sum(len(s) for s in td.scans) for td in data100]))
+    kf_ms, fp_kf_ms = _filter_only(100, 20 if quick else 200)
     return {
         "track_ms_per_tick_100": cpu100,
         "track_ms_per_tick_10": cpu10,
@@ -72,6 +93,9 @@ def run(quick: bool = False) -> dict:
         "track_wall_ms_per_tick_10": wall10,
         "filterpy_ms_per_tick_100": fp_cpu,
         "filterpy_ratio": fp_cpu / same_cpu,
+        "filter_ms_per_tick_100": kf_ms,
+        "filterpy_filter_ms_per_tick_100": fp_kf_ms,
+        "filter_only_ratio": fp_kf_ms / kf_ms,
         "detections_per_tick_100": dets,
         "ticks": ticks,
         "cpus": os.cpu_count() or 1,

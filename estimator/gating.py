@@ -16,8 +16,8 @@ import numpy as np
 def rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``a[idx]`` for a row gather: ``np.take`` is several times faster than fancy indexing of 2-D rows."""
     if idx.dtype == bool:
-        return np.compress(idx, a, axis=0)
-    return np.take(a, idx, axis=0)
+        return a.compress(idx, axis=0)
+    return a.take(idx, axis=0)
 
 
 def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -33,7 +33,7 @@ def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float | 
         return e, e
     r = np.broadcast_to(np.asarray(radius_m, dtype=float), (n_det,))
     order = np.argsort(tgt_pos_m[:, 0], kind="stable")
-    xs = np.take(tgt_pos_m[:, 0], order)
+    xs = tgt_pos_m[:, 0].take(order)
     x0, span = float(xs[0]), float(xs[-1] - xs[0])
     n_bins = int(min(max(span / max(float(r.min()), 1e-6), 1.0), 4 * n_tgt + 16))
     width = span / n_bins if span > 0 else 1.0
@@ -45,7 +45,7 @@ def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float | 
     # clip to [0, n_bins + 1] first, then truncation is the floor (float // is much slower)
     lo_bin = np.clip((xd - r - x0) * inv_w, 0, n_bins + 1).astype(np.int64)
     hi_bin = np.clip((xd + r - x0) * inv_w + 1.0, 0, n_bins + 1).astype(np.int64)
-    lo, hi = np.take(edges, lo_bin), np.take(edges, hi_bin)
+    lo, hi = edges.take(lo_bin), edges.take(hi_bin)
     counts = hi - lo
     total = int(counts.sum())
     if total == 0:
@@ -54,9 +54,9 @@ def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float | 
     det = np.repeat(np.arange(n_det), counts)
     start = np.cumsum(counts) - counts
     tgt = np.take(order, np.repeat(lo - start, counts) + np.arange(total))
-    rr = np.take(r, det)
-    keep = np.abs(np.take(xd, det) - np.take(tgt_pos_m[:, 0], tgt)) <= rr
-    keep &= np.abs(np.take(det_pos_m[:, 1], det) - np.take(tgt_pos_m[:, 1], tgt)) <= rr
+    rr = r.take(det)
+    keep = np.abs(xd.take(det) - tgt_pos_m[:, 0].take(tgt)) <= rr
+    keep &= np.abs(det_pos_m[:, 1].take(det) - tgt_pos_m[:, 1].take(tgt)) <= rr
     return det[keep], tgt[keep]
 
 

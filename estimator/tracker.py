@@ -344,7 +344,7 @@ class Tracker:
         keep = np.where(is_ally, d2 <= c.ally_gate_chi2, d2 <= c.gate_chi2)
         d, t, d2, logdet, is_ally = d[keep], t[keep], d2[keep], logdet[keep], is_ally[keep]
         n_t = n_tight + allies.shape[0]
-        col_of_det, st = assign(d, np.take(b.scan, d) * n_t + t, d2 + logdet, k)
+        col_of_det, st = assign(d, b.scan.take(d) * n_t + t, d2 + logdet, k)
         self.stats.ambiguous_pairs += st["ambiguous_pairs"]
         tgt_of_det = np.where(col_of_det >= 0, col_of_det % max(n_t, 1), -1)
         friendly = tgt_of_det >= n_tight
@@ -353,7 +353,7 @@ class Tracker:
         near_ally[d[is_ally]] = True
         on_track = np.flatnonzero((tgt_of_det >= 0) & ~friendly)
         if on_track.size:
-            self._update(b, cov, on_track, np.take(tight, np.take(tgt_of_det, on_track)), m, t_s, 0.0)
+            self._update(b, cov, on_track, np.take(tight, tgt_of_det.take(on_track)), m, t_s, 0.0)
 
         free = np.flatnonzero((tgt_of_det < 0) & ~near_ally)
         # pass 2: the wide tracks against what is left
@@ -366,7 +366,7 @@ class Tracker:
             free = self._second_pass(b, cov, free, cand, m, t_s, c.rescue_speed_m_s)
         # new tracks from what is left (not next to an ally)
         if free.size:
-            z, r, member = initiator.births(rows(b.pos, free), rows(cov, free), np.take(b.scan, free), c.gate_chi2)
+            z, r, member = initiator.births(rows(b.pos, free), rows(cov, free), b.scan.take(free), c.gate_chi2)
             if z.shape[0]:
                 new_idx = self._append(self.filter.init(z, r), z.shape[0], t_s)
                 used = member >= 0
@@ -381,7 +381,7 @@ class Tracker:
             self.filter.inflate(self._st, upd, inflate_m_s)
             self.stats.rescues += int(upd.size)
         self.filter.update(self._st, upd, rows(zf, upd), rows(rf, upd))
-        self._classify(ti, np.take(b.kind, di), np.take(b.payload, di))
+        self._classify(ti, b.kind.take(di), b.payload.take(di))
         self._cols["hit_now"][upd] = True
         self._cols["t_hit"][upd] = t_s
 
@@ -400,7 +400,7 @@ class Tracker:
         d, t, d2, logdet = gate(rows(b.pos, free), rows(cov, free), rows(x[:, :2], cand), tcov, c.gate_chi2)
         if d.size == 0:
             return free
-        col_of, _ = assign(d, np.take(b.scan, free)[d] * cand.size + t, d2 + logdet, free.size)
+        col_of, _ = assign(d, b.scan.take(free)[d] * cand.size + t, d2 + logdet, free.size)
         got = col_of >= 0
         if not got.any():
             return free
