@@ -92,7 +92,7 @@ def gate(
     # targets in groups of similar spread, so that one wide track does not widen every search
     group = np.searchsorted(TARGET_GROUPS_M2, lam_t)
     ds, ts = [], []
-    for g in np.unique(group):
+    for g in np.flatnonzero(np.bincount(group)):
         sel = np.flatnonzero(group == g)
         radius = np.sqrt(gate_chi2 * (lam_d + lam_t[sel].max()))
         if sel.size <= DENSE_TARGETS:

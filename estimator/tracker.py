@@ -456,8 +456,11 @@ class Tracker:
             return out
         cov = np.stack((p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]), axis=1)
         lam = 0.5 * (cov[:, 0] + cov[:, 2]) + np.hypot(0.5 * (cov[:, 0] - cov[:, 2]), cov[:, 1])
-        lam = np.where(np.isfinite(lam), lam, 0.0)
-        radius = float(np.sqrt(c.merge_chi2 * (2.0 * lam.max() + c.merge_pos_std_m**2)))
+        # wide (coasting) tracks are left out: they would widen every search and rarely duplicate
+        alive = alive & np.isfinite(lam) & (lam <= WIDE_TRACK_M2)
+        if alive.sum() < 2:
+            return out
+        radius = float(np.sqrt(c.merge_chi2 * (2.0 * lam[alive].max() + c.merge_pos_std_m**2)))
         i, j = strip_pairs(x[:, :2], x[:, :2], radius)
         sel = (i < j) & alive[i] & alive[j]
         i, j = i[sel], j[sel]
