@@ -195,3 +195,21 @@ def test_short_trials_survive_20_percent_loss_and_100ms_jitter(tmp_path: Path):
 @pytest.mark.slow
 def test_default_30_trials_success_within_10_points_at_20_percent_loss():
     _compare("default-30", "default", n=30, lanes=10, budget_s=1500.0)
+
+
+def test_next_trial_with_more_allies_than_the_last_one_clean_link():
+    """``default`` draws 3 to 6 allies per trial. A reset to a trial with more allies than the
+    previous one must work: the new allies' first batch arrives before the clock's status that
+    announces them, and ``MavlinkLink._handle`` judges sysids against the *previous* trial's ally
+    count (``_max_ally``, set in ``_tick_data``), so it drops them as "packet from an unknown
+    system", the batch never completes and ``reset`` fails with LinkError after its retries.
+    Seeds 1 (4 allies) then 0 (6 allies)."""
+    link = MavlinkLink("default", listen=("127.0.0.1", 0), quiet=True, step_timeout_s=0.1, retries=20)
+    proc = start_swarm("default", link.address[1], seed=0)
+    try:
+        assert len(link.reset(1).allies) == 4
+        assert len(link.reset(0).allies) == 6
+        assert link.counters.get("packet from an unknown system", 0) == 0
+    finally:
+        stop(proc)
+        link.close()
