@@ -23,6 +23,7 @@ the scans before it; with ``batch`` (the default) once for the whole tick.
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +38,7 @@ from estimator.measurement import detection_cov
 from estimator.types import SENSOR_KINDS, Scan
 
 KIND_CODE = {k: i for i, k in enumerate(SENSOR_KINDS)}
+_SCAN_FIELDS = operator.attrgetter("sensor_kind", "sensor_pos_m", "pos_m", "payload")
 EO_CODE, RF_CODE = KIND_CODE["eo"], KIND_CODE["rf"]
 WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance are gated in a second pass, against the leftovers
 MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
@@ -233,15 +235,20 @@ class Tracker:
     def _flatten_fast(scans: list[Scan]) -> tuple[_Batch | None, np.ndarray]:
         if not scans:
             return None, np.zeros((0, 2))
-        cols = [(KIND_CODE.get(s.sensor_kind, -1), s.sensor_pos_m, s.pos_m.shape[0], s.payload.shape[0]) for s in scans]
-        kinds_l, spos_l, lens_l, plens_l = zip(*cols)
+        kinds_raw, spos_l, pos_l, pay_l = zip(*map(_SCAN_FIELDS, scans))
+        kinds_l = list(map(KIND_CODE.get, kinds_raw))
+        if None in kinds_l:
+            return None, np.zeros((0, 2))
+        lens_l = list(map(len, pos_l))
+        if lens_l != list(map(len, pay_l)):
+            return None, np.zeros((0, 2))
         kinds = np.array(kinds_l)
         spos = np.concatenate(spos_l).astype(float, copy=False).reshape(-1, 2)
-        lens = np.array(lens_l)
-        if (kinds < 0).any() or spos.shape != (len(scans), 2) or not (np.abs(spos) <= MAX_ABS_POS_M).all() or lens_l != plens_l:
+        if spos.shape != (len(scans), 2) or not (np.abs(spos) <= MAX_ABS_POS_M).all():
             return None, np.zeros((0, 2))
-        pos = np.concatenate([s.pos_m for s in scans]).astype(float, copy=False)
-        payload = np.concatenate([s.payload for s in scans])
+        lens = np.array(lens_l)
+        pos = np.concatenate(pos_l).astype(float, copy=False)
+        payload = np.concatenate(pay_l)
         if pos.shape != (int(lens.sum()), 2) or payload.shape != (pos.shape[0],) or payload.dtype.kind not in "iu":
             return None, np.zeros((0, 2))
         payload = np.where((payload >= 0) & (payload <= 3), payload, -1).astype(np.int64, copy=False)
