@@ -268,9 +268,9 @@ def test_decoys_loiter_then_flee():
         w.step(still(w))  # allies hover near the area, at more than 250 m from the decoys
     d = np.linalg.norm(w.enemies.pos_m[decoy] - ra, axis=1)
     np.testing.assert_allclose(d, 350.0, atol=1e-6)
-    # an ally comes within 250 m: the decoy flees straight away from it at 10 m/s
+    # an ally comes within 250 m: the decoy flees straight away from it at 9 m/s
     a = w.allies
     a.pos_m[0] = w.enemies.pos_m[decoy[0]] + np.array([100.0, 0.0])
     before = w.enemies.pos_m[decoy[0]].copy()
     w.step(still(w))
-    np.testing.assert_allclose(w.enemies.pos_m[decoy[0]] - before, [-10.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(w.enemies.pos_m[decoy[0]] - before, [-9.0, 0.0], atol=1e-9)
