@@ -332,6 +332,19 @@ def _note(job: dict, res: dict | None, err: str | None) -> str:
 
 # -- the driver --------------------------------------------------------------------------------
 
+def report(profile: Profile, out: str | Path) -> dict:
+    """Write the figures from the jobs finished so far (a sweep running or interrupted); runs nothing."""
+    out = Path(out).resolve()
+    if not (out / "sweep.json").exists():
+        raise UserError(f"--report-only: {out} holds no sweep (no sweep.json)")
+    _check_out_dir(profile, out, resume=True)
+    jobs = plan(profile, out)
+    done = load_done(out, jobs)
+    figures = build_figures(profile, out, jobs, done, {}, wall_s=0.0, executor="none", slots=0, skipped=len(done))
+    write_outputs(profile, out, figures)
+    return figures
+
+
 def run_sweep(profile: Profile, out: str | Path, executor, *, resume: bool = False,
               stream: TextIO | None = sys.stderr, on_result: Callable[[dict, dict], None] | None = None) -> dict:
     """Run every unfinished job of the sweep, then write the figures; returns the figures.
@@ -399,10 +412,23 @@ def run_sweep(profile: Profile, out: str | Path, executor, *, resume: bool = Fal
 
 # -- figures -----------------------------------------------------------------------------------
 
+def _mean(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Mean across runs, ignoring runs not evaluated yet (NaN where none is)."""
+    x = np.asarray(x, dtype=float)
+    n = np.isfinite(x).sum(axis=axis)
+    tot = np.where(np.isfinite(x), x, 0.0).sum(axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, tot / np.maximum(n, 1), np.nan)
+
+
 def _std(x: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Sample standard deviation across runs (0 with a single run)."""
-    n = x.shape[axis]
-    return x.std(axis=axis, ddof=1) if n > 1 else np.zeros(np.delete(x.shape, axis))
+    """Sample standard deviation across runs (ddof=1; 0 with a single run), ignoring missing runs."""
+    x = np.asarray(x, dtype=float)
+    n = np.isfinite(x).sum(axis=axis)
+    m = np.expand_dims(_mean(x, axis), axis)
+    ss = np.where(np.isfinite(x), (x - m) ** 2, 0.0).sum(axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 1, np.sqrt(ss / np.maximum(n - 1, 1)), np.where(n == 1, 0.0, np.nan))
 
 
 def _r(x, nd: int = 4):
@@ -441,11 +467,10 @@ def build_figures(profile: Profile, out: Path, jobs: list[dict], done: dict[str,
         if unseen:
             groups["unseen"] = sr[:, :, unseen].mean(axis=2)
         for g, m in groups.items():
-            entry[g] = {"mean": _r(np.nanmean(m, axis=0) if np.isfinite(m).any() else np.full(len(cks), np.nan)),
-                        "std": _r(_std(m)), "runs": _r(m)}
-            last = m[:, -k_last:].mean(axis=1)  # per run: mean over the last checkpoints
-            fin[g] = {"mean": _r(np.mean(last)), "std": _r(_std(last)),
-                      "auc": _r(np.mean(m)), "trials_to_80": _first_at(cks, np.mean(m, axis=0), 0.8)}
+            entry[g] = {"mean": _r(_mean(m)), "std": _r(_std(m)), "runs": _r(m)}
+            last = m[:, -k_last:].mean(axis=1)  # per run: mean over the last checkpoints (NaN: not done)
+            fin[g] = {"mean": _r(_mean(last)), "std": _r(_std(last)), "runs": int(np.isfinite(last).sum()),
+                      "auc": _r(_mean(m.mean(axis=1))), "trials_to_80": _first_at(cks, _mean(m), 0.8)}
         curves[tag] = entry
         finals[tag] = fin
         tr = [done.get(f"train-{run_name(a, r)}") for r in range(profile.runs)]
@@ -461,6 +486,8 @@ def build_figures(profile: Profile, out: Path, jobs: list[dict], done: dict[str,
                ("overloaded-threat", "overloaded-closest", "decoy-ai", "decoy-ai-threat", "decoy-hitl")}
     core_s = {k: round(sum(done[j["key"]]["elapsed_s"] for j in jobs if j["kind"] == k and j["key"] in done), 1)
               for k in ("train", "eval", "episodes")}
+    cpu_s = {k: round(sum(done[j["key"]].get("cpu_s", 0.0) for j in jobs if j["kind"] == k and j["key"] in done), 1)
+             for k in ("train", "eval", "episodes")}
     figures = {
         "profile": to_mapping(profile),
         "scale": profile.describe(),
@@ -473,6 +500,8 @@ def build_figures(profile: Profile, out: Path, jobs: list[dict], done: dict[str,
         "heuristic": heuristic,
         "attacks": attacks,
         "time": {"wall_s_this_session": round(wall_s, 1), "core_s": core_s, "core_s_total": round(sum(core_s.values()), 1),
+                 "cpu_s": cpu_s, "cpu_s_total": round(sum(cpu_s.values()), 1),
+                 "core_s_note": "core_s: wall time inside the workers (inflated when the machine is shared); cpu_s: CPU time",
                  "core_s_planned_estimate": round(sum(j["cost"] for j in jobs), 1),
                  "executor": executor, "slots": slots, "jobs": len(jobs), "jobs_skipped_as_done": skipped},
         "failed": failed,
@@ -712,8 +741,9 @@ def summary_markdown(profile: Profile, f: dict) -> str:
     t = f["time"]
     lines += ["", "## Time", "",
               f"Wall time of this session: {_fmt_s(t['wall_s_this_session'])} on {t['slots']} {t['executor']} worker slots "
-              f"({t['jobs_skipped_as_done']} of {t['jobs']} jobs were already done). Core time of the jobs: training "
-              f"{_fmt_s(t['core_s']['train'])}, evaluation {_fmt_s(t['core_s']['eval'])}, attacks {_fmt_s(t['core_s']['episodes'])}.", ""]
+              f"({t['jobs_skipped_as_done']} of {t['jobs']} jobs were already done). Wall time inside the jobs: training "
+              f"{_fmt_s(t['core_s']['train'])}, evaluation {_fmt_s(t['core_s']['eval'])}, attacks {_fmt_s(t['core_s']['episodes'])}; "
+              f"CPU time: {_fmt_s(t['cpu_s_total'])} in all.", ""]
     if f["failed"]:
         lines += ["## Failed jobs", ""] + [f"- `{k}`: {v.splitlines()[0]}" for k, v in sorted(f["failed"].items())] + [""]
     lines += ["Plots: " + ", ".join(f"`plots/{p}`" for p in f.get("plots", [])), ""]

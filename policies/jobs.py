@@ -167,16 +167,17 @@ KINDS = {"train": _train, "eval": _eval, "episodes": _episodes}
 
 
 def run_job(job: Job) -> dict:
-    """Run one job (any process); the result carries its wall time and the host that ran it."""
+    """Run one job (any process); the result carries its wall and CPU time and the host that ran it."""
     import warnings
 
     import torch
 
     torch.set_num_threads(1)
     warnings.filterwarnings("ignore", category=UserWarning)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = KINDS[job["kind"]](job)
     out["elapsed_s"] = round(time.perf_counter() - t0, 3)
+    out["cpu_s"] = round(time.process_time() - c0, 3)  # the core time, whatever else the machine runs
     out["host"] = os.uname().nodename
     out["pid"] = os.getpid()
     return out

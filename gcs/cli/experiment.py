@@ -20,6 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="local worker processes (default 2; 0 runs the jobs in this process)")
     p.add_argument("--ray", metavar="ADDRESS", help="run the jobs on the Ray cluster at ADDRESS (host:port, auto, or local)")
     p.add_argument("--resume", action="store_true", help="continue the sweep in --out without redoing finished jobs")
+    p.add_argument("--report-only", action="store_true",
+                   help="write results.json, the plots and summary.md from the jobs finished so far; run nothing")
     p.add_argument("--json", action="store_true", help="print the claims and the time as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
@@ -34,7 +36,13 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--workers {args.workers}: 0 (this process) or more")
     if args.ray is not None and not args.ray.strip():
         raise UserError("--ray: an address (host:port, auto) or local")
-    figures = run_sweep(profile, args.out, lambda: make_executor(args.workers, args.ray), resume=args.resume, stream=None if args.quiet else sys.stderr)
+    if args.report_only:
+        from policies.experiment import report
+
+        figures = report(profile, args.out)
+    else:
+        figures = run_sweep(profile, args.out, lambda: make_executor(args.workers, args.ray), resume=args.resume,
+                            stream=None if args.quiet else sys.stderr)
     if args.json:
         from gcs.cli import emit_json
 
@@ -44,4 +52,4 @@ def run(args: argparse.Namespace) -> int:
                    "time": figures["time"], "failed": sorted(figures["failed"])})
     else:
         print(f"{figures['scale']}\nresults in {args.out}/results.json, summary in {args.out}/summary.md")
-    return 0 if figures["complete"] else 1
+    return 0 if (figures["complete"] or args.report_only) else 1
