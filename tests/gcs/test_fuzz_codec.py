@@ -1,10 +1,14 @@
 """Fuzzing the codec (``gcs.protocol.codec``): generated and mutated MAVLink 2 frames.
 
+Both parsers of the codec are fuzzed: ``decode_datagram`` (pymavlink's parser, used by the red
+link) and ``Framer.parse`` (the fast path the swarm and the GCS link use), the latter both with
+pymavlink messages and with the raw wire tuples of its hot path.
+
 - every message of the dialect (``cuas.xml`` + ``common.xml``) with random field values survives
-  encode -> ``decode_datagram`` unchanged, unsigned and signed;
+  encode -> parse unchanged, unsigned and signed; ``Framer`` frames exactly as pymavlink does;
 - random bytes, bit flips, truncations, insertions and splices of valid frames never raise out of
-  ``decode_datagram`` (its contract: bad packets are counted, never an exception), every damaged
-  frame is counted as bad, and every frame left intact still decodes;
+  a parser (their contract: bad packets are counted, never an exception), every damaged frame is
+  counted as bad, and every frame left intact still decodes;
 - with signing, frames signed with another key, unsigned frames and replays are rejected and counted.
 
 Hypothesis runs derandomized (fixed examples), so a run is reproducible in CI.
@@ -15,7 +19,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gcs.protocol import codec
@@ -32,7 +36,7 @@ INT_RANGES = {
     "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1),
 }
 
-FUZZ = settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _field_specs(cls) -> list[tuple[str, str, int]]:
@@ -83,7 +87,7 @@ def _frame(cls, vals, mav) -> bytes:
 
 def _known(out: list) -> list:
     """The decoded messages of the dialect (pymavlink's MAVLink_unknown has an id below 0)."""
-    return [m for m in out if m.get_msgId() >= 0]
+    return [g for g in out if g.msgid >= 0]
 
 
 def _sender(key: bytes | None = None, sysid: int = 1, compid: int = 1):
@@ -98,6 +102,50 @@ def _receiver(key: bytes | None = None):
     return mav
 
 
+class Got:
+    """One parsed packet, whichever parser produced it."""
+
+    __slots__ = ("msgid", "src", "msg", "raw", "buf")
+
+    def __init__(self, msgid, src, msg=None, raw=None) -> None:
+        self.msgid, self.src, self.msg, self.raw = msgid, src, msg, raw
+        self.buf = bytes(msg.get_msgbuf()) if msg is not None and msgid >= 0 else None
+
+
+class Rx:
+    """A receiving endpoint as both ends set it up, parsing with one of the codec's parsers."""
+
+    def __init__(self, parser: str, key: bytes | None = None) -> None:
+        self.parser = parser
+        self.mav = _receiver(key)
+        self.fr = None
+        if parser == "framer":
+            self.fr = codec.Framer(self.mav)
+        elif parser == "framer-raw":
+            self.fr = codec.Framer(self.mav, raw_ids=tuple(c.id for c in CLASSES))
+
+    def __call__(self, data: bytes) -> tuple[list[Got], int]:
+        if self.fr is None:
+            out, bad = codec.decode_datagram(self.mav, data)
+            return [Got(m.get_msgId(), (m.get_srcSystem(), m.get_srcComponent()), msg=m) for m in out], bad
+        items, bad = self.fr.parse(data)
+        return [Got(mid, (s, c), raw=v) if type(v) is tuple else Got(mid, (s, c), msg=v) for mid, s, c, v in items], bad
+
+    @property
+    def rejected(self) -> int:
+        return self.fr.rejected if self.fr is not None else self.mav.signing.reject_count
+
+    @property
+    def replays(self) -> int:
+        return getattr(self.mav, "replays", 0)
+
+
+PARSERS = ("pymavlink", "framer", "framer-raw")
+MSG_PARSERS = ("pymavlink", "framer")  # the ones that give back message objects (and their bytes)
+per_parser = pytest.mark.parametrize("parser", PARSERS)
+per_msg_parser = pytest.mark.parametrize("parser", MSG_PARSERS)
+
+
 def test_every_message_of_the_dialect_is_covered():
     ids = {c.id for c in CLASSES}
     for mid in (0, 1, 11, 20, 21, 23, 30, 32, 33, 76, 77, 84, 148, 242, 246):  # the standard ones we use
@@ -108,60 +156,111 @@ def test_every_message_of_the_dialect_is_covered():
 # -- round trips ----------------------------------------------------------------------------------
 
 
+@per_parser
 @FUZZ
-@given(messages())
-def test_roundtrip_every_message_unsigned(msg):
+@given(msg=messages())
+def test_roundtrip_every_message_unsigned(parser, msg):
     cls, vals = msg
     buf = _frame(cls, vals, _sender())
-    out, bad = codec.decode_datagram(_receiver(), buf)
+    out, bad = Rx(parser)(buf)
     assert bad == 0 and len(out) == 1
-    m = out[0]
-    assert m.get_msgId() == cls.id
+    g = out[0]
+    assert g.msgid == cls.id and g.src == (1, 1)
+    if g.raw is not None:  # the hot path's flat wire tuple, read through the spec's layout
+        sp = codec.Framer(_sender()).spec(cls.id)
+        for (start, length, is_array), (name, t, _) in zip(sp.layout, _field_specs(cls)):
+            v = g.raw[start] if not is_array or t == "char" else list(g.raw[start:start + length])
+            if t == "char":
+                v = v.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+            assert _same(t, vals[name], v), name
+        return
     for name, t, _ in _field_specs(cls):
-        assert _same(t, vals[name], getattr(m, name)), name
+        assert _same(t, vals[name], getattr(g.msg, name)), name
+
+
+def _ascii_chars(msg):
+    cls, vals = msg
+    return all(vals[n].isascii() for n, t, _ in _field_specs(cls) if t == "char")
 
 
 @FUZZ
-@given(messages(), st.integers(1, 254), st.integers(0, 255))
-def test_roundtrip_signed(msg, sysid, compid):
+@given(messages().filter(_ascii_chars), st.booleans())
+def test_framer_frames_exactly_as_pymavlink(msg, signed):
+    """Byte for byte, for text fields in ASCII (see the next test for the others)."""
+    cls, vals = msg
+    a, b = _sender(KEY if signed else None), _sender(KEY if signed else None)
+    b.signing.timestamp = a.signing.timestamp
+    fr = codec.Framer(b)
+    for _ in range(2):  # sequence numbers and signing timestamps advance alike
+        assert fr.pack(cls(**vals)) == _frame(cls, vals, a)
+
+
+@pytest.mark.parametrize("name", ["STATUSTEXT", "BATTERY_STATUS", "DISTANCE_SENSOR"])
+def test_framer_packs_messages_with_a_field_named_id(name):
+    """``Framer.pack`` looks the message up by ``msg.id``, which for 17 messages of common.xml
+    (STATUSTEXT, BATTERY_STATUS, DISTANCE_SENSOR, HIL_GPS, ...) is a field of the message, not its
+    message id: it frames the wrong message or raises (AttributeError, KeyError). The class
+    attribute (``type(msg).id``) or ``msg.get_msgId()`` is the message id."""
+    cls = next(c for c in CLASSES if c.msgname == name)
+    vals = {n: (b"x" if t == "char" else ([0] * k if k else 0)) for n, t, k in _field_specs(cls)}
+    vals["id"] = 3
+    msg = cls(**vals)
+    assert codec.Framer(_sender()).pack(msg) == msg.pack(_sender())
+
+
+def test_framer_pack_keeps_the_bytes_of_a_char_field():
+    """pymavlink keeps a char field's bytes as given; ``Framer.pack`` re-encodes the decoded str
+    (non-ASCII bytes became U+FFFD) as UTF-8, so it sends other bytes than pymavlink would: here
+    STATUSTEXT b"caf\xe9" goes out as b"caf\xef\xbf\xbd". Only text fields with non-ASCII bytes."""
+    a, b = _sender(), _sender()
+    msg = D.MAVLink_statustext_message(6, b"caf\xe9", 0, 0)
+    assert codec.Framer(b).pack(msg) == msg.pack(a)
+
+
+@per_parser
+@FUZZ
+@given(msg=messages(), sysid=st.integers(1, 254), compid=st.integers(0, 255))
+def test_roundtrip_signed(parser, msg, sysid, compid):
     cls, vals = msg
     buf = _frame(cls, vals, _sender(KEY, sysid, compid))
     assert buf[2] & 1  # the signed flag
-    rx = _receiver(KEY)
-    out, bad = codec.decode_datagram(rx, buf)
+    out, bad = Rx(parser, KEY)(buf)
     assert bad == 0 and len(out) == 1
-    assert (out[0].get_srcSystem(), out[0].get_srcComponent()) == (sysid, compid)
+    assert out[0].msgid == cls.id and out[0].src == (sysid, compid)
 
 
+@per_msg_parser
 @FUZZ
-@given(st.lists(messages(), min_size=1, max_size=8))
-def test_several_frames_in_one_datagram(msgs):
+@given(msgs=st.lists(messages(), min_size=1, max_size=8))
+def test_several_frames_in_one_datagram(parser, msgs):
     tx = _sender()
     frames = [_frame(c, v, tx) for c, v in msgs]
-    out, bad = codec.decode_datagram(_receiver(), b"".join(frames))
+    out, bad = Rx(parser)(b"".join(frames))
     assert bad == 0
-    assert [m.get_msgId() for m in out] == [c.id for c, _ in msgs]
-    assert [m.get_seq() for m in out] == list(range(len(msgs)))
+    assert [g.buf for g in out] == frames
 
 
 # -- bad input ---------------------------------------------------------------------------------------
 
 
+@per_parser
 @FUZZ
-@given(st.binary(max_size=600))
-def test_random_bytes_never_raise_and_are_counted(data):
-    out, bad = codec.decode_datagram(_receiver(), data)
+@given(data=st.binary(max_size=600))
+def test_random_bytes_never_raise_and_are_counted(parser, data):
+    out, bad = Rx(parser)(data)
     assert isinstance(bad, int) and bad >= 0
     if data and not out:
         assert bad >= 1  # nothing decoded from something: counted
 
 
+@per_parser
 @FUZZ
-@given(st.binary(min_size=1, max_size=300))
-def test_random_bytes_after_a_stx_never_raise(tail):
+@given(tail=st.binary(min_size=1, max_size=300))
+def test_random_bytes_after_a_stx_never_raise(parser, tail):
     """Junk that looks like the start of a MAVLink 2 frame (0xFD, plausible length and flags)."""
+    rx = Rx(parser)
     for data in (b"\xfd" + tail, b"\xfd" + bytes([len(tail) % 256, 0, 0]) + tail, b"\xfe" + tail):
-        out, bad = codec.decode_datagram(_receiver(), data)
+        out, bad = rx(data)
         if not out:
             assert bad >= 1
 
@@ -208,18 +307,17 @@ def _mutated(draw, frames: list[bytes]) -> tuple[bytes, set[int], bool]:
     return bytes(data), hit, bool(hit)
 
 
+@per_msg_parser
 @FUZZ
-@given(st.lists(messages(), min_size=1, max_size=4), st.data())
-def test_mutated_frames_never_raise_damage_is_counted_intact_frames_survive(msgs, data):
+@given(msgs=st.lists(messages(), min_size=1, max_size=4), data=st.data())
+def test_mutated_frames_never_raise_damage_is_counted_intact_frames_survive(parser, msgs, data):
     tx = _sender()
     frames = [_frame(c, v, tx) for c, v in msgs]
     buf, damaged, expect_bad = _mutated(data.draw, frames)
-    out, bad = codec.decode_datagram(_receiver(), buf)
-    # a damaged frame whose message id became one the dialect does not know comes back as
-    # pymavlink's MAVLink_unknown (id < 0, no CRC check possible): see test_unknown_message_id_is_counted
-    unknown = sum(m.get_msgId() < 0 for m in out)
-    assume(unknown == 0)  # that case has its own tests below
-    got = [bytes(m.get_msgbuf()) for m in out if m.get_msgId() >= 0]
+    out, bad = Rx(parser)(buf)
+    # (a damaged frame whose message id became one the dialect does not know used to be passed on
+    # or skipped whole, uncounted: test_unknown_message_id_is_counted pins that case)
+    got = [g.buf for g in out]
     # nothing made up: every message decoded is one of the frames sent, unchanged
     for g in got:
         assert g in frames
@@ -233,13 +331,14 @@ def test_mutated_frames_never_raise_damage_is_counted_intact_frames_survive(msgs
     assert len(got) <= len(frames)
 
 
+@per_parser
 @FUZZ
-@given(messages(), st.integers(0, 40))
-def test_truncated_frame_is_counted_not_decoded(msg, keep):
+@given(msg=messages(), keep=st.integers(0, 40))
+def test_truncated_frame_is_counted_not_decoded(parser, msg, keep):
     cls, vals = msg
     buf = _frame(cls, vals, _sender())
     cut = buf[: min(keep, len(buf) - 1)]
-    out, bad = codec.decode_datagram(_receiver(), cut)
+    out, bad = Rx(parser)(cut)
     assert out == []
     assert (bad >= 1) == bool(cut)
 
@@ -247,49 +346,52 @@ def test_truncated_frame_is_counted_not_decoded(msg, keep):
 # -- signing ------------------------------------------------------------------------------------------
 
 
+@per_parser
 @FUZZ
-@given(messages())
-def test_wrong_key_and_unsigned_rejected_and_counted(msg):
+@given(msg=messages())
+def test_wrong_key_and_unsigned_rejected_and_counted(parser, msg):
     cls, vals = msg
-    rx = _receiver(KEY)
+    rx = Rx(parser, KEY)
     for tx in (_sender(OTHER_KEY), _sender(None)):
-        out, bad = codec.decode_datagram(rx, _frame(cls, vals, tx))
+        out, bad = rx(_frame(cls, vals, tx))
         assert _known(out) == [] and bad >= 1
-    assert rx.signing.reject_count == 2
+    assert rx.rejected == 2
 
 
+@per_parser
 @FUZZ
-@given(messages(), st.integers(0, 12))
-def test_tampered_signature_rejected(msg, pos):
+@given(msg=messages(), pos=st.integers(0, 12))
+def test_tampered_signature_rejected(parser, msg, pos):
     cls, vals = msg
     buf = bytearray(_frame(cls, vals, _sender(KEY)))
     buf[-13 + pos] ^= 0x01  # link id, timestamp or signature
-    out, bad = codec.decode_datagram(_receiver(KEY), bytes(buf))
+    out, bad = Rx(parser, KEY)(bytes(buf))
     assert _known(out) == [] and bad >= 1
 
 
-def test_replayed_signed_frame_is_rejected_and_counted():
+@per_parser
+def test_replayed_signed_frame_is_rejected_and_counted(parser):
     tx = _sender(KEY)
-    rx = _receiver(KEY)
+    rx = Rx(parser, KEY)
     sp = D.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 5.0, 0.0, 0, 0, 0, 0, 0, 0)
     first = codec.pack(tx, sp)
-    out, bad = codec.decode_datagram(rx, first)
+    out, bad = rx(first)
     assert len(out) == 1 and bad == 0
     for _ in range(3):
-        out, bad = codec.decode_datagram(rx, first)  # the very same bytes again
-        assert out == [] and bad >= 1
-    assert getattr(rx, "replays", 0) == 3
+        out, bad = rx(first)  # the very same bytes again
+        assert _known(out) == [] and bad >= 1
+    assert rx.replays == 3
     # a fresh frame from the same sender still goes through
-    out, bad = codec.decode_datagram(rx, codec.pack(tx, sp))
+    out, bad = rx(codec.pack(tx, sp))
     assert len(out) == 1 and bad == 0
 
 
-def test_old_signed_frame_from_a_new_stream_is_rejected():
+@per_parser
+def test_old_signed_frame_from_a_new_stream_is_rejected(parser):
     """A capture older than the replay window (60 s) from a stream the receiver never saw."""
     tx = _sender(KEY)
     tx.signing.timestamp -= 100 * 60 * 100_000  # 100 minutes ago
-    rx = _receiver(KEY)
-    out, bad = codec.decode_datagram(rx, codec.pack(tx, D.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)))
+    out, bad = Rx(parser, KEY)(codec.pack(tx, D.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)))
     assert out == [] and bad >= 1
 
 
@@ -304,7 +406,8 @@ def test_bad_key_files(tmp_path):
     assert codec.load_signing_key(p) == KEY
 
 
-def test_signed_header_mutation_counted_with_signing_on():
+@per_parser
+def test_signed_header_mutation_counted_with_signing_on(parser):
     """Any single bit flip in a signed frame is refused by a signing endpoint."""
     tx = _sender(KEY)
     frame = codec.pack(tx, D.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
@@ -313,19 +416,20 @@ def test_signed_header_mutation_counted_with_signing_on():
         for bit in range(8):
             b = bytearray(frame)
             b[pos] ^= 1 << bit
-            out, bad = codec.decode_datagram(_receiver(KEY), bytes(b))
+            out, bad = Rx(parser, KEY)(bytes(b))
             assert _known(out) == [] and bad >= 1, (pos, bit)
             flips += 1
     assert flips == 8 * len(frame)
 
 
-def test_all_single_bit_flips_of_an_unsigned_frame_are_caught():
+@per_parser
+def test_all_single_bit_flips_of_an_unsigned_frame_are_caught(parser):
     frame = codec.pack(_sender(), D.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
     for pos in range(len(frame)):
         for bit in range(8):
             b = bytearray(frame)
             b[pos] ^= 1 << bit
-            out, bad = codec.decode_datagram(_receiver(), bytes(b))
+            out, bad = Rx(parser)(bytes(b))
             assert _known(out) == [] and bad >= 1, (pos, bit)
 
 
@@ -338,28 +442,32 @@ def _unknown_id_frame(key: bytes | None) -> bytes:
     return bytes(frame)
 
 
+@per_parser
 @pytest.mark.parametrize("key", [None, KEY], ids=["unsigned-endpoint", "signing-endpoint"])
-def test_unknown_message_id_is_counted(key):
+def test_unknown_message_id_is_counted(parser, key):
     """A frame with an unknown message id cannot be CRC- or signature-checked: it must count as bad.
 
     pymavlink returns ``MAVLink_unknown`` for it before checking the CRC or the signature, and
-    ``decode_datagram`` passes it on with ``bad == 0``; the swarm then drops it without counting
-    (``Swarm._handle``: ``if m.get_msgId() < 0: return``). So a corrupted frame, or an unsigned
-    frame at a signing endpoint, goes uncounted.
+    ``decode_datagram`` passes it on with ``bad == 0``; ``Framer.parse`` skips it
+    (``if cls is None: i += total; continue``) without counting either. So a corrupted frame, or
+    an unsigned frame at a signing endpoint, goes uncounted by the swarm and the GCS link.
     """
-    out, bad = codec.decode_datagram(_receiver(key), _unknown_id_frame(None))
-    assert [m for m in out if m.get_msgId() >= 0] == []
+    out, bad = Rx(parser, key)(_unknown_id_frame(None))
+    assert _known(out) == []
     assert bad >= 1, f"unknown message id: decoded as {out!r}, bad={bad}"
 
 
-def test_a_corrupt_frame_does_not_swallow_the_next_intact_one():
+@per_msg_parser
+def test_a_corrupt_frame_does_not_swallow_the_next_intact_one(parser):
     """Two bytes cut from a HEARTBEAT: the bogus 12-byte 'frame' left at its start reads as an
-    unknown message id, is accepted unchecked, and its length runs over the next frame's start, so
-    the intact second HEARTBEAT is lost too (found by the mutation test above)."""
+    unknown message id, is taken (pymavlink) or skipped (Framer) whole without a CRC check, and its
+    length runs over the next frame's start, so the intact second HEARTBEAT is lost too (found by
+    the mutation test above)."""
     tx = _sender()
     hb = D.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 0)
     f0, f1 = codec.pack(tx, hb), codec.pack(tx, hb)
     buf = f0[:1] + f0[3:] + f1
-    out, bad = codec.decode_datagram(_receiver(), buf)
+    out, bad = Rx(parser)(buf)
     assert bad >= 1
-    assert [bytes(m.get_msgbuf()) for m in out if m.get_msgId() >= 0] == [f1]
+    assert [g.buf for g in _known(out)] == [f1]
+

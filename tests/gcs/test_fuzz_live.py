@@ -9,9 +9,9 @@ that arrived is counted on the side that got it, each kind of bad input is logge
 trial is unaffected: the same trajectory, tick by tick, and the same outcome as a clean run of
 the same seed.
 
-Bit flips in the header can turn a frame into one with an unknown message id, which the codec
-skips without counting (see ``test_fuzz_codec.test_unknown_message_id_is_counted``), so the
-burst flips payload and CRC bits only: its counts are then exact.
+A flipped bit anywhere in a frame (header, payload or CRC) makes it bad: the CRC catches any
+single bit, and a message id turned unknown is counted too
+(``test_fuzz_codec.test_unknown_message_id_is_counted``); so the counts are exact.
 """
 
 from __future__ import annotations
@@ -67,11 +67,10 @@ def _bad_datagram(rng: random.Random, templates: list[bytes]) -> tuple[str, byte
         return kind, bytes([first]) + rng.randbytes(n - 1)
     f = bytearray(rng.choice(templates))
     if kind in ("flip", "two"):
-        pos = rng.randrange(10, len(f))  # payload or CRC: the CRC catches any single bit
-        f[pos] ^= 1 << rng.randrange(8)
+        f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
         if kind == "two":  # two bad frames in one datagram
             g = bytearray(rng.choice(templates))
-            g[rng.randrange(10, len(g))] ^= 1 << rng.randrange(8)
+            g[rng.randrange(len(g))] ^= 1 << rng.randrange(8)
             f += g
         return kind, bytes(f)
     return kind, bytes(f[: rng.randrange(1, len(f))])
