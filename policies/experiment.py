@@ -662,6 +662,31 @@ def plot_panels(f: dict, path: Path, tests: list[str]) -> Path:
     return path
 
 
+def plot_training(f: dict, path: Path, width: int) -> Path:
+    """Success rate of the training trials themselves (rolling window, mean over runs)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    for tag, t in f["training"].items():
+        y = np.array([np.nan if v is None else v for v in t["train_success_curve"]], dtype=float)
+        if y.size:
+            ax.plot(np.arange(1, y.size + 1), y, color=COLORS.get(tag), lw=1.4,
+                    label=f"{_label(tag)} ({t['runs_done']} runs)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("training trial")
+    ax.set_ylabel(f"training success (last {width} trials)")
+    ax.set_title("success of the training trials (with exploration and the expert's advice)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def _pooled_heuristic(f: dict) -> float | None:
     vals = [v["success_rate"] for v in f["heuristic"].values() if v]
     return float(np.mean(vals)) if vals else None
@@ -682,6 +707,7 @@ def write_outputs(profile: Profile, out: Path, f: dict) -> None:
     made.append(plot_curves(f, tags, "pooled", plots / "advice_levels.png",
                             f"every advice level, pooled test configurations ({profile.name})", h))
     made.append(plot_panels(f, plots / "advice_levels_by_test.png", list(profile.test_configs)))
+    made.append(plot_training(f, plots / "training_success.png", profile.checkpoint_every))
     f["plots"] = sorted({p.name for p in made} | {p.name for p in plots.glob("*.png")})
     write_json_atomic(out / "results.json", f)
     (out / "summary.md").write_text(summary_markdown(profile, f))
