@@ -38,6 +38,10 @@ class RedLink:
         self.fleet_addr = self.fleet.getsockname()
         self.mav_attacker = codec.make_mav(255, codec.GCS_COMPID)
         self.mav_fleet = codec.make_mav(1, codec.AUTOPILOT_COMPID)
+        self.fr_attacker = codec.Framer(self.mav_attacker)
+        self.fr_fleet = codec.Framer(self.mav_fleet, raw_ids=(54007,))
+        sp = self.fr_fleet.spec(54007)
+        self._ix = tuple(sp.index(n) for n in ("tick", "vn", "ve", "first", "count"))
         self.enemy_vel = np.zeros((0, 2))
         self.heartbeats_seen: dict[int, float] = {}
         self.next_hb = 0.0
@@ -62,7 +66,7 @@ class RedLink:
             c = min(per, e - first)
             vn = cmd[first : first + c, 1].tolist() + [0.0] * (per - c)
             ve = cmd[first : first + c, 0].tolist() + [0.0] * (per - c)
-            pkt = codec.pack(self.mav_attacker, d.MAVLink_cuas_fleet_setpoint_message(tick, vn, ve, first, c))
+            pkt = self.fr_attacker.encode(54007, tick, vn, ve, first, c)
             if len(buf) + len(pkt) > MAX_DATAGRAM:
                 datagrams.append(bytes(buf))
                 buf = bytearray()
@@ -89,16 +93,17 @@ class RedLink:
                     return  # lost: the enemies keep their last setpoints
                 select.select([self.fleet], [], [], deadline - now)
                 continue
-            msgs, _ = codec.decode_datagram(self.mav_fleet, data)
+            items, _ = self.fr_fleet.parse(data)
             mine = False
-            for m in msgs:
-                if m.get_msgId() == 54007 and m.tick == tick:
+            i_tick, i_vn, i_ve, i_first, i_count = self._ix
+            for msgid, _, _, t in items:
+                if msgid == 54007 and t[i_tick] == tick:
                     mine = True
-                    a, c = m.first, min(m.count, codec.FLEET_PER_MSG)
+                    a, c = t[i_first], min(t[i_count], codec.FLEET_PER_MSG)
                     c = max(0, min(c, self.enemy_vel.shape[0] - a))
                     if c:
-                        vn = np.asarray(m.vn[:c], dtype=np.float64)
-                        ve = np.asarray(m.ve[:c], dtype=np.float64)
+                        vn = np.asarray(t[i_vn : i_vn + c], dtype=np.float64)
+                        ve = np.asarray(t[i_ve : i_ve + c], dtype=np.float64)
                         v = np.stack((ve, vn), axis=1)
                         ok = np.isfinite(v).all(axis=1)
                         self.enemy_vel[a : a + c][ok] = v[ok]

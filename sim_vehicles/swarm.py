@@ -42,7 +42,8 @@ MAX_DATAGRAM = 1400
 RAW_IDS = (84, 54003, 54004, 54005)  # the per-tick commands: parsed to wire tuples, no message objects
 STATE_OK, STATE_INCOMPLETE, STATE_STALE, STATE_ERROR, STATE_REALTIME = 0, 1, 2, 3, 4
 OP_STEP, OP_RESET, OP_QUERY = 0, 1, 2
-POLL_S = 0.01  # lockstep: how often the vehicle sockets are read between step requests
+POLL_S = 0.05  # lockstep: how often the vehicle sockets are read between step requests
+STREAM_ROUND_S = 0.25  # wall-time streams go out in rounds
 DEFAULT_STREAMS_S = {HEARTBEAT: 1.0, SYS_STATUS: 1.0, GLOBAL_POSITION_INT: 0.25}
 
 
@@ -448,9 +449,12 @@ class Swarm:
         return d.MAVLink_heartbeat_message(d.MAV_TYPE_ONBOARD_CONTROLLER, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3)
 
     def _streams(self, now: float) -> float:
-        """Send what is due; returns the time of the next due stream."""
-        nxt = now + 1.0
+        """Send what is due, in rounds (every vehicle's due streams together, one datagram each);
+        returns the time of the next round."""
         w = self.world
+        fastest = min([STREAM_ROUND_S] + [p for iv in self.fleet.intervals for p in iv.values()])
+        nxt = now + max(fastest, 0.02)
+        slack = 0.5 * STREAM_ROUND_S  # a stream due within half a round goes in this one
         for i in range(w.n_allies):
             ep = self.allies[i]
             custom = self.fleet.intervals[i]
@@ -461,23 +465,19 @@ class Swarm:
                     continue
                 key = ("a", i, mid)
                 t = self.stream_due.get(key, 0.0)
-                if now >= t:
+                if now + min(slack, 0.5 * period) >= t:
                     m = self.fleet.message(i, mid)
                     if m is not None:
                         due.append(m)
-                    t = now + period
-                    self.stream_due[key] = t
-                nxt = min(nxt, t)
+                    self.stream_due[key] = max(t + period, now + 0.5 * period)
             if due:
                 self.send(ep, due)
         for ep in self.sensors[: w.n_gr] + [self.clock]:
             key = ("s", ep.sysid, 0)
             t = self.stream_due.get(key, 0.0)
-            if now >= t:
+            if now + slack >= t:
                 self.send(ep, [self._sensor_heartbeat()])
-                t = now + 1.0
-                self.stream_due[key] = t
-            nxt = min(nxt, t)
+                self.stream_due[key] = max(t + 1.0, now + 0.5)
         self.red.heartbeats(now, w)
         return nxt
 

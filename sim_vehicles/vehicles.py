@@ -121,6 +121,14 @@ class AllyAutopilots:
                 vals[name] = float(i + 1) if name == "SYSID_THISMAV" else (speed_cm if name == "WPNAV_SPEED" else default)
             self.params.append(vals)
         self.intervals = [dict() for _ in range(n)]  # msgid -> seconds (set by SET_MESSAGE_INTERVAL)
+        self._param_arrays: dict[str, np.ndarray] = {}
+
+    def param_array(self, name: str) -> np.ndarray:
+        """One parameter of every vehicle, (N,) (cached until a PARAM_SET changes it)."""
+        a = self._param_arrays.get(name)
+        if a is None:
+            a = self._param_arrays[name] = np.array([pv[name] for pv in self.params], dtype=np.float64)
+        return a
 
     # -- incoming -------------------------------------------------------------------------
 
@@ -168,6 +176,7 @@ class AllyAutopilots:
             _, _, lo, hi = PARAM_SPECS[k]
             if math.isfinite(msg.param_value) and name != "SYSID_THISMAV":
                 self.params[i][name] = float(min(max(msg.param_value, lo), hi))
+                self._param_arrays.pop(name, None)
             return [self._param_value(i, k)]
         if mid == 11:  # SET_MODE
             if msg.base_mode & 1:
@@ -301,9 +310,9 @@ class AllyAutopilots:
         """Advance the GCS-loss failsafe (real time only: in lockstep the GCS drives the clock)."""
         if self.lockstep:
             return
-        enabled = np.array([pv["FS_GCS_ENABLE"] >= 0.5 for pv in self.params], dtype=bool)
-        timeout = np.array([pv["FS_GCS_TIMEOUT"] for pv in self.params])
-        hold = np.array([pv["FS_GCS_HOLD"] for pv in self.params])
+        enabled = self.param_array("FS_GCS_ENABLE") >= 0.5
+        timeout = self.param_array("FS_GCS_TIMEOUT")
+        hold = self.param_array("FS_GCS_HOLD")
         lost = enabled & self.gcs_seen & (now_wall - self.gcs_hb_wall > timeout)
         start = lost & (self.fs == FS_NONE)
         self.fs[start] = FS_HOLD
@@ -319,7 +328,7 @@ class AllyAutopilots:
         tick = w.tick
         fire = np.where(self.cmd_tick == tick, self.fire, 0).astype(np.uint8)
         flags = codec.effector_flags(self.radar_on, fire & codec.E_EMP, fire & codec.E_JAM, fire & codec.E_SPOOF, fire & codec.E_HACK)
-        timeout = np.array([pv["GUID_TIMEOUT"] for pv in self.params]) if self.n else np.zeros(0)
+        timeout = self.param_array("GUID_TIMEOUT")
         fresh = (self.mode == codec.MODE_GUIDED) & (w.t_s - self.sp_time_s <= timeout)
         wire = {
             "vn": np.where(fresh, self.sp_vn, 0.0), "ve": np.where(fresh, self.sp_ve, 0.0),
