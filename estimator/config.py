@@ -73,6 +73,12 @@ class TrackerConfig:
     confirmed_max_pos_std_m: float = field(default=15.0, metadata={"range": (1e-3, None)})
     """A confirmed track whose position standard deviation (largest axis) has grown past this
     while coasting is reported unconfirmed until a detection tightens it again (it keeps its id)."""
+    confirmed_coast_onboard_s: float = field(default=1.0, metadata=POS)
+    """A confirmed track whose last detections came from onboard sensors (drone radar, EO, RF:
+    continuous coverage) and that has had none for longer than this is reported unconfirmed
+    (a neutralized drone vanishes from the policy's view at once); it keeps its id and comes
+    back on the next detection. Tracks last seen by the ground radar alone coast normally (its
+    beam comes back once a turn)."""
     max_pos_std_m: float = field(default=100.0, metadata={"range": (1e-3, None)})
     """A track is deleted when the largest standard deviation of its position exceeds this."""
     rescue_speed_m_s: float = field(default=20.0, metadata=POS)

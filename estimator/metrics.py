@@ -91,8 +91,14 @@ class Scorer:
       ``confirm_within`` ticks after their first detection;
     - ``false_track_rate``: confirmed track-ticks matched to no enemy / confirmed track-ticks;
     - ``missed_target_rate``: enemy-ticks with a detection but no matched confirmed track / enemy-ticks with a detection;
-    - ``ally_track_ticks``: confirmed track-ticks within ``ally_m`` of an ally and not within
-      ``ally_m`` of any enemy (an ally tracked as an enemy; an ally sitting on an enemy is not counted);
+    - ``ally_track_ticks``: confirmed track-ticks whose detections in that tick were all caused
+      by allies and that are not within ``ally_m`` of an enemy (an ally tracked as an enemy;
+      an ally intercepting an enemy, its detection swapped with the enemy's, is not), when the
+      tracker's per-detection assignment is given; otherwise the geometric ``near_ally_track_ticks``;
+    - ``ally_detections_on_tracks``: detections caused by allies that went to a track (any);
+    - ``near_ally_track_ticks``: confirmed track-ticks within ``ally_m`` of an ally and not
+      within ``ally_m`` of any enemy (includes the ghost of a drone just neutralized next to
+      the ally that got it, for the few ticks until its track goes);
     - ``id_changes``: changes of the matched track id of an enemy between its matched ticks;
     - ``payload_accuracy``, ``gcs_accuracy``: of matched tracks that report a payload / of all matched tracks.
     """
@@ -103,7 +109,9 @@ class Scorer:
         self.g_sum = 0.0
         self.se_track = self.se_raw = self.se_det = 0.0
         self.n_track = self.n_raw = self.n_det = 0
-        self.conf_tt = self.false_tt = self.det_et = self.missed_et = self.ally_tt = 0
+        self.conf_tt = self.false_tt = self.det_et = self.missed_et = self.ally_tt = self.ally_near_tt = 0
+        self.ally_dets_on_tracks = 0
+        self.by_cause = False
         self.first_det: dict[int, int] = {}
         self.first_match: dict[int, int] = {}
         self.last_id: dict[int, int] = {}
@@ -111,8 +119,10 @@ class Scorer:
         self.pay_n = self.pay_ok = self.gcs_n = self.gcs_ok = 0
 
     def add(self, tr, enemy_pos_m, enemy_index, enemy_payload, enemy_gcs, ally_pos_m, det_pos_m, det_truth_kind,
-            det_truth_index) -> None:
-        """One tick: confirmed ``tr`` (a ``Tracks``), the flying enemies and the tick's detections with their causes."""
+            det_truth_index, det_track=None) -> None:
+        """One tick: confirmed ``tr`` (a ``Tracks``), the flying enemies and the tick's detections
+        with their causes; ``det_track`` (the tracker's ``last_detection_track``, same order as the
+        detections) scores friend-or-foe by cause."""
         k = self.k
         self.k += 1
         c, p = self.c, self.p
@@ -159,7 +169,21 @@ class Scorer:
         if len(tr) and allies.shape[0]:
             da = _dist(tr.pos_m, allies).min(axis=1)
             de = _dist(tr.pos_m, truth).min(axis=1) if truth.shape[0] else np.full(len(tr), np.inf)
-            self.ally_tt += int(((da < self.ally_m) & (de >= self.ally_m)).sum())
+            self.ally_near_tt += int(((da < self.ally_m) & (de >= self.ally_m)).sum())
+        if det_track is not None and len(det_track) == len(det_truth_kind):
+            self.by_cause = True
+            kinds = np.asarray(det_truth_kind)
+            on = det_track >= 0
+            self.ally_dets_on_tracks += int((on & (kinds == 0)).sum())
+            if on.any() and len(tr):
+                ids, inv = np.unique(det_track[on], return_inverse=True)
+                n_all = np.bincount(inv)
+                n_ally = np.bincount(inv, weights=kinds[on] == 0)
+                ally_only = set(ids[n_ally == n_all].tolist())
+                fed = np.array([int(i) in ally_only for i in tr.ids], dtype=bool)
+                if fed.any():
+                    de = _dist(tr.pos_m[fed], truth).min(axis=1) if truth.shape[0] else np.full(int(fed.sum()), np.inf)
+                    self.ally_tt += int((de >= self.ally_m).sum())
 
     def figures(self) -> dict:
         within = [int(e in self.first_match and self.first_match[e] - self.first_det[e] <= self.confirm_within)
@@ -180,7 +204,9 @@ class Scorer:
             "enemies_detected": len(self.first_det),
             "false_track_rate": self.false_tt / max(self.conf_tt, 1),
             "missed_target_rate": self.missed_et / max(self.det_et, 1),
-            "ally_track_ticks": self.ally_tt,
+            "ally_track_ticks": self.ally_tt if self.by_cause else self.ally_near_tt,
+            "ally_detections_on_tracks": self.ally_dets_on_tracks if self.by_cause else float("nan"),
+            "near_ally_track_ticks": self.ally_near_tt,
             "id_changes": self.id_changes,
             "payload_accuracy": self.pay_ok / self.pay_n if self.pay_n else nan,
             "gcs_accuracy": self.gcs_ok / self.gcs_n if self.gcs_n else nan,
@@ -193,5 +219,5 @@ def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float =
     for td in ticks:
         tr = tracker.step(td.t_s, td.scans, td.ally_pos_m).confirmed_only()
         sc.add(tr, td.enemy_pos_m, td.enemy_index, td.enemy_payload, td.enemy_gcs, td.ally_pos_m, td.det_pos_m,
-               td.det_truth_kind, td.det_truth_index)
+               td.det_truth_kind, td.det_truth_index, getattr(tracker, "last_detection_track", None))
     return sc.figures()

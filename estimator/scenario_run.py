@@ -46,8 +46,9 @@ class TickData:
     det_truth_index: np.ndarray  # (K,)
 
 
-def pursuit_actions(world: World, chase_fraction: float) -> AllyActions:
-    """Hover, except a fraction of the allies fly at the nearest enemy (truth; only to move the sensors)."""
+def pursuit_actions(world: World, chase_fraction: float, fire: bool = False) -> AllyActions:
+    """Hover, except a fraction of the allies fly at the nearest enemy (truth; only to move the
+    sensors); with ``fire`` they spoof it when in range (so that tracks of neutralized drones must go)."""
     act = AllyActions.hold(world.n_allies, world.n_gr)
     n_chase = int(round(chase_fraction * world.n_allies))
     if n_chase == 0:
@@ -62,12 +63,15 @@ def pursuit_actions(world: World, chase_fraction: float) -> AllyActions:
     tgt = ep[d.argmin(axis=1)] - ap
     act.speed_ratio[:n_chase] = 1.0
     act.move_angle_rad[:n_chase] = np.arctan2(tgt[:, 1], tgt[:, 0])
+    if fire:
+        act.spoof[:n_chase] = d.min(axis=1) <= world.params.r_n_m
     act.heading_rate[:n_chase] = np.clip((np.arctan2(tgt[:, 1], tgt[:, 0]) - world.allies.heading_rad[:n_chase] + math.pi)
                                          % (2 * math.pi) - math.pi, -1, 1)
     return act
 
 
-def record(scenario: str | Scenario = "overloaded", seed: int = 0, ticks: int = 300, chase_fraction: float = 0.0) -> list[TickData]:
+def record(scenario: str | Scenario = "overloaded", seed: int = 0, ticks: int = 300, chase_fraction: float = 0.0,
+           fire: bool = False) -> list[TickData]:
     """Run a world for up to ``ticks`` ticks (stops at the end of the trial) and keep every tick."""
     w = World(load_scenario(scenario) if isinstance(scenario, str) else scenario, seed=seed)
     out = []
@@ -83,5 +87,5 @@ def record(scenario: str | Scenario = "overloaded", seed: int = 0, ticks: int = 
         ))
         if not w.alive:
             break
-        w.step(pursuit_actions(w, chase_fraction))
+        w.step(pursuit_actions(w, chase_fraction, fire))
     return out

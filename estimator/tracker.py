@@ -7,8 +7,9 @@ Composed from the small parts of this package, in the manner of Stone Soup's
 2. predicts every track to ``t`` (``filters``);
 3. gives each detection its covariance from its sensor's position (``measurement``);
 4. gates detections against the tracks and against the allies' own reported positions
-   (``gating``), and assigns them per scan by global nearest neighbour (``association``);
-   a detection assigned to an ally is friendly and dropped (friend or foe);
+   (``gating``); assigns them per scan by global nearest neighbour (``association``) to the
+   allies first (a detection an ally takes is friendly and dropped: friend or foe), then what
+   is left to the tracks;
 5. fuses each track's detections of the tick and updates the track (``kalman``); classifies
    (``classify``: payload from EO, GCS control from RF);
 6. starts tracks from the detections nobody took (``initiator``), except those inside an ally's
@@ -39,8 +40,9 @@ from estimator.types import SENSOR_KINDS, Scan
 
 KIND_CODE = {k: i for i, k in enumerate(SENSOR_KINDS)}
 _SCAN_FIELDS = operator.attrgetter("sensor_kind", "sensor_pos_m", "pos_m", "payload")
-EO_CODE, RF_CODE = KIND_CODE["eo"], KIND_CODE["rf"]
+EO_CODE, RF_CODE, GR_CODE = KIND_CODE["eo"], KIND_CODE["rf"], KIND_CODE["ground_radar"]
 WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance are gated in a second pass, against the leftovers
+NOT_TRACKED, FRIENDLY = -1, -2  # values of Tracker.last_detection_track besides track ids
 MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
 
@@ -138,10 +140,11 @@ class _Batch:
     scan: np.ndarray  # (K,) scan index
     kind: np.ndarray  # (K,)
     payload: np.ndarray  # (K,)
+    src: np.ndarray  # (K,) index of the detection in the input (scans in order, detections in order)
 
     def take(self, idx: np.ndarray) -> "_Batch":
         return _Batch(rows(self.pos, idx), rows(self.spos, idx), rows(self.scan, idx), rows(self.kind, idx),
-                      rows(self.payload, idx))
+                      rows(self.payload, idx), rows(self.src, idx))
 
 
 class Tracker:
@@ -169,6 +172,10 @@ class Tracker:
         self._st = self.filter.empty()
         self._cols = self._empty_cols()
         self._snapshot = self._make_snapshot(0.0)
+        self._n_input = 0
+        self.last_detection_track = np.zeros(0, dtype=np.int64)
+        """For each input detection of the last step (scans in order): the id of the track it
+        updated or started, ``FRIENDLY`` (-2) for an ally's, ``NOT_TRACKED`` (-1) otherwise."""
 
     # -- state ------------------------------------------------------------------------------
 
@@ -180,6 +187,7 @@ class Tracker:
             "confirmed": np.zeros(0, dtype=bool), "t_hit": np.zeros(0), "logp": classify.prior(0),
             "gcs": np.zeros(0, dtype=bool), "hit_now": np.zeros(0, dtype=bool),
             "rf_now": np.zeros(0, dtype=bool), "rf_miss": np.zeros(0, dtype=np.int64),
+            "onboard": np.zeros(0, dtype=bool),
         }
 
     @property
@@ -208,6 +216,7 @@ class Tracker:
             "hits": np.zeros(n, dtype=np.int64), "confirmed": np.zeros(n, dtype=bool), "t_hit": np.full(n, t_s),
             "logp": classify.prior(n), "gcs": np.zeros(n, dtype=bool), "hit_now": np.ones(n, dtype=bool),
             "rf_now": np.zeros(n, dtype=bool), "rf_miss": np.zeros(n, dtype=np.int64),
+            "onboard": np.zeros(n, dtype=bool),
         }
         for k in self._cols:
             self._cols[k] = np.concatenate((self._cols[k], new[k]))
@@ -222,6 +231,8 @@ class Tracker:
             b, self._rf_sensors = self._flatten_fast(scans)
         except (ValueError, TypeError, AttributeError, IndexError):
             b = None
+        else:
+            self._n_input = b.pos.shape[0] if b is not None else 0
         if b is None:
             b = self._flatten_checked(scans)
             self._rf_sensors = self._rf_positions(scans)
@@ -253,11 +264,17 @@ class Tracker:
             return None, np.zeros((0, 2))
         payload = np.where((payload >= 0) & (payload <= 3), payload, -1).astype(np.int64, copy=False)
         scan_i = np.repeat(np.arange(len(scans)), lens)
-        return _Batch(pos, spos[scan_i], scan_i, kinds[scan_i], payload), spos[kinds == RF_CODE]
+        return _Batch(pos, spos[scan_i], scan_i, kinds[scan_i], payload, np.arange(pos.shape[0])), spos[kinds == RF_CODE]
 
     def _flatten_checked(self, scans: list[Scan]) -> _Batch:
-        pos, spos, scan_i, kind, payload = [], [], [], [], []
+        pos, spos, scan_i, kind, payload, src = [], [], [], [], [], []
+        offset = 0
         for i, s in enumerate(scans):
+            start = offset
+            try:
+                offset += len(s.pos_m)
+            except (TypeError, AttributeError):
+                pass
             try:
                 code = KIND_CODE.get(s.sensor_kind)
                 sp = np.asarray(s.sensor_pos_m, dtype=float).reshape(2)
@@ -278,11 +295,13 @@ class Tracker:
             scan_i.append(np.full(p.shape[0], i, dtype=np.int64))
             kind.append(np.full(p.shape[0], code, dtype=np.int64))
             payload.append(pl)
+            src.append(np.arange(start, start + p.shape[0]))
+        self._n_input = offset
         if not pos:
             e = np.zeros(0, dtype=np.int64)
-            return _Batch(np.zeros((0, 2)), np.zeros((0, 2)), e, e, e)
+            return _Batch(np.zeros((0, 2)), np.zeros((0, 2)), e, e, e, e)
         return _Batch(np.concatenate(pos), np.concatenate(spos), np.concatenate(scan_i), np.concatenate(kind),
-                      np.concatenate(payload))
+                      np.concatenate(payload), np.concatenate(src))
 
     @staticmethod
     def _rf_positions(scans: list[Scan]) -> np.ndarray:
@@ -302,6 +321,7 @@ class Tracker:
     def step(self, t_s: float, scans: list[Scan], ally_pos_m: np.ndarray | None = None) -> Tracks:
         """Fuse the scans of time ``t_s`` given the allies' own positions (N, 2); returns the tracks."""
         self.stats.ticks += 1
+        self.last_detection_track = np.zeros(0, dtype=np.int64)
         try:
             t_s = float(t_s)
         except (TypeError, ValueError):
@@ -313,6 +333,7 @@ class Tracker:
         allies = allies[np.isfinite(allies).all(axis=1)]
         scans = list(scans or [])
         batch = self._flatten(scans)
+        self.last_detection_track = np.full(max(self._n_input, batch.pos.shape[0]), NOT_TRACKED, dtype=np.int64)
         self.stats.detections += batch.pos.shape[0]
 
         if self.t_s is not None and t_s > self.t_s and self.n_tracks:
@@ -350,19 +371,26 @@ class Tracker:
         is_ally = t >= n_tight
         keep = np.where(is_ally, d2 <= c.ally_gate_chi2, d2 <= c.gate_chi2)
         d, t, d2, logdet, is_ally = d[keep], t[keep], d2[keep], logdet[keep], is_ally[keep]
-        n_t = n_tight + allies.shape[0]
-        col_of_det, st = assign(d, b.scan.take(d) * n_t + t, d2 + logdet, k)
-        self.stats.ambiguous_pairs += st["ambiguous_pairs"]
-        tgt_of_det = np.where(col_of_det >= 0, col_of_det % max(n_t, 1), -1)
-        friendly = tgt_of_det >= n_tight
+        scan_of = b.scan.take(d)
+        # friend or foe first: each ally takes (at most) one detection per scan, its own
+        n_a = max(allies.shape[0], 1)
+        ally_col, _ = assign(d[is_ally], scan_of[is_ally] * n_a + (t[is_ally] - n_tight), d2[is_ally] + logdet[is_ally], k)
+        friendly = ally_col >= 0
         self.stats.friendly_detections += int(friendly.sum())
+        self.last_detection_track[b.src[friendly]] = FRIENDLY
         near_ally = np.zeros(k, dtype=bool)
         near_ally[d[is_ally]] = True
-        on_track = np.flatnonzero((tgt_of_det >= 0) & ~friendly)
+        # then the tracks, with what the allies left
+        on = ~is_ally & ~friendly.take(d)
+        col_of_det, st = assign(d[on], scan_of[on] * max(n_tight, 1) + t[on], d2[on] + logdet[on], k)
+        self.stats.ambiguous_pairs += st["ambiguous_pairs"]
+        tgt_of_det = np.where(col_of_det >= 0, col_of_det % max(n_tight, 1), -1)
+        tgt_of_det[friendly] = -2
+        on_track = np.flatnonzero(tgt_of_det >= 0)
         if on_track.size:
             self._update(b, cov, on_track, np.take(tight, tgt_of_det.take(on_track)), m, t_s, 0.0)
 
-        free = np.flatnonzero((tgt_of_det < 0) & ~near_ally)
+        free = np.flatnonzero((tgt_of_det == -1) & ~near_ally)
         # pass 2: the wide tracks against what is left
         if free.size and n_tight < m:
             wide = np.setdiff1d(np.arange(m), tight, assume_unique=True)
@@ -377,6 +405,7 @@ class Tracker:
             if z.shape[0]:
                 new_idx = self._append(self.filter.init(z, r), z.shape[0], t_s)
                 used = member >= 0
+                self.last_detection_track[b.src.take(free[used])] = self._cols["ids"].take(new_idx[member[used]])
                 self._classify(new_idx[member[used]], b.kind[free][used], b.payload[free][used])
 
     def _update(self, b: _Batch, cov: np.ndarray, di: np.ndarray, ti: np.ndarray, m: int, t_s: float,
@@ -391,6 +420,7 @@ class Tracker:
         self._classify(ti, b.kind.take(di), b.payload.take(di))
         self._cols["hit_now"][upd] = True
         self._cols["t_hit"][upd] = t_s
+        self.last_detection_track[b.src.take(di)] = self._cols["ids"].take(ti)
 
     def _second_pass(self, b: _Batch, cov: np.ndarray, free: np.ndarray, cand: np.ndarray, m: int, t_s: float,
                      inflate_m_s: float) -> np.ndarray:
@@ -415,6 +445,9 @@ class Tracker:
         return free[~got]
 
     def _classify(self, track: np.ndarray, kind: np.ndarray, payload: np.ndarray) -> None:
+        onboard = np.bincount(track, weights=kind != GR_CODE, minlength=self.n_tracks) > 0
+        seen = np.bincount(track, minlength=self.n_tracks) > 0
+        self._cols["onboard"] = np.where(seen, onboard, self._cols["onboard"])
         eo = (kind == EO_CODE) & (payload >= 0)
         if eo.any():
             self._cols["logp"] = classify.payload_update(self._cols["logp"], track[eo], payload[eo],
@@ -488,6 +521,11 @@ class Tracker:
         self.stats.merges += int(out.sum())
         return out
 
+    def _reported_confirmed(self, t_s: float, p: np.ndarray) -> np.ndarray:
+        c, cols = self.config, self._cols
+        ok = cols["confirmed"] & (_max_pos_var(p) <= c.confirmed_max_pos_std_m**2)
+        return ok & ~(cols["onboard"] & (t_s - cols["t_hit"] > c.confirmed_coast_onboard_s))
+
     def _make_snapshot(self, t_s: float) -> Tracks:
         x, p = self.filter.combined(self._st)
         cols = self._cols
@@ -495,6 +533,6 @@ class Tracker:
         return Tracks(
             t_s=t_s, ids=cols["ids"].copy(), pos_m=x[:, :2].copy(), vel_m_s=x[:, 2:].copy(), cov=p.copy(),
             payload=payload, payload_prob=prob, gcs_controlled=cols["gcs"].copy(),
-            confirmed=cols["confirmed"] & (_max_pos_var(p) <= self.config.confirmed_max_pos_std_m**2), age_ticks=cols["age"].copy(), hits=cols["hits"].copy(),
+            confirmed=self._reported_confirmed(t_s, p), age_ticks=cols["age"].copy(), hits=cols["hits"].copy(),
             t_last_update_s=cols["t_hit"].copy(),
         )

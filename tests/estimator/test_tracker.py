@@ -227,3 +227,30 @@ def test_step_never_raises_on_garbage(data, t, allies):
     out = tr.step(t, scans, np.array(allies, dtype=float).reshape(-1, 2) if allies else None)
     assert np.isfinite(out.pos_m).all() and np.isfinite(out.cov).all()
     tr.step(t + 1.0 if np.isfinite(t) else 1.0, scans, None)
+
+
+def test_onboard_tracks_go_unconfirmed_at_once_ground_radar_tracks_coast():
+    tr = Tracker(TrackerConfig(confirmed_coast_onboard_s=1.0), None)
+    for k in range(5):
+        t = float(k)
+        p = straight(t)
+        tr.step(t, [scan(t, p, "drone_radar", sensor=p + [100, 0], sid="dr-1"),
+                    scan(t, straight(t, start=(-500, 0)), "ground_radar", sid="gr-1")], None)
+    ids = tr.tracks.ids.copy()
+    tracks = tr.step(5.0, [], None)
+    assert tracks.confirmed.all()  # one tick without detection: still confirmed
+    tracks = tr.step(6.0, [], None)
+    by_id = dict(zip(tracks.ids.tolist(), tracks.confirmed.tolist()))
+    assert by_id[int(ids[0])] is False  # the drone-radar track (a neutralized drone vanishes)
+    assert by_id[int(ids[1])] is True  # the ground-radar track coasts (the beam comes back)
+    p = straight(7.0)
+    tracks = tr.step(7.0, [scan(7.0, p, "drone_radar", sensor=p + [100, 0])], None)
+    assert dict(zip(tracks.ids.tolist(), tracks.confirmed.tolist()))[int(ids[0])] is True  # same id back
+
+
+def test_last_detection_track_names_what_each_detection_did():
+    tr = Tracker(TrackerConfig(), None)
+    ally = np.array([[300.0, 300.0]])
+    tr.step(0.0, [scan(0.0, [[100.0, 100.0], [300.5, 299.5]], "drone_radar", sensor=(250.0, 250.0))], ally)
+    got = tr.last_detection_track
+    assert got.shape == (2,) and got[0] == tr.tracks.ids[0] and got[1] == -2
