@@ -409,10 +409,11 @@ class Swarm:
         n_gr = w.n_gr
         for g in range(n_gr):
             parts = detection_messages(d, tick, det, det.bounds[g], det.bounds[g + 1])
-            state = (54002, (tick, gr_pos[g, 0], gr_pos[g, 1], float(w.gr_heading_rad[g]), int(gr_active[g]), len(parts)))
+            state = (54002, (tick, float(gr_pos[g, 0]), float(gr_pos[g, 1]), float(w.gr_heading_rad[g]), int(gr_active[g]), len(parts)))
             batch.append((self.sensors[g], [state] + parts))
+        rows = allies.rows()
         for i in range(w.n_allies):
-            batch.append((self.allies[i], self.fleet.tick_messages(i, allies, tick, t_ms, det, n_gr)))
+            batch.append((self.allies[i], self.fleet.tick_messages(i, rows, tick, t_ms, det, n_gr)))
         n_msgs = sum(len(ms) for _, ms in batch)
         status = (54006, (
             request_id, tick, float(reward), self.dt_s, w.n_allies, n_gr,

@@ -406,15 +406,16 @@ class AllyAutopilots:
                 caps, 0x04050000 | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, i + 1, [0] * 18)
         return None
 
-    def tick_messages(self, i: int, aw: codec.AllyWire, tick: int, t_ms: int, det: codec.DetWire, n_gr: int) -> list:
+    def tick_messages(self, i: int, aw: tuple, tick: int, t_ms: int, det: codec.DetWire, n_gr: int) -> list:
         """The per-tick batch of ally ``i`` as ``(msgid, values)``: LOCAL_POSITION_NED, ATTITUDE,
         CUAS_ALLY_STATE, CUAS_DETECTIONS (values in declaration order, for ``codec.Framer.encode``)."""
         lo, hi = det.bounds[n_gr + i], det.bounds[n_gr + i + 1]
         parts = detection_messages(self.d, tick, det, lo, hi)
+        north, east, vn, ve, yaw, eo, reward, flags = aw  # lists: see ``AllyWire.rows``
         return [
-            (LOCAL_POSITION_NED, (t_ms, aw.north_m[i], aw.east_m[i], -codec.FLIGHT_ALT_M, aw.vn_m_s[i], aw.ve_m_s[i], 0.0)),
-            (ATTITUDE, (t_ms, 0.0, 0.0, aw.yaw_rad[i], 0.0, 0.0, 0.0)),
-            (54001, (tick, aw.eo_rad[i], aw.reward[i], int(aw.flags[i]), len(parts))),
+            (LOCAL_POSITION_NED, (t_ms, north[i], east[i], -codec.FLIGHT_ALT_M, vn[i], ve[i], 0.0)),
+            (ATTITUDE, (t_ms, 0.0, 0.0, yaw[i], 0.0, 0.0, 0.0)),
+            (54001, (tick, eo[i], reward[i], flags[i], len(parts))),
         ] + parts
 
 

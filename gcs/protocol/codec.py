@@ -318,6 +318,11 @@ class AllyWire:
     reward: np.ndarray  # double on the wire
     flags: np.ndarray  # uint8
 
+    def rows(self) -> tuple[list, ...]:
+        """The columns as Python lists (what ``struct`` packs fastest)."""
+        return (self.north_m.tolist(), self.east_m.tolist(), self.vn_m_s.tolist(), self.ve_m_s.tolist(),
+                self.yaw_rad.tolist(), self.eo_rad.tolist(), self.reward.tolist(), self.flags.tolist())
+
 
 def ally_wire(pos_m, vel_m_s, heading_rad, eo_rad, reward, flags) -> AllyWire:
     pos_m = np.asarray(pos_m, dtype=np.float64).reshape(-1, 2)
