@@ -90,6 +90,13 @@ class TrackerConfig:
     rf_max_misses: int = field(default=3, metadata={"range": (0, 1000)})
     """A GCS-controlled track is deleted after this many ticks in a row in which an RF sensor was
     within ``rf_range_m`` and none heard it (RF is omnidirectional: the drone is gone); 0: off."""
+    gr_range_m: float = field(default=3000.0, metadata=POS)
+    """Ground radar range (r_GR; taken from the sensor parameters when they have ``r_gr_m``)."""
+    gr_max_misses: int = field(default=3, metadata={"range": (0, 1000)})
+    """A track is deleted after this many ticks in a row inside a ground radar's beam without a
+    detection. The beam's extent is inferred from the bearings of that radar's detections of
+    the tick (their angular hull, within range), since the scan does not say where it points;
+    0 turns it off."""
     merge_chi2: float = field(default=4.0, metadata=POS)
     """Two tracks closer than this in position and in velocity (each d^2 with both covariances
     plus the floors below) are one target: the one with fewer hits (then the younger) is deleted."""

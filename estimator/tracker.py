@@ -16,7 +16,9 @@ Composed from the small parts of this package, in the manner of Stone Soup's
    gate;
 7. runs the life cycle: M-of-N confirmation, deletion after ``max_coast_s`` without detection
    (confirmed) or N ticks unconfirmed (tentative) or when the position covariance passes
-   ``max_pos_std_m``, and merging of duplicate tracks. Ids are never reused.
+   ``max_pos_std_m``, or after ``rf_max_misses`` / ``gr_max_misses`` ticks in a row in
+   which an RF sensor was in range / the track was inside a ground radar's beam and nothing
+   came, and merging of duplicate tracks. Ids are never reused.
 
 With ``fusion: sequential`` steps 3-6 run once per scan, each scan seeing the tracks updated by
 the scans before it; with ``batch`` (the default) once for the whole tick.
@@ -159,6 +161,8 @@ class Tracker:
         self.noise = SensorNoise.from_params(sensor_params) if sensor_params is not None else SensorNoise()
         c = self.config
         self.rf_range_m = float(getattr(sensor_params, "r_rf_m", c.rf_range_m))
+        self.gr_range_m = float(getattr(sensor_params, "r_gr_m", c.gr_range_m))
+        self._beams: list[tuple[np.ndarray, float, float, float]] = []
         self._rf_sensors = np.zeros((0, 2))
         if c.motion_model == "imm":
             self.filter = IMMCV((c.accel_std_m_s2, c.imm_manoeuvre_accel_std_m_s2), c.imm_switch_prob, c.init_speed_std_m_s)
@@ -187,7 +191,7 @@ class Tracker:
             "confirmed": np.zeros(0, dtype=bool), "t_hit": np.zeros(0), "logp": classify.prior(0),
             "gcs": np.zeros(0, dtype=bool), "hit_now": np.zeros(0, dtype=bool),
             "rf_now": np.zeros(0, dtype=bool), "rf_miss": np.zeros(0, dtype=np.int64),
-            "onboard": np.zeros(0, dtype=bool),
+            "onboard": np.zeros(0, dtype=bool), "gr_miss": np.zeros(0, dtype=np.int64),
         }
 
     @property
@@ -216,7 +220,7 @@ class Tracker:
             "hits": np.zeros(n, dtype=np.int64), "confirmed": np.zeros(n, dtype=bool), "t_hit": np.full(n, t_s),
             "logp": classify.prior(n), "gcs": np.zeros(n, dtype=bool), "hit_now": np.ones(n, dtype=bool),
             "rf_now": np.zeros(n, dtype=bool), "rf_miss": np.zeros(n, dtype=np.int64),
-            "onboard": np.zeros(n, dtype=bool),
+            "onboard": np.zeros(n, dtype=bool), "gr_miss": np.zeros(n, dtype=np.int64),
         }
         for k in self._cols:
             self._cols[k] = np.concatenate((self._cols[k], new[k]))
@@ -342,6 +346,7 @@ class Tracker:
         self._cols["hit_now"][:] = False
         self._cols["rf_now"][:] = False
         cov = detection_cov(batch.spos, batch.pos, self.noise)
+        self._beams = self._ground_radar_beams(batch) if self.config.gr_max_misses > 0 else []
         if self.config.fusion == "sequential" and batch.pos.shape[0]:
             bounds = np.flatnonzero(np.diff(batch.scan)) + 1
             for idx in np.split(np.arange(batch.pos.shape[0]), bounds):
@@ -483,10 +488,43 @@ class Tracker:
                 rf_expected[:] = False
             cols["rf_miss"] = np.where(cols["rf_now"], 0, cols["rf_miss"] + rf_expected)
             keep &= cols["rf_miss"] < c.rf_max_misses
+        if c.gr_max_misses > 0:
+            in_beam = self._in_beam(x[:, :2]) & ~hit
+            cols["gr_miss"] = np.where(hit, 0, cols["gr_miss"] + in_beam)
+            keep &= cols["gr_miss"] < c.gr_max_misses
         keep &= ~self._duplicates(x, p, keep)
         self.stats.deletions += int((~keep).sum())
         if not keep.all():
             self._keep(keep)
+
+    def _ground_radar_beams(self, b: _Batch) -> list[tuple[np.ndarray, float, float, float]]:
+        """Per ground-radar scan of the tick with at least 3 detections: its position, the
+        centre of its detections' bearings and their angular extent (lo, hi) about it."""
+        out = []
+        gr = np.flatnonzero(b.kind == GR_CODE)
+        if gr.size < 3:
+            return out
+        for sc in np.unique(b.scan[gr]):
+            sel = gr[b.scan[gr] == sc]
+            if sel.size < 3:
+                continue
+            sp = b.spos[sel[0]]
+            dp = b.pos[sel] - sp
+            ang = np.arctan2(dp[:, 1], dp[:, 0])
+            centre = float(np.arctan2(np.sin(ang).mean(), np.cos(ang).mean()))
+            rel = (ang - centre + np.pi) % (2 * np.pi) - np.pi
+            out.append((sp, centre, float(rel.min()), float(rel.max())))
+        return out
+
+    def _in_beam(self, pos: np.ndarray) -> np.ndarray:
+        """Tracks inside the inferred beam of a ground radar this tick (a margin of 0.02 rad inside)."""
+        inside = np.zeros(pos.shape[0], dtype=bool)
+        for sp, centre, lo, hi in self._beams:
+            dp = pos - sp
+            rel = (np.arctan2(dp[:, 1], dp[:, 0]) - centre + np.pi) % (2 * np.pi) - np.pi
+            rng = np.hypot(dp[:, 0], dp[:, 1])
+            inside |= (rel >= lo + 0.02) & (rel <= hi - 0.02) & (rng <= self.gr_range_m * 0.98)
+        return inside
 
     def _duplicates(self, x: np.ndarray, p: np.ndarray, alive: np.ndarray) -> np.ndarray:
         """Tracks that duplicate a better one (more hits, then older): close in position and velocity."""

@@ -254,3 +254,17 @@ def test_last_detection_track_names_what_each_detection_did():
     tr.step(0.0, [scan(0.0, [[100.0, 100.0], [300.5, 299.5]], "drone_radar", sensor=(250.0, 250.0))], ally)
     got = tr.last_detection_track
     assert got.shape == (2,) and got[0] == tr.tracks.ids[0] and got[1] == -2
+
+
+def test_a_track_inside_the_ground_radar_beam_without_detection_is_deleted():
+    """The beam's extent is inferred from the radar's own detections of the tick."""
+    tr = Tracker(TrackerConfig(gr_max_misses=3, max_coast_s=100.0), None)
+    others = [np.array([1000.0 * np.cos(a), 1000.0 * np.sin(a)]) for a in (-0.5, -0.2, 0.3, 0.5)]
+    target = np.array([1200.0, 0.0])  # bearing 0: inside the hull of the others' bearings
+    for k in range(4):
+        tr.step(float(k), [scan(float(k), np.vstack(others + [target]), sid="gr-1")], None)
+    tid = int(tr.tracks.ids[-1])
+    for k in range(4, 7):  # the target is gone (neutralized); the beam still covers its place
+        tracks = tr.step(float(k), [scan(float(k), np.vstack(others), sid="gr-1")], None)
+    assert tid not in tracks.ids.tolist()
+    assert len(tracks) == 4
