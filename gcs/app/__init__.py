@@ -1,0 +1,1 @@
+"""The ground-station application: the live loop that ``cuas gcs`` and ``cuas run`` drive."""

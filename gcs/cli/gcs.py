@@ -1,0 +1,172 @@
+"""``cuas gcs``: the ground station, listening for a running ``cuas swarm`` (real time or lockstep).
+
+The station runs whatever clock the swarm runs: a real-time swarm ticks by itself and the
+station answers every tick; a ``--lockstep`` swarm is stepped as fast as the station can.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from gcs.cli.swarm import host_port
+from sim_vehicles.config import UserError
+
+
+def add_station_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags ``cuas gcs`` and ``cuas run`` share."""
+    p.add_argument("--scenario", default=None, help="scenario NAME or FILE.yaml (default: default)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the (first) trial (default 0; trial i uses SEED + i)")
+    p.add_argument("--episodes", type=int, default=1, metavar="N", help="play N trials, one after another (default 1)")
+    p.add_argument("--tactic", default="closest", choices=("closest", "threat"),
+                   help="tactics layer: closest (the paper's rule, default) or threat (threat-weighted assignment)")
+    p.add_argument("--policy", default="heuristic", metavar="heuristic|pretrained|PATH.pt",
+                   help="drone layer: heuristic (analytical interceptor, default), pretrained, or a checkpoint")
+    p.add_argument("--console", action="store_true", help="operator console on stdin (a prompt on a terminal; piped lines otherwise)")
+    p.add_argument("--script", metavar="NAME|FILE", help="operator script: a file, or a shipped one (decoy-operator)")
+    p.add_argument("--viz", action="store_true", help="meshcat viewer (its URL is printed on stderr)")
+    p.add_argument("--viz-truth", action="store_true",
+                   help="show the enemies' truth in the viewer: not available over the link (the swarm does not publish truth)")
+    p.add_argument("--record", default="runs", metavar="DIR", help="trial store, tlogs and plots under DIR (default runs/)")
+    p.add_argument("--no-record", action="store_true", help="record nothing (no trial store, tlog or plot)")
+    p.add_argument("--mirror", type=host_port, action="append", default=[], metavar="HOST:PORT",
+                   help="send the fused tracks as ADSB_VEHICLE to a MAVLink client there (repeatable; e.g. MAVProxy's adsb module)")
+    p.add_argument("--max-ticks", type=int, default=None, metavar="K", help="stop each trial after K ticks (outcome 'stopped')")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 bytes), the swarm's")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--json", action="store_true", help="print the outcome as one JSON object on stdout")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_station_arguments(p)
+    p.add_argument("--listen", type=host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
+                   help="where the GCS listens for the swarm (default 127.0.0.1:14550)")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                   help="how long to wait for a swarm to be heard (default 30 s)")
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Bad flags are one-line errors before anything starts."""
+    if args.viz_truth:
+        raise UserError("--viz-truth: the GCS never sees truth over the link and the swarm does not publish it; "
+                        "use --viz (tracks), or `cuas sim` for a truth view")
+    if args.episodes < 1:
+        raise UserError(f"--episodes {args.episodes}: at least 1")
+    if args.max_ticks is not None and args.max_ticks < 1:
+        raise UserError(f"--max-ticks {args.max_ticks}: at least 1")
+    if args.policy not in ("heuristic", "pretrained") and not Path(args.policy).is_file():
+        raise UserError(f"--policy {args.policy}: no such checkpoint file (or use heuristic, pretrained)")
+    if args.script is not None:
+        from gcs.console import ScriptSource
+
+        ScriptSource.load(args.script)  # a bad script fails here, naming FILE:LINE
+
+
+def signing_key(args: argparse.Namespace) -> bytes | None:
+    if not args.signing_key:
+        return None
+    from gcs.protocol import codec
+
+    try:
+        return codec.load_signing_key(args.signing_key)
+    except codec.SigningError as exc:
+        raise UserError(str(exc)) from None
+
+
+def make_station(args: argparse.Namespace, link, scenario, *, status: bool = True):
+    """The ``Station`` the flags ask for (console and script sources, viewer, store, mirror)."""
+    from gcs.app.station import Station, StationConfig
+    from gcs.console import open_sources
+
+    reply_out = sys.stderr if args.json else sys.stdout
+    sources = open_sources(console=args.console, script=args.script, out=reply_out)
+    viewer = None
+    if args.viz:
+        try:
+            from gcs.viewer import Viewer
+
+            viewer = Viewer(scenario.params, out=sys.stderr)
+        except Exception as exc:  # no meshcat, no free port: the station runs without a window
+            print(f"cuas: viewer not available ({exc}); running without it", file=sys.stderr)
+    cfg = StationConfig(
+        tactic=args.tactic, policy=args.policy, record=None if args.no_record else args.record,
+        mirror=tuple(args.mirror), status=status and not args.quiet, max_ticks=args.max_ticks,
+    )
+    return Station(link, scenario, cfg, sources=sources, viewer=viewer, out=reply_out)
+
+
+def describe(res, label: str = "") -> list[str]:
+    """The human-readable outcome of one trial, and where its records are."""
+    head = (f"{label}{res.outcome} after {res.ticks} ticks: {res.neutralized} enemies neutralized, "
+            f"{res.allies_lost} allies lost, {res.interventions} operator interventions ({res.clock}, {res.wall_s:.1f} s)")
+    lines = [head]
+    if res.trial_id is not None:
+        lines.append(f"  trial record: {res.record} (trial {res.trial_id}; `cuas trials show {res.trial_id}"
+                     f"{'' if str(res.record).startswith('runs/') else ' --record ' + str(Path(res.record).parent)}`)")
+    if res.tlog:
+        lines.append(f"  tlog: {res.tlog} (mavlogdump.py reads it)")
+    if res.png:
+        lines.append(f"  trajectory plot: {res.png}")
+    for ev in res.lost_links:
+        if ev["event"] == "lost":
+            lines.append(f"  D{ev['drone']} lost its link at tick {ev['tick']}"
+                         + (f"; its target went to D{ev['to']}" if "to" in ev else ""))
+    return lines
+
+
+def result_json(results: list) -> dict:
+    """``--json``: one trial's outcome, or for several the list and the success rate."""
+    if len(results) == 1:
+        return results[0].as_dict()
+    ok = sum(r.outcome == "success" for r in results)
+    last = results[-1].as_dict()
+    return {**last, "episodes": len(results), "success_rate": ok / len(results),
+            "outcomes": [r.outcome for r in results], "trials": [r.as_dict() for r in results]}
+
+
+def play(args: argparse.Namespace, station) -> list:
+    """Run ``--episodes`` trials with the station; print each outcome (stdout, or JSON at the end)."""
+    from gcs.link.base import LinkError
+
+    results = []
+    try:
+        for i in range(args.episodes):
+            res = station.run_trial(args.seed + i)
+            results.append(res)
+            if not args.json:
+                label = f"trial {i + 1}/{args.episodes}: " if args.episodes > 1 else ""
+                print("\n".join(describe(res, label)), flush=True)
+            if station.quit:
+                break
+    except LinkError as exc:
+        raise UserError(f"the link failed: {exc}") from None
+    finally:
+        station.close()
+    return results
+
+
+def run(args: argparse.Namespace) -> int:
+    from gcs.link.mavlink import MavlinkLink
+    from sim_vehicles.scenario import load_scenario
+
+    check_args(args)
+    scenario = load_scenario(args.scenario or "default")
+    key = signing_key(args)
+    try:
+        link = MavlinkLink(scenario, listen=args.listen, signing_key=key, connect_timeout_s=args.connect_timeout,
+                           quiet=args.json)
+    except OSError as exc:
+        raise UserError(f"--listen {args.listen[0]}:{args.listen[1]}: cannot bind ({exc.strerror or exc})") from None
+    print(f"cuas gcs: listening on {link.address[0]}:{link.address[1]} for a swarm "
+          f"({args.tactic} tactic, {args.policy} drone layer)", file=sys.stderr, flush=True)
+    try:
+        station = make_station(args, link, scenario)
+        results = play(args, station)
+    finally:
+        link.close()
+    if args.json:
+        from gcs.cli import emit_json
+
+        emit_json(result_json(results))
+    return 0

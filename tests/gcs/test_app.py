@@ -1,0 +1,197 @@
+"""The ground-station application in-process (``gcs.app.station``): records, console, lost links, mirror, tlog."""
+
+from __future__ import annotations
+
+import io
+from importlib import resources
+import socket
+import struct
+import time
+
+import numpy as np
+import pytest
+
+from gcs import console as C
+from gcs.app.station import AdsbMirror, Station, StationConfig, TlogWriter, split_packets
+from gcs.link.inproc import InprocLink
+from gcs.protocol import codec
+from gcs.store import TrialStore
+from policies.supervision import Source
+from policies.tracks import TrackArrays
+from sim_vehicles.scenario import load_scenario
+
+
+def _station(tmp_path, script_text=None, *, link=None, scenario="decoy", lines=None, record=True, **cfg):
+    sc = load_scenario(scenario)
+    link = link or InprocLink(sc)
+    sources = []
+    if script_text is not None:
+        sources.append(C.ScriptSource(script_text, "test.cuas"))
+    out = io.StringIO()
+    if lines is not None:
+        sources.append(C.LineSource(io.StringIO(lines), out=out))
+        time.sleep(0.2)  # the reader thread queues the lines
+    config = StationConfig(record=str(tmp_path / "runs") if record else None, status=False, **cfg)
+    st = Station(link, sc, config, sources=C.Sources(sources), out=out, status_out=out)
+    return st, out
+
+
+def test_decoy_both_ways_in_process(tmp_path):
+    """Tracker, closest tactic, heuristic drone layer: deceived alone, the operator script wins."""
+    st, _ = _station(tmp_path)
+    alone = st.run_trial(0)
+    st.close()
+    assert alone.outcome == "defeat"
+    shipped = resources.files("gcs").joinpath("scripts", "decoy-operator.cuas").read_text()
+    st, _ = _station(tmp_path, shipped)
+    op = st.run_trial(0)
+    st.close()
+    assert op.outcome == "success" and op.neutralized == 3 and op.interventions >= 9
+
+
+def test_store_after_a_trial(tmp_path):
+    script = "@3 assign 1 bearing 0 45\n@4 takeover 2\n@6 reward 1 +1\n@8 demo start\n@20 demo stop\n@25 release 2\n@30 quit\n"
+    st, _ = _station(tmp_path, script)
+    res = st.run_trial(7)
+    st.close()
+    assert res.outcome == "aborted" and res.ticks == 30 and res.interventions == 7
+    store = TrialStore.open(tmp_path / "runs")
+    (trial,) = store.trials()
+    assert trial.outcome == "aborted" and trial.seed == 7 and trial.tactic == "closest" and trial.policy == "heuristic"
+    assert trial.tlog_path is None  # the in-process link has no wire to log
+    ivs = store.interventions(trial.id)
+    assert [i["kind"] for i in ivs] == ["assign", "takeover", "reward", "demo", "demo", "release", "quit"]
+    assert ivs[0]["command"] == "assign 1 bearing 0 45" and ivs[0]["drone"] == 1 and ivs[0]["tick"] == 3
+    counts = store.sample_counts(trial.id)
+    assert counts.get("operator", 0) > 0 and counts.get("ai", 0) > 0
+    s = store.samples(trial.id)
+    assert set(np.unique(s.source)) <= {"operator", "ai"}
+    # drone 2 (index 1) was flown by the operator from tick 4 to 25
+    flown = (s.drone == 1) & (s.tick >= 5) & (s.tick < 25)
+    assert flown.any() and (s.source[flown] == "operator").all()
+    assert np.all(s.reward_h[(s.tick == 6) & (s.drone == 0)] == 1.0)
+    assert (s.reward_h[s.tick != 6] == 0).all()
+    (demo,) = store.demonstrations(trial.id)
+    assert demo["start_tick"] == 8 and demo["stop_tick"] == 20
+    assert s.obs.shape[1] == 5 and s.action.shape[1] == 3 and s.next_obs.shape == s.obs.shape
+    store.close()
+
+
+def test_bad_console_input_changes_nothing(tmp_path):
+    lines = "fly 1 north\nvel 9 0.5 90\nvel 1 2 90\nassign 1\nstatus\ntracks\nhelp goto\ntakeover 1\n"
+    st, out = _station(tmp_path, "@12 quit\n", lines=lines)
+    res = st.run_trial(1)
+    st.close()
+    text = out.getvalue()
+    assert res.outcome == "aborted" and res.interventions == 2  # takeover 1, quit
+    errors = [ln for ln in text.splitlines() if ln.startswith("? ")]
+    assert len(errors) == 4, text
+    joined = "\n".join(errors)
+    assert "unknown command 'fly'" in joined and "no drone 9" in joined and "SPEED_RATIO" in joined
+    assert "tick " in text and "D1" in text  # status answered
+    assert "goto D X Y" in text  # help answered
+    store = TrialStore.open(tmp_path / "runs")
+    assert [i["kind"] for i in store.interventions(res.trial_id)] == ["takeover", "quit"]
+    store.close()
+
+
+class LossyLink(InprocLink):
+    """The in-process link where drone ``lost`` (index) stops reporting heartbeats from ``at`` on."""
+
+    def __init__(self, scenario, lost: int, at: int) -> None:
+        super().__init__(scenario)
+        self.lost, self.at = lost, at
+
+    def _data(self, reward, ally_rewards):
+        d = super()._data(reward, ally_rewards)
+        if d.status.tick >= self.at:
+            d.allies.link_up[self.lost] = False
+            d.allies.since_heartbeat_s[self.lost] = 3.5
+        return d
+
+
+def test_lost_ally_is_taken_out_and_its_target_reassigned(tmp_path):
+    """Drone 1 is sent after the real threat, then its link is lost: another drone gets that target."""
+    sc = load_scenario("decoy")
+    link = LossyLink(sc, lost=0, at=60)
+    seen = {}
+    st, out = _station(tmp_path, "@5 assign 1 bearing 0 45\n@90 quit\n", link=link)
+    orig = st.on_tick
+
+    def on_tick(tick):
+        a = orig(tick)
+        seen[int(tick.status.tick)] = st.decision
+        return a
+
+    st.on_tick = on_tick
+    res = st.run_trial(0)
+    st.close()
+    before = seen[59]
+    threat = int(before.target_id[0])
+    assert threat >= 0 and before.assign_source[0] == Source.OPERATOR
+    after = seen[70]
+    assert after.target_id[0] == -1 and not after.has_target[0]  # out of the assignment
+    takers = np.flatnonzero(after.target_id == threat)
+    assert takers.size and (after.assign_source[takers] == Source.OPERATOR).any()
+    assert res.reassigned == 1 and res.lost_links[0]["drone"] == 1 and res.lost_links[0]["to"] >= 2
+    assert "D1: link lost" in out.getvalue()
+
+
+def test_split_packets_and_tlog(tmp_path):
+    mav = codec.make_mav(255, 190)
+    d = codec.dialect()
+    pk = [codec.pack(mav, d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)) for _ in range(3)]
+    assert split_packets(b"".join(pk)) == pk
+    w = TlogWriter(tmp_path / "x.tlog")
+    w.write(b"".join(pk))
+    w.close()
+    raw = (tmp_path / "x.tlog").read_bytes()
+    assert len(raw) == sum(8 + len(p) for p in pk)
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tmp_path / "x.tlog"))
+    msgs = []
+    while (m := log.recv_match(type="HEARTBEAT")) is not None:
+        msgs.append(m)
+    assert len(msgs) == 3
+    (t_us,) = struct.unpack(">Q", raw[:8])
+    assert abs(t_us / 1e6 - time.time()) < 60
+
+
+def test_adsb_mirror_seen_by_a_pymavlink_client():
+    from pymavlink import mavutil
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
+    mirror = AdsbMirror([("127.0.0.1", port)])
+    tracks = TrackArrays(ids=np.array([4, 9]), pos_m=np.array([[3000.0, 4000.0], [1000.0, 3000.0]]),
+                         vel_m_s=np.array([[0.0, -5.0], [5.0, 0.0]]), payload=np.array([3, -1]),
+                         gcs_controlled=np.zeros(2, dtype=bool))
+    got = {}
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and len(got) < 2:
+        mirror.update(tracks, force=True)
+        m = client.recv_match(type="ADSB_VEHICLE", blocking=True, timeout=0.5)
+        if m is not None:
+            got[m.callsign] = m
+    mirror.close()
+    client.close()
+    assert set(got) == {"T4", "T9"}
+    lat, lon = codec.local_to_geodetic(np.array([[3000.0, 4000.0]]))
+    assert abs(got["T4"].lat / 1e7 - lat[0]) < 1e-6 and abs(got["T4"].lon / 1e7 - lon[0]) < 1e-6
+    assert abs(got["T4"].heading / 100 - 180.0) < 0.5 and got["T9"].heading // 100 == 90
+    assert got["T4"].hor_velocity == 500 and got["T4"].ICAO_address == 0xC0A500 + 4
+
+
+def test_bad_policy_is_a_user_error(tmp_path):
+    from sim_vehicles.config import UserError
+
+    with pytest.raises(UserError, match="--policy"):
+        _station(tmp_path, policy=str(tmp_path / "missing.pt"))
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(UserError, match="bad.pt"):
+        _station(tmp_path, policy=str(bad))
