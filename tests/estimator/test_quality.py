@@ -47,3 +47,22 @@ def test_quality_five_seeds_300_ticks(capsys):
     for f in figs:
         assert f["ally_track_ticks"] == 0, f
     _check(total)
+
+
+@pytest.mark.slow
+def test_quality_with_pursuit_and_neutralizations(capsys):
+    """Half the allies chase the nearest enemy and spoof it in range: tracks of neutralized
+    drones must go. The false-track bound is looser here (a drone neutralized where only the
+    ground radar saw it leaves a ghost until the beam comes back); see docs/estimator.md."""
+    figs = []
+    for seed in range(5):
+        data = record("overloaded", seed=seed, ticks=300, chase_fraction=0.5, fire=True)
+        figs.append(run_figures(data, Tracker(TrackerConfig(), WorldParams())))
+    total = {k: float(np.mean([f[k] for f in figs])) for k in figs[0]}
+    with capsys.disabled():
+        print("\noverloaded with pursuit and kills, 5 seeds:", json.dumps({k: round(v, 4) for k, v in total.items()}))
+    for f in figs:
+        assert f["ally_track_ticks"] == 0, f
+    assert total["rmse_ratio_detected"] <= 0.5
+    assert total["confirmed_within_3"] >= 0.95
+    assert total["false_track_rate"] <= 0.02
