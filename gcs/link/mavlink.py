@@ -461,6 +461,8 @@ class MavlinkLink:
         self.request_id += 1
         self._batches.clear()
         self._rt_status.clear()
+        # the new trial may have more allies than the last: accept every id until its status
+        self._max_ally, self._max_sensor = codec.MAX_ALLIES, codec.CLOCK_SYSID - 1
         clock = self.vehicles[codec.CLOCK_SYSID].addr
         msg = self._clock(1, seed=seed, scenario=self.scenario_ref)
         st, b = self._exchange([(clock, [msg])], None)
