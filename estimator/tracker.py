@@ -43,7 +43,7 @@ from estimator.types import SENSOR_KINDS, Scan
 KIND_CODE = {k: i for i, k in enumerate(SENSOR_KINDS)}
 _SCAN_FIELDS = operator.attrgetter("sensor_kind", "sensor_pos_m", "pos_m", "payload")
 EO_CODE, RF_CODE, GR_CODE = KIND_CODE["eo"], KIND_CODE["rf"], KIND_CODE["ground_radar"]
-WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance are gated in a second pass, against the leftovers
+WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance (20 m std) are gated in a second pass, against the leftovers
 NOT_TRACKED, FRIENDLY = -1, -2  # values of Tracker.last_detection_track besides track ids
 MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
@@ -268,7 +268,8 @@ class Tracker:
             return None, np.zeros((0, 2))
         payload = np.where((payload >= 0) & (payload <= 3), payload, -1).astype(np.int64, copy=False)
         scan_i = np.repeat(np.arange(len(scans)), lens)
-        return _Batch(pos, spos[scan_i], scan_i, kinds[scan_i], payload, np.arange(pos.shape[0])), spos[kinds == RF_CODE]
+        return (_Batch(pos, spos.take(scan_i, axis=0), scan_i, kinds.take(scan_i), payload, np.arange(pos.shape[0])),
+                spos[kinds == RF_CODE])
 
     def _flatten_checked(self, scans: list[Scan]) -> _Batch:
         pos, spos, scan_i, kind, payload, src = [], [], [], [], [], []
