@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import json
-import math
 
-import numpy as np
 import pytest
 
 from estimator.logs import AllyTrack, LogError, ReadStats, parse_scan, read_keyed, read_scans, ticks
