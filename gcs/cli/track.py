@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
             n_ticks += 1
             if scorer is not None and t in truth:
                 truth_allies = telemetry.at(t) if telemetry is not None else ally_pos
-                _score(scorer, tracks.confirmed_only(), truth[t], scans, truth_allies)
+                _score(scorer, tracks.confirmed_only(), truth[t], scans, truth_allies, tracker.last_detection_track)
     finally:
         if out is not sys.stdout:
             out.close()
@@ -105,8 +105,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _score(scorer, confirmed, rec: dict, scans, ally_pos) -> None:
-    """Score one tick from a truth record (enemies, and per scan the causes of its detections)."""
+def _score(scorer, confirmed, rec: dict, scans, ally_pos, det_track) -> None:
+    """Score one tick from a truth record (enemies, and per scan the causes of its detections).
+
+    ``det_track`` (the tracker's per-detection assignment) scores friend-or-foe by cause when
+    every scan of the tick has its causes in the truth log."""
     try:
         en = rec["enemies"]
         enemy_pos = np.array([e["pos"] for e in en], dtype=float).reshape(-1, 2)
@@ -118,13 +121,15 @@ def _score(scorer, confirmed, rec: dict, scans, ally_pos) -> None:
         raise UserError(f"truth log: bad record at t={rec.get('t')}: {exc}") from None
     pos, kind, index = [], [], []
     names = {"ally": 0, "enemy": 1, "clutter": 2}
+    complete = True
     for s in scans:
         cs = causes.get(s.sensor_id)
         if cs is None or len(cs) != len(s):
+            complete = False
             continue
         pos.append(s.pos_m)
         kind.extend(names.get(c.get("kind"), 2) for c in cs)
         index.extend(int(c.get("index", -1)) for c in cs)
     det_pos = np.concatenate(pos) if pos else np.zeros((0, 2))
     scorer.add(confirmed, enemy_pos, enemy_index, enemy_payload, enemy_gcs, ally_pos, det_pos,
-               np.array(kind, dtype=np.int64), np.array(index, dtype=np.int64))
+               np.array(kind, dtype=np.int64), np.array(index, dtype=np.int64), det_track if complete else None)
