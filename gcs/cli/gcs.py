@@ -125,8 +125,8 @@ def result_json(results: list) -> dict:
             "outcomes": [r.outcome for r in results], "trials": [r.as_dict() for r in results]}
 
 
-def play(args: argparse.Namespace, station) -> list:
-    """Run ``--episodes`` trials with the station; print each outcome (stdout, or JSON at the end)."""
+def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
+    """Run ``--episodes`` trials with the station; print each outcome (unless ``--json`` or not ``report``)."""
     from gcs.link.base import LinkError
 
     results = []
@@ -134,7 +134,7 @@ def play(args: argparse.Namespace, station) -> list:
         for i in range(args.episodes):
             res = station.run_trial(args.seed + i)
             results.append(res)
-            if not args.json:
+            if report and not args.json:
                 label = f"trial {i + 1}/{args.episodes}: " if args.episodes > 1 else ""
                 print("\n".join(describe(res, label)), flush=True)
             if station.quit:

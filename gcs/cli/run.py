@@ -77,7 +77,7 @@ def wait_for_swarm(link, swarm: SwarmProcess, timeout_s: float) -> None:
         link.pump(0.1)
 
 
-def run_with_swarm(args: argparse.Namespace, *, status: bool = True) -> list:
+def run_with_swarm(args: argparse.Namespace, *, status: bool = True, report: bool = True) -> list:
     """Start the swarm, run the station's trials against it, stop the swarm; the ``TrialResult``s."""
     from gcs.link.mavlink import MavlinkLink
     from sim_vehicles.scenario import load_scenario
@@ -99,7 +99,7 @@ def run_with_swarm(args: argparse.Namespace, *, status: bool = True) -> list:
     try:
         station = make_station(args, link, scenario, status=status)
         wait_for_swarm(link, swarm, args.connect_timeout)
-        return play(args, station)
+        return play(args, station, report=report)
     finally:
         swarm.close()
         link.close()

@@ -181,3 +181,13 @@ def test_run_with_viewer(tmp_path):
              str(tmp_path), "--quiet", timeout=180)
     assert r.returncode == 0, r.stderr
     assert "viewer: http" in r.stderr
+
+
+@pytest.mark.slow
+def test_demo_prints_both_outcomes(tmp_path):
+    r = cuas("demo", "--out", str(tmp_path / "demo-out"), timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "AI alone" in r.stdout and "operator in the loop" in r.stdout
+    assert "the closest-enemy tactic alone is deceived; the operator defeats the attack." in r.stdout
+    assert len(list((tmp_path / "demo-out" / "plots").glob("*.png"))) == 2
+    assert len(list((tmp_path / "demo-out" / "tlogs").glob("*.tlog"))) == 2
