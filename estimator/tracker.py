@@ -12,15 +12,17 @@ Composed from the small parts of this package, in the manner of Stone Soup's
    is left to the tracks;
 5. fuses each track's detections of the tick and updates the track (``kalman``); classifies
    (``classify``: payload from EO, GCS control from RF);
-6. starts tracks from the detections nobody took (``initiator``), except those inside an ally's
+6. second passes over the detections left: the wide (coasting) tracks, then a manoeuvre rescue
+   of confirmed tracks that got nothing (a wider gate, an update from the widened covariance);
+7. starts tracks from the detections nobody took (``initiator``), except those inside an ally's
    gate;
-7. runs the life cycle: M-of-N confirmation, deletion after ``max_coast_s`` without detection
+8. runs the life cycle: M-of-N confirmation, deletion after ``max_coast_s`` without detection
    (confirmed) or N ticks unconfirmed (tentative) or when the position covariance passes
    ``max_pos_std_m``, or after ``rf_max_misses`` / ``gr_max_misses`` ticks in a row in
    which an RF sensor was in range / the track was inside a ground radar's beam and nothing
    came, and merging of duplicate tracks. Ids are never reused.
 
-With ``fusion: sequential`` steps 3-6 run once per scan, each scan seeing the tracks updated by
+With ``fusion: sequential`` steps 3-7 run once per scan, each scan seeing the tracks updated by
 the scans before it; with ``batch`` (the default) once for the whole tick.
 """
 
