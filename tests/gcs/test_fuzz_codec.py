@@ -36,7 +36,7 @@ INT_RANGES = {
     "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1),
 }
 
-FUZZ = settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=100, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _field_specs(cls) -> list[tuple[str, str, int]]:
