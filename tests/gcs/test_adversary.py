@@ -223,6 +223,27 @@ def test_swarm_without_a_key_says_once_it_is_unauthenticated(tmp_path):
     assert "unauthenticated" not in _swarm_stderr("--signing-key", str(_key_file(tmp_path)))
 
 
+def test_cuas_gcs_without_a_key_says_once_it_is_unauthenticated(tmp_path):
+    def run(*extra: str) -> str:
+        r = subprocess.run([sys.executable, "-m", "gcs", "gcs", "--no-record", "--quiet", "--connect-timeout", "0.3",
+                            "--listen", f"127.0.0.1:{_free_port()}", *extra], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "no swarm heard" in r.stderr, r.stderr  # nobody there: a clean error
+        return r.stderr
+
+    err = run()  # (with a key it says nothing: test_gcs_link_without_a_key_... checks the link that prints it)
+    assert err.count("unauthenticated") == 1 and "unauthenticated" in err.splitlines()[0], err
+
+
+def _free_port() -> int:
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 def test_gcs_link_without_a_key_says_once_it_is_unauthenticated(capfd):
     link = MavlinkLink("decoy", listen=("127.0.0.1", 0))
     try:
