@@ -513,6 +513,13 @@ class Station:
     def _begin(self, tick: TickData, seed: int | None) -> None:
         n = len(tick.allies)
         self.n = n
+        for src in getattr(self.sources, "sources", []):  # a script plays again from its first line each trial
+            if isinstance(src, C.ScriptSource):
+                rewind = getattr(src, "rewind", None)
+                if rewind is not None:
+                    rewind()
+                else:
+                    src._next = 0
         self.sources.set_drones(n)
         self.stack.reset()
         self.tracker = self._make_tracker()

@@ -195,3 +195,36 @@ def test_bad_policy_is_a_user_error(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(UserError, match="bad.pt"):
         _station(tmp_path, policy=str(bad))
+
+
+def test_pause_holds_a_lockstep_clock_until_resume(tmp_path):
+    import os
+    import threading
+
+    r, w = os.pipe()
+    reader = os.fdopen(r, "r")
+    sc = load_scenario("decoy")
+    out = io.StringIO()
+    sources = C.Sources([C.ScriptSource("@10 pause\n@15 quit\n", "t.cuas"), C.LineSource(reader, out=out)])
+    st = Station(InprocLink(sc), sc, StationConfig(record=str(tmp_path / "runs"), status=False), sources=sources,
+                 out=out, status_out=out)
+    threading.Timer(1.0, lambda: os.write(w, b"status\nresume\n")).start()
+    t0 = time.monotonic()
+    res = st.run_trial(0)
+    st.close()
+    os.close(w)
+    assert time.monotonic() - t0 >= 1.0  # the clock stood still until resume
+    assert res.outcome == "aborted" and res.ticks == 15
+    assert "paused" in out.getvalue() and "resumed" in out.getvalue() and "PAUSED" in out.getvalue()
+    store = TrialStore.open(tmp_path / "runs")
+    assert [i["kind"] for i in store.interventions(res.trial_id)] == ["pause", "resume", "quit"]
+    store.close()
+
+
+def test_a_script_plays_again_in_every_trial(tmp_path):
+    st, _ = _station(tmp_path, "@3 takeover 1\n@5 quit\n")
+    first, second = st.run_trial(0), st.run_trial(1)
+    st.close()
+    for res in (first, second):
+        assert res.outcome == "aborted" and res.ticks == 5 and res.interventions == 2
+    assert second.trial_id == first.trial_id + 1
