@@ -96,7 +96,10 @@ def gate(
         sel = np.flatnonzero(group == g)
         radius = np.sqrt(gate_chi2 * (lam_d + lam_t[sel].max()))
         if sel.size <= DENSE_TARGETS:
-            near = np.abs(det_pos_m[:, None, :] - tgt_pos_m[sel][None, :, :]).max(axis=2) <= radius[:, None]
+            tp = tgt_pos_m.take(sel, axis=0)
+            r = radius[:, None]
+            near = np.abs(det_pos_m[:, 0:1] - tp[:, 0]) <= r
+            near &= np.abs(det_pos_m[:, 1:2] - tp[:, 1]) <= r
             d, t = np.nonzero(near)
         else:
             d, t = strip_pairs(det_pos_m, tgt_pos_m[sel], radius)
