@@ -52,10 +52,10 @@ def evaluate(
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     ai, obs_velocity = load_drone_policy(policy, sc)
     own = link_obj is None
-    lk = make_link(link, sc) if own else link_obj
+    lk = make_link(link, scenario if (link == "mavlink" and isinstance(scenario, str)) else sc) if own else link_obj
     try:
         observer = Observer(observation, lk, sc)
-        stack = DecisionStack(sc.params, ai, tactic=tactic, obs_velocity=obs_velocity)
+        stack = DecisionStack(sc.params, ai, tactic=tactic, obs_velocity=obs_velocity, require_link_up=False)
         results: list[EpisodeResult] = []
         for i in range(episodes):
             r = run_episode(lk, stack, observer, eval_seed(seed, i))

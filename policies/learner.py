@@ -386,7 +386,7 @@ def train(cfg: TrainConfig, out: str | Path | None, *, resume: bool = False, pro
     if out_dir is not None and not resume and out_dir.exists() and any(out_dir.iterdir()):
         raise UserError(f"--out {out_dir}: exists and is not empty (use --resume {out_dir} to continue it)")
     own_link = link is None
-    link = make_link(cfg.link, scenario) if link is None else link
+    link = make_link(cfg.link, cfg.scenario if cfg.link == "mavlink" else scenario) if link is None else link
     try:
         observer = Observer(cfg.observation, link, scenario)
         if out_dir is not None:
@@ -427,7 +427,8 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
             learner.update(batch, human)
 
     ai = ActorPolicy(learner.actor, cfg.obs_velocity, name="learner")
-    stack = DecisionStack(p, ai, tactic=cfg.tactic, expert=expert, obs_velocity=cfg.obs_velocity)
+    stack = DecisionStack(p, ai, tactic=cfg.tactic, expert=expert, obs_velocity=cfg.obs_velocity,
+                           require_link_up=False)
     grader = expert  # reward advice r_H comes from the same pseudo-human
     bar = _Progress(cfg.trials, start, progress)
     csv_file = jl_file = upd_file = None

@@ -23,18 +23,60 @@ OBSERVATIONS = ("tracks", "truth")
 LINKS = ("mavlink", "inproc")
 
 
-def make_link(kind: str, scenario: Scenario) -> Link:
-    """The link named by ``--link`` (``mavlink``: lockstep over UDP to a ``cuas swarm``)."""
+class SwarmLink:
+    """``--link mavlink`` for headless runs: a ``cuas swarm --lockstep`` subprocess and the GCS's
+    ``MavlinkLink`` to it on a free local port; ``close`` stops both."""
+
+    def __init__(self, scenario_ref: str) -> None:
+        from gcs.link.bench import start_swarm
+        from gcs.link.mavlink import MavlinkLink
+
+        self.link = MavlinkLink(scenario_ref, listen=("127.0.0.1", 0), quiet=True)
+        self.scenario = self.link.scenario
+        self.proc = start_swarm(scenario_ref, self.link.address[1])
+
+    def reset(self, seed: int | None) -> TickData:
+        # Work-around (reported): MavlinkLink narrows the sysids it accepts to the current trial's
+        # allies and sensors and does not widen them again on reset, so a trial with more allies
+        # than the one before never completes its first batch. Widen them before every reset.
+        from gcs.protocol import codec
+
+        if hasattr(self.link, "_max_ally"):
+            self.link._max_ally, self.link._max_sensor = codec.MAX_ALLIES, codec.CLOCK_SYSID - 1
+        return self.link.reset(seed)
+
+    def step(self, commands) -> TickData:
+        return self.link.step(commands)
+
+    def close(self) -> None:
+        from gcs.link.bench import stop
+
+        if self.proc is not None:
+            stop(self.proc)
+            self.proc = None
+        self.link.close()
+
+
+def make_link(kind: str, scenario: Scenario | str) -> Link:
+    """The link named by ``--link``; ``mavlink`` starts a lockstep ``cuas swarm`` subprocess.
+
+    For ``mavlink`` pass the scenario's name or YAML path (the swarm process loads it too).
+    """
     if kind == "inproc":
         from gcs.link.inproc import InprocLink
 
         return InprocLink(scenario)
     if kind == "mavlink":
         try:
-            from gcs.link.mavlink import MavlinkLink  # type: ignore[attr-defined]
+            import gcs.link.mavlink  # noqa: F401
         except ImportError:
-            raise UserError("--link mavlink: the MAVLink link is not available in this build yet; use --link inproc") from None
-        return MavlinkLink(scenario)  # pragma: no cover - wired when the module lands
+            raise UserError("--link mavlink: the MAVLink link is not available in this build; use --link inproc") from None
+        if not isinstance(scenario, str):
+            raise UserError("--link mavlink needs the scenario as a name or a YAML file (the swarm loads it)")
+        if len(scenario.encode()) > 64:
+            raise UserError(f"--link mavlink: the scenario reference {scenario!r} is longer than the 64 bytes "
+                            "the clock message carries; use a shorter path")
+        return SwarmLink(scenario)
     raise UserError(f"--link {kind!r}: not one of {', '.join(LINKS)}")
 
 

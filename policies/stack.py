@@ -11,6 +11,10 @@ object; only the command sources plugged into it differ:
   action advice, or a console's "let the expert fly these");
 - ``supervisor``: the operator's standing orders (assignment and motion), highest priority.
 
+A drone whose link is down (no heartbeat) gets no target, unless ``require_link_up=False``:
+headless lockstep runs (training, evaluation) use that, because over MAVLink a vehicle's first
+heartbeat of a trial arrives at a wall-clock moment, and the decisions must not depend on it.
+
 Battle damage assessment: when the status reports more enemies neutralized than before and no
 more drones fired than the increase, the tracks those drones fired on are taken as destroyed
 and ignored from then on (their tracks may coast in the tracker for a few ticks).
@@ -62,8 +66,10 @@ class DecisionStack:
         rules: RuleParams | None = None,
         obs_velocity: bool = False,
         threat: ThreatParams = ThreatParams(),
+        require_link_up: bool = True,
     ) -> None:
         self.params = params
+        self.require_link_up = require_link_up
         self.ai = ai
         self.expert = expert
         self.supervisor = supervisor if supervisor is not None else Supervisor()
@@ -115,7 +121,7 @@ class DecisionStack:
         self.supervisor.expire(tick.t_s)
         killed = self._assess(tick.status.neutralized)
         tracks = self.live_tracks(tracks)
-        ok = allies.functional & allies.link_up
+        ok = allies.functional & allies.link_up if self.require_link_up else allies.functional.copy()
 
         # tactics, then supervision of the assignment
         ai_rows = self.tactic.assign(allies.pos_m, ok, tracks)
