@@ -152,6 +152,7 @@ class MavlinkLink:
         self._rt_status: dict[int, object] = {}  # tick -> status (real time)
         self._acks: dict[tuple[int, int], int] = {}
         self._next_heartbeat = 0.0
+        self._status_on_ctrl = False  # learnt from where the clock's replies arrive
         self.messages_received = 0
         self.bytes_received = 0
         self.messages_sent = 0
@@ -203,7 +204,11 @@ class MavlinkLink:
         try:
             data, addr = self.ctrl.recvfrom(65536)
         except BlockingIOError:
-            r, _, _ = select.select([self.ctrl, self.sock], [], [], timeout_s)
+            # direct link: sleep on the control socket alone, so the batch's datagrams arriving on
+            # the main socket do not wake us one by one; through a proxy the status may come to
+            # the main socket, then watch both
+            watch = [self.ctrl] if self._status_on_ctrl else [self.ctrl, self.sock]
+            r, _, _ = select.select(watch, [], [], timeout_s)
             if self.ctrl not in r:
                 return
             try:
@@ -262,6 +267,8 @@ class MavlinkLink:
                 b.sensor[s] = m
         elif mid == ID_STATUS:
             st = Status(*[m[k] for k in self._ix_status])
+            if st.request_id:
+                self._status_on_ctrl = clock
             self._status[st.request_id] = st
             if st.request_id == 0:
                 self._rt_status[st.tick] = st

@@ -585,9 +585,11 @@ class Framer:
         return self._frame(sp, sp.struct.pack(*flat))
 
     def pack(self, msg) -> bytes:
-        """Frame a pymavlink message object."""
-        sp = self.spec(msg.id)
-        return self.encode(msg.id, *[getattr(msg, n) for n in sp.names])
+        """Frame a pymavlink message object (its char fields as the bytes it was given)."""
+        msgid = type(msg).id  # not ``msg.id``: some messages have a field called id
+        sp = self.spec(msgid)
+        return self.encode(msgid, *[getattr(msg, f"_{n}_raw", None) if hasattr(msg, f"_{n}_raw") else getattr(msg, n)
+                                    for n in sp.names])
 
     def _frame(self, sp: _Spec, payload: bytes) -> bytes:
         payload = payload.rstrip(b"\x00") or b"\x00"

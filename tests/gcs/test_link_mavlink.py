@@ -48,6 +48,7 @@ def test_every_vehicle_is_seen_with_its_state(rt):
         v = link.vehicles[s]
         assert v.mav_type == D.MAV_TYPE_QUADROTOR and v.autopilot == D.MAV_AUTOPILOT_ARDUPILOTMEGA
         assert v.mode_name == "GUIDED" and v.armed and v.compid == 1 and v.since_heartbeat_s < 1.5
+    assert pump_until(link, lambda: 201 in link.vehicles and link.vehicles[201].autopilot != -1, 2.5)
     assert link.vehicles[201].autopilot == D.MAV_AUTOPILOT_INVALID  # the radar is not an autopilot
     assert link.vehicles[201].compid == codec.PERIPHERAL_COMPID
     assert pump_until(link, lambda: "GLOBAL_POSITION_INT" in link.vehicles[1].last and "SYS_STATUS" in link.vehicles[1].last)
