@@ -85,6 +85,10 @@ class TrackerConfig:
     """Manoeuvre rescue: a confirmed track that no detection gated is tried once more against the
     leftover detections with its covariance widened by this velocity change over one tick
     (a decoy reversing at 10 m/s jumps 20 m); 0 turns it off."""
+    weak_update_ratio: float = field(default=3.0, metadata=POS)
+    """A confirmed track whose detections of the tick are all this much coarser than itself
+    (largest variance) is treated as possibly manoeuvring: it joins the rescue, and takes a
+    precise leftover detection in its widened gate if there is one; 0 turns it off."""
     rf_range_m: float = field(default=2000.0, metadata=POS)
     """RF sensor range (r_RF; taken from the sensor parameters when they have ``r_rf_m``)."""
     rf_max_misses: int = field(default=3, metadata={"range": (0, 1000)})

@@ -37,7 +37,7 @@ from estimator import classify, initiator
 from estimator.association import assign
 from estimator.config import SensorNoise, TrackerConfig
 from estimator.filters import IMMCV, FilterpyCV, KalmanCV
-from estimator.gating import gate, mahalanobis2, rows, strip_pairs
+from estimator.gating import gate, mahalanobis2, max_eig, rows, strip_pairs
 from estimator.kalman import fuse_measurements
 from estimator.measurement import detection_cov
 from estimator.types import SENSOR_KINDS, Scan
@@ -395,18 +395,32 @@ class Tracker:
         tgt_of_det = np.where(col_of_det >= 0, col_of_det % max(n_tight, 1), -1)
         tgt_of_det[friendly] = -2
         on_track = np.flatnonzero(tgt_of_det >= 0)
+        pend_d = pend_t = np.zeros(0, dtype=np.int64)
         if on_track.size:
-            self._update(b, cov, on_track, np.take(tight, tgt_of_det.take(on_track)), m, t_s, 0.0)
+            ti = np.take(tight, tgt_of_det.take(on_track))
+            if c.rescue_speed_m_s > 0 and c.weak_update_ratio > 0:
+                # a precise track fed only by much coarser detections may have lost its target in a
+                # manoeuvre: its update waits for the rescue pass, which may find the precise ones
+                _, rf, count = fuse_measurements(ti, rows(b.pos, on_track), rows(cov, on_track), m)
+                with np.errstate(invalid="ignore"):
+                    weak = self._cols["confirmed"][:m] & (count > 0) & (max_eig(rf) > c.weak_update_ratio * _max_pos_var(p))
+                wd = weak.take(ti)
+                pend_d, pend_t = on_track[wd], ti[wd]
+                on_track, ti = on_track[~wd], ti[~wd]
+            if on_track.size:
+                self._update(b, cov, on_track, ti, m, t_s, 0.0)
 
         free = np.flatnonzero((tgt_of_det == -1) & ~near_ally)
         # pass 2: the wide tracks against what is left
         if free.size and n_tight < m:
             wide = np.setdiff1d(np.arange(m), tight, assume_unique=True)
             free = self._second_pass(b, cov, free, wide, m, t_s, 0.0)
-        # pass 3: manoeuvre rescue of confirmed tracks still without a detection
+        # pass 3: manoeuvre rescue of confirmed tracks still without a detection (or with weak ones)
         if free.size and c.rescue_speed_m_s > 0 and m:
             cand = np.flatnonzero(self._cols["confirmed"][:m] & ~self._cols["hit_now"][:m])
-            free = self._second_pass(b, cov, free, cand, m, t_s, c.rescue_speed_m_s)
+            free = self._second_pass(b, cov, free, cand, m, t_s, c.rescue_speed_m_s, pend_d, pend_t)
+        elif pend_d.size:
+            self._update(b, cov, pend_d, pend_t, m, t_s, 0.0)
         # new tracks from what is left (not next to an ally)
         if free.size:
             z, r, member = initiator.births(rows(b.pos, free), rows(cov, free), b.scan.take(free), c.gate_chi2)
@@ -431,26 +445,46 @@ class Tracker:
         self.last_detection_track[b.src.take(di)] = self._cols["ids"].take(ti)
 
     def _second_pass(self, b: _Batch, cov: np.ndarray, free: np.ndarray, cand: np.ndarray, m: int, t_s: float,
-                     inflate_m_s: float) -> np.ndarray:
+                     inflate_m_s: float, pend_d: np.ndarray | None = None, pend_t: np.ndarray | None = None) -> np.ndarray:
         """Associate the free detections to the tracks ``cand``, their covariance widened by a
         velocity change ``inflate_m_s`` over one tick (0: as they are); update those that get
-        one (from the widened covariance: a manoeuvring target's track jumps to it). Returns the
-        detections still free."""
-        if cand.size == 0:
+        one (from the widened covariance: a manoeuvring target's track jumps to it), with their
+        pending detections ``pend_d`` (of tracks ``pend_t``) too; tracks with pending detections
+        and nothing new are updated from those as usual. Returns the detections still free."""
+        pend_d = np.zeros(0, dtype=np.int64) if pend_d is None else pend_d
+        pend_t = np.zeros(0, dtype=np.int64) if pend_t is None else pend_t
+        got_t = self._rescue_assign(b, cov, free, cand, m, inflate_m_s)
+        if got_t is None:
+            if pend_d.size:
+                self._update(b, cov, pend_d, pend_t, m, t_s, 0.0)
             return free
+        got, ti = got_t
+        rescued = np.zeros(m, dtype=bool)
+        rescued[ti] = True
+        with_new = rescued.take(pend_t) if pend_t.size else np.zeros(0, dtype=bool)
+        if pend_d.size and (~with_new).any():
+            self._update(b, cov, pend_d[~with_new], pend_t[~with_new], m, t_s, 0.0)
+        self._update(b, cov, np.concatenate((free[got], pend_d[with_new])), np.concatenate((ti, pend_t[with_new])),
+                     m, t_s, inflate_m_s)
+        return free[~got]
+
+    def _rescue_assign(self, b: _Batch, cov: np.ndarray, free: np.ndarray, cand: np.ndarray, m: int,
+                       inflate_m_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """GNN of the free detections to the widened tracks ``cand``: (mask over free, track rows) or None."""
+        if cand.size == 0 or free.size == 0:
+            return None
         c = self.config
         x, p = self.filter.combined(self._st)
         dv2 = inflate_m_s**2
         tcov = np.stack((p[cand, 0, 0] + dv2, p[cand, 0, 1], p[cand, 1, 1] + dv2), axis=1)
         d, t, d2, logdet = gate(rows(b.pos, free), rows(cov, free), rows(x[:, :2], cand), tcov, c.gate_chi2)
         if d.size == 0:
-            return free
+            return None
         col_of, _ = assign(d, b.scan.take(free)[d] * cand.size + t, d2 + logdet, free.size)
         got = col_of >= 0
         if not got.any():
-            return free
-        self._update(b, cov, free[got], cand[col_of[got] % cand.size], m, t_s, inflate_m_s)
-        return free[~got]
+            return None
+        return got, cand[col_of[got] % cand.size]
 
     def _classify(self, track: np.ndarray, kind: np.ndarray, payload: np.ndarray) -> None:
         onboard = np.bincount(track, weights=kind != GR_CODE, minlength=self.n_tracks) > 0

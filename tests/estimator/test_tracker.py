@@ -63,7 +63,8 @@ def test_fusion_modes_agree_when_nothing_is_ambiguous():
                             scan(t, [a + rng.uniform(-2, 2, 2)], "rf", sensor=(300, 300), sid="rf-1")]))
     out = {}
     for mode in ("batch", "sequential"):
-        tr = Tracker(TrackerConfig(fusion=mode), None)
+        # the weak-update rescue looks at a scan's detections as a whole, so it is off here
+        tr = Tracker(TrackerConfig(fusion=mode, weak_update_ratio=0.0), None)
         for t, scans in batches:
             tracks = tr.step(t, scans, np.zeros((0, 2)))
         out[mode] = tracks
@@ -268,3 +269,27 @@ def test_a_track_inside_the_ground_radar_beam_without_detection_is_deleted():
         tracks = tr.step(float(k), [scan(float(k), np.vstack(others), sid="gr-1")], None)
     assert tid not in tracks.ids.tolist()
     assert len(tracks) == 4
+
+
+@pytest.mark.parametrize("ratio, tracks_expected", [(3.0, 1), (0.0, 2)])
+def test_a_reversing_target_keeps_its_track_when_only_coarse_detections_gate(ratio, tracks_expected):
+    """A decoy reverses: its precise drone-radar detection falls outside the track's gate while a
+    coarse ground-radar one still gates. The track must follow the precise one, not start a new
+    track and coast on the coarse ones."""
+    tr = Tracker(TrackerConfig(weak_update_ratio=ratio), None)
+    rng = np.random.default_rng(5)
+    pos, vel = np.array([2500.0, 0.0]), np.array([0.0, 9.0])
+    gr = np.array([0.0, 0.0])  # the jump is across its line of sight, where it is coarse
+    ids = set()
+    for k in range(30):
+        if k == 15:
+            vel = np.array([0.0, -9.0])  # flees straight back
+        pos = pos + vel
+        sensor = pos + [150.0, 0.0]
+        scans = [scan(float(k), pos + rng.uniform(-0.5, 0.5, 2), "drone_radar", sensor=sensor, sid="dr-1"),
+                 scan(float(k), pos + [rng.uniform(-4, 4), rng.uniform(-15, 15)], "ground_radar", sensor=gr, sid="gr-1")]
+        tracks = tr.step(float(k), scans, None)
+        ids.update(tracks.ids[tracks.confirmed].tolist())
+    assert len(ids) == tracks_expected, ids  # without the rule, a second track starts
+    if tracks_expected == 1:
+        np.testing.assert_allclose(tracks.pos_m[tracks.confirmed][0], pos, atol=3.0)
