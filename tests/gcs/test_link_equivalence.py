@@ -66,14 +66,15 @@ def run_both(mav: MavlinkLink, inp: InprocLink, seed: int, ticks: int) -> tuple[
     assert_same(x, y, 0)
     n_gr = len(inp.scenario.params.p_gr_m)
     dets = 0
-    for k in range(1, ticks + 1):
+    ended = None
+    for k in range(1, ticks + 1):  # past the end too: the absorbing state must agree as well
         cmd = chase_policy(y, n_gr)
         x, y = mav.step(cmd), inp.step(cmd)
         assert_same(x, y, k)
         dets += sum(len(s) for s in y.scans)
-        if y.status.done:
-            break
-    return k, y.status.outcome, dets
+        if y.status.done and ended is None:
+            ended = k
+    return ended or k, y.status.outcome, dets
 
 
 def test_inproc_and_mavlink_give_the_same_trials():
