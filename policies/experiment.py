@@ -66,7 +66,8 @@ class Profile:
     decoy_episodes: int = 20
     heuristic_episodes: int = 50
     """Episodes of the heuristic expert alone per test configuration (the reference line)."""
-    attacks: tuple[str, ...] = ("overloaded-threat", "overloaded-closest", "decoy-ai", "decoy-ai-threat", "decoy-hitl")
+    attacks: tuple[str, ...] = ("overloaded-threat", "overloaded-closest", "overloaded-heuristic", "decoy-ai",
+                                "decoy-ai-threat", "decoy-hitl", "decoy-hitl-heuristic")
     """Which attack runs the sweep includes (keys of the ``episodes`` jobs of ``plan``)."""
 
     def train_overrides(self) -> dict[str, Any]:
@@ -205,6 +206,15 @@ def plan(profile: Profile, out: Path) -> list[dict]:
              "scenario": "decoy", "tactic": "closest", "episodes": profile.decoy_episodes,
              "script": "decoy-operator", "plot": str(plots / "fig7_decoy_hitl.png"),
              "title": f"Fig. 7: decoy, operator script + AI ({tag})"},
+        ]
+        ref = {**common, "deps": [], "policy": "heuristic"}  # the expert alone: what the drone layer is measured against
+        jobs += [
+            {**ref, "kind": "episodes", "key": "overloaded-heuristic", "cost": 4.0 * profile.overloaded_episodes,
+             "scenario": "overloaded", "tactic": "threat", "episodes": profile.overloaded_episodes,
+             "plot": str(plots / "overloaded_heuristic.png"), "title": "overloaded 50 v 100, heuristic expert, threat tactic"},
+            {**ref, "kind": "episodes", "key": "decoy-hitl-heuristic", "cost": 3.0 * profile.decoy_episodes,
+             "scenario": "decoy", "tactic": "closest", "episodes": profile.decoy_episodes, "script": "decoy-operator",
+             "plot": str(plots / "decoy_hitl_heuristic.png"), "title": "decoy, operator script + heuristic expert"},
         ]
         jobs = [j for j in jobs if j["kind"] != "episodes" or j["key"] in profile.attacks]
     return jobs
@@ -482,8 +492,7 @@ def build_figures(profile: Profile, out: Path, jobs: list[dict], done: dict[str,
             "train_success_curve": _r(_rolling_mean([t["train_success"] for t in tr_ok], profile.checkpoint_every)),
         }
     heuristic = {c: _slim(done.get(f"eval-heuristic-{c}")) for c in tests}
-    attacks = {key: _slim(done.get(key)) for key in
-               ("overloaded-threat", "overloaded-closest", "decoy-ai", "decoy-ai-threat", "decoy-hitl")}
+    attacks = {key: _slim(done.get(key)) for key in profile.attacks}
     core_s = {k: round(sum(done[j["key"]]["elapsed_s"] for j in jobs if j["kind"] == k and j["key"] in done), 1)
               for k in ("train", "eval", "episodes")}
     cpu_s = {k: round(sum(done[j["key"]].get("cpu_s", 0.0) for j in jobs if j["kind"] == k and j["key"] in done), 1)
@@ -503,7 +512,8 @@ def build_figures(profile: Profile, out: Path, jobs: list[dict], done: dict[str,
                  "cpu_s": cpu_s, "cpu_s_total": round(sum(cpu_s.values()), 1),
                  "core_s_note": "core_s: wall time inside the workers (inflated when the machine is shared); cpu_s: CPU time",
                  "core_s_planned_estimate": round(sum(j["cost"] for j in jobs), 1),
-                 "executor": executor, "slots": slots, "jobs": len(jobs), "jobs_skipped_as_done": skipped},
+                 "executor": executor, "slots": slots, "jobs": len(jobs), "jobs_skipped_as_done": skipped,
+                 "jobs_done": sum(1 for j in jobs if j["key"] in done)},
         "failed": failed,
         "complete": not failed and all(j["key"] in done for j in jobs),
         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -575,6 +585,7 @@ def claims(profile: Profile, f: dict) -> dict:
                 "criterion": "success rate >= 0.9 on overloaded (threat tactic)",
                 "success_threat": ov and ov["success_rate"], "episodes": ov and ov["episodes"],
                 "success_closest": ovc and ovc["success_rate"],
+                "success_heuristic_expert": (f["attacks"].get("overloaded-heuristic") or {}).get("success_rate"),
                 "holds": bool(ov["success_rate"] >= 0.9) if ov else None}
     ai, hitl, ait = (f["attacks"].get(k) for k in ("decoy-ai", "decoy-hitl", "decoy-ai-threat"))
     out["e"] = {"claim": "in the decoy attack the trained AI alone is deceived; a human operator working with it defeats it",
@@ -582,8 +593,11 @@ def claims(profile: Profile, f: dict) -> dict:
                 "success_ai": ai and ai["success_rate"], "success_ai_threat": ait and ait["success_rate"],
                 "success_hitl": hitl and hitl["success_rate"], "episodes": hitl and hitl["episodes"],
                 "not_defeated_ai": ai and ai.get("not_defeated_rate"), "not_defeated_hitl": hitl and hitl.get("not_defeated_rate"),
+                "success_operator_with_heuristic": (f["attacks"].get("decoy-hitl-heuristic") or {}).get("success_rate"),
                 "operator": "gcs/scripts/decoy-operator.cuas applied in-process to the policies' Supervisor (policies/script_operator.py)",
-                "holds": bool(ai["success_rate"] < 0.5 and hitl["success_rate"] >= 0.5) if (ai and hitl) else None}
+                "holds": bool(ai["success_rate"] < 0.5 and hitl["success_rate"] >= 0.5) if (ai and hitl) else None,
+                "holds_area_protected": bool(ai["not_defeated_rate"] < 0.5 and hitl["not_defeated_rate"] >= 0.5)
+                if (ai and hitl and "not_defeated_rate" in ai and "not_defeated_rate" in hitl) else None}
     return out
 
 
@@ -727,6 +741,9 @@ def summary_markdown(profile: Profile, f: dict) -> str:
     tests = list(profile.test_configs)
     groups = [*tests, *(["unseen"] if any(c != "seen" for c in tests) else []), "pooled"]
     lines = [f"# Experiment sweep: profile `{profile.name}`", "", f"Scale: {f['scale']}.", ""]
+    if not f["complete"]:
+        lines += [f"**Partial results**: {f['time']['jobs_done']} of {f['time']['jobs']} jobs done; the verdicts below "
+                  "use only what is done.", ""]
     lines += ["Test configurations (held out: evaluation seeds never used in training):", ""]
     lines += [f"- `{c}`: {d}" for c, d in f["test_configs"].items()]
     k = f["final_window_checkpoints"]
@@ -747,23 +764,30 @@ def summary_markdown(profile: Profile, f: dict) -> str:
               "restricted area (success or time-out).", "",
               "| attack | tactic | drone layer | operator | episodes | success | not defeated | first trial (plot) |",
               "|---|---|---|---|---|---|---|---|"]
-    names = {"overloaded-threat": ("overloaded 50 vs 100", "threat", "—"),
-             "overloaded-closest": ("overloaded 50 vs 100", "closest", "—"),
-             "decoy-ai": ("decoy 5 vs 3", "closest", "—"),
-             "decoy-ai-threat": ("decoy 5 vs 3", "threat", "—"),
-             "decoy-hitl": ("decoy 5 vs 3", "closest", "decoy-operator script")}
-    for key, (att, tac, op) in names.items():
+    trained = f"{adv_tag(profile.transfer_advice * 100)} % advice, run 0"
+    names = {"overloaded-threat": ("overloaded 50 vs 100", "threat", trained, "—"),
+             "overloaded-closest": ("overloaded 50 vs 100", "closest", trained, "—"),
+             "overloaded-heuristic": ("overloaded 50 vs 100", "threat", "heuristic expert", "—"),
+             "decoy-ai": ("decoy 5 vs 3", "closest", trained, "—"),
+             "decoy-ai-threat": ("decoy 5 vs 3", "threat", trained, "—"),
+             "decoy-hitl": ("decoy 5 vs 3", "closest", trained, "decoy-operator script"),
+             "decoy-hitl-heuristic": ("decoy 5 vs 3", "closest", "heuristic expert", "decoy-operator script")}
+    for key in profile.attacks:
+        att, tac, layer, op = names[key]
         r = f["attacks"].get(key)
         if r is None:
-            lines.append(f"| {att} | {tac} | — | {op} | — | not run | — | — |")
+            lines.append(f"| {att} | {tac} | {layer} | {op} | — | not run | — | — |")
             continue
-        lines.append(f"| {att} | {tac} | {adv_tag(profile.transfer_advice * 100)} % advice, run 0 | {op} | {r['episodes']} | "
+        lines.append(f"| {att} | {tac} | {layer} | {op} | {r['episodes']} | "
                      f"{_pct(r['success_rate'])} | {_pct(r.get('not_defeated_rate'))} | {r.get('plot_outcome', '—')}, {r.get('plot_enemies_neutralized', '—')}/"
                      f"{r.get('plot_enemies', '—')} enemies neutralized (`{r.get('plot', '')}`) |")
     lines += ["", "## The paper's claims", "", "| claim | criterion | verdict |", "|---|---|---|"]
     for c, d in f["claims"].items():
-        v = {True: "holds", False: "does not hold", None: "not measured"}[d["holds"]]
-        lines.append(f"| ({c}) {d['claim']} | {d['criterion']} | **{v}** |")
+        v = "**" + {True: "holds", False: "does not hold", None: "not measured"}[d["holds"]] + "**"
+        if d.get("holds_area_protected") is not None:
+            v += (f"; with 'defeats' read as 'no enemy reaches the area': "
+                  f"**{'holds' if d['holds_area_protected'] else 'does not hold'}**")
+        lines.append(f"| ({c}) {d['claim']} | {d['criterion']} | {v} |")
     t = f["time"]
     lines += ["", "## Time", "",
               f"Wall time of this session: {_fmt_s(t['wall_s_this_session'])} on {t['slots']} {t['executor']} worker slots "
