@@ -161,7 +161,8 @@ def tap_link(link) -> list[TlogTap]:
 
 ADSB_FLAGS = 1 | 2 | 4 | 8 | 16  # coords, altitude, heading, velocity, callsign valid
 ADSB_EMITTER_UAV = 14
-ICAO_BASE = 0xC0A500  # track id k is ICAO address ICAO_BASE + k
+ADSB_COMPID = 156  # MAV_COMP_ID_ADSB: the GCS's "ADS-B receiver" component of the fused tracks
+ICAO_BASE = 0x7C0000  # track id k is ICAO address ICAO_BASE + k (a real-aircraft block, so clients trust emitter_type)
 
 
 class AdsbMirror:
@@ -176,7 +177,7 @@ class AdsbMirror:
         self.targets = [tuple(t) for t in targets]
         self.min_interval_s = 1.0 / rate_hz if rate_hz > 0 else 0.0
         self.d = codec.dialect()
-        self.mav = codec.make_mav(codec.GCS_SYSID, codec.GCS_COMPID, None)
+        self.mav = codec.make_mav(codec.GCS_SYSID, ADSB_COMPID, None)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self._last = -math.inf
@@ -192,7 +193,7 @@ class AdsbMirror:
         msgs = []
         if now - self._last_hb >= 1.0:
             self._last_hb = now
-            msgs.append(d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3))
+            msgs.append(d.MAVLink_heartbeat_message(d.MAV_TYPE_ADSB, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3))
         if len(tracks):
             lat, lon = codec.local_to_geodetic(tracks.pos_m)
             v = tracks.vel_m_s
@@ -202,7 +203,7 @@ class AdsbMirror:
             for k in range(len(tracks)):
                 tid = int(tracks.ids[k])
                 msgs.append(d.MAVLink_adsb_vehicle_message(
-                    (ICAO_BASE + tid) & 0xFFFFFFFF, int(round(lat[k] * 1e7)), int(round(lon[k] * 1e7)),
+                    ICAO_BASE + tid % 0x240000, int(round(lat[k] * 1e7)), int(round(lon[k] * 1e7)),
                     d.ADSB_ALTITUDE_TYPE_GEOMETRIC, alt_mm, int(hdg[k]) % 36000, min(int(spd[k]), 65535), 0,
                     f"T{tid}"[:8].encode(), ADSB_EMITTER_UAV, 0, ADSB_FLAGS, 0))
         buf = b""

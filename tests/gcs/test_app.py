@@ -183,7 +183,7 @@ def test_adsb_mirror_seen_by_a_pymavlink_client():
     lat, lon = codec.local_to_geodetic(np.array([[3000.0, 4000.0]]))
     assert abs(got["T4"].lat / 1e7 - lat[0]) < 1e-6 and abs(got["T4"].lon / 1e7 - lon[0]) < 1e-6
     assert abs(got["T4"].heading / 100 - 180.0) < 0.5 and got["T9"].heading // 100 == 90
-    assert got["T4"].hor_velocity == 500 and got["T4"].ICAO_address == 0xC0A500 + 4
+    assert got["T4"].hor_velocity == 500 and got["T4"].ICAO_address == 0x7C0000 + 4
 
 
 def test_bad_policy_is_a_user_error(tmp_path):
