@@ -143,8 +143,10 @@ def _loss_held(proxy_stats: list[dict]) -> dict:
     for d in (UP, DOWN):
         rec = sum(p[d]["received"] for p in proxy_stats)
         drop = sum(p[d]["dropped"] for p in proxy_stats)
+        out_n = sum(p[d]["delivered"] for p in proxy_stats)
         out[d] = {"received": rec, "dropped": drop, "loss_rate": drop / rec if rec else 0.0,
-                  "delay_ms_max": max(p[d]["delay_ms_max"] for p in proxy_stats)}
+                  "delay_ms_max": max(p[d]["delay_ms_max"] for p in proxy_stats),
+                  "delay_ms_mean": sum(p[d]["delay_ms_mean"] * p[d]["delivered"] for p in proxy_stats) / max(1, out_n)}
     return out
 
 
