@@ -203,9 +203,9 @@ def test_next_trial_with_more_allies_than_the_last_one_clean_link():
     """``default`` draws 3 to 6 allies per trial. A reset to a trial with more allies than the
     previous one must work: the new allies' first batch arrives before the clock's status that
     announces them, and ``MavlinkLink._handle`` judges sysids against the *previous* trial's ally
-    count (``_max_ally``, set in ``_tick_data``), so it drops them as "packet from an unknown
-    system", the batch never completes and ``reset`` fails with LinkError after its retries.
-    Seeds 1 (4 allies) then 0 (6 allies)."""
+    count (``_max_ally``, set in ``_tick_data``); it used to drop them as "packet from an unknown
+    system", the batch never completed and ``reset`` failed with LinkError after its retries
+    (found by the 30-trial test; fixed in MavlinkLink.reset). Seeds 1 (4 allies) then 0 (6 allies)."""
     link = MavlinkLink("default", listen=("127.0.0.1", 0), quiet=True, step_timeout_s=0.1, retries=20)
     proc = start_swarm("default", link.address[1], seed=0)
     try:

@@ -178,15 +178,10 @@ def test_roundtrip_every_message_unsigned(parser, msg):
         assert _same(t, vals[name], getattr(g.msg, name)), name
 
 
-def _ascii_chars(msg):
-    cls, vals = msg
-    return all(vals[n].isascii() for n, t, _ in _field_specs(cls) if t == "char")
-
-
 @FUZZ
-@given(messages().filter(_ascii_chars), st.booleans())
+@given(messages(), st.booleans())
 def test_framer_frames_exactly_as_pymavlink(msg, signed):
-    """Byte for byte, for text fields in ASCII (see the next test for the others)."""
+    """Byte for byte, sequence numbers and signatures included."""
     cls, vals = msg
     a, b = _sender(KEY if signed else None), _sender(KEY if signed else None)
     b.signing.timestamp = a.signing.timestamp
@@ -197,10 +192,9 @@ def test_framer_frames_exactly_as_pymavlink(msg, signed):
 
 @pytest.mark.parametrize("name", ["STATUSTEXT", "BATTERY_STATUS", "DISTANCE_SENSOR"])
 def test_framer_packs_messages_with_a_field_named_id(name):
-    """``Framer.pack`` looks the message up by ``msg.id``, which for 17 messages of common.xml
-    (STATUSTEXT, BATTERY_STATUS, DISTANCE_SENSOR, HIL_GPS, ...) is a field of the message, not its
-    message id: it frames the wrong message or raises (AttributeError, KeyError). The class
-    attribute (``type(msg).id``) or ``msg.get_msgId()`` is the message id."""
+    """For 17 messages of common.xml (STATUSTEXT, BATTERY_STATUS, DISTANCE_SENSOR, HIL_GPS, ...)
+    ``msg.id`` is a field of the message, not its message id; ``Framer.pack`` used to look the
+    message up by it and framed the wrong message or raised (found by the property above; fixed)."""
     cls = next(c for c in CLASSES if c.msgname == name)
     vals = {n: (b"x" if t == "char" else ([0] * k if k else 0)) for n, t, k in _field_specs(cls)}
     vals["id"] = 3
@@ -209,9 +203,9 @@ def test_framer_packs_messages_with_a_field_named_id(name):
 
 
 def test_framer_pack_keeps_the_bytes_of_a_char_field():
-    """pymavlink keeps a char field's bytes as given; ``Framer.pack`` re-encodes the decoded str
-    (non-ASCII bytes became U+FFFD) as UTF-8, so it sends other bytes than pymavlink would: here
-    STATUSTEXT b"caf\xe9" goes out as b"caf\xef\xbf\xbd". Only text fields with non-ASCII bytes."""
+    """pymavlink keeps a char field's bytes as given; ``Framer.pack`` used to re-encode the decoded
+    str (non-ASCII bytes became U+FFFD) as UTF-8: STATUSTEXT b"caf\xe9" went out as
+    b"caf\xef\xbf\xbd" (found by the property above; fixed)."""
     a, b = _sender(), _sender()
     msg = D.MAVLink_statustext_message(6, b"caf\xe9", 0, 0)
     assert codec.Framer(b).pack(msg) == msg.pack(a)
@@ -447,10 +441,10 @@ def _unknown_id_frame(key: bytes | None) -> bytes:
 def test_unknown_message_id_is_counted(parser, key):
     """A frame with an unknown message id cannot be CRC- or signature-checked: it must count as bad.
 
-    pymavlink returns ``MAVLink_unknown`` for it before checking the CRC or the signature, and
-    ``decode_datagram`` passes it on with ``bad == 0``; ``Framer.parse`` skips it
-    (``if cls is None: i += total; continue``) without counting either. So a corrupted frame, or
-    an unsigned frame at a signing endpoint, goes uncounted by the swarm and the GCS link.
+    pymavlink returns ``MAVLink_unknown`` for it before checking the CRC or the signature; both
+    parsers used to pass it on (``decode_datagram``) or skip it whole (``Framer.parse``) without
+    counting, so a corrupted frame, or an unsigned frame at a signing endpoint, went uncounted.
+    Found by this fuzzing; fixed in the codec, kept as a regression test.
     """
     out, bad = Rx(parser, key)(_unknown_id_frame(None))
     assert _known(out) == []
@@ -460,9 +454,9 @@ def test_unknown_message_id_is_counted(parser, key):
 @per_msg_parser
 def test_a_corrupt_frame_does_not_swallow_the_next_intact_one(parser):
     """Two bytes cut from a HEARTBEAT: the bogus 12-byte 'frame' left at its start reads as an
-    unknown message id, is taken (pymavlink) or skipped (Framer) whole without a CRC check, and its
-    length runs over the next frame's start, so the intact second HEARTBEAT is lost too (found by
-    the mutation test above)."""
+    unknown message id; it used to be taken (pymavlink) or skipped (Framer) whole without a CRC
+    check, its length running over the next frame's start, so the intact second HEARTBEAT was
+    lost too (found by the mutation test above; fixed with the unknown-id resync)."""
     tx = _sender()
     hb = D.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 0)
     f0, f1 = codec.pack(tx, hb), codec.pack(tx, hb)
