@@ -34,7 +34,7 @@ from gcs.protocol import codec
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.vehicles import (
-    GLOBAL_POSITION_INT, HEARTBEAT, SYS_STATUS, AllyAutopilots, Counters, detection_messages, world_wire,
+    GLOBAL_POSITION_INT, HEARTBEAT, SYS_STATUS, AllyAutopilots, Counters, world_wire,
 )
 from sim_vehicles.world import World
 
@@ -201,7 +201,8 @@ class Swarm:
         if not msgs:
             return
         fr = ep.fr
-        pkts = [fr.encode(m[0], *m[1]) if type(m) is tuple else fr.pack(m) for m in msgs]
+        pkts = [(fr.frame(m[0], m[1]) if type(m[1]) is bytes else fr.encode(m[0], *m[1])) if type(m) is tuple else fr.pack(m)
+                for m in msgs]
         dests = [to] if to is not None else self._dests(ep)
         buf = b""
         out = []
@@ -407,13 +408,14 @@ class Swarm:
         t_ms = codec.tick_ms(tick, self.dt_s)
         batch = []
         n_gr = w.n_gr
+        payloads = codec.detection_payloads(tick, det)
         for g in range(n_gr):
-            parts = detection_messages(d, tick, det, det.bounds[g], det.bounds[g + 1])
+            parts = [(54000, p) for p in payloads[g]]
             state = (54002, (tick, float(gr_pos[g, 0]), float(gr_pos[g, 1]), float(w.gr_heading_rad[g]), int(gr_active[g]), len(parts)))
             batch.append((self.sensors[g], [state] + parts))
         rows = allies.rows()
         for i in range(w.n_allies):
-            batch.append((self.allies[i], self.fleet.tick_messages(i, rows, tick, t_ms, det, n_gr)))
+            batch.append((self.allies[i], self.fleet.tick_messages(i, rows, tick, t_ms, payloads[n_gr + i])))
         n_msgs = sum(len(ms) for _, ms in batch)
         status = (54006, (
             request_id, tick, float(reward), self.dt_s, w.n_allies, n_gr,

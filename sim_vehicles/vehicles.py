@@ -406,41 +406,16 @@ class AllyAutopilots:
                 caps, 0x04050000 | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, i + 1, [0] * 18)
         return None
 
-    def tick_messages(self, i: int, aw: tuple, tick: int, t_ms: int, det: codec.DetWire, n_gr: int) -> list:
+    def tick_messages(self, i: int, aw: tuple, tick: int, t_ms: int, parts: list) -> list:
         """The per-tick batch of ally ``i`` as ``(msgid, values)``: LOCAL_POSITION_NED, ATTITUDE,
-        CUAS_ALLY_STATE, CUAS_DETECTIONS (values in declaration order, for ``codec.Framer.encode``)."""
-        lo, hi = det.bounds[n_gr + i], det.bounds[n_gr + i + 1]
-        parts = detection_messages(self.d, tick, det, lo, hi)
+        CUAS_ALLY_STATE (values in declaration order, for ``codec.Framer.encode``), then its
+        CUAS_DETECTIONS ``parts`` (payloads from ``codec.detection_payloads``)."""
         north, east, vn, ve, yaw, eo, reward, flags = aw  # lists: see ``AllyWire.rows``
         return [
             (LOCAL_POSITION_NED, (t_ms, north[i], east[i], -codec.FLIGHT_ALT_M, vn[i], ve[i], 0.0)),
             (ATTITUDE, (t_ms, 0.0, 0.0, yaw[i], 0.0, 0.0, 0.0)),
             (54001, (tick, eo[i], reward[i], flags[i], len(parts))),
-        ] + parts
-
-
-def detection_messages(d, tick: int, det: codec.DetWire, lo: int, hi: int) -> list:
-    """Rows ``lo:hi`` of the tick's detections as CUAS_DETECTIONS ``(msgid, values)`` of up to 48."""
-    k = hi - lo
-    if k == 0:
-        return []
-    parts = (k + codec.DET_PER_MSG - 1) // codec.DET_PER_MSG
-    out = []
-    pad = codec.DET_PER_MSG
-    for p in range(parts):
-        a = lo + p * pad
-        b = min(hi, a + pad)
-        c = b - a
-        dx = det.offsets[a:b, 0].tolist()
-        dy = det.offsets[a:b, 1].tolist()
-        info = det.info[a:b].tolist()
-        if c < pad:
-            z = [0] * (pad - c)
-            dx += z
-            dy += z
-            info += z
-        out.append((54000, (tick, det.res_mm, p, parts, c, dx, dy, info)))
-    return out
+        ] + [(54000, p) for p in parts]
 
 
 def _pname(raw) -> str:

@@ -130,10 +130,10 @@ class MavlinkLink:
         self.ctrl.bind((listen[0], 0))
         self.ctrl.setblocking(False)
         self.mav = codec.make_mav(codec.GCS_SYSID, codec.GCS_COMPID, signing_key)
-        self.fr = codec.Framer(self.mav, raw_ids=(ID_ATTITUDE, ID_LPN, ID_DET, ID_ALLY, ID_SENSOR, ID_STATUS))
+        self.fr = codec.Framer(self.mav, raw_ids=(ID_ATTITUDE, ID_LPN, ID_ALLY, ID_SENSOR, ID_STATUS), payload_ids=(ID_DET,))
         sp = self.fr.spec
         self._ix_ally = tuple(sp(ID_ALLY).index(n) for n in ("tick", "eo_rad", "reward", "flags", "det_parts"))
-        self._ix_det = tuple(sp(ID_DET).index(n) for n in ("tick", "res_mm", "part", "count", "dx", "dy", "info"))
+        self._det_part_at = codec.DET_DTYPE.fields["part"][1]  # CUAS_DETECTIONS stay payload bytes
         self._ix_status = tuple(sp(ID_STATUS).index(n) for n in Status._fields)
         if signing_key is None and not quiet:
             print("cuas gcs: MAVLink link is unauthenticated (no --signing-key)", file=sys.stderr)
@@ -255,12 +255,12 @@ class MavlinkLink:
                 b.att[s] = m
                 v.last["ATTITUDE"] = m
         elif mid == ID_DET or mid == ID_ALLY or mid == ID_SENSOR:
-            tick = m[self._ix_det[0]] if mid == ID_DET else (m[self._ix_ally[0]] if mid == ID_ALLY else m[0])
+            tick = (m[0] | m[1] << 8 | m[2] << 16 | m[3] << 24) if mid == ID_DET else (m[self._ix_ally[0]] if mid == ID_ALLY else m[0])
             b = self._batches.get(tick)
             if b is None:
                 b = self._batches[tick] = _Batch()
             if mid == ID_DET:
-                b.det[(s, m[self._ix_det[2]])] = m
+                b.det[(s, m[self._det_part_at])] = m
             elif mid == ID_ALLY:
                 b.ally[s] = m
             else:
@@ -424,34 +424,17 @@ class MavlinkLink:
         sens = [b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] for k in range(g)]
         gr_pos = np.array([[m[1], m[2]] for m in sens], dtype=np.float64).reshape(-1, 2)
         gr_active = np.array([bool(m[4]) for m in sens], dtype=bool)
-        _, i_res, _, i_count, i_dx, i_dy, i_info = self._ix_det
-        per = codec.DET_PER_MSG
-        dx: list = []
-        dy: list = []
-        info: list = []
-        counts = []
-        res_mm = 100
         owners = [(codec.SENSOR_SYSID_BASE + 1 + k, sens[k][5]) for k in range(g)]
         owners += [(s, ally[s - 1][ia[4]]) for s in range(1, n + 1)]
         det_msgs = b.det
-        for s, parts in owners:
-            c = 0
-            for p in range(parts):
-                m = det_msgs[(s, p)]
-                k = min(m[i_count], per)
-                dx += m[i_dx : i_dx + k]
-                dy += m[i_dy : i_dy + k]
-                info += m[i_info : i_info + k]
-                c += k
-                res_mm = m[i_res]
-            counts.append(c)
-        bounds = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+        payloads = [det_msgs[(s, p)] for s, parts in owners for p in range(parts)]
+        res_mm, offsets, info, counts = codec.detections_from_payloads(payloads, [parts for _, parts in owners])
         det = codec.DetWire(
             res_mm=res_mm,
             endpoint=np.repeat(np.arange(g + n), counts),
-            offsets=np.stack((np.array(dx, dtype=np.int16), np.array(dy, dtype=np.int16)), axis=1).reshape(-1, 2),
-            info=np.array(info, dtype=np.uint8),
-            bounds=bounds,
+            offsets=offsets.reshape(-1, 2),
+            info=info,
+            bounds=np.concatenate(([0], np.cumsum(counts))).astype(np.int64),
         )
         vs = [self.vehicles.get(s) for s in range(1, n + 1)]
         link_up = np.array([v is not None and v.link_up for v in vs], dtype=bool)

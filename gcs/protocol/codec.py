@@ -549,7 +549,7 @@ class Framer:
     _HDR = struct.Struct("<BBBBBBBHB")
     _SIGN = struct.Struct("<BQ")
 
-    def __init__(self, mav, raw_ids: tuple[int, ...] = ()) -> None:
+    def __init__(self, mav, raw_ids: tuple[int, ...] = (), payload_ids: tuple[int, ...] = ()) -> None:
         from fastcrc import crc16
 
         d = dialect()
@@ -557,6 +557,7 @@ class Framer:
         self.crc = crc16.mcrf4xx
         self.specs: dict[int, _Spec] = {}
         self.raw_ids = frozenset(raw_ids)
+        self.payload_ids = frozenset(payload_ids)  # returned as the zero-padded payload bytes
         self.plain = d.MAVLink(None)  # decodes what is not on the hot path (signature checked here)
         self.plain.robust_parsing = True
         self.map = d.mavlink_map
@@ -583,6 +584,10 @@ class Framer:
             else:
                 flat[start] = v.encode() if isinstance(v, str) else v
         return self._frame(sp, sp.struct.pack(*flat))
+
+    def frame(self, msgid: int, payload: bytes) -> bytes:
+        """Frame a payload already in wire order (for example ``detection_payloads``)."""
+        return self._frame(self.specs.get(msgid) or self.spec(msgid), payload)
 
     def pack(self, msg) -> bytes:
         """Frame a pymavlink message object (its char fields as the bytes it was given)."""
@@ -656,13 +661,13 @@ class Framer:
                     bad += 1
                     i += total
                     continue
-            if msgid in self.raw_ids:
+            if msgid in self.raw_ids or msgid in self.payload_ids:
                 payload = data[i + 10 : i + 10 + plen]
                 if plen < sp.size:
                     payload = payload + bytes(sp.size - plen)
                 elif plen > sp.size:
                     payload = payload[: sp.size]
-                out.append((msgid, sysid, compid, sp.struct.unpack(payload)))
+                out.append((msgid, sysid, compid, payload if msgid in self.payload_ids else sp.struct.unpack(payload)))
             else:
                 try:
                     m = self.plain.decode(bytearray(data[i : i + total]))
@@ -674,3 +679,57 @@ class Framer:
             i += total
         self.bad += bad
         return out, bad
+
+
+# CUAS_DETECTIONS in wire order, as a numpy record: both ends build and read them in bulk
+DET_DTYPE = np.dtype([("tick", "<u4"), ("res_mm", "<u2"), ("dx", "<i2", (DET_PER_MSG,)), ("dy", "<i2", (DET_PER_MSG,)),
+                      ("part", "u1"), ("parts", "u1"), ("count", "u1"), ("info", "u1", (DET_PER_MSG,))])
+
+
+def detection_payloads(tick: int, det: DetWire) -> list[list[bytes]]:
+    """Every endpoint's CUAS_DETECTIONS payloads of one tick (``[endpoint][part]``), in bulk."""
+    b = np.asarray(det.bounds, dtype=np.int64)
+    counts = np.diff(b)
+    n_ep = counts.shape[0]
+    parts = (counts + DET_PER_MSG - 1) // DET_PER_MSG
+    first = np.cumsum(parts) - parts
+    total = int(parts.sum())
+    if total == 0:
+        return [[] for _ in range(n_ep)]
+    rec = np.zeros(total, dtype=DET_DTYPE)
+    rec["tick"] = tick
+    rec["res_mm"] = det.res_mm
+    owner = np.repeat(np.arange(n_ep), parts)  # endpoint of each part
+    in_ep = np.arange(total) - first[owner]
+    rec["part"] = in_ep
+    rec["parts"] = parts[owner]
+    rec["count"] = np.minimum(DET_PER_MSG, counts[owner] - DET_PER_MSG * in_ep)
+    e = np.asarray(det.endpoint, dtype=np.int64)
+    j = np.arange(e.shape[0]) - b[e]
+    row = first[e] + j // DET_PER_MSG
+    col = j % DET_PER_MSG
+    rec["dx"][row, col] = det.offsets[:, 0]
+    rec["dy"][row, col] = det.offsets[:, 1]
+    rec["info"][row, col] = det.info
+    buf = rec.tobytes()
+    size = DET_DTYPE.itemsize
+    out = []
+    for k in range(n_ep):
+        lo = int(first[k])
+        out.append([buf[(lo + q) * size : (lo + q + 1) * size] for q in range(int(parts[k]))])
+    return out
+
+
+def detections_from_payloads(payloads: list[bytes], counts_per_endpoint_parts: list[int]) -> tuple:
+    """Inverse of ``detection_payloads`` for one tick: payloads in endpoint order, then the number
+    of parts of each endpoint; returns (res_mm, offsets (K, 2) int16, info (K,), rows per endpoint)."""
+    if not payloads:
+        return 100, np.zeros((0, 2), dtype=np.int16), np.zeros(0, dtype=np.uint8), np.zeros(len(counts_per_endpoint_parts), dtype=np.int64)
+    rec = np.frombuffer(b"".join(payloads), dtype=DET_DTYPE)
+    count = np.minimum(rec["count"].astype(np.int64), DET_PER_MSG)
+    mask = np.arange(DET_PER_MSG)[None, :] < count[:, None]
+    offsets = np.stack((rec["dx"][mask], rec["dy"][mask]), axis=1)
+    info = rec["info"][mask]
+    owner = np.repeat(np.arange(len(counts_per_endpoint_parts)), counts_per_endpoint_parts)
+    rows = np.bincount(owner, weights=count, minlength=len(counts_per_endpoint_parts)).astype(np.int64)
+    return int(rec["res_mm"][0]), offsets, info, rows
