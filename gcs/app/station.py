@@ -449,7 +449,7 @@ class Station:
         gc.disable()
         try:
             while not tick.status.done and not self.quit:
-                if self.config.max_ticks is not None and tick.status.tick > self.config.max_ticks:
+                if self.config.max_ticks is not None and tick.status.tick > self.config.max_ticks:  # K ticks played
                     break
                 actions = self.on_tick(tick)
                 while self.paused and not self.quit and not self.realtime:
@@ -528,7 +528,7 @@ class Station:
         self.fire = np.zeros((n, 4), dtype=bool)  # one-shot operator fire orders (emp, jam, spoof, hack)
         self.reward_h = np.zeros(n)
         self.prev: tuple[TickData, Decision, np.ndarray] | None = None
-        self.link_was_up = np.ones(n, dtype=bool)
+        self.link_was_up = np.asarray(tick.allies.link_up, dtype=bool).copy()  # not heard yet is not "lost"
         self.lost_links: list[dict] = []
         self.reassigned = 0
         self.interventions = 0
@@ -783,10 +783,8 @@ class Station:
     def _finish(self, tick: TickData, seed: int | None, wall_s: float) -> TrialResult:
         st = tick.status
         self.line.end()
-        if st.outcome is not None:
-            outcome, ticks = str(st.outcome), int(st.tick - 1)
-        else:
-            outcome, ticks = ("aborted" if self.quit else "stopped"), int(st.tick)
+        ticks = int(st.tick - 1)  # the ticks the world advanced (reset delivers tick 1), as in policies.rollout
+        outcome = str(st.outcome) if st.outcome is not None else ("aborted" if self.quit else "stopped")
         res = TrialResult(
             outcome=outcome, ticks=ticks, neutralized=int(st.neutralized), allies_lost=int(st.allies_lost),
             interventions=self.interventions, seed=seed, clock="realtime" if self.realtime else "lockstep",

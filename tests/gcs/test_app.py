@@ -54,7 +54,7 @@ def test_store_after_a_trial(tmp_path):
     st, _ = _station(tmp_path, script)
     res = st.run_trial(7)
     st.close()
-    assert res.outcome == "aborted" and res.ticks == 30 and res.interventions == 7
+    assert res.outcome == "aborted" and res.ticks == 29 and res.interventions == 7  # quit at tick 30: 29 played
     store = TrialStore.open(tmp_path / "runs")
     (trial,) = store.trials()
     assert trial.outcome == "aborted" and trial.seed == 7 and trial.tactic == "closest" and trial.policy == "heuristic"
@@ -214,7 +214,7 @@ def test_pause_holds_a_lockstep_clock_until_resume(tmp_path):
     st.close()
     os.close(w)
     assert time.monotonic() - t0 >= 1.0  # the clock stood still until resume
-    assert res.outcome == "aborted" and res.ticks == 15
+    assert res.outcome == "aborted" and res.ticks == 14
     assert "paused" in out.getvalue() and "resumed" in out.getvalue() and "PAUSED" in out.getvalue()
     store = TrialStore.open(tmp_path / "runs")
     assert [i["kind"] for i in store.interventions(res.trial_id)] == ["pause", "resume", "quit"]
@@ -226,5 +226,5 @@ def test_a_script_plays_again_in_every_trial(tmp_path):
     first, second = st.run_trial(0), st.run_trial(1)
     st.close()
     for res in (first, second):
-        assert res.outcome == "aborted" and res.ticks == 5 and res.interventions == 2
+        assert res.outcome == "aborted" and res.ticks == 4 and res.interventions == 2
     assert second.trial_id == first.trial_id + 1

@@ -120,7 +120,7 @@ def test_cuas_gcs_with_a_swarm_and_a_third_party_adsb_client(tmp_path):
         client.close()
     assert gcs.returncode == 0, err
     res = json.loads(out.strip().splitlines()[-1])
-    assert res["outcome"] == "stopped" and res["ticks"] == 61 and res["clock"] == "lockstep"
+    assert res["outcome"] == "stopped" and res["ticks"] == 60 and res["clock"] == "lockstep"
     adsb = [m for m in seen if m.get_type() == "ADSB_VEHICLE"]
     assert adsb, f"no ADSB_VEHICLE among {len(seen)} messages"
     assert all(m.callsign.startswith("T") and m.get_srcSystem() == 255 for m in adsb)
