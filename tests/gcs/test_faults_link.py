@@ -215,3 +215,39 @@ def test_next_trial_with_more_allies_than_the_last_one_clean_link():
     finally:
         stop(proc)
         link.close()
+
+
+@pytest.mark.slow
+def test_cuas_gcs_through_the_lossy_proxy_plays_its_trials_to_the_end(tmp_path: Path):
+    """The ground-station application itself (``cuas gcs``, default link settings) behind the proxy."""
+    import subprocess
+    import sys
+
+    spec = tmp_path / "short.yaml"
+    spec.write_text(SHORT_SCENARIO)
+    import socket as _socket
+
+    s = _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    gcs_port = s.getsockname()[1]
+    s.close()
+    proxy = LossyProxy(("127.0.0.1", gcs_port), LOSSY, duration_s=600.0).start()
+    sw = start_swarm(str(spec), proxy.listen[1], seed=0)
+    try:
+        r = subprocess.run([sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{gcs_port}", "--scenario", str(spec),
+                            "--episodes", "2", "--tactic", "threat", "--no-record", "--quiet", "--json"],
+                           capture_output=True, text=True, timeout=400)
+        assert r.returncode == 0, r.stderr[-800:]
+        assert sw.poll() is None, "the swarm died"
+        lines = [json.loads(x) for x in r.stdout.splitlines() if x.startswith("{")]
+        assert lines, r.stdout
+        st = proxy.stats()
+    finally:
+        stop(sw)
+        proxy.close()
+    res = lines[-1]
+    assert res["episodes"] == 2 and all(o in ("success", "defeat", "timeout") for o in res["outcomes"]), res
+    for d in (UP, DOWN):
+        tol = 4.0 * (0.2 * 0.8 / st[d]["received"]) ** 0.5
+        assert abs(st[d]["loss_rate"] - 0.2) < tol, st[d]
+    _report("cuas-gcs-lossy", {"stdout": lines[-1], "loss_up": st[UP]["loss_rate"], "loss_down": st[DOWN]["loss_rate"]})
