@@ -401,7 +401,6 @@ class Swarm:
         self._send_batch(res.reward, res.ally_rewards, request_id)
 
     def _send_batch(self, reward: float, ally_rewards: np.ndarray, request_id: int) -> None:
-        d = self.d
         w = self.world
         allies, gr_pos, gr_active, det = world_wire(w, ally_rewards)
         tick = w.tick

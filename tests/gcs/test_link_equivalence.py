@@ -8,7 +8,6 @@ UDP) must give bit-identical telemetry, scans, rewards and outcome.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from gcs.link.base import TickData
 from gcs.link.bench import start_swarm, stop

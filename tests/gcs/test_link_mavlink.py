@@ -183,7 +183,6 @@ def test_signing_rejects_unsigned_and_replayed_commands_telemetry_still_flows(ud
         # with the key: works; a captured command replayed is refused
         link = MavlinkLink("decoy", listen=("127.0.0.1", udp_port), signing_key=KEY)
         sent = []
-        real = link.sock.sendto
         link.sock = _Spy(link.sock, sent)
         try:
             d = link.reset(2)
@@ -200,7 +199,6 @@ def test_signing_rejects_unsigned_and_replayed_commands_telemetry_still_flows(ud
         finally:
             link.sock = link.sock.sock
             link.close()
-        del real
 
 
 class _Spy:
