@@ -228,3 +228,55 @@ def test_a_script_plays_again_in_every_trial(tmp_path):
     for res in (first, second):
         assert res.outcome == "aborted" and res.ticks == 4 and res.interventions == 2
     assert second.trial_id == first.trial_id + 1
+
+
+class _Node:
+    def __init__(self, log, path):
+        self.log, self.path = log, path
+
+    def set_object(self, *a, **k):
+        self.log.append(("object", self.path))
+
+    def set_transform(self, *a, **k):
+        self.log.append(("transform", self.path))
+
+    def set_property(self, name, value):
+        self.log.append(("property", self.path, name, value))
+
+
+class _Vis:
+    """A stand-in for ``meshcat.Visualizer``: records what the viewer draws."""
+
+    def __init__(self):
+        self.log = []
+
+    def __getitem__(self, path):
+        return _Node(self.log, path)
+
+
+def test_viewer_gets_the_gcs_picture_throttled(tmp_path):
+    pytest.importorskip("meshcat")
+    from gcs.viewer import Viewer
+
+    sc = load_scenario("decoy")
+    vis = _Vis()
+    viewer = Viewer(sc.params, visualizer=vis, max_fps=1e6)
+    scenes = []
+    orig = viewer.update
+    viewer.update = lambda scene: (scenes.append(scene), orig(scene))[1]
+    st = Station(InprocLink(sc), sc, StationConfig(record=None, status=False, max_ticks=40), viewer=viewer)
+    res = st.run_trial(0)
+    st.close()
+    assert res.outcome == "stopped" and viewer.frames >= 40
+    last = scenes[-1]
+    assert last.ally_pos_m.shape == (5, 2) and last.track_ids is not None and len(last.track_ids) >= 1
+    assert last.track_cov.shape == (len(last.track_ids), 2, 2) and last.assignments.shape == (5,)
+    assert last.enemy_pos_m is None  # never truth
+    assert any(e[0] == "object" for e in vis.log)
+    slow = Viewer(sc.params, visualizer=_Vis(), max_fps=2.0)
+    st = Station(InprocLink(sc), sc, StationConfig(record=None, status=False, max_ticks=40), viewer=slow)
+    t0 = time.monotonic()
+    st.run_trial(0)
+    wall = time.monotonic() - t0
+    st.close()
+    assert 1 <= slow.frames <= 2.0 * wall + 2  # at most the screen rate (+ the first frame and the final flush)
