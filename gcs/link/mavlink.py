@@ -62,9 +62,30 @@ class VehicleState:
     def link_up(self) -> bool:
         return self.since_heartbeat_s < LOST_AFTER_S
 
+    def local_position_ned(self) -> tuple[float, ...] | None:
+        """(x, y, z, vx, vy, vz) of the last LOCAL_POSITION_NED (kept as payload bytes)."""
+        m = self.last.get("LOCAL_POSITION_NED")
+        if m is None:
+            return None
+        r = np.frombuffer(m, dtype=LPN_DTYPE)[0]
+        return tuple(float(r[k]) for k in ("x", "y", "z", "vx", "vy", "vz"))
+
     @property
     def mode_name(self) -> str:
         return codec.MODE_NAMES.get(self.mode, str(self.mode))
+
+
+# wire layouts of the per-tick messages (checked against the dialect at start)
+LPN_DTYPE = np.dtype([("time_boot_ms", "<u4"), ("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                      ("vx", "<f4"), ("vy", "<f4"), ("vz", "<f4")])
+ATT_DTYPE = np.dtype([("time_boot_ms", "<u4"), ("roll", "<f4"), ("pitch", "<f4"), ("yaw", "<f4"),
+                      ("rollspeed", "<f4"), ("pitchspeed", "<f4"), ("yawspeed", "<f4")])
+ALLY_DTYPE = np.dtype([("reward", "<f8"), ("tick", "<u4"), ("eo_rad", "<f4"), ("flags", "u1"), ("det_parts", "u1")])
+ALLY_TICK_AT, ALLY_PARTS_AT = ALLY_DTYPE.fields["tick"][1], ALLY_DTYPE.fields["det_parts"][1]
+
+
+def _u32(b: bytes, at: int = 0) -> int:
+    return b[at] | b[at + 1] << 8 | b[at + 2] << 16 | b[at + 3] << 24
 
 
 class Status(NamedTuple):
@@ -130,9 +151,12 @@ class MavlinkLink:
         self.ctrl.bind((listen[0], 0))
         self.ctrl.setblocking(False)
         self.mav = codec.make_mav(codec.GCS_SYSID, codec.GCS_COMPID, signing_key)
-        self.fr = codec.Framer(self.mav, raw_ids=(ID_ATTITUDE, ID_LPN, ID_ALLY, ID_SENSOR, ID_STATUS), payload_ids=(ID_DET,))
+        # the per-tick messages stay payload bytes and are read in bulk with numpy (``_tick_data``)
+        self.fr = codec.Framer(self.mav, raw_ids=(ID_SENSOR, ID_STATUS), payload_ids=(ID_ATTITUDE, ID_LPN, ID_ALLY, ID_DET))
         sp = self.fr.spec
-        self._ix_ally = tuple(sp(ID_ALLY).index(n) for n in ("tick", "eo_rad", "reward", "flags", "det_parts"))
+        for mid, dt in ((ID_LPN, LPN_DTYPE), (ID_ATTITUDE, ATT_DTYPE), (ID_ALLY, ALLY_DTYPE)):
+            assert sp(mid).size == dt.itemsize and sp(mid).struct.format.lstrip("<") == "".join(
+                dt.fields[n][0].char for n in dt.names), mid
         self._det_part_at = codec.DET_DTYPE.fields["part"][1]  # CUAS_DETECTIONS stay payload bytes
         self._ix_status = tuple(sp(ID_STATUS).index(n) for n in Status._fields)
         if signing_key is None and not quiet:
@@ -243,8 +267,8 @@ class MavlinkLink:
         if not clock:
             v.addr = addr
         v.compid = comp
-        if mid == ID_LPN or mid == ID_ATTITUDE:  # wire tuples: time_boot_ms first
-            t = int(round(m[0] / (self.dt_s * 1000.0)))
+        if mid == ID_LPN or mid == ID_ATTITUDE:  # payload bytes: time_boot_ms first
+            t = int(round(_u32(m) / (self.dt_s * 1000.0)))
             b = self._batches.get(t)
             if b is None:
                 b = self._batches[t] = _Batch()
@@ -255,7 +279,7 @@ class MavlinkLink:
                 b.att[s] = m
                 v.last["ATTITUDE"] = m
         elif mid == ID_DET or mid == ID_ALLY or mid == ID_SENSOR:
-            tick = (m[0] | m[1] << 8 | m[2] << 16 | m[3] << 24) if mid == ID_DET else (m[self._ix_ally[0]] if mid == ID_ALLY else m[0])
+            tick = _u32(m) if mid == ID_DET else (_u32(m, ALLY_TICK_AT) if mid == ID_ALLY else m[0])
             b = self._batches.get(tick)
             if b is None:
                 b = self._batches[tick] = _Batch()
@@ -386,7 +410,7 @@ class MavlinkLink:
         n, g = st.n_allies, st.n_sensors
         if len(b.ally) < n or len(b.lpn) < n or len(b.att) < n or len(b.sensor) < g:
             return False
-        ip = self._ix_ally[4]
+        ip = ALLY_PARTS_AT
         for s in range(1, n + 1):
             a = b.ally.get(s)
             if a is None or s not in b.lpn or s not in b.att:
@@ -413,19 +437,20 @@ class MavlinkLink:
         lpn = [b.lpn[s] for s in range(1, n + 1)]
         att = [b.att[s] for s in range(1, n + 1)]
         ally = [b.ally[s] for s in range(1, n + 1)]
-        lp = np.array(lpn, dtype=np.float64).reshape(-1, 7)
-        ia = self._ix_ally
-        al = np.array([(m[ia[1]], m[ia[2]], m[ia[3]]) for m in ally], dtype=np.float64).reshape(-1, 3)
+        lp = np.frombuffer(b"".join(lpn), dtype=LPN_DTYPE)
+        at = np.frombuffer(b"".join(att), dtype=ATT_DTYPE)
+        al = np.frombuffer(b"".join(ally), dtype=ALLY_DTYPE)
+        f64 = np.float64
         aw = codec.AllyWire(
-            north_m=lp[:, 1], east_m=lp[:, 2], vn_m_s=lp[:, 4], ve_m_s=lp[:, 5],
-            yaw_rad=np.array([m[3] for m in att], dtype=np.float64),
-            eo_rad=al[:, 0], reward=al[:, 1], flags=al[:, 2].astype(np.uint8),
+            north_m=lp["x"].astype(f64), east_m=lp["y"].astype(f64), vn_m_s=lp["vx"].astype(f64),
+            ve_m_s=lp["vy"].astype(f64), yaw_rad=at["yaw"].astype(f64), eo_rad=al["eo_rad"].astype(f64),
+            reward=al["reward"].astype(f64), flags=al["flags"].copy(),
         )
         sens = [b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] for k in range(g)]
         gr_pos = np.array([[m[1], m[2]] for m in sens], dtype=np.float64).reshape(-1, 2)
         gr_active = np.array([bool(m[4]) for m in sens], dtype=bool)
         owners = [(codec.SENSOR_SYSID_BASE + 1 + k, sens[k][5]) for k in range(g)]
-        owners += [(s, ally[s - 1][ia[4]]) for s in range(1, n + 1)]
+        owners += list(zip(range(1, n + 1), al["det_parts"].tolist()))
         det_msgs = b.det
         payloads = [det_msgs[(s, p)] for s, parts in owners for p in range(parts)]
         res_mm, offsets, info, counts = codec.detections_from_payloads(payloads, [parts for _, parts in owners])
