@@ -290,3 +290,41 @@ def test_gcs_killed_mid_trial_allies_hold_then_return_new_gcs_carries_on(tmp_pat
             print(_report_kill)
         finally:
             obs.close()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(_gcs_app_missing() is not None, reason=str(_gcs_app_missing()))
+def test_swarm_killed_mid_trial_cuas_gcs_keeps_running_marks_allies_lost_and_takes_the_swarm_back():
+    """The application-level variant of the first test, with a real-time swarm (5 ticks/s).
+
+    ``cuas gcs`` must keep running while the swarm is gone, mark every ally lost (its
+    ``lost_links`` events), and carry on when a swarm comes back on the same port."""
+    port = _free_port()
+    sw = SwarmProcess("decoy", port, seed=0, lockstep=False, speedup=5.0)
+    g = subprocess.Popen([sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{port}", "--scenario", "decoy",
+                          "--no-record", "--quiet", "--json", "--max-ticks", "80", "--connect-timeout", "20"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sw2 = None
+    try:
+        time.sleep(6.0)  # about 25 ticks
+        assert g.poll() is None, g.stderr.read()[-500:]
+        os.kill(sw.pid, signal.SIGKILL)
+        sw.proc.wait(10)
+        time.sleep(4.0)  # longer than the 3 s after which a vehicle counts as lost
+        assert g.poll() is None, "cuas gcs stopped when the swarm died: " + g.stderr.read()[-500:]
+        sw2 = SwarmProcess("decoy", port, seed=0, lockstep=False, speedup=5.0)
+        out, err = g.communicate(timeout=90)
+    finally:
+        if g.poll() is None:
+            g.kill()
+        if sw2 is not None:
+            sw2.stop()
+        if sw.alive():
+            sw.kill()
+    assert g.returncode == 0, err[-800:]
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["ticks"] == 80
+    events = res["lost_links"]
+    lost = {e["drone"] for e in events if e["event"] == "lost"}
+    back = {e["drone"] for e in events if e["event"] == "back"}
+    assert lost == back == {1, 2, 3, 4, 5}, f"lost_links {events}: every ally must be marked lost, then back"
