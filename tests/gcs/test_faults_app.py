@@ -194,7 +194,7 @@ class Observer:
 
 def _gcs(port: int, store: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{port}", "--record", str(store),
-           "--scenario", "decoy", "--tactic", "threat", "--quiet", "--connect-timeout", "20", *extra]
+           "--scenario", "decoy", "--tactic", "threat", "--connect-timeout", "20", *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -234,7 +234,7 @@ def test_gcs_killed_mid_trial_allies_hold_then_return_new_gcs_carries_on(tmp_pat
     with SwarmProcess("decoy", port, seed=0, lockstep=False, speedup=5.0) as sw:
         obs = Observer(sw.ready["allies"])
         try:
-            g1 = _gcs(port, store)
+            g1 = _gcs(port, store, "--quiet")
             try:
                 deadline = time.monotonic() + 60.0
                 while _store_ticks(store) < 20 and time.monotonic() < deadline and g1.poll() is None:
@@ -281,12 +281,17 @@ def test_gcs_killed_mid_trial_allies_hold_then_return_new_gcs_carries_on(tmp_pat
             g2 = _gcs(port, store, "--max-ticks", "30", "--json")
             out, err = g2.communicate(timeout=120)
             assert g2.returncode == 0, err[-500:]
+            # it rebuilt its tracks from the detections (its status line: "tracks N")
+            import re
+
+            tracks = [int(x) for x in re.findall(r"\btracks (\d+)", err)]
+            assert tracks and max(tracks) > 0, err[-500:]
             obs.poll(1.0)
             assert codec.MODE_RTL not in set(obs.modes.values()), obs.modes  # GUIDED again with a GCS back
             after = _trials(store)
             assert len(after) == 2 and after[0] == first[0]  # the killed trial's record untouched
             assert after[1].ticks >= 1
-            _report_kill["second_gcs"] = {"ticks": after[1].ticks, "outcome": after[1].outcome}
+            _report_kill["second_gcs"] = {"ticks": after[1].ticks, "outcome": after[1].outcome, "tracks_max": max(tracks)}
             print(_report_kill)
         finally:
             obs.close()
