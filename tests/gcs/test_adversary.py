@@ -301,3 +301,35 @@ def _pid() -> int:
     import os
 
     return os.getpid()
+
+
+@pytest.mark.skipif(not Path("/proc/self/net/udp").exists(), reason="needs Linux /proc/<pid>/net/udp")
+def test_adsb_mirror_to_loopback_binds_loopback():
+    """``cuas gcs --mirror 127.0.0.1:PORT``: the mirror's socket is never bound, so its first
+    ``sendto`` binds it to 0.0.0.0 on an ephemeral port, open on every interface; a mirror to
+    loopback targets should bind 127.0.0.1 (``AdsbMirror.__init__``)."""
+    from gcs.app.station import AdsbMirror
+    from policies.tracks import TrackArrays
+
+    import socket
+
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    m = AdsbMirror([sink.getsockname()], rate_hz=0.0)
+    try:
+        empty = TrackArrays.empty() if hasattr(TrackArrays, "empty") else None
+        m.update(empty if empty is not None else _no_tracks(), force=True)
+        port = m.sock.getsockname()[1]
+        binds = [b for b in udp_binds(_pid()) if b[1] == port]
+        assert binds and all(a == "127.0.0.1" for a, _ in binds), binds
+    finally:
+        m.sock.close()
+        sink.close()
+
+
+def _no_tracks():
+    class _Empty:
+        def __len__(self):
+            return 0
+
+    return _Empty()
