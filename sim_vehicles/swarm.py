@@ -248,7 +248,8 @@ class Swarm:
             except OSError:
                 return
             if self.tlog is not None:
-                self.tlog.write(data)
+                for pkt in codec.split_packets(data):
+                    self.tlog.write(pkt)
             items, bad = ep.fr.parse(data)
             if bad:
                 self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")

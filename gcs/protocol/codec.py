@@ -279,6 +279,26 @@ def _mav_error():
     return _MAVERROR
 
 
+def split_packets(data: bytes) -> list[bytes]:
+    """The MAVLink 2 packets of a datagram by their framing alone (no checks): for .tlog records,
+    which hold one packet each."""
+    out = []
+    i, n = 0, len(data)
+    while i + 12 <= n:
+        if data[i] != 0xFD:
+            j = data.find(b"\xfd", i + 1)
+            if j < 0:
+                break
+            i = j
+            continue
+        total = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        if i + total > n:
+            break
+        out.append(data[i : i + total])
+        i += total
+    return out
+
+
 # -- units at the boundary ---------------------------------------------------------------------
 
 
