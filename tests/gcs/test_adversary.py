@@ -317,8 +317,7 @@ def test_adsb_mirror_to_loopback_binds_loopback():
     sink.bind(("127.0.0.1", 0))
     m = AdsbMirror([sink.getsockname()], rate_hz=0.0)
     try:
-        empty = TrackArrays.empty() if hasattr(TrackArrays, "empty") else None
-        m.update(empty if empty is not None else _no_tracks(), force=True)
+        m.update(TrackArrays.empty(), force=True)
         port = m.sock.getsockname()[1]
         binds = [b for b in udp_binds(_pid()) if b[1] == port]
         assert binds and all(a == "127.0.0.1" for a, _ in binds), binds
@@ -326,10 +325,3 @@ def test_adsb_mirror_to_loopback_binds_loopback():
         m.sock.close()
         sink.close()
 
-
-def _no_tracks():
-    class _Empty:
-        def __len__(self):
-            return 0
-
-    return _Empty()
