@@ -27,7 +27,6 @@ import pytest
 from gcs.link.base import LinkError
 from gcs.link.mavlink import MavlinkLink
 from gcs.protocol import codec
-from policies.evaluate import eval_seed
 from sim_vehicles.world import AllyActions
 from tests.gcs._live import SwarmProcess, play_trial
 from tests.gcs.test_faults_link import SHORT_SCENARIO
