@@ -45,7 +45,7 @@ from typing import Any, Sequence, TextIO
 import numpy as np
 
 from gcs import console as C
-from gcs.link.base import Link, TickData
+from gcs.link.base import Link, LinkError, TickData
 from gcs.protocol import codec
 from policies.drone import observe
 from policies.stack import Decision, DecisionStack
@@ -57,6 +57,7 @@ from sim_vehicles.world import AllyActions
 
 STATE_REALTIME = 4  # CUAS_TRIAL_STATUS.state of a swarm that ticks by itself
 SETPOINT_MSGID = 84  # SET_POSITION_TARGET_LOCAL_NED
+WAIT_SLICE_S = 0.5  # real time: how long to wait for a tick before looking at the links again
 SOURCE_NAMES = {int(s): s.name.lower() for s in Source}
 QUERIES = (C.Status, C.Tracks, C.Help)  # commands that change nothing: answered, not recorded
 
@@ -332,6 +333,10 @@ class StatusLine:
 # -- the station ----------------------------------------------------------------------------
 
 
+class _Quit(Exception):
+    """The operator quit while the station waited for a tick."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class StationConfig:
     """How the ground station runs (the ``cuas gcs`` / ``cuas run`` flags)."""
@@ -457,7 +462,11 @@ class Station:
                     self._idle(tick)
                 if self.quit:
                     break
-                tick = self._step(actions)
+                self._last_tick = tick
+                try:
+                    tick = self._step(actions)
+                except _Quit:
+                    break
             self.on_end(tick)
         except BaseException:
             self._abort(tick)
@@ -483,7 +492,7 @@ class Station:
             def wait_after_send(after: int, timeout_s: float | None = None) -> TickData:
                 self._sent = self._last_setpoint()
                 self.after_tick()
-                return wait(link, after, timeout_s)
+                return self._wait_realtime(wait, after)
 
             link.wait_tick = wait_after_send  # type: ignore[attr-defined]
             try:
@@ -498,6 +507,39 @@ class Station:
             self.loop_ms.append((self._sent[0] - t_in) * 1000.0)
             self.loop_cpu_ms.append((self._sent[1] - cpu_in) * 1000.0)
         return tick
+
+    def _wait_realtime(self, wait, after: int) -> TickData:
+        """The next tick of a real-time swarm, however long it takes.
+
+        While no tick comes, the station watches the links (allies whose heartbeats stop are
+        marked lost after 3 s), answers the console, and waits on. A swarm that starts again
+        (its ticks restart below ``after``) is taken back from its first complete tick.
+        """
+        link = self.link
+        last = self._last_tick
+        silent_s = time.monotonic()
+        while True:
+            try:
+                return wait(link, after, WAIT_SLICE_S)
+            except LinkError:
+                pass
+            rt = getattr(link, "_rt_status", {})
+            older = [t for t in rt if t <= after]
+            if older and min(older) < after:  # a new swarm on the port: its clock restarted
+                after = min(older) - 1
+                self.line.say(f"cuas gcs: the swarm's clock restarted at tick {after + 1}; taking it over")
+                continue
+            if last is not None:
+                vs = [link.vehicles.get(s) for s in range(1, self.n + 1)] if hasattr(link, "vehicles") else []
+                if vs:
+                    up = np.array([v is not None and v.link_up for v in vs], dtype=bool)
+                    since = np.array([v.since_heartbeat_s if v is not None else np.inf for v in vs])
+                    self._links(int(last.status.tick), up, last.allies.functional, last.allies.pos_m, since)
+                self._commands(last)
+                if self.quit:
+                    raise _Quit()
+                self.line.show(f"tick {last.status.tick} | no tick from the swarm for "
+                               f"{time.monotonic() - silent_s:.0f} s | allies up {int(self.link_was_up.sum())}/{self.n}")
 
     def _last_setpoint(self) -> tuple[float, float] | None:
         if not self.taps:
@@ -541,6 +583,7 @@ class Station:
         self.full_tracks = None
         self.decision: Decision | None = None
         self._pending: tuple[TickData, Decision] | None = None
+        self._last_tick: TickData | None = tick
         self.rec = None
         self.tlog_path: Path | None = None
         self.seed = seed
@@ -697,20 +740,26 @@ class Station:
 
     def _lost_links(self, tick: TickData) -> None:
         a = tick.allies
-        up = np.asarray(a.link_up, dtype=bool) & a.functional
-        newly = np.flatnonzero(self.link_was_up & ~up & a.functional)
+        self._links(int(tick.status.tick), a.link_up, a.functional, a.pos_m, a.since_heartbeat_s)
+
+    def _links(self, k: int, link_up: np.ndarray, functional: np.ndarray, pos_m: np.ndarray,
+               since_s: np.ndarray) -> None:
+        """Lost and found links: events, messages, and the operator's orders of a lost drone moved."""
+        link_up = np.asarray(link_up, dtype=bool)
+        up = link_up & functional
+        newly = np.flatnonzero(self.link_was_up & ~up & functional)
         back = np.flatnonzero(~self.link_was_up & up)
-        self.link_was_up = np.asarray(a.link_up, dtype=bool).copy()
-        k = int(tick.status.tick)
+        self.link_was_up = link_up.copy()
+        a_pos = np.asarray(pos_m, dtype=float)
         o = self.orders
         for i in newly.tolist():
             note = {"tick": k, "drone": i + 1, "event": "lost"}
-            msg = f"D{i + 1}: link lost (no heartbeat for {a.since_heartbeat_s[i]:.1f} s), out of the assignment"
+            msg = f"D{i + 1}: link lost (no heartbeat for {since_s[i]:.1f} s), out of the assignment"
             if o.designation[i] is not None:
                 free = up & ~o.designated & ~o.flown
                 free[i] = False
                 if free.any():
-                    d = np.where(free, np.hypot(*(a.pos_m - a.pos_m[i]).T), np.inf)
+                    d = np.where(free, np.hypot(*(a_pos - a_pos[i]).T), np.inf)
                     j = int(np.argmin(d))
                     o.designation[j], o.locked[j] = o.designation[i], o.locked[i]
                     o.mode[j] = 0
