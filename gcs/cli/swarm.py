@@ -23,7 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gcs", type=host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
                    help="where the vehicles send (the GCS listens there; default 127.0.0.1:14550)")
     clock = p.add_mutually_exclusive_group()
-    clock.add_argument("--lockstep", action="store_true", help="advance one tick per step request of the GCS")
+    clock.add_argument("--lockstep", action="store_true", help="advance one tick per step request of the GCS (the default)")
     clock.add_argument("--speedup", type=float, default=None, metavar="X", help="real time: one tick every dt/X seconds")
     p.add_argument("--host", default="127.0.0.1", help="address the endpoints bind to (default loopback)")
     p.add_argument("--port-base", type=int, default=0,
