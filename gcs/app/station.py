@@ -282,9 +282,10 @@ class Picture:
 class StatusLine:
     """One line, rewritten in place on a terminal (4 Hz), a plain line every ``every_s`` otherwise."""
 
-    def __init__(self, out: TextIO | None = None, *, every_s: float | None = None, enabled: bool = True) -> None:
+    def __init__(self, out: TextIO | None = None, *, every_s: float | None = None, enabled: bool = True,
+                 inplace: bool | None = None) -> None:
         self.out = sys.stderr if out is None else out
-        self.tty = bool(getattr(self.out, "isatty", lambda: False)())
+        self.tty = bool(getattr(self.out, "isatty", lambda: False)()) if inplace is None else inplace
         self.every_s = every_s if every_s is not None else (0.25 if self.tty else 5.0)
         self.enabled = enabled
         self._last = -math.inf
@@ -355,6 +356,12 @@ class StationConfig:
     """Clients that get the fused tracks as ADSB_VEHICLE."""
     status: bool = True
     """Print the one-line live status on stderr."""
+    status_every_s: float | None = None
+    """How often; None: 4 Hz rewritten in place on a terminal, every 5 s as lines otherwise.
+    With an interactive console on the same terminal the status is never rewritten in place
+    (it would clobber the line being typed): a line every ``status_every_s``."""
+    console_tty: bool = False
+    """The operator types on this terminal (``--console`` on a TTY)."""
     max_ticks: int | None = None
     """Stop a trial after this many ticks (outcome ``stopped``); None: to the end."""
 
@@ -425,7 +432,8 @@ class Station:
         self.sources = sources if sources is not None else C.Sources([])
         self.viewer = viewer
         self.out = sys.stdout if out is None else out
-        self.line = StatusLine(status_out, enabled=config.status)
+        self.line = StatusLine(status_out, enabled=config.status, every_s=config.status_every_s,
+                               inplace=False if config.console_tty else None)
         self.mirror = AdsbMirror(config.mirror) if config.mirror else None
         self.taps = tap_link(link)
         self.store = store

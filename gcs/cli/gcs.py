@@ -92,6 +92,8 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
     cfg = StationConfig(
         tactic=args.tactic, policy=args.policy, record=None if args.no_record else args.record,
         mirror=tuple(args.mirror), status=status and not args.quiet, max_ticks=args.max_ticks,
+        console_tty=bool(args.console and sys.stdin.isatty()),
+        status_every_s=10.0 if args.console and sys.stdin.isatty() else None,
     )
     return Station(link, scenario, cfg, sources=sources, viewer=viewer, out=reply_out)
 
