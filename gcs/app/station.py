@@ -18,8 +18,12 @@ Each tick ``Station``:
 
 Clock: the link decides. Over MAVLink the station asks the swarm for a reset and reads from the
 reply whether the swarm runs lockstep (the station steps it as fast as it can) or in real time
-(the station answers each tick the swarm produces). ``pause`` stops a lockstep clock; a real-time
-swarm cannot be stopped, so there ``pause`` makes every drone hold still until ``resume``.
+(the station answers each tick the swarm produces; the reply's state is read from the link's
+last status, ``MavlinkLink`` having no public accessor for it). ``pause`` stops a lockstep clock;
+a real-time swarm cannot be stopped, so there ``pause`` makes every drone hold still until
+``resume``. In real time the station sends the setpoints, then does its bookkeeping, then waits
+(it wraps the link's ``wait_tick`` for the duration of one ``step``); a silent swarm never ends
+the session: the links are watched meanwhile and a swarm that starts again is taken back.
 
 The blue link's tlog: the station taps its own link sockets (``TlogTap``) and writes every
 packet it receives and sends, one file per recorded trial, in the ``.tlog`` format of the
