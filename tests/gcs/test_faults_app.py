@@ -302,7 +302,8 @@ def test_swarm_killed_mid_trial_cuas_gcs_keeps_running_marks_allies_lost_and_tak
     """The application-level variant of the first test, with a real-time swarm (5 ticks/s).
 
     ``cuas gcs`` must keep running while the swarm is gone, mark every ally lost (its
-    ``lost_links`` events), and carry on when a swarm comes back on the same port."""
+    ``lost_links`` events), and carry on when a swarm comes back on the same port. (It used to
+    mark none lost: no tick came, so the station never looked; fixed in the station.)"""
     port = _free_port()
     sw = SwarmProcess("decoy", port, seed=0, lockstep=False, speedup=5.0)
     g = subprocess.Popen([sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{port}", "--scenario", "decoy",
@@ -332,3 +333,4 @@ def test_swarm_killed_mid_trial_cuas_gcs_keeps_running_marks_allies_lost_and_tak
     lost = {e["drone"] for e in events if e["event"] == "lost"}
     back = {e["drone"] for e in events if e["event"] == "back"}
     assert lost == back == {1, 2, 3, 4, 5}, f"lost_links {events}: every ally must be marked lost, then back"
+    print({"lost_links": events, "ticks": res["ticks"], "outcome": res["outcome"]})
