@@ -1,6 +1,6 @@
 """``cuas bench train``: environment ticks per second of training, gradient updates included.
 
-5 allies vs 3 enemies (the ``default`` scenario with fixed counts), one core (torch with one
+5 allies vs 3 enemies (the ``default`` scenario with fixed counts, from a temporary YAML), one core (torch with one
 thread), the default ``TrainConfig`` except that updates start at once. Figures:
 
 - ``train_ticks_per_s_inproc``: in-process link, observation from the tracker (the default);
@@ -8,42 +8,39 @@ thread), the default ``TrainConfig`` except that updates start at once. Figures:
   what the estimator costs;
 - ``train_ticks_per_s_mavlink`` and ``mavlink_over_inproc``: over the MAVLink link, when it is
   available in this build;
-- ``update_ms``: one step-3 update (critic, and the actor every ``policy_delay``).
+- ``update_ms``: one step-3 update (critic, and the actor every ``policy_delay``);
+- ``*_per_cpu_s_*``: the same ticks per CPU second of this process (what one free core would do
+  when the machine is shared; for MAVLink the swarm process's CPU is not included).
 """
 
 from __future__ import annotations
 
-import dataclasses
+import shutil
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from policies.learner import Buffer, Learner, TrainConfig, sample_batch, train
 from sim_vehicles.config import UserError
-from sim_vehicles.scenario import load_scenario
 
 
-def scenario_5v3():
-    sc = load_scenario("default")
-    return dataclasses.replace(
-        sc, name="5v3",
-        allies=dataclasses.replace(sc.allies, count=(5, 5)),
-        enemies=dataclasses.replace(sc.enemies, count=(3, 3)),
-    )
+BENCH_YAML = """
+description: 5 allies vs 3 enemies, otherwise the default scenario (bench train)
+allies: {count: [5, 5], spawn_radius_m: [0.0, 300.0]}
+enemies: {count: [3, 3], spawn_distance_m: [1500.0, 2500.0], speed_m_s: [3.0, 6.0],
+          payload_probs: [0.1, 0.2, 0.3, 0.4], gcs_controlled_prob: 0.5, plan: direct}
+"""
 
 
-def _ticks_per_s(link_kind: str, observation: str, trials: int) -> float:
-    from policies.rollout import make_link
-
-    sc = scenario_5v3()
-    cfg = TrainConfig(link=link_kind, observation=observation, trials=trials, learning_starts=0, log_updates=0)
-    link = make_link(link_kind, sc)
-    try:
-        r = train(cfg, None, link=link)
-    finally:
-        link.close()
-    return r["ticks"] / r["wall_s"]
+def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int) -> tuple[float, float]:
+    """(ticks per wall second, ticks per CPU second of this process) of a short training."""
+    cfg = TrainConfig(scenario=path, link=link_kind, observation=observation, trials=trials, learning_starts=0,
+                      log_updates=0)
+    r = train(cfg, None)
+    return r["ticks"] / r["wall_s"], r["ticks"] / max(r["cpu_s"], 1e-9)
 
 
 def _update_ms(n: int) -> float:
@@ -65,13 +62,21 @@ def _update_ms(n: int) -> float:
 def run(quick: bool = False) -> dict:
     torch.set_num_threads(1)
     trials = 2 if quick else 8
-    out: dict = {"train_trials": trials, "update_ms": _update_ms(50 if quick else 500)}
-    out["train_ticks_per_s_inproc"] = _ticks_per_s("inproc", "tracks", trials)
-    out["train_ticks_per_s_inproc_truth"] = _ticks_per_s("inproc", "truth", trials)
+    tmp = Path(tempfile.mkdtemp(prefix="cuas", dir="/tmp"))  # short: the path travels in a clock message
+    path = str(tmp / "5v3.yaml")
+    (tmp / "5v3.yaml").write_text(BENCH_YAML)
     try:
-        out["train_ticks_per_s_mavlink"] = _ticks_per_s("mavlink", "tracks", trials)
-        out["mavlink_over_inproc"] = out["train_ticks_per_s_mavlink"] / out["train_ticks_per_s_inproc"]
-    except UserError as exc:
-        out["train_ticks_per_s_mavlink"] = float("nan")
-        out["mavlink_note"] = str(exc)
+        out: dict = {"train_trials": trials, "update_ms": _update_ms(50 if quick else 500)}
+        out["train_ticks_per_s_inproc"], out["train_ticks_per_cpu_s_inproc"] = _ticks_per_s(path, "inproc", "tracks", trials)
+        out["train_ticks_per_s_inproc_truth"], out["train_ticks_per_cpu_s_inproc_truth"] = _ticks_per_s(
+            path, "inproc", "truth", trials)
+        try:
+            out["train_ticks_per_s_mavlink"], out["train_ticks_per_cpu_s_mavlink_gcs"] = _ticks_per_s(
+                path, "mavlink", "tracks", trials)
+            out["mavlink_over_inproc"] = out["train_ticks_per_s_mavlink"] / out["train_ticks_per_s_inproc"]
+        except UserError as exc:
+            out["train_ticks_per_s_mavlink"] = float("nan")
+            out["mavlink_note"] = str(exc)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return out

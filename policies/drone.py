@@ -4,8 +4,9 @@ Learned: the motion (speed ratio u^SR in [0, 1], moving angle u^MA in [-pi, pi])
 relative position of the drone to its assigned track. One network, applied row-wise, serves any
 number of drones (the state and action spaces do not depend on how many there are).
 
-By rule (not learned): the effectors fire when the track is within ``r_N`` (what works on that
-target: jamming and hacking on a GCS-controlled track, i.e. one an RF sensor sees, spoofing
+By rule (not learned): the effectors fire when the track is within ``r_N`` (plus a margin of
+two RMS position errors of the track for the effectors that cost nothing when they miss; what
+works on that target: jamming and hacking on a GCS-controlled track, i.e. one an RF sensor sees, spoofing
 otherwise; after a few ticks without effect every non-EMP effector; the EMP last, because it may
 destroy the drone); heading and EO camera are pointed at the target; radars stay on; a drone
 without a target scans (turns its heading) and returns to its station.
@@ -104,7 +105,9 @@ class Critic(nn.Module):
 class RuleParams:
     """Knobs of the rule-based part of the drone layer."""
 
-    fire_range_m: float = 10.0  # r_N: fire when the track is this close
+    fire_range_m: float = 10.0  # r_N: fire when the track is this close ...
+    fire_sigmas: float = 2.0  # ... plus this many RMS position errors of the track (non-EMP effectors)
+    fire_margin_max_m: float = 10.0  # cap of that uncertainty margin
     escalate_ticks: int = 3  # ticks in range without effect before every non-EMP effector fires
     emp_ticks: int = 8  # ticks in range without effect before the EMP (last resort)
     station_radius_m: float = 300.0  # a drone without a target returns within this of its station
@@ -162,7 +165,12 @@ class DroneRules:
         if len(tracks):
             rel[has] = tracks.pos_m[rows[has]] - ally_pos_m[has]
         d = np.linalg.norm(rel, axis=1)
-        in_range = has & (d <= self.prm.fire_range_m)
+        margin = np.zeros(n)
+        if len(tracks):
+            margin[has] = np.minimum(self.prm.fire_sigmas * tracks.std()[rows[has]], self.prm.fire_margin_max_m)
+        # non-EMP effectors cost nothing when out of range: fire where the target may be within r_N
+        in_range = has & (d <= self.prm.fire_range_m + margin)
+        sure = has & (d <= self.prm.fire_range_m)
         tid = np.where(has, tracks.ids[rows] if len(tracks) else -1, -1)
         same = tid == self.engaged_id
         self.engaged = np.where(in_range, np.where(same, self.engaged + 1, 1), 0)
@@ -173,7 +181,7 @@ class DroneRules:
         esc = self.engaged > self.prm.escalate_ticks
         link = in_range & (rf | esc)
         spoof = in_range & (~rf | esc)
-        emp = in_range & (self.engaged > self.prm.emp_ticks) & emp_allowed
+        emp = sure & (self.engaged > self.prm.emp_ticks) & emp_allowed
 
         # pointing: heading and EO at the target; without a target, scan (turn at full rate)
         bearing = np.arctan2(rel[:, 1], rel[:, 0])

@@ -441,7 +441,7 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
         jl_file = open(out_dir / "metrics.jsonl", "a")
         if start == 0 and cfg.log_updates:
             upd_file = open(out_dir / "updates.jsonl", "w")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     v_step = p.v_sr_max_m_s * p.dt_s
     try:
         for k in range(start, cfg.trials):
@@ -561,6 +561,7 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
     wall = time.perf_counter() - t0
     return {
         "trials": cfg.trials, "updates": learner.updates, "ticks": ticks_total, "wall_s": wall,
+        "cpu_s": time.process_time() - c0,
         "success_rate_last_20": float(np.mean(history[-20:])) if history else 0.0,
         "success_rate_all": float(np.mean(history)) if history else 0.0,
         "update_log": update_log, "learner": learner,

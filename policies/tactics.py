@@ -12,6 +12,9 @@ Threat of track j (what its value V_j weighs):
 
     w_j   = 1 + payload_j            (payload unknown: the prior mean 2, so w = 3)
     tta_j = (|p_j - p_RA| - r_RA) / max(closing speed toward p_RA, v_min)   time to the area
+
+(v_min, 3 m/s: a track is assumed to approach at least that fast, because a new track has no
+velocity estimate yet and every enemy attacks the area),
     V_j   = w_j * (1 + T_ref / max(tta_j, 1 s))
 
 Cost of drone i on track j (seconds):
@@ -70,7 +73,7 @@ class ThreatParams:
     """Knobs of the threat-weighted assignment (seconds unless said)."""
 
     t_ref_s: float = 300.0  # urgency scale in V_j
-    v_min_m_s: float = 0.5  # closing speed floor in tta
+    v_min_m_s: float = 3.0  # closing speed assumed at least (new tracks have no velocity yet; enemies attack the area)
     late_penalty_s: float = 1e4  # P
     threat_weight_s: float = 1e3  # M
     hysteresis_s: float = 20.0  # H

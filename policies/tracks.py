@@ -23,6 +23,7 @@ class TrackArrays:
     vel_m_s: np.ndarray  # (K, 2)
     payload: np.ndarray  # (K,) 0..3, -1 unknown
     gcs_controlled: np.ndarray  # (K,) bool: seen by an RF sensor (so jamming and hacking work)
+    pos_std_m: np.ndarray | None = None  # (K,) RMS position error sqrt(trace P_pos); None: exact
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
@@ -38,7 +39,12 @@ class TrackArrays:
         return TrackArrays(
             ids=self.ids[mask], pos_m=self.pos_m[mask], vel_m_s=self.vel_m_s[mask],
             payload=self.payload[mask], gcs_controlled=self.gcs_controlled[mask],
+            pos_std_m=None if self.pos_std_m is None else self.pos_std_m[mask],
         )
+
+    def std(self) -> np.ndarray:
+        """(K,) position error scale (zeros when exact)."""
+        return np.zeros(len(self)) if self.pos_std_m is None else self.pos_std_m
 
     def index_of(self, ids: np.ndarray) -> np.ndarray:
         """Row of each id in ``ids`` (-1 where absent)."""
@@ -63,7 +69,11 @@ def from_tracker(tracks, confirmed_only: bool = True) -> TrackArrays:
     vel = np.asarray(get("vel_m_s", np.zeros((k, 2))), dtype=float).reshape(k, 2)
     payload = np.asarray(get("payload", np.full(k, UNKNOWN_PAYLOAD)), dtype=np.int64).reshape(k)
     rf = np.asarray(get("gcs_controlled", np.zeros(k, dtype=bool)), dtype=bool).reshape(k)
-    out = TrackArrays(ids=ids, pos_m=pos, vel_m_s=vel, payload=payload, gcs_controlled=rf)
+    std = None
+    if hasattr(tracks, "cov"):
+        cov = np.asarray(tracks.cov, dtype=float)
+        std = np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0)) if k else np.zeros(0)
+    out = TrackArrays(ids=ids, pos_m=pos, vel_m_s=vel, payload=payload, gcs_controlled=rf, pos_std_m=std)
     if confirmed_only and hasattr(tracks, "confirmed"):
         out = out.select(np.asarray(tracks.confirmed, dtype=bool).reshape(k))
     return out
