@@ -178,12 +178,16 @@ class AdsbMirror:
     link's key), from sysid 255, at most ``rate_hz`` times a second of wall time.
     """
 
-    def __init__(self, targets: Sequence[tuple[str, int]], *, rate_hz: float = 2.0) -> None:
+    def __init__(self, targets: Sequence[tuple[str, int]], *, rate_hz: float = 2.0, bind_host: str | None = None) -> None:
         self.targets = [tuple(t) for t in targets]
         self.min_interval_s = 1.0 / rate_hz if rate_hz > 0 else 0.0
         self.d = codec.dialect()
         self.mav = codec.make_mav(codec.GCS_SYSID, ADSB_COMPID, None)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        if bind_host is None:  # loopback unless a target is elsewhere (then the flag asked for it)
+            local = all(str(h) == "localhost" or str(h).startswith("127.") for h, _ in self.targets)
+            bind_host = "127.0.0.1" if local else "0.0.0.0"
+        self.sock.bind((bind_host, 0))
         self.sock.setblocking(False)
         self._last = -math.inf
         self._last_hb = -math.inf
