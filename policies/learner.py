@@ -43,9 +43,10 @@ import torch
 import torch.nn.functional as F
 
 from policies import checkpoint
-from policies.drone import ACT_DIM, Actor, Critic, from_command, obs_dim, observe
+from policies.drone import ACT_DIM, Actor, Critic, from_command, obs_dim
 from policies.experts import ActorPolicy, load_expert
 from policies.rollout import Observer, make_link
+from policies.samples import transitions
 from policies.stack import DecisionStack
 from policies.supervision import is_human
 from sim_vehicles.config import ConfigError, UserError, from_mapping, to_mapping
@@ -482,37 +483,18 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                     killed_ids = stack._assess(nxt.status.neutralized)
                     tracks2 = stack.live_tracks(tracks2)
 
-                # per-drone transitions of tick t (drones that had a target)
-                i = np.flatnonzero(dec.has_target & nxt.allies.functional)
-                if i.size:
-                    tid = dec.target_id[i]
-                    row = tracks2.index_of(tid)
-                    killed = np.isin(tid, killed_ids) | (
-                        (row < 0) & dec.fired[i] & (nxt.status.neutralized > tick.status.neutralized))
-                    keep = (row >= 0) | killed
-                    i, tid, row, killed = i[keep], tid[keep], row[keep], killed[keep]
-                if i.size:
-                    rel2 = np.zeros((i.size, 2))
-                    vel2 = np.zeros((i.size, 2))
-                    alive = row >= 0
-                    rel2[alive] = tracks2.pos_m[row[alive]] - nxt.allies.pos_m[i[alive]]
-                    vel2[alive] = tracks2.vel_m_s[row[alive]]
-                    obs2 = observe(rel2, vel2 if cfg.obs_velocity else None)
-                    if cfg.reward == "shaped":
-                        d1 = np.linalg.norm(dec.rel_m[i], axis=1)
-                        d2 = np.where(alive, np.linalg.norm(rel2, axis=1), 0.0)
-                        rew = np.where(killed, cfg.kill_bonus, (d1 - d2) / v_step)
-                    else:
-                        rew = np.asarray(nxt.status.ally_rewards, dtype=float)[i]
-                    terminal = killed | (nxt.status.outcome in ("success", "defeat"))
-                    rew_h = np.zeros(i.size)
-                    graded = rng.random(i.size) < cfg.grade
-                    if graded.any() and grader is not None:
-                        u_h = from_command(grader.act(dec.rel_m[i[graded]], dec.target_vel_m_s[i[graded]]))
-                        rew_h[graded] = -cfg.r_h_scale * ((dec.action[i[graded]] - u_h) ** 2).sum(axis=1)
-                    human = is_human(dec.motion_source[i])
-                    rows = dict(obs=dec.obs[i], act=dec.action[i], rew=rew, rew_h=rew_h, next_obs=obs2,
-                                done=terminal.astype(np.float32))
+                # per-drone transitions of tick t, routed by their source tag (step 2)
+                tr = transitions(dec, tick.status.neutralized, nxt, tracks2, killed_ids, obs_velocity=cfg.obs_velocity,
+                                 reward=cfg.reward, kill_bonus=cfg.kill_bonus, v_step_m=v_step)
+                if len(tr):
+                    rew_h = np.zeros(len(tr))
+                    graded = rng.random(len(tr)) < cfg.grade
+                    if graded.any() and grader is not None:  # reward advice r_H
+                        u_h = from_command(grader.act(tr.rel_m[graded], tr.target_vel_m_s[graded]))
+                        rew_h[graded] = -cfg.r_h_scale * ((tr.act[graded] - u_h) ** 2).sum(axis=1)
+                    human = is_human(tr.source)
+                    rows = dict(obs=tr.obs, act=tr.act, rew=tr.rew, rew_h=rew_h, next_obs=tr.next_obs,
+                                done=tr.done.astype(np.float32))
                     b_h.add(**{kk: v[human] for kk, v in rows.items()})
                     b_a.add(**{kk: v[~human] for kk, v in rows.items()})
 

@@ -58,3 +58,10 @@ def test_release_hands_the_drone_back():
     assert not sup.orders.motion_on[0] and sup.orders.target_id[0] == 5
     sup.release(0)
     assert sup.orders.target_id[0] == NO_TARGET
+
+
+def test_store_tags_of_the_sources():
+    from policies.samples import SOURCE_NAMES
+
+    assert SOURCE_NAMES[Source.OPERATOR] == "operator" and SOURCE_NAMES[Source.EXPERT] == "expert"
+    assert SOURCE_NAMES[Source.AI] == "ai" and SOURCE_NAMES[Source.NONE] == "ai"
