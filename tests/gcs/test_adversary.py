@@ -305,9 +305,8 @@ def _pid() -> int:
 
 @pytest.mark.skipif(not Path("/proc/self/net/udp").exists(), reason="needs Linux /proc/<pid>/net/udp")
 def test_adsb_mirror_to_loopback_binds_loopback():
-    """``cuas gcs --mirror 127.0.0.1:PORT``: the mirror's socket is never bound, so its first
-    ``sendto`` binds it to 0.0.0.0 on an ephemeral port, open on every interface; a mirror to
-    loopback targets should bind 127.0.0.1 (``AdsbMirror.__init__``)."""
+    """``cuas gcs --mirror 127.0.0.1:PORT``: a mirror to loopback targets binds 127.0.0.1. (Its
+    socket used to be left unbound, so its first ``sendto`` bound it to 0.0.0.0; fixed.)"""
     from gcs.app.station import AdsbMirror
     from policies.tracks import TrackArrays
 
