@@ -412,13 +412,16 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
     b_h, b_a = Buffer(cfg.buffer_size, n_obs), Buffer(cfg.buffer_size, n_obs)
     start, ticks_total, history, update_log = 0, 0, [], []
     if ckpt is not None:
-        learner.load(ckpt["learner"])
-        b_h.load(ckpt["b_h"])
-        b_a.load(ckpt["b_a"])
-        rng.bit_generator.state = ckpt["numpy_rng"]
-        torch.set_rng_state(ckpt["torch_rng"])
-        start, ticks_total, history = ckpt["trials_done"], ckpt["ticks_total"], list(ckpt["history"])
-        learner.updates = ckpt["updates"]
+        try:
+            learner.load(ckpt["learner"])
+            b_h.load(ckpt["b_h"])
+            b_a.load(ckpt["b_a"])
+            rng.bit_generator.state = ckpt["numpy_rng"]
+            torch.set_rng_state(ckpt["torch_rng"])
+            start, ticks_total, history = ckpt["trials_done"], ckpt["ticks_total"], list(ckpt["history"])
+            learner.updates = ckpt["updates"]
+        except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+            raise UserError(f"--resume {out_dir}: last.pt is not a complete training checkpoint ({type(exc).__name__})") from None
         _truncate_metrics(out_dir, start)
     elif demos is not None and len(demos):
         b_h.add(obs=demos.obs, act=demos.action, rew=demos.reward, rew_h=np.zeros(len(demos)),

@@ -154,3 +154,13 @@ def test_train_refuses_a_non_empty_out_dir(cuas_here, tmp_path):
     (out / "x").write_text("keep me")
     r = cuas_here("train", "--trials", 1, "--out", out, *FAST)
     assert r.returncode == 2 and (out / "x").read_text() == "keep me"
+
+
+def test_resume_from_a_policy_file_is_refused(cuas_here, run_dir, tmp_path):
+    import shutil
+
+    d = tmp_path / "r"
+    d.mkdir()
+    shutil.copy(run_dir / "policy.pt", d / "last.pt")  # a policy file, not a training checkpoint
+    r = cuas_here("train", "--resume", d, "--no-progress")
+    assert r.returncode == 2 and "complete training checkpoint" in r.stderr
