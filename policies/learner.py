@@ -112,15 +112,21 @@ class TrainConfig:
 
     # -- step 2 and 3: learning --------------------------------------------------------------
     gamma: float = field(default=0.95, metadata=PROB)
+    """Discount factor gamma."""
     beta: float = field(default=0.5, metadata=PROB)
     """beta: 1 = pure self learning (-Q), 0 = pure imitation (BC on B_H rows)."""
     lambda_q: float = field(default=1e-4, metadata=POS)
+    """lambda_Q: L2 regularisation of the critic's output."""
     lambda_g: float = field(default=1e-3, metadata=POS)
+    """lambda_g: L2 regularisation of the actor's (pre-activation) output."""
     q_filter: bool = False
     """Imitate a human row only where the critic rates the advice above the actor's action."""
     lr_actor: float = field(default=1e-3, metadata={"range": (1e-8, 1.0)})
+    """alpha_g: Adam step size of the actor."""
     lr_critic: float = field(default=1e-3, metadata={"range": (1e-8, 1.0)})
+    """alpha_Q: Adam step size of the critics."""
     batch_size: int = field(default=128, metadata={"range": (1, 1_000_000)})
+    """n_B: rows per batch."""
     buffer_size: int = field(default=200_000, metadata={"range": (1, 100_000_000)})
     """Capacity of each of B_H and B_A (samples)."""
     learning_starts: int = field(default=1000, metadata={"range": (0, None)})
@@ -132,6 +138,7 @@ class TrainConfig:
     tau: float = field(default=0.01, metadata=PROB)
     """Polyak coefficient of the target networks."""
     grad_clip: float = field(default=10.0, metadata=POS)
+    """Gradient-norm clipping of every update (0: off)."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the actor and the critics."""
     obs_velocity: bool = False

@@ -10,29 +10,46 @@ and ``checkpoints/trial_NNNNNN.pt`` every ``--checkpoint-every`` trials.
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
+import inspect
+import textwrap
 import time
 import typing
 from pathlib import Path
 
 from sim_vehicles.config import UserError, load_yaml
 
-_SKIP_HELP = ("phi_h", "reward_advice")
-
-
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
+
+
+def field_docs(cls) -> dict[str, str]:
+    """The docstring under each field of a dataclass (the one-line help of its flag)."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError, SyntaxError):
+        return {}
+    docs, body = {}, tree.body[0].body
+    for a, b in zip(body, body[1:]):
+        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and isinstance(b, ast.Expr) \
+                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str):
+            docs[a.target.id] = b.value.value.strip().splitlines()[0]
+    return docs
 
 
 def add_config_arguments(p: argparse.ArgumentParser, cls) -> None:
     """One flag per field of the frozen config dataclass ``cls`` (defaults suppressed: we merge)."""
     hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
         tp = hints[f.name]
         origin, args = typing.get_origin(tp), typing.get_args(tp)
-        doc = f"(default {f.default!r})" if f.default is not dataclasses.MISSING else ""
+        doc = docs.get(f.name, "")
+        if f.default is not dataclasses.MISSING:
+            doc = f"{doc} (default {f.default!r})".strip()
         kw: dict = {"dest": f.name, "default": argparse.SUPPRESS, "help": doc}
         if tp is bool:
             p.add_argument(_flag(f.name), action=argparse.BooleanOptionalAction, **kw)
