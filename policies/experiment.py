@@ -252,6 +252,22 @@ def load_done(out: Path, jobs: list[dict]) -> dict[str, dict]:
     return done
 
 
+def code_version() -> dict:
+    """The git commit of the code running now, and whether the work tree had local changes."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                                    capture_output=True, text=True, timeout=10).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": head or None, "dirty": dirty,
+            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
 def _check_out_dir(profile: Profile, out: Path, resume: bool) -> None:
     manifest = out / "sweep.json"
     wanted = to_mapping(profile)
@@ -269,7 +285,8 @@ def _check_out_dir(profile: Profile, out: Path, resume: bool) -> None:
     elif out.exists() and any(out.iterdir()):
         raise UserError(f"--out {out}: exists and is not empty (use --resume to continue the sweep in it)")
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(manifest, {"profile": wanted, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    write_json_atomic(manifest, {"profile": wanted, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                                 "code": code_version()})
 
 
 # -- progress ----------------------------------------------------------------------------------
@@ -366,11 +383,13 @@ def run_sweep(profile: Profile, out: str | Path, executor, *, resume: bool = Fal
     _check_out_dir(profile, out, resume)
     if callable(executor) and not hasattr(executor, "submit"):
         executor = executor()
+    session_code = code_version()
     jobs = plan(profile, out)
     by_key = {j["key"]: j for j in jobs}
     done = load_done(out, jobs)
     progress = SweepProgress(jobs, done, stream)
     skipped = len(done)
+    skipped_keys = set(done)
     progress.start(f"{profile.describe()}; executor {executor.name} ({executor.slots} slots)"
                    + (f"; {skipped} jobs already done, skipped" if skipped else ""))
     pending = sorted((j for j in jobs if j["key"] not in done), key=_priority)
@@ -410,6 +429,12 @@ def run_sweep(profile: Profile, out: str | Path, executor, *, resume: bool = Fal
     wall = time.perf_counter() - t0
     figures = build_figures(profile, out, jobs, done, failed, wall_s=wall, executor=executor.name,
                             slots=executor.slots, skipped=skipped)
+    figures["code"] = {"sweep_created": json.loads((out / "sweep.json").read_text()).get("code"),
+                       "this_session": session_code}
+    with open(out / "sessions.jsonl", "a") as fh:  # which code ran which jobs, session after session
+        fh.write(json.dumps({**session_code, "wall_s": round(wall, 1), "executor": executor.name,
+                             "jobs_run": sorted(k for k in done if k not in skipped_keys),
+                             "failed": sorted(failed)}) + "\n")
     write_outputs(profile, out, figures)
     if stream is not None:
         stream.write(f"sweep finished in {_fmt_s(wall)}: {out / 'results.json'}, {out / 'summary.md'}, plots in {out / 'plots'}\n")
