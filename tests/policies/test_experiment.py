@@ -76,6 +76,15 @@ def test_resume_skips_finished_jobs(swept):
     assert ran == []
 
 
+def test_report_only_rewrites_the_figures(swept, tmp_path):
+    out, f, _, _ = swept
+    (out / "results.json").unlink()
+    g = E.report(MICRO, out)
+    assert g["curves"] == f["curves"] and (out / "results.json").exists()
+    with pytest.raises(UserError, match="no sweep"):
+        E.report(MICRO, tmp_path)
+
+
 def test_out_dir_rules(swept, tmp_path):
     out = swept[0]
     with pytest.raises(UserError, match="--resume"):
