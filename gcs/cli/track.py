@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -64,13 +65,19 @@ def run(args: argparse.Namespace) -> int:
 
     tracker = Tracker(cfg, params)
     stats = ReadStats()
+    # --out is written to a hidden file beside it and renamed when the whole log has been read, so a
+    # bad log leaves no half-written output and an older output untouched
     out = sys.stdout if args.out == "-" else None
-    try:
-        if out is None:
-            out = open(args.out, "w", encoding="utf-8")
-    except OSError as exc:
-        raise UserError(f"{args.out}: cannot write ({exc.strerror})") from None
+    tmp_path = None
+    if out is None:
+        target = Path(args.out)
+        tmp_path = target.with_name(f".{target.name}.part")
+        try:
+            out = open(tmp_path, "w", encoding="utf-8")
+        except OSError as exc:
+            raise UserError(f"{args.out}: cannot write ({exc.strerror})") from None
     n_ticks = 0
+    complete = False
     try:
         for t, scans in ticks(read_scans(args.detections, args.skip_bad, stats)):
             ally_pos = allies.at(t) if allies is not None else np.zeros((0, 2))
@@ -81,9 +88,14 @@ def run(args: argparse.Namespace) -> int:
             if scorer is not None and t in truth:
                 truth_allies = telemetry.at(t) if telemetry is not None else ally_pos
                 _score(scorer, tracks.confirmed_only(), truth[t], scans, truth_allies, tracker.last_detection_track)
+        complete = True
     finally:
         if out is not sys.stdout:
             out.close()
+            if complete:
+                os.replace(tmp_path, args.out)
+            else:
+                tmp_path.unlink(missing_ok=True)
         else:
             out.flush()
     summary = {

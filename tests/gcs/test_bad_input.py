@@ -72,13 +72,6 @@ CASES = [
     Case("trial-store-missing", ["trials", "list", "--record", "nostore"], ["no trial store", "nostore"], absent=["nostore"]),
 ]
 
-# rows that failed when written, with the reason (reported to the lead)
-KNOWN = {
-    "detections-unknown-kind": "cuas track opens --out for writing before it reads the log: an empty file is left",
-    "detections-bad-json": "cuas track opens --out for writing before it reads the log: an empty file is left",
-    "detections-keep-old-output": "cuas track truncates an existing --out file before it finds the log is bad",
-}
-
 
 @pytest.mark.parametrize("case", [pytest.param(c, id=c.id) for c in CASES])
 def test_bad_input_is_one_line_exit_2_nothing_half_written(case: Case, tmp_path: Path, capsys, monkeypatch):
