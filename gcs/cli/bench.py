@@ -21,6 +21,20 @@ BENCHES = {
 }
 
 
+def calibration() -> dict[str, float]:
+    """Two figures of the machine itself, so that runs on different machines can be compared: the
+    time of one numpy operation on a tiny array (what the simulation's per-tick cost is made of) and
+    of a pure-Python loop. Best of 5, a fraction of a second."""
+    import timeit
+
+    import numpy as np
+
+    a = np.ones((5, 2))
+    small = min(timeit.repeat(lambda: a + a, number=20_000, repeat=5)) / 20_000
+    loop = min(timeit.repeat("for i in range(10_000): pass", number=20, repeat=5)) / 20 / 10_000
+    return {"calib_numpy_small_op_us": round(small * 1e6, 3), "calib_python_loop_ns": round(loop * 1e9, 2)}
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", choices=sorted(BENCHES), help="which benchmark")
     p.add_argument("--json", action="store_true", help="print one flat JSON object")
@@ -34,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"benchmark {args.name!r} is not available in this build ({exc.name})") from None
     figures = dict(mod.run(quick=args.quick))
     figures.setdefault("machine", f"{platform.machine()} {platform.processor() or ''}".strip())
+    figures.update(calibration())
     if args.json:
         from gcs.cli import emit_json
 

@@ -32,6 +32,8 @@ def test_bench_world_json():
     assert proc.returncode == 0, proc.stderr
     figures = json.loads(proc.stdout)
     assert figures["world_ticks_per_s_5v3"] > 0 and figures["world_ticks_per_s_50v100"] > 0
+    # every benchmark carries the machine's own speed, to compare runs across machines
+    assert 0 < figures["calib_numpy_small_op_us"] < 100 and 0 < figures["calib_python_loop_ns"] < 10_000
 
 
 def test_bad_arguments_exit_2():
