@@ -28,7 +28,7 @@ chromium:
 	  echo "chromium not installed: the viewer screenshot test will be skipped"
 
 test: $(STAMP) chromium
-	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/python -m pytest -q -rs
 
 bench: $(STAMP)
 	$(VENV)/bin/cuas bench world

@@ -31,6 +31,7 @@ from gcs.link.mavlink import MavlinkLink
 from gcs.protocol import codec
 from policies.evaluate import eval_seed
 from tests.gcs._live import SwarmProcess, play_trial, udp_binds
+from tests.gcs.conftest import free_udp_port
 
 KEY = bytes(range(100, 132))
 SEED = eval_seed(0, 0)
@@ -226,22 +227,12 @@ def test_swarm_without_a_key_says_once_it_is_unauthenticated(tmp_path):
 def test_cuas_gcs_without_a_key_says_once_it_is_unauthenticated(tmp_path):
     def run(*extra: str) -> str:
         r = subprocess.run([sys.executable, "-m", "gcs", "gcs", "--no-record", "--quiet", "--connect-timeout", "0.3",
-                            "--listen", f"127.0.0.1:{_free_port()}", *extra], capture_output=True, text=True, timeout=60)
+                            "--listen", f"127.0.0.1:{free_udp_port()}", *extra], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and "no swarm heard" in r.stderr, r.stderr  # nobody there: a clean error
         return r.stderr
 
     err = run()  # (with a key it says nothing: test_gcs_link_without_a_key_... checks the link that prints it)
     assert err.count("unauthenticated") == 1 and "unauthenticated" in err.splitlines()[0], err
-
-
-def _free_port() -> int:
-    import socket
-
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def test_gcs_link_without_a_key_says_once_it_is_unauthenticated(capfd):
@@ -307,10 +298,10 @@ def _pid() -> int:
 def test_adsb_mirror_to_loopback_binds_loopback():
     """``cuas gcs --mirror 127.0.0.1:PORT``: a mirror to loopback targets binds 127.0.0.1. (Its
     socket used to be left unbound, so its first ``sendto`` bound it to 0.0.0.0; fixed.)"""
+    import socket
+
     from gcs.app.station import AdsbMirror
     from policies.tracks import TrackArrays
-
-    import socket
 
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))

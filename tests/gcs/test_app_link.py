@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 
 from gcs import console as C
@@ -12,14 +11,7 @@ from gcs.protocol import codec
 from policies.supervision import Source
 from sim_vehicles.scenario import load_scenario
 from sim_vehicles.swarm import Swarm, SwarmConfig
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from tests.gcs.conftest import free_udp_port
 
 
 def test_an_ally_lost_over_the_link_is_replaced(tmp_path):

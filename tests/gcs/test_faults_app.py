@@ -29,24 +29,17 @@ from gcs.link.mavlink import MavlinkLink
 from gcs.protocol import codec
 from sim_vehicles.world import AllyActions
 from tests.gcs._live import SwarmProcess, play_trial
+from tests.gcs.conftest import free_udp_port
 from tests.gcs.test_faults_link import SHORT_SCENARIO
 
 D = codec.dialect()
-
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 # -- the swarm killed ----------------------------------------------------------------------------
 
 
 def test_swarm_killed_mid_trial_allies_lost_within_3_s_then_found_again():
-    port = _free_port()
+    port = free_udp_port()
     link = MavlinkLink("decoy", listen=("127.0.0.1", port), quiet=True, step_timeout_s=0.1, retries=5)
     try:
         sw = SwarmProcess("decoy", port, seed=0)
@@ -228,7 +221,7 @@ def _record_check(store: Path, trial_id: int) -> dict:
 @pytest.mark.slow
 @pytest.mark.skipif(_gcs_app_missing() is not None, reason=str(_gcs_app_missing()))
 def test_gcs_killed_mid_trial_allies_hold_then_return_new_gcs_carries_on(tmp_path):
-    port = _free_port()
+    port = free_udp_port()
     store = tmp_path / "runs"
     with SwarmProcess("decoy", port, seed=0, lockstep=False, speedup=5.0) as sw:
         obs = Observer(sw.ready["allies"])
@@ -304,7 +297,7 @@ def test_swarm_killed_mid_trial_cuas_gcs_keeps_running_marks_allies_lost_and_tak
     ``cuas gcs`` must keep running while the swarm is gone, mark every ally lost (its
     ``lost_links`` events), and carry on when a swarm comes back on the same port. (It used to
     mark none lost: no tick came, so the station never looked; fixed in the station.)"""
-    port = _free_port()
+    port = free_udp_port()
     sw = SwarmProcess("decoy", port, seed=0, lockstep=False, speedup=5.0)
     g = subprocess.Popen([sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{port}", "--scenario", "decoy",
                           "--no-record", "--quiet", "--json", "--max-ticks", "80", "--connect-timeout", "20"],
