@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	# the CPU build of torch first, so that pip never pulls a CUDA build
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,ray]'
 	# MAVProxy's declared dependencies pull opencv and vtk, which a headless client does not need
 	$(PY) -m pip install -q --no-deps MAVProxy
 	touch $(STAMP)

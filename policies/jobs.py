@@ -273,6 +273,7 @@ class RayExecutor:
         root = str(Path(__file__).resolve().parent.parent)
         env = {"PYTHONPATH": root + os.pathsep + os.environ.get("PYTHONPATH", "")}
         if address == "local":
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # a local instance reports nothing home
             kwargs["num_cpus"] = workers or 2
             kwargs["runtime_env"] = {"env_vars": env}
             self._own = not ray.is_initialized()
