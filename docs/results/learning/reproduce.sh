@@ -35,3 +35,9 @@ printf '%s\n' "--no-q-filter qf0" "--q-filter qf1" |
       --observation truth --link inproc $0 --out "$d" --no-progress --json > "$OUT/train-away-$1.json"
     $CUAS eval --tactic threat --policy "$d/policy.pt" --scenario default --episodes 20 --seed 1 \
       --observation truth --no-progress --json > "$OUT/eval-away-$1.json"'
+
+# 4. the greedy actor early in training: checkpoints of trials 10, 30 and 100, 20 held-out episodes each
+for a in 0.2 0; do for s in 0 1 2; do for k in 000010 000030 000100; do echo "$a $s $k"; done; done; done |
+  xargs -P "$JOBS" -L 1 sh -c '
+    $CUAS eval --tactic threat --policy "$RUNS/a$0-s$1/checkpoints/trial_$2.pt" --scenario default --episodes 20 \
+      --seed 1 --no-progress --json > "$OUT/eval-a$0-s$1-t$2.json"'
