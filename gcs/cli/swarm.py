@@ -57,21 +57,28 @@ def run(args: argparse.Namespace) -> int:
         swarm = Swarm(cfg)
     except OSError as exc:
         raise UserError(f"cannot open the endpoints: {exc.strerror or exc}") from None
-    if key is None:
-        print("cuas swarm: MAVLink link is unauthenticated (no --signing-key)", file=sys.stderr)
-    info = {"event": "ready", "gcs": f"{cfg.gcs[0]}:{cfg.gcs[1]}", "mode": "lockstep" if cfg.lockstep else f"speedup {cfg.speedup:g}",
-            "scenario": swarm.scenario.name, **swarm.addresses()}
-    if args.json:
-        print(json.dumps(info), flush=True)
-    else:
-        print(f"cuas swarm: {swarm.scenario.name}, {swarm.world.n_allies} allies, {swarm.world.n_enemies} enemies, "
-              f"{info['mode']}, sending to {info['gcs']} (clock port {info['clock']})", flush=True)
-    def _terminate(signum, frame):  # SIGTERM: stop serving, close the logs, print the counts
+    def _stop(signum, frame):  # SIGINT or SIGTERM: stop serving, close the logs, print the counts
+        if not swarm.running:  # a second Ctrl-C while closing: give up at once
+            raise KeyboardInterrupt
         swarm.running = False
 
-    signal.signal(signal.SIGTERM, _terminate)
+    # installed before "ready" is announced: a stop requested at any moment after it ends in the
+    # exit counters, never in a KeyboardInterrupt half-way through a statement
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
     try:
-        swarm.run(duration_s=args.duration)
+        if key is None:
+            print("cuas swarm: MAVLink link is unauthenticated (no --signing-key)", file=sys.stderr)
+        info = {"event": "ready", "gcs": f"{cfg.gcs[0]}:{cfg.gcs[1]}",
+                "mode": "lockstep" if cfg.lockstep else f"speedup {cfg.speedup:g}",
+                "scenario": swarm.scenario.name, **swarm.addresses()}
+        if args.json:
+            print(json.dumps(info), flush=True)
+        else:
+            print(f"cuas swarm: {swarm.scenario.name}, {swarm.world.n_allies} allies, {swarm.world.n_enemies} enemies, "
+                  f"{info['mode']}, sending to {info['gcs']} (clock port {info['clock']})", flush=True)
+        if swarm.running:
+            swarm.run(duration_s=args.duration)
     except KeyboardInterrupt:
         pass
     finally:

@@ -71,3 +71,25 @@ def test_sigterm_stops_cleanly(tmp_path):
     assert p.returncode == 0
     assert json.loads(out.splitlines()[-1])["event"] == "exit"
     assert tlog.stat().st_size > 0
+
+
+
+def test_a_stop_right_after_ready_still_prints_the_exit_counters():
+    """SIGINT soon after the ready line, a GCS link listening: the swarm stops cleanly and prints its
+    exit counters. It used to die now and then (about 1 round in 8) with a KeyboardInterrupt raised
+    outside its serving loop: exit 130, no counters. 20 rounds."""
+    from gcs.link.mavlink import MavlinkLink
+    from tests.gcs._live import SwarmProcess
+
+    bad = []
+    for k in range(20):
+        link = MavlinkLink("default", listen=("127.0.0.1", 0), quiet=True)
+        try:
+            sw = SwarmProcess("default", link.address[1], seed=0)
+            link.pump(0.3)
+            stats = sw.stop()
+            if stats.get("event") != "exit" or sw.proc.returncode != 0:
+                bad.append((k, sw.proc.returncode, sw.stderr.strip()[-200:]))
+        finally:
+            link.close()
+    assert not bad, bad
