@@ -14,6 +14,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RUNS = Path("runs/learning")
 WINDOWS = ((1, 10), (11, 50), (51, 100), (101, 200), (201, 300))
+GRID = [(a, s) for a in ("0.2", "0") for s in (0, 1, 2)]  # (advice as in the file names, seed)
 
 
 def load(name: str) -> dict | None:
@@ -33,35 +34,36 @@ def pct(x: float) -> str:
     return f"{100 * x:.0f} %"
 
 
+def advice(a: str) -> str:
+    return pct(float(a))
+
+
 def main() -> None:
     out = sys.stdout
     out.write("| advice | seed | eval success (50 held-out episodes, `threat`) | defeats / time-outs | "
               "training wall time | ticks | updates |\n|---|---|---|---|---|---|---|\n")
-    for a in ("0.2", "0"):
-        for s in (0, 1, 2):
-            ev, tr = load(f"eval-a{a}-s{s}"), load(f"train-a{a}-s{s}")
-            if ev is None or tr is None:
-                out.write(f"| {float(a) * 100:.0f} % | {s} | (not run) | | | | |\n")
-                continue
-            out.write(f"| {float(a) * 100:.0f} % | {s} | **{pct(ev['success_rate'])}** | {ev['defeats']} / {ev['timeouts']} | "
-                      f"{tr['wall_s'] / 60:.1f} min | {tr['ticks']:,} | {tr['updates']:,} |\n")
+    for a, s in GRID:
+        ev, tr = load(f"eval-a{a}-s{s}"), load(f"train-a{a}-s{s}")
+        if ev is None or tr is None:
+            out.write(f"| {advice(a)} | {s} | (not run) | | | | |\n")
+            continue
+        out.write(f"| {advice(a)} | {s} | **{pct(ev['success_rate'])}** | {ev['defeats']} / {ev['timeouts']} | "
+                  f"{tr['wall_s'] / 60:.1f} min | {tr['ticks']:,} | {tr['updates']:,} |\n")
     out.write("\n| advice | seed | " + " | ".join(f"trials {a}-{b}" for a, b in WINDOWS)
               + " | first trial with 20-trial success ≥ 80 % |\n|---|---|" + "---|" * (len(WINDOWS) + 1) + "\n")
-    for a in ("0.2", "0"):
-        for s in (0, 1, 2):
-            rows = trials(a, s)
-            if not rows:
-                continue
-            ok = [r["outcome"] == "success" for r in rows]
-            cells = [pct(sum(ok[i - 1:j]) / len(ok[i - 1:j])) if len(ok) >= j else "" for i, j in WINDOWS]
-            first = next((int(r["trial"]) for r in rows if int(r["trial"]) >= 20 and float(r["success_rate_20"]) >= 0.8), None)
-            out.write(f"| {float(a) * 100:.0f} % | {s} | " + " | ".join(cells) + f" | {first if first else 'never'} |\n")
+    for a, s in GRID:
+        rows = trials(a, s)
+        if not rows:
+            continue
+        ok = [r["outcome"] == "success" for r in rows]
+        cells = [pct(sum(ok[i - 1:j]) / len(ok[i - 1:j])) if len(ok) >= j else "" for i, j in WINDOWS]
+        first = next((int(r["trial"]) for r in rows if int(r["trial"]) >= 20 and float(r["success_rate_20"]) >= 0.8), None)
+        out.write(f"| {advice(a)} | {s} | " + " | ".join(cells) + f" | {first if first else 'never'} |\n")
     out.write("\n| advice | seed | greedy actor after 10 trials | after 30 | after 100 | after 300 |\n|---|---|---|---|---|---|\n")
-    for a in ("0.2", "0"):
-        for s in (0, 1, 2):
-            evs = [load(f"eval-a{a}-s{s}-t{k:06d}") for k in (10, 30, 100)] + [load(f"eval-a{a}-s{s}")]
-            if any(evs):
-                out.write(f"| {float(a) * 100:.0f} % | {s} | " + " | ".join(pct(e["success_rate"]) if e else "" for e in evs) + " |\n")
+    for a, s in GRID:
+        evs = [load(f"eval-a{a}-s{s}-t{k:06d}") for k in (10, 30, 100)] + [load(f"eval-a{a}-s{s}")]
+        if any(evs):
+            out.write(f"| {advice(a)} | {s} | " + " | ".join(pct(e["success_rate"]) if e else "" for e in evs) + " |\n")
     out.write("\n")
     for name, label in (("eval-heuristic-default", "`heuristic` + `threat` on `default`"),
                         ("eval-pretrained-default", "`pretrained` + `threat` on `default`"),
