@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from estimator import kernels
 from estimator.measurement import sym2_inv
 
 
@@ -36,28 +37,9 @@ def update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r: np.ndarray) -> tuple[
 
     Returns ``x, P, innovation y (M, 2), S (M, 3)``.
     """
-    s = np.empty_like(r)
-    s[:, 0] = p[:, 0, 0] + r[:, 0]
-    s[:, 1] = p[:, 0, 1] + r[:, 1]
-    s[:, 2] = p[:, 1, 1] + r[:, 2]
-    s_inv, _ = sym2_inv(s)
-    si = np.empty((r.shape[0], 2, 2))
-    si[:, 0, 0] = s_inv[:, 0]
-    si[:, 0, 1] = si[:, 1, 0] = s_inv[:, 1]
-    si[:, 1, 1] = s_inv[:, 2]
-    ph = p[:, :, :2]  # P H^T, (M, 4, 2)
-    k = ph @ si  # (M, 4, 2)
-    y = z - x[:, :2]
-    x_new = x + np.einsum("mij,mj->mi", k, y)
-    ikh = np.broadcast_to(np.eye(4), p.shape).copy()
-    ikh[:, :, :2] -= k
-    rr = np.empty((r.shape[0], 2, 2))
-    rr[:, 0, 0] = r[:, 0]
-    rr[:, 0, 1] = rr[:, 1, 0] = r[:, 1]
-    rr[:, 1, 1] = r[:, 2]
-    p_new = ikh @ p @ ikh.transpose(0, 2, 1) + k @ rr @ k.transpose(0, 2, 1)
-    p_new = 0.5 * (p_new + p_new.transpose(0, 2, 1))
-    return x_new, p_new, y, s
+    f = np.ascontiguousarray
+    return kernels.kf_update(f(x, dtype=float).reshape(-1, 4), f(p, dtype=float).reshape(-1, 4, 4),
+                             f(z, dtype=float).reshape(-1, 2), f(r, dtype=float).reshape(-1, 3))
 
 
 def fuse_measurements(
@@ -69,14 +51,5 @@ def fuse_measurements(
     ``0..n_tracks-1``, the fused ``z_f`` (n, 2), ``R_f`` (n, 3) and the detection count (n,);
     rows with no detection are NaN.
     """
-    info, _ = sym2_inv(r)
-    a = np.bincount(track, info[:, 0], n_tracks)
-    b = np.bincount(track, info[:, 1], n_tracks)
-    c = np.bincount(track, info[:, 2], n_tracks)
-    ex = np.bincount(track, info[:, 0] * z[:, 0] + info[:, 1] * z[:, 1], n_tracks)
-    ey = np.bincount(track, info[:, 1] * z[:, 0] + info[:, 2] * z[:, 1], n_tracks)
-    count = np.bincount(track, minlength=n_tracks)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rf, _ = sym2_inv(np.stack((a, b, c), axis=1))
-        zf = np.stack((rf[:, 0] * ex + rf[:, 1] * ey, rf[:, 1] * ex + rf[:, 2] * ey), axis=1)
-    return zf, rf, count
+    return kernels.fuse(np.ascontiguousarray(track, dtype=np.int64), np.ascontiguousarray(z, dtype=float).reshape(-1, 2),
+                        np.ascontiguousarray(r, dtype=float).reshape(-1, 3), int(n_tracks))

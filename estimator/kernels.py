@@ -1,0 +1,299 @@
+"""Compiled loops of the tracker's hot paths (numba, compiled once and cached on disk).
+
+A tick of the ``overloaded`` scenario brings ~2,500 detections for ~150 tracks and 50 allies;
+done as numpy array operations, each of the tracker's steps is a few dozen calls on small
+arrays, and the per-call overhead, not the arithmetic, is the cost. These loops do the same
+arithmetic in the same order (no ``fastmath``: no reassociation, no fused multiply-add), so
+they give the same numbers as the array code they replace.
+
+- ``strip_pairs``: the (detection, target) pairs within a box, from the targets bucketed in a
+  regular grid of cells (each detection visits the cells its box touches);
+- ``gate_pairs``: the same search with the Mahalanobis test ``d^2 <= gate`` in the loop;
+- ``fuse``: per-track information-weighted fusion of detections (``kalman.fuse_measurements``).
+
+The first call in a fresh environment compiles (a few seconds) and writes the machine code
+beside this file (``__pycache__``, or numba's user cache where that is read-only); later
+processes load it in milliseconds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_I64 = np.int64
+
+
+@njit(cache=True)
+def _grow(a, n):
+    out = np.empty(max(2 * a.shape[0], n + 16), dtype=a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
+def _grid(tgt, cell):
+    """Targets bucketed in a regular grid of square cells (side ``cell``, grown so that there
+    are at most ``16 n + 64`` cells): ``order`` lists the targets cell by cell (row-major, each
+    cell's targets in index order), ``start[c]:start[c + 1]`` is cell ``c``'s slice. Non-finite
+    targets are left out. Returns ``order, start, x0, y0, 1 / cell, ncx, ncy``."""
+    n = tgt.shape[0]
+    x0 = y0 = np.inf
+    x1 = y1 = -np.inf
+    for k in range(n):
+        x, y = tgt[k, 0], tgt[k, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            x0, x1, y0, y1 = min(x0, x), max(x1, x), min(y0, y), max(y1, y)
+    if not x0 <= x1:  # no finite target
+        return np.zeros(0, dtype=_I64), np.zeros(2, dtype=_I64), 0.0, 0.0, 1.0, 1, 1
+    if not (cell > 0 and math.isfinite(cell)):
+        cell = max(x1 - x0, y1 - y0, 1.0)
+    limit = 16 * n + 64
+    while True:
+        ncx, ncy = int((x1 - x0) / cell) + 1, int((y1 - y0) / cell) + 1
+        if ncx * ncy <= limit:
+            break
+        cell *= 1.5
+    inv = 1.0 / cell
+    cell_of = np.full(n, -1, dtype=_I64)
+    start = np.zeros(ncx * ncy + 1, dtype=_I64)
+    for k in range(n):
+        x, y = tgt[k, 0], tgt[k, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            c = min(int((y - y0) * inv), ncy - 1) * ncx + min(int((x - x0) * inv), ncx - 1)
+            cell_of[k] = c
+            start[c + 1] += 1
+    for c in range(ncx * ncy):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(start[ncx * ncy], dtype=_I64)
+    for k in range(n):
+        c = cell_of[k]
+        if c >= 0:
+            order[fill[c]] = k
+            fill[c] += 1
+    return order, start, x0, y0, inv, ncx, ncy
+
+
+@njit(cache=True)
+def _span(v, r, v0, inv, nc):
+    """The cells ``lo..hi`` (inclusive, clipped) that ``[v - r, v + r]`` touches; ``lo > hi``
+    for none. A margin keeps rounding from dropping a cell on the boundary."""
+    if not math.isfinite(r):
+        return 0, nc - 1
+    m = r * (1.0 + 1e-9) + 1e-9
+    a, b = (v - m - v0) * inv, (v + m - v0) * inv
+    if not (b >= 0 and a < nc):
+        return 1, 0
+    return (0 if a < 0 else int(a)), (nc - 1 if b >= nc - 1 else int(b))
+
+
+@njit(cache=True)
+def strip_pairs(det, tgt, radius):
+    """Pairs ``(i, k)`` with ``|det_i - tgt_k| <= radius_i`` in x and in y; detection-major,
+    the targets of one detection cell by cell."""
+    n_d, n_t = det.shape[0], tgt.shape[0]
+    out_d = np.empty(max(16, 4 * n_d), dtype=_I64)
+    out_t = np.empty_like(out_d)
+    n = 0
+    if n_d == 0 or n_t == 0:
+        return out_d[:0], out_t[:0]
+    order, start, x0, y0, inv, ncx, ncy = _grid(tgt, 2.0 * np.median(radius))
+    for i in range(n_d):
+        xd, yd, r = det[i, 0], det[i, 1], radius[i]
+        cx0, cx1 = _span(xd, r, x0, inv, ncx)
+        cy0, cy1 = _span(yd, r, y0, inv, ncy)
+        for cy in range(cy0, cy1 + 1):
+            for c in range(cy * ncx + cx0, cy * ncx + cx1 + 1):
+                for j in range(start[c], start[c + 1]):
+                    k = order[j]
+                    if abs(xd - tgt[k, 0]) <= r and abs(yd - tgt[k, 1]) <= r:
+                        if n == out_d.shape[0]:
+                            out_d, out_t = _grow(out_d, n), _grow(out_t, n)
+                        out_d[n], out_t[n] = i, k
+                        n += 1
+    return out_d[:n], out_t[:n]
+
+
+@njit(cache=True)
+def _max_eig(a, b, c):
+    """Largest eigenvalue of ``[[a, b], [b, c]]`` (for search bounds only: ``sqrt``, not the
+    slower ``hypot``)."""
+    h = 0.5 * (a - c)
+    return 0.5 * (a + c) + math.sqrt(h * h + b * b)
+
+
+GROUP_BOUNDS_M2 = (25.0, 400.0)  # targets are searched in groups of similar spread (largest position variance)
+
+
+@njit(cache=True)
+def _candidates(det, det_cov, pxx, pyy, gate_chi2, grid):
+    """How many targets the detections' search boxes hold (an upper bound of the pairs)."""
+    order, start, x0, y0, inv, ncx, ncy = grid
+    total = 0
+    for i in range(det.shape[0]):
+        cx0, cx1 = _span(det[i, 0], math.sqrt(gate_chi2 * (det_cov[i, 0] + pxx)), x0, inv, ncx)
+        cy0, cy1 = _span(det[i, 1], math.sqrt(gate_chi2 * (det_cov[i, 2] + pyy)), y0, inv, ncy)
+        if cx1 >= cx0:
+            for cy in range(cy0, cy1 + 1):
+                total += start[cy * ncx + cx1 + 1] - start[cy * ncx + cx0]
+    return total
+
+
+@njit(cache=True)
+def _gate_group(det, det_cov, tgt, tgt_cov, members, pxx, pyy, gate_chi2, grid, out_d, out_t, out_d2, out_ld, n):
+    """Append the gated pairs of the targets ``members`` (bucketed in ``grid``, their largest
+    position variances ``pxx``, ``pyy``) from ``n`` on; returns the new count."""
+    order, start, x0, y0, inv, ncx, ncy = grid
+    for i in range(det.shape[0]):
+        xd, yd = det[i, 0], det[i, 1]
+        r0, r1, r2 = det_cov[i, 0], det_cov[i, 1], det_cov[i, 2]
+        # d^2 <= gate bounds |y_x| by sqrt(gate * S_xx) and |y_y| by sqrt(gate * S_yy)
+        cx0, cx1 = _span(xd, math.sqrt(gate_chi2 * (r0 + pxx)), x0, inv, ncx)
+        cy0, cy1 = _span(yd, math.sqrt(gate_chi2 * (r2 + pyy)), y0, inv, ncy)
+        if cx1 < cx0:
+            continue
+        for cy in range(cy0, cy1 + 1):
+            # the cells cx0..cx1 of a row are contiguous in ``order``
+            for j in range(start[cy * ncx + cx0], start[cy * ncx + cx1 + 1]):
+                k = members[order[j]]
+                a, b = xd - tgt[k, 0], yd - tgt[k, 1]
+                s0, s1, s2 = r0 + tgt_cov[k, 0], r1 + tgt_cov[k, 1], r2 + tgt_cov[k, 2]
+                dt = s0 * s2 - s1 * s1
+                d2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / dt
+                if d2 <= gate_chi2:
+                    out_d[n] = i
+                    out_t[n] = k
+                    out_d2[n] = d2
+                    out_ld[n] = math.log(dt)
+                    n += 1
+    return n
+
+
+@njit(cache=True)
+def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
+    """Pairs with ``d^2 = y^T S^-1 y <= gate_chi2`` (``y = z - x``, ``S = R + P``); returns
+    ``det, tgt, d2, ln det S``. Covariances are ``(n, 3)`` ``[xx, xy, yy]``.
+
+    ``d^2 <= gate`` bounds ``|y_x|`` by ``sqrt(gate * S_xx)`` and ``|y_y|`` by ``sqrt(gate * S_yy)``:
+    each detection's search box. Targets are searched in groups of similar spread
+    (``GROUP_BOUNDS_M2``, one grid each), so that one wide track does not widen every
+    detection's search; pairs come group by group, detection-major within a group."""
+    n_d, n_t = det.shape[0], tgt.shape[0]
+    if n_d == 0 or n_t == 0:
+        e = np.zeros(0, dtype=_I64)
+        return e, e.copy(), np.zeros(0), np.zeros(0)
+    lam_med = 0.0
+    for i in range(n_d):
+        lam_med += _max_eig(det_cov[i, 0], det_cov[i, 1], det_cov[i, 2]) / n_d
+    group = np.empty(n_t, dtype=_I64)
+    lam_g = np.zeros(3)
+    pxx = np.zeros(3)
+    pyy = np.zeros(3)
+    for k in range(n_t):
+        lam = _max_eig(tgt_cov[k, 0], tgt_cov[k, 1], tgt_cov[k, 2])
+        g = 0 if lam <= GROUP_BOUNDS_M2[0] else (1 if lam <= GROUP_BOUNDS_M2[1] else 2)
+        group[k] = g
+        lam_g[g] = max(lam_g[g], lam)
+        pxx[g] = max(pxx[g], tgt_cov[k, 0])
+        pyy[g] = max(pyy[g], tgt_cov[k, 2])
+    members0 = np.flatnonzero(group == 0)
+    members1 = np.flatnonzero(group == 1)
+    members2 = np.flatnonzero(group == 2)
+    # cells about the size of a typical search box
+    grid0 = _grid(tgt[members0], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[0])))
+    grid1 = _grid(tgt[members1], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[1])))
+    grid2 = _grid(tgt[members2], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[2])))
+    cap = (_candidates(det, det_cov, pxx[0], pyy[0], gate_chi2, grid0)
+           + _candidates(det, det_cov, pxx[1], pyy[1], gate_chi2, grid1)
+           + _candidates(det, det_cov, pxx[2], pyy[2], gate_chi2, grid2))
+    out_d = np.empty(cap, dtype=_I64)
+    out_t = np.empty(cap, dtype=_I64)
+    out_d2 = np.empty(cap)
+    out_ld = np.empty(cap)
+    n = 0
+    n = _gate_group(det, det_cov, tgt, tgt_cov, members0, pxx[0], pyy[0], gate_chi2, grid0, out_d, out_t, out_d2, out_ld, n)
+    n = _gate_group(det, det_cov, tgt, tgt_cov, members1, pxx[1], pyy[1], gate_chi2, grid1, out_d, out_t, out_d2, out_ld, n)
+    n = _gate_group(det, det_cov, tgt, tgt_cov, members2, pxx[2], pyy[2], gate_chi2, grid2, out_d, out_t, out_d2, out_ld, n)
+    return out_d[:n], out_t[:n], out_d2[:n], out_ld[:n]
+
+
+@njit(cache=True)
+def fuse(track, z, r, n_tracks):
+    """Information-weighted fusion per track: ``z_f`` (n, 2), ``R_f`` (n, 3), count (n,); NaN
+    rows for tracks without a detection. Sums in input order, as ``np.bincount``."""
+    acc = np.zeros((n_tracks, 5))
+    count = np.zeros(n_tracks, dtype=_I64)
+    for i in range(track.shape[0]):
+        m = track[i]
+        a, b, c = r[i, 0], r[i, 1], r[i, 2]
+        det = a * c - b * b
+        ia, ib, ic = c / det, -b / det, a / det
+        acc[m, 0] += ia
+        acc[m, 1] += ib
+        acc[m, 2] += ic
+        acc[m, 3] += ia * z[i, 0] + ib * z[i, 1]
+        acc[m, 4] += ib * z[i, 0] + ic * z[i, 1]
+        count[m] += 1
+    zf = np.empty((n_tracks, 2))
+    rf = np.empty((n_tracks, 3))
+    for m in range(n_tracks):
+        if count[m] == 0:
+            zf[m, 0] = zf[m, 1] = np.nan
+            rf[m, 0] = rf[m, 1] = rf[m, 2] = np.nan
+            continue
+        a, b, c = acc[m, 0], acc[m, 1], acc[m, 2]
+        det = a * c - b * b
+        f0, f1, f2 = c / det, -b / det, a / det
+        rf[m, 0], rf[m, 1], rf[m, 2] = f0, f1, f2
+        zf[m, 0] = f0 * acc[m, 3] + f1 * acc[m, 4]
+        zf[m, 1] = f1 * acc[m, 3] + f2 * acc[m, 4]
+    return zf, rf, count
+
+
+@njit(cache=True)
+def kf_update(x, p, z, r):
+    """Kalman update of each row with a position measurement (``H = [I 0]``), Joseph form;
+    returns new ``x`` (M, 4), ``P`` (M, 4, 4), the innovation ``y`` (M, 2) and ``S`` (M, 3)."""
+    m = x.shape[0]
+    x_new = np.empty_like(x)
+    p_new = np.empty_like(p)
+    y = np.empty((m, 2))
+    s = np.empty((m, 3))
+    k = np.empty((4, 2))
+    a = np.empty((4, 4))  # I - K H
+    t = np.empty((4, 4))
+    for n in range(m):
+        s0, s1, s2 = p[n, 0, 0] + r[n, 0], p[n, 0, 1] + r[n, 1], p[n, 1, 1] + r[n, 2]
+        s[n, 0], s[n, 1], s[n, 2] = s0, s1, s2
+        det = s0 * s2 - s1 * s1
+        i0, i1, i2 = s2 / det, -s1 / det, s0 / det
+        y0, y1 = z[n, 0] - x[n, 0], z[n, 1] - x[n, 1]
+        y[n, 0], y[n, 1] = y0, y1
+        for i in range(4):
+            k[i, 0] = p[n, i, 0] * i0 + p[n, i, 1] * i1
+            k[i, 1] = p[n, i, 0] * i1 + p[n, i, 1] * i2
+            x_new[n, i] = x[n, i] + (k[i, 0] * y0 + k[i, 1] * y1)
+            for j in range(4):
+                a[i, j] = (1.0 if i == j else 0.0) - (k[i, j] if j < 2 else 0.0)
+        for i in range(4):  # t = A P
+            for j in range(4):
+                acc = 0.0
+                for q in range(4):
+                    acc += a[i, q] * p[n, q, j]
+                t[i, j] = acc
+        for i in range(4):  # A P A^T + K R K^T
+            kr0 = k[i, 0] * r[n, 0] + k[i, 1] * r[n, 1]
+            kr1 = k[i, 0] * r[n, 1] + k[i, 1] * r[n, 2]
+            for j in range(4):
+                acc = 0.0
+                for q in range(4):
+                    acc += t[i, q] * a[j, q]
+                p_new[n, i, j] = acc + (kr0 * k[j, 0] + kr1 * k[j, 1])
+        for i in range(4):
+            for j in range(i, 4):
+                v = 0.5 * (p_new[n, i, j] + p_new[n, j, i])
+                p_new[n, i, j] = p_new[n, j, i] = v
+    return x_new, p_new, y, s
