@@ -9,6 +9,8 @@ Probabilities are floored at 1e-6 so that a track can always change its mind. Th
 ``payload`` is the most probable class once its probability reaches ``payload_confident_prob``,
 -1 (unknown) before.
 
+The update runs as a compiled loop (``kernels.classify``, called by the tracker).
+
 GCS control: a track that has been given an RF detection is GCS-controlled (``g = 1``) from then
 on (RF sensors only hear drones flown by a GCS; the flag is kept, not decayed).
 """
@@ -26,20 +28,10 @@ def prior(n: int) -> np.ndarray:
     return np.full((n, N_CLASSES), -np.log(N_CLASSES))
 
 
-def payload_update(logp: np.ndarray, track: np.ndarray, cls: np.ndarray, correct_prob: float) -> np.ndarray:
-    """Fold EO reports ``cls`` (values 0..3) of tracks ``track`` into ``logp`` (M, 4); returns new logp."""
-    if track.size == 0:
-        return logp
-    m = logp.shape[0]
-    counts = np.bincount(track * N_CLASSES + cls, minlength=m * N_CLASSES).reshape(m, N_CLASSES).astype(float)
-    n = counts.sum(axis=1, keepdims=True)
-    lp, lq = np.log(correct_prob), np.log((1.0 - correct_prob) / (N_CLASSES - 1) + 1e-300)
-    out = logp + counts * lp + (n - counts) * lq
-    out -= out.max(axis=1, keepdims=True)
-    out -= np.log(np.exp(out).sum(axis=1, keepdims=True))
-    out = np.maximum(out, np.log(PROB_FLOOR))
-    out -= np.log(np.exp(out).sum(axis=1, keepdims=True))
-    return out
+def log_likelihoods(correct_prob: float) -> tuple[float, float, float]:
+    """``ln p`` of a correct report, ``ln (1 - p)/3`` of each wrong one, and the log floor."""
+    return (float(np.log(correct_prob)), float(np.log((1.0 - correct_prob) / (N_CLASSES - 1) + 1e-300)),
+            float(np.log(PROB_FLOOR)))
 
 
 def payload_decision(logp: np.ndarray, confident_prob: float) -> tuple[np.ndarray, np.ndarray]:

@@ -297,3 +297,183 @@ def kf_update(x, p, z, r):
                 v = 0.5 * (p_new[n, i, j] + p_new[n, j, i])
                 p_new[n, i, j] = p_new[n, j, i] = v
     return x_new, p_new, y, s
+
+
+@njit(cache=True)
+def _dense_labels(col):
+    """Column labels ``0..n-1`` (in order of value) of ``col``, and ``n``."""
+    hi = 0
+    for c in col:
+        hi = max(hi, c)
+    if hi <= 64 * max(col.shape[0], 1024):
+        seen = np.zeros(hi + 1, dtype=_I64)
+        for c in col:
+            seen[c] = 1
+        n = 0
+        for v in range(hi + 1):
+            if seen[v]:
+                seen[v] = n
+                n += 1
+        out = np.empty_like(col)
+        for i in range(col.shape[0]):
+            out[i] = seen[col[i]]
+        return out, n
+    order = np.argsort(col, kind="mergesort")
+    out = np.empty_like(col)
+    n = -1
+    prev = -1
+    for j in range(order.shape[0]):
+        c = col[order[j]]
+        if j == 0 or c != prev:
+            n += 1
+            prev = c
+        out[order[j]] = n
+    return out, n + 1
+
+
+@njit(cache=True)
+def presolve(det, col, cost, n_det):
+    """The association's easy part (see ``association.assign``): unambiguous pairs and stars.
+
+    Returns ``col_of_det`` (n_det,) with -1 where not (yet) assigned, the mask of pairs left
+    for the solver, and the number of ambiguous pairs."""
+    out = np.full(n_det, -1, dtype=_I64)
+    n_p = det.shape[0]
+    rest = np.zeros(n_p, dtype=np.bool_)
+    if n_p == 0:
+        return out, rest, 0
+    cinv, n_col = _dense_labels(col)
+    n_cand = np.zeros(n_det, dtype=_I64)
+    c_count = np.zeros(n_col, dtype=_I64)
+    for i in range(n_p):
+        n_cand[det[i]] += 1
+        c_count[cinv[i]] += 1
+    shared_col = np.zeros(n_det, dtype=_I64)  # pairs of a detection whose column others share
+    shared_det = np.zeros(n_col, dtype=_I64)  # pairs of a column whose detection has other columns
+    n_amb = 0
+    for i in range(n_p):
+        nc, cc = n_cand[det[i]], c_count[cinv[i]]
+        if nc == 1 and cc == 1:
+            out[det[i]] = col[i]
+        else:
+            n_amb += 1
+            if cc > 1:
+                shared_col[det[i]] += 1
+            if nc > 1:
+                shared_det[cinv[i]] += 1
+    if n_amb == 0:
+        return out, rest, 0
+    best_d = np.full(n_det, -1, dtype=_I64)  # cheapest pair of each star detection
+    best_c = np.full(n_col, -1, dtype=_I64)  # cheapest pair of each star column
+    for i in range(n_p):
+        d, c = det[i], cinv[i]
+        if n_cand[d] == 1 and c_count[c] == 1:
+            continue
+        if shared_col[d] == 0:
+            if best_d[d] < 0 or cost[i] < cost[best_d[d]]:
+                best_d[d] = i
+        elif shared_det[c] == 0:
+            if best_c[c] < 0 or cost[i] < cost[best_c[c]]:
+                best_c[c] = i
+        else:
+            rest[i] = True
+    for d in range(n_det):
+        if best_d[d] >= 0:
+            out[d] = col[best_d[d]]
+    for c in range(n_col):
+        if best_c[c] >= 0:
+            out[det[best_c[c]]] = col[best_c[c]]
+    return out, rest, n_amb
+
+
+@njit(cache=True)
+def dense_problem(rows, cols, cost, infeasible):
+    """The cost matrix of the pairs: distinct rows and columns (ascending) and the matrix
+    (``infeasible`` where no pair; the cheapest of duplicate pairs)."""
+    ur = np.unique(rows)
+    uc = np.unique(cols)
+    m = np.full((ur.shape[0], uc.shape[0]), infeasible)
+    for i in range(rows.shape[0]):
+        a = np.searchsorted(ur, rows[i])
+        b = np.searchsorted(uc, cols[i])
+        if cost[i] < m[a, b]:
+            m[a, b] = cost[i]
+    return ur, uc, m
+
+
+@njit(cache=True)
+def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs):
+    """Per-detection arrays of a tick from the concatenated detections of its scans: keeps the
+    detections with every coordinate within ``max_abs`` (NaN fails); payloads outside 0..3
+    become -1. Returns ``pos, sensor_pos, scan, kind, payload, src, n_bad``."""
+    k = pos.shape[0]
+    o_pos = np.empty((k, 2))
+    o_spos = np.empty((k, 2))
+    o_scan = np.empty(k, dtype=_I64)
+    o_kind = np.empty(k, dtype=_I64)
+    o_pay = np.empty(k, dtype=_I64)
+    o_src = np.empty(k, dtype=_I64)
+    n = 0
+    i = 0
+    for s in range(lens.shape[0]):
+        sx, sy = scan_pos[s, 0], scan_pos[s, 1]
+        for _ in range(lens[s]):
+            x, y = pos[i, 0], pos[i, 1]
+            if abs(x) <= max_abs and abs(y) <= max_abs:
+                o_pos[n, 0], o_pos[n, 1] = x, y
+                o_spos[n, 0], o_spos[n, 1] = sx, sy
+                o_scan[n] = s
+                o_kind[n] = scan_kind[s]
+                p = payload[i]
+                o_pay[n] = p if 0 <= p <= 3 else -1
+                o_src[n] = i
+                n += 1
+            i += 1
+    return o_pos[:n], o_spos[:n], o_scan[:n], o_kind[:n], o_pay[:n], o_src[:n], k - n
+
+
+@njit(cache=True)
+def classify(track, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_code, gr_code, log_p, log_q, log_floor):
+    """``Tracker._classify`` in place: onboard/ground flags, GCS control from RF, and the
+    payload update of ``classify.payload_update`` (log-probabilities ``logp`` (M, 4))."""
+    m, n_cls = logp.shape
+    seen = np.zeros(m, dtype=np.bool_)
+    onb = np.zeros(m, dtype=np.bool_)
+    counts = np.zeros((m, n_cls))
+    any_eo = False
+    for i in range(track.shape[0]):
+        t = track[i]
+        seen[t] = True
+        if kind[i] != gr_code:
+            onb[t] = True
+        if kind[i] == eo_code and payload[i] >= 0:
+            counts[t, payload[i]] += 1.0
+            any_eo = True
+        if kind[i] == rf_code:
+            gcs[t] = True
+            rf_now[t] = True
+    for t in range(m):
+        if seen[t]:
+            onboard[t] = onb[t]
+    if not any_eo:
+        return
+    for t in range(m):
+        n = 0.0
+        for c in range(n_cls):
+            n += counts[t, c]
+        hi = -np.inf
+        for c in range(n_cls):
+            logp[t, c] = logp[t, c] + counts[t, c] * log_p + (n - counts[t, c]) * log_q
+            hi = max(hi, logp[t, c])
+        total = 0.0
+        for c in range(n_cls):
+            logp[t, c] -= hi
+            total += math.exp(logp[t, c])
+        lt = math.log(total)
+        total = 0.0
+        for c in range(n_cls):  # normalise, floor, normalise again
+            logp[t, c] = max(logp[t, c] - lt, log_floor)
+            total += math.exp(logp[t, c])
+        lt = math.log(total)
+        for c in range(n_cls):
+            logp[t, c] -= lt

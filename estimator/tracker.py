@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator import classify, initiator
+from estimator import classify, initiator, kernels
 from estimator.association import assign
 from estimator.config import SensorNoise, TrackerConfig
 from estimator.filters import IMMCV, FilterpyCV, KalmanCV
@@ -232,16 +232,17 @@ class Tracker:
     # -- input ------------------------------------------------------------------------------
 
     def _flatten(self, scans: list[Scan]) -> _Batch:
-        """Scans to flat arrays: a vectorised path for well-formed input, a checking one otherwise."""
+        """Scans to flat arrays: a compiled path for well-formed input, a checking one otherwise."""
         try:
-            b, self._rf_sensors = self._flatten_fast(scans)
+            fast = self._flatten_fast(scans)
         except (ValueError, TypeError, AttributeError, IndexError):
-            b = None
-        else:
-            self._n_input = b.pos.shape[0] if b is not None else 0
-        if b is None:
-            b = self._flatten_checked(scans)
-            self._rf_sensors = self._rf_positions(scans)
+            fast = None
+        if fast is not None:
+            b, self._rf_sensors, self._n_input, n_bad = fast
+            self.stats.bad_detections += n_bad
+            return b
+        b = self._flatten_checked(scans)
+        self._rf_sensors = self._rf_positions(scans)
         ok = (np.abs(b.pos) <= MAX_ABS_POS_M).all(axis=1) & (np.abs(b.spos) <= MAX_ABS_POS_M).all(axis=1)
         if not ok.all():
             self.stats.bad_detections += int((~ok).sum())
@@ -249,29 +250,31 @@ class Tracker:
         return b
 
     @staticmethod
-    def _flatten_fast(scans: list[Scan]) -> tuple[_Batch | None, np.ndarray]:
+    def _flatten_fast(scans: list[Scan]) -> tuple[_Batch, np.ndarray, int, int] | None:
+        """``(batch, RF sensor positions, input detections, bad detections)``, or None for input
+        that needs the checking path."""
         if not scans:
-            return None, np.zeros((0, 2))
+            return None
         kinds_raw, spos_l, pos_l, pay_l = zip(*map(_SCAN_FIELDS, scans))
         kinds_l = list(map(KIND_CODE.get, kinds_raw))
         if None in kinds_l:
-            return None, np.zeros((0, 2))
+            return None
         lens_l = list(map(len, pos_l))
         if lens_l != list(map(len, pay_l)):
-            return None, np.zeros((0, 2))
-        kinds = np.array(kinds_l)
+            return None
+        kinds = np.array(kinds_l, dtype=np.int64)
         spos = np.concatenate(spos_l).astype(float, copy=False).reshape(-1, 2)
         if spos.shape != (len(scans), 2) or not (np.abs(spos) <= MAX_ABS_POS_M).all():
-            return None, np.zeros((0, 2))
-        lens = np.array(lens_l)
+            return None
+        lens = np.array(lens_l, dtype=np.int64)
         pos = np.concatenate(pos_l).astype(float, copy=False)
         payload = np.concatenate(pay_l)
         if pos.shape != (int(lens.sum()), 2) or payload.shape != (pos.shape[0],) or payload.dtype.kind not in "iu":
-            return None, np.zeros((0, 2))
-        payload = np.where((payload >= 0) & (payload <= 3), payload, -1).astype(np.int64, copy=False)
-        scan_i = np.repeat(np.arange(len(scans)), lens)
-        return (_Batch(pos, spos.take(scan_i, axis=0), scan_i, kinds.take(scan_i), payload, np.arange(pos.shape[0])),
-                spos[kinds == RF_CODE])
+            return None
+        f = np.ascontiguousarray
+        p, sp, sc, kd, pl, src, n_bad = kernels.flatten(f(pos), f(spos), lens, kinds, f(payload, dtype=np.int64),
+                                                        MAX_ABS_POS_M)
+        return _Batch(p, sp, sc, kd, pl, src), spos[kinds == RF_CODE], pos.shape[0], n_bad
 
     def _flatten_checked(self, scans: list[Scan]) -> _Batch:
         pos, spos, scan_i, kind, payload, src = [], [], [], [], [], []
@@ -487,17 +490,12 @@ class Tracker:
         return got, cand[col_of[got] % cand.size]
 
     def _classify(self, track: np.ndarray, kind: np.ndarray, payload: np.ndarray) -> None:
-        onboard = np.bincount(track, weights=kind != GR_CODE, minlength=self.n_tracks) > 0
-        seen = np.bincount(track, minlength=self.n_tracks) > 0
-        self._cols["onboard"] = np.where(seen, onboard, self._cols["onboard"])
-        eo = (kind == EO_CODE) & (payload >= 0)
-        if eo.any():
-            self._cols["logp"] = classify.payload_update(self._cols["logp"], track[eo], payload[eo],
-                                                         self.config.payload_correct_prob)
-        rf = kind == RF_CODE
-        if rf.any():
-            self._cols["gcs"][track[rf]] = True
-            self._cols["rf_now"][track[rf]] = True
+        """Onboard/ground flags, GCS control from RF and the payload update (``classify``) of
+        the tracks ``track`` from their detections' kinds and EO payloads."""
+        cols, p = self._cols, self.config.payload_correct_prob
+        kernels.classify(np.ascontiguousarray(track, dtype=np.int64), np.ascontiguousarray(kind, dtype=np.int64),
+                         np.ascontiguousarray(payload, dtype=np.int64), cols["onboard"], cols["gcs"], cols["rf_now"],
+                         cols["logp"], EO_CODE, RF_CODE, GR_CODE, *classify.log_likelihoods(p))
 
     def _life_cycle(self, t_s: float) -> None:
         c = self.config
