@@ -129,23 +129,10 @@ GROUP_BOUNDS_M2 = (25.0, 400.0)  # targets are searched in groups of similar spr
 
 
 @njit(cache=True)
-def _candidates(det, det_cov, pxx, pyy, gate_chi2, grid):
-    """How many targets the detections' search boxes hold (an upper bound of the pairs)."""
-    order, start, x0, y0, inv, ncx, ncy = grid
-    total = 0
-    for i in range(det.shape[0]):
-        cx0, cx1 = _span(det[i, 0], math.sqrt(gate_chi2 * (det_cov[i, 0] + pxx)), x0, inv, ncx)
-        cy0, cy1 = _span(det[i, 1], math.sqrt(gate_chi2 * (det_cov[i, 2] + pyy)), y0, inv, ncy)
-        if cx1 >= cx0:
-            for cy in range(cy0, cy1 + 1):
-                total += start[cy * ncx + cx1 + 1] - start[cy * ncx + cx0]
-    return total
-
-
-@njit(cache=True)
 def _gate_group(det, det_cov, tgt, tgt_cov, members, pxx, pyy, gate_chi2, grid, out_d, out_t, out_d2, out_ld, n):
     """Append the gated pairs of the targets ``members`` (bucketed in ``grid``, their largest
-    position variances ``pxx``, ``pyy``) from ``n`` on; returns the new count."""
+    position variances ``pxx``, ``pyy``) from ``n`` on; returns the new count, or -1 when the
+    output arrays are too small."""
     order, start, x0, y0, inv, ncx, ncy = grid
     for i in range(det.shape[0]):
         xd, yd = det[i, 0], det[i, 1]
@@ -157,7 +144,10 @@ def _gate_group(det, det_cov, tgt, tgt_cov, members, pxx, pyy, gate_chi2, grid, 
             continue
         for cy in range(cy0, cy1 + 1):
             # the cells cx0..cx1 of a row are contiguous in ``order``
-            for j in range(start[cy * ncx + cx0], start[cy * ncx + cx1 + 1]):
+            lo, hi = start[cy * ncx + cx0], start[cy * ncx + cx1 + 1]
+            if n + hi - lo > out_d.shape[0]:
+                return -1
+            for j in range(lo, hi):
                 k = members[order[j]]
                 a, b = xd - tgt[k, 0], yd - tgt[k, 1]
                 s0, s1, s2 = r0 + tgt_cov[k, 0], r1 + tgt_cov[k, 1], r2 + tgt_cov[k, 2]
@@ -206,17 +196,20 @@ def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
     grid0 = _grid(tgt[members0], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[0])))
     grid1 = _grid(tgt[members1], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[1])))
     grid2 = _grid(tgt[members2], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[2])))
-    cap = (_candidates(det, det_cov, pxx[0], pyy[0], gate_chi2, grid0)
-           + _candidates(det, det_cov, pxx[1], pyy[1], gate_chi2, grid1)
-           + _candidates(det, det_cov, pxx[2], pyy[2], gate_chi2, grid2))
-    out_d = np.empty(cap, dtype=_I64)
-    out_t = np.empty(cap, dtype=_I64)
-    out_d2 = np.empty(cap)
-    out_ld = np.empty(cap)
-    n = 0
-    n = _gate_group(det, det_cov, tgt, tgt_cov, members0, pxx[0], pyy[0], gate_chi2, grid0, out_d, out_t, out_d2, out_ld, n)
-    n = _gate_group(det, det_cov, tgt, tgt_cov, members1, pxx[1], pyy[1], gate_chi2, grid1, out_d, out_t, out_d2, out_ld, n)
-    n = _gate_group(det, det_cov, tgt, tgt_cov, members2, pxx[2], pyy[2], gate_chi2, grid2, out_d, out_t, out_d2, out_ld, n)
+    cap = 4 * n_d + 64
+    while True:  # almost always once: a detection's box holds a few targets
+        out_d = np.empty(cap, dtype=_I64)
+        out_t = np.empty(cap, dtype=_I64)
+        out_d2 = np.empty(cap)
+        out_ld = np.empty(cap)
+        n = _gate_group(det, det_cov, tgt, tgt_cov, members0, pxx[0], pyy[0], gate_chi2, grid0, out_d, out_t, out_d2, out_ld, 0)
+        if n >= 0:
+            n = _gate_group(det, det_cov, tgt, tgt_cov, members1, pxx[1], pyy[1], gate_chi2, grid1, out_d, out_t, out_d2, out_ld, n)
+        if n >= 0:
+            n = _gate_group(det, det_cov, tgt, tgt_cov, members2, pxx[2], pyy[2], gate_chi2, grid2, out_d, out_t, out_d2, out_ld, n)
+        if n >= 0:
+            break
+        cap *= 4
     return out_d[:n], out_t[:n], out_d2[:n], out_ld[:n]
 
 

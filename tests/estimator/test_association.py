@@ -37,6 +37,42 @@ def test_gate_keeps_exactly_the_pairs_inside_the_mahalanobis_gate():
     assert set(zip(d.tolist(), t.tolist())) == want
 
 
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(0, 60), t=st.integers(0, 30), extent=st.floats(1.0, 3000.0),
+       spread=st.floats(0.5, 1000.0), gate_chi2=st.floats(1.0, 30.0))
+def test_gate_equals_brute_force_for_any_spread_and_crowding(seed, k, t, extent, spread, gate_chi2):
+    """Crowded scenes (every detection in every box: the output arrays must grow) and sparse
+    ones, target spreads across the search groups, elongated covariances."""
+    rng = np.random.default_rng(seed)
+    det = rng.uniform(0, extent, (k, 2))
+    tgt = rng.uniform(0, extent, (t, 2))
+
+    def covs(n):
+        a = rng.uniform(0.1, spread, n)
+        c = rng.uniform(0.1, spread, n)
+        b = rng.uniform(-0.9, 0.9, n) * np.sqrt(a * c)
+        return np.stack((a, b, c), axis=1)
+
+    dcov, tcov = covs(k), covs(t)
+    d, j, d2, logdet = gate(det, dcov, tgt, tcov, gate_chi2)
+    want = {}
+    for i in range(k):
+        for m in range(t):
+            s = np.array([[dcov[i, 0] + tcov[m, 0], dcov[i, 1] + tcov[m, 1]], [dcov[i, 1] + tcov[m, 1], dcov[i, 2] + tcov[m, 2]]])
+            y = det[i] - tgt[m]
+            v = y @ np.linalg.solve(s, y)
+            if v <= gate_chi2 * (1 - 1e-9):
+                want[(i, m)] = (v, np.log(np.linalg.det(s)))
+            elif v <= gate_chi2 * (1 + 1e-9):
+                want[(i, m)] = None  # on the boundary: either answer
+    got = {(a, b): (x, y) for a, b, x, y in zip(d.tolist(), j.tolist(), d2.tolist(), logdet.tolist())}
+    assert len(got) == d.size  # no pair twice
+    assert {p for p, v in want.items() if v is not None} <= set(got) <= set(want)
+    for p, (x, y) in got.items():
+        if want[p] is not None:
+            np.testing.assert_allclose((x, y), want[p], rtol=1e-7, atol=1e-9)
+
+
 def _brute(det, col, cost, n_det):
     """Max-cardinality then min-cost matching by enumeration (tiny problems only)."""
     pairs = list(zip(det.tolist(), col.tolist(), cost.tolist()))
