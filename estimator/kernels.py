@@ -470,3 +470,69 @@ def classify(track, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_code,
         lt = math.log(total)
         for c in range(n_cls):
             logp[t, c] -= lt
+
+
+@njit(cache=True)
+def detection_cov(sensor_pos, pos, var_r, var_c_per_m2, min_var):
+    """``measurement.detection_cov``: R of every detection as ``(K, 3)`` rows ``[xx, xy, yy]``."""
+    k = pos.shape[0]
+    out = np.empty((k, 3))
+    for i in range(k):
+        dx, dy = pos[i, 0] - sensor_pos[i, 0], pos[i, 1] - sensor_pos[i, 1]
+        r2 = dx**2 + dy**2
+        r = math.sqrt(r2)
+        if r > 1e-9:
+            ux, uy = dx / r, dy / r
+        else:
+            ux, uy = 1.0, 0.0
+        vc = r2 * var_c_per_m2 + min_var
+        out[i, 0] = var_r * ux * ux + vc * uy * uy
+        out[i, 1] = (var_r - vc) * ux * uy
+        out[i, 2] = var_r * uy * uy + vc * ux * ux
+    return out
+
+
+@njit(cache=True)
+def duplicates(x, p, alive, hits, ids, merge_chi2, pos_var, vel_var, wide_m2):
+    """``Tracker._duplicates``: tracks close in position and velocity to a better one (more hits,
+    then older), among the ``alive`` tracks no wider than ``wide_m2``."""
+    m = x.shape[0]
+    out = np.zeros(m, dtype=np.bool_)
+    ok = np.zeros(m, dtype=np.bool_)
+    for i in range(m):
+        lam = 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1])
+        ok[i] = alive[i] and math.isfinite(lam) and lam <= wide_m2
+    lam_max = 0.0
+    for i in range(m):
+        if ok[i]:
+            lam_max = max(lam_max, 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1]))
+    # d^2 <= merge_chi2 needs |dx|, |dy| <= radius: a sweep over the tracks sorted by x
+    radius = math.sqrt(merge_chi2 * (2.0 * lam_max + pos_var)) * (1.0 + 1e-9)
+    order = np.argsort(x[:, 0], kind="mergesort")
+    for oi in range(m):
+        i = order[oi]
+        if not ok[i]:
+            continue
+        for oj in range(oi + 1, m):
+            j = order[oj]
+            if x[j, 0] - x[i, 0] > radius:
+                break
+            if not ok[j] or abs(x[j, 1] - x[i, 1]) > radius:
+                continue
+            s0 = p[i, 0, 0] + p[j, 0, 0] + pos_var
+            s1 = p[i, 0, 1] + p[j, 0, 1]
+            s2 = p[i, 1, 1] + p[j, 1, 1] + pos_var
+            a, b = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+            d2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / (s0 * s2 - s1 * s1)
+            if not d2 <= merge_chi2:
+                continue
+            s0 = p[i, 2, 2] + p[j, 2, 2] + vel_var
+            s1 = p[i, 2, 3] + p[j, 2, 3]
+            s2 = p[i, 3, 3] + p[j, 3, 3] + vel_var
+            a, b = x[i, 2] - x[j, 2], x[i, 3] - x[j, 3]
+            v2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / (s0 * s2 - s1 * s1)
+            if not v2 <= merge_chi2:
+                continue
+            j_better = hits[j] > hits[i] or (hits[j] == hits[i] and ids[j] < ids[i])
+            out[i if j_better else j] = True
+    return out

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from estimator import kernels
 from estimator.config import SensorNoise
 
 H = np.hstack((np.eye(2), np.zeros((2, 2))))
@@ -21,19 +22,9 @@ H = np.hstack((np.eye(2), np.zeros((2, 2))))
 
 def detection_cov(sensor_pos_m: np.ndarray, pos_m: np.ndarray, noise: SensorNoise) -> np.ndarray:
     """R of every detection as ``(K, 3)`` rows ``[xx, xy, yy]``."""
-    dp = pos_m - sensor_pos_m
-    r2 = dp[:, 0] ** 2 + dp[:, 1] ** 2
-    r = np.sqrt(r2)
-    safe = np.where(r > 1e-9, r, 1.0)
-    ux = np.where(r > 1e-9, dp[:, 0] / safe, 1.0)
-    uy = np.where(r > 1e-9, dp[:, 1] / safe, 0.0)
-    var_r = noise.d_de_m**2 / 12.0 + noise.min_var_m2
-    var_c = r2 * (noise.d_ae_rad**2 / 12.0) + noise.min_var_m2
-    out = np.empty((dp.shape[0], 3))
-    out[:, 0] = var_r * ux * ux + var_c * uy * uy
-    out[:, 1] = (var_r - var_c) * ux * uy
-    out[:, 2] = var_r * uy * uy + var_c * ux * ux
-    return out
+    f = np.ascontiguousarray
+    return kernels.detection_cov(f(sensor_pos_m, dtype=float).reshape(-1, 2), f(pos_m, dtype=float).reshape(-1, 2),
+                                 noise.d_de_m**2 / 12.0 + noise.min_var_m2, noise.d_ae_rad**2 / 12.0, noise.min_var_m2)
 
 
 def sym2_to_full(c: np.ndarray) -> np.ndarray:

@@ -37,7 +37,7 @@ from estimator import classify, initiator, kernels
 from estimator.association import assign
 from estimator.config import SensorNoise, TrackerConfig
 from estimator.filters import IMMCV, FilterpyCV, KalmanCV
-from estimator.gating import gate, mahalanobis2, max_eig, rows, strip_pairs
+from estimator.gating import gate, max_eig, rows
 from estimator.kalman import fuse_measurements
 from estimator.measurement import detection_cov
 from estimator.types import SENSOR_KINDS, Scan
@@ -562,35 +562,16 @@ class Tracker:
         return inside
 
     def _duplicates(self, x: np.ndarray, p: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        """Tracks that duplicate a better one (more hits, then older): close in position and velocity."""
+        """Tracks that duplicate a better one (more hits, then older): close in position and
+        velocity. Wide (coasting) tracks are left out: they would widen every search and rarely
+        duplicate."""
         c = self.config
-        out = np.zeros(x.shape[0], dtype=bool)
         if c.merge_chi2 <= 0 or x.shape[0] < 2:
-            return out
-        cov = np.stack((p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]), axis=1)
-        lam = 0.5 * (cov[:, 0] + cov[:, 2]) + np.hypot(0.5 * (cov[:, 0] - cov[:, 2]), cov[:, 1])
-        # wide (coasting) tracks are left out: they would widen every search and rarely duplicate
-        alive = alive & np.isfinite(lam) & (lam <= WIDE_TRACK_M2)
-        if alive.sum() < 2:
-            return out
-        radius = float(np.sqrt(c.merge_chi2 * (2.0 * lam[alive].max() + c.merge_pos_std_m**2)))
-        i, j = strip_pairs(x[:, :2], x[:, :2], radius)
-        sel = (i < j) & alive[i] & alive[j]
-        i, j = i[sel], j[sel]
-        if i.size == 0:
-            return out
-        fp = np.array([c.merge_pos_std_m**2, 0.0, c.merge_pos_std_m**2])
-        fv = np.array([c.merge_vel_std_m_s**2, 0.0, c.merge_vel_std_m_s**2])
-        d2, _ = mahalanobis2(x[i, :2] - x[j, :2], cov[i] + cov[j] + fp)
-        vcov = np.stack((p[:, 2, 2], p[:, 2, 3], p[:, 3, 3]), axis=1)
-        v2, _ = mahalanobis2(x[i, 2:] - x[j, 2:], vcov[i] + vcov[j] + fv)
-        close = (d2 <= c.merge_chi2) & (v2 <= c.merge_chi2)
-        i, j = i[close], j[close]
-        if i.size == 0:
-            return out
-        hits, ids = self._cols["hits"], self._cols["ids"]
-        j_better = (hits[j] > hits[i]) | ((hits[j] == hits[i]) & (ids[j] < ids[i]))
-        out[np.where(j_better, i, j)] = True
+            return np.zeros(x.shape[0], dtype=bool)
+        f = np.ascontiguousarray
+        out = kernels.duplicates(f(x, dtype=float), f(p, dtype=float), f(alive, dtype=bool), f(self._cols["hits"]),
+                                 f(self._cols["ids"]), float(c.merge_chi2), float(c.merge_pos_std_m**2),
+                                 float(c.merge_vel_std_m_s**2), WIDE_TRACK_M2)
         self.stats.merges += int(out.sum())
         return out
 
