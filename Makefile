@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench install clean chromium
+.PHONY: demo test bench install clean chromium kernels
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,7 +18,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-demo: $(STAMP)
+# the tracker's compiled kernels: compiled once into estimator/__pycache__ (about 20 s), loaded after
+kernels: $(STAMP)
+	$(PY) -m estimator.kernels
+
+demo: kernels
 	$(VENV)/bin/cuas demo --out demo-out
 
 # headless Chromium for the viewer's screenshot test (Debian's package; skipped where it cannot be had)
@@ -27,10 +31,10 @@ chromium:
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) ; } || \
 	  echo "chromium not installed: the viewer screenshot test will be skipped"
 
-test: $(STAMP) chromium
+test: kernels chromium
 	$(VENV)/bin/python -m pytest -q -rs
 
-bench: $(STAMP)
+bench: kernels
 	$(VENV)/bin/cuas bench world
 
 clean:

@@ -26,7 +26,10 @@ DENSE_LIMIT = 10_000  # entries of one dense problem before splitting into clust
 
 
 def _solve_dense(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    ur, uc, m = kernels.dense_problem(rows, cols, cost, INFEASIBLE)
+    ur, ri = np.unique(rows, return_inverse=True)
+    uc, ci = np.unique(cols, return_inverse=True)
+    m = np.full((ur.size, uc.size), INFEASIBLE)
+    kernels.fill_min(m, ri, ci, cost)
     a, b = linear_sum_assignment(m)
     ok = m[a, b] < INFEASIBLE
     return ur[a[ok]], uc[b[ok]]
@@ -41,7 +44,13 @@ def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tu
     det = np.ascontiguousarray(det, dtype=np.int64)
     col = np.ascontiguousarray(col, dtype=np.int64)
     cost = np.ascontiguousarray(cost, dtype=float)
-    out, rest, n_amb = kernels.presolve(det, col, cost, int(n_det))
+    hi = int(col.max()) if col.size else 0
+    if hi <= 64 * max(col.size, 1024):
+        cinv, n_col = col, hi + 1
+    else:
+        _, cinv = np.unique(col, return_inverse=True)
+        n_col = int(cinv.max()) + 1
+    out, rest, n_amb = kernels.presolve(det, col, np.ascontiguousarray(cinv, dtype=np.int64), n_col, cost, int(n_det))
     stats = {"pairs": int(det.size), "ambiguous_pairs": int(n_amb), "clusters": 0}
     if not rest.any():
         return out, stats

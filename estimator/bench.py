@@ -41,6 +41,9 @@ def _workload(n_enemies: int, ticks: int, seed: int = 0):
 def _time(data, config: TrackerConfig, params, repeats: int) -> tuple[float, float]:
     """(CPU ms, wall ms) per tick of ``Tracker.step``, the best run of ``repeats``."""
     best_cpu = best_wall = float("inf")
+    warm = Tracker(config, params)  # loads the compiled kernels outside the timing
+    for td in data[:3]:
+        warm.step(td.t_s, td.scans, td.ally_pos_m)
     for _ in range(repeats):
         tr = Tracker(config, params)
         cpu = wall = 0.0

@@ -24,7 +24,6 @@ from __future__ import annotations
 import numpy as np
 
 from estimator import kernels
-from estimator.measurement import sym2_inv
 
 
 def predict(x: np.ndarray, p: np.ndarray, f: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

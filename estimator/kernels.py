@@ -4,7 +4,8 @@ A tick of the ``overloaded`` scenario brings ~2,500 detections for ~150 tracks a
 done as numpy array operations, each of the tracker's steps is a few dozen calls on small
 arrays, and the per-call overhead, not the arithmetic, is the cost. These loops do the same
 arithmetic in the same order (no ``fastmath``: no reassociation, no fused multiply-add), so
-they give the same numbers as the array code they replace.
+they give the same numbers as the array code they replace, and numpy's error model (a division
+by zero gives inf or NaN, never an exception).
 
 - ``strip_pairs``: the (detection, target) pairs within a box, from the targets bucketed in a
   regular grid of cells (each detection visits the cells its box touches);
@@ -24,16 +25,18 @@ import numpy as np
 from numba import njit
 
 _I64 = np.int64
+# numpy's error model: a division by zero gives inf/NaN as in the array code, never an exception
+_jit = njit(cache=True, error_model="numpy")
 
 
-@njit(cache=True)
+@_jit
 def _grow(a, n):
     out = np.empty(max(2 * a.shape[0], n + 16), dtype=a.dtype)
     out[: a.shape[0]] = a
     return out
 
 
-@njit(cache=True)
+@_jit
 def _grid(tgt, cell):
     """Targets bucketed in a regular grid of square cells (side ``cell``, grown so that there
     are at most ``16 n + 64`` cells): ``order`` lists the targets cell by cell (row-major, each
@@ -77,7 +80,7 @@ def _grid(tgt, cell):
     return order, start, x0, y0, inv, ncx, ncy
 
 
-@njit(cache=True)
+@_jit
 def _span(v, r, v0, inv, nc):
     """The cells ``lo..hi`` (inclusive, clipped) that ``[v - r, v + r]`` touches; ``lo > hi``
     for none. A margin keeps rounding from dropping a cell on the boundary."""
@@ -90,7 +93,7 @@ def _span(v, r, v0, inv, nc):
     return (0 if a < 0 else int(a)), (nc - 1 if b >= nc - 1 else int(b))
 
 
-@njit(cache=True)
+@_jit
 def strip_pairs(det, tgt, radius):
     """Pairs ``(i, k)`` with ``|det_i - tgt_k| <= radius_i`` in x and in y; detection-major,
     the targets of one detection cell by cell."""
@@ -100,7 +103,7 @@ def strip_pairs(det, tgt, radius):
     n = 0
     if n_d == 0 or n_t == 0:
         return out_d[:0], out_t[:0]
-    order, start, x0, y0, inv, ncx, ncy = _grid(tgt, 2.0 * np.median(radius))
+    order, start, x0, y0, inv, ncx, ncy = _grid(tgt, 2.0 * radius.mean())
     for i in range(n_d):
         xd, yd, r = det[i, 0], det[i, 1], radius[i]
         cx0, cx1 = _span(xd, r, x0, inv, ncx)
@@ -117,7 +120,7 @@ def strip_pairs(det, tgt, radius):
     return out_d[:n], out_t[:n]
 
 
-@njit(cache=True)
+@_jit
 def _max_eig(a, b, c):
     """Largest eigenvalue of ``[[a, b], [b, c]]`` (for search bounds only: ``sqrt``, not the
     slower ``hypot``)."""
@@ -128,7 +131,7 @@ def _max_eig(a, b, c):
 GROUP_BOUNDS_M2 = (25.0, 400.0)  # targets are searched in groups of similar spread (largest position variance)
 
 
-@njit(cache=True)
+@_jit
 def _gate_group(det, det_cov, tgt, tgt_cov, members, pxx, pyy, gate_chi2, grid, out_d, out_t, out_d2, out_ld, n):
     """Append the gated pairs of the targets ``members`` (bucketed in ``grid``, their largest
     position variances ``pxx``, ``pyy``) from ``n`` on; returns the new count, or -1 when the
@@ -162,7 +165,7 @@ def _gate_group(det, det_cov, tgt, tgt_cov, members, pxx, pyy, gate_chi2, grid, 
     return n
 
 
-@njit(cache=True)
+@_jit
 def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
     """Pairs with ``d^2 = y^T S^-1 y <= gate_chi2`` (``y = z - x``, ``S = R + P``); returns
     ``det, tgt, d2, ln det S``. Covariances are ``(n, 3)`` ``[xx, xy, yy]``.
@@ -213,7 +216,7 @@ def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
     return out_d[:n], out_t[:n], out_d2[:n], out_ld[:n]
 
 
-@njit(cache=True)
+@_jit
 def fuse(track, z, r, n_tracks):
     """Information-weighted fusion per track: ``z_f`` (n, 2), ``R_f`` (n, 3), count (n,); NaN
     rows for tracks without a detection. Sums in input order, as ``np.bincount``."""
@@ -246,7 +249,7 @@ def fuse(track, z, r, n_tracks):
     return zf, rf, count
 
 
-@njit(cache=True)
+@_jit
 def kf_update(x, p, z, r):
     """Kalman update of each row with a position measurement (``H = [I 0]``), Joseph form;
     returns new ``x`` (M, 4), ``P`` (M, 4, 4), the innovation ``y`` (M, 2) and ``S`` (M, 3)."""
@@ -292,41 +295,10 @@ def kf_update(x, p, z, r):
     return x_new, p_new, y, s
 
 
-@njit(cache=True)
-def _dense_labels(col):
-    """Column labels ``0..n-1`` (in order of value) of ``col``, and ``n``."""
-    hi = 0
-    for c in col:
-        hi = max(hi, c)
-    if hi <= 64 * max(col.shape[0], 1024):
-        seen = np.zeros(hi + 1, dtype=_I64)
-        for c in col:
-            seen[c] = 1
-        n = 0
-        for v in range(hi + 1):
-            if seen[v]:
-                seen[v] = n
-                n += 1
-        out = np.empty_like(col)
-        for i in range(col.shape[0]):
-            out[i] = seen[col[i]]
-        return out, n
-    order = np.argsort(col, kind="mergesort")
-    out = np.empty_like(col)
-    n = -1
-    prev = -1
-    for j in range(order.shape[0]):
-        c = col[order[j]]
-        if j == 0 or c != prev:
-            n += 1
-            prev = c
-        out[order[j]] = n
-    return out, n + 1
-
-
-@njit(cache=True)
-def presolve(det, col, cost, n_det):
+@_jit
+def presolve(det, col, cinv, n_col, cost, n_det):
     """The association's easy part (see ``association.assign``): unambiguous pairs and stars.
+    ``cinv`` (values ``0..n_col-1``) labels the columns ``col``.
 
     Returns ``col_of_det`` (n_det,) with -1 where not (yet) assigned, the mask of pairs left
     for the solver, and the number of ambiguous pairs."""
@@ -335,7 +307,6 @@ def presolve(det, col, cost, n_det):
     rest = np.zeros(n_p, dtype=np.bool_)
     if n_p == 0:
         return out, rest, 0
-    cinv, n_col = _dense_labels(col)
     n_cand = np.zeros(n_det, dtype=_I64)
     c_count = np.zeros(n_col, dtype=_I64)
     for i in range(n_p):
@@ -373,28 +344,20 @@ def presolve(det, col, cost, n_det):
     for d in range(n_det):
         if best_d[d] >= 0:
             out[d] = col[best_d[d]]
-    for c in range(n_col):
-        if best_c[c] >= 0:
-            out[det[best_c[c]]] = col[best_c[c]]
+    for i in range(n_p):
+        if best_c[cinv[i]] == i:
+            out[det[i]] = col[i]
     return out, rest, n_amb
 
 
-@njit(cache=True)
-def dense_problem(rows, cols, cost, infeasible):
-    """The cost matrix of the pairs: distinct rows and columns (ascending) and the matrix
-    (``infeasible`` where no pair; the cheapest of duplicate pairs)."""
-    ur = np.unique(rows)
-    uc = np.unique(cols)
-    m = np.full((ur.shape[0], uc.shape[0]), infeasible)
-    for i in range(rows.shape[0]):
-        a = np.searchsorted(ur, rows[i])
-        b = np.searchsorted(uc, cols[i])
-        if cost[i] < m[a, b]:
-            m[a, b] = cost[i]
-    return ur, uc, m
+@_jit
+def fill_min(m, ri, ci, cost):
+    """``m[ri, ci] = min(m[ri, ci], cost)`` pair by pair (``np.minimum.at``)."""
+    for i in range(ri.shape[0]):
+        m[ri[i], ci[i]] = min(m[ri[i], ci[i]], cost[i])
 
 
-@njit(cache=True)
+@_jit
 def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs):
     """Per-detection arrays of a tick from the concatenated detections of its scans: keeps the
     detections with every coordinate within ``max_abs`` (NaN fails); payloads outside 0..3
@@ -425,7 +388,7 @@ def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs):
     return o_pos[:n], o_spos[:n], o_scan[:n], o_kind[:n], o_pay[:n], o_src[:n], k - n
 
 
-@njit(cache=True)
+@_jit
 def classify(track, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_code, gr_code, log_p, log_q, log_floor):
     """``Tracker._classify`` in place: onboard/ground flags, GCS control from RF, and the
     payload update of ``classify.payload_update`` (log-probabilities ``logp`` (M, 4))."""
@@ -472,7 +435,7 @@ def classify(track, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_code,
             logp[t, c] -= lt
 
 
-@njit(cache=True)
+@_jit
 def detection_cov(sensor_pos, pos, var_r, var_c_per_m2, min_var):
     """``measurement.detection_cov``: R of every detection as ``(K, 3)`` rows ``[xx, xy, yy]``."""
     k = pos.shape[0]
@@ -492,7 +455,7 @@ def detection_cov(sensor_pos, pos, var_r, var_c_per_m2, min_var):
     return out
 
 
-@njit(cache=True)
+@_jit
 def duplicates(x, p, alive, hits, ids, merge_chi2, pos_var, vel_var, wide_m2):
     """``Tracker._duplicates``: tracks close in position and velocity to a better one (more hits,
     then older), among the ``alive`` tracks no wider than ``wide_m2``."""
@@ -506,33 +469,62 @@ def duplicates(x, p, alive, hits, ids, merge_chi2, pos_var, vel_var, wide_m2):
     for i in range(m):
         if ok[i]:
             lam_max = max(lam_max, 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1]))
-    # d^2 <= merge_chi2 needs |dx|, |dy| <= radius: a sweep over the tracks sorted by x
-    radius = math.sqrt(merge_chi2 * (2.0 * lam_max + pos_var)) * (1.0 + 1e-9)
-    order = np.argsort(x[:, 0], kind="mergesort")
-    for oi in range(m):
-        i = order[oi]
+    # d^2 <= merge_chi2 needs |dx|, |dy| <= radius: the neighbours come from a grid of cells
+    radius = math.sqrt(merge_chi2 * (2.0 * lam_max + pos_var))
+    order, start, x0, y0, inv, ncx, ncy = _grid(x[:, :2].copy(), 2.0 * radius)
+    for i in range(m):
         if not ok[i]:
             continue
-        for oj in range(oi + 1, m):
-            j = order[oj]
-            if x[j, 0] - x[i, 0] > radius:
-                break
-            if not ok[j] or abs(x[j, 1] - x[i, 1]) > radius:
-                continue
-            s0 = p[i, 0, 0] + p[j, 0, 0] + pos_var
-            s1 = p[i, 0, 1] + p[j, 0, 1]
-            s2 = p[i, 1, 1] + p[j, 1, 1] + pos_var
-            a, b = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
-            d2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / (s0 * s2 - s1 * s1)
-            if not d2 <= merge_chi2:
-                continue
-            s0 = p[i, 2, 2] + p[j, 2, 2] + vel_var
-            s1 = p[i, 2, 3] + p[j, 2, 3]
-            s2 = p[i, 3, 3] + p[j, 3, 3] + vel_var
-            a, b = x[i, 2] - x[j, 2], x[i, 3] - x[j, 3]
-            v2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / (s0 * s2 - s1 * s1)
-            if not v2 <= merge_chi2:
-                continue
-            j_better = hits[j] > hits[i] or (hits[j] == hits[i] and ids[j] < ids[i])
-            out[i if j_better else j] = True
+        cx0, cx1 = _span(x[i, 0], radius, x0, inv, ncx)
+        cy0, cy1 = _span(x[i, 1], radius, y0, inv, ncy)
+        if cx1 < cx0:
+            continue
+        for cy in range(cy0, cy1 + 1):
+            for jj in range(start[cy * ncx + cx0], start[cy * ncx + cx1 + 1]):
+                j = order[jj]
+                if j <= i or not ok[j]:
+                    continue
+                _merge_pair(x, p, hits, ids, i, j, merge_chi2, pos_var, vel_var, out)
     return out
+
+
+@_jit
+def _merge_pair(x, p, hits, ids, i, j, merge_chi2, pos_var, vel_var, out):
+    """Mark the worse of tracks i and j when they are close in position and velocity."""
+    s0 = p[i, 0, 0] + p[j, 0, 0] + pos_var
+    s1 = p[i, 0, 1] + p[j, 0, 1]
+    s2 = p[i, 1, 1] + p[j, 1, 1] + pos_var
+    a, b = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+    d2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / (s0 * s2 - s1 * s1)
+    if not d2 <= merge_chi2:
+        return
+    s0 = p[i, 2, 2] + p[j, 2, 2] + vel_var
+    s1 = p[i, 2, 3] + p[j, 2, 3]
+    s2 = p[i, 3, 3] + p[j, 3, 3] + vel_var
+    a, b = x[i, 2] - x[j, 2], x[i, 3] - x[j, 3]
+    v2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / (s0 * s2 - s1 * s1)
+    if not v2 <= merge_chi2:
+        return
+    j_better = hits[j] > hits[i] or (hits[j] == hits[i] and ids[j] < ids[i])
+    out[i if j_better else j] = True
+
+
+def compile_all() -> None:
+    """Compile (or load from the cache) every kernel with the argument types the tracker uses;
+    ``make`` runs this once after installing, so that no process pays the compilation."""
+    i, f2, f3, b = np.zeros(3, dtype=_I64), np.zeros((3, 2)), np.ones((3, 3)), np.zeros(3, dtype=np.bool_)
+    x, p = np.zeros((3, 4)), np.tile(np.eye(4), (3, 1, 1))
+    strip_pairs(f2, f2, np.ones(3))
+    gate_pairs(f2, f3, f2, f3, 9.0)
+    fuse(i, f2, f3, 3)
+    kf_update(x, p, f2, f3)
+    presolve(i, i, i, 1, np.zeros(3), 3)
+    fill_min(np.zeros((1, 1)), i, i, np.zeros(3))
+    flatten(f2, f2, np.array([3, 0, 0], dtype=_I64), i, i, 1e7)
+    classify(i, i, i, b.copy(), b.copy(), b.copy(), np.zeros((3, 4)), 2, 3, 0, -0.1, -1.0, -13.0)
+    detection_cov(f2, f2, 1.0, 1.0, 0.01)
+    duplicates(x, p, b, i, i, 4.0, 9.0, 1.0, 400.0)
+
+
+if __name__ == "__main__":
+    compile_all()

@@ -26,7 +26,7 @@ def test_agreeing_reports_accumulate_and_are_normalised():
     np.testing.assert_allclose(np.exp(logp[0]), want / want.sum(), rtol=1e-12)
     np.testing.assert_allclose(np.exp(logp[1]), [q, p, q, q] / np.sum([q, p, q, q]), rtol=1e-12)
     np.testing.assert_allclose(np.exp(logp[2]), 0.25, rtol=1e-12)  # no report: still uniform
-    payload, prob = classify.payload_decision(logp, 0.9)
+    payload, _ = classify.payload_decision(logp, 0.9)
     assert payload.tolist() == [2, -1, -1]  # one report of 0.7 is not confident
 
 
