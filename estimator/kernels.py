@@ -509,6 +509,66 @@ def _merge_pair(x, p, hits, ids, i, j, merge_chi2, pos_var, vel_var, out):
     out[i if j_better else j] = True
 
 
+@_jit
+def ground_radar_beams(pos, spos, scan, kind, gr_code):
+    """Per ground-radar scan with at least 3 detections: ``[sensor x, sensor y, centre, lo, hi]``
+    (the centre of its detections' bearings and their angular extent about it), scans in order."""
+    k = pos.shape[0]
+    n_scan = 0
+    for i in range(k):
+        n_scan = max(n_scan, scan[i] + 1)
+    count = np.zeros(n_scan, dtype=_I64)
+    sin_sum = np.zeros(n_scan)
+    cos_sum = np.zeros(n_scan)
+    first = np.full(n_scan, -1, dtype=_I64)
+    for i in range(k):
+        if kind[i] == gr_code:
+            s = scan[i]
+            a = math.atan2(pos[i, 1] - spos[i, 1], pos[i, 0] - spos[i, 0])
+            count[s] += 1
+            sin_sum[s] += math.sin(a)
+            cos_sum[s] += math.cos(a)
+            if first[s] < 0:
+                first[s] = i
+    n_b = 0
+    for s in range(n_scan):
+        if count[s] >= 3:
+            n_b += 1
+    out = np.empty((n_b, 5))
+    row = np.full(n_scan, -1, dtype=_I64)
+    j = 0
+    for s in range(n_scan):
+        if count[s] >= 3:
+            i = first[s]
+            out[j, 0], out[j, 1] = spos[i, 0], spos[i, 1]
+            out[j, 2] = math.atan2(sin_sum[s] / count[s], cos_sum[s] / count[s])
+            out[j, 3], out[j, 4] = np.inf, -np.inf
+            row[s] = j
+            j += 1
+    for i in range(k):
+        if kind[i] == gr_code and row[scan[i]] >= 0:
+            r = row[scan[i]]
+            a = math.atan2(pos[i, 1] - spos[i, 1], pos[i, 0] - spos[i, 0])
+            rel = (a - out[r, 2] + math.pi) % (2 * math.pi) - math.pi
+            out[r, 3] = min(out[r, 3], rel)
+            out[r, 4] = max(out[r, 4], rel)
+    return out
+
+
+@_jit
+def in_beam(pos, beams, max_range_m, margin_rad):
+    """Positions inside a beam of ``ground_radar_beams`` (``margin_rad`` inside its edges, within
+    ``max_range_m`` of its radar)."""
+    out = np.zeros(pos.shape[0], dtype=np.bool_)
+    for b in range(beams.shape[0]):
+        for i in range(pos.shape[0]):
+            dx, dy = pos[i, 0] - beams[b, 0], pos[i, 1] - beams[b, 1]
+            rel = (math.atan2(dy, dx) - beams[b, 2] + math.pi) % (2 * math.pi) - math.pi
+            if beams[b, 3] + margin_rad <= rel <= beams[b, 4] - margin_rad and math.hypot(dx, dy) <= max_range_m:
+                out[i] = True
+    return out
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the tracker uses;
     ``make`` runs this once after installing, so that no process pays the compilation."""
@@ -524,6 +584,7 @@ def compile_all() -> None:
     classify(i, i, i, b.copy(), b.copy(), b.copy(), np.zeros((3, 4)), 2, 3, 0, -0.1, -1.0, -13.0)
     detection_cov(f2, f2, 1.0, 1.0, 0.01)
     duplicates(x, p, b, i, i, 4.0, 9.0, 1.0, 400.0)
+    in_beam(f2, ground_radar_beams(f2, f2, i, i, 0), 1000.0, 0.02)
 
 
 if __name__ == "__main__":

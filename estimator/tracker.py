@@ -164,7 +164,7 @@ class Tracker:
         c = self.config
         self.rf_range_m = float(getattr(sensor_params, "r_rf_m", c.rf_range_m))
         self.gr_range_m = float(getattr(sensor_params, "r_gr_m", c.gr_range_m))
-        self._beams: list[tuple[np.ndarray, float, float, float]] = []
+        self._beams = np.zeros((0, 5))
         self._rf_sensors = np.zeros((0, 2))
         if c.motion_model == "imm":
             self.filter = IMMCV((c.accel_std_m_s2, c.imm_manoeuvre_accel_std_m_s2), c.imm_switch_prob, c.init_speed_std_m_s)
@@ -352,7 +352,7 @@ class Tracker:
         self._cols["hit_now"][:] = False
         self._cols["rf_now"][:] = False
         cov = detection_cov(batch.spos, batch.pos, self.noise)
-        self._beams = self._ground_radar_beams(batch) if self.config.gr_max_misses > 0 else []
+        self._beams = self._ground_radar_beams(batch) if self.config.gr_max_misses > 0 else np.zeros((0, 5))
         if self.config.fusion == "sequential" and batch.pos.shape[0]:
             bounds = np.flatnonzero(np.diff(batch.scan)) + 1
             for idx in np.split(np.arange(batch.pos.shape[0]), bounds):
@@ -532,34 +532,20 @@ class Tracker:
         if not keep.all():
             self._keep(keep)
 
-    def _ground_radar_beams(self, b: _Batch) -> list[tuple[np.ndarray, float, float, float]]:
+    @staticmethod
+    def _ground_radar_beams(b: _Batch) -> np.ndarray:
         """Per ground-radar scan of the tick with at least 3 detections: its position, the
-        centre of its detections' bearings and their angular extent (lo, hi) about it."""
-        out = []
-        gr = np.flatnonzero(b.kind == GR_CODE)
-        if gr.size < 3:
-            return out
-        for sc in np.unique(b.scan[gr]):
-            sel = gr[b.scan[gr] == sc]
-            if sel.size < 3:
-                continue
-            sp = b.spos[sel[0]]
-            dp = b.pos[sel] - sp
-            ang = np.arctan2(dp[:, 1], dp[:, 0])
-            centre = float(np.arctan2(np.sin(ang).mean(), np.cos(ang).mean()))
-            rel = (ang - centre + np.pi) % (2 * np.pi) - np.pi
-            out.append((sp, centre, float(rel.min()), float(rel.max())))
-        return out
+        centre of its detections' bearings and their angular extent (lo, hi) about it, as rows
+        ``[x, y, centre, lo, hi]``."""
+        if b.pos.shape[0] == 0:
+            return np.zeros((0, 5))
+        f = np.ascontiguousarray
+        return kernels.ground_radar_beams(f(b.pos, dtype=float), f(b.spos, dtype=float), f(b.scan, dtype=np.int64),
+                                          f(b.kind, dtype=np.int64), GR_CODE)
 
     def _in_beam(self, pos: np.ndarray) -> np.ndarray:
         """Tracks inside the inferred beam of a ground radar this tick (a margin of 0.02 rad inside)."""
-        inside = np.zeros(pos.shape[0], dtype=bool)
-        for sp, centre, lo, hi in self._beams:
-            dp = pos - sp
-            rel = (np.arctan2(dp[:, 1], dp[:, 0]) - centre + np.pi) % (2 * np.pi) - np.pi
-            rng = np.hypot(dp[:, 0], dp[:, 1])
-            inside |= (rel >= lo + 0.02) & (rel <= hi - 0.02) & (rng <= self.gr_range_m * 0.98)
-        return inside
+        return kernels.in_beam(np.ascontiguousarray(pos, dtype=float), self._beams, self.gr_range_m * 0.98, 0.02)
 
     def _duplicates(self, x: np.ndarray, p: np.ndarray, alive: np.ndarray) -> np.ndarray:
         """Tracks that duplicate a better one (more hits, then older): close in position and
