@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import random
 import socket
 import threading
 from contextlib import contextmanager
@@ -11,12 +13,32 @@ import pytest
 from sim_vehicles.swarm import Swarm, SwarmConfig
 
 
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        lo, hi = map(int, open("/proc/sys/net/ipv4/ip_local_port_range").read().split())
+    except (OSError, ValueError):
+        lo, hi = 32768, 60999
+    return lo, hi
+
+
+_PORTS = random.Random(os.getpid())
+
+
 def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+    """A free loopback UDP port outside the kernel's ephemeral range, so that a socket bound to
+    port 0 meanwhile (every swarm endpoint is one) can never take it before the test binds it."""
+    lo, hi = _ephemeral_range()
+    spans = [(1024, lo - 1)] if lo - 1024 >= 2000 else [(max(hi + 1, 1024), 65535)]
+    for _ in range(200):
+        a, b = spans[0]
+        port = _PORTS.randint(a, b)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        return port
+    raise RuntimeError("no free UDP port outside the ephemeral range")
 
 
 @contextmanager

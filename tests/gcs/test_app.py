@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 from importlib import resources
-import socket
 import struct
 import time
 
@@ -19,6 +18,7 @@ from gcs.store import TrialStore
 from policies.supervision import Source
 from policies.tracks import TrackArrays
 from sim_vehicles.scenario import load_scenario
+from tests.gcs.conftest import free_udp_port
 
 
 def _station(tmp_path, script_text=None, *, link=None, scenario="decoy", lines=None, record=True, **cfg):
@@ -161,10 +161,7 @@ def test_split_packets_and_tlog(tmp_path):
 def test_adsb_mirror_seen_by_a_pymavlink_client():
     from pymavlink import mavutil
 
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_udp_port()
     client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
     mirror = AdsbMirror([("127.0.0.1", port)])
     tracks = TrackArrays(ids=np.array([4, 9]), pos_m=np.array([[3000.0, 4000.0], [1000.0, 3000.0]]),

@@ -34,6 +34,7 @@ from policies.evaluate import eval_seed, load_drone_policy
 from policies.rollout import Observer, run_episode
 from policies.stack import DecisionStack
 from sim_vehicles.scenario import load_scenario
+from tests.gcs.conftest import free_udp_port
 
 LOSSY = FaultConfig(loss=0.2, jitter_ms=100.0, seed=2026)
 SHORT_SCENARIO = """\
@@ -225,12 +226,7 @@ def test_cuas_gcs_through_the_lossy_proxy_plays_its_trials_to_the_end(tmp_path: 
 
     spec = tmp_path / "short.yaml"
     spec.write_text(SHORT_SCENARIO)
-    import socket as _socket
-
-    s = _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    gcs_port = s.getsockname()[1]
-    s.close()
+    gcs_port = free_udp_port()
     proxy = LossyProxy(("127.0.0.1", gcs_port), LOSSY, duration_s=600.0).start()
     sw = start_swarm(str(spec), proxy.listen[1], seed=0)
     try:
