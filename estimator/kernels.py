@@ -569,6 +569,52 @@ def in_beam(pos, beams, max_range_m, margin_rad):
     return out
 
 
+@_jit
+def split_pairs(d, t, d2, logdet, scan, n_tight, n_allies, gate_chi2, ally_gate_chi2, n_det):
+    """The first pass's gated pairs (targets ``0..n_tight-1`` tracks, then the allies) split
+    into the allies' assignment problem (columns ``scan * n_allies + ally``) and the tracks'
+    (columns ``scan * n_tight + track``), each pair under its own gate, costs ``d2 + ln det S``;
+    also which detections are inside an ally's gate. Pairs keep their order."""
+    n = d.shape[0]
+    a_d = np.empty(n, dtype=_I64)
+    a_c = np.empty(n, dtype=_I64)
+    a_w = np.empty(n)
+    t_d = np.empty(n, dtype=_I64)
+    t_c = np.empty(n, dtype=_I64)
+    t_w = np.empty(n)
+    near = np.zeros(n_det, dtype=np.bool_)
+    na = nt = 0
+    n_a, n_t = max(n_allies, 1), max(n_tight, 1)
+    for i in range(n):
+        if t[i] >= n_tight:
+            if d2[i] <= ally_gate_chi2:
+                a_d[na], a_c[na], a_w[na] = d[i], scan[d[i]] * n_a + (t[i] - n_tight), d2[i] + logdet[i]
+                near[d[i]] = True
+                na += 1
+        elif d2[i] <= gate_chi2:
+            t_d[nt], t_c[nt], t_w[nt] = d[i], scan[d[i]] * n_t + t[i], d2[i] + logdet[i]
+            nt += 1
+    return a_d[:na], a_c[:na], a_w[:na], near, t_d[:nt], t_c[:nt], t_w[:nt]
+
+
+@_jit
+def pairs_without(det, col, cost, drop):
+    """The pairs whose detection is not in ``drop`` (a mask over detections), in order."""
+    keep = 0
+    for i in range(det.shape[0]):
+        if not drop[det[i]]:
+            keep += 1
+    o_d = np.empty(keep, dtype=_I64)
+    o_c = np.empty(keep, dtype=_I64)
+    o_w = np.empty(keep)
+    j = 0
+    for i in range(det.shape[0]):
+        if not drop[det[i]]:
+            o_d[j], o_c[j], o_w[j] = det[i], col[i], cost[i]
+            j += 1
+    return o_d, o_c, o_w
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the tracker uses;
     ``make`` runs this once after installing, so that no process pays the compilation."""
@@ -585,6 +631,8 @@ def compile_all() -> None:
     detection_cov(f2, f2, 1.0, 1.0, 0.01)
     duplicates(x, p, b, i, i, 4.0, 9.0, 1.0, 400.0)
     in_beam(f2, ground_radar_beams(f2, f2, i, i, 0), 1000.0, 0.02)
+    a = split_pairs(i, i, np.zeros(3), np.zeros(3), i, 1, 1, 9.0, 9.0, 3)
+    pairs_without(a[4], a[5], a[6], b)
 
 
 if __name__ == "__main__":

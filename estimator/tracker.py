@@ -43,6 +43,11 @@ from estimator.measurement import detection_cov
 from estimator.types import SENSOR_KINDS, Scan
 
 KIND_CODE = {k: i for i, k in enumerate(SENSOR_KINDS)}
+
+
+def i64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a contiguous int64 array (the kernels' index type; no copy when it is one)."""
+    return np.ascontiguousarray(a, dtype=np.int64)
 _SCAN_FIELDS = operator.attrgetter("sensor_kind", "sensor_pos_m", "pos_m", "payload")
 EO_CODE, RF_CODE, GR_CODE = KIND_CODE["eo"], KIND_CODE["rf"], KIND_CODE["ground_radar"]
 WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance (20 m std) are gated in a second pass, against the leftovers
@@ -379,21 +384,15 @@ class Tracker:
                                   np.zeros((allies.shape[0], 3))))
         g = max(c.gate_chi2, c.ally_gate_chi2)
         d, t, d2, logdet = gate(b.pos, cov, tgt_pos, tgt_cov, g)
-        is_ally = t >= n_tight
-        keep = np.where(is_ally, d2 <= c.ally_gate_chi2, d2 <= c.gate_chi2)
-        d, t, d2, logdet, is_ally = d[keep], t[keep], d2[keep], logdet[keep], is_ally[keep]
-        scan_of = b.scan.take(d)
+        ad, ac, aw, near_ally, td, tc, tw = kernels.split_pairs(d, t, d2, logdet, i64(b.scan), n_tight, allies.shape[0],
+                                                                float(c.gate_chi2), float(c.ally_gate_chi2), k)
         # friend or foe first: each ally takes (at most) one detection per scan, its own
-        n_a = max(allies.shape[0], 1)
-        ally_col, _ = assign(d[is_ally], scan_of[is_ally] * n_a + (t[is_ally] - n_tight), d2[is_ally] + logdet[is_ally], k)
+        ally_col, _ = assign(ad, ac, aw, k)
         friendly = ally_col >= 0
         self.stats.friendly_detections += int(friendly.sum())
         self.last_detection_track[b.src[friendly]] = FRIENDLY
-        near_ally = np.zeros(k, dtype=bool)
-        near_ally[d[is_ally]] = True
         # then the tracks, with what the allies left
-        on = ~is_ally & ~friendly.take(d)
-        col_of_det, st = assign(d[on], scan_of[on] * max(n_tight, 1) + t[on], d2[on] + logdet[on], k)
+        col_of_det, st = assign(*kernels.pairs_without(td, tc, tw, friendly), k)
         self.stats.ambiguous_pairs += st["ambiguous_pairs"]
         tgt_of_det = np.where(col_of_det >= 0, col_of_det % max(n_tight, 1), -1)
         tgt_of_det[friendly] = -2
