@@ -25,14 +25,13 @@ INFEASIBLE = 1e9
 DENSE_LIMIT = 10_000  # entries of one dense problem before splitting into clusters
 
 
-def _solve_dense(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    ur, ri = np.unique(rows, return_inverse=True)
-    uc, ci = np.unique(cols, return_inverse=True)
-    m = np.full((ur.size, uc.size), INFEASIBLE)
+def _solve_dense(ri: np.ndarray, ci: np.ndarray, cost: np.ndarray, nr: int, nc: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns (labels ``0..nr-1``, ``0..nc-1``) of the min-cost matching of the pairs."""
+    m = np.full((nr, nc), INFEASIBLE)
     kernels.fill_min(m, ri, ci, cost)
     a, b = linear_sum_assignment(m)
     ok = m[a, b] < INFEASIBLE
-    return ur[a[ok]], uc[b[ok]]
+    return a[ok], b[ok]
 
 
 def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tuple[np.ndarray, dict]:
@@ -46,24 +45,23 @@ def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tu
     cost = np.ascontiguousarray(cost, dtype=float)
     hi = int(col.max()) if col.size else 0
     if hi <= 64 * max(col.size, 1024):
-        cinv, n_col = col, hi + 1
+        cinv, n_col, col_of_label = col, hi + 1, None
     else:
-        _, cinv = np.unique(col, return_inverse=True)
-        n_col = int(cinv.max()) + 1
-    out, rest, n_amb = kernels.presolve(det, col, np.ascontiguousarray(cinv, dtype=np.int64), n_col, cost, int(n_det))
+        col_of_label, cinv = np.unique(col, return_inverse=True)
+        cinv, n_col = np.ascontiguousarray(cinv, dtype=np.int64), col_of_label.size
+    out, rest, n_amb = kernels.presolve(det, col, cinv, n_col, cost, int(n_det))
     stats = {"pairs": int(det.size), "ambiguous_pairs": int(n_amb), "clusters": 0}
     if not rest.any():
         return out, stats
-    d, c, w = det[rest], col[rest], cost[rest]
-    nr, nc = np.unique(d).size, np.unique(c).size
-    if nr * nc <= DENSE_LIMIT:
-        r_idx, c_idx = _solve_dense(d, c, w)
-        out[r_idx] = c_idx
+    ur, ri, uc, ci, w = kernels.rest_problem(det, cinv, cost, rest, int(n_det), n_col)
+    if col_of_label is not None:
+        uc = col_of_label[uc]
+    if ur.size * uc.size <= DENSE_LIMIT:
+        a, b = _solve_dense(ri, ci, w, ur.size, uc.size)
+        out[ur[a]] = uc[b]
         stats["clusters"] = 1
         return out, stats
-    ur, ri = np.unique(d, return_inverse=True)
-    uc, ci = np.unique(c, return_inverse=True)
-    g = coo_matrix((np.ones(d.size), (ri, ur.size + ci)), shape=(ur.size + uc.size,) * 2)
+    g = coo_matrix((np.ones(ri.size), (ri, ur.size + ci)), shape=(ur.size + uc.size,) * 2)
     n_comp, labels = connected_components(g, directed=False)
     lab = labels[ri]
     order = np.argsort(lab, kind="stable")
@@ -73,6 +71,8 @@ def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tu
         sel = order[bounds[k] : bounds[k + 1]]
         if sel.size == 0:
             continue
-        r_idx, c_idx = _solve_dense(d[sel], c[sel], w[sel])
-        out[r_idx] = c_idx
+        rows_k, rinv = np.unique(ri[sel], return_inverse=True)
+        cols_k, cinv_k = np.unique(ci[sel], return_inverse=True)
+        a, b = _solve_dense(rinv, cinv_k, w[sel], rows_k.size, cols_k.size)
+        out[ur[rows_k[a]]] = uc[cols_k[b]]
     return out, stats

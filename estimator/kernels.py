@@ -351,6 +351,46 @@ def presolve(det, col, cinv, n_col, cost, n_det):
 
 
 @_jit
+def _compact(vals, n_max):
+    """Distinct values (ascending) of ``vals`` (each in ``0..n_max-1``) and each one's index among them."""
+    label = np.full(n_max, -1, dtype=_I64)
+    for v in vals:
+        label[v] = 0
+    n = 0
+    for v in range(n_max):
+        if label[v] == 0:
+            label[v] = n
+            n += 1
+    uniq = np.empty(n, dtype=_I64)
+    inv = np.empty(vals.shape[0], dtype=_I64)
+    for i in range(vals.shape[0]):
+        inv[i] = label[vals[i]]
+        uniq[inv[i]] = vals[i]
+    return uniq, inv
+
+
+@_jit
+def rest_problem(det, cinv, cost, rest, n_det, n_col):
+    """The pairs ``rest`` (a mask) that the pre-solve left: distinct detections and column labels
+    (ascending), each pair's row and column in them, and the pairs' costs."""
+    n = 0
+    for i in range(rest.shape[0]):
+        if rest[i]:
+            n += 1
+    d = np.empty(n, dtype=_I64)
+    c = np.empty(n, dtype=_I64)
+    w = np.empty(n)
+    j = 0
+    for i in range(rest.shape[0]):
+        if rest[i]:
+            d[j], c[j], w[j] = det[i], cinv[i], cost[i]
+            j += 1
+    ur, ri = _compact(d, n_det)
+    uc, ci = _compact(c, n_col)
+    return ur, ri, uc, ci, w
+
+
+@_jit
 def fill_min(m, ri, ci, cost):
     """``m[ri, ci] = min(m[ri, ci], cost)`` pair by pair (``np.minimum.at``)."""
     for i in range(ri.shape[0]):
@@ -626,6 +666,7 @@ def compile_all() -> None:
     kf_update(x, p, f2, f3)
     presolve(i, i, i, 1, np.zeros(3), 3)
     fill_min(np.zeros((1, 1)), i, i, np.zeros(3))
+    rest_problem(i, i, np.zeros(3), b, 3, 1)
     flatten(f2, f2, np.array([3, 0, 0], dtype=_I64), i, i, 1e7)
     classify(i, i, i, b.copy(), b.copy(), b.copy(), np.zeros((3, 4)), 2, 3, 0, -0.1, -1.0, -13.0)
     detection_cov(f2, f2, 1.0, 1.0, 0.01)
