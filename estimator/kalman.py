@@ -28,7 +28,9 @@ from estimator import kernels
 
 def predict(x: np.ndarray, p: np.ndarray, f: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Batched predict; returns new arrays."""
-    return x @ f.T, f @ p @ f.T + q
+    c = np.ascontiguousarray
+    return kernels.kf_predict(c(x, dtype=float).reshape(-1, 4), c(p, dtype=float).reshape(-1, 4, 4), c(f, dtype=float),
+                              c(q, dtype=float))
 
 
 def update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -250,6 +250,34 @@ def fuse(track, z, r, n_tracks):
 
 
 @_jit
+def kf_predict(x, p, f, q):
+    """Kalman predict of every row with one ``F``, ``Q`` (4, 4): ``x F^T``, ``F P F^T + Q``."""
+    m = x.shape[0]
+    x_new = np.empty_like(x)
+    p_new = np.empty_like(p)
+    t = np.empty((4, 4))
+    for n in range(m):
+        for i in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += x[n, k] * f[i, k]
+            x_new[n, i] = acc
+        for i in range(4):  # t = F P
+            for j in range(4):
+                acc = 0.0
+                for k in range(4):
+                    acc += f[i, k] * p[n, k, j]
+                t[i, j] = acc
+        for i in range(4):  # F P F^T + Q
+            for j in range(4):
+                acc = 0.0
+                for k in range(4):
+                    acc += t[i, k] * f[j, k]
+                p_new[n, i, j] = acc + q[i, j]
+    return x_new, p_new
+
+
+@_jit
 def kf_update(x, p, z, r):
     """Kalman update of each row with a position measurement (``H = [I 0]``), Joseph form;
     returns new ``x`` (M, 4), ``P`` (M, 4, 4), the innovation ``y`` (M, 2) and ``S`` (M, 3)."""
@@ -664,6 +692,7 @@ def compile_all() -> None:
     gate_pairs(f2, f3, f2, f3, 9.0)
     fuse(i, f2, f3, 3)
     kf_update(x, p, f2, f3)
+    kf_predict(x, p, np.eye(4), np.eye(4))
     presolve(i, i, i, 1, np.zeros(3), 3)
     fill_min(np.zeros((1, 1)), i, i, np.zeros(3))
     rest_problem(i, i, np.zeros(3), b, 3, 1)

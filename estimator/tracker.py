@@ -377,7 +377,8 @@ class Tracker:
         m = self.n_tracks
         x, p = self.filter.combined(self._st)
         # pass 1: tracks of moderate spread and the allies; wide (coasting) tracks wait for pass 2
-        tight = np.flatnonzero(_max_pos_var(p) <= WIDE_TRACK_M2)
+        lam = _max_pos_var(p)
+        tight = np.flatnonzero(lam <= WIDE_TRACK_M2)
         n_tight = tight.size
         tgt_pos = np.concatenate((rows(x[:, :2], tight), allies))
         tgt_cov = np.concatenate((np.stack((p[tight, 0, 0], p[tight, 0, 1], p[tight, 1, 1]), axis=1),
@@ -405,7 +406,7 @@ class Tracker:
                 # manoeuvre: its update waits for the rescue pass, which may find the precise ones
                 _, rf, count = fuse_measurements(ti, rows(b.pos, on_track), rows(cov, on_track), m)
                 with np.errstate(invalid="ignore"):
-                    weak = self._cols["confirmed"][:m] & (count > 0) & (max_eig(rf) > c.weak_update_ratio * _max_pos_var(p))
+                    weak = self._cols["confirmed"][:m] & (count > 0) & (max_eig(rf) > c.weak_update_ratio * lam)
                 wd = weak.take(ti)
                 pend_d, pend_t = on_track[wd], ti[wd]
                 on_track, ti = on_track[~wd], ti[~wd]
@@ -415,7 +416,7 @@ class Tracker:
         free = np.flatnonzero((tgt_of_det == -1) & ~near_ally)
         # pass 2: the wide tracks against what is left
         if free.size and n_tight < m:
-            wide = np.setdiff1d(np.arange(m), tight, assume_unique=True)
+            wide = np.flatnonzero(~(lam <= WIDE_TRACK_M2))  # the rows not in ``tight``
             free = self._second_pass(b, cov, free, wide, m, t_s, 0.0)
         # pass 3: manoeuvre rescue of confirmed tracks still without a detection (or with weak ones)
         if free.size and c.rescue_speed_m_s > 0 and m:
