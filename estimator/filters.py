@@ -58,9 +58,7 @@ class KalmanCV:
         st["x"], st["P"] = kalman.predict(st["x"], st["P"], self.model.transition(dt_s), self.model.noise(dt_s))
 
     def update(self, st: State, idx: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
-        x, p, _, _ = kalman.update(st["x"][idx], st["P"][idx], z, r)
-        st["x"][idx] = x
-        st["P"][idx] = p
+        kalman.update_rows(st["x"], st["P"], idx, z, r)
 
     def combined(self, st: State) -> tuple[np.ndarray, np.ndarray]:
         return st["x"], st["P"]

@@ -43,6 +43,16 @@ def update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r: np.ndarray) -> tuple[
                              f(z, dtype=float).reshape(-1, 2), f(r, dtype=float).reshape(-1, 3))
 
 
+def update_rows(x: np.ndarray, p: np.ndarray, idx: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
+    """``update`` of the rows ``idx`` of ``x`` (M, 4) and ``p`` (M, 4, 4), in place."""
+    c = np.ascontiguousarray
+    if x.flags.c_contiguous and p.flags.c_contiguous and x.dtype == np.float64 and p.dtype == np.float64:
+        kernels.kf_update_rows(x, p, c(idx, dtype=np.int64), c(z, dtype=float).reshape(-1, 2),
+                               c(r, dtype=float).reshape(-1, 3))
+    else:
+        x[idx], p[idx], _, _ = update(x[idx], p[idx], z, r)
+
+
 def fuse_measurements(
     track: np.ndarray, z: np.ndarray, r: np.ndarray, n_tracks: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -278,6 +278,44 @@ def kf_predict(x, p, f, q):
 
 
 @_jit
+def _kf_row(x, p, a, z, r, b, xo, po, c, y, s, k, ikh, t):
+    """Update row ``a`` of ``x``, ``p`` with measurement ``b`` of ``z``, ``r`` into row ``c`` of
+    ``xo``, ``po`` (Joseph form; ``xo``/``po`` may be ``x``/``p``: every read comes first); the
+    innovation and ``S`` go to row ``b`` of ``y``, ``s``. ``k``, ``ikh``, ``t``: scratch."""
+    s0, s1, s2 = p[a, 0, 0] + r[b, 0], p[a, 0, 1] + r[b, 1], p[a, 1, 1] + r[b, 2]
+    s[b, 0], s[b, 1], s[b, 2] = s0, s1, s2
+    det = s0 * s2 - s1 * s1
+    i0, i1, i2 = s2 / det, -s1 / det, s0 / det
+    y0, y1 = z[b, 0] - x[a, 0], z[b, 1] - x[a, 1]
+    y[b, 0], y[b, 1] = y0, y1
+    for i in range(4):
+        k[i, 0] = p[a, i, 0] * i0 + p[a, i, 1] * i1
+        k[i, 1] = p[a, i, 0] * i1 + p[a, i, 1] * i2
+        for j in range(4):
+            ikh[i, j] = (1.0 if i == j else 0.0) - (k[i, j] if j < 2 else 0.0)
+    for i in range(4):  # t = (I - K H) P
+        for j in range(4):
+            acc = 0.0
+            for q in range(4):
+                acc += ikh[i, q] * p[a, q, j]
+            t[i, j] = acc
+    for i in range(4):
+        xo[c, i] = x[a, i] + (k[i, 0] * y0 + k[i, 1] * y1)
+    for i in range(4):  # (I - K H) P (I - K H)^T + K R K^T
+        kr0 = k[i, 0] * r[b, 0] + k[i, 1] * r[b, 1]
+        kr1 = k[i, 0] * r[b, 1] + k[i, 1] * r[b, 2]
+        for j in range(4):
+            acc = 0.0
+            for q in range(4):
+                acc += t[i, q] * ikh[j, q]
+            po[c, i, j] = acc + (kr0 * k[j, 0] + kr1 * k[j, 1])
+    for i in range(4):
+        for j in range(i, 4):
+            v = 0.5 * (po[c, i, j] + po[c, j, i])
+            po[c, i, j] = po[c, j, i] = v
+
+
+@_jit
 def kf_update(x, p, z, r):
     """Kalman update of each row with a position measurement (``H = [I 0]``), Joseph form;
     returns new ``x`` (M, 4), ``P`` (M, 4, 4), the innovation ``y`` (M, 2) and ``S`` (M, 3)."""
@@ -286,41 +324,21 @@ def kf_update(x, p, z, r):
     p_new = np.empty_like(p)
     y = np.empty((m, 2))
     s = np.empty((m, 3))
-    k = np.empty((4, 2))
-    a = np.empty((4, 4))  # I - K H
-    t = np.empty((4, 4))
+    k, ikh, t = np.empty((4, 2)), np.empty((4, 4)), np.empty((4, 4))
     for n in range(m):
-        s0, s1, s2 = p[n, 0, 0] + r[n, 0], p[n, 0, 1] + r[n, 1], p[n, 1, 1] + r[n, 2]
-        s[n, 0], s[n, 1], s[n, 2] = s0, s1, s2
-        det = s0 * s2 - s1 * s1
-        i0, i1, i2 = s2 / det, -s1 / det, s0 / det
-        y0, y1 = z[n, 0] - x[n, 0], z[n, 1] - x[n, 1]
-        y[n, 0], y[n, 1] = y0, y1
-        for i in range(4):
-            k[i, 0] = p[n, i, 0] * i0 + p[n, i, 1] * i1
-            k[i, 1] = p[n, i, 0] * i1 + p[n, i, 1] * i2
-            x_new[n, i] = x[n, i] + (k[i, 0] * y0 + k[i, 1] * y1)
-            for j in range(4):
-                a[i, j] = (1.0 if i == j else 0.0) - (k[i, j] if j < 2 else 0.0)
-        for i in range(4):  # t = A P
-            for j in range(4):
-                acc = 0.0
-                for q in range(4):
-                    acc += a[i, q] * p[n, q, j]
-                t[i, j] = acc
-        for i in range(4):  # A P A^T + K R K^T
-            kr0 = k[i, 0] * r[n, 0] + k[i, 1] * r[n, 1]
-            kr1 = k[i, 0] * r[n, 1] + k[i, 1] * r[n, 2]
-            for j in range(4):
-                acc = 0.0
-                for q in range(4):
-                    acc += t[i, q] * a[j, q]
-                p_new[n, i, j] = acc + (kr0 * k[j, 0] + kr1 * k[j, 1])
-        for i in range(4):
-            for j in range(i, 4):
-                v = 0.5 * (p_new[n, i, j] + p_new[n, j, i])
-                p_new[n, i, j] = p_new[n, j, i] = v
+        _kf_row(x, p, n, z, r, n, x_new, p_new, n, y, s, k, ikh, t)
     return x_new, p_new, y, s
+
+
+@_jit
+def kf_update_rows(x, p, idx, z, r):
+    """``kf_update`` of the rows ``idx`` of ``x``, ``p`` in place (measurement n for row idx[n])."""
+    m = idx.shape[0]
+    y = np.empty((m, 2))
+    s = np.empty((m, 3))
+    k, ikh, t = np.empty((4, 2)), np.empty((4, 4)), np.empty((4, 4))
+    for n in range(m):
+        _kf_row(x, p, idx[n], z, r, n, x, p, idx[n], y, s, k, ikh, t)
 
 
 @_jit
@@ -692,6 +710,7 @@ def compile_all() -> None:
     gate_pairs(f2, f3, f2, f3, 9.0)
     fuse(i, f2, f3, 3)
     kf_update(x, p, f2, f3)
+    kf_update_rows(x.copy(), p.copy(), i, f2, f3)
     kf_predict(x, p, np.eye(4), np.eye(4))
     presolve(i, i, i, 1, np.zeros(3), 3)
     fill_min(np.zeros((1, 1)), i, i, np.zeros(3))

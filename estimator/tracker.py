@@ -177,6 +177,7 @@ class Tracker:
             self.filter = FilterpyCV(c.accel_std_m_s2, c.init_speed_std_m_s)
         else:
             self.filter = KalmanCV(c.accel_std_m_s2, c.init_speed_std_m_s)
+        self._log_likelihoods = classify.log_likelihoods(c.payload_correct_prob)
         self.stats = TrackerStats()
         self.t_s: float | None = None
         self._next_id = 1
@@ -492,10 +493,9 @@ class Tracker:
     def _classify(self, track: np.ndarray, kind: np.ndarray, payload: np.ndarray) -> None:
         """Onboard/ground flags, GCS control from RF and the payload update (``classify``) of
         the tracks ``track`` from their detections' kinds and EO payloads."""
-        cols, p = self._cols, self.config.payload_correct_prob
-        kernels.classify(np.ascontiguousarray(track, dtype=np.int64), np.ascontiguousarray(kind, dtype=np.int64),
-                         np.ascontiguousarray(payload, dtype=np.int64), cols["onboard"], cols["gcs"], cols["rf_now"],
-                         cols["logp"], EO_CODE, RF_CODE, GR_CODE, *classify.log_likelihoods(p))
+        cols = self._cols
+        kernels.classify(i64(track), i64(kind), i64(payload), cols["onboard"], cols["gcs"], cols["rf_now"],
+                         cols["logp"], EO_CODE, RF_CODE, GR_CODE, *self._log_likelihoods)
 
     def _life_cycle(self, t_s: float) -> None:
         c = self.config

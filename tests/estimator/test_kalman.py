@@ -106,3 +106,23 @@ def test_imm_prefers_the_manoeuvre_model_in_a_turn():
             assert st["mu"][0, 0] > 0.8
         if k == 21:
             assert st["mu"][0, 1] > 0.5
+
+
+def test_update_rows_in_place_equals_update_of_the_gathered_rows():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(6, 4))
+    a = rng.normal(size=(6, 4, 4))
+    p = a @ a.transpose(0, 2, 1) + np.eye(4)
+    idx = np.array([4, 1, 2])
+    z = rng.normal(size=(3, 2))
+    r = np.tile([2.0, 0.3, 1.5], (3, 1))
+    want_x, want_p = x.copy(), p.copy()
+    want_x[idx], want_p[idx], _, _ = kalman.update(x[idx], p[idx], z, r)
+    kalman.update_rows(x, p, idx, z, r)
+    np.testing.assert_array_equal(x, want_x)
+    np.testing.assert_array_equal(p, want_p)
+    xf, pf = np.asfortranarray(want_x), np.asfortranarray(want_p)  # the copying path too
+    kalman.update_rows(xf, pf, idx, z, r)
+    want_x[idx], want_p[idx], _, _ = kalman.update(want_x[idx], want_p[idx], z, r)
+    np.testing.assert_array_equal(xf, want_x)
+    np.testing.assert_array_equal(pf, want_p)
