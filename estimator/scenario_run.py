@@ -12,22 +12,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.types import Scan
+from estimator.types import Scan, ScanList
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.sensors import SENSOR_KINDS, Detections
 from sim_vehicles.world import AllyActions, World
 
 
-def scans_from_detections(det: Detections) -> list[Scan]:
-    """The active sensors' scans of one tick (the same as the in-process link gives the GCS)."""
+def scans_from_detections(det: Detections) -> ScanList:
+    """The active sensors' scans of one tick at full precision, without the truth columns (what
+    the in-process link gives the GCS)."""
     bounds = det.scan_bounds()
-    out = []
-    for s in np.flatnonzero(det.sensor_active):
-        lo, hi = bounds[s], bounds[s + 1]
-        out.append(Scan(t_s=det.t_s, sensor_id=det.sensors.ids[s], sensor_kind=SENSOR_KINDS[det.sensors.kind[s]],
-                        sensor_pos_m=det.sensor_pos_m[s].copy(), pos_m=det.det_pos_m[lo:hi].copy(),
-                        payload=det.det_payload[lo:hi].copy()))
-    return out
+    active = np.flatnonzero(det.sensor_active)
+    return ScanList.from_spans(det.t_s, [det.sensors.ids[s] for s in active],
+                               [SENSOR_KINDS[k] for k in det.sensors.kind[active]], det.sensor_pos_m[active],
+                               bounds[active], bounds[active + 1], det.det_pos_m, det.det_payload)
 
 
 @dataclass

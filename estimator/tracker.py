@@ -237,10 +237,13 @@ class Tracker:
 
     # -- input ------------------------------------------------------------------------------
 
-    def _flatten(self, scans: list[Scan]) -> _Batch:
-        """Scans to flat arrays: a compiled path for well-formed input, a checking one otherwise."""
+    def _flatten(self, scans: list[Scan], flat: tuple | None = None) -> _Batch:
+        """Scans to flat arrays: a compiled path for well-formed input (from the flat arrays of a
+        ``ScanList`` when it has them), a checking one otherwise."""
         try:
-            fast = self._flatten_fast(scans)
+            fast = self._flatten_arrays(*flat) if flat is not None and len(flat) == 5 else None
+            if fast is None:
+                fast = self._flatten_fast(scans)
         except (ValueError, TypeError, AttributeError, IndexError):
             fast = None
         if fast is not None:
@@ -268,15 +271,30 @@ class Tracker:
         lens_l = list(map(len, pos_l))
         if lens_l != list(map(len, pay_l)):
             return None
-        kinds = np.array(kinds_l, dtype=np.int64)
-        spos = np.concatenate(spos_l).astype(float, copy=False).reshape(-1, 2)
-        if spos.shape != (len(scans), 2) or not (np.abs(spos) <= MAX_ABS_POS_M).all():
+        if len(scans) != len(spos_l):
             return None
-        lens = np.array(lens_l, dtype=np.int64)
-        pos = np.concatenate(pos_l).astype(float, copy=False)
-        payload = np.concatenate(pay_l)
-        if pos.shape != (int(lens.sum()), 2) or payload.shape != (pos.shape[0],) or payload.dtype.kind not in "iu":
+        return Tracker._flatten_arrays(np.array(kinds_l, dtype=np.int64), np.concatenate(spos_l), np.array(lens_l),
+                                       np.concatenate(pos_l), np.concatenate(pay_l))
+
+    @staticmethod
+    def _flatten_arrays(kinds: np.ndarray, spos: np.ndarray, lens: np.ndarray, pos: np.ndarray,
+                        payload: np.ndarray) -> tuple[_Batch, np.ndarray, int, int] | None:
+        """``_flatten_fast`` from the scans' arrays already concatenated (kind codes, sensor
+        positions, lengths) and their detections' (positions, payloads); None when malformed."""
+        kinds, lens = np.asarray(kinds), np.asarray(lens)
+        spos = np.asarray(spos).astype(float, copy=False).reshape(-1, 2)
+        if kinds.dtype.kind not in "iu" or lens.dtype.kind not in "iu" or kinds.shape != lens.shape:
             return None
+        if kinds.size and (kinds.min() < 0 or kinds.max() >= len(SENSOR_KINDS)):
+            return None
+        if spos.shape != (kinds.shape[0], 2) or not (np.abs(spos) <= MAX_ABS_POS_M).all():
+            return None
+        pos = np.asarray(pos).astype(float, copy=False)
+        payload = np.asarray(payload)
+        if (lens.size and lens.min() < 0) or pos.shape != (int(lens.sum()), 2) or payload.shape != (pos.shape[0],) \
+                or payload.dtype.kind not in "iu":
+            return None
+        kinds, lens = kinds.astype(np.int64, copy=False), lens.astype(np.int64, copy=False)
         f = np.ascontiguousarray
         p, sp, sc, kd, pl, src, n_bad = kernels.flatten(f(pos), f(spos), lens, kinds, f(payload, dtype=np.int64),
                                                         MAX_ABS_POS_M)
@@ -347,8 +365,9 @@ class Tracker:
             return self._snapshot
         allies = np.zeros((0, 2)) if ally_pos_m is None else np.asarray(ally_pos_m, dtype=float).reshape(-1, 2)
         allies = allies[np.isfinite(allies).all(axis=1)]
+        flat = getattr(scans, "flat", None)
         scans = list(scans or [])
-        batch = self._flatten(scans)
+        batch = self._flatten(scans, flat)
         self.last_detection_track = np.full(max(self._n_input, batch.pos.shape[0]), NOT_TRACKED, dtype=np.int64)
         self.stats.detections += batch.pos.shape[0]
 

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from estimator.types import Scan
+from estimator.types import Scan, ScanList
 from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.world import AllyActions
@@ -128,20 +128,31 @@ def tick_data_from_wire(
     # rows are sorted by endpoint, then by slot within an endpoint: one search finds every scan
     key = det.endpoint * 4 + codec.info_slot(det.info)
     b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1)).tolist()
-    scans: list[Scan] = []
+    ids: list[str] = []
+    kinds: list[str] = []
+    owner: list[int] = []  # row of spos_all: the ground radars, then the allies
+    lo: list[int] = []
+    hi: list[int] = []
     for g in range(n_gr):
         if gr_active[g]:
-            lo, hi = b[4 * g], b[4 * g + 4]
-            scans.append(Scan(t_s=t_s, sensor_id=f"gr-{g + 1}", sensor_kind="ground_radar",
-                              sensor_pos_m=gr_pos_m[g].copy(), pos_m=det_pos[lo:hi], payload=payload[lo:hi]))
+            ids.append(f"gr-{g + 1}")
+            kinds.append("ground_radar")
+            owner.append(g)
+            lo.append(b[4 * g])
+            hi.append(b[4 * g + 4])
     fl = flags.tolist()
     for i in range(n):
         e = 4 * (n_gr + i)
         for s, (prefix, kind, bit) in enumerate(SLOT_KINDS):
             if fl[i] & bit:
-                lo, hi = b[e + s], b[e + s + 1]
-                scans.append(Scan(t_s=t_s, sensor_id=f"{prefix}-{i + 1}", sensor_kind=kind,
-                                  sensor_pos_m=pos[i].copy(), pos_m=det_pos[lo:hi], payload=payload[lo:hi]))
+                ids.append(f"{prefix}-{i + 1}")
+                kinds.append(kind)
+                owner.append(n_gr + i)
+                lo.append(b[e + s])
+                hi.append(b[e + s + 1])
+    spos_all = np.concatenate((gr_pos_m, pos))
+    scans = ScanList.from_spans(t_s, ids, kinds, spos_all.take(np.array(owner, dtype=np.int64), axis=0), lo, hi,
+                                det_pos, payload)
     status = TrialStatus(
         tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=allies.reward.astype(float),
         neutralized=int(neutralized), allies_lost=int(allies_lost),

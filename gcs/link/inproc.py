@@ -10,32 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator.types import Scan
 from gcs.link.base import TickData, tick_data_from_wire
 from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
-from sim_vehicles.sensors import SENSOR_KINDS, Detections
 from sim_vehicles.vehicles import world_wire
 from sim_vehicles.world import AllyActions, World
-
-
-def scans_from_detections(det: Detections) -> list[Scan]:
-    """The active sensors' scans of one tick at full precision, without the truth columns."""
-    bounds = det.scan_bounds()
-    out = []
-    for s in np.flatnonzero(det.sensor_active):
-        lo, hi = bounds[s], bounds[s + 1]
-        out.append(
-            Scan(
-                t_s=det.t_s,
-                sensor_id=det.sensors.ids[s],
-                sensor_kind=SENSOR_KINDS[det.sensors.kind[s]],
-                sensor_pos_m=det.sensor_pos_m[s].copy(),
-                pos_m=det.det_pos_m[lo:hi].copy(),
-                payload=det.det_payload[lo:hi].copy(),
-            )
-        )
-    return out
 
 
 class InprocLink:

@@ -293,3 +293,41 @@ def test_a_reversing_target_keeps_its_track_when_only_coarse_detections_gate(rat
     assert len(ids) == tracks_expected, ids  # without the rule, a second track starts
     if tracks_expected == 1:
         np.testing.assert_allclose(tracks.pos_m[tracks.confirmed][0], pos, atol=3.0)
+
+
+def test_flat_scans_of_a_scan_list_track_exactly_like_the_list():
+    """A ``ScanList`` carries its detections as flat arrays (the tracker then skips concatenating
+    the scans); the tracks must be the same as from the plain list of the same scans."""
+    from estimator.scenario_run import record
+    from estimator.types import ScanList
+    from sim_vehicles.params import WorldParams
+
+    data = record("decoy", seed=1, ticks=60, chase_fraction=0.5)
+    assert isinstance(data[0].scans, ScanList) and data[0].scans.flat is not None
+    a, b = Tracker(TrackerConfig(), WorldParams()), Tracker(TrackerConfig(), WorldParams())
+    for td in data:
+        ta = a.step(td.t_s, td.scans, td.ally_pos_m)
+        tb = b.step(td.t_s, list(td.scans), td.ally_pos_m)
+        assert ta.ids.tolist() == tb.ids.tolist()
+        np.testing.assert_array_equal(ta.pos_m, tb.pos_m)
+        np.testing.assert_array_equal(ta.cov, tb.cov)
+        np.testing.assert_array_equal(a.last_detection_track, b.last_detection_track)
+    assert a.stats.births > 0
+
+
+def test_changing_a_scan_list_drops_its_flat_arrays():
+    from estimator.types import ScanList
+
+    s = ScanList.from_spans(0.0, ["dr-1", "eo-1"], ["drone_radar", "eo"], np.zeros((2, 2)), [0, 2], [2, 3],
+                            np.arange(8.0).reshape(4, 2), np.array([-1, -1, 2, 0]))
+    assert [len(x) for x in s] == [2, 1] and s.flat[3].tolist() == [[0, 1], [2, 3], [4, 5]]
+    for change in (lambda s: s.append(s[0]), lambda s: s.pop(), lambda s: s.__setitem__(0, s[1]),
+                   lambda s: s.__delitem__(0), lambda s: s.extend([]), lambda s: s.sort(key=len)):
+        t = ScanList(list(s), s.flat)
+        change(t)
+        assert t.flat is None
+    tr = Tracker()
+    t = ScanList(list(s), s.flat)
+    t.pop()  # the flat arrays would still hold the EO detection: the tracker must not use them
+    tr.step(0.0, t, None)
+    assert tr.last_detection_track.size == 2

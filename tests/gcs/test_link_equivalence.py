@@ -116,3 +116,22 @@ def test_equivalence_survives_lost_datagrams():
         mav.close()
     assert ticks >= 100
     assert mav.retransmits > 0
+
+
+def test_the_links_scans_carry_their_detections_as_flat_arrays_too():
+    """``tick_data_from_wire`` gives a ``ScanList``: its flat arrays are the scans, in order."""
+    from estimator.types import KIND_CODES, ScanList
+
+    link = InprocLink("overloaded")
+    td = link.reset(seed=2)
+    for _ in range(3):
+        td = link.step(AllyActions.hold(td.allies.pos_m.shape[0]))
+    scans = td.scans
+    assert isinstance(scans, ScanList) and scans.flat is not None and len(scans) > 50
+    codes, spos, lens, pos, payload = scans.flat
+    assert codes.tolist() == [KIND_CODES[s.sensor_kind] for s in scans]
+    assert lens.tolist() == [len(s) for s in scans]
+    np.testing.assert_array_equal(spos, np.array([s.sensor_pos_m for s in scans]))
+    np.testing.assert_array_equal(pos, np.concatenate([s.pos_m for s in scans]))
+    np.testing.assert_array_equal(payload, np.concatenate([s.payload for s in scans]))
+    assert pos.shape[0] > 500
