@@ -701,6 +701,54 @@ def pairs_without(det, col, cost, drop):
     return o_d, o_c, o_w
 
 
+@_jit
+def life_cycle(hist, hit, age, hits, confirmed, t_hit, x, p, gcs, rf_now, rf_miss, gr_miss, rf_sensors, beams, t_s,
+               confirm_n, confirm_m, max_var, max_coast_s, rf_max_misses, rf_range_m, gr_max_misses, gr_range_m):
+    """``Tracker._life_cycle`` before the duplicate search: M-of-N confirmation and the hit and
+    miss counters (in place), and which tracks live on (returned): finite, not too wide, confirmed
+    or young, not coasting too long, not missed by RF sensors in range or inside a ground radar's
+    beam ``rf_max_misses`` / ``gr_max_misses`` ticks in a row (0: no such test)."""
+    m = x.shape[0]
+    keep = np.zeros(m, dtype=np.bool_)
+    in_beam_all = in_beam(x[:, :2].copy(), beams, gr_range_m, 0.02) if gr_max_misses > 0 else keep
+    mask = (1 << confirm_n) - 1
+    for i in range(m):
+        hist[i] = ((hist[i] << 1) | (1 if hit[i] else 0)) & mask
+        age[i] += 1
+        if hit[i]:
+            hits[i] += 1
+        bits, h = 0, hist[i]
+        while h:
+            bits += h & 1
+            h >>= 1
+        if bits >= confirm_m:
+            confirmed[i] = True
+        ok = True
+        for j in range(4):
+            ok = ok and math.isfinite(x[i, j])
+            for k in range(4):
+                ok = ok and math.isfinite(p[i, j, k])
+        lam = 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1])
+        ok = ok and lam <= max_var
+        ok = ok and (confirmed[i] or age[i] < confirm_n)
+        ok = ok and (not confirmed[i] or t_s - t_hit[i] <= max_coast_s)
+        if rf_max_misses > 0:
+            expected = gcs[i] and not rf_now[i] and rf_sensors.shape[0] > 0
+            if expected:
+                d = np.inf
+                for s in range(rf_sensors.shape[0]):
+                    dx, dy = x[i, 0] - rf_sensors[s, 0], x[i, 1] - rf_sensors[s, 1]
+                    d = min(d, math.sqrt(dx * dx + dy * dy))
+                expected = not d > rf_range_m
+            rf_miss[i] = 0 if rf_now[i] else rf_miss[i] + (1 if expected else 0)
+            ok = ok and rf_miss[i] < rf_max_misses
+        if gr_max_misses > 0:
+            gr_miss[i] = 0 if hit[i] else gr_miss[i] + (1 if in_beam_all[i] else 0)
+            ok = ok and gr_miss[i] < gr_max_misses
+        keep[i] = ok
+    return keep
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the tracker uses;
     ``make`` runs this once after installing, so that no process pays the compilation."""
@@ -720,6 +768,8 @@ def compile_all() -> None:
     detection_cov(f2, f2, 1.0, 1.0, 0.01)
     duplicates(x, p, b, i, i, 4.0, 9.0, 1.0, 400.0)
     in_beam(f2, ground_radar_beams(f2, f2, i, i, 0), 1000.0, 0.02)
+    life_cycle(i.copy(), b, i.copy(), i.copy(), b.copy(), np.zeros(3), x, p, b, b, i.copy(), i.copy(), f2,
+               np.zeros((0, 5)), 1.0, 3, 2, 1e4, 5.0, 3, 1000.0, 3, 1000.0)
     a = split_pairs(i, i, np.zeros(3), np.zeros(3), i, 1, 1, 9.0, 9.0, 3)
     pairs_without(a[4], a[5], a[6], b)
 

@@ -53,7 +53,6 @@ EO_CODE, RF_CODE, GR_CODE = KIND_CODE["eo"], KIND_CODE["rf"], KIND_CODE["ground_
 WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance (20 m std) are gated in a second pass, against the leftovers
 NOT_TRACKED, FRIENDLY = -1, -2  # values of Tracker.last_detection_track besides track ids
 MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
-_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
 
 
 def _max_pos_var(p: np.ndarray) -> np.ndarray:
@@ -521,31 +520,14 @@ class Tracker:
         cols = self._cols
         if self.n_tracks == 0:
             return
-        hit = cols["hit_now"]
-        cols["hist"] = ((cols["hist"] << 1) | hit) & ((1 << c.confirm_n) - 1)
-        cols["age"] += 1
-        cols["hits"] += hit
-        cols["confirmed"] |= _POPCOUNT[cols["hist"]] >= c.confirm_m
         x, p = self.filter.combined(self._st)
-        lam = _max_pos_var(p)
-        finite = np.isfinite(x).all(axis=1) & np.isfinite(p).all(axis=(1, 2))
-        keep = finite & (lam <= c.max_pos_std_m**2)
-        keep &= cols["confirmed"] | (cols["age"] < c.confirm_n)
-        keep &= ~cols["confirmed"] | (t_s - cols["t_hit"] <= c.max_coast_s)
-        if c.rf_max_misses > 0:
-            rf_expected = cols["gcs"] & ~cols["rf_now"]
-            if rf_expected.any() and self._rf_sensors.shape[0]:
-                idx = np.flatnonzero(rf_expected)
-                d = np.linalg.norm(x[idx, None, :2] - self._rf_sensors[None], axis=2).min(axis=1)
-                rf_expected[idx[d > self.rf_range_m]] = False
-            else:
-                rf_expected[:] = False
-            cols["rf_miss"] = np.where(cols["rf_now"], 0, cols["rf_miss"] + rf_expected)
-            keep &= cols["rf_miss"] < c.rf_max_misses
-        if c.gr_max_misses > 0:
-            in_beam = self._in_beam(x[:, :2]) & ~hit
-            cols["gr_miss"] = np.where(hit, 0, cols["gr_miss"] + in_beam)
-            keep &= cols["gr_miss"] < c.gr_max_misses
+        f = np.ascontiguousarray
+        keep = kernels.life_cycle(
+            cols["hist"], cols["hit_now"], cols["age"], cols["hits"], cols["confirmed"], cols["t_hit"], f(x, dtype=float),
+            f(p, dtype=float), cols["gcs"], cols["rf_now"], cols["rf_miss"], cols["gr_miss"],
+            f(self._rf_sensors, dtype=float).reshape(-1, 2), f(self._beams, dtype=float).reshape(-1, 5), float(t_s),
+            int(c.confirm_n), int(c.confirm_m), float(c.max_pos_std_m**2), float(c.max_coast_s), int(c.rf_max_misses),
+            float(self.rf_range_m), int(c.gr_max_misses), float(self.gr_range_m * 0.98))
         keep &= ~self._duplicates(x, p, keep)
         self.stats.deletions += int((~keep).sum())
         if not keep.all():
