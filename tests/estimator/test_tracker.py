@@ -331,3 +331,23 @@ def test_changing_a_scan_list_drops_its_flat_arrays():
     t.pop()  # the flat arrays would still hold the EO detection: the tracker must not use them
     tr.step(0.0, t, None)
     assert tr.last_detection_track.size == 2
+
+
+def test_malformed_flat_arrays_fall_back_to_the_scans():
+    from estimator.types import ScanList
+
+    good = [scan(0.0, [[100.0, 100.0], [np.nan, 5.0]]), scan(0.0, [[300.0, 100.0]])]
+    want = Tracker()
+    want.step(0.0, good, None)
+    flat = ScanList(good).flat  # None: built from a list, no arrays
+    assert flat is None
+    codes, spos = np.array([1, 1]), np.zeros((2, 2))
+    for bad in ((codes, spos, np.array([2, 2]), np.ones((3, 2)), np.zeros(3, int)),  # lengths do not add up
+                (np.array([1, 9]), spos, np.array([2, 1]), np.ones((3, 2)), np.zeros(3, int)),  # unknown kind
+                (codes, np.full((2, 2), np.nan), np.array([2, 1]), np.ones((3, 2)), np.zeros(3, int)),
+                (codes, spos, np.array([2, 1]), np.ones((3, 2)), np.zeros(3)),  # float payloads
+                ("not", "arrays")):
+        tr = Tracker()
+        tracks = tr.step(0.0, ScanList(good, bad), None)
+        assert tr.stats.bad_detections == 1 and len(tracks) == len(want.tracks)
+        np.testing.assert_array_equal(tracks.pos_m, want.tracks.pos_m)
