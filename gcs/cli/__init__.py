@@ -43,6 +43,7 @@ def _module(name: str):
 
 
 def build_parser(only: str | None = None) -> ArgumentParser:
+    """The parser, with the arguments of subcommand ``only`` (every subcommand's for None)."""
     parser = ArgumentParser(prog="cuas", description="hitl-cuas: counter-drone SITL ground station with HITL deep RL")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
     for name, help_text in SUBCOMMANDS.items():
@@ -67,7 +68,8 @@ def emit_json(obj: dict) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     first = next((a for a in argv if not a.startswith("-")), None)
-    only = first if first in SUBCOMMANDS else None
+    # only the named subcommand's module is imported; with none (``cuas --help``), none is
+    only = first if first in SUBCOMMANDS else ""
     parser = build_parser(only)
     args = parser.parse_args(argv)
     if args.command is None:
