@@ -1,12 +1,12 @@
 """Gating: which detection may come from which target (track or ally), by Mahalanobis distance.
 
-Candidate pairs are found by a sweep along x (targets sorted by x, every detection looks up the
-targets in the strip ``|x_d - x_t| <= radius`` by binary search), then kept when
+Candidate pairs are found through a regular grid of cells over the targets (every detection
+visits the cells its search box touches), then kept when
 
     d^2 = (z - H x)^T S^-1 (z - H x) <= gate,      S = H P H^T + R
 
-This costs O(K log T + pairs) instead of the O(K T) of a dense distance matrix; the sweep and the
-test are one compiled loop (``kernels``).
+This costs O(K + T + pairs) instead of the O(K T) of a dense distance matrix; the search and the
+test are one compiled loop (``kernels.gate_pairs``).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def strip_pairs(det_pos_m: np.ndarray, tgt_pos_m: np.ndarray, radius_m: float | 
     """All (detection, target) index pairs with ``|dx| <= radius`` and ``|dy| <= radius``.
 
     ``radius_m`` is one value or one per detection. Detection-major; the targets of one
-    detection in x order. A compiled sweep (``kernels.strip_pairs``).
+    detection cell by cell. A compiled grid search (``kernels.strip_pairs``).
     """
     det = np.ascontiguousarray(det_pos_m, dtype=float).reshape(-1, 2)
     r = np.ascontiguousarray(np.broadcast_to(np.asarray(radius_m, dtype=float), (det.shape[0],)))

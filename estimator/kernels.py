@@ -7,14 +7,16 @@ arithmetic in the same order (no ``fastmath``: no reassociation, no fused multip
 they give the same numbers as the array code they replace, and numpy's error model (a division
 by zero gives inf or NaN, never an exception).
 
-- ``strip_pairs``: the (detection, target) pairs within a box, from the targets bucketed in a
-  regular grid of cells (each detection visits the cells its box touches);
-- ``gate_pairs``: the same search with the Mahalanobis test ``d^2 <= gate`` in the loop;
-- ``fuse``: per-track information-weighted fusion of detections (``kalman.fuse_measurements``).
+Search and gating (``strip_pairs``, ``gate_pairs``: the targets bucketed in a regular grid of
+cells, each detection visiting the cells its box touches), association (``split_pairs``,
+``pairs_without``, ``presolve``, ``rest_problem``, ``fill_min``), filtering (``fuse``,
+``kf_predict``, ``kf_update``, ``kf_update_rows``), and the rest of a tick (``flatten``,
+``detection_cov``, ``classify``, ``ground_radar_beams``, ``in_beam``, ``life_cycle``,
+``duplicates``). ``compile_all`` compiles them all.
 
-The first call in a fresh environment compiles (a few seconds) and writes the machine code
-beside this file (``__pycache__``, or numba's user cache where that is read-only); later
-processes load it in milliseconds.
+The first call in a fresh environment compiles (20-40 s for all of them) and writes the machine
+code beside this file (``__pycache__``, or numba's user cache where that is read-only); later
+processes load it in about half a second.
 """
 
 from __future__ import annotations
@@ -128,6 +130,19 @@ def _max_eig(a, b, c):
     return 0.5 * (a + c) + math.sqrt(h * h + b * b)
 
 
+@_jit
+def _mahalanobis2(a, b, s0, s1, s2, det):
+    """``y^T S^-1 y`` of ``y = (a, b)``, ``S = [[s0, s1], [s1, s2]]`` of determinant ``det``
+    (the expression of ``gating.mahalanobis2``, term for term)."""
+    return (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / det
+
+
+@_jit
+def _pos_var(p, i):
+    """Largest eigenvalue of the position block of ``p[i]`` (``Tracker._max_pos_var``, with ``hypot``)."""
+    return 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1])
+
+
 GROUP_BOUNDS_M2 = (25.0, 400.0)  # targets are searched in groups of similar spread (largest position variance)
 
 
@@ -155,7 +170,7 @@ def _gate_group(det, det_cov, tgt, tgt_cov, members, pxx, pyy, gate_chi2, grid, 
                 a, b = xd - tgt[k, 0], yd - tgt[k, 1]
                 s0, s1, s2 = r0 + tgt_cov[k, 0], r1 + tgt_cov[k, 1], r2 + tgt_cov[k, 2]
                 dt = s0 * s2 - s1 * s1
-                d2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / dt
+                d2 = _mahalanobis2(a, b, s0, s1, s2, dt)
                 if d2 <= gate_chi2:
                     out_d[n] = i
                     out_t[n] = k
@@ -192,24 +207,21 @@ def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
         lam_g[g] = max(lam_g[g], lam)
         pxx[g] = max(pxx[g], tgt_cov[k, 0])
         pyy[g] = max(pyy[g], tgt_cov[k, 2])
-    members0 = np.flatnonzero(group == 0)
-    members1 = np.flatnonzero(group == 1)
-    members2 = np.flatnonzero(group == 2)
+    members = [np.flatnonzero(group == g) for g in range(3)]
     # cells about the size of a typical search box
-    grid0 = _grid(tgt[members0], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[0])))
-    grid1 = _grid(tgt[members1], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[1])))
-    grid2 = _grid(tgt[members2], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[2])))
+    grids = [_grid(tgt[members[g]], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[g]))) for g in range(3)]
     cap = 4 * n_d + 64
     while True:  # almost always once: a detection's box holds a few targets
         out_d = np.empty(cap, dtype=_I64)
         out_t = np.empty(cap, dtype=_I64)
         out_d2 = np.empty(cap)
         out_ld = np.empty(cap)
-        n = _gate_group(det, det_cov, tgt, tgt_cov, members0, pxx[0], pyy[0], gate_chi2, grid0, out_d, out_t, out_d2, out_ld, 0)
-        if n >= 0:
-            n = _gate_group(det, det_cov, tgt, tgt_cov, members1, pxx[1], pyy[1], gate_chi2, grid1, out_d, out_t, out_d2, out_ld, n)
-        if n >= 0:
-            n = _gate_group(det, det_cov, tgt, tgt_cov, members2, pxx[2], pyy[2], gate_chi2, grid2, out_d, out_t, out_d2, out_ld, n)
+        n = 0
+        for g in range(3):
+            n = _gate_group(det, det_cov, tgt, tgt_cov, members[g], pxx[g], pyy[g], gate_chi2, grids[g], out_d, out_t,
+                            out_d2, out_ld, n)
+            if n < 0:
+                break
         if n >= 0:
             break
         cap *= 4
@@ -477,7 +489,8 @@ def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs):
 @_jit
 def classify(track, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_code, gr_code, log_p, log_q, log_floor):
     """``Tracker._classify`` in place: onboard/ground flags, GCS control from RF, and the
-    payload update of ``classify.payload_update`` (log-probabilities ``logp`` (M, 4))."""
+    payload update of ``classify`` (log-probabilities ``logp`` (M, 4); the likelihoods from
+    ``classify.log_likelihoods``)."""
     m, n_cls = logp.shape
     seen = np.zeros(m, dtype=np.bool_)
     onb = np.zeros(m, dtype=np.bool_)
@@ -548,13 +561,12 @@ def duplicates(x, p, alive, hits, ids, merge_chi2, pos_var, vel_var, wide_m2):
     m = x.shape[0]
     out = np.zeros(m, dtype=np.bool_)
     ok = np.zeros(m, dtype=np.bool_)
-    for i in range(m):
-        lam = 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1])
-        ok[i] = alive[i] and math.isfinite(lam) and lam <= wide_m2
     lam_max = 0.0
     for i in range(m):
+        lam = _pos_var(p, i)
+        ok[i] = alive[i] and math.isfinite(lam) and lam <= wide_m2
         if ok[i]:
-            lam_max = max(lam_max, 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1]))
+            lam_max = max(lam_max, lam)
     # d^2 <= merge_chi2 needs |dx|, |dy| <= radius: the neighbours come from a grid of cells
     radius = math.sqrt(merge_chi2 * (2.0 * lam_max + pos_var))
     order, start, x0, y0, inv, ncx, ncy = _grid(x[:, :2].copy(), 2.0 * radius)
@@ -581,15 +593,13 @@ def _merge_pair(x, p, hits, ids, i, j, merge_chi2, pos_var, vel_var, out):
     s1 = p[i, 0, 1] + p[j, 0, 1]
     s2 = p[i, 1, 1] + p[j, 1, 1] + pos_var
     a, b = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
-    d2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / (s0 * s2 - s1 * s1)
-    if not d2 <= merge_chi2:
+    if not _mahalanobis2(a, b, s0, s1, s2, s0 * s2 - s1 * s1) <= merge_chi2:
         return
     s0 = p[i, 2, 2] + p[j, 2, 2] + vel_var
     s1 = p[i, 2, 3] + p[j, 2, 3]
     s2 = p[i, 3, 3] + p[j, 3, 3] + vel_var
     a, b = x[i, 2] - x[j, 2], x[i, 3] - x[j, 3]
-    v2 = (a**2 * s2 - 2.0 * a * b * s1 + b**2 * s0) / (s0 * s2 - s1 * s1)
-    if not v2 <= merge_chi2:
+    if not _mahalanobis2(a, b, s0, s1, s2, s0 * s2 - s1 * s1) <= merge_chi2:
         return
     j_better = hits[j] > hits[i] or (hits[j] == hits[i] and ids[j] < ids[i])
     out[i if j_better else j] = True
@@ -728,8 +738,7 @@ def life_cycle(hist, hit, age, hits, confirmed, t_hit, x, p, gcs, rf_now, rf_mis
             ok = ok and math.isfinite(x[i, j])
             for k in range(4):
                 ok = ok and math.isfinite(p[i, j, k])
-        lam = 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1])
-        ok = ok and lam <= max_var
+        ok = ok and _pos_var(p, i) <= max_var
         ok = ok and (confirmed[i] or age[i] < confirm_n)
         ok = ok and (not confirmed[i] or t_s - t_hit[i] <= max_coast_s)
         if rf_max_misses > 0:

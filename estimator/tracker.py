@@ -40,16 +40,15 @@ from estimator.filters import IMMCV, FilterpyCV, KalmanCV
 from estimator.gating import gate, max_eig, rows
 from estimator.kalman import fuse_measurements
 from estimator.measurement import detection_cov
-from estimator.types import SENSOR_KINDS, Scan
+from estimator.types import KIND_CODES, SENSOR_KINDS, Scan
 
-KIND_CODE = {k: i for i, k in enumerate(SENSOR_KINDS)}
 
 
 def i64(a: np.ndarray) -> np.ndarray:
     """``a`` as a contiguous int64 array (the kernels' index type; no copy when it is one)."""
     return np.ascontiguousarray(a, dtype=np.int64)
 _SCAN_FIELDS = operator.attrgetter("sensor_kind", "sensor_pos_m", "pos_m", "payload")
-EO_CODE, RF_CODE, GR_CODE = KIND_CODE["eo"], KIND_CODE["rf"], KIND_CODE["ground_radar"]
+EO_CODE, RF_CODE, GR_CODE = KIND_CODES["eo"], KIND_CODES["rf"], KIND_CODES["ground_radar"]
 WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance (20 m std) are gated in a second pass, against the leftovers
 NOT_TRACKED, FRIENDLY = -1, -2  # values of Tracker.last_detection_track besides track ids
 MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
@@ -264,13 +263,11 @@ class Tracker:
         if not scans:
             return None
         kinds_raw, spos_l, pos_l, pay_l = zip(*map(_SCAN_FIELDS, scans))
-        kinds_l = list(map(KIND_CODE.get, kinds_raw))
+        kinds_l = list(map(KIND_CODES.get, kinds_raw))
         if None in kinds_l:
             return None
         lens_l = list(map(len, pos_l))
         if lens_l != list(map(len, pay_l)):
-            return None
-        if len(scans) != len(spos_l):
             return None
         return Tracker._flatten_arrays(np.array(kinds_l, dtype=np.int64), np.concatenate(spos_l), np.array(lens_l),
                                        np.concatenate(pos_l), np.concatenate(pay_l))
@@ -309,7 +306,7 @@ class Tracker:
             except (TypeError, AttributeError):
                 pass
             try:
-                code = KIND_CODE.get(s.sensor_kind)
+                code = KIND_CODES.get(s.sensor_kind)
                 sp = np.asarray(s.sensor_pos_m, dtype=float).reshape(2)
                 p = np.asarray(s.pos_m, dtype=float)
                 if p.size == 0:
@@ -543,10 +540,6 @@ class Tracker:
         f = np.ascontiguousarray
         return kernels.ground_radar_beams(f(b.pos, dtype=float), f(b.spos, dtype=float), f(b.scan, dtype=np.int64),
                                           f(b.kind, dtype=np.int64), GR_CODE)
-
-    def _in_beam(self, pos: np.ndarray) -> np.ndarray:
-        """Tracks inside the inferred beam of a ground radar this tick (a margin of 0.02 rad inside)."""
-        return kernels.in_beam(np.ascontiguousarray(pos, dtype=float), self._beams, self.gr_range_m * 0.98, 0.02)
 
     def _duplicates(self, x: np.ndarray, p: np.ndarray, alive: np.ndarray) -> np.ndarray:
         """Tracks that duplicate a better one (more hits, then older): close in position and

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from estimator import classify, kernels
-from estimator.tracker import EO_CODE, GR_CODE, KIND_CODE, RF_CODE
+from estimator.tracker import EO_CODE, GR_CODE, RF_CODE
+from estimator.types import KIND_CODES
 
-RADAR = KIND_CODE["drone_radar"]
+RADAR = KIND_CODES["drone_radar"]
 
 
 def _run(track, kind, payload, m, p=0.7):
