@@ -143,32 +143,36 @@ def _pos_var(p, i):
     return 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1])
 
 
-GROUP_BOUNDS_M2 = (25.0, 400.0)  # targets are searched in groups of similar spread (largest position variance)
+DET_GROUP_BOUNDS_M2 = (25.0, 100.0, 400.0)  # detections are bucketed in groups of similar spread (larger axis variance)
 
 
 @_jit
-def _gate_group(det, det_cov, tgt, tgt_cov, members, pxx, pyy, gate_chi2, grid, out_d, out_t, out_d2, out_ld, n):
-    """Append the gated pairs of the targets ``members`` (bucketed in ``grid``, their largest
-    position variances ``pxx``, ``pyy``) from ``n`` on; returns the new count, or -1 when the
-    output arrays are too small."""
-    order, start, x0, y0, inv, ncx, ncy = grid
-    for i in range(det.shape[0]):
-        xd, yd = det[i, 0], det[i, 1]
-        r0, r1, r2 = det_cov[i, 0], det_cov[i, 1], det_cov[i, 2]
+def _gate_group(det, det_cov, members, rxx, ryy, tgt, tgt_cov, p_typ, gate_chi2, out, n):
+    """Append the gated pairs of the detections ``members`` (their largest axis variances
+    ``rxx``, ``ryy``) to ``out`` (``det, tgt, d2, ln det S``, grown as needed) from ``n`` on,
+    target by target; returns ``out, n``."""
+    out_d, out_t, out_d2, out_ld = out
+    order, start, x0, y0, inv, ncx, ncy = _grid(det[members], 2.0 * math.sqrt(gate_chi2 * (p_typ + max(rxx, ryy))))
+    for k in range(tgt.shape[0]):
+        xt, yt = tgt[k, 0], tgt[k, 1]
+        if not (math.isfinite(xt) and math.isfinite(yt)):
+            continue
+        p0, p1, p2 = tgt_cov[k, 0], tgt_cov[k, 1], tgt_cov[k, 2]
         # d^2 <= gate bounds |y_x| by sqrt(gate * S_xx) and |y_y| by sqrt(gate * S_yy)
-        cx0, cx1 = _span(xd, math.sqrt(gate_chi2 * (r0 + pxx)), x0, inv, ncx)
-        cy0, cy1 = _span(yd, math.sqrt(gate_chi2 * (r2 + pyy)), y0, inv, ncy)
+        cx0, cx1 = _span(xt, math.sqrt(gate_chi2 * (p0 + rxx)), x0, inv, ncx)
+        cy0, cy1 = _span(yt, math.sqrt(gate_chi2 * (p2 + ryy)), y0, inv, ncy)
         if cx1 < cx0:
             continue
         for cy in range(cy0, cy1 + 1):
             # the cells cx0..cx1 of a row are contiguous in ``order``
             lo, hi = start[cy * ncx + cx0], start[cy * ncx + cx1 + 1]
             if n + hi - lo > out_d.shape[0]:
-                return -1
+                out_d, out_t, out_d2, out_ld = (_grow(out_d, n + hi - lo), _grow(out_t, n + hi - lo),
+                                                _grow(out_d2, n + hi - lo), _grow(out_ld, n + hi - lo))
             for j in range(lo, hi):
-                k = members[order[j]]
-                a, b = xd - tgt[k, 0], yd - tgt[k, 1]
-                s0, s1, s2 = r0 + tgt_cov[k, 0], r1 + tgt_cov[k, 1], r2 + tgt_cov[k, 2]
+                i = members[order[j]]
+                a, b = det[i, 0] - xt, det[i, 1] - yt
+                s0, s1, s2 = det_cov[i, 0] + p0, det_cov[i, 1] + p1, det_cov[i, 2] + p2
                 dt = s0 * s2 - s1 * s1
                 d2 = _mahalanobis2(a, b, s0, s1, s2, dt)
                 if d2 <= gate_chi2:
@@ -177,73 +181,88 @@ def _gate_group(det, det_cov, tgt, tgt_cov, members, pxx, pyy, gate_chi2, grid, 
                     out_d2[n] = d2
                     out_ld[n] = math.log(dt)
                     n += 1
-    return n
+    return (out_d, out_t, out_d2, out_ld), n
 
 
 @_jit
 def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
     """Pairs with ``d^2 = y^T S^-1 y <= gate_chi2`` (``y = z - x``, ``S = R + P``); returns
-    ``det, tgt, d2, ln det S``. Covariances are ``(n, 3)`` ``[xx, xy, yy]``.
+    ``det, tgt, d2, ln det S``, detection-major, each detection's targets in index order.
+    Covariances are ``(n, 3)`` ``[xx, xy, yy]``.
 
-    ``d^2 <= gate`` bounds ``|y_x|`` by ``sqrt(gate * S_xx)`` and ``|y_y|`` by ``sqrt(gate * S_yy)``:
-    each detection's search box. Targets are searched in groups of similar spread
-    (``GROUP_BOUNDS_M2``, one grid each), so that one wide track does not widen every
-    detection's search; pairs come group by group, detection-major within a group."""
+    There are many more detections than targets: the detections are bucketed in a grid of
+    cells, one grid per group of similar spread (``DET_GROUP_BOUNDS_M2``, so that one coarse
+    detection does not widen every box), and each target visits the cells of its box of the
+    group: ``d^2 <= gate`` bounds ``|y_x|`` by ``sqrt(gate * S_xx)`` and ``|y_y|`` by
+    ``sqrt(gate * S_yy)``, ``S_xx <= P_xx + max R_xx`` of the group. A detection or target with
+    a non-finite position gates nothing (its ``d^2`` would be NaN)."""
     n_d, n_t = det.shape[0], tgt.shape[0]
+    e = np.zeros(0, dtype=_I64)
     if n_d == 0 or n_t == 0:
-        e = np.zeros(0, dtype=_I64)
         return e, e.copy(), np.zeros(0), np.zeros(0)
-    lam_med = 0.0
+    ng = len(DET_GROUP_BOUNDS_M2) + 1
+    group = np.full(n_d, -1, dtype=_I64)
+    rxx = np.zeros(ng)
+    ryy = np.zeros(ng)
     for i in range(n_d):
-        lam_med += _max_eig(det_cov[i, 0], det_cov[i, 1], det_cov[i, 2]) / n_d
-    group = np.empty(n_t, dtype=_I64)
-    lam_g = np.zeros(3)
-    pxx = np.zeros(3)
-    pyy = np.zeros(3)
+        if not (math.isfinite(det[i, 0]) and math.isfinite(det[i, 1])):
+            continue
+        v = max(det_cov[i, 0], det_cov[i, 2])
+        g = 0
+        while g < ng - 1 and not v <= DET_GROUP_BOUNDS_M2[g]:
+            g += 1
+        group[i] = g
+        rxx[g] = max(rxx[g], det_cov[i, 0])
+        ryy[g] = max(ryy[g], det_cov[i, 2])
+    p_typ = 0.0  # the targets' mean spread sizes the cells
     for k in range(n_t):
-        lam = _max_eig(tgt_cov[k, 0], tgt_cov[k, 1], tgt_cov[k, 2])
-        g = 0 if lam <= GROUP_BOUNDS_M2[0] else (1 if lam <= GROUP_BOUNDS_M2[1] else 2)
-        group[k] = g
-        lam_g[g] = max(lam_g[g], lam)
-        pxx[g] = max(pxx[g], tgt_cov[k, 0])
-        pyy[g] = max(pyy[g], tgt_cov[k, 2])
-    members = [np.flatnonzero(group == g) for g in range(3)]
-    # cells about the size of a typical search box
-    grids = [_grid(tgt[members[g]], 2.0 * math.sqrt(gate_chi2 * (lam_med + lam_g[g]))) for g in range(3)]
+        v = max(tgt_cov[k, 0], tgt_cov[k, 2])
+        if math.isfinite(v):
+            p_typ += v / n_t
     cap = 4 * n_d + 64
-    while True:  # almost always once: a detection's box holds a few targets
-        out_d = np.empty(cap, dtype=_I64)
-        out_t = np.empty(cap, dtype=_I64)
-        out_d2 = np.empty(cap)
-        out_ld = np.empty(cap)
-        n = 0
-        for g in range(3):
-            n = _gate_group(det, det_cov, tgt, tgt_cov, members[g], pxx[g], pyy[g], gate_chi2, grids[g], out_d, out_t,
-                            out_d2, out_ld, n)
-            if n < 0:
-                break
-        if n >= 0:
-            break
-        cap *= 4
-    return out_d[:n], out_t[:n], out_d2[:n], out_ld[:n]
+    out = (np.empty(cap, dtype=_I64), np.empty(cap, dtype=_I64), np.empty(cap), np.empty(cap))
+    n = 0
+    for g in range(ng):
+        members = np.flatnonzero(group == g)
+        if members.size:
+            out, n = _gate_group(det, det_cov, members, rxx[g], ryy[g], tgt, tgt_cov, p_typ, gate_chi2, out, n)
+    # detection-major (a detection is in one group, its pairs in target order): a counting sort
+    out_d, out_t, out_d2, out_ld = out
+    first = np.zeros(n_d + 1, dtype=_I64)
+    for p in range(n):
+        first[out_d[p] + 1] += 1
+    for i in range(n_d):
+        first[i + 1] += first[i]
+    d, t, d2, ld = np.empty(n, dtype=_I64), np.empty(n, dtype=_I64), np.empty(n), np.empty(n)
+    for p in range(n):
+        q = first[out_d[p]]
+        first[out_d[p]] += 1
+        d[q], t[q], d2[q], ld[q] = out_d[p], out_t[p], out_d2[p], out_ld[p]
+    return d, t, d2, ld
 
 
 @_jit
 def fuse(track, z, r, n_tracks):
     """Information-weighted fusion per track: ``z_f`` (n, 2), ``R_f`` (n, 3), count (n,); NaN
     rows for tracks without a detection. Sums in input order, as ``np.bincount``."""
+    return fuse_at(track, np.arange(track.shape[0]), z, r, n_tracks)
+
+
+@_jit
+def fuse_at(track, idx, z, r, n_tracks):
+    """``fuse`` of the detections ``idx`` (rows of ``z``, ``r``) into their tracks ``track``."""
     acc = np.zeros((n_tracks, 5))
     count = np.zeros(n_tracks, dtype=_I64)
     for i in range(track.shape[0]):
-        m = track[i]
-        a, b, c = r[i, 0], r[i, 1], r[i, 2]
+        m, q = track[i], idx[i]
+        a, b, c = r[q, 0], r[q, 1], r[q, 2]
         det = a * c - b * b
         ia, ib, ic = c / det, -b / det, a / det
         acc[m, 0] += ia
         acc[m, 1] += ib
         acc[m, 2] += ic
-        acc[m, 3] += ia * z[i, 0] + ib * z[i, 1]
-        acc[m, 4] += ib * z[i, 0] + ic * z[i, 1]
+        acc[m, 3] += ia * z[q, 0] + ib * z[q, 1]
+        acc[m, 4] += ib * z[q, 0] + ic * z[q, 1]
         count[m] += 1
     zf = np.empty((n_tracks, 2))
     rf = np.empty((n_tracks, 3))
@@ -259,6 +278,127 @@ def fuse(track, z, r, n_tracks):
         zf[m, 0] = f0 * acc[m, 3] + f1 * acc[m, 4]
         zf[m, 1] = f1 * acc[m, 3] + f2 * acc[m, 4]
     return zf, rf, count
+
+
+@_jit
+def fused_updates(track, idx, z, r, n_tracks):
+    """The tracks that get a detection (ascending) and their fused ``z_f``, ``R_f`` (``fuse_at``)."""
+    zf, rf, count = fuse_at(track, idx, z, r, n_tracks)
+    upd = np.flatnonzero(count > 0)
+    return upd, zf[upd], rf[upd]
+
+
+@_jit
+def mark_updated(upd, track, det, hit_now, t_hit, t_s, det_track, src, ids):
+    """After an update: the tracks ``upd`` were hit at ``t_s``; each detection ``det`` (input
+    index ``src[det]``) is recorded as its track's (``ids[track]``) in ``det_track``."""
+    for m in upd:
+        hit_now[m] = True
+        t_hit[m] = t_s
+    for i in range(det.shape[0]):
+        det_track[src[det[i]]] = ids[track[i]]
+
+
+@_jit
+def weak_split(on_track, track, z, r, confirmed, lam, ratio, n_tracks):
+    """Of the detections ``on_track`` given to the tracks ``track``: those of confirmed tracks
+    whose fused covariance (from these detections) is wider than ``ratio`` times the track's
+    own (``lam``: largest position variances) wait: returns ``(det, track)`` now, then waiting."""
+    _, rf, count = fuse_at(track, on_track, z, r, n_tracks)
+    weak = np.zeros(n_tracks, dtype=np.bool_)
+    for m in range(n_tracks):
+        if confirmed[m] and count[m] > 0:
+            a, b, c = rf[m, 0], rf[m, 1], rf[m, 2]
+            weak[m] = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b) > ratio * lam[m]
+    n_w = 0
+    for i in range(track.shape[0]):
+        if weak[track[i]]:
+            n_w += 1
+    n_k = track.shape[0] - n_w
+    kd, kt = np.empty(n_k, dtype=_I64), np.empty(n_k, dtype=_I64)
+    wd, wt = np.empty(n_w, dtype=_I64), np.empty(n_w, dtype=_I64)
+    a = b = 0
+    for i in range(track.shape[0]):
+        if weak[track[i]]:
+            wd[b], wt[b] = on_track[i], track[i]
+            b += 1
+        else:
+            kd[a], kt[a] = on_track[i], track[i]
+            a += 1
+    return kd, kt, wd, wt
+
+
+@_jit
+def first_pass_targets(x, p, allies, wide_m2):
+    """The first pass's targets: the tracks of moderate spread (largest position variance
+    ``lam <= wide_m2``: ``tight``), then the allies (zero covariance). Returns ``lam`` (every
+    track), ``tight``, the targets' positions and covariances ``[xx, xy, yy]``."""
+    m, n_a = x.shape[0], allies.shape[0]
+    lam = np.empty(m)
+    n_tight = 0
+    for i in range(m):
+        lam[i] = _pos_var(p, i)
+        if lam[i] <= wide_m2:
+            n_tight += 1
+    tight = np.empty(n_tight, dtype=_I64)
+    pos = np.empty((n_tight + n_a, 2))
+    cov = np.zeros((n_tight + n_a, 3))
+    j = 0
+    for i in range(m):
+        if lam[i] <= wide_m2:
+            tight[j] = i
+            pos[j, 0], pos[j, 1] = x[i, 0], x[i, 1]
+            cov[j, 0], cov[j, 1], cov[j, 2] = p[i, 0, 0], p[i, 0, 1], p[i, 1, 1]
+            j += 1
+    for a in range(n_a):
+        pos[n_tight + a, 0], pos[n_tight + a, 1] = allies[a, 0], allies[a, 1]
+    return lam, tight, pos, cov
+
+
+@_jit
+def drop_friendly(ally_col, det, col, cost, src, det_track, friendly_code):
+    """The detections the allies took (``ally_col >= 0``) are friendly: marked ``friendly_code``
+    in ``det_track`` (by input index ``src``); returns the mask, their number, and the tracks'
+    pairs ``det, col, cost`` without them (``pairs_without``)."""
+    friendly = ally_col >= 0
+    n = 0
+    for i in range(friendly.shape[0]):
+        if friendly[i]:
+            det_track[src[i]] = friendly_code
+            n += 1
+    o_d, o_c, o_w = pairs_without(det, col, cost, friendly)
+    return friendly, n, o_d, o_c, o_w
+
+
+@_jit
+def on_tracks(col_of_det, friendly, near_ally, tight, n_tight):
+    """After the first pass: the detections given a track (in order) and its row
+    (``tight[col % n_tight]``), and the detections left free (neither assigned, nor friendly,
+    nor inside an ally's gate)."""
+    k = col_of_det.shape[0]
+    n_on = n_free = 0
+    for i in range(k):
+        if friendly[i]:
+            continue
+        if col_of_det[i] >= 0:
+            n_on += 1
+        elif not near_ally[i]:
+            n_free += 1
+    on = np.empty(n_on, dtype=_I64)
+    ti = np.empty(n_on, dtype=_I64)
+    free = np.empty(n_free, dtype=_I64)
+    a = b = 0
+    nt = max(n_tight, 1)
+    for i in range(k):
+        if friendly[i]:
+            continue
+        if col_of_det[i] >= 0:
+            on[a], ti[a] = i, tight[col_of_det[i] % nt]
+            a += 1
+        elif not near_ally[i]:
+            free[b] = i
+            b += 1
+    return on, ti, free
 
 
 @_jit
@@ -365,13 +505,19 @@ def presolve(det, col, cinv, n_col, cost, n_det):
     rest = np.zeros(n_p, dtype=np.bool_)
     if n_p == 0:
         return out, rest, 0
+    # the per-column arrays (the column space is large: scans x targets) are initialised at the
+    # pairs' columns only
     n_cand = np.zeros(n_det, dtype=_I64)
-    c_count = np.zeros(n_col, dtype=_I64)
+    c_count = np.empty(n_col, dtype=_I64)
+    shared_det = np.empty(n_col, dtype=_I64)  # pairs of a column whose detection has other columns
+    best_c = np.empty(n_col, dtype=_I64)  # cheapest pair of each star column
+    for i in range(n_p):
+        c_count[cinv[i]] = shared_det[cinv[i]] = 0
+        best_c[cinv[i]] = -1
     for i in range(n_p):
         n_cand[det[i]] += 1
         c_count[cinv[i]] += 1
     shared_col = np.zeros(n_det, dtype=_I64)  # pairs of a detection whose column others share
-    shared_det = np.zeros(n_col, dtype=_I64)  # pairs of a column whose detection has other columns
     n_amb = 0
     for i in range(n_p):
         nc, cc = n_cand[det[i]], c_count[cinv[i]]
@@ -386,7 +532,6 @@ def presolve(det, col, cinv, n_col, cost, n_det):
     if n_amb == 0:
         return out, rest, 0
     best_d = np.full(n_det, -1, dtype=_I64)  # cheapest pair of each star detection
-    best_c = np.full(n_col, -1, dtype=_I64)  # cheapest pair of each star column
     for i in range(n_p):
         d, c = det[i], cinv[i]
         if n_cand[d] == 1 and c_count[c] == 1:
@@ -410,20 +555,24 @@ def presolve(det, col, cinv, n_col, cost, n_det):
 
 @_jit
 def _compact(vals, n_max):
-    """Distinct values (ascending) of ``vals`` (each in ``0..n_max-1``) and each one's index among them."""
-    label = np.full(n_max, -1, dtype=_I64)
+    """Distinct values (ascending) of ``vals`` (each in ``0..n_max-1``) and each one's index among
+    them. Touches only the entries of ``vals`` in its ``n_max`` scratch (no O(n_max) pass)."""
+    label = np.empty(n_max, dtype=_I64)
     for v in vals:
-        label[v] = 0
+        label[v] = -1
+    uniq = np.empty(vals.shape[0], dtype=_I64)
     n = 0
-    for v in range(n_max):
-        if label[v] == 0:
-            label[v] = n
+    for v in vals:
+        if label[v] == -1:
+            label[v] = 0
+            uniq[n] = v
             n += 1
-    uniq = np.empty(n, dtype=_I64)
+    uniq = np.sort(uniq[:n])
+    for j in range(n):
+        label[uniq[j]] = j
     inv = np.empty(vals.shape[0], dtype=_I64)
     for i in range(vals.shape[0]):
         inv[i] = label[vals[i]]
-        uniq[inv[i]] = vals[i]
     return uniq, inv
 
 
@@ -487,24 +636,25 @@ def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs):
 
 
 @_jit
-def classify(track, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_code, gr_code, log_p, log_q, log_floor):
+def classify(track, det, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_code, gr_code, log_p, log_q, log_floor):
     """``Tracker._classify`` in place: onboard/ground flags, GCS control from RF, and the
     payload update of ``classify`` (log-probabilities ``logp`` (M, 4); the likelihoods from
-    ``classify.log_likelihoods``)."""
+    ``classify.log_likelihoods``) of the tracks ``track`` from the detections ``det`` (their
+    ``kind`` and ``payload``)."""
     m, n_cls = logp.shape
     seen = np.zeros(m, dtype=np.bool_)
     onb = np.zeros(m, dtype=np.bool_)
     counts = np.zeros((m, n_cls))
     any_eo = False
     for i in range(track.shape[0]):
-        t = track[i]
+        t, k, pl = track[i], kind[det[i]], payload[det[i]]
         seen[t] = True
-        if kind[i] != gr_code:
+        if k != gr_code:
             onb[t] = True
-        if kind[i] == eo_code and payload[i] >= 0:
-            counts[t, payload[i]] += 1.0
+        if k == eo_code and pl >= 0:
+            counts[t, pl] += 1.0
             any_eo = True
-        if kind[i] == rf_code:
+        if k == rf_code:
             gcs[t] = True
             rf_now[t] = True
     for t in range(m):
@@ -773,7 +923,7 @@ def compile_all() -> None:
     fill_min(np.zeros((1, 1)), i, i, np.zeros(3))
     rest_problem(i, i, np.zeros(3), b, 3, 1)
     flatten(f2, f2, np.array([3, 0, 0], dtype=_I64), i, i, 1e7)
-    classify(i, i, i, b.copy(), b.copy(), b.copy(), np.zeros((3, 4)), 2, 3, 0, -0.1, -1.0, -13.0)
+    classify(i, i, i, i, b.copy(), b.copy(), b.copy(), np.zeros((3, 4)), 2, 3, 0, -0.1, -1.0, -13.0)
     detection_cov(f2, f2, 1.0, 1.0, 0.01)
     duplicates(x, p, b, i, i, 4.0, 9.0, 1.0, 400.0)
     in_beam(f2, ground_radar_beams(f2, f2, i, i, 0), 1000.0, 0.02)
@@ -781,6 +931,12 @@ def compile_all() -> None:
                np.zeros((0, 5)), 1.0, 3, 2, 1e4, 5.0, 3, 1000.0, 3, 1000.0)
     a = split_pairs(i, i, np.zeros(3), np.zeros(3), i, 1, 1, 9.0, 9.0, 3)
     pairs_without(a[4], a[5], a[6], b)
+    upd = fused_updates(i, i, f2, f3, 3)[0]
+    mark_updated(upd, i, i, b.copy(), np.zeros(3), 1.0, i.copy(), i, i)
+    weak_split(i, i, f2, f3, b, np.zeros(3), 4.0, 3)
+    lam, tight, _, _ = first_pass_targets(x, p, f2, 400.0)
+    fr = drop_friendly(i, a[4], a[5], a[6], i, i.copy(), -2)
+    on_tracks(i, fr[0], b, tight, tight.size)
 
 
 if __name__ == "__main__":

@@ -392,44 +392,34 @@ class Tracker:
             return
         m = self.n_tracks
         x, p = self.filter.combined(self._st)
+        f = np.ascontiguousarray
         # pass 1: tracks of moderate spread and the allies; wide (coasting) tracks wait for pass 2
-        lam = _max_pos_var(p)
-        tight = np.flatnonzero(lam <= WIDE_TRACK_M2)
+        lam, tight, tgt_pos, tgt_cov = kernels.first_pass_targets(f(x, dtype=float), f(p, dtype=float), allies,
+                                                                  WIDE_TRACK_M2)
         n_tight = tight.size
-        tgt_pos = np.concatenate((rows(x[:, :2], tight), allies))
-        tgt_cov = np.concatenate((np.stack((p[tight, 0, 0], p[tight, 0, 1], p[tight, 1, 1]), axis=1),
-                                  np.zeros((allies.shape[0], 3))))
         g = max(c.gate_chi2, c.ally_gate_chi2)
         d, t, d2, logdet = gate(b.pos, cov, tgt_pos, tgt_cov, g)
-        ad, ac, aw, near_ally, td, tc, tw = kernels.split_pairs(d, t, d2, logdet, i64(b.scan), n_tight, allies.shape[0],
+        ad, ac, aw, near_ally, td, tc, tw = kernels.split_pairs(d, t, d2, logdet, b.scan, n_tight, allies.shape[0],
                                                                 float(c.gate_chi2), float(c.ally_gate_chi2), k)
         # friend or foe first: each ally takes (at most) one detection per scan, its own
         ally_col, _ = assign(ad, ac, aw, k)
-        friendly = ally_col >= 0
-        self.stats.friendly_detections += int(friendly.sum())
-        self.last_detection_track[b.src[friendly]] = FRIENDLY
+        friendly, n_friendly, td, tc, tw = kernels.drop_friendly(ally_col, td, tc, tw, b.src, self.last_detection_track,
+                                                                 FRIENDLY)
+        self.stats.friendly_detections += n_friendly
         # then the tracks, with what the allies left
-        col_of_det, st = assign(*kernels.pairs_without(td, tc, tw, friendly), k)
+        col_of_det, st = assign(td, tc, tw, k)
         self.stats.ambiguous_pairs += st["ambiguous_pairs"]
-        tgt_of_det = np.where(col_of_det >= 0, col_of_det % max(n_tight, 1), -1)
-        tgt_of_det[friendly] = -2
-        on_track = np.flatnonzero(tgt_of_det >= 0)
+        on_track, ti, free = kernels.on_tracks(col_of_det, friendly, near_ally, tight, n_tight)
         pend_d = pend_t = np.zeros(0, dtype=np.int64)
         if on_track.size:
-            ti = np.take(tight, tgt_of_det.take(on_track))
             if c.rescue_speed_m_s > 0 and c.weak_update_ratio > 0:
                 # a precise track fed only by much coarser detections may have lost its target in a
                 # manoeuvre: its update waits for the rescue pass, which may find the precise ones
-                _, rf, count = fuse_measurements(ti, rows(b.pos, on_track), rows(cov, on_track), m)
-                with np.errstate(invalid="ignore"):
-                    weak = self._cols["confirmed"][:m] & (count > 0) & (max_eig(rf) > c.weak_update_ratio * lam)
-                wd = weak.take(ti)
-                pend_d, pend_t = on_track[wd], ti[wd]
-                on_track, ti = on_track[~wd], ti[~wd]
+                on_track, ti, pend_d, pend_t = kernels.weak_split(on_track, ti, b.pos, cov, self._cols["confirmed"],
+                                                                  lam, float(c.weak_update_ratio), m)
             if on_track.size:
                 self._update(b, cov, on_track, ti, m, t_s, 0.0)
 
-        free = np.flatnonzero((tgt_of_det == -1) & ~near_ally)
         # pass 2: the wide tracks against what is left
         if free.size and n_tight < m:
             wide = np.flatnonzero(~(lam <= WIDE_TRACK_M2))  # the rows not in ``tight``
@@ -447,21 +437,21 @@ class Tracker:
                 new_idx = self._append(self.filter.init(z, r), z.shape[0], t_s)
                 used = member >= 0
                 self.last_detection_track[b.src.take(free[used])] = self._cols["ids"].take(new_idx[member[used]])
-                self._classify(new_idx[member[used]], b.kind[free][used], b.payload[free][used])
+                self._classify(new_idx[member[used]], free[used], b)
 
     def _update(self, b: _Batch, cov: np.ndarray, di: np.ndarray, ti: np.ndarray, m: int, t_s: float,
                 inflate_m_s: float) -> None:
         """Fuse detections ``di`` into their tracks ``ti`` and update those tracks."""
-        zf, rf, count = fuse_measurements(ti, rows(b.pos, di), rows(cov, di), m)
-        upd = np.flatnonzero(count > 0)
+        di, ti = i64(di), i64(ti)
+        upd, zu, ru = kernels.fused_updates(ti, di, b.pos, cov, m)
         if inflate_m_s > 0:
             self.filter.inflate(self._st, upd, inflate_m_s)
             self.stats.rescues += int(upd.size)
-        self.filter.update(self._st, upd, rows(zf, upd), rows(rf, upd))
-        self._classify(ti, b.kind.take(di), b.payload.take(di))
-        self._cols["hit_now"][upd] = True
-        self._cols["t_hit"][upd] = t_s
-        self.last_detection_track[b.src.take(di)] = self._cols["ids"].take(ti)
+        self.filter.update(self._st, upd, zu, ru)
+        self._classify(ti, di, b)
+        cols = self._cols
+        kernels.mark_updated(upd, ti, di, cols["hit_now"], cols["t_hit"], float(t_s), self.last_detection_track, b.src,
+                             cols["ids"])
 
     def _second_pass(self, b: _Batch, cov: np.ndarray, free: np.ndarray, cand: np.ndarray, m: int, t_s: float,
                      inflate_m_s: float, pend_d: np.ndarray | None = None, pend_t: np.ndarray | None = None) -> np.ndarray:
@@ -505,11 +495,11 @@ class Tracker:
             return None
         return got, cand[col_of[got] % cand.size]
 
-    def _classify(self, track: np.ndarray, kind: np.ndarray, payload: np.ndarray) -> None:
+    def _classify(self, track: np.ndarray, det: np.ndarray, b: _Batch) -> None:
         """Onboard/ground flags, GCS control from RF and the payload update (``classify``) of
-        the tracks ``track`` from their detections' kinds and EO payloads."""
+        the tracks ``track`` from their detections ``det`` of ``b`` (kinds and EO payloads)."""
         cols = self._cols
-        kernels.classify(i64(track), i64(kind), i64(payload), cols["onboard"], cols["gcs"], cols["rf_now"],
+        kernels.classify(i64(track), i64(det), b.kind, b.payload, cols["onboard"], cols["gcs"], cols["rf_now"],
                          cols["logp"], EO_CODE, RF_CODE, GR_CODE, *self._log_likelihoods)
 
     def _life_cycle(self, t_s: float) -> None:

@@ -14,7 +14,9 @@ RADAR = KIND_CODES["drone_radar"]
 def _run(track, kind, payload, m, p=0.7):
     onboard, gcs, rf_now = np.zeros(m, bool), np.zeros(m, bool), np.zeros(m, bool)
     logp = classify.prior(m)
-    kernels.classify(np.array(track), np.array(kind), np.array(payload), onboard, gcs, rf_now, logp,
+    # each report is a detection of its own (``det`` indexes ``kind`` and ``payload``), in reverse order
+    det = np.arange(len(track))[::-1].copy()
+    kernels.classify(np.array(track), det, np.array(kind)[det], np.array(payload)[det], onboard, gcs, rf_now, logp,
                      EO_CODE, RF_CODE, GR_CODE, *classify.log_likelihoods(p))
     return onboard, gcs, rf_now, logp
 
