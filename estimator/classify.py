@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from estimator import kernels
+
 N_CLASSES = 4
 PROB_FLOOR = 1e-6
 
@@ -37,6 +39,4 @@ def log_likelihoods(correct_prob: float) -> tuple[float, float, float]:
 def payload_decision(logp: np.ndarray, confident_prob: float) -> tuple[np.ndarray, np.ndarray]:
     """``payload`` (M,) with -1 below the confidence, and the class probabilities (M, 4)."""
     prob = np.exp(logp)
-    best = prob.argmax(axis=1) if prob.shape[0] else np.zeros(0, dtype=np.int64)
-    conf = prob[np.arange(prob.shape[0]), best] if prob.shape[0] else np.zeros(0)
-    return np.where(conf >= confident_prob, best, -1).astype(np.int64), prob
+    return kernels.payload_of(np.ascontiguousarray(prob, dtype=float).reshape(-1, N_CLASSES), float(confident_prob)), prob

@@ -139,7 +139,7 @@ def _mahalanobis2(a, b, s0, s1, s2, det):
 
 @_jit
 def _pos_var(p, i):
-    """Largest eigenvalue of the position block of ``p[i]`` (``Tracker._max_pos_var``, with ``hypot``)."""
+    """Largest eigenvalue of the position block of ``p[i]`` (with ``hypot``)."""
     return 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1])
 
 
@@ -605,11 +605,33 @@ def fill_min(m, ri, ci, cost):
 
 
 @_jit
-def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs):
+def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs, n_kinds, rf_code):
     """Per-detection arrays of a tick from the concatenated detections of its scans: keeps the
     detections with every coordinate within ``max_abs`` (NaN fails); payloads outside 0..3
-    become -1. Returns ``pos, sensor_pos, scan, kind, payload, src, n_bad``."""
-    k = pos.shape[0]
+    become -1. Returns ``pos, sensor_pos, scan, kind, payload, src, n_bad`` and the positions of
+    the RF scans' sensors; ``n_bad`` is -1 (and the arrays empty) when the scans themselves are
+    malformed: a kind outside ``0..n_kinds-1``, a sensor position out of bounds, a negative
+    length, or lengths that do not add up to the detections."""
+    k, n_s = pos.shape[0], lens.shape[0]
+    total = 0
+    n_rf = 0
+    for s in range(n_s):
+        if not (0 <= scan_kind[s] < n_kinds and lens[s] >= 0 and abs(scan_pos[s, 0]) <= max_abs
+                and abs(scan_pos[s, 1]) <= max_abs):
+            total = -1
+            break
+        total += lens[s]
+        if scan_kind[s] == rf_code:
+            n_rf += 1
+    if total != k:
+        e = np.zeros(0, dtype=_I64)
+        return np.zeros((0, 2)), np.zeros((0, 2)), e, e.copy(), e.copy(), e.copy(), -1, np.zeros((0, 2))
+    rf = np.empty((n_rf, 2))
+    j = 0
+    for s in range(n_s):
+        if scan_kind[s] == rf_code:
+            rf[j, 0], rf[j, 1] = scan_pos[s, 0], scan_pos[s, 1]
+            j += 1
     o_pos = np.empty((k, 2))
     o_spos = np.empty((k, 2))
     o_scan = np.empty(k, dtype=_I64)
@@ -618,7 +640,7 @@ def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs):
     o_src = np.empty(k, dtype=_I64)
     n = 0
     i = 0
-    for s in range(lens.shape[0]):
+    for s in range(n_s):
         sx, sy = scan_pos[s, 0], scan_pos[s, 1]
         for _ in range(lens[s]):
             x, y = pos[i, 0], pos[i, 1]
@@ -632,7 +654,31 @@ def flatten(pos, scan_pos, lens, scan_kind, payload, max_abs):
                 o_src[n] = i
                 n += 1
             i += 1
-    return o_pos[:n], o_spos[:n], o_scan[:n], o_kind[:n], o_pay[:n], o_src[:n], k - n
+    return o_pos[:n], o_spos[:n], o_scan[:n], o_kind[:n], o_pay[:n], o_src[:n], k - n, rf
+
+
+@_jit
+def payload_of(prob, confident_prob):
+    """The most probable class of each row of ``prob`` (M, C) (the first of equals), -1 where
+    its probability is below ``confident_prob``."""
+    out = np.empty(prob.shape[0], dtype=_I64)
+    for m in range(prob.shape[0]):
+        best = 0
+        for c in range(1, prob.shape[1]):
+            if prob[m, c] > prob[m, best]:
+                best = c
+        out[m] = best if prob[m, best] >= confident_prob else -1
+    return out
+
+
+@_jit
+def reported_confirmed(confirmed, p, max_var, onboard, t_hit, t_s, coast_onboard_s):
+    """Confirmed tracks reported as such: position spread within ``max_var``, and, for tracks
+    seen only by onboard sensors, updated within ``coast_onboard_s``."""
+    out = np.empty(confirmed.shape[0], dtype=np.bool_)
+    for m in range(confirmed.shape[0]):
+        out[m] = confirmed[m] and _pos_var(p, m) <= max_var and not (onboard[m] and t_s - t_hit[m] > coast_onboard_s)
+    return out
 
 
 @_jit
@@ -922,7 +968,9 @@ def compile_all() -> None:
     presolve(i, i, i, 1, np.zeros(3), 3)
     fill_min(np.zeros((1, 1)), i, i, np.zeros(3))
     rest_problem(i, i, np.zeros(3), b, 3, 1)
-    flatten(f2, f2, np.array([3, 0, 0], dtype=_I64), i, i, 1e7)
+    flatten(f2, f2, np.array([3, 0, 0], dtype=_I64), i, i, 1e7, 4, 1)
+    payload_of(np.ones((3, 4)), 0.5)
+    reported_confirmed(b, p, 1.0, b, np.zeros(3), 1.0, 1.0)
     classify(i, i, i, i, b.copy(), b.copy(), b.copy(), np.zeros((3, 4)), 2, 3, 0, -0.1, -1.0, -13.0)
     detection_cov(f2, f2, 1.0, 1.0, 0.01)
     duplicates(x, p, b, i, i, 4.0, 9.0, 1.0, 400.0)

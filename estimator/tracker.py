@@ -37,26 +37,21 @@ from estimator import classify, initiator, kernels
 from estimator.association import assign
 from estimator.config import SensorNoise, TrackerConfig
 from estimator.filters import IMMCV, FilterpyCV, KalmanCV
-from estimator.gating import gate, max_eig, rows
-from estimator.kalman import fuse_measurements
+from estimator.gating import gate, rows
 from estimator.measurement import detection_cov
 from estimator.types import KIND_CODES, SENSOR_KINDS, Scan
-
 
 
 def i64(a: np.ndarray) -> np.ndarray:
     """``a`` as a contiguous int64 array (the kernels' index type; no copy when it is one)."""
     return np.ascontiguousarray(a, dtype=np.int64)
+
+
 _SCAN_FIELDS = operator.attrgetter("sensor_kind", "sensor_pos_m", "pos_m", "payload")
 EO_CODE, RF_CODE, GR_CODE = KIND_CODES["eo"], KIND_CODES["rf"], KIND_CODES["ground_radar"]
 WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance (20 m std) are gated in a second pass, against the leftovers
 NOT_TRACKED, FRIENDLY = -1, -2  # values of Tracker.last_detection_track besides track ids
 MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
-
-
-def _max_pos_var(p: np.ndarray) -> np.ndarray:
-    a, b, c = p[:, 0, 0], p[:, 0, 1], p[:, 1, 1]
-    return 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)
 
 
 @dataclass(frozen=True)
@@ -279,22 +274,19 @@ class Tracker:
         positions, lengths) and their detections' (positions, payloads); None when malformed."""
         kinds, lens = np.asarray(kinds), np.asarray(lens)
         spos = np.asarray(spos).astype(float, copy=False).reshape(-1, 2)
-        if kinds.dtype.kind not in "iu" or lens.dtype.kind not in "iu" or kinds.shape != lens.shape:
-            return None
-        if kinds.size and (kinds.min() < 0 or kinds.max() >= len(SENSOR_KINDS)):
-            return None
-        if spos.shape != (kinds.shape[0], 2) or not (np.abs(spos) <= MAX_ABS_POS_M).all():
-            return None
         pos = np.asarray(pos).astype(float, copy=False)
         payload = np.asarray(payload)
-        if (lens.size and lens.min() < 0) or pos.shape != (int(lens.sum()), 2) or payload.shape != (pos.shape[0],) \
-                or payload.dtype.kind not in "iu":
+        if kinds.dtype.kind not in "iu" or lens.dtype.kind not in "iu" or kinds.shape != lens.shape or kinds.ndim != 1 \
+                or spos.shape[0] != kinds.shape[0] or pos.ndim != 2 or pos.shape[1] != 2 \
+                or payload.shape != (pos.shape[0],) or payload.dtype.kind not in "iu":
             return None
-        kinds, lens = kinds.astype(np.int64, copy=False), lens.astype(np.int64, copy=False)
         f = np.ascontiguousarray
-        p, sp, sc, kd, pl, src, n_bad = kernels.flatten(f(pos), f(spos), lens, kinds, f(payload, dtype=np.int64),
-                                                        MAX_ABS_POS_M)
-        return _Batch(p, sp, sc, kd, pl, src), spos[kinds == RF_CODE], pos.shape[0], n_bad
+        p, sp, sc, kd, pl, src, n_bad, rf = kernels.flatten(f(pos), f(spos), f(lens, dtype=np.int64),
+                                                            f(kinds, dtype=np.int64), f(payload, dtype=np.int64),
+                                                            MAX_ABS_POS_M, len(SENSOR_KINDS), RF_CODE)
+        if n_bad < 0:  # malformed scans (kinds, sensor positions, lengths)
+            return None
+        return _Batch(p, sp, sc, kd, pl, src), rf, pos.shape[0], n_bad
 
     def _flatten_checked(self, scans: list[Scan]) -> _Batch:
         pos, spos, scan_i, kind, payload, src = [], [], [], [], [], []
@@ -545,18 +537,16 @@ class Tracker:
         self.stats.merges += int(out.sum())
         return out
 
-    def _reported_confirmed(self, t_s: float, p: np.ndarray) -> np.ndarray:
-        c, cols = self.config, self._cols
-        ok = cols["confirmed"] & (_max_pos_var(p) <= c.confirmed_max_pos_std_m**2)
-        return ok & ~(cols["onboard"] & (t_s - cols["t_hit"] > c.confirmed_coast_onboard_s))
-
     def _make_snapshot(self, t_s: float) -> Tracks:
         x, p = self.filter.combined(self._st)
-        cols = self._cols
-        payload, prob = classify.payload_decision(cols["logp"], self.config.payload_confident_prob)
+        c, cols = self.config, self._cols
+        payload, prob = classify.payload_decision(cols["logp"], c.payload_confident_prob)
+        p = np.ascontiguousarray(p, dtype=float)
+        confirmed = kernels.reported_confirmed(cols["confirmed"], p, float(c.confirmed_max_pos_std_m**2), cols["onboard"],
+                                               cols["t_hit"], float(t_s), float(c.confirmed_coast_onboard_s))
         return Tracks(
             t_s=t_s, ids=cols["ids"].copy(), pos_m=x[:, :2].copy(), vel_m_s=x[:, 2:].copy(), cov=p.copy(),
             payload=payload, payload_prob=prob, gcs_controlled=cols["gcs"].copy(),
-            confirmed=self._reported_confirmed(t_s, p), age_ticks=cols["age"].copy(), hits=cols["hits"].copy(),
+            confirmed=confirmed, age_ticks=cols["age"].copy(), hits=cols["hits"].copy(),
             t_last_update_s=cols["t_hit"].copy(),
         )
