@@ -1,7 +1,7 @@
 """Gating: which detection may come from which target (track or ally), by Mahalanobis distance.
 
-Candidate pairs are found through a regular grid of cells over the targets (every detection
-visits the cells its search box touches), then kept when
+Candidate pairs are found through grids of cells over the detections (one per group of similar
+spread; every target visits the cells its search box touches), then kept when
 
     d^2 = (z - H x)^T S^-1 (z - H x) <= gate,      S = H P H^T + R
 

@@ -7,8 +7,9 @@ arithmetic in the same order (no ``fastmath``: no reassociation, no fused multip
 they give the same numbers as the array code they replace, and numpy's error model (a division
 by zero gives inf or NaN, never an exception).
 
-Search and gating (``strip_pairs``, ``gate_pairs``: the targets bucketed in a regular grid of
-cells, each detection visiting the cells its box touches), association (``split_pairs``,
+Search and gating (``strip_pairs``: the targets bucketed in a regular grid of cells, each
+detection visiting the cells its box touches; ``gate_pairs``: the other way round, as there are
+many more detections than targets), association (``split_pairs``,
 ``pairs_without``, ``presolve``, ``rest_problem``, ``fill_min``), filtering (``fuse``,
 ``kf_predict``, ``kf_update``, ``kf_update_rows``), and the rest of a tick (``flatten``,
 ``detection_cov``, ``classify``, ``ground_radar_beams``, ``in_beam``, ``life_cycle``,
@@ -147,98 +148,130 @@ DET_GROUP_BOUNDS_M2 = (25.0, 100.0, 400.0)  # detections are bucketed in groups 
 
 
 @_jit
-def _gate_group(det, det_cov, members, rxx, ryy, tgt, tgt_cov, p_typ, gate_chi2, out, n):
-    """Append the gated pairs of the detections ``members`` (their largest axis variances
-    ``rxx``, ``ryy``) to ``out`` (``det, tgt, d2, ln det S``, grown as needed) from ``n`` on,
-    target by target; returns ``out, n``."""
-    out_d, out_t, out_d2, out_ld = out
-    order, start, x0, y0, inv, ncx, ncy = _grid(det[members], 2.0 * math.sqrt(gate_chi2 * (p_typ + max(rxx, ryy))))
-    for k in range(tgt.shape[0]):
-        xt, yt = tgt[k, 0], tgt[k, 1]
-        if not (math.isfinite(xt) and math.isfinite(yt)):
-            continue
-        p0, p1, p2 = tgt_cov[k, 0], tgt_cov[k, 1], tgt_cov[k, 2]
-        # d^2 <= gate bounds |y_x| by sqrt(gate * S_xx) and |y_y| by sqrt(gate * S_yy)
-        cx0, cx1 = _span(xt, math.sqrt(gate_chi2 * (p0 + rxx)), x0, inv, ncx)
-        cy0, cy1 = _span(yt, math.sqrt(gate_chi2 * (p2 + ryy)), y0, inv, ncy)
-        if cx1 < cx0:
-            continue
-        for cy in range(cy0, cy1 + 1):
-            # the cells cx0..cx1 of a row are contiguous in ``order``
-            lo, hi = start[cy * ncx + cx0], start[cy * ncx + cx1 + 1]
-            if n + hi - lo > out_d.shape[0]:
-                out_d, out_t, out_d2, out_ld = (_grow(out_d, n + hi - lo), _grow(out_t, n + hi - lo),
-                                                _grow(out_d2, n + hi - lo), _grow(out_ld, n + hi - lo))
-            for j in range(lo, hi):
-                i = members[order[j]]
-                a, b = det[i, 0] - xt, det[i, 1] - yt
-                s0, s1, s2 = det_cov[i, 0] + p0, det_cov[i, 1] + p1, det_cov[i, 2] + p2
-                dt = s0 * s2 - s1 * s1
-                d2 = _mahalanobis2(a, b, s0, s1, s2, dt)
-                if d2 <= gate_chi2:
-                    out_d[n] = i
-                    out_t[n] = k
-                    out_d2[n] = d2
-                    out_ld[n] = math.log(dt)
-                    n += 1
-    return (out_d, out_t, out_d2, out_ld), n
-
-
-@_jit
 def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
     """Pairs with ``d^2 = y^T S^-1 y <= gate_chi2`` (``y = z - x``, ``S = R + P``); returns
     ``det, tgt, d2, ln det S``, detection-major, each detection's targets in index order.
     Covariances are ``(n, 3)`` ``[xx, xy, yy]``.
 
-    There are many more detections than targets: the detections are bucketed in a grid of
+    There are many more detections than targets: the detections are bucketed in grids of
     cells, one grid per group of similar spread (``DET_GROUP_BOUNDS_M2``, so that one coarse
-    detection does not widen every box), and each target visits the cells of its box of the
-    group: ``d^2 <= gate`` bounds ``|y_x|`` by ``sqrt(gate * S_xx)`` and ``|y_y|`` by
-    ``sqrt(gate * S_yy)``, ``S_xx <= P_xx + max R_xx`` of the group. A detection or target with
-    a non-finite position gates nothing (its ``d^2`` would be NaN)."""
+    detection does not widen every box; the grids share one counting sort), and each target
+    visits the cells of its box in each group: ``d^2 <= gate`` bounds ``|y_x|`` by
+    ``sqrt(gate * S_xx)`` and ``|y_y|`` by ``sqrt(gate * S_yy)``, ``S_xx <= P_xx + max R_xx``
+    of the group. A detection or target with a non-finite position gates nothing (its ``d^2``
+    would be NaN)."""
     n_d, n_t = det.shape[0], tgt.shape[0]
     e = np.zeros(0, dtype=_I64)
     if n_d == 0 or n_t == 0:
         return e, e.copy(), np.zeros(0), np.zeros(0)
     ng = len(DET_GROUP_BOUNDS_M2) + 1
     group = np.full(n_d, -1, dtype=_I64)
+    count = np.zeros(ng, dtype=_I64)
     rxx = np.zeros(ng)
     ryy = np.zeros(ng)
+    x0 = y0 = np.inf
+    x1 = y1 = -np.inf
     for i in range(n_d):
-        if not (math.isfinite(det[i, 0]) and math.isfinite(det[i, 1])):
+        x, y = det[i, 0], det[i, 1]
+        if not (math.isfinite(x) and math.isfinite(y)):
             continue
+        x0, x1, y0, y1 = min(x0, x), max(x1, x), min(y0, y), max(y1, y)
         v = max(det_cov[i, 0], det_cov[i, 2])
         g = 0
         while g < ng - 1 and not v <= DET_GROUP_BOUNDS_M2[g]:
             g += 1
         group[i] = g
+        count[g] += 1
         rxx[g] = max(rxx[g], det_cov[i, 0])
         ryy[g] = max(ryy[g], det_cov[i, 2])
+    if not x0 <= x1:  # no finite detection
+        return e, e.copy(), np.zeros(0), np.zeros(0)
     p_typ = 0.0  # the targets' mean spread sizes the cells
     for k in range(n_t):
         v = max(tgt_cov[k, 0], tgt_cov[k, 2])
         if math.isfinite(v):
             p_typ += v / n_t
+    # one grid per group (cells about the size of a typical box, at most 16 n + 64 of them), all
+    # cells numbered in one range: group g's cell (cx, cy) is base[g] + cy * ncx[g] + cx
+    inv = np.ones(ng)
+    ncx = np.ones(ng, dtype=_I64)
+    ncy = np.ones(ng, dtype=_I64)
+    base = np.zeros(ng + 1, dtype=_I64)
+    for g in range(ng):
+        if count[g]:
+            cell = 2.0 * math.sqrt(gate_chi2 * (p_typ + max(rxx[g], ryy[g])))
+            if not (cell > 0 and math.isfinite(cell)):
+                cell = max(x1 - x0, y1 - y0, 1.0)
+            while True:
+                ncx[g], ncy[g] = int((x1 - x0) / cell) + 1, int((y1 - y0) / cell) + 1
+                if ncx[g] * ncy[g] <= 16 * count[g] + 64:
+                    break
+                cell *= 1.5
+            inv[g] = 1.0 / cell
+        base[g + 1] = base[g] + ncx[g] * ncy[g]
+    cell_of = np.empty(n_d, dtype=_I64)
+    start = np.zeros(base[ng] + 1, dtype=_I64)
+    for i in range(n_d):
+        g = group[i]
+        if g >= 0:
+            c = (base[g] + min(int((det[i, 1] - y0) * inv[g]), ncy[g] - 1) * ncx[g]
+                 + min(int((det[i, 0] - x0) * inv[g]), ncx[g] - 1))
+            cell_of[i] = c
+            start[c + 1] += 1
+    for c in range(base[ng]):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(start[base[ng]], dtype=_I64)
+    for i in range(n_d):
+        if group[i] >= 0:
+            order[fill[cell_of[i]]] = i
+            fill[cell_of[i]] += 1
     cap = 4 * n_d + 64
-    out = (np.empty(cap, dtype=_I64), np.empty(cap, dtype=_I64), np.empty(cap), np.empty(cap))
+    out_d, out_t, out_d2, out_ld = np.empty(cap, dtype=_I64), np.empty(cap, dtype=_I64), np.empty(cap), np.empty(cap)
     n = 0
     for g in range(ng):
-        members = np.flatnonzero(group == g)
-        if members.size:
-            out, n = _gate_group(det, det_cov, members, rxx[g], ryy[g], tgt, tgt_cov, p_typ, gate_chi2, out, n)
+        if count[g] == 0:
+            continue
+        nx, ny, ig, b0 = ncx[g], ncy[g], inv[g], base[g]
+        for k in range(n_t):
+            xt, yt = tgt[k, 0], tgt[k, 1]
+            if not (math.isfinite(xt) and math.isfinite(yt)):
+                continue
+            p0, p1, p2 = tgt_cov[k, 0], tgt_cov[k, 1], tgt_cov[k, 2]
+            cx0, cx1 = _span(xt, math.sqrt(gate_chi2 * (p0 + rxx[g])), x0, ig, nx)
+            cy0, cy1 = _span(yt, math.sqrt(gate_chi2 * (p2 + ryy[g])), y0, ig, ny)
+            if cx1 < cx0:
+                continue
+            for cy in range(cy0, cy1 + 1):
+                # the cells cx0..cx1 of a row are contiguous in ``order``
+                lo, hi = start[b0 + cy * nx + cx0], start[b0 + cy * nx + cx1 + 1]
+                if n + hi - lo > out_d.shape[0]:
+                    out_d, out_t = _grow(out_d, n + hi - lo), _grow(out_t, n + hi - lo)
+                    out_d2, out_ld = _grow(out_d2, n + hi - lo), _grow(out_ld, n + hi - lo)
+                for j in range(lo, hi):
+                    i = order[j]
+                    a, b = det[i, 0] - xt, det[i, 1] - yt
+                    s0, s1, s2 = det_cov[i, 0] + p0, det_cov[i, 1] + p1, det_cov[i, 2] + p2
+                    dt = s0 * s2 - s1 * s1
+                    d2 = _mahalanobis2(a, b, s0, s1, s2, dt)
+                    if d2 <= gate_chi2:
+                        out_d[n] = i
+                        out_t[n] = k
+                        out_d2[n] = d2
+                        out_ld[n] = math.log(dt)
+                        n += 1
     # detection-major (a detection is in one group, its pairs in target order): a counting sort
-    out_d, out_t, out_d2, out_ld = out
     first = np.zeros(n_d + 1, dtype=_I64)
-    for p in range(n):
-        first[out_d[p] + 1] += 1
+    for q in range(n):
+        first[out_d[q] + 1] += 1
     for i in range(n_d):
         first[i + 1] += first[i]
-    d, t, d2, ld = np.empty(n, dtype=_I64), np.empty(n, dtype=_I64), np.empty(n), np.empty(n)
-    for p in range(n):
-        q = first[out_d[p]]
-        first[out_d[p]] += 1
-        d[q], t[q], d2[q], ld[q] = out_d[p], out_t[p], out_d2[p], out_ld[p]
-    return d, t, d2, ld
+    d, t, d2s, ld = np.empty(n, dtype=_I64), np.empty(n, dtype=_I64), np.empty(n), np.empty(n)
+    for q in range(n):
+        r = first[out_d[q]]
+        first[out_d[q]] += 1
+        d[r], t[r], d2s[r], ld[r] = out_d[q], out_t[q], out_d2[q], out_ld[q]
+    return d, t, d2s, ld
 
 
 @_jit
