@@ -12,57 +12,15 @@ next tick (they will be associated to these new tracks then).
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
-from estimator.gating import mahalanobis2, max_eig, rows, strip_pairs
-from estimator.kalman import fuse_measurements
-
-
-def cluster(pos_m: np.ndarray, cov: np.ndarray, scan: np.ndarray, gate_chi2: float) -> np.ndarray:
-    """Cluster label of each detection; -1 for a detection that starts no track this tick."""
-    n = pos_m.shape[0]
-    if n == 0:
-        return np.zeros(0, dtype=np.int64)
-    lam = max_eig(cov)
-    radius = np.sqrt(gate_chi2 * (lam + lam.max()))
-    a, b = strip_pairs(pos_m, pos_m, radius)
-    keep = (a < b) & (scan[a] != scan[b])
-    a, b = a[keep], b[keep]
-    d2, _ = mahalanobis2(rows(pos_m, a) - rows(pos_m, b), rows(cov, a) + rows(cov, b))
-    keep = d2 <= gate_chi2
-    a, b = a[keep], b[keep]
-    if a.size == 0:
-        return np.arange(n)
-    g = coo_matrix((np.ones(a.size), (a, b)), shape=(n, n))
-    n_comp, labels = connected_components(g, directed=False)
-    # conflicts: a cluster with two detections of the same scan
-    key = labels.astype(np.int64) * (int(scan.max()) + 1) + scan
-    ukey, kcount = np.unique(key, return_counts=True)
-    bad = np.unique(ukey[kcount > 1] // (int(scan.max()) + 1))
-    if bad.size == 0:
-        return labels.astype(np.int64)
-    labels = labels.astype(np.int64)
-    next_label = n_comp
-    for comp in bad:
-        members = np.flatnonzero(labels == comp)
-        scans, counts = np.unique(scan[members], return_counts=True)
-        best_scan = scans[np.argmax(counts)]
-        seeds = members[scan[members] == best_scan]
-        labels[members] = -1
-        labels[seeds] = np.arange(next_label, next_label + seeds.size)
-        next_label += seeds.size
-    return labels
+from estimator import kernels
 
 
 def births(pos_m: np.ndarray, cov: np.ndarray, scan: np.ndarray, gate_chi2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The new tracks' fused positions (B, 2), covariances (B, 3) and each detection's birth index (-1 none)."""
-    labels = cluster(pos_m, cov, scan, gate_chi2)
-    used = labels >= 0
-    if not used.any():
-        return np.zeros((0, 2)), np.zeros((0, 3)), np.full(pos_m.shape[0], -1, dtype=np.int64)
-    ulab, inv = np.unique(labels[used], return_inverse=True)
-    z, r, _ = fuse_measurements(inv, rows(pos_m, used), rows(cov, used), ulab.size)
-    member = np.full(pos_m.shape[0], -1, dtype=np.int64)
-    member[used] = inv
-    return z, r, member
+    """The new tracks' fused positions (B, 2), covariances (B, 3) and each detection's birth index
+    (-1 none). One compiled pass (``kernels.birth_clusters``): the pair search, the clusters
+    (connected components, numbered by their first detection), the split of clusters with two
+    detections of one scan, and the fusion."""
+    f = np.ascontiguousarray
+    return kernels.birth_clusters(f(pos_m, dtype=float).reshape(-1, 2), f(cov, dtype=float).reshape(-1, 3),
+                                  f(scan, dtype=np.int64), float(gate_chi2))

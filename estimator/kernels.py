@@ -631,6 +631,107 @@ def rest_problem(det, cinv, cost, rest, n_det, n_col):
 
 
 @_jit
+def _root(parent, v):
+    while parent[v] != v:
+        parent[v] = parent[parent[v]]
+        v = parent[v]
+    return v
+
+
+@_jit
+def birth_clusters(pos, cov, scan, gate_chi2):
+    """``initiator.births``: the new tracks' fused positions (B, 2) and covariances (B, 3) from
+    the leftover detections ``pos``, ``cov`` (their scans ``scan``), and each detection's birth
+    index (-1: it waits).
+
+    Two detections of different scans are linked when they gate each other under ``R_i + R_j``
+    (found through ``strip_pairs`` with the bound ``sqrt(gate (lam_i + max lam))``); clusters are
+    the connected components, numbered by their first detection. A cluster with two detections
+    of one scan: each detection of its largest scan (the first of equals) starts alone, its other
+    detections wait. Births are numbered by cluster, then seeds in order."""
+    n = pos.shape[0]
+    member = np.full(n, -1, dtype=_I64)
+    if n == 0:
+        return np.zeros((0, 2)), np.zeros((0, 3)), member
+    lam = np.empty(n)
+    lam_max = -np.inf
+    for i in range(n):
+        lam[i] = 0.5 * (cov[i, 0] + cov[i, 2]) + math.hypot(0.5 * (cov[i, 0] - cov[i, 2]), cov[i, 1])
+        if not lam[i] <= lam_max:  # NaN propagates, as numpy's max
+            lam_max = lam[i]
+    radius = np.empty(n)
+    for i in range(n):
+        radius[i] = math.sqrt(gate_chi2 * (lam[i] + lam_max))
+    a, b = strip_pairs(pos, pos, radius)
+    parent = np.arange(n)
+    edges = 0
+    for q in range(a.shape[0]):
+        i, j = a[q], b[q]
+        if i >= j or scan[i] == scan[j]:
+            continue
+        s0, s1, s2 = cov[i, 0] + cov[j, 0], cov[i, 1] + cov[j, 1], cov[i, 2] + cov[j, 2]
+        if _mahalanobis2(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], s0, s1, s2, s0 * s2 - s1 * s1) <= gate_chi2:
+            ri, rj = _root(parent, i), _root(parent, j)
+            if ri != rj:
+                parent[max(ri, rj)] = min(ri, rj)
+            edges += 1
+    labels = np.arange(n)
+    n_comp = n
+    if edges:
+        comp_of_root = np.full(n, -1, dtype=_I64)
+        n_comp = 0
+        for v in range(n):
+            r = _root(parent, v)
+            if comp_of_root[r] < 0:
+                comp_of_root[r] = n_comp
+                n_comp += 1
+            labels[v] = comp_of_root[r]
+        # clusters with two detections of one scan: in label order, by member order
+        by_comp = np.argsort(labels, kind="mergesort")
+        first = np.zeros(n_comp + 1, dtype=_I64)
+        for v in range(n):
+            first[labels[v] + 1] += 1
+        for c in range(n_comp):
+            first[c + 1] += first[c]
+        next_label = n_comp
+        for c in range(n_comp):
+            members = by_comp[first[c] : first[c + 1]]
+            if members.size < 2:
+                continue
+            sc = np.sort(scan[members])
+            best, best_n, run = sc[0], 1, 1
+            for q in range(1, sc.size):
+                run = run + 1 if sc[q] == sc[q - 1] else 1
+                if run > best_n:
+                    best, best_n = sc[q], run
+            if best_n < 2:
+                continue
+            for v in members:
+                if scan[v] == best:
+                    labels[v] = next_label
+                    next_label += 1
+                else:
+                    labels[v] = -1
+        n_comp = next_label
+    n_used = 0
+    for v in range(n):
+        if labels[v] >= 0:
+            n_used += 1
+    used = np.empty(n_used, dtype=_I64)
+    lab = np.empty(n_used, dtype=_I64)
+    j = 0
+    for v in range(n):
+        if labels[v] >= 0:
+            used[j], lab[j] = v, labels[v]
+            j += 1
+    ulab, inv = _compact(lab, n_comp)
+    z, r, _ = fuse_at(inv, used, pos, cov, ulab.shape[0])
+    for j in range(n_used):
+        member[used[j]] = inv[j]
+    return z, r, member
+
+
+@_jit
 def fill_min(m, ri, ci, cost):
     """``m[ri, ci] = min(m[ri, ci], cost)`` pair by pair (``np.minimum.at``)."""
     for i in range(ri.shape[0]):
@@ -1018,6 +1119,7 @@ def compile_all() -> None:
     lam, tight, _, _ = first_pass_targets(x, p, f2, 400.0)
     fr = drop_friendly(i, a[4], a[5], a[6], i, i.copy(), -2)
     on_tracks(i, fr[0], b, tight, tight.size)
+    birth_clusters(f2, f3, i, 16.0)
 
 
 if __name__ == "__main__":
