@@ -732,6 +732,165 @@ def birth_clusters(pos, cov, scan, gate_chi2):
 
 
 @_jit
+def lsap(cost):
+    """Minimum-cost assignment of a dense ``(nr, nc)`` matrix: ``rows, cols`` of the ``min(nr,
+    nc)`` pairs, by row. scipy's ``linear_sum_assignment`` (the shortest augmenting path of
+    Crouse 2016, as scipy implements it: the same steps in the same order, so the same
+    solution), for finite costs."""
+    nr0, nc0 = cost.shape
+    transpose = nc0 < nr0
+    c = cost.T.copy() if transpose else cost.copy()
+    nr, nc = c.shape
+    if nr == 0 or nc == 0:
+        return np.zeros(0, dtype=_I64), np.zeros(0, dtype=_I64)
+    lo = c.min()  # scipy solves the non-negative matrix cost - min (the same arithmetic)
+    for i in range(nr):
+        for j in range(nc):
+            c[i, j] = c[i, j] - lo
+    u = np.zeros(nr)
+    v = np.zeros(nc)
+    spc = np.empty(nc)
+    path = np.full(nc, -1, dtype=_I64)
+    col4row = np.full(nr, -1, dtype=_I64)
+    row4col = np.full(nc, -1, dtype=_I64)
+    sr = np.zeros(nr, dtype=np.bool_)
+    sc = np.zeros(nc, dtype=np.bool_)
+    remaining = np.empty(nc, dtype=_I64)
+    for cur in range(nr):
+        # the shortest augmenting path from row ``cur``
+        min_val = 0.0
+        n_rem = nc
+        for it in range(nc):
+            remaining[it] = nc - it - 1
+        sr[:] = False
+        sc[:] = False
+        spc[:] = np.inf
+        sink = -1
+        i = cur
+        while sink == -1:
+            index = -1
+            lowest = np.inf
+            sr[i] = True
+            for it in range(n_rem):
+                j = remaining[it]
+                r = min_val + c[i, j] - u[i] - v[j]
+                if r < spc[j]:
+                    path[j] = i
+                    spc[j] = r
+                if spc[j] < lowest or (spc[j] == lowest and row4col[j] == -1):
+                    lowest = spc[j]
+                    index = it
+            min_val = lowest
+            if min_val == np.inf or index < 0:  # infeasible (not with finite costs)
+                return np.zeros(0, dtype=_I64), np.zeros(0, dtype=_I64)
+            j = remaining[index]
+            if row4col[j] == -1:
+                sink = j
+            else:
+                i = row4col[j]
+            sc[j] = True
+            n_rem -= 1
+            remaining[index] = remaining[n_rem]
+        # update the dual variables
+        u[cur] += min_val
+        for i in range(nr):
+            if sr[i] and i != cur:
+                u[i] += min_val - spc[col4row[i]]
+        for j in range(nc):
+            if sc[j]:
+                v[j] -= min_val - spc[j]
+        # augment the previous solution
+        j = sink
+        while True:
+            i = path[j]
+            row4col[j] = i
+            col4row[i], j = j, col4row[i]
+            if i == cur:
+                break
+    if not transpose:
+        return np.arange(nr), col4row
+    order = np.argsort(col4row)
+    return col4row[order], order
+
+
+@_jit
+def _solve_dense(ri, ci, w, nr, nc, infeasible):
+    """Rows and columns (labels ``0..nr-1``, ``0..nc-1``) of the min-cost matching of the pairs
+    ``(ri, ci)`` of costs ``w``: a dense matrix (``infeasible`` off the pairs; the cheapest of
+    repeated pairs), ``lsap``, the pairs that are real."""
+    m = np.full((nr, nc), infeasible)
+    fill_min(m, ri, ci, w)
+    a, b = lsap(m)
+    n = 0
+    for q in range(a.shape[0]):
+        if m[a[q], b[q]] < infeasible:
+            a[n], b[n] = a[q], b[q]
+            n += 1
+    return a[:n], b[:n]
+
+
+@_jit
+def assign_pairs(det, col, cinv, n_col, cost, n_det, dense_limit, infeasible):
+    """``association.assign`` in one pass: the pre-solve, then what is left as one dense problem
+    (at most ``dense_limit`` entries) or one per connected cluster. ``cinv`` (values
+    ``0..n_col-1``) labels the columns ``col``. Returns ``col_of_det`` (-1: none), the number
+    of ambiguous pairs and of clusters solved."""
+    out, rest, n_amb = presolve(det, col, cinv, n_col, cost, n_det)
+    if n_amb == 0:
+        return out, n_amb, 0
+    n_rest = 0
+    for q in range(rest.shape[0]):
+        if rest[q]:
+            n_rest += 1
+    if n_rest == 0:
+        return out, n_amb, 0
+    ur, ri, uc, ci, w = rest_problem(det, cinv, cost, rest, n_det, n_col)
+    col_of = np.empty(n_col, dtype=_I64)  # a label's column, at the labels of the pairs only
+    for q in range(det.shape[0]):
+        col_of[cinv[q]] = col[q]
+    nr, nc = ur.shape[0], uc.shape[0]
+    if nr * nc <= dense_limit:
+        a, b = _solve_dense(ri, ci, w, nr, nc, infeasible)
+        for q in range(a.shape[0]):
+            out[ur[a[q]]] = col_of[uc[b[q]]]
+        return out, n_amb, 1
+    # clusters: connected components of rows and columns (nodes 0..nr-1, nr..nr+nc-1)
+    parent = np.arange(nr + nc)
+    for q in range(ri.shape[0]):
+        x, y = _root(parent, ri[q]), _root(parent, nr + ci[q])
+        if x != y:
+            parent[max(x, y)] = min(x, y)
+    comp = np.empty(nr + nc, dtype=_I64)
+    n_comp = 0
+    for v in range(nr + nc):
+        r = _root(parent, v)
+        if r == v:
+            comp[v] = n_comp
+            n_comp += 1
+        else:
+            comp[v] = comp[r]
+    lab = np.empty(ri.shape[0], dtype=_I64)
+    for q in range(ri.shape[0]):
+        lab[q] = comp[ri[q]]
+    order = np.argsort(lab, kind="mergesort")
+    first = np.zeros(n_comp + 1, dtype=_I64)
+    for q in range(ri.shape[0]):
+        first[lab[q] + 1] += 1
+    for k in range(n_comp):
+        first[k + 1] += first[k]
+    for k in range(n_comp):
+        sel = order[first[k] : first[k + 1]]
+        if sel.size == 0:
+            continue
+        rows_k, rinv = _compact(ri[sel], nr)
+        cols_k, cinv_k = _compact(ci[sel], nc)
+        a, b = _solve_dense(rinv, cinv_k, w[sel], rows_k.shape[0], cols_k.shape[0], infeasible)
+        for q in range(a.shape[0]):
+            out[ur[rows_k[a[q]]]] = col_of[uc[cols_k[b[q]]]]
+    return out, n_amb, n_comp
+
+
+@_jit
 def fill_min(m, ri, ci, cost):
     """``m[ri, ci] = min(m[ri, ci], cost)`` pair by pair (``np.minimum.at``)."""
     for i in range(ri.shape[0]):
@@ -1120,6 +1279,8 @@ def compile_all() -> None:
     fr = drop_friendly(i, a[4], a[5], a[6], i, i.copy(), -2)
     on_tracks(i, fr[0], b, tight, tight.size)
     birth_clusters(f2, f3, i, 16.0)
+    lsap(np.ones((2, 3)))
+    assign_pairs(i, i, i, 1, np.zeros(3), 3, 100, 1e9)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from estimator.association import assign
+from scipy.optimize import linear_sum_assignment
+
+from estimator import kernels
+from estimator.association import DENSE_LIMIT, INFEASIBLE, assign
 from estimator.gating import gate, strip_pairs
 
 
@@ -130,3 +133,40 @@ def test_max_cardinality_before_cost():
     cost = np.array([0.1, 9.0, 5.0])
     out, _ = assign(det, col, cost, 2)
     assert out.tolist() == [1, 0]
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), nr=st.integers(1, 9), nc=st.integers(1, 9), ties=st.booleans(),
+       holes=st.floats(0.0, 0.7))
+def test_the_compiled_solver_gives_scipys_solution(seed, nr, nc, ties, holes):
+    """Same steps as scipy's shortest augmenting path: the same solution, ties included."""
+    rng = np.random.default_rng(seed)
+    m = rng.uniform(0, 10, (nr, nc))
+    if ties:
+        m = np.round(m)
+    m[rng.random((nr, nc)) < holes] = INFEASIBLE
+    a, b = linear_sum_assignment(m)
+    c, d = kernels.lsap(m)
+    assert a.tolist() == c.tolist() and b.tolist() == d.tolist()
+
+
+def test_a_problem_too_large_for_one_matrix_is_solved_cluster_by_cluster():
+    """Many dense clusters (more than DENSE_LIMIT entries together): the same matching as one
+    dense solve of the whole problem."""
+    rng = np.random.default_rng(3)
+    det, col, k0, c0 = [], [], 0, 0
+    for _ in range(40):  # 40 clusters of 4 detections x 4 columns, every pair gated
+        for i in range(4):
+            for j in range(4):
+                det.append(k0 + i)
+                col.append(c0 + j)
+        k0, c0 = k0 + 4, c0 + 4
+    det, col = np.array(det), np.array(col)
+    cost = rng.uniform(0, 10, det.size)
+    assert (k0 * c0) > DENSE_LIMIT
+    out, stats = assign(det, col, cost, k0)
+    assert stats["clusters"] == 40
+    m = np.full((k0, c0), INFEASIBLE)
+    m[det, col] = cost
+    a, b = linear_sum_assignment(m)
+    assert out.tolist() == b[np.argsort(a)].tolist()
