@@ -226,6 +226,11 @@ def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
         if group[i] >= 0:
             order[fill[cell_of[i]]] = i
             fill[cell_of[i]] += 1
+    # the detections' positions and covariances in cell order: the search reads them in sequence
+    sd = np.empty((order.shape[0], 5))
+    for j in range(order.shape[0]):
+        i = order[j]
+        sd[j, 0], sd[j, 1], sd[j, 2], sd[j, 3], sd[j, 4] = det[i, 0], det[i, 1], det_cov[i, 0], det_cov[i, 1], det_cov[i, 2]
     cap = 4 * n_d + 64
     out_d, out_t, out_d2, out_ld = np.empty(cap, dtype=_I64), np.empty(cap, dtype=_I64), np.empty(cap), np.empty(cap)
     n = 0
@@ -249,20 +254,21 @@ def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
                     out_d, out_t = _grow(out_d, n + hi - lo), _grow(out_t, n + hi - lo)
                     out_d2, out_ld = _grow(out_d2, n + hi - lo), _grow(out_ld, n + hi - lo)
                 for j in range(lo, hi):
-                    i = order[j]
-                    a, b = det[i, 0] - xt, det[i, 1] - yt
-                    s0, s1, s2 = det_cov[i, 0] + p0, det_cov[i, 1] + p1, det_cov[i, 2] + p2
+                    a, b = sd[j, 0] - xt, sd[j, 1] - yt
+                    s0, s1, s2 = sd[j, 2] + p0, sd[j, 3] + p1, sd[j, 4] + p2
                     dt = s0 * s2 - s1 * s1
                     d2 = _mahalanobis2(a, b, s0, s1, s2, dt)
-                    if d2 <= gate_chi2:
-                        out_d[n] = i
-                        out_t[n] = k
-                        out_d2[n] = d2
-                        out_ld[n] = math.log(dt)
-                        n += 1
+                    # written whatever the test says, kept when it passes (no branch to mispredict);
+                    # the logarithms come later, for the kept pairs only
+                    out_d[n] = j
+                    out_t[n] = k
+                    out_d2[n] = d2
+                    out_ld[n] = dt
+                    n += d2 <= gate_chi2
     # detection-major (a detection is in one group, its pairs in target order): a counting sort
     first = np.zeros(n_d + 1, dtype=_I64)
     for q in range(n):
+        out_d[q] = order[out_d[q]]
         first[out_d[q] + 1] += 1
     for i in range(n_d):
         first[i + 1] += first[i]
@@ -270,7 +276,7 @@ def gate_pairs(det, det_cov, tgt, tgt_cov, gate_chi2):
     for q in range(n):
         r = first[out_d[q]]
         first[out_d[q]] += 1
-        d[r], t[r], d2s[r], ld[r] = out_d[q], out_t[q], out_d2[q], out_ld[q]
+        d[r], t[r], d2s[r], ld[r] = out_d[q], out_t[q], out_d2[q], math.log(out_ld[q])
     return d, t, d2s, ld
 
 
