@@ -55,7 +55,7 @@ class KalmanCV:
         return {"x": x, "P": p}
 
     def predict(self, st: State, dt_s: float) -> None:
-        st["x"], st["P"] = kalman.predict(st["x"], st["P"], self.model.transition(dt_s), self.model.noise(dt_s))
+        st["x"], st["P"] = kalman.predict(st["x"], st["P"], *self.model.matrices(dt_s))
 
     def update(self, st: State, idx: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
         kalman.update_rows(st["x"], st["P"], idx, z, r)
@@ -97,7 +97,7 @@ class IMMCV:
         dx = xm[:, :, None, :] - x0[:, None, :, :]  # (M, i, j, 4)
         p0 = np.einsum("mij,mikl->mjkl", w, pm) + np.einsum("mij,mijk,mijl->mjkl", w, dx, dx)
         for j, model in enumerate(self.models):
-            x0[:, j], p0[:, j] = kalman.predict(x0[:, j], p0[:, j], model.transition(dt_s), model.noise(dt_s))
+            x0[:, j], p0[:, j] = kalman.predict(x0[:, j], p0[:, j], *model.matrices(dt_s))
         st["xm"], st["Pm"], st["mu"] = x0, p0, c
         self._combine(st)
 

@@ -395,6 +395,34 @@ def first_pass_targets(x, p, allies, wide_m2):
 
 
 @_jit
+def rescue_pairs(x, p, cand, dv2, pos, cov, free, scan, gate_chi2):
+    """A second pass's assignment problem: the detections ``free`` (of ``pos``, ``cov``, ``scan``)
+    gated against the tracks ``cand``, their position covariance widened by ``dv2`` on the
+    diagonal; returns the pairs' detections (indices into ``free``), columns
+    ``scan * len(cand) + k`` and costs ``d2 + ln det S``."""
+    n_c, n_f = cand.shape[0], free.shape[0]
+    tp = np.empty((n_c, 2))
+    tc = np.empty((n_c, 3))
+    for k in range(n_c):
+        m = cand[k]
+        tp[k, 0], tp[k, 1] = x[m, 0], x[m, 1]
+        tc[k, 0], tc[k, 1], tc[k, 2] = p[m, 0, 0] + dv2, p[m, 0, 1], p[m, 1, 1] + dv2
+    dp = np.empty((n_f, 2))
+    dc = np.empty((n_f, 3))
+    for i in range(n_f):
+        q = free[i]
+        dp[i, 0], dp[i, 1] = pos[q, 0], pos[q, 1]
+        dc[i, 0], dc[i, 1], dc[i, 2] = cov[q, 0], cov[q, 1], cov[q, 2]
+    d, t, d2, ld = gate_pairs(dp, dc, tp, tc, gate_chi2)
+    col = np.empty(d.shape[0], dtype=_I64)
+    cost = np.empty(d.shape[0])
+    for q in range(d.shape[0]):
+        col[q] = scan[free[d[q]]] * n_c + t[q]
+        cost[q] = d2[q] + ld[q]
+    return d, col, cost
+
+
+@_jit
 def drop_friendly(ally_col, det, col, cost, src, det_track, friendly_code):
     """The detections the allies took (``ally_col >= 0``) are friendly: marked ``friendly_code``
     in ``det_track`` (by input index ``src``); returns the mask, their number, and the tracks'
@@ -1011,6 +1039,8 @@ def classify(track, det, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_
         n = 0.0
         for c in range(n_cls):
             n += counts[t, c]
+        if n == 0.0:  # no report: the update is the identity
+            continue
         hi = -np.inf
         for c in range(n_cls):
             logp[t, c] = logp[t, c] + counts[t, c] * log_p + (n - counts[t, c]) * log_q
@@ -1286,6 +1316,7 @@ def compile_all() -> None:
     on_tracks(i, fr[0], b, tight, tight.size)
     birth_clusters(f2, f3, i, 16.0)
     lsap(np.ones((2, 3)))
+    rescue_pairs(x, p, i, 1.0, f2, f3, i, i, 16.0)
     assign_pairs(i, i, i, 1, np.zeros(3), 3, 100, 1e9)
 
 

@@ -11,6 +11,7 @@ and the two axes are independent. ``q = accel_std^2``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -33,3 +34,13 @@ class ConstantVelocity:
         q = self.accel_std_m_s2**2
         a, b, c = dt_s**4 / 4.0, dt_s**3 / 2.0, dt_s**2
         return q * np.array([[a, 0, b, 0], [0, a, 0, b], [b, 0, c, 0], [0, b, 0, c]])
+
+    def matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(F(dt), Q(dt))``, computed once per step length (the tracker predicts by the same
+        ``dt`` every tick); not to be modified."""
+        return _matrices(self, float(dt_s))
+
+
+@lru_cache(maxsize=64)
+def _matrices(model: ConstantVelocity, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    return model.transition(dt_s), model.noise(dt_s)

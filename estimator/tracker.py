@@ -474,14 +474,13 @@ class Tracker:
         """GNN of the free detections to the widened tracks ``cand``: (mask over free, track rows) or None."""
         if cand.size == 0 or free.size == 0:
             return None
-        c = self.config
         x, p = self.filter.combined(self._st)
-        dv2 = inflate_m_s**2
-        tcov = np.stack((p[cand, 0, 0] + dv2, p[cand, 0, 1], p[cand, 1, 1] + dv2), axis=1)
-        d, t, d2, logdet = gate(rows(b.pos, free), rows(cov, free), rows(x[:, :2], cand), tcov, c.gate_chi2)
+        f = np.ascontiguousarray
+        d, col, cost = kernels.rescue_pairs(f(x, dtype=float), f(p, dtype=float), i64(cand), float(inflate_m_s**2), b.pos,
+                                            cov, i64(free), b.scan, float(self.config.gate_chi2))
         if d.size == 0:
             return None
-        col_of, _ = assign(d, b.scan.take(free)[d] * cand.size + t, d2 + logdet, free.size)
+        col_of, _ = assign(d, col, cost, free.size)
         got = col_of >= 0
         if not got.any():
             return None
