@@ -9,11 +9,14 @@ by zero gives inf or NaN, never an exception).
 
 Search and gating (``strip_pairs``: the targets bucketed in a regular grid of cells, each
 detection visiting the cells its box touches; ``gate_pairs``: the other way round, as there are
-many more detections than targets), association (``split_pairs``,
-``pairs_without``, ``presolve``, ``rest_problem``, ``fill_min``), filtering (``fuse``,
-``kf_predict``, ``kf_update``, ``kf_update_rows``), and the rest of a tick (``flatten``,
-``detection_cov``, ``classify``, ``ground_radar_beams``, ``in_beam``, ``life_cycle``,
-``duplicates``). ``compile_all`` compiles them all.
+many more detections than targets), association (``split_pairs``, ``drop_friendly``,
+``pairs_without``, ``on_tracks``, ``presolve``, ``rest_problem``, ``lsap``: scipy's
+``linear_sum_assignment`` algorithm, ``assign_pairs``: all of it in one call), filtering
+(``fuse``, ``fuse_at``, ``fused_updates``, ``weak_split``, ``kf_predict``, ``kf_update``,
+``kf_update_rows``, ``mark_updated``), the passes (``first_pass_targets``, ``rescue_pairs``),
+births (``birth_clusters``), and the rest of a tick (``flatten``, ``detection_cov``,
+``classify``, ``payload_of``, ``reported_confirmed``, ``ground_radar_beams``, ``in_beam``,
+``life_cycle``, ``duplicates``). ``compile_all`` compiles them all.
 
 The first call in a fresh environment compiles (20-40 s for all of them) and writes the machine
 code beside this file (``__pycache__``, or numba's user cache where that is read-only); later
@@ -121,14 +124,6 @@ def strip_pairs(det, tgt, radius):
                         out_d[n], out_t[n] = i, k
                         n += 1
     return out_d[:n], out_t[:n]
-
-
-@_jit
-def _max_eig(a, b, c):
-    """Largest eigenvalue of ``[[a, b], [b, c]]`` (for search bounds only: ``sqrt``, not the
-    slower ``hypot``)."""
-    h = 0.5 * (a - c)
-    return 0.5 * (a + c) + math.sqrt(h * h + b * b)
 
 
 @_jit

@@ -34,13 +34,3 @@ def sym2_to_full(c: np.ndarray) -> np.ndarray:
     out[:, 0, 1] = out[:, 1, 0] = c[:, 1]
     out[:, 1, 1] = c[:, 2]
     return out
-
-
-def sym2_inv(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse of ``(K, 3)`` symmetric 2x2 matrices, and their determinants."""
-    det = c[:, 0] * c[:, 2] - c[:, 1] * c[:, 1]
-    inv = np.empty_like(c)
-    inv[:, 0] = c[:, 2] / det
-    inv[:, 1] = -c[:, 1] / det
-    inv[:, 2] = c[:, 0] / det
-    return inv, det
