@@ -847,6 +847,7 @@ class Station:
 
     def _finish(self, tick: TickData, seed: int | None, wall_s: float) -> TrialResult:
         st = tick.status
+        self._status(int(st.tick), tick, force=True)  # the status line always ends on the trial's last tick
         self.line.end()
         ticks = int(st.tick - 1)  # the ticks the world advanced (reset delivers tick 1), as in policies.rollout
         outcome = str(st.outcome) if st.outcome is not None else ("aborted" if self.quit else "stopped")
@@ -914,7 +915,7 @@ class Station:
                                paused=self.paused, demo=bool(self.rec is not None and self.rec.demo_active),
                                outcome=tick.status.outcome)
 
-    def _status(self, k: int, tick: TickData) -> None:
+    def _status(self, k: int, tick: TickData, force: bool = False) -> None:
         if not self.line.enabled:
             return
         a = tick.allies
@@ -925,7 +926,7 @@ class Station:
         lat = f" | loop {self.loop_ms[-1]:.1f} ms" if self.loop_ms else ""
         flags = (" PAUSED" if self.paused else "") + (" DEMO" if self.rec is not None and self.rec.demo_active else "")
         self.line.show(f"tick {k} t={tick.t_s:.0f}s | allies {up}/{len(a)} | tracks {len(self.tracks)} | "
-                       f"neutralized {tick.status.neutralized} | operator: {op or '-'}{lat}{flags}")
+                       f"neutralized {tick.status.neutralized} | operator: {op or '-'}{lat}{flags}", force=force)
 
     def close(self) -> None:
         self._close_tlog()
