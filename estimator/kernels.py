@@ -134,9 +134,15 @@ def _mahalanobis2(a, b, s0, s1, s2, det):
 
 
 @_jit
+def _eig(a, b, c):
+    """Largest eigenvalue of ``[[a, b], [b, c]]`` (``gating.max_eig``, with ``hypot``)."""
+    return 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+
+
+@_jit
 def _pos_var(p, i):
-    """Largest eigenvalue of the position block of ``p[i]`` (with ``hypot``)."""
-    return 0.5 * (p[i, 0, 0] + p[i, 1, 1]) + math.hypot(0.5 * (p[i, 0, 0] - p[i, 1, 1]), p[i, 0, 1])
+    """Largest eigenvalue of the position block of ``p[i]``."""
+    return _eig(p[i, 0, 0], p[i, 0, 1], p[i, 1, 1])
 
 
 DET_GROUP_BOUNDS_M2 = (25.0, 100.0, 400.0)  # detections are bucketed in groups of similar spread (larger axis variance)
@@ -343,7 +349,7 @@ def weak_split(on_track, track, z, r, confirmed, lam, ratio, n_tracks):
     for m in range(n_tracks):
         if confirmed[m] and count[m] > 0:
             a, b, c = rf[m, 0], rf[m, 1], rf[m, 2]
-            weak[m] = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b) > ratio * lam[m]
+            weak[m] = _eig(a, b, c) > ratio * lam[m]
     n_w = 0
     for i in range(track.shape[0]):
         if weak[track[i]]:
@@ -668,6 +674,44 @@ def _root(parent, v):
 
 
 @_jit
+def _union(parent, i, j):
+    """Join the sets of ``i`` and ``j`` (a set's root is its smallest member); False if one already."""
+    ri, rj = _root(parent, i), _root(parent, j)
+    if ri == rj:
+        return False
+    parent[max(ri, rj)] = min(ri, rj)
+    return True
+
+
+@_jit
+def _components(parent):
+    """The sets of ``parent`` numbered by their smallest member: label of every node, and count."""
+    n = parent.shape[0]
+    label = np.empty(n, dtype=_I64)
+    n_comp = 0
+    for v in range(n):
+        r = _root(parent, v)  # <= v: its label is known
+        if r == v:
+            label[v] = n_comp
+            n_comp += 1
+        else:
+            label[v] = label[r]
+    return label, n_comp
+
+
+@_jit
+def _by_label(label, n_labels):
+    """Indices grouped by label: ``order[first[k]:first[k + 1]]`` are those of label ``k``, ascending."""
+    order = np.argsort(label, kind="mergesort")
+    first = np.zeros(n_labels + 1, dtype=_I64)
+    for q in range(label.shape[0]):
+        first[label[q] + 1] += 1
+    for k in range(n_labels):
+        first[k + 1] += first[k]
+    return order, first
+
+
+@_jit
 def birth_clusters(pos, cov, scan, gate_chi2):
     """``initiator.births``: the new tracks' fused positions (B, 2) and covariances (B, 3) from
     the leftover detections ``pos``, ``cov`` (their scans ``scan``), and each detection's birth
@@ -685,7 +729,7 @@ def birth_clusters(pos, cov, scan, gate_chi2):
     lam = np.empty(n)
     lam_max = -np.inf
     for i in range(n):
-        lam[i] = 0.5 * (cov[i, 0] + cov[i, 2]) + math.hypot(0.5 * (cov[i, 0] - cov[i, 2]), cov[i, 1])
+        lam[i] = _eig(cov[i, 0], cov[i, 1], cov[i, 2])
         if not lam[i] <= lam_max:  # NaN propagates, as numpy's max
             lam_max = lam[i]
     radius = np.empty(n)
@@ -700,28 +744,14 @@ def birth_clusters(pos, cov, scan, gate_chi2):
             continue
         s0, s1, s2 = cov[i, 0] + cov[j, 0], cov[i, 1] + cov[j, 1], cov[i, 2] + cov[j, 2]
         if _mahalanobis2(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], s0, s1, s2, s0 * s2 - s1 * s1) <= gate_chi2:
-            ri, rj = _root(parent, i), _root(parent, j)
-            if ri != rj:
-                parent[max(ri, rj)] = min(ri, rj)
+            _union(parent, i, j)
             edges += 1
     labels = np.arange(n)
     n_comp = n
     if edges:
-        comp_of_root = np.full(n, -1, dtype=_I64)
-        n_comp = 0
-        for v in range(n):
-            r = _root(parent, v)
-            if comp_of_root[r] < 0:
-                comp_of_root[r] = n_comp
-                n_comp += 1
-            labels[v] = comp_of_root[r]
+        labels, n_comp = _components(parent)
         # clusters with two detections of one scan: in label order, by member order
-        by_comp = np.argsort(labels, kind="mergesort")
-        first = np.zeros(n_comp + 1, dtype=_I64)
-        for v in range(n):
-            first[labels[v] + 1] += 1
-        for c in range(n_comp):
-            first[c + 1] += first[c]
+        by_comp, first = _by_label(labels, n_comp)
         next_label = n_comp
         for c in range(n_comp):
             members = by_comp[first[c] : first[c + 1]]
@@ -886,27 +916,12 @@ def assign_pairs(det, col, cinv, n_col, cost, n_det, dense_limit, infeasible):
     # clusters: connected components of rows and columns (nodes 0..nr-1, nr..nr+nc-1)
     parent = np.arange(nr + nc)
     for q in range(ri.shape[0]):
-        x, y = _root(parent, ri[q]), _root(parent, nr + ci[q])
-        if x != y:
-            parent[max(x, y)] = min(x, y)
-    comp = np.empty(nr + nc, dtype=_I64)
-    n_comp = 0
-    for v in range(nr + nc):
-        r = _root(parent, v)
-        if r == v:
-            comp[v] = n_comp
-            n_comp += 1
-        else:
-            comp[v] = comp[r]
+        _union(parent, ri[q], nr + ci[q])
+    comp, n_comp = _components(parent)
     lab = np.empty(ri.shape[0], dtype=_I64)
     for q in range(ri.shape[0]):
         lab[q] = comp[ri[q]]
-    order = np.argsort(lab, kind="mergesort")
-    first = np.zeros(n_comp + 1, dtype=_I64)
-    for q in range(ri.shape[0]):
-        first[lab[q] + 1] += 1
-    for k in range(n_comp):
-        first[k + 1] += first[k]
+    order, first = _by_label(lab, n_comp)
     for k in range(n_comp):
         sel = order[first[k] : first[k + 1]]
         if sel.size == 0:
