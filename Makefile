@@ -18,9 +18,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# the tracker's compiled kernels: compiled once into estimator/__pycache__ (about 20 s), loaded after
+# the compiled kernels of the tracker and the decision stack: compiled once into estimator/ and
+# policies/__pycache__ (about 45 s), loaded after
 kernels: $(STAMP)
 	$(PY) -m estimator.kernels
+	$(PY) -m policies.kernels
 
 demo: kernels
 	$(VENV)/bin/cuas demo --out demo-out

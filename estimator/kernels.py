@@ -795,17 +795,16 @@ def lsap(cost):
     """Minimum-cost assignment of a dense ``(nr, nc)`` matrix: ``rows, cols`` of the ``min(nr,
     nc)`` pairs, by row. scipy's ``linear_sum_assignment`` (the shortest augmenting path of
     Crouse 2016, as scipy implements it: the same steps in the same order, so the same
-    solution), for finite costs."""
+    solution, ties included), for finite costs. The costs are used as given: the scipy
+    installed here (1.17) does not shift them by their minimum first, and with that shift the
+    rounding of the reduced costs differs, which broke exact ties between identical rows the
+    other way (``tests/estimator/test_association.py``)."""
     nr0, nc0 = cost.shape
     transpose = nc0 < nr0
     c = cost.T.copy() if transpose else cost.copy()
     nr, nc = c.shape
     if nr == 0 or nc == 0:
         return np.zeros(0, dtype=_I64), np.zeros(0, dtype=_I64)
-    lo = c.min()  # scipy solves the non-negative matrix cost - min (the same arithmetic)
-    for i in range(nr):
-        for j in range(nc):
-            c[i, j] = c[i, j] - lo
     u = np.zeros(nr)
     v = np.zeros(nc)
     spc = np.empty(nc)

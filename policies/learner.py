@@ -230,8 +230,13 @@ class Learner:
         self.q1_t, self.q2_t = Critic(n_obs, cfg.hidden).to(device), Critic(n_obs, cfg.hidden).to(device)
         for src, dst in ((self.actor, self.actor_t), (self.q1, self.q1_t), (self.q2, self.q2_t)):
             dst.load_state_dict(src.state_dict())
-        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
-        self.opt_critic = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=cfg.lr_critic)
+        # foreach: one multi-tensor kernel per Adam operation instead of one per parameter (on the
+        # CPU torch picks the per-parameter loop by default); the same arithmetic, the same numbers
+        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, foreach=True)
+        self.opt_critic = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=cfg.lr_critic,
+                                           foreach=True)
+        self._critic_params = [*self.q1.parameters(), *self.q2.parameters()]
+        self._actor_params = list(self.actor.parameters())
         self.updates = 0
         self._online = [*self.actor.parameters(), *self.q1.parameters(), *self.q2.parameters()]
         self._target = [*self.actor_t.parameters(), *self.q1_t.parameters(), *self.q2_t.parameters()]
@@ -252,7 +257,7 @@ class Learner:
         self.opt_critic.zero_grad(set_to_none=True)
         critic_loss.backward()
         if cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_([*self.q1.parameters(), *self.q2.parameters()], cfg.grad_clip)
+            torch.nn.utils.clip_grad_norm_(self._critic_params, cfg.grad_clip, foreach=True)
         self.opt_critic.step()
         self.updates += 1
         out = {"update": self.updates, "critic_loss": critic_loss.item(), "q": q1.detach().mean().item()}
@@ -271,7 +276,7 @@ class Learner:
             self.opt_actor.zero_grad(set_to_none=True)
             actor_loss.backward()
             if cfg.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
+                torch.nn.utils.clip_grad_norm_(self._actor_params, cfg.grad_clip, foreach=True)
             self.opt_actor.step()
             with torch.no_grad():
                 torch._foreach_mul_(self._target, 1.0 - cfg.tau)
@@ -289,6 +294,9 @@ class Learner:
     def load(self, st: dict[str, Any]) -> None:
         for name in ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t", "opt_actor", "opt_critic"):
             getattr(self, name).load_state_dict(st[name])
+        for opt in (self.opt_actor, self.opt_critic):  # a checkpoint from before foreach: same numbers, faster
+            for group in opt.param_groups:
+                group["foreach"] = True
 
 
 def sample_batch(rng: np.random.Generator, b_h: Buffer, b_a: Buffer, n: int, advice: float) -> tuple[dict, np.ndarray]:

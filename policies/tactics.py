@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from policies import kernels
 from policies.tracks import TrackArrays
 
 TACTICS = ("closest", "threat")
@@ -45,27 +46,15 @@ UNASSIGNED = -1
 def intercept_time(rel_m: np.ndarray, target_vel_m_s: np.ndarray, speed_m_s: float) -> np.ndarray:
     """Smallest tau >= 0 with |rel + v tau| = s tau (rel = target - pursuer); inf if none.
 
-    ``rel_m`` (..., 2), ``target_vel_m_s`` broadcastable to it.
+    ``rel_m`` (..., 2), ``target_vel_m_s`` broadcastable to it. The roots of
+    ``(|v|^2 - s^2) tau^2 + 2 (rel . v) tau + |rel|^2 = 0``, the linear case when
+    ``|v| = s``; compiled (``policies.kernels.intercept_rows``).
     """
-    v = np.broadcast_to(target_vel_m_s, rel_m.shape)
-    a = (v * v).sum(-1) - speed_m_s * speed_m_s
-    b = 2.0 * (rel_m * v).sum(-1)
-    c = (rel_m * rel_m).sum(-1)
-    disc = b * b - 4.0 * a * c
-    out = np.full(a.shape, np.inf)
-    ok = disc >= 0.0
-    sq = np.sqrt(np.where(ok, disc, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        quad = np.abs(a) > 1e-9
-        r1 = (-b - sq) / (2.0 * a)
-        r2 = (-b + sq) / (2.0 * a)
-        lin = np.where(b < 0.0, -c / b, np.inf)
-    big = np.inf
-    r1 = np.where(ok & quad & (r1 >= 0.0), r1, big)
-    r2 = np.where(ok & quad & (r2 >= 0.0), r2, big)
-    out = np.where(quad, np.minimum(r1, r2), np.where(np.abs(b) > 0, lin, np.where(c == 0, 0.0, big)))
-    out = np.where(c <= 1e-12, 0.0, out)
-    return np.where(np.isfinite(out) & (out >= 0.0), out, np.inf)
+    rel = np.asarray(rel_m, dtype=float)
+    v = np.broadcast_to(np.asarray(target_vel_m_s, dtype=float), rel.shape)
+    flat = kernels.intercept_rows(np.ascontiguousarray(rel.reshape(-1, 2)), np.ascontiguousarray(v.reshape(-1, 2)),
+                                  float(speed_m_s))
+    return flat.reshape(rel.shape[:-1])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,22 +106,24 @@ def threat(
 ) -> np.ndarray:
     """Threat-weighted optimal assignment; ``current_rows`` (N,) is each drone's current target row."""
     n = ally_pos_m.shape[0]
+    ally = np.ascontiguousarray(ally_pos_m, dtype=float).reshape(n, 2)
+    pos = np.ascontiguousarray(tracks.pos_m, dtype=float).reshape(-1, 2)
+    vel = np.ascontiguousarray(tracks.vel_m_s, dtype=float).reshape(-1, 2)
+    ok = np.ascontiguousarray(ally_ok, dtype=bool).reshape(n)
+    if not (np.isfinite(ally[ok]).all() and np.isfinite(pos).all() and np.isfinite(vel).all()):
+        raise ValueError("threat: a drone or track position or velocity is not finite")
+    cur = np.full(n, UNASSIGNED, dtype=np.int64) if current_rows is None else np.asarray(current_rows, dtype=np.int64)
     out = np.full(n, UNASSIGNED, dtype=np.int64)
-    k = len(tracks)
-    free = np.flatnonzero(ally_ok)
-    if k == 0 or free.size == 0:
+    free = np.flatnonzero(ok)
+    if pos.shape[0] == 0 or free.size == 0:
         return out
-    value, tta = threat_value(tracks, p_ra_m, r_ra_m, prm)
-    rel = tracks.pos_m[None, :, :] - ally_pos_m[:, None, :]
-    tau = intercept_time(rel, tracks.vel_m_s[None, :, :], speed_m_s)
-    tau = np.minimum(tau, 1e5)
-    cost = tau + prm.late_penalty_s * (tau >= tta[None, :]) - prm.threat_weight_s * value[None, :]
-    if current_rows is not None:
-        cur = np.asarray(current_rows)
-        keep = (cur >= 0) & (cur < k)
-        rows_k, cols_k = np.flatnonzero(keep), cur[keep]
-        cost[rows_k, cols_k] -= prm.hysteresis_s + prm.hysteresis_frac * prm.threat_weight_s * value[cols_k]
-    while free.size:
+    # compiled: threat values, intercept times, the cost with its hysteresis (the same
+    # arithmetic as the array form in tests/policies/test_kernels.py)
+    cost = kernels.threat_cost(
+        ally, pos, vel, np.ascontiguousarray(tracks.payload, dtype=np.int64), cur, float(speed_m_s),
+        float(p_ra_m[0]), float(p_ra_m[1]), float(r_ra_m), prm.t_ref_s, prm.v_min_m_s, prm.late_penalty_s,
+        prm.threat_weight_s, prm.hysteresis_s, prm.hysteresis_frac, prm.unknown_payload)
+    while free.size:  # cover every threat, then double up on the worst
         rows, cols = linear_sum_assignment(cost[free])
         out[free[rows]] = cols
         free = np.delete(free, rows)

@@ -137,13 +137,17 @@ def test_max_cardinality_before_cost():
 
 @settings(max_examples=200, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), nr=st.integers(1, 9), nc=st.integers(1, 9), ties=st.booleans(),
-       holes=st.floats(0.0, 0.7))
-def test_the_compiled_solver_gives_scipys_solution(seed, nr, nc, ties, holes):
-    """Same steps as scipy's shortest augmenting path: the same solution, ties included."""
+       repeats=st.booleans(), offset=st.sampled_from([0.0, -9278.50865323, -5.3, 1234.5]), holes=st.floats(0.0, 0.7))
+def test_the_compiled_solver_gives_scipys_solution(seed, nr, nc, ties, repeats, offset, holes):
+    """Same steps as scipy's shortest augmenting path: the same solution, ties included (integer
+    ties, and identical rows of non-integer and negative costs, whose rounding decides them)."""
     rng = np.random.default_rng(seed)
     m = rng.uniform(0, 10, (nr, nc))
     if ties:
         m = np.round(m)
+    if repeats:
+        m = m[rng.integers(0, max(1, nr // 2), size=nr)]
+    m = m + offset
     m[rng.random((nr, nc)) < holes] = INFEASIBLE
     a, b = linear_sum_assignment(m)
     c, d = kernels.lsap(m)

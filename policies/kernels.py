@@ -1,0 +1,105 @@
+"""Compiled loops of the decision stack's per-tick arithmetic (numba, compiled once, cached on disk).
+
+A training tick calls the tactics layer once and the heuristic expert once or twice, each on a
+handful of drones and tracks; as numpy array code each call is a few dozen operations on arrays
+of 5-15 elements, and their per-call overhead, not the arithmetic, was the cost (about 0.4 ms
+for a threat assignment on machine A). These loops do the same arithmetic in the same order, as
+``estimator.kernels`` does (no ``fastmath``: no reassociation, no fused multiply-add; numpy's
+error model), so they give the same numbers as the array code they replace; the array code is
+kept as the reference in ``tests/policies/test_kernels.py``. Only ``+ - * /``, ``sqrt`` and
+comparisons are used: the transcendental functions (``arctan2``, ``tanh``) stay in numpy, whose
+SIMD versions need not round as libm does.
+
+- ``intercept_rows``: ``tactics.intercept_time`` for rows of (relative position, velocity);
+- ``threat_cost``: the cost matrix of ``tactics.threat`` (threat values, intercept times, the
+  late penalty, the hysteresis); its rounds of ``linear_sum_assignment`` stay in Python (a
+  microsecond or two each). No kernel here calls a kernel of another file: numba's disk cache
+  is keyed on the file of the function alone, so such a call could stay compiled against an
+  older version of the other file.
+
+``python -m policies.kernels`` compiles them (``make kernels`` does, with the tracker's).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+_jit = njit(cache=True, error_model="numpy")
+
+
+@_jit
+def _intercept(rx, ry, vx, vy, s):
+    """Smallest tau >= 0 with |rel + v tau| = s tau; inf if none (``tactics.intercept_time``)."""
+    a = (vx * vx + vy * vy) - s * s
+    b = 2.0 * (rx * vx + ry * vy)
+    c = rx * rx + ry * ry
+    disc = b * b - 4.0 * a * c
+    ok = disc >= 0.0
+    sq = math.sqrt(disc if ok else 0.0)
+    quad = abs(a) > 1e-9
+    if quad:
+        r1 = (-b - sq) / (2.0 * a)
+        r2 = (-b + sq) / (2.0 * a)
+        r1 = r1 if (ok and r1 >= 0.0) else np.inf
+        r2 = r2 if (ok and r2 >= 0.0) else np.inf
+        out = r1 if r1 <= r2 else r2
+    elif abs(b) > 0:
+        out = -c / b if b < 0.0 else np.inf
+    else:
+        out = 0.0 if c == 0 else np.inf
+    if c <= 1e-12:
+        out = 0.0
+    return out if (math.isfinite(out) and out >= 0.0) else np.inf
+
+
+@_jit
+def intercept_rows(rel, vel, speed):
+    """``intercept_time`` of every row: ``rel`` and ``vel`` (M, 2) -> (M,)."""
+    m = rel.shape[0]
+    out = np.empty(m)
+    for k in range(m):
+        out[k] = _intercept(rel[k, 0], rel[k, 1], vel[k, 0], vel[k, 1], speed)
+    return out
+
+
+@_jit
+def threat_cost(ally_pos, pos, vel, payload, cur, speed, p_ra_x, p_ra_y, r_ra,
+                t_ref, v_min, late, weight, hyst_s, hyst_frac, unknown):
+    """The cost matrix (N, K) of ``tactics.threat``: threat values, intercept times, the late
+    penalty, and the hysteresis of each drone's current target row ``cur`` (-1: none)."""
+    n = ally_pos.shape[0]
+    k = pos.shape[0]
+    value = np.empty(k)
+    tta = np.empty(k)
+    for j in range(k):
+        tx, ty = pos[j, 0] - p_ra_x, pos[j, 1] - p_ra_y
+        dist = math.sqrt(tx * tx + ty * ty)
+        closing = -(vel[j, 0] * tx + vel[j, 1] * ty) / max(dist, 1e-9)
+        tta[j] = max(dist - r_ra, 0.0) / max(closing, v_min)
+        w = 1.0 + (float(payload[j]) if payload[j] >= 0 else unknown)
+        value[j] = w * (1.0 + t_ref / max(tta[j], 1.0))
+    cost = np.empty((n, k))
+    for i in range(n):
+        for j in range(k):
+            tau = _intercept(pos[j, 0] - ally_pos[i, 0], pos[j, 1] - ally_pos[i, 1], vel[j, 0], vel[j, 1], speed)
+            tau = min(tau, 1e5)
+            cost[i, j] = (tau + (late if tau >= tta[j] else 0.0)) - weight * value[j]
+        c = cur[i]
+        if 0 <= c < k:
+            cost[i, c] = cost[i, c] - (hyst_s + hyst_frac * weight * value[c])
+    return cost
+
+
+def compile_all() -> None:
+    """Compile (or load from the cache) every kernel with the argument types the stack uses."""
+    f2, i = np.zeros((3, 2)), np.full(3, -1, dtype=np.int64)
+    intercept_rows(f2, f2, 10.0)
+    threat_cost(f2, f2, f2, i, i, 10.0, 0.0, 0.0, 100.0, 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
+
+
+if __name__ == "__main__":
+    compile_all()

@@ -1,0 +1,129 @@
+"""The compiled tactics (``policies.kernels``) against the array code they replaced, bit for bit.
+
+``intercept_time_arrays`` and ``threat_arrays`` are the numpy formulation the kernels were written
+from (kept here as the reference): random scenes, degenerate geometry (a target as fast as the
+drone, zero distance, standing targets), ties, more drones than tracks and the reverse, and
+current assignments (hysteresis). Equality is exact: the kernels do the same arithmetic in the
+same order.
+"""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment
+
+from policies.tactics import ThreatParams, intercept_time, threat, threat_value
+from policies.tracks import TrackArrays
+
+
+def intercept_time_arrays(rel_m, target_vel_m_s, speed_m_s):
+    v = np.broadcast_to(target_vel_m_s, rel_m.shape)
+    a = (v * v).sum(-1) - speed_m_s * speed_m_s
+    b = 2.0 * (rel_m * v).sum(-1)
+    c = (rel_m * rel_m).sum(-1)
+    disc = b * b - 4.0 * a * c
+    ok = disc >= 0.0
+    sq = np.sqrt(np.where(ok, disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        quad = np.abs(a) > 1e-9
+        r1 = (-b - sq) / (2.0 * a)
+        r2 = (-b + sq) / (2.0 * a)
+        lin = np.where(b < 0.0, -c / b, np.inf)
+    r1 = np.where(ok & quad & (r1 >= 0.0), r1, np.inf)
+    r2 = np.where(ok & quad & (r2 >= 0.0), r2, np.inf)
+    out = np.where(quad, np.minimum(r1, r2), np.where(np.abs(b) > 0, lin, np.where(c == 0, 0.0, np.inf)))
+    out = np.where(c <= 1e-12, 0.0, out)
+    return np.where(np.isfinite(out) & (out >= 0.0), out, np.inf)
+
+
+def threat_arrays(ally_pos_m, ally_ok, tracks, *, speed_m_s, p_ra_m, r_ra_m, current_rows=None, prm=ThreatParams()):
+    n = ally_pos_m.shape[0]
+    out = np.full(n, -1, dtype=np.int64)
+    k = len(tracks)
+    free = np.flatnonzero(ally_ok)
+    if k == 0 or free.size == 0:
+        return out
+    value, tta = threat_value(tracks, p_ra_m, r_ra_m, prm)
+    rel = tracks.pos_m[None, :, :] - ally_pos_m[:, None, :]
+    tau = intercept_time_arrays(rel, tracks.vel_m_s[None, :, :], speed_m_s)
+    tau = np.minimum(tau, 1e5)
+    cost = tau + prm.late_penalty_s * (tau >= tta[None, :]) - prm.threat_weight_s * value[None, :]
+    if current_rows is not None:
+        cur = np.asarray(current_rows)
+        keep = (cur >= 0) & (cur < k)
+        rows_k, cols_k = np.flatnonzero(keep), cur[keep]
+        cost[rows_k, cols_k] -= prm.hysteresis_s + prm.hysteresis_frac * prm.threat_weight_s * value[cols_k]
+    while free.size:
+        rows, cols = linear_sum_assignment(cost[free])
+        out[free[rows]] = cols
+        free = np.delete(free, rows)
+    return out
+
+
+def _same(a, b):
+    return np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+
+
+def test_intercept_time_degenerate_cases_as_the_array_code():
+    speed = 10.0
+    rel = np.array([[0.0, 0.0], [1e-7, 0.0], [100.0, 0.0], [100.0, 0.0], [100.0, 0.0], [-50.0, 30.0], [0.0, 0.0]])
+    vel = np.array([[3.0, 0.0], [0.0, 0.0], [10.0, 0.0], [-10.0, 0.0], [0.0, 10.0], [12.0, -1.0], [10.0, 0.0]])
+    assert _same(intercept_time(rel, vel, speed), intercept_time_arrays(rel, vel, speed))
+    # broadcasting of the velocity over a (N, K, 2) grid, as the threat assignment uses it
+    grid = np.random.default_rng(1).normal(size=(4, 3, 2)) * 500
+    tv = np.random.default_rng(2).normal(size=(1, 3, 2)) * 8
+    assert _same(intercept_time(grid, tv, speed), intercept_time_arrays(grid, tv, speed))
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(0, 40), speed=st.sampled_from([0.0, 3.0, 10.0, 12.5]),
+       snap=st.booleans())
+def test_intercept_time_random_rows_as_the_array_code(seed, m, speed, snap):
+    rng = np.random.default_rng(seed)
+    rel = rng.normal(size=(m, 2)) * rng.choice([1e-7, 1.0, 100.0, 3000.0], size=(m, 1))
+    vel = rng.normal(size=(m, 2)) * rng.choice([0.0, 3.0, 10.0, 20.0], size=(m, 1))
+    if snap and m:  # targets exactly as fast as the drone: the linear case
+        vel = vel / np.maximum(np.linalg.norm(vel, axis=1, keepdims=True), 1e-12) * speed
+    assert _same(intercept_time(rel, vel, speed), intercept_time_arrays(rel, vel, speed))
+
+
+def _tracks(rng, k, integer_grid):
+    pos = rng.normal(size=(k, 2)) * 1500
+    vel = rng.normal(size=(k, 2)) * 4
+    if integer_grid:  # coarse positions: ties in the cost matrix
+        pos, vel = np.round(pos / 500) * 500, np.round(vel)
+    return TrackArrays(ids=np.arange(k) + 10, pos_m=pos, vel_m_s=vel, payload=rng.integers(-1, 4, size=k),
+                       gcs_controlled=np.zeros(k, dtype=bool), pos_std_m=np.ones(k))
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 9), k=st.integers(0, 9), ties=st.booleans(),
+       current=st.booleans())
+def test_threat_assignment_as_the_array_code(seed, n, k, ties, current):
+    rng = np.random.default_rng(seed)
+    tracks = _tracks(rng, k, ties)
+    ally = rng.normal(size=(n, 2)) * 300
+    if ties:
+        ally = np.round(ally / 300) * 300
+    ok = rng.random(n) < 0.8
+    cur = rng.integers(-1, k + 2, size=n) if current else None  # rows past the end are ignored
+    kw = dict(speed_m_s=10.0, p_ra_m=(0.0, 0.0), r_ra_m=100.0, current_rows=cur)
+    assert np.array_equal(threat(ally, ok, tracks, **kw), threat_arrays(ally, ok, tracks, **kw))
+
+
+def test_threat_ignores_positions_of_drones_that_are_not_ok_but_refuses_bad_tracks():
+    rng = np.random.default_rng(3)
+    tracks = _tracks(rng, 3, False)
+    ally = rng.normal(size=(4, 2)) * 300
+    ok = np.array([True, False, True, True])
+    ally[1] = np.nan  # a drone with no telemetry yet
+    kw = dict(speed_m_s=10.0, p_ra_m=(0.0, 0.0), r_ra_m=100.0)
+    assert np.array_equal(threat(ally, ok, tracks, **kw), threat_arrays(ally, ok, tracks, **kw))
+    bad = TrackArrays(ids=tracks.ids, pos_m=np.where(np.arange(3)[:, None] == 1, np.nan, tracks.pos_m),
+                      vel_m_s=tracks.vel_m_s, payload=tracks.payload, gcs_controlled=tracks.gcs_controlled)
+    try:
+        threat(ally, ok, bad, **kw)
+    except ValueError as exc:
+        assert "not finite" in str(exc)
+    else:
+        raise AssertionError("a NaN track was accepted")
