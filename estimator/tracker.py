@@ -354,7 +354,8 @@ class Tracker:
         allies = np.zeros((0, 2)) if ally_pos_m is None else np.asarray(ally_pos_m, dtype=float).reshape(-1, 2)
         allies = allies[np.isfinite(allies).all(axis=1)]
         flat = getattr(scans, "flat", None)
-        scans = list(scans or [])
+        if flat is None:  # a ScanList with its flat arrays is read through them alone (its Scans unbuilt)
+            scans = list(scans or [])
         batch = self._flatten(scans, flat)
         self.last_detection_track = np.full(max(self._n_input, batch.pos.shape[0]), NOT_TRACKED, dtype=np.int64)
         self.stats.detections += batch.pos.shape[0]

@@ -12,12 +12,14 @@ from typing import Protocol
 
 import numpy as np
 
-from estimator.types import Scan, ScanList
+from estimator.types import KIND_CODES, Scan, ScanList
 from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.world import AllyActions
 
 SLOT_KINDS = (("dr", "drone_radar", codec.A_RADAR_ACTIVE), ("eo", "eo", codec.A_EO_ACTIVE), ("rf", "rf", codec.A_RF_ACTIVE))
+_SLOT_BITS = np.array([bit for _, _, bit in SLOT_KINDS], dtype=np.int64)
+_SLOT_CODES = np.array([KIND_CODES[kind] for _, kind, _ in SLOT_KINDS], dtype=np.int64)
 
 
 @dataclass
@@ -127,32 +129,21 @@ def tick_data_from_wire(
     payload = codec.info_payload(det.info)
     # rows are sorted by endpoint, then by slot within an endpoint: one search finds every scan
     key = det.endpoint * 4 + codec.info_slot(det.info)
-    b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1)).tolist()
-    ids: list[str] = []
-    kinds: list[str] = []
-    owner: list[int] = []  # row of spos_all: the ground radars, then the allies
-    lo: list[int] = []
-    hi: list[int] = []
-    for g in range(n_gr):
-        if gr_active[g]:
-            ids.append(f"gr-{g + 1}")
-            kinds.append("ground_radar")
-            owner.append(g)
-            lo.append(b[4 * g])
-            hi.append(b[4 * g + 4])
-    fl = flags.tolist()
-    for i in range(n):
-        e = 4 * (n_gr + i)
-        for s, (prefix, kind, bit) in enumerate(SLOT_KINDS):
-            if fl[i] & bit:
-                ids.append(f"{prefix}-{i + 1}")
-                kinds.append(kind)
-                owner.append(n_gr + i)
-                lo.append(b[e + s])
-                hi.append(b[e + s + 1])
+    b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
+    # the active sensors in order: the ground radars, then each ally's slots (radar, EO, RF)
+    gr = np.flatnonzero(np.asarray(gr_active, dtype=bool).reshape(n_gr)) if n_gr else np.zeros(0, dtype=np.int64)
+    ally, slot = np.nonzero((flags[:, None] & _SLOT_BITS[None, :]) > 0)
+    owner = np.concatenate((gr, n_gr + ally))
+    start = np.concatenate((4 * gr, 4 * (n_gr + ally) + slot))
+    end = np.concatenate((4 * gr + 4, 4 * (n_gr + ally) + slot + 1))
+    codes = np.concatenate((np.full(gr.size, KIND_CODES["ground_radar"], dtype=np.int64), _SLOT_CODES[slot]))
+
+    def sensor_ids() -> list[str]:  # built only if a consumer reads the Scan objects
+        return [f"gr-{g + 1}" for g in gr.tolist()] + [
+            f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
+
     spos_all = np.concatenate((gr_pos_m, pos))
-    scans = ScanList.from_spans(t_s, ids, kinds, spos_all.take(np.array(owner, dtype=np.int64), axis=0), lo, hi,
-                                det_pos, payload)
+    scans = ScanList.from_spans(t_s, sensor_ids, codes, spos_all.take(owner, axis=0), b[start], b[end], det_pos, payload)
     status = TrialStatus(
         tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=allies.reward.astype(float),
         neutralized=int(neutralized), allies_lost=int(allies_lost),
