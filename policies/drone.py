@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from policies.tracks import TrackArrays
@@ -72,6 +73,18 @@ def mlp(n_in: int, n_out: int, hidden: tuple[int, ...]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def mlp_forward(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``net(x)`` for an ``mlp``: the same operations (``F.linear``, ``F.relu``) on the same
+    parameters, without the six module calls, whose overhead is most of the time of a forward
+    pass of a few rows through layers this small."""
+    mods = list(net._modules.values())  # Linear, ReLU, ..., Linear
+    z = x
+    for k in range(0, len(mods) - 1, 2):
+        z = F.relu(F.linear(z, mods[k].weight, mods[k].bias))
+    last = mods[-1]
+    return F.linear(z, last.weight, last.bias)
+
+
 class Actor(nn.Module):
     """g(x): observation -> action [u^SR, cos u^MA, sin u^MA]."""
 
@@ -81,7 +94,7 @@ class Actor(nn.Module):
 
     def forward_raw(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(action, pre-activation output); the latter is what lambda_g regularises."""
-        z = self.net(x)
+        z = mlp_forward(self.net, x)
         sr = torch.sigmoid(z[:, :1])
         direction = z[:, 1:] / torch.clamp(torch.linalg.vector_norm(z[:, 1:], dim=1, keepdim=True), min=1e-6)
         return torch.cat((sr, direction), dim=1), z
@@ -98,7 +111,7 @@ class Critic(nn.Module):
         self.net = mlp(n_obs + ACT_DIM, 1, hidden)
 
     def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat((x, a), dim=1)).squeeze(1)
+        return mlp_forward(self.net, torch.cat((x, a), dim=1)).squeeze(1)
 
 
 @dataclass(frozen=True, kw_only=True)

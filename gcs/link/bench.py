@@ -3,11 +3,19 @@
 The swarm runs as ``cuas swarm --lockstep`` in a subprocess; this process drives it through a
 ``MavlinkLink`` with hold commands (no policy), decoding every message it receives. Figures per
 scenario: ticks/s, and messages and bytes per tick in both directions (GCS side).
+
+``link_floor_ticks_per_s_*`` is what the sockets alone allow: two processes exchange, per
+lockstep tick, as many datagrams of the same mean sizes as the real link did (measured on the
+GCS side), with the same ``select`` + ``recvfrom`` / ``sendto`` calls from Python and no other
+work. It is the ceiling of this design on the machine: the real link's figure can only be lower.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+import select
+import socket
 import subprocess
 import sys
 import time
@@ -47,6 +55,70 @@ def _proc_cpu_s(pid: int) -> float:
         return float("nan")
 
 
+def _echo(sock: socket.socket, peer, n_in: int, n_out: int, size_out: int) -> None:
+    """The floor's swarm: per tick, read ``n_in`` datagrams, answer ``n_out``; stop on b"q"."""
+    payload = bytes(size_out)
+    sock.setblocking(False)
+    while True:
+        got = 0
+        while got < n_in:
+            try:
+                data = sock.recv(65536)
+            except BlockingIOError:
+                select.select([sock], [], [], 1.0)
+                continue
+            if data == b"q":
+                return
+            got += 1
+        for _ in range(n_out):
+            sock.sendto(payload, peer)
+
+
+def floor(n_up: int, n_down: int, size_up: int, size_down: int, ticks: int) -> float:
+    """Lockstep ticks per second of bare UDP: ``n_up`` datagrams of ``size_up`` bytes to the other
+    process, ``n_down`` of ``size_down`` back, per tick (loopback, two processes)."""
+    n_up, n_down = max(1, n_up), max(1, n_down)
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    far = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    far.bind(("127.0.0.1", 0))
+    for sk in (gcs, far):
+        sk.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    proc = ctx.Process(target=_echo, args=(far, gcs.getsockname(), n_up, n_down, size_down), daemon=True)
+    proc.start()
+    far_addr = far.getsockname()
+    payload = bytes(size_up)
+    gcs.setblocking(False)
+
+    def tick() -> None:
+        for _ in range(n_up):
+            gcs.sendto(payload, far_addr)
+        got = 0
+        while got < n_down:
+            try:
+                gcs.recv(65536)
+                got += 1
+            except BlockingIOError:
+                if not select.select([gcs], [], [], 5.0)[0]:
+                    raise TimeoutError("link floor: the echo process stopped answering")
+
+    try:
+        for _ in range(min(200, ticks)):
+            tick()
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            tick()
+        return ticks / (time.perf_counter() - t0)
+    finally:
+        gcs.sendto(b"q", far_addr)
+        proc.join(timeout=5)
+        if proc.is_alive():
+            proc.kill()
+        gcs.close()
+        far.close()
+
+
 def measure(scenario: str, ticks: int, seed: int = 0) -> dict:
     link = MavlinkLink(scenario, listen=("127.0.0.1", 0), quiet=True)
     proc = start_swarm(scenario, link.address[1], seed=seed)
@@ -57,6 +129,7 @@ def measure(scenario: str, ticks: int, seed: int = 0) -> dict:
         for _ in range(20):  # warm-up
             data = link.step(hold)
         m0, b0, s0, sb0 = link.messages_received, link.bytes_received, link.messages_sent, link.bytes_sent
+        d0, ds0 = link.datagrams_received, link.datagrams_sent
         t0 = time.perf_counter()
         c0, w0 = time.process_time(), _proc_cpu_s(proc.pid)
         done = 0
@@ -77,6 +150,8 @@ def measure(scenario: str, ticks: int, seed: int = 0) -> dict:
             "bytes_in_per_tick": (link.bytes_received - b0) / ticks,
             "msgs_out_per_tick": (link.messages_sent - s0) / ticks,
             "bytes_out_per_tick": (link.bytes_sent - sb0) / ticks,
+            "datagrams_in_per_tick": (link.datagrams_received - d0) / ticks,
+            "datagrams_out_per_tick": (link.datagrams_sent - ds0) / ticks,
             "retransmits": link.retransmits,
         }
     finally:
@@ -90,7 +165,12 @@ def run(quick: bool = False) -> dict:
         ticks = (300 if tag == "5v3" else 60) if quick else (3000 if tag == "5v3" else 500)
         r = measure(scenario, ticks)
         out[f"link_ticks_per_s_{tag}"] = round(r["ticks_per_s"], 1)
-        for k in ("cpu_ms_per_tick_gcs", "cpu_ms_per_tick_swarm", "msgs_in_per_tick", "bytes_in_per_tick", "msgs_out_per_tick", "bytes_out_per_tick"):
+        for k in ("cpu_ms_per_tick_gcs", "cpu_ms_per_tick_swarm", "msgs_in_per_tick", "bytes_in_per_tick", "msgs_out_per_tick",
+                  "bytes_out_per_tick", "datagrams_in_per_tick", "datagrams_out_per_tick"):
             out[f"link_{k}_{tag}"] = round(r[k], 3 if k.startswith("cpu") else 1)
         out[f"link_retransmits_{tag}"] = r["retransmits"]
+        up, down = round(r["datagrams_out_per_tick"]), round(r["datagrams_in_per_tick"])
+        out[f"link_floor_ticks_per_s_{tag}"] = round(floor(
+            up, down, int(r["bytes_out_per_tick"] / max(up, 1)), int(r["bytes_in_per_tick"] / max(down, 1)),
+            ticks), 1)
     return out

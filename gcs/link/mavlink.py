@@ -181,6 +181,8 @@ class MavlinkLink:
         self.bytes_received = 0
         self.messages_sent = 0
         self.bytes_sent = 0
+        self.datagrams_received = 0
+        self.datagrams_sent = 0
         self.retransmits = 0
 
     # -- bookkeeping ------------------------------------------------------------------------
@@ -249,6 +251,7 @@ class MavlinkLink:
 
     def _datagram(self, data: bytes, addr, clock: bool = False) -> None:
         self.bytes_received += len(data)
+        self.datagrams_received += 1
         items, bad = self.fr.parse(data)
         if bad:
             self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
@@ -320,11 +323,13 @@ class MavlinkLink:
             if buf and len(buf) + len(p) > MAX_DATAGRAM:
                 sock.sendto(buf, addr)
                 self.bytes_sent += len(buf)
+                self.datagrams_sent += 1
                 buf = b""
             buf += p
         if buf:
             sock.sendto(buf, addr)
             self.bytes_sent += len(buf)
+            self.datagrams_sent += 1
         self.messages_sent += len(msgs)
 
     def _heartbeat(self) -> None:
