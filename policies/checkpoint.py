@@ -16,6 +16,7 @@ from typing import Any
 import torch
 
 from policies.drone import Actor, obs_dim
+from policies.files import replace_atomically
 from sim_vehicles.config import UserError
 
 FORMAT = "hitl-cuas/drone-layer/1"
@@ -43,10 +44,7 @@ def read(path: str | Path) -> dict[str, Any]:
 
 def write(path: str | Path, data: dict[str, Any]) -> None:
     """Atomic save: write to a temporary file next to ``path``, then rename."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save({"format": FORMAT, **data}, tmp)
-    tmp.replace(path)
+    replace_atomically(path, lambda tmp: torch.save({"format": FORMAT, **data}, tmp))
 
 
 def load_policy(path: str | Path) -> tuple[Actor, bool, dict[str, Any]]:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from typing import Any, Callable, TextIO
 
 import numpy as np
 
+from policies.files import replace_atomically
 from sim_vehicles.config import UserError, to_mapping
 
 # -- profiles ----------------------------------------------------------------------------------
@@ -231,9 +231,8 @@ def _priority(job: dict) -> tuple:
 
 def write_json_atomic(path: Path, obj: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=False) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps(obj, indent=1, sort_keys=False) + "\n"
+    replace_atomically(path, lambda tmp: tmp.write_text(text))
 
 
 def result_path(out: Path, key: str) -> Path:

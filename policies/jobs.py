@@ -30,6 +30,7 @@ from concurrent.futures import wait as futures_wait
 from pathlib import Path
 from typing import Any
 
+from policies.files import replace_atomically
 from sim_vehicles.config import UserError
 
 Job = dict[str, Any]
@@ -133,9 +134,7 @@ def shrink_png(path: Path, limit_bytes: int = 250_000) -> None:
 
     with Image.open(path) as im:
         small = im.convert("RGB").quantize(colors=64, method=Image.Quantize.MEDIANCUT)
-    tmp = path.with_name(path.name + ".tmp.png")
-    small.save(tmp, optimize=True)
-    os.replace(tmp, path)
+    replace_atomically(path, lambda tmp: small.save(tmp, optimize=True), suffix=".tmp.png")
 
 
 def _play(link, stack, observer, seed: int, operator, traj):
