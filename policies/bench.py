@@ -8,6 +8,9 @@ thread), the default ``TrainConfig`` except that updates start at once. Figures:
   what the estimator costs;
 - ``train_ticks_per_s_mavlink`` and ``mavlink_over_inproc``: over the MAVLink link, when it is
   available in this build;
+- ``train_ticks_per_s_inproc_16x512``: in-process with tracks, one update of 512 rows every 16
+  ticks instead of 128 rows every 4 (the same rows per tick; ``--train-every 16 --batch-size
+  512``: ``docs/results/learning/fewer-updates/`` has what it learns);
 - ``update_ms``: one step-3 update (critic, and the actor every ``policy_delay``);
 - ``*_per_cpu_s_*``: the same ticks per CPU second of this process (what one free core would do
   when the machine is shared; for MAVLink the swarm process's CPU is not included).
@@ -35,10 +38,10 @@ enemies: {count: [3, 3], spawn_distance_m: [1500.0, 2500.0], speed_m_s: [3.0, 6.
 """
 
 
-def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int) -> tuple[float, float]:
+def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int, **knobs) -> tuple[float, float]:
     """(ticks per wall second, ticks per CPU second of this process) of a short training."""
     cfg = TrainConfig(scenario=path, link=link_kind, observation=observation, trials=trials, learning_starts=0,
-                      log_updates=0)
+                      log_updates=0, **knobs)
     r = train(cfg, None)
     return r["ticks"] / r["wall_s"], r["ticks"] / max(r["cpu_s"], 1e-9)
 
@@ -70,6 +73,8 @@ def run(quick: bool = False) -> dict:
         out["train_ticks_per_s_inproc"], out["train_ticks_per_cpu_s_inproc"] = _ticks_per_s(path, "inproc", "tracks", trials)
         out["train_ticks_per_s_inproc_truth"], out["train_ticks_per_cpu_s_inproc_truth"] = _ticks_per_s(
             path, "inproc", "truth", trials)
+        out["train_ticks_per_s_inproc_16x512"], _ = _ticks_per_s(path, "inproc", "tracks", trials, train_every=16,
+                                                                 batch_size=512)
         try:
             out["train_ticks_per_s_mavlink"], out["train_ticks_per_cpu_s_mavlink_gcs"] = _ticks_per_s(
                 path, "mavlink", "tracks", trials)
