@@ -458,6 +458,7 @@ class Swarm:
         fastest = min([STREAM_ROUND_S] + [p for iv in self.fleet.intervals for p in iv.values()])
         nxt = now + max(fastest, 0.02)
         slack = 0.5 * STREAM_ROUND_S  # a stream due within half a round goes in this one
+        gpi = None  # GLOBAL_POSITION_INT of every ally, computed once per round when one is due
         for i in range(w.n_allies):
             ep = self.allies[i]
             custom = self.fleet.intervals[i]
@@ -469,9 +470,13 @@ class Swarm:
                 key = ("a", i, mid)
                 t = self.stream_due.get(key, 0.0)
                 if now + min(slack, 0.5 * period) >= t:
-                    m = self.fleet.message(i, mid)
-                    if m is not None:
-                        due.append(m)
+                    if mid == GLOBAL_POSITION_INT:
+                        gpi = gpi if gpi is not None else self.fleet.global_positions()
+                        due.append((mid, gpi[i]))
+                    else:
+                        m = self.fleet.message(i, mid)
+                        if m is not None:
+                            due.append(m)
                     self.stream_due[key] = max(t + period, now + 0.5 * period)
             if due:
                 self.send(ep, due)

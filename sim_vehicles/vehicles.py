@@ -368,6 +368,19 @@ class AllyAutopilots:
         return d.MAVLink_heartbeat_message(d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
                                            int(self.mode[i]), state, 3)
 
+    def global_positions(self) -> list[tuple]:
+        """GLOBAL_POSITION_INT of every ally as its declared values (time_boot_ms, lat, lon, alt,
+        relative_alt, vx, vy, vz, hdg), computed for all at once (the 4 Hz stream of each)."""
+        w = self.world
+        a = w.allies
+        t_ms = codec.tick_ms(w.tick, w.params.dt_s)
+        lat, lon = codec.local_to_geodetic(a.pos_m)
+        yaw = codec.heading_to_yaw(a.heading_rad).tolist()
+        alt, rel = int((codec.ORIGIN_ALT_M + codec.FLIGHT_ALT_M) * 1000), int(codec.FLIGHT_ALT_M * 1000)
+        return [(t_ms, int(round(la * 1e7)), int(round(lo * 1e7)), alt, rel, int(round(vn * 100)), int(round(ve * 100)), 0,
+                 int(round(math.degrees(y) * 100)) % 36000)
+                for la, lo, y, vn, ve in zip(lat.tolist(), lon.tolist(), yaw, a.vel_m_s[:, 1].tolist(), a.vel_m_s[:, 0].tolist())]
+
     def message(self, i: int, mid: int):
         """One telemetry message of ally ``i`` (for streams and REQUEST_MESSAGE); None if unknown."""
         d = self.d
@@ -386,12 +399,7 @@ class AllyAutopilots:
             return d.MAVLink_local_position_ned_message(t_ms, a.pos_m[i, 1], a.pos_m[i, 0], -codec.FLIGHT_ALT_M,
                                                         a.vel_m_s[i, 1], a.vel_m_s[i, 0], 0.0)
         if mid == GLOBAL_POSITION_INT:
-            lat, lon = codec.local_to_geodetic(a.pos_m[i])
-            hdg = int(round(math.degrees(float(codec.heading_to_yaw(a.heading_rad[i]))) * 100)) % 36000
-            return d.MAVLink_global_position_int_message(
-                t_ms, int(round(lat[0] * 1e7)), int(round(lon[0] * 1e7)),
-                int((codec.ORIGIN_ALT_M + codec.FLIGHT_ALT_M) * 1000), int(codec.FLIGHT_ALT_M * 1000),
-                int(round(a.vel_m_s[i, 1] * 100)), int(round(a.vel_m_s[i, 0] * 100)), 0, hdg)
+            return d.MAVLink_global_position_int_message(*self.global_positions()[i])
         if mid == HOME_POSITION:
             lat, lon = codec.local_to_geodetic(a.home_m[i])
             return d.MAVLink_home_position_message(
