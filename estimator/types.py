@@ -91,9 +91,6 @@ class ScanList(list):
             return NotImplemented
         return other + list(self)
 
-    def __bool__(self) -> bool:
-        return len(self) > 0
-
     @classmethod
     def from_spans(cls, t_s: float, sensor_ids, kinds, sensor_pos_m: np.ndarray,
                    lo: np.ndarray, hi: np.ndarray, pos_m: np.ndarray, payload: np.ndarray) -> "ScanList":

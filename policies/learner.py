@@ -232,11 +232,10 @@ class Learner:
             dst.load_state_dict(src.state_dict())
         # foreach: one multi-tensor kernel per Adam operation instead of one per parameter (on the
         # CPU torch picks the per-parameter loop by default); the same arithmetic, the same numbers
-        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, foreach=True)
-        self.opt_critic = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=cfg.lr_critic,
-                                           foreach=True)
-        self._critic_params = [*self.q1.parameters(), *self.q2.parameters()]
         self._actor_params = list(self.actor.parameters())
+        self._critic_params = [*self.q1.parameters(), *self.q2.parameters()]
+        self.opt_actor = torch.optim.Adam(self._actor_params, lr=cfg.lr_actor, foreach=True)
+        self.opt_critic = torch.optim.Adam(self._critic_params, lr=cfg.lr_critic, foreach=True)
         self.updates = 0
         self._online = [*self.actor.parameters(), *self.q1.parameters(), *self.q2.parameters()]
         self._target = [*self.actor_t.parameters(), *self.q1_t.parameters(), *self.q2_t.parameters()]
