@@ -18,11 +18,12 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# the compiled kernels of the tracker and the decision stack: compiled once into estimator/ and
-# policies/__pycache__ (about 45 s), loaded after
+# the compiled kernels of the tracker, the decision stack and the MAVLink framing: compiled once
+# into the packages' __pycache__ (about 50 s), loaded after
 kernels: $(STAMP)
 	$(PY) -m estimator.kernels
 	$(PY) -m policies.kernels
+	$(PY) -m gcs.protocol.kernels
 
 demo: kernels
 	$(VENV)/bin/cuas demo --out demo-out

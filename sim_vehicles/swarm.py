@@ -34,7 +34,7 @@ from gcs.protocol import codec
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.vehicles import (
-    GLOBAL_POSITION_INT, HEARTBEAT, SYS_STATUS, AllyAutopilots, Counters, world_wire,
+    ATTITUDE, GLOBAL_POSITION_INT, HEARTBEAT, LOCAL_POSITION_NED, SYS_STATUS, AllyAutopilots, Counters, world_wire,
 )
 from sim_vehicles.world import World
 
@@ -402,31 +402,74 @@ class Swarm:
         self._send_batch(res.reward, res.ally_rewards, request_id)
 
     def _send_batch(self, reward: float, ally_rewards: np.ndarray, request_id: int) -> None:
+        """The tick's batch, every endpoint's packets framed in one call (``codec.frame_batch``):
+        per ground radar CUAS_SENSOR_STATE and its CUAS_DETECTIONS, per ally LOCAL_POSITION_NED,
+        ATTITUDE, CUAS_ALLY_STATE and its CUAS_DETECTIONS; then the clock's CUAS_TRIAL_STATUS."""
         w = self.world
         allies, gr_pos, gr_active, det = world_wire(w, ally_rewards)
         tick = w.tick
         t_ms = codec.tick_ms(tick, self.dt_s)
-        batch = []
-        n_gr = w.n_gr
-        payloads = codec.detection_payloads(tick, det)
-        for g in range(n_gr):
-            parts = [(54000, p) for p in payloads[g]]
-            state = (54002, (tick, float(gr_pos[g, 0]), float(gr_pos[g, 1]), float(w.gr_heading_rad[g]), int(gr_active[g]), len(parts)))
-            batch.append((self.sensors[g], [state] + parts))
-        rows = allies.rows()
-        for i in range(w.n_allies):
-            batch.append((self.allies[i], self.fleet.tick_messages(i, rows, tick, t_ms, payloads[n_gr + i])))
-        n_msgs = sum(len(ms) for _, ms in batch)
+        n_gr, n = w.n_gr, w.n_allies
+        dets, parts = codec.detection_records(tick, det)
+        fr = self.clock.fr
+        blocks = [
+            codec.records(fr, 54002, n_gr, tick=tick, x=gr_pos[:, 0], y=gr_pos[:, 1], heading_rad=w.gr_heading_rad,
+                          active=gr_active, det_parts=parts[:n_gr]),
+            codec.records(fr, LOCAL_POSITION_NED, n, time_boot_ms=t_ms, x=allies.north_m, y=allies.east_m,
+                          z=-codec.FLIGHT_ALT_M, vx=allies.vn_m_s, vy=allies.ve_m_s),
+            codec.records(fr, ATTITUDE, n, time_boot_ms=t_ms, yaw=allies.yaw_rad),
+            codec.records(fr, 54001, n, tick=tick, eo_rad=allies.eo_rad, reward=allies.reward, flags=allies.flags,
+                          det_parts=parts[n_gr:]),
+            dets,
+        ]
+        size = np.array([b.dtype.itemsize for b in blocks], dtype=np.int64)
+        at = np.concatenate(([0], np.cumsum([b.nbytes for b in blocks])[:-1])).astype(np.int64)
+        payload = np.concatenate([b.view(np.uint8).reshape(-1) for b in blocks])
+        # packets endpoint by endpoint (radars, then allies): their head messages, then their parts
+        n_ep = n_gr + n
+        head = np.where(np.arange(n_ep) < n_gr, 1, 3)
+        count = head + parts
+        endpoint = np.repeat(np.arange(n_ep), count)
+        q = np.arange(endpoint.shape[0]) - (np.cumsum(count) - count)[endpoint]
+        h = head[endpoint]
+        is_ally = endpoint >= n_gr
+        block = np.where(q >= h, 4, np.where(is_ally, 1 + q, 0))
+        row = np.where(q >= h, (np.cumsum(parts) - parts)[endpoint] + q - h, np.where(is_ally, endpoint - n_gr, endpoint))
+        msgid = np.array([54002, LOCAL_POSITION_NED, ATTITUDE, 54001, 54000], dtype=np.int64)[block]
+        plan = (self.sensors[:n_gr] + self.allies[:n], endpoint, msgid, payload, at[block] + row * size[block], size[block])
         status = (54006, (
-            request_id, tick, float(reward), self.dt_s, w.n_allies, n_gr,
-            int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()), n_msgs,
+            request_id, tick, float(reward), self.dt_s, n, n_gr,
+            int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()), int(endpoint.shape[0]),
             codec.OUTCOME_CODES[w.outcome], STATE_OK if self.cfg.lockstep else STATE_REALTIME))
-        self.last_batch = (request_id, batch, status)
-        for ep, msgs in batch:
-            self.send(ep, msgs)
+        self.last_batch = (request_id, plan, status)
+        self._send_plan(plan)
         self._send_status(status)
         if self.detlog is not None:
             self.detlog.write_tick(w)
+
+    def _send_plan(self, plan: tuple) -> None:
+        eps, endpoint, msgid, payload, pstart, psize = plan
+        if not eps:
+            return
+        buf, bounds, dgrams = codec.frame_batch([ep.fr for ep in eps], endpoint, msgid, payload, pstart, psize,
+                                                MAX_DATAGRAM)
+        dests = [self._dests(ep) for ep in eps]
+        view = memoryview(buf)
+        sent = 0
+        for lo, hi, e in dgrams:
+            sendto = eps[e].sock.sendto
+            for dest in dests[e]:
+                try:
+                    sendto(view[lo:hi], dest)
+                except OSError:
+                    self.counters.bump("send error", str(dest))
+                sent += hi - lo
+        copies = np.array([len(d) for d in dests], dtype=np.int64)
+        self.messages_sent += int(copies[endpoint].sum())
+        self.bytes_sent += sent
+        if self.tlog is not None:
+            for k in range(len(bounds) - 1):
+                self.tlog.write(buf[bounds[k] : bounds[k + 1]])
 
     def _send_status(self, status) -> None:
         """The status closes the batch; a lockstep reply goes to whoever asked (the GCS's clock socket)."""
@@ -435,8 +478,7 @@ class Swarm:
 
     def _resend(self, addr) -> None:
         assert self.last_batch is not None
-        for ep, msgs in self.last_batch[1]:
-            self.send(ep, msgs)
+        self._send_plan(self.last_batch[1])
         self._send_status(self.last_batch[2])
 
     def _status(self, request_id: int, state: int, n_msgs: int, addr) -> None:

@@ -414,17 +414,6 @@ class AllyAutopilots:
                 caps, 0x04050000 | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, i + 1, [0] * 18)
         return None
 
-    def tick_messages(self, i: int, aw: tuple, tick: int, t_ms: int, parts: list) -> list:
-        """The per-tick batch of ally ``i`` as ``(msgid, values)``: LOCAL_POSITION_NED, ATTITUDE,
-        CUAS_ALLY_STATE (values in declaration order, for ``codec.Framer.encode``), then its
-        CUAS_DETECTIONS ``parts`` (payloads from ``codec.detection_payloads``)."""
-        north, east, vn, ve, yaw, eo, reward, flags = aw  # lists: see ``AllyWire.rows``
-        return [
-            (LOCAL_POSITION_NED, (t_ms, north[i], east[i], -codec.FLIGHT_ALT_M, vn[i], ve[i], 0.0)),
-            (ATTITUDE, (t_ms, 0.0, 0.0, yaw[i], 0.0, 0.0, 0.0)),
-            (54001, (tick, eo[i], reward[i], flags[i], len(parts))),
-        ] + [(54000, p) for p in parts]
-
 
 def _pname(raw) -> str:
     if isinstance(raw, bytes):

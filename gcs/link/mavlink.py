@@ -376,12 +376,15 @@ class MavlinkLink:
             0 if seed is None else int(seed) & 0xFFFFFFFFFFFFFFFF, self.request_id, tick, n_commands,
             codec.CLOCK_SYSID, codec.CLOCK_COMPID, op, int(seed is not None), scenario.encode()[:64])
 
-    def _exchange(self, sends: list, tick_expected: int | None) -> tuple:
-        """Send, wait for the status of ``self.request_id`` and its full batch; retry on loss."""
+    def _exchange(self, sends: list, tick_expected: int | None, commands: tuple | None = None) -> tuple:
+        """Send (the ``commands`` plan, then ``sends``, the last of them to the clock), wait for the
+        status of ``self.request_id`` and its full batch; retry on loss."""
         rid = self.request_id
         for attempt in range(self.retries + 1):
             if attempt:
                 self.retransmits += 1
+            if commands is not None:
+                self._send_commands(commands)
             for addr, msgs in sends[:-1]:
                 self._send(addr, msgs)
             self._send(sends[-1][0], sends[-1][1], sock=self.ctrl)
@@ -406,7 +409,7 @@ class MavlinkLink:
                 else:  # status here, batch not yet: give stragglers a moment
                     self.pump(min(left, 0.01))
             if st is not None and st.state == 0:
-                sends = sends[-1:]  # the batch was incomplete: the repeated request gets it again
+                sends, commands = sends[-1:], None  # the batch was incomplete: the repeated request gets it again
         raise LinkError(f"swarm not answering request {rid} after {self.retries} retries")
 
     def _batch_complete(self, st, b) -> bool:
@@ -493,38 +496,63 @@ class MavlinkLink:
         if self.tick is None:
             raise LinkError("MavlinkLink.step before reset")
         k = self.tick
-        d = self.d
         p = self.scenario.params
         w = codec.command_wire(commands, p.v_sr_max_m_s, p.v_as_max_rad_s)
-        t_ms = codec.tick_ms(k, self.dt_s)
-        vn, ve, yr, eo = w["vn"].tolist(), w["ve"].tolist(), w["yaw_rate"].tolist(), w["eo_rate"].tolist()
-        fl = w["flags"].tolist()
-        sends = []
-        n = min(self.n_allies, len(w["vn"]))
-        for i in range(n):
+        # every vehicle's commands, framed in one call: per ally SET_POSITION_TARGET_LOCAL_NED and
+        # CUAS_ALLY_COMMAND, per radar CUAS_SENSOR_COMMAND, each vehicle's in one datagram
+        addrs, ix, gx = [], [], []
+        for i in range(min(self.n_allies, len(w["vn"]))):
             v = self.vehicles.get(i + 1)
-            if v is None or v.addr is None:
-                continue
-            sends.append((v.addr, [
-                (84, (t_ms, i + 1, codec.AUTOPILOT_COMPID, 1, TYPE_MASK_VELOCITY, 0.0, 0.0, 0.0,
-                      vn[i], ve[i], 0.0, 0.0, 0.0, 0.0, 0.0, yr[i])),
-                (54003, (k, eo[i], i + 1, codec.AUTOPILOT_COMPID, fl[i])),
-            ]))
+            if v is not None and v.addr is not None:
+                addrs.append(v.addr)
+                ix.append(i)
         for g in range(min(self.n_sensors, len(w["gr_rate"]))):
-            s = codec.SENSOR_SYSID_BASE + 1 + g
-            v = self.vehicles.get(s)
-            if v is None or v.addr is None:
-                continue
-            sends.append((v.addr, [(54004, (k, float(w["gr_rate"][g]), s, codec.PERIPHERAL_COMPID))]))
+            v = self.vehicles.get(codec.SENSOR_SYSID_BASE + 1 + g)
+            if v is not None and v.addr is not None:
+                addrs.append(v.addr)
+                gx.append(g)
+        plan = self._command_plan(k, w, np.array(ix, dtype=np.int64), np.array(gx, dtype=np.int64), addrs)
         if self.realtime:
-            for addr, msgs in sends:
-                self._send(addr, msgs)
+            self._send_commands(plan)
             return self.wait_tick(after=k)
         self.request_id += 1
         clock = self.vehicles[codec.CLOCK_SYSID].addr
-        sends.append((clock, [self._clock(0, tick=k, n_commands=len(sends))]))
-        st, b = self._exchange(sends, k + 1)
+        st, b = self._exchange([(clock, [self._clock(0, tick=k, n_commands=len(addrs))])], k + 1, plan)
         return self._tick_data(st, b)
+
+    def _command_plan(self, k: int, w: dict, ix: np.ndarray, gx: np.ndarray, addrs: list) -> tuple:
+        fr = self.fr
+        n, g = ix.shape[0], gx.shape[0]
+        sp = codec.records(fr, 84, n, time_boot_ms=codec.tick_ms(k, self.dt_s), target_system=ix + 1,
+                           target_component=codec.AUTOPILOT_COMPID, coordinate_frame=1, type_mask=TYPE_MASK_VELOCITY,
+                           vx=w["vn"][ix], vy=w["ve"][ix], yaw_rate=w["yaw_rate"][ix])
+        ac = codec.records(fr, 54003, n, tick=k, eo_rate=w["eo_rate"][ix], target_system=ix + 1,
+                           target_component=codec.AUTOPILOT_COMPID, flags=w["flags"][ix])
+        sc = codec.records(fr, 54004, g, tick=k, rate=w["gr_rate"][gx], target_system=codec.SENSOR_SYSID_BASE + 1 + gx,
+                           target_component=codec.PERIPHERAL_COMPID)
+        z84, z03, z04 = sp.dtype.itemsize, ac.dtype.itemsize, sc.dtype.itemsize
+        payload = np.concatenate((sp.view(np.uint8).reshape(-1), ac.view(np.uint8).reshape(-1), sc.view(np.uint8).reshape(-1)))
+        r = np.arange(n)
+        pstart = np.concatenate((np.stack((r * z84, n * z84 + r * z03), axis=1).reshape(-1),
+                                 n * (z84 + z03) + np.arange(g) * z04))
+        psize = np.concatenate((np.tile([z84, z03], n), np.full(g, z04))).astype(np.int64)
+        msgid = np.concatenate((np.tile([84, 54003], n), np.full(g, 54004))).astype(np.int64)
+        group = np.concatenate((np.repeat(r, 2), n + np.arange(g))).astype(np.int64)
+        return addrs, msgid, payload, pstart, psize, group
+
+    def _send_commands(self, plan: tuple) -> None:
+        addrs, msgid, payload, pstart, psize, group = plan
+        if not addrs:
+            return
+        buf, _, dgrams = codec.frame_batch([self.fr], np.zeros(msgid.shape[0], dtype=np.int64), msgid, payload, pstart,
+                                           psize, MAX_DATAGRAM, group=group)
+        view = memoryview(buf)
+        sendto = self.sock.sendto
+        for lo, hi, e in dgrams:
+            sendto(view[lo:hi], addrs[e])
+        self.bytes_sent += len(buf)
+        self.datagrams_sent += len(dgrams)
+        self.messages_sent += msgid.shape[0]
 
     def wait_tick(self, after: int, timeout_s: float | None = None) -> TickData:
         """Real time: the first complete tick later than ``after``."""

@@ -18,6 +18,7 @@ import hashlib
 import importlib.util
 import math
 import os
+import re
 import struct
 import sys
 import tempfile
@@ -527,11 +528,35 @@ def det_wire(det_sensor, det_pos_m, det_payload, sensor_kind, sensor_owner, n_gr
 
 # -- fast framing ----------------------------------------------------------------------------------
 
+_KERNELS: ModuleType | None = None
+_CRC_EXTRA: np.ndarray | None = None
+
+
+def _kernels() -> ModuleType:
+    global _KERNELS
+    if _KERNELS is None:
+        from gcs.protocol import kernels
+
+        _KERNELS = kernels
+    return _KERNELS
+
+
+def crc_extra_table() -> np.ndarray:
+    """CRC extra of every message of the dialect by id (-1: not in the dialect)."""
+    global _CRC_EXTRA
+    if _CRC_EXTRA is None:
+        t = np.full(1 << 16, -1, dtype=np.int64)
+        for mid, cls in dialect().mavlink_map.items():
+            if 0 <= mid < t.shape[0]:
+                t[mid] = cls.crc_extra
+        _CRC_EXTRA = t
+    return _CRC_EXTRA
+
 
 class _Spec:
     """What the fast path needs of one message class: its struct, CRC extra, field layout."""
 
-    __slots__ = ("cls", "msgid", "struct", "crc_extra", "size", "layout", "flat", "names", "perm")
+    __slots__ = ("cls", "msgid", "struct", "crc_extra", "size", "layout", "flat", "names", "perm", "_dtype")
 
     def __init__(self, cls) -> None:
         self.cls = cls
@@ -545,6 +570,7 @@ class _Spec:
         self.layout = [(starts[o], lengths[o], lengths[o] > 1) for o in cls.orders]
         self.flat = sum(lengths)
         self.names = list(cls.fieldnames)
+        self._dtype = None
         # no numeric arrays: the wire tuple is a permutation of the declared values
         self.perm = None
         if all(length == 1 for length in lengths) and "s" not in cls.unpacker.format:
@@ -555,6 +581,29 @@ class _Spec:
 
     def index(self, name: str) -> int:
         return self.layout[self.names.index(name)][0]
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The payload as a numpy record in wire order (fields named as in the dialect)."""
+        if self._dtype is None:
+            tokens = re.findall(r"(\d*)([a-zA-Z?])", self.struct.format.lstrip("<"))
+            fields = []
+            for name, (count, char) in zip(self.cls.ordered_fieldnames, tokens):
+                k = int(count) if count else 1
+                if char == "s":
+                    fields.append((name, f"S{k}"))
+                else:
+                    base = "<" + _NUMPY_OF_STRUCT[char]
+                    fields.append((name, base, (k,)) if k > 1 else (name, base))
+            dt = np.dtype(fields)
+            if dt.itemsize != self.size:
+                raise AssertionError(f"message {self.msgid}: record of {dt.itemsize} bytes for a {self.size}-byte payload")
+            self._dtype = dt
+        return self._dtype
+
+
+_NUMPY_OF_STRUCT = {"B": "u1", "b": "i1", "H": "u2", "h": "i2", "I": "u4", "i": "i4", "Q": "u8", "q": "i8",
+                    "f": "f4", "d": "f8", "c": "S1"}
 
 
 class Framer:
@@ -606,7 +655,7 @@ class Framer:
         return self._frame(sp, sp.struct.pack(*flat))
 
     def frame(self, msgid: int, payload: bytes) -> bytes:
-        """Frame a payload already in wire order (for example ``detection_payloads``)."""
+        """Frame a payload already in wire order (for example a row of ``detection_records``)."""
         return self._frame(self.specs.get(msgid) or self.spec(msgid), payload)
 
     def pack(self, msg) -> bytes:
@@ -701,22 +750,71 @@ class Framer:
         return out, bad
 
 
+def records(fr: Framer, msgid: int, n: int, **columns) -> np.ndarray:
+    """``n`` payloads of message ``msgid`` as a wire-order record array, fields set by name
+    (scalars or length-``n`` columns; fields not given are zero). ``frame_batch`` frames them."""
+    rec = np.zeros(n, dtype=fr.spec(msgid).dtype)
+    for name, col in columns.items():
+        rec[name] = col
+    return rec
+
+
+def frame_batch(framers: list[Framer], endpoint, msgid, payload, pstart, psize,
+                max_datagram: int = 1400, group=None) -> tuple[bytes, list, list]:
+    """Frame packet ``k`` (payload ``payload[pstart[k]:pstart[k] + psize[k]]`` in wire order,
+    sent by ``framers[endpoint[k]]``) for all ``k`` at once, in order, each endpoint's sequence
+    numbers advancing as if ``Framer.frame`` had been called packet by packet (the same bytes).
+    Consecutive packets of one endpoint (or of one ``group``, a destination, when given) are
+    grouped into datagrams of at most ``max_datagram`` bytes. Returns ``(buffer, packet bounds,
+    [(lo, hi, endpoint or group) per datagram])``: packet ``k`` is ``buffer[bounds[k]:bounds[k +
+    1]]``. Signing endpoints are framed one packet at a time."""
+    endpoint = np.ascontiguousarray(endpoint, dtype=np.int64)
+    msgid = np.ascontiguousarray(msgid, dtype=np.int64)
+    pstart = np.ascontiguousarray(pstart, dtype=np.int64)
+    psize = np.ascontiguousarray(psize, dtype=np.int64)
+    payload = np.ascontiguousarray(payload, dtype=np.uint8).reshape(-1)
+    k = _kernels()
+    if any(fr.mav.signing.sign_outgoing for fr in framers):
+        raw = payload.tobytes()
+        pkts = [framers[e].frame(m, raw[a : a + z]) for e, m, a, z in
+                zip(endpoint.tolist(), msgid.tolist(), pstart.tolist(), psize.tolist())]
+        bounds = np.zeros(len(pkts) + 1, dtype=np.int64)
+        np.cumsum([len(p) for p in pkts], out=bounds[1:])
+        buf = b"".join(pkts)
+    else:
+        mavs = [fr.mav for fr in framers]
+        seq = np.array([m.seq for m in mavs], dtype=np.int64)
+        sysid = np.array([m.srcSystem for m in mavs], dtype=np.int64)
+        compid = np.array([m.srcComponent for m in mavs], dtype=np.int64)
+        out = np.empty(int(psize.sum()) + 12 * psize.shape[0], dtype=np.uint8)
+        bounds = np.empty(psize.shape[0] + 1, dtype=np.int64)
+        used = k.frame_packets(payload, pstart, psize, msgid, crc_extra_table()[msgid], endpoint, sysid, compid, seq,
+                               out, bounds)
+        for m, q in zip(mavs, seq.tolist()):
+            m.seq = q
+        buf = out[:used].tobytes()
+    group = endpoint if group is None else np.ascontiguousarray(group, dtype=np.int64)
+    lo, hi, ep = k.datagrams(bounds, group, max_datagram)
+    return buf, bounds.tolist(), list(zip(lo.tolist(), hi.tolist(), ep.tolist()))
+
+
 # CUAS_DETECTIONS in wire order, as a numpy record: both ends build and read them in bulk
 DET_DTYPE = np.dtype([("tick", "<u4"), ("res_mm", "<u2"), ("dx", "<i2", (DET_PER_MSG,)), ("dy", "<i2", (DET_PER_MSG,)),
                       ("part", "u1"), ("parts", "u1"), ("count", "u1"), ("info", "u1", (DET_PER_MSG,))])
 
 
-def detection_payloads(tick: int, det: DetWire) -> list[list[bytes]]:
-    """Every endpoint's CUAS_DETECTIONS payloads of one tick (``[endpoint][part]``), in bulk."""
+def detection_records(tick: int, det: DetWire) -> tuple[np.ndarray, np.ndarray]:
+    """Every CUAS_DETECTIONS payload of one tick as ``DET_DTYPE`` records, endpoint by endpoint
+    (each endpoint's parts in order), and the number of parts of each endpoint."""
     b = np.asarray(det.bounds, dtype=np.int64)
     counts = np.diff(b)
     n_ep = counts.shape[0]
     parts = (counts + DET_PER_MSG - 1) // DET_PER_MSG
     first = np.cumsum(parts) - parts
     total = int(parts.sum())
-    if total == 0:
-        return [[] for _ in range(n_ep)]
     rec = np.zeros(total, dtype=DET_DTYPE)
+    if total == 0:
+        return rec, parts
     rec["tick"] = tick
     rec["res_mm"] = det.res_mm
     owner = np.repeat(np.arange(n_ep), parts)  # endpoint of each part
@@ -731,17 +829,11 @@ def detection_payloads(tick: int, det: DetWire) -> list[list[bytes]]:
     rec["dx"][row, col] = det.offsets[:, 0]
     rec["dy"][row, col] = det.offsets[:, 1]
     rec["info"][row, col] = det.info
-    buf = rec.tobytes()
-    size = DET_DTYPE.itemsize
-    out = []
-    for k in range(n_ep):
-        lo = int(first[k])
-        out.append([buf[(lo + q) * size : (lo + q + 1) * size] for q in range(int(parts[k]))])
-    return out
+    return rec, parts
 
 
 def detections_from_payloads(payloads: list[bytes], counts_per_endpoint_parts: list[int]) -> tuple:
-    """Inverse of ``detection_payloads`` for one tick: payloads in endpoint order, then the number
+    """Inverse of ``detection_records`` for one tick: payloads in endpoint order, then the number
     of parts of each endpoint; returns (res_mm, offsets (K, 2) int16, info (K,), rows per endpoint)."""
     if not payloads:
         return 100, np.zeros((0, 2), dtype=np.int16), np.zeros(0, dtype=np.uint8), np.zeros(len(counts_per_endpoint_parts), dtype=np.int64)

@@ -1,0 +1,92 @@
+"""The compiled framing of ``gcs.protocol.kernels`` against the per-packet framer it replaced.
+
+``codec.frame_batch`` must give, packet for packet, the bytes of ``Framer.frame`` called one
+packet at a time (sequence numbers, trailing-zero truncation, CRC), unsigned and signed, and
+group them into the datagrams the senders built; the parser must read them back.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gcs.protocol import codec, kernels
+
+FUZZ = settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+KEY = bytes(range(32))
+HOT = (32, 30, 54000, 54001, 54002, 54006, 84, 54003)
+
+
+def _framer(sysid=1, key=None):
+    return codec.Framer(codec.make_mav(sysid, 1, key), raw_ids=(84, 54003, 54002, 54006), payload_ids=(32, 30, 54000, 54001))
+
+
+def _payload(draw_bytes: bytes, size: int) -> bytes:
+    return (draw_bytes * (size // max(len(draw_bytes), 1) + 1))[:size] if draw_bytes else bytes(size)
+
+
+packets = st.lists(st.tuples(st.sampled_from(HOT + (0, 1, 33, 76, 77, 22)), st.integers(0, 3),
+                             st.binary(max_size=40), st.integers(0, 60)), min_size=1, max_size=40)
+
+
+@FUZZ
+@given(packets, st.integers(0, 255), st.booleans())
+def test_frame_batch_gives_the_bytes_of_framing_one_by_one(pk, seq0, signed):
+    key = KEY if signed else None
+    a = [_framer(s + 1, key) for s in range(4)]
+    b = [_framer(s + 1, key) for s in range(4)]
+    now = codec.signing_timestamp()
+    for f in a + b:
+        f.mav.seq = seq0
+        if key:
+            f.mav.signing.timestamp = now
+    pk = sorted(pk, key=lambda t: t[1])  # the batch is grouped by endpoint
+    payloads, starts, sizes = [], [], []
+    at = 0
+    for mid, _, body, zeros in pk:
+        size = a[0].spec(mid).size
+        p = bytearray(_payload(body, size))
+        if zeros:  # trailing zeros, down to an all-zero payload
+            p[max(0, size - zeros):] = bytes(min(zeros, size))
+        payloads.append(bytes(p))
+        starts.append(at)
+        sizes.append(size)
+        at += size
+    buf, bounds, dgrams = codec.frame_batch(a, [t[1] for t in pk], [t[0] for t in pk],
+                                            np.frombuffer(b"".join(payloads), dtype=np.uint8), starts, sizes, 300)
+    one = [b[e].frame(mid, p) for (mid, e, _, _), p in zip(pk, payloads)]
+    assert [buf[bounds[k]:bounds[k + 1]] for k in range(len(pk))] == one
+    assert [f.mav.seq for f in a] == [f.mav.seq for f in b]
+    # datagrams: the greedy grouping of the senders (MAX_DATAGRAM-like limit of 300 here)
+    expect, cur, cur_ep = [], b"", None
+    for (mid, e, _, _), p in zip(pk, one):
+        if cur and (e != cur_ep or len(cur) + len(p) > 300):
+            expect.append((cur, cur_ep))
+            cur = b""
+        cur, cur_ep = cur + p, e
+    expect.append((cur, cur_ep))
+    assert [(buf[lo:hi], e) for lo, hi, e in dgrams] == expect
+    reader = _framer(9, key)
+    got = [item for lo, hi, _ in dgrams for item in reader.parse(buf[lo:hi])[0]]
+    assert [(m, s) for m, s, _, _ in got] == [(mid, e + 1) for mid, e, _, _ in pk] and reader.bad == 0
+
+
+def test_crc_is_mavlinks():
+    from fastcrc import crc16
+
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 7, 300):
+        b = rng.integers(0, 256, n, dtype=np.uint8)
+        assert kernels.crc_accumulate(b, 0, n, 0xFFFF) == crc16.mcrf4xx(b.tobytes(), 0xFFFF)
+
+
+def test_records_are_the_struct_layout():
+    f = _framer()
+    for mid in f.map:
+        sp = f.spec(mid)
+        assert sp.dtype.itemsize == sp.size
+    rec = codec.records(f, 32, 2, time_boot_ms=[5, 6], x=[1.5, -2.0], vz=0.25)
+    assert rec[1].tobytes() == struct.pack("<Iffffff", 6, -2.0, 0, 0, 0, 0, 0.25)
