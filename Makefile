@@ -18,12 +18,13 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# the compiled kernels of the tracker, the decision stack and the MAVLink framing: compiled once
-# into the packages' __pycache__ (about 50 s), loaded after
+# the compiled kernels of the tracker, the decision stack, the MAVLink framing and the sensors:
+# compiled once into the packages' __pycache__ (about 50 s), loaded after
 kernels: $(STAMP)
 	$(PY) -m estimator.kernels
 	$(PY) -m policies.kernels
 	$(PY) -m gcs.protocol.kernels
+	$(PY) -m sim_vehicles.kernels
 
 demo: kernels
 	$(VENV)/bin/cuas demo --out demo-out

@@ -162,6 +162,18 @@ def allowed_pairs(table: SensorTable, target_rf: np.ndarray, target_owner: np.nd
     return allowed
 
 
+_KERNELS = None
+
+
+def _kernels():
+    global _KERNELS
+    if _KERNELS is None:
+        from sim_vehicles import kernels
+
+        _KERNELS = kernels
+    return _KERNELS
+
+
 def sense(
     rng: np.random.Generator,
     params: WorldParams,
@@ -182,24 +194,15 @@ def sense(
     ``allowed_pairs(...)`` of the trial.
     """
     kind = table.kind
-    n_t = target_pos_m.shape[0]
-    dx = target_pos_m[None, :, 0] - sensor_pos_m[:, 0, None]
-    dy = target_pos_m[None, :, 1] - sensor_pos_m[:, 1, None]
-    d2 = dx * dx + dy * dy
-    mask = d2 <= table.range2_m2[:, None]
-    mask &= pair_allowed
-    mask &= sensor_active[:, None]
-    mask &= target_visible[None, :]
-    idx = np.flatnonzero(mask)
-    si, ti = np.divmod(idx, n_t)
-    dp = np.stack((dx.ravel()[idx], dy.ravel()[idx]), axis=1)
-    dist = np.sqrt(d2.ravel()[idx])
-    # field of view: the angle between dp and the boresight is at most half the field of view,
-    # i.e. cos(angle) >= cos(half_fov); omnidirectional sensors have cos(half_fov) = -1
-    along = dp[:, 0] * np.cos(sensor_heading_rad[si]) + dp[:, 1] * np.sin(sensor_heading_rad[si])
-    keep = along >= dist * table.cos_half_fov[si]
+    # the pairs in range and allowed, and the field of view: the angle between dp and the
+    # boresight is at most half the field of view, i.e. cos(angle) >= cos(half_fov)
+    # (omnidirectional sensors have cos(half_fov) = -1); one compiled pass over all pairs
+    si, ti, dpx, dpy, dist, keep = _kernels().sense_pairs(
+        sensor_pos_m, np.cos(sensor_heading_rad), np.sin(sensor_heading_rad), table.cos_half_fov, table.range2_m2,
+        sensor_active, target_pos_m, target_visible, pair_allowed)
     keep &= rng.random(si.shape[0]) < table.prob[si]
-    si, ti, dp, dist = si[keep], ti[keep], dp[keep], dist[keep]
+    si, ti, dist = si[keep], ti[keep], dist[keep]
+    dp = np.stack((dpx[keep], dpy[keep]), axis=1)
     u = rng.random((si.shape[0], 2))
     pos = target_pos_m[ti] + noise(dp, np.maximum(dist, 1e-9), u, params)
     is_enemy = ti >= n_allies

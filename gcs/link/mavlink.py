@@ -84,10 +84,6 @@ ALLY_DTYPE = np.dtype([("reward", "<f8"), ("tick", "<u4"), ("eo_rad", "<f4"), ("
 ALLY_TICK_AT, ALLY_PARTS_AT = ALLY_DTYPE.fields["tick"][1], ALLY_DTYPE.fields["det_parts"][1]
 
 
-def _u32(b: bytes, at: int = 0) -> int:
-    return b[at] | b[at + 1] << 8 | b[at + 2] << 16 | b[at + 3] << 24
-
-
 class Status(NamedTuple):
     """CUAS_TRIAL_STATUS: the clock's report that closes a tick's batch."""
 
@@ -177,6 +173,7 @@ class MavlinkLink:
         self._acks: dict[tuple[int, int], int] = {}
         self._next_heartbeat = 0.0
         self._status_on_ctrl = False  # learnt from where the clock's replies arrive
+        self._pending: list[tuple[bytes, tuple, bool]] = []  # received, not yet handled (``_flush``)
         self.messages_received = 0
         self.bytes_received = 0
         self.messages_sent = 0
@@ -214,6 +211,8 @@ class MavlinkLink:
             try:
                 data, addr = recv(65536)
             except BlockingIOError:
+                if n or self._pending:
+                    self._flush()
                 if n:
                     return n  # drained what had arrived
                 left = deadline - time.monotonic()
@@ -226,7 +225,8 @@ class MavlinkLink:
             self._datagram(data, addr)
 
     def _wait_ctrl(self, timeout_s: float) -> None:
-        """Wait for the clock's reply on the control socket and handle it."""
+        """Wait for the clock's reply on the control socket and queue it (the next ``pump``
+        handles it with the batch)."""
         try:
             data, addr = self.ctrl.recvfrom(65536)
         except BlockingIOError:
@@ -246,53 +246,126 @@ class MavlinkLink:
             try:
                 data, addr = self.ctrl.recvfrom(65536)
             except BlockingIOError:
-                return
+                break
             self._datagram(data, addr, clock=True)
 
     def _datagram(self, data: bytes, addr, clock: bool = False) -> None:
-        self.bytes_received += len(data)
-        self.datagrams_received += 1
-        items, bad = self.fr.parse(data)
-        if bad:
-            self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
-        self.messages_received += len(items)
-        for item in items:
-            self._handle(item, addr, clock)
+        """A received datagram: queued, handled with the others of its burst by ``_flush``."""
+        self._pending.append((data, addr, clock))
 
-    def _handle(self, item, addr, clock: bool = False) -> None:
-        mid, s, comp, m = item
-        if s > self._max_ally and s != codec.CLOCK_SYSID and not (codec.SENSOR_SYSID_BASE < s <= self._max_sensor):
-            self._bump("packet from an unknown system", f"sysid {s}")
+    def _flush(self) -> None:
+        """Handle the queued datagrams: all their packets found and checked in one compiled call
+        (``kernels.scan_datagrams``, the rules of ``Framer.parse``), the per-tick messages filed
+        in bulk, everything else one by one (``_handle``)."""
+        pend = self._pending
+        if not pend:
             return
-        v = self.vehicles.get(s)
-        if v is None:
-            v = self.vehicle(s)
-        if not clock:
-            v.addr = addr
-        v.compid = comp
-        if mid == ID_LPN or mid == ID_ATTITUDE:  # payload bytes: time_boot_ms first
-            t = int(round(_u32(m) / (self.dt_s * 1000.0)))
+        self._pending = []
+        blob = b"".join([p[0] for p in pend])
+        self.bytes_received += len(blob)
+        self.datagrams_received += len(pend)
+        bounds = np.zeros(len(pend) + 1, dtype=np.int64)
+        np.cumsum([len(p[0]) for p in pend], out=bounds[1:])
+        buf = np.frombuffer(blob, dtype=np.uint8)
+        k = codec.framing_kernels()
+        start, plen, msgid, sysid, compid, signed, dgram, bad = k.scan_datagrams(buf, bounds, codec.crc_extra_table())
+        ok = np.ones(start.shape[0], dtype=bool)
+        if self.mav.signing.secret_key is not None:  # signatures in arrival order (the replay window)
+            check = self.mav.check_signature
+            for j, (i, p, sg, sy, co, d) in enumerate(zip(start.tolist(), plen.tolist(), signed.tolist(), sysid.tolist(),
+                                                          compid.tolist(), dgram.tolist())):
+                if not sg or not check(bytearray(blob[i : i + 25 + p]), sy, co):
+                    ok[j] = False
+                    bad[d] += 1
+                    self.fr.rejected += 1
+        for d in np.flatnonzero(bad).tolist():
+            addr = pend[d][1]
+            self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
+        s = sysid
+        known = (s <= self._max_ally) | (s == codec.CLOCK_SYSID) | ((s > codec.SENSOR_SYSID_BASE) & (s <= self._max_sensor))
+        for j in np.flatnonzero(ok & ~known).tolist():
+            self._bump("packet from an unknown system", f"sysid {sysid[j]}")
+        use = ok & known
+        idx = np.flatnonzero(use)
+        if not idx.size:
+            self.messages_received += int(ok.sum())
+            return
+        # the sender of each system: its component and (off the clock's socket) its address
+        clock = np.array([p[2] for p in pend], dtype=bool)[dgram]
+        vehicles = self.vehicles
+        comps = dict(zip(s[idx].tolist(), compid[idx].tolist()))
+        nc = idx[~clock[idx]]
+        addrs = dict(zip(s[nc].tolist(), dgram[nc].tolist()))
+        for sy, co in comps.items():
+            v = vehicles.get(sy) or self.vehicle(sy)
+            v.compid = co
+            d = addrs.get(sy)
+            if d is not None:
+                v.addr = pend[d][1]
+        m = msgid[idx]
+        hot = (m == ID_LPN) | (m == ID_ATTITUDE) | (m == ID_ALLY) | (m == ID_DET) | (m == ID_SENSOR)
+        decode_failed = 0
+        for mid in (ID_LPN, ID_ATTITUDE, ID_ALLY, ID_DET, ID_SENSOR):
+            sel = idx[m == mid]
+            if sel.size:
+                self._file(mid, k.gather_payloads(buf, start[sel], plen[sel], self.fr.spec(mid).size), s[sel])
+        for j in idx[~hot].tolist():
+            mid, sy, i, p = int(msgid[j]), int(sysid[j]), int(start[j]), int(plen[j])
+            if mid == ID_STATUS:
+                sp = self.fr.spec(mid)
+                payload = blob[i + 10 : i + 10 + min(p, sp.size)]
+                value = sp.struct.unpack(payload + bytes(sp.size - len(payload)))
+            else:
+                try:
+                    value = self.fr.plain.decode(bytearray(blob[i : i + 12 + p + (13 if signed[j] else 0)]))
+                except Exception:  # a packet pymavlink cannot make sense of: counted, never a crash
+                    decode_failed += 1
+                    addr = pend[int(dgram[j])][1]
+                    self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
+                    continue
+            self._handle(mid, sy, value, bool(clock[j]))
+        self.messages_received += int(ok.sum()) - decode_failed
+
+    def _file(self, mid: int, rows: np.ndarray, sysids: np.ndarray) -> None:
+        """Per-tick messages (payload rows of one message id, in arrival order) into the batches
+        of their ticks; a repeated message replaces the earlier one."""
+        n, size = rows.shape
+        if mid == ID_LPN or mid == ID_ATTITUDE:  # time_boot_ms first
+            ticks = np.rint(rows[:, :4].copy().view("<u4")[:, 0] / (self.dt_s * 1000.0)).astype(np.int64)
+        elif mid == ID_ALLY:
+            ticks = rows[:, ALLY_TICK_AT : ALLY_TICK_AT + 4].copy().view("<u4")[:, 0].astype(np.int64)
+        else:  # CUAS_DETECTIONS, CUAS_SENSOR_STATE: tick first
+            ticks = rows[:, :4].copy().view("<u4")[:, 0].astype(np.int64)
+        if mid == ID_SENSOR:
+            values = rows.reshape(-1).view(self.fr.spec(mid).dtype).tolist()  # wire-order tuples
+        else:
+            blob = rows.tobytes()
+            values = [blob[q : q + size] for q in range(0, n * size, size)]
+        keys = sysids.tolist()
+        if mid == ID_DET:
+            keys = list(zip(keys, rows[:, self._det_part_at].tolist()))
+        elif mid == ID_LPN or mid == ID_ATTITUDE:
+            name = "LOCAL_POSITION_NED" if mid == ID_LPN else "ATTITUDE"
+            vehicles = self.vehicles
+            for sy, val in dict(zip(keys, values)).items():
+                vehicles[sy].last[name] = val
+        tick_list = ticks.tolist()
+        for t in set(tick_list):
             b = self._batches.get(t)
             if b is None:
                 b = self._batches[t] = _Batch()
-            if mid == ID_LPN:
-                b.lpn[s] = m
-                v.last["LOCAL_POSITION_NED"] = m
+            slot = {ID_LPN: b.lpn, ID_ATTITUDE: b.att, ID_ALLY: b.ally, ID_DET: b.det, ID_SENSOR: b.sensor}[mid]
+            if len(tick_list) == 1 or all(x == t for x in tick_list):
+                slot.update(zip(keys, values))
             else:
-                b.att[s] = m
-                v.last["ATTITUDE"] = m
-        elif mid == ID_DET or mid == ID_ALLY or mid == ID_SENSOR:
-            tick = _u32(m) if mid == ID_DET else (_u32(m, ALLY_TICK_AT) if mid == ID_ALLY else m[0])
-            b = self._batches.get(tick)
-            if b is None:
-                b = self._batches[tick] = _Batch()
-            if mid == ID_DET:
-                b.det[(s, m[self._det_part_at])] = m
-            elif mid == ID_ALLY:
-                b.ally[s] = m
-            else:
-                b.sensor[s] = m
-        elif mid == ID_STATUS:
+                slot.update((key, val) for key, val, x in zip(keys, values, tick_list) if x == t)
+
+    def _handle(self, mid: int, s: int, m, clock: bool) -> None:
+        """One message that is not a per-tick one (its sender is already noted by ``_flush``)."""
+        v = self.vehicles.get(s)
+        if v is None:
+            v = self.vehicle(s)
+        if mid == ID_STATUS:
             st = Status(*[m[k] for k in self._ix_status])
             if st.request_id:
                 self._status_on_ctrl = clock
@@ -321,16 +394,18 @@ class MavlinkLink:
         for m in msgs:
             p = fr.encode(m[0], *m[1]) if type(m) is tuple else fr.pack(m)
             if buf and len(buf) + len(p) > MAX_DATAGRAM:
-                sock.sendto(buf, addr)
-                self.bytes_sent += len(buf)
-                self.datagrams_sent += 1
+                self._sendto(sock, buf, addr)
                 buf = b""
             buf += p
         if buf:
-            sock.sendto(buf, addr)
-            self.bytes_sent += len(buf)
-            self.datagrams_sent += 1
+            self._sendto(sock, buf, addr)
         self.messages_sent += len(msgs)
+
+    def _sendto(self, sock: socket.socket, data, addr) -> None:
+        """Every datagram the link sends goes through here."""
+        sock.sendto(data, addr)
+        self.bytes_sent += len(data)
+        self.datagrams_sent += 1
 
     def _heartbeat(self) -> None:
         now = time.monotonic()
@@ -547,11 +622,8 @@ class MavlinkLink:
         buf, _, dgrams = codec.frame_batch([self.fr], np.zeros(msgid.shape[0], dtype=np.int64), msgid, payload, pstart,
                                            psize, MAX_DATAGRAM, group=group)
         view = memoryview(buf)
-        sendto = self.sock.sendto
         for lo, hi, e in dgrams:
-            sendto(view[lo:hi], addrs[e])
-        self.bytes_sent += len(buf)
-        self.datagrams_sent += len(dgrams)
+            self._sendto(self.sock, view[lo:hi], addrs[e])
         self.messages_sent += msgid.shape[0]
 
     def wait_tick(self, after: int, timeout_s: float | None = None) -> TickData:

@@ -532,7 +532,8 @@ _KERNELS: ModuleType | None = None
 _CRC_EXTRA: np.ndarray | None = None
 
 
-def _kernels() -> ModuleType:
+def framing_kernels() -> ModuleType:
+    """``gcs.protocol.kernels`` (numba: imported on first use)."""
     global _KERNELS
     if _KERNELS is None:
         from gcs.protocol import kernels
@@ -773,7 +774,7 @@ def frame_batch(framers: list[Framer], endpoint, msgid, payload, pstart, psize,
     pstart = np.ascontiguousarray(pstart, dtype=np.int64)
     psize = np.ascontiguousarray(psize, dtype=np.int64)
     payload = np.ascontiguousarray(payload, dtype=np.uint8).reshape(-1)
-    k = _kernels()
+    k = framing_kernels()
     if any(fr.mav.signing.sign_outgoing for fr in framers):
         raw = payload.tobytes()
         pkts = [framers[e].frame(m, raw[a : a + z]) for e, m, a, z in

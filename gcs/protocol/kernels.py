@@ -6,16 +6,20 @@ concatenations each) that was 3-4 ms a tick for the swarm. These loops frame all
 packets in one call, with the same bytes as ``codec.Framer.frame`` packet by packet (the tests
 compare them byte for byte). Only integer operations.
 
-Parsing stays in Python (``codec.Framer.parse``): a datagram of the hot path holds two to six
-packets, and a compiled scan of it was no faster than ``struct`` and ``fastcrc`` (14.5 against
-13.7 us for a two-packet datagram, the same for six) once the numpy and dispatch overheads of
-the call were paid.
+The ground station's link reads a tick's ~60 datagrams in one call too (``scan_datagrams``,
+``gather_payloads``). Per datagram, a compiled scan was no faster than ``codec.Framer.parse``
+(``struct`` and ``fastcrc``: 14.5 against 13.7 us for a two-packet datagram) once the call's
+numpy and dispatch overheads were paid; it pays when all of a tick's datagrams go in one call,
+which is how the link uses it (the swarm's endpoints, one datagram or two each, use ``parse``).
 
 - ``frame_packets``: unsigned MAVLink 2 packets (header, payload cut of its trailing zeros, CRC
   with the message's CRC extra) from payloads laid out in one buffer, each endpoint's sequence
   numbers advanced in packet order;
 - ``datagrams``: consecutive packets of one endpoint grouped into datagrams of at most
-  ``max_size`` bytes (a packet larger than that goes alone), as ``codec.Framer``'s callers do.
+  ``max_size`` bytes (a packet larger than that goes alone), as ``codec.Framer``'s callers do;
+- ``scan_datagrams``: the packets of many datagrams that pass framing and CRC, with the
+  resynchronisation rules of ``Framer.parse``; signatures are the caller's;
+- ``gather_payloads``: those packets' payloads as fixed-size rows, zero-padded.
 
 ``python -m gcs.protocol.kernels`` compiles them (``make kernels`` does).
 """
@@ -105,12 +109,93 @@ def datagrams(ostart, endpoint, max_size):
     return lo[:m], hi[:m], ep[:m]
 
 
+@_jit
+def scan_datagrams(buf, bounds, crc_extra):
+    """The packets that pass framing and CRC in each datagram ``buf[bounds[d]:bounds[d + 1]]``
+    (a packet never spans two), with the rules of ``codec.Framer.parse``: a bad start byte skips
+    to the next 0xFD, a bad length, a message not in the dialect (``crc_extra[msgid] < 0``) or a
+    bad CRC skips one byte. Returns ``start, plen, msgid, sysid, compid, signed, dgram`` per
+    packet and the bad packets of each datagram."""
+    n_d = bounds.shape[0] - 1
+    cap = (bounds[n_d] - bounds[0]) // 12 + 1
+    start = np.empty(cap, dtype=np.int64)
+    plen = np.empty(cap, dtype=np.int64)
+    msgid = np.empty(cap, dtype=np.int64)
+    sysid = np.empty(cap, dtype=np.int64)
+    compid = np.empty(cap, dtype=np.int64)
+    signed = np.empty(cap, dtype=np.bool_)
+    dgram = np.empty(cap, dtype=np.int64)
+    bad = np.zeros(n_d, dtype=np.int64)
+    c = 0
+    for d in range(n_d):
+        i = bounds[d]
+        n = bounds[d + 1]
+        while i < n:
+            if buf[i] != 0xFD:
+                bad[d] += 1
+                j = i + 1
+                while j < n and buf[j] != 0xFD:
+                    j += 1
+                if j >= n:
+                    break
+                i = j
+                continue
+            if i + 12 > n:
+                bad[d] += 1
+                break
+            p = np.int64(buf[i + 1])
+            flags = np.int64(buf[i + 2])
+            sig = flags & 1
+            total = 12 + p + (13 if sig else 0)
+            if (flags & 0xFE) != 0 or i + total > n:
+                bad[d] += 1
+                i += 1
+                continue
+            mid = np.int64(buf[i + 7]) | np.int64(buf[i + 8]) << 8 | np.int64(buf[i + 9]) << 16
+            extra = crc_extra[mid] if mid < crc_extra.shape[0] else -1
+            if extra < 0:
+                bad[d] += 1
+                i += 1
+                continue
+            crc = _crc_byte(extra, crc_accumulate(buf, i + 1, i + 10 + p, 0xFFFF))
+            if crc != (np.int64(buf[i + 10 + p]) | np.int64(buf[i + 11 + p]) << 8):
+                bad[d] += 1
+                i += 1
+                continue
+            start[c] = i
+            plen[c] = p
+            msgid[c] = mid
+            sysid[c] = buf[i + 5]
+            compid[c] = buf[i + 6]
+            signed[c] = sig == 1
+            dgram[c] = d
+            c += 1
+            i += total
+    return start[:c], plen[:c], msgid[:c], sysid[:c], compid[:c], signed[:c], dgram[:c], bad
+
+
+@_jit
+def gather_payloads(buf, start, plen, size):
+    """The payloads of packets at ``start`` as rows of ``size`` bytes (MAVLink 2 truncation
+    undone: zero-padded; longer payloads cut to ``size``)."""
+    out = np.zeros((start.shape[0], size), dtype=np.uint8)
+    for k in range(start.shape[0]):
+        m = min(plen[k], size)
+        at = start[k] + 10
+        for j in range(m):
+            out[k, j] = buf[at + j]
+    return out
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the codec uses."""
     u8, i64 = np.zeros(64, dtype=np.uint8), np.zeros(4, dtype=np.int64)
     frame_packets(u8, i64[:1], i64[:1] + 1, i64[:1], i64[:1], i64[:1], i64[:1], i64[:1], i64[:1].copy(),
                   np.zeros(64, dtype=np.uint8), np.zeros(2, dtype=np.int64))
     datagrams(np.zeros(2, dtype=np.int64), i64[:1], 1400)
+    for buf in (u8, np.frombuffer(bytes(64), dtype=np.uint8)):  # a received datagram's bytes are read-only
+        scan_datagrams(buf, np.array([0, 64], dtype=np.int64), np.full(65536, -1, dtype=np.int64))
+        gather_payloads(buf, i64[:1], i64[:1], 28)
 
 
 if __name__ == "__main__":

@@ -94,12 +94,12 @@ def test_equivalence_survives_lost_datagrams():
     """10 % of the datagrams in each direction dropped at the GCS: retries, same trajectory."""
     mav = MavlinkLink("decoy", listen=("127.0.0.1", 0), quiet=True, step_timeout_s=0.05, retries=200)
     rng = np.random.default_rng(5)
-    real_send = mav._send
+    real_sendto = mav._sendto
     real_datagram = mav._datagram
 
-    def lossy_send(addr, msgs, sock=None):
+    def lossy_sendto(sock, data, addr):
         if rng.random() >= 0.1:
-            real_send(addr, msgs, sock)
+            real_sendto(sock, data, addr)
 
     def lossy_datagram(data, addr, clock=False):
         if rng.random() >= 0.1:
@@ -109,7 +109,7 @@ def test_equivalence_survives_lost_datagrams():
     try:
         inp = InprocLink("decoy")
         mav.wait_for_clock()
-        mav._send, mav._datagram = lossy_send, lossy_datagram
+        mav._sendto, mav._datagram = lossy_sendto, lossy_datagram
         ticks, _, _ = run_both(mav, inp, 7, 150)
     finally:
         stop(proc)
