@@ -33,6 +33,7 @@ import numpy as np
 from gcs.protocol import codec
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import Scenario, load_scenario
+from sim_vehicles.vehicles import _last_per as _last_valid
 from sim_vehicles.vehicles import (
     ATTITUDE, GLOBAL_POSITION_INT, HEARTBEAT, LOCAL_POSITION_NED, SYS_STATUS, AllyAutopilots, Counters, world_wire,
 )
@@ -43,6 +44,7 @@ RAW_IDS = (84, 54003, 54004, 54005)  # the per-tick commands: parsed to wire tup
 STATE_OK, STATE_INCOMPLETE, STATE_STALE, STATE_ERROR, STATE_REALTIME = 0, 1, 2, 3, 4
 OP_STEP, OP_RESET, OP_QUERY = 0, 1, 2
 POLL_S = 0.05  # lockstep: how often the vehicle sockets are read between step requests
+BULK_MIN = 32  # datagrams in a burst from which the bulk intake costs less (machine A: ~29)
 STREAM_ROUND_S = 0.25  # wall-time streams go out in rounds
 DEFAULT_STREAMS_S = {HEARTBEAT: 1.0, SYS_STATUS: 1.0, GLOBAL_POSITION_INT: 0.25}
 
@@ -239,25 +241,153 @@ class Swarm:
 
     # -- incoming -------------------------------------------------------------------------
 
-    def _drain(self, ep: Endpoint) -> None:
-        while True:
-            try:
-                data, addr = ep.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                return
-            if self.tlog is not None:
+    def _drain_all(self, eps: list) -> None:
+        """Read every datagram waiting at the endpoints ``eps`` and handle them in arrival order
+        (endpoint by endpoint). A burst of ``BULK_MIN`` datagrams or more (a lockstep tick of a
+        large swarm) goes through ``_intake``: all their packets found and checked in one
+        compiled call, the per-tick commands to their own vehicle applied in bulk; a smaller
+        one datagram by datagram (``_datagram``), which costs less below that size. Both leave
+        the same state (``tests/sim_vehicles/test_swarm_intake.py``)."""
+        got = []
+        for ep in eps:
+            recv = ep.sock.recvfrom
+            while True:
+                try:
+                    data, addr = recv(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                got.append((ep, data, addr))
+        if len(got) >= BULK_MIN:
+            self._intake(got)
+        else:
+            for ep, data, addr in got:
+                self._datagram(ep, data, addr)
+
+    def _datagram(self, ep: Endpoint, data: bytes, addr) -> None:
+        if self.tlog is not None:
+            for pkt in codec.split_packets(data):
+                self.tlog.write(pkt)
+        items, bad = ep.fr.parse(data)
+        if bad:
+            self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
+        if not items:
+            return
+        ep.peers[addr] = time.monotonic()
+        for item in items:
+            self._handle(ep, item, addr)
+
+    def _intake(self, got: list) -> None:
+        if self.tlog is not None:
+            for _, data, _ in got:
                 for pkt in codec.split_packets(data):
                     self.tlog.write(pkt)
-            items, bad = ep.fr.parse(data)
-            if bad:
-                self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
-            if not items:
+        blob = b"".join([g[1] for g in got])
+        bounds = np.zeros(len(got) + 1, dtype=np.int64)
+        np.cumsum([len(g[1]) for g in got], out=bounds[1:])
+        buf = np.frombuffer(blob, dtype=np.uint8)
+        k = codec.framing_kernels()
+        start, plen, msgid, sysid, compid, signed, dgram, bad = k.scan_datagrams(buf, bounds, codec.crc_extra_table())
+        ok = np.ones(start.shape[0], dtype=bool)
+        if self.cfg.signing_key is not None:  # each endpoint's replay window, in arrival order
+            for j, (i, p, sg, sy, co, d) in enumerate(zip(start.tolist(), plen.tolist(), signed.tolist(), sysid.tolist(),
+                                                          compid.tolist(), dgram.tolist())):
+                ep = got[d][0]
+                if not sg or not ep.mav.check_signature(bytearray(blob[i : i + 25 + p]), sy, co):
+                    ok[j] = False
+                    bad[d] += 1
+                    ep.fr.rejected += 1
+        for d in np.flatnonzero(bad).tolist():
+            addr = got[d][2]
+            self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
+        w = self.world
+        # the per-tick commands to the endpoint's own vehicle: SET_POSITION_TARGET_LOCAL_NED and
+        # CUAS_ALLY_COMMAND at an ally, CUAS_SENSOR_COMMAND at a radar (target 0 or that system)
+        ep_kind = np.array([0 if (g[0].kind == "ally" and g[0].index < w.n_allies) else
+                            (1 if (g[0].kind == "sensor" and g[0].index < w.n_gr) else 2) for g in got])[dgram]
+        ep_sys = np.array([g[0].sysid for g in got], dtype=np.int64)[dgram]
+        ep_ix = np.array([g[0].index for g in got], dtype=np.int64)[dgram]
+        hot = np.zeros(start.shape[0], dtype=np.int64)  # 0: one at a time; 1, 2, 3: 84, 54003, 54004 in bulk
+        rows = {}
+        for code, mid, kind, at in ((1, 84, 0, 13), (2, 54003, 0, 2), (3, 54004, 1, 2)):
+            sel = np.flatnonzero(ok & (msgid == mid) & (ep_kind == kind))
+            if sel.size:
+                r = k.gather_payloads(buf, start[sel], plen[sel], self.clock.fr.spec(mid).size)
+                rec = r.reshape(-1).view(self.clock.fr.spec(mid).dtype)
+                target = rec["target_system"].astype(np.int64)
+                mine = (target == 0) | (target == ep_sys[sel])
+                hot[sel[mine]] = code
+                rows[code] = (sel[mine], rec[mine])
+        # a datagram with a message makes its sender a peer of the endpoint (before its messages)
+        slow = np.flatnonzero(ok & (hot == 0))
+        if not slow.size:  # the common burst: every packet a per-tick command
+            now = time.monotonic()
+            for d in np.unique(dgram[ok]).tolist():
+                ep, _, addr = got[d]
+                ep.peers[addr] = now
+            self._apply(rows, ep_ix, None)
+            return
+        # otherwise one packet at a time in arrival order, runs of per-tick commands in bulk
+        pos = 0
+        peer_d = -1
+        for j in np.flatnonzero(ok).tolist():
+            d = int(dgram[j])
+            ep, _, addr = got[d]
+            if hot[j]:
+                if d != peer_d:
+                    ep.peers[addr] = time.monotonic()
+                    peer_d = d
                 continue
-            ep.peers[addr] = time.monotonic()
-            for item in items:
-                self._handle(ep, item, addr)
+            mid, i, p = int(msgid[j]), int(start[j]), int(plen[j])
+            if mid in RAW_IDS:
+                sp = ep.fr.spec(mid)
+                payload = blob[i + 10 : i + 10 + min(p, sp.size)]
+                value = sp.struct.unpack(payload + bytes(sp.size - len(payload)))
+            else:
+                try:
+                    value = ep.fr.plain.decode(bytearray(blob[i : i + 12 + p + (13 if signed[j] else 0)]))
+                except Exception:  # a packet pymavlink cannot make sense of: counted, never a crash
+                    self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
+                    continue
+            if j > pos:
+                self._apply(rows, ep_ix, (pos, j))
+            pos = j + 1
+            if d != peer_d:
+                ep.peers[addr] = time.monotonic()
+                peer_d = d
+            self._handle(ep, (mid, int(sysid[j]), int(compid[j]), value), addr)
+        if start.shape[0] > pos:
+            self._apply(rows, ep_ix, (pos, start.shape[0]))
+
+    def _apply(self, rows: dict, ep_ix: np.ndarray, span: tuple | None) -> None:
+        """The bulk per-tick commands (packets ``span[0]:span[1]``, or all) in arrival order."""
+        for code in (1, 2, 3):
+            got = rows.get(code)
+            if got is None:
+                continue
+            sel, rec = got
+            if span is not None:
+                keep = (sel >= span[0]) & (sel < span[1])
+                if not keep.any():
+                    continue
+                sel, rec = sel[keep], rec[keep]
+            i = ep_ix[sel]
+            if code == 1:
+                self.fleet.setpoints(i, rec["time_boot_ms"].astype(np.int64), rec["coordinate_frame"].astype(np.int64),
+                                     rec["type_mask"].astype(np.int64), rec["vx"].astype(np.float64),
+                                     rec["vy"].astype(np.float64), rec["yaw_rate"].astype(np.float64))
+            elif code == 2:
+                self.fleet.ally_commands(i, rec["tick"].astype(np.int64), rec["eo_rate"].astype(np.float64),
+                                         rec["flags"].astype(np.int64))
+            else:
+                rate = rec["rate"].astype(np.float64)
+                finite = np.isfinite(rate)
+                for q in np.flatnonzero(~finite).tolist():
+                    self.counters.bump("NaN command", f"sensor {codec.SENSOR_SYSID_BASE + 1 + i[q]}")
+                q = _last_valid(i, finite)
+                self.gr_rate[i[q]] = np.clip(rate[q], -1.0, 1.0)
+                self.gr_cmd_tick[i[q]] = rec["tick"][q].astype(np.int64)
 
     def _route(self, ep: Endpoint, item, addr) -> Endpoint | None:
         """MAVLink routing: a message for another of our systems that reached this endpoint is
@@ -382,8 +512,7 @@ class Swarm:
             return
         have = lambda: int(self.fleet.commanded(k, self.dt_s).sum() + (self.gr_cmd_tick == k).sum())  # noqa: E731
         if have() < m.n_commands:
-            for ep in self.sensors[: w.n_gr] + self.allies[: w.n_allies]:
-                self._drain(ep)
+            self._drain_all(self.sensors[: w.n_gr] + self.allies[: w.n_allies])
             if have() < m.n_commands:
                 self._status(m.request_id, STATE_INCOMPLETE, 0, addr)
                 return
@@ -396,8 +525,7 @@ class Swarm:
         w = self.world
         self.fleet.failsafe(time.monotonic())
         acts = self.fleet.actions(self.gr_rate)
-        enemy = self.red.command(w)
-        res = w.step(acts, enemy)
+        res = w.step(acts, self._enemy_next)
         self.ticks += 1
         self._send_batch(res.reward, res.ally_rewards, request_id)
 
@@ -444,6 +572,9 @@ class Swarm:
         self.last_batch = (request_id, plan, status)
         self._send_plan(plan)
         self._send_status(status)
+        # the enemies' command for the next tick depends on this state alone (the attacker sees
+        # the world, not our GCS): it crosses the red link now, while the GCS reads the batch
+        self._enemy_next = self.red.command(w)
         if self.detlog is not None:
             self.detlog.write_tick(w)
 
@@ -560,11 +691,11 @@ class Swarm:
                 wake = min(wake, self._next_poll)
                 if now >= self._next_poll:
                     self._next_poll = now + POLL_S
-                    for ep in self.sensors + self.allies:
-                        self._drain(ep)
+                    self._drain_all(self.sensors + self.allies)
             timeout = max(0.0, min(wake - time.monotonic(), 0.5))
-            for key, _ in self.sel.select(timeout):
-                self._drain(key.data)
+            ready = [key.data for key, _ in self.sel.select(timeout)]
+            if ready:
+                self._drain_all(ready)
 
     def close(self) -> None:
         self.running = False

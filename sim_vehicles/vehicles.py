@@ -220,6 +220,40 @@ class AllyAutopilots:
         self.radar_on[i] = bool(flags & codec.E_RADAR_ON)
         self.fire[i] = flags & (codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK)
 
+    def setpoints(self, i: np.ndarray, time_boot_ms, frame, mask, vx, vy, yaw_rate) -> None:
+        """``setpoint`` for rows of setpoints in arrival order, with no other message between
+        them: the state the rows leave one by one (the last valid setpoint of an ally wins)."""
+        bad = (frame != 1) | ((mask & 24) == 24)
+        for k in np.flatnonzero(bad).tolist():
+            self.counters.bump("unsupported setpoint", f"frame {frame[k]} mask {int(mask[k]):#x}")
+        nan = ~bad & ~(np.isfinite(vx) & np.isfinite(vy) & np.isfinite(yaw_rate))
+        for k in np.flatnonzero(nan).tolist():
+            self.counters.bump("NaN setpoint", f"vehicle {i[k] + 1}")
+        q = _last_per(i, ~bad & ~nan)
+        if not q.size:
+            return
+        a = i[q]
+        self.sp_stamp_ms[a] = time_boot_ms[q]
+        guided = self.mode[a] == codec.MODE_GUIDED
+        a, q = a[guided], q[guided]
+        m = mask[q]
+        self.sp_vn[a] = np.where(m & 8, 0.0, vx[q])
+        self.sp_ve[a] = np.where(m & 16, 0.0, vy[q])
+        self.sp_yaw_rate[a] = np.where(m & 2048, 0.0, yaw_rate[q])
+        self.sp_time_s[a] = self.world.t_s
+
+    def ally_commands(self, i: np.ndarray, tick, eo_rate, flags) -> None:
+        """``ally_command`` for rows in arrival order (the last valid command of an ally wins)."""
+        nan = ~np.isfinite(eo_rate)
+        for k in np.flatnonzero(nan).tolist():
+            self.counters.bump("NaN command", f"vehicle {i[k] + 1}")
+        q = _last_per(i, ~nan)
+        a = i[q]
+        self.cmd_tick[a] = tick[q]
+        self.eo_rate[a] = eo_rate[q]
+        self.radar_on[a] = (flags[q] & codec.E_RADAR_ON) > 0
+        self.fire[a] = flags[q] & (codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK)
+
     def setpoint(self, i: int, time_boot_ms: int, frame: int, mask: int, vx: float, vy: float, yaw_rate: float) -> None:
         if frame != 1 or (mask & 24) == 24:  # LOCAL_NED velocity only
             self.counters.bump("unsupported setpoint", f"frame {frame} mask {mask:#x}")
@@ -413,6 +447,15 @@ class AllyAutopilots:
             return d.MAVLink_autopilot_version_message(
                 caps, 0x04050000 | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, i + 1, [0] * 18)
         return None
+
+
+def _last_per(i: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Rows (indices) of the last valid row of each distinct ``i``."""
+    rows = np.flatnonzero(valid)
+    if rows.size < 2:
+        return rows
+    _, first = np.unique(i[rows][::-1], return_index=True)
+    return rows[::-1][first]
 
 
 def _pname(raw) -> str:

@@ -34,6 +34,7 @@ from sim_vehicles.world import AllyActions
 LOST_AFTER_S = 3.0
 TYPE_MASK_VELOCITY = 1 | 2 | 4 | 64 | 128 | 256 | 1024  # ignore position, acceleration, yaw; use velocity and yaw rate
 MAX_DATAGRAM = 1400
+BULK_MIN = 20  # datagrams in a burst from which the bulk receive path costs less (machine A: ~18)
 ID_HEARTBEAT, ID_ATTITUDE, ID_LPN, ID_ACK, ID_PARAM_VALUE = 0, 30, 32, 77, 22
 ID_DET, ID_ALLY, ID_SENSOR, ID_STATUS = 54000, 54001, 54002, 54006
 
@@ -82,6 +83,9 @@ ATT_DTYPE = np.dtype([("time_boot_ms", "<u4"), ("roll", "<f4"), ("pitch", "<f4")
                       ("rollspeed", "<f4"), ("pitchspeed", "<f4"), ("yawspeed", "<f4")])
 ALLY_DTYPE = np.dtype([("reward", "<f8"), ("tick", "<u4"), ("eo_rad", "<f4"), ("flags", "u1"), ("det_parts", "u1")])
 ALLY_TICK_AT, ALLY_PARTS_AT = ALLY_DTYPE.fields["tick"][1], ALLY_DTYPE.fields["det_parts"][1]
+# the per-tick messages, filed in bulk (``MavlinkLink._flush``), and where their tick is
+HOT_IDS = np.array([ID_LPN, ID_ATTITUDE, ID_ALLY, ID_DET, ID_SENSOR], dtype=np.int64)
+HOT_TICK_AT = np.array([0, 0, ALLY_TICK_AT, 0, 0], dtype=np.int64)  # LPN/ATT: time_boot_ms
 
 
 class Status(NamedTuple):
@@ -149,12 +153,14 @@ class MavlinkLink:
         self.mav = codec.make_mav(codec.GCS_SYSID, codec.GCS_COMPID, signing_key)
         # the per-tick messages stay payload bytes and are read in bulk with numpy (``_tick_data``)
         self.fr = codec.Framer(self.mav, raw_ids=(ID_SENSOR, ID_STATUS), payload_ids=(ID_ATTITUDE, ID_LPN, ID_ALLY, ID_DET))
+        self.bulk_min = BULK_MIN
         sp = self.fr.spec
         for mid, dt in ((ID_LPN, LPN_DTYPE), (ID_ATTITUDE, ATT_DTYPE), (ID_ALLY, ALLY_DTYPE)):
             assert sp(mid).size == dt.itemsize and sp(mid).struct.format.lstrip("<") == "".join(
                 dt.fields[n][0].char for n in dt.names), mid
         self._det_part_at = codec.DET_DTYPE.fields["part"][1]  # CUAS_DETECTIONS stay payload bytes
         self._ix_status = tuple(sp(ID_STATUS).index(n) for n in Status._fields)
+        self._hot_sizes = np.array([sp(int(m)).size for m in HOT_IDS], dtype=np.int64)
         if signing_key is None and not quiet:
             print("cuas gcs: MAVLink link is unauthenticated (no --signing-key)", file=sys.stderr)
         self.vehicles: dict[int, VehicleState] = {}
@@ -254,16 +260,23 @@ class MavlinkLink:
         self._pending.append((data, addr, clock))
 
     def _flush(self) -> None:
-        """Handle the queued datagrams: all their packets found and checked in one compiled call
+        """Handle the queued datagrams. A burst of ``bulk_min`` or more (a lockstep tick of a
+        large swarm): all their packets found and checked in one compiled call
         (``kernels.scan_datagrams``, the rules of ``Framer.parse``), the per-tick messages filed
-        in bulk, everything else one by one (``_handle``)."""
+        in bulk, everything else one by one (``_handle``). A smaller one datagram by datagram
+        (``_datagram_one``). Both leave the same state (``tests/gcs/test_link_receive.py``)."""
         pend = self._pending
         if not pend:
             return
         self._pending = []
+        self.datagrams_received += len(pend)
+        if len(pend) < self.bulk_min:  # a small burst costs less datagram by datagram
+            for data, addr, clock in pend:
+                self.bytes_received += len(data)
+                self._datagram_one(data, addr, clock)
+            return
         blob = b"".join([p[0] for p in pend])
         self.bytes_received += len(blob)
-        self.datagrams_received += len(pend)
         bounds = np.zeros(len(pend) + 1, dtype=np.int64)
         np.cumsum([len(p[0]) for p in pend], out=bounds[1:])
         buf = np.frombuffer(blob, dtype=np.uint8)
@@ -283,33 +296,38 @@ class MavlinkLink:
             self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
         s = sysid
         known = (s <= self._max_ally) | (s == codec.CLOCK_SYSID) | ((s > codec.SENSOR_SYSID_BASE) & (s <= self._max_sensor))
-        for j in np.flatnonzero(ok & ~known).tolist():
-            self._bump("packet from an unknown system", f"sysid {sysid[j]}")
-        use = ok & known
-        idx = np.flatnonzero(use)
-        if not idx.size:
-            self.messages_received += int(ok.sum())
-            return
+        tm = self.dt_s * 1000.0  # LPN and ATTITUDE carry their tick as time_boot_ms
+        kind, order, hb, rows, row_at, tick = k.sort_burst(buf, start, plen, msgid, sysid, ok, known, HOT_IDS,
+                                                           self._hot_sizes, HOT_TICK_AT, np.array([tm, tm, 0.0, 0.0, 0.0]))
+        n_ok = int(ok.sum())
+        if n_ok == len(kind) and not (~known).any() and hb[-1] == len(kind):  # the common burst: all good, all hot
+            other = ()
+        else:
+            for j in np.flatnonzero(kind == -2).tolist():
+                self._bump("packet from an unknown system", f"sysid {sysid[j]}")
+            other = np.flatnonzero(kind == len(HOT_IDS)).tolist()
         # the sender of each system: its component and (off the clock's socket) its address
-        clock = np.array([p[2] for p in pend], dtype=bool)[dgram]
+        clock = [p[2] for p in pend]
+        use = kind >= 0
+        sy_l, co_l, dg_l = s[use].tolist(), compid[use].tolist(), dgram[use].tolist()
         vehicles = self.vehicles
-        comps = dict(zip(s[idx].tolist(), compid[idx].tolist()))
-        nc = idx[~clock[idx]]
-        addrs = dict(zip(s[nc].tolist(), dgram[nc].tolist()))
+        comps = dict(zip(sy_l, co_l))
+        addrs = dict((sy, d) for sy, d in zip(sy_l, dg_l) if not clock[d])
         for sy, co in comps.items():
             v = vehicles.get(sy) or self.vehicle(sy)
             v.compid = co
             d = addrs.get(sy)
             if d is not None:
                 v.addr = pend[d][1]
-        m = msgid[idx]
-        hot = (m == ID_LPN) | (m == ID_ATTITUDE) | (m == ID_ALLY) | (m == ID_DET) | (m == ID_SENSOR)
+        hbl, ral = hb.tolist(), row_at.tolist()
+        for h, mid in enumerate(HOT_IDS.tolist()):
+            lo, hi = hbl[h], hbl[h + 1]
+            if hi > lo:
+                sel = order[lo:hi]
+                size = int(self._hot_sizes[h])
+                self._file(mid, rows[ral[h] : ral[h + 1]].reshape(hi - lo, size), s[sel].tolist(), tick[sel].tolist())
         decode_failed = 0
-        for mid in (ID_LPN, ID_ATTITUDE, ID_ALLY, ID_DET, ID_SENSOR):
-            sel = idx[m == mid]
-            if sel.size:
-                self._file(mid, k.gather_payloads(buf, start[sel], plen[sel], self.fr.spec(mid).size), s[sel])
-        for j in idx[~hot].tolist():
+        for j in other:
             mid, sy, i, p = int(msgid[j]), int(sysid[j]), int(start[j]), int(plen[j])
             if mid == ID_STATUS:
                 sp = self.fr.spec(mid)
@@ -323,25 +341,59 @@ class MavlinkLink:
                     addr = pend[int(dgram[j])][1]
                     self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
                     continue
-            self._handle(mid, sy, value, bool(clock[j]))
-        self.messages_received += int(ok.sum()) - decode_failed
+            self._handle(mid, sy, value, clock[int(dgram[j])])
+        self.messages_received += n_ok - decode_failed
 
-    def _file(self, mid: int, rows: np.ndarray, sysids: np.ndarray) -> None:
-        """Per-tick messages (payload rows of one message id, in arrival order) into the batches
-        of their ticks; a repeated message replaces the earlier one."""
+    def _datagram_one(self, data: bytes, addr, clock: bool) -> None:
+        items, bad = self.fr.parse(data)
+        if bad:
+            self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
+        self.messages_received += len(items)
+        for mid, s, comp, m in items:
+            if s > self._max_ally and s != codec.CLOCK_SYSID and not (codec.SENSOR_SYSID_BASE < s <= self._max_sensor):
+                self._bump("packet from an unknown system", f"sysid {s}")
+                continue
+            v = self.vehicles.get(s)
+            if v is None:
+                v = self.vehicle(s)
+            if not clock:
+                v.addr = addr
+            v.compid = comp
+            if mid == ID_LPN or mid == ID_ATTITUDE:  # payload bytes: time_boot_ms first
+                t = int(round(int.from_bytes(m[:4], "little") / (self.dt_s * 1000.0)))
+                b = self._batches.get(t)
+                if b is None:
+                    b = self._batches[t] = _Batch()
+                if mid == ID_LPN:
+                    b.lpn[s] = m
+                    v.last["LOCAL_POSITION_NED"] = m
+                else:
+                    b.att[s] = m
+                    v.last["ATTITUDE"] = m
+            elif mid == ID_DET or mid == ID_ALLY or mid == ID_SENSOR:
+                at = ALLY_TICK_AT if mid == ID_ALLY else 0
+                tick = m[0] if mid == ID_SENSOR else int.from_bytes(m[at : at + 4], "little")
+                b = self._batches.get(tick)
+                if b is None:
+                    b = self._batches[tick] = _Batch()
+                if mid == ID_DET:
+                    b.det[(s, m[self._det_part_at])] = m
+                elif mid == ID_ALLY:
+                    b.ally[s] = m
+                else:
+                    b.sensor[s] = m
+            else:
+                self._handle(mid, s, m, clock)
+
+    def _file(self, mid: int, rows: np.ndarray, keys: list, ticks: list) -> None:
+        """Per-tick messages (payload rows of one message id from systems ``keys``, in arrival
+        order) into the batches of their ticks; a repeated message replaces the earlier one."""
         n, size = rows.shape
-        if mid == ID_LPN or mid == ID_ATTITUDE:  # time_boot_ms first
-            ticks = np.rint(rows[:, :4].copy().view("<u4")[:, 0] / (self.dt_s * 1000.0)).astype(np.int64)
-        elif mid == ID_ALLY:
-            ticks = rows[:, ALLY_TICK_AT : ALLY_TICK_AT + 4].copy().view("<u4")[:, 0].astype(np.int64)
-        else:  # CUAS_DETECTIONS, CUAS_SENSOR_STATE: tick first
-            ticks = rows[:, :4].copy().view("<u4")[:, 0].astype(np.int64)
         if mid == ID_SENSOR:
             values = rows.reshape(-1).view(self.fr.spec(mid).dtype).tolist()  # wire-order tuples
         else:
             blob = rows.tobytes()
             values = [blob[q : q + size] for q in range(0, n * size, size)]
-        keys = sysids.tolist()
         if mid == ID_DET:
             keys = list(zip(keys, rows[:, self._det_part_at].tolist()))
         elif mid == ID_LPN or mid == ID_ATTITUDE:
@@ -349,16 +401,17 @@ class MavlinkLink:
             vehicles = self.vehicles
             for sy, val in dict(zip(keys, values)).items():
                 vehicles[sy].last[name] = val
-        tick_list = ticks.tolist()
-        for t in set(tick_list):
+        t = ticks[0]
+        one_tick = ticks.count(t) == n
+        for t in ([t] if one_tick else sorted(set(ticks))):
             b = self._batches.get(t)
             if b is None:
                 b = self._batches[t] = _Batch()
             slot = {ID_LPN: b.lpn, ID_ATTITUDE: b.att, ID_ALLY: b.ally, ID_DET: b.det, ID_SENSOR: b.sensor}[mid]
-            if len(tick_list) == 1 or all(x == t for x in tick_list):
+            if one_tick:
                 slot.update(zip(keys, values))
             else:
-                slot.update((key, val) for key, val, x in zip(keys, values, tick_list) if x == t)
+                slot.update((key, val) for key, val, x in zip(keys, values, ticks) if x == t)
 
     def _handle(self, mid: int, s: int, m, clock: bool) -> None:
         """One message that is not a per-tick one (its sender is already noted by ``_flush``)."""

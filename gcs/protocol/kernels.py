@@ -19,7 +19,9 @@ which is how the link uses it (the swarm's endpoints, one datagram or two each, 
   ``max_size`` bytes (a packet larger than that goes alone), as ``codec.Framer``'s callers do;
 - ``scan_datagrams``: the packets of many datagrams that pass framing and CRC, with the
   resynchronisation rules of ``Framer.parse``; signatures are the caller's;
-- ``gather_payloads``: those packets' payloads as fixed-size rows, zero-padded.
+- ``gather_payloads``: those packets' payloads as fixed-size rows, zero-padded;
+- ``sort_burst``: the packets of a burst grouped by message for the link's bulk filing, with
+  their payloads as rows and their ticks.
 
 ``python -m gcs.protocol.kernels`` compiles them (``make kernels`` does).
 """
@@ -187,6 +189,62 @@ def gather_payloads(buf, start, plen, size):
     return out
 
 
+@_jit
+def sort_burst(buf, start, plen, msgid, sysid, ok, known, hot_ids, hot_sizes, tick_at, tick_ms):
+    """The packets of a burst that passed the checks (``ok``) from known systems, sorted for
+    bulk filing: ``kind`` per packet (-1 failed a check, -2 unknown system, ``k`` for message
+    ``hot_ids[k]``, ``len(hot_ids)`` for any other message), the hot packets' indices grouped by
+    kind in arrival order (``order[bounds[k]:bounds[k + 1]]``), their payloads as rows of
+    ``hot_sizes[k]`` bytes (zero-padded) in that order (kind ``k`` from ``row_at[k]``), and each
+    packet's tick: the uint32 at byte ``tick_at[k]`` of its payload, divided by ``tick_ms[k]``
+    and rounded half to even when ``tick_ms[k] > 0`` (a ``time_boot_ms``)."""
+    n = start.shape[0]
+    n_hot = hot_ids.shape[0]
+    kind = np.empty(n, dtype=np.int64)
+    count = np.zeros(n_hot + 1, dtype=np.int64)
+    for j in range(n):
+        if not ok[j]:
+            kind[j] = -1
+        elif not known[j]:
+            kind[j] = -2
+        else:
+            k = n_hot
+            for h in range(n_hot):
+                if msgid[j] == hot_ids[h]:
+                    k = h
+                    break
+            kind[j] = k
+            count[k] += 1
+    bounds = np.zeros(n_hot + 1, dtype=np.int64)
+    row_at = np.zeros(n_hot + 1, dtype=np.int64)
+    for h in range(n_hot):
+        bounds[h + 1] = bounds[h] + count[h]
+        row_at[h + 1] = row_at[h] + count[h] * hot_sizes[h]
+    order = np.empty(bounds[n_hot], dtype=np.int64)
+    rows = np.zeros(row_at[n_hot], dtype=np.uint8)
+    tick = np.zeros(n, dtype=np.int64)
+    fill = bounds[:n_hot].copy()
+    for j in range(n):
+        k = kind[j]
+        if k < 0 or k >= n_hot:
+            continue
+        q = fill[k]
+        fill[k] += 1
+        order[q] = j
+        size = hot_sizes[k]
+        at = row_at[k] + (q - bounds[k]) * size
+        src = start[j] + 10
+        for b in range(min(plen[j], size)):
+            rows[at + b] = buf[src + b]
+        t0 = at + tick_at[k]
+        u = np.int64(rows[t0]) | np.int64(rows[t0 + 1]) << 8 | np.int64(rows[t0 + 2]) << 16 | np.int64(rows[t0 + 3]) << 24
+        if tick_ms[k] > 0:
+            tick[j] = np.int64(np.rint(u / tick_ms[k]))
+        else:
+            tick[j] = u
+    return kind, order, bounds, rows, row_at, tick
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the codec uses."""
     u8, i64 = np.zeros(64, dtype=np.uint8), np.zeros(4, dtype=np.int64)
@@ -196,6 +254,8 @@ def compile_all() -> None:
     for buf in (u8, np.frombuffer(bytes(64), dtype=np.uint8)):  # a received datagram's bytes are read-only
         scan_datagrams(buf, np.array([0, 64], dtype=np.int64), np.full(65536, -1, dtype=np.int64))
         gather_payloads(buf, i64[:1], i64[:1], 28)
+        b1 = np.ones(1, dtype=np.bool_)
+        sort_burst(buf, i64[:1], i64[:1], i64[:1], i64[:1], b1, b1, i64[:2], i64[:2] + 4, i64[:2], np.zeros(2))
 
 
 if __name__ == "__main__":

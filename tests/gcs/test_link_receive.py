@@ -1,9 +1,9 @@
-"""The ground station link's bulk receive path against the packet-by-packet code it replaced.
+"""The ground station link's bulk receive path against its datagram-by-datagram path.
 
-``MavlinkLink._flush`` finds the packets of a burst of datagrams in one compiled call
-(``kernels.scan_datagrams``) and files the per-tick messages in bulk. ``_reference_datagram``
-and ``_reference_handle`` are the link's receive code before that change (``Framer.parse`` and
-one ``_handle`` per packet). Fed the same datagrams (telemetry, detections, sensor states,
+``MavlinkLink._flush`` finds the packets of a large burst of datagrams in one compiled call
+(``kernels.scan_datagrams``) and files the per-tick messages in bulk; a small burst goes
+datagram by datagram (``_datagram_one``: ``Framer.parse`` and one message at a time). Forced
+onto one path each (``bulk_min``) and fed the same datagrams (telemetry, detections, sensor states,
 statuses, heartbeats, from known and unknown systems, several ticks, repeats, damage, signed
 or not), both must leave the same state: batches, vehicles, counters, statuses.
 """
@@ -16,87 +16,17 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcs.link.mavlink import (
-    ALLY_TICK_AT, ID_ACK, ID_ALLY, ID_ATTITUDE, ID_DET, ID_HEARTBEAT, ID_LPN, ID_PARAM_VALUE, ID_SENSOR, ID_STATUS, MavlinkLink,
-    Status, _Batch,
-)
+from gcs.link.mavlink import ID_ALLY, ID_ATTITUDE, ID_DET, ID_LPN, ID_SENSOR, ID_STATUS, MavlinkLink, _Batch
 from gcs.protocol import codec, kernels
 
 FUZZ = settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 KEY = bytes(range(32))
 
 
-def _u32(b: bytes, at: int) -> int:
-    return b[at] | b[at + 1] << 8 | b[at + 2] << 16 | b[at + 3] << 24
-
-
-def _reference_datagram(self, data: bytes, addr, clock: bool = False) -> None:
-    self.bytes_received += len(data)
-    self.datagrams_received += 1
-    items, bad = self.fr.parse(data)
-    if bad:
-        self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
-    self.messages_received += len(items)
-    for item in items:
-        _reference_handle(self, item, addr, clock)
-
-def _reference_handle(self, item, addr, clock: bool = False) -> None:
-    mid, s, comp, m = item
-    if s > self._max_ally and s != codec.CLOCK_SYSID and not (codec.SENSOR_SYSID_BASE < s <= self._max_sensor):
-        self._bump("packet from an unknown system", f"sysid {s}")
-        return
-    v = self.vehicles.get(s)
-    if v is None:
-        v = self.vehicle(s)
-    if not clock:
-        v.addr = addr
-    v.compid = comp
-    if mid == ID_LPN or mid == ID_ATTITUDE:  # payload bytes: time_boot_ms first
-        t = int(round(_u32(m, 0) / (self.dt_s * 1000.0)))
-        b = self._batches.get(t)
-        if b is None:
-            b = self._batches[t] = _Batch()
-        if mid == ID_LPN:
-            b.lpn[s] = m
-            v.last["LOCAL_POSITION_NED"] = m
-        else:
-            b.att[s] = m
-            v.last["ATTITUDE"] = m
-    elif mid == ID_DET or mid == ID_ALLY or mid == ID_SENSOR:
-        tick = _u32(m, 0) if mid == ID_DET else (_u32(m, ALLY_TICK_AT) if mid == ID_ALLY else m[0])
-        b = self._batches.get(tick)
-        if b is None:
-            b = self._batches[tick] = _Batch()
-        if mid == ID_DET:
-            b.det[(s, m[self._det_part_at])] = m
-        elif mid == ID_ALLY:
-            b.ally[s] = m
-        else:
-            b.sensor[s] = m
-    elif mid == ID_STATUS:
-        st = Status(*[m[k] for k in self._ix_status])
-        if st.request_id:
-            self._status_on_ctrl = clock
-        self._status[st.request_id] = st
-        if st.request_id == 0:
-            self._rt_status[st.tick] = st
-    elif mid == ID_HEARTBEAT:
-        v.last_heartbeat = time.monotonic()
-        v.mav_type, v.autopilot = m.type, m.autopilot
-        v.mode, v.system_status = m.custom_mode, m.system_status
-        v.armed = bool(m.base_mode & 128)
-    elif mid == ID_ACK:
-        self._acks[(s, m.command)] = m.result
-    elif mid == ID_PARAM_VALUE:
-        pid = m.param_id.decode() if isinstance(m.param_id, bytes) else m.param_id
-        v.params[pid.rstrip("\x00")] = m.param_value
-    else:
-        v.last[m.msgname] = m
-
-
-def _link(key=None) -> MavlinkLink:
+def _link(key=None, bulk_min=0) -> MavlinkLink:
     link = MavlinkLink("decoy", listen=("127.0.0.1", 0), quiet=True, signing_key=key)
     link._max_ally, link._max_sensor = 5, codec.SENSOR_SYSID_BASE + 2
+    link.bulk_min = bulk_min
     return link
 
 
@@ -150,14 +80,15 @@ def test_bulk_receive_leaves_the_state_of_packet_by_packet_handling(dgrams, sign
         for at, x in flips:
             b[at % len(b)] ^= x
         data.append((bytes(b), ("127.0.0.1", 40000 + port), on_clock))
-    new, ref = _link(key), _link(key)
+    new, ref = _link(key), _link(key, bulk_min=10**9)
     try:
         now = time.monotonic()
         for i, (d, addr, clock) in enumerate(data):
             new._datagram(d, addr, clock)
             if flush_every and i % flush_every == 0:
                 new._flush()
-            _reference_datagram(ref, d, addr, clock)
+            ref._datagram(d, addr, clock)
+            ref._flush()
         new._flush()
         for link in (new, ref):  # heartbeat times differ by when they were handled
             for v in link.vehicles.values():
