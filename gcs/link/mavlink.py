@@ -154,6 +154,7 @@ class MavlinkLink:
         # the per-tick messages stay payload bytes and are read in bulk with numpy (``_tick_data``)
         self.fr = codec.Framer(self.mav, raw_ids=(ID_SENSOR, ID_STATUS), payload_ids=(ID_ATTITUDE, ID_LPN, ID_ALLY, ID_DET))
         self.bulk_min = BULK_MIN
+        self._plan_cache: dict = {}  # the commands' layout per set of vehicles (``_command_plan``)
         sp = self.fr.spec
         for mid, dt in ((ID_LPN, LPN_DTYPE), (ID_ATTITUDE, ATT_DTYPE), (ID_ALLY, ALLY_DTYPE)):
             assert sp(mid).size == dt.itemsize and sp(mid).struct.format.lstrip("<") == "".join(
@@ -649,24 +650,44 @@ class MavlinkLink:
         return self._tick_data(st, b)
 
     def _command_plan(self, k: int, w: dict, ix: np.ndarray, gx: np.ndarray, addrs: list) -> tuple:
+        """The tick's commands as payloads in one buffer, laid out for ``codec.frame_batch``:
+        per ally (``ix``) SET_POSITION_TARGET_LOCAL_NED then CUAS_ALLY_COMMAND, per radar (``gx``)
+        CUAS_SENSOR_COMMAND; the layout and the constant fields are kept while the vehicles do
+        not change, only this tick's values are written."""
+        key = (ix.tobytes(), gx.tobytes())
+        lay = self._plan_cache.get(key)
+        if lay is None:
+            lay = self._plan_cache[key] = self._plan_layout(ix, gx)
+        sp, ac, sc, payload, pstart, psize, msgid, group = lay
+        sp["time_boot_ms"] = codec.tick_ms(k, self.dt_s)
+        sp["vx"], sp["vy"], sp["yaw_rate"] = w["vn"][ix], w["ve"][ix], w["yaw_rate"][ix]
+        ac["tick"] = k
+        ac["eo_rate"], ac["flags"] = w["eo_rate"][ix], w["flags"][ix]
+        if gx.size:
+            sc["tick"] = k
+            sc["rate"] = w["gr_rate"][gx]
+        return addrs, msgid, payload, pstart, psize, group
+
+    def _plan_layout(self, ix: np.ndarray, gx: np.ndarray) -> tuple:
         fr = self.fr
         n, g = ix.shape[0], gx.shape[0]
-        sp = codec.records(fr, 84, n, time_boot_ms=codec.tick_ms(k, self.dt_s), target_system=ix + 1,
-                           target_component=codec.AUTOPILOT_COMPID, coordinate_frame=1, type_mask=TYPE_MASK_VELOCITY,
-                           vx=w["vn"][ix], vy=w["ve"][ix], yaw_rate=w["yaw_rate"][ix])
-        ac = codec.records(fr, 54003, n, tick=k, eo_rate=w["eo_rate"][ix], target_system=ix + 1,
-                           target_component=codec.AUTOPILOT_COMPID, flags=w["flags"][ix])
-        sc = codec.records(fr, 54004, g, tick=k, rate=w["gr_rate"][gx], target_system=codec.SENSOR_SYSID_BASE + 1 + gx,
-                           target_component=codec.PERIPHERAL_COMPID)
-        z84, z03, z04 = sp.dtype.itemsize, ac.dtype.itemsize, sc.dtype.itemsize
-        payload = np.concatenate((sp.view(np.uint8).reshape(-1), ac.view(np.uint8).reshape(-1), sc.view(np.uint8).reshape(-1)))
+        d84, d03, d04 = fr.spec(84).dtype, fr.spec(54003).dtype, fr.spec(54004).dtype
+        z84, z03, z04 = d84.itemsize, d03.itemsize, d04.itemsize
+        payload = np.zeros(n * (z84 + z03) + g * z04, dtype=np.uint8)
+        sp = payload[: n * z84].view(d84)
+        ac = payload[n * z84 : n * (z84 + z03)].view(d03)
+        sc = payload[n * (z84 + z03) :].view(d04)
+        sp["target_system"], sp["target_component"] = ix + 1, codec.AUTOPILOT_COMPID
+        sp["coordinate_frame"], sp["type_mask"] = 1, TYPE_MASK_VELOCITY
+        ac["target_system"], ac["target_component"] = ix + 1, codec.AUTOPILOT_COMPID
+        sc["target_system"], sc["target_component"] = codec.SENSOR_SYSID_BASE + 1 + gx, codec.PERIPHERAL_COMPID
         r = np.arange(n)
         pstart = np.concatenate((np.stack((r * z84, n * z84 + r * z03), axis=1).reshape(-1),
-                                 n * (z84 + z03) + np.arange(g) * z04))
+                                 n * (z84 + z03) + np.arange(g) * z04)).astype(np.int64)
         psize = np.concatenate((np.tile([z84, z03], n), np.full(g, z04))).astype(np.int64)
         msgid = np.concatenate((np.tile([84, 54003], n), np.full(g, 54004))).astype(np.int64)
         group = np.concatenate((np.repeat(r, 2), n + np.arange(g))).astype(np.int64)
-        return addrs, msgid, payload, pstart, psize, group
+        return sp, ac, sc, payload, pstart, psize, msgid, group
 
     def _send_commands(self, plan: tuple) -> None:
         addrs, msgid, payload, pstart, psize, group = plan
