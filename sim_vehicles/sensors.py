@@ -1,4 +1,4 @@
-"""Sensor models of the paper (Section V-C), vectorised over every sensor-target pair.
+"""Sensor models of the paper (Section V-C), over every sensor-target pair (one compiled pass).
 
 Every sensor is a row of a ``SensorTable`` (ground radars first, then for each ally its radar,
 its EO camera and its RF sensor). A sensor detects a target when the target is within its range

@@ -33,9 +33,9 @@ import numpy as np
 from gcs.protocol import codec
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import Scenario, load_scenario
-from sim_vehicles.vehicles import _last_per as _last_valid
 from sim_vehicles.vehicles import (
-    ATTITUDE, GLOBAL_POSITION_INT, HEARTBEAT, LOCAL_POSITION_NED, SYS_STATUS, AllyAutopilots, Counters, world_wire,
+    ATTITUDE, GLOBAL_POSITION_INT, HEARTBEAT, LOCAL_POSITION_NED, SYS_STATUS, AllyAutopilots, Counters, last_valid,
+    world_wire,
 )
 from sim_vehicles.world import World
 
@@ -385,7 +385,7 @@ class Swarm:
                 finite = np.isfinite(rate)
                 for q in np.flatnonzero(~finite).tolist():
                     self.counters.bump("NaN command", f"sensor {codec.SENSOR_SYSID_BASE + 1 + i[q]}")
-                q = _last_valid(i, finite)
+                q = last_valid(i, finite)
                 self.gr_rate[i[q]] = np.clip(rate[q], -1.0, 1.0)
                 self.gr_cmd_tick[i[q]] = rec["tick"][q].astype(np.int64)
 

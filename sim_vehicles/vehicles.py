@@ -229,7 +229,7 @@ class AllyAutopilots:
         nan = ~bad & ~(np.isfinite(vx) & np.isfinite(vy) & np.isfinite(yaw_rate))
         for k in np.flatnonzero(nan).tolist():
             self.counters.bump("NaN setpoint", f"vehicle {i[k] + 1}")
-        q = _last_per(i, ~bad & ~nan)
+        q = last_valid(i, ~bad & ~nan)
         if not q.size:
             return
         a = i[q]
@@ -247,7 +247,7 @@ class AllyAutopilots:
         nan = ~np.isfinite(eo_rate)
         for k in np.flatnonzero(nan).tolist():
             self.counters.bump("NaN command", f"vehicle {i[k] + 1}")
-        q = _last_per(i, ~nan)
+        q = last_valid(i, ~nan)
         a = i[q]
         self.cmd_tick[a] = tick[q]
         self.eo_rate[a] = eo_rate[q]
@@ -449,7 +449,7 @@ class AllyAutopilots:
         return None
 
 
-def _last_per(i: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def last_valid(i: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Rows (indices) of the last valid row of each distinct ``i``."""
     rows = np.flatnonzero(valid)
     if rows.size < 2:

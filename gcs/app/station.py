@@ -546,10 +546,8 @@ class Station:
                 self.line.say(f"cuas gcs: the swarm's clock restarted at tick {after + 1}; taking it over")
                 continue
             if last is not None:
-                vs = [link.vehicles.get(s) for s in range(1, self.n + 1)] if hasattr(link, "vehicles") else []
-                if vs:
-                    up = np.array([v is not None and v.link_up for v in vs], dtype=bool)
-                    since = np.array([v.since_heartbeat_s if v is not None else np.inf for v in vs])
+                if self.n and hasattr(link, "heartbeat_states"):
+                    up, since = link.heartbeat_states(self.n)
                     self._links(int(last.status.tick), up, last.allies.functional, last.allies.pos_m, since)
                 self._commands(last)
                 if self.quit:

@@ -203,6 +203,14 @@ class MavlinkLink:
             v = self.vehicles[sysid] = VehicleState(sysid)
         return v
 
+    def heartbeat_states(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Allies 1..n, at one instant: link up (a heartbeat within ``LOST_AFTER_S``), and the
+        seconds since their last heartbeat (inf for a system never heard)."""
+        get = self.vehicles.get
+        last = np.array([v.last_heartbeat if (v := get(s)) is not None else -np.inf for s in range(1, n + 1)])
+        since = time.monotonic() - last
+        return since < LOST_AFTER_S, since
+
     def allies_online(self) -> list[int]:
         return sorted(s for s, v in self.vehicles.items() if 1 <= s <= codec.MAX_ALLIES and v.link_up)
 
@@ -598,9 +606,7 @@ class MavlinkLink:
             info=info,
             bounds=np.concatenate(([0], np.cumsum(counts))).astype(np.int64),
         )
-        vs = [self.vehicles.get(s) for s in range(1, n + 1)]
-        link_up = np.array([v is not None and v.link_up for v in vs], dtype=bool)
-        since = np.array([v.since_heartbeat_s if v is not None else np.inf for v in vs])
+        link_up, since = self.heartbeat_states(n)
         for t in [t for t in self._batches if t <= st.tick]:
             del self._batches[t]
         return tick_data_from_wire(
