@@ -283,21 +283,8 @@ class Swarm:
             for _, data, _ in got:
                 for pkt in codec.split_packets(data):
                     self.tlog.write(pkt)
-        blob = b"".join([g[1] for g in got])
-        bounds = np.zeros(len(got) + 1, dtype=np.int64)
-        np.cumsum([len(g[1]) for g in got], out=bounds[1:])
-        buf = np.frombuffer(blob, dtype=np.uint8)
+        blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok = codec.scan_burst([g[1] for g in got], [g[0].fr for g in got])
         k = codec.framing_kernels()
-        start, plen, msgid, sysid, compid, signed, dgram, bad = k.scan_datagrams(buf, bounds, codec.crc_extra_table())
-        ok = np.ones(start.shape[0], dtype=bool)
-        if self.cfg.signing_key is not None:  # each endpoint's replay window, in arrival order
-            for j, (i, p, sg, sy, co, d) in enumerate(zip(start.tolist(), plen.tolist(), signed.tolist(), sysid.tolist(),
-                                                          compid.tolist(), dgram.tolist())):
-                ep = got[d][0]
-                if not sg or not ep.mav.check_signature(bytearray(blob[i : i + 25 + p]), sy, co):
-                    ok[j] = False
-                    bad[d] += 1
-                    ep.fr.rejected += 1
         for d in np.flatnonzero(bad).tolist():
             addr = got[d][2]
             self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
@@ -339,17 +326,11 @@ class Swarm:
                     ep.peers[addr] = time.monotonic()
                     peer_d = d
                 continue
-            mid, i, p = int(msgid[j]), int(start[j]), int(plen[j])
-            if mid in RAW_IDS:
-                sp = ep.fr.spec(mid)
-                payload = blob[i + 10 : i + 10 + min(p, sp.size)]
-                value = sp.struct.unpack(payload + bytes(sp.size - len(payload)))
-            else:
-                try:
-                    value = ep.fr.plain.decode(bytearray(blob[i : i + 12 + p + (13 if signed[j] else 0)]))
-                except Exception:  # a packet pymavlink cannot make sense of: counted, never a crash
-                    self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
-                    continue
+            mid, p = int(msgid[j]), int(plen[j])
+            value = ep.fr.value_at(blob, int(start[j]), mid, p, 12 + p + (13 if signed[j] else 0))
+            if value is None:  # a packet pymavlink cannot make sense of: counted, never a crash
+                self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
+                continue
             if j > pos:
                 self._apply(rows, ep_ix, (pos, j))
             pos = j + 1

@@ -284,22 +284,9 @@ class MavlinkLink:
                 self.bytes_received += len(data)
                 self._datagram_one(data, addr, clock)
             return
-        blob = b"".join([p[0] for p in pend])
+        blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok = codec.scan_burst([p[0] for p in pend], [self.fr] * len(pend))
         self.bytes_received += len(blob)
-        bounds = np.zeros(len(pend) + 1, dtype=np.int64)
-        np.cumsum([len(p[0]) for p in pend], out=bounds[1:])
-        buf = np.frombuffer(blob, dtype=np.uint8)
         k = codec.framing_kernels()
-        start, plen, msgid, sysid, compid, signed, dgram, bad = k.scan_datagrams(buf, bounds, codec.crc_extra_table())
-        ok = np.ones(start.shape[0], dtype=bool)
-        if self.mav.signing.secret_key is not None:  # signatures in arrival order (the replay window)
-            check = self.mav.check_signature
-            for j, (i, p, sg, sy, co, d) in enumerate(zip(start.tolist(), plen.tolist(), signed.tolist(), sysid.tolist(),
-                                                          compid.tolist(), dgram.tolist())):
-                if not sg or not check(bytearray(blob[i : i + 25 + p]), sy, co):
-                    ok[j] = False
-                    bad[d] += 1
-                    self.fr.rejected += 1
         for d in np.flatnonzero(bad).tolist():
             addr = pend[d][1]
             self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
@@ -337,19 +324,13 @@ class MavlinkLink:
                 self._file(mid, rows[ral[h] : ral[h + 1]].reshape(hi - lo, size), s[sel].tolist(), tick[sel].tolist())
         decode_failed = 0
         for j in other:
-            mid, sy, i, p = int(msgid[j]), int(sysid[j]), int(start[j]), int(plen[j])
-            if mid == ID_STATUS:
-                sp = self.fr.spec(mid)
-                payload = blob[i + 10 : i + 10 + min(p, sp.size)]
-                value = sp.struct.unpack(payload + bytes(sp.size - len(payload)))
-            else:
-                try:
-                    value = self.fr.plain.decode(bytearray(blob[i : i + 12 + p + (13 if signed[j] else 0)]))
-                except Exception:  # a packet pymavlink cannot make sense of: counted, never a crash
-                    decode_failed += 1
-                    addr = pend[int(dgram[j])][1]
-                    self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
-                    continue
+            mid, sy, p = int(msgid[j]), int(sysid[j]), int(plen[j])
+            value = self.fr.value_at(blob, int(start[j]), mid, p, 12 + p + (13 if signed[j] else 0))
+            if value is None:
+                decode_failed += 1
+                addr = pend[int(dgram[j])][1]
+                self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
+                continue
             self._handle(mid, sy, value, clock[int(dgram[j])])
         self.messages_received += n_ok - decode_failed
 

@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import NamedTuple
 
 import numpy as np
 
@@ -731,24 +732,72 @@ class Framer:
                     bad += 1
                     i += total
                     continue
-            if msgid in self.raw_ids or msgid in self.payload_ids:
-                payload = data[i + 10 : i + 10 + plen]
-                if plen < sp.size:
-                    payload = payload + bytes(sp.size - plen)
-                elif plen > sp.size:
-                    payload = payload[: sp.size]
-                out.append((msgid, sysid, compid, payload if msgid in self.payload_ids else sp.struct.unpack(payload)))
+            m = self.value_at(data, i, msgid, plen, total)
+            if m is None:
+                bad += 1
             else:
-                try:
-                    m = self.plain.decode(bytearray(data[i : i + total]))
-                except Exception:
-                    bad += 1
-                    i += total
-                    continue
                 out.append((msgid, sysid, compid, m))
             i += total
         self.bad += bad
         return out, bad
+
+    def value_at(self, data: bytes, i: int, msgid: int, plen: int, total: int):
+        """The value ``parse`` gives for the checked packet ``data[i:i + total]``: the wire tuple
+        for the raw ids, the zero-padded payload for the payload ids, else a pymavlink message;
+        None if pymavlink cannot make sense of it."""
+        if msgid in self.raw_ids or msgid in self.payload_ids:
+            sp = self.specs.get(msgid) or self.spec(msgid)
+            payload = data[i + 10 : i + 10 + plen]
+            if plen < sp.size:
+                payload = payload + bytes(sp.size - plen)
+            elif plen > sp.size:
+                payload = payload[: sp.size]
+            return payload if msgid in self.payload_ids else sp.struct.unpack(payload)
+        try:
+            return self.plain.decode(bytearray(data[i : i + total]))
+        except Exception:  # a packet pymavlink cannot make sense of: never a crash
+            return None
+
+
+class Burst(NamedTuple):
+    """The packets of a burst of datagrams (``scan_burst``): per packet its place in ``blob``,
+    header fields and datagram; ``ok`` where it passed every check; bad packets per datagram."""
+
+    blob: bytes
+    buf: np.ndarray
+    start: np.ndarray
+    plen: np.ndarray
+    msgid: np.ndarray
+    sysid: np.ndarray
+    compid: np.ndarray
+    signed: np.ndarray
+    dgram: np.ndarray
+    bad: np.ndarray
+    ok: np.ndarray
+
+
+def scan_burst(datagrams: list[bytes], framers: list[Framer]) -> Burst:
+    """Every packet of ``datagrams`` found and checked in one compiled call (framing and CRC,
+    the rules of ``Framer.parse``); then, for datagram ``d`` received by ``framers[d]`` with a
+    signing key, the signatures in arrival order (that endpoint's replay window): a rejected
+    packet is counted bad and on its framer, as ``parse`` counts it."""
+    blob = b"".join(datagrams)
+    bounds = np.zeros(len(datagrams) + 1, dtype=np.int64)
+    np.cumsum([len(d) for d in datagrams], out=bounds[1:])
+    buf = np.frombuffer(blob, dtype=np.uint8)
+    start, plen, msgid, sysid, compid, signed, dgram, bad = framing_kernels().scan_datagrams(buf, bounds, crc_extra_table())
+    ok = np.ones(start.shape[0], dtype=bool)
+    if any(fr.mav.signing.secret_key is not None for fr in framers):
+        for j, (i, p, sg, sy, co, d) in enumerate(zip(start.tolist(), plen.tolist(), signed.tolist(), sysid.tolist(),
+                                                      compid.tolist(), dgram.tolist())):
+            fr = framers[d]
+            if fr.mav.signing.secret_key is None:
+                continue
+            if not sg or not fr.mav.check_signature(bytearray(blob[i : i + 25 + p]), sy, co):
+                ok[j] = False
+                bad[d] += 1
+                fr.rejected += 1
+    return Burst(blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok)
 
 
 def records(fr: Framer, msgid: int, n: int, **columns) -> np.ndarray:
