@@ -265,10 +265,14 @@ class Swarm:
             for ep, data, addr in got:
                 self._datagram(ep, data, addr)
 
-    def _datagram(self, ep: Endpoint, data: bytes, addr) -> None:
+    def _record_in(self, data: bytes) -> None:
+        """A received datagram's packets into the tlog (when one is written)."""
         if self.tlog is not None:
             for pkt in codec.split_packets(data):
                 self.tlog.write(pkt)
+
+    def _datagram(self, ep: Endpoint, data: bytes, addr) -> None:
+        self._record_in(data)
         items, bad = ep.fr.parse(data)
         if bad:
             self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
@@ -279,10 +283,8 @@ class Swarm:
             self._handle(ep, item, addr)
 
     def _intake(self, got: list) -> None:
-        if self.tlog is not None:
-            for _, data, _ in got:
-                for pkt in codec.split_packets(data):
-                    self.tlog.write(pkt)
+        for _, data, _ in got:
+            self._record_in(data)
         blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok = codec.scan_burst([g[1] for g in got], [g[0].fr for g in got])
         k = codec.framing_kernels()
         for d in np.flatnonzero(bad).tolist():
@@ -297,7 +299,7 @@ class Swarm:
         ep_ix = np.array([g[0].index for g in got], dtype=np.int64)[dgram]
         hot = np.zeros(start.shape[0], dtype=np.int64)  # 0: one at a time; 1, 2, 3: 84, 54003, 54004 in bulk
         rows = {}
-        for code, mid, kind, at in ((1, 84, 0, 13), (2, 54003, 0, 2), (3, 54004, 1, 2)):
+        for code, mid, kind in ((1, 84, 0), (2, 54003, 0), (3, 54004, 1)):
             sel = np.flatnonzero(ok & (msgid == mid) & (ep_kind == kind))
             if sel.size:
                 r = k.gather_payloads(buf, start[sel], plen[sel], self.clock.fr.spec(mid).size)

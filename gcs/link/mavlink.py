@@ -291,7 +291,7 @@ class MavlinkLink:
             addr = pend[d][1]
             self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
         s = sysid
-        known = (s <= self._max_ally) | (s == codec.CLOCK_SYSID) | ((s > codec.SENSOR_SYSID_BASE) & (s <= self._max_sensor))
+        known = self._known(s)
         tm = self.dt_s * 1000.0  # LPN and ATTITUDE carry their tick as time_boot_ms
         kind, order, hb, rows, row_at, tick = k.sort_burst(buf, start, plen, msgid, sysid, ok, known, HOT_IDS,
                                                            self._hot_sizes, HOT_TICK_AT, np.array([tm, tm, 0.0, 0.0, 0.0]))
@@ -340,7 +340,7 @@ class MavlinkLink:
             self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
         self.messages_received += len(items)
         for mid, s, comp, m in items:
-            if s > self._max_ally and s != codec.CLOCK_SYSID and not (codec.SENSOR_SYSID_BASE < s <= self._max_sensor):
+            if not self._known(s):
                 self._bump("packet from an unknown system", f"sysid {s}")
                 continue
             v = self.vehicles.get(s)
@@ -350,10 +350,7 @@ class MavlinkLink:
                 v.addr = addr
             v.compid = comp
             if mid == ID_LPN or mid == ID_ATTITUDE:  # payload bytes: time_boot_ms first
-                t = int(round(int.from_bytes(m[:4], "little") / (self.dt_s * 1000.0)))
-                b = self._batches.get(t)
-                if b is None:
-                    b = self._batches[t] = _Batch()
+                b = self._batch(int(round(int.from_bytes(m[:4], "little") / (self.dt_s * 1000.0))))
                 if mid == ID_LPN:
                     b.lpn[s] = m
                     v.last["LOCAL_POSITION_NED"] = m
@@ -362,10 +359,7 @@ class MavlinkLink:
                     v.last["ATTITUDE"] = m
             elif mid == ID_DET or mid == ID_ALLY or mid == ID_SENSOR:
                 at = ALLY_TICK_AT if mid == ID_ALLY else 0
-                tick = m[0] if mid == ID_SENSOR else int.from_bytes(m[at : at + 4], "little")
-                b = self._batches.get(tick)
-                if b is None:
-                    b = self._batches[tick] = _Batch()
+                b = self._batch(m[0] if mid == ID_SENSOR else int.from_bytes(m[at : at + 4], "little"))
                 if mid == ID_DET:
                     b.det[(s, m[self._det_part_at])] = m
                 elif mid == ID_ALLY:
@@ -394,14 +388,23 @@ class MavlinkLink:
         t = ticks[0]
         one_tick = ticks.count(t) == n
         for t in ([t] if one_tick else sorted(set(ticks))):
-            b = self._batches.get(t)
-            if b is None:
-                b = self._batches[t] = _Batch()
+            b = self._batch(t)
             slot = {ID_LPN: b.lpn, ID_ATTITUDE: b.att, ID_ALLY: b.ally, ID_DET: b.det, ID_SENSOR: b.sensor}[mid]
             if one_tick:
                 slot.update(zip(keys, values))
             else:
                 slot.update((key, val) for key, val, x in zip(keys, values, ticks) if x == t)
+
+    def _known(self, s):
+        """Is ``s`` (a sysid, or an array of them) a system of the trial: an ally, a ground
+        sensor or the clock? Before the first trial every ally and sensor id is."""
+        return (s <= self._max_ally) | (s == codec.CLOCK_SYSID) | ((s > codec.SENSOR_SYSID_BASE) & (s <= self._max_sensor))
+
+    def _batch(self, tick: int) -> _Batch:
+        b = self._batches.get(tick)
+        if b is None:
+            b = self._batches[tick] = _Batch()
+        return b
 
     def _handle(self, mid: int, s: int, m, clock: bool) -> None:
         """One message that is not a per-tick one (its sender is already noted by ``_flush``)."""

@@ -726,12 +726,10 @@ class Framer:
                 bad += 1
                 i += 1
                 continue
-            if key is not None:
-                if not signed or not self.mav.check_signature(bytearray(data[i : i + total]), sysid, compid):
-                    self.rejected += 1
-                    bad += 1
-                    i += total
-                    continue
+            if key is not None and not self.accepts_signature(data, i, total, signed, sysid, compid):
+                bad += 1
+                i += total
+                continue
             m = self.value_at(data, i, msgid, plen, total)
             if m is None:
                 bad += 1
@@ -740,6 +738,14 @@ class Framer:
             i += total
         self.bad += bad
         return out, bad
+
+    def accepts_signature(self, data: bytes, i: int, total: int, signed: int, sysid: int, compid: int) -> bool:
+        """With a key: is the checked packet ``data[i:i + total]`` signed, correctly and freshly
+        (the replay window moves)? A rejected one is counted in ``rejected``."""
+        if signed and self.mav.check_signature(bytearray(data[i : i + total]), sysid, compid):
+            return True
+        self.rejected += 1
+        return False
 
     def value_at(self, data: bytes, i: int, msgid: int, plen: int, total: int):
         """The value ``parse`` gives for the checked packet ``data[i:i + total]``: the wire tuple
@@ -791,12 +797,9 @@ def scan_burst(datagrams: list[bytes], framers: list[Framer]) -> Burst:
         for j, (i, p, sg, sy, co, d) in enumerate(zip(start.tolist(), plen.tolist(), signed.tolist(), sysid.tolist(),
                                                       compid.tolist(), dgram.tolist())):
             fr = framers[d]
-            if fr.mav.signing.secret_key is None:
-                continue
-            if not sg or not fr.mav.check_signature(bytearray(blob[i : i + 25 + p]), sy, co):
+            if fr.mav.signing.secret_key is not None and not fr.accepts_signature(blob, i, 25 + p, sg, sy, co):
                 ok[j] = False
                 bad[d] += 1
-                fr.rejected += 1
     return Burst(blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok)
 
 

@@ -9,8 +9,9 @@ compare them byte for byte). Only integer operations.
 The ground station's link reads a tick's ~60 datagrams in one call too (``scan_datagrams``,
 ``gather_payloads``). Per datagram, a compiled scan was no faster than ``codec.Framer.parse``
 (``struct`` and ``fastcrc``: 14.5 against 13.7 us for a two-packet datagram) once the call's
-numpy and dispatch overheads were paid; it pays when all of a tick's datagrams go in one call,
-which is how the link uses it (the swarm's endpoints, one datagram or two each, use ``parse``).
+numpy and dispatch overheads were paid; it pays when all of a large burst's datagrams go in one
+call, which is how the link and the swarm use it (``codec.scan_burst``; small bursts go through
+``parse``).
 
 - ``frame_packets``: unsigned MAVLink 2 packets (header, payload cut of its trailing zeros, CRC
   with the message's CRC extra) from payloads laid out in one buffer, each endpoint's sequence
@@ -38,14 +39,13 @@ _jit = njit(cache=True, error_model="numpy")
 def crc_accumulate(buf, lo, hi, crc):
     """MAVLink's CRC-16/MCRF4XX of ``buf[lo:hi]`` continued from ``crc``."""
     for k in range(lo, hi):
-        tmp = (buf[k] ^ crc) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+        crc = _crc_byte(buf[k], crc)
     return crc
 
 
 @_jit
 def _crc_byte(b, crc):
+    """One byte into MAVLink's CRC (the X.25 step)."""
     tmp = (b ^ crc) & 0xFF
     tmp = (tmp ^ (tmp << 4)) & 0xFF
     return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
