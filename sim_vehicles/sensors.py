@@ -193,24 +193,19 @@ def sense(
     Targets are the allies (rows ``0..n_allies-1``) followed by the enemies; ``pair_allowed`` is
     ``allowed_pairs(...)`` of the trial.
     """
-    kind = table.kind
+    k = _kernels()
     # the pairs in range and allowed, and the field of view: the angle between dp and the
     # boresight is at most half the field of view, i.e. cos(angle) >= cos(half_fov)
-    # (omnidirectional sensors have cos(half_fov) = -1); one compiled pass over all pairs
-    si, ti, dpx, dpy, dist, keep = _kernels().sense_pairs(
+    # (omnidirectional sensors have cos(half_fov) = -1); then the detection draws, the noise
+    # h(dp) and the payloads: compiled passes over the pairs, the random draws from numpy
+    n_draws = k.count_pairs(sensor_pos_m, table.range2_m2, sensor_active, target_pos_m, target_visible, pair_allowed)
+    si, ti, dpx, dpy, dist = k.detect_pairs(
         sensor_pos_m, np.cos(sensor_heading_rad), np.sin(sensor_heading_rad), table.cos_half_fov, table.range2_m2,
-        sensor_active, target_pos_m, target_visible, pair_allowed)
-    keep &= rng.random(si.shape[0]) < table.prob[si]
-    si, ti, dist = si[keep], ti[keep], dist[keep]
-    dp = np.stack((dpx[keep], dpy[keep]), axis=1)
+        sensor_active, target_pos_m, target_visible, pair_allowed, rng.random(n_draws), table.prob)
     u = rng.random((si.shape[0], 2))
-    pos = target_pos_m[ti] + noise(dp, np.maximum(dist, 1e-9), u, params)
-    is_enemy = ti >= n_allies
-    payload = np.full(si.shape[0], NO_PAYLOAD, dtype=np.int64)
-    ident = is_enemy & (kind[si] == EO) & (dist <= params.r_eo_payload_m)
-    payload[ident] = target_payload[ti[ident]]
-    truth_kind = np.where(is_enemy, TRUTH_ENEMY, TRUTH_ALLY)
-    truth_index = np.where(is_enemy, ti - n_allies, ti)
+    pos, payload, truth_kind, truth_index = k.place(
+        si, ti, dpx, dpy, dist, u, target_pos_m, params.d_de_m, params.d_ae_rad, table.kind, EO,
+        params.r_eo_payload_m, n_allies, target_payload, NO_PAYLOAD, TRUTH_ALLY, TRUTH_ENEMY)
 
     if params.clutter_per_scan > 0.0:
         counts = rng.poisson(params.clutter_per_scan, size=len(table)) * sensor_active

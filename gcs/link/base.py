@@ -121,11 +121,8 @@ def tick_data_from_wire(
         since_heartbeat_s=np.zeros(n) if since_heartbeat_s is None else since_heartbeat_s,
     )
     gr_pos_m = np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2)
-    spos = np.empty((det.endpoint.size, 2))
-    is_gr = det.endpoint < n_gr
-    spos[is_gr] = gr_pos_m[det.endpoint[is_gr]]
-    spos[~is_gr] = pos[det.endpoint[~is_gr] - n_gr]
-    det_pos = codec.offsets_to_local(det.offsets, spos, det.res_mm)
+    spos_all = np.concatenate((gr_pos_m, pos))  # every endpoint's position: radars, then allies
+    det_pos = codec.offsets_to_local(det.offsets, spos_all.take(det.endpoint, axis=0), det.res_mm)
     payload = codec.info_payload(det.info)
     # rows are sorted by endpoint, then by slot within an endpoint: one search finds every scan
     key = det.endpoint * 4 + codec.info_slot(det.info)
@@ -142,7 +139,6 @@ def tick_data_from_wire(
         return [f"gr-{g + 1}" for g in gr.tolist()] + [
             f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
 
-    spos_all = np.concatenate((gr_pos_m, pos))
     scans = ScanList.from_spans(t_s, sensor_ids, codes, spos_all.take(owner, axis=0), b[start], b[end], det_pos, payload)
     status = TrialStatus(
         tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=allies.reward.astype(float),

@@ -512,12 +512,11 @@ def det_wire(det_sensor, det_pos_m, det_payload, sensor_kind, sensor_owner, n_gr
     owner = np.asarray(sensor_owner)[det_sensor]
     endpoint = np.where(is_gr, det_sensor, n_gr + owner)
     slot = np.where(is_gr, 0, np.asarray(sensor_kind)[det_sensor] - 1)
-    spos = np.empty((det_sensor.size, 2))
-    if det_sensor.size:
-        gr = np.asarray(gr_pos_wire_m, dtype=np.float64).reshape(-1, 2)
-        al = np.asarray(ally_pos_wire_m, dtype=np.float64).reshape(-1, 2)
-        spos[is_gr] = gr[det_sensor[is_gr]]
-        spos[~is_gr] = al[owner[~is_gr]]
+    # each detection's endpoint position (radars, then allies; ``take``: numpy's boolean-mask
+    # assignment of rows is ~30x slower)
+    gr = np.asarray(gr_pos_wire_m, dtype=np.float64).reshape(-1, 2)
+    al = np.asarray(ally_pos_wire_m, dtype=np.float64).reshape(-1, 2)
+    spos = np.concatenate((gr, al)).take(endpoint, axis=0)
     return DetWire(
         res_mm=res_mm,
         endpoint=endpoint,
