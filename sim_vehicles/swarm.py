@@ -20,6 +20,7 @@ the batch's messages). HEARTBEAT, SYS_STATUS, GLOBAL_POSITION_INT flow at wall-t
 
 from __future__ import annotations
 
+import select
 import selectors
 import socket
 import struct
@@ -44,6 +45,7 @@ RAW_IDS = (84, 54003, 54004, 54005)  # the per-tick commands: parsed to wire tup
 STATE_OK, STATE_INCOMPLETE, STATE_STALE, STATE_ERROR, STATE_REALTIME = 0, 1, 2, 3, 4
 OP_STEP, OP_RESET, OP_QUERY = 0, 1, 2
 POLL_S = 0.05  # lockstep: how often the vehicle sockets are read between step requests
+BURST_POLL_S = 0.0003  # lockstep: while commands arrive, how often the vehicle sockets are read
 BULK_MIN = 32  # datagrams in a burst from which the bulk intake costs less (machine A: ~29)
 STREAM_ROUND_S = 0.25  # wall-time streams go out in rounds
 DEFAULT_STREAMS_S = {HEARTBEAT: 1.0, SYS_STATUS: 1.0, GLOBAL_POSITION_INT: 0.25}
@@ -141,6 +143,12 @@ class Swarm:
         self.fleet = AllyAutopilots(self.d, self.world, self.counters, lockstep=cfg.lockstep)
         self.red = RedLink(cfg.host, cfg.red_port)
         self.sel = selectors.DefaultSelector()
+        # lockstep: the vehicle sockets in an epoll of their own, which wakes the loop once when
+        # a tick's commands start to arrive, and says which sockets have something to read
+        self._vpoll = select.epoll() if cfg.lockstep else None
+        self._vfd: dict[int, Endpoint] = {}
+        if self._vpoll is not None:
+            self.sel.register(self._vpoll, selectors.EVENT_READ, None)
         self.allies: list[Endpoint] = []
         self.sensors: list[Endpoint] = []
         self.clock = self._endpoint("clock", 0, codec.CLOCK_SYSID, codec.CLOCK_COMPID, 250)
@@ -166,10 +174,13 @@ class Swarm:
     def _endpoint(self, kind: str, index: int, sysid: int, compid: int, offset: int) -> Endpoint:
         port = self.cfg.port_base + offset if self.cfg.port_base else 0
         ep = Endpoint(self.cfg.host, port, sysid, compid, self.cfg.signing_key, kind, index)
-        # lockstep: only the clock wakes the loop; vehicle sockets are drained at each step
-        # request and every POLL_S (one wake-up per tick instead of one per datagram)
+        # lockstep: the clock wakes the loop, and the vehicles' epoll once when a tick's commands
+        # start to arrive (``_burst``); they are read at each step request and every POLL_S too
         if kind == "clock" or not self.cfg.lockstep:
             self.sel.register(ep.sock, selectors.EVENT_READ, ep)
+        else:
+            self._vpoll.register(ep.sock.fileno(), select.EPOLLIN)
+            self._vfd[ep.sock.fileno()] = ep
         return ep
 
     def _new_trial(self) -> None:
@@ -242,12 +253,7 @@ class Swarm:
     # -- incoming -------------------------------------------------------------------------
 
     def _drain_all(self, eps: list) -> None:
-        """Read every datagram waiting at the endpoints ``eps`` and handle them in arrival order
-        (endpoint by endpoint). A burst of ``BULK_MIN`` datagrams or more (a lockstep tick of a
-        large swarm) goes through ``_intake``: all their packets found and checked in one
-        compiled call, the per-tick commands to their own vehicle applied in bulk; a smaller
-        one datagram by datagram (``_datagram``), which costs less below that size. Both leave
-        the same state (``tests/sim_vehicles/test_swarm_intake.py``)."""
+        """Read every datagram waiting at the endpoints ``eps`` and handle them (``_handle_got``)."""
         got = []
         for ep in eps:
             recv = ep.sock.recvfrom
@@ -259,6 +265,56 @@ class Swarm:
                 except OSError:
                     break
                 got.append((ep, data, addr))
+        self._handle_got(got)
+
+    def _recv_ready(self) -> list:
+        """Lockstep: one datagram from each vehicle socket that has one (the epoll says which)."""
+        got = []
+        vfd = self._vfd
+        for fd, _ in self._vpoll.poll(0):
+            ep = vfd.get(fd)
+            if ep is None:
+                continue
+            try:
+                data, addr = ep.sock.recvfrom(65536)
+            except OSError:  # BlockingIOError included: read meanwhile
+                continue
+            got.append((ep, data, addr))
+        return got
+
+    def _drain_vehicles(self) -> None:
+        """Lockstep: read and handle every datagram waiting at the vehicle sockets."""
+        got = []
+        while True:
+            new = self._recv_ready()
+            if not new:
+                break
+            got += new
+        self._handle_got(got)
+
+    def _burst(self) -> None:
+        """Lockstep: a tick's commands are arriving (the vehicles' epoll woke the loop). Read them
+        as they come, every ``BURST_POLL_S``, and handle every ``BULK_MIN`` at once while the GCS
+        is still sending, until the clock's request is there or a round brings nothing: the step
+        request then finds most of them handled."""
+        got = []
+        clock = [self.clock.sock]
+        while True:
+            new = self._recv_ready()
+            got += new
+            if len(got) >= BULK_MIN:
+                self._handle_got(got)
+                got = []
+            if not new or select.select(clock, [], [], BURST_POLL_S)[0]:
+                break
+        self._handle_got(got)
+
+    def _handle_got(self, got: list) -> None:
+        """Received datagrams ``(endpoint, data, addr)``, in arrival order. A burst of ``BULK_MIN``
+        or more (a lockstep tick of a large swarm) goes through ``_intake``: all their packets
+        found and checked in one compiled call, the per-tick commands to their own vehicle
+        applied in bulk; a smaller one datagram by datagram (``_datagram``), which costs less
+        below that size. Both leave the same state (``tests/sim_vehicles/test_swarm_intake.py``)."""
         if len(got) >= BULK_MIN:
             self._intake(got)
         else:
@@ -495,7 +551,7 @@ class Swarm:
             return
         have = lambda: int(self.fleet.commanded(k, self.dt_s).sum() + (self.gr_cmd_tick == k).sum())  # noqa: E731
         if have() < m.n_commands:
-            self._drain_all(self.sensors[: w.n_gr] + self.allies[: w.n_allies])
+            self._drain_vehicles()
             if have() < m.n_commands:
                 self._status(m.request_id, STATE_INCOMPLETE, 0, addr)
                 return
@@ -677,6 +733,9 @@ class Swarm:
                     self._drain_all(self.sensors + self.allies)
             timeout = max(0.0, min(wake - time.monotonic(), 0.5))
             ready = [key.data for key, _ in self.sel.select(timeout)]
+            if None in ready:  # the vehicles' epoll: commands are arriving
+                ready.remove(None)
+                self._burst()
             if ready:
                 self._drain_all(ready)
 
@@ -689,6 +748,12 @@ class Swarm:
                 pass
             ep.sock.close()
         self.red.close()
+        if self._vpoll is not None:
+            try:
+                self.sel.unregister(self._vpoll)
+            except (KeyError, ValueError):
+                pass
+            self._vpoll.close()
         if self.tlog is not None:
             self.tlog.close()
         if self.detlog is not None:

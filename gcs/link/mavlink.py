@@ -34,6 +34,7 @@ from sim_vehicles.world import AllyActions
 LOST_AFTER_S = 3.0
 TYPE_MASK_VELOCITY = 1 | 2 | 4 | 64 | 128 | 256 | 1024  # ignore position, acceleration, yaw; use velocity and yaw rate
 MAX_DATAGRAM = 1400
+BURST_POLL_S = 0.0003  # while a batch arrives, how often the main socket is read
 BULK_MIN = 20  # datagrams in a burst from which the bulk receive path costs less (machine A: ~18)
 ID_HEARTBEAT, ID_ATTITUDE, ID_LPN, ID_ACK, ID_PARAM_VALUE = 0, 30, 32, 77, 22
 ID_DET, ID_ALLY, ID_SENSOR, ID_STATUS = 54000, 54001, 54002, 54006
@@ -241,28 +242,60 @@ class MavlinkLink:
 
     def _wait_ctrl(self, timeout_s: float) -> None:
         """Wait for the clock's reply on the control socket and queue it (the next ``pump``
-        handles it with the batch)."""
-        try:
-            data, addr = self.ctrl.recvfrom(65536)
-        except BlockingIOError:
-            # direct link: sleep on the control socket alone, so the batch's datagrams arriving on
-            # the main socket do not wake us one by one; through a proxy the status may come to
-            # the main socket, then watch both
-            watch = [self.ctrl] if self._status_on_ctrl else [self.ctrl, self.sock]
-            r, _, _ = select.select(watch, [], [], timeout_s)
-            if self.ctrl not in r:
-                return
+        handles it with the rest of the batch).
+
+        Direct link: the batch's datagrams reach the main socket before the status that closes
+        it. The first of them wakes us; from then on the main socket is read every
+        ``BURST_POLL_S`` (a sleep on the control socket alone, so the datagrams do not wake us
+        one by one) and every ``bulk_min`` datagrams are handled at once, while the swarm is
+        still sending the rest: when the status comes, most of the batch is filed. Through a
+        proxy the status may come to the main socket: then both are watched."""
+        deadline = time.monotonic() + timeout_s
+        ctrl, sock = self.ctrl, self.sock
+        burst = False
+        while True:
             try:
-                data, addr = self.ctrl.recvfrom(65536)
+                data, addr = ctrl.recvfrom(65536)
+                break
             except BlockingIOError:
+                pass
+            left = deadline - time.monotonic()
+            if left <= 0:
                 return
+            if not self._status_on_ctrl:
+                r, _, _ = select.select([ctrl, sock], [], [], left)
+                if ctrl not in r:
+                    return
+                continue
+            if not burst:
+                r, _, _ = select.select([ctrl, sock], [], [], left)
+                if not r:
+                    return
+                burst = sock in r
+                continue
+            self._read_sock()
+            if len(self._pending) >= self.bulk_min:
+                self._flush()
+            select.select([ctrl], [], [], min(left, BURST_POLL_S))
         self._datagram(data, addr, clock=True)
         while True:
             try:
-                data, addr = self.ctrl.recvfrom(65536)
+                data, addr = ctrl.recvfrom(65536)
             except BlockingIOError:
                 break
             self._datagram(data, addr, clock=True)
+
+    def _read_sock(self) -> int:
+        """Queue every datagram waiting at the main socket; returns how many."""
+        recv, pend = self.sock.recvfrom, self._pending
+        n = 0
+        while True:
+            try:
+                data, addr = recv(65536)
+            except BlockingIOError:
+                return n
+            pend.append((data, addr, False))
+            n += 1
 
     def _datagram(self, data: bytes, addr, clock: bool = False) -> None:
         """A received datagram: queued, handled with the others of its burst by ``_flush``."""
