@@ -890,10 +890,7 @@ def detections_from_payloads(payloads: list[bytes], counts_per_endpoint_parts: l
     if not payloads:
         return 100, np.zeros((0, 2), dtype=np.int16), np.zeros(0, dtype=np.uint8), np.zeros(len(counts_per_endpoint_parts), dtype=np.int64)
     rec = np.frombuffer(b"".join(payloads), dtype=DET_DTYPE)
-    count = np.minimum(rec["count"].astype(np.int64), DET_PER_MSG)
-    mask = np.arange(DET_PER_MSG)[None, :] < count[:, None]
-    offsets = np.stack((rec["dx"][mask], rec["dy"][mask]), axis=1)
-    info = rec["info"][mask]
-    owner = np.repeat(np.arange(len(counts_per_endpoint_parts)), counts_per_endpoint_parts)
-    rows = np.bincount(owner, weights=count, minlength=len(counts_per_endpoint_parts)).astype(np.int64)
+    offsets, info, rows = framing_kernels().unpack_detections(
+        rec["count"], rec["dx"], rec["dy"], rec["info"], np.asarray(counts_per_endpoint_parts, dtype=np.int64),
+        DET_PER_MSG)
     return int(rec["res_mm"][0]), offsets, info, rows

@@ -245,6 +245,33 @@ def sort_burst(buf, start, plen, msgid, sysid, ok, known, hot_ids, hot_sizes, ti
     return kind, order, bounds, rows, row_at, tick
 
 
+@_jit
+def unpack_detections(count, dx, dy, info, parts, per_msg):
+    """One tick's CUAS_DETECTIONS records (fields ``count``, ``dx``, ``dy``, ``info`` of
+    ``codec.DET_DTYPE``), endpoint by endpoint (``parts[e]`` messages each): the detections in
+    order as ``offsets (K, 2) int16, info (K,) uint8`` and the number of each endpoint's."""
+    m = count.shape[0]
+    total = 0
+    for r in range(m):
+        total += min(count[r], per_msg)
+    offsets = np.empty((total, 2), dtype=np.int16)
+    out_info = np.empty(total, dtype=np.uint8)
+    rows = np.zeros(parts.shape[0], dtype=np.int64)
+    k = 0
+    r = 0
+    for e in range(parts.shape[0]):
+        for _ in range(parts[e]):
+            c = min(count[r], per_msg)
+            for j in range(c):
+                offsets[k, 0] = dx[r, j]
+                offsets[k, 1] = dy[r, j]
+                out_info[k] = info[r, j]
+                k += 1
+            rows[e] += c
+            r += 1
+    return offsets, out_info, rows
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the codec uses."""
     u8, i64 = np.zeros(64, dtype=np.uint8), np.zeros(4, dtype=np.int64)
@@ -256,6 +283,10 @@ def compile_all() -> None:
         gather_payloads(buf, i64[:1], i64[:1], 28)
         b1 = np.ones(1, dtype=np.bool_)
         sort_burst(buf, i64[:1], i64[:1], i64[:1], i64[:1], b1, b1, i64[:2], i64[:2] + 4, i64[:2], np.zeros(2))
+    from gcs.protocol.codec import DET_DTYPE, DET_PER_MSG
+
+    rec = np.frombuffer(bytes(DET_DTYPE.itemsize), dtype=DET_DTYPE)  # joined payloads: read-only
+    unpack_detections(rec["count"], rec["dx"], rec["dy"], rec["info"], np.ones(1, dtype=np.int64), DET_PER_MSG)
 
 
 if __name__ == "__main__":

@@ -90,3 +90,38 @@ def test_records_are_the_struct_layout():
         assert sp.dtype.itemsize == sp.size
     rec = codec.records(f, 32, 2, time_boot_ms=[5, 6], x=[1.5, -2.0], vz=0.25)
     assert rec[1].tobytes() == struct.pack("<Iffffff", 6, -2.0, 0, 0, 0, 0, 0.25)
+
+
+def _unpack_arrays(payloads, parts):
+    """The numpy code ``detections_from_payloads`` was written from (kept as the reference)."""
+    rec = np.frombuffer(b"".join(payloads), dtype=codec.DET_DTYPE)
+    count = np.minimum(rec["count"].astype(np.int64), codec.DET_PER_MSG)
+    mask = np.arange(codec.DET_PER_MSG)[None, :] < count[:, None]
+    offsets = np.stack((rec["dx"][mask], rec["dy"][mask]), axis=1)
+    owner = np.repeat(np.arange(len(parts)), parts)
+    rows = np.bincount(owner, weights=count, minlength=len(parts)).astype(np.int64)
+    return offsets, rec["info"][mask], rows
+
+
+@FUZZ
+@given(st.lists(st.integers(0, 130), min_size=1, max_size=12), st.integers(0, 2**32 - 1), st.booleans())
+def test_detections_cross_the_wire_and_back(counts, seed, damage):
+    # detection_records splits each endpoint's detections into parts of DET_PER_MSG;
+    # detections_from_payloads gives them back in order, with each endpoint's count
+    rng = np.random.default_rng(seed)
+    k = sum(counts)
+    det = codec.DetWire(res_mm=137, endpoint=np.repeat(np.arange(len(counts)), counts),
+                        offsets=rng.integers(-32767, 32768, (k, 2)).astype(np.int16),
+                        info=rng.integers(0, 256, k).astype(np.uint8),
+                        bounds=np.concatenate(([0], np.cumsum(counts))).astype(np.int64))
+    rec, parts = codec.detection_records(7, det)
+    if damage and len(rec):  # a count beyond the message's room is read as the room
+        rec["count"][rng.integers(len(rec))] = 255
+    payloads = [r.tobytes() for r in rec]
+    res, offsets, info, rows = codec.detections_from_payloads(payloads, parts.tolist())
+    ref = _unpack_arrays(payloads, parts.tolist()) if payloads else (np.zeros((0, 2)), np.zeros(0), np.zeros(len(counts)))
+    assert np.array_equal(offsets, ref[0]) and np.array_equal(info, ref[1]) and np.array_equal(rows, ref[2])
+    if not damage:
+        assert res == 137 or not payloads
+        assert np.array_equal(offsets, det.offsets) and np.array_equal(info, det.info)
+        assert rows.tolist() == counts
