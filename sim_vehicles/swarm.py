@@ -238,10 +238,11 @@ class Swarm:
             for p in pkts:
                 self.tlog.write(p)
 
-    def _dests(self, ep: Endpoint) -> list:
+    def _dests(self, ep: Endpoint, now: float | None = None) -> list:
         if not ep.peers:
             return [self.gcs_addr]
-        now = time.monotonic()
+        if now is None:
+            now = time.monotonic()
         dests = [self.gcs_addr]
         for addr, seen in list(ep.peers.items()):
             if now - seen > 10.0:
@@ -623,7 +624,10 @@ class Swarm:
             return
         buf, bounds, dgrams = codec.frame_batch([ep.fr for ep in eps], endpoint, msgid, payload, pstart, psize,
                                                 MAX_DATAGRAM)
-        dests = [self._dests(ep) for ep in eps]
+        now, gcs = time.monotonic(), self.gcs_addr
+        only_gcs = [gcs]  # the common case: the GCS is the endpoint's only (live) peer
+        dests = [only_gcs if (len(ep.peers) == 1 and now - ep.peers.get(gcs, -np.inf) <= 10.0) else self._dests(ep, now)
+                 for ep in eps]
         view = memoryview(buf)
         sent = 0
         for lo, hi, e in dgrams:
