@@ -874,13 +874,9 @@ def detection_records(tick: int, det: DetWire) -> tuple[np.ndarray, np.ndarray]:
     rec["part"] = in_ep
     rec["parts"] = parts[owner]
     rec["count"] = np.minimum(DET_PER_MSG, counts[owner] - DET_PER_MSG * in_ep)
-    e = np.asarray(det.endpoint, dtype=np.int64)
-    j = np.arange(e.shape[0]) - b[e]
-    row = first[e] + j // DET_PER_MSG
-    col = j % DET_PER_MSG
-    rec["dx"][row, col] = det.offsets[:, 0]
-    rec["dy"][row, col] = det.offsets[:, 1]
-    rec["info"][row, col] = det.info
+    framing_kernels().pack_detections(
+        rec["dx"], rec["dy"], rec["info"], np.asarray(det.endpoint, dtype=np.int64), b, first,
+        np.asarray(det.offsets, dtype=np.int16), np.asarray(det.info, dtype=np.uint8), DET_PER_MSG)
     return rec, parts
 
 

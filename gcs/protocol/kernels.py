@@ -246,6 +246,21 @@ def sort_burst(buf, start, plen, msgid, sysid, ok, known, hot_ids, hot_sizes, ti
 
 
 @_jit
+def pack_detections(dx, dy, info, endpoint, bounds, first, offsets, det_info, per_msg):
+    """Write one tick's detections into their CUAS_DETECTIONS records (the fields ``dx``, ``dy``,
+    ``info`` of ``codec.DET_DTYPE``): detection ``k`` of endpoint ``e`` is number
+    ``j = k - bounds[e]`` of it, in part ``first[e] + j // per_msg`` at ``j % per_msg``."""
+    for k in range(endpoint.shape[0]):
+        e = endpoint[k]
+        j = k - bounds[e]
+        row = first[e] + j // per_msg
+        col = j % per_msg
+        dx[row, col] = offsets[k, 0]
+        dy[row, col] = offsets[k, 1]
+        info[row, col] = det_info[k]
+
+
+@_jit
 def unpack_detections(count, dx, dy, info, parts, per_msg):
     """One tick's CUAS_DETECTIONS records (fields ``count``, ``dx``, ``dy``, ``info`` of
     ``codec.DET_DTYPE``), endpoint by endpoint (``parts[e]`` messages each): the detections in
@@ -285,6 +300,9 @@ def compile_all() -> None:
         sort_burst(buf, i64[:1], i64[:1], i64[:1], i64[:1], b1, b1, i64[:2], i64[:2] + 4, i64[:2], np.zeros(2))
     from gcs.protocol.codec import DET_DTYPE, DET_PER_MSG
 
+    rec = np.zeros(1, dtype=DET_DTYPE)
+    pack_detections(rec["dx"], rec["dy"], rec["info"], i64[:1], i64[:2], i64[:1], np.zeros((1, 2), dtype=np.int16),
+                    u8[:1], DET_PER_MSG)
     rec = np.frombuffer(bytes(DET_DTYPE.itemsize), dtype=DET_DTYPE)  # joined payloads: read-only
     unpack_detections(rec["count"], rec["dx"], rec["dy"], rec["info"], np.ones(1, dtype=np.int64), DET_PER_MSG)
 
