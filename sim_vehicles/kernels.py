@@ -115,6 +115,55 @@ def place(si, ti, dxs, dys, dist, u, target_pos, d_de, d_ae, kind, eo_kind, r_eo
     return pos, payload, tkind, tindex
 
 
+@_jit
+def apply_setpoints(i, stamp_ms, frame, mask, vx, vy, yaw_rate, sp_stamp_ms, mode, guided, sp_vn, sp_ve, sp_yaw_rate,
+                    sp_time_s, t_s):
+    """Velocity setpoints (SET_POSITION_TARGET_LOCAL_NED rows for allies ``i``, in arrival order)
+    applied one after the other, as ``AllyAutopilots.setpoint`` does; returns per row 0 (taken),
+    1 (not a LOCAL_NED velocity setpoint) or 2 (NaN) for the caller's counters."""
+    n = i.shape[0]
+    out = np.zeros(n, dtype=np.uint8)
+    for r in range(n):
+        m = mask[r]
+        if frame[r] != 1 or (m & 24) == 24:
+            out[r] = 1
+            continue
+        if not (math.isfinite(vx[r]) and math.isfinite(vy[r]) and math.isfinite(yaw_rate[r])):
+            out[r] = 2
+            continue
+        a = i[r]
+        sp_stamp_ms[a] = stamp_ms[r]
+        if mode[a] != guided:
+            continue
+        sp_vn[a] = 0.0 if m & 8 else vx[r]
+        sp_ve[a] = 0.0 if m & 16 else vy[r]
+        sp_yaw_rate[a] = 0.0 if m & 2048 else yaw_rate[r]
+        sp_time_s[a] = t_s
+    return out
+
+
+@_jit
+def apply_commands(i, tick, value, flags, cmd_tick, values, radar_on, fire, radar_bit, fire_mask, lo, hi):
+    """Per-tick commands (rows for vehicles ``i``, in arrival order) applied one after the other:
+    ``cmd_tick[a] = tick``, ``values[a] = value`` clipped to ``[lo, hi]``, and when ``flags`` is
+    given (an ally's CUAS_ALLY_COMMAND) its radar bit and effector bits; returns per row 1 for a
+    NaN value (not taken), else 0."""
+    n = i.shape[0]
+    out = np.zeros(n, dtype=np.uint8)
+    for r in range(n):
+        v = value[r]
+        if not math.isfinite(v):
+            out[r] = 1
+            continue
+        a = i[r]
+        cmd_tick[a] = tick[r]
+        values[a] = min(max(v, lo), hi)
+        if flags.shape[0]:
+            radar_on[a] = (flags[r] & radar_bit) > 0
+            fire[a] = flags[r] & fire_mask
+    return out
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) the kernels with the argument types the world uses."""
     f1, f2, b1 = np.zeros(2), np.zeros((2, 2)), np.ones(2, dtype=bool)
@@ -122,6 +171,8 @@ def compile_all() -> None:
     count_pairs(f2, f1, b1, f2, b1, b2)
     detect_pairs(f2, f1, f1, f1, f1, b1, f2, b1, b2, f1, f1)
     i1 = np.zeros(2, dtype=np.int64)
+    apply_setpoints(i1, i1, i1, i1, f1, f1, f1, i1, i1, 4, f1, f1, f1, f1, 0.0)
+    apply_commands(i1, i1, f1, i1, i1, f1, b1, np.zeros(2, dtype=np.uint8), 1, 30, -np.inf, np.inf)
     place(i1, i1, f1, f1, f1, f2, f2, 1.0, 1.0, i1, 2, 1.0, 1, i1, -1, 0, 1)
 
 

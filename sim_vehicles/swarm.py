@@ -35,7 +35,7 @@ from gcs.protocol import codec
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.vehicles import (
-    ATTITUDE, GLOBAL_POSITION_INT, HEARTBEAT, LOCAL_POSITION_NED, SYS_STATUS, AllyAutopilots, Counters, last_valid,
+    ATTITUDE, GLOBAL_POSITION_INT, HEARTBEAT, LOCAL_POSITION_NED, SYS_STATUS, AllyAutopilots, Counters, kernels,
     world_wire,
 )
 from sim_vehicles.world import World
@@ -88,6 +88,7 @@ class Clock(NamedTuple):
 
 
 _CLOCK_IX: tuple | None = None
+_NO_FLAGS, _NO_BOOL, _NO_U8 = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), np.zeros(0, dtype=np.uint8)
 
 
 def _clock(fr: codec.Framer, t: tuple) -> Clock:
@@ -340,8 +341,9 @@ class Swarm:
             self._handle(ep, item, addr)
 
     def _intake(self, got: list) -> None:
-        for _, data, _ in got:
-            self._record_in(data)
+        if self.tlog is not None:
+            for _, data, _ in got:
+                self._record_in(data)
         blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok = codec.scan_burst([g[1] for g in got], [g[0].fr for g in got])
         k = codec.framing_kernels()
         for d in np.flatnonzero(bad).tolist():
@@ -420,14 +422,11 @@ class Swarm:
             elif code == 2:
                 self.fleet.ally_commands(i, rec["tick"].astype(np.int64), rec["eo_rate"].astype(np.float64),
                                          rec["flags"].astype(np.int64))
-            else:
-                rate = rec["rate"].astype(np.float64)
-                finite = np.isfinite(rate)
-                for q in np.flatnonzero(~finite).tolist():
+            else:  # the radars' rates, clipped to [-1, 1]
+                out = kernels().apply_commands(i, rec["tick"].astype(np.int64), rec["rate"].astype(np.float64), _NO_FLAGS,
+                                     self.gr_cmd_tick, self.gr_rate, _NO_BOOL, _NO_U8, 0, 0, -1.0, 1.0)
+                for q in np.flatnonzero(out).tolist():
                     self.counters.bump("NaN command", f"sensor {codec.SENSOR_SYSID_BASE + 1 + i[q]}")
-                q = last_valid(i, finite)
-                self.gr_rate[i[q]] = np.clip(rate[q], -1.0, 1.0)
-                self.gr_cmd_tick[i[q]] = rec["tick"][q].astype(np.int64)
 
     def _route(self, ep: Endpoint, item, addr) -> Endpoint | None:
         """MAVLink routing: a message for another of our systems that reached this endpoint is

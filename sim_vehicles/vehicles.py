@@ -222,37 +222,28 @@ class AllyAutopilots:
 
     def setpoints(self, i: np.ndarray, time_boot_ms, frame, mask, vx, vy, yaw_rate) -> None:
         """``setpoint`` for rows of setpoints in arrival order, with no other message between
-        them: the state the rows leave one by one (the last valid setpoint of an ally wins)."""
-        bad = (frame != 1) | ((mask & 24) == 24)
-        for k in np.flatnonzero(bad).tolist():
-            self.counters.bump("unsupported setpoint", f"frame {frame[k]} mask {int(mask[k]):#x}")
-        nan = ~bad & ~(np.isfinite(vx) & np.isfinite(vy) & np.isfinite(yaw_rate))
-        for k in np.flatnonzero(nan).tolist():
-            self.counters.bump("NaN setpoint", f"vehicle {i[k] + 1}")
-        q = last_valid(i, ~bad & ~nan)
-        if not q.size:
-            return
-        a = i[q]
-        self.sp_stamp_ms[a] = time_boot_ms[q]
-        guided = self.mode[a] == codec.MODE_GUIDED
-        a, q = a[guided], q[guided]
-        m = mask[q]
-        self.sp_vn[a] = np.where(m & 8, 0.0, vx[q])
-        self.sp_ve[a] = np.where(m & 16, 0.0, vy[q])
-        self.sp_yaw_rate[a] = np.where(m & 2048, 0.0, yaw_rate[q])
-        self.sp_time_s[a] = self.world.t_s
+        them, applied one after the other in one compiled pass (``kernels.apply_setpoints``)."""
+        f64, i64 = np.float64, np.int64
+        out = kernels().apply_setpoints(
+            np.asarray(i, dtype=i64), np.asarray(time_boot_ms, dtype=i64), np.asarray(frame, dtype=i64),
+            np.asarray(mask, dtype=i64), np.asarray(vx, dtype=f64), np.asarray(vy, dtype=f64),
+            np.asarray(yaw_rate, dtype=f64), self.sp_stamp_ms, self.mode, codec.MODE_GUIDED, self.sp_vn, self.sp_ve,
+            self.sp_yaw_rate, self.sp_time_s, float(self.world.t_s))
+        if out.any():
+            for k in np.flatnonzero(out == 1).tolist():
+                self.counters.bump("unsupported setpoint", f"frame {frame[k]} mask {int(mask[k]):#x}")
+            for k in np.flatnonzero(out == 2).tolist():
+                self.counters.bump("NaN setpoint", f"vehicle {i[k] + 1}")
 
     def ally_commands(self, i: np.ndarray, tick, eo_rate, flags) -> None:
-        """``ally_command`` for rows in arrival order (the last valid command of an ally wins)."""
-        nan = ~np.isfinite(eo_rate)
-        for k in np.flatnonzero(nan).tolist():
+        """``ally_command`` for rows in arrival order, applied one after the other in one compiled
+        pass (``kernels.apply_commands``)."""
+        out = kernels().apply_commands(
+            np.asarray(i, dtype=np.int64), np.asarray(tick, dtype=np.int64), np.asarray(eo_rate, dtype=np.float64),
+            np.asarray(flags, dtype=np.int64), self.cmd_tick, self.eo_rate, self.radar_on, self.fire, codec.E_RADAR_ON,
+            codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK, -np.inf, np.inf)
+        for k in np.flatnonzero(out).tolist():
             self.counters.bump("NaN command", f"vehicle {i[k] + 1}")
-        q = last_valid(i, ~nan)
-        a = i[q]
-        self.cmd_tick[a] = tick[q]
-        self.eo_rate[a] = eo_rate[q]
-        self.radar_on[a] = (flags[q] & codec.E_RADAR_ON) > 0
-        self.fire[a] = flags[q] & (codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK)
 
     def setpoint(self, i: int, time_boot_ms: int, frame: int, mask: int, vx: float, vy: float, yaw_rate: float) -> None:
         if frame != 1 or (mask & 24) == 24:  # LOCAL_NED velocity only
@@ -449,13 +440,11 @@ class AllyAutopilots:
         return None
 
 
-def last_valid(i: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Rows (indices) of the last valid row of each distinct ``i``."""
-    rows = np.flatnonzero(valid)
-    if rows.size < 2:
-        return rows
-    _, first = np.unique(i[rows][::-1], return_index=True)
-    return rows[::-1][first]
+def kernels():
+    """``sim_vehicles.kernels`` (numba: imported on first use)."""
+    from sim_vehicles import kernels as k
+
+    return k
 
 
 def _pname(raw) -> str:
