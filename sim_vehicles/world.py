@@ -17,7 +17,7 @@ import numpy as np
 from sim_vehicles.attacker import EnemyState, enemy_velocity, spawn_enemies
 from sim_vehicles.params import WorldParams
 from sim_vehicles.scenario import Scenario
-from sim_vehicles.geometry import norm2d, wrap_angle
+from sim_vehicles.geometry import norm2d, within, wrap_angle
 from sim_vehicles.sensors import Detections, SensorTable, allowed_pairs, sense
 
 OUTCOMES = ("success", "defeat", "timeout")
@@ -250,10 +250,9 @@ class World:
         dx = a.pos_m[:, 0, None] - e.pos_m[None, :, 0]  # dp^{i,j}
         dy = a.pos_m[:, 1, None] - e.pos_m[None, :, 1]
         d1 = np.abs(dx) + np.abs(dy)
-        d2 = np.hypot(dx, dy)
         weight = (f_a[:, None] & e.functional[None, :]) * e.payload[None, :]
         u_ij = self.effective(act) & f_a[:, None]
-        in_range = d2 <= p.r_n_m
+        in_range = within(dx, dy, p.r_n_m)  # hypot(dx, dy) <= r_N
         r_track = -(weight * np.tanh(d1 / p.tanh_scale_m)).sum(axis=1)
         r_track -= f_a * np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio))
         r_neut = (weight * (u_ij & in_range)).sum(axis=1)

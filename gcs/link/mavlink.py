@@ -337,17 +337,15 @@ class MavlinkLink:
                 self._bump("packet from an unknown system", f"sysid {sysid[j]}")
             other = np.flatnonzero(kind == len(HOT_IDS)).tolist()
         # the sender of each system: its component and (off the clock's socket) its address
+        # (the last packet of each system gives both; systems in the order they first appear)
         clock = [p[2] for p in pend]
-        use = kind >= 0
-        sy_l, co_l, dg_l = s[use].tolist(), compid[use].tolist(), dgram[use].tolist()
+        off_clock = ~np.array(clock, dtype=bool)[dgram]
+        sys_l, last, last_off = k.senders(s, kind >= 0, off_clock)
         vehicles = self.vehicles
-        comps = dict(zip(sy_l, co_l))
-        addrs = dict((sy, d) for sy, d in zip(sy_l, dg_l) if not clock[d])
-        for sy, co in comps.items():
+        for sy, co, d in zip(sys_l.tolist(), compid[last].tolist(), np.where(last_off >= 0, dgram[last_off], -1).tolist()):
             v = vehicles.get(sy) or self.vehicle(sy)
             v.compid = co
-            d = addrs.get(sy)
-            if d is not None:
+            if d >= 0:
                 v.addr = pend[d][1]
         hbl, ral = hb.tolist(), row_at.tolist()
         for h, mid in enumerate(HOT_IDS.tolist()):

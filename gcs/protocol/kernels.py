@@ -246,6 +246,28 @@ def sort_burst(buf, start, plen, msgid, sysid, ok, known, hot_ids, hot_sizes, ti
 
 
 @_jit
+def senders(sysid, use, off_clock):
+    """The systems of a burst's packets ``use`` (sysids < 256), in the order they first appear:
+    ``(sysid, its last packet, its last packet in ``off_clock``  or -1)``."""
+    last = np.full(256, -1, dtype=np.int64)
+    last_off = np.full(256, -1, dtype=np.int64)
+    order = np.empty(256, dtype=np.int64)
+    n = 0
+    for j in range(sysid.shape[0]):
+        if not use[j]:
+            continue
+        sy = sysid[j]
+        if last[sy] < 0:
+            order[n] = sy
+            n += 1
+        last[sy] = j
+        if off_clock[j]:
+            last_off[sy] = j
+    sys_out = order[:n].copy()
+    return sys_out, last[sys_out], last_off[sys_out]
+
+
+@_jit
 def pack_detections(dx, dy, info, endpoint, bounds, first, offsets, det_info, per_msg):
     """Write one tick's detections into their CUAS_DETECTIONS records (the fields ``dx``, ``dy``,
     ``info`` of ``codec.DET_DTYPE``): detection ``k`` of endpoint ``e`` is number
@@ -300,6 +322,8 @@ def compile_all() -> None:
         sort_burst(buf, i64[:1], i64[:1], i64[:1], i64[:1], b1, b1, i64[:2], i64[:2] + 4, i64[:2], np.zeros(2))
     from gcs.protocol.codec import DET_DTYPE, DET_PER_MSG
 
+    b1 = np.ones(1, dtype=np.bool_)
+    senders(i64[:1], b1, b1)
     rec = np.zeros(1, dtype=DET_DTYPE)
     pack_detections(rec["dx"], rec["dy"], rec["info"], i64[:1], i64[:2], i64[:1], np.zeros((1, 2), dtype=np.int16),
                     u8[:1], DET_PER_MSG)
