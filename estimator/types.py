@@ -102,7 +102,14 @@ class ScanList(list):
         lo, hi = np.asarray(lo, dtype=np.int64), np.asarray(hi, dtype=np.int64)
         lens = hi - lo
         rows = np.repeat(lo - (np.cumsum(lens) - lens), lens) + np.arange(int(lens.sum()))
-        fpos, fpay = pos_m.take(rows, axis=0), payload.take(rows)
+        return cls.from_flat(t_s, sensor_ids, kinds, sensor_pos_m, lens, pos_m.take(rows, axis=0), payload.take(rows))
+
+    @classmethod
+    def from_flat(cls, t_s: float, sensor_ids, kinds, sensor_pos_m: np.ndarray, lens: np.ndarray,
+                  fpos: np.ndarray, fpay: np.ndarray) -> "ScanList":
+        """The scans whose detections are, scan after scan, ``lens[s]`` rows of ``fpos`` /
+        ``fpay`` (arguments otherwise as ``from_spans``)."""
+        lens = np.asarray(lens, dtype=np.int64)
         spos = np.asarray(sensor_pos_m, dtype=np.float64).reshape(-1, 2)
         if isinstance(kinds, np.ndarray) and kinds.dtype.kind in "iu":
             codes = kinds.astype(np.int64)

@@ -122,8 +122,6 @@ def tick_data_from_wire(
     )
     gr_pos_m = np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2)
     spos_all = np.concatenate((gr_pos_m, pos))  # every endpoint's position: radars, then allies
-    det_pos = codec.offsets_to_local(det.offsets, spos_all.take(det.endpoint, axis=0), det.res_mm)
-    payload = codec.info_payload(det.info)
     # rows are sorted by endpoint, then by slot within an endpoint: one search finds every scan
     key = det.endpoint * 4 + codec.info_slot(det.info)
     b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
@@ -139,7 +137,12 @@ def tick_data_from_wire(
         return [f"gr-{g + 1}" for g in gr.tolist()] + [
             f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
 
-    scans = ScanList.from_spans(t_s, sensor_ids, codes, spos_all.take(owner, axis=0), b[start], b[end], det_pos, payload)
+    # each scan's detections in the local frame (codec.offsets_to_local, info_payload), compiled
+    lo, hi = b[start], b[end]
+    det_pos, payload = codec.framing_kernels().scan_detections(
+        lo, hi, np.asarray(det.endpoint, dtype=np.int64), np.asarray(det.offsets, dtype=np.int16),
+        np.asarray(det.info, dtype=np.uint8), spos_all, det.res_mm / 1000.0)
+    scans = ScanList.from_flat(t_s, sensor_ids, codes, spos_all.take(owner, axis=0), hi - lo, det_pos, payload)
     status = TrialStatus(
         tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=allies.reward.astype(float),
         neutralized=int(neutralized), allies_lost=int(allies_lost),

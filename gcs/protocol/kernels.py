@@ -246,6 +246,27 @@ def sort_burst(buf, start, plen, msgid, sysid, ok, known, hot_ids, hot_sizes, ti
 
 
 @_jit
+def scan_detections(lo, hi, endpoint, offsets, info, endpoint_pos, scale):
+    """The detections of each scan (rows ``lo[s]:hi[s]`` of a tick's, in scan order) in the local
+    frame: ``endpoint_pos[endpoint] + offsets * scale`` (``codec.offsets_to_local``, the same
+    operations) and the payload read from ``info`` (``codec.info_payload``)."""
+    total = 0
+    for s in range(lo.shape[0]):
+        total += hi[s] - lo[s]
+    pos = np.empty((total, 2))
+    payload = np.empty(total, dtype=np.int64)
+    k = 0
+    for s in range(lo.shape[0]):
+        for r in range(lo[s], hi[s]):
+            e = endpoint[r]
+            pos[k, 0] = endpoint_pos[e, 0] + np.float64(offsets[r, 0]) * scale
+            pos[k, 1] = endpoint_pos[e, 1] + np.float64(offsets[r, 1]) * scale
+            payload[k] = (np.int64(info[r]) >> 4) - 1
+            k += 1
+    return pos, payload
+
+
+@_jit
 def senders(sysid, use, off_clock):
     """The systems of a burst's packets ``use`` (sysids < 256), in the order they first appear:
     ``(sysid, its last packet, its last packet in ``off_clock``  or -1)``."""
@@ -324,6 +345,7 @@ def compile_all() -> None:
 
     b1 = np.ones(1, dtype=np.bool_)
     senders(i64[:1], b1, b1)
+    scan_detections(i64[:1], i64[:1], i64[:1], np.zeros((1, 2), dtype=np.int16), u8[:1], np.zeros((1, 2)), 0.1)
     rec = np.zeros(1, dtype=DET_DTYPE)
     pack_detections(rec["dx"], rec["dy"], rec["info"], i64[:1], i64[:2], i64[:1], np.zeros((1, 2), dtype=np.int16),
                     u8[:1], DET_PER_MSG)

@@ -125,3 +125,25 @@ def test_detections_cross_the_wire_and_back(counts, seed, damage):
         assert res == 137 or not payloads
         assert np.array_equal(offsets, det.offsets) and np.array_equal(info, det.info)
         assert rows.tolist() == counts
+
+
+@FUZZ
+@given(st.lists(st.integers(0, 9), min_size=1, max_size=30), st.integers(1, 5000), st.integers(0, 2**32 - 1))
+def test_scan_detections_is_offsets_to_local(counts, res_mm, seed):
+    # each scan's rows in the local frame, against codec.offsets_to_local / info_payload and the
+    # row spans of ScanList.from_spans
+    rng = np.random.default_rng(seed)
+    n_ep = len(counts)
+    k = sum(counts)
+    endpoint = np.repeat(np.arange(n_ep), counts)
+    offsets = rng.integers(-32767, 32768, (k, 2)).astype(np.int16)
+    info = rng.integers(0, 256, k).astype(np.uint8)
+    epos = rng.uniform(-1e4, 1e4, (n_ep, 2))
+    bounds = np.concatenate(([0], np.cumsum(counts)))
+    scans = np.sort(rng.choice(n_ep, rng.integers(0, n_ep + 1), replace=False))  # the active ones
+    lo, hi = bounds[scans].astype(np.int64), bounds[scans + 1].astype(np.int64)
+    pos, payload = kernels.scan_detections(lo, hi, endpoint, offsets, info, epos, res_mm / 1000.0)
+    rows = np.concatenate([np.arange(a, b) for a, b in zip(lo, hi)] + [np.zeros(0, dtype=np.int64)]).astype(np.int64)
+    ref_pos = codec.offsets_to_local(offsets, epos[endpoint], res_mm)[rows]
+    assert np.array_equal(pos, ref_pos)
+    assert np.array_equal(payload, codec.info_payload(info)[rows])
