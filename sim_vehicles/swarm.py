@@ -46,7 +46,7 @@ STATE_OK, STATE_INCOMPLETE, STATE_STALE, STATE_ERROR, STATE_REALTIME = 0, 1, 2, 
 OP_STEP, OP_RESET, OP_QUERY = 0, 1, 2
 POLL_S = 0.05  # lockstep: how often the vehicle sockets are read between step requests
 BURST_POLL_S = 0.0003  # lockstep: while commands arrive, how often the vehicle sockets are read
-BULK_MIN = 32  # datagrams in a burst from which the bulk intake costs less (machine A: ~29)
+BULK_MIN = 16  # datagrams in a burst from which the bulk intake costs less (machine A: ~16)
 STREAM_ROUND_S = 0.25  # wall-time streams go out in rounds
 DEFAULT_STREAMS_S = {HEARTBEAT: 1.0, SYS_STATUS: 1.0, GLOBAL_POSITION_INT: 0.25}
 

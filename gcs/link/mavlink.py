@@ -35,8 +35,7 @@ LOST_AFTER_S = 3.0
 TYPE_MASK_VELOCITY = 1 | 2 | 4 | 64 | 128 | 256 | 1024  # ignore position, acceleration, yaw; use velocity and yaw rate
 MAX_DATAGRAM = 1400
 BURST_POLL_S = 0.0003  # while a batch arrives, how often the main socket is read
-BURST_FLUSH = 8  # while a batch arrives, handle what was read once this many datagrams wait
-BULK_MIN = 20  # datagrams in a burst from which the bulk receive path costs less (machine A: ~18)
+BULK_MIN = 10  # datagrams in a burst from which the bulk receive path costs less (machine A: ~10)
 ID_HEARTBEAT, ID_ATTITUDE, ID_LPN, ID_ACK, ID_PARAM_VALUE = 0, 30, 32, 77, 22
 ID_DET, ID_ALLY, ID_SENSOR, ID_STATUS = 54000, 54001, 54002, 54006
 
@@ -248,9 +247,9 @@ class MavlinkLink:
         Direct link: the batch's datagrams reach the main socket before the status that closes
         it. The first of them wakes us; from then on the main socket is read every
         ``BURST_POLL_S`` (a sleep on the control socket alone, so the datagrams do not wake us
-        one by one) and what was read is handled once ``BURST_FLUSH`` datagrams wait, while
-        the swarm is still sending the rest: when the status comes, most of the batch is filed. Through a
-        proxy the status may come to the main socket: then both are watched."""
+        one by one) and what was read is handled in bulk once ``bulk_min`` datagrams wait,
+        while the swarm is still sending the rest: when the status comes, most of the batch is
+        filed. Through a proxy the status may come to the main socket: then both are watched."""
         deadline = time.monotonic() + timeout_s
         ctrl, sock = self.ctrl, self.sock
         burst = False
@@ -275,7 +274,7 @@ class MavlinkLink:
                 burst = sock in r
                 continue
             self._read_sock()
-            if len(self._pending) >= BURST_FLUSH:
+            if len(self._pending) >= self.bulk_min:
                 self._flush()
             select.select([ctrl], [], [], min(left, BURST_POLL_S))
         self._datagram(data, addr, clock=True)
