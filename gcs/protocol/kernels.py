@@ -35,20 +35,29 @@ from numba import njit
 _jit = njit(cache=True, error_model="numpy")
 
 
+def _x25(x: int) -> int:
+    """What the X.25 step adds for ``(byte ^ crc) & 0xFF == x``: ``crc_accumulate`` of pymavlink
+    is ``crc = (crc >> 8) ^ _x25((byte ^ crc) & 0xFF)``."""
+    tmp = (x ^ (x << 4)) & 0xFF
+    return ((tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+
+
+_CRC_TABLE = np.array([_x25(x) for x in range(256)], dtype=np.int64)
+
+
 @_jit
 def crc_accumulate(buf, lo, hi, crc):
-    """MAVLink's CRC-16/MCRF4XX of ``buf[lo:hi]`` continued from ``crc``."""
+    """MAVLink's CRC-16/MCRF4XX of ``buf[lo:hi]`` continued from ``crc`` (one table lookup a byte)."""
+    table = _CRC_TABLE
     for k in range(lo, hi):
-        crc = _crc_byte(buf[k], crc)
+        crc = (crc >> 8) ^ table[(buf[k] ^ crc) & 0xFF]
     return crc
 
 
 @_jit
 def _crc_byte(b, crc):
     """One byte into MAVLink's CRC (the X.25 step)."""
-    tmp = (b ^ crc) & 0xFF
-    tmp = (tmp ^ (tmp << 4)) & 0xFF
-    return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return (crc >> 8) ^ _CRC_TABLE[(b ^ crc) & 0xFF]
 
 
 @_jit
