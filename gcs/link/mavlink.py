@@ -275,7 +275,8 @@ class MavlinkLink:
                 continue
             self._read_sock()
             if len(self._pending) >= self.bulk_min:
-                self._flush()
+                self._flush()  # then straight on: more will have come meanwhile
+                continue
             select.select([ctrl], [], [], min(left, BURST_POLL_S))
         self._datagram(data, addr, clock=True)
         while True:
