@@ -91,6 +91,20 @@ _CLOCK_IX: tuple | None = None
 _NO_FLAGS, _NO_BOOL, _NO_U8 = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), np.zeros(0, dtype=np.uint8)
 
 
+_OWN: tuple | None = None
+
+
+def _own_commands(fr: codec.Framer) -> tuple:
+    """The per-tick commands applied in bulk: their ids, the endpoint kind they go to (0 ally,
+    1 radar) and where their ``target_system`` byte sits in the payload."""
+    global _OWN
+    if _OWN is None:
+        ids = (84, 54003, 54004)
+        _OWN = (np.array(ids, dtype=np.int64), np.array([0, 0, 1], dtype=np.int64),
+                np.array([fr.spec(m).dtype.fields["target_system"][1] for m in ids], dtype=np.int64))
+    return _OWN
+
+
 def _clock(fr: codec.Framer, t: tuple) -> Clock:
     global _CLOCK_IX
     if _CLOCK_IX is None:
@@ -352,21 +366,19 @@ class Swarm:
         w = self.world
         # the per-tick commands to the endpoint's own vehicle: SET_POSITION_TARGET_LOCAL_NED and
         # CUAS_ALLY_COMMAND at an ally, CUAS_SENSOR_COMMAND at a radar (target 0 or that system)
-        ep_kind = np.array([0 if (g[0].kind == "ally" and g[0].index < w.n_allies) else
-                            (1 if (g[0].kind == "sensor" and g[0].index < w.n_gr) else 2) for g in got])[dgram]
-        ep_sys = np.array([g[0].sysid for g in got], dtype=np.int64)[dgram]
+        kind_d = np.array([0 if (g[0].kind == "ally" and g[0].index < w.n_allies) else
+                           (1 if (g[0].kind == "sensor" and g[0].index < w.n_gr) else 2) for g in got], dtype=np.int64)
+        sys_d = np.array([g[0].sysid for g in got], dtype=np.int64)
         ep_ix = np.array([g[0].index for g in got], dtype=np.int64)[dgram]
-        hot = np.zeros(start.shape[0], dtype=np.int64)  # 0: one at a time; 1, 2, 3: 84, 54003, 54004 in bulk
+        ids, kinds, target_at = _own_commands(self.clock.fr)
+        hot = k.own_commands(buf, start, plen, msgid, ok, dgram, kind_d, sys_d, ids, kinds, target_at)
+        # 0: one at a time; 1, 2, 3: 84, 54003, 54004 in bulk
         rows = {}
-        for code, mid, kind in ((1, 84, 0), (2, 54003, 0), (3, 54004, 1)):
-            sel = np.flatnonzero(ok & (msgid == mid) & (ep_kind == kind))
+        for code, mid in enumerate(ids.tolist(), 1):
+            sel = np.flatnonzero(hot == code)
             if sel.size:
-                r = k.gather_payloads(buf, start[sel], plen[sel], self.clock.fr.spec(mid).size)
-                rec = r.reshape(-1).view(self.clock.fr.spec(mid).dtype)
-                target = rec["target_system"].astype(np.int64)
-                mine = (target == 0) | (target == ep_sys[sel])
-                hot[sel[mine]] = code
-                rows[code] = (sel[mine], rec[mine])
+                spec = self.clock.fr.spec(mid)
+                rows[code] = (sel, k.gather_payloads(buf, start[sel], plen[sel], spec.size).reshape(-1).view(spec.dtype))
         # a datagram with a message makes its sender a peer of the endpoint (before its messages)
         slow = np.flatnonzero(ok & (hot == 0))
         if not slow.size:  # the common burst: every packet a per-tick command

@@ -199,6 +199,26 @@ def gather_payloads(buf, start, plen, size):
 
 
 @_jit
+def own_commands(buf, start, plen, msgid, ok, dgram, dgram_kind, dgram_sysid, ids, kinds, target_at):
+    """For each packet of a burst (``ok``: passed the checks), ``c + 1`` when it is message
+    ``ids[c]``, came in a datagram to an endpoint of kind ``kinds[c]`` and targets that endpoint
+    (its ``target_system`` byte, at ``target_at[c]`` of the payload and 0 past a truncated end,
+    is 0 or the endpoint's sysid); else 0."""
+    code = np.zeros(start.shape[0], dtype=np.int64)
+    for j in range(start.shape[0]):
+        if not ok[j]:
+            continue
+        d = dgram[j]
+        for c in range(ids.shape[0]):
+            if msgid[j] == ids[c] and dgram_kind[d] == kinds[c]:
+                t = buf[start[j] + 10 + target_at[c]] if target_at[c] < plen[j] else 0
+                if t == 0 or t == dgram_sysid[d]:
+                    code[j] = c + 1
+                break
+    return code
+
+
+@_jit
 def sort_burst(buf, start, plen, msgid, sysid, ok, known, hot_ids, hot_sizes, tick_at, tick_ms):
     """The packets of a burst that passed the checks (``ok``) from known systems, sorted for
     bulk filing: ``kind`` per packet (-1 failed a check, -2 unknown system, ``k`` for message
@@ -348,6 +368,8 @@ def compile_all() -> None:
     for buf in (u8, np.frombuffer(bytes(64), dtype=np.uint8)):  # a received datagram's bytes are read-only
         scan_datagrams(buf, np.array([0, 64], dtype=np.int64), np.full(65536, -1, dtype=np.int64))
         gather_payloads(buf, i64[:1], i64[:1], 28)
+        own_commands(buf, i64[:1], i64[:1], i64[:1], np.ones(1, dtype=np.bool_), i64[:1], i64[:1], i64[:1], i64[:3],
+                     i64[:3], i64[:3])
         b1 = np.ones(1, dtype=np.bool_)
         sort_burst(buf, i64[:1], i64[:1], i64[:1], i64[:1], b1, b1, i64[:2], i64[:2] + 4, i64[:2], np.zeros(2))
     from gcs.protocol.codec import DET_DTYPE, DET_PER_MSG

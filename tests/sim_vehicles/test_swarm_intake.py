@@ -70,8 +70,11 @@ def _burst(rng, fr: codec.Framer, d, n: int, g: int, tick: int, t_ms: int) -> li
                 pk += fr.pack(d.MAVLink_command_long_message(target, 1, d.MAV_CMD_DO_SET_MODE, 0, 1, mode, 0, 0, 0, 0, 0))
             elif r < 0.95:
                 pk += fr.pack(d.MAVLink_param_request_read_message(target, 1, b"FS_GCS_TIMEOUT", -1))
-            else:
+            elif r < 0.975:
                 pk += fr.pack(d.MAVLink_set_mode_message(target, 1, int(rng.choice([codec.MODE_GUIDED, codec.MODE_BRAKE]))))
+            else:  # a radar's command at an ally's endpoint (to the ally, or routed to the radar)
+                to = int(rng.choice([0, i + 1, codec.SENSOR_SYSID_BASE + 1]))
+                pk += fr.encode(54004, tick, float(rng.uniform(-2, 2)), to, 158)
         if rng.random() < 0.05:  # damage
             b = bytearray(pk)
             b[int(rng.integers(0, len(b)))] ^= int(rng.integers(1, 256))
@@ -79,7 +82,12 @@ def _burst(rng, fr: codec.Framer, d, n: int, g: int, tick: int, t_ms: int) -> li
         out.append(("ally", i, pk))
     for k in range(g):
         rate = float("nan") if rng.random() < 0.1 else float(rng.uniform(-2, 2))
-        out.append(("sensor", k, fr.encode(54004, tick, rate, codec.SENSOR_SYSID_BASE + 1 + k, 158)))
+        pk = fr.encode(54004, tick, rate, codec.SENSOR_SYSID_BASE + 1 + k, 158)
+        if rng.random() < 0.2:  # an ally's commands at a radar's endpoint
+            to = int(rng.choice([0, codec.SENSOR_SYSID_BASE + 1 + k, 1]))
+            pk += fr.encode(54003, tick, float(rng.uniform(-1, 1)), to, 1, int(rng.integers(0, 32)))
+            pk += fr.encode(84, t_ms, to, 1, 1, 1479, 0.0, 0.0, 0.0, 0.5, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1)
+        out.append(("sensor", k, pk))
     if rng.random() < 0.3:
         out.append(("ally", 0, bytes(rng.integers(0, 256, 40, dtype=np.uint8))))
     return out
