@@ -92,6 +92,7 @@ _NO_FLAGS, _NO_BOOL, _NO_U8 = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=boo
 
 
 _OWN: tuple | None = None
+_BATCH_IDS = np.array([54002, LOCAL_POSITION_NED, ATTITUDE, 54001, 54000], dtype=np.int64)  # the batch's blocks
 
 
 def _own_commands(fr: codec.Framer) -> tuple:
@@ -605,17 +606,8 @@ class Swarm:
         at = np.concatenate(([0], np.cumsum([b.nbytes for b in blocks])[:-1])).astype(np.int64)
         payload = np.concatenate([b.view(np.uint8).reshape(-1) for b in blocks])
         # packets endpoint by endpoint (radars, then allies): their head messages, then their parts
-        n_ep = n_gr + n
-        head = np.where(np.arange(n_ep) < n_gr, 1, 3)
-        count = head + parts
-        endpoint = np.repeat(np.arange(n_ep), count)
-        q = np.arange(endpoint.shape[0]) - (np.cumsum(count) - count)[endpoint]
-        h = head[endpoint]
-        is_ally = endpoint >= n_gr
-        block = np.where(q >= h, 4, np.where(is_ally, 1 + q, 0))
-        row = np.where(q >= h, (np.cumsum(parts) - parts)[endpoint] + q - h, np.where(is_ally, endpoint - n_gr, endpoint))
-        msgid = np.array([54002, LOCAL_POSITION_NED, ATTITUDE, 54001, 54000], dtype=np.int64)[block]
-        plan = (self.sensors[:n_gr] + self.allies[:n], endpoint, msgid, payload, at[block] + row * size[block], size[block])
+        endpoint, msgid, pstart, psize = kernels().batch_layout(n_gr, np.asarray(parts, dtype=np.int64), size, at, _BATCH_IDS)
+        plan = (self.sensors[:n_gr] + self.allies[:n], endpoint, msgid, payload, pstart, psize)
         status = (54006, (
             request_id, tick, float(reward), self.dt_s, n, n_gr,
             int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()), int(endpoint.shape[0]),
