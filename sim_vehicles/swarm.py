@@ -259,6 +259,8 @@ class Swarm:
             return [self.gcs_addr]
         if now is None:
             now = time.monotonic()
+        if len(ep.peers) == 1 and now - ep.peers.get(self.gcs_addr, -np.inf) <= 10.0:
+            return [self.gcs_addr]  # the common case: the GCS is the only (live) peer
         dests = [self.gcs_addr]
         for addr, seen in list(ep.peers.items()):
             if now - seen > 10.0:
@@ -627,10 +629,8 @@ class Swarm:
             return
         buf, bounds, dgrams = codec.frame_batch([ep.fr for ep in eps], endpoint, msgid, payload, pstart, psize,
                                                 MAX_DATAGRAM)
-        now, gcs = time.monotonic(), self.gcs_addr
-        only_gcs = [gcs]  # the common case: the GCS is the endpoint's only (live) peer
-        dests = [only_gcs if (len(ep.peers) == 1 and now - ep.peers.get(gcs, -np.inf) <= 10.0) else self._dests(ep, now)
-                 for ep in eps]
+        now = time.monotonic()
+        dests = [self._dests(ep, now) for ep in eps]
         view = memoryview(buf)
         sent = 0
         for lo, hi, e in dgrams:
@@ -737,7 +737,7 @@ class Swarm:
                 wake = min(wake, self._next_poll)
                 if now >= self._next_poll:
                     self._next_poll = now + POLL_S
-                    self._drain_all(self.sensors + self.allies)
+                    self._drain_vehicles()
             timeout = max(0.0, min(wake - time.monotonic(), 0.5))
             ready = [key.data for key, _ in self.sel.select(timeout)]
             if None in ready:  # the vehicles' epoll: commands are arriving

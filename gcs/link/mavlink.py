@@ -219,26 +219,19 @@ class MavlinkLink:
 
     def pump(self, timeout_s: float = 0.0) -> int:
         """Receive and handle everything that arrives within ``timeout_s``; returns datagrams read."""
-        n = 0
         deadline = time.monotonic() + timeout_s
         self._heartbeat()
-        recv = self.sock.recvfrom
         while True:
-            try:
-                data, addr = recv(65536)
-            except BlockingIOError:
-                if n or self._pending:
-                    self._flush()
-                if n:
-                    return n  # drained what had arrived
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return n
-                select.select([self.sock], [], [], min(left, 0.5))
-                self._heartbeat()
-                continue
-            n += 1
-            self._datagram(data, addr)
+            n = self._read_sock()
+            if n or self._pending:
+                self._flush()
+            if n:
+                return n  # drained what had arrived
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return n
+            select.select([self.sock], [], [], min(left, 0.5))
+            self._heartbeat()
 
     def _wait_ctrl(self, timeout_s: float) -> None:
         """Wait for the clock's reply on the control socket and queue it (the next ``pump``
@@ -287,15 +280,16 @@ class MavlinkLink:
             self._datagram(data, addr, clock=True)
 
     def _read_sock(self) -> int:
-        """Queue every datagram waiting at the main socket; returns how many."""
-        recv, pend = self.sock.recvfrom, self._pending
+        """Queue every datagram waiting at the main socket (through ``_datagram``, where every
+        received datagram goes); returns how many."""
+        recv, queue = self.sock.recvfrom, self._datagram
         n = 0
         while True:
             try:
                 data, addr = recv(65536)
             except BlockingIOError:
                 return n
-            pend.append((data, addr, False))
+            queue(data, addr)
             n += 1
 
     def _datagram(self, data: bytes, addr, clock: bool = False) -> None:
