@@ -1,4 +1,5 @@
-"""Compiled loops of the world's sensing (numba, compiled once, cached on disk).
+"""Compiled loops of the world's tick (numba, compiled once, cached on disk): the sensing, the
+reward and the motion of ``World.step``, the scripted attacker, and the swarm's bulk intake.
 
 Every tick each sensor is tried against every target: in ``overloaded`` ~155 sensors x 150
 targets. The array code made a dozen passes over the ~23,000 pairs (differences, squared
@@ -16,6 +17,13 @@ The headings' cosines and sines stay in numpy (computed per sensor: numpy's valu
 on where in an array a value sits, but need not equal libm's), and so do the random draws, so
 the world's random stream is unchanged.
 
+The rest of ``World.step`` follows the same rules: ``track_distances`` and ``reward`` (r(x_t,
+u_t), the neutralizations, the enemies lost with their GCS's link; a row of the reward summed
+with numpy's pairwise summation, ``_pairwise_sum``), ``move_allies``, ``move_enemies`` and
+``attacker`` (``attacker.enemy_velocity``). The reward's ``tanh`` and the moving angles' cosines
+and sines are numpy's, computed between the kernels; ``hypot`` is libm's on both sides
+(``tests/sim_vehicles/test_world_kernels.py`` keeps the array code of the step as reference).
+
 ``python -m sim_vehicles.kernels`` compiles them (``make kernels`` does).
 """
 
@@ -27,6 +35,7 @@ import numpy as np
 from numba import njit
 
 _jit = njit(cache=True, error_model="numpy")
+TWO_PI = 2.0 * math.pi
 
 
 @_jit
@@ -202,6 +211,220 @@ def batch_layout(n_gr, parts, size, at, ids):
     return endpoint, msgid, pstart, psize
 
 
+@_jit
+def _block_sum(a, lo, n):
+    """numpy's sum of at most 128 values (``DOUBLE_pairwise_sum``'s leaves): a plain loop below
+    8 values, else 8 running sums combined pairwise, then the tail."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    m = n - n % 8
+    while i < m:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@_jit
+def _pairwise_sum(a, lo, n):
+    """numpy's pairwise summation of ``a[lo:lo + n]``: blocks of at most 128 values, larger
+    ranges cut in halves at a multiple of 8 and the halves' sums added. numpy recurses; this
+    walks the same tree with a stack (numba's cache does not hold recursive functions)."""
+    if n <= 128:
+        return _block_sum(a, lo, n)
+    los = np.empty(64, dtype=np.int64)
+    ns = np.empty(64, dtype=np.int64)
+    half = np.empty(64, dtype=np.int64)
+    right = np.zeros(64, dtype=np.bool_)
+    left = np.empty(64)
+    top = 0
+    los[0], ns[0] = lo, n
+    ret = 0.0
+    returning = False
+    while top >= 0:
+        if not returning:
+            m = ns[top]
+            if m <= 128:
+                ret = _block_sum(a, los[top], m)
+                top -= 1
+                returning = True
+            else:
+                h = m // 2
+                h -= h % 8
+                half[top], right[top] = h, False
+                los[top + 1], ns[top + 1] = los[top], h
+                top += 1
+        elif not right[top]:  # the left half is summed: now the right one
+            left[top], right[top] = ret, True
+            los[top + 1], ns[top + 1] = los[top] + half[top], ns[top] - half[top]
+            top += 1
+            returning = False
+        else:
+            ret = left[top] + ret
+            top -= 1
+    return ret
+
+
+@_jit
+def track_distances(ally_pos, enemy_pos, scale):
+    """``(|dx| + |dy|) / scale`` of every (ally, enemy) pair, the argument of r_tracking's tanh
+    (which stays in numpy: its tanh need not equal libm's)."""
+    n, ne = ally_pos.shape[0], enemy_pos.shape[0]
+    out = np.empty((n, ne))
+    for i in range(n):
+        for j in range(ne):
+            out[i, j] = (abs(ally_pos[i, 0] - enemy_pos[j, 0]) + abs(ally_pos[i, 1] - enemy_pos[j, 1])) / scale
+    return out
+
+
+@_jit
+def reward(ally_pos, enemy_pos, f_a, f_e, payload, emp, jam, hack, spoof, immune, e_linked, tanh_d, tanh_u, r_n,
+           egcs_pos, r_egcs):
+    """r(x_t, u_t) per ally and the neutralizations of the tick (``World.step``, eq. (reward)):
+    ``r_track = -sum_j w_ij tanh(d1_ij / s) - f_i tanh(|u^MA| + |u^SR|)`` with ``w_ij = f_i f_j
+    l_j`` summed as numpy sums a row, ``r_neut = sum_j w_ij u_ij [hypot(dp_ij) <= r_N]``, an enemy
+    hit when some ally's effective effector has it in range, and enemies lost with their GCS's
+    link. Returns ``ally_rewards, hit, out_of_link``."""
+    n, ne = ally_pos.shape[0], enemy_pos.shape[0]
+    rewards = np.empty(n)
+    hit = np.zeros(ne, dtype=np.bool_)
+    row = np.empty(ne)
+    for i in range(n):
+        neut = 0
+        for j in range(ne):
+            w = payload[j] if f_a[i] and f_e[j] else 0
+            row[j] = w * tanh_d[i, j]
+            eff = emp[i] or (spoof[i] and not immune[j]) or ((jam[i] or hack[i]) and e_linked[j])
+            if eff and f_a[i]:
+                if math.hypot(ally_pos[i, 0] - enemy_pos[j, 0], ally_pos[i, 1] - enemy_pos[j, 1]) <= r_n:
+                    neut += w
+                    hit[j] = True
+        r_track = -(0.0 + _pairwise_sum(row, 0, ne))
+        r_track -= (1.0 if f_a[i] else 0.0) * tanh_u[i]
+        rewards[i] = r_track + neut
+    out = np.empty(ne, dtype=np.bool_)
+    for j in range(ne):
+        hit[j] = hit[j] and f_e[j]
+        out[j] = e_linked[j] and f_e[j] and (
+            math.hypot(enemy_pos[j, 0] - egcs_pos[j, 0], enemy_pos[j, 1] - egcs_pos[j, 1]) > r_egcs)
+    return rewards, hit, out
+
+
+@_jit
+def _wrap(x):
+    return (x + math.pi) % TWO_PI - math.pi
+
+
+@_jit
+def move_allies(pos, heading, eo, f_a, speed_ratio, cos_ma, sin_ma, heading_rate, eo_rate, v_max, v_as, v_eo, eo_max,
+                dt, gcs_pos, r_gc):
+    """The allies' motion of ``World.step`` (only the functional ones move) at the moving
+    angle's cosine and sine (numpy's), same operations in the same order. Returns ``pos, vel,
+    heading, eo, gcs_controlled``."""
+    n = pos.shape[0]
+    new_pos = np.empty((n, 2))
+    vel = np.empty((n, 2))
+    new_heading = np.empty(n)
+    new_eo = np.empty(n)
+    linked = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        f = 1.0 if f_a[i] else 0.0
+        speed = v_max * speed_ratio[i] * f
+        vel[i, 0] = cos_ma[i] * speed
+        vel[i, 1] = sin_ma[i] * speed
+        new_pos[i, 0] = pos[i, 0] + vel[i, 0] * dt
+        new_pos[i, 1] = pos[i, 1] + vel[i, 1] * dt
+        new_heading[i] = _wrap(heading[i] + v_as * heading_rate[i] * dt * f)
+        e = eo[i] + v_eo * eo_rate[i] * dt * f
+        new_eo[i] = min(max(e, -eo_max), eo_max)
+        linked[i] = math.hypot(new_pos[i, 0] - gcs_pos[i, 0], new_pos[i, 1] - gcs_pos[i, 1]) <= r_gc
+    return new_pos, vel, new_heading, new_eo, linked
+
+
+@_jit
+def move_enemies(pos, vel, limit, speed, f_e, launch_tick, tick, dt, p_ra, r_ra):
+    """The enemies' motion of ``World.step`` on the commanded velocity ``vel`` (changed in
+    place): with ``limit`` (a command from the red link) NaN read as 0 and the speed held to the
+    enemy's own; zero for the dead and the grounded. Returns ``pos, in_area`` (a functional
+    enemy within ``r_ra`` of the restricted area)."""
+    ne = pos.shape[0]
+    new_pos = np.empty((ne, 2))
+    in_area = False
+    for j in range(ne):
+        vx, vy = vel[j, 0], vel[j, 1]
+        if limit:
+            if vx != vx:
+                vx = 0.0
+            if vy != vy:
+                vy = 0.0
+            norm = math.hypot(vx, vy)
+            k = min(norm, speed[j]) / max(norm, 1e-12)
+            vx *= k
+            vy *= k
+        if not (f_e[j] and launch_tick[j] <= tick):
+            vx = vy = 0.0
+        vel[j, 0], vel[j, 1] = vx, vy
+        new_pos[j, 0] = pos[j, 0] + vx * dt
+        new_pos[j, 1] = pos[j, 1] + vy * dt
+        if f_e[j] and math.hypot(new_pos[j, 0] - p_ra[0], new_pos[j, 1] - p_ra[1]) <= r_ra:
+            in_area = True
+    return new_pos, in_area
+
+
+@_jit
+def attacker(pos, speed, role, f_e, launch_tick, tick, ally_pos, f_a, p_ra, dt, decoy_role, standoff, evade_range):
+    """``attacker.enemy_velocity`` (the scripted attacker's command), same operations in the
+    same order: straight to the restricted area at most at the enemy's speed; a decoy to its
+    stand-off point, or straight away from the nearest functional ally within ``evade_range``."""
+    ne, n = pos.shape[0], ally_pos.shape[0]
+    vel = np.empty((ne, 2))
+    for j in range(ne):
+        tx, ty = p_ra[0] - pos[j, 0], p_ra[1] - pos[j, 1]
+        dist = math.hypot(tx, ty)
+        m = max(dist, 1e-9)
+        step = min(speed[j], dist / dt)
+        vel[j, 0] = tx / m * step
+        vel[j, 1] = ty / m * step
+        if role[j] == decoy_role:
+            gx = p_ra[0] + -tx / m * standoff - pos[j, 0]
+            gy = p_ra[1] + -ty / m * standoff - pos[j, 1]
+            gd = math.hypot(gx, gy)
+            g = max(gd, 1e-9)
+            s = min(speed[j], gd / dt)
+            vel[j, 0] = gx / g * s
+            vel[j, 1] = gy / g * s
+            best = -1
+            near = 0.0
+            for i in range(n):  # the first nearest functional ally, as np.argmin picks it
+                if f_a[i]:
+                    d = math.hypot(pos[j, 0] - ally_pos[i, 0], pos[j, 1] - ally_pos[i, 1])
+                    if best < 0 or d < near:
+                        best, near = i, d
+            if best >= 0 and near < evade_range:
+                k = max(near, 1e-9)
+                vel[j, 0] = (pos[j, 0] - ally_pos[best, 0]) / k * speed[j]
+                vel[j, 1] = (pos[j, 1] - ally_pos[best, 1]) / k * speed[j]
+        if not (f_e[j] and launch_tick[j] <= tick):
+            vel[j, 0] = vel[j, 1] = 0.0
+    return vel
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) the kernels with the argument types the world uses."""
     f1, f2, b1 = np.zeros(2), np.zeros((2, 2)), np.ones(2, dtype=bool)
@@ -213,6 +436,11 @@ def compile_all() -> None:
     apply_setpoints(i1, i1, i1, i1, f1, f1, f1, i1, i1, 4, f1, f1, f1, f1, 0.0)
     apply_commands(i1, i1, f1, i1, i1, f1, b1, np.zeros(2, dtype=np.uint8), 1, 30, -np.inf, np.inf)
     place(i1, i1, f1, f1, f1, f2, f2, 1.0, 1.0, i1, 2, 1.0, 1, i1, -1, 0, 1)
+    d2 = track_distances(f2, f2, 1.0)
+    reward(f2, f2, b1, b1, i1, b1, b1, b1, b1, b1, b1, d2, f1, 1.0, f2, 1.0)
+    move_allies(f2, f1, f1, b1, f1, f1, f1, f1, f1, 1.0, 1.0, 1.0, 1.0, 1.0, f2, 1.0)
+    move_enemies(f2, f2.copy(), True, f1, b1, i1, 1, 1.0, f1, 1.0)
+    attacker(f2, f1, i1, b1, i1, 1, f2, b1, f1, 1.0, 1, 1.0, 1.0)
 
 
 if __name__ == "__main__":

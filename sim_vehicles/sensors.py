@@ -165,12 +165,13 @@ def allowed_pairs(table: SensorTable, target_rf: np.ndarray, target_owner: np.nd
 _KERNELS = None
 
 
-def _kernels():
+def kernels():
+    """``sim_vehicles.kernels``, the world's compiled loops (numba: imported on first use)."""
     global _KERNELS
     if _KERNELS is None:
-        from sim_vehicles import kernels
+        from sim_vehicles import kernels as k
 
-        _KERNELS = kernels
+        _KERNELS = k
     return _KERNELS
 
 
@@ -193,7 +194,7 @@ def sense(
     Targets are the allies (rows ``0..n_allies-1``) followed by the enemies; ``pair_allowed`` is
     ``allowed_pairs(...)`` of the trial.
     """
-    k = _kernels()
+    k = kernels()
     # the pairs in range and allowed, and the field of view: the angle between dp and the
     # boresight is at most half the field of view, i.e. cos(angle) >= cos(half_fov)
     # (omnidirectional sensors have cos(half_fov) = -1); then the detection draws, the noise

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.protocol import codec
+from sim_vehicles.sensors import kernels
 from sim_vehicles.world import AllyActions, World
 
 FS_NONE, FS_HOLD, FS_RTL = 0, 1, 2
@@ -438,13 +439,6 @@ class AllyAutopilots:
             return d.MAVLink_autopilot_version_message(
                 caps, 0x04050000 | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, i + 1, [0] * 18)
         return None
-
-
-def kernels():
-    """``sim_vehicles.kernels`` (numba: imported on first use)."""
-    from sim_vehicles import kernels as k
-
-    return k
 
 
 def _pname(raw) -> str:

@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_vehicles.attacker import EnemyState, enemy_velocity, spawn_enemies
+from sim_vehicles.attacker import ROLE_DECOY, EnemyState, spawn_enemies
 from sim_vehicles.params import WorldParams
 from sim_vehicles.scenario import Scenario
-from sim_vehicles.geometry import norm2d, within, wrap_angle
-from sim_vehicles.sensors import Detections, SensorTable, allowed_pairs, sense
+from sim_vehicles.geometry import norm2d, wrap_angle
+from sim_vehicles.sensors import Detections, SensorTable, allowed_pairs, kernels, sense
 
 OUTCOMES = ("success", "defeat", "timeout")
 
@@ -205,21 +205,16 @@ class World:
         d = norm2d(a.pos_m - a.gcs_pos_m)
         a.gcs_controlled = d <= self.params.r_gc_m
 
-    def effective(self, act: AllyActions) -> np.ndarray:
-        """u^{i,j}_t of eq. (nut_action): may ally i neutralize enemy j this tick? (N, E) bool."""
-        e = self.enemies
-        spoof = act.spoof[:, None] & ~e.spoof_immune[None, :]
-        link = (act.jam | act.hack)[:, None] & e.gcs_controlled[None, :]
-        return act.emp[:, None] | spoof | link
-
     def attacker_command(self) -> np.ndarray:
         """The scripted attacker's velocity command for every enemy at this tick, (E, 2) m/s.
 
         The red link carries exactly this to the enemy vehicles; ``step`` uses it when it is not
         given an ``enemy_vel_m_s`` of its own.
         """
-        a = self.allies
-        return enemy_velocity(self.enemies, self.tick, a.pos_m, a.functional, self.scenario.enemies, self.params)
+        a, e, spec = self.allies, self.enemies, self.scenario.enemies
+        return kernels().attacker(e.pos_m, e.speed_m_s, e.role, e.functional, e.launch_tick, self.tick, a.pos_m,
+                                  a.functional, self._p_ra, self.params.dt_s, ROLE_DECOY, spec.decoy.standoff_m,
+                                  spec.decoy.evade_range_m)
 
     def step(self, actions: AllyActions, enemy_vel_m_s: np.ndarray | None = None) -> StepResult:
         """Apply u_t to x_t: reward r(x_t, u_t), then x_{t+1}, then the sensors' o_{t+1}.
@@ -245,59 +240,43 @@ class World:
             act.emp[lost] = act.jam[lost] = act.spoof[lost] = act.hack[lost] = False
         f_a = a.functional
         act.emp &= f_a  # a dead ally fires nothing (and, below, does not move)
-
-        # reward r(x_t, u_t) and neutralization f^ED_{t+1}
-        dx = a.pos_m[:, 0, None] - e.pos_m[None, :, 0]  # dp^{i,j}
-        dy = a.pos_m[:, 1, None] - e.pos_m[None, :, 1]
-        d1 = np.abs(dx) + np.abs(dy)
-        weight = (f_a[:, None] & e.functional[None, :]) * e.payload[None, :]
-        u_ij = self.effective(act) & f_a[:, None]
-        in_range = within(dx, dy, p.r_n_m)  # hypot(dx, dy) <= r_N
-        r_track = -(weight * np.tanh(d1 / p.tanh_scale_m)).sum(axis=1)
-        r_track -= f_a * np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio))
-        r_neut = (weight * (u_ij & in_range)).sum(axis=1)
-        ally_rewards = r_track + r_neut
-        hit = (u_ij & in_range).any(axis=0) & e.functional
-        out_of_link = e.gcs_controlled & e.functional & (
-            norm2d(e.pos_m - self._egcs_pos) > p.r_egcs_m
-        )
-        e.functional = e.functional & ~hit & ~out_of_link
-
-        # EMP auto-destruction: one Bernoulli draw per firing (see docs/model.md)
+        # EMP auto-destruction: one Bernoulli draw per firing (see docs/model.md); nothing else
+        # of the tick draws before the sensors
         fired = np.flatnonzero(act.emp)
-        survive = self.rng.random(fired.size) >= p.pr_empd
-        destroyed = fired[~survive]
+        destroyed = fired[self.rng.random(fired.size) < p.pr_empd]
+        k = kernels()
+
+        # reward r(x_t, u_t) and neutralization f^ED_{t+1} (compiled; the tanh stays numpy's)
+        tanh_d = np.tanh(k.track_distances(a.pos_m, e.pos_m, p.tanh_scale_m))
+        tanh_u = np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio))
+        ally_rewards, hit, out_of_link = k.reward(
+            a.pos_m, e.pos_m, f_a, e.functional, e.payload, act.emp, act.jam, act.hack, act.spoof, e.spoof_immune,
+            e.gcs_controlled, tanh_d, tanh_u, p.r_n_m, self._egcs_pos, p.r_egcs_m)
+        e.functional = e.functional & ~hit & ~out_of_link
         a.emp_used = a.emp_used | act.emp
-        a.functional = a.functional.copy()
+        a.functional = f_a.copy()
         a.functional[destroyed] = False
 
-        # motion of the allies (only functional ones move)
-        speed = p.v_sr_max_m_s * act.speed_ratio * f_a
-        a.vel_m_s = np.stack((np.cos(act.move_angle_rad), np.sin(act.move_angle_rad)), axis=1) * speed[:, None]
-        a.pos_m = a.pos_m + a.vel_m_s * p.dt_s
-        a.heading_rad = wrap_angle(a.heading_rad + p.v_as_max_rad_s * act.heading_rate * p.dt_s * f_a)
-        a.eo_rad = np.clip(a.eo_rad + p.v_eo_max_rad_s * act.eo_rate * p.dt_s * f_a, -p.eo_max_rad, p.eo_max_rad)
+        # motion of the allies (only functional ones move) and of the ground radars
+        a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.gcs_controlled = k.move_allies(
+            a.pos_m, a.heading_rad, a.eo_rad, f_a, act.speed_ratio, np.cos(act.move_angle_rad), np.sin(act.move_angle_rad),
+            act.heading_rate, act.eo_rate,
+            p.v_sr_max_m_s, p.v_as_max_rad_s, p.v_eo_max_rad_s, p.eo_max_rad, p.dt_s, a.gcs_pos_m, p.r_gc_m)
         a.radar_on = act.radar_on.copy()
-
-        # motion of the enemies (the attacker's command, computed on x_t) and of the ground radars
-        if enemy_vel_m_s is None:
-            vel = enemy_cmd  # the attacker's own command: within each enemy's speed already
-        else:
-            vel = np.array(enemy_cmd, dtype=float).reshape(ne, 2)
-            vel[vel != vel] = 0.0
-            norm = norm2d(vel)
-            vel *= (np.minimum(norm, e.speed_m_s) / np.maximum(norm, 1e-12))[:, None]
-        vel[~(e.functional & (e.launch_tick <= self.tick))] = 0.0
-        e.vel_m_s = vel
-        e.pos_m = e.pos_m + e.vel_m_s * p.dt_s
         self.gr_heading_rad = wrap_angle(self.gr_heading_rad + p.v_gr_max_rad_s * act.gr_rate * p.dt_s)
+
+        # motion of the enemies: the attacker's command computed on x_t (within each enemy's
+        # speed already), or the red link's, held to what each enemy can do
+        own = enemy_vel_m_s is None
+        vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(ne, 2)
+        e.pos_m, in_ra = k.move_enemies(e.pos_m, vel, not own, e.speed_m_s, e.functional, e.launch_tick, self.tick,
+                                        p.dt_s, self._p_ra, p.r_ra_m)
+        e.vel_m_s = vel
         self.tick += 1
-        self._update_control()
 
         # termination on x_{t+1}
-        in_ra = e.functional & (norm2d(e.pos_m - self._p_ra) <= p.r_ra_m)
         terminated = truncated = False
-        if in_ra.any():
+        if in_ra:
             self.outcome, terminated = "defeat", True
         elif not e.functional.any():
             self.outcome, terminated = "success", True
