@@ -425,6 +425,44 @@ def attacker(pos, speed, role, f_e, launch_tick, tick, ally_pos, f_a, p_ra, dt, 
     return vel
 
 
+@_jit
+def _rate(x):
+    """np.clip(x, -1, 1) with NaN read as 0 (``AllyActions.sanitized``)."""
+    v = float(x)
+    if v < -1.0:
+        v = -1.0
+    elif v > 1.0:
+        v = 1.0
+    return 0.0 if v != v else v
+
+
+@_jit
+def sanitize(speed_ratio, move_angle, heading_rate, eo_rate, radar_on, emp, jam, spoof, hack, gr_rate):
+    """``AllyActions.sanitized``'s values (arrays of one length, but ``gr_rate``): the rates
+    clipped to [-1, 1] with NaN read as 0, the speed ratio at least +0, the moving angle wrapped
+    (NaN and infinities read as 0), the flags ``> 0.5``, as numpy computes them (np.clip keeps
+    a zero's sign; np.maximum(-0.0, 0.0) is +0.0)."""
+    n = speed_ratio.shape[0]
+    sr, ma, hr, eo = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    flags = np.empty((5, n), dtype=np.bool_)
+    for i in range(n):
+        v = _rate(speed_ratio[i])
+        sr[i] = v if v > 0.0 else 0.0
+        hr[i] = _rate(heading_rate[i])
+        eo[i] = _rate(eo_rate[i])
+        a = _wrap(float(move_angle[i]))
+        ma[i] = 0.0 if a != a else a
+        flags[0, i] = radar_on[i] > 0.5
+        flags[1, i] = emp[i] > 0.5
+        flags[2, i] = jam[i] > 0.5
+        flags[3, i] = spoof[i] > 0.5
+        flags[4, i] = hack[i] > 0.5
+    gr = np.empty(gr_rate.shape[0])
+    for g in range(gr_rate.shape[0]):
+        gr[g] = _rate(gr_rate[g])
+    return sr, ma, hr, eo, flags, gr
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) the kernels with the argument types the world uses."""
     f1, f2, b1 = np.zeros(2), np.zeros((2, 2)), np.ones(2, dtype=bool)
@@ -441,6 +479,8 @@ def compile_all() -> None:
     move_allies(f2, f1, f1, b1, f1, f1, f1, f1, f1, 1.0, 1.0, 1.0, 1.0, 1.0, f2, 1.0)
     move_enemies(f2, f2.copy(), True, f1, b1, i1, 1, 1.0, f1, 1.0)
     attacker(f2, f1, i1, b1, i1, 1, f2, b1, f1, 1.0, 1, 1.0, 1.0)
+    sanitize(f1, f1, f1, f1, b1, b1, b1, b1, b1, f1)  # the actions of the policies and of the wire
+    sanitize(f1, f1, f1, f1, f1, f1, f1, f1, f1, f1)
 
 
 if __name__ == "__main__":

@@ -54,18 +54,17 @@ class AllyActions:
         )
 
     def sanitized(self) -> "AllyActions":
-        """A copy with every value in its domain: clipped, angles wrapped, NaN read as 0 / off."""
-        rates = np.array((self.speed_ratio, self.heading_rate, self.eo_rate), dtype=float)
-        np.clip(rates, -1.0, 1.0, out=rates)
-        rates[rates != rates] = 0.0
-        np.maximum(rates[0], 0.0, out=rates[0])
-        angle = wrap_angle(self.move_angle_rad)  # inf wraps to NaN
-        angle[angle != angle] = 0.0
-        flags = np.array((self.radar_on, self.emp, self.jam, self.spoof, self.hack), dtype=float) > 0.5
-        gr = np.clip(np.asarray(self.gr_rate, dtype=float), -1.0, 1.0)
-        gr[gr != gr] = 0.0
+        """A copy with every value in its domain: clipped, angles wrapped, NaN read as 0 / off
+        (one compiled pass, ``kernels.sanitize``)."""
+        cols = [np.asarray(x) for x in (self.speed_ratio, self.move_angle_rad, self.heading_rate, self.eo_rate,
+                                        self.radar_on, self.emp, self.jam, self.spoof, self.hack)]
+        n = cols[0].shape
+        if any(c.shape != n for c in cols) or len(n) != 1:
+            raise ValueError(f"AllyActions: the per-ally arrays differ in shape ({', '.join(str(c.shape) for c in cols)})")
+        gr = np.asarray(self.gr_rate, dtype=float).reshape(-1)
+        sr, ma, hr, eo, flags, gr = kernels().sanitize(*cols, gr)
         return AllyActions(
-            speed_ratio=rates[0], move_angle_rad=angle, heading_rate=rates[1], eo_rate=rates[2],
+            speed_ratio=sr, move_angle_rad=ma, heading_rate=hr, eo_rate=eo,
             radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr,
         )
 

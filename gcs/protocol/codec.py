@@ -415,30 +415,32 @@ def effector_flags(radar_on, emp, jam, spoof, hack) -> np.ndarray:
 
 
 def command_wire(actions, v_max_m_s: float, v_as_max_rad_s: float) -> dict[str, np.ndarray]:
-    """``AllyActions`` as the values our GCS puts on the wire (sanitised first: no NaN leaves)."""
+    """``AllyActions`` as the values our GCS puts on the wire (sanitised first: no NaN leaves):
+    ``velocity_setpoint``, the yaw rate ``-u^heading v_as``, the EO and radar rates as float32
+    keeps them and ``effector_flags``, in one compiled pass (``kernels.command_fields``)."""
     act = actions.sanitized()
-    vn, ve = velocity_setpoint(act.speed_ratio, act.move_angle_rad, v_max_m_s)
-    yaw_rate = f32(-act.heading_rate * v_as_max_rad_s)
-    return {
-        "vn": vn, "ve": ve, "yaw_rate": yaw_rate, "eo_rate": f32(act.eo_rate),
-        "flags": effector_flags(act.radar_on, act.emp, act.jam, act.spoof, act.hack),
-        "gr_rate": f32(act.gr_rate),
-    }
+    a = act.move_angle_rad
+    vn, ve, yaw_rate, eo_rate, flags, gr_rate = framing_kernels().command_fields(
+        act.speed_ratio, np.sin(a), np.cos(a), act.heading_rate, act.eo_rate, act.radar_on, act.emp, act.jam, act.spoof,
+        act.hack, act.gr_rate, float(v_max_m_s), float(v_as_max_rad_s))
+    return {"vn": vn, "ve": ve, "yaw_rate": yaw_rate, "eo_rate": eo_rate, "flags": flags, "gr_rate": gr_rate}
 
 
 def actions_from_wire(wire: dict[str, np.ndarray], v_max_m_s: float, v_as_max_rad_s: float):
-    """What a vehicle makes of the wire values: the ``AllyActions`` the world is stepped with."""
+    """What a vehicle makes of the wire values: the ``AllyActions`` the world is stepped with
+    (``setpoint_action``, the heading rate ``-yaw_rate / v_as``, the rates clipped, the effector
+    bits; one compiled pass, ``kernels.action_fields``, and numpy's ``arctan2``)."""
     from sim_vehicles.world import AllyActions
 
-    sr, angle = setpoint_action(wire["vn"], wire["ve"], v_max_m_s)
-    rate = -np.asarray(wire["yaw_rate"], dtype=np.float64) / v_as_max_rad_s if v_as_max_rad_s > 0 else np.zeros(len(sr))
-    fl = np.asarray(wire["flags"], dtype=np.uint8)
+    f64 = np.float64
+    vn, ve = np.asarray(wire["vn"], dtype=f64), np.asarray(wire["ve"], dtype=f64)
+    sr, rate, eo, fl, gr = framing_kernels().action_fields(
+        vn, ve, np.asarray(wire["yaw_rate"], dtype=f64), np.asarray(wire["eo_rate"], dtype=f64),
+        np.asarray(wire["flags"], dtype=np.uint8), np.asarray(wire["gr_rate"], dtype=f64).reshape(-1), float(v_max_m_s),
+        float(v_as_max_rad_s))
     return AllyActions(
-        speed_ratio=sr, move_angle_rad=angle, heading_rate=np.clip(rate, -1.0, 1.0),
-        eo_rate=np.clip(np.asarray(wire["eo_rate"], dtype=np.float64), -1.0, 1.0),
-        radar_on=(fl & E_RADAR_ON) > 0, emp=(fl & E_EMP) > 0, jam=(fl & E_JAM) > 0,
-        spoof=(fl & E_SPOOF) > 0, hack=(fl & E_HACK) > 0,
-        gr_rate=np.clip(np.asarray(wire["gr_rate"], dtype=np.float64), -1.0, 1.0),
+        speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
+        radar_on=fl[0], emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr,
     )
 
 

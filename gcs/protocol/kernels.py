@@ -29,6 +29,8 @@ call, which is how the link and the swarm use it (``codec.scan_burst``; small bu
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -359,6 +361,73 @@ def unpack_detections(count, dx, dy, info, parts, per_msg):
     return offsets, out_info, rows
 
 
+@_jit
+def _clip(x, lo, hi):
+    """np.clip: NaN stays NaN, a value equal to a bound is kept (with its zero's sign)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@_jit
+def command_fields(sr, sin_a, cos_a, heading_rate, eo_rate, radar_on, emp, jam, spoof, hack, gr_rate, v_max, v_as):
+    """``codec.command_wire``'s values from sanitized actions (the moving angle's sine and
+    cosine numpy's): the NED velocity setpoint, yaw rate, EO rate and radar rates as float32
+    keeps them, the effector bits. Returns ``vn, ve, yaw_rate, eo_rate, flags, gr_rate``."""
+    n = sr.shape[0]
+    vn, ve, yaw, eo = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    flags = np.empty(n, dtype=np.uint8)
+    for i in range(n):
+        speed = sr[i] * v_max
+        vn[i] = np.float64(np.float32(speed * sin_a[i]))
+        ve[i] = np.float64(np.float32(speed * cos_a[i]))
+        yaw[i] = np.float64(np.float32(-heading_rate[i] * v_as))
+        eo[i] = np.float64(np.float32(eo_rate[i]))
+        f = 0
+        if radar_on[i] > 0.5:
+            f += 1
+        if emp[i] > 0.5:
+            f += 2
+        if jam[i] > 0.5:
+            f += 4
+        if spoof[i] > 0.5:
+            f += 8
+        if hack[i] > 0.5:
+            f += 16
+        flags[i] = f
+    gr = np.empty(gr_rate.shape[0])
+    for g in range(gr_rate.shape[0]):
+        gr[g] = np.float64(np.float32(gr_rate[g]))
+    return vn, ve, yaw, eo, flags, gr
+
+
+@_jit
+def action_fields(vn, ve, yaw_rate, eo_rate, flags, gr_rate, v_max, v_as):
+    """``codec.actions_from_wire``'s values but the moving angle (``np.arctan2``, numpy's): the
+    speed ratio ``clip(hypot(vn, ve) / v_max, 0, 1)``, the heading rate ``clip(-yaw_rate / v_as,
+    -1, 1)``, the EO and radar rates clipped (NaN stays NaN), the effector bits as flags.
+    Returns ``sr, heading_rate, eo_rate, flags (5, N), gr_rate``."""
+    n = vn.shape[0]
+    sr, hr, eo = np.empty(n), np.empty(n), np.empty(n)
+    out = np.empty((5, n), dtype=np.bool_)
+    for i in range(n):
+        sr[i] = _clip(math.hypot(vn[i], ve[i]) / v_max, 0.0, 1.0) if v_max > 0 else 0.0
+        hr[i] = _clip(-yaw_rate[i] / v_as, -1.0, 1.0) if v_as > 0 else 0.0
+        eo[i] = _clip(eo_rate[i], -1.0, 1.0)
+        f = flags[i]
+        out[0, i] = (f & 1) > 0
+        out[1, i] = (f & 2) > 0
+        out[2, i] = (f & 4) > 0
+        out[3, i] = (f & 8) > 0
+        out[4, i] = (f & 16) > 0
+    gr = np.empty(gr_rate.shape[0])
+    for g in range(gr_rate.shape[0]):
+        gr[g] = _clip(gr_rate[g], -1.0, 1.0)
+    return sr, hr, eo, out, gr
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the codec uses."""
     u8, i64 = np.zeros(64, dtype=np.uint8), np.zeros(4, dtype=np.int64)
@@ -382,6 +451,9 @@ def compile_all() -> None:
                     u8[:1], DET_PER_MSG)
     rec = np.frombuffer(bytes(DET_DTYPE.itemsize), dtype=DET_DTYPE)  # joined payloads: read-only
     unpack_detections(rec["count"], rec["dx"], rec["dy"], rec["info"], np.ones(1, dtype=np.int64), DET_PER_MSG)
+    f1 = np.zeros(1)
+    command_fields(f1, f1, f1, f1, f1, b1, b1, b1, b1, b1, f1, 1.0, 1.0)
+    action_fields(f1, f1, f1, f1, u8[:1], f1, 1.0, 1.0)
 
 
 if __name__ == "__main__":

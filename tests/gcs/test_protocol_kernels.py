@@ -147,3 +147,77 @@ def test_scan_detections_is_offsets_to_local(counts, res_mm, seed):
     ref_pos = codec.offsets_to_local(offsets, epos[endpoint], res_mm)[rows]
     assert np.array_equal(pos, ref_pos)
     assert np.array_equal(payload, codec.info_payload(info)[rows])
+
+
+# -- the command values (codec.command_wire, codec.actions_from_wire) ---------------------------
+
+SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 1e300, -1e300, np.inf, -np.inf, np.nan, 1e-310, 3.5, -7.0, np.pi, -np.pi]
+
+
+def _values(g, n, scale):
+    v = g.normal(size=n) * scale
+    pick = g.random(n) < 0.3
+    v[pick] = g.choice(SPECIAL, size=int(pick.sum()))
+    return v
+
+
+def _same(x, y):
+    x, y = np.asarray(x), np.asarray(y)
+    assert x.shape == y.shape and x.dtype == y.dtype
+    assert np.array_equal(x, y, equal_nan=True)
+    if x.dtype.kind == "f":
+        assert np.array_equal(np.signbit(x), np.signbit(y))
+
+
+def _actions(g, n, n_gr, flag_kind):
+    from sim_vehicles.world import AllyActions
+
+    def flag():
+        return g.random(n) < 0.5 if flag_kind == "bool" else _values(g, n, 1.0)
+
+    return AllyActions(speed_ratio=_values(g, n, 1.0), move_angle_rad=_values(g, n, 4.0),
+                       heading_rate=_values(g, n, 1.0), eo_rate=_values(g, n, 1.0), radar_on=flag(), emp=flag(),
+                       jam=flag(), spoof=flag(), hack=flag(), gr_rate=_values(g, n_gr, 1.0))
+
+
+def _command_wire_arrays(actions, v_max, v_as):
+    """``codec.command_wire`` as numpy code (the reference): the codec's formulas one by one."""
+    act = actions.sanitized()
+    vn, ve = codec.velocity_setpoint(act.speed_ratio, act.move_angle_rad, v_max)
+    return {"vn": vn, "ve": ve, "yaw_rate": codec.f32(-act.heading_rate * v_as), "eo_rate": codec.f32(act.eo_rate),
+            "flags": codec.effector_flags(act.radar_on, act.emp, act.jam, act.spoof, act.hack),
+            "gr_rate": codec.f32(act.gr_rate)}
+
+
+def _actions_from_wire_arrays(wire, v_max, v_as):
+    """``codec.actions_from_wire`` as numpy code (the reference)."""
+    sr, angle = codec.setpoint_action(wire["vn"], wire["ve"], v_max)
+    rate = -np.asarray(wire["yaw_rate"], dtype=np.float64) / v_as if v_as > 0 else np.zeros(len(sr))
+    fl = np.asarray(wire["flags"], dtype=np.uint8)
+    return dict(speed_ratio=sr, move_angle_rad=angle, heading_rate=np.clip(rate, -1.0, 1.0),
+                eo_rate=np.clip(np.asarray(wire["eo_rate"], dtype=np.float64), -1.0, 1.0),
+                radar_on=(fl & codec.E_RADAR_ON) > 0, emp=(fl & codec.E_EMP) > 0, jam=(fl & codec.E_JAM) > 0,
+                spoof=(fl & codec.E_SPOOF) > 0, hack=(fl & codec.E_HACK) > 0,
+                gr_rate=np.clip(np.asarray(wire["gr_rate"], dtype=np.float64), -1.0, 1.0))
+
+
+@FUZZ
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 60), n_gr=st.integers(0, 3),
+       flag_kind=st.sampled_from(["bool", "float"]), v_max=st.sampled_from([10.0, 0.0, 3.7]),
+       v_as=st.sampled_from([0.5, 0.0]))
+def test_command_values_are_the_codec_formulas(seed, n, n_gr, flag_kind, v_max, v_as):
+    """NaN, infinities, -0.0, the bounds: the compiled passes give the formulas' values bit for
+    bit, on the GCS's side (command_wire) and on the vehicles' (actions_from_wire), also for a
+    wire carrying values our GCS would not send."""
+    g = np.random.default_rng(seed)
+    act = _actions(g, n, n_gr, flag_kind)
+    wire, ref = codec.command_wire(act, v_max, 0.5), _command_wire_arrays(act, v_max, 0.5)
+    assert wire.keys() == ref.keys()
+    for k in wire:
+        _same(wire[k], ref[k])
+    raw = {"vn": _values(g, n, 10.0), "ve": _values(g, n, 10.0), "yaw_rate": _values(g, n, 1.0),
+           "eo_rate": _values(g, n, 1.0), "flags": g.integers(0, 256, n).astype(np.uint8), "gr_rate": _values(g, n_gr, 1.0)}
+    for w in (wire, raw):
+        got, want = codec.actions_from_wire(w, v_max, v_as), _actions_from_wire_arrays(w, v_max, v_as)
+        for k, v in want.items():
+            _same(getattr(got, k), v)

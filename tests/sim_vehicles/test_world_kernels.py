@@ -248,3 +248,51 @@ def test_pairwise_sum_is_numpys(n):
     if n > 1:
         m[0, 1] = -0.0
     _same(row_sums(m), m.sum(axis=1), f"sums of {n}")
+
+
+def sanitized_arrays(act: AllyActions) -> AllyActions:
+    """``AllyActions.sanitized`` as numpy code (the reference)."""
+    rates = np.array((act.speed_ratio, act.heading_rate, act.eo_rate), dtype=float)
+    np.clip(rates, -1.0, 1.0, out=rates)
+    rates[rates != rates] = 0.0
+    np.maximum(rates[0], 0.0, out=rates[0])
+    angle = wrap_angle(act.move_angle_rad)
+    angle[angle != angle] = 0.0
+    flags = np.array((act.radar_on, act.emp, act.jam, act.spoof, act.hack), dtype=float) > 0.5
+    gr = np.clip(np.asarray(act.gr_rate, dtype=float), -1.0, 1.0)
+    gr[gr != gr] = 0.0
+    return AllyActions(speed_ratio=rates[0], move_angle_rad=angle, heading_rate=rates[1], eo_rate=rates[2],
+                       radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr)
+
+
+SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 1e300, -1e300, np.inf, -np.inf, np.nan, 1e-310, np.pi, -np.pi, 3 * np.pi]
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 30), n_gr=st.integers(0, 3), flags=st.sampled_from(["bool", "float", "int"]))
+def test_compiled_sanitize_equals_the_array_code(seed, n, n_gr, flags):
+    g = np.random.default_rng(seed)
+
+    def values(k, scale):
+        v = g.normal(size=k) * scale
+        pick = g.random(k) < 0.3
+        v[pick] = g.choice(SPECIAL, size=int(pick.sum()))
+        return v
+
+    def flag():
+        return {"bool": g.random(n) < 0.5, "float": values(n, 1.0), "int": g.integers(-1, 3, n)}[flags]
+
+    with np.errstate(invalid="ignore"):
+        act = AllyActions(speed_ratio=values(n, 1.0), move_angle_rad=values(n, 5.0), heading_rate=values(n, 1.0),
+                          eo_rate=values(n, 1.0), radar_on=flag(), emp=flag(), jam=flag(), spoof=flag(), hack=flag(),
+                          gr_rate=values(n_gr, 1.0))
+        got, ref = act.sanitized(), sanitized_arrays(act)
+    for name, v in vars(ref).items():
+        _same(getattr(got, name), v, name)
+
+
+def test_sanitize_refuses_arrays_of_different_lengths():
+    act = AllyActions.hold(3)
+    act.emp = np.zeros(2, dtype=bool)
+    with pytest.raises(ValueError, match="differ in shape"):
+        act.sanitized()
