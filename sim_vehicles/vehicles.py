@@ -51,8 +51,8 @@ SENSORS_PRESENT = (
 
 def ally_wire_of(world: World, ally_rewards) -> codec.AllyWire:
     a = world.allies
-    flags = codec.ally_flags(a.functional, a.radar_on, a.emp_used, a.gcs_controlled)
-    return codec.ally_wire(a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, ally_rewards, flags)
+    return codec.ally_wire(a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, ally_rewards, a.functional, a.radar_on,
+                           a.emp_used, a.gcs_controlled)
 
 
 def world_wire(world: World, ally_rewards) -> tuple[codec.AllyWire, np.ndarray, np.ndarray, codec.DetWire]:

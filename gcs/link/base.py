@@ -20,6 +20,7 @@ from sim_vehicles.world import AllyActions
 SLOT_KINDS = (("dr", "drone_radar", codec.A_RADAR_ACTIVE), ("eo", "eo", codec.A_EO_ACTIVE), ("rf", "rf", codec.A_RF_ACTIVE))
 _SLOT_BITS = np.array([bit for _, _, bit in SLOT_KINDS], dtype=np.int64)
 _SLOT_CODES = np.array([KIND_CODES[kind] for _, kind, _ in SLOT_KINDS], dtype=np.int64)
+_STATUS_BITS = np.array([codec.A_FUNCTIONAL, codec.A_RADAR_ON, codec.A_EMP_USED], dtype=np.int64)
 
 
 @dataclass
@@ -104,42 +105,41 @@ def tick_data_from_wire(
 ) -> TickData:
     """Build what the GCS sees from the values that crossed the wire (both links use this)."""
     n = allies.north_m.shape[0]
-    n_gr = int(np.asarray(gr_pos_m).reshape(-1, 2).shape[0])
+    gr_pos_m = np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2)
+    n_gr = gr_pos_m.shape[0]
     t_s = tick * dt_s
-    pos = codec.wire_pos_local(allies)
-    flags = allies.flags.astype(np.int64)
+    k = codec.framing_kernels()
+    # positions and velocities in the local frame (wire_pos_local, wire_vel_local), the heading
+    # (yaw_to_heading), the status bits: one compiled pass
+    pos, vel, heading, state = k.allies_view(allies.north_m, allies.east_m, allies.vn_m_s, allies.ve_m_s,
+                                             allies.yaw_rad, allies.flags, _STATUS_BITS)
     view = AlliesView(
         sysid=np.arange(1, n + 1),
         pos_m=pos,
-        vel_m_s=codec.wire_vel_local(allies),
-        heading_rad=codec.yaw_to_heading(allies.yaw_rad),
+        vel_m_s=vel,
+        heading_rad=heading,
         eo_rad=allies.eo_rad.copy(),
-        functional=(flags & codec.A_FUNCTIONAL) > 0,
-        radar_on=(flags & codec.A_RADAR_ON) > 0,
-        emp_used=(flags & codec.A_EMP_USED) > 0,
+        functional=state[0],
+        radar_on=state[1],
+        emp_used=state[2],
         link_up=np.ones(n, dtype=bool) if link_up is None else link_up,
         since_heartbeat_s=np.zeros(n) if since_heartbeat_s is None else since_heartbeat_s,
     )
-    gr_pos_m = np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2)
     spos_all = np.concatenate((gr_pos_m, pos))  # every endpoint's position: radars, then allies
     # rows are sorted by endpoint, then by slot within an endpoint: one search finds every scan
     key = det.endpoint * 4 + codec.info_slot(det.info)
     b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
     # the active sensors in order: the ground radars, then each ally's slots (radar, EO, RF)
-    gr = np.flatnonzero(np.asarray(gr_active, dtype=bool).reshape(n_gr)) if n_gr else np.zeros(0, dtype=np.int64)
-    ally, slot = np.nonzero((flags[:, None] & _SLOT_BITS[None, :]) > 0)
-    owner = np.concatenate((gr, n_gr + ally))
-    start = np.concatenate((4 * gr, 4 * (n_gr + ally) + slot))
-    end = np.concatenate((4 * gr + 4, 4 * (n_gr + ally) + slot + 1))
-    codes = np.concatenate((np.full(gr.size, KIND_CODES["ground_radar"], dtype=np.int64), _SLOT_CODES[slot]))
+    gr_on = np.asarray(gr_active, dtype=bool).reshape(n_gr)
+    owner, lo, hi, codes, ally, slot = k.scan_layout(b, allies.flags, _SLOT_BITS, _SLOT_CODES, gr_on,
+                                                     KIND_CODES["ground_radar"], n_gr)
 
     def sensor_ids() -> list[str]:  # built only if a consumer reads the Scan objects
-        return [f"gr-{g + 1}" for g in gr.tolist()] + [
+        return [f"gr-{g + 1}" for g in np.flatnonzero(gr_on).tolist()] + [
             f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
 
     # each scan's detections in the local frame (codec.offsets_to_local, info_payload), compiled
-    lo, hi = b[start], b[end]
-    det_pos, payload = codec.framing_kernels().scan_detections(
+    det_pos, payload = k.scan_detections(
         lo, hi, np.asarray(det.endpoint, dtype=np.int64), np.asarray(det.offsets, dtype=np.int16),
         np.asarray(det.info, dtype=np.uint8), spos_all, det.res_mm / 1000.0)
     scans = ScanList.from_flat(t_s, sensor_ids, codes, spos_all.take(owner, axis=0), hi - lo, det_pos, payload)

@@ -346,24 +346,23 @@ class AllyWire:
                 self.yaw_rad.tolist(), self.eo_rad.tolist(), self.reward.tolist(), self.flags.tolist())
 
 
-def ally_wire(pos_m, vel_m_s, heading_rad, eo_rad, reward, flags) -> AllyWire:
+_ALLY_BITS = np.array([A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED, A_RADAR_ACTIVE, A_EO_ACTIVE | A_RF_ACTIVE],
+                      dtype=np.int64)
+
+
+def ally_wire(pos_m, vel_m_s, heading_rad, eo_rad, reward, functional, radar_on, emp_used, gcs_controlled) -> AllyWire:
+    """The allies' telemetry as it crosses the wire: NED position and velocity, the NED yaw
+    (``heading_to_yaw``) and the EO angle as float32 keeps them, the reward as a double, and the
+    status bits: functional, radar on, EMP used, in the GCS's range, and which sensors are
+    active (the radar if functional and on; EO and RF if functional). One compiled pass
+    (``kernels.ally_telemetry``)."""
     pos_m = np.asarray(pos_m, dtype=np.float64).reshape(-1, 2)
     vel_m_s = np.asarray(vel_m_s, dtype=np.float64).reshape(-1, 2)
-    return AllyWire(
-        north_m=f32(pos_m[:, 1]), east_m=f32(pos_m[:, 0]),
-        vn_m_s=f32(vel_m_s[:, 1]), ve_m_s=f32(vel_m_s[:, 0]),
-        yaw_rad=f32(heading_to_yaw(heading_rad)), eo_rad=f32(eo_rad),
-        reward=np.asarray(reward, dtype=np.float64).copy(), flags=np.asarray(flags, dtype=np.uint8).copy(),
-    )
-
-
-def ally_flags(functional, radar_on, emp_used, gcs_controlled) -> np.ndarray:
-    functional = np.asarray(functional, dtype=bool)
-    radar_on = np.asarray(radar_on, dtype=bool)
-    f = (functional * A_FUNCTIONAL + radar_on * A_RADAR_ON + np.asarray(emp_used, dtype=bool) * A_EMP_USED
-         + np.asarray(gcs_controlled, dtype=bool) * A_GCS_CONTROLLED)
-    f += (functional & radar_on) * A_RADAR_ACTIVE + functional * (A_EO_ACTIVE + A_RF_ACTIVE)
-    return f.astype(np.uint8)
+    b = [np.asarray(x, dtype=bool) for x in (functional, radar_on, emp_used, gcs_controlled)]
+    cols, flags = framing_kernels().ally_telemetry(pos_m, vel_m_s, np.asarray(heading_rad, dtype=np.float64),
+                                                   np.asarray(eo_rad, dtype=np.float64), *b, _ALLY_BITS)
+    return AllyWire(north_m=cols[0], east_m=cols[1], vn_m_s=cols[2], ve_m_s=cols[3], yaw_rad=cols[4], eo_rad=cols[5],
+                    reward=np.asarray(reward, dtype=np.float64).copy(), flags=flags)
 
 
 def wire_pos_local(w: AllyWire) -> np.ndarray:
@@ -509,23 +508,14 @@ def det_wire(det_sensor, det_pos_m, det_payload, sensor_kind, sensor_owner, n_gr
     Ground radar ``g`` is sensor row ``g``; ally ``i``'s radar, EO and RF are rows
     ``n_gr + 3 i + (0, 1, 2)`` and go in slots 0, 1, 2 of that ally's messages.
     """
-    det_sensor = np.asarray(det_sensor, dtype=np.int64)
-    is_gr = det_sensor < n_gr
-    owner = np.asarray(sensor_owner)[det_sensor]
-    endpoint = np.where(is_gr, det_sensor, n_gr + owner)
-    slot = np.where(is_gr, 0, np.asarray(sensor_kind)[det_sensor] - 1)
-    # each detection's endpoint position (radars, then allies; ``take``: numpy's boolean-mask
-    # assignment of rows is ~30x slower)
     gr = np.asarray(gr_pos_wire_m, dtype=np.float64).reshape(-1, 2)
     al = np.asarray(ally_pos_wire_m, dtype=np.float64).reshape(-1, 2)
-    spos = np.concatenate((gr, al)).take(endpoint, axis=0)
-    return DetWire(
-        res_mm=res_mm,
-        endpoint=endpoint,
-        offsets=quantise_offsets(det_pos_m, spos, res_mm),
-        info=det_info(slot, det_payload),
-        bounds=np.searchsorted(endpoint, np.arange(n_gr + n_allies + 1)),
-    )
+    endpoint, offsets, info = framing_kernels().quantise_detections(
+        np.asarray(det_sensor, dtype=np.int64), np.asarray(det_pos_m, dtype=np.float64).reshape(-1, 2),
+        np.asarray(det_payload, dtype=np.int64), np.asarray(sensor_kind, dtype=np.int64),
+        np.asarray(sensor_owner, dtype=np.int64), n_gr, np.concatenate((gr, al)), 1000.0 / res_mm)
+    return DetWire(res_mm=res_mm, endpoint=endpoint, offsets=offsets, info=info,
+                   bounds=np.searchsorted(endpoint, np.arange(n_gr + n_allies + 1)))
 
 
 # -- fast framing ----------------------------------------------------------------------------------

@@ -428,6 +428,113 @@ def action_fields(vn, ve, yaw_rate, eo_rate, flags, gr_rate, v_max, v_as):
     return sr, hr, eo, out, gr
 
 
+@_jit
+def ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, bits):
+    """``codec.ally_wire``'s columns as float32 keeps them (north, east, vn, ve, the NED yaw
+    ``wrap(pi/2 - heading)``, the EO angle) and ``codec.ally_flags``' status bits (``bits``: the
+    values of A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED, A_RADAR_ACTIVE,
+    A_EO_ACTIVE | A_RF_ACTIVE)."""
+    n = pos.shape[0]
+    cols = np.empty((6, n))
+    flags = np.empty(n, dtype=np.uint8)
+    for i in range(n):
+        cols[0, i] = np.float64(np.float32(pos[i, 1]))
+        cols[1, i] = np.float64(np.float32(pos[i, 0]))
+        cols[2, i] = np.float64(np.float32(vel[i, 1]))
+        cols[3, i] = np.float64(np.float32(vel[i, 0]))
+        cols[4, i] = np.float64(np.float32((math.pi / 2.0 - heading[i] + math.pi) % (2.0 * math.pi) - math.pi))
+        cols[5, i] = np.float64(np.float32(eo[i]))
+        f = 0
+        if functional[i]:
+            f += bits[0] + bits[5]
+            if radar_on[i]:
+                f += bits[4]
+        if radar_on[i]:
+            f += bits[1]
+        if emp_used[i]:
+            f += bits[2]
+        if gcs_controlled[i]:
+            f += bits[3]
+        flags[i] = f
+    return cols, flags
+
+
+@_jit
+def quantise_detections(det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, n_gr, endpoint_pos, scale):
+    """``codec.det_wire``'s per-detection values: the endpoint (ground sensor ``g`` -> ``g``, an
+    ally's sensor -> ``n_gr`` + its owner), the offset from the endpoint's wire position in
+    int16 units (``quantise_offsets``: ``rint((p - s) * scale)`` clipped to +-32767) and the info
+    byte (``det_info``: payload + 1 in the high nibble, the sensor's slot in the low one)."""
+    k = det_sensor.shape[0]
+    endpoint = np.empty(k, dtype=np.int64)
+    offsets = np.empty((k, 2), dtype=np.int16)
+    info = np.empty(k, dtype=np.uint8)
+    for q in range(k):
+        s = det_sensor[q]
+        if s < n_gr:
+            e, slot = s, 0
+        else:
+            e, slot = n_gr + sensor_owner[s], sensor_kind[s] - 1
+        endpoint[q] = e
+        for c in range(2):
+            v = np.rint((det_pos[q, c] - endpoint_pos[e, c]) * scale)
+            offsets[q, c] = np.int16(min(max(v, -32767.0), 32767.0))
+        info[q] = np.uint8(((det_payload[q] + 1) << 4 | slot) & 0xFF)
+    return endpoint, offsets, info
+
+
+@_jit
+def allies_view(north, east, vn, ve, yaw, flags, bits):
+    """The GCS's view of the allies' wire telemetry (``tick_data_from_wire``): local position
+    and velocity (x east, y north), the local heading ``wrap(pi/2 - yaw)``, and the status bits
+    ``bits`` (A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED) as flags. Returns ``pos, vel, heading,
+    status (3, N)``."""
+    n = north.shape[0]
+    pos, vel = np.empty((n, 2)), np.empty((n, 2))
+    heading = np.empty(n)
+    status = np.empty((3, n), dtype=np.bool_)
+    for i in range(n):
+        pos[i, 0], pos[i, 1] = east[i], north[i]
+        vel[i, 0], vel[i, 1] = ve[i], vn[i]
+        heading[i] = (math.pi / 2.0 - yaw[i] + math.pi) % (2.0 * math.pi) - math.pi
+        for k in range(3):
+            status[k, i] = (flags[i] & bits[k]) > 0
+    return pos, vel, heading, status
+
+
+@_jit
+def scan_layout(bounds, flags, slot_bits, slot_codes, gr_active, gr_code, n_gr):
+    """The scans of a tick (``tick_data_from_wire``): every active ground radar, then each
+    ally's active slots (the ``slot_bits`` of its flags) in slot order; ``bounds[4 e + s]`` is
+    the first detection row of endpoint ``e``'s slot ``s`` (a ground radar has one scan over its
+    four). Returns per scan ``owner`` (its endpoint), ``lo, hi`` (its rows), ``code`` (its
+    kind), and ``ally, slot`` of the allies' scans."""
+    n, n_slots = flags.shape[0], slot_bits.shape[0]
+    m = 0
+    for g in range(n_gr):
+        m += 1 if gr_active[g] else 0
+    k_gr = m
+    for i in range(n):
+        for s in range(n_slots):
+            if flags[i] & slot_bits[s]:
+                m += 1
+    owner, lo, hi, code = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
+    ally, slot = np.empty(m - k_gr, np.int64), np.empty(m - k_gr, np.int64)
+    q = 0
+    for g in range(n_gr):
+        if gr_active[g]:
+            owner[q], lo[q], hi[q], code[q] = g, bounds[4 * g], bounds[4 * g + 4], gr_code
+            q += 1
+    for i in range(n):
+        for s in range(n_slots):
+            if flags[i] & slot_bits[s]:
+                e = n_gr + i
+                owner[q], lo[q], hi[q], code[q] = e, bounds[4 * e + s], bounds[4 * e + s + 1], slot_codes[s]
+                ally[q - k_gr], slot[q - k_gr] = i, s
+                q += 1
+    return owner, lo, hi, code, ally, slot
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the codec uses."""
     u8, i64 = np.zeros(64, dtype=np.uint8), np.zeros(4, dtype=np.int64)
@@ -454,6 +561,11 @@ def compile_all() -> None:
     f1 = np.zeros(1)
     command_fields(f1, f1, f1, f1, f1, b1, b1, b1, b1, b1, f1, 1.0, 1.0)
     action_fields(f1, f1, f1, f1, u8[:1], f1, 1.0, 1.0)
+    f2 = np.zeros((1, 2))
+    ally_telemetry(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6])
+    quantise_detections(i64[:1], f2, i64[:1], i64[:1], i64[:1], 1, f2, 10.0)
+    allies_view(f1, f1, f1, f1, f1, u8[:1], i64[:3])
+    scan_layout(i64[:4], u8[:1], i64[:3], i64[:3], b1, 0, 1)
 
 
 if __name__ == "__main__":

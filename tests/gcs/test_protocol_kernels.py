@@ -7,6 +7,7 @@ group them into the datagrams the senders built; the parser must read them back.
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 
 import numpy as np
@@ -221,3 +222,112 @@ def test_command_values_are_the_codec_formulas(seed, n, n_gr, flag_kind, v_max, 
         got, want = codec.actions_from_wire(w, v_max, v_as), _actions_from_wire_arrays(w, v_max, v_as)
         for k, v in want.items():
             _same(getattr(got, k), v)
+
+
+# -- a tick's values (vehicles.world_wire, link.base.tick_data_from_wire) -------------------------
+
+
+def _ally_wire_arrays(pos_m, vel_m_s, heading_rad, eo_rad, reward, functional, radar_on, emp_used, gcs_controlled):
+    """``codec.ally_wire`` and its status bits as numpy code (the reference)."""
+    functional, radar_on = np.asarray(functional, dtype=bool), np.asarray(radar_on, dtype=bool)
+    f = (functional * codec.A_FUNCTIONAL + radar_on * codec.A_RADAR_ON + np.asarray(emp_used, dtype=bool) * codec.A_EMP_USED
+         + np.asarray(gcs_controlled, dtype=bool) * codec.A_GCS_CONTROLLED)
+    f += (functional & radar_on) * codec.A_RADAR_ACTIVE + functional * (codec.A_EO_ACTIVE + codec.A_RF_ACTIVE)
+    return codec.AllyWire(north_m=codec.f32(pos_m[:, 1]), east_m=codec.f32(pos_m[:, 0]), vn_m_s=codec.f32(vel_m_s[:, 1]),
+                          ve_m_s=codec.f32(vel_m_s[:, 0]), yaw_rad=codec.f32(codec.heading_to_yaw(heading_rad)),
+                          eo_rad=codec.f32(eo_rad), reward=np.asarray(reward, dtype=np.float64).copy(),
+                          flags=f.astype(np.uint8))
+
+
+def _det_wire_arrays(det_sensor, det_pos_m, det_payload, sensor_kind, sensor_owner, n_gr, n_allies, gr_pos, ally_pos, res_mm):
+    """``codec.det_wire`` as numpy code (the reference)."""
+    det_sensor = np.asarray(det_sensor, dtype=np.int64)
+    is_gr = det_sensor < n_gr
+    endpoint = np.where(is_gr, det_sensor, n_gr + np.asarray(sensor_owner)[det_sensor])
+    slot = np.where(is_gr, 0, np.asarray(sensor_kind)[det_sensor] - 1)
+    spos = np.concatenate((gr_pos, ally_pos)).take(endpoint, axis=0)
+    return codec.DetWire(res_mm=res_mm, endpoint=endpoint, offsets=codec.quantise_offsets(det_pos_m, spos, res_mm),
+                         info=codec.det_info(slot, det_payload),
+                         bounds=np.searchsorted(endpoint, np.arange(n_gr + n_allies + 1)))
+
+
+def _tick_data_arrays(tick, dt_s, allies, gr_pos_m, gr_active, det):
+    """``tick_data_from_wire``'s allies and scans as numpy code (the reference): ``(pos, vel,
+    heading, functional, radar_on, emp_used), (codes, sensor positions, lens, positions,
+    payloads, sensor ids)``."""
+    from estimator.types import KIND_CODES
+    from gcs.link.base import _SLOT_BITS, _SLOT_CODES, SLOT_KINDS
+
+    n = allies.north_m.shape[0]
+    n_gr = int(np.asarray(gr_pos_m).reshape(-1, 2).shape[0])
+    pos = codec.wire_pos_local(allies)
+    flags = allies.flags.astype(np.int64)
+    view = (pos, codec.wire_vel_local(allies), codec.yaw_to_heading(allies.yaw_rad), (flags & codec.A_FUNCTIONAL) > 0,
+            (flags & codec.A_RADAR_ON) > 0, (flags & codec.A_EMP_USED) > 0)
+    spos_all = np.concatenate((np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2), pos))
+    b = np.searchsorted(det.endpoint * 4 + codec.info_slot(det.info), np.arange((n_gr + n) * 4 + 1))
+    gr = np.flatnonzero(np.asarray(gr_active, dtype=bool).reshape(n_gr)) if n_gr else np.zeros(0, dtype=np.int64)
+    ally, slot = np.nonzero((flags[:, None] & _SLOT_BITS[None, :]) > 0)
+    owner = np.concatenate((gr, n_gr + ally))
+    start = np.concatenate((4 * gr, 4 * (n_gr + ally) + slot))
+    end = np.concatenate((4 * gr + 4, 4 * (n_gr + ally) + slot + 1))
+    codes = np.concatenate((np.full(gr.size, KIND_CODES["ground_radar"], dtype=np.int64), _SLOT_CODES[slot]))
+    ids = [f"gr-{g + 1}" for g in gr.tolist()] + [f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
+    lo, hi = b[start], b[end]
+    rows = np.concatenate([np.arange(a, z) for a, z in zip(lo, hi)] + [np.zeros(0, dtype=np.int64)])
+    ep = det.endpoint[rows]
+    fpos = codec.offsets_to_local(det.offsets[rows], spos_all[ep], det.res_mm)
+    return view, (codes, spos_all.take(owner, axis=0), hi - lo, fpos, codec.info_payload(det.info[rows]), ids)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(scenario=st.sampled_from(["decoy", "default", "overloaded"]), seed=st.integers(0, 10**6), ticks=st.integers(0, 6),
+       scramble=st.booleans())
+def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
+    """A world's tick through ``world_wire`` and ``tick_data_from_wire`` (both links build what
+    the GCS sees with them), against the numpy formulations, bit for bit; ``scramble`` sets
+    random status bits and radar activity (what a third-party vehicle could claim)."""
+    from gcs.link.base import tick_data_from_wire
+    from sim_vehicles.scenario import load_scenario
+    from sim_vehicles.vehicles import world_wire
+    from sim_vehicles.world import AllyActions, World
+
+    w = World(load_scenario(scenario), seed=seed)
+    g = np.random.default_rng(seed)
+    r = None
+    for _ in range(ticks):
+        act = AllyActions.hold(w.n_allies, max(w.n_gr, 1))
+        act.speed_ratio[:], act.move_angle_rad[:] = g.random(w.n_allies), g.uniform(-4, 4, w.n_allies)
+        act.heading_rate[:], act.radar_on[:] = g.uniform(-1, 1, w.n_allies), g.random(w.n_allies) < 0.7
+        r = w.step(act)
+    rewards = g.normal(size=w.n_allies) if r is None else r.ally_rewards
+    if scramble:  # any mix of status bits, and detections far beyond the int16 offsets' reach
+        for k in ("functional", "radar_on", "emp_used", "gcs_controlled"):
+            setattr(w.allies, k, g.random(w.n_allies) < 0.5)
+        pos = w.detections.det_pos_m.copy()
+        far = g.random(pos.shape[0]) < 0.1
+        pos[far] += g.choice([-1e6, 1e6], size=(int(far.sum()), 2))
+        w.detections = dataclasses.replace(w.detections, det_pos_m=pos)
+    aw, gr_pos, gr_active, dw = world_wire(w, rewards)
+    a = w.allies
+    ref = _ally_wire_arrays(a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, rewards, a.functional, a.radar_on, a.emp_used,
+                            a.gcs_controlled)
+    for k in vars(ref):
+        _same(getattr(aw, k), getattr(ref, k))
+    det = w.detections
+    dref = _det_wire_arrays(det.det_sensor, det.det_pos_m, det.det_payload, det.sensors.kind, det.sensors.owner, w.n_gr,
+                            w.n_allies, gr_pos, codec.wire_pos_local(aw), dw.res_mm)
+    for k in ("endpoint", "offsets", "info", "bounds"):
+        _same(getattr(dw, k), getattr(dref, k))
+    if scramble:
+        aw.flags = g.integers(0, 256, aw.flags.shape[0]).astype(np.uint8)
+        gr_active = g.random(gr_active.shape[0]) < 0.5
+    td = tick_data_from_wire(w.tick, 0.1, aw, gr_pos, gr_active, dw, None, 0.0, 0, 0)
+    view, (codes, spos, lens, fpos, fpay, ids) = _tick_data_arrays(w.tick, 0.1, aw, gr_pos, gr_active, dw)
+    v = td.allies
+    for got, want in zip((v.pos_m, v.vel_m_s, v.heading_rad, v.functional, v.radar_on, v.emp_used), view):
+        _same(got, want)
+    got_codes, got_spos, got_lens, got_fpos, got_fpay = td.scans.flat
+    for got, want in zip((got_codes, got_spos, got_lens, got_fpos, got_fpay), (codes, spos, lens, fpos, fpay)):
+        _same(got, want)
+    assert [s.sensor_id for s in td.scans] == ids
