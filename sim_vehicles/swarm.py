@@ -20,6 +20,7 @@ the batch's messages). HEARTBEAT, SYS_STATUS, GLOBAL_POSITION_INT flow at wall-t
 
 from __future__ import annotations
 
+import itertools
 import select
 import selectors
 import socket
@@ -605,7 +606,7 @@ class Swarm:
             dets,
         ]
         size = np.array([b.dtype.itemsize for b in blocks], dtype=np.int64)
-        at = np.concatenate(([0], np.cumsum([b.nbytes for b in blocks])[:-1])).astype(np.int64)
+        at = np.array([0, *itertools.accumulate(b.nbytes for b in blocks[:-1])], dtype=np.int64)
         payload = np.concatenate([b.view(np.uint8).reshape(-1) for b in blocks])
         # packets endpoint by endpoint (radars, then allies): their head messages, then their parts
         endpoint, msgid, pstart, psize = kernels().batch_layout(n_gr, np.asarray(parts, dtype=np.int64), size, at, _BATCH_IDS)

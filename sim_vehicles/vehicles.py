@@ -25,6 +25,7 @@ from sim_vehicles.sensors import kernels
 from sim_vehicles.world import AllyActions, World
 
 FS_NONE, FS_HOLD, FS_RTL = 0, 1, 2
+_FIRE_BITS = np.uint8(codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK)
 
 # (name, default, low, high); values are REAL32 on the wire
 PARAM_SPECS = (
@@ -352,8 +353,9 @@ class AllyAutopilots:
         """The actions the vehicles apply this tick (what ``World.step`` gets)."""
         w = self.world
         tick = w.tick
-        fire = np.where(self.cmd_tick == tick, self.fire, 0).astype(np.uint8)
-        flags = codec.effector_flags(self.radar_on, fire & codec.E_EMP, fire & codec.E_JAM, fire & codec.E_SPOOF, fire & codec.E_HACK)
+        # the wire's effector bits (``codec.effector_flags``): this tick's effector commands and the radar switch
+        fire = np.where(self.cmd_tick == tick, self.fire & _FIRE_BITS, 0).astype(np.uint8)
+        flags = fire | (self.radar_on.astype(np.uint8) * np.uint8(codec.E_RADAR_ON))
         timeout = self.param_array("GUID_TIMEOUT")
         fresh = (self.mode == codec.MODE_GUIDED) & (w.t_s - self.sp_time_s <= timeout)
         wire = {

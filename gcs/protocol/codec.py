@@ -851,9 +851,7 @@ def detection_records(tick: int, det: DetWire) -> tuple[np.ndarray, np.ndarray]:
     """Every CUAS_DETECTIONS payload of one tick as ``DET_DTYPE`` records, endpoint by endpoint
     (each endpoint's parts in order), and the number of parts of each endpoint."""
     b = np.asarray(det.bounds, dtype=np.int64)
-    counts = np.diff(b)
-    n_ep = counts.shape[0]
-    parts = (counts + DET_PER_MSG - 1) // DET_PER_MSG
+    parts = (np.diff(b) + DET_PER_MSG - 1) // DET_PER_MSG
     first = np.cumsum(parts) - parts
     total = int(parts.sum())
     rec = np.zeros(total, dtype=DET_DTYPE)
@@ -861,12 +859,9 @@ def detection_records(tick: int, det: DetWire) -> tuple[np.ndarray, np.ndarray]:
         return rec, parts
     rec["tick"] = tick
     rec["res_mm"] = det.res_mm
-    owner = np.repeat(np.arange(n_ep), parts)  # endpoint of each part
-    in_ep = np.arange(total) - first[owner]
-    rec["part"] = in_ep
-    rec["parts"] = parts[owner]
-    rec["count"] = np.minimum(DET_PER_MSG, counts[owner] - DET_PER_MSG * in_ep)
-    framing_kernels().pack_detections(
+    k = framing_kernels()
+    k.detection_heads(rec["part"], rec["parts"], rec["count"], b, DET_PER_MSG)
+    k.pack_detections(
         rec["dx"], rec["dy"], rec["info"], np.asarray(det.endpoint, dtype=np.int64), b, first,
         np.asarray(det.offsets, dtype=np.int16), np.asarray(det.info, dtype=np.uint8), DET_PER_MSG)
     return rec, parts

@@ -320,6 +320,22 @@ def senders(sysid, use, off_clock):
 
 
 @_jit
+def detection_heads(part, parts, count, bounds, per_msg):
+    """The per-message fields of one tick's CUAS_DETECTIONS records, endpoint by endpoint: each
+    endpoint's ``ceil(n / per_msg)`` parts numbered from 0, their number, and how many of the
+    endpoint's ``n = bounds[e + 1] - bounds[e]`` detections each carries."""
+    r = 0
+    for e in range(bounds.shape[0] - 1):
+        n = bounds[e + 1] - bounds[e]
+        m = (n + per_msg - 1) // per_msg
+        for j in range(m):
+            part[r] = j
+            parts[r] = m
+            count[r] = min(per_msg, n - per_msg * j)
+            r += 1
+
+
+@_jit
 def pack_detections(dx, dy, info, endpoint, bounds, first, offsets, det_info, per_msg):
     """Write one tick's detections into their CUAS_DETECTIONS records (the fields ``dx``, ``dy``,
     ``info`` of ``codec.DET_DTYPE``): detection ``k`` of endpoint ``e`` is number
@@ -556,6 +572,7 @@ def compile_all() -> None:
     rec = np.zeros(1, dtype=DET_DTYPE)
     pack_detections(rec["dx"], rec["dy"], rec["info"], i64[:1], i64[:2], i64[:1], np.zeros((1, 2), dtype=np.int16),
                     u8[:1], DET_PER_MSG)
+    detection_heads(rec["part"], rec["parts"], rec["count"], i64[:2], DET_PER_MSG)
     rec = np.frombuffer(bytes(DET_DTYPE.itemsize), dtype=DET_DTYPE)  # joined payloads: read-only
     unpack_detections(rec["count"], rec["dx"], rec["dy"], rec["info"], np.ones(1, dtype=np.int64), DET_PER_MSG)
     f1 = np.zeros(1)

@@ -164,7 +164,8 @@ def test_compiled_step_equals_the_array_code(scenario, seed, red_link, far):
             if g.random() < 0.2:
                 ev[g.integers(ev.shape[0]), g.integers(2)] = g.choice([np.nan, np.inf, 1e300])
         r1 = w1.step(act, None if ev is None else ev.copy())
-        r2 = step_arrays(w2, act, None if ev is None else ev.copy())
+        with np.errstate(invalid="ignore"):  # the array code's inf - inf and inf * 0 (NaN, as the kernels give)
+            r2 = step_arrays(w2, act, None if ev is None else ev.copy())
         for name in ("reward", "ally_rewards", "neutralized", "lost_link", "emp_destroyed"):
             _same(getattr(r1, name), getattr(r2, name), name)
         assert (r1.terminated, r1.truncated, r1.outcome) == (r2.terminated, r2.truncated, r2.outcome)
