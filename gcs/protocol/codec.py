@@ -432,10 +432,13 @@ def actions_from_wire(wire: dict[str, np.ndarray], v_max_m_s: float, v_as_max_ra
     from sim_vehicles.world import AllyActions
 
     f64 = np.float64
-    vn, ve = np.asarray(wire["vn"], dtype=f64), np.asarray(wire["ve"], dtype=f64)
+    cols = [np.asarray(wire[k], dtype=f64) for k in ("vn", "ve", "yaw_rate", "eo_rate")]
+    flags = np.asarray(wire["flags"], dtype=np.uint8)
+    if any(c.shape != flags.shape for c in cols) or flags.ndim != 1:
+        raise ValueError(f"command wire: the per-vehicle arrays differ in shape ({', '.join(str(c.shape) for c in [*cols, flags])})")
+    vn, ve = cols[0], cols[1]
     sr, rate, eo, fl, gr = framing_kernels().action_fields(
-        vn, ve, np.asarray(wire["yaw_rate"], dtype=f64), np.asarray(wire["eo_rate"], dtype=f64),
-        np.asarray(wire["flags"], dtype=np.uint8), np.asarray(wire["gr_rate"], dtype=f64).reshape(-1), float(v_max_m_s),
+        vn, ve, cols[2], cols[3], flags, np.asarray(wire["gr_rate"], dtype=f64).reshape(-1), float(v_max_m_s),
         float(v_as_max_rad_s))
     return AllyActions(
         speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,

@@ -11,6 +11,7 @@ import dataclasses
 import struct
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -331,3 +332,10 @@ def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
     for got, want in zip((got_codes, got_spos, got_lens, got_fpos, got_fpay), (codes, spos, lens, fpos, fpay)):
         _same(got, want)
     assert [s.sensor_id for s in td.scans] == ids
+
+
+def test_a_command_wire_of_mismatched_arrays_is_refused():
+    wire = {"vn": np.zeros(3), "ve": np.zeros(2), "yaw_rate": np.zeros(3), "eo_rate": np.zeros(3),
+            "flags": np.zeros(3, dtype=np.uint8), "gr_rate": np.zeros(1)}
+    with pytest.raises(ValueError, match="differ in shape"):
+        codec.actions_from_wire(wire, 10.0, 0.5)
