@@ -215,6 +215,32 @@ class World:
                                   a.functional, self._p_ra, self.params.dt_s, ROLE_DECOY, spec.decoy.standoff_m,
                                   spec.decoy.evade_range_m)
 
+    def _recall(self, act: AllyActions) -> None:
+        """An ally out of its GCS's range is not controlled (g = 0): it flies back toward the GCS
+        at full speed and fires nothing (changes the sanitized ``act`` in place)."""
+        a = self.allies
+        lost = ~a.gcs_controlled
+        if lost.any():
+            back = a.gcs_pos_m[lost] - a.pos_m[lost]
+            act.speed_ratio[lost] = 1.0
+            act.move_angle_rad[lost] = np.arctan2(back[:, 1], back[:, 0])
+            act.emp[lost] = act.jam[lost] = act.spoof[lost] = act.hack[lost] = False
+
+    def _end_tick(self, in_ra: bool) -> tuple[bool, bool]:
+        """Termination on x_{t+1} (an enemy in the restricted area: defeat; none left: success;
+        past the time-out: truncated), then the sensors' view of it. Returns ``terminated,
+        truncated``."""
+        terminated = truncated = False
+        if in_ra:
+            self.outcome, terminated = "defeat", True
+        elif not self.enemies.functional.any():
+            self.outcome, terminated = "success", True
+        elif self.tick > self.params.timeout_ticks:
+            self.outcome, truncated = "timeout", True
+        self.alive = not (terminated or truncated)
+        self.detections = self._sense()
+        return terminated, truncated
+
     def step(self, actions: AllyActions, enemy_vel_m_s: np.ndarray | None = None) -> StepResult:
         """Apply u_t to x_t: reward r(x_t, u_t), then x_{t+1}, then the sensors' o_{t+1}.
 
@@ -230,13 +256,7 @@ class World:
         act = actions.sanitized()
         a, e = self.allies, self.enemies
         enemy_cmd = self.attacker_command() if enemy_vel_m_s is None else enemy_vel_m_s
-        # an ally out of its GCS's range is not controlled (g = 0): it flies back toward the GCS
-        lost = ~a.gcs_controlled
-        if lost.any():
-            back = a.gcs_pos_m[lost] - a.pos_m[lost]
-            act.speed_ratio[lost] = 1.0
-            act.move_angle_rad[lost] = np.arctan2(back[:, 1], back[:, 0])
-            act.emp[lost] = act.jam[lost] = act.spoof[lost] = act.hack[lost] = False
+        self._recall(act)
         f_a = a.functional
         act.emp &= f_a  # a dead ally fires nothing (and, below, does not move)
         # EMP auto-destruction: one Bernoulli draw per firing (see docs/model.md); nothing else
@@ -274,15 +294,7 @@ class World:
         self.tick += 1
 
         # termination on x_{t+1}
-        terminated = truncated = False
-        if in_ra:
-            self.outcome, terminated = "defeat", True
-        elif not e.functional.any():
-            self.outcome, terminated = "success", True
-        elif self.tick > p.timeout_ticks:
-            self.outcome, truncated = "timeout", True
-        self.alive = not (terminated or truncated)
-        self.detections = self._sense()
+        terminated, truncated = self._end_tick(in_ra)
         return StepResult(
             reward=float(ally_rewards.sum()),
             ally_rewards=ally_rewards,

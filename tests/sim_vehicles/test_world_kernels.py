@@ -35,12 +35,7 @@ def step_arrays(w: World, actions: AllyActions, enemy_vel_m_s=None) -> StepResul
         enemy_cmd = enemy_velocity(e, w.tick, a.pos_m, a.functional, w.scenario.enemies, p)
     else:
         enemy_cmd = enemy_vel_m_s
-    lost = ~a.gcs_controlled
-    if lost.any():
-        back = a.gcs_pos_m[lost] - a.pos_m[lost]
-        act.speed_ratio[lost] = 1.0
-        act.move_angle_rad[lost] = np.arctan2(back[:, 1], back[:, 0])
-        act.emp[lost] = act.jam[lost] = act.spoof[lost] = act.hack[lost] = False
+    w._recall(act)  # array code in the world too: allies out of their GCS's range fly back
     f_a = a.functional
     act.emp &= f_a
     dx = a.pos_m[:, 0, None] - e.pos_m[None, :, 0]
@@ -84,15 +79,7 @@ def step_arrays(w: World, actions: AllyActions, enemy_vel_m_s=None) -> StepResul
     w.tick += 1
     a.gcs_controlled = norm2d(a.pos_m - a.gcs_pos_m) <= p.r_gc_m
     in_ra = e.functional & (norm2d(e.pos_m - np.asarray(p.p_ra_m, dtype=float)) <= p.r_ra_m)
-    terminated = truncated = False
-    if in_ra.any():
-        w.outcome, terminated = "defeat", True
-    elif not e.functional.any():
-        w.outcome, terminated = "success", True
-    elif w.tick > p.timeout_ticks:
-        w.outcome, truncated = "timeout", True
-    w.alive = not (terminated or truncated)
-    w.detections = w._sense()
+    terminated, truncated = w._end_tick(bool(in_ra.any()))  # the world's own (array code, not compiled)
     return StepResult(float(ally_rewards.sum()), ally_rewards, np.flatnonzero(hit), np.flatnonzero(out_of_link),
                       destroyed, terminated, truncated, w.outcome)
 
