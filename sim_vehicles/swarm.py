@@ -316,13 +316,17 @@ class Swarm:
         """Lockstep: a tick's commands are arriving (the vehicles' epoll woke the loop). Read them
         as they come, every ``BURST_POLL_S``, and handle every ``BULK_MIN`` at once while the GCS
         is still sending, until the clock's request is there or a round brings nothing: the step
-        request then finds most of them handled."""
+        request then finds most of them handled. A swarm with fewer commanded vehicles than
+        ``BULK_MIN`` never fills a bulk chunk: its commands are handled one by one as they come,
+        instead of after the step request."""
         got = []
         clock = [self.clock.sock]
+        w = self.world
+        small = w.n_allies + w.n_gr < BULK_MIN
         while True:
             new = self._recv_ready()
             got += new
-            if len(got) >= BULK_MIN:
+            if small or len(got) >= BULK_MIN:
                 self._handle_got(got)
                 got = []
             if not new or select.select(clock, [], [], BURST_POLL_S)[0]:
