@@ -25,7 +25,7 @@ from sim_vehicles.sensors import kernels
 from sim_vehicles.world import AllyActions, World
 
 FS_NONE, FS_HOLD, FS_RTL = 0, 1, 2
-_FIRE_BITS = np.uint8(codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK)
+_FIRE_BITS = codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK  # the effectors, fired once
 
 # (name, default, low, high); values are REAL32 on the wire
 PARAM_SPECS = (
@@ -220,7 +220,7 @@ class AllyAutopilots:
         self.cmd_tick[i] = tick
         self.eo_rate[i] = eo_rate
         self.radar_on[i] = bool(flags & codec.E_RADAR_ON)
-        self.fire[i] = flags & (codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK)
+        self.fire[i] = flags & _FIRE_BITS
 
     def setpoints(self, i: np.ndarray, time_boot_ms, frame, mask, vx, vy, yaw_rate) -> None:
         """``setpoint`` for rows of setpoints in arrival order, with no other message between
@@ -243,7 +243,7 @@ class AllyAutopilots:
         out = kernels().apply_commands(
             np.asarray(i, dtype=np.int64), np.asarray(tick, dtype=np.int64), np.asarray(eo_rate, dtype=np.float64),
             np.asarray(flags, dtype=np.int64), self.cmd_tick, self.eo_rate, self.radar_on, self.fire, codec.E_RADAR_ON,
-            codec.E_EMP | codec.E_JAM | codec.E_SPOOF | codec.E_HACK, -np.inf, np.inf)
+            _FIRE_BITS, -np.inf, np.inf)
         for k in np.flatnonzero(out).tolist():
             self.counters.bump("NaN command", f"vehicle {i[k] + 1}")
 
@@ -353,8 +353,9 @@ class AllyAutopilots:
         """The actions the vehicles apply this tick (what ``World.step`` gets)."""
         w = self.world
         tick = w.tick
-        # the wire's effector bits (``codec.effector_flags``): this tick's effector commands and the radar switch
-        fire = np.where(self.cmd_tick == tick, self.fire & _FIRE_BITS, 0).astype(np.uint8)
+        # the wire's effector bits (``codec.effector_flags``): this tick's effector commands (``fire``
+        # holds only _FIRE_BITS) and the radar switch
+        fire = np.where(self.cmd_tick == tick, self.fire, 0).astype(np.uint8)
         flags = fire | (self.radar_on.astype(np.uint8) * np.uint8(codec.E_RADAR_ON))
         timeout = self.param_array("GUID_TIMEOUT")
         fresh = (self.mode == codec.MODE_GUIDED) & (w.t_s - self.sp_time_s <= timeout)

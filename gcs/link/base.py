@@ -135,7 +135,7 @@ def tick_data_from_wire(
                                                      KIND_CODES["ground_radar"], n_gr)
 
     def sensor_ids() -> list[str]:  # built only if a consumer reads the Scan objects
-        return [f"gr-{g + 1}" for g in np.flatnonzero(gr_on).tolist()] + [
+        return [f"gr-{g + 1}" for g in owner[: owner.shape[0] - ally.shape[0]].tolist()] + [
             f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
 
     # each scan's detections in the local frame (codec.offsets_to_local, info_payload), compiled

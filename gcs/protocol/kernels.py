@@ -378,6 +378,12 @@ def unpack_detections(count, dx, dy, info, parts, per_msg):
 
 
 @_jit
+def _wrap(x):
+    """``codec.wrap``: an angle into [-pi, pi), the same operations."""
+    return (x + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@_jit
 def _clip(x, lo, hi):
     """np.clip: NaN stays NaN, a value equal to a bound is kept (with its zero's sign)."""
     if x < lo:
@@ -447,9 +453,9 @@ def action_fields(vn, ve, yaw_rate, eo_rate, flags, gr_rate, v_max, v_as):
 @_jit
 def ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, bits):
     """``codec.ally_wire``'s columns as float32 keeps them (north, east, vn, ve, the NED yaw
-    ``wrap(pi/2 - heading)``, the EO angle) and ``codec.ally_flags``' status bits (``bits``: the
-    values of A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED, A_RADAR_ACTIVE,
-    A_EO_ACTIVE | A_RF_ACTIVE)."""
+    ``wrap(pi/2 - heading)``, the EO angle) and the status bits (``bits``: the values of
+    A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED, A_RADAR_ACTIVE, A_EO_ACTIVE |
+    A_RF_ACTIVE)."""
     n = pos.shape[0]
     cols = np.empty((6, n))
     flags = np.empty(n, dtype=np.uint8)
@@ -458,7 +464,7 @@ def ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_co
         cols[1, i] = np.float64(np.float32(pos[i, 0]))
         cols[2, i] = np.float64(np.float32(vel[i, 1]))
         cols[3, i] = np.float64(np.float32(vel[i, 0]))
-        cols[4, i] = np.float64(np.float32((math.pi / 2.0 - heading[i] + math.pi) % (2.0 * math.pi) - math.pi))
+        cols[4, i] = np.float64(np.float32(_wrap(math.pi / 2.0 - heading[i])))  # heading_to_yaw
         cols[5, i] = np.float64(np.float32(eo[i]))
         f = 0
         if functional[i]:
@@ -512,7 +518,7 @@ def allies_view(north, east, vn, ve, yaw, flags, bits):
     for i in range(n):
         pos[i, 0], pos[i, 1] = east[i], north[i]
         vel[i, 0], vel[i, 1] = ve[i], vn[i]
-        heading[i] = (math.pi / 2.0 - yaw[i] + math.pi) % (2.0 * math.pi) - math.pi
+        heading[i] = _wrap(math.pi / 2.0 - yaw[i])  # yaw_to_heading
         for k in range(3):
             status[k, i] = (flags[i] & bits[k]) > 0
     return pos, vel, heading, status
