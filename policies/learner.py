@@ -41,6 +41,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch.optim.adam import adam as adam_step
 
 from policies import checkpoint
 from policies.drone import ACT_DIM, Actor, Critic, from_command, obs_dim
@@ -230,15 +231,19 @@ class Learner:
         self.q1_t, self.q2_t = Critic(n_obs, cfg.hidden).to(device), Critic(n_obs, cfg.hidden).to(device)
         for src, dst in ((self.actor, self.actor_t), (self.q1, self.q1_t), (self.q2, self.q2_t)):
             dst.load_state_dict(src.state_dict())
-        # foreach: one multi-tensor kernel per Adam operation instead of one per parameter (on the
-        # CPU torch picks the per-parameter loop by default); the same arithmetic, the same numbers
+        # every parameter is a view of one flat tensor (the online networks' in ``_online``, the
+        # targets' in ``_target``), so that Adam and the Polyak averaging are a few operations on
+        # one tensor each instead of the same operations once per parameter (``_Flat``); the same
+        # element-wise arithmetic, the same numbers
         self._actor_params = list(self.actor.parameters())
         self._critic_params = [*self.q1.parameters(), *self.q2.parameters()]
-        self.opt_actor = torch.optim.Adam(self._actor_params, lr=cfg.lr_actor, foreach=True)
-        self.opt_critic = torch.optim.Adam(self._critic_params, lr=cfg.lr_critic, foreach=True)
+        self._online = _Flat(self._actor_params + self._critic_params)
+        self._target = _Flat([*self.actor_t.parameters(), *self.q1_t.parameters(), *self.q2_t.parameters()])
+        n_actor = sum(p.numel() for p in self._actor_params)
+        self._actor_vec, self._critic_vec = self._online.flat[:n_actor], self._online.flat[n_actor:]
+        self.opt_actor = torch.optim.Adam([self._actor_vec], lr=cfg.lr_actor, foreach=True)
+        self.opt_critic = torch.optim.Adam([self._critic_vec], lr=cfg.lr_critic, foreach=True)
         self.updates = 0
-        self._online = [*self.actor.parameters(), *self.q1.parameters(), *self.q2.parameters()]
-        self._target = [*self.actor_t.parameters(), *self.q1_t.parameters(), *self.q2_t.parameters()]
         self.last: dict[str, float] = {}
 
     def update(self, batch: dict[str, np.ndarray], human: np.ndarray) -> dict[str, float]:
@@ -253,11 +258,10 @@ class Learner:
             y = t["rew"] + t["rew_h"] + cfg.gamma * (1.0 - t["done"]) * q_next
         q1, q2 = self.q1(x, u), self.q2(x, u)
         critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y) + cfg.lambda_q * ((q1 * q1).mean() + (q2 * q2).mean())
-        self.opt_critic.zero_grad(set_to_none=True)
+        for p in self._critic_params:
+            p.grad = None
         critic_loss.backward()
-        if cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(self._critic_params, cfg.grad_clip, foreach=True)
-        self.opt_critic.step()
+        _step(self.opt_critic, self._critic_vec, self._critic_params, cfg.grad_clip)
         self.updates += 1
         out = {"update": self.updates, "critic_loss": critic_loss.item(), "q": q1.detach().mean().item()}
 
@@ -272,14 +276,11 @@ class Learner:
             n_keep = keep.sum()
             bc = (keep * ((g - u) ** 2).sum(dim=1)).sum() / torch.clamp(n_keep, min=1.0)
             actor_loss = cfg.beta * self_term + (1.0 - cfg.beta) * bc + cfg.lambda_g * (z * z).sum(dim=1).mean()
-            self.opt_actor.zero_grad(set_to_none=True)
+            for p in self._actor_params:
+                p.grad = None
             actor_loss.backward()
-            if cfg.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(self._actor_params, cfg.grad_clip, foreach=True)
-            self.opt_actor.step()
-            with torch.no_grad():
-                torch._foreach_mul_(self._target, 1.0 - cfg.tau)
-                torch._foreach_add_(self._target, self._online, alpha=cfg.tau)
+            _step(self.opt_actor, self._actor_vec, self._actor_params, cfg.grad_clip)
+            _polyak(self._target, self._online, cfg.tau)
             n_h = float(h.sum())
             out.update(actor_loss=actor_loss.item(), bc_loss=bc.item(),
                        q_filter_pass=float(n_keep) / n_h if n_h > 0 else float("nan"))
@@ -287,15 +288,96 @@ class Learner:
         return out
 
     def state(self) -> dict[str, Any]:
-        return {name: getattr(self, name).state_dict() for name in
-                ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t", "opt_actor", "opt_critic")}
+        """The networks' and the optimizers' state dicts, in the per-parameter form of a
+        ``torch.optim.Adam`` over each network's parameters (the checkpoints' format), copied out
+        of the flat tensors."""
+        st = {name: self.network_state(name) for name in ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t")}
+        st["opt_actor"] = _per_parameter(self.opt_actor.state_dict(), self._actor_params)
+        st["opt_critic"] = _per_parameter(self.opt_critic.state_dict(), self._critic_params)
+        return st
+
+    def network_state(self, name: str = "actor") -> dict[str, torch.Tensor]:
+        """A network's state dict with tensors of its own (not views of the flat tensors, which
+        ``torch.save`` would write whole)."""
+        return {k: v.clone() for k, v in getattr(self, name).state_dict().items()}
 
     def load(self, st: dict[str, Any]) -> None:
-        for name in ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t", "opt_actor", "opt_critic"):
-            getattr(self, name).load_state_dict(st[name])
+        for name in ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t"):
+            getattr(self, name).load_state_dict(st[name])  # copied into the flat tensors' views
+        self.opt_actor.load_state_dict(_flattened(st["opt_actor"], self._actor_params))
+        self.opt_critic.load_state_dict(_flattened(st["opt_critic"], self._critic_params))
         for opt in (self.opt_actor, self.opt_critic):  # a checkpoint from before foreach: same numbers, faster
             for group in opt.param_groups:
                 group["foreach"] = True
+
+
+class _Flat:
+    """Parameters made views of one contiguous tensor ``flat`` (in their order), values kept."""
+
+    def __init__(self, params: list[torch.nn.Parameter]) -> None:
+        with torch.no_grad():
+            self.params = params
+            self.flat = torch.cat([p.detach().reshape(-1) for p in params])
+            at = 0
+            for p in params:
+                n = p.numel()
+                p.data = self.flat[at : at + n].view_as(p)
+                at += n
+
+
+def _step(opt: torch.optim.Adam, vec: torch.Tensor, params: list[torch.nn.Parameter], clip: float) -> None:
+    """Adam on the flat ``vec`` with the gradients of its ``params``, clipped as
+    ``clip_grad_norm_(params, clip, foreach=True)`` clips them: the total norm is the norm of the
+    per-parameter norms, and every gradient is scaled by the same clamped factor."""
+    grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
+    vec.grad = torch.cat([g.reshape(-1) for g in grads])
+    if clip > 0:
+        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
+        vec.grad.mul_(torch.clamp(clip / (total + 1e-6), max=1.0))
+    state = opt.state.get(vec)
+    if not state:  # the first step initialises the optimizer's state
+        opt.step()
+    else:  # the rest call the function ``Adam.step`` calls, without its per-step bookkeeping
+        (group,) = opt.param_groups
+        beta1, beta2 = group["betas"]
+        adam_step(
+            [vec], [vec.grad], [state["exp_avg"]], [state["exp_avg_sq"]], [], [state["step"]],
+            foreach=group["foreach"], capturable=group["capturable"], differentiable=group["differentiable"],
+            fused=group["fused"], decoupled_weight_decay=group["decoupled_weight_decay"],
+            amsgrad=group["amsgrad"], beta1=beta1, beta2=beta2, lr=group["lr"],
+            weight_decay=group["weight_decay"], eps=group["eps"], maximize=group["maximize"])
+    vec.grad = None
+
+
+def _polyak(target: _Flat, online: _Flat, tau: float) -> None:
+    """Polyak averaging of the target networks, on their flat tensors."""
+    with torch.no_grad():
+        target.flat.mul_(1.0 - tau)
+        target.flat.add_(online.flat, alpha=tau)
+
+
+def _per_parameter(sd: dict[str, Any], params: list[torch.nn.Parameter]) -> dict[str, Any]:
+    """An Adam state dict over one flat tensor -> the same over ``params`` (views split and copied)."""
+    (group,) = sd["param_groups"]
+    state = {}
+    flat = sd["state"].get(0)
+    if flat is not None:
+        at = 0
+        for i, p in enumerate(params):
+            n = p.numel()
+            state[i] = {k: (v[at : at + n].view_as(p).clone() if k != "step" else v.clone()) for k, v in flat.items()}
+            at += n
+    return {"state": state, "param_groups": [{**group, "params": list(range(len(params)))}]}
+
+
+def _flattened(sd: dict[str, Any], params: list[torch.nn.Parameter]) -> dict[str, Any]:
+    """An Adam state dict over ``params`` (a checkpoint's) -> the same over their flat tensor."""
+    (group,) = sd["param_groups"]
+    state = {}
+    if sd["state"]:
+        per = [sd["state"][i] for i in range(len(params))]
+        state[0] = {k: (torch.cat([s[k].reshape(-1) for s in per]) if k != "step" else per[0][k].clone()) for k in per[0]}
+    return {"state": state, "param_groups": [{**group, "params": [0]}]}
 
 
 def sample_batch(rng: np.random.Generator, b_h: Buffer, b_a: Buffer, n: int, advice: float) -> tuple[dict, np.ndarray]:
@@ -572,15 +654,15 @@ def _save(out_dir: Path, cfg: TrainConfig, learner: Learner, b_h: Buffer, b_a: B
     """Checkpoint (resumable) plus the small policy file, both atomically."""
     conf = to_mapping(cfg)
     data = {
-        "config": conf, "learner": learner.state(), "actor": learner.actor.state_dict(),
+        "config": conf, "learner": learner.state(), "actor": learner.network_state(),
         "b_h": b_h.state(), "b_a": b_a.state(), "numpy_rng": rng.bit_generator.state,
         "torch_rng": torch.get_rng_state(), "trials_done": trials_done, "ticks_total": ticks_total,
         "history": list(history), "updates": learner.updates,
     }
     ck = out_dir / "checkpoints" / f"trial_{trials_done:06d}.pt"
-    checkpoint.write(ck, {"config": conf, "actor": learner.actor.state_dict(), "trials_done": trials_done})
+    checkpoint.write(ck, {"config": conf, "actor": learner.network_state(), "trials_done": trials_done})
     checkpoint.write(out_dir / "last.pt", data)
-    checkpoint.write(out_dir / "policy.pt", {"config": conf, "actor": learner.actor.state_dict(), "trials_done": trials_done})
+    checkpoint.write(out_dir / "policy.pt", {"config": conf, "actor": learner.network_state(), "trials_done": trials_done})
 
 
 def config_fields() -> list[dataclasses.Field]:

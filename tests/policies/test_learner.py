@@ -135,3 +135,91 @@ def test_training_routes_expert_samples_to_b_h():
     assert r["ticks"] > 0 and r["updates"] > 0
     r0 = train(small_cfg(trials=1, advice=0.0), None)
     assert r0["ticks"] > 0
+
+
+def random_batches(n: int, rows: int = 64, seed: int = 0) -> list:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        out.append(({"obs": rng.standard_normal((rows, 5), dtype=np.float32),
+                     "act": rng.random((rows, 3), dtype=np.float32),
+                     "rew": rng.standard_normal(rows), "rew_h": -rng.random(rows),
+                     "next_obs": rng.standard_normal((rows, 5), dtype=np.float32),
+                     "done": (rng.random(rows) < 0.1).astype(float)}, rng.random(rows) < 0.3))
+    return out
+
+
+def parameters(lr: Learner) -> list:
+    return [p.detach().clone() for name in ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t")
+            for p in getattr(lr, name).parameters()]
+
+
+@pytest.mark.parametrize("clip", [10.0, 0.05, 0.0])
+def test_flat_adam_is_torch_adam_over_the_parameters(monkeypatch, clip):
+    """The update's Adam and Polyak averaging on flat tensors give the bits of
+    ``torch.optim.Adam(foreach=True)`` over each network's parameters with ``clip_grad_norm_``
+    (0.05: every step clipped) and of the per-parameter averaging."""
+    import policies.learner as learner_mod
+
+    cfg = TrainConfig(grad_clip=clip, policy_delay=2)
+    batches = random_batches(30)
+    torch.manual_seed(0)
+    flat = Learner(cfg, torch.device("cpu"))
+    torch.manual_seed(0)
+    plain = Learner(cfg, torch.device("cpu"))
+    optimizers = {}
+
+    def plain_step(opt, vec, params, clip_):  # what the update did before the flat tensors
+        key = id(vec)
+        if key not in optimizers:
+            optimizers[key] = torch.optim.Adam(params, lr=opt.param_groups[0]["lr"], foreach=True)
+        if clip_ > 0:
+            torch.nn.utils.clip_grad_norm_(params, clip_, foreach=True)
+        optimizers[key].step()
+
+    def plain_polyak(target, online, tau):
+        with torch.no_grad():
+            torch._foreach_mul_(target.params, 1.0 - tau)
+            torch._foreach_add_(target.params, online.params, alpha=tau)
+
+    got = [flat.update(*b) for b in batches]
+    monkeypatch.setattr(learner_mod, "_step", plain_step)
+    monkeypatch.setattr(learner_mod, "_polyak", plain_polyak)
+    want = [plain.update(*b) for b in batches]
+    assert got == want
+    for a, b in zip(parameters(flat), parameters(plain)):
+        assert torch.equal(a, b)
+    # the checkpoint's optimizer state is torch's per-parameter one
+    st = flat.state()
+    for name, params in (("opt_actor", plain._actor_params), ("opt_critic", plain._critic_params)):
+        mine, theirs = st[name], optimizers[id(getattr(plain, "_actor_vec" if name == "opt_actor" else "_critic_vec"))].state_dict()
+        assert mine["param_groups"] == theirs["param_groups"]
+        assert mine["state"].keys() == theirs["state"].keys() == set(range(len(params)))
+        for i in mine["state"]:
+            for k in ("step", "exp_avg", "exp_avg_sq"):
+                assert torch.equal(mine["state"][i][k], theirs["state"][i][k])
+
+
+def test_state_round_trip_continues_the_same_updates():
+    cfg = TrainConfig(policy_delay=2)
+    batches = random_batches(40, seed=1)
+    torch.manual_seed(0)
+    a = Learner(cfg, torch.device("cpu"))
+    for b in batches[:20]:
+        a.update(*b)
+    st = a.state()
+    b_ = Learner(cfg, torch.device("cpu"))
+    b_.load(st)
+    b_.updates = a.updates  # as a resumed run sets it from the checkpoint
+    assert [b_.update(*b) for b in batches[20:]] == [a.update(*b) for b in batches[20:]]
+    for x, y in zip(parameters(a), parameters(b_)):
+        assert torch.equal(x, y)
+    # a state saved before the first update (no optimizer state yet) loads too
+    fresh = Learner(cfg, torch.device("cpu")).state()
+    assert fresh["opt_critic"]["state"] == {}
+    d = Learner(cfg, torch.device("cpu"))
+    d.load(fresh)
+    d.update(*batches[0])
+    # the saved tensors are copies, not views of the learner's flat tensors
+    net = a.network_state()
+    assert all(v.untyped_storage().nbytes() == v.numel() * v.element_size() for v in net.values())
