@@ -85,6 +85,36 @@ def mlp_forward(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     return F.linear(z, last.weight, last.bias)
 
 
+def flatten(params: list[torch.Tensor]) -> torch.Tensor:
+    """The 1-D tensor over which ``params`` lie one after the other, in their order: the existing
+    one when they already do (the learner's networks, ``Learner``), else a new one of which they
+    are made views (their values kept)."""
+    st = params[0].untyped_storage()
+    at = params[0].storage_offset()
+    laid_out = True
+    for p in params:
+        if p.untyped_storage().data_ptr() != st.data_ptr() or p.storage_offset() != at or not p.is_contiguous():
+            laid_out = False
+            break
+        at += p.numel()
+    n = sum(p.numel() for p in params)
+    if laid_out:
+        return torch.empty(0, dtype=params[0].dtype, device=params[0].device).set_(st, params[0].storage_offset(), (n,))
+    with torch.no_grad():
+        flat = torch.cat([p.detach().reshape(-1) for p in params])
+        at = 0
+        for p in params:
+            p.data = flat[at : at + p.numel()].view_as(p)
+            at += p.numel()
+    return flat
+
+
+def layer_sizes(net: nn.Sequential) -> np.ndarray:
+    """An ``mlp``'s widths: input, hidden..., output."""
+    lin = [m for m in net if isinstance(m, nn.Linear)]
+    return np.array([lin[0].in_features, *(m.out_features for m in lin)], dtype=np.int64)
+
+
 class Actor(nn.Module):
     """g(x): observation -> action [u^SR, cos u^MA, sin u^MA]."""
 

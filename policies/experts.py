@@ -19,8 +19,8 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from policies import checkpoint
-from policies.drone import observe, to_command
+from policies import checkpoint, kernels
+from policies.drone import flatten, layer_sizes, observe
 from policies.tactics import intercept_time
 from sim_vehicles.config import UserError
 
@@ -64,18 +64,25 @@ class Away:
 
 
 class ActorPolicy:
-    """A torch actor as a command source (the AI of an evaluation, or an expert)."""
+    """A torch actor as a command source (the AI of an evaluation or of training, or an expert).
+
+    It acts with a compiled forward pass (``kernels.actor_command``) on the actor's current
+    parameters, which it reads in place (made views of one flat tensor if they are not already):
+    each call sees the latest update, and a torch forward of a few rows, a dozen operations of
+    dispatch, is not paid per tick. A CUDA actor's parameters are copied to the CPU per call."""
 
     def __init__(self, actor: torch.nn.Module, obs_velocity: bool, name: str = "actor") -> None:
         self.actor = actor
         self.obs_velocity = obs_velocity
         self.name = name
+        self._flat = flatten(list(actor.parameters()))
+        self._cpu = self._flat.numpy() if self._flat.device.type == "cpu" else None
+        self._sizes = layer_sizes(actor.net)
 
     def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
         obs = observe(rel_m, target_vel_m_s if self.obs_velocity else None)
-        with torch.no_grad():
-            a = self.actor(torch.from_numpy(obs)).numpy()
-        return to_command(a)
+        w = self._cpu if self._cpu is not None else self._flat.detach().cpu().numpy()
+        return kernels.actor_command(obs, w, self._sizes)
 
 
 def load_expert(spec: str, v_max_m_s: float = 10.0, dt_s: float = 1.0) -> Expert:

@@ -11,6 +11,10 @@ comparisons are used: the transcendental functions (``arctan2``, ``tanh``) stay 
 SIMD versions need not round as libm does.
 
 - ``intercept_rows``: ``tactics.intercept_time`` for rows of (relative position, velocity);
+- ``actor_command``: the actor's forward pass for acting (a torch forward of a few rows is a
+  dozen operations of ~20 µs of dispatch each here); unlike the others it does not give torch's
+  bits in every case (see its docstring): acting is not reproduced bit for bit from torch's
+  forward, training's own forward and backward passes are torch's;
 - ``threat_cost``: the cost matrix of ``tactics.threat`` (threat values, intercept times, the
   late penalty, the hysteresis); its rounds of ``linear_sum_assignment`` stay in Python (a
   microsecond or two each). No kernel here calls a kernel of another file: numba's disk cache
@@ -94,11 +98,62 @@ def threat_cost(ally_pos, pos, vel, payload, cur, speed, p_ra_x, p_ra_y, r_ra,
     return cost
 
 
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def actor_command(obs, flat, sizes):
+    """The actor's commands for observation rows ``obs`` (M, sizes[0]) float32: its MLP
+    (``sizes`` = input, hidden..., 3 widths; ``flat`` = every layer's weight (out, in) then bias,
+    in ``parameters()`` order, float32) with ReLU between the layers, its head (sigmoid of the
+    speed output, the angle outputs normalised), then ``drone.to_command`` -> (M, 2) (speed ratio,
+    moving angle). In float32 as torch computes, with fused multiply-adds in the layers' sums
+    (``contract``: the hidden layers of a batch give torch's bits here, the small output layer
+    and single rows may differ in the last bit, as torch's own kernels differ between CPUs)."""
+    m = obs.shape[0]
+    n_layers = sizes.shape[0] - 1
+    width = 0
+    for w in sizes:
+        width = max(width, w)
+    a = np.zeros((m, width), np.float32)
+    b = np.zeros((m, width), np.float32)
+    for i in range(m):
+        for q in range(sizes[0]):
+            a[i, q] = obs[i, q]
+    at = 0
+    for layer in range(n_layers):
+        n_in, n_out = sizes[layer], sizes[layer + 1]
+        w_at, b_at = at, at + n_in * n_out
+        at = b_at + n_out
+        hidden = layer < n_layers - 1
+        wt = np.empty((n_in, n_out), np.float32)  # transposed: the inner loop runs over the outputs
+        for j in range(n_out):
+            for q in range(n_in):
+                wt[q, j] = flat[w_at + j * n_in + q]
+        acc = np.empty(n_out, np.float32)
+        for i in range(m):
+            acc[:] = 0.0
+            for q in range(n_in):  # each output's sum in input order, the outputs side by side
+                x = a[i, q]
+                for j in range(n_out):
+                    acc[j] = x * wt[q, j] + acc[j]
+            for j in range(n_out):
+                v = acc[j] + flat[b_at + j]
+                b[i, j] = (v if not v < 0 else np.float32(0.0)) if hidden else v
+        a, b = b, a
+    out = np.empty((m, 2))
+    one, floor = np.float32(1.0), np.float32(1e-6)
+    for i in range(m):
+        sr = one / (one + np.exp(-a[i, 0]))
+        norm = max(np.sqrt(a[i, 1] * a[i, 1] + a[i, 2] * a[i, 2]), floor)
+        out[i, 0] = min(max(np.float64(sr), 0.0), 1.0)
+        out[i, 1] = math.atan2(np.float64(a[i, 2] / norm), np.float64(a[i, 1] / norm))
+    return out
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the stack uses."""
     f2, i = np.zeros((3, 2)), np.full(3, -1, dtype=np.int64)
     intercept_rows(f2, f2, 10.0)
     threat_cost(f2, f2, f2, i, i, 10.0, 0.0, 0.0, 100.0, 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
+    actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(8, dtype=np.float32), np.array([5, 1], dtype=np.int64))
 
 
 if __name__ == "__main__":

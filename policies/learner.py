@@ -44,7 +44,7 @@ import torch.nn.functional as F
 from torch.optim.adam import adam as adam_step
 
 from policies import checkpoint
-from policies.drone import ACT_DIM, Actor, Critic, from_command, obs_dim
+from policies.drone import ACT_DIM, Actor, Critic, flatten, from_command, obs_dim
 from policies.experts import ActorPolicy, load_expert
 from policies.rollout import Observer, make_link
 from policies.samples import transitions
@@ -315,14 +315,8 @@ class _Flat:
     """Parameters made views of one contiguous tensor ``flat`` (in their order), values kept."""
 
     def __init__(self, params: list[torch.nn.Parameter]) -> None:
-        with torch.no_grad():
-            self.params = params
-            self.flat = torch.cat([p.detach().reshape(-1) for p in params])
-            at = 0
-            for p in params:
-                n = p.numel()
-                p.data = self.flat[at : at + n].view_as(p)
-                at += n
+        self.params = params
+        self.flat = flatten(params)
 
 
 def _step(opt: torch.optim.Adam, vec: torch.Tensor, params: list[torch.nn.Parameter], clip: float) -> None:

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from policies.drone import Actor, Critic, DroneRules, RuleParams, from_command, observe, to_command
-from policies.experts import Away, Heuristic
+from policies.experts import ActorPolicy, Away, Heuristic
 from policies.tracks import TrackArrays
 
 
@@ -81,3 +81,60 @@ def test_heuristic_leads_the_target_and_lands_on_it():
     assert cmd[1] == pytest.approx([0.3, 0.0])  # 3 m away, stationary: 0.3 of top speed, straight at it
     away = Away().act(np.array([[1.0, 0.0]]), np.zeros((1, 2)))
     assert away[0, 1] == pytest.approx(math.pi) or away[0, 1] == pytest.approx(-math.pi)
+
+
+def torch_commands(actor: Actor, rel, vel, obs_velocity: bool) -> np.ndarray:
+    with torch.no_grad():
+        return to_command(actor(torch.from_numpy(observe(rel, vel if obs_velocity else None))).numpy())
+
+
+@pytest.mark.parametrize("hidden,obs_velocity", [((64, 64), False), ((32,), False), ((16, 16, 16), True)])
+def test_actor_policy_acts_as_the_torch_actor(hidden, obs_velocity):
+    """The compiled forward pass gives torch's commands to float32 rounding (the hidden layers'
+    bits, the output layer's to the last bit or two), for any number of rows."""
+    torch.manual_seed(3)
+    actor = Actor(7 if obs_velocity else 5, hidden)
+    want_params = [p.detach().clone() for p in actor.parameters()]
+    pol = ActorPolicy(actor, obs_velocity)
+    assert all(torch.equal(a, b) for a, b in zip(want_params, actor.parameters()))  # flattened, values kept
+    rng = np.random.default_rng(0)
+    for m in (1, 2, 5, 64):
+        rel = rng.normal(size=(m, 2)) * 10 ** rng.uniform(-1, 3.5, size=(m, 1))
+        vel = rng.normal(size=(m, 2)) * 5
+        got, want = pol.act(rel, vel), torch_commands(actor, rel, vel, obs_velocity)
+        assert got.shape == (m, 2) and got.dtype == np.float64
+        assert np.abs(got - want).max() < 1e-6
+        assert np.all((got[:, 0] >= 0) & (got[:, 0] <= 1) & (np.abs(got[:, 1]) <= math.pi))
+
+
+def test_actor_policy_reads_the_current_parameters():
+    """The policy acts with the parameters as they are now: after an optimizer step, a
+    ``load_state_dict``, and for the learner's actor (already a view of its flat tensor)."""
+    from policies.learner import Learner, TrainConfig
+
+    rng = np.random.default_rng(1)
+    rel, vel = rng.normal(size=(5, 2)) * 100, rng.normal(size=(5, 2))
+    actor = Actor(5)
+    pol = ActorPolicy(actor, False)
+    before = pol.act(rel, vel)
+    opt = torch.optim.Adam(actor.parameters(), lr=0.1)
+    actor(torch.from_numpy(observe(rel))).sum().backward()
+    opt.step()
+    after = pol.act(rel, vel)
+    assert np.abs(after - before).max() > 1e-3
+    assert np.abs(after - torch_commands(actor, rel, vel, False)).max() < 1e-6
+    actor.load_state_dict(Actor(5).state_dict())
+    assert np.abs(pol.act(rel, vel) - torch_commands(actor, rel, vel, False)).max() < 1e-6
+
+    lr = Learner(TrainConfig(), torch.device("cpu"))
+    pol = ActorPolicy(lr.actor, False)
+    assert lr.actor.net[0].weight.untyped_storage().data_ptr() == lr._online.flat.untyped_storage().data_ptr()
+    before = pol.act(rel, vel)
+    x = torch.from_numpy(observe(rel))
+    batch = {"obs": x.numpy(), "act": np.tile(np.float32([[1.0, 0.0, 1.0]]), (5, 1)), "rew": np.ones(5),
+             "rew_h": np.zeros(5), "next_obs": x.numpy(), "done": np.zeros(5)}
+    for _ in range(4):
+        lr.update(batch, np.ones(5, dtype=bool))
+    after = pol.act(rel, vel)
+    assert np.abs(after - before).max() > 0
+    assert np.abs(after - torch_commands(lr.actor, rel, vel, False)).max() < 1e-6
