@@ -15,6 +15,7 @@ SIMD versions need not round as libm does.
   dozen operations of ~20 µs of dispatch each here); unlike the others it does not give torch's
   bits in every case (see its docstring): acting is not reproduced bit for bit from torch's
   forward, training's own forward and backward passes are torch's;
+- ``index_rows``: ``tracks.TrackArrays.index_of`` (the rows of track ids, three times a tick);
 - ``threat_cost``: the cost matrix of ``tactics.threat`` (threat values, intercept times, the
   late penalty, the hysteresis); its rounds of ``linear_sum_assignment`` stay in Python (a
   microsecond or two each). No kernel here calls a kernel of another file: numba's disk cache
@@ -98,6 +99,24 @@ def threat_cost(ally_pos, pos, vel, payload, cur, speed, p_ra_x, p_ra_y, r_ra,
     return cost
 
 
+@_jit
+def index_rows(track_ids, ids):
+    """``TrackArrays.index_of``: the row of each of ``ids`` in ``track_ids``, -1 where absent (the
+    array code's algorithm: a stable sort, then a binary search; a repeated id gives its first row)."""
+    out = np.full(ids.shape[0], -1, dtype=np.int64)
+    k = track_ids.shape[0]
+    if k == 0:
+        return out
+    order = np.argsort(track_ids, kind="mergesort")
+    sorted_ids = track_ids[order]
+    pos = np.searchsorted(sorted_ids, ids)
+    for q in range(ids.shape[0]):
+        p = min(max(pos[q], 0), k - 1)
+        if sorted_ids[p] == ids[q]:
+            out[q] = order[p]
+    return out
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def actor_command(obs, flat, sizes):
     """The actor's commands for observation rows ``obs`` (M, sizes[0]) float32: its MLP
@@ -153,6 +172,7 @@ def compile_all() -> None:
     f2, i = np.zeros((3, 2)), np.full(3, -1, dtype=np.int64)
     intercept_rows(f2, f2, 10.0)
     threat_cost(f2, f2, f2, i, i, 10.0, 0.0, 0.0, 100.0, 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
+    index_rows(i, i)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(8, dtype=np.float32), np.array([5, 1], dtype=np.int64))
 
 

@@ -126,7 +126,9 @@ def threat(
     while free.size:  # cover every threat, then double up on the worst
         rows, cols = linear_sum_assignment(cost[free])
         out[free[rows]] = cols
-        free = np.delete(free, rows)
+        keep = np.ones(free.size, dtype=bool)
+        keep[rows] = False
+        free = free[keep]
     return out
 
 

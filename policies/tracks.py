@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from policies import kernels
+
 UNKNOWN_PAYLOAD = -1
 
 
@@ -49,15 +51,11 @@ class TrackArrays:
     def index_of(self, ids: np.ndarray) -> np.ndarray:
         """Row of each id in ``ids`` (-1 where absent)."""
         ids = np.asarray(ids, dtype=np.int64)
-        out = np.full(ids.shape, -1, dtype=np.int64)
         if len(self) == 0 or ids.size == 0:
-            return out
-        order = np.argsort(self.ids, kind="stable")
-        sorted_ids = self.ids[order]
-        pos = np.clip(np.searchsorted(sorted_ids, ids), 0, len(self) - 1)
-        hit = sorted_ids[pos] == ids
-        out[hit] = order[pos[hit]]
-        return out
+            return np.full(ids.shape, -1, dtype=np.int64)
+        # compiled (policies.kernels.index_rows): a stable sort and a binary search, as numpy's
+        rows = kernels.index_rows(np.ascontiguousarray(self.ids, dtype=np.int64), np.ascontiguousarray(ids.reshape(-1)))
+        return rows.reshape(ids.shape)
 
 
 def from_tracker(tracks, confirmed_only: bool = True) -> TrackArrays:

@@ -127,3 +127,30 @@ def test_threat_ignores_positions_of_drones_that_are_not_ok_but_refuses_bad_trac
         assert "not finite" in str(exc)
     else:
         raise AssertionError("a NaN track was accepted")
+
+
+def index_of_arrays(track_ids, ids):
+    """``TrackArrays.index_of`` as array code (the reference of ``kernels.index_rows``)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    out = np.full(ids.shape, -1, dtype=np.int64)
+    if len(track_ids) == 0 or ids.size == 0:
+        return out
+    order = np.argsort(track_ids, kind="stable")
+    sorted_ids = track_ids[order]
+    pos = np.clip(np.searchsorted(sorted_ids, ids), 0, len(track_ids) - 1)
+    hit = sorted_ids[pos] == ids
+    out[hit] = order[pos[hit]]
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.integers(-3, 12), max_size=12), st.lists(st.integers(-5, 16), max_size=8))
+def test_index_of_as_the_array_code(track_ids, ids):
+    """Rows of ids, absent ones, repeated track ids (the first row) and empty sides."""
+    k = len(track_ids)
+    tracks = TrackArrays(ids=np.array(track_ids, dtype=np.int64), pos_m=np.zeros((k, 2)), vel_m_s=np.zeros((k, 2)),
+                         payload=np.zeros(k, dtype=np.int64), gcs_controlled=np.zeros(k, dtype=bool))
+    got = tracks.index_of(np.array(ids, dtype=np.int64))
+    want = index_of_arrays(tracks.ids, np.array(ids, dtype=np.int64))
+    assert got.dtype == want.dtype and got.shape == want.shape and np.array_equal(got, want)
+    assert tracks.index_of(np.zeros((0,), dtype=np.int64)).shape == (0,)
