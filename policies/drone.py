@@ -31,6 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from policies import kernels
 from policies.tracks import TrackArrays
 
 ACT_DIM = 3
@@ -202,37 +203,21 @@ class DroneRules:
         if self.engaged.shape[0] != n:
             self.engaged = np.zeros(n, dtype=np.int64)
             self.engaged_id = np.full(n, -1, dtype=np.int64)
-        has = (target_row >= 0) & ally_ok
-        rows = np.maximum(target_row, 0)
-        rel = np.zeros((n, 2))
-        if len(tracks):
-            rel[has] = tracks.pos_m[rows[has]] - ally_pos_m[has]
-        d = np.linalg.norm(rel, axis=1)
-        margin = np.zeros(n)
-        if len(tracks):
-            margin[has] = np.minimum(self.prm.fire_sigmas * tracks.std()[rows[has]], self.prm.fire_margin_max_m)
-        # non-EMP effectors cost nothing when out of range: fire where the target may be within r_N
-        in_range = has & (d <= self.prm.fire_range_m + margin)
-        sure = has & (d <= self.prm.fire_range_m)
-        tid = np.where(has, tracks.ids[rows] if len(tracks) else -1, -1)
-        same = tid == self.engaged_id
-        self.engaged = np.where(in_range, np.where(same, self.engaged + 1, 1), 0)
-        self.engaged_id = np.where(in_range, tid, -1)
-        rf = np.zeros(n, dtype=bool)
-        if len(tracks):
-            rf[has] = tracks.gcs_controlled[rows[has]]
-        esc = self.engaged > self.prm.escalate_ticks
-        link = in_range & (rf | esc)
-        spoof = in_range & (~rf | esc)
-        emp = sure & (self.engaged > self.prm.emp_ticks) & emp_allowed
-
+        # compiled (policies.kernels.rules_fire, rules_point): the same arithmetic as the array
+        # code they replaced (tests/policies/test_kernels.py), numpy's arctan2 between them
+        k = len(tracks)
+        rel, has, emp, link, spoof = kernels.rules_fire(
+            np.ascontiguousarray(ally_pos_m, dtype=float), np.ascontiguousarray(ally_ok, dtype=bool),
+            np.ascontiguousarray(emp_allowed, dtype=bool), np.ascontiguousarray(target_row, dtype=np.int64),
+            np.ascontiguousarray(tracks.pos_m, dtype=float).reshape(k, 2), np.ascontiguousarray(tracks.std(), dtype=float),
+            np.ascontiguousarray(tracks.ids, dtype=np.int64), np.ascontiguousarray(tracks.gcs_controlled, dtype=bool),
+            self.engaged, self.engaged_id, float(self.prm.fire_range_m), float(self.prm.fire_sigmas),
+            float(self.prm.fire_margin_max_m), int(self.prm.escalate_ticks), int(self.prm.emp_ticks))
         # pointing: heading and EO at the target; without a target, scan (turn at full rate)
         bearing = np.arctan2(rel[:, 1], rel[:, 0])
-        turn = wrap(bearing - heading_rad) / max(self.v_as * self.dt, 1e-9)
-        heading_rate = np.where(has, np.clip(turn, -1.0, 1.0), 1.0)
-        new_heading = heading_rad + self.v_as * self.dt * heading_rate
-        eo_want = np.where(has, np.clip(wrap(bearing - new_heading), -self.eo_max, self.eo_max), 0.0)
-        eo_rate = np.clip((eo_want - eo_rad) / max(self.v_eo * self.dt, 1e-9), -1.0, 1.0)
+        heading_rate, eo_rate = kernels.rules_point(
+            bearing, np.ascontiguousarray(heading_rad, dtype=float), np.ascontiguousarray(eo_rad, dtype=float), has,
+            self.v_as * self.dt, self.v_eo * self.dt, float(self.eo_max))
         return Effectors(emp=emp, jam=link, spoof=spoof, hack=link.copy(), heading_rate=heading_rate, eo_rate=eo_rate)
 
 

@@ -15,6 +15,8 @@ SIMD versions need not round as libm does.
   dozen operations of ~20 µs of dispatch each here); unlike the others it does not give torch's
   bits in every case (see its docstring): acting is not reproduced bit for bit from torch's
   forward, training's own forward and backward passes are torch's;
+- ``rules_fire`` and ``rules_point``: ``drone.DroneRules.apply``, the effectors and the pointing
+  on either side of numpy's ``arctan2`` of the bearings;
 - ``index_rows``: ``tracks.TrackArrays.index_of`` (the rows of track ids, three times a tick);
 - ``threat_cost``: the cost matrix of ``tactics.threat`` (threat values, intercept times, the
   late penalty, the hysteresis); its rounds of ``linear_sum_assignment`` stay in Python (a
@@ -99,6 +101,84 @@ def threat_cost(ally_pos, pos, vel, payload, cur, speed, p_ra_x, p_ra_y, r_ra,
     return cost
 
 
+TWO_PI = 2 * math.pi
+
+
+@_jit
+def _clip(x, lo, hi):
+    """np.clip: NaN stays NaN, a value equal to a bound is kept (with its zero's sign)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@_jit
+def _wrap(x):
+    """``drone.wrap``: numpy's float remainder is Python's (fmod, then the divisor's sign)."""
+    return (x + math.pi) % TWO_PI - math.pi
+
+
+@_jit
+def rules_fire(ally_pos, ally_ok, emp_allowed, target_row, track_pos, track_std, track_ids, track_rf,
+               engaged, engaged_id, fire_range, fire_sigmas, margin_max, escalate_ticks, emp_ticks):
+    """The effectors of ``DroneRules.apply``: ``engaged`` and ``engaged_id`` (N,) are updated in
+    place; returns (rel (N, 2) to the target, zero without one; has; emp; link; spoof)."""
+    n = ally_pos.shape[0]
+    k = track_pos.shape[0]
+    rel = np.zeros((n, 2))
+    has = np.zeros(n, dtype=np.bool_)
+    emp = np.zeros(n, dtype=np.bool_)
+    link = np.zeros(n, dtype=np.bool_)
+    spoof = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        h = target_row[i] >= 0 and ally_ok[i]  # without tracks: a target row, at distance 0
+        has[i] = h
+        d, m, tid, rf = 0.0, 0.0, -1, False
+        if h and k > 0:
+            r = target_row[i]
+            rel[i, 0] = track_pos[r, 0] - ally_pos[i, 0]
+            rel[i, 1] = track_pos[r, 1] - ally_pos[i, 1]
+            d = math.sqrt(rel[i, 0] * rel[i, 0] + rel[i, 1] * rel[i, 1])
+            m = fire_sigmas * track_std[r]
+            m = m if (m < margin_max or m != m) else margin_max  # np.minimum
+            tid = track_ids[r]
+            rf = track_rf[r]
+        in_range = h and d <= fire_range + m
+        sure = h and d <= fire_range
+        if in_range:
+            engaged[i] = engaged[i] + 1 if tid == engaged_id[i] else 1
+            engaged_id[i] = tid
+        else:
+            engaged[i] = 0
+            engaged_id[i] = -1
+        esc = engaged[i] > escalate_ticks
+        link[i] = in_range and (rf or esc)
+        spoof[i] = in_range and ((not rf) or esc)
+        emp[i] = sure and engaged[i] > emp_ticks and emp_allowed[i]
+    return rel, has, emp, link, spoof
+
+
+@_jit
+def rules_point(bearing, heading, eo, has, v_as_dt, v_eo_dt, eo_max):
+    """The pointing of ``DroneRules.apply`` from the bearings to the targets (numpy's
+    ``arctan2``): heading and EO at the target, a full turn (scan) without one; returns
+    (heading_rate, eo_rate)."""
+    n = bearing.shape[0]
+    heading_rate = np.empty(n)
+    eo_rate = np.empty(n)
+    turn_scale = max(v_as_dt, 1e-9)
+    eo_scale = max(v_eo_dt, 1e-9)
+    for i in range(n):
+        hr = _clip(_wrap(bearing[i] - heading[i]) / turn_scale, -1.0, 1.0) if has[i] else 1.0
+        heading_rate[i] = hr
+        new_heading = heading[i] + v_as_dt * hr
+        want = _clip(_wrap(bearing[i] - new_heading), -eo_max, eo_max) if has[i] else 0.0
+        eo_rate[i] = _clip((want - eo[i]) / eo_scale, -1.0, 1.0)
+    return heading_rate, eo_rate
+
+
 @_jit
 def index_rows(track_ids, ids):
     """``TrackArrays.index_of``: the row of each of ``ids`` in ``track_ids``, -1 where absent (the
@@ -173,6 +253,9 @@ def compile_all() -> None:
     intercept_rows(f2, f2, 10.0)
     threat_cost(f2, f2, f2, i, i, 10.0, 0.0, 0.0, 100.0, 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
     index_rows(i, i)
+    b, e = np.zeros(3, dtype=np.bool_), np.zeros(3)
+    rules_fire(f2, b, b, i, f2, e, i.copy(), b, i.copy(), i.copy(), 10.0, 2.0, 10.0, 3, 8)
+    rules_point(e, e, e, b, 1.0, 1.0, 1.0)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(8, dtype=np.float32), np.array([5, 1], dtype=np.int64))
 
 

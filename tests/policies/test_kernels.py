@@ -7,6 +7,8 @@ current assignments (hysteresis). Equality is exact: the kernels do the same ari
 same order.
 """
 
+import math
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -154,3 +156,81 @@ def test_index_of_as_the_array_code(track_ids, ids):
     want = index_of_arrays(tracks.ids, np.array(ids, dtype=np.int64))
     assert got.dtype == want.dtype and got.shape == want.shape and np.array_equal(got, want)
     assert tracks.index_of(np.zeros((0,), dtype=np.int64)).shape == (0,)
+
+
+def rules_arrays(state, prm, v_as, v_eo, eo_max, dt, heading_rad, eo_rad, ally_pos_m, ally_ok, emp_allowed, target_row, tracks):
+    """``DroneRules.apply`` as array code (the reference of ``kernels.rules_fire`` and
+    ``rules_point``); ``state`` = [engaged, engaged_id], replaced as the rules replace theirs."""
+    from policies.drone import wrap
+
+    n = heading_rad.shape[0]
+    engaged, engaged_id = state
+    has = (target_row >= 0) & ally_ok
+    rows = np.maximum(target_row, 0)
+    rel = np.zeros((n, 2))
+    if len(tracks):
+        rel[has] = tracks.pos_m[rows[has]] - ally_pos_m[has]
+    d = np.linalg.norm(rel, axis=1)
+    margin = np.zeros(n)
+    if len(tracks):
+        margin[has] = np.minimum(prm.fire_sigmas * tracks.std()[rows[has]], prm.fire_margin_max_m)
+    in_range = has & (d <= prm.fire_range_m + margin)
+    sure = has & (d <= prm.fire_range_m)
+    tid = np.where(has, tracks.ids[rows] if len(tracks) else -1, -1)
+    same = tid == engaged_id
+    engaged = np.where(in_range, np.where(same, engaged + 1, 1), 0)
+    engaged_id = np.where(in_range, tid, -1)
+    state[:] = [engaged, engaged_id]
+    rf = np.zeros(n, dtype=bool)
+    if len(tracks):
+        rf[has] = tracks.gcs_controlled[rows[has]]
+    esc = engaged > prm.escalate_ticks
+    link = in_range & (rf | esc)
+    spoof = in_range & (~rf | esc)
+    emp = sure & (engaged > prm.emp_ticks) & emp_allowed
+    bearing = np.arctan2(rel[:, 1], rel[:, 0])
+    turn = wrap(bearing - heading_rad) / max(v_as * dt, 1e-9)
+    heading_rate = np.where(has, np.clip(turn, -1.0, 1.0), 1.0)
+    new_heading = heading_rad + v_as * dt * heading_rate
+    eo_want = np.where(has, np.clip(wrap(bearing - new_heading), -eo_max, eo_max), 0.0)
+    eo_rate = np.clip((eo_want - eo_rad) / max(v_eo * dt, 1e-9), -1.0, 1.0)
+    return emp, link, spoof, heading_rate, eo_rate
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 7), st.integers(0, 6), st.booleans(), st.booleans())
+def test_drone_rules_as_the_array_code(seed, n, k, exact, snap):
+    """Effectors and pointing over ticks of engagement (the counters carried), drones within and
+    beyond r_N and its margin, exact tracks and uncertain ones, targets on a drone's heading,
+    drones not ok, rows without tracks."""
+    from policies.drone import DroneRules, RuleParams
+
+    rng = np.random.default_rng(seed)
+    prm = RuleParams(fire_range_m=10.0, escalate_ticks=2, emp_ticks=4)
+    v_as, v_eo, eo_max, dt = 0.4, math.pi / 2, 1.2, 1.0
+    rules = DroneRules(prm, v_as, v_eo, eo_max, dt)
+    state = [np.zeros(n, dtype=np.int64), np.full(n, -1, dtype=np.int64)]
+    track_ids = rng.permutation(40)[:k].astype(np.int64)
+    for _ in range(12):
+        pos = rng.normal(size=(k, 2)) * 15
+        std = None if exact else np.abs(rng.normal(size=k)) * 4
+        tracks = TrackArrays(ids=track_ids, pos_m=pos, vel_m_s=np.zeros((k, 2)), payload=np.zeros(k, dtype=np.int64),
+                             gcs_controlled=rng.random(k) < 0.5, pos_std_m=std)
+        ally = rng.normal(size=(n, 2)) * 15
+        rows = rng.integers(-1, k, n) if k else rng.integers(-1, 2, n)  # rows >= 0 without tracks too
+        heading = rng.uniform(-4, 4, n)
+        eo = rng.uniform(-1.5, 1.5, n)
+        ok, emp_ok = rng.random(n) < 0.85, rng.random(n) < 0.7
+        if snap and k:  # targets straight ahead (a zero turn); drone 0 held at r_N of track 0 (the EMP's bound)
+            rows[0], ok[0], emp_ok[0] = 0, True, True
+            ally[0] = pos[0] - (10.0, 0.0)
+            r = np.maximum(rows, 0)
+            heading = np.where(rows >= 0, np.arctan2(pos[r, 1] - ally[:, 1], pos[r, 0] - ally[:, 0]), heading)
+        fx = rules.apply(heading, eo, ally, ok, emp_ok, rows.astype(np.int64), tracks)
+        want = rules_arrays(state, prm, v_as, v_eo, eo_max, dt, heading, eo, ally, ok, emp_ok, rows, tracks)
+        got = (fx.emp, fx.jam, fx.spoof, fx.heading_rate, fx.eo_rate)
+        for g, w in zip(got, want):
+            assert g.dtype == w.dtype and g.shape == w.shape
+            assert np.array_equal(g, w) and np.array_equal(np.signbit(g), np.signbit(w))
+        assert np.array_equal(fx.hack, fx.jam) and fx.hack is not fx.jam
+        assert np.array_equal(rules.engaged, state[0]) and np.array_equal(rules.engaged_id, state[1])
