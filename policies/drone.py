@@ -223,8 +223,8 @@ class DroneRules:
 
 def station_motion(ally_pos_m: np.ndarray, station_m, radius_m: float, v_max_m_s: float, dt_s: float) -> np.ndarray:
     """(speed ratio, angle) that brings a drone without a target back within ``radius_m`` of its station."""
-    to = np.asarray(station_m, dtype=float)[None, :] - ally_pos_m
-    d = np.linalg.norm(to, axis=1)
-    far = d > radius_m
-    speed = np.where(far, np.clip((d - radius_m * 0.5) / (v_max_m_s * dt_s), 0.0, 1.0), 0.0)
+    # compiled up to the angle (policies.kernels.station_rows), numpy's arctan2 for it
+    to, speed = kernels.station_rows(np.ascontiguousarray(ally_pos_m, dtype=float).reshape(-1, 2),
+                                     np.ascontiguousarray(station_m, dtype=float).reshape(2), float(radius_m),
+                                     float(v_max_m_s), float(dt_s))
     return np.stack((speed, np.arctan2(to[:, 1], to[:, 0])), axis=1)

@@ -21,7 +21,6 @@ import torch
 
 from policies import checkpoint, kernels
 from policies.drone import flatten, layer_sizes, observe
-from policies.tactics import intercept_time
 from sim_vehicles.config import UserError
 
 
@@ -43,13 +42,11 @@ class Heuristic:
         self.dt = dt_s
 
     def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
-        rel = np.asarray(rel_m, dtype=float).reshape(-1, 2)
-        vel = np.asarray(target_vel_m_s, dtype=float).reshape(-1, 2)
-        tau = intercept_time(rel, vel, self.v_max)
-        lead = np.where(np.isfinite(tau), np.maximum(tau, self.dt), self.dt)
-        aim = rel + vel * lead[:, None]
-        dist = np.linalg.norm(aim, axis=1)
-        speed = np.clip(dist / (self.v_max * self.dt), 0.0, 1.0)
+        rel = np.ascontiguousarray(rel_m, dtype=float).reshape(-1, 2)
+        vel = np.ascontiguousarray(target_vel_m_s, dtype=float).reshape(-1, 2)
+        # compiled up to the angle (policies.kernels.lead_aim; the array code is the reference
+        # of tests/policies/test_kernels.py), numpy's arctan2 for it
+        aim, speed = kernels.lead_aim(rel, vel, float(self.v_max), float(self.dt))
         return np.stack((speed, np.arctan2(aim[:, 1], aim[:, 0])), axis=1)
 
 

@@ -18,6 +18,8 @@ SIMD versions need not round as libm does.
 - ``rules_fire`` and ``rules_point``: ``drone.DroneRules.apply``, the effectors and the pointing
   on either side of numpy's ``arctan2`` of the bearings;
 - ``index_rows``: ``tracks.TrackArrays.index_of`` (the rows of track ids, three times a tick);
+- ``lead_aim`` and ``station_rows``: ``experts.Heuristic.act`` and ``drone.station_motion`` up to
+  numpy's ``arctan2`` of their directions;
 - ``threat_cost``: the cost matrix of ``tactics.threat`` (threat values, intercept times, the
   late penalty, the hysteresis); its rounds of ``linear_sum_assignment`` stay in Python (a
   microsecond or two each). No kernel here calls a kernel of another file: numba's disk cache
@@ -71,6 +73,40 @@ def intercept_rows(rel, vel, speed):
     for k in range(m):
         out[k] = _intercept(rel[k, 0], rel[k, 1], vel[k, 0], vel[k, 1], speed)
     return out
+
+
+@_jit
+def lead_aim(rel, vel, speed, dt):
+    """The heuristic expert's aim point and speed ratio (``experts.Heuristic``, before numpy's
+    ``arctan2`` of the aim): lead pursuit to the intercept point, at least one tick ahead; returns
+    (aim (M, 2), speed ratio (M,))."""
+    m = rel.shape[0]
+    aim = np.empty((m, 2))
+    ratio = np.empty(m)
+    step = speed * dt
+    for k in range(m):
+        tau = _intercept(rel[k, 0], rel[k, 1], vel[k, 0], vel[k, 1], speed)
+        lead = (tau if (tau >= dt or tau != tau) else dt) if math.isfinite(tau) else dt  # np.maximum
+        aim[k, 0] = rel[k, 0] + vel[k, 0] * lead
+        aim[k, 1] = rel[k, 1] + vel[k, 1] * lead
+        ratio[k] = _clip(math.sqrt(aim[k, 0] * aim[k, 0] + aim[k, 1] * aim[k, 1]) / step, 0.0, 1.0)
+    return aim, ratio
+
+
+@_jit
+def station_rows(ally_pos, station, radius, speed, dt):
+    """``drone.station_motion`` before numpy's ``arctan2``: (vector to the station (N, 2),
+    speed ratio (N,): back within ``radius``, zero inside it)."""
+    n = ally_pos.shape[0]
+    to = np.empty((n, 2))
+    ratio = np.empty(n)
+    half, step = radius * 0.5, speed * dt
+    for i in range(n):
+        to[i, 0] = station[0] - ally_pos[i, 0]
+        to[i, 1] = station[1] - ally_pos[i, 1]
+        d = math.sqrt(to[i, 0] * to[i, 0] + to[i, 1] * to[i, 1])
+        ratio[i] = _clip((d - half) / step, 0.0, 1.0) if d > radius else 0.0
+    return to, ratio
 
 
 @_jit
@@ -253,6 +289,8 @@ def compile_all() -> None:
     intercept_rows(f2, f2, 10.0)
     threat_cost(f2, f2, f2, i, i, 10.0, 0.0, 0.0, 100.0, 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
     index_rows(i, i)
+    lead_aim(f2, f2, 10.0, 1.0)
+    station_rows(f2, np.zeros(2), 300.0, 10.0, 1.0)
     b, e = np.zeros(3, dtype=np.bool_), np.zeros(3)
     rules_fire(f2, b, b, i, f2, e, i.copy(), b, i.copy(), i.copy(), 10.0, 2.0, 10.0, 3, 8)
     rules_point(e, e, e, b, 1.0, 1.0, 1.0)

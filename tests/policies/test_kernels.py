@@ -234,3 +234,49 @@ def test_drone_rules_as_the_array_code(seed, n, k, exact, snap):
             assert np.array_equal(g, w) and np.array_equal(np.signbit(g), np.signbit(w))
         assert np.array_equal(fx.hack, fx.jam) and fx.hack is not fx.jam
         assert np.array_equal(rules.engaged, state[0]) and np.array_equal(rules.engaged_id, state[1])
+
+
+def heuristic_arrays(rel, vel, v_max, dt):
+    """``experts.Heuristic.act`` as array code (the reference of ``kernels.lead_aim``)."""
+    tau = intercept_time_arrays(rel, vel, v_max)
+    lead = np.where(np.isfinite(tau), np.maximum(tau, dt), dt)
+    aim = rel + vel * lead[:, None]
+    speed = np.clip(np.linalg.norm(aim, axis=1) / (v_max * dt), 0.0, 1.0)
+    return np.stack((speed, np.arctan2(aim[:, 1], aim[:, 0])), axis=1)
+
+
+def station_arrays(ally_pos, station, radius, v_max, dt):
+    """``drone.station_motion`` as array code (the reference of ``kernels.station_rows``)."""
+    to = np.asarray(station, dtype=float)[None, :] - ally_pos
+    d = np.linalg.norm(to, axis=1)
+    speed = np.where(d > radius, np.clip((d - radius * 0.5) / (v_max * dt), 0.0, 1.0), 0.0)
+    return np.stack((speed, np.arctan2(to[:, 1], to[:, 0])), axis=1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 9), st.sampled_from([0.0, 0.5, 1.0, 3.0]), st.booleans())
+def test_heuristic_and_station_motion_as_the_array_code(seed, m, speed_of_targets, snap):
+    """Targets slower and faster than the drone (no intercept: one tick's lead), as fast, standing,
+    at the drone itself and within a tick; drones inside, at and beyond the station radius."""
+    from policies.drone import station_motion
+    from policies.experts import Heuristic
+
+    rng = np.random.default_rng(seed)
+    v_max, dt, radius = 10.0, 1.0, 300.0
+    rel = rng.normal(size=(m, 2)) * 10 ** rng.uniform(-1, 3, size=(m, 1))
+    vel = rng.normal(size=(m, 2))
+    vel = vel / np.maximum(np.linalg.norm(vel, axis=1, keepdims=True), 1e-9) * speed_of_targets * v_max
+    if snap and m:
+        rel[0] = 0.0
+        vel[-1] = 0.0
+    got = Heuristic(v_max, dt).act(rel, vel)
+    want = heuristic_arrays(rel, vel, v_max, dt)
+    assert got.shape == want.shape == (m, 2) and np.array_equal(got, want)
+    station = rng.normal(size=2) * 100
+    pos = station + rng.normal(size=(m, 2)) * rng.choice([10.0, 300.0, 3000.0])
+    if snap and m:
+        pos[0] = station + (radius, 0.0)  # at the radius: inside
+        pos[-1] = station
+    got = station_motion(pos, tuple(station), radius, v_max, dt)
+    want = station_arrays(pos, station, radius, v_max, dt)
+    assert got.shape == want.shape and np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
