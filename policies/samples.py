@@ -66,7 +66,8 @@ def transitions(
     i = np.flatnonzero(dec.has_target & nxt.allies.functional)
     tid = dec.target_id[i]
     row = tracks_next.index_of(tid)
-    killed = np.isin(tid, killed_ids) | ((row < 0) & dec.fired[i] & (nxt.status.neutralized > neutralized_before))
+    assessed = np.isin(tid, killed_ids) if len(killed_ids) else np.zeros(tid.shape, dtype=bool)  # mostly none
+    killed = assessed | ((row < 0) & dec.fired[i] & (nxt.status.neutralized > neutralized_before))
     keep = (row >= 0) | killed
     i, row, killed = i[keep], row[keep], killed[keep]
     rel2 = np.zeros((i.size, 2))
