@@ -44,12 +44,18 @@ def obs_dim(obs_velocity: bool) -> int:
 def observe(rel_m: np.ndarray, target_vel_m_s: np.ndarray | None = None) -> np.ndarray:
     """Observation rows from relative positions ``rel_m`` (M, 2) = target - drone."""
     rel = np.asarray(rel_m, dtype=float).reshape(-1, 2)
-    d = np.linalg.norm(rel, axis=1)
-    unit = rel / np.maximum(d, 1e-6)[:, None]
-    cols = [unit, np.tanh(d / 10.0)[:, None], np.tanh(d / 100.0)[:, None], np.tanh(d / 1000.0)[:, None]]
+    x, y = rel[:, 0], rel[:, 1]
+    d = np.sqrt(x * x + y * y)  # np.linalg.norm(rel, axis=1), bit for bit, without its overhead
+    s = np.maximum(d, 1e-6)
+    out = np.empty((rel.shape[0], 5 if target_vel_m_s is None else 7), dtype=np.float32)
+    out[:, 0] = x / s
+    out[:, 1] = y / s
+    out[:, 2] = np.tanh(d / 10.0)
+    out[:, 3] = np.tanh(d / 100.0)
+    out[:, 4] = np.tanh(d / 1000.0)
     if target_vel_m_s is not None:
-        cols.append(np.asarray(target_vel_m_s, dtype=float).reshape(-1, 2) / 10.0)
-    return np.concatenate(cols, axis=1).astype(np.float32)
+        out[:, 5:] = np.asarray(target_vel_m_s, dtype=float).reshape(-1, 2) / 10.0
+    return out
 
 
 def to_command(a: np.ndarray) -> np.ndarray:
@@ -61,7 +67,11 @@ def to_command(a: np.ndarray) -> np.ndarray:
 def from_command(cmd: np.ndarray) -> np.ndarray:
     """(speed ratio, moving angle) rows (M, 2) -> network action rows (M, 3)."""
     cmd = np.asarray(cmd, dtype=float).reshape(-1, 2)
-    return np.stack((np.clip(cmd[:, 0], 0.0, 1.0), np.cos(cmd[:, 1]), np.sin(cmd[:, 1])), axis=1).astype(np.float32)
+    out = np.empty((cmd.shape[0], ACT_DIM), dtype=np.float32)
+    out[:, 0] = np.clip(cmd[:, 0], 0.0, 1.0)
+    out[:, 1] = np.cos(cmd[:, 1])
+    out[:, 2] = np.sin(cmd[:, 1])
+    return out
 
 
 def mlp(n_in: int, n_out: int, hidden: tuple[int, ...]) -> nn.Sequential:

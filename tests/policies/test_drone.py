@@ -138,3 +138,27 @@ def test_actor_policy_reads_the_current_parameters():
     after = pol.act(rel, vel)
     assert np.abs(after - before).max() > 0
     assert np.abs(after - torch_commands(lr.actor, rel, vel, False)).max() < 1e-6
+
+
+def test_observe_and_from_command_bit_for_bit_as_their_array_forms():
+    """The observation and the action encoding give the bits of their plain numpy forms
+    (``np.linalg.norm``, concatenation, ``astype``): zero and negative-zero rows, tiny and far
+    targets, with and without the velocity, speed ratios beyond [0, 1]."""
+    rng = np.random.default_rng(7)
+    for t in range(400):
+        m = int(rng.integers(0, 9))
+        rel = rng.normal(size=(m, 2)) * 10 ** rng.uniform(-8, 4, size=(m, 1))
+        if m:
+            rel[0] = (0.0, 0.0) if t % 2 else (-0.0, 0.0)
+        vel = rng.normal(size=(m, 2)) * 7
+        d = np.linalg.norm(rel, axis=1)
+        cols = [rel / np.maximum(d, 1e-6)[:, None], np.tanh(d / 10.0)[:, None], np.tanh(d / 100.0)[:, None],
+                np.tanh(d / 1000.0)[:, None]]
+        for v in (None, vel):
+            want = np.concatenate(cols + ([] if v is None else [v / 10.0]), axis=1).astype(np.float32)
+            got = observe(rel, v)
+            assert got.dtype == want.dtype and np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+        cmd = np.stack((rng.uniform(-0.5, 1.5, m), rng.uniform(-7, 7, m)), axis=1)
+        want = np.stack((np.clip(cmd[:, 0], 0.0, 1.0), np.cos(cmd[:, 1]), np.sin(cmd[:, 1])), axis=1).astype(np.float32)
+        got = from_command(cmd)
+        assert got.dtype == want.dtype and np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
