@@ -200,7 +200,10 @@ class Buffer:
         m = len(rows["rew"])
         if m == 0:
             return
-        idx = (self.ptr + np.arange(m)) % self.capacity
+        if self.ptr + m <= self.capacity:  # no wrap: a slice
+            idx = slice(self.ptr, self.ptr + m)
+        else:
+            idx = (self.ptr + np.arange(m)) % self.capacity
         for name in self.FIELDS:
             getattr(self, name)[idx] = rows[name]
         self.ptr = int((self.ptr + m) % self.capacity)
@@ -588,8 +591,13 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                     human = is_human(tr.source)
                     rows = dict(obs=tr.obs, act=tr.act, rew=tr.rew, rew_h=rew_h, next_obs=tr.next_obs,
                                 done=tr.done.astype(np.float32))
-                    b_h.add(**{kk: v[human] for kk, v in rows.items()})
-                    b_a.add(**{kk: v[~human] for kk, v in rows.items()})
+                    if not human.any():  # the common tick: every sample the AI's
+                        b_a.add(**rows)
+                    elif human.all():
+                        b_h.add(**rows)
+                    else:
+                        b_h.add(**{kk: v[human] for kk, v in rows.items()})
+                        b_a.add(**{kk: v[~human] for kk, v in rows.items()})
 
                 # step 3 every train_every ticks
                 if ticks_total % cfg.train_every == 0 and len(b_h) + len(b_a) >= max(cfg.learning_starts, 1):
