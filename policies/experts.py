@@ -77,7 +77,10 @@ class ActorPolicy:
         self._sizes = layer_sizes(actor.net)
 
     def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
-        obs = observe(rel_m, target_vel_m_s if self.obs_velocity else None)
+        return self.act_observed(observe(rel_m, target_vel_m_s if self.obs_velocity else None))
+
+    def act_observed(self, obs: np.ndarray) -> np.ndarray:
+        """Commands for observation rows (``drone.observe``'s, with this policy's velocity option)."""
         w = self._cpu if self._cpu is not None else self._flat.detach().cpu().numpy()
         return kernels.actor_command(obs, w, self._sizes)
 

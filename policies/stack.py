@@ -138,8 +138,13 @@ class DecisionStack:
         # drone layer: AI motion for drones with a target, station keeping for the others
         ai_motion = station_motion(allies.pos_m, p.p_gc_m, self.rules.prm.station_radius_m, p.v_sr_max_m_s, p.dt_s)
         idx = np.flatnonzero(has)
+        obs = np.zeros((n, 7 if self.obs_velocity else 5), dtype=np.float32)
         if idx.size:
-            cmd = np.asarray(self.ai.act(rel[idx], vel[idx]), dtype=float)
+            obs[idx] = obs_rows = observe(rel[idx], vel[idx] if self.obs_velocity else None)
+            if getattr(self.ai, "obs_velocity", None) == self.obs_velocity and hasattr(self.ai, "act_observed"):
+                cmd = self.ai.act_observed(obs_rows)  # the actor's own observation: computed once
+            else:
+                cmd = np.asarray(self.ai.act(rel[idx], vel[idx]), dtype=float)
             if noise is not None:
                 cmd = cmd + np.asarray(noise, dtype=float)[idx]
             ai_motion[idx] = cmd
@@ -164,9 +169,6 @@ class DecisionStack:
             heading_rate=fx.heading_rate, eo_rate=fx.eo_rate, radar_on=np.ones(n, dtype=bool),
             emp=fx.emp, jam=fx.jam, spoof=fx.spoof, hack=fx.hack, gr_rate=np.ones(len(p.p_gr_m)),
         )
-        obs = np.zeros((n, 7 if self.obs_velocity else 5), dtype=np.float32)
-        if idx.size:
-            obs[idx] = observe(rel[idx], vel[idx] if self.obs_velocity else None)
         decision = Decision(
             target_id=target_id, assign_source=assign_src, rel_m=rel, target_vel_m_s=vel, obs=obs,
             motion=motion, action=from_command(motion), motion_source=motion_src, has_target=has,
