@@ -8,7 +8,9 @@ for a threat assignment on machine A). These loops do the same arithmetic in the
 error model), so they give the same numbers as the array code they replace; the array code is
 kept as the reference in ``tests/policies/test_kernels.py``. Only ``+ - * /``, ``sqrt`` and
 comparisons are used: the transcendental functions (``arctan2``, ``tanh``) stay in numpy, whose
-SIMD versions need not round as libm does.
+SIMD versions need not round as libm does. One kernel is the exception, ``actor_command``: it
+replaces torch's forward pass, whose bits it cannot reproduce in every case anyway, so it uses
+fused multiply-adds, ``exp`` and ``atan2`` (torch's commands to within 2e-7).
 
 - ``intercept_rows``: ``tactics.intercept_time`` for rows of (relative position, velocity);
 - ``actor_command``: the actor's forward pass for acting (a torch forward of a few rows is a
@@ -24,7 +26,8 @@ SIMD versions need not round as libm does.
   late penalty, the hysteresis); its rounds of ``linear_sum_assignment`` stay in Python (a
   microsecond or two each). No kernel here calls a kernel of another file: numba's disk cache
   is keyed on the file of the function alone, so such a call could stay compiled against an
-  older version of the other file.
+  older version of the other file (hence ``_clip`` and ``_wrap`` here, as in the codec's and the
+  world's kernels).
 
 ``python -m policies.kernels`` compiles them (``make kernels`` does, with the tracker's).
 """
@@ -160,7 +163,9 @@ def _wrap(x):
 def rules_fire(ally_pos, ally_ok, emp_allowed, target_row, track_pos, track_std, track_ids, track_rf,
                engaged, engaged_id, fire_range, fire_sigmas, margin_max, escalate_ticks, emp_ticks):
     """The effectors of ``DroneRules.apply``: ``engaged`` and ``engaged_id`` (N,) are updated in
-    place; returns (rel (N, 2) to the target, zero without one; has; emp; link; spoof)."""
+    place; returns (rel (N, 2) to the target, zero without one; has; emp; link; spoof). The
+    non-EMP effectors cost nothing when they miss: they fire where the target may be within r_N
+    (r_N plus the track's error margin); the EMP only within r_N itself, after ``emp_ticks``."""
     n = ally_pos.shape[0]
     k = track_pos.shape[0]
     rel = np.zeros((n, 2))

@@ -325,7 +325,9 @@ class _Flat:
 def _step(opt: torch.optim.Adam, vec: torch.Tensor, params: list[torch.nn.Parameter], clip: float) -> None:
     """Adam on the flat ``vec`` with the gradients of its ``params``, clipped as
     ``clip_grad_norm_(params, clip, foreach=True)`` clips them: the total norm is the norm of the
-    per-parameter norms, and every gradient is scaled by the same clamped factor."""
+    per-parameter norms, and every gradient is scaled by the same clamped factor. Every parameter
+    has a gradient here (each network is in its whole loss); one without would step as a zero
+    gradient, where a per-parameter Adam would skip it."""
     grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
     vec.grad = torch.cat([g.reshape(-1) for g in grads])
     if clip > 0:
