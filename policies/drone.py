@@ -23,7 +23,6 @@ Encodings (documented in docs/learning.md):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -177,10 +176,6 @@ class Effectors:
     hack: np.ndarray
     heading_rate: np.ndarray
     eo_rate: np.ndarray
-
-
-def wrap(a):
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
 class DroneRules:

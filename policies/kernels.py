@@ -155,7 +155,7 @@ def _clip(x, lo, hi):
 
 @_jit
 def _wrap(x):
-    """``drone.wrap``: numpy's float remainder is Python's (fmod, then the divisor's sign)."""
+    """``geometry.wrap_angle``: numpy's float remainder is Python's (fmod, then the divisor's sign)."""
     return (x + math.pi) % TWO_PI - math.pi
 
 
@@ -299,7 +299,7 @@ def compile_all() -> None:
     b, e = np.zeros(3, dtype=np.bool_), np.zeros(3)
     rules_fire(f2, b, b, i, f2, e, i.copy(), b, i.copy(), i.copy(), 10.0, 2.0, 10.0, 3, 8)
     rules_point(e, e, e, b, 1.0, 1.0, 1.0)
-    actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(8, dtype=np.float32), np.array([5, 1], dtype=np.int64))
+    actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(18, dtype=np.float32), np.array([5, 3], dtype=np.int64))
 
 
 if __name__ == "__main__":

@@ -161,7 +161,7 @@ def test_index_of_as_the_array_code(track_ids, ids):
 def rules_arrays(state, prm, v_as, v_eo, eo_max, dt, heading_rad, eo_rad, ally_pos_m, ally_ok, emp_allowed, target_row, tracks):
     """``DroneRules.apply`` as array code (the reference of ``kernels.rules_fire`` and
     ``rules_point``); ``state`` = [engaged, engaged_id], replaced as the rules replace theirs."""
-    from policies.drone import wrap
+    from sim_vehicles.geometry import wrap_angle as wrap
 
     n = heading_rad.shape[0]
     engaged, engaged_id = state
