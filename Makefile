@@ -18,11 +18,12 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# the compiled kernels of the tracker, the decision stack, the MAVLink framing and the sensors:
+# the compiled kernels of the tracker, the decision stack, the learner's update, the MAVLink framing and the sensors:
 # compiled once into the packages' __pycache__ (about 50 s), loaded after
 kernels: $(STAMP)
 	$(PY) -m estimator.kernels
 	$(PY) -m policies.kernels
+	$(PY) -m policies.update_kernel
 	$(PY) -m gcs.protocol.kernels
 	$(PY) -m sim_vehicles.kernels
 

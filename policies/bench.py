@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from policies import update_kernel
 from policies.learner import Buffer, Learner, TrainConfig, sample_batch, train
 from sim_vehicles.config import UserError
 
@@ -55,11 +56,12 @@ def _update_ms(n: int) -> float:
         m = 4096
         b.add(obs=rng.random((m, 5), dtype=np.float32), act=rng.random((m, 3), dtype=np.float32),
               rew=rng.random(m), rew_h=np.zeros(m), next_obs=rng.random((m, 5), dtype=np.float32), done=np.zeros(m))
-    t0 = time.perf_counter()
-    for _ in range(n):
-        batch, human = sample_batch(rng, b_h, b_a, cfg.batch_size, cfg.advice)
-        learner.update(batch, human)
-    return (time.perf_counter() - t0) / n * 1e3
+    with update_kernel.blas_threads(cfg.threads):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            batch, human = sample_batch(rng, b_h, b_a, cfg.batch_size, cfg.advice)
+            learner.update(batch, human)
+        return (time.perf_counter() - t0) / n * 1e3
 
 
 def run(quick: bool = False) -> dict:

@@ -42,9 +42,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch.optim.adam import adam as adam_step
+from torch.optim.optimizer import _get_scalar_dtype
 
-from policies import checkpoint
-from policies.drone import ACT_DIM, Actor, Critic, flatten, from_command, obs_dim
+from policies import checkpoint, update_kernel
+from policies.drone import ACT_DIM, Actor, Critic, flatten, from_command, layer_sizes, obs_dim
 from policies.experts import ActorPolicy, load_expert
 from policies.rollout import Observer, make_link
 from policies.samples import transitions
@@ -140,6 +141,8 @@ class TrainConfig:
     """Polyak coefficient of the target networks."""
     grad_clip: float = field(default=10.0, metadata=POS)
     """Gradient-norm clipping of every update (0: off)."""
+    compiled_update: bool = True
+    """Step 3 as one compiled pass (policies.update_kernel) on a CPU; false or on a GPU: torch's autograd and Adam."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the actor and the critics."""
     obs_velocity: bool = False
@@ -248,9 +251,52 @@ class Learner:
         self.opt_critic = torch.optim.Adam([self._critic_vec], lr=cfg.lr_critic, foreach=True)
         self.updates = 0
         self.last: dict[str, float] = {}
+        self.compiled = cfg.compiled_update and device.type == "cpu"
+        if self.compiled:  # the kernel's views of the flat tensors, its gradients and the layer widths
+            self._np_online = self._online.flat.detach().numpy()
+            self._np_target = self._target.flat.detach().numpy()
+            self._grad_actor = np.zeros(self._actor_vec.numel(), dtype=np.float32)
+            self._grad_critic = np.zeros(self._critic_vec.numel(), dtype=np.float32)
+            self._sizes = (layer_sizes(self.actor.net), layer_sizes(self.q1.net))
 
     def update(self, batch: dict[str, np.ndarray], human: np.ndarray) -> dict[str, float]:
         """One step-3 update on a batch; ``human`` marks the rows drawn from B_H."""
+        out = self._compiled_update(batch, human) if self.compiled else self._torch_update(batch, human)
+        self.last = out
+        return out
+
+    def _compiled_update(self, batch: dict[str, np.ndarray], human: np.ndarray) -> dict[str, float]:
+        """``_torch_update``'s arithmetic in one compiled pass (``policies.update_kernel``) on the
+        same parameters and Adam state, to float32 rounding."""
+        cfg = self.cfg
+        self.updates += 1
+        do_actor = self.updates % cfg.policy_delay == 0
+        st_c = _adam_state(self.opt_critic, self._critic_vec)
+        st_c["step"] += 1
+        st_a = _adam_state(self.opt_actor, self._actor_vec)
+        if do_actor:
+            st_a["step"] += 1
+        (g_c,), (g_a,) = self.opt_critic.param_groups, self.opt_actor.param_groups
+        f32 = np.float32
+        res = np.zeros(5)
+        update_kernel.update(
+            np.ascontiguousarray(batch["obs"], dtype=f32), np.ascontiguousarray(batch["act"], dtype=f32),
+            np.ascontiguousarray(batch["next_obs"], dtype=f32), np.ascontiguousarray(batch["rew"], dtype=f32),
+            np.ascontiguousarray(batch["rew_h"], dtype=f32), np.ascontiguousarray(batch["done"], dtype=f32),
+            np.asarray(human, dtype=f32), self._np_online, self._np_target, self._grad_critic, self._grad_actor,
+            st_c["exp_avg"].numpy(), st_c["exp_avg_sq"].numpy(), st_a["exp_avg"].numpy(), st_a["exp_avg_sq"].numpy(),
+            float(st_c["step"]), float(st_a["step"]), *self._sizes, float(cfg.gamma), float(cfg.lambda_q),
+            float(cfg.beta), float(cfg.lambda_g), bool(cfg.q_filter), do_actor, float(cfg.grad_clip),
+            float(g_c["lr"]), float(g_a["lr"]), *map(float, g_c["betas"]), float(g_c["eps"]), float(cfg.tau), res)
+        out = {"update": self.updates, "critic_loss": float(f32(res[0])), "q": float(f32(res[1]))}
+        if do_actor:
+            n_h = float(np.count_nonzero(human))
+            out.update(actor_loss=float(f32(res[2])), bc_loss=float(f32(res[3])),
+                       q_filter_pass=float(res[4]) / n_h if n_h > 0 else float("nan"))
+        return out
+
+    def _torch_update(self, batch: dict[str, np.ndarray], human: np.ndarray) -> dict[str, float]:
+        """Step 3 by torch's autograd and Adam (the reference of the compiled pass; on a GPU)."""
         cfg, dev = self.cfg, self.device
         t = {k: torch.as_tensor(v, device=dev) for k, v in batch.items()}
         h = torch.as_tensor(human, device=dev, dtype=torch.float32)
@@ -287,7 +333,6 @@ class Learner:
             n_h = float(h.sum())
             out.update(actor_loss=actor_loss.item(), bc_loss=bc.item(),
                        q_filter_pass=float(n_keep) / n_h if n_h > 0 else float("nan"))
-        self.last = out
         return out
 
     def state(self) -> dict[str, Any]:
@@ -346,6 +391,16 @@ def _step(opt: torch.optim.Adam, vec: torch.Tensor, params: list[torch.nn.Parame
             amsgrad=group["amsgrad"], beta1=beta1, beta2=beta2, lr=group["lr"],
             weight_decay=group["weight_decay"], eps=group["eps"], maximize=group["maximize"])
     vec.grad = None
+
+
+def _adam_state(opt: torch.optim.Adam, vec: torch.Tensor) -> dict[str, torch.Tensor]:
+    """``opt``'s state of ``vec``, created as ``Adam.step`` creates it when it has none yet."""
+    state = opt.state[vec]
+    if not state:
+        state["step"] = torch.tensor(0.0, dtype=_get_scalar_dtype())
+        state["exp_avg"] = torch.zeros_like(vec, memory_format=torch.preserve_format)
+        state["exp_avg_sq"] = torch.zeros_like(vec, memory_format=torch.preserve_format)
+    return state
 
 
 def _polyak(target: _Flat, online: _Flat, tau: float) -> None:
@@ -490,7 +545,8 @@ def train(cfg: TrainConfig, out: str | Path | None, *, resume: bool = False, pro
             import yaml
 
             (out_dir / "config.yaml").write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
-        return _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, progress)
+        with update_kernel.blas_threads(cfg.threads):
+            return _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, progress)
     finally:
         if own_link:
             link.close()

@@ -17,9 +17,9 @@ def constant_net(net: nn.Sequential, bias) -> None:
         net[-1].bias.copy_(torch.as_tensor(bias, dtype=torch.float32))
 
 
-def hand_learner(**kw) -> Learner:
+def hand_learner(compiled: bool = True, **kw) -> Learner:
     cfg = TrainConfig(hidden=(4,), gamma=0.9, lambda_q=1e-4, lambda_g=1e-3, beta=0.5, policy_delay=1,
-                      lr_critic=1e-8, lr_actor=1e-8, grad_clip=0.0, **kw)
+                      lr_critic=1e-8, lr_actor=1e-8, grad_clip=0.0, compiled_update=compiled, **kw)
     torch.manual_seed(0)
     lr = Learner(cfg, torch.device("cpu"))
     for q in (lr.q1, lr.q2, lr.q1_t, lr.q2_t):
@@ -40,8 +40,12 @@ def batch2():
     }
 
 
-def test_losses_on_hand_worked_tensors():
-    lr = hand_learner()
+BACKENDS = pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "torch"])
+
+
+@BACKENDS
+def test_losses_on_hand_worked_tensors(compiled):
+    lr = hand_learner(compiled)
     out = lr.update(batch2(), np.array([True, False]))
     # y = r + r_H + gamma (1 - done) Q' = [1 + 0.9 * 2, 0.5 - 0.25] = [2.8, 0.25]
     # L_Q = 2 * mean((2 - y)^2) + lambda_q * 2 * mean(Q^2) = (0.64 + 3.0625) + 1e-4 * 8
@@ -52,24 +56,29 @@ def test_losses_on_hand_worked_tensors():
     assert out["actor_loss"] == pytest.approx(-0.5 + 0.325 + 0.025, abs=1e-5)
 
 
-def test_bc_only_on_human_rows():
-    lr = hand_learner()
+@BACKENDS
+def test_bc_only_on_human_rows(compiled):
+    lr = hand_learner(compiled)
     out = lr.update(batch2(), np.array([False, False]))
     assert out["bc_loss"] == 0.0
     assert out["actor_loss"] == pytest.approx(-0.5 + 0.025, abs=1e-5)
 
 
-class CosQ(nn.Module):
-    """A critic that prefers moving along +x: Q(x, u) = cos u^MA."""
+def cos_critics(lr: Learner) -> None:
+    """Critics that prefer moving along +x: Q(x, u) = relu(cos u^MA + 2) - 2 = cos u^MA."""
+    for q in (lr.q1, lr.q2, lr.q1_t, lr.q2_t):
+        constant_net(q.net, [-2.0])
+        with torch.no_grad():
+            q.net[0].weight[0, 5 + 1] = 1.0  # the input after the 5 observation columns: u^SR, cos, sin
+            q.net[0].bias[0] = 2.0
+            q.net[2].weight[0, 0] = 1.0
 
-    def forward(self, x, a):
-        return a[:, 1] + 0.0 * x.sum(dim=1)
 
-
+@BACKENDS
 @pytest.mark.parametrize("advice_cos, passes", [(-1.0, 0.0), (1.0, 1.0)])
-def test_q_filter_drops_bad_advice_and_keeps_good_advice(advice_cos, passes):
-    lr = hand_learner(q_filter=True)
-    lr.q1 = CosQ()
+def test_q_filter_drops_bad_advice_and_keeps_good_advice(compiled, advice_cos, passes):
+    lr = hand_learner(compiled, q_filter=True)
+    cos_critics(lr)
     b = batch2()
     b["act"][:] = [1.0, advice_cos, 0.0]  # the expert's action on both rows
     out = lr.update(b, np.array([True, True]))
@@ -78,9 +87,10 @@ def test_q_filter_drops_bad_advice_and_keeps_good_advice(advice_cos, passes):
         assert out["bc_loss"] == 0.0
 
 
-def test_without_q_filter_bad_advice_is_imitated():
-    lr = hand_learner(q_filter=False)
-    lr.q1 = CosQ()
+@BACKENDS
+def test_without_q_filter_bad_advice_is_imitated(compiled):
+    lr = hand_learner(compiled, q_filter=False)
+    cos_critics(lr)
     b = batch2()
     b["act"][:] = [1.0, -1.0, 0.0]
     out = lr.update(b, np.array([True, True]))
@@ -161,7 +171,7 @@ def test_flat_adam_is_torch_adam_over_the_parameters(monkeypatch, clip):
     (0.05: every step clipped) and of the per-parameter averaging."""
     import policies.learner as learner_mod
 
-    cfg = TrainConfig(grad_clip=clip, policy_delay=2)
+    cfg = TrainConfig(grad_clip=clip, policy_delay=2, compiled_update=False)
     batches = random_batches(30)
     torch.manual_seed(0)
     flat = Learner(cfg, torch.device("cpu"))
@@ -200,8 +210,9 @@ def test_flat_adam_is_torch_adam_over_the_parameters(monkeypatch, clip):
                 assert torch.equal(mine["state"][i][k], theirs["state"][i][k])
 
 
-def test_state_round_trip_continues_the_same_updates():
-    cfg = TrainConfig(policy_delay=2)
+@BACKENDS
+def test_state_round_trip_continues_the_same_updates(compiled):
+    cfg = TrainConfig(policy_delay=2, compiled_update=compiled)
     batches = random_batches(40, seed=1)
     torch.manual_seed(0)
     a = Learner(cfg, torch.device("cpu"))
