@@ -20,6 +20,7 @@ fused multiply-adds, ``exp`` and ``atan2`` (torch's commands to within 2e-7).
 - ``rules_fire`` and ``rules_point``: ``drone.DroneRules.apply``, the effectors and the pointing
   on either side of numpy's ``arctan2`` of the bearings;
 - ``index_rows``: ``tracks.TrackArrays.index_of`` (the rows of track ids, three times a tick);
+- ``transition_rows``: ``samples.transitions`` up to numpy's ``tanh`` of the observation;
 - ``lead_aim`` and ``station_rows``: ``experts.Heuristic.act`` and ``drone.station_motion`` up to
   numpy's ``arctan2`` of their directions;
 - ``threat_cost``: the cost matrix of ``tactics.threat`` (threat values, intercept times, the
@@ -238,6 +239,65 @@ def index_rows(track_ids, ids):
     return out
 
 
+@_jit
+def transition_rows(has_target, functional, target_id, fired, rel_t, track_ids, track_pos, track_vel, ally_pos,
+                    killed_ids, rose, shaped, kill_bonus, v_step, ally_rewards):
+    """``samples.transitions`` up to the observation: the drones that give a sample (functional
+    at t+1, with a target at t whose track is still there, or a kill), whether each is a kill, the
+    target's relative position and velocity at t+1 (0 after a kill) and the reward."""
+    n = has_target.shape[0]
+    m = 0
+    cand = np.empty(n, dtype=np.int64)
+    for d in range(n):
+        if has_target[d] and functional[d]:
+            cand[m] = d
+            m += 1
+    cand = cand[:m]
+    row = index_rows(track_ids, target_id[cand])
+    keep = np.zeros(m, dtype=np.bool_)
+    kill = np.zeros(m, dtype=np.bool_)
+    for q in range(m):
+        assessed = False
+        for kid in killed_ids:
+            if target_id[cand[q]] == kid:
+                assessed = True
+                break
+        kill[q] = assessed or (row[q] < 0 and fired[cand[q]] and rose)
+        keep[q] = row[q] >= 0 or kill[q]
+    k = 0
+    for q in range(m):
+        k += keep[q]
+    drone = np.empty(k, dtype=np.int64)
+    killed = np.empty(k, dtype=np.bool_)
+    rel2 = np.zeros((k, 2))
+    vel2 = np.zeros((k, 2))
+    rew = np.empty(k)
+    j = 0
+    for q in range(m):
+        if not keep[q]:
+            continue
+        d = cand[q]
+        drone[j] = d
+        killed[j] = kill[q]
+        r = row[q]
+        d2 = 0.0
+        if r >= 0:
+            rel2[j, 0] = track_pos[r, 0] - ally_pos[d, 0]
+            rel2[j, 1] = track_pos[r, 1] - ally_pos[d, 1]
+            vel2[j, 0] = track_vel[r, 0]
+            vel2[j, 1] = track_vel[r, 1]
+            d2 = math.sqrt(rel2[j, 0] * rel2[j, 0] + rel2[j, 1] * rel2[j, 1])
+        if not shaped:
+            rew[j] = ally_rewards[d]
+        elif kill[q]:
+            rew[j] = kill_bonus
+        else:
+            d1 = math.sqrt(rel_t[d, 0] * rel_t[d, 0] + rel_t[d, 1] * rel_t[d, 1])
+            rew[j] = (d1 - d2) / v_step
+        j += 1
+    return drone, killed, rel2, vel2, rew
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def actor_command(obs, flat, sizes):
     """The actor's commands for observation rows ``obs`` (M, sizes[0]) float32: its MLP
@@ -299,6 +359,7 @@ def compile_all() -> None:
     b, e = np.zeros(3, dtype=np.bool_), np.zeros(3)
     rules_fire(f2, b, b, i, f2, e, i.copy(), b, i.copy(), i.copy(), 10.0, 2.0, 10.0, 3, 8)
     rules_point(e, e, e, b, 1.0, 1.0, 1.0)
+    transition_rows(b, b, i, b, f2, i.copy(), f2, f2, f2, i.copy(), True, True, 2.0, 10.0, e)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(18, dtype=np.float32), np.array([5, 3], dtype=np.int64))
 
 

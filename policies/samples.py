@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.link.base import TickData
+from policies import kernels
 from policies.drone import observe
 from policies.stack import Decision
 from policies.supervision import Source
@@ -63,25 +64,23 @@ def transitions(
     v_step_m: float = 10.0,
 ) -> Transitions:
     """The samples of tick t from its ``Decision`` and tick t+1's data and (live) tracks."""
-    i = np.flatnonzero(dec.has_target & nxt.allies.functional)
-    tid = dec.target_id[i]
-    row = tracks_next.index_of(tid)
-    assessed = np.isin(tid, killed_ids) if len(killed_ids) else np.zeros(tid.shape, dtype=bool)  # mostly none
-    killed = assessed | ((row < 0) & dec.fired[i] & (nxt.status.neutralized > neutralized_before))
-    keep = (row >= 0) | killed
-    i, row, killed = i[keep], row[keep], killed[keep]
-    rel2 = np.zeros((i.size, 2))
-    vel2 = np.zeros((i.size, 2))
-    alive = row >= 0
-    rel2[alive] = tracks_next.pos_m[row[alive]] - nxt.allies.pos_m[i[alive]]
-    vel2[alive] = tracks_next.vel_m_s[row[alive]]
-    obs2 = observe(rel2, vel2 if obs_velocity else None)
+    # compiled (policies.kernels.transition_rows): the array code's arithmetic, the reference of
+    # tests/policies/test_kernels.py; numpy's tanh in ``observe``
+    k = len(tracks_next)
     if reward == "shaped":
-        d1 = np.linalg.norm(dec.rel_m[i], axis=1)
-        d2 = np.where(alive, np.linalg.norm(rel2, axis=1), 0.0)
-        rew = np.where(killed, kill_bonus, (d1 - d2) / v_step_m)
+        ally_rewards = np.zeros(0)
     else:
-        rew = np.asarray(nxt.status.ally_rewards, dtype=float)[i]
+        ally_rewards = np.ascontiguousarray(nxt.status.ally_rewards, dtype=float)
+    i, killed, rel2, vel2, rew = kernels.transition_rows(
+        np.ascontiguousarray(dec.has_target, dtype=bool), np.ascontiguousarray(nxt.allies.functional, dtype=bool),
+        np.ascontiguousarray(dec.target_id, dtype=np.int64), np.ascontiguousarray(dec.fired, dtype=bool),
+        np.ascontiguousarray(dec.rel_m, dtype=float), np.ascontiguousarray(tracks_next.ids, dtype=np.int64),
+        np.ascontiguousarray(tracks_next.pos_m, dtype=float).reshape(k, 2),
+        np.ascontiguousarray(tracks_next.vel_m_s, dtype=float).reshape(k, 2),
+        np.ascontiguousarray(nxt.allies.pos_m, dtype=float), np.ascontiguousarray(killed_ids, dtype=np.int64).reshape(-1),
+        bool(nxt.status.neutralized > neutralized_before), reward == "shaped", float(kill_bonus), float(v_step_m),
+        ally_rewards)
+    obs2 = observe(rel2, vel2 if obs_velocity else None)
     done = killed | (nxt.status.outcome in ("success", "defeat"))
     return Transitions(
         drone=i, obs=dec.obs[i], act=dec.action[i], rew=rew, next_obs=obs2, done=done,

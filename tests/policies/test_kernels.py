@@ -7,6 +7,7 @@ current assignments (hysteresis). Equality is exact: the kernels do the same ari
 same order.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -280,3 +281,57 @@ def test_heuristic_and_station_motion_as_the_array_code(seed, m, speed_of_target
     got = station_motion(pos, tuple(station), radius, v_max, dt)
     want = station_arrays(pos, station, radius, v_max, dt)
     assert got.shape == want.shape and np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def transitions_arrays(has_target, functional, target_id, fired, rel_t, tracks_next, ally_pos, killed_ids, rose,
+                       reward, kill_bonus, v_step, ally_rewards):
+    """``samples.transitions`` as array code, up to the observation (the kernel's reference)."""
+    i = np.flatnonzero(has_target & functional)
+    tid = target_id[i]
+    row = tracks_next.index_of(tid)
+    assessed = np.isin(tid, killed_ids) if len(killed_ids) else np.zeros(tid.shape, dtype=bool)
+    killed = assessed | ((row < 0) & fired[i] & rose)
+    keep = (row >= 0) | killed
+    i, row, killed = i[keep], row[keep], killed[keep]
+    rel2 = np.zeros((i.size, 2))
+    vel2 = np.zeros((i.size, 2))
+    alive = row >= 0
+    rel2[alive] = tracks_next.pos_m[row[alive]] - ally_pos[i[alive]]
+    vel2[alive] = tracks_next.vel_m_s[row[alive]]
+    if reward == "shaped":
+        d1 = np.linalg.norm(rel_t[i], axis=1)
+        d2 = np.where(alive, np.linalg.norm(rel2, axis=1), 0.0)
+        rew = np.where(killed, kill_bonus, (d1 - d2) / v_step)
+    else:
+        rew = np.asarray(ally_rewards, dtype=float)[i]
+    return i, killed, rel2, vel2, rew
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 8), st.integers(0, 6), st.booleans(), st.booleans(),
+       st.sampled_from(["shaped", "paper"]), st.booleans())
+def test_transitions_as_the_array_code(seed, n, k, rose, snap, reward, repeated_ids):
+    """Drones with and without targets, targets gone or kept, kills assessed or inferred from a
+    fire while the neutralization count rose, repeated track ids, zero distances."""
+    from policies.kernels import transition_rows
+
+    rng = np.random.default_rng(seed)
+    pick = (lambda a: np.round(a)) if snap else (lambda a: a)
+    ids = rng.choice(12, size=k, replace=repeated_ids).astype(np.int64)
+    tracks = dataclasses.replace(_tracks(rng, k, snap), ids=ids)
+    ally_pos = pick(rng.normal(0.0, 50.0, (n, 2)))
+    if n and k:
+        ally_pos[0] = tracks.pos_m[0]  # a drone on its target
+    has_target, functional, fired = (rng.random(n) < 0.7), (rng.random(n) < 0.8), (rng.random(n) < 0.5)
+    target_id = np.where(has_target, rng.integers(0, 14, n), -1).astype(np.int64)
+    rel_t = pick(rng.normal(0.0, 30.0, (n, 2)))
+    killed_ids = rng.choice(14, size=rng.integers(0, 3), replace=False).astype(np.int64)
+    ally_rewards = rng.normal(size=n)
+    want = transitions_arrays(has_target, functional, target_id, fired, rel_t, tracks, ally_pos, killed_ids, rose,
+                              reward, 2.0, 10.0, ally_rewards)
+    got = transition_rows(has_target, functional, target_id, fired, rel_t, ids, np.ascontiguousarray(tracks.pos_m, dtype=float).reshape(k, 2),
+                          np.ascontiguousarray(tracks.vel_m_s, dtype=float).reshape(k, 2), ally_pos, killed_ids, rose,
+                          reward == "shaped", 2.0, 10.0, ally_rewards if reward == "paper" else np.zeros(0))
+    for a, b in zip(got, want):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        assert _same(a, b)
