@@ -23,7 +23,9 @@ Step 3, as implemented (the stabilisers beyond the paper are marked +):
 with the actor and the target networks updated every ``policy_delay`` critic updates (+, TD3)
 and Polyak averaging ``tau`` (+). The Q-filter (+, Nair et al. 2018) keeps a human row in the
 imitation term only where Q_1(x, u_H) > Q_1(x, g(x)), so bad advice cannot drag the actor down.
-The reward the learner optimises is documented in ``docs/learning.md``.
+The reward the learner optimises is documented in ``docs/learning.md``. On a CPU the update is
+one compiled pass over these formulas (``policies.update_kernel``, gradients by hand); torch's
+autograd and Adam (``Learner._torch_update``) are its reference and the GPU path.
 """
 
 from __future__ import annotations
