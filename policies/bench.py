@@ -1,7 +1,8 @@
 """``cuas bench train``: environment ticks per second of training, gradient updates included.
 
-5 allies vs 3 enemies (the ``default`` scenario with fixed counts, from a temporary YAML), one core (torch with one
-thread), the default ``TrainConfig`` except that updates start at once. Figures:
+5 allies vs 3 enemies (the ``default`` scenario with fixed counts, from a temporary YAML), one core (torch and
+the BLAS libraries on one thread), the default ``TrainConfig`` except that updates start at once
+(the update is the compiled pass of ``policies.update_kernel``, the default on a CPU). Figures:
 
 - ``train_ticks_per_s_inproc``: in-process link, observation from the tracker (the default);
 - ``train_ticks_per_s_inproc_truth``: the same with truth observations (no tracker), to show
@@ -11,7 +12,9 @@ thread), the default ``TrainConfig`` except that updates start at once. Figures:
 - ``train_ticks_per_s_inproc_16x512``: in-process with tracks, one update of 512 rows every 16
   ticks instead of 128 rows every 4 (the same rows per tick; ``--train-every 16 --batch-size
   512``: ``docs/results/learning/fewer-updates/`` has what it learns);
-- ``update_ms``: one step-3 update (critic, and the actor every ``policy_delay``);
+- ``update_ms``: one step-3 update (critic, and the actor every ``policy_delay``), with the
+  batch's sampling; ``update_ms_torch``: the same through torch's autograd and Adam
+  (``--no-compiled-update``);
 - ``*_per_cpu_s_*``: the same ticks per CPU second of this process (what one free core would do
   when the machine is shared; for MAVLink the swarm process's CPU is not included).
 """
@@ -47,8 +50,8 @@ def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int, **kno
     return r["ticks"] / r["wall_s"], r["ticks"] / max(r["cpu_s"], 1e-9)
 
 
-def _update_ms(n: int) -> float:
-    cfg = TrainConfig()
+def _update_ms(n: int, compiled: bool = True) -> float:
+    cfg = TrainConfig(compiled_update=compiled)
     learner = Learner(cfg, torch.device("cpu"))
     rng = np.random.default_rng(0)
     b_h, b_a = Buffer(4096, 5), Buffer(4096, 5)
@@ -71,7 +74,8 @@ def run(quick: bool = False) -> dict:
     path = str(tmp / "5v3.yaml")
     (tmp / "5v3.yaml").write_text(BENCH_YAML)
     try:
-        out: dict = {"train_trials": trials, "update_ms": _update_ms(50 if quick else 500)}
+        out: dict = {"train_trials": trials, "update_ms": _update_ms(50 if quick else 500),
+                     "update_ms_torch": _update_ms(50 if quick else 200, compiled=False)}
         out["train_ticks_per_s_inproc"], out["train_ticks_per_cpu_s_inproc"] = _ticks_per_s(path, "inproc", "tracks", trials)
         out["train_ticks_per_s_inproc_truth"], out["train_ticks_per_cpu_s_inproc_truth"] = _ticks_per_s(
             path, "inproc", "truth", trials)
