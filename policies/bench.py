@@ -60,6 +60,8 @@ def _update_ms(n: int, compiled: bool = True) -> float:
         b.add(obs=rng.random((m, 5), dtype=np.float32), act=rng.random((m, 3), dtype=np.float32),
               rew=rng.random(m), rew_h=np.zeros(m), next_obs=rng.random((m, 5), dtype=np.float32), done=np.zeros(m))
     with update_kernel.blas_threads(cfg.threads):
+        for _ in range(20):  # the first calls load the compiled pass (once per process)
+            learner.update(*sample_batch(rng, b_h, b_a, cfg.batch_size, cfg.advice))
         t0 = time.perf_counter()
         for _ in range(n):
             batch, human = sample_batch(rng, b_h, b_a, cfg.batch_size, cfg.advice)
