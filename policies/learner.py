@@ -271,6 +271,9 @@ class Learner:
         """``_torch_update``'s arithmetic in one compiled pass (``policies.update_kernel``) on the
         same parameters and Adam state, to float32 rounding."""
         cfg = self.cfg
+        rows = len(human)
+        if any(len(v) != rows for v in batch.values()):  # the pass reads every array by the batch's rows
+            raise ValueError(f"update: batch arrays of {sorted({len(v) for v in batch.values()})} rows for {rows} flags")
         self.updates += 1
         do_actor = self.updates % cfg.policy_delay == 0
         st_c = _adam_state(self.opt_critic, self._critic_vec)

@@ -67,10 +67,14 @@ def transitions(
     # compiled (policies.kernels.transition_rows): the array code's arithmetic, the reference of
     # tests/policies/test_kernels.py; numpy's tanh in ``observe``
     k = len(tracks_next)
+    n = dec.has_target.shape[0]
     if reward == "shaped":
         ally_rewards = np.zeros(0)
     else:
-        ally_rewards = np.ascontiguousarray(nxt.status.ally_rewards, dtype=float)
+        ally_rewards = np.ascontiguousarray(nxt.status.ally_rewards, dtype=float).reshape(-1)
+    if nxt.allies.functional.shape[0] != n or nxt.allies.pos_m.shape[0] != n or (
+            reward != "shaped" and ally_rewards.shape[0] != n):
+        raise ValueError(f"transitions: a decision for {n} drones and tick data for {nxt.allies.functional.shape[0]}")
     i, killed, rel2, vel2, rew = kernels.transition_rows(
         np.ascontiguousarray(dec.has_target, dtype=bool), np.ascontiguousarray(nxt.allies.functional, dtype=bool),
         np.ascontiguousarray(dec.target_id, dtype=np.int64), np.ascontiguousarray(dec.fired, dtype=bool),

@@ -133,3 +133,12 @@ def test_training_uses_the_compiled_update_and_one_blas_thread():
     r = learner_mod.train(cfg, None)
     assert r["learner"].compiled and r["updates"] > 0 and len(r["update_log"]) == 5
     assert not Learner(TrainConfig(compiled_update=False), torch.device("cpu")).compiled
+
+
+def test_a_batch_of_mismatched_rows_is_refused_before_the_pass():
+    _, got = pair()
+    batch, human = random_batches(1, rows=8)[0]
+    before = got._online.flat.clone()
+    with pytest.raises(ValueError, match="rows"):
+        got.update({**batch, "act": batch["act"][:5]}, human)
+    assert torch.equal(got._online.flat, before) and got.updates == 0
