@@ -5,7 +5,7 @@ place on the learner's flat parameter tensors and on its Adam state.
 Why: torch's update of these small networks (``Learner._torch_update``) is ~250 operations of
 ~20 µs of dispatch each, ~5.5 ms on machine A, for ~13 MFLOP of arithmetic. Here the matrix
 products are BLAS's ``sgemm`` (numba's ``np.dot``, scipy's OpenBLAS, held to ``cfg.threads``
-threads by ``blas_threads``) and the rest are loops, ~0.8 ms in all.
+threads by ``blas_threads``) and the rest are loops, ~0.5-0.7 ms in all.
 
 What: the same losses, the same Adam (torch's formula, no weight decay, no AMSGrad) and the same
 gradient-norm clipping as the torch path, which stays the reference and the path on a GPU. The
