@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 # the compiled kernels of the tracker, the decision stack, the learner's update, the MAVLink framing and the sensors:
-# compiled once into the packages' __pycache__ (about 50 s), loaded after
+# compiled once into the packages' __pycache__ (about 2 min 15 s on machine A), loaded after
 kernels: $(STAMP)
 	$(PY) -m estimator.kernels
 	$(PY) -m policies.kernels

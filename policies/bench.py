@@ -12,6 +12,9 @@ the BLAS libraries on one thread), the default ``TrainConfig`` except that updat
 - ``train_ticks_per_s_inproc_16x512``: in-process with tracks, one update of 512 rows every 16
   ticks instead of 128 rows every 4 (the same rows per tick; ``--train-every 16 --batch-size
   512``: ``docs/results/learning/fewer-updates/`` has what it learns);
+- ``train_ticks_per_s_inproc_no_updates``: the same loop without any update (its samples
+  collected, none learned from): what the environment, the tracker and the decision stack
+  alone allow;
 - ``update_ms``: one step-3 update (critic, and the actor every ``policy_delay``), with the
   batch's sampling; ``update_ms_torch``: the same through torch's autograd and Adam
   (``--no-compiled-update``);
@@ -44,8 +47,8 @@ enemies: {count: [3, 3], spawn_distance_m: [1500.0, 2500.0], speed_m_s: [3.0, 6.
 
 def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int, **knobs) -> tuple[float, float]:
     """(ticks per wall second, ticks per CPU second of this process) of a short training."""
-    cfg = TrainConfig(scenario=path, link=link_kind, observation=observation, trials=trials, learning_starts=0,
-                      log_updates=0, **knobs)
+    knobs.setdefault("learning_starts", 0)
+    cfg = TrainConfig(scenario=path, link=link_kind, observation=observation, trials=trials, log_updates=0, **knobs)
     r = train(cfg, None)
     return r["ticks"] / r["wall_s"], r["ticks"] / max(r["cpu_s"], 1e-9)
 
@@ -83,6 +86,8 @@ def run(quick: bool = False) -> dict:
             path, "inproc", "truth", trials)
         out["train_ticks_per_s_inproc_16x512"], _ = _ticks_per_s(path, "inproc", "tracks", trials, train_every=16,
                                                                  batch_size=512)
+        out["train_ticks_per_s_inproc_no_updates"], _ = _ticks_per_s(path, "inproc", "tracks", trials,
+                                                                     learning_starts=10**12)
         try:
             out["train_ticks_per_s_mavlink"], out["train_ticks_per_cpu_s_mavlink_gcs"] = _ticks_per_s(
                 path, "mavlink", "tracks", trials)
