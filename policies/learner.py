@@ -276,21 +276,24 @@ class Learner:
             raise ValueError(f"update: batch arrays of {sorted({len(v) for v in batch.values()})} rows for {rows} flags")
         self.updates += 1
         do_actor = self.updates % cfg.policy_delay == 0
+        f32 = np.float32
         st_c = _adam_state(self.opt_critic, self._critic_vec)
         st_c["step"] += 1
-        st_a = _adam_state(self.opt_actor, self._actor_vec)
-        if do_actor:
+        if do_actor:  # the actor's Adam state, created at its first step as torch's Adam creates it
+            st_a = _adam_state(self.opt_actor, self._actor_vec)
             st_a["step"] += 1
+            m_a, v_a, step_a = st_a["exp_avg"].numpy(), st_a["exp_avg_sq"].numpy(), float(st_a["step"])
+        else:  # the pass does not touch the actor's state then
+            m_a = v_a = np.zeros(0, dtype=f32)
+            step_a = 0.0
         (g_c,), (g_a,) = self.opt_critic.param_groups, self.opt_actor.param_groups
-        f32 = np.float32
         res = np.zeros(5)
         update_kernel.update(
             np.ascontiguousarray(batch["obs"], dtype=f32), np.ascontiguousarray(batch["act"], dtype=f32),
             np.ascontiguousarray(batch["next_obs"], dtype=f32), np.ascontiguousarray(batch["rew"], dtype=f32),
             np.ascontiguousarray(batch["rew_h"], dtype=f32), np.ascontiguousarray(batch["done"], dtype=f32),
             np.asarray(human, dtype=f32), self._np_online, self._np_target, self._grad_critic, self._grad_actor,
-            st_c["exp_avg"].numpy(), st_c["exp_avg_sq"].numpy(), st_a["exp_avg"].numpy(), st_a["exp_avg_sq"].numpy(),
-            float(st_c["step"]), float(st_a["step"]), *self._sizes, float(cfg.gamma), float(cfg.lambda_q),
+            st_c["exp_avg"].numpy(), st_c["exp_avg_sq"].numpy(), m_a, v_a, float(st_c["step"]), step_a, *self._sizes, float(cfg.gamma), float(cfg.lambda_q),
             float(cfg.beta), float(cfg.lambda_g), bool(cfg.q_filter), do_actor, float(cfg.grad_clip),
             float(g_c["lr"]), float(g_a["lr"]), *map(float, g_c["betas"]), float(g_c["eps"]), float(cfg.tau), res)
         out = {"update": self.updates, "critic_loss": float(f32(res[0])), "q": float(f32(res[1]))}

@@ -103,7 +103,10 @@ def test_checkpoints_pass_between_the_two():
     either continues the other's run."""
     ref, got = pair(policy_delay=2)
     batches = random_batches(26, seed=4)
-    for b in batches[:6]:
+    ref.update(*batches[0])
+    got.update(*batches[0])  # a critic step alone: the actor's optimizer has no state yet, as in torch's
+    assert got.state()["opt_actor"]["state"] == ref.state()["opt_actor"]["state"] == {}
+    for b in batches[1:6]:
         ref.update(*b)
         got.update(*b)
     st_ref, st_got = ref.state(), got.state()
