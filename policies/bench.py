@@ -2,7 +2,9 @@
 
 5 allies vs 3 enemies (the ``default`` scenario with fixed counts, from a temporary YAML), one core (torch and
 the BLAS libraries on one thread), the default ``TrainConfig`` except that updates start at once
-(the update is the compiled pass of ``policies.update_kernel``, the default on a CPU). Figures:
+(the update is the compiled pass of ``policies.update_kernel``, the default on a CPU). Each
+training is timed on a link that a training of one trial warmed up (the kernels' loading, once per
+process, is not a per-tick cost). Figures:
 
 - ``train_ticks_per_s_inproc``: in-process link, observation from the tracker (the default);
 - ``train_ticks_per_s_inproc_truth``: the same with truth observations (no tracker), to show
@@ -24,6 +26,7 @@ the BLAS libraries on one thread), the default ``TrainConfig`` except that updat
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import tempfile
 import time
@@ -34,6 +37,7 @@ import torch
 
 from policies import update_kernel
 from policies.learner import Buffer, Learner, TrainConfig, sample_batch, train
+from policies.rollout import make_link
 from sim_vehicles.config import UserError
 
 
@@ -46,10 +50,17 @@ enemies: {count: [3, 3], spawn_distance_m: [1500.0, 2500.0], speed_m_s: [3.0, 6.
 
 
 def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int, **knobs) -> tuple[float, float]:
-    """(ticks per wall second, ticks per CPU second of this process) of a short training."""
+    """(ticks per wall second, ticks per CPU second of this process) of a short training, on a
+    link warmed up by a training of one trial first: the first trial of a process (and of a swarm
+    process) loads the compiled kernels, about 0.3 s that a training pays once, not per tick."""
     knobs.setdefault("learning_starts", 0)
     cfg = TrainConfig(scenario=path, link=link_kind, observation=observation, trials=trials, log_updates=0, **knobs)
-    r = train(cfg, None)
+    link = make_link(link_kind, path)
+    try:
+        train(dataclasses.replace(cfg, trials=1, seed=cfg.seed + 1), None, link=link)
+        r = train(cfg, None, link=link)
+    finally:
+        link.close()
     return r["ticks"] / r["wall_s"], r["ticks"] / max(r["cpu_s"], 1e-9)
 
 

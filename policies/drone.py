@@ -35,6 +35,11 @@ from policies.tracks import TrackArrays
 
 ACT_DIM = 3
 
+try:  # the ufunc behind np.clip: its values (a zero's sign and NaN kept), without its Python-level overhead
+    from numpy._core.umath import clip as fast_clip
+except ImportError:  # pragma: no cover - numpy < 2
+    fast_clip = np.clip
+
 
 def obs_dim(obs_velocity: bool) -> int:
     return 7 if obs_velocity else 5
@@ -67,7 +72,7 @@ def from_command(cmd: np.ndarray) -> np.ndarray:
     """(speed ratio, moving angle) rows (M, 2) -> network action rows (M, 3)."""
     cmd = np.asarray(cmd, dtype=float).reshape(-1, 2)
     out = np.empty((cmd.shape[0], ACT_DIM), dtype=np.float32)
-    out[:, 0] = np.clip(cmd[:, 0], 0.0, 1.0)
+    out[:, 0] = fast_clip(cmd[:, 0], 0.0, 1.0)
     out[:, 1] = np.cos(cmd[:, 1])
     out[:, 2] = np.sin(cmd[:, 1])
     return out

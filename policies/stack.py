@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.link.base import TickData
-from policies.drone import DroneRules, RuleParams, from_command, observe, station_motion
+from policies.drone import DroneRules, RuleParams, fast_clip, from_command, observe, station_motion
 from policies.supervision import Source, Supervisor
 from policies.tactics import Tactic, ThreatParams
 from policies.tracks import TrackArrays
@@ -91,6 +91,8 @@ class DecisionStack:
     def _assess(self, neutralized: int) -> np.ndarray:
         gained = neutralized - self._neutralized
         self._neutralized = neutralized
+        if gained <= 0:  # the common tick: nothing to assess
+            return np.zeros(0, dtype=np.int64)
         fired = np.unique(self._fired_ids)
         if gained > 0 and 0 < fired.size <= gained:
             self.dead_ids.update(int(i) for i in fired)
@@ -100,8 +102,9 @@ class DecisionStack:
     def live_tracks(self, tracks: TrackArrays) -> TrackArrays:
         if not self.dead_ids or len(tracks) == 0:
             return tracks
-        dead = np.isin(tracks.ids, np.fromiter(self.dead_ids, dtype=np.int64))
-        return tracks.select(~dead)
+        dead_ids = np.fromiter(self.dead_ids, dtype=np.int64)
+        live = ~(tracks.ids[:, None] == dead_ids[None, :]).any(axis=1)  # np.isin's answer, at a few ids' cost
+        return tracks if live.all() else tracks.select(live)
 
     def act(
         self,
@@ -157,7 +160,7 @@ class DecisionStack:
             if e_idx.size:
                 expert_motion[e_idx] = self.expert.act(rel[e_idx], vel[e_idx])
         motion, motion_src = self.supervisor.motion(ai_motion, ok, expert_motion, exp_on)
-        motion[:, 0] = np.clip(motion[:, 0], 0.0, 1.0)
+        motion[:, 0] = fast_clip(motion[:, 0], 0.0, 1.0)
         motion[:, 1] = (motion[:, 1] + np.pi) % (2 * np.pi) - np.pi
         motion[~allies.functional] = 0.0
 

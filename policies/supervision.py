@@ -34,10 +34,14 @@ class Source(IntEnum):
         return self in (Source.EXPERT, Source.OPERATOR)
 
 
+_EXPERT, _OPERATOR = int(Source.EXPERT), int(Source.OPERATOR)  # plain ints: numpy compares an IntEnum ~4x slower
+_NONE, _AI = np.int8(Source.NONE), np.int8(Source.AI)  # the int8 of ``arbitrate``'s sources
+
+
 def is_human(source: np.ndarray) -> np.ndarray:
     """Vectorised ``Source.is_human``."""
     s = np.asarray(source)
-    return (s == Source.EXPERT) | (s == Source.OPERATOR)
+    return (s == _EXPERT) | (s == _OPERATOR)
 
 
 def arbitrate(*layers: tuple[np.ndarray, np.ndarray, Source]) -> tuple[np.ndarray, np.ndarray]:
@@ -134,6 +138,8 @@ class Supervisor:
         """
         n = ai_target.shape[0]
         o = self.orders
+        if expert_target is None and not (o.target_id >= 0).any():  # no operator order: the AI's where it has one
+            return np.array(ai_target, copy=True), np.where(ai_target >= 0, _AI, _NONE)
         rows = np.full(n, -1, dtype=np.int64)
         if track_ids.size and n:
             match = o.target_id[:, None] == np.asarray(track_ids)[None, :]
@@ -153,6 +159,14 @@ class Supervisor:
         expert_on: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Per drone: (speed ratio, moving angle) and its source."""
+        if not self.orders.motion_on.any():  # no operator order: the expert's where on, else the AI's where on
+            values = np.array(ai_motion, copy=True)
+            src = np.where(np.asarray(ai_on, dtype=bool), _AI, _NONE)
+            if expert_motion is not None and expert_on is not None:
+                on = np.asarray(expert_on, dtype=bool)
+                values[on] = np.asarray(expert_motion)[on]
+                src[on] = _EXPERT
+            return values, src
         layers = [(ai_motion, ai_on, Source.AI), (self.orders.motion, self.orders.motion_on, Source.OPERATOR)]
         if expert_motion is not None and expert_on is not None:
             layers.append((expert_motion, expert_on, Source.EXPERT))

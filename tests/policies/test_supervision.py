@@ -65,3 +65,34 @@ def test_store_tags_of_the_sources():
 
     assert SOURCE_NAMES[Source.OPERATOR] == "operator" and SOURCE_NAMES[Source.EXPERT] == "expert"
     assert SOURCE_NAMES[Source.AI] == "ai" and SOURCE_NAMES[Source.NONE] == "ai"
+
+
+def test_without_operator_orders_the_short_paths_give_arbitrate_s_answer():
+    """With no standing order the supervisor skips the general merge; it must give what
+    ``arbitrate`` gives for the same layers, values, dtypes and tags, for any mix of present
+    layers (and for -0.0 and NaN values, which a copy keeps)."""
+    rng = np.random.default_rng(5)
+    for n in (0, 1, 5, 9):
+        sup = Supervisor(n)
+        for _ in range(30):
+            ai_rows = rng.integers(-1, 4, size=n)
+            ids = np.arange(10, 14)
+            rows, src = sup.assignment(ai_rows, ids)
+            ref_rows, ref_src = arbitrate((ai_rows, ai_rows >= 0, Source.AI),
+                                          (np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool), Source.OPERATOR))
+            assert rows.dtype == ref_rows.dtype and src.dtype == ref_src.dtype
+            assert rows.tolist() == ref_rows.tolist() and src.tolist() == ref_src.tolist()
+            ai = rng.normal(size=(n, 2))
+            ai[rng.random((n, 2)) < 0.1] = -0.0
+            ex = rng.normal(size=(n, 2))
+            ex[rng.random((n, 2)) < 0.1] = np.nan
+            ai_on, ex_on = rng.random(n) < 0.7, rng.random(n) < 0.4
+            for expert in ((ex, ex_on), (None, None)):
+                vals, src = sup.motion(ai, ai_on, *expert)
+                layers = [(ai, ai_on, Source.AI), (sup.orders.motion, sup.orders.motion_on, Source.OPERATOR)]
+                if expert[0] is not None:
+                    layers.append((ex, ex_on, Source.EXPERT))
+                ref_vals, ref_src = arbitrate(*layers)
+                assert vals.dtype == ref_vals.dtype and src.dtype == ref_src.dtype
+                assert vals.tobytes() == ref_vals.tobytes() and src.tolist() == ref_src.tolist()
+                assert vals is not ai  # a copy: the caller may write into it
