@@ -298,6 +298,32 @@ def transition_rows(has_target, functional, target_id, fired, rel_t, track_ids, 
     return drone, killed, rel2, vel2, rew
 
 
+@_jit
+def confirmed_tracks(ids, pos, vel, payload, rf, cov, confirmed):
+    """``tracks.from_tracker``'s rows of an estimator snapshot: the confirmed tracks' ids,
+    positions, velocities, payloads and RF flags, and their RMS position error
+    ``sqrt(max(P_xx + P_yy, 0))`` (np.maximum's +0.0 for -0.0, NaN kept)."""
+    k = ids.shape[0]
+    m = 0
+    for q in range(k):
+        if confirmed[q]:
+            m += 1
+    o_ids, o_pos, o_vel = np.empty(m, dtype=np.int64), np.empty((m, 2)), np.empty((m, 2))
+    o_pay, o_rf, o_std = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.bool_), np.empty(m)
+    r = 0
+    for q in range(k):
+        if confirmed[q]:
+            o_ids[r] = ids[q]
+            o_pos[r, 0], o_pos[r, 1] = pos[q, 0], pos[q, 1]
+            o_vel[r, 0], o_vel[r, 1] = vel[q, 0], vel[q, 1]
+            o_pay[r] = payload[q]
+            o_rf[r] = rf[q]
+            v = cov[q, 0, 0] + cov[q, 1, 1]
+            o_std[r] = math.sqrt(v) if (v > 0.0 or v != v) else 0.0
+            r += 1
+    return o_ids, o_pos, o_vel, o_pay, o_rf, o_std
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def actor_command(obs, flat, sizes):
     """The actor's commands for observation rows ``obs`` (M, sizes[0]) float32: its MLP
@@ -360,6 +386,7 @@ def compile_all() -> None:
     rules_fire(f2, b, b, i, f2, e, i.copy(), b, i.copy(), i.copy(), 10.0, 2.0, 10.0, 3, 8)
     rules_point(e, e, e, b, 1.0, 1.0, 1.0)
     transition_rows(b, b, i, b, f2, i.copy(), f2, f2, f2, i.copy(), True, True, 2.0, 10.0, e)
+    confirmed_tracks(i, f2, f2, i, b, np.zeros((3, 4, 4)), b)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(18, dtype=np.float32), np.array([5, 3], dtype=np.int64))
 
 

@@ -58,8 +58,20 @@ class TrackArrays:
         return rows.reshape(ids.shape)
 
 
+_SNAPSHOT = ("vel_m_s", "payload", "gcs_controlled", "cov", "confirmed")
+
+
 def from_tracker(tracks, confirmed_only: bool = True) -> TrackArrays:
     """Adapt the estimator's track view (array attributes) to ``TrackArrays``."""
+    if confirmed_only and all(hasattr(tracks, name) for name in _SNAPSHOT) and np.ndim(tracks.cov) == 3:
+        # the tracker's snapshot: one compiled pass, the values of the array code below
+        f, k = np.ascontiguousarray, len(tracks.ids)
+        ids, pos, vel, payload, rf, std = kernels.confirmed_tracks(
+            f(tracks.ids, dtype=np.int64).reshape(k), f(tracks.pos_m, dtype=float).reshape(k, 2),
+            f(tracks.vel_m_s, dtype=float).reshape(k, 2), f(tracks.payload, dtype=np.int64).reshape(k),
+            f(tracks.gcs_controlled, dtype=bool).reshape(k), f(tracks.cov, dtype=float),
+            f(tracks.confirmed, dtype=bool).reshape(k))
+        return TrackArrays(ids=ids, pos_m=pos, vel_m_s=vel, payload=payload, gcs_controlled=rf, pos_std_m=std)
     ids = np.asarray(tracks.ids, dtype=np.int64)
     k = ids.shape[0]
     get = lambda name, default: np.asarray(getattr(tracks, name)) if hasattr(tracks, name) else default  # noqa: E731

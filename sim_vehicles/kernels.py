@@ -463,6 +463,39 @@ def sanitize(speed_ratio, move_angle, heading_rate, eo_rate, radar_on, emp, jam,
     return sr, ma, hr, eo, flags, gr
 
 
+@_jit
+def sensor_state(gr_pos, gr_heading, ally_pos, ally_heading, eo, functional, radar_on, enemy_pos, enemy_functional,
+                 launch_tick, tick):
+    """``World._sense``'s inputs of ``sense``: every sensor's position and wrapped heading (the
+    ground radars, then each ally's radar, EO (heading + EO angle) and RF), which are active (a
+    ground radar always; an ally's if it is functional, its radar also only when on), the
+    targets' positions (allies, then enemies) and which are visible (functional allies, flying
+    enemies), with the array code's operations in its order."""
+    n_gr, n, ne = gr_pos.shape[0], ally_pos.shape[0], enemy_pos.shape[0]
+    n_sensors = n_gr + 3 * n
+    spos = np.empty((n_sensors, 2))
+    shead = np.empty(n_sensors)
+    active = np.ones(n_sensors, dtype=np.bool_)
+    for g in range(n_gr):
+        spos[g, 0], spos[g, 1] = gr_pos[g, 0], gr_pos[g, 1]
+        shead[g] = gr_heading[g]
+    for i in range(n):
+        for s in range(3):
+            r = n_gr + 3 * i + s
+            spos[r, 0], spos[r, 1] = ally_pos[i, 0], ally_pos[i, 1]
+            shead[r] = _wrap(ally_heading[i] + eo[i] if s == 1 else ally_heading[i])
+            active[r] = functional[i] and (radar_on[i] if s == 0 else True)
+    tpos = np.empty((n + ne, 2))
+    visible = np.empty(n + ne, dtype=np.bool_)
+    for i in range(n):
+        tpos[i, 0], tpos[i, 1] = ally_pos[i, 0], ally_pos[i, 1]
+        visible[i] = functional[i]
+    for j in range(ne):
+        tpos[n + j, 0], tpos[n + j, 1] = enemy_pos[j, 0], enemy_pos[j, 1]
+        visible[n + j] = enemy_functional[j] and launch_tick[j] <= tick
+    return spos, shead, active, tpos, visible
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) the kernels with the argument types the world uses."""
     f1, f2, b1 = np.zeros(2), np.zeros((2, 2)), np.ones(2, dtype=bool)
@@ -479,6 +512,7 @@ def compile_all() -> None:
     move_allies(f2, f1, f1, b1, f1, f1, f1, f1, f1, 1.0, 1.0, 1.0, 1.0, 1.0, f2, 1.0)
     move_enemies(f2, f2.copy(), True, f1, b1, i1, 1, 1.0, f1, 1.0)
     attacker(f2, f1, i1, b1, i1, 1, f2, b1, f1, 1.0, 1, 1.0, 1.0)
+    sensor_state(f2, f1, f2, f1, f1, b1, b1, f2, b1, i1, 1)
     sanitize(f1, f1, f1, f1, b1, b1, b1, b1, b1, f1)  # the actions of the policies and of the wire
     sanitize(f1, f1, f1, f1, f1, f1, f1, f1, f1, f1)
 

@@ -59,7 +59,7 @@ class AllyActions:
         cols = [np.asarray(x) for x in (self.speed_ratio, self.move_angle_rad, self.heading_rate, self.eo_rate,
                                         self.radar_on, self.emp, self.jam, self.spoof, self.hack)]
         n = cols[0].shape
-        if any(c.shape != n for c in cols) or len(n) != 1:
+        if len(n) != 1 or len({c.shape for c in cols}) != 1:
             raise ValueError(f"AllyActions: the per-ally arrays differ in shape ({', '.join(str(c.shape) for c in cols)})")
         gr = np.asarray(self.gr_rate, dtype=float).reshape(-1)
         sr, ma, hr, eo, flags, gr = kernels().sanitize(*cols, gr)
@@ -261,8 +261,11 @@ class World:
         act.emp &= f_a  # a dead ally fires nothing (and, below, does not move)
         # EMP auto-destruction: one Bernoulli draw per firing (see docs/model.md); nothing else
         # of the tick draws before the sensors
-        fired = np.flatnonzero(act.emp)
-        destroyed = fired[self.rng.random(fired.size) < p.pr_empd]
+        if act.emp.any():
+            fired = np.flatnonzero(act.emp)
+            destroyed = fired[self.rng.random(fired.size) < p.pr_empd]
+        else:  # no draw (a draw of none leaves the generator as it was)
+            destroyed = np.zeros(0, dtype=np.intp)
         k = kernels()
 
         # reward r(x_t, u_t) and neutralization f^ED_{t+1} (compiled; the tanh stays numpy's)
@@ -310,21 +313,12 @@ class World:
 
     def _sense(self) -> Detections:
         a, e = self.allies, self.enemies
-        n = self.n_allies
-        owner_pos = np.repeat(a.pos_m, 3, axis=0)
-        heading = np.repeat(a.heading_rad, 3)
-        heading[1::3] += a.eo_rad  # EO rows: heading + EO angle
-        sensor_pos = np.concatenate((self._gr_pos, owner_pos))
-        sensor_heading = np.concatenate((self.gr_heading_rad, wrap_angle(heading)))
-        active = np.ones(len(self.sensors), dtype=bool)
-        drone_active = np.repeat(a.functional, 3)
-        drone_active[0::3] &= a.radar_on
-        active[self.n_gr :] = drone_active
-        flying = e.functional & (e.launch_tick <= self.tick)
-        target_pos = np.concatenate((a.pos_m, e.pos_m))
-        visible = np.concatenate((a.functional, flying))
+        # every sensor's position, heading and activity, the targets and their visibility (compiled)
+        sensor_pos, sensor_heading, active, target_pos, visible = kernels().sensor_state(
+            self._gr_pos, self.gr_heading_rad, a.pos_m, a.heading_rad, a.eo_rad, a.functional, a.radar_on, e.pos_m,
+            e.functional, e.launch_tick, self.tick)
         return sense(self.rng, self.params, self.sensors, self.t_s, sensor_pos, sensor_heading, active,
-                     target_pos, visible, self._pair_allowed, self._target_payload, n)
+                     target_pos, visible, self._pair_allowed, self._target_payload, self.n_allies)
 
     # -- views ----------------------------------------------------------------------------
 

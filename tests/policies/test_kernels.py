@@ -335,3 +335,41 @@ def test_transitions_as_the_array_code(seed, n, k, rose, snap, reward, repeated_
     for a, b in zip(got, want):
         assert a.dtype == b.dtype and a.shape == b.shape
         assert _same(a, b)
+
+
+def from_tracker_arrays(tracks) -> TrackArrays:
+    """``tracks.from_tracker`` of a tracker snapshot as array code (before ``kernels.confirmed_tracks``)."""
+    k = len(tracks.ids)
+    cov = np.asarray(tracks.cov, dtype=float)
+    out = TrackArrays(ids=np.asarray(tracks.ids, dtype=np.int64), pos_m=np.asarray(tracks.pos_m, dtype=float).reshape(k, 2),
+                      vel_m_s=np.asarray(tracks.vel_m_s, dtype=float).reshape(k, 2),
+                      payload=np.asarray(tracks.payload, dtype=np.int64).reshape(k),
+                      gcs_controlled=np.asarray(tracks.gcs_controlled, dtype=bool).reshape(k),
+                      pos_std_m=np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0)) if k else np.zeros(0))
+    return out.select(np.asarray(tracks.confirmed, dtype=bool).reshape(k))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(0, 12))
+def test_tracks_from_a_snapshot_as_the_array_code(seed, k):
+    """Confirmed rows, RMS errors (a negative, -0.0 or NaN variance sum included), dtypes."""
+    import types
+
+    from policies.tracks import from_tracker
+
+    g = np.random.default_rng(seed)
+    cov = g.normal(size=(k, 4, 4))
+    for q in range(k):
+        pick = g.integers(4)
+        if pick == 0:
+            cov[q, 0, 0] = cov[q, 1, 1] = -0.0
+        elif pick == 1:
+            cov[q, 1, 1] = np.nan
+    snap = types.SimpleNamespace(ids=g.integers(0, 100, k), pos_m=g.normal(size=(k, 2)) * 1e3,
+                                 vel_m_s=g.normal(size=(k, 2)), payload=g.integers(-1, 4, k),
+                                 gcs_controlled=g.random(k) < 0.5, cov=cov, confirmed=g.random(k) < 0.7)
+    got, ref = from_tracker(snap), from_tracker_arrays(snap)
+    for name in ("ids", "pos_m", "vel_m_s", "payload", "gcs_controlled", "pos_std_m"):
+        x, y = getattr(got, name), getattr(ref, name)
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        assert x.tobytes() == y.tobytes(), name  # bit for bit, the sign of a zero and NaN included

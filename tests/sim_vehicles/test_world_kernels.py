@@ -1,5 +1,5 @@
 """The compiled tick of the world (``sim_vehicles.kernels``: ``track_distances``, ``reward``,
-``move_allies``, ``move_enemies``, ``attacker``) against the array code it replaced, bit for bit.
+``move_allies``, ``move_enemies``, ``attacker``, ``sensor_state``) against the array code it replaced, bit for bit.
 
 ``step_arrays`` is ``World.step`` as numpy code before the kernels (kept here as the
 reference), and ``attacker.enemy_velocity`` is the attacker's formula the ``attacker`` kernel
@@ -20,6 +20,7 @@ from sim_vehicles.attacker import enemy_velocity
 from sim_vehicles.geometry import norm2d, wrap_angle
 from sim_vehicles.kernels import _pairwise_sum
 from sim_vehicles.scenario import load_scenario
+from sim_vehicles.sensors import sense
 from sim_vehicles.world import AllyActions, StepResult, World
 
 
@@ -79,9 +80,28 @@ def step_arrays(w: World, actions: AllyActions, enemy_vel_m_s=None) -> StepResul
     w.tick += 1
     a.gcs_controlled = norm2d(a.pos_m - a.gcs_pos_m) <= p.r_gc_m
     in_ra = e.functional & (norm2d(e.pos_m - np.asarray(p.p_ra_m, dtype=float)) <= p.r_ra_m)
+    w._sense = lambda: sense_arrays(w)  # the array code of the sensors' inputs
     terminated, truncated = w._end_tick(bool(in_ra.any()))  # the world's own (array code, not compiled)
     return StepResult(float(ally_rewards.sum()), ally_rewards, np.flatnonzero(hit), np.flatnonzero(out_of_link),
                       destroyed, terminated, truncated, w.outcome)
+
+
+def sense_arrays(w: World):
+    """``World._sense`` as numpy code before ``kernels.sensor_state``."""
+    a, e = w.allies, w.enemies
+    owner_pos = np.repeat(a.pos_m, 3, axis=0)
+    heading = np.repeat(a.heading_rad, 3)
+    heading[1::3] += a.eo_rad  # EO rows: heading + EO angle
+    sensor_pos = np.concatenate((w._gr_pos, owner_pos))
+    sensor_heading = np.concatenate((w.gr_heading_rad, wrap_angle(heading)))
+    active = np.ones(len(w.sensors), dtype=bool)
+    drone_active = np.repeat(a.functional, 3)
+    drone_active[0::3] &= a.radar_on
+    active[w.n_gr:] = drone_active
+    flying = e.functional & (e.launch_tick <= w.tick)
+    return sense(w.rng, w.params, w.sensors, w.t_s, sensor_pos, sensor_heading, active,
+                 np.concatenate((a.pos_m, e.pos_m)), np.concatenate((a.functional, flying)), w._pair_allowed,
+                 w._target_payload, w.n_allies)
 
 
 def _same(x, y, what):
