@@ -47,18 +47,15 @@ def obs_dim(obs_velocity: bool) -> int:
 
 def observe(rel_m: np.ndarray, target_vel_m_s: np.ndarray | None = None) -> np.ndarray:
     """Observation rows from relative positions ``rel_m`` (M, 2) = target - drone."""
-    rel = np.asarray(rel_m, dtype=float).reshape(-1, 2)
-    x, y = rel[:, 0], rel[:, 1]
-    d = np.sqrt(x * x + y * y)  # np.linalg.norm(rel, axis=1), bit for bit, without its overhead
-    s = np.maximum(d, 1e-6)
-    out = np.empty((rel.shape[0], 5 if target_vel_m_s is None else 7), dtype=np.float32)
-    out[:, 0] = x / s
-    out[:, 1] = y / s
-    out[:, 2] = np.tanh(d / 10.0)
-    out[:, 3] = np.tanh(d / 100.0)
-    out[:, 4] = np.tanh(d / 1000.0)
-    if target_vel_m_s is not None:
-        out[:, 5:] = np.asarray(target_vel_m_s, dtype=float).reshape(-1, 2) / 10.0
+    rel = np.ascontiguousarray(rel_m, dtype=float).reshape(-1, 2)
+    with_vel = target_vel_m_s is not None
+    vel = np.ascontiguousarray(target_vel_m_s, dtype=float).reshape(-1, 2) if with_vel else rel
+    if vel.shape[0] != rel.shape[0]:
+        raise ValueError(f"observe: {rel.shape[0]} relative positions and {vel.shape[0]} velocities")
+    # compiled up to the tanh (policies.kernels.observe_rows; the array code is the reference of
+    # tests/policies/test_kernels.py), numpy's tanh for the three scales at once
+    out, scales = kernels.observe_rows(rel, vel, with_vel)
+    out[:, 2:5] = np.tanh(scales).T
     return out
 
 

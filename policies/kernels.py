@@ -299,6 +299,29 @@ def transition_rows(has_target, functional, target_id, fired, rel_t, track_ids, 
 
 
 @_jit
+def observe_rows(rel, vel, with_vel):
+    """``drone.observe`` before numpy's ``tanh``: the rows (M, 5 or 7, float32) with the
+    direction ``(dx, dy) / max(d, 1e-6)`` and the velocity / 10 m/s filled, and the float64
+    arguments ``d / 10, d / 100, d / 1000`` (3, M) of the three ``tanh`` columns."""
+    m = rel.shape[0]
+    out = np.empty((m, 7 if with_vel else 5), dtype=np.float32)
+    scales = np.empty((3, m))
+    for q in range(m):
+        x, y = rel[q, 0], rel[q, 1]
+        d = math.sqrt(x * x + y * y)
+        s = d if (d > 1e-6 or d != d) else 1e-6  # np.maximum(d, 1e-6), NaN kept
+        out[q, 0] = np.float32(x / s)
+        out[q, 1] = np.float32(y / s)
+        scales[0, q] = d / 10.0
+        scales[1, q] = d / 100.0
+        scales[2, q] = d / 1000.0
+        if with_vel:
+            out[q, 5] = np.float32(vel[q, 0] / 10.0)
+            out[q, 6] = np.float32(vel[q, 1] / 10.0)
+    return out, scales
+
+
+@_jit
 def confirmed_tracks(ids, pos, vel, payload, rf, cov, confirmed):
     """``tracks.from_tracker``'s rows of an estimator snapshot: the confirmed tracks' ids,
     positions, velocities, payloads and RF flags, and their RMS position error
@@ -387,6 +410,7 @@ def compile_all() -> None:
     rules_point(e, e, e, b, 1.0, 1.0, 1.0)
     transition_rows(b, b, i, b, f2, i.copy(), f2, f2, f2, i.copy(), True, True, 2.0, 10.0, e)
     confirmed_tracks(i, f2, f2, i, b, np.zeros((3, 4, 4)), b)
+    observe_rows(f2, f2, True)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(18, dtype=np.float32), np.array([5, 3], dtype=np.int64))
 
 

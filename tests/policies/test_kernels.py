@@ -373,3 +373,39 @@ def test_tracks_from_a_snapshot_as_the_array_code(seed, k):
         x, y = getattr(got, name), getattr(ref, name)
         assert x.dtype == y.dtype and x.shape == y.shape, name
         assert x.tobytes() == y.tobytes(), name  # bit for bit, the sign of a zero and NaN included
+
+
+def observe_arrays(rel_m, target_vel_m_s=None):
+    """``drone.observe`` as array code (before ``kernels.observe_rows``)."""
+    rel = np.asarray(rel_m, dtype=float).reshape(-1, 2)
+    x, y = rel[:, 0], rel[:, 1]
+    d = np.sqrt(x * x + y * y)
+    s = np.maximum(d, 1e-6)
+    out = np.empty((rel.shape[0], 5 if target_vel_m_s is None else 7), dtype=np.float32)
+    out[:, 0] = x / s
+    out[:, 1] = y / s
+    out[:, 2] = np.tanh(d / 10.0)
+    out[:, 3] = np.tanh(d / 100.0)
+    out[:, 4] = np.tanh(d / 1000.0)
+    if target_vel_m_s is not None:
+        out[:, 5:] = np.asarray(target_vel_m_s, dtype=float).reshape(-1, 2) / 10.0
+    return out
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), m=st.integers(0, 70), with_vel=st.booleans())
+def test_observation_as_the_array_code(seed, m, with_vel):
+    """Every length (numpy's tanh over three scales at once, its vector loop's tail included),
+    distances from 0 to far beyond the tanh's saturation, -0.0, NaN and infinities."""
+    from policies.drone import observe
+
+    g = np.random.default_rng(seed)
+    rel = g.normal(size=(m, 2)) * 10.0 ** g.uniform(-8, 5, size=(m, 1))
+    if m:
+        rel[g.random((m, 2)) < 0.05] = -0.0
+        rel[g.random((m, 2)) < 0.03] = g.choice([np.nan, np.inf, -np.inf])
+    vel = g.normal(size=(m, 2)) * 5.0 if with_vel else None
+    with np.errstate(invalid="ignore"):
+        got, ref = observe(rel, vel), observe_arrays(rel, vel)
+    assert got.dtype == ref.dtype and got.shape == ref.shape
+    assert got.tobytes() == ref.tobytes()
