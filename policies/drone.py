@@ -32,6 +32,7 @@ from torch import nn
 
 from policies import kernels
 from policies.tracks import TrackArrays
+from sim_vehicles.geometry import columns
 
 ACT_DIM = 3
 
@@ -234,4 +235,4 @@ def station_motion(ally_pos_m: np.ndarray, station_m, radius_m: float, v_max_m_s
     to, speed = kernels.station_rows(np.ascontiguousarray(ally_pos_m, dtype=float).reshape(-1, 2),
                                      np.ascontiguousarray(station_m, dtype=float).reshape(2), float(radius_m),
                                      float(v_max_m_s), float(dt_s))
-    return np.stack((speed, np.arctan2(to[:, 1], to[:, 0])), axis=1)
+    return columns(speed, np.arctan2(to[:, 1], to[:, 0]))

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from policies import checkpoint, kernels
+from sim_vehicles.geometry import columns
 from policies.drone import flatten, layer_sizes, observe
 from sim_vehicles.config import UserError
 
@@ -47,7 +48,7 @@ class Heuristic:
         # compiled up to the angle (policies.kernels.lead_aim; the array code is the reference
         # of tests/policies/test_kernels.py), numpy's arctan2 for it
         aim, speed = kernels.lead_aim(rel, vel, float(self.v_max), float(self.dt))
-        return np.stack((speed, np.arctan2(aim[:, 1], aim[:, 0])), axis=1)
+        return columns(speed, np.arctan2(aim[:, 1], aim[:, 0]))
 
 
 class Away:

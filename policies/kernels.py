@@ -114,6 +114,19 @@ def station_rows(ally_pos, station, radius, speed, dt):
 
 
 @_jit
+def finite_scene(ally_pos, ally_ok, pos, vel):
+    """Are the positions of the drones ``ally_ok`` and the tracks' positions and velocities all finite?"""
+    for i in range(ally_pos.shape[0]):
+        if ally_ok[i] and not (math.isfinite(ally_pos[i, 0]) and math.isfinite(ally_pos[i, 1])):
+            return False
+    for j in range(pos.shape[0]):
+        if not (math.isfinite(pos[j, 0]) and math.isfinite(pos[j, 1]) and math.isfinite(vel[j, 0])
+                and math.isfinite(vel[j, 1])):
+            return False
+    return True
+
+
+@_jit
 def threat_cost(ally_pos, pos, vel, payload, cur, speed, p_ra_x, p_ra_y, r_ra,
                 t_ref, v_min, late, weight, hyst_s, hyst_frac, unknown):
     """The cost matrix (N, K) of ``tactics.threat``: threat values, intercept times, the late
@@ -401,6 +414,7 @@ def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the stack uses."""
     f2, i = np.zeros((3, 2)), np.full(3, -1, dtype=np.int64)
     intercept_rows(f2, f2, 10.0)
+    finite_scene(f2, np.zeros(3, dtype=np.bool_), f2, f2)
     threat_cost(f2, f2, f2, i, i, 10.0, 0.0, 0.0, 100.0, 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
     index_rows(i, i)
     lead_aim(f2, f2, 10.0, 1.0)

@@ -606,6 +606,7 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
             upd_file = open(out_dir / "updates.jsonl", "w")
     t0, c0 = time.perf_counter(), time.process_time()
     v_step = p.v_sr_max_m_s * p.dt_s
+    noise_scale = np.array([cfg.noise_speed, cfg.noise_angle_rad])
     try:
         for k in range(start, cfg.trials):
             eps = epsilon(cfg, k)
@@ -624,7 +625,9 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                 by_expert = explore & (rng.random(n) < cfg.phi)
                 noisy = explore & ~by_expert
                 noise = np.zeros((n, 2))
-                noise[noisy] = rng.normal(size=(int(noisy.sum()), 2)) * (cfg.noise_speed, cfg.noise_angle_rad)
+                m = int(noisy.sum())
+                if m:  # (a draw of none leaves the generator as it was)
+                    noise[noisy] = rng.normal(size=(m, 2)) * noise_scale
                 return by_expert, noise
 
             by_expert, noise = draw(n)

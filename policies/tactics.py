@@ -110,7 +110,9 @@ def threat(
     pos = np.ascontiguousarray(tracks.pos_m, dtype=float).reshape(-1, 2)
     vel = np.ascontiguousarray(tracks.vel_m_s, dtype=float).reshape(-1, 2)
     ok = np.ascontiguousarray(ally_ok, dtype=bool).reshape(n)
-    if not (np.isfinite(ally[ok]).all() and np.isfinite(pos).all() and np.isfinite(vel).all()):
+    if pos.shape[0] != vel.shape[0]:  # the compiled passes read them row by row, unchecked
+        raise ValueError(f"threat: {pos.shape[0]} track positions and {vel.shape[0]} velocities")
+    if not kernels.finite_scene(ally, ok, pos, vel):
         raise ValueError("threat: a drone or track position or velocity is not finite")
     cur = np.full(n, UNASSIGNED, dtype=np.int64) if current_rows is None else np.asarray(current_rows, dtype=np.int64)
     out = np.full(n, UNASSIGNED, dtype=np.int64)

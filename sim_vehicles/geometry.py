@@ -14,6 +14,14 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
     return (np.asarray(angle, dtype=float) + math.pi) % TWO_PI - math.pi
 
 
+def columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.stack((a, b), axis=1)`` of two (M,) arrays as float64, without its Python-level overhead."""
+    out = np.empty((a.shape[0], 2))
+    out[:, 0] = a
+    out[:, 1] = b
+    return out
+
+
 def norm2d(v: np.ndarray) -> np.ndarray:
     """Euclidean norm over the last axis of length 2."""
     return np.hypot(v[..., 0], v[..., 1])

@@ -18,9 +18,9 @@ from sim_vehicles.scenario import Scenario
 from sim_vehicles.world import AllyActions
 
 SLOT_KINDS = (("dr", "drone_radar", codec.A_RADAR_ACTIVE), ("eo", "eo", codec.A_EO_ACTIVE), ("rf", "rf", codec.A_RF_ACTIVE))
-_SLOT_BITS = np.array([bit for _, _, bit in SLOT_KINDS], dtype=np.int64)
-_SLOT_CODES = np.array([KIND_CODES[kind] for _, kind, _ in SLOT_KINDS], dtype=np.int64)
-_STATUS_BITS = np.array([codec.A_FUNCTIONAL, codec.A_RADAR_ON, codec.A_EMP_USED], dtype=np.int64)
+SLOT_BITS = np.array([bit for _, _, bit in SLOT_KINDS], dtype=np.int64)
+SLOT_CODES = np.array([KIND_CODES[kind] for _, kind, _ in SLOT_KINDS], dtype=np.int64)
+STATUS_BITS = np.array([codec.A_FUNCTIONAL, codec.A_RADAR_ON, codec.A_EMP_USED], dtype=np.int64)
 
 
 @dataclass
@@ -103,7 +103,8 @@ def tick_data_from_wire(
     link_up: np.ndarray | None = None,
     since_heartbeat_s: np.ndarray | None = None,
 ) -> TickData:
-    """Build what the GCS sees from the values that crossed the wire (both links use this)."""
+    """Build what the GCS sees from the values that crossed the wire (the MAVLink link; the
+    in-process link computes the same in one call, ``InprocLink._data``)."""
     n = allies.north_m.shape[0]
     gr_pos_m = np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2)
     n_gr = gr_pos_m.shape[0]
@@ -112,39 +113,52 @@ def tick_data_from_wire(
     # positions and velocities in the local frame (wire_pos_local, wire_vel_local), the heading
     # (yaw_to_heading), the status bits: one compiled pass
     pos, vel, heading, state = k.allies_view(allies.north_m, allies.east_m, allies.vn_m_s, allies.ve_m_s,
-                                             allies.yaw_rad, allies.flags, _STATUS_BITS)
-    view = AlliesView(
-        sysid=np.arange(1, n + 1),
-        pos_m=pos,
-        vel_m_s=vel,
-        heading_rad=heading,
-        eo_rad=allies.eo_rad.copy(),
-        functional=state[0],
-        radar_on=state[1],
-        emp_used=state[2],
-        link_up=np.ones(n, dtype=bool) if link_up is None else link_up,
-        since_heartbeat_s=np.zeros(n) if since_heartbeat_s is None else since_heartbeat_s,
-    )
+                                             allies.yaw_rad, allies.flags, STATUS_BITS)
     spos_all = np.concatenate((gr_pos_m, pos))  # every endpoint's position: radars, then allies
     # rows are sorted by endpoint, then by slot within an endpoint: one search finds every scan
     key = det.endpoint * 4 + codec.info_slot(det.info)
     b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
     # the active sensors in order: the ground radars, then each ally's slots (radar, EO, RF)
     gr_on = np.asarray(gr_active, dtype=bool).reshape(n_gr)
-    owner, lo, hi, codes, ally, slot = k.scan_layout(b, allies.flags, _SLOT_BITS, _SLOT_CODES, gr_on,
+    owner, lo, hi, codes, ally, slot = k.scan_layout(b, allies.flags, SLOT_BITS, SLOT_CODES, gr_on,
                                                      KIND_CODES["ground_radar"], n_gr)
+    # each scan's detections in the local frame (codec.offsets_to_local, info_payload), compiled
+    det_pos, payload = k.scan_detections(
+        lo, hi, np.asarray(det.endpoint, dtype=np.int64), np.asarray(det.offsets, dtype=np.int16),
+        np.asarray(det.info, dtype=np.uint8), spos_all, det.res_mm / 1000.0)
+    return assemble_tick(tick, t_s, n_gr, pos, vel, heading, allies.eo_rad.copy(), state, spos_all.take(owner, axis=0),
+                         hi - lo, codes, det_pos, payload, owner, ally, slot, allies.reward.astype(float), outcome,
+                         team_reward, neutralized, allies_lost, link_up, since_heartbeat_s)
+
+
+def assemble_tick(tick: int, t_s: float, n_gr: int, pos, vel, heading, eo, state, sensor_pos, lens, codes, det_pos,
+                  payload, owner, ally, slot, ally_rewards, outcome, team_reward, neutralized, allies_lost,
+                  link_up=None, since_heartbeat_s=None) -> TickData:
+    """``TickData`` from the view's arrays (``tick_data_from_wire``, or the in-process link's one
+    compiled pass, ``kernels.inproc_view``): the allies' (``state``: functional, radar on, EMP
+    used) and the scans' (per scan its sensor's position, its detections' count and kind code,
+    the detections' positions and payloads; ``owner`` its endpoint, ``ally, slot`` of the allies')."""
+    n = pos.shape[0]
+    view = AlliesView(
+        sysid=np.arange(1, n + 1),
+        pos_m=pos,
+        vel_m_s=vel,
+        heading_rad=heading,
+        eo_rad=eo,
+        functional=state[0],
+        radar_on=state[1],
+        emp_used=state[2],
+        link_up=np.ones(n, dtype=bool) if link_up is None else link_up,
+        since_heartbeat_s=np.zeros(n) if since_heartbeat_s is None else since_heartbeat_s,
+    )
 
     def sensor_ids() -> list[str]:  # built only if a consumer reads the Scan objects
         return [f"gr-{g + 1}" for g in owner[: owner.shape[0] - ally.shape[0]].tolist()] + [
             f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
 
-    # each scan's detections in the local frame (codec.offsets_to_local, info_payload), compiled
-    det_pos, payload = k.scan_detections(
-        lo, hi, np.asarray(det.endpoint, dtype=np.int64), np.asarray(det.offsets, dtype=np.int16),
-        np.asarray(det.info, dtype=np.uint8), spos_all, det.res_mm / 1000.0)
-    scans = ScanList.from_flat(t_s, sensor_ids, codes, spos_all.take(owner, axis=0), hi - lo, det_pos, payload)
+    scans = ScanList.from_flat(t_s, sensor_ids, codes, sensor_pos, lens, det_pos, payload)
     status = TrialStatus(
-        tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=allies.reward.astype(float),
+        tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=ally_rewards,
         neutralized=int(neutralized), allies_lost=int(allies_lost),
     )
     return TickData(t_s=t_s, allies=view, scans=scans, status=status)

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.link.base import TickData, tick_data_from_wire
+from estimator.types import KIND_CODES
+from gcs.link.base import SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick
 from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
-from sim_vehicles.vehicles import world_wire
 from sim_vehicles.world import AllyActions, World
+
+GR_CODE = KIND_CODES["ground_radar"]
 
 
 class InprocLink:
@@ -25,13 +27,24 @@ class InprocLink:
         self.world: World | None = None
 
     def _data(self, reward: float, ally_rewards: np.ndarray) -> TickData:
+        """``tick_data_from_wire(world_wire(...))``: what the MAVLink link's GCS builds from the
+        same tick, with the world's values to the wire's and back in one compiled pass
+        (``kernels.inproc_view``; tests/gcs/test_protocol_kernels.py holds it to the two)."""
         w = self.world
         assert w is not None
-        allies, gr_pos, gr_active, det = world_wire(w, ally_rewards)
-        return tick_data_from_wire(
-            w.tick, w.params.dt_s, allies, gr_pos, gr_active, det, w.outcome, float(reward),
-            int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()),
-        )
+        a, det = w.allies, w.detections
+        sensors = det.sensors
+        i64 = np.int64
+        res_mm = codec.det_resolution_mm(float(sensors.range_m.max()) if len(sensors) else 0.0)
+        pos, vel, heading, eo, state, spos, lens, codes, fpos, payload, owner, ally, slot = codec.framing_kernels().inproc_view(
+            a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.functional, a.radar_on, a.emp_used, a.gcs_controlled,
+            codec.ALLY_BITS, w._gr_pos, det.sensor_active[: w.n_gr], np.asarray(det.det_sensor, dtype=i64),
+            det.det_pos_m, np.asarray(det.det_payload, dtype=i64), np.asarray(sensors.kind, dtype=i64),
+            np.asarray(sensors.owner, dtype=i64), res_mm, STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
+        dt = w.params.dt_s
+        return assemble_tick(w.tick, w.tick * dt, w.n_gr, pos, vel, heading, eo, state, spos, lens, codes, fpos, payload,
+                             owner, ally, slot, np.asarray(ally_rewards, dtype=np.float64).astype(float), w.outcome,
+                             float(reward), int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()))
 
     def reset(self, seed: int | None) -> TickData:
         self.world = World(self.scenario, seed=seed)

@@ -30,6 +30,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from sim_vehicles.geometry import columns
+
 XML_PATH = Path(__file__).with_name("cuas.xml")
 GCS_SYSID = 255
 GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER
@@ -346,7 +348,7 @@ class AllyWire:
                 self.yaw_rad.tolist(), self.eo_rad.tolist(), self.reward.tolist(), self.flags.tolist())
 
 
-_ALLY_BITS = np.array([A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED, A_RADAR_ACTIVE, A_EO_ACTIVE | A_RF_ACTIVE],
+ALLY_BITS = np.array([A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED, A_RADAR_ACTIVE, A_EO_ACTIVE | A_RF_ACTIVE],
                       dtype=np.int64)
 
 
@@ -360,18 +362,18 @@ def ally_wire(pos_m, vel_m_s, heading_rad, eo_rad, reward, functional, radar_on,
     vel_m_s = np.asarray(vel_m_s, dtype=np.float64).reshape(-1, 2)
     b = [np.asarray(x, dtype=bool) for x in (functional, radar_on, emp_used, gcs_controlled)]
     cols, flags = framing_kernels().ally_telemetry(pos_m, vel_m_s, np.asarray(heading_rad, dtype=np.float64),
-                                                   np.asarray(eo_rad, dtype=np.float64), *b, _ALLY_BITS)
+                                                   np.asarray(eo_rad, dtype=np.float64), *b, ALLY_BITS)
     return AllyWire(north_m=cols[0], east_m=cols[1], vn_m_s=cols[2], ve_m_s=cols[3], yaw_rad=cols[4], eo_rad=cols[5],
                     reward=np.asarray(reward, dtype=np.float64).copy(), flags=flags)
 
 
 def wire_pos_local(w: AllyWire) -> np.ndarray:
     """(N, 2) local x east, y north of the wire's NED position."""
-    return np.stack((w.east_m, w.north_m), axis=1)
+    return columns(w.east_m, w.north_m)
 
 
 def wire_vel_local(w: AllyWire) -> np.ndarray:
-    return np.stack((w.ve_m_s, w.vn_m_s), axis=1)
+    return columns(w.ve_m_s, w.vn_m_s)
 
 
 def local_to_geodetic(pos_m) -> tuple[np.ndarray, np.ndarray]:
@@ -447,14 +449,26 @@ def actions_from_wire(wire: dict[str, np.ndarray], v_max_m_s: float, v_as_max_ra
 
 
 def roundtrip_actions(actions, v_max_m_s: float, v_as_max_rad_s: float):
-    """The actions as they arrive at the vehicles after crossing the wire."""
-    return actions_from_wire(command_wire(actions, v_max_m_s, v_as_max_rad_s), v_max_m_s, v_as_max_rad_s)
+    """The actions as they arrive at the vehicles after crossing the wire:
+    ``actions_from_wire(command_wire(...))``, its two compiled passes in one call
+    (``kernels.roundtrip_fields``; a test holds it to the two)."""
+    from sim_vehicles.world import AllyActions
+
+    act = actions.sanitized()
+    a = act.move_angle_rad
+    vn, ve, sr, rate, eo, fl, gr = framing_kernels().roundtrip_fields(
+        act.speed_ratio, np.sin(a), np.cos(a), act.heading_rate, act.eo_rate, act.radar_on, act.emp, act.jam, act.spoof,
+        act.hack, act.gr_rate, float(v_max_m_s), float(v_as_max_rad_s))
+    return AllyActions(
+        speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
+        radar_on=fl[0], emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr,
+    )
 
 
 def fleet_roundtrip(vel_m_s) -> np.ndarray:
     """Red link: the attacker's (E, 2) local velocity command as the enemy vehicles receive it."""
     v = np.asarray(vel_m_s, dtype=np.float64).reshape(-1, 2)
-    return np.stack((f32(v[:, 0]), f32(v[:, 1])), axis=1)
+    return f32(v)  # each element as a float keeps it
 
 
 # -- detections ----------------------------------------------------------------------------------

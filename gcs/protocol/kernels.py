@@ -451,6 +451,17 @@ def action_fields(vn, ve, yaw_rate, eo_rate, flags, gr_rate, v_max, v_as):
 
 
 @_jit
+def roundtrip_fields(sr, sin_a, cos_a, heading_rate, eo_rate, radar_on, emp, jam, spoof, hack, gr_rate, v_max, v_as):
+    """``command_fields`` then ``action_fields`` on its values: what the vehicles make of the
+    wire values of sanitized actions (the in-process link). Returns ``vn, ve`` (for numpy's
+    ``arctan2``) and ``action_fields``' ``sr, heading_rate, eo_rate, flags (5, N), gr_rate``."""
+    vn, ve, yaw, eo, flags, gr = command_fields(sr, sin_a, cos_a, heading_rate, eo_rate, radar_on, emp, jam, spoof,
+                                                hack, gr_rate, v_max, v_as)
+    sr2, hr2, eo2, fl2, gr2 = action_fields(vn, ve, yaw, eo, flags, gr, v_max, v_as)
+    return vn, ve, sr2, hr2, eo2, fl2, gr2
+
+
+@_jit
 def ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, bits):
     """``codec.ally_wire``'s columns as float32 keeps them (north, east, vn, ve, the NED yaw
     ``wrap(pi/2 - heading)``, the EO angle) and the status bits (``bits``: the values of
@@ -557,6 +568,38 @@ def scan_layout(bounds, flags, slot_bits, slot_codes, gr_active, gr_code, n_gr):
     return owner, lo, hi, code, ally, slot
 
 
+@_jit
+def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits, gr_pos, gr_active,
+                det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, res_mm, status_bits, slot_bits, slot_codes,
+                gr_code):
+    """The in-process link's tick (``InprocLink._data``): ``vehicles.world_wire``'s values then
+    ``link.base.tick_data_from_wire``'s, in one call: ``ally_telemetry``, the ground radars'
+    float32 positions, ``quantise_detections``, ``allies_view``, the rows of each endpoint's
+    slots (``searchsorted``: the world's detections come sorted by sensor, so by endpoint and
+    slot), ``scan_layout`` and ``scan_detections``. Returns the view's ``pos, vel, heading, eo,
+    status (3, N)`` and the scans' ``sensor_pos, lens, codes, det_pos, payload, owner, ally, slot``."""
+    n, n_gr = pos.shape[0], gr_pos.shape[0]
+    cols, flags = ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits)
+    spos = np.empty((n_gr + n, 2))  # every endpoint's wire position: radars, then allies (east, north)
+    for g in range(n_gr):
+        spos[g, 0], spos[g, 1] = np.float64(np.float32(gr_pos[g, 0])), np.float64(np.float32(gr_pos[g, 1]))
+    for i in range(n):
+        spos[n_gr + i, 0], spos[n_gr + i, 1] = cols[1, i], cols[0, i]
+    endpoint, offsets, info = quantise_detections(det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, n_gr,
+                                                  spos, 1000.0 / res_mm)
+    vpos, vvel, vheading, status = allies_view(cols[0], cols[1], cols[2], cols[3], cols[4], flags, status_bits)
+    key = np.empty(endpoint.shape[0], dtype=np.int64)
+    for q in range(endpoint.shape[0]):
+        key[q] = endpoint[q] * 4 + (np.int64(info[q]) & 0x0F)
+    b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
+    owner, lo, hi, codes, ally, slot = scan_layout(b, flags, slot_bits, slot_codes, gr_active, gr_code, n_gr)
+    fpos, payload = scan_detections(lo, hi, endpoint, offsets, info, spos, res_mm / 1000.0)
+    owner_pos = np.empty((owner.shape[0], 2))
+    for s in range(owner.shape[0]):
+        owner_pos[s, 0], owner_pos[s, 1] = spos[owner[s], 0], spos[owner[s], 1]
+    return vpos, vvel, vheading, cols[5].copy(), status, owner_pos, hi - lo, codes, fpos, payload, owner, ally, slot
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the codec uses."""
     u8, i64 = np.zeros(64, dtype=np.uint8), np.zeros(4, dtype=np.int64)
@@ -584,11 +627,14 @@ def compile_all() -> None:
     f1 = np.zeros(1)
     command_fields(f1, f1, f1, f1, f1, b1, b1, b1, b1, b1, f1, 1.0, 1.0)
     action_fields(f1, f1, f1, f1, u8[:1], f1, 1.0, 1.0)
+    roundtrip_fields(f1, f1, f1, f1, f1, b1, b1, b1, b1, b1, f1, 1.0, 1.0)
     f2 = np.zeros((1, 2))
     ally_telemetry(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6])
     quantise_detections(i64[:1], f2, i64[:1], i64[:1], i64[:1], 1, f2, 10.0)
     allies_view(f1, f1, f1, f1, f1, u8[:1], i64[:3])
     scan_layout(i64[:4], u8[:1], i64[:3], i64[:3], b1, 0, 1)
+    inproc_view(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, b1, i64[:1], f2, i64[:1], i64[:1], i64[:1],
+                100, i64[:3], i64[:3], i64[:3], 0)
 
 
 if __name__ == "__main__":

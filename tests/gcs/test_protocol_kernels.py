@@ -223,6 +223,11 @@ def test_command_values_are_the_codec_formulas(seed, n, n_gr, flag_kind, v_max, 
         got, want = codec.actions_from_wire(w, v_max, v_as), _actions_from_wire_arrays(w, v_max, v_as)
         for k, v in want.items():
             _same(getattr(got, k), v)
+    # the in-process link's one call: the same as the two sides one after the other
+    got, want = codec.roundtrip_actions(act, v_max, v_as), _actions_from_wire_arrays(_command_wire_arrays(act, v_max, v_as),
+                                                                                    v_max, v_as)
+    for k, v in want.items():
+        _same(getattr(got, k), v)
 
 
 # -- a tick's values (vehicles.world_wire, link.base.tick_data_from_wire) -------------------------
@@ -257,7 +262,7 @@ def _tick_data_arrays(tick, dt_s, allies, gr_pos_m, gr_active, det):
     heading, functional, radar_on, emp_used), (codes, sensor positions, lens, positions,
     payloads, sensor ids)``."""
     from estimator.types import KIND_CODES
-    from gcs.link.base import _SLOT_BITS, _SLOT_CODES, SLOT_KINDS
+    from gcs.link.base import SLOT_BITS, SLOT_CODES, SLOT_KINDS
 
     n = allies.north_m.shape[0]
     n_gr = int(np.asarray(gr_pos_m).reshape(-1, 2).shape[0])
@@ -268,11 +273,11 @@ def _tick_data_arrays(tick, dt_s, allies, gr_pos_m, gr_active, det):
     spos_all = np.concatenate((np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2), pos))
     b = np.searchsorted(det.endpoint * 4 + codec.info_slot(det.info), np.arange((n_gr + n) * 4 + 1))
     gr = np.flatnonzero(np.asarray(gr_active, dtype=bool).reshape(n_gr)) if n_gr else np.zeros(0, dtype=np.int64)
-    ally, slot = np.nonzero((flags[:, None] & _SLOT_BITS[None, :]) > 0)
+    ally, slot = np.nonzero((flags[:, None] & SLOT_BITS[None, :]) > 0)
     owner = np.concatenate((gr, n_gr + ally))
     start = np.concatenate((4 * gr, 4 * (n_gr + ally) + slot))
     end = np.concatenate((4 * gr + 4, 4 * (n_gr + ally) + slot + 1))
-    codes = np.concatenate((np.full(gr.size, KIND_CODES["ground_radar"], dtype=np.int64), _SLOT_CODES[slot]))
+    codes = np.concatenate((np.full(gr.size, KIND_CODES["ground_radar"], dtype=np.int64), SLOT_CODES[slot]))
     ids = [f"gr-{g + 1}" for g in gr.tolist()] + [f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
     lo, hi = b[start], b[end]
     rows = np.concatenate([np.arange(a, z) for a, z in zip(lo, hi)] + [np.zeros(0, dtype=np.int64)])
@@ -320,6 +325,25 @@ def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
                             w.n_allies, gr_pos, codec.wire_pos_local(aw), dw.res_mm)
     for k in ("endpoint", "offsets", "info", "bounds"):
         _same(getattr(dw, k), getattr(dref, k))
+    # the in-process link's one compiled pass gives what these two give
+    from gcs.link.inproc import InprocLink
+
+    link = InprocLink(w.scenario)
+    link.world = w
+    one = link._data(1.5, rewards)
+    two = tick_data_from_wire(w.tick, w.params.dt_s, aw, gr_pos, gr_active, dw, w.outcome, 1.5,
+                              int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()))
+    assert one.t_s == two.t_s and vars(one.status).keys() == vars(two.status).keys()
+    for name, v in vars(two.status).items():
+        if isinstance(v, np.ndarray):
+            _same(getattr(one.status, name), v)
+        else:
+            assert getattr(one.status, name) == v, name
+    for name, v in vars(two.allies).items():
+        _same(getattr(one.allies, name), v)
+    for got, want in zip(one.scans.flat, two.scans.flat):
+        _same(got, want)
+    assert [s.sensor_id for s in one.scans] == [s.sensor_id for s in two.scans]
     if scramble:
         aw.flags = g.integers(0, 256, aw.flags.shape[0]).astype(np.uint8)
         gr_active = g.random(gr_active.shape[0]) < 0.5

@@ -124,12 +124,16 @@ def test_threat_ignores_positions_of_drones_that_are_not_ok_but_refuses_bad_trac
     assert np.array_equal(threat(ally, ok, tracks, **kw), threat_arrays(ally, ok, tracks, **kw))
     bad = TrackArrays(ids=tracks.ids, pos_m=np.where(np.arange(3)[:, None] == 1, np.nan, tracks.pos_m),
                       vel_m_s=tracks.vel_m_s, payload=tracks.payload, gcs_controlled=tracks.gcs_controlled)
-    try:
-        threat(ally, ok, bad, **kw)
-    except ValueError as exc:
-        assert "not finite" in str(exc)
-    else:
-        raise AssertionError("a NaN track was accepted")
+    fast = dataclasses.replace(tracks, vel_m_s=np.where(np.arange(3)[:, None] == 2, np.inf, tracks.vel_m_s))
+    lost = ally.copy()
+    lost[3, 1] = -np.inf  # a drone that is ok with a position that is not
+    for a, t in ((ally, bad), (ally, fast), (lost, tracks)):
+        try:
+            threat(a, ok, t, **kw)
+        except ValueError as exc:
+            assert "not finite" in str(exc)
+        else:
+            raise AssertionError("a position or velocity that is not finite was accepted")
 
 
 def index_of_arrays(track_ids, ids):
