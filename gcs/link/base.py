@@ -20,6 +20,7 @@ from sim_vehicles.world import AllyActions
 SLOT_KINDS = (("dr", "drone_radar", codec.A_RADAR_ACTIVE), ("eo", "eo", codec.A_EO_ACTIVE), ("rf", "rf", codec.A_RF_ACTIVE))
 SLOT_BITS = np.array([bit for _, _, bit in SLOT_KINDS], dtype=np.int64)
 SLOT_CODES = np.array([KIND_CODES[kind] for _, kind, _ in SLOT_KINDS], dtype=np.int64)
+GR_CODE = KIND_CODES["ground_radar"]
 STATUS_BITS = np.array([codec.A_FUNCTIONAL, codec.A_RADAR_ON, codec.A_EMP_USED], dtype=np.int64)
 
 
@@ -121,7 +122,7 @@ def tick_data_from_wire(
     # the active sensors in order: the ground radars, then each ally's slots (radar, EO, RF)
     gr_on = np.asarray(gr_active, dtype=bool).reshape(n_gr)
     owner, lo, hi, codes, ally, slot = k.scan_layout(b, allies.flags, SLOT_BITS, SLOT_CODES, gr_on,
-                                                     KIND_CODES["ground_radar"], n_gr)
+                                                     GR_CODE, n_gr)
     # each scan's detections in the local frame (codec.offsets_to_local, info_payload), compiled
     det_pos, payload = k.scan_detections(
         lo, hi, np.asarray(det.endpoint, dtype=np.int64), np.asarray(det.offsets, dtype=np.int16),

@@ -10,13 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator.types import KIND_CODES
-from gcs.link.base import SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick
+from gcs.link.base import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick
 from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.world import AllyActions, World
-
-GR_CODE = KIND_CODES["ground_radar"]
 
 
 class InprocLink:

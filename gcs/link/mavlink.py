@@ -26,7 +26,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gcs.link.base import LinkError, TickData, tick_data_from_wire
+from gcs.link.base import (GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, LinkError, TickData, assemble_tick,
+                           tick_data_from_wire)
 from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.world import AllyActions
@@ -595,20 +596,40 @@ class MavlinkLink:
         lp = np.frombuffer(b"".join(lpn), dtype=LPN_DTYPE)
         at = np.frombuffer(b"".join(att), dtype=ATT_DTYPE)
         al = np.frombuffer(b"".join(ally), dtype=ALLY_DTYPE)
+        sens = [b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] for k in range(g)]
+        gr_pos = np.array([[m[1], m[2]] for m in sens], dtype=np.float64).reshape(-1, 2)
+        gr_active = np.array([bool(m[4]) for m in sens], dtype=bool)
+        parts = [sens[k][5] for k in range(g)] + al["det_parts"].tolist()
+        sysids = [codec.SENSOR_SYSID_BASE + 1 + k for k in range(g)] + list(range(1, n + 1))
+        det_msgs = b.det
+        payloads = [det_msgs[(s, p)] for s, c in zip(sysids, parts) for p in range(c)]
+        rec = np.frombuffer(b"".join(payloads), dtype=codec.DET_DTYPE)
+        res_mm = int(rec["res_mm"][0]) if payloads else 100
+        link_up, since = self.heartbeat_states(n)
+        for t in [t for t in self._batches if t <= st.tick]:
+            del self._batches[t]
+        # tick_data_from_wire's values in one compiled pass (kernels.wire_view; the same bits,
+        # tests/gcs/test_link_receive.py), but for detections out of slot order (a third party's)
+        ok, pos, vel, heading, eo, state, spos, lens, codes, fpos, payload, owner, ally_i, slot = codec.framing_kernels().wire_view(
+            lp["x"], lp["y"], lp["vx"], lp["vy"], at["yaw"], al["eo_rad"], al["flags"], gr_pos, gr_active, rec["count"],
+            rec["dx"], rec["dy"], rec["info"], np.asarray(parts, dtype=np.int64), codec.DET_PER_MSG, res_mm,
+            STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
+        if ok:
+            return assemble_tick(st.tick, st.tick * st.dt_s, g, pos, vel, heading, eo, state, spos, lens, codes, fpos,
+                                 payload, owner, ally_i, slot, al["reward"].astype(np.float64), codec.OUTCOME_NAMES.get(st.outcome),
+                                 st.team_reward, st.neutralized, st.allies_lost, link_up, since)
+        return self._tick_data_from_wire(st, lp, at, al, sens, gr_pos, gr_active, payloads, parts, link_up, since)
+
+    def _tick_data_from_wire(self, st, lp, at, al, sens, gr_pos, gr_active, payloads, parts, link_up, since) -> TickData:
+        """``_tick_data`` through ``tick_data_from_wire`` (detections out of slot order)."""
+        n, g = st.n_allies, st.n_sensors
         f64 = np.float64
         aw = codec.AllyWire(
             north_m=lp["x"].astype(f64), east_m=lp["y"].astype(f64), vn_m_s=lp["vx"].astype(f64),
             ve_m_s=lp["vy"].astype(f64), yaw_rad=at["yaw"].astype(f64), eo_rad=al["eo_rad"].astype(f64),
             reward=al["reward"].astype(f64), flags=al["flags"].copy(),
         )
-        sens = [b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] for k in range(g)]
-        gr_pos = np.array([[m[1], m[2]] for m in sens], dtype=np.float64).reshape(-1, 2)
-        gr_active = np.array([bool(m[4]) for m in sens], dtype=bool)
-        owners = [(codec.SENSOR_SYSID_BASE + 1 + k, sens[k][5]) for k in range(g)]
-        owners += list(zip(range(1, n + 1), al["det_parts"].tolist()))
-        det_msgs = b.det
-        payloads = [det_msgs[(s, p)] for s, parts in owners for p in range(parts)]
-        res_mm, offsets, info, counts = codec.detections_from_payloads(payloads, [parts for _, parts in owners])
+        res_mm, offsets, info, counts = codec.detections_from_payloads(payloads, parts)
         det = codec.DetWire(
             res_mm=res_mm,
             endpoint=np.repeat(np.arange(g + n), counts),
@@ -616,9 +637,6 @@ class MavlinkLink:
             info=info,
             bounds=np.concatenate(([0], np.cumsum(counts))).astype(np.int64),
         )
-        link_up, since = self.heartbeat_states(n)
-        for t in [t for t in self._batches if t <= st.tick]:
-            del self._batches[t]
         return tick_data_from_wire(
             st.tick, st.dt_s, aw, gr_pos, gr_active, det, codec.OUTCOME_NAMES.get(st.outcome), st.team_reward,
             st.neutralized, st.allies_lost, link_up, since)

@@ -600,6 +600,52 @@ def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_contr
     return vpos, vvel, vheading, cols[5].copy(), status, owner_pos, hi - lo, codes, fpos, payload, owner, ally, slot
 
 
+@_jit
+def wire_view(north, east, vn, ve, yaw, eo, flags, gr_pos, gr_active, det_count, det_dx, det_dy, det_info, parts,
+              per_msg, res_mm, status_bits, slot_bits, slot_codes, gr_code):
+    """The MAVLink link's tick (``MavlinkLink._tick_data``) from its payloads' fields: the
+    telemetry's float32 as float64, ``unpack_detections`` (``parts[e]`` messages of endpoint
+    ``e``), ``allies_view``, the rows of each endpoint's slots (``searchsorted``), ``scan_layout``
+    and ``scan_detections``, what ``tick_data_from_wire`` computes. The first value is False
+    (and nothing else is computed) when the detections' slots are not in order within their
+    endpoints (only a third party sends that): numpy's search, not this one, defines the
+    answer then. Otherwise the rest is ``inproc_view``'s."""
+    n, n_gr = north.shape[0], gr_pos.shape[0]
+    cols = np.empty((6, n))
+    for i in range(n):
+        cols[0, i], cols[1, i], cols[2, i] = np.float64(north[i]), np.float64(east[i]), np.float64(vn[i])
+        cols[3, i], cols[4, i], cols[5, i] = np.float64(ve[i]), np.float64(yaw[i]), np.float64(eo[i])
+    offsets, info, counts = unpack_detections(det_count, det_dx, det_dy, det_info, parts, per_msg)
+    k = offsets.shape[0]
+    endpoint = np.empty(k, dtype=np.int64)
+    key = np.empty(k, dtype=np.int64)
+    q = 0
+    ordered = True
+    for e in range(counts.shape[0]):
+        for _ in range(counts[e]):
+            endpoint[q] = e
+            key[q] = e * 4 + (np.int64(info[q]) & 0x0F)
+            if q and key[q] < key[q - 1]:
+                ordered = False
+            q += 1
+    vpos, vvel, vheading, status = allies_view(cols[0], cols[1], cols[2], cols[3], cols[4], flags, status_bits)
+    if not ordered:
+        z, zi = np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+        return False, vpos, vvel, vheading, cols[5].copy(), status, z, zi, zi, z, zi, zi, zi, zi
+    spos = np.empty((n_gr + n, 2))
+    for g in range(n_gr):
+        spos[g, 0], spos[g, 1] = gr_pos[g, 0], gr_pos[g, 1]
+    for i in range(n):
+        spos[n_gr + i, 0], spos[n_gr + i, 1] = vpos[i, 0], vpos[i, 1]
+    b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
+    owner, lo, hi, codes, ally, slot = scan_layout(b, flags, slot_bits, slot_codes, gr_active, gr_code, n_gr)
+    fpos, payload = scan_detections(lo, hi, endpoint, offsets, info, spos, res_mm / 1000.0)
+    owner_pos = np.empty((owner.shape[0], 2))
+    for s in range(owner.shape[0]):
+        owner_pos[s, 0], owner_pos[s, 1] = spos[owner[s], 0], spos[owner[s], 1]
+    return True, vpos, vvel, vheading, cols[5].copy(), status, owner_pos, hi - lo, codes, fpos, payload, owner, ally, slot
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the codec uses."""
     u8, i64 = np.zeros(64, dtype=np.uint8), np.zeros(4, dtype=np.int64)
@@ -635,6 +681,13 @@ def compile_all() -> None:
     scan_layout(i64[:4], u8[:1], i64[:3], i64[:3], b1, 0, 1)
     inproc_view(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, b1, i64[:1], f2, i64[:1], i64[:1], i64[:1],
                 100, i64[:3], i64[:3], i64[:3], 0)
+    # the MAVLink link's payloads: fields of read-only records (np.frombuffer of received bytes)
+    lp = np.frombuffer(bytes(28), dtype=[("t", "<u4"), ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("vx", "<f4"),
+                                         ("vy", "<f4"), ("vz", "<f4")])
+    al = np.frombuffer(bytes(18), dtype=[("reward", "<f8"), ("tick", "<u4"), ("eo", "<f4"), ("flags", "u1"), ("parts", "u1")])
+    for rec in (np.frombuffer(bytes(DET_DTYPE.itemsize), dtype=DET_DTYPE), np.frombuffer(b"", dtype=DET_DTYPE)):
+        wire_view(lp["x"], lp["y"], lp["vx"], lp["vy"], lp["z"], al["eo"], al["flags"], f2, b1, rec["count"], rec["dx"],
+                  rec["dy"], rec["info"], i64[:2], DET_PER_MSG, 100, i64[:3], i64[:3], i64[:3], 0)
 
 
 if __name__ == "__main__":

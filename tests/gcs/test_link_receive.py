@@ -16,7 +16,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcs.link.mavlink import ID_ALLY, ID_ATTITUDE, ID_DET, ID_LPN, ID_SENSOR, ID_STATUS, MavlinkLink, _Batch
+from gcs.link.mavlink import (ALLY_DTYPE, ATT_DTYPE, ID_ALLY, ID_ATTITUDE, ID_DET, ID_LPN, ID_SENSOR, ID_STATUS, LPN_DTYPE,
+                             MavlinkLink, _Batch)
 from gcs.protocol import codec, kernels
 
 FUZZ = settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
@@ -125,3 +126,114 @@ def test_scan_finds_what_the_parser_finds(noise, dgrams):
             size = reader.spec(m).size
             assert reader.spec(m).struct.unpack(row[:size].tobytes()) == value
             assert not row[min(p, size):].any() or p > size
+
+
+def _world_batch(link: MavlinkLink, w, rewards, reverse_slots: bool):
+    """A world's tick as the GCS files it: the swarm's payloads (``Swarm._send_batch``'s
+    records) in a ``_Batch``, and its status. ``reverse_slots``: each detection message's rows
+    in reverse order (slots out of order within an endpoint, as only a third party sends)."""
+    from gcs.link.mavlink import Status
+    from sim_vehicles.vehicles import world_wire
+
+    fr = link.fr
+    allies, gr_pos, gr_active, det = world_wire(w, rewards)
+    tick, n, g = w.tick, w.n_allies, w.n_gr
+    t_ms = codec.tick_ms(tick, w.params.dt_s)
+    dets, parts = codec.detection_records(tick, det)
+    if reverse_slots:
+        for r in dets:
+            c = int(r["count"])
+            for name in ("dx", "dy", "info"):
+                r[name][:c] = r[name][:c][::-1].copy()
+    b = _Batch()
+    lpn = codec.records(fr, ID_LPN, n, time_boot_ms=t_ms, x=allies.north_m, y=allies.east_m, z=-codec.FLIGHT_ALT_M,
+                        vx=allies.vn_m_s, vy=allies.ve_m_s)
+    att = codec.records(fr, ID_ATTITUDE, n, time_boot_ms=t_ms, yaw=allies.yaw_rad)
+    ally = codec.records(fr, ID_ALLY, n, tick=tick, eo_rad=allies.eo_rad, reward=allies.reward, flags=allies.flags,
+                         det_parts=parts[g:])
+    sensor = codec.records(fr, ID_SENSOR, g, tick=tick, x=gr_pos[:, 0], y=gr_pos[:, 1], heading_rad=w.gr_heading_rad,
+                           active=gr_active, det_parts=parts[:g])
+    for i in range(n):
+        b.lpn[i + 1], b.att[i + 1], b.ally[i + 1] = lpn[i].tobytes(), att[i].tobytes(), ally[i].tobytes()
+    for k in range(g):
+        b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] = sensor[k:k + 1].tolist()[0]
+    owners = [codec.SENSOR_SYSID_BASE + 1 + k for k in range(g)] + list(range(1, n + 1))
+    q = 0
+    for s, c in zip(owners, parts.tolist()):
+        for p in range(c):
+            b.det[(s, p)] = dets[q].tobytes()
+            q += 1
+    st = Status(request_id=1, tick=tick, team_reward=0.25, dt_s=w.params.dt_s, n_allies=n, n_sensors=g,
+                neutralized=int((~w.enemies.functional).sum()), allies_lost=0, n_msgs=b.size(), outcome=0, state=0)
+    return st, b
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(scenario=st.sampled_from(["decoy", "default", "overloaded"]), seed=st.integers(0, 10**6), ticks=st.integers(0, 5),
+       reverse_slots=st.booleans())
+def test_the_compiled_tick_view_is_tick_data_from_wire(scenario, seed, ticks, reverse_slots):
+    """``_tick_data``'s one compiled pass (``kernels.wire_view``) gives what
+    ``tick_data_from_wire`` gives for the same filed batch, bit for bit; detections out of slot
+    order within an endpoint fall back to it."""
+    used = _compare_tick_views(scenario, seed, ticks, reverse_slots)
+    if not reverse_slots:
+        assert used == [True]
+
+
+def test_detections_out_of_slot_order_take_tick_data_from_wire():
+    assert _compare_tick_views("overloaded", 3, 2, True) == [False]
+
+
+def _compare_tick_views(scenario, seed, ticks, reverse_slots) -> list:
+    from sim_vehicles.scenario import load_scenario
+    from sim_vehicles.world import AllyActions, World
+
+    w = World(load_scenario(scenario), seed=seed)
+    g = np.random.default_rng(seed)
+    rewards = g.normal(size=w.n_allies)
+    for _ in range(ticks):
+        act = AllyActions.hold(w.n_allies, max(w.n_gr, 1))
+        act.speed_ratio[:], act.move_angle_rad[:] = g.random(w.n_allies), g.uniform(-4, 4, w.n_allies)
+        act.radar_on[:] = g.random(w.n_allies) < 0.7
+        rewards = w.step(act).ally_rewards
+    link = _link()
+    try:
+        st_, b = _world_batch(link, w, rewards, reverse_slots)
+        calls = []
+        real = kernels.wire_view
+
+        def spy(*a):
+            out = real(*a)
+            calls.append(out[0])
+            return out
+
+        kernels.wire_view = spy
+        try:
+            one = link._tick_data(st_, b)
+        finally:
+            kernels.wire_view = real
+        lp = np.frombuffer(b"".join(b.lpn[s] for s in range(1, w.n_allies + 1)), dtype=LPN_DTYPE)
+        at = np.frombuffer(b"".join(b.att[s] for s in range(1, w.n_allies + 1)), dtype=ATT_DTYPE)
+        al = np.frombuffer(b"".join(b.ally[s] for s in range(1, w.n_allies + 1)), dtype=ALLY_DTYPE)
+        sens = [b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] for k in range(w.n_gr)]
+        parts = [m[5] for m in sens] + al["det_parts"].tolist()
+        owners = [codec.SENSOR_SYSID_BASE + 1 + k for k in range(w.n_gr)] + list(range(1, w.n_allies + 1))
+        payloads = [b.det[(s, p)] for s, c in zip(owners, parts) for p in range(c)]
+        gr_pos = np.array([[m[1], m[2]] for m in sens], dtype=np.float64).reshape(-1, 2)
+        gr_active = np.array([bool(m[4]) for m in sens], dtype=bool)
+        link_up, since = one.allies.link_up, one.allies.since_heartbeat_s
+        two = link._tick_data_from_wire(st_, lp, at, al, sens, gr_pos, gr_active, payloads, parts, link_up, since)
+    finally:
+        link.close()
+    assert one.t_s == two.t_s
+    for part in ("allies", "status"):
+        for name, v in vars(getattr(two, part)).items():
+            x = getattr(getattr(one, part), name)
+            if isinstance(v, np.ndarray):
+                assert x.dtype == v.dtype and x.shape == v.shape and x.tobytes() == v.tobytes(), name
+            else:
+                assert x == v, name
+    for x, v in zip(one.scans.flat, two.scans.flat):
+        assert x.dtype == v.dtype and x.shape == v.shape and x.tobytes() == v.tobytes()
+    assert [s.sensor_id for s in one.scans] == [s.sensor_id for s in two.scans]
+    return calls
