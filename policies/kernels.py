@@ -335,6 +335,28 @@ def observe_rows(rel, vel, with_vel):
 
 
 @_jit
+def ring_add(sel, obs, act, rew, rew_h, next_obs, done, b_obs, b_act, b_rew, b_rew_h, b_next, b_done, ptr, cap):
+    """``learner.Buffer.add`` of the rows ``sel`` (in order) of a tick's samples: row ``j`` of
+    them into slot ``(ptr + j) % cap``, each value as the buffer's float32 keeps it. Returns how
+    many rows were written."""
+    m = 0
+    for q in range(sel.shape[0]):
+        if not sel[q]:
+            continue
+        r = (ptr + m) % cap
+        for c in range(obs.shape[1]):
+            b_obs[r, c] = obs[q, c]
+            b_next[r, c] = next_obs[q, c]
+        for c in range(act.shape[1]):
+            b_act[r, c] = act[q, c]
+        b_rew[r] = np.float32(rew[q])
+        b_rew_h[r] = np.float32(rew_h[q])
+        b_done[r] = np.float32(done[q])
+        m += 1
+    return m
+
+
+@_jit
 def confirmed_tracks(ids, pos, vel, payload, rf, cov, confirmed):
     """``tracks.from_tracker``'s rows of an estimator snapshot: the confirmed tracks' ids,
     positions, velocities, payloads and RF flags, and their RMS position error
@@ -425,6 +447,8 @@ def compile_all() -> None:
     transition_rows(b, b, i, b, f2, i.copy(), f2, f2, f2, i.copy(), True, True, 2.0, 10.0, e)
     confirmed_tracks(i, f2, f2, i, b, np.zeros((3, 4, 4)), b)
     observe_rows(f2, f2, True)
+    o32, a32, r32 = np.zeros((3, 5), dtype=np.float32), np.zeros((3, 3), dtype=np.float32), np.zeros(3, dtype=np.float32)
+    ring_add(b, o32, a32, e, e, o32, r32, o32, a32, r32, r32.copy(), o32.copy(), r32.copy(), 0, 3)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(18, dtype=np.float32), np.array([5, 3], dtype=np.int64))
 
 

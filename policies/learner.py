@@ -46,7 +46,7 @@ import torch.nn.functional as F
 from torch.optim.adam import adam as adam_step
 from torch.optim.optimizer import _get_scalar_dtype
 
-from policies import checkpoint, update_kernel
+from policies import checkpoint, kernels, update_kernel
 from policies.drone import ACT_DIM, Actor, Critic, flatten, from_command, layer_sizes, obs_dim
 from policies.experts import ActorPolicy, load_expert
 from policies.rollout import Observer, make_link
@@ -211,6 +211,14 @@ class Buffer:
             idx = (self.ptr + np.arange(m)) % self.capacity
         for name in self.FIELDS:
             getattr(self, name)[idx] = rows[name]
+        self.ptr = int((self.ptr + m) % self.capacity)
+        self.size = int(min(self.capacity, self.size + m))
+
+    def add_selected(self, sel: np.ndarray, obs, act, rew, rew_h, next_obs, done) -> None:
+        """``add`` of the rows ``sel`` (bool) of a tick's samples, in one compiled pass
+        (``kernels.ring_add``: the same slots and values)."""
+        m = kernels.ring_add(sel, obs, act, rew, rew_h, next_obs, done, self.obs, self.act, self.rew, self.rew_h,
+                             self.next_obs, self.done, self.ptr, self.capacity)
         self.ptr = int((self.ptr + m) % self.capacity)
         self.size = int(min(self.capacity, self.size + m))
 
@@ -658,15 +666,9 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                         u_h = from_command(grader.act(tr.rel_m[graded], tr.target_vel_m_s[graded]))
                         rew_h[graded] = -cfg.r_h_scale * ((tr.act[graded] - u_h) ** 2).sum(axis=1)
                     human = is_human(tr.source)
-                    rows = dict(obs=tr.obs, act=tr.act, rew=tr.rew, rew_h=rew_h, next_obs=tr.next_obs,
-                                done=tr.done.astype(np.float32))
-                    if not human.any():  # the common tick: every sample the AI's
-                        b_a.add(**rows)
-                    elif human.all():
-                        b_h.add(**rows)
-                    else:
-                        b_h.add(**{kk: v[human] for kk, v in rows.items()})
-                        b_a.add(**{kk: v[~human] for kk, v in rows.items()})
+                    rows = (tr.obs, tr.act, tr.rew, rew_h, tr.next_obs, tr.done.astype(np.float32))
+                    b_h.add_selected(human, *rows)
+                    b_a.add_selected(~human, *rows)
 
                 # step 3 every train_every ticks
                 if ticks_total % cfg.train_every == 0 and len(b_h) + len(b_a) >= max(cfg.learning_starts, 1):

@@ -234,3 +234,22 @@ def test_state_round_trip_continues_the_same_updates(compiled):
     # the saved tensors are copies, not views of the learner's flat tensors
     net = a.network_state()
     assert all(v.untyped_storage().nbytes() == v.numel() * v.element_size() for v in net.values())
+
+
+def test_adding_selected_rows_is_adding_them_masked():
+    """``Buffer.add_selected`` (one compiled pass) leaves the state ``add`` of the selected rows
+    leaves: slots (across the ring's wrap), float32 values of float64 rewards, size and pointer."""
+    from policies.learner import Buffer
+
+    g = np.random.default_rng(4)
+    one, two = Buffer(7, 5), Buffer(7, 5)
+    for _ in range(12):
+        m = int(g.integers(0, 6))
+        rows = (g.normal(size=(m, 5)).astype(np.float32), g.normal(size=(m, 3)).astype(np.float32), g.normal(size=m) * 1e3,
+                g.normal(size=m), g.normal(size=(m, 5)).astype(np.float32), (g.random(m) < 0.3).astype(np.float32))
+        sel = g.random(m) < 0.6
+        one.add_selected(sel, *rows)
+        two.add(**{name: v[sel] for name, v in zip(Buffer.FIELDS, rows)})
+        assert (one.size, one.ptr) == (two.size, two.ptr)
+        for name in Buffer.FIELDS:
+            assert getattr(one, name).tobytes() == getattr(two, name).tobytes(), name
