@@ -934,6 +934,55 @@ def assign_pairs(det, col, cinv, n_col, cost, n_det, dense_limit, infeasible):
 
 
 @_jit
+def _labels_dense(col):
+    """``association.assign``'s choice: the columns serve as their own labels (``hi + 1`` of
+    them) unless they are sparse (then ``np.unique`` numbers them, in Python)."""
+    hi = 0
+    for q in range(col.shape[0]):
+        if col[q] > hi:
+            hi = col[q]
+    return hi <= 64 * max(col.shape[0], 1024), hi + 1
+
+
+@_jit
+def first_pass(x, p, allies, wide_m2, pos, cov, scan, src, det_track, gate_chi2, ally_gate_chi2, n_det, friendly_code,
+               dense_limit, infeasible):
+    """``Tracker._process``'s first pass in one call: ``first_pass_targets``, ``gate_pairs``
+    (under the wider of the two gates), ``split_pairs``, the allies' ``assign_pairs``,
+    ``drop_friendly`` (which marks ``det_track``), the tracks' ``assign_pairs`` and
+    ``on_tracks``, as ``association.assign`` calls them. The first value is False, and nothing
+    is marked, when a problem's columns are sparse (``assign`` numbers them with ``np.unique``
+    then: the caller takes the step-by-step path). Returns ``ok, lam, n_tight, n_friendly,
+    n_ambiguous, on_track, track, free``."""
+    lam, tight, tgt_pos, tgt_cov = first_pass_targets(x, p, allies, wide_m2)
+    n_tight = tight.shape[0]
+    d, t, d2, logdet = gate_pairs(pos, cov, tgt_pos, tgt_cov, max(gate_chi2, ally_gate_chi2))
+    ad, ac, aw, near_ally, td, tc, tw = split_pairs(d, t, d2, logdet, scan, n_tight, allies.shape[0], gate_chi2,
+                                                    ally_gate_chi2, n_det)
+    zi = np.zeros(0, dtype=_I64)
+    dense_a, n_col_a = _labels_dense(ac)
+    if not dense_a:
+        return False, lam, n_tight, 0, 0, zi, zi, zi
+    ally_col, _, _ = assign_pairs(ad, ac, ac, n_col_a, aw, n_det, dense_limit, infeasible)
+    # the tracks' pairs without the friendly detections: their labels checked before anything is marked
+    keep_t = np.ones(td.shape[0], dtype=np.bool_)
+    for q in range(td.shape[0]):
+        keep_t[q] = ally_col[td[q]] < 0
+    hi, m = 0, 0
+    for q in range(td.shape[0]):
+        if keep_t[q]:
+            m += 1
+            if tc[q] > hi:
+                hi = tc[q]
+    if not hi <= 64 * max(m, 1024):
+        return False, lam, n_tight, 0, 0, zi, zi, zi
+    friendly, n_friendly, td, tc, tw = drop_friendly(ally_col, td, tc, tw, src, det_track, friendly_code)
+    col_of_det, n_amb, _ = assign_pairs(td, tc, tc, hi + 1, tw, n_det, dense_limit, infeasible)
+    on_track, ti, free = on_tracks(col_of_det, friendly, near_ally, tight, n_tight)
+    return True, lam, n_tight, n_friendly, n_amb, on_track, ti, free
+
+
+@_jit
 def fill_min(m, ri, ci, cost):
     """``m[ri, ci] = min(m[ri, ci], cost)`` pair by pair (``np.minimum.at``)."""
     for i in range(ri.shape[0]):
@@ -1327,6 +1376,7 @@ def compile_all() -> None:
     lsap(np.ones((2, 3)))
     rescue_pairs(x, p, i, 1.0, f2, f3, i, i, 16.0)
     assign_pairs(i, i, i, 1, np.zeros(3), 3, 100, 1e9)
+    first_pass(x, p, f2, 400.0, f2, f3, i, i, i.copy(), 16.0, 9.0, 3, -2, 100, 1e9)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimator import classify, initiator, kernels
-from estimator.association import assign
+from estimator.association import DENSE_LIMIT, INFEASIBLE, assign
 from estimator.config import SensorNoise, TrackerConfig
 from estimator.filters import IMMCV, FilterpyCV, KalmanCV
 from estimator.gating import gate, rows
@@ -386,23 +386,19 @@ class Tracker:
         m = self.n_tracks
         x, p = self.filter.combined(self._st)
         f = np.ascontiguousarray
-        # pass 1: tracks of moderate spread and the allies; wide (coasting) tracks wait for pass 2
-        lam, tight, tgt_pos, tgt_cov = kernels.first_pass_targets(f(x, dtype=float), f(p, dtype=float), allies,
-                                                                  WIDE_TRACK_M2)
-        n_tight = tight.size
-        g = max(c.gate_chi2, c.ally_gate_chi2)
-        d, t, d2, logdet = gate(b.pos, cov, tgt_pos, tgt_cov, g)
-        ad, ac, aw, near_ally, td, tc, tw = kernels.split_pairs(d, t, d2, logdet, b.scan, n_tight, allies.shape[0],
-                                                                float(c.gate_chi2), float(c.ally_gate_chi2), k)
-        # friend or foe first: each ally takes (at most) one detection per scan, its own
-        ally_col, _ = assign(ad, ac, aw, k)
-        friendly, n_friendly, td, tc, tw = kernels.drop_friendly(ally_col, td, tc, tw, b.src, self.last_detection_track,
-                                                                 FRIENDLY)
+        # pass 1: tracks of moderate spread and the allies; wide (coasting) tracks wait for pass 2.
+        # Friend or foe first: each ally takes (at most) one detection per scan, its own; then the
+        # tracks, with what the allies left. One compiled pass (kernels.first_pass), or step by
+        # step when a problem's columns are sparse (its labels numbered by np.unique)
+        x, p = f(x, dtype=float), f(p, dtype=float)
+        pos, cov, scan = f(b.pos, dtype=float).reshape(-1, 2), f(cov, dtype=float).reshape(-1, 3), i64(b.scan)
+        ok, lam, n_tight, n_friendly, n_amb, on_track, ti, free = kernels.first_pass(
+            x, p, allies, WIDE_TRACK_M2, pos, cov, scan, i64(b.src), self.last_detection_track, float(c.gate_chi2),
+            float(c.ally_gate_chi2), k, FRIENDLY, DENSE_LIMIT, INFEASIBLE)
+        if not ok:
+            lam, n_tight, n_friendly, n_amb, on_track, ti, free = self._first_pass_steps(b, cov, allies, x, p, k)
         self.stats.friendly_detections += n_friendly
-        # then the tracks, with what the allies left
-        col_of_det, st = assign(td, tc, tw, k)
-        self.stats.ambiguous_pairs += st["ambiguous_pairs"]
-        on_track, ti, free = kernels.on_tracks(col_of_det, friendly, near_ally, tight, n_tight)
+        self.stats.ambiguous_pairs += n_amb
         pend_d = pend_t = np.zeros(0, dtype=np.int64)
         if on_track.size:
             if c.rescue_speed_m_s > 0 and c.weak_update_ratio > 0:
@@ -431,6 +427,22 @@ class Tracker:
                 used = member >= 0
                 self.last_detection_track[b.src.take(free[used])] = self._cols["ids"].take(new_idx[member[used]])
                 self._classify(new_idx[member[used]], free[used], b)
+
+    def _first_pass_steps(self, b: _Batch, cov: np.ndarray, allies: np.ndarray, x: np.ndarray, p: np.ndarray, k: int):
+        """``kernels.first_pass`` step by step, through ``gate`` and ``assign``."""
+        c = self.config
+        lam, tight, tgt_pos, tgt_cov = kernels.first_pass_targets(x, p, allies, WIDE_TRACK_M2)
+        n_tight = tight.size
+        g = max(c.gate_chi2, c.ally_gate_chi2)
+        d, t, d2, logdet = gate(b.pos, cov, tgt_pos, tgt_cov, g)
+        ad, ac, aw, near_ally, td, tc, tw = kernels.split_pairs(d, t, d2, logdet, b.scan, n_tight, allies.shape[0],
+                                                                float(c.gate_chi2), float(c.ally_gate_chi2), k)
+        ally_col, _ = assign(ad, ac, aw, k)
+        friendly, n_friendly, td, tc, tw = kernels.drop_friendly(ally_col, td, tc, tw, b.src, self.last_detection_track,
+                                                                 FRIENDLY)
+        col_of_det, st = assign(td, tc, tw, k)
+        on_track, ti, free = kernels.on_tracks(col_of_det, friendly, near_ally, tight, n_tight)
+        return lam, n_tight, n_friendly, st["ambiguous_pairs"], on_track, ti, free
 
     def _update(self, b: _Batch, cov: np.ndarray, di: np.ndarray, ti: np.ndarray, m: int, t_s: float,
                 inflate_m_s: float) -> None:

@@ -351,3 +351,37 @@ def test_malformed_flat_arrays_fall_back_to_the_scans():
         tracks = tr.step(0.0, ScanList(good, bad), None)
         assert tr.stats.bad_detections == 1 and len(tracks) == len(want.tracks)
         np.testing.assert_array_equal(tracks.pos_m, want.tracks.pos_m)
+
+
+@pytest.mark.parametrize("scenario,seed,ticks", [("decoy", 1, 60), ("default", 2, 60), ("overloaded", 3, 15)])
+def test_the_compiled_first_pass_tracks_as_its_steps(scenario, seed, ticks, monkeypatch):
+    """``kernels.first_pass`` (the first pass in one call) leaves every track, counter and
+    detection label that its steps (``Tracker._first_pass_steps``: gate, assign, ...) leave."""
+    from estimator import kernels
+    from gcs.link.inproc import InprocLink
+    from policies.rollout import make_tracker
+    from sim_vehicles.world import AllyActions
+
+    link = InprocLink(scenario)
+    tick = link.reset(seed)
+    g = np.random.default_rng(seed)
+    stream = [tick]
+    for _ in range(ticks):
+        act = AllyActions.hold(len(tick.allies), max(len(link.world.params.p_gr_m), 1))
+        act.speed_ratio[:], act.move_angle_rad[:] = g.random(len(tick.allies)), g.uniform(-4, 4, len(tick.allies))
+        tick = link.step(act)
+        stream.append(tick)
+    real = kernels.first_pass
+    results = []
+    for fused in (True, False):
+        if not fused:  # every call takes the step-by-step path
+            monkeypatch.setattr(kernels, "first_pass", lambda *a: (False,) + real(*a)[1:])
+        tr = make_tracker(Tracker, link.scenario)
+        out = []
+        for t in stream:
+            s = tr.step(t.t_s, t.scans, t.allies.pos_m[t.allies.functional])
+            out.append((s.ids.tobytes(), s.pos_m.tobytes(), s.cov.tobytes(), s.confirmed.tobytes(),
+                        tr.last_detection_track.tobytes()))
+        results.append((out, vars(tr.stats).copy()))
+    monkeypatch.setattr(kernels, "first_pass", real)
+    assert results[0] == results[1]
