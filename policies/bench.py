@@ -6,7 +6,8 @@ the BLAS libraries on one thread), the default ``TrainConfig`` except that updat
 training is timed on a link that a training of one trial warmed up (the kernels' loading, once per
 process, is not a per-tick cost). Figures:
 
-- ``train_ticks_per_s_inproc``: in-process link, observation from the tracker (the default);
+- ``train_ticks_per_s_inproc``: in-process link, observation from the tracker (the default); the
+  median of three runs of the same training (``_min`` and ``_max``: the other two);
 - ``train_ticks_per_s_inproc_truth``: the same with truth observations (no tracker), to show
   what the estimator costs;
 - ``train_ticks_per_s_mavlink`` and ``mavlink_over_inproc``: over the MAVLink link, when it is
@@ -49,19 +50,24 @@ enemies: {count: [3, 3], spawn_distance_m: [1500.0, 2500.0], speed_m_s: [3.0, 6.
 """
 
 
-def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int, **knobs) -> tuple[float, float]:
-    """(ticks per wall second, ticks per CPU second of this process) of a short training, on a
-    link warmed up by a training of one trial first: the first trial of a process (and of a swarm
-    process) loads the compiled kernels, about 0.3 s that a training pays once, not per tick."""
+def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int, repeats: int = 1,
+                 **knobs) -> tuple[float, float, list[float]]:
+    """(ticks per wall second, ticks per CPU second of this process, every repeat's ticks per wall
+    second) of a short training, on a link warmed up by a training of one trial first: the first
+    trial of a process (and of a swarm process) loads the compiled kernels, about 0.3 s that a
+    training pays once, not per tick. With ``repeats`` the same training is run that many times
+    and the median run is reported (a shared machine's slow moments move single runs by 10-20 %)."""
     knobs.setdefault("learning_starts", 0)
     cfg = TrainConfig(scenario=path, link=link_kind, observation=observation, trials=trials, log_updates=0, **knobs)
     link = make_link(link_kind, path)
     try:
         train(dataclasses.replace(cfg, trials=1, seed=cfg.seed + 1), None, link=link)
-        r = train(cfg, None, link=link)
+        runs = [train(cfg, None, link=link) for _ in range(repeats)]
     finally:
         link.close()
-    return r["ticks"] / r["wall_s"], r["ticks"] / max(r["cpu_s"], 1e-9)
+    rates = [r["ticks"] / r["wall_s"] for r in runs]
+    r = runs[sorted(range(len(runs)), key=rates.__getitem__)[len(runs) // 2]]
+    return r["ticks"] / r["wall_s"], r["ticks"] / max(r["cpu_s"], 1e-9), rates
 
 
 def _update_ms(n: int, compiled: bool = True) -> float:
@@ -92,15 +98,17 @@ def run(quick: bool = False) -> dict:
     try:
         out: dict = {"train_trials": trials, "update_ms": _update_ms(50 if quick else 500),
                      "update_ms_torch": _update_ms(50 if quick else 200, compiled=False)}
-        out["train_ticks_per_s_inproc"], out["train_ticks_per_cpu_s_inproc"] = _ticks_per_s(path, "inproc", "tracks", trials)
-        out["train_ticks_per_s_inproc_truth"], out["train_ticks_per_cpu_s_inproc_truth"] = _ticks_per_s(
+        rate, cpu, runs = _ticks_per_s(path, "inproc", "tracks", trials, repeats=1 if quick else 3)
+        out["train_ticks_per_s_inproc"], out["train_ticks_per_cpu_s_inproc"] = rate, cpu
+        out["train_ticks_per_s_inproc_min"], out["train_ticks_per_s_inproc_max"] = min(runs), max(runs)
+        out["train_ticks_per_s_inproc_truth"], out["train_ticks_per_cpu_s_inproc_truth"], _ = _ticks_per_s(
             path, "inproc", "truth", trials)
-        out["train_ticks_per_s_inproc_16x512"], _ = _ticks_per_s(path, "inproc", "tracks", trials, train_every=16,
-                                                                 batch_size=512)
-        out["train_ticks_per_s_inproc_no_updates"], _ = _ticks_per_s(path, "inproc", "tracks", trials,
-                                                                     learning_starts=10**12)
+        out["train_ticks_per_s_inproc_16x512"], _, _ = _ticks_per_s(path, "inproc", "tracks", trials, train_every=16,
+                                                                    batch_size=512)
+        out["train_ticks_per_s_inproc_no_updates"], _, _ = _ticks_per_s(path, "inproc", "tracks", trials,
+                                                                        learning_starts=10**12)
         try:
-            out["train_ticks_per_s_mavlink"], out["train_ticks_per_cpu_s_mavlink_gcs"] = _ticks_per_s(
+            out["train_ticks_per_s_mavlink"], out["train_ticks_per_cpu_s_mavlink_gcs"], _ = _ticks_per_s(
                 path, "mavlink", "tracks", trials)
             out["mavlink_over_inproc"] = out["train_ticks_per_s_mavlink"] / out["train_ticks_per_s_inproc"]
         except UserError as exc:

@@ -14,3 +14,4 @@ def test_quick_train_bench_reports_every_figure():
         assert math.isfinite(out[name]) and out[name] > 0, (name, out.get(name), out.get("mavlink_note"))
     # one core: the in-process training used about as much CPU time as wall time, not two cores' worth
     assert out["train_ticks_per_cpu_s_inproc"] > 0.6 * out["train_ticks_per_s_inproc"]
+    assert out["train_ticks_per_s_inproc_min"] <= out["train_ticks_per_s_inproc"] <= out["train_ticks_per_s_inproc_max"]
