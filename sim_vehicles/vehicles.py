@@ -50,22 +50,25 @@ SENSORS_PRESENT = (
 )
 
 
-def ally_wire_of(world: World, ally_rewards) -> codec.AllyWire:
-    a = world.allies
-    return codec.ally_wire(a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, ally_rewards, a.functional, a.radar_on,
-                           a.emp_used, a.gcs_controlled)
-
-
 def world_wire(world: World, ally_rewards) -> tuple[codec.AllyWire, np.ndarray, np.ndarray, codec.DetWire]:
-    """A tick as it crosses the wire: ally telemetry, ground radar positions and activity, detections."""
-    allies = ally_wire_of(world, ally_rewards)
-    det = world.detections
-    gr_pos = codec.f32(world._gr_pos)
-    gr_active = det.sensor_active[: world.n_gr].copy()
+    """A tick as it crosses the wire: ally telemetry, ground radar positions and activity, detections.
+
+    ``codec.ally_wire`` and ``codec.det_wire`` (against ``f32`` of the radars' positions and
+    ``wire_pos_local`` of the telemetry) in one compiled pass (``kernels.wire_values``; the test
+    of the tick's values holds it to the codec's array formulas)."""
+    a, det = world.allies, world.detections
+    n_gr, n, i64 = world.n_gr, world.n_allies, np.int64
     res = codec.det_resolution_mm(float(det.sensors.range_m.max()) if len(det.sensors) else 0.0)
-    dw = codec.det_wire(det.det_sensor, det.det_pos_m, det.det_payload, det.sensors.kind, det.sensors.owner,
-                        world.n_gr, world.n_allies, gr_pos, codec.wire_pos_local(allies), res)
-    return allies, gr_pos, gr_active, dw
+    cols, flags, spos, endpoint, offsets, info = codec.framing_kernels().wire_values(
+        a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.functional, a.radar_on, a.emp_used, a.gcs_controlled,
+        codec.ALLY_BITS, world._gr_pos, np.asarray(det.det_sensor, dtype=i64), det.det_pos_m,
+        np.asarray(det.det_payload, dtype=i64), np.asarray(det.sensors.kind, dtype=i64),
+        np.asarray(det.sensors.owner, dtype=i64), res)
+    allies = codec.AllyWire(north_m=cols[0], east_m=cols[1], vn_m_s=cols[2], ve_m_s=cols[3], yaw_rad=cols[4],
+                            eo_rad=cols[5], reward=np.asarray(ally_rewards, dtype=np.float64).copy(), flags=flags)
+    dw = codec.DetWire(res_mm=res, endpoint=endpoint, offsets=offsets, info=info,
+                       bounds=np.searchsorted(endpoint, np.arange(n_gr + n + 1)))
+    return allies, spos[:n_gr].copy(), det.sensor_active[:n_gr].copy(), dw
 
 
 @dataclass
@@ -354,17 +357,14 @@ class AllyAutopilots:
         w = self.world
         tick = w.tick
         # the wire's effector bits (``codec.effector_flags``): this tick's effector commands (``fire``
-        # holds only _FIRE_BITS) and the radar switch
-        fire = np.where(self.cmd_tick == tick, self.fire, 0).astype(np.uint8)
-        flags = fire | (self.radar_on.astype(np.uint8) * np.uint8(codec.E_RADAR_ON))
-        timeout = self.param_array("GUID_TIMEOUT")
-        fresh = (self.mode == codec.MODE_GUIDED) & (w.t_s - self.sp_time_s <= timeout)
-        wire = {
-            "vn": np.where(fresh, self.sp_vn, 0.0), "ve": np.where(fresh, self.sp_ve, 0.0),
-            "yaw_rate": np.where(fresh, self.sp_yaw_rate, 0.0), "eo_rate": self.eo_rate.copy(),
-            "flags": flags, "gr_rate": gr_rate,
-        }
-        act = codec.actions_from_wire(wire, self.v_max, self.v_as)
+        # holds only _FIRE_BITS) and the radar switch; the setpoints where fresh; then what
+        # ``codec.actions_from_wire`` makes of them: one compiled pass (``kernels.vehicle_fields``)
+        vn, ve, sr, rate, eo, fl, gr = codec.framing_kernels().vehicle_fields(
+            self.cmd_tick, int(tick), self.fire, self.radar_on, int(codec.E_RADAR_ON), self.mode, int(codec.MODE_GUIDED),
+            float(w.t_s), self.sp_time_s, self.param_array("GUID_TIMEOUT"), self.sp_vn, self.sp_ve, self.sp_yaw_rate,
+            self.eo_rate, np.asarray(gr_rate, dtype=np.float64).reshape(-1), float(self.v_max), float(self.v_as))
+        act = AllyActions(speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
+                          radar_on=fl[0], emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr)
         rtl = self.mode == codec.MODE_RTL
         if rtl.any():
             home = w.allies.home_m[rtl] - w.allies.pos_m[rtl]

@@ -462,6 +462,27 @@ def roundtrip_fields(sr, sin_a, cos_a, heading_rate, eo_rate, radar_on, emp, jam
 
 
 @_jit
+def vehicle_fields(cmd_tick, tick, fire, radar_on, radar_bit, mode, guided, t_s, sp_time_s, timeout, sp_vn, sp_ve,
+                   sp_yaw_rate, eo_rate, gr_rate, v_max, v_as):
+    """``AllyAutopilots.actions``' wire values, then ``action_fields`` on them: this tick's
+    effector bits and the radar switch, the setpoint where fresh (guided, not older than
+    ``timeout``: ``t_s - sp_time_s <= timeout``) else zero. Returns ``vn, ve`` (for numpy's
+    ``arctan2``) and ``action_fields``' ``sr, heading_rate, eo_rate, flags (5, N), gr_rate``."""
+    n = cmd_tick.shape[0]
+    vn, ve, yaw = np.empty(n), np.empty(n), np.empty(n)
+    flags = np.empty(n, dtype=np.uint8)
+    for i in range(n):
+        f = np.uint8(fire[i]) if cmd_tick[i] == tick else np.uint8(0)
+        flags[i] = f | (np.uint8(radar_on[i]) * np.uint8(radar_bit))
+        fresh = mode[i] == guided and t_s - sp_time_s[i] <= timeout[i]
+        vn[i] = sp_vn[i] if fresh else 0.0
+        ve[i] = sp_ve[i] if fresh else 0.0
+        yaw[i] = sp_yaw_rate[i] if fresh else 0.0
+    sr, hr, eo, fl, gr = action_fields(vn, ve, yaw, eo_rate, flags, gr_rate, v_max, v_as)
+    return vn, ve, sr, hr, eo, fl, gr
+
+
+@_jit
 def ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, bits):
     """``codec.ally_wire``'s columns as float32 keeps them (north, east, vn, ve, the NED yaw
     ``wrap(pi/2 - heading)``, the EO angle) and the status bits (``bits``: the values of
@@ -569,6 +590,25 @@ def scan_layout(bounds, flags, slot_bits, slot_codes, gr_active, gr_code, n_gr):
 
 
 @_jit
+def wire_values(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits, gr_pos, det_sensor,
+                det_pos, det_payload, sensor_kind, sensor_owner, res_mm):
+    """``vehicles.world_wire``'s values in one call: ``ally_telemetry``, every endpoint's wire
+    position (the ground radars' float32, then the allies' east and north), and
+    ``quantise_detections`` against them. Returns ``cols (6, N), flags, endpoint_pos, endpoint,
+    offsets, info``."""
+    n, n_gr = pos.shape[0], gr_pos.shape[0]
+    cols, flags = ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits)
+    spos = np.empty((n_gr + n, 2))
+    for g in range(n_gr):
+        spos[g, 0], spos[g, 1] = np.float64(np.float32(gr_pos[g, 0])), np.float64(np.float32(gr_pos[g, 1]))
+    for i in range(n):
+        spos[n_gr + i, 0], spos[n_gr + i, 1] = cols[1, i], cols[0, i]
+    endpoint, offsets, info = quantise_detections(det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, n_gr,
+                                                  spos, 1000.0 / res_mm)
+    return cols, flags, spos, endpoint, offsets, info
+
+
+@_jit
 def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits, gr_pos, gr_active,
                 det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, res_mm, status_bits, slot_bits, slot_codes,
                 gr_code):
@@ -579,14 +619,9 @@ def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_contr
     slot), ``scan_layout`` and ``scan_detections``. Returns the view's ``pos, vel, heading, eo,
     status (3, N)`` and the scans' ``sensor_pos, lens, codes, det_pos, payload, owner, ally, slot``."""
     n, n_gr = pos.shape[0], gr_pos.shape[0]
-    cols, flags = ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits)
-    spos = np.empty((n_gr + n, 2))  # every endpoint's wire position: radars, then allies (east, north)
-    for g in range(n_gr):
-        spos[g, 0], spos[g, 1] = np.float64(np.float32(gr_pos[g, 0])), np.float64(np.float32(gr_pos[g, 1]))
-    for i in range(n):
-        spos[n_gr + i, 0], spos[n_gr + i, 1] = cols[1, i], cols[0, i]
-    endpoint, offsets, info = quantise_detections(det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, n_gr,
-                                                  spos, 1000.0 / res_mm)
+    cols, flags, spos, endpoint, offsets, info = wire_values(pos, vel, heading, eo, functional, radar_on, emp_used,
+                                                             gcs_controlled, ally_bits, gr_pos, det_sensor, det_pos,
+                                                             det_payload, sensor_kind, sensor_owner, res_mm)
     vpos, vvel, vheading, status = allies_view(cols[0], cols[1], cols[2], cols[3], cols[4], flags, status_bits)
     key = np.empty(endpoint.shape[0], dtype=np.int64)
     for q in range(endpoint.shape[0]):
@@ -674,6 +709,7 @@ def compile_all() -> None:
     command_fields(f1, f1, f1, f1, f1, b1, b1, b1, b1, b1, f1, 1.0, 1.0)
     action_fields(f1, f1, f1, f1, u8[:1], f1, 1.0, 1.0)
     roundtrip_fields(f1, f1, f1, f1, f1, b1, b1, b1, b1, b1, f1, 1.0, 1.0)
+    vehicle_fields(i64[:1], 1, u8[:1], b1, 1, i64[:1], 4, 1.0, f1, f1, f1, f1, f1, f1, f1, 1.0, 1.0)
     f2 = np.zeros((1, 2))
     ally_telemetry(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6])
     quantise_detections(i64[:1], f2, i64[:1], i64[:1], i64[:1], 1, f2, 10.0)
@@ -681,6 +717,7 @@ def compile_all() -> None:
     scan_layout(i64[:4], u8[:1], i64[:3], i64[:3], b1, 0, 1)
     inproc_view(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, b1, i64[:1], f2, i64[:1], i64[:1], i64[:1],
                 100, i64[:3], i64[:3], i64[:3], 0)
+    wire_values(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, i64[:1], f2, i64[:1], i64[:1], i64[:1], 100)
     # the MAVLink link's payloads: fields of read-only records (np.frombuffer of received bytes)
     lp = np.frombuffer(bytes(28), dtype=[("t", "<u4"), ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("vx", "<f4"),
                                          ("vy", "<f4"), ("vz", "<f4")])

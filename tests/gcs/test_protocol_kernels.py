@@ -363,3 +363,35 @@ def test_a_command_wire_of_mismatched_arrays_is_refused():
             "flags": np.zeros(3, dtype=np.uint8), "gr_rate": np.zeros(1)}
     with pytest.raises(ValueError, match="differ in shape"):
         codec.actions_from_wire(wire, 10.0, 0.5)
+
+
+@FUZZ
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 40), n_gr=st.integers(0, 3))
+def test_vehicle_actions_are_the_array_code(seed, n, n_gr):
+    """``kernels.vehicle_fields`` (``AllyAutopilots.actions``' wire values and what the vehicles
+    make of them) against the array code it replaced: stale, future and missing setpoints,
+    modes other than GUIDED, effector bits of this tick or another, any radar switch."""
+    g = np.random.default_rng(seed)
+    tick, t_s = 7, 0.7
+    cmd_tick = g.integers(5, 9, n).astype(np.int64)
+    fire = g.integers(0, 32, n).astype(np.uint8) & np.uint8(~codec.E_RADAR_ON & 0xFF)
+    radar_on = g.random(n) < 0.5
+    mode = g.choice([codec.MODE_GUIDED, codec.MODE_RTL, codec.MODE_BRAKE], n).astype(np.int64)
+    sp_time = g.choice([-np.inf, 0.0, 0.5, 0.6, 0.7], n)
+    timeout = g.choice([0.0, 0.1, 3.0], n)
+    sp_vn, sp_ve, sp_yaw = _values(g, n, 10.0), _values(g, n, 10.0), _values(g, n, 1.0)
+    eo_rate, gr_rate = _values(g, n, 1.0), _values(g, n_gr, 1.0)
+    vn, ve, sr, rate, eo, fl, gr = kernels.vehicle_fields(cmd_tick, tick, fire, radar_on, codec.E_RADAR_ON, mode,
+                                                          codec.MODE_GUIDED, t_s, sp_time, timeout, sp_vn, sp_ve, sp_yaw,
+                                                          eo_rate, gr_rate, 10.0, 0.5)
+    fresh = (mode == codec.MODE_GUIDED) & (t_s - sp_time <= timeout)
+    flags = np.where(cmd_tick == tick, fire, 0).astype(np.uint8) | (radar_on.astype(np.uint8) * np.uint8(codec.E_RADAR_ON))
+    wire = {"vn": np.where(fresh, sp_vn, 0.0), "ve": np.where(fresh, sp_ve, 0.0), "yaw_rate": np.where(fresh, sp_yaw, 0.0),
+            "eo_rate": eo_rate.copy(), "flags": flags, "gr_rate": gr_rate}
+    want = _actions_from_wire_arrays(wire, 10.0, 0.5)
+    _same(vn, wire["vn"])
+    _same(ve, wire["ve"])
+    got = dict(speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo, radar_on=fl[0],
+               emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr)
+    for k, v in want.items():
+        _same(got[k], v)
