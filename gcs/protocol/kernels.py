@@ -609,6 +609,22 @@ def wire_values(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_contr
 
 
 @_jit
+def _scans(key, flags, slot_bits, slot_codes, gr_active, gr_code, endpoint, offsets, info, spos, res_mm):
+    """The scans of ``tick_data_from_wire`` from the detections' sorted ``key`` (endpoint * 4 +
+    slot): each endpoint's slots' rows (``searchsorted``), ``scan_layout``, ``scan_detections``
+    and each scan's sensor position (``spos``: every endpoint's). Returns ``sensor_pos, lens,
+    codes, det_pos, payload, owner, ally, slot``."""
+    b = np.searchsorted(key, np.arange(spos.shape[0] * 4 + 1))
+    owner, lo, hi, codes, ally, slot = scan_layout(b, flags, slot_bits, slot_codes, gr_active, gr_code,
+                                                   spos.shape[0] - flags.shape[0])
+    fpos, payload = scan_detections(lo, hi, endpoint, offsets, info, spos, res_mm / 1000.0)
+    owner_pos = np.empty((owner.shape[0], 2))
+    for s in range(owner.shape[0]):
+        owner_pos[s, 0], owner_pos[s, 1] = spos[owner[s], 0], spos[owner[s], 1]
+    return owner_pos, hi - lo, codes, fpos, payload, owner, ally, slot
+
+
+@_jit
 def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits, gr_pos, gr_active,
                 det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, res_mm, status_bits, slot_bits, slot_codes,
                 gr_code):
@@ -626,13 +642,9 @@ def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_contr
     key = np.empty(endpoint.shape[0], dtype=np.int64)
     for q in range(endpoint.shape[0]):
         key[q] = endpoint[q] * 4 + (np.int64(info[q]) & 0x0F)
-    b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
-    owner, lo, hi, codes, ally, slot = scan_layout(b, flags, slot_bits, slot_codes, gr_active, gr_code, n_gr)
-    fpos, payload = scan_detections(lo, hi, endpoint, offsets, info, spos, res_mm / 1000.0)
-    owner_pos = np.empty((owner.shape[0], 2))
-    for s in range(owner.shape[0]):
-        owner_pos[s, 0], owner_pos[s, 1] = spos[owner[s], 0], spos[owner[s], 1]
-    return vpos, vvel, vheading, cols[5].copy(), status, owner_pos, hi - lo, codes, fpos, payload, owner, ally, slot
+    owner_pos, lens, codes, fpos, payload, owner, ally, slot = _scans(key, flags, slot_bits, slot_codes, gr_active,
+                                                                     gr_code, endpoint, offsets, info, spos, res_mm)
+    return vpos, vvel, vheading, cols[5].copy(), status, owner_pos, lens, codes, fpos, payload, owner, ally, slot
 
 
 @_jit
@@ -672,13 +684,9 @@ def wire_view(north, east, vn, ve, yaw, eo, flags, gr_pos, gr_active, det_count,
         spos[g, 0], spos[g, 1] = gr_pos[g, 0], gr_pos[g, 1]
     for i in range(n):
         spos[n_gr + i, 0], spos[n_gr + i, 1] = vpos[i, 0], vpos[i, 1]
-    b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
-    owner, lo, hi, codes, ally, slot = scan_layout(b, flags, slot_bits, slot_codes, gr_active, gr_code, n_gr)
-    fpos, payload = scan_detections(lo, hi, endpoint, offsets, info, spos, res_mm / 1000.0)
-    owner_pos = np.empty((owner.shape[0], 2))
-    for s in range(owner.shape[0]):
-        owner_pos[s, 0], owner_pos[s, 1] = spos[owner[s], 0], spos[owner[s], 1]
-    return True, vpos, vvel, vheading, cols[5].copy(), status, owner_pos, hi - lo, codes, fpos, payload, owner, ally, slot
+    owner_pos, lens, codes, fpos, payload, owner, ally, slot = _scans(key, flags, slot_bits, slot_codes, gr_active,
+                                                                     gr_code, endpoint, offsets, info, spos, res_mm)
+    return True, vpos, vvel, vheading, cols[5].copy(), status, owner_pos, lens, codes, fpos, payload, owner, ally, slot
 
 
 def compile_all() -> None:
