@@ -119,6 +119,9 @@ def threat(
     free = np.flatnonzero(ok)
     if pos.shape[0] == 0 or free.size == 0:
         return out
+    if pos.shape[0] == 1:  # one track: each round below gives it one more drone, so it gets them all
+        out[free] = 0
+        return out
     # compiled: threat values, intercept times, the cost with its hysteresis (the same
     # arithmetic as the array form in tests/policies/test_kernels.py)
     cost = kernels.threat_cost(
@@ -128,6 +131,8 @@ def threat(
     while free.size:  # cover every threat, then double up on the worst
         rows, cols = linear_sum_assignment(cost[free])
         out[free[rows]] = cols
+        if rows.size == free.size:  # every free drone got a track
+            break
         keep = np.ones(free.size, dtype=bool)
         keep[rows] = False
         free = free[keep]

@@ -93,6 +93,7 @@ _NO_FLAGS, _NO_BOOL, _NO_U8 = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=boo
 
 
 _OWN: tuple | None = None
+_TARGET_AT = {84: 13, 54003: 2, 54004: 2, 54005: 4}  # target_system in the hot messages' wire tuples
 _BATCH_IDS = np.array([54002, LOCAL_POSITION_NED, ATTITUDE, 54001, 54000], dtype=np.int64)  # the batch's blocks
 
 
@@ -454,7 +455,7 @@ class Swarm:
         (clients such as MAVSDK send to every peer; mavutil's udpin only to the last one)."""
         msgid, _, _, m = item
         if type(m) is tuple:
-            pos = {84: 13, 54003: 2, 54004: 2, 54005: 4}.get(msgid)
+            pos = _TARGET_AT.get(msgid)
             target = m[pos] if pos is not None else None
         else:
             target = getattr(m, "target_system", None)
