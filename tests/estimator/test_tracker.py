@@ -385,3 +385,35 @@ def test_the_compiled_first_pass_tracks_as_its_steps(scenario, seed, ticks, monk
         results.append((out, vars(tr.stats).copy()))
     monkeypatch.setattr(kernels, "first_pass", real)
     assert results[0] == results[1]
+
+
+@pytest.mark.parametrize("gap_m", [12.0, 3.0, 0.5])
+def test_the_compiled_first_pass_near_an_ally_as_its_steps(gap_m, monkeypatch):
+    """An enemy escorted at ``gap_m``: its detections fall inside the ally's gate while the ally
+    takes its own (what ``near_ally`` keeps from births); the one-call first pass must leave
+    what its steps leave."""
+    from estimator import kernels
+
+    rng = np.random.default_rng(int(gap_m * 10))
+    stream = []
+    for k in range(12):
+        t = float(k)
+        enemy = straight(t)
+        ally = enemy + [gap_m, 0.0]
+        sensor = enemy + [150.0, 150.0]
+        dets = np.vstack((enemy + rng.normal(size=2) * 0.5, ally + rng.normal(size=2) * 0.5))
+        stream.append((t, [scan(t, dets, "drone_radar", sensor=sensor), scan(t, dets[:1] + 1.0, "ground_radar")],
+                       ally[None]))
+    real = kernels.first_pass
+    results = []
+    for fused in (True, False):
+        if not fused:
+            monkeypatch.setattr(kernels, "first_pass", lambda *a: (False,) + real(*a)[1:])
+        tr = Tracker(TrackerConfig(), None)
+        out = []
+        for t, scans, allies in stream:
+            s = tr.step(t, scans, allies)
+            out.append((s.ids.tobytes(), s.pos_m.tobytes(), s.cov.tobytes(), tr.last_detection_track.tobytes()))
+        results.append((out, vars(tr.stats).copy()))
+    monkeypatch.setattr(kernels, "first_pass", real)
+    assert results[0] == results[1]
