@@ -964,13 +964,10 @@ def first_pass(x, p, allies, wide_m2, pos, cov, scan, src, det_track, gate_chi2,
     if not dense_a:
         return False, lam, n_tight, 0, 0, zi, zi, zi
     ally_col, _, _ = assign_pairs(ad, ac, ac, n_col_a, aw, n_det, dense_limit, infeasible)
-    # the tracks' pairs without the friendly detections: their labels checked before anything is marked
-    keep_t = np.ones(td.shape[0], dtype=np.bool_)
-    for q in range(td.shape[0]):
-        keep_t[q] = ally_col[td[q]] < 0
+    # the labels of the tracks' pairs without the friendly detections, checked before anything is marked
     hi, m = 0, 0
     for q in range(td.shape[0]):
-        if keep_t[q]:
+        if ally_col[td[q]] < 0:
             m += 1
             if tc[q] > hi:
                 hi = tc[q]

@@ -20,9 +20,9 @@ import numpy as np
 import torch
 
 from policies import checkpoint, kernels
-from sim_vehicles.geometry import columns
 from policies.drone import flatten, layer_sizes, observe
 from sim_vehicles.config import UserError
+from sim_vehicles.geometry import columns
 
 
 class Expert(Protocol):

@@ -168,6 +168,12 @@ def _clip(x, lo, hi):
 
 
 @_jit
+def _maximum(x, lo):
+    """np.maximum(x, lo) for ``lo`` >= +0: NaN stays NaN, -0.0 gives +0.0."""
+    return x if (x > lo or x != x) else lo
+
+
+@_jit
 def _wrap(x):
     """``geometry.wrap_angle``: numpy's float remainder is Python's (fmod, then the divisor's sign)."""
     return (x + math.pi) % TWO_PI - math.pi
@@ -322,7 +328,7 @@ def observe_rows(rel, vel, with_vel):
     for q in range(m):
         x, y = rel[q, 0], rel[q, 1]
         d = math.sqrt(x * x + y * y)
-        s = d if (d > 1e-6 or d != d) else 1e-6  # np.maximum(d, 1e-6), NaN kept
+        s = _maximum(d, 1e-6)
         out[q, 0] = np.float32(x / s)
         out[q, 1] = np.float32(y / s)
         scales[0, q] = d / 10.0
@@ -377,7 +383,7 @@ def confirmed_tracks(ids, pos, vel, payload, rf, cov, confirmed):
             o_pay[r] = payload[q]
             o_rf[r] = rf[q]
             v = cov[q, 0, 0] + cov[q, 1, 1]
-            o_std[r] = math.sqrt(v) if (v > 0.0 or v != v) else 0.0
+            o_std[r] = math.sqrt(_maximum(v, 0.0))
             r += 1
     return o_ids, o_pos, o_vel, o_pay, o_rf, o_std
 

@@ -50,25 +50,34 @@ SENSORS_PRESENT = (
 )
 
 
+def wire_args(world: World) -> tuple:
+    """The world's arguments of ``kernels.wire_values`` (and the first ones of ``inproc_view``):
+    the allies' state, the ground radars' positions, the tick's detections and sensor table, and
+    the detections' resolution on the wire (the last one)."""
+    a, det = world.allies, world.detections
+    i64 = np.int64
+    res = codec.det_resolution_mm(float(det.sensors.range_m.max()) if len(det.sensors) else 0.0)
+    return (a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.functional, a.radar_on, a.emp_used, a.gcs_controlled,
+            codec.ALLY_BITS, world._gr_pos, np.asarray(det.det_sensor, dtype=i64), det.det_pos_m,
+            np.asarray(det.det_payload, dtype=i64), np.asarray(det.sensors.kind, dtype=i64),
+            np.asarray(det.sensors.owner, dtype=i64), res)
+
+
 def world_wire(world: World, ally_rewards) -> tuple[codec.AllyWire, np.ndarray, np.ndarray, codec.DetWire]:
     """A tick as it crosses the wire: ally telemetry, ground radar positions and activity, detections.
 
-    ``codec.ally_wire`` and ``codec.det_wire`` (against ``f32`` of the radars' positions and
-    ``wire_pos_local`` of the telemetry) in one compiled pass (``kernels.wire_values``; the test
-    of the tick's values holds it to the codec's array formulas)."""
-    a, det = world.allies, world.detections
-    n_gr, n, i64 = world.n_gr, world.n_allies, np.int64
-    res = codec.det_resolution_mm(float(det.sensors.range_m.max()) if len(det.sensors) else 0.0)
-    cols, flags, spos, endpoint, offsets, info = codec.framing_kernels().wire_values(
-        a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.functional, a.radar_on, a.emp_used, a.gcs_controlled,
-        codec.ALLY_BITS, world._gr_pos, np.asarray(det.det_sensor, dtype=i64), det.det_pos_m,
-        np.asarray(det.det_payload, dtype=i64), np.asarray(det.sensors.kind, dtype=i64),
-        np.asarray(det.sensors.owner, dtype=i64), res)
+    The telemetry as float32 keeps it with its status bits, and the detections quantised against
+    the radars' float32 positions and the telemetry's, in one compiled pass
+    (``kernels.wire_values``; the test of the tick's values holds it to the codec's array formulas)."""
+    n_gr, n = world.n_gr, world.n_allies
+    args = wire_args(world)
+    res = args[-1]
+    cols, flags, spos, endpoint, offsets, info = codec.framing_kernels().wire_values(*args)
     allies = codec.AllyWire(north_m=cols[0], east_m=cols[1], vn_m_s=cols[2], ve_m_s=cols[3], yaw_rad=cols[4],
                             eo_rad=cols[5], reward=np.asarray(ally_rewards, dtype=np.float64).copy(), flags=flags)
     dw = codec.DetWire(res_mm=res, endpoint=endpoint, offsets=offsets, info=info,
                        bounds=np.searchsorted(endpoint, np.arange(n_gr + n + 1)))
-    return allies, spos[:n_gr].copy(), det.sensor_active[:n_gr].copy(), dw
+    return allies, spos[:n_gr].copy(), world.detections.sensor_active[:n_gr].copy(), dw
 
 
 @dataclass

@@ -13,6 +13,7 @@ import numpy as np
 from gcs.link.base import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick
 from gcs.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
+from sim_vehicles.vehicles import wire_args
 from sim_vehicles.world import AllyActions, World
 
 
@@ -29,15 +30,8 @@ class InprocLink:
         (``kernels.inproc_view``; tests/gcs/test_protocol_kernels.py holds it to the two)."""
         w = self.world
         assert w is not None
-        a, det = w.allies, w.detections
-        sensors = det.sensors
-        i64 = np.int64
-        res_mm = codec.det_resolution_mm(float(sensors.range_m.max()) if len(sensors) else 0.0)
         pos, vel, heading, eo, state, spos, lens, codes, fpos, payload, owner, ally, slot = codec.framing_kernels().inproc_view(
-            a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.functional, a.radar_on, a.emp_used, a.gcs_controlled,
-            codec.ALLY_BITS, w._gr_pos, det.sensor_active[: w.n_gr], np.asarray(det.det_sensor, dtype=i64),
-            det.det_pos_m, np.asarray(det.det_payload, dtype=i64), np.asarray(sensors.kind, dtype=i64),
-            np.asarray(sensors.owner, dtype=i64), res_mm, STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
+            *wire_args(w), w.detections.sensor_active[: w.n_gr], STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
         dt = w.params.dt_s
         return assemble_tick(w.tick, w.tick * dt, w.n_gr, pos, vel, heading, eo, state, spos, lens, codes, fpos, payload,
                              owner, ally, slot, np.asarray(ally_rewards, dtype=np.float64).astype(float), w.outcome,

@@ -352,21 +352,6 @@ ALLY_BITS = np.array([A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED, A_
                       dtype=np.int64)
 
 
-def ally_wire(pos_m, vel_m_s, heading_rad, eo_rad, reward, functional, radar_on, emp_used, gcs_controlled) -> AllyWire:
-    """The allies' telemetry as it crosses the wire: NED position and velocity, the NED yaw
-    (``heading_to_yaw``) and the EO angle as float32 keeps them, the reward as a double, and the
-    status bits: functional, radar on, EMP used, in the GCS's range, and which sensors are
-    active (the radar if functional and on; EO and RF if functional). One compiled pass
-    (``kernels.ally_telemetry``)."""
-    pos_m = np.asarray(pos_m, dtype=np.float64).reshape(-1, 2)
-    vel_m_s = np.asarray(vel_m_s, dtype=np.float64).reshape(-1, 2)
-    b = [np.asarray(x, dtype=bool) for x in (functional, radar_on, emp_used, gcs_controlled)]
-    cols, flags = framing_kernels().ally_telemetry(pos_m, vel_m_s, np.asarray(heading_rad, dtype=np.float64),
-                                                   np.asarray(eo_rad, dtype=np.float64), *b, ALLY_BITS)
-    return AllyWire(north_m=cols[0], east_m=cols[1], vn_m_s=cols[2], ve_m_s=cols[3], yaw_rad=cols[4], eo_rad=cols[5],
-                    reward=np.asarray(reward, dtype=np.float64).copy(), flags=flags)
-
-
 def wire_pos_local(w: AllyWire) -> np.ndarray:
     """(N, 2) local x east, y north of the wire's NED position."""
     return columns(w.east_m, w.north_m)
@@ -509,6 +494,9 @@ class DetWire:
 
     ``bounds[e]:bounds[e+1]`` are the rows of endpoint ``e`` (ground sensors first, then allies),
     in the sensor order of the world; ``offsets`` are relative to the sensor's wire position.
+    Ground radar ``g`` is sensor row ``g``; ally ``i``'s radar, EO and RF are rows
+    ``n_gr + 3 i + (0, 1, 2)`` and go in slots 0, 1, 2 of that ally's messages
+    (``vehicles.world_wire`` computes them, ``kernels.quantise_detections``).
     """
 
     res_mm: int
@@ -516,23 +504,6 @@ class DetWire:
     offsets: np.ndarray  # (K, 2) int16 (east, north)
     info: np.ndarray  # (K,) uint8
     bounds: np.ndarray  # (n_gr + N + 1,)
-
-
-def det_wire(det_sensor, det_pos_m, det_payload, sensor_kind, sensor_owner, n_gr: int, n_allies: int,
-             gr_pos_wire_m, ally_pos_wire_m, res_mm: int) -> DetWire:
-    """Quantise one tick's detections (a ``Detections``' flat arrays) for the wire.
-
-    Ground radar ``g`` is sensor row ``g``; ally ``i``'s radar, EO and RF are rows
-    ``n_gr + 3 i + (0, 1, 2)`` and go in slots 0, 1, 2 of that ally's messages.
-    """
-    gr = np.asarray(gr_pos_wire_m, dtype=np.float64).reshape(-1, 2)
-    al = np.asarray(ally_pos_wire_m, dtype=np.float64).reshape(-1, 2)
-    endpoint, offsets, info = framing_kernels().quantise_detections(
-        np.asarray(det_sensor, dtype=np.int64), np.asarray(det_pos_m, dtype=np.float64).reshape(-1, 2),
-        np.asarray(det_payload, dtype=np.int64), np.asarray(sensor_kind, dtype=np.int64),
-        np.asarray(sensor_owner, dtype=np.int64), n_gr, np.concatenate((gr, al)), 1000.0 / res_mm)
-    return DetWire(res_mm=res_mm, endpoint=endpoint, offsets=offsets, info=info,
-                   bounds=np.searchsorted(endpoint, np.arange(n_gr + n_allies + 1)))
 
 
 # -- fast framing ----------------------------------------------------------------------------------

@@ -484,7 +484,7 @@ def vehicle_fields(cmd_tick, tick, fire, radar_on, radar_bit, mode, guided, t_s,
 
 @_jit
 def ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, bits):
-    """``codec.ally_wire``'s columns as float32 keeps them (north, east, vn, ve, the NED yaw
+    """``vehicles.world_wire``'s telemetry columns as float32 keeps them (north, east, vn, ve, the NED yaw
     ``wrap(pi/2 - heading)``, the EO angle) and the status bits (``bits``: the values of
     A_FUNCTIONAL, A_RADAR_ON, A_EMP_USED, A_GCS_CONTROLLED, A_RADAR_ACTIVE, A_EO_ACTIVE |
     A_RF_ACTIVE)."""
@@ -515,7 +515,7 @@ def ally_telemetry(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_co
 
 @_jit
 def quantise_detections(det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, n_gr, endpoint_pos, scale):
-    """``codec.det_wire``'s per-detection values: the endpoint (ground sensor ``g`` -> ``g``, an
+    """``vehicles.world_wire``'s per-detection values: the endpoint (ground sensor ``g`` -> ``g``, an
     ally's sensor -> ``n_gr`` + its owner), the offset from the endpoint's wire position in
     int16 units (``quantise_offsets``: ``rint((p - s) * scale)`` clipped to +-32767) and the info
     byte (``det_info``: payload + 1 in the high nibble, the sensor's slot in the low one)."""
@@ -625,8 +625,8 @@ def _scans(key, flags, slot_bits, slot_codes, gr_active, gr_code, endpoint, offs
 
 
 @_jit
-def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits, gr_pos, gr_active,
-                det_sensor, det_pos, det_payload, sensor_kind, sensor_owner, res_mm, status_bits, slot_bits, slot_codes,
+def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits, gr_pos, det_sensor,
+                det_pos, det_payload, sensor_kind, sensor_owner, res_mm, gr_active, status_bits, slot_bits, slot_codes,
                 gr_code):
     """The in-process link's tick (``InprocLink._data``): ``vehicles.world_wire``'s values then
     ``link.base.tick_data_from_wire``'s, in one call: ``ally_telemetry``, the ground radars'
@@ -634,7 +634,6 @@ def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_contr
     slots (``searchsorted``: the world's detections come sorted by sensor, so by endpoint and
     slot), ``scan_layout`` and ``scan_detections``. Returns the view's ``pos, vel, heading, eo,
     status (3, N)`` and the scans' ``sensor_pos, lens, codes, det_pos, payload, owner, ally, slot``."""
-    n, n_gr = pos.shape[0], gr_pos.shape[0]
     cols, flags, spos, endpoint, offsets, info = wire_values(pos, vel, heading, eo, functional, radar_on, emp_used,
                                                              gcs_controlled, ally_bits, gr_pos, det_sensor, det_pos,
                                                              det_payload, sensor_kind, sensor_owner, res_mm)
@@ -723,8 +722,8 @@ def compile_all() -> None:
     quantise_detections(i64[:1], f2, i64[:1], i64[:1], i64[:1], 1, f2, 10.0)
     allies_view(f1, f1, f1, f1, f1, u8[:1], i64[:3])
     scan_layout(i64[:4], u8[:1], i64[:3], i64[:3], b1, 0, 1)
-    inproc_view(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, b1, i64[:1], f2, i64[:1], i64[:1], i64[:1],
-                100, i64[:3], i64[:3], i64[:3], 0)
+    inproc_view(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, i64[:1], f2, i64[:1], i64[:1], i64[:1], 100,
+                b1, i64[:3], i64[:3], i64[:3], 0)
     wire_values(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, i64[:1], f2, i64[:1], i64[:1], i64[:1], 100)
     # the MAVLink link's payloads: fields of read-only records (np.frombuffer of received bytes)
     lp = np.frombuffer(bytes(28), dtype=[("t", "<u4"), ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("vx", "<f4"),

@@ -234,7 +234,7 @@ def test_command_values_are_the_codec_formulas(seed, n, n_gr, flag_kind, v_max, 
 
 
 def _ally_wire_arrays(pos_m, vel_m_s, heading_rad, eo_rad, reward, functional, radar_on, emp_used, gcs_controlled):
-    """``codec.ally_wire`` and its status bits as numpy code (the reference)."""
+    """``world_wire``'s telemetry and its status bits as numpy code (the reference)."""
     functional, radar_on = np.asarray(functional, dtype=bool), np.asarray(radar_on, dtype=bool)
     f = (functional * codec.A_FUNCTIONAL + radar_on * codec.A_RADAR_ON + np.asarray(emp_used, dtype=bool) * codec.A_EMP_USED
          + np.asarray(gcs_controlled, dtype=bool) * codec.A_GCS_CONTROLLED)
@@ -246,7 +246,7 @@ def _ally_wire_arrays(pos_m, vel_m_s, heading_rad, eo_rad, reward, functional, r
 
 
 def _det_wire_arrays(det_sensor, det_pos_m, det_payload, sensor_kind, sensor_owner, n_gr, n_allies, gr_pos, ally_pos, res_mm):
-    """``codec.det_wire`` as numpy code (the reference)."""
+    """``world_wire``'s detections as numpy code (the reference)."""
     det_sensor = np.asarray(det_sensor, dtype=np.int64)
     is_gr = det_sensor < n_gr
     endpoint = np.where(is_gr, det_sensor, n_gr + np.asarray(sensor_owner)[det_sensor])
