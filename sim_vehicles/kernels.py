@@ -174,44 +174,6 @@ def apply_commands(i, tick, value, flags, cmd_tick, values, radar_on, fire, rada
 
 
 @_jit
-def batch_layout(n_gr, parts, size, at, ids):
-    """The packets of a tick's batch, endpoint by endpoint (``n_gr`` radars, then the allies):
-    a radar's head message (block 0), an ally's three (blocks 1, 2, 3), then the endpoint's
-    ``parts[e]`` detection messages (block 4, numbered on across endpoints). Row ``r`` of block
-    ``b`` starts at ``at[b] + r * size[b]`` of the payload buffer. Returns ``endpoint, msgid,
-    pstart, psize`` per packet."""
-    n_ep = parts.shape[0]
-    total = n_gr + 3 * (n_ep - n_gr)
-    for e in range(n_ep):
-        total += parts[e]
-    endpoint = np.empty(total, dtype=np.int64)
-    msgid = np.empty(total, dtype=np.int64)
-    pstart = np.empty(total, dtype=np.int64)
-    psize = np.empty(total, dtype=np.int64)
-    k = 0
-    det_row = 0
-    for e in range(n_ep):
-        if e < n_gr:
-            first, last, row = 0, 1, e
-        else:
-            first, last, row = 1, 4, e - n_gr
-        for b in range(first, last):
-            endpoint[k] = e
-            msgid[k] = ids[b]
-            pstart[k] = at[b] + row * size[b]
-            psize[k] = size[b]
-            k += 1
-        for _ in range(parts[e]):
-            endpoint[k] = e
-            msgid[k] = ids[4]
-            pstart[k] = at[4] + det_row * size[4]
-            psize[k] = size[4]
-            det_row += 1
-            k += 1
-    return endpoint, msgid, pstart, psize
-
-
-@_jit
 def _block_sum(a, lo, n):
     """numpy's sum of at most 128 values (``DOUBLE_pairwise_sum``'s leaves): a plain loop below
     8 values, else 8 running sums combined pairwise, then the tail."""
@@ -503,7 +465,6 @@ def compile_all() -> None:
     count_pairs(f2, f1, b1, f2, b1, b2)
     detect_pairs(f2, f1, f1, f1, f1, b1, f2, b1, b2, f1, f1)
     i1 = np.zeros(2, dtype=np.int64)
-    batch_layout(1, i1, np.ones(5, dtype=np.int64), np.zeros(5, dtype=np.int64), np.zeros(5, dtype=np.int64))
     apply_setpoints(i1, i1, i1, i1, f1, f1, f1, i1, i1, 4, f1, f1, f1, f1, 0.0)
     apply_commands(i1, i1, f1, i1, i1, f1, b1, np.zeros(2, dtype=np.uint8), 1, 30, -np.inf, np.inf)
     place(i1, i1, f1, f1, f1, f2, f2, 1.0, 1.0, i1, 2, 1.0, 1, i1, -1, 0, 1)

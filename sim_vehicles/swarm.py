@@ -20,7 +20,6 @@ the batch's messages). HEARTBEAT, SYS_STATUS, GLOBAL_POSITION_INT flow at wall-t
 
 from __future__ import annotations
 
-import itertools
 import select
 import selectors
 import socket
@@ -36,8 +35,7 @@ from gcs.protocol import codec
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.vehicles import (
-    ATTITUDE, GLOBAL_POSITION_INT, HEARTBEAT, LOCAL_POSITION_NED, SYS_STATUS, AllyAutopilots, Counters, kernels,
-    world_wire,
+    GLOBAL_POSITION_INT, HEARTBEAT, SYS_STATUS, AllyAutopilots, Counters, kernels, wire_args,
 )
 from sim_vehicles.world import World
 
@@ -94,7 +92,6 @@ _NO_FLAGS, _NO_BOOL, _NO_U8 = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=boo
 
 _OWN: tuple | None = None
 _TARGET_AT = {84: 13, 54003: 2, 54004: 2, 54005: 4}  # target_system in the hot messages' wire tuples
-_BATCH_IDS = np.array([54002, LOCAL_POSITION_NED, ATTITUDE, 54001, 54000], dtype=np.int64)  # the batch's blocks
 
 
 def _own_commands(fr: codec.Framer) -> tuple:
@@ -594,27 +591,9 @@ class Swarm:
         per ground radar CUAS_SENSOR_STATE and its CUAS_DETECTIONS, per ally LOCAL_POSITION_NED,
         ATTITUDE, CUAS_ALLY_STATE and its CUAS_DETECTIONS; then the clock's CUAS_TRIAL_STATUS."""
         w = self.world
-        allies, gr_pos, gr_active, det = world_wire(w, ally_rewards)
-        tick = w.tick
-        t_ms = codec.tick_ms(tick, self.dt_s)
-        n_gr, n = w.n_gr, w.n_allies
-        dets, parts = codec.detection_records(tick, det)
-        fr = self.clock.fr
-        blocks = [
-            codec.records(fr, 54002, n_gr, tick=tick, x=gr_pos[:, 0], y=gr_pos[:, 1], heading_rad=w.gr_heading_rad,
-                          active=gr_active, det_parts=parts[:n_gr]),
-            codec.records(fr, LOCAL_POSITION_NED, n, time_boot_ms=t_ms, x=allies.north_m, y=allies.east_m,
-                          z=-codec.FLIGHT_ALT_M, vx=allies.vn_m_s, vy=allies.ve_m_s),
-            codec.records(fr, ATTITUDE, n, time_boot_ms=t_ms, yaw=allies.yaw_rad),
-            codec.records(fr, 54001, n, tick=tick, eo_rad=allies.eo_rad, reward=allies.reward, flags=allies.flags,
-                          det_parts=parts[n_gr:]),
-            dets,
-        ]
-        size = np.array([b.dtype.itemsize for b in blocks], dtype=np.int64)
-        at = np.array([0, *itertools.accumulate(b.nbytes for b in blocks[:-1])], dtype=np.int64)
-        payload = np.concatenate([b.view(np.uint8).reshape(-1) for b in blocks])
-        # packets endpoint by endpoint (radars, then allies): their head messages, then their parts
-        endpoint, msgid, pstart, psize = kernels().batch_layout(n_gr, np.asarray(parts, dtype=np.int64), size, at, _BATCH_IDS)
+        tick, n_gr, n = w.tick, w.n_gr, w.n_allies
+        payload, endpoint, msgid, pstart, psize = codec.batch_payload(
+            self.clock.fr, wire_args(w), tick, self.dt_s, w.gr_heading_rad, w.detections.sensor_active[:n_gr], ally_rewards)
         plan = (self.sensors[:n_gr] + self.allies[:n], endpoint, msgid, payload, pstart, psize)
         status = (54006, (
             request_id, tick, float(reward), self.dt_s, n, n_gr,

@@ -791,6 +791,47 @@ def records(fr: Framer, msgid: int, n: int, **columns) -> np.ndarray:
     return rec
 
 
+# the swarm's batch (``batch_payload``): its five messages and, in that order, the fields it sets
+BATCH_FIELDS = (
+    (54002, (("tick", "u4"), ("x", "f4"), ("y", "f4"), ("heading_rad", "f4"), ("active", "u1"), ("det_parts", "u1"))),
+    (32, (("time_boot_ms", "u4"), ("x", "f4"), ("y", "f4"), ("z", "f4"), ("vx", "f4"), ("vy", "f4"))),
+    (30, (("time_boot_ms", "u4"), ("yaw", "f4"))),
+    (54001, (("tick", "u4"), ("eo_rad", "f4"), ("reward", "f8"), ("flags", "u1"), ("det_parts", "u1"))),
+    (54000, (("tick", "u4"), ("res_mm", "u2"), ("dx", "i2"), ("dy", "i2"), ("part", "u1"), ("parts", "u1"),
+             ("count", "u1"), ("info", "u1"))),
+)
+_BATCH_LAYOUT: tuple | None = None
+
+
+def batch_fields(fr: Framer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``BATCH_FIELDS`` as the dialect lays them out: each message's payload size, its fields'
+    byte offsets (``(5, 8)``) and the message ids; a field of another type than the kernel
+    writes is a dialect that does not match this code (an error)."""
+    global _BATCH_LAYOUT
+    if _BATCH_LAYOUT is None:
+        size, at = np.zeros(5, dtype=np.int64), np.zeros((5, 8), dtype=np.int64)
+        for b, (mid, fields) in enumerate(BATCH_FIELDS):
+            dt = fr.spec(mid).dtype
+            size[b] = dt.itemsize
+            for f, (name, kind) in enumerate(fields):
+                ftype, off = dt.fields[name][:2]
+                if ftype.base != np.dtype("<" + kind) and ftype.base != np.dtype(kind):
+                    raise AssertionError(f"message {mid}: field {name} is {ftype}, the batch writes {kind}")
+                at[b, f] = off
+        _BATCH_LAYOUT = (size, at, np.array([mid for mid, _ in BATCH_FIELDS], dtype=np.int64))
+    return _BATCH_LAYOUT
+
+
+def batch_payload(fr: Framer, args: tuple, tick: int, dt_s: float, gr_heading_rad, gr_active, ally_rewards) -> tuple:
+    """A tick's batch in wire order (``kernels.batch_payload``), from ``vehicles.wire_args``:
+    ``payload, endpoint, msgid, pstart, psize`` for ``frame_batch``. The same payloads as
+    ``records`` of ``world_wire``'s values and ``detection_records`` (the test of the batch)."""
+    size, at, ids = batch_fields(fr)
+    return framing_kernels().batch_payload(
+        *args, int(tick), tick_ms(tick, dt_s), -FLIGHT_ALT_M, np.asarray(gr_heading_rad, dtype=np.float64),
+        np.asarray(gr_active, dtype=np.bool_), np.asarray(ally_rewards, dtype=np.float64), size, at, ids, DET_PER_MSG)
+
+
 def frame_batch(framers: list[Framer], endpoint, msgid, payload, pstart, psize,
                 max_datagram: int = 1400, group=None) -> tuple[bytes, list, list]:
     """Frame packet ``k`` (payload ``payload[pstart[k]:pstart[k] + psize[k]]`` in wire order,

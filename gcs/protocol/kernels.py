@@ -688,6 +688,126 @@ def wire_view(north, east, vn, ve, yaw, eo, flags, gr_pos, gr_active, det_count,
     return True, vpos, vvel, vheading, cols[5].copy(), status, owner_pos, lens, codes, fpos, payload, owner, ally, slot
 
 
+@_jit
+def _put(buf, o, src, n):
+    for j in range(n):
+        buf[o + j] = src[j]
+
+
+@_jit
+def batch_payload(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_controlled, ally_bits, gr_pos, det_sensor,
+                  det_pos, det_payload, sensor_kind, sensor_owner, res_mm, tick, t_ms, alt_z, gr_heading, gr_active,
+                  rewards, size, at, ids, per_msg):
+    """The swarm's batch of one tick (``Swarm._send_batch``) in one pass: ``wire_values``, then
+    every payload in wire order, as ``codec.records`` and ``codec.detection_records`` write
+    them (fields not set are zero), laid out endpoint by endpoint (``n_gr`` radars, then the
+    allies): a radar's CUAS_SENSOR_STATE, an ally's LOCAL_POSITION_NED, ATTITUDE and
+    CUAS_ALLY_STATE, then the endpoint's CUAS_DETECTIONS parts. ``size[b]`` is the payload size
+    of block ``b`` (those five messages, ids ``ids``) and ``at[b, f]`` the byte offset of its
+    ``f``-th field (``codec.batch_fields``). Returns ``payload, endpoint, msgid, pstart, psize``:
+    packet ``k`` is ``payload[pstart[k]:pstart[k] + psize[k]]``, sent by ``endpoint[k]``."""
+    n, n_gr = pos.shape[0], gr_pos.shape[0]
+    n_ep = n_gr + n
+    cols, flags, spos, endpoint_d, offsets, info = wire_values(pos, vel, heading, eo, functional, radar_on, emp_used,
+                                                               gcs_controlled, ally_bits, gr_pos, det_sensor, det_pos,
+                                                               det_payload, sensor_kind, sensor_owner, res_mm)
+    # each endpoint's detections (the world's come sorted by sensor, so by endpoint) and parts
+    bounds = np.zeros(n_ep + 1, dtype=np.int64)
+    for q in range(endpoint_d.shape[0]):
+        bounds[endpoint_d[q] + 1] += 1
+    parts = np.empty(n_ep, dtype=np.int64)
+    first = np.empty(n_ep, dtype=np.int64)
+    total = 0
+    for e in range(n_ep):
+        c = bounds[e + 1]
+        bounds[e + 1] = bounds[e] + c
+        parts[e] = (c + per_msg - 1) // per_msg
+        first[e] = total
+        total += parts[e]
+    # the blocks: radars' heads, the allies' three, the detections
+    base = np.empty(5, dtype=np.int64)
+    base[0] = 0
+    base[1] = n_gr * size[0]
+    base[2] = base[1] + n * size[1]
+    base[3] = base[2] + n * size[2]
+    base[4] = base[3] + n * size[3]
+    payload = np.zeros(base[4] + total * size[4], dtype=np.uint8)
+    scratch = np.zeros(8, dtype=np.uint8)
+    s_f4, s_f8 = scratch.view(np.float32), scratch.view(np.float64)
+    s_u4, s_u2, s_i2 = scratch.view(np.uint32), scratch.view(np.uint16), scratch.view(np.int16)
+    for g in range(n_gr):
+        o = base[0] + g * size[0]
+        s_u4[0] = tick
+        _put(payload, o + at[0, 0], scratch, 4)
+        s_f4[0] = gr_pos[g, 0]
+        _put(payload, o + at[0, 1], scratch, 4)
+        s_f4[0] = gr_pos[g, 1]
+        _put(payload, o + at[0, 2], scratch, 4)
+        s_f4[0] = gr_heading[g]
+        _put(payload, o + at[0, 3], scratch, 4)
+        payload[o + at[0, 4]] = 1 if gr_active[g] else 0
+        payload[o + at[0, 5]] = parts[g]
+    for i in range(n):
+        o = base[1] + i * size[1]  # LOCAL_POSITION_NED
+        s_u4[0] = t_ms
+        _put(payload, o + at[1, 0], scratch, 4)
+        for f, v in ((1, cols[0, i]), (2, cols[1, i]), (3, alt_z), (4, cols[2, i]), (5, cols[3, i])):
+            s_f4[0] = v
+            _put(payload, o + at[1, f], scratch, 4)
+        o = base[2] + i * size[2]  # ATTITUDE
+        s_u4[0] = t_ms
+        _put(payload, o + at[2, 0], scratch, 4)
+        s_f4[0] = cols[4, i]
+        _put(payload, o + at[2, 1], scratch, 4)
+        o = base[3] + i * size[3]  # CUAS_ALLY_STATE
+        s_u4[0] = tick
+        _put(payload, o + at[3, 0], scratch, 4)
+        s_f4[0] = cols[5, i]
+        _put(payload, o + at[3, 1], scratch, 4)
+        s_f8[0] = rewards[i]
+        _put(payload, o + at[3, 2], scratch, 8)
+        payload[o + at[3, 3]] = flags[i]
+        payload[o + at[3, 4]] = parts[n_gr + i]
+    for e in range(n_ep):  # CUAS_DETECTIONS: the heads of each endpoint's parts
+        c = bounds[e + 1] - bounds[e]
+        for j in range(parts[e]):
+            o = base[4] + (first[e] + j) * size[4]
+            s_u4[0] = tick
+            _put(payload, o + at[4, 0], scratch, 4)
+            s_u2[0] = res_mm
+            _put(payload, o + at[4, 1], scratch, 2)
+            payload[o + at[4, 4]] = j
+            payload[o + at[4, 5]] = parts[e]
+            payload[o + at[4, 6]] = min(per_msg, c - per_msg * j)
+    for q in range(endpoint_d.shape[0]):  # and their rows
+        e = endpoint_d[q]
+        j = q - bounds[e]
+        o = base[4] + (first[e] + j // per_msg) * size[4]
+        col = j % per_msg
+        s_i2[0] = offsets[q, 0]
+        _put(payload, o + at[4, 2] + 2 * col, scratch, 2)
+        s_i2[0] = offsets[q, 1]
+        _put(payload, o + at[4, 3] + 2 * col, scratch, 2)
+        payload[o + at[4, 7] + col] = info[q]
+    # the packets, endpoint by endpoint: the head messages, then the detection parts
+    m = n_gr + 3 * n + total
+    endpoint, msgid = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    pstart, psize = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    k = 0
+    for e in range(n_ep):
+        if e < n_gr:
+            lo, hi, row = 0, 1, e
+        else:
+            lo, hi, row = 1, 4, e - n_gr
+        for b in range(lo, hi):
+            endpoint[k], msgid[k], pstart[k], psize[k] = e, ids[b], base[b] + row * size[b], size[b]
+            k += 1
+        for j in range(parts[e]):
+            endpoint[k], msgid[k], pstart[k], psize[k] = e, ids[4], base[4] + (first[e] + j) * size[4], size[4]
+            k += 1
+    return payload, endpoint, msgid, pstart, psize
+
+
 def compile_all() -> None:
     """Compile (or load from the cache) every kernel with the argument types the codec uses."""
     u8, i64 = np.zeros(64, dtype=np.uint8), np.zeros(4, dtype=np.int64)
@@ -725,6 +845,9 @@ def compile_all() -> None:
     inproc_view(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, i64[:1], f2, i64[:1], i64[:1], i64[:1], 100,
                 b1, i64[:3], i64[:3], i64[:3], 0)
     wire_values(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, i64[:1], f2, i64[:1], i64[:1], i64[:1], 100)
+    batch_payload(f2, f2, f1, f1, b1, b1, b1, b1, i64[:4].repeat(2)[:6], f2, i64[:1], f2, i64[:1], i64[:1], i64[:1], 100,
+                  1, 1, -50.0, f1, b1, f1, i64[:4].repeat(2)[:5], np.zeros((5, 8), dtype=np.int64), i64[:4].repeat(2)[:5],
+                  DET_PER_MSG)
     # the MAVLink link's payloads: fields of read-only records (np.frombuffer of received bytes)
     lp = np.frombuffer(bytes(28), dtype=[("t", "<u4"), ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("vx", "<f4"),
                                          ("vy", "<f4"), ("vz", "<f4")])

@@ -286,16 +286,10 @@ def _tick_data_arrays(tick, dt_s, allies, gr_pos_m, gr_active, det):
     return view, (codes, spos_all.take(owner, axis=0), hi - lo, fpos, codec.info_payload(det.info[rows]), ids)
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
-@given(scenario=st.sampled_from(["decoy", "default", "overloaded"]), seed=st.integers(0, 10**6), ticks=st.integers(0, 6),
-       scramble=st.booleans())
-def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
-    """A world's tick through ``world_wire`` and ``tick_data_from_wire`` (both links build what
-    the GCS sees with them), against the numpy formulations, bit for bit; ``scramble`` sets
-    random status bits and radar activity (what a third-party vehicle could claim)."""
-    from gcs.link.base import tick_data_from_wire
+def _stepped_world(scenario: str, seed: int, ticks: int, scramble: bool):
+    """A world after ``ticks`` random ticks, its allies' rewards and the generator; ``scramble``
+    sets random status bits and moves some detections far beyond the int16 offsets' reach."""
     from sim_vehicles.scenario import load_scenario
-    from sim_vehicles.vehicles import world_wire
     from sim_vehicles.world import AllyActions, World
 
     w = World(load_scenario(scenario), seed=seed)
@@ -307,13 +301,27 @@ def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
         act.heading_rate[:], act.radar_on[:] = g.uniform(-1, 1, w.n_allies), g.random(w.n_allies) < 0.7
         r = w.step(act)
     rewards = g.normal(size=w.n_allies) if r is None else r.ally_rewards
-    if scramble:  # any mix of status bits, and detections far beyond the int16 offsets' reach
+    if scramble:
         for k in ("functional", "radar_on", "emp_used", "gcs_controlled"):
             setattr(w.allies, k, g.random(w.n_allies) < 0.5)
         pos = w.detections.det_pos_m.copy()
         far = g.random(pos.shape[0]) < 0.1
         pos[far] += g.choice([-1e6, 1e6], size=(int(far.sum()), 2))
         w.detections = dataclasses.replace(w.detections, det_pos_m=pos)
+    return w, rewards, g
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(scenario=st.sampled_from(["decoy", "default", "overloaded"]), seed=st.integers(0, 10**6), ticks=st.integers(0, 6),
+       scramble=st.booleans())
+def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
+    """A world's tick through ``world_wire`` and ``tick_data_from_wire`` (both links build what
+    the GCS sees with them), against the numpy formulations, bit for bit; ``scramble`` sets
+    random status bits and radar activity (what a third-party vehicle could claim)."""
+    from gcs.link.base import tick_data_from_wire
+    from sim_vehicles.vehicles import world_wire
+
+    w, rewards, g = _stepped_world(scenario, seed, ticks, scramble)
     aw, gr_pos, gr_active, dw = world_wire(w, rewards)
     a = w.allies
     ref = _ally_wire_arrays(a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, rewards, a.functional, a.radar_on, a.emp_used,
@@ -356,6 +364,60 @@ def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
     for got, want in zip((got_codes, got_spos, got_lens, got_fpos, got_fpay), (codes, spos, lens, fpos, fpay)):
         _same(got, want)
     assert [s.sensor_id for s in td.scans] == ids
+
+
+def _records_batch(w, rewards, fr):
+    """The swarm's batch as it was built before its one pass (the reference): ``world_wire``,
+    ``detection_records`` and one ``records`` array per message, joined block by block, and
+    the packets endpoint by endpoint (a radar's head, an ally's three, then the endpoint's
+    detection parts)."""
+    from sim_vehicles.vehicles import world_wire
+
+    allies, gr_pos, gr_active, det = world_wire(w, rewards)
+    tick, n_gr, n = w.tick, w.n_gr, w.n_allies
+    t_ms = codec.tick_ms(tick, w.params.dt_s)
+    dets, parts = codec.detection_records(tick, det)
+    blocks = [
+        codec.records(fr, 54002, n_gr, tick=tick, x=gr_pos[:, 0], y=gr_pos[:, 1], heading_rad=w.gr_heading_rad,
+                      active=gr_active, det_parts=parts[:n_gr]),
+        codec.records(fr, 32, n, time_boot_ms=t_ms, x=allies.north_m, y=allies.east_m, z=-codec.FLIGHT_ALT_M,
+                      vx=allies.vn_m_s, vy=allies.ve_m_s),
+        codec.records(fr, 30, n, time_boot_ms=t_ms, yaw=allies.yaw_rad),
+        codec.records(fr, 54001, n, tick=tick, eo_rad=allies.eo_rad, reward=allies.reward, flags=allies.flags,
+                      det_parts=parts[n_gr:]),
+        dets,
+    ]
+    at = np.cumsum([0] + [b.nbytes for b in blocks])
+    ids = [54002, 32, 30, 54001, 54000]
+    packets, det_row = [], 0
+    for e in range(n_gr + n):
+        heads = [(0, e)] if e < n_gr else [(1, e - n_gr), (2, e - n_gr), (3, e - n_gr)]
+        for b, row in heads + [(4, None)] * int(parts[e]):
+            if row is None:
+                row, det_row = det_row, det_row + 1
+            size = blocks[b].dtype.itemsize
+            packets.append((e, ids[b], int(at[b]) + row * size, size))
+    return np.concatenate([b.view(np.uint8).reshape(-1) for b in blocks]), packets
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(scenario=st.sampled_from(["decoy", "default", "overloaded"]), seed=st.integers(0, 10**6), ticks=st.integers(0, 6),
+       scramble=st.booleans())
+def test_the_swarm_batch_is_the_records_of_world_wire(scenario, seed, ticks, scramble):
+    """``codec.batch_payload``'s one pass gives the payloads and packets the swarm built from
+    ``world_wire``'s values with ``records`` and ``detection_records``, byte for byte."""
+    from sim_vehicles.vehicles import wire_args
+
+    w, rewards, g = _stepped_world(scenario, seed, ticks, scramble)
+    if scramble:
+        w.gr_heading_rad = g.uniform(-10, 10, w.n_gr)
+        w.detections = dataclasses.replace(w.detections, sensor_active=g.random(len(w.detections.sensor_active)) < 0.5)
+    fr = _framer()
+    want, packets = _records_batch(w, rewards, fr)
+    payload, endpoint, msgid, pstart, psize = codec.batch_payload(
+        fr, wire_args(w), w.tick, w.params.dt_s, w.gr_heading_rad, w.detections.sensor_active[: w.n_gr], rewards)
+    assert payload.tobytes() == want.tobytes()
+    assert list(zip(endpoint.tolist(), msgid.tolist(), pstart.tolist(), psize.tolist())) == packets
 
 
 def test_a_command_wire_of_mismatched_arrays_is_refused():
