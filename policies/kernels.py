@@ -318,6 +318,38 @@ def transition_rows(has_target, functional, target_id, fired, rel_t, track_ids, 
 
 
 @_jit
+def target_rows(ok, rows, t_pos, t_vel, t_ids, a_pos):
+    """``DecisionStack.act``'s targets: ``has = ok & (rows >= 0)``; for those drones the
+    target track's position less the drone's, its velocity and its id (zeros and -1 for the
+    others, and for every drone when there are no tracks); and the rows ``idx`` of those drones
+    with their relative positions and velocities. Returns ``has, rel, vel, target_id, idx,
+    rel[idx], vel[idx]``."""
+    n, k = ok.shape[0], t_ids.shape[0]
+    has = np.empty(n, dtype=np.bool_)
+    rel, vel = np.zeros((n, 2)), np.zeros((n, 2))
+    target_id = np.full(n, -1, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        has[i] = ok[i] and rows[i] >= 0
+        if has[i]:
+            m += 1
+            if k:
+                r = rows[i]
+                rel[i, 0], rel[i, 1] = t_pos[r, 0] - a_pos[i, 0], t_pos[r, 1] - a_pos[i, 1]
+                vel[i, 0], vel[i, 1] = t_vel[r, 0], t_vel[r, 1]
+                target_id[i] = t_ids[r]
+    idx = np.empty(m, dtype=np.int64)
+    rel_i, vel_i = np.empty((m, 2)), np.empty((m, 2))
+    q = 0
+    for i in range(n):
+        if has[i]:
+            idx[q] = i
+            rel_i[q, 0], rel_i[q, 1], vel_i[q, 0], vel_i[q, 1] = rel[i, 0], rel[i, 1], vel[i, 0], vel[i, 1]
+            q += 1
+    return has, rel, vel, target_id, idx, rel_i, vel_i
+
+
+@_jit
 def observe_rows(rel, vel, with_vel):
     """``drone.observe`` before numpy's ``tanh``: the rows (M, 5 or 7, float32) with the
     direction ``(dx, dy) / max(d, 1e-6)`` and the velocity / 10 m/s filled, and the float64
@@ -360,6 +392,32 @@ def ring_add(sel, obs, act, rew, rew_h, next_obs, done, b_obs, b_act, b_rew, b_r
         b_done[r] = np.float32(done[q])
         m += 1
     return m
+
+
+@_jit
+def ring_gather(idx_h, idx_a, h_obs, h_act, h_rew, h_rew_h, h_next, h_done, a_obs, a_act, a_rew, a_rew_h, a_next,
+                a_done):
+    """``learner.sample_batch``'s batch: the rows ``idx_h`` of one buffer (B_H) then the rows
+    ``idx_a`` of the other (B_A), field by field as ``Buffer.get`` and ``np.concatenate``
+    give them. Returns ``obs, act, rew, rew_h, next_obs, done``."""
+    n_h, n = idx_h.shape[0], idx_h.shape[0] + idx_a.shape[0]
+    obs, nxt = np.empty((n, h_obs.shape[1]), dtype=np.float32), np.empty((n, h_obs.shape[1]), dtype=np.float32)
+    act = np.empty((n, h_act.shape[1]), dtype=np.float32)
+    rew, rew_h, done = np.empty(n, dtype=np.float32), np.empty(n, dtype=np.float32), np.empty(n, dtype=np.float32)
+    for q in range(n):
+        if q < n_h:
+            r = idx_h[q]
+            s_obs, s_act, s_rew, s_rew_h, s_next, s_done = h_obs, h_act, h_rew, h_rew_h, h_next, h_done
+        else:
+            r = idx_a[q - n_h]
+            s_obs, s_act, s_rew, s_rew_h, s_next, s_done = a_obs, a_act, a_rew, a_rew_h, a_next, a_done
+        for c in range(obs.shape[1]):
+            obs[q, c] = s_obs[r, c]
+            nxt[q, c] = s_next[r, c]
+        for c in range(act.shape[1]):
+            act[q, c] = s_act[r, c]
+        rew[q], rew_h[q], done[q] = s_rew[r], s_rew_h[r], s_done[r]
+    return obs, act, rew, rew_h, nxt, done
 
 
 @_jit
@@ -453,8 +511,10 @@ def compile_all() -> None:
     transition_rows(b, b, i, b, f2, i.copy(), f2, f2, f2, i.copy(), True, True, 2.0, 10.0, e)
     confirmed_tracks(i, f2, f2, i, b, np.zeros((3, 4, 4)), b)
     observe_rows(f2, f2, True)
+    target_rows(b, i, f2, f2, i, f2)
     o32, a32, r32 = np.zeros((3, 5), dtype=np.float32), np.zeros((3, 3), dtype=np.float32), np.zeros(3, dtype=np.float32)
     ring_add(b, o32, a32, e, e, o32, r32, o32, a32, r32, r32.copy(), o32.copy(), r32.copy(), 0, 3)
+    ring_gather(i[:1] * 0, i[:0], o32, a32, r32, r32, o32, r32, o32, a32, r32, r32, o32, r32)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(18, dtype=np.float32), np.array([5, 3], dtype=np.int64))
 
 

@@ -450,21 +450,23 @@ def _flattened(sd: dict[str, Any], params: list[torch.nn.Parameter]) -> dict[str
     return {"state": state, "param_groups": [{**group, "params": [0]}]}
 
 
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+
+
 def sample_batch(rng: np.random.Generator, b_h: Buffer, b_a: Buffer, n: int, advice: float) -> tuple[dict, np.ndarray]:
     """Step 2: each row from B_H with probability ``advice`` (from B_A when B_H is empty, and back)."""
     n_h = int(rng.binomial(n, advice)) if len(b_h) else 0
     if len(b_a) == 0:
         n_h = n
     n_a = n - n_h
-    parts, human = [], []
-    if n_h:
-        parts.append(b_h.get(rng.integers(0, len(b_h), size=n_h)))
-        human.append(np.ones(n_h, dtype=bool))
-    if n_a:
-        parts.append(b_a.get(rng.integers(0, len(b_a), size=n_a)))
-        human.append(np.zeros(n_a, dtype=bool))
-    batch = {k: np.concatenate([p[k] for p in parts]) for k in Buffer.FIELDS}
-    return batch, np.concatenate(human)
+    idx_h = rng.integers(0, len(b_h), size=n_h) if n_h else _NO_ROWS
+    idx_a = rng.integers(0, len(b_a), size=n_a) if n_a else _NO_ROWS
+    # the rows gathered in one pass (kernels.ring_gather: Buffer.get's, B_H's first)
+    cols = kernels.ring_gather(idx_h, idx_a, b_h.obs, b_h.act, b_h.rew, b_h.rew_h, b_h.next_obs, b_h.done,
+                               b_a.obs, b_a.act, b_a.rew, b_a.rew_h, b_a.next_obs, b_a.done)
+    human = np.zeros(n, dtype=bool)
+    human[:n_h] = True
+    return dict(zip(Buffer.FIELDS, cols)), human
 
 
 # -- the run directory -------------------------------------------------------------------------

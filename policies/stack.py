@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.link.base import TickData
+from policies import kernels
 from policies.drone import DroneRules, RuleParams, fast_clip, from_command, observe, station_motion
 from policies.supervision import Source, Supervisor
 from policies.tactics import Tactic, ThreatParams
@@ -129,25 +130,21 @@ class DecisionStack:
         # tactics, then supervision of the assignment
         ai_rows = self.tactic.assign(allies.pos_m, ok, tracks)
         rows, assign_src = self.supervisor.assignment(ai_rows, tracks.ids)
-        has = ok & (rows >= 0)
-        r = np.maximum(rows, 0)
-        rel = np.zeros((n, 2))
-        vel = np.zeros((n, 2))
-        if len(tracks):
-            rel[has] = tracks.pos_m[r[has]] - allies.pos_m[has]
-            vel[has] = tracks.vel_m_s[r[has]]
-        target_id = np.where(has, tracks.ids[r] if len(tracks) else -1, -1)
+        f = np.ascontiguousarray
+        has, rel, vel, target_id, idx, rel_i, vel_i = kernels.target_rows(
+            f(ok, dtype=bool), f(rows, dtype=np.int64), f(tracks.pos_m, dtype=float).reshape(-1, 2),
+            f(tracks.vel_m_s, dtype=float).reshape(-1, 2), f(tracks.ids, dtype=np.int64),
+            f(allies.pos_m, dtype=float).reshape(-1, 2))
 
         # drone layer: AI motion for drones with a target, station keeping for the others
         ai_motion = station_motion(allies.pos_m, p.p_gc_m, self.rules.prm.station_radius_m, p.v_sr_max_m_s, p.dt_s)
-        idx = np.flatnonzero(has)
         obs = np.zeros((n, 7 if self.obs_velocity else 5), dtype=np.float32)
         if idx.size:
-            obs[idx] = obs_rows = observe(rel[idx], vel[idx] if self.obs_velocity else None)
+            obs[idx] = obs_rows = observe(rel_i, vel_i if self.obs_velocity else None)
             if getattr(self.ai, "obs_velocity", None) == self.obs_velocity and hasattr(self.ai, "act_observed"):
                 cmd = self.ai.act_observed(obs_rows)  # the actor's own observation: computed once
             else:
-                cmd = np.asarray(self.ai.act(rel[idx], vel[idx]), dtype=float)
+                cmd = np.asarray(self.ai.act(rel_i, vel_i), dtype=float)
             if noise is not None:
                 cmd = cmd + np.asarray(noise, dtype=float)[idx]
             ai_motion[idx] = cmd

@@ -413,3 +413,42 @@ def test_observation_as_the_array_code(seed, m, with_vel):
         got, ref = observe(rel, vel), observe_arrays(rel, vel)
     assert got.dtype == ref.dtype and got.shape == ref.shape
     assert got.tobytes() == ref.tobytes()
+
+
+def target_rows_arrays(ok, rows, tracks, ally_pos_m):
+    """``DecisionStack.act``'s targets as numpy code (the reference of ``kernels.target_rows``)."""
+    n = ok.shape[0]
+    has = ok & (rows >= 0)
+    r = np.maximum(rows, 0)
+    rel, vel = np.zeros((n, 2)), np.zeros((n, 2))
+    if len(tracks):
+        rel[has] = tracks.pos_m[r[has]] - ally_pos_m[has]
+        vel[has] = tracks.vel_m_s[r[has]]
+    target_id = np.where(has, tracks.ids[r] if len(tracks) else -1, -1)
+    idx = np.flatnonzero(has)
+    return has, rel, vel, target_id, idx, rel[idx], vel[idx]
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(0, 12), k=st.integers(0, 6))
+def test_target_rows_as_the_array_code(seed, n, k):
+    """Drones not ok, drones without a row, no tracks at all (rows may still claim one, as an
+    operator's order can), -0.0, NaN and infinite positions."""
+    from policies import kernels
+
+    g = np.random.default_rng(seed)
+    tracks = TrackArrays(ids=g.permutation(50)[:k].astype(np.int64), pos_m=g.normal(size=(k, 2)) * 1e3,
+                         vel_m_s=g.normal(size=(k, 2)) * 5, payload=np.zeros(k, dtype=np.int64),
+                         gcs_controlled=np.zeros(k, dtype=bool))
+    ally = g.normal(size=(n, 2)) * 1e3
+    for a in (ally, tracks.pos_m, tracks.vel_m_s):
+        if a.size:
+            a[g.random(a.shape) < 0.05] = -0.0
+            a[g.random(a.shape) < 0.03] = g.choice([np.nan, np.inf, -np.inf])
+    ok = g.random(n) < 0.8
+    rows = g.integers(-1, max(k, 1), n).astype(np.int64)
+    got = kernels.target_rows(ok, rows, tracks.pos_m, tracks.vel_m_s, tracks.ids, ally)
+    with np.errstate(invalid="ignore"):
+        want = target_rows_arrays(ok, rows, tracks, ally)
+    for a, b in zip(got, want):
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()

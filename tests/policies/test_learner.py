@@ -110,6 +110,50 @@ def test_sample_batch_draws_from_b_h_with_the_advice_probability():
     assert not human0.any()
 
 
+def _sample_batch_by_get(rng, b_h, b_a, n, advice):
+    """``sample_batch`` as ``Buffer.get`` and ``np.concatenate`` (the reference of its one pass)."""
+    n_h = int(rng.binomial(n, advice)) if len(b_h) else 0
+    if len(b_a) == 0:
+        n_h = n
+    parts, human = [], []
+    if n_h:
+        parts.append(b_h.get(rng.integers(0, len(b_h), size=n_h)))
+        human.append(np.ones(n_h, dtype=bool))
+    if n - n_h:
+        parts.append(b_a.get(rng.integers(0, len(b_a), size=n - n_h)))
+        human.append(np.zeros(n - n_h, dtype=bool))
+    return {k: np.concatenate([p[k] for p in parts]) for k in Buffer.FIELDS}, np.concatenate(human)
+
+
+@pytest.mark.parametrize("n_h_rows, n_a_rows, advice", [(0, 40, 0.3), (40, 0, 0.3), (7, 40, 0.0), (7, 40, 1.0),
+                                                        (30, 45, 0.2), (1, 1, 0.5)])
+def test_sample_batch_is_the_rows_buffer_get_gives(n_h_rows, n_a_rows, advice):
+    """The batch's one pass (``kernels.ring_gather``) gives ``Buffer.get``'s rows, B_H's first,
+    from the same draws of the generator, which it leaves in the same state; the buffers hold
+    random rows, NaN and -0.0 among them, across the ring's wrap."""
+    g = np.random.default_rng(n_h_rows * 100 + n_a_rows)
+    bufs = []
+    for m in (n_h_rows, n_a_rows):
+        b = Buffer(32, 5)
+        for lo in range(0, m, 9):  # in chunks: more rows than the capacity wrap the ring
+            k = min(9, m - lo)
+            obs = g.normal(size=(k, 5))
+            obs[g.random((k, 5)) < 0.05] = np.nan
+            obs[g.random((k, 5)) < 0.05] = -0.0
+            b.add(obs=obs, act=g.normal(size=(k, 3)), rew=g.normal(size=k), rew_h=g.normal(size=k),
+                  next_obs=g.normal(size=(k, 5)), done=(g.random(k) < 0.3).astype(float))
+        bufs.append(b)
+    for n in (1, 5, 128):
+        r1, r2 = np.random.default_rng(n), np.random.default_rng(n)
+        got, human = sample_batch(r1, *bufs, n, advice)
+        want, want_human = _sample_batch_by_get(r2, *bufs, n, advice)
+        assert np.array_equal(human, want_human)
+        for k in Buffer.FIELDS:
+            assert got[k].dtype == want[k].dtype and got[k].shape == want[k].shape, k
+            assert got[k].tobytes() == want[k].tobytes(), k
+        assert r1.random() == r2.random()
+
+
 def test_ring_buffer_wraps():
     b = Buffer(4, 5)
     for v in range(6):
