@@ -872,6 +872,35 @@ def lsap(cost):
 
 
 @_jit
+def assign_rounds(cost, free):
+    """The rows ``free`` of ``cost`` assigned in rounds, each ``lsap`` of the rows still free,
+    until every one has a column: every column covered, then doubled up (the tactics' threat
+    assignment). Returns ``ok`` (False when a cost is not finite: ``lsap`` is for finite costs,
+    nothing is assigned) and the column of each row of ``cost`` (-1 for the rows not in ``free``)."""
+    out = np.full(cost.shape[0], -1, dtype=_I64)
+    for q in range(free.shape[0]):
+        for j in range(cost.shape[1]):
+            if not np.isfinite(cost[free[q], j]):
+                return False, out
+    f = free.copy()
+    while f.shape[0]:
+        sub = np.empty((f.shape[0], cost.shape[1]))
+        for q in range(f.shape[0]):
+            for j in range(cost.shape[1]):
+                sub[q, j] = cost[f[q], j]
+        rows, cols = lsap(sub)
+        for q in range(rows.shape[0]):
+            out[f[rows[q]]] = cols[q]
+        if rows.shape[0] == f.shape[0] or rows.shape[0] == 0:
+            break
+        keep = np.ones(f.shape[0], dtype=np.bool_)
+        for q in range(rows.shape[0]):
+            keep[rows[q]] = False
+        f = f[keep]
+    return True, out
+
+
+@_jit
 def _solve_dense(ri, ci, w, nr, nc, infeasible):
     """Rows and columns (labels ``0..nr-1``, ``0..nc-1``) of the min-cost matching of the pairs
     ``(ri, ci)`` of costs ``w``: a dense matrix (``infeasible`` off the pairs; the cheapest of
@@ -1371,6 +1400,7 @@ def compile_all() -> None:
     on_tracks(i, fr[0], b, tight, tight.size)
     birth_clusters(f2, f3, i, 16.0)
     lsap(np.ones((2, 3)))
+    assign_rounds(np.ones((3, 2)), np.arange(3))
     rescue_pairs(x, p, i, 1.0, f2, f3, i, i, 16.0)
     assign_pairs(i, i, i, 1, np.zeros(3), 3, 100, 1e9)
     first_pass(x, p, f2, 400.0, f2, f3, i, i, i.copy(), 16.0, 9.0, 3, -2, 100, 1e9)

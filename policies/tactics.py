@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from estimator import kernels as estimator_kernels
 from policies import kernels
 from policies.tracks import TrackArrays
 
@@ -128,7 +129,12 @@ def threat(
         ally, pos, vel, np.ascontiguousarray(tracks.payload, dtype=np.int64), cur, float(speed_m_s),
         float(p_ra_m[0]), float(p_ra_m[1]), float(r_ra_m), prm.t_ref_s, prm.v_min_m_s, prm.late_penalty_s,
         prm.threat_weight_s, prm.hysteresis_s, prm.hysteresis_frac, prm.unknown_payload)
-    while free.size:  # cover every threat, then double up on the worst
+    # cover every threat, then double up on the worst: rounds of assignments of the drones
+    # still free, compiled (estimator.kernels.assign_rounds: scipy's algorithm, the same pairs)
+    ok, rounds = estimator_kernels.assign_rounds(cost, free)
+    if ok:
+        return rounds
+    while free.size:  # a cost that is not finite: scipy's, which refuses what it cannot assign
         rows, cols = linear_sum_assignment(cost[free])
         out[free[rows]] = cols
         if rows.size == free.size:  # every free drone got a track

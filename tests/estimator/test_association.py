@@ -154,6 +154,45 @@ def test_the_compiled_solver_gives_scipys_solution(seed, nr, nc, ties, repeats, 
     assert a.tolist() == c.tolist() and b.tolist() == d.tolist()
 
 
+def _rounds_by_scipy(cost, free):
+    """The threat assignment's rounds as ``policies.tactics.threat`` wrote them with scipy."""
+    out = np.full(cost.shape[0], -1, dtype=np.int64)
+    while free.size:
+        rows, cols = linear_sum_assignment(cost[free])
+        out[free[rows]] = cols
+        if rows.size == free.size:
+            break
+        keep = np.ones(free.size, dtype=bool)
+        keep[rows] = False
+        free = free[keep]
+    return out
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), nr=st.integers(1, 12), nc=st.integers(1, 6), ties=st.booleans(),
+       repeats=st.booleans(), frac_free=st.floats(0.0, 1.0))
+def test_the_compiled_rounds_are_scipys_rounds(seed, nr, nc, ties, repeats, frac_free):
+    """``assign_rounds``: more rows than columns take several rounds; ties and identical rows
+    decided as scipy decides them; a cost that is not finite in a free row refuses the lot (its
+    caller then asks scipy), and one in a row that is not free is never read."""
+    rng = np.random.default_rng(seed)
+    m = rng.uniform(0, 10, (nr, nc)) * 10.0 ** rng.integers(0, 5)
+    if ties:
+        m = np.round(m)
+    if repeats:
+        m = m[rng.integers(0, max(1, nr // 2), size=nr)]
+    free = np.flatnonzero(rng.random(nr) < frac_free)
+    blocked = np.setdiff1d(np.arange(nr), free)
+    if blocked.size:
+        m[blocked[0], rng.integers(0, nc)] = rng.choice([np.nan, np.inf])
+    ok, got = kernels.assign_rounds(m, free)
+    assert ok and got.tolist() == _rounds_by_scipy(m, free).tolist()
+    if free.size:
+        m[free[-1], rng.integers(0, nc)] = rng.choice([np.nan, np.inf, -np.inf])
+        ok, got = kernels.assign_rounds(m, free)
+        assert not ok and (got == -1).all()
+
+
 def test_a_problem_too_large_for_one_matrix_is_solved_cluster_by_cluster():
     """Many dense clusters (more than DENSE_LIMIT entries together): the same matching as one
     dense solve of the whole problem."""
