@@ -426,6 +426,64 @@ def sanitize(speed_ratio, move_angle, heading_rate, eo_rate, radar_on, emp, jam,
 
 
 @_jit
+def step_actions(speed_ratio, move_angle, heading_rate, eo_rate, radar_on, emp, jam, spoof, hack, gr_rate, f_a, ally_pos,
+                 enemy_pos, scale):
+    """``World.step`` up to its first numpy functions, when no ally is out of its GCS's range
+    (no recall): ``sanitize``, the EMP of the functional allies alone, ``track_distances`` and
+    the argument ``|u^MA| + |u^SR|`` of the control term's tanh. Returns ``sr, ma, hr, eo,
+    flags, gr`` (``sanitize``'s, the EMP flags masked), ``d, u`` and whether any EMP fires."""
+    sr, ma, hr, eo, flags, gr = sanitize(speed_ratio, move_angle, heading_rate, eo_rate, radar_on, emp, jam, spoof, hack,
+                                         gr_rate)
+    n = sr.shape[0]
+    u = np.empty(n)
+    any_emp = False
+    for i in range(n):
+        flags[1, i] = flags[1, i] and f_a[i]
+        any_emp = any_emp or flags[1, i]
+        u[i] = abs(ma[i]) + abs(sr[i])
+    return sr, ma, hr, eo, flags, gr, track_distances(ally_pos, enemy_pos, scale), u, any_emp
+
+
+@_jit
+def step_motion(ally_pos, enemy_pos, f_a, f_e, payload, flags, immune, e_linked, tanh_d, tanh_u, r_n, egcs_pos, r_egcs,
+                emp_used, destroyed, heading, eo, speed_ratio, cos_ma, sin_ma, heading_rate, eo_rate, v_max, v_as, v_eo,
+                eo_max, dt, gcs_pos, r_gc, gr_pos, gr_heading, v_gr, gr_rate, vel, limit, speed, launch_tick, tick, p_ra,
+                r_ra):
+    """``World.step`` from its tanh, cosine and sine on, when no ally is out of its GCS's range:
+    ``reward``, the enemies and allies left functional (the EMP's ``destroyed`` too), ``move_allies``
+    (on the functional allies of x_t), the ground radars' headings, ``move_enemies`` (``vel``
+    changed in place) and ``sensor_state`` of tick ``tick + 1``. ``flags`` are the sanitized
+    radar, EMP, jammer, spoofer and hacker flags. Returns ``rewards, hit, out_of_link, f_e,
+    emp_used, f_a, pos, vel, heading, eo, gcs_controlled, gr_heading, enemy_pos, in_area, any
+    enemy functional`` and ``sensor_state``'s five."""
+    n, ne, n_gr = ally_pos.shape[0], enemy_pos.shape[0], gr_pos.shape[0]
+    rewards, hit, out = reward(ally_pos, enemy_pos, f_a, f_e, payload, flags[1], flags[2], flags[4], flags[3], immune,
+                               e_linked, tanh_d, tanh_u, r_n, egcs_pos, r_egcs)
+    fe2 = np.empty(ne, dtype=np.bool_)
+    any_fe = False
+    for j in range(ne):
+        fe2[j] = f_e[j] and not hit[j] and not out[j]
+        any_fe = any_fe or fe2[j]
+    used2 = np.empty(n, dtype=np.bool_)
+    fa2 = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        used2[i] = emp_used[i] or flags[1, i]
+        fa2[i] = f_a[i]
+    for q in range(destroyed.shape[0]):
+        fa2[destroyed[q]] = False
+    pos, vel_a, head2, eo2, linked = move_allies(ally_pos, heading, eo, f_a, speed_ratio, cos_ma, sin_ma, heading_rate,
+                                                 eo_rate, v_max, v_as, v_eo, eo_max, dt, gcs_pos, r_gc)
+    gr2 = np.empty(n_gr)
+    for g in range(n_gr):
+        gr2[g] = _wrap(gr_heading[g] + v_gr * gr_rate[g] * dt)
+    epos, in_area = move_enemies(enemy_pos, vel, limit, speed, fe2, launch_tick, tick, dt, p_ra, r_ra)
+    spos, shead, active, tpos, visible = sensor_state(gr_pos, gr2, pos, head2, eo2, fa2, flags[0], epos, fe2,
+                                                      launch_tick, tick + 1)
+    return (rewards, hit, out, fe2, used2, fa2, pos, vel_a, head2, eo2, linked, gr2, epos, in_area, any_fe, spos, shead,
+            active, tpos, visible)
+
+
+@_jit
 def sensor_state(gr_pos, gr_heading, ally_pos, ally_heading, eo, functional, radar_on, enemy_pos, enemy_functional,
                  launch_tick, tick):
     """``World._sense``'s inputs of ``sense``: every sensor's position and wrapped heading (the
@@ -476,6 +534,10 @@ def compile_all() -> None:
     sensor_state(f2, f1, f2, f1, f1, b1, b1, f2, b1, i1, 1)
     sanitize(f1, f1, f1, f1, b1, b1, b1, b1, b1, f1)  # the actions of the policies and of the wire
     sanitize(f1, f1, f1, f1, f1, f1, f1, f1, f1, f1)
+    for flag in (b1, f1):  # World.step's one-pass path, with the same actions
+        sr, ma, hr, eo, flags, gr, d2, u, _ = step_actions(f1, f1, f1, f1, flag, flag, flag, flag, flag, f1, b1, f2, f2, 1.0)
+    step_motion(f2, f2, b1, b1, i1, flags, b1, b1, d2, u, 1.0, f2, 1.0, b1, i1, f1, f1, sr, f1, f1, hr, eo, 1.0, 1.0, 1.0,
+                1.0, 1.0, f2, 1.0, f2, f1, 1.0, gr, f2.copy(), True, f1, i1, 1, f1, 1.0)
 
 
 if __name__ == "__main__":

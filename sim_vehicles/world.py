@@ -253,8 +253,15 @@ class World:
             empty = np.zeros(0, dtype=np.int64)
             return StepResult(0.0, np.zeros(n), empty, empty, empty, True, False, self.outcome)
         p = self.params
-        act = actions.sanitized()
         a, e = self.allies, self.enemies
+        if type(actions) is AllyActions and a.gcs_controlled.all():
+            cols = (actions.speed_ratio, actions.move_angle_rad, actions.heading_rate, actions.eo_rate, actions.radar_on,
+                    actions.emp, actions.jam, actions.spoof, actions.hack, actions.gr_rate)
+            shape, gr_shape = (n,), (self.n_gr,)
+            if all(type(c) is np.ndarray and c.shape == shape for c in cols[:-1]) and type(cols[-1]) is np.ndarray \
+                    and cols[-1].shape == gr_shape:
+                return self._step_one_pass(cols, enemy_vel_m_s)
+        act = actions.sanitized()
         enemy_cmd = self.attacker_command() if enemy_vel_m_s is None else enemy_vel_m_s
         self._recall(act)
         f_a = a.functional
@@ -307,6 +314,51 @@ class World:
             terminated=terminated,
             truncated=truncated,
             outcome=self.outcome,
+        )
+
+    def _step_one_pass(self, cols: tuple, enemy_vel_m_s: np.ndarray | None) -> StepResult:
+        """``step`` when every ally is within its GCS's range (nothing to recall) and the actions
+        are arrays of the right lengths: the same operations in two compiled passes
+        (``kernels.step_actions``, ``kernels.step_motion``) around numpy's tanh, cosine and sine
+        and the EMP's draw (the same state and result bit for bit:
+        ``tests/sim_vehicles/test_world_kernels.py``)."""
+        p, a, e, k = self.params, self.allies, self.enemies, kernels()
+        n, ne = self.n_allies, self.n_enemies
+        enemy_cmd = self.attacker_command() if enemy_vel_m_s is None else enemy_vel_m_s
+        f_a = a.functional
+        sr, ma, hr, eo, flags, gr, d, u, any_emp = k.step_actions(*cols, f_a, a.pos_m, e.pos_m, p.tanh_scale_m)
+        if any_emp:  # EMP auto-destruction: one Bernoulli draw per firing
+            fired = np.flatnonzero(flags[1])
+            destroyed = fired[self.rng.random(fired.size) < p.pr_empd]
+        else:
+            destroyed = np.zeros(0, dtype=np.intp)
+        own = enemy_vel_m_s is None
+        vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(ne, 2)
+        (ally_rewards, hit, out_of_link, e.functional, a.emp_used, a.functional, a.pos_m, a.vel_m_s, a.heading_rad,
+         a.eo_rad, a.gcs_controlled, self.gr_heading_rad, e.pos_m, in_ra, any_enemy, sensor_pos, sensor_heading, active,
+         target_pos, visible) = k.step_motion(
+            a.pos_m, e.pos_m, f_a, e.functional, e.payload, flags, e.spoof_immune, e.gcs_controlled, np.tanh(d),
+            np.tanh(u), p.r_n_m, self._egcs_pos, p.r_egcs_m, a.emp_used, destroyed, a.heading_rad, a.eo_rad, sr,
+            np.cos(ma), np.sin(ma), hr, eo, p.v_sr_max_m_s, p.v_as_max_rad_s, p.v_eo_max_rad_s, p.eo_max_rad, p.dt_s,
+            a.gcs_pos_m, p.r_gc_m, self._gr_pos, self.gr_heading_rad, p.v_gr_max_rad_s, gr, vel, not own, e.speed_m_s,
+            e.launch_tick, self.tick, self._p_ra, p.r_ra_m)
+        a.radar_on = flags[0].copy()
+        e.vel_m_s = vel
+        self.tick += 1
+        terminated = truncated = False  # termination on x_{t+1}, as _end_tick
+        if in_ra:
+            self.outcome, terminated = "defeat", True
+        elif not any_enemy:
+            self.outcome, terminated = "success", True
+        elif self.tick > p.timeout_ticks:
+            self.outcome, truncated = "timeout", True
+        self.alive = not (terminated or truncated)
+        self.detections = sense(self.rng, p, self.sensors, self.t_s, sensor_pos, sensor_heading, active, target_pos,
+                                visible, self._pair_allowed, self._target_payload, n)
+        return StepResult(
+            reward=float(ally_rewards.sum()), ally_rewards=ally_rewards, neutralized=np.flatnonzero(hit),
+            lost_link=np.flatnonzero(out_of_link), emp_destroyed=destroyed, terminated=terminated,
+            truncated=truncated, outcome=self.outcome,
         )
 
     # -- sensing --------------------------------------------------------------------------

@@ -1,5 +1,7 @@
 """The compiled tick of the world (``sim_vehicles.kernels``: ``track_distances``, ``reward``,
-``move_allies``, ``move_enemies``, ``attacker``, ``sensor_state``) against the array code it replaced, bit for bit.
+``move_allies``, ``move_enemies``, ``attacker``, ``sensor_state``, and the one-pass path of
+``World.step`` through ``step_actions`` and ``step_motion`` when no ally is out of its GCS's range)
+against the array code it replaced, bit for bit.
 
 ``step_arrays`` is ``World.step`` as numpy code before the kernels (kept here as the
 reference), and ``attacker.enemy_velocity`` is the attacker's formula the ``attacker`` kernel
@@ -10,6 +12,7 @@ state, every field of the step's result and the random stream must be the same.
 """
 
 import copy
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -20,7 +23,7 @@ from sim_vehicles.attacker import enemy_velocity
 from sim_vehicles.geometry import norm2d, wrap_angle
 from sim_vehicles.kernels import _pairwise_sum
 from sim_vehicles.scenario import load_scenario
-from sim_vehicles.sensors import sense
+from sim_vehicles.sensors import TRUTH_ENEMY, sense
 from sim_vehicles.world import AllyActions, StepResult, World
 
 
@@ -162,21 +165,23 @@ def test_compiled_step_equals_the_array_code(scenario, seed, red_link, far):
         w1.allies.pos_m = pos
         w1._update_control()
     w2 = copy.deepcopy(w1)
-    for t in range(40 if scenario != "overloaded" else 12):
-        act = _actions(g, w1, chase=g.random() < 0.7)
-        ev = None
-        if red_link:
-            ev = enemy_velocity(w1.enemies, w1.tick, w1.allies.pos_m, w1.allies.functional, w1.scenario.enemies,
-                                w1.params) * g.choice([1.0, 3.0])
-            if g.random() < 0.2:
-                ev[g.integers(ev.shape[0]), g.integers(2)] = g.choice([np.nan, np.inf, 1e300])
-        r1 = w1.step(act, None if ev is None else ev.copy())
-        with np.errstate(invalid="ignore"):  # the array code's inf - inf and inf * 0 (NaN, as the kernels give)
-            r2 = step_arrays(w2, act, None if ev is None else ev.copy())
-        for name in ("reward", "ally_rewards", "neutralized", "lost_link", "emp_destroyed"):
-            _same(getattr(r1, name), getattr(r2, name), name)
-        assert (r1.terminated, r1.truncated, r1.outcome) == (r2.terminated, r2.truncated, r2.outcome)
-        _same_world(w1, w2)
+    with mock.patch.object(World, "_step_one_pass", autospec=True, side_effect=World._step_one_pass) as spy:
+        for t in range(40 if scenario != "overloaded" else 12):
+            act = _actions(g, w1, chase=g.random() < 0.7)
+            ev = None
+            if red_link:
+                ev = enemy_velocity(w1.enemies, w1.tick, w1.allies.pos_m, w1.allies.functional, w1.scenario.enemies,
+                                    w1.params) * g.choice([1.0, 3.0])
+                if g.random() < 0.2:
+                    ev[g.integers(ev.shape[0]), g.integers(2)] = g.choice([np.nan, np.inf, 1e300])
+            r1 = w1.step(act, None if ev is None else ev.copy())
+            with np.errstate(invalid="ignore"):  # the array code's inf - inf and inf * 0 (NaN, as the kernels give)
+                r2 = step_arrays(w2, act, None if ev is None else ev.copy())
+            for name in ("reward", "ally_rewards", "neutralized", "lost_link", "emp_destroyed"):
+                _same(getattr(r1, name), getattr(r2, name), name)
+            assert (r1.terminated, r1.truncated, r1.outcome) == (r2.terminated, r2.truncated, r2.outcome)
+            _same_world(w1, w2)
+    assert spy.call_count > 0 or far  # World.step's one-pass path was taken (and, allies far, the recall's)
 
 
 @settings(max_examples=200, deadline=None)
@@ -235,6 +240,29 @@ def test_boundaries_are_those_of_the_array_code(red_link):
     r1, r2 = w1.step(act, ev), step_arrays(w2, act, ev)
     assert list(r1.neutralized) == list(r2.neutralized) == [1]
     assert r1.outcome == r2.outcome == "defeat"
+    _same(r1.ally_rewards, r2.ally_rewards, "ally_rewards")
+    _same_world(w1, w2)
+
+
+def test_link_loss_and_a_launch_at_the_next_tick_are_those_of_the_array_code():
+    """An enemy that leaves its GCS's range this tick (lost with its link, so not moved) and
+    one that launches at the next tick (seen by the sensors of x_{t+1}): the one-pass step of
+    the world as the array code."""
+    w1 = next(w for w in (World(load_scenario("default"), seed=s) for s in range(100)) if w.n_enemies >= 3)
+    e = copy.deepcopy(w1.enemies)
+    e.gcs_controlled[0] = True
+    e.gcs_pos_m[0] = e.pos_m[0] + (w1.params.r_egcs_m + 1.0, 0.0)
+    e.launch_tick[1] = w1.tick + 1
+    e.pos_m[1] = w1.allies.pos_m[0] + (50.0, 0.0)  # within the ally's sensors' reach
+    w1.set_state(enemies=e)
+    w2 = copy.deepcopy(w1)
+    act = AllyActions.hold(w1.n_allies, max(w1.n_gr, 1))
+    with mock.patch.object(World, "_step_one_pass", autospec=True, side_effect=World._step_one_pass) as spy:
+        r1 = w1.step(act)
+    r2 = step_arrays(w2, act)
+    assert spy.call_count == 1 and list(r1.lost_link) == list(r2.lost_link) == [0]
+    det = w1.detections
+    assert not w1.enemies.functional[0] and ((det.truth_kind == TRUTH_ENEMY) & (det.truth_index == 1)).any()
     _same(r1.ally_rewards, r2.ally_rewards, "ally_rewards")
     _same_world(w1, w2)
 
