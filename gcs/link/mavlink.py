@@ -366,18 +366,25 @@ class MavlinkLink:
         if bad:
             self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
         self.messages_received += len(items)
+        last_s = v = None  # a datagram's packets come from one system: looked up once
+        last_t = b_t = None  # and mostly of one tick: its batch looked up once
         for mid, s, comp, m in items:
-            if not self._known(s):
-                self._bump("packet from an unknown system", f"sysid {s}")
-                continue
-            v = self.vehicles.get(s)
-            if v is None:
-                v = self.vehicle(s)
+            if s != last_s:
+                if not self._known(s):
+                    self._bump("packet from an unknown system", f"sysid {s}")
+                    continue
+                v = self.vehicles.get(s)
+                if v is None:
+                    v = self.vehicle(s)
+                last_s = s
             if not clock:
                 v.addr = addr
             v.compid = comp
             if mid == ID_LPN or mid == ID_ATTITUDE:  # payload bytes: time_boot_ms first
-                b = self._batch(int(round(int.from_bytes(m[:4], "little") / (self.dt_s * 1000.0))))
+                t = int(round(int.from_bytes(m[:4], "little") / (self.dt_s * 1000.0)))
+                if t != last_t:
+                    b_t, last_t = self._batch(t), t
+                b = b_t
                 if mid == ID_LPN:
                     b.lpn[s] = m
                     v.last["LOCAL_POSITION_NED"] = m
@@ -386,7 +393,10 @@ class MavlinkLink:
                     v.last["ATTITUDE"] = m
             elif mid == ID_DET or mid == ID_ALLY or mid == ID_SENSOR:
                 at = ALLY_TICK_AT if mid == ID_ALLY else 0
-                b = self._batch(m[0] if mid == ID_SENSOR else int.from_bytes(m[at : at + 4], "little"))
+                t = m[0] if mid == ID_SENSOR else int.from_bytes(m[at : at + 4], "little")
+                if t != last_t:
+                    b_t, last_t = self._batch(t), t
+                b = b_t
                 if mid == ID_DET:
                     b.det[(s, m[self._det_part_at])] = m
                 elif mid == ID_ALLY:
