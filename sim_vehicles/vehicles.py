@@ -9,8 +9,10 @@ modes in ``custom_mode``): GUIDED takes velocity setpoints, a setpoint older tha
 ``FS_GCS_TIMEOUT`` without a GCS heartbeat, returns home ``FS_GCS_HOLD`` seconds later and
 resumes GUIDED (holding until a new setpoint) when the GCS is back.
 
-``world_wire`` turns a world's tick into the values that cross the wire; the swarm packs them
-and the in-process link uses them as they are, so both give the same ``TickData``.
+``world_wire`` turns a world's tick into the values that cross the wire (``wire_args`` gathers
+what it reads). The swarm packs them straight into its batch's payloads and the in-process link
+into the GCS's view, each in one compiled pass (``codec.batch_payload``, ``kernels.inproc_view``)
+that the tests hold to ``world_wire``, so both links give the same ``TickData``.
 """
 
 from __future__ import annotations
