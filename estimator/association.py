@@ -34,7 +34,7 @@ def assign(det: np.ndarray, col: np.ndarray, cost: np.ndarray, n_det: int) -> tu
     col = np.ascontiguousarray(col, dtype=np.int64)
     cost = np.ascontiguousarray(cost, dtype=float)
     hi = int(col.max()) if col.size else 0
-    if hi <= 64 * max(col.size, 1024):
+    if kernels.labels_fit(hi, col.size):
         cinv, n_col = col, hi + 1
     else:  # sparse column labels: number them
         col_of_label, cinv = np.unique(col, return_inverse=True)

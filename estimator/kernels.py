@@ -963,14 +963,20 @@ def assign_pairs(det, col, cinv, n_col, cost, n_det, dense_limit, infeasible):
 
 
 @_jit
+def labels_fit(hi, n):
+    """``association.assign``'s choice for ``n`` pairs whose largest column label is ``hi``: the
+    columns serve as their own labels unless they are sparse (then ``np.unique`` numbers them)."""
+    return hi <= 64 * max(n, 1024)
+
+
+@_jit
 def _labels_dense(col):
-    """``association.assign``'s choice: the columns serve as their own labels (``hi + 1`` of
-    them) unless they are sparse (then ``np.unique`` numbers them, in Python)."""
+    """``labels_fit`` of the columns ``col``, and how many labels they use (``hi + 1``)."""
     hi = 0
     for q in range(col.shape[0]):
         if col[q] > hi:
             hi = col[q]
-    return hi <= 64 * max(col.shape[0], 1024), hi + 1
+    return labels_fit(hi, col.shape[0]), hi + 1
 
 
 @_jit
@@ -1000,7 +1006,7 @@ def first_pass(x, p, allies, wide_m2, pos, cov, scan, src, det_track, gate_chi2,
             m += 1
             if tc[q] > hi:
                 hi = tc[q]
-    if not hi <= 64 * max(m, 1024):
+    if not labels_fit(hi, m):
         return False, lam, n_tight, 0, 0, zi, zi, zi
     friendly, n_friendly, td, tc, tw = drop_friendly(ally_col, td, tc, tw, src, det_track, friendly_code)
     col_of_det, n_amb, _ = assign_pairs(td, tc, tc, hi + 1, tw, n_det, dense_limit, infeasible)
@@ -1401,6 +1407,7 @@ def compile_all() -> None:
     birth_clusters(f2, f3, i, 16.0)
     lsap(np.ones((2, 3)))
     assign_rounds(np.ones((3, 2)), np.arange(3))
+    labels_fit(1, 1)
     rescue_pairs(x, p, i, 1.0, f2, f3, i, i, 16.0)
     assign_pairs(i, i, i, 1, np.zeros(3), 3, 100, 1e9)
     first_pass(x, p, f2, 400.0, f2, f3, i, i, i.copy(), 16.0, 9.0, 3, -2, 100, 1e9)

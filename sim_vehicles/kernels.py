@@ -431,17 +431,15 @@ def step_actions(speed_ratio, move_angle, heading_rate, eo_rate, radar_on, emp, 
     """``World.step`` up to its first numpy functions, when no ally is out of its GCS's range
     (no recall): ``sanitize``, the EMP of the functional allies alone, ``track_distances`` and
     the argument ``|u^MA| + |u^SR|`` of the control term's tanh. Returns ``sr, ma, hr, eo,
-    flags, gr`` (``sanitize``'s, the EMP flags masked), ``d, u`` and whether any EMP fires."""
+    flags, gr`` (``sanitize``'s, the EMP flags masked) and ``d, u``."""
     sr, ma, hr, eo, flags, gr = sanitize(speed_ratio, move_angle, heading_rate, eo_rate, radar_on, emp, jam, spoof, hack,
                                          gr_rate)
     n = sr.shape[0]
     u = np.empty(n)
-    any_emp = False
     for i in range(n):
         flags[1, i] = flags[1, i] and f_a[i]
-        any_emp = any_emp or flags[1, i]
         u[i] = abs(ma[i]) + abs(sr[i])
-    return sr, ma, hr, eo, flags, gr, track_distances(ally_pos, enemy_pos, scale), u, any_emp
+    return sr, ma, hr, eo, flags, gr, track_distances(ally_pos, enemy_pos, scale), u
 
 
 @_jit
@@ -535,7 +533,7 @@ def compile_all() -> None:
     sanitize(f1, f1, f1, f1, b1, b1, b1, b1, b1, f1)  # the actions of the policies and of the wire
     sanitize(f1, f1, f1, f1, f1, f1, f1, f1, f1, f1)
     for flag in (b1, f1):  # World.step's one-pass path, with the same actions
-        sr, ma, hr, eo, flags, gr, d2, u, _ = step_actions(f1, f1, f1, f1, flag, flag, flag, flag, flag, f1, b1, f2, f2, 1.0)
+        sr, ma, hr, eo, flags, gr, d2, u = step_actions(f1, f1, f1, f1, flag, flag, flag, flag, flag, f1, b1, f2, f2, 1.0)
     step_motion(f2, f2, b1, b1, i1, flags, b1, b1, d2, u, 1.0, f2, 1.0, b1, i1, f1, f1, sr, f1, f1, hr, eo, 1.0, 1.0, 1.0,
                 1.0, 1.0, f2, 1.0, f2, f1, 1.0, gr, f2.copy(), True, f1, i1, 1, f1, 1.0)
 

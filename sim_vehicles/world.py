@@ -230,15 +230,29 @@ class World:
         """Termination on x_{t+1} (an enemy in the restricted area: defeat; none left: success;
         past the time-out: truncated), then the sensors' view of it. Returns ``terminated,
         truncated``."""
+        ends = self._termination(in_ra, bool(self.enemies.functional.any()))
+        self.detections = self._sense()
+        return ends
+
+    def _emp_destroyed(self, emp: np.ndarray) -> np.ndarray:
+        """EMP auto-destruction: one Bernoulli draw per ally firing its EMP (``emp``; see
+        docs/model.md), and nothing else of the tick draws before the sensors. No draw when none
+        fires (a draw of none leaves the generator as it was). Returns the allies destroyed."""
+        fired = np.flatnonzero(emp)
+        return fired[self.rng.random(fired.size) < self.params.pr_empd] if fired.size else fired
+
+    def _termination(self, in_ra: bool, any_enemy: bool) -> tuple[bool, bool]:
+        """Termination on x_{t+1}: an enemy in the restricted area is a defeat, none left a
+        success, past the time-out truncated. Sets ``outcome`` and ``alive``; returns
+        ``terminated, truncated``."""
         terminated = truncated = False
         if in_ra:
             self.outcome, terminated = "defeat", True
-        elif not self.enemies.functional.any():
+        elif not any_enemy:
             self.outcome, terminated = "success", True
         elif self.tick > self.params.timeout_ticks:
             self.outcome, truncated = "timeout", True
         self.alive = not (terminated or truncated)
-        self.detections = self._sense()
         return terminated, truncated
 
     def step(self, actions: AllyActions, enemy_vel_m_s: np.ndarray | None = None) -> StepResult:
@@ -266,13 +280,7 @@ class World:
         self._recall(act)
         f_a = a.functional
         act.emp &= f_a  # a dead ally fires nothing (and, below, does not move)
-        # EMP auto-destruction: one Bernoulli draw per firing (see docs/model.md); nothing else
-        # of the tick draws before the sensors
-        if act.emp.any():
-            fired = np.flatnonzero(act.emp)
-            destroyed = fired[self.rng.random(fired.size) < p.pr_empd]
-        else:  # no draw (a draw of none leaves the generator as it was)
-            destroyed = np.zeros(0, dtype=np.intp)
+        destroyed = self._emp_destroyed(act.emp)
         k = kernels()
 
         # reward r(x_t, u_t) and neutralization f^ED_{t+1} (compiled; the tanh stays numpy's)
@@ -323,17 +331,12 @@ class World:
         and the EMP's draw (the same state and result bit for bit:
         ``tests/sim_vehicles/test_world_kernels.py``)."""
         p, a, e, k = self.params, self.allies, self.enemies, kernels()
-        n, ne = self.n_allies, self.n_enemies
         enemy_cmd = self.attacker_command() if enemy_vel_m_s is None else enemy_vel_m_s
         f_a = a.functional
-        sr, ma, hr, eo, flags, gr, d, u, any_emp = k.step_actions(*cols, f_a, a.pos_m, e.pos_m, p.tanh_scale_m)
-        if any_emp:  # EMP auto-destruction: one Bernoulli draw per firing
-            fired = np.flatnonzero(flags[1])
-            destroyed = fired[self.rng.random(fired.size) < p.pr_empd]
-        else:
-            destroyed = np.zeros(0, dtype=np.intp)
+        sr, ma, hr, eo, flags, gr, d, u = k.step_actions(*cols, f_a, a.pos_m, e.pos_m, p.tanh_scale_m)
+        destroyed = self._emp_destroyed(flags[1])
         own = enemy_vel_m_s is None
-        vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(ne, 2)
+        vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(self.n_enemies, 2)
         (ally_rewards, hit, out_of_link, e.functional, a.emp_used, a.functional, a.pos_m, a.vel_m_s, a.heading_rad,
          a.eo_rad, a.gcs_controlled, self.gr_heading_rad, e.pos_m, in_ra, any_enemy, sensor_pos, sensor_heading, active,
          target_pos, visible) = k.step_motion(
@@ -345,16 +348,8 @@ class World:
         a.radar_on = flags[0].copy()
         e.vel_m_s = vel
         self.tick += 1
-        terminated = truncated = False  # termination on x_{t+1}, as _end_tick
-        if in_ra:
-            self.outcome, terminated = "defeat", True
-        elif not any_enemy:
-            self.outcome, terminated = "success", True
-        elif self.tick > p.timeout_ticks:
-            self.outcome, truncated = "timeout", True
-        self.alive = not (terminated or truncated)
-        self.detections = sense(self.rng, p, self.sensors, self.t_s, sensor_pos, sensor_heading, active, target_pos,
-                                visible, self._pair_allowed, self._target_payload, n)
+        terminated, truncated = self._termination(in_ra, any_enemy)
+        self.detections = self._sense_of(sensor_pos, sensor_heading, active, target_pos, visible)
         return StepResult(
             reward=float(ally_rewards.sum()), ally_rewards=ally_rewards, neutralized=np.flatnonzero(hit),
             lost_link=np.flatnonzero(out_of_link), emp_destroyed=destroyed, terminated=terminated,
@@ -369,6 +364,10 @@ class World:
         sensor_pos, sensor_heading, active, target_pos, visible = kernels().sensor_state(
             self._gr_pos, self.gr_heading_rad, a.pos_m, a.heading_rad, a.eo_rad, a.functional, a.radar_on, e.pos_m,
             e.functional, e.launch_tick, self.tick)
+        return self._sense_of(sensor_pos, sensor_heading, active, target_pos, visible)
+
+    def _sense_of(self, sensor_pos, sensor_heading, active, target_pos, visible) -> Detections:
+        """The sensors' detections of this tick from their inputs (``kernels.sensor_state``'s)."""
         return sense(self.rng, self.params, self.sensors, self.t_s, sensor_pos, sensor_heading, active,
                      target_pos, visible, self._pair_allowed, self._target_payload, self.n_allies)
 
