@@ -374,8 +374,7 @@ class AllyAutopilots:
             self.cmd_tick, int(tick), self.fire, self.radar_on, int(codec.E_RADAR_ON), self.mode, int(codec.MODE_GUIDED),
             float(w.t_s), self.sp_time_s, self.param_array("GUID_TIMEOUT"), self.sp_vn, self.sp_ve, self.sp_yaw_rate,
             self.eo_rate, np.asarray(gr_rate, dtype=np.float64).reshape(-1), float(self.v_max), float(self.v_as))
-        act = AllyActions(speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
-                          radar_on=fl[0], emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr)
+        act = codec.vehicle_actions(vn, ve, sr, rate, eo, fl, gr)
         rtl = self.mode == codec.MODE_RTL
         if rtl.any():
             home = w.allies.home_m[rtl] - w.allies.pos_m[rtl]

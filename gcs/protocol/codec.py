@@ -412,12 +412,21 @@ def command_wire(actions, v_max_m_s: float, v_as_max_rad_s: float) -> dict[str, 
     return {"vn": vn, "ve": ve, "yaw_rate": yaw_rate, "eo_rate": eo_rate, "flags": flags, "gr_rate": gr_rate}
 
 
+def vehicle_actions(vn, ve, sr, rate, eo, flags, gr):
+    """The ``AllyActions`` of the vehicles' side from ``kernels.action_fields``' values (and the
+    NED velocity ``vn, ve`` they came from: the moving angle is numpy's ``arctan2`` of it)."""
+    from sim_vehicles.world import AllyActions
+
+    return AllyActions(
+        speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
+        radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr,
+    )
+
+
 def actions_from_wire(wire: dict[str, np.ndarray], v_max_m_s: float, v_as_max_rad_s: float):
     """What a vehicle makes of the wire values: the ``AllyActions`` the world is stepped with
     (``setpoint_action``, the heading rate ``-yaw_rate / v_as``, the rates clipped, the effector
     bits; one compiled pass, ``kernels.action_fields``, and numpy's ``arctan2``)."""
-    from sim_vehicles.world import AllyActions
-
     f64 = np.float64
     cols = [np.asarray(wire[k], dtype=f64) for k in ("vn", "ve", "yaw_rate", "eo_rate")]
     flags = np.asarray(wire["flags"], dtype=np.uint8)
@@ -427,27 +436,19 @@ def actions_from_wire(wire: dict[str, np.ndarray], v_max_m_s: float, v_as_max_ra
     sr, rate, eo, fl, gr = framing_kernels().action_fields(
         vn, ve, cols[2], cols[3], flags, np.asarray(wire["gr_rate"], dtype=f64).reshape(-1), float(v_max_m_s),
         float(v_as_max_rad_s))
-    return AllyActions(
-        speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
-        radar_on=fl[0], emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr,
-    )
+    return vehicle_actions(vn, ve, sr, rate, eo, fl, gr)
 
 
 def roundtrip_actions(actions, v_max_m_s: float, v_as_max_rad_s: float):
     """The actions as they arrive at the vehicles after crossing the wire:
     ``actions_from_wire(command_wire(...))``, its two compiled passes in one call
     (``kernels.roundtrip_fields``; a test holds it to the two)."""
-    from sim_vehicles.world import AllyActions
-
     act = actions.sanitized()
     a = act.move_angle_rad
     vn, ve, sr, rate, eo, fl, gr = framing_kernels().roundtrip_fields(
         act.speed_ratio, np.sin(a), np.cos(a), act.heading_rate, act.eo_rate, act.radar_on, act.emp, act.jam, act.spoof,
         act.hack, act.gr_rate, float(v_max_m_s), float(v_as_max_rad_s))
-    return AllyActions(
-        speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
-        radar_on=fl[0], emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr,
-    )
+    return vehicle_actions(vn, ve, sr, rate, eo, fl, gr)
 
 
 def fleet_roundtrip(vel_m_s) -> np.ndarray:
