@@ -197,6 +197,14 @@ class DroneRules:
         self.engaged = np.zeros(0, dtype=np.int64)
         self.engaged_id = np.zeros(0, dtype=np.int64)
 
+    def counters(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The engagement counters of ``n`` drones (ticks in range, the track engaged; new ones
+        at zero when the number of drones changed), which ``kernels.rules_fire`` updates in place."""
+        if self.engaged.shape[0] != n:
+            self.engaged = np.zeros(n, dtype=np.int64)
+            self.engaged_id = np.full(n, -1, dtype=np.int64)
+        return self.engaged, self.engaged_id
+
     def apply(
         self,
         heading_rad: np.ndarray,
@@ -208,9 +216,7 @@ class DroneRules:
         tracks: TrackArrays,
     ) -> Effectors:
         n = heading_rad.shape[0]
-        if self.engaged.shape[0] != n:
-            self.engaged = np.zeros(n, dtype=np.int64)
-            self.engaged_id = np.full(n, -1, dtype=np.int64)
+        self.counters(n)
         # compiled (policies.kernels.rules_fire, rules_point): the same arithmetic as the array
         # code they replaced (tests/policies/test_kernels.py), numpy's arctan2 between them
         k = len(tracks)

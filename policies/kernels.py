@@ -7,8 +7,10 @@ for a threat assignment on machine A). These loops do the same arithmetic in the
 ``estimator.kernels`` does (no ``fastmath``: no reassociation, no fused multiply-add; numpy's
 error model), so they give the same numbers as the array code they replace; the array code is
 kept as the reference in ``tests/policies/test_kernels.py``. Only ``+ - * /``, ``sqrt`` and
-comparisons are used: the transcendental functions (``arctan2``, ``tanh``) stay in numpy, whose
-SIMD versions need not round as libm does. One kernel is the exception, ``actor_command``: it
+comparisons are used, with two exceptions. ``tanh`` stays in numpy, whose SIMD version does not
+round as libm's does. ``stack_front`` and ``stack_back`` use libm's ``atan2``, ``cos`` and ``sin``:
+numpy's are libm's on x86-64 up to AVX2 (the same bits, which ``tests/policies/test_stack.py``
+checks), and its AVX-512 versions differ from them in the last bits only. ``actor_command``
 replaces torch's forward pass, whose bits it cannot reproduce in every case anyway, so it uses
 fused multiply-adds, ``exp`` and ``atan2`` (torch's commands to within 2e-7).
 
@@ -19,6 +21,10 @@ fused multiply-adds, ``exp`` and ``atan2`` (torch's commands to within 2e-7).
   forward, training's own forward and backward passes are torch's;
 - ``rules_fire`` and ``rules_point``: ``drone.DroneRules.apply``, the effectors and the pointing
   on either side of numpy's ``arctan2`` of the bearings;
+- ``stack_front`` and ``stack_back``: ``stack.DecisionStack.act`` on either side of numpy's
+  ``tanh`` of the observation and of the AI's and the expert's commands (the supervision, the
+  targets, the station keeping, the rules, the clipping, the action rows; its array form is the
+  reference in ``tests/policies/test_stack.py``);
 - ``index_rows``: ``tracks.TrackArrays.index_of`` (the rows of track ids, three times a tick);
 - ``transition_rows``: ``samples.transitions`` up to numpy's ``tanh`` of the observation;
 - ``lead_aim`` and ``station_rows``: ``experts.Heuristic.act`` and ``drone.station_motion`` up to
@@ -446,6 +452,123 @@ def confirmed_tracks(ids, pos, vel, payload, rf, cov, confirmed):
     return o_ids, o_pos, o_vel, o_pay, o_rf, o_std
 
 
+@_jit
+def stack_front(ok, ai_rows, op_target, t_pos, t_vel, t_ids, t_std, t_rf, a_pos, heading, eo, expert_on,
+                station, radius, speed, dt, with_vel, engaged, engaged_id, fire_range, fire_sigmas, margin_max,
+                escalate_ticks, emp_ticks, v_as_dt, v_eo_dt, eo_max):
+    """``DecisionStack.act`` from the tactics' rows up to numpy's ``tanh`` of the observation:
+    the supervision of the assignment (``Supervisor.assignment``: an operator's order for a track
+    that exists, else the tactics' row), the targets (``target_rows``), the station keeping of
+    ``drone.station_motion``, the observation rows before their ``tanh`` (``observe_rows``), the
+    drones the expert flies (``expert_on`` and a target), and the effectors and the pointing of
+    ``DroneRules.apply`` (``rules_fire``, ``rules_point``; ``engaged``/``engaged_id`` updated in
+    place). The angles are libm's ``atan2``, which gives numpy's ``arctan2`` bits where numpy
+    has no SIMD version of it (x86-64 up to AVX2; tests/policies/test_stack.py checks it).
+    Returns ``rows, assign_src, has, rel, vel, target_id, idx, rel_i, vel_i, obs_rows, scales,
+    station_motion, exp_on, e_idx, emp, link, spoof, fired, fired_ids, heading_rate, eo_rate``."""
+    n, k = ok.shape[0], t_ids.shape[0]
+    rows = np.empty(n, dtype=np.int64)
+    src = np.empty(n, dtype=np.int8)
+    any_op = False
+    for i in range(n):
+        if op_target[i] >= 0:
+            any_op = True
+    for i in range(n):
+        r = -1
+        if any_op:  # the first track whose id the order names
+            for j in range(k):
+                if t_ids[j] == op_target[i]:
+                    r = j
+                    break
+        if r >= 0:
+            rows[i], src[i] = r, 3  # Source.OPERATOR
+        else:
+            rows[i] = ai_rows[i]
+            src[i] = 1 if ai_rows[i] >= 0 else 0  # Source.AI, Source.NONE
+    has, rel, vel, target_id, idx, rel_i, vel_i = target_rows(ok, rows, t_pos, t_vel, t_ids, a_pos)
+    obs_rows, scales = observe_rows(rel_i, vel_i, with_vel)
+    to, ratio = station_rows(a_pos, station, radius, speed, dt)
+    motion = np.empty((n, 2))
+    exp_on = np.empty(n, dtype=np.bool_)
+    m_e = 0
+    for i in range(n):
+        motion[i, 0] = ratio[i]
+        motion[i, 1] = math.atan2(to[i, 1], to[i, 0])
+        exp_on[i] = expert_on[i] and has[i]
+        m_e += exp_on[i]
+    e_idx = np.empty(m_e, dtype=np.int64)
+    q = 0
+    for i in range(n):
+        if exp_on[i]:
+            e_idx[q] = i
+            q += 1
+    emp_allowed = np.ones(n, dtype=np.bool_)
+    rel_f, has_f, emp, link, spoof = rules_fire(a_pos, ok, emp_allowed, rows, t_pos, t_std, t_ids, t_rf, engaged,
+                                                engaged_id, fire_range, fire_sigmas, margin_max, escalate_ticks,
+                                                emp_ticks)
+    bearing = np.empty(n)
+    fired = np.empty(n, dtype=np.bool_)
+    m_f = 0
+    for i in range(n):
+        bearing[i] = math.atan2(rel_f[i, 1], rel_f[i, 0])
+        fired[i] = emp[i] or link[i] or spoof[i]
+        m_f += fired[i]
+    fired_ids = np.empty(m_f, dtype=np.int64)
+    q = 0
+    for i in range(n):
+        if fired[i]:
+            fired_ids[q] = target_id[i]
+            q += 1
+    heading_rate, eo_rate = rules_point(bearing, heading, eo, has_f, v_as_dt, v_eo_dt, eo_max)
+    return (rows, src, has, rel, vel, target_id, idx, rel_i, vel_i, obs_rows, scales, motion, exp_on, e_idx,
+            emp, link, spoof, fired, fired_ids, heading_rate, eo_rate)
+
+
+@_jit
+def stack_back(motion, idx, cmd, noise, with_noise, ok, exp_on, expert_motion, op_motion, op_on, functional,
+               obs_rows, obs_dim):
+    """``DecisionStack.act`` after the commands' sources: the AI's commands (plus the exploration
+    noise) on the drones with a target, over the station keeping ``motion`` (written in place);
+    the supervision of the motion (``Supervisor.motion``: operator > expert > AI, ``Source``
+    tags); the speed ratio clipped to [0, 1], the angle wrapped, nothing for a drone that is not
+    functional; the network's action rows (``drone.from_command``, libm's ``cos``/``sin``, which
+    give numpy's bits where numpy has no SIMD version of them); the observation of every drone
+    (the rows ``idx`` from ``obs_rows``, zeros elsewhere). Returns ``values, src, speed_ratio,
+    move_angle, action, obs``."""
+    n = motion.shape[0]
+    for q in range(idx.shape[0]):
+        d = idx[q]
+        for c in range(2):
+            motion[d, c] = cmd[q, c] + noise[d, c] if with_noise else cmd[q, c]
+    values = np.empty((n, 2))
+    src = np.empty(n, dtype=np.int8)
+    speed = np.empty(n)
+    angle = np.empty(n)
+    action = np.empty((n, 3), dtype=np.float32)
+    for i in range(n):
+        if op_on[i]:
+            a, b, s = op_motion[i, 0], op_motion[i, 1], 3  # Source.OPERATOR
+        elif exp_on[i]:
+            a, b, s = expert_motion[i, 0], expert_motion[i, 1], 2  # Source.EXPERT
+        else:
+            a, b, s = motion[i, 0], motion[i, 1], 1 if ok[i] else 0  # Source.AI, Source.NONE
+        src[i] = s
+        a = _clip(a, 0.0, 1.0)
+        b = _wrap(b)
+        if not functional[i]:
+            a, b = 0.0, 0.0
+        values[i, 0], values[i, 1] = a, b
+        speed[i], angle[i] = a, b
+        action[i, 0] = np.float32(_clip(a, 0.0, 1.0))
+        action[i, 1] = np.float32(math.cos(b))
+        action[i, 2] = np.float32(math.sin(b))
+    obs = np.zeros((n, obs_dim), dtype=np.float32)
+    for q in range(idx.shape[0]):
+        for c in range(obs_dim):
+            obs[idx[q], c] = obs_rows[q, c]
+    return values, src, speed, angle, action, obs
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
 def actor_command(obs, flat, sizes):
     """The actor's commands for observation rows ``obs`` (M, sizes[0]) float32: its MLP
@@ -515,6 +638,10 @@ def compile_all() -> None:
     o32, a32, r32 = np.zeros((3, 5), dtype=np.float32), np.zeros((3, 3), dtype=np.float32), np.zeros(3, dtype=np.float32)
     ring_add(b, o32, a32, e, e, o32, r32, o32, a32, r32, r32.copy(), o32.copy(), r32.copy(), 0, 3)
     ring_gather(i[:1] * 0, i[:0], o32, a32, r32, r32, o32, r32, o32, a32, r32, r32, o32, r32)
+    z2 = np.zeros((0, 2))
+    front = stack_front(b, i, i.copy(), f2, f2, i.copy(), e, b, f2, e, e, b, np.zeros(2), 300.0, 10.0, 1.0, False,
+                        i.copy(), i.copy(), 10.0, 2.0, 10.0, 3, 8, 1.0, 1.0, 1.0)
+    stack_back(f2.copy(), front[6], z2, z2, False, b, b, f2, f2, b, b, front[9], 5)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(18, dtype=np.float32), np.array([5, 3], dtype=np.int64))
 
 

@@ -28,12 +28,14 @@ import numpy as np
 
 from gcs.link.base import TickData
 from policies import kernels
-from policies.drone import DroneRules, RuleParams, fast_clip, from_command, observe, station_motion
+from policies.drone import DroneRules, RuleParams
 from policies.supervision import Source, Supervisor
 from policies.tactics import Tactic, ThreatParams
 from policies.tracks import TrackArrays
 from sim_vehicles.params import WorldParams
 from sim_vehicles.world import AllyActions
+
+_NO_ROWS = np.zeros((0, 2))  # the kernels' (0, 2) rows: no command, no noise
 
 
 @dataclass
@@ -120,58 +122,60 @@ class DecisionStack:
         p = self.params
         allies = tick.allies
         n = len(allies)
-        if self.supervisor.orders.target_id.shape[0] != n:
-            self.supervisor.resize(n)
-        self.supervisor.expire(tick.t_s)
+        sup = self.supervisor
+        if sup.orders.target_id.shape[0] != n:
+            sup.resize(n)
+        sup.expire(tick.t_s)
+        orders = sup.orders
         killed = self._assess(tick.status.neutralized)
         tracks = self.live_tracks(tracks)
         ok = allies.functional & allies.link_up if self.require_link_up else allies.functional.copy()
+        with_expert = self.expert is not None and expert_on is not None
 
-        # tactics, then supervision of the assignment
+        # tactics; then, compiled (kernels.stack_front): the supervision of the assignment, the
+        # targets, the station keeping, the observation up to its tanh, the effectors, the pointing
         ai_rows = self.tactic.assign(allies.pos_m, ok, tracks)
-        rows, assign_src = self.supervisor.assignment(ai_rows, tracks.ids)
-        f = np.ascontiguousarray
-        has, rel, vel, target_id, idx, rel_i, vel_i = kernels.target_rows(
-            f(ok, dtype=bool), f(rows, dtype=np.int64), f(tracks.pos_m, dtype=float).reshape(-1, 2),
-            f(tracks.vel_m_s, dtype=float).reshape(-1, 2), f(tracks.ids, dtype=np.int64),
-            f(allies.pos_m, dtype=float).reshape(-1, 2))
+        f, k = np.ascontiguousarray, len(tracks)
+        rules = self.rules
+        engaged, engaged_id = rules.counters(n)
+        (rows, assign_src, has, rel, vel, target_id, idx, rel_i, vel_i, obs_rows, scales, motion, exp_on, e_idx, emp,
+         link, spoof, fired, self._fired_ids, heading_rate, eo_rate) = kernels.stack_front(
+            f(ok, dtype=bool), f(ai_rows, dtype=np.int64), orders.target_id, f(tracks.pos_m, dtype=float).reshape(k, 2),
+            f(tracks.vel_m_s, dtype=float).reshape(k, 2), f(tracks.ids, dtype=np.int64), f(tracks.std(), dtype=float),
+            f(tracks.gcs_controlled, dtype=bool), f(allies.pos_m, dtype=float).reshape(n, 2),
+            f(allies.heading_rad, dtype=float), f(allies.eo_rad, dtype=float),
+            f(expert_on, dtype=bool) if with_expert else np.zeros(n, dtype=bool), f(p.p_gc_m, dtype=float).reshape(2),
+            float(rules.prm.station_radius_m), float(p.v_sr_max_m_s), float(p.dt_s), self.obs_velocity, engaged,
+            engaged_id, float(rules.prm.fire_range_m), float(rules.prm.fire_sigmas), float(rules.prm.fire_margin_max_m),
+            int(rules.prm.escalate_ticks), int(rules.prm.emp_ticks), rules.v_as * rules.dt, rules.v_eo * rules.dt,
+            float(rules.eo_max))
 
-        # drone layer: AI motion for drones with a target, station keeping for the others
-        ai_motion = station_motion(allies.pos_m, p.p_gc_m, self.rules.prm.station_radius_m, p.v_sr_max_m_s, p.dt_s)
-        obs = np.zeros((n, 7 if self.obs_velocity else 5), dtype=np.float32)
+        # the command sources: the AI on the drones with a target, the expert on those it flies
+        cmd = _NO_ROWS
         if idx.size:
-            obs[idx] = obs_rows = observe(rel_i, vel_i if self.obs_velocity else None)
+            obs_rows[:, 2:5] = np.tanh(scales).T
             if getattr(self.ai, "obs_velocity", None) == self.obs_velocity and hasattr(self.ai, "act_observed"):
                 cmd = self.ai.act_observed(obs_rows)  # the actor's own observation: computed once
             else:
-                cmd = np.asarray(self.ai.act(rel_i, vel_i), dtype=float)
-            if noise is not None:
-                cmd = cmd + np.asarray(noise, dtype=float)[idx]
-            ai_motion[idx] = cmd
-        expert_motion = None
-        exp_on = None
-        if self.expert is not None and expert_on is not None:
-            exp_on = np.asarray(expert_on, dtype=bool) & has
-            expert_motion = np.zeros((n, 2))
-            e_idx = np.flatnonzero(exp_on)
-            if e_idx.size:
-                expert_motion[e_idx] = self.expert.act(rel[e_idx], vel[e_idx])
-        motion, motion_src = self.supervisor.motion(ai_motion, ok, expert_motion, exp_on)
-        motion[:, 0] = fast_clip(motion[:, 0], 0.0, 1.0)
-        motion[:, 1] = (motion[:, 1] + np.pi) % (2 * np.pi) - np.pi
-        motion[~allies.functional] = 0.0
-
-        fx = self.rules.apply(allies.heading_rad, allies.eo_rad, allies.pos_m, ok, np.ones(n, dtype=bool), rows, tracks)
-        fired = fx.emp | fx.jam | fx.spoof | fx.hack
-        self._fired_ids = target_id[fired]
+                cmd = self.ai.act(rel_i, vel_i)
+            cmd = f(cmd, dtype=float).reshape(idx.size, 2)
+        expert_motion = np.zeros((n, 2))
+        if e_idx.size:
+            expert_motion[e_idx] = self.expert.act(rel[e_idx], vel[e_idx])
+        with_noise = noise is not None
+        # compiled (kernels.stack_back): the supervision of the motion, its clipping, the actions
+        motion, motion_src, speed, angle, action, obs = kernels.stack_back(
+            motion, idx, cmd, f(noise, dtype=float).reshape(n, 2) if with_noise else _NO_ROWS, with_noise, ok, exp_on,
+            expert_motion, orders.motion, orders.motion_on, f(allies.functional, dtype=bool), obs_rows,
+            7 if self.obs_velocity else 5)
         actions = AllyActions(
-            speed_ratio=motion[:, 0].copy(), move_angle_rad=motion[:, 1].copy(),
-            heading_rate=fx.heading_rate, eo_rate=fx.eo_rate, radar_on=np.ones(n, dtype=bool),
-            emp=fx.emp, jam=fx.jam, spoof=fx.spoof, hack=fx.hack, gr_rate=np.ones(len(p.p_gr_m)),
+            speed_ratio=speed, move_angle_rad=angle, heading_rate=heading_rate, eo_rate=eo_rate,
+            radar_on=np.ones(n, dtype=bool), emp=emp, jam=link, spoof=spoof, hack=link.copy(),
+            gr_rate=np.ones(len(p.p_gr_m)),
         )
         decision = Decision(
             target_id=target_id, assign_source=assign_src, rel_m=rel, target_vel_m_s=vel, obs=obs,
-            motion=motion, action=from_command(motion), motion_source=motion_src, has_target=has,
+            motion=motion, action=action, motion_source=motion_src, has_target=has,
             fired=fired, killed_ids=killed,
         )
         return actions, decision

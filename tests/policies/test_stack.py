@@ -1,15 +1,21 @@
 """The decision stack: one tick's commands, source tags, operator injection, a whole episode."""
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
+import torch
 
 from gcs.link.inproc import InprocLink
-from policies.experts import Away, Heuristic
+from policies.drone import Actor, from_command, obs_dim, observe, station_motion
+from policies.experts import ActorPolicy, Away, Heuristic
 from policies.rollout import Observer, run_episode, summarize
-from policies.stack import DecisionStack
+from policies.stack import Decision, DecisionStack
 from policies.supervision import Source
-from policies.tracks import from_truth
+from policies.tracks import TrackArrays, from_truth
 from sim_vehicles.scenario import load_scenario
+from sim_vehicles.world import AllyActions
 
 
 @pytest.fixture
@@ -58,3 +64,200 @@ def test_heuristic_threat_wins_a_few_trials_on_truth():
     obs = Observer("truth", link, sc)
     res = summarize([run_episode(link, stack, obs, s) for s in range(3)])
     assert res["success_rate"] == 1.0
+
+
+# -- the compiled stack (kernels.stack_front, stack_back) against the array code it replaced ----
+
+
+def reference_act(stack, tick, tracks, *, expert_on=None, noise=None):
+    """``DecisionStack.act`` as array code over its components (the reference of the compiled
+    passes): supervision of the assignment, targets, station keeping, observation, AI, expert,
+    supervision of the motion, clipping, rules."""
+    p = stack.params
+    allies = tick.allies
+    n = len(allies)
+    if stack.supervisor.orders.target_id.shape[0] != n:
+        stack.supervisor.resize(n)
+    stack.supervisor.expire(tick.t_s)
+    killed = stack._assess(tick.status.neutralized)
+    tracks = stack.live_tracks(tracks)
+    ok = allies.functional & allies.link_up if stack.require_link_up else allies.functional.copy()
+    ai_rows = stack.tactic.assign(allies.pos_m, ok, tracks)
+    rows, assign_src = stack.supervisor.assignment(ai_rows, tracks.ids)
+    has = ok & (rows >= 0)
+    rel, vel = np.zeros((n, 2)), np.zeros((n, 2))
+    target_id = np.full(n, -1, dtype=np.int64)
+    if len(tracks):
+        r = rows[has]
+        rel[has] = tracks.pos_m[r] - allies.pos_m[has]
+        vel[has] = tracks.vel_m_s[r]
+        target_id[has] = tracks.ids[r]
+    idx = np.flatnonzero(has)
+    ai_motion = station_motion(allies.pos_m, p.p_gc_m, stack.rules.prm.station_radius_m, p.v_sr_max_m_s, p.dt_s)
+    obs = np.zeros((n, 7 if stack.obs_velocity else 5), dtype=np.float32)
+    if idx.size:
+        obs[idx] = obs_rows = observe(rel[idx], vel[idx] if stack.obs_velocity else None)
+        if getattr(stack.ai, "obs_velocity", None) == stack.obs_velocity and hasattr(stack.ai, "act_observed"):
+            cmd = stack.ai.act_observed(obs_rows)
+        else:
+            cmd = np.asarray(stack.ai.act(rel[idx], vel[idx]), dtype=float)
+        if noise is not None:
+            cmd = cmd + np.asarray(noise, dtype=float)[idx]
+        ai_motion[idx] = cmd
+    expert_motion = exp_on = None
+    if stack.expert is not None and expert_on is not None:
+        exp_on = np.asarray(expert_on, dtype=bool) & has
+        expert_motion = np.zeros((n, 2))
+        e_idx = np.flatnonzero(exp_on)
+        if e_idx.size:
+            expert_motion[e_idx] = stack.expert.act(rel[e_idx], vel[e_idx])
+    motion, motion_src = stack.supervisor.motion(ai_motion, ok, expert_motion, exp_on)
+    motion[:, 0] = np.clip(motion[:, 0], 0.0, 1.0)
+    motion[:, 1] = (motion[:, 1] + np.pi) % (2 * np.pi) - np.pi
+    motion[~allies.functional] = 0.0
+    fx = stack.rules.apply(allies.heading_rad, allies.eo_rad, allies.pos_m, ok, np.ones(n, dtype=bool), rows, tracks)
+    fired = fx.emp | fx.jam | fx.spoof | fx.hack
+    stack._fired_ids = target_id[fired]
+    actions = AllyActions(
+        speed_ratio=motion[:, 0].copy(), move_angle_rad=motion[:, 1].copy(), heading_rate=fx.heading_rate,
+        eo_rate=fx.eo_rate, radar_on=np.ones(n, dtype=bool), emp=fx.emp, jam=fx.jam, spoof=fx.spoof, hack=fx.hack,
+        gr_rate=np.ones(len(p.p_gr_m)),
+    )
+    decision = Decision(
+        target_id=target_id, assign_source=assign_src, rel_m=rel, target_vel_m_s=vel, obs=obs, motion=motion,
+        action=from_command(motion), motion_source=motion_src, has_target=has, fired=fired, killed_ids=killed,
+    )
+    return actions, decision
+
+
+# Values that come through an angle: numpy's arctan2, cos and sin in the reference, libm's in the
+# kernels. They give the same bits where numpy has no SIMD version of them (x86-64 up to AVX2,
+# checked exactly below); numpy's AVX-512 versions may differ in the last bits.
+_ANGLED = {"move_angle_rad", "heading_rate", "eo_rate", "motion", "action"}
+
+
+def _same(name, got, want):
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.dtype == want.dtype and got.shape == want.shape, name
+    if name in _ANGLED and not _NUMPY_IS_LIBM:
+        np.testing.assert_allclose(got, want, rtol=1e-6 if got.dtype == np.float32 else 1e-12, atol=1e-12, err_msg=name)
+    else:
+        np.testing.assert_array_equal(got, want, err_msg=name)
+        if got.dtype.kind == "f":  # the zeros' signs too
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(want), err_msg=name)
+
+
+def _numpy_is_libm() -> bool:
+    rng = np.random.default_rng(0)
+    y, x = rng.normal(size=(2, 4000)) * 100
+    return (np.array_equal(np.arctan2(y, x), [math.atan2(a, b) for a, b in zip(y, x)])
+            and np.array_equal(np.cos(x), [math.cos(a) for a in x]) and np.array_equal(np.sin(x), [math.sin(a) for a in x]))
+
+
+_NUMPY_IS_LIBM = _numpy_is_libm()
+
+
+def _random_tracks(rng, world, k_extra):
+    """The enemies' truth, shuffled, some dropped, some noise, a few tracks far off or within
+    the effectors' range of a drone, ids at random."""
+    truth = from_truth(world)
+    keep = rng.random(len(truth)) < 0.8
+    t = truth.select(keep)
+    k = len(t) + k_extra
+    extra = rng.uniform(-3000, 3000, (k_extra, 2))
+    near = rng.random(k_extra) < 0.6
+    extra[near] = world.allies.pos_m[rng.integers(len(world.allies.pos_m), size=int(near.sum()))] + rng.normal(
+        0.0, 8.0, (int(near.sum()), 2))
+    pos = np.concatenate([t.pos_m + rng.normal(0.0, 3.0, t.pos_m.shape), extra])
+    if k and rng.random() < 0.2:
+        pos[rng.integers(k)] = pos[0]  # two tracks at one place
+    vel = np.concatenate([t.vel_m_s, rng.normal(0.0, 5.0, (k_extra, 2))])
+    ids = np.concatenate([np.flatnonzero(keep), rng.choice(np.arange(100, 1000), size=k_extra, replace=False)])
+    if k_extra:  # one track that stays by the first drone, so that its effectors escalate to the EMP
+        pos[len(t)] = world.allies.pos_m[0] + rng.normal(0.0, 2.0, 2)
+        ids[len(t)] = 99
+    order = rng.permutation(k)
+    ids = ids[order].astype(np.int64)
+    return TrackArrays(ids=ids, pos_m=pos[order], vel_m_s=vel[order],
+                       payload=rng.integers(-1, 4, k).astype(np.int64), gcs_controlled=rng.random(k) < 0.5,
+                       pos_std_m=None if rng.random() < 0.3 else rng.uniform(0.0, 8.0, k))
+
+
+@pytest.mark.parametrize("seed, tactic, obs_velocity, ai_kind, expert_kind",
+                         [(0, "threat", False, "actor", "heuristic"), (1, "closest", True, "actor", "away"),
+                          (2, "threat", True, "heuristic", "heuristic"), (3, "threat", False, "actor", None),
+                          (4, "closest", False, "heuristic", "away"), (5, "threat", False, "actor", "heuristic")])
+def test_stack_as_the_array_code(seed, tactic, obs_velocity, ai_kind, expert_kind):
+    """Two stacks, one acting by the compiled passes and one by ``reference_act``, see the same
+    ticks (the first stack's actions drive the world), the same tracks, operator orders, expert
+    drones and noise: every action and every field of the decision is the same, and so are the
+    stacks' states (engagement counters, the tactics' current targets, fired tracks)."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    sc = load_scenario("default")
+    link = InprocLink(sc)
+    tick = link.reset(seed)
+
+    def make():
+        ai = ActorPolicy(Actor(obs_dim(obs_velocity)), obs_velocity) if ai_kind == "actor" else Heuristic()
+        expert = {"heuristic": Heuristic(), "away": Away(), None: None}[expert_kind]
+        return DecisionStack(sc.params, ai, tactic=tactic, expert=expert, obs_velocity=obs_velocity,
+                             require_link_up=bool(seed % 2))
+
+    new, ref = make(), make()
+    torch.manual_seed(seed)
+    ref.ai = new.ai if ai_kind == "actor" else ref.ai  # one actor's parameters for both
+    for step in range(60):
+        n = len(tick.allies)
+        allies = dataclasses.replace(tick.allies, functional=tick.allies.functional & (rng.random(n) < 0.9),
+                                     link_up=rng.random(n) < 0.9)
+        t = dataclasses.replace(tick, allies=allies)
+        tracks = TrackArrays.empty() if rng.random() < 0.1 else _random_tracks(rng, link.world, int(rng.integers(0, 4)) if rng.random() < 0.2 else 3)
+        for s in (new, ref):  # the same operator orders on both
+            s.supervisor.resize(n)
+        if rng.random() < 0.3:
+            d = int(rng.integers(n))
+            tid = int(tracks.ids[rng.integers(len(tracks))]) if len(tracks) and rng.random() < 0.7 else 5000
+            until = t.t_s + float(rng.integers(0, 3))
+            for s in (new, ref):
+                s.supervisor.assign(d, tid, until)
+        if rng.random() < 0.3:
+            d, sr, ang = int(rng.integers(n)), float(rng.uniform(-0.5, 1.5)), float(rng.uniform(-10, 10))
+            for s in (new, ref):
+                s.supervisor.move(d, sr, ang, t.t_s + 2.0)
+        if rng.random() < 0.2:
+            d = int(rng.integers(n))
+            for s in (new, ref):
+                s.supervisor.release(d)
+        expert_on = rng.random(n) < 0.5 if rng.random() < 0.7 else None
+        noise = rng.normal(0.0, 0.5, (n, 2)) if rng.random() < 0.5 else None
+        if noise is not None and rng.random() < 0.1:
+            noise[0, 1] = np.nan
+        got_a, got_d = new.act(t, tracks, expert_on=expert_on, noise=noise)
+        want_a, want_d = reference_act(ref, t, tracks, expert_on=expert_on, noise=noise)
+        for f in dataclasses.fields(want_a):
+            _same(f.name, getattr(got_a, f.name), getattr(want_a, f.name))
+        for f in dataclasses.fields(want_d):
+            _same(f.name, getattr(got_d, f.name), getattr(want_d, f.name))
+        for name in ("engaged", "engaged_id"):
+            _same(name, getattr(new.rules, name), getattr(ref.rules, name))
+        _same("current_ids", new.tactic.current_ids, ref.tactic.current_ids)
+        _same("fired_ids", new._fired_ids, ref._fired_ids)
+        _same("orders", new.supervisor.orders.target_id, ref.supervisor.orders.target_id)
+        tick = link.step(got_a)
+        if tick.status.outcome is not None:
+            tick = link.reset(seed + 100 + step)
+            for s in (new, ref):
+                s.reset()
+
+
+def test_numpy_angles_are_libm_here():
+    """Where numpy has no SIMD arctan2, cos and sin (x86-64 up to AVX2), its bits are libm's, so the
+    compiled stack gives the trainings of the array code bit for bit; elsewhere this says so."""
+    if not _NUMPY_IS_LIBM:
+        pytest.skip("numpy's arctan2/cos/sin are not libm's on this CPU (AVX-512): the stack agrees to 1e-12")
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1e-300, -1e-300, np.pi, -np.pi])
+    for y in special:
+        for x in special:
+            a, b = float(np.arctan2(y, x)), math.atan2(y, x)
+            assert (a == b or (a != a and b != b)) and math.copysign(1, a) == math.copysign(1, b)
