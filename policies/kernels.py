@@ -133,6 +133,45 @@ def finite_scene(ally_pos, ally_ok, pos, vel):
 
 
 @_jit
+def threat_scene(ally_pos, ally_ok, pos, vel, payload, track_ids, cur, cur_ids, by_id, speed, p_ra_x, p_ra_y, r_ra,
+                 t_ref, v_min, late, weight, hyst_s, hyst_frac, unknown):
+    """``tactics.threat`` up to its rounds of assignments: whether the scene is finite
+    (``finite_scene``), the free drones (the rows of ``ally_ok``), and the cost matrix
+    (``threat_cost``; (0, 0) with fewer than two tracks or no free drone) with each drone's
+    current target row ``cur``, or, when ``by_id``, the row of its current track id ``cur_ids``
+    (``index_rows``). Returns ``finite, free, cost``."""
+    n, k = ally_pos.shape[0], pos.shape[0]
+    if not finite_scene(ally_pos, ally_ok, pos, vel):
+        return False, np.zeros(0, dtype=np.int64), np.zeros((0, 0))
+    m = 0
+    for i in range(n):
+        m += ally_ok[i]
+    free = np.empty(m, dtype=np.int64)
+    q = 0
+    for i in range(n):
+        if ally_ok[i]:
+            free[q] = i
+            q += 1
+    if k < 2 or m == 0:
+        return True, free, np.zeros((0, 0))
+    rows = index_rows(track_ids, cur_ids) if by_id else cur
+    return True, free, threat_cost(ally_pos, pos, vel, payload, rows, speed, p_ra_x, p_ra_y, r_ra, t_ref, v_min, late,
+                                   weight, hyst_s, hyst_frac, unknown)
+
+
+@_jit
+def row_ids(rows, track_ids):
+    """The track id of each row of ``rows`` (-1 for -1, and for every row without tracks): the
+    tactics' current targets, by id."""
+    out = np.full(rows.shape[0], -1, dtype=np.int64)
+    if track_ids.shape[0]:
+        for i in range(rows.shape[0]):
+            if rows[i] >= 0:
+                out[i] = track_ids[rows[i]]
+    return out
+
+
+@_jit
 def threat_cost(ally_pos, pos, vel, payload, cur, speed, p_ra_x, p_ra_y, r_ra,
                 t_ref, v_min, late, weight, hyst_s, hyst_frac, unknown):
     """The cost matrix (N, K) of ``tactics.threat``: threat values, intercept times, the late
@@ -625,6 +664,9 @@ def compile_all() -> None:
     intercept_rows(f2, f2, 10.0)
     finite_scene(f2, np.zeros(3, dtype=np.bool_), f2, f2)
     threat_cost(f2, f2, f2, i, i, 10.0, 0.0, 0.0, 100.0, 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
+    threat_scene(f2, np.zeros(3, dtype=np.bool_), f2, f2, i, i.copy(), i.copy(), i.copy(), True, 10.0, 0.0, 0.0, 100.0,
+                 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
+    row_ids(i, i.copy())
     index_rows(i, i)
     lead_aim(f2, f2, 10.0, 1.0)
     station_rows(f2, np.zeros(2), 300.0, 10.0, 1.0)

@@ -104,8 +104,10 @@ def threat(
     r_ra_m: float,
     current_rows: np.ndarray | None = None,
     prm: ThreatParams = ThreatParams(),
+    current_ids: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Threat-weighted optimal assignment; ``current_rows`` (N,) is each drone's current target row."""
+    """Threat-weighted optimal assignment; ``current_rows`` (N,) is each drone's current target
+    row, or ``current_ids`` (N,) its current track id (-1: none; a row is found for it)."""
     n = ally_pos_m.shape[0]
     ally = np.ascontiguousarray(ally_pos_m, dtype=float).reshape(n, 2)
     pos = np.ascontiguousarray(tracks.pos_m, dtype=float).reshape(-1, 2)
@@ -113,22 +115,24 @@ def threat(
     ok = np.ascontiguousarray(ally_ok, dtype=bool).reshape(n)
     if pos.shape[0] != vel.shape[0]:  # the compiled passes read them row by row, unchecked
         raise ValueError(f"threat: {pos.shape[0]} track positions and {vel.shape[0]} velocities")
-    if not kernels.finite_scene(ally, ok, pos, vel):
+    by_id = current_ids is not None
+    given = current_ids if by_id else current_rows
+    cur = np.full(n, UNASSIGNED, dtype=np.int64) if given is None else np.ascontiguousarray(given, dtype=np.int64).reshape(n)
+    # compiled: the finiteness check, the free drones, and the threat values, intercept times and
+    # cost with its hysteresis (the same arithmetic as the array form in tests/policies/test_kernels.py)
+    finite, free, cost = kernels.threat_scene(
+        ally, ok, pos, vel, np.ascontiguousarray(tracks.payload, dtype=np.int64),
+        np.ascontiguousarray(tracks.ids, dtype=np.int64), cur, cur, by_id, float(speed_m_s), float(p_ra_m[0]),
+        float(p_ra_m[1]), float(r_ra_m), prm.t_ref_s, prm.v_min_m_s, prm.late_penalty_s, prm.threat_weight_s,
+        prm.hysteresis_s, prm.hysteresis_frac, prm.unknown_payload)
+    if not finite:
         raise ValueError("threat: a drone or track position or velocity is not finite")
-    cur = np.full(n, UNASSIGNED, dtype=np.int64) if current_rows is None else np.asarray(current_rows, dtype=np.int64)
     out = np.full(n, UNASSIGNED, dtype=np.int64)
-    free = np.flatnonzero(ok)
     if pos.shape[0] == 0 or free.size == 0:
         return out
     if pos.shape[0] == 1:  # one track: each round below gives it one more drone, so it gets them all
         out[free] = 0
         return out
-    # compiled: threat values, intercept times, the cost with its hysteresis (the same
-    # arithmetic as the array form in tests/policies/test_kernels.py)
-    cost = kernels.threat_cost(
-        ally, pos, vel, np.ascontiguousarray(tracks.payload, dtype=np.int64), cur, float(speed_m_s),
-        float(p_ra_m[0]), float(p_ra_m[1]), float(r_ra_m), prm.t_ref_s, prm.v_min_m_s, prm.late_penalty_s,
-        prm.threat_weight_s, prm.hysteresis_s, prm.hysteresis_frac, prm.unknown_payload)
     # cover every threat, then double up on the worst: rounds of assignments of the drones
     # still free, compiled (estimator.kernels.assign_rounds: scipy's algorithm, the same pairs)
     ok, rounds = estimator_kernels.assign_rounds(cost, free)
@@ -169,10 +173,9 @@ class Tactic:
         if self.name == "closest":
             rows = closest(ally_pos_m, ally_ok, tracks)
         else:
-            cur = None
-            if self.current_ids.shape[0] == n:
-                cur = tracks.index_of(self.current_ids)
             rows = threat(ally_pos_m, ally_ok, tracks, speed_m_s=self.speed_m_s, p_ra_m=self.p_ra_m,
-                          r_ra_m=self.r_ra_m, current_rows=cur, prm=self.prm)
-        self.current_ids = np.where(rows >= 0, tracks.ids[np.maximum(rows, 0)] if len(tracks) else -1, -1)
+                          r_ra_m=self.r_ra_m, prm=self.prm,
+                          current_ids=self.current_ids if self.current_ids.shape[0] == n else None)
+        self.current_ids = kernels.row_ids(np.ascontiguousarray(rows, dtype=np.int64),
+                                           np.ascontiguousarray(tracks.ids, dtype=np.int64))
         return rows

@@ -15,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
+from policies import kernels
 from policies.tactics import ThreatParams, intercept_time, threat, threat_value
 from policies.tracks import TrackArrays
 
@@ -111,7 +112,15 @@ def test_threat_assignment_as_the_array_code(seed, n, k, ties, current):
     ok = rng.random(n) < 0.8
     cur = rng.integers(-1, k + 2, size=n) if current else None  # rows past the end are ignored
     kw = dict(speed_m_s=10.0, p_ra_m=(0.0, 0.0), r_ra_m=100.0, current_rows=cur)
-    assert np.array_equal(threat(ally, ok, tracks, **kw), threat_arrays(ally, ok, tracks, **kw))
+    want = threat_arrays(ally, ok, tracks, **kw)
+    assert np.array_equal(threat(ally, ok, tracks, **kw), want)
+    if current:  # the current targets by track id (ids that are not tracks': none), as Tactic keeps them
+        ids = np.where((cur >= 0) & (cur < k), tracks.ids[np.clip(cur, 0, max(k - 1, 0))] if k else -1, 10_000 + cur)
+        by_id = dict(kw, current_rows=None, current_ids=ids)
+        assert np.array_equal(threat(ally, ok, tracks, **by_id), want)
+        rows = np.where(cur < k, cur, -1).astype(np.int64)  # rows as the tactics give them, and their ids
+        assert np.array_equal(kernels.row_ids(rows, tracks.ids.astype(np.int64)),
+                              np.where(rows >= 0, tracks.ids[np.maximum(rows, 0)] if k else -1, -1))
 
 
 def test_threat_ignores_positions_of_drones_that_are_not_ok_but_refuses_bad_tracks():
