@@ -1328,11 +1328,14 @@ def pairs_without(det, col, cost, drop):
 
 @_jit
 def life_cycle(hist, hit, age, hits, confirmed, t_hit, x, p, gcs, rf_now, rf_miss, gr_miss, rf_sensors, beams, t_s,
-               confirm_n, confirm_m, max_var, max_coast_s, rf_max_misses, rf_range_m, gr_max_misses, gr_range_m):
-    """``Tracker._life_cycle`` before the duplicate search: M-of-N confirmation and the hit and
-    miss counters (in place), and which tracks live on (returned): finite, not too wide, confirmed
-    or young, not coasting too long, not missed by RF sensors in range or inside a ground radar's
-    beam ``rf_max_misses`` / ``gr_max_misses`` ticks in a row (0: no such test)."""
+               confirm_n, confirm_m, max_var, max_coast_s, rf_max_misses, rf_range_m, gr_max_misses, gr_range_m,
+               ids, merge_chi2, merge_pos_var, merge_vel_var, wide_m2):
+    """``Tracker._life_cycle``: M-of-N confirmation and the hit and miss counters (in place), and
+    which tracks live on: finite, not too wide, confirmed or young, not coasting too long, not
+    missed by RF sensors in range or inside a ground radar's beam ``rf_max_misses`` /
+    ``gr_max_misses`` ticks in a row (0: no such test), and, when ``merge_chi2 > 0``, not a
+    duplicate of a better one among those (``duplicates``). Returns ``keep, merged, deleted``:
+    the tracks that live on and how many were merged and deleted in all."""
     m = x.shape[0]
     keep = np.zeros(m, dtype=np.bool_)
     in_beam_all = in_beam(x[:, :2].copy(), beams, gr_range_m, 0.02) if gr_max_misses > 0 else keep
@@ -1370,7 +1373,17 @@ def life_cycle(hist, hit, age, hits, confirmed, t_hit, x, p, gcs, rf_now, rf_mis
             gr_miss[i] = 0 if hit[i] else gr_miss[i] + (1 if in_beam_all[i] else 0)
             ok = ok and gr_miss[i] < gr_max_misses
         keep[i] = ok
-    return keep
+    merged = 0
+    if merge_chi2 > 0 and m >= 2:
+        dup = duplicates(x, p, keep, hits, ids, merge_chi2, merge_pos_var, merge_vel_var, wide_m2)
+        for i in range(m):
+            if dup[i]:
+                merged += 1
+                keep[i] = False
+    deleted = 0
+    for i in range(m):
+        deleted += not keep[i]
+    return keep, merged, deleted
 
 
 def compile_all() -> None:
@@ -1395,7 +1408,7 @@ def compile_all() -> None:
     duplicates(x, p, b, i, i, 4.0, 9.0, 1.0, 400.0)
     in_beam(f2, ground_radar_beams(f2, f2, i, i, 0), 1000.0, 0.02)
     life_cycle(i.copy(), b, i.copy(), i.copy(), b.copy(), np.zeros(3), x, p, b, b, i.copy(), i.copy(), f2,
-               np.zeros((0, 5)), 1.0, 3, 2, 1e4, 5.0, 3, 1000.0, 3, 1000.0)
+               np.zeros((0, 5)), 1.0, 3, 2, 1e4, 5.0, 3, 1000.0, 3, 1000.0, i, 4.0, 9.0, 1.0, 400.0)
     a = split_pairs(i, i, np.zeros(3), np.zeros(3), i, 1, 1, 9.0, 9.0, 3)
     pairs_without(a[4], a[5], a[6], b)
     upd = fused_updates(i, i, f2, f3, 3)[0]

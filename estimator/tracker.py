@@ -513,15 +513,19 @@ class Tracker:
             return
         x, p = self.filter.combined(self._st)
         f = np.ascontiguousarray
-        keep = kernels.life_cycle(
+        # compiled: the counters, the tests, and the duplicates (close in position and velocity
+        # to a better track: more hits, then older; wide, coasting tracks are left out of that
+        # search, they would widen it and rarely duplicate)
+        keep, merged, deleted = kernels.life_cycle(
             cols["hist"], cols["hit_now"], cols["age"], cols["hits"], cols["confirmed"], cols["t_hit"], f(x, dtype=float),
             f(p, dtype=float), cols["gcs"], cols["rf_now"], cols["rf_miss"], cols["gr_miss"],
             f(self._rf_sensors, dtype=float).reshape(-1, 2), f(self._beams, dtype=float).reshape(-1, 5), float(t_s),
             int(c.confirm_n), int(c.confirm_m), float(c.max_pos_std_m**2), float(c.max_coast_s), int(c.rf_max_misses),
-            float(self.rf_range_m), int(c.gr_max_misses), float(self.gr_range_m * 0.98))
-        keep &= ~self._duplicates(x, p, keep)
-        self.stats.deletions += int((~keep).sum())
-        if not keep.all():
+            float(self.rf_range_m), int(c.gr_max_misses), float(self.gr_range_m * 0.98), cols["ids"],
+            float(c.merge_chi2), float(c.merge_pos_std_m**2), float(c.merge_vel_std_m_s**2), WIDE_TRACK_M2)
+        self.stats.merges += merged
+        self.stats.deletions += deleted
+        if deleted:
             self._keep(keep)
 
     @staticmethod
@@ -534,20 +538,6 @@ class Tracker:
         f = np.ascontiguousarray
         return kernels.ground_radar_beams(f(b.pos, dtype=float), f(b.spos, dtype=float), f(b.scan, dtype=np.int64),
                                           f(b.kind, dtype=np.int64), GR_CODE)
-
-    def _duplicates(self, x: np.ndarray, p: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        """Tracks that duplicate a better one (more hits, then older): close in position and
-        velocity. Wide (coasting) tracks are left out: they would widen every search and rarely
-        duplicate."""
-        c = self.config
-        if c.merge_chi2 <= 0 or x.shape[0] < 2:
-            return np.zeros(x.shape[0], dtype=bool)
-        f = np.ascontiguousarray
-        out = kernels.duplicates(f(x, dtype=float), f(p, dtype=float), f(alive, dtype=bool), f(self._cols["hits"]),
-                                 f(self._cols["ids"]), float(c.merge_chi2), float(c.merge_pos_std_m**2),
-                                 float(c.merge_vel_std_m_s**2), WIDE_TRACK_M2)
-        self.stats.merges += int(out.sum())
-        return out
 
     def _make_snapshot(self, t_s: float) -> Tracks:
         x, p = self.filter.combined(self._st)

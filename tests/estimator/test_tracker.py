@@ -39,6 +39,31 @@ def test_one_target_is_confirmed_on_the_second_hit_and_keeps_its_id():
     assert tracks.cov.shape == (1, 4, 4) and tracks.pos_cov_m2.shape == (1, 2, 2)
 
 
+
+@pytest.mark.parametrize("merge_chi2", [4.0, 0.0])
+def test_a_duplicate_track_is_merged_into_the_better_one_and_counted(merge_chi2):
+    """A second track with the state of a confirmed one (fewer hits, younger) is dropped at the
+    next tick, counted as a merge and a deletion; the first keeps its id. ``merge_chi2 = 0``
+    turns the search off: both live on."""
+    import dataclasses
+
+    tr = Tracker(dataclasses.replace(TrackerConfig(), merge_chi2=merge_chi2), None)
+    for k in range(5):
+        tracks = tr.step(float(k), [scan(float(k), straight(float(k)))], np.zeros((0, 2)))
+    assert len(tracks) == 1 and tr.stats.merges == 0
+    deleted = tr.stats.deletions
+    tr._append({key: v[:1].copy() for key, v in tr._st.items()}, 1, 4.0)  # the duplicate, hits 0
+    far = np.array([-3000.0, -2000.0])  # and a track far away, that must not be touched
+    tr._append({key: v[:1].copy() for key, v in tr._st.items()}, 1, 4.0)
+    tr._st["x"][-1, :2] = far
+    tracks = tr.step(5.0, [scan(5.0, straight(5.0)), scan(5.0, far, sid="gr-2")], np.zeros((0, 2)))
+    if merge_chi2 > 0:
+        assert list(tracks.ids) == [1, 3]
+        assert tr.stats.merges == 1 and tr.stats.deletions == deleted + 1
+    else:
+        assert list(tracks.ids) == [1, 2, 3]
+        assert tr.stats.merges == 0 and tr.stats.deletions == deleted
+
 def test_several_sensors_in_one_tick_make_one_track():
     tr = Tracker(TrackerConfig(), None)
     for k in range(5):
