@@ -1099,6 +1099,21 @@ def reported_confirmed(confirmed, p, max_var, onboard, t_hit, t_s, coast_onboard
 
 
 @_jit
+def snapshot(ids, x, p, prob, confident_prob, confirmed, max_var, onboard, t_hit, t_s, coast_onboard_s, gcs, age, hits):
+    """``Tracker._make_snapshot``'s arrays, copies of the tracker's: ids, positions, velocities,
+    covariances, the payload decision (``payload_of`` of ``prob``), the confirmed tracks as
+    reported (``reported_confirmed``), GCS control, ages, hits and update times. Returns them in
+    that order."""
+    m = ids.shape[0]
+    pos, vel = np.empty((m, 2)), np.empty((m, 2))
+    for q in range(m):
+        pos[q, 0], pos[q, 1], vel[q, 0], vel[q, 1] = x[q, 0], x[q, 1], x[q, 2], x[q, 3]
+    return (ids.copy(), pos, vel, p.copy(), payload_of(prob, confident_prob),
+            reported_confirmed(confirmed, p, max_var, onboard, t_hit, t_s, coast_onboard_s), gcs.copy(), age.copy(),
+            hits.copy(), t_hit.copy())
+
+
+@_jit
 def classify(track, det, kind, payload, onboard, gcs, rf_now, logp, eo_code, rf_code, gr_code, log_p, log_q, log_floor):
     """``Tracker._classify`` in place: onboard/ground flags, GCS control from RF, and the
     payload update of ``classify`` (log-probabilities ``logp`` (M, 4); the likelihoods from
@@ -1403,6 +1418,7 @@ def compile_all() -> None:
     flatten(f2, f2, np.array([3, 0, 0], dtype=_I64), i, i, 1e7, 4, 1)
     payload_of(np.ones((3, 4)), 0.5)
     reported_confirmed(b, p, 1.0, b, np.zeros(3), 1.0, 1.0)
+    snapshot(i, x, p, np.zeros((3, 4)), 0.9, b, 1.0, b, np.zeros(3), 1.0, 1.0, b, i, i)
     classify(i, i, i, i, b.copy(), b.copy(), b.copy(), np.zeros((3, 4)), 2, 3, 0, -0.1, -1.0, -13.0)
     detection_cov(f2, f2, 1.0, 1.0, 0.01)
     duplicates(x, p, b, i, i, 4.0, 9.0, 1.0, 400.0)

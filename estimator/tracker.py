@@ -542,13 +542,14 @@ class Tracker:
     def _make_snapshot(self, t_s: float) -> Tracks:
         x, p = self.filter.combined(self._st)
         c, cols = self.config, self._cols
-        payload, prob = classify.payload_decision(cols["logp"], c.payload_confident_prob)
-        p = np.ascontiguousarray(p, dtype=float)
-        confirmed = kernels.reported_confirmed(cols["confirmed"], p, float(c.confirmed_max_pos_std_m**2), cols["onboard"],
-                                               cols["t_hit"], float(t_s), float(c.confirmed_coast_onboard_s))
+        prob = np.exp(cols["logp"])  # classify.payload_decision's probabilities; its decision is in the pass
+        f = np.ascontiguousarray
+        # compiled: the copies, the payload decision, the confirmed tracks as reported
+        ids, pos, vel, cov, payload, confirmed, gcs, age, hits, t_hit = kernels.snapshot(
+            cols["ids"], f(x, dtype=float), f(p, dtype=float), f(prob, dtype=float).reshape(-1, classify.N_CLASSES),
+            float(c.payload_confident_prob), cols["confirmed"], float(c.confirmed_max_pos_std_m**2), cols["onboard"],
+            cols["t_hit"], float(t_s), float(c.confirmed_coast_onboard_s), cols["gcs"], cols["age"], cols["hits"])
         return Tracks(
-            t_s=t_s, ids=cols["ids"].copy(), pos_m=x[:, :2].copy(), vel_m_s=x[:, 2:].copy(), cov=p.copy(),
-            payload=payload, payload_prob=prob, gcs_controlled=cols["gcs"].copy(),
-            confirmed=confirmed, age_ticks=cols["age"].copy(), hits=cols["hits"].copy(),
-            t_last_update_s=cols["t_hit"].copy(),
+            t_s=t_s, ids=ids, pos_m=pos, vel_m_s=vel, cov=cov, payload=payload, payload_prob=prob,
+            gcs_controlled=gcs, confirmed=confirmed, age_ticks=age, hits=hits, t_last_update_s=t_hit,
         )

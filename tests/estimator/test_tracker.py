@@ -147,6 +147,9 @@ def test_a_coasting_track_is_deleted_after_max_coast():
     for k in range(3, 9):
         tracks = tr.step(float(k), [], None)
         assert len(tracks) == (1 if k - 2 <= 5 else 0)
+        if len(tracks):  # the snapshot's counters while it coasts
+            assert (tracks.age_ticks[0], tracks.hits[0], tracks.t_last_update_s[0]) == (k + 1, 3, 2.0)
+            assert not tracks.gcs_controlled[0]
 
 
 def test_a_tentative_track_without_a_second_hit_is_deleted():
