@@ -440,6 +440,39 @@ def ring_add(sel, obs, act, rew, rew_h, next_obs, done, b_obs, b_act, b_rew, b_r
 
 
 @_jit
+def route_samples(graded, cmd_h, neg_scale, source, obs, act, rew, next_obs, done, h_obs, h_act, h_rew, h_rew_h, h_next,
+                  h_done, h_ptr, h_cap, a_obs, a_act, a_rew, a_rew_h, a_next, a_done, a_ptr, a_cap):
+    """Step 2 of the learner's loop for a tick's samples: the reward advice ``r_H`` of the rows
+    ``graded`` (``-r_h_scale |a - u_H|^2`` in float32, as numpy's array code computes it, with
+    ``u_H = drone.from_command(cmd_h)``, libm's cos and sin, numpy's bits up to AVX2; 0 for the
+    other rows); then each sample into the human buffer B_H when its motion came from the expert
+    or the operator, into B_A otherwise (``ring_add`` into each). ``neg_scale`` is
+    ``-r_h_scale`` as float32. Returns the rows added to B_H and to B_A."""
+    m = source.shape[0]
+    rew_h = np.zeros(m)
+    done32 = np.empty(m, dtype=np.float32)
+    human = np.empty(m, dtype=np.bool_)
+    ai = np.empty(m, dtype=np.bool_)
+    g = 0
+    for q in range(m):
+        done32[q] = np.float32(done[q])
+        human[q] = source[q] == 2 or source[q] == 3  # Source.EXPERT, Source.OPERATOR
+        ai[q] = not human[q]
+        if graded[q] and cmd_h.shape[0]:
+            u0 = np.float32(_clip(cmd_h[g, 0], 0.0, 1.0))
+            u1 = np.float32(math.cos(cmd_h[g, 1]))
+            u2 = np.float32(math.sin(cmd_h[g, 1]))
+            d0, d1, d2 = act[q, 0] - u0, act[q, 1] - u1, act[q, 2] - u2
+            rew_h[q] = neg_scale * ((d0 * d0 + d1 * d1) + d2 * d2)
+            g += 1
+    n_h = ring_add(human, obs, act, rew, rew_h, next_obs, done32, h_obs, h_act, h_rew, h_rew_h, h_next, h_done, h_ptr,
+                   h_cap)
+    n_a = ring_add(ai, obs, act, rew, rew_h, next_obs, done32, a_obs, a_act, a_rew, a_rew_h, a_next, a_done, a_ptr,
+                   a_cap)
+    return n_h, n_a
+
+
+@_jit
 def ring_gather(idx_h, idx_a, h_obs, h_act, h_rew, h_rew_h, h_next, h_done, a_obs, a_act, a_rew, a_rew_h, a_next,
                 a_done):
     """``learner.sample_batch``'s batch: the rows ``idx_h`` of one buffer (B_H) then the rows
@@ -680,6 +713,8 @@ def compile_all() -> None:
     o32, a32, r32 = np.zeros((3, 5), dtype=np.float32), np.zeros((3, 3), dtype=np.float32), np.zeros(3, dtype=np.float32)
     ring_add(b, o32, a32, e, e, o32, r32, o32, a32, r32, r32.copy(), o32.copy(), r32.copy(), 0, 3)
     ring_gather(i[:1] * 0, i[:0], o32, a32, r32, r32, o32, r32, o32, a32, r32, r32, o32, r32)
+    route_samples(b, np.zeros((3, 2)), np.float32(-1.0), i.astype(np.int8), o32, a32, e, o32, b, o32, a32, r32, r32.copy(),
+                  o32.copy(), r32.copy(), 0, 3, o32.copy(), a32.copy(), r32.copy(), r32.copy(), o32.copy(), r32.copy(), 0, 3)
     z2 = np.zeros((0, 2))
     front = stack_front(b, i, i.copy(), f2, f2, i.copy(), e, b, f2, e, e, b, np.zeros(2), 300.0, 10.0, 1.0, False,
                         i.copy(), i.copy(), 10.0, 2.0, 10.0, 3, 8, 1.0, 1.0, 1.0)

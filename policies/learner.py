@@ -47,12 +47,11 @@ from torch.optim.adam import adam as adam_step
 from torch.optim.optimizer import _get_scalar_dtype
 
 from policies import checkpoint, kernels, update_kernel
-from policies.drone import ACT_DIM, Actor, Critic, flatten, from_command, layer_sizes, obs_dim
+from policies.drone import ACT_DIM, Actor, Critic, flatten, layer_sizes, obs_dim
 from policies.experts import ActorPolicy, load_expert
 from policies.rollout import Observer, make_link
 from policies.samples import transitions
 from policies.stack import DecisionStack
-from policies.supervision import is_human
 from sim_vehicles.config import ConfigError, UserError, from_mapping, to_mapping
 from sim_vehicles.scenario import load_scenario
 
@@ -217,8 +216,11 @@ class Buffer:
     def add_selected(self, sel: np.ndarray, obs, act, rew, rew_h, next_obs, done) -> None:
         """``add`` of the rows ``sel`` (bool) of a tick's samples, in one compiled pass
         (``kernels.ring_add``: the same slots and values)."""
-        m = kernels.ring_add(sel, obs, act, rew, rew_h, next_obs, done, self.obs, self.act, self.rew, self.rew_h,
-                             self.next_obs, self.done, self.ptr, self.capacity)
+        self.advance(kernels.ring_add(sel, obs, act, rew, rew_h, next_obs, done, self.obs, self.act, self.rew,
+                                      self.rew_h, self.next_obs, self.done, self.ptr, self.capacity))
+
+    def advance(self, m: int) -> None:
+        """Count ``m`` rows written at the slots from ``ptr`` on (``kernels.ring_add``'s)."""
         self.ptr = int((self.ptr + m) % self.capacity)
         self.size = int(min(self.capacity, self.size + m))
 
@@ -451,6 +453,24 @@ def _flattened(sd: dict[str, Any], params: list[torch.nn.Parameter]) -> dict[str
 
 
 _NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_COMMANDS = np.zeros((0, 2))
+
+
+def route(graded: np.ndarray, cmd_h: np.ndarray, neg_r_h: np.float32, tr, b_h: "Buffer", b_a: "Buffer") -> None:
+    """Step 2 for a tick's transitions ``tr``: the reward advice of the rows ``graded``, from the
+    expert's commands ``cmd_h`` for them, ``r_H = -r_h_scale |a - u_H|^2`` (``neg_r_h`` is
+    ``-r_h_scale`` as float32; 0 for the rows not graded); then every sample into B_H when its
+    motion came from a human source (``Source.is_human``: expert or operator), into B_A
+    otherwise. One compiled pass (``kernels.route_samples``; the array code is its reference in
+    tests/policies/test_learner.py)."""
+    f = np.ascontiguousarray
+    n_h, n_a = kernels.route_samples(
+        f(graded, dtype=bool), cmd_h, neg_r_h, f(tr.source, dtype=np.int8), f(tr.obs, dtype=np.float32),
+        f(tr.act, dtype=np.float32), f(tr.rew, dtype=float), f(tr.next_obs, dtype=np.float32), f(tr.done, dtype=bool),
+        b_h.obs, b_h.act, b_h.rew, b_h.rew_h, b_h.next_obs, b_h.done, b_h.ptr, b_h.capacity,
+        b_a.obs, b_a.act, b_a.rew, b_a.rew_h, b_a.next_obs, b_a.done, b_a.ptr, b_a.capacity)
+    b_h.advance(n_h)
+    b_a.advance(n_a)
 
 
 def sample_batch(rng: np.random.Generator, b_h: Buffer, b_a: Buffer, n: int, advice: float) -> tuple[dict, np.ndarray]:
@@ -617,6 +637,7 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
     t0, c0 = time.perf_counter(), time.process_time()
     v_step = p.v_sr_max_m_s * p.dt_s
     noise_scale = np.array([cfg.noise_speed, cfg.noise_angle_rad])
+    neg_r_h = np.float32(-cfg.r_h_scale)  # the array code's -r_h_scale * (float32 rows): a float32
     try:
         for k in range(start, cfg.trials):
             eps = epsilon(cfg, k)
@@ -662,15 +683,13 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                 tr = transitions(dec, tick.status.neutralized, nxt, tracks2, killed_ids, obs_velocity=cfg.obs_velocity,
                                  reward=cfg.reward, kill_bonus=cfg.kill_bonus, v_step_m=v_step)
                 if len(tr):
-                    rew_h = np.zeros(len(tr))
                     graded = rng.random(len(tr)) < cfg.grade
-                    if graded.any() and grader is not None:  # reward advice r_H
-                        u_h = from_command(grader.act(tr.rel_m[graded], tr.target_vel_m_s[graded]))
-                        rew_h[graded] = -cfg.r_h_scale * ((tr.act[graded] - u_h) ** 2).sum(axis=1)
-                    human = is_human(tr.source)
-                    rows = (tr.obs, tr.act, tr.rew, rew_h, tr.next_obs, tr.done.astype(np.float32))
-                    b_h.add_selected(human, *rows)
-                    b_a.add_selected(~human, *rows)
+                    cmd_h = _NO_COMMANDS
+                    if grader is not None and graded.any():  # reward advice r_H: the expert's commands
+                        cmd_h = np.ascontiguousarray(grader.act(tr.rel_m[graded], tr.target_vel_m_s[graded]),
+                                                     dtype=float).reshape(-1, 2)
+                    # compiled: r_H from those, and the samples into B_H or B_A by their source
+                    route(graded, cmd_h, neg_r_h, tr, b_h, b_a)
 
                 # step 3 every train_every ticks
                 if ticks_total % cfg.train_every == 0 and len(b_h) + len(b_a) >= max(cfg.learning_starts, 1):

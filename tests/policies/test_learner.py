@@ -1,5 +1,7 @@
 """The learner's step 3 on hand-worked tensors, the Q-filter, buffers, step 2, determinism."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -297,3 +299,44 @@ def test_adding_selected_rows_is_adding_them_masked():
         assert (one.size, one.ptr) == (two.size, two.ptr)
         for name in Buffer.FIELDS:
             assert getattr(one, name).tobytes() == getattr(two, name).tobytes(), name
+
+
+def test_routing_with_reward_advice_is_the_array_code():
+    """``learner.route`` (one compiled pass) leaves in B_H and B_A what the array code it
+    replaced leaves: r_H = -r_h_scale |a - from_command(u_H)|^2 in float32 on the graded rows,
+    0 elsewhere, and each row in B_H when its source is the expert or the operator."""
+    from types import SimpleNamespace
+
+    from policies.drone import from_command
+    from policies.learner import Buffer, route
+    from policies.supervision import is_human
+
+    g = np.random.default_rng(8)
+    new_h, new_a, ref_h, ref_a = Buffer(9, 5), Buffer(9, 5), Buffer(9, 5), Buffer(9, 5)
+    for _ in range(20):
+        m = int(g.integers(0, 7))
+        tr = SimpleNamespace(obs=g.normal(size=(m, 5)).astype(np.float32), act=g.normal(size=(m, 3)).astype(np.float32),
+                             rew=g.normal(size=m) * 1e3, next_obs=g.normal(size=(m, 5)).astype(np.float32),
+                             done=g.random(m) < 0.3, source=g.integers(0, 4, m).astype(np.int8))
+        graded = g.random(m) < 0.5
+        cmd_h = np.stack((g.uniform(-0.5, 1.5, int(graded.sum())), g.uniform(-7, 7, int(graded.sum()))), axis=1)
+        if cmd_h.size and g.random() < 0.3:
+            cmd_h[0, 0] = np.nan
+        scale = float(g.choice([0.25, 1.0, 3.7]))
+        route(graded, cmd_h, np.float32(-scale), tr, new_h, new_a)
+        rew_h = np.zeros(m)
+        if graded.any():
+            rew_h[graded] = -scale * ((tr.act[graded] - from_command(cmd_h)) ** 2).sum(axis=1)
+        human = is_human(tr.source)
+        rows = (tr.obs, tr.act, tr.rew, rew_h, tr.next_obs, tr.done.astype(np.float32))
+        ref_h.add(**{name: v[human] for name, v in zip(Buffer.FIELDS, rows)})
+        ref_a.add(**{name: v[~human] for name, v in zip(Buffer.FIELDS, rows)})
+        ang = cmd_h[:, 1]  # the kernel's cos and sin are libm's: numpy's bits up to AVX2, not with AVX-512
+        libm = np.array_equal(np.cos(ang), [math.cos(a) for a in ang]) and np.array_equal(np.sin(ang), [math.sin(a) for a in ang])
+        for new, ref in ((new_h, ref_h), (new_a, ref_a)):
+            assert (new.size, new.ptr) == (ref.size, ref.ptr)
+            for name in Buffer.FIELDS:
+                if name == "rew_h" and not libm:
+                    np.testing.assert_allclose(new.rew_h, ref.rew_h, rtol=1e-6, atol=1e-7)
+                else:
+                    assert getattr(new, name).tobytes() == getattr(ref, name).tobytes(), name
