@@ -11,6 +11,7 @@ its GCS heartbeat.
 
 from __future__ import annotations
 
+import math
 import select
 import socket
 import time
@@ -101,12 +102,12 @@ class RedLink:
                     mine = True
                     a, c = t[i_first], min(t[i_count], codec.FLEET_PER_MSG)
                     c = max(0, min(c, self.enemy_vel.shape[0] - a))
-                    if c:
-                        vn = np.asarray(t[i_vn : i_vn + c], dtype=np.float64)
-                        ve = np.asarray(t[i_ve : i_ve + c], dtype=np.float64)
-                        v = np.stack((ve, vn), axis=1)
-                        ok = np.isfinite(v).all(axis=1)
-                        self.enemy_vel[a : a + c][ok] = v[ok]
+                    ev = self.enemy_vel  # (east, north) of each enemy whose setpoint is finite
+                    for q in range(c):  # element by element: a handful of floats, cheaper than arrays of them
+                        vn, ve = t[i_vn + q], t[i_ve + q]
+                        if math.isfinite(vn) and math.isfinite(ve):
+                            ev[a + q, 0] = ve
+                            ev[a + q, 1] = vn
             got += mine
 
     def heartbeats(self, now_wall: float, world) -> None:
