@@ -264,6 +264,7 @@ class Learner:
         self.updates = 0
         self.last: dict[str, float] = {}
         self.compiled = cfg.compiled_update and device.type == "cpu"
+        self._views: dict[int, tuple] = {}  # _adam_views
         if self.compiled:  # the kernel's views of the flat tensors, its gradients and the layer widths
             self._np_online = self._online.flat.detach().numpy()
             self._np_target = self._target.flat.detach().numpy()
@@ -277,6 +278,16 @@ class Learner:
         self.last = out
         return out
 
+    def _adam_views(self, opt: torch.optim.Adam, vec: torch.Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Numpy views of ``opt``'s state of ``vec`` (``_adam_state``): the step (0-d), exp_avg and
+        exp_avg_sq; kept while the state holds the same tensors (a loaded state has new ones)."""
+        st = _adam_state(opt, vec)
+        key = (st["step"], st["exp_avg"], st["exp_avg_sq"])
+        hit = self._views.get(id(opt))
+        if hit is None or any(a is not b for a, b in zip(hit[0], key)):
+            hit = self._views[id(opt)] = (key, tuple(t.numpy() for t in key))
+        return hit[1]
+
     def _compiled_update(self, batch: dict[str, np.ndarray], human: np.ndarray) -> dict[str, float]:
         """``_torch_update``'s arithmetic in one compiled pass (``policies.update_kernel``) on the
         same parameters and Adam state, to float32 rounding."""
@@ -287,15 +298,14 @@ class Learner:
         self.updates += 1
         do_actor = self.updates % cfg.policy_delay == 0
         f32 = np.float32
-        st_c = _adam_state(self.opt_critic, self._critic_vec)
-        st_c["step"] += 1
+        step_c, m_c, v_c = self._adam_views(self.opt_critic, self._critic_vec)
+        step_c += 1  # torch's step tensor, through its numpy view (a torch op costs ~10 us of dispatch)
         if do_actor:  # the actor's Adam state, created at its first step as torch's Adam creates it
-            st_a = _adam_state(self.opt_actor, self._actor_vec)
-            st_a["step"] += 1
-            m_a, v_a, step_a = st_a["exp_avg"].numpy(), st_a["exp_avg_sq"].numpy(), float(st_a["step"])
+            step_a, m_a, v_a = self._adam_views(self.opt_actor, self._actor_vec)
+            step_a += 1
         else:  # the pass does not touch the actor's state then
             m_a = v_a = np.zeros(0, dtype=f32)
-            step_a = 0.0
+            step_a = np.zeros((), dtype=f32)
         (g_c,), (g_a,) = self.opt_critic.param_groups, self.opt_actor.param_groups
         res = np.zeros(5)
         update_kernel.update(
@@ -303,7 +313,7 @@ class Learner:
             np.ascontiguousarray(batch["next_obs"], dtype=f32), np.ascontiguousarray(batch["rew"], dtype=f32),
             np.ascontiguousarray(batch["rew_h"], dtype=f32), np.ascontiguousarray(batch["done"], dtype=f32),
             np.asarray(human, dtype=f32), self._np_online, self._np_target, self._grad_critic, self._grad_actor,
-            st_c["exp_avg"].numpy(), st_c["exp_avg_sq"].numpy(), m_a, v_a, float(st_c["step"]), step_a, *self._sizes, float(cfg.gamma), float(cfg.lambda_q),
+            m_c, v_c, m_a, v_a, float(step_c), float(step_a), *self._sizes, float(cfg.gamma), float(cfg.lambda_q),
             float(cfg.beta), float(cfg.lambda_g), bool(cfg.q_filter), do_actor, float(cfg.grad_clip),
             float(g_c["lr"]), float(g_a["lr"]), *map(float, g_c["betas"]), float(g_c["eps"]), float(cfg.tau), res)
         out = {"update": self.updates, "critic_loss": float(f32(res[0])), "q": float(f32(res[1]))}

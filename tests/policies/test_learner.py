@@ -268,9 +268,13 @@ def test_state_round_trip_continues_the_same_updates(compiled):
     b_ = Learner(cfg, torch.device("cpu"))
     b_.load(st)
     b_.updates = a.updates  # as a resumed run sets it from the checkpoint
-    assert [b_.update(*b) for b in batches[20:]] == [a.update(*b) for b in batches[20:]]
+    cont = [a.update(*b) for b in batches[20:]]
+    assert [b_.update(*b) for b in batches[20:]] == cont
     for x, y in zip(parameters(a), parameters(b_)):
         assert torch.equal(x, y)
+    a.load(st)  # into a learner that has been updating (its optimizer's state tensors replaced)
+    a.updates = 20
+    assert [a.update(*b) for b in batches[20:]] == cont
     # a state saved before the first update (no optimizer state yet) loads too
     fresh = Learner(cfg, torch.device("cpu")).state()
     assert fresh["opt_critic"]["state"] == {}
