@@ -22,7 +22,6 @@ import torch
 from policies import checkpoint, kernels
 from policies.drone import flatten, layer_sizes, observe
 from sim_vehicles.config import UserError
-from sim_vehicles.geometry import columns
 
 
 class Expert(Protocol):
@@ -45,10 +44,11 @@ class Heuristic:
     def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
         rel = np.ascontiguousarray(rel_m, dtype=float).reshape(-1, 2)
         vel = np.ascontiguousarray(target_vel_m_s, dtype=float).reshape(-1, 2)
-        # compiled up to the angle (policies.kernels.lead_aim; the array code is the reference
-        # of tests/policies/test_kernels.py), numpy's arctan2 for it
-        aim, speed = kernels.lead_aim(rel, vel, float(self.v_max), float(self.dt))
-        return columns(speed, np.arctan2(aim[:, 1], aim[:, 0]))
+        if rel.shape != vel.shape:  # the pass reads them row by row, unchecked
+            raise ValueError(f"heuristic: {rel.shape[0]} relative positions and {vel.shape[0]} velocities")
+        # compiled (policies.kernels.lead_command; the array code is the reference of
+        # tests/policies/test_kernels.py)
+        return kernels.lead_command(rel, vel, float(self.v_max), float(self.dt))
 
 
 class Away:

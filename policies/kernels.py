@@ -10,7 +10,8 @@ kept as the reference in ``tests/policies/test_kernels.py``. Only ``+ - * /``, `
 comparisons are used, with two exceptions. ``tanh`` stays in numpy, whose SIMD version does not
 round as libm's does. ``stack_front`` and ``stack_back`` use libm's ``atan2``, ``cos`` and ``sin``:
 numpy's are libm's on x86-64 up to AVX2 (the same bits, which ``tests/policies/test_stack.py``
-checks), and its AVX-512 versions differ from them in the last bits only. ``actor_command``
+checks), and its AVX-512 versions differ from them in the last bits only; so does
+``lead_command`` (``atan2``) and ``route_samples`` (``cos``, ``sin``). ``actor_command``
 replaces torch's forward pass, whose bits it cannot reproduce in every case anyway, so it uses
 fused multiply-adds, ``exp`` and ``atan2`` (torch's commands to within 2e-7).
 
@@ -27,8 +28,8 @@ fused multiply-adds, ``exp`` and ``atan2`` (torch's commands to within 2e-7).
   reference in ``tests/policies/test_stack.py``);
 - ``index_rows``: ``tracks.TrackArrays.index_of`` (the rows of track ids, three times a tick);
 - ``transition_rows``: ``samples.transitions`` up to numpy's ``tanh`` of the observation;
-- ``lead_aim`` and ``station_rows``: ``experts.Heuristic.act`` and ``drone.station_motion`` up to
-  numpy's ``arctan2`` of their directions;
+- ``lead_command``: ``experts.Heuristic.act``; ``station_rows``: ``drone.station_motion`` up to
+  numpy's ``arctan2`` of its direction;
 - ``threat_cost``: the cost matrix of ``tactics.threat`` (threat values, intercept times, the
   late penalty, the hysteresis); its rounds of ``linear_sum_assignment`` stay in Python (a
   microsecond or two each). No kernel here calls a kernel of another file: numba's disk cache
@@ -86,21 +87,21 @@ def intercept_rows(rel, vel, speed):
 
 
 @_jit
-def lead_aim(rel, vel, speed, dt):
-    """The heuristic expert's aim point and speed ratio (``experts.Heuristic``, before numpy's
-    ``arctan2`` of the aim): lead pursuit to the intercept point, at least one tick ahead; returns
-    (aim (M, 2), speed ratio (M,))."""
+def lead_command(rel, vel, speed, dt):
+    """The heuristic expert's commands (``experts.Heuristic``): lead pursuit to the intercept
+    point, at least one tick ahead, at the speed ratio that reaches it (M, 2) (speed ratio, angle
+    of the aim: libm's ``atan2``, numpy's ``arctan2`` bits up to AVX2)."""
     m = rel.shape[0]
-    aim = np.empty((m, 2))
-    ratio = np.empty(m)
+    out = np.empty((m, 2))
     step = speed * dt
     for k in range(m):
         tau = _intercept(rel[k, 0], rel[k, 1], vel[k, 0], vel[k, 1], speed)
         lead = (tau if (tau >= dt or tau != tau) else dt) if math.isfinite(tau) else dt  # np.maximum
-        aim[k, 0] = rel[k, 0] + vel[k, 0] * lead
-        aim[k, 1] = rel[k, 1] + vel[k, 1] * lead
-        ratio[k] = _clip(math.sqrt(aim[k, 0] * aim[k, 0] + aim[k, 1] * aim[k, 1]) / step, 0.0, 1.0)
-    return aim, ratio
+        ax = rel[k, 0] + vel[k, 0] * lead
+        ay = rel[k, 1] + vel[k, 1] * lead
+        out[k, 0] = _clip(math.sqrt(ax * ax + ay * ay) / step, 0.0, 1.0)
+        out[k, 1] = math.atan2(ay, ax)
+    return out
 
 
 @_jit
@@ -701,7 +702,7 @@ def compile_all() -> None:
                  300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
     row_ids(i, i.copy())
     index_rows(i, i)
-    lead_aim(f2, f2, 10.0, 1.0)
+    lead_command(f2, f2, 10.0, 1.0)
     station_rows(f2, np.zeros(2), 300.0, 10.0, 1.0)
     b, e = np.zeros(3, dtype=np.bool_), np.zeros(3)
     rules_fire(f2, b, b, i, f2, e, i.copy(), b, i.copy(), i.copy(), 10.0, 2.0, 10.0, 3, 8)

@@ -250,8 +250,14 @@ def test_drone_rules_as_the_array_code(seed, n, k, exact, snap):
         assert np.array_equal(rules.engaged, state[0]) and np.array_equal(rules.engaged_id, state[1])
 
 
+def _numpy_is_libm() -> bool:
+    """Whether numpy's arctan2 gives libm's bits here (no SIMD version of it: x86-64 up to AVX2)."""
+    y, x = np.random.default_rng(0).normal(size=(2, 4000)) * 100
+    return np.array_equal(np.arctan2(y, x), [math.atan2(a, b) for a, b in zip(y, x)])
+
+
 def heuristic_arrays(rel, vel, v_max, dt):
-    """``experts.Heuristic.act`` as array code (the reference of ``kernels.lead_aim``)."""
+    """``experts.Heuristic.act`` as array code (the reference of ``kernels.lead_command``)."""
     tau = intercept_time_arrays(rel, vel, v_max)
     lead = np.where(np.isfinite(tau), np.maximum(tau, dt), dt)
     aim = rel + vel * lead[:, None]
@@ -285,7 +291,11 @@ def test_heuristic_and_station_motion_as_the_array_code(seed, m, speed_of_target
         vel[-1] = 0.0
     got = Heuristic(v_max, dt).act(rel, vel)
     want = heuristic_arrays(rel, vel, v_max, dt)
-    assert got.shape == want.shape == (m, 2) and np.array_equal(got, want)
+    assert got.shape == want.shape == (m, 2)
+    if _numpy_is_libm():  # the kernel's atan2 is libm's: numpy's bits up to AVX2
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+    else:  # numpy's AVX-512 arctan2 may differ in the last bits
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
     station = rng.normal(size=2) * 100
     pos = station + rng.normal(size=(m, 2)) * rng.choice([10.0, 300.0, 3000.0])
     if snap and m:
