@@ -144,16 +144,8 @@ def threat_scene(ally_pos, ally_ok, pos, vel, payload, track_ids, cur, cur_ids, 
     n, k = ally_pos.shape[0], pos.shape[0]
     if not finite_scene(ally_pos, ally_ok, pos, vel):
         return False, np.zeros(0, dtype=np.int64), np.zeros((0, 0))
-    m = 0
-    for i in range(n):
-        m += ally_ok[i]
-    free = np.empty(m, dtype=np.int64)
-    q = 0
-    for i in range(n):
-        if ally_ok[i]:
-            free[q] = i
-            q += 1
-    if k < 2 or m == 0:
+    free = _rows_of(ally_ok)
+    if k < 2 or free.shape[0] == 0:
         return True, free, np.zeros((0, 0))
     rows = index_rows(track_ids, cur_ids) if by_id else cur
     return True, free, threat_cost(ally_pos, pos, vel, payload, rows, speed, p_ra_x, p_ra_y, r_ra, t_ref, v_min, late,
@@ -211,6 +203,21 @@ def _clip(x, lo, hi):
     if x > hi:
         return hi
     return x
+
+
+@_jit
+def _rows_of(mask):
+    """``np.flatnonzero(mask)``."""
+    m = 0
+    for i in range(mask.shape[0]):
+        m += mask[i]
+    out = np.empty(m, dtype=np.int64)
+    q = 0
+    for i in range(mask.shape[0]):
+        if mask[i]:
+            out[q] = i
+            q += 1
+    return out
 
 
 @_jit
@@ -563,35 +570,21 @@ def stack_front(ok, ai_rows, op_target, t_pos, t_vel, t_ids, t_std, t_rf, a_pos,
     to, ratio = station_rows(a_pos, station, radius, speed, dt)
     motion = np.empty((n, 2))
     exp_on = np.empty(n, dtype=np.bool_)
-    m_e = 0
     for i in range(n):
         motion[i, 0] = ratio[i]
         motion[i, 1] = math.atan2(to[i, 1], to[i, 0])
         exp_on[i] = expert_on[i] and has[i]
-        m_e += exp_on[i]
-    e_idx = np.empty(m_e, dtype=np.int64)
-    q = 0
-    for i in range(n):
-        if exp_on[i]:
-            e_idx[q] = i
-            q += 1
+    e_idx = _rows_of(exp_on)
     emp_allowed = np.ones(n, dtype=np.bool_)
     rel_f, has_f, emp, link, spoof = rules_fire(a_pos, ok, emp_allowed, rows, t_pos, t_std, t_ids, t_rf, engaged,
                                                 engaged_id, fire_range, fire_sigmas, margin_max, escalate_ticks,
                                                 emp_ticks)
     bearing = np.empty(n)
     fired = np.empty(n, dtype=np.bool_)
-    m_f = 0
     for i in range(n):
         bearing[i] = math.atan2(rel_f[i, 1], rel_f[i, 0])
         fired[i] = emp[i] or link[i] or spoof[i]
-        m_f += fired[i]
-    fired_ids = np.empty(m_f, dtype=np.int64)
-    q = 0
-    for i in range(n):
-        if fired[i]:
-            fired_ids[q] = target_id[i]
-            q += 1
+    fired_ids = target_id[_rows_of(fired)]
     heading_rate, eo_rate = rules_point(bearing, heading, eo, has_f, v_as_dt, v_eo_dt, eo_max)
     return (rows, src, has, rel, vel, target_id, idx, rel_i, vel_i, obs_rows, scales, motion, exp_on, e_idx,
             emp, link, spoof, fired, fired_ids, heading_rate, eo_rate)
