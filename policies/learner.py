@@ -474,6 +474,8 @@ def route(graded: np.ndarray, cmd_h: np.ndarray, neg_r_h: np.float32, tr, b_h: "
     otherwise. One compiled pass (``kernels.route_samples``; the array code is its reference in
     tests/policies/test_learner.py)."""
     f = np.ascontiguousarray
+    if cmd_h.shape[0] and cmd_h.shape[0] != np.count_nonzero(graded):  # the pass reads one row per graded sample
+        raise ValueError(f"route: {cmd_h.shape[0]} expert commands for {np.count_nonzero(graded)} graded samples")
     n_h, n_a = kernels.route_samples(
         f(graded, dtype=bool), cmd_h, neg_r_h, f(tr.source, dtype=np.int8), f(tr.obs, dtype=np.float32),
         f(tr.act, dtype=np.float32), f(tr.rew, dtype=float), f(tr.next_obs, dtype=np.float32), f(tr.done, dtype=bool),

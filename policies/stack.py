@@ -134,17 +134,18 @@ class DecisionStack:
 
         # tactics; then, compiled (kernels.stack_front): the supervision of the assignment, the
         # targets, the station keeping, the observation up to its tanh, the effectors, the pointing
+        # (the passes read their arrays unchecked: each is shaped to its drones or tracks here)
         ai_rows = self.tactic.assign(allies.pos_m, ok, tracks)
         f, k = np.ascontiguousarray, len(tracks)
         rules = self.rules
         engaged, engaged_id = rules.counters(n)
         (rows, assign_src, has, rel, vel, target_id, idx, rel_i, vel_i, obs_rows, scales, motion, exp_on, e_idx, emp,
          link, spoof, fired, self._fired_ids, heading_rate, eo_rate) = kernels.stack_front(
-            f(ok, dtype=bool), f(ai_rows, dtype=np.int64), orders.target_id, f(tracks.pos_m, dtype=float).reshape(k, 2),
-            f(tracks.vel_m_s, dtype=float).reshape(k, 2), f(tracks.ids, dtype=np.int64), f(tracks.std(), dtype=float),
-            f(tracks.gcs_controlled, dtype=bool), f(allies.pos_m, dtype=float).reshape(n, 2),
-            f(allies.heading_rad, dtype=float), f(allies.eo_rad, dtype=float),
-            f(expert_on, dtype=bool) if with_expert else np.zeros(n, dtype=bool), f(p.p_gc_m, dtype=float).reshape(2),
+            f(ok, dtype=bool).reshape(n), f(ai_rows, dtype=np.int64).reshape(n), orders.target_id, f(tracks.pos_m, dtype=float).reshape(k, 2),
+            f(tracks.vel_m_s, dtype=float).reshape(k, 2), f(tracks.ids, dtype=np.int64), f(tracks.std(), dtype=float).reshape(k),
+            f(tracks.gcs_controlled, dtype=bool).reshape(k), f(allies.pos_m, dtype=float).reshape(n, 2),
+            f(allies.heading_rad, dtype=float).reshape(n), f(allies.eo_rad, dtype=float).reshape(n),
+            f(expert_on, dtype=bool).reshape(n) if with_expert else np.zeros(n, dtype=bool), f(p.p_gc_m, dtype=float).reshape(2),
             float(rules.prm.station_radius_m), float(p.v_sr_max_m_s), float(p.dt_s), self.obs_velocity, engaged,
             engaged_id, float(rules.prm.fire_range_m), float(rules.prm.fire_sigmas), float(rules.prm.fire_margin_max_m),
             int(rules.prm.escalate_ticks), int(rules.prm.emp_ticks), rules.v_as * rules.dt, rules.v_eo * rules.dt,
@@ -166,7 +167,7 @@ class DecisionStack:
         # compiled (kernels.stack_back): the supervision of the motion, its clipping, the actions
         motion, motion_src, speed, angle, action, obs = kernels.stack_back(
             motion, idx, cmd, f(noise, dtype=float).reshape(n, 2) if with_noise else _NO_ROWS, with_noise, ok, exp_on,
-            expert_motion, orders.motion, orders.motion_on, f(allies.functional, dtype=bool), obs_rows,
+            expert_motion, orders.motion, orders.motion_on, f(allies.functional, dtype=bool).reshape(n), obs_rows,
             7 if self.obs_velocity else 5)
         actions = AllyActions(
             speed_ratio=speed, move_angle_rad=angle, heading_rate=heading_rate, eo_rate=eo_rate,

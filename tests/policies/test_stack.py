@@ -261,3 +261,23 @@ def test_numpy_angles_are_libm_here():
         for x in special:
             a, b = float(np.arctan2(y, x)), math.atan2(y, x)
             assert (a == b or (a != a and b != b)) and math.copysign(1, a) == math.copysign(1, b)
+
+
+def test_arrays_of_the_wrong_length_are_an_error_not_a_read_past_the_end(setup):
+    """The compiled passes read their arrays unchecked: the stack shapes each to its drones and
+    tracks first, so a wrong length is a ValueError."""
+    sc, link, tick, stack = setup
+    tracks = from_truth(link.world)
+    n = len(tick.allies)
+    with pytest.raises(ValueError):
+        stack.act(tick, tracks, expert_on=np.ones(n - 1, dtype=bool))
+    with pytest.raises(ValueError):
+        stack.act(tick, tracks, noise=np.zeros((n + 2, 2)))
+    short = dataclasses.replace(tracks, gcs_controlled=tracks.gcs_controlled[:-1])
+    with pytest.raises(ValueError):
+        stack.act(tick, short)
+    bad = dataclasses.replace(tick, allies=dataclasses.replace(tick.allies, heading_rad=tick.allies.heading_rad[:1]))
+    with pytest.raises(ValueError):
+        stack.act(bad, tracks)
+    actions, _ = stack.act(tick, tracks)  # and the stack still acts
+    assert actions.speed_ratio.shape == (n,)
