@@ -134,12 +134,12 @@ def finite_scene(ally_pos, ally_ok, pos, vel):
 
 
 @_jit
-def threat_scene(ally_pos, ally_ok, pos, vel, payload, track_ids, cur, cur_ids, by_id, speed, p_ra_x, p_ra_y, r_ra,
+def threat_scene(ally_pos, ally_ok, pos, vel, payload, track_ids, cur, by_id, speed, p_ra_x, p_ra_y, r_ra,
                  t_ref, v_min, late, weight, hyst_s, hyst_frac, unknown):
     """``tactics.threat`` up to its rounds of assignments: whether the scene is finite
     (``finite_scene``), the free drones (the rows of ``ally_ok``), and the cost matrix
     (``threat_cost``; (0, 0) with fewer than two tracks or no free drone) with each drone's
-    current target row ``cur``, or, when ``by_id``, the row of its current track id ``cur_ids``
+    current target row ``cur``, or, when ``by_id``, the row of its current track id ``cur``
     (``index_rows``). Returns ``finite, free, cost``."""
     n, k = ally_pos.shape[0], pos.shape[0]
     if not finite_scene(ally_pos, ally_ok, pos, vel):
@@ -147,7 +147,7 @@ def threat_scene(ally_pos, ally_ok, pos, vel, payload, track_ids, cur, cur_ids, 
     free = _rows_of(ally_ok)
     if k < 2 or free.shape[0] == 0:
         return True, free, np.zeros((0, 0))
-    rows = index_rows(track_ids, cur_ids) if by_id else cur
+    rows = index_rows(track_ids, cur) if by_id else cur
     return True, free, threat_cost(ally_pos, pos, vel, payload, rows, speed, p_ra_x, p_ra_y, r_ra, t_ref, v_min, late,
                                    weight, hyst_s, hyst_frac, unknown)
 
@@ -691,7 +691,7 @@ def compile_all() -> None:
     intercept_rows(f2, f2, 10.0)
     finite_scene(f2, np.zeros(3, dtype=np.bool_), f2, f2)
     threat_cost(f2, f2, f2, i, i, 10.0, 0.0, 0.0, 100.0, 300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
-    threat_scene(f2, np.zeros(3, dtype=np.bool_), f2, f2, i, i.copy(), i.copy(), i.copy(), True, 10.0, 0.0, 0.0, 100.0,
+    threat_scene(f2, np.zeros(3, dtype=np.bool_), f2, f2, i, i.copy(), i.copy(), True, 10.0, 0.0, 0.0, 100.0,
                  300.0, 3.0, 1e4, 1e3, 20.0, 0.25, 2.0)
     row_ids(i, i.copy())
     index_rows(i, i)

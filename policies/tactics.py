@@ -122,7 +122,7 @@ def threat(
     # cost with its hysteresis (the same arithmetic as the array form in tests/policies/test_kernels.py)
     finite, free, cost = kernels.threat_scene(
         ally, ok, pos, vel, np.ascontiguousarray(tracks.payload, dtype=np.int64).reshape(pos.shape[0]),
-        np.ascontiguousarray(tracks.ids, dtype=np.int64).reshape(pos.shape[0]), cur, cur, by_id, float(speed_m_s), float(p_ra_m[0]),
+        np.ascontiguousarray(tracks.ids, dtype=np.int64).reshape(pos.shape[0]), cur, by_id, float(speed_m_s), float(p_ra_m[0]),
         float(p_ra_m[1]), float(r_ra_m), prm.t_ref_s, prm.v_min_m_s, prm.late_penalty_s, prm.threat_weight_s,
         prm.hysteresis_s, prm.hysteresis_frac, prm.unknown_payload)
     if not finite:
