@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from gcs.protocol import codec
+from gcs.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.vehicles import (
@@ -70,6 +71,8 @@ class SwarmConfig:
     tlog: str | None = None
     detections_log: str | None = None
     quiet: bool = False
+    busy_poll_s: float = DEFAULT_BUDGET_S
+    """Lockstep: spin up to this long before sleeping on the next request (``busypoll``; 0: off)."""
 
 
 class Clock(NamedTuple):
@@ -164,6 +167,8 @@ class Swarm:
         self._vfd: dict[int, Endpoint] = {}
         if self._vpoll is not None:
             self.sel.register(self._vpoll, selectors.EVENT_READ, None)
+        self._busy = BusyPoll(cfg.busy_poll_s if cfg.lockstep else 0.0)
+        self._busy_burst = BusyPoll(cfg.busy_poll_s if cfg.lockstep else 0.0)
         self.allies: list[Endpoint] = []
         self.sensors: list[Endpoint] = []
         self.clock = self._endpoint("clock", 0, codec.CLOCK_SYSID, codec.CLOCK_COMPID, 250)
@@ -315,19 +320,23 @@ class Swarm:
         as they come, every ``BURST_POLL_S``, and handle every ``BULK_MIN`` at once while the GCS
         is still sending, until the clock's request is there or a round brings nothing: the step
         request then finds most of them handled. A swarm with fewer commanded vehicles than
-        ``BULK_MIN`` never fills a bulk chunk: its commands are handled one by one as they come,
-        instead of after the step request."""
+        ``BULK_MIN`` never fills a bulk chunk: its commands are handled one by one as they come
+        (each wakes the loop), instead of after the step request. The waits spin first
+        (``busypoll``)."""
         got = []
-        clock = [self.clock.sock]
+        clock = self.clock.sock
         w = self.world
         small = w.n_allies + w.n_gr < BULK_MIN
+        # a small swarm wakes on each command as well as on the clock's request
+        watch = [clock, self._vpoll] if small else [clock]
+        ready = lambda t: select.select(watch, [], [], t)[0]  # noqa: E731
         while True:
             new = self._recv_ready()
             got += new
             if small or len(got) >= BULK_MIN:
                 self._handle_got(got)
                 got = []
-            if not new or select.select(clock, [], [], BURST_POLL_S)[0]:
+            if not new or clock in self._busy_burst.wait(ready, BURST_POLL_S):
                 break
         self._handle_got(got)
 
@@ -724,7 +733,7 @@ class Swarm:
                     self._next_poll = now + POLL_S
                     self._drain_vehicles()
             timeout = max(0.0, min(wake - time.monotonic(), 0.5))
-            ready = [key.data for key, _ in self.sel.select(timeout)]
+            ready = [key.data for key, _ in self._busy.wait(self.sel.select, timeout)]
             if None in ready:  # the vehicles' epoll: commands are arriving
                 ready.remove(None)
                 self._burst()

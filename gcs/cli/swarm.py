@@ -34,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detections-log", metavar="FILE", help="write every tick's sensor scans (DESIGN section 5)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds of wall time")
     p.add_argument("--json", action="store_true", help="print the endpoints' ports, and the counts at exit, as JSON lines")
+    p.add_argument("--busy-poll-us", type=float, default=None, metavar="US",
+                   help="lockstep: poll up to US microseconds before sleeping on the next request "
+                        "(default 2000; 0: always sleep; never with one CPU)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,10 +51,13 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(str(exc)) from None
     if args.speedup is not None and not (args.speedup > 0):
         raise UserError(f"--speedup: must be positive, got {args.speedup}")
+    if args.busy_poll_us is not None and not (0 <= args.busy_poll_us <= 1e6):
+        raise UserError(f"--busy-poll-us: must be between 0 and 1000000, got {args.busy_poll_us:g}")
     cfg = SwarmConfig(
         scenario=args.scenario, seed=args.seed, gcs=args.gcs, host=args.host, port_base=args.port_base,
         red_port=args.red_port, lockstep=args.speedup is None, speedup=args.speedup or 1.0,
         signing_key=key, tlog=args.tlog, detections_log=args.detections_log,
+        **({} if args.busy_poll_us is None else {"busy_poll_s": args.busy_poll_us * 1e-6}),
     )
     try:
         swarm = Swarm(cfg)

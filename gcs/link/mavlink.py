@@ -29,6 +29,7 @@ import numpy as np
 from gcs.link.base import (GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, LinkError, TickData, assemble_tick,
                            tick_data_from_wire)
 from gcs.protocol import codec
+from gcs.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.world import AllyActions
 
@@ -134,6 +135,7 @@ class MavlinkLink:
         retries: int = 40,
         connect_timeout_s: float = 10.0,
         quiet: bool = False,
+        busy_poll_s: float = DEFAULT_BUDGET_S,
     ) -> None:
         self.scenario_ref = scenario if isinstance(scenario, str) else scenario.name
         self.scenario = load_scenario(scenario) if isinstance(scenario, str) else scenario
@@ -152,6 +154,12 @@ class MavlinkLink:
         self.ctrl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.ctrl.bind((listen[0], 0))
         self.ctrl.setblocking(False)
+        # lockstep: spin up to ``busy_poll_s`` before sleeping on the batch (``busypoll``); the
+        # waits between a small batch's datagrams have their own average, as they are short
+        self._busy = BusyPoll(0.0 if realtime else busy_poll_s)
+        self._busy_burst = BusyPoll(0.0 if realtime else busy_poll_s)
+        either = [self.ctrl, self.sock]
+        self._either = lambda t: select.select(either, [], [], t)[0]
         self.mav = codec.make_mav(codec.GCS_SYSID, codec.GCS_COMPID, signing_key)
         # the per-tick messages stay payload bytes and are read in bulk with numpy (``_tick_data``)
         self.fr = codec.Framer(self.mav, raw_ids=(ID_SENSOR, ID_STATUS), payload_ids=(ID_ATTITUDE, ID_LPN, ID_ALLY, ID_DET))
@@ -243,10 +251,14 @@ class MavlinkLink:
         ``BURST_POLL_S`` (a sleep on the control socket alone, so the datagrams do not wake us
         one by one) and what was read is handled in bulk once ``bulk_min`` datagrams wait,
         while the swarm is still sending the rest: when the status comes, most of the batch is
-        filed. Through a proxy the status may come to the main socket: then both are watched."""
+        filed. A batch of fewer datagrams than ``bulk_min`` (a small swarm) is handled datagram by
+        datagram as it arrives instead, each wakes us: the swarm is still sending the rest, so by
+        the time the status comes the batch is filed but for its last datagrams. Through a proxy
+        the status may come to the main socket: then both are watched."""
         deadline = time.monotonic() + timeout_s
         ctrl, sock = self.ctrl, self.sock
         burst = False
+        small = self.n_allies + self.n_sensors + 1 < self.bulk_min
         while True:
             try:
                 data, addr = ctrl.recvfrom(65536)
@@ -262,12 +274,16 @@ class MavlinkLink:
                     return
                 continue
             if not burst:
-                r, _, _ = select.select([ctrl, sock], [], [], left)
+                r = self._busy.wait(self._either, left)
                 if not r:
                     return
                 burst = sock in r
                 continue
             self._read_sock()
+            if small:
+                self._flush()
+                self._busy_burst.wait(self._either, left)
+                continue
             if len(self._pending) >= self.bulk_min:
                 self._flush()  # then straight on: more will have come meanwhile
                 continue
@@ -529,10 +545,11 @@ class MavlinkLink:
                                 f"within {self.connect_timeout_s:g} s (is `cuas swarm` running with --gcs to this port?)")
             self.pump(0.05)
 
-    def _clock(self, op: int, *, seed: int | None = None, tick: int = 0, n_commands: int = 0, scenario: str = ""):
-        return self.d.MAVLink_cuas_clock_message(
-            0 if seed is None else int(seed) & 0xFFFFFFFFFFFFFFFF, self.request_id, tick, n_commands,
-            codec.CLOCK_SYSID, codec.CLOCK_COMPID, op, int(seed is not None), scenario.encode()[:64])
+    def _clock(self, op: int, *, seed: int | None = None, tick: int = 0, n_commands: int = 0, scenario: str = "") -> tuple:
+        """A CUAS_CLOCK request as ``(msgid, field values in declaration order)``, which ``_send``
+        frames directly (``Framer.encode``: the bytes pymavlink's message would pack to)."""
+        return (54005, (0 if seed is None else int(seed) & 0xFFFFFFFFFFFFFFFF, self.request_id, tick, n_commands,
+                        codec.CLOCK_SYSID, codec.CLOCK_COMPID, op, int(seed is not None), scenario.encode()[:64]))
 
     def _exchange(self, sends: list, tick_expected: int | None, commands: tuple | None = None) -> tuple:
         """Send (the ``commands`` plan, then ``sends``, the last of them to the clock), wait for the

@@ -242,3 +242,22 @@ def test_bad_input_is_counted_and_ignored(udp_port):
             assert d.status.tick == 6 and np.all(np.isfinite(d.allies.pos_m))
         finally:
             link.close()
+
+
+def test_clock_request_frames_as_pymavlink_packs_it():
+    """The link frames its CUAS_CLOCK requests from field tuples; the bytes are pymavlink's."""
+    link = MavlinkLink("decoy", listen=("127.0.0.1", 0), quiet=True)
+    try:
+        d = link.d
+        for kw in ({"seed": 2**63 + 5, "scenario": "overloaded"}, {"tick": 41, "n_commands": 6}, {"seed": None}):
+            link.request_id += 7
+            mid, fields = link._clock(1 if "scenario" in kw else 0, **kw)
+            msg = d.MAVLink_cuas_clock_message(*fields)
+            ref = d.MAVLink(None, srcSystem=codec.GCS_SYSID, srcComponent=codec.GCS_COMPID)
+            ref.seq = link.mav.seq
+            assert link.fr.encode(mid, *fields) == msg.pack(ref)
+            assert (msg.request_id, msg.tick, msg.op) == (link.request_id, kw.get("tick", 0), 1 if "scenario" in kw else 0)
+            assert (msg.seed, msg.has_seed, msg.n_commands) == (kw.get("seed") or 0, int(kw.get("seed") is not None),
+                                                                kw.get("n_commands", 0))
+    finally:
+        link.close()
