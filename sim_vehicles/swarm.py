@@ -315,14 +315,14 @@ class Swarm:
             got += new
         self._handle_got(got)
 
-    def _burst(self) -> None:
+    def _burst(self) -> bool:
         """Lockstep: a tick's commands are arriving (the vehicles' epoll woke the loop). Read them
         as they come, every ``BURST_POLL_S``, and handle every ``BULK_MIN`` at once while the GCS
         is still sending, until the clock's request is there or a round brings nothing: the step
         request then finds most of them handled. A swarm with fewer commanded vehicles than
         ``BULK_MIN`` never fills a bulk chunk: its commands are handled one by one as they come
         (each wakes the loop), instead of after the step request. The waits spin first
-        (``busypoll``)."""
+        (``busypoll``). Returns whether the clock's request is waiting."""
         got = []
         clock = self.clock.sock
         w = self.world
@@ -330,15 +330,20 @@ class Swarm:
         # a small swarm wakes on each command as well as on the clock's request
         watch = [clock, self._vpoll] if small else [clock]
         ready = lambda t: select.select(watch, [], [], t)[0]  # noqa: E731
+        at_clock = False
         while True:
             new = self._recv_ready()
             got += new
             if small or len(got) >= BULK_MIN:
                 self._handle_got(got)
                 got = []
-            if not new or clock in self._busy_burst.wait(ready, BURST_POLL_S):
+            if not new:
+                break
+            if clock in self._busy_burst.wait(ready, BURST_POLL_S):
+                at_clock = True
                 break
         self._handle_got(got)
+        return at_clock
 
     def _handle_got(self, got: list) -> None:
         """Received datagrams ``(endpoint, data, addr)``, in arrival order. A burst of ``BULK_MIN``
@@ -359,7 +364,8 @@ class Swarm:
                 self.tlog.write(pkt)
 
     def _datagram(self, ep: Endpoint, data: bytes, addr) -> None:
-        self._record_in(data)
+        if self.tlog is not None:
+            self._record_in(data)
         items, bad = ep.fr.parse(data)
         if bad:
             self.counters.bump("malformed or unsigned packet", f"from {addr[0]}:{addr[1]}")
@@ -576,7 +582,7 @@ class Swarm:
         if m.tick != k:
             self._status(m.request_id, STATE_STALE, 0, addr)
             return
-        have = lambda: int(self.fleet.commanded(k, self.dt_s).sum() + (self.gr_cmd_tick == k).sum())  # noqa: E731
+        have = lambda: np.count_nonzero(self.fleet.commanded(k, self.dt_s)) + np.count_nonzero(self.gr_cmd_tick == k)  # noqa: E731
         if have() < m.n_commands:
             self._drain_vehicles()
             if have() < m.n_commands:
@@ -606,7 +612,8 @@ class Swarm:
         plan = (self.sensors[:n_gr] + self.allies[:n], endpoint, msgid, payload, pstart, psize)
         status = (54006, (
             request_id, tick, float(reward), self.dt_s, n, n_gr,
-            int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()), int(endpoint.shape[0]),
+            w.n_enemies - np.count_nonzero(w.enemies.functional), n - np.count_nonzero(w.allies.functional),
+            int(endpoint.shape[0]),
             codec.OUTCOME_CODES[w.outcome], STATE_OK if self.cfg.lockstep else STATE_REALTIME))
         self.last_batch = (request_id, plan, status)
         self._send_plan(plan)
@@ -635,8 +642,11 @@ class Swarm:
                 except OSError:
                     self.counters.bump("send error", str(dest))
                 sent += hi - lo
-        copies = np.array([len(d) for d in dests], dtype=np.int64)
-        self.messages_sent += int(copies[endpoint].sum())
+        copies = [len(d) for d in dests]
+        if copies.count(1) == len(copies):  # the common case: the GCS is every endpoint's one peer
+            self.messages_sent += int(endpoint.shape[0])
+        else:
+            self.messages_sent += int(np.asarray(copies, dtype=np.int64)[endpoint].sum())
         self.bytes_sent += sent
         if self.tlog is not None:
             for k in range(len(bounds) - 1):
@@ -736,7 +746,8 @@ class Swarm:
             ready = [key.data for key, _ in self._busy.wait(self.sel.select, timeout)]
             if None in ready:  # the vehicles' epoll: commands are arriving
                 ready.remove(None)
-                self._burst()
+                if self._burst() and self.clock not in ready:  # the step request came meanwhile
+                    ready.append(self.clock)
             if ready:
                 self._drain_all(ready)
 

@@ -412,12 +412,16 @@ def command_wire(actions, v_max_m_s: float, v_as_max_rad_s: float) -> dict[str, 
     return {"vn": vn, "ve": ve, "yaw_rate": yaw_rate, "eo_rate": eo_rate, "flags": flags, "gr_rate": gr_rate}
 
 
+_ALLY_ACTIONS = None
+
+
 def vehicle_actions(vn, ve, sr, rate, eo, flags, gr):
     """The ``AllyActions`` of the vehicles' side from ``kernels.action_fields``' values (and the
     NED velocity ``vn, ve`` they came from: the moving angle is numpy's ``arctan2`` of it)."""
-    from sim_vehicles.world import AllyActions
-
-    return AllyActions(
+    global _ALLY_ACTIONS
+    if _ALLY_ACTIONS is None:  # imported here: sim_vehicles imports this module
+        from sim_vehicles.world import AllyActions as _ALLY_ACTIONS
+    return _ALLY_ACTIONS(
         speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
         radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr,
     )
