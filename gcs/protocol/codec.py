@@ -613,6 +613,8 @@ class Framer:
         self.specs: dict[int, _Spec] = {}
         self.raw_ids = frozenset(raw_ids)
         self.payload_ids = frozenset(payload_ids)  # returned as the zero-padded payload bytes
+        # what ``parse`` returns for the hot ids: 1 the wire tuple, 2 the payload (``value_at``)
+        self._hot = {**{m: 1 for m in self.raw_ids}, **{m: 2 for m in self.payload_ids}}
         self.plain = d.MAVLink(None)  # decodes what is not on the hot path (signature checked here)
         self.plain.robust_parsing = True
         self.map = d.mavlink_map
@@ -679,7 +681,8 @@ class Framer:
         i = 0
         key = self.mav.signing.secret_key
         crcf = self.crc
-        hdr = self._HDR
+        unpack = self._HDR.unpack_from
+        specs, hot = self.specs, self._hot
         while i < n:
             if data[i] != 0xFD:
                 bad += 1
@@ -691,7 +694,7 @@ class Framer:
             if i + 12 > n:
                 bad += 1
                 break
-            _, plen, iflags, _, _, sysid, compid, lo, hi = hdr.unpack_from(data, i)
+            _, plen, iflags, _, _, sysid, compid, lo, hi = unpack(data, i)
             signed = iflags & 1
             total = 12 + plen + (13 if signed else 0)
             if iflags & ~1 or i + total > n:
@@ -699,14 +702,15 @@ class Framer:
                 i += 1
                 continue
             msgid = lo | hi << 16
-            cls = self.map.get(msgid)
-            if cls is None:  # not in the dialect: cannot be checked, count it and resync
-                bad += 1
-                i += 1
-                continue
-            sp = self.specs.get(msgid) or self.spec(msgid)
-            crc = data[i + 10 + plen] | data[i + 11 + plen] << 8
-            if crcf(sp.crc_extra, crcf(data[i + 1 : i + 10 + plen], 0xFFFF)) != crc:
+            sp = specs.get(msgid)
+            if sp is None:
+                if msgid not in self.map:  # not in the dialect: cannot be checked, count it and resync
+                    bad += 1
+                    i += 1
+                    continue
+                sp = self.spec(msgid)
+            end = i + 10 + plen
+            if crcf(sp.crc_extra, crcf(data[i + 1 : end], 0xFFFF)) != data[end] | data[end + 1] << 8:
                 bad += 1
                 i += 1
                 continue
@@ -714,11 +718,21 @@ class Framer:
                 bad += 1
                 i += total
                 continue
-            m = self.value_at(data, i, msgid, plen, total)
-            if m is None:
-                bad += 1
+            kind = hot.get(msgid)
+            if kind is not None:  # ``value_at``'s hot case, inline
+                payload = data[i + 10 : end]
+                size = sp.size
+                if plen < size:
+                    payload += bytes(size - plen)
+                elif plen > size:
+                    payload = payload[:size]
+                out.append((msgid, sysid, compid, payload if kind == 2 else sp.struct.unpack(payload)))
             else:
-                out.append((msgid, sysid, compid, m))
+                m = self.value_at(data, i, msgid, plen, total)
+                if m is None:
+                    bad += 1
+                else:
+                    out.append((msgid, sysid, compid, m))
             i += total
         self.bad += bad
         return out, bad

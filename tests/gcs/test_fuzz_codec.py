@@ -465,3 +465,25 @@ def test_a_corrupt_frame_does_not_swallow_the_next_intact_one(parser):
     assert bad >= 1
     assert [g.buf for g in _known(out)] == [f1]
 
+
+
+@pytest.mark.parametrize("msgid", [32, 84, 54003])
+def test_a_payload_longer_than_the_message_is_read_up_to_its_size(msgid):
+    """MAVLink 2 lets a sender add extension fields this dialect does not know: the payload is then
+    longer than the message's. pymavlink ignores the extra bytes; so do the Framer's hot paths
+    (the wire tuple, the payload bytes) and its message path."""
+    tx = codec.Framer(_sender(sysid=7))
+    sp = tx.spec(msgid)
+    payload = bytes((17 * k + 3) % 251 + 1 for k in range(sp.size))  # no zero to trim
+    pkt = tx.frame(msgid, payload + b"\x05\x06\x07")
+    assert pkt[1] == sp.size + 3
+    out, bad = codec.decode_datagram(_receiver(), pkt)
+    assert bad == 0 and [m.get_msgId() for m in out] == [msgid]
+    ref = sp.struct.unpack(payload)
+    for fr, want in ((codec.Framer(_receiver(), raw_ids=(msgid,)), ref),
+                     (codec.Framer(_receiver(), payload_ids=(msgid,)), payload)):
+        items, bad = fr.parse(pkt)
+        assert bad == 0 and [(i[0], i[1]) for i in items] == [(msgid, 7)]
+        assert items[0][3] == want
+    items, bad = codec.Framer(_receiver()).parse(pkt)
+    assert bad == 0 and bytes(items[0][3].get_msgbuf())[10:10 + sp.size] == bytes(out[0].get_msgbuf())[10:10 + sp.size]
