@@ -858,8 +858,9 @@ def frame_batch(framers: list[Framer], endpoint, msgid, payload, pstart, psize,
     numbers advancing as if ``Framer.frame`` had been called packet by packet (the same bytes).
     Consecutive packets of one endpoint (or of one ``group``, a destination, when given) are
     grouped into datagrams of at most ``max_datagram`` bytes. Returns ``(buffer, packet bounds,
-    [(lo, hi, endpoint or group) per datagram])``: packet ``k`` is ``buffer[bounds[k]:bounds[k +
-    1]]``. Signing endpoints are framed one packet at a time."""
+    [[lo, hi, endpoint or group] per datagram])``: packet ``k`` is ``buffer[bounds[k]:bounds[k +
+    1]]``. One compiled call (``kernels.frame_datagrams``); signing endpoints are framed one
+    packet at a time."""
     endpoint = np.ascontiguousarray(endpoint, dtype=np.int64)
     msgid = np.ascontiguousarray(msgid, dtype=np.int64)
     pstart = np.ascontiguousarray(pstart, dtype=np.int64)
@@ -873,21 +874,17 @@ def frame_batch(framers: list[Framer], endpoint, msgid, payload, pstart, psize,
         bounds = np.zeros(len(pkts) + 1, dtype=np.int64)
         np.cumsum([len(p) for p in pkts], out=bounds[1:])
         buf = b"".join(pkts)
-    else:
-        mavs = [fr.mav for fr in framers]
-        seq = np.array([m.seq for m in mavs], dtype=np.int64)
-        sysid = np.array([m.srcSystem for m in mavs], dtype=np.int64)
-        compid = np.array([m.srcComponent for m in mavs], dtype=np.int64)
-        out = np.empty(int(psize.sum()) + 12 * psize.shape[0], dtype=np.uint8)
-        bounds = np.empty(psize.shape[0] + 1, dtype=np.int64)
-        used = k.frame_packets(payload, pstart, psize, msgid, crc_extra_table()[msgid], endpoint, sysid, compid, seq,
-                               out, bounds)
-        for m, q in zip(mavs, seq.tolist()):
-            m.seq = q
-        buf = out[:used].tobytes()
+        group = endpoint if group is None else np.ascontiguousarray(group, dtype=np.int64)
+        lo, hi, ep = k.datagrams(bounds, group, max_datagram)
+        return buf, bounds.tolist(), [[a, b, e] for a, b, e in zip(lo.tolist(), hi.tolist(), ep.tolist())]
+    mavs = [fr.mav for fr in framers]
+    senders = np.array([(m.seq, m.srcSystem, m.srcComponent) for m in mavs], dtype=np.int64).reshape(-1, 3)
     group = endpoint if group is None else np.ascontiguousarray(group, dtype=np.int64)
-    lo, hi, ep = k.datagrams(bounds, group, max_datagram)
-    return buf, bounds.tolist(), list(zip(lo.tolist(), hi.tolist(), ep.tolist()))
+    out, bounds, dgrams = k.frame_datagrams(payload, pstart, psize, msgid, crc_extra_table(), endpoint, group, senders,
+                                            max_datagram)
+    for m, q in zip(mavs, senders[:, 0].tolist()):
+        m.seq = q
+    return out.tobytes(), bounds.tolist(), dgrams.tolist()
 
 
 # CUAS_DETECTIONS in wire order, as a numpy record: both ends build and read them in bulk

@@ -18,6 +18,7 @@ call, which is how the link and the swarm use it (``codec.scan_burst``; small bu
   numbers advanced in packet order;
 - ``datagrams``: consecutive packets of one endpoint grouped into datagrams of at most
   ``max_size`` bytes (a packet larger than that goes alone), as ``codec.Framer``'s callers do;
+- ``frame_datagrams``: the two in one call, what ``codec.frame_batch`` uses;
 - ``scan_datagrams``: the packets of many datagrams that pass framing and CRC, with the
   resynchronisation rules of ``Framer.parse``; signatures are the caller's;
 - ``gather_payloads``: those packets' payloads as fixed-size rows, zero-padded;
@@ -120,6 +121,36 @@ def datagrams(ostart, endpoint, max_size):
         ep[m] = e
         m += 1
     return lo[:m], hi[:m], ep[:m]
+
+
+@_jit
+def frame_datagrams(payload, pstart, psize, msgid, crc_table, endpoint, group, senders, max_size):
+    """``frame_packets`` then ``datagrams`` (grouped by ``group``) in one call, for
+    ``codec.frame_batch``: the CRC extra of each packet looked up in ``crc_table`` by its message
+    id (an id outside the table or the dialect is a ValueError), the senders as rows ``(next
+    sequence number, sysid, compid)`` (the sequence numbers advanced in place). Returns the
+    framed bytes, the packet bounds and the datagrams as rows ``(lo, hi, group)``."""
+    n = pstart.shape[0]
+    total = 12 * n
+    crc_extra = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        total += psize[k]
+        mid = msgid[k]
+        if mid < 0 or mid >= crc_table.shape[0] or crc_table[mid] < 0:
+            raise ValueError("frame_datagrams: a message id outside the dialect")
+        crc_extra[k] = crc_table[mid]
+    out = np.empty(total, dtype=np.uint8)
+    ostart = np.empty(n + 1, dtype=np.int64)
+    seq = senders[:, 0].copy()
+    used = frame_packets(payload, pstart, psize, msgid, crc_extra, endpoint, senders[:, 1].copy(),
+                         senders[:, 2].copy(), seq, out, ostart)
+    senders[:, 0] = seq
+    lo, hi, ep = datagrams(ostart, group, max_size)
+    dg = np.empty((lo.shape[0], 3), dtype=np.int64)
+    dg[:, 0] = lo
+    dg[:, 1] = hi
+    dg[:, 2] = ep
+    return out[:used], ostart, dg
 
 
 @_jit
@@ -814,6 +845,8 @@ def compile_all() -> None:
     frame_packets(u8, i64[:1], i64[:1] + 1, i64[:1], i64[:1], i64[:1], i64[:1], i64[:1], i64[:1].copy(),
                   np.zeros(64, dtype=np.uint8), np.zeros(2, dtype=np.int64))
     datagrams(np.zeros(2, dtype=np.int64), i64[:1], 1400)
+    frame_datagrams(u8, i64[:1], i64[:1] + 1, i64[:1], np.zeros(65536, dtype=np.int64), i64[:1], i64[:1],
+                    np.zeros((1, 3), dtype=np.int64), 1400)
     for buf in (u8, np.frombuffer(bytes(64), dtype=np.uint8)):  # a received datagram's bytes are read-only
         scan_datagrams(buf, np.array([0, 64], dtype=np.int64), np.full(65536, -1, dtype=np.int64))
         gather_payloads(buf, i64[:1], i64[:1], 28)

@@ -457,3 +457,14 @@ def test_vehicle_actions_are_the_array_code(seed, n, n_gr):
                emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr)
     for k, v in want.items():
         _same(got[k], v)
+
+
+@pytest.mark.parametrize("msgid", [60000, 1 << 20, -1])
+def test_frame_batch_refuses_a_message_outside_the_dialect(msgid):
+    """An id the dialect does not have (or that does not fit the CRC table) has no CRC extra: an
+    error, never a packet with a wrong CRC or a read past the table."""
+    fr = _framer()
+    seq = fr.mav.seq
+    with pytest.raises(ValueError, match="outside the dialect"):
+        codec.frame_batch([fr], [0], [msgid], np.ones(8, dtype=np.uint8), [0], [8])
+    assert fr.mav.seq == seq
