@@ -4,6 +4,10 @@ The swarm runs as ``cuas swarm --lockstep`` in a subprocess; this process drives
 ``MavlinkLink`` with hold commands (no policy), decoding every message it receives. Figures per
 scenario: ticks/s, and messages and bytes per tick in both directions (GCS side).
 
+Both ends poll their sockets for up to 2 ms before they sleep (``gcs.protocol.busypoll``): their
+CPU figures then count the polling too. ``*_no_busy_poll`` is the 5v3 case with both asleep while
+they wait (``cuas swarm --busy-poll-us 0``), with the CPU the link's work takes.
+
 ``link_floor_ticks_per_s_*`` is what the sockets alone allow: two processes exchange, per
 lockstep tick, as many datagrams of the same mean sizes as the real link did (measured on the
 GCS side), with the same ``select`` + ``recvfrom`` / ``sendto`` calls from Python and no other
@@ -119,9 +123,13 @@ def floor(n_up: int, n_down: int, size_up: int, size_down: int, ticks: int) -> f
         far.close()
 
 
-def measure(scenario: str, ticks: int, seed: int = 0) -> dict:
-    link = MavlinkLink(scenario, listen=("127.0.0.1", 0), quiet=True)
-    proc = start_swarm(scenario, link.address[1], seed=seed)
+def measure(scenario: str, ticks: int, seed: int = 0, busy_poll_s: float | None = None) -> dict:
+    """The link driven for ``ticks`` lockstep ticks; ``busy_poll_s`` sets both ends' busy-poll
+    budget (None: their default)."""
+    bp = {} if busy_poll_s is None else {"busy_poll_s": busy_poll_s}
+    link = MavlinkLink(scenario, listen=("127.0.0.1", 0), quiet=True, **bp)
+    extra = () if busy_poll_s is None else ("--busy-poll-us", f"{busy_poll_s * 1e6:g}")
+    proc = start_swarm(scenario, link.address[1], seed=seed, extra=extra)
     try:
         data = link.reset(seed)
         n, g = len(data.allies), link.n_sensors
@@ -173,4 +181,9 @@ def run(quick: bool = False) -> dict:
         out[f"link_floor_ticks_per_s_{tag}"] = round(floor(
             up, down, int(r["bytes_out_per_tick"] / max(up, 1)), int(r["bytes_in_per_tick"] / max(down, 1)),
             ticks), 1)
+        if tag == "5v3":  # both ends asleep while they wait (``--busy-poll-us 0``): the CPU they use
+            r = measure(scenario, ticks, busy_poll_s=0.0)
+            out[f"link_ticks_per_s_{tag}_no_busy_poll"] = round(r["ticks_per_s"], 1)
+            for k in ("cpu_ms_per_tick_gcs", "cpu_ms_per_tick_swarm"):
+                out[f"link_{k}_{tag}_no_busy_poll"] = round(r[k], 3)
     return out
