@@ -617,19 +617,18 @@ class MavlinkLink:
         self._max_ally, self._max_sensor = n, codec.SENSOR_SYSID_BASE + g
         self.dt_s = st.dt_s
         self.tick = st.tick
-        lpn = [b.lpn[s] for s in range(1, n + 1)]
-        att = [b.att[s] for s in range(1, n + 1)]
-        ally = [b.ally[s] for s in range(1, n + 1)]
-        lp = np.frombuffer(b"".join(lpn), dtype=LPN_DTYPE)
-        at = np.frombuffer(b"".join(att), dtype=ATT_DTYPE)
-        al = np.frombuffer(b"".join(ally), dtype=ALLY_DTYPE)
-        sens = [b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] for k in range(g)]
+        allies = range(1, n + 1)
+        lpn, att, ally = b.lpn, b.att, b.ally
+        lp = np.frombuffer(b"".join([lpn[s] for s in allies]), dtype=LPN_DTYPE)
+        at = np.frombuffer(b"".join([att[s] for s in allies]), dtype=ATT_DTYPE)
+        al = np.frombuffer(b"".join([ally[s] for s in allies]), dtype=ALLY_DTYPE)
+        radars = range(codec.SENSOR_SYSID_BASE + 1, codec.SENSOR_SYSID_BASE + 1 + g)
+        sens = [b.sensor[s] for s in radars]
         gr_pos = np.array([[m[1], m[2]] for m in sens], dtype=np.float64).reshape(-1, 2)
         gr_active = np.array([bool(m[4]) for m in sens], dtype=bool)
-        parts = [sens[k][5] for k in range(g)] + al["det_parts"].tolist()
-        sysids = [codec.SENSOR_SYSID_BASE + 1 + k for k in range(g)] + list(range(1, n + 1))
+        parts = [m[5] for m in sens] + al["det_parts"].tolist()
         det_msgs = b.det
-        payloads = [det_msgs[(s, p)] for s, c in zip(sysids, parts) for p in range(c)]
+        payloads = [det_msgs[(s, p)] for s, c in zip((*radars, *allies), parts) for p in range(c)]
         rec = np.frombuffer(b"".join(payloads), dtype=codec.DET_DTYPE)
         res_mm = int(rec["res_mm"][0]) if payloads else 100
         link_up, since = self.heartbeat_states(n)
