@@ -172,6 +172,8 @@ class Swarm:
         self.allies: list[Endpoint] = []
         self.sensors: list[Endpoint] = []
         self.clock = self._endpoint("clock", 0, codec.CLOCK_SYSID, codec.CLOCK_COMPID, 250)
+        if self._vpoll is not None:  # marks a step request that came during a burst (``_burst``)
+            self._vpoll.register(self.clock.sock.fileno(), select.EPOLLIN)
         self.tlog = TlogWriter(cfg.tlog) if cfg.tlog else None
         self.detlog = None
         if cfg.detections_log:
@@ -290,13 +292,14 @@ class Swarm:
                 got.append((ep, data, addr))
         self._handle_got(got)
 
-    def _recv_ready(self) -> list:
-        """Lockstep: one datagram from each vehicle socket that has one (the epoll says which)."""
+    def _recv_ready(self, events=None) -> list:
+        """Lockstep: one datagram from each vehicle socket that has one (the epoll's ``events``,
+        polled now if not given, say which)."""
         got = []
         vfd = self._vfd
-        for fd, _ in self._vpoll.poll(0):
+        for fd, _ in self._vpoll.poll(0) if events is None else events:
             ep = vfd.get(fd)
-            if ep is None:
+            if ep is None:  # the clock's socket: it marks the step request (``_burst``)
                 continue
             try:
                 data, addr = ep.sock.recvfrom(65536)
@@ -324,24 +327,30 @@ class Swarm:
         (each wakes the loop), instead of after the step request. The waits spin first
         (``busypoll``). Returns whether the clock's request is waiting."""
         got = []
-        clock = self.clock.sock
+        clock, clock_fd = [self.clock.sock], self.clock.sock.fileno()
         w = self.world
         small = w.n_allies + w.n_gr < BULK_MIN
-        # a small swarm wakes on each command as well as on the clock's request
-        watch = [clock, self._vpoll] if small else [clock]
-        ready = lambda t: select.select(watch, [], [], t)[0]  # noqa: E731
-        at_clock = False
+        # the clock's socket is in the vehicles' epoll too: one poll says what came. A small
+        # swarm waits on that poll, so each command wakes it as well as the step request; a large
+        # one sleeps on the clock's socket alone between its rounds
+        vpoll = self._vpoll.poll
+        events = vpoll(0)
         while True:
-            new = self._recv_ready()
+            at_clock = any(fd == clock_fd for fd, _ in events)
+            new = self._recv_ready(events)
             got += new
             if small or len(got) >= BULK_MIN:
                 self._handle_got(got)
                 got = []
-            if not new:
+            if at_clock or not new:
                 break
-            if clock in self._busy_burst.wait(ready, BURST_POLL_S):
+            if small:
+                events = self._busy_burst.wait(vpoll, BURST_POLL_S)
+            elif select.select(clock, [], [], BURST_POLL_S)[0]:
                 at_clock = True
                 break
+            else:
+                events = vpoll(0)
         self._handle_got(got)
         return at_clock
 
