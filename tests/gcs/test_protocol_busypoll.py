@@ -90,3 +90,20 @@ def test_a_datagram_sent_during_the_spin_is_seen():
     finally:
         rx.close()
         tx.close()
+
+
+def test_both_ends_poll_in_lockstep_only():
+    from gcs.link.mavlink import MavlinkLink
+    from sim_vehicles.swarm import Swarm, SwarmConfig
+
+    for lockstep in (True, False):
+        s = Swarm(SwarmConfig(scenario="decoy", seed=0, gcs=("127.0.0.1", 9), lockstep=lockstep, quiet=True,
+                              busy_poll_s=0.001))
+        link = MavlinkLink("decoy", listen=("127.0.0.1", 0), quiet=True, realtime=not lockstep, busy_poll_s=0.001)
+        try:
+            want = 0.001 if lockstep else 0.0
+            assert s._busy.budget_s == s._busy_burst.budget_s == want
+            assert link._busy.budget_s == link._busy_burst.budget_s == want
+        finally:
+            s.close()
+            link.close()

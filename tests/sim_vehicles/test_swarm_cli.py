@@ -40,6 +40,8 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
         (("--scenario", "no-such"), "no-such"),
         (("--speedup", "0"), "speedup"),
         (("--gcs", "nonsense"), "HOST:PORT"),
+        (("--busy-poll-us", "-5"), "--busy-poll-us"),
+        (("--busy-poll-us", "nan"), "--busy-poll-us"),
     ):
         r = cuas("swarm", "--duration", "0.2", *args)
         assert r.returncode == 2, (args, r.stderr)
