@@ -16,6 +16,7 @@ def test_measure_drives_the_swarm_with_and_without_busy_polling():
     for bp in (None, 0.0):
         r = measure("decoy", 40, busy_poll_s=bp)
         assert r["ticks_per_s"] > 0 and r["retransmits"] == 0
-        # 5 allies and a radar: a datagram each way per vehicle, plus the clock's
-        assert r["datagrams_out_per_tick"] == 7 and r["datagrams_in_per_tick"] >= 7
+        # 5 allies and a radar: a datagram each way per vehicle, plus the clock's (and, out, the
+        # GCS heartbeat to the 7 systems once a second: a fraction of a datagram per tick)
+        assert 7 <= r["datagrams_out_per_tick"] < 8 and r["datagrams_in_per_tick"] >= 7
         assert all(math.isfinite(r[k]) and r[k] >= 0 for k in ("cpu_ms_per_tick_gcs", "cpu_ms_per_tick_swarm"))
