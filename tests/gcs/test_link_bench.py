@@ -18,5 +18,6 @@ def test_measure_drives_the_swarm_with_and_without_busy_polling():
         assert r["ticks_per_s"] > 0 and r["retransmits"] == 0
         # 5 allies and a radar: a datagram each way per vehicle, plus the clock's (and, out, the
         # GCS heartbeat to the 7 systems once a second: a fraction of a datagram per tick)
-        assert 7 <= r["datagrams_out_per_tick"] < 8 and r["datagrams_in_per_tick"] >= 7
+        heartbeats = 7 * (40 / r["ticks_per_s"] + 1) / 40  # at most, per tick
+        assert 7 <= r["datagrams_out_per_tick"] <= 7 + heartbeats and r["datagrams_in_per_tick"] >= 7
         assert all(math.isfinite(r[k]) and r[k] >= 0 for k in ("cpu_ms_per_tick_gcs", "cpu_ms_per_tick_swarm"))
