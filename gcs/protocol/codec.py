@@ -682,7 +682,7 @@ class Framer:
         key = self.mav.signing.secret_key
         crcf = self.crc
         unpack = self._HDR.unpack_from
-        specs, hot = self.specs, self._hot
+        specs = self.specs
         while i < n:
             if data[i] != 0xFD:
                 bad += 1
@@ -718,21 +718,11 @@ class Framer:
                 bad += 1
                 i += total
                 continue
-            kind = hot.get(msgid)
-            if kind is not None:  # ``value_at``'s hot case, inline
-                payload = data[i + 10 : end]
-                size = sp.size
-                if plen < size:
-                    payload += bytes(size - plen)
-                elif plen > size:
-                    payload = payload[:size]
-                out.append((msgid, sysid, compid, payload if kind == 2 else sp.struct.unpack(payload)))
+            m = self.value_at(data, i, msgid, plen, total)
+            if m is None:
+                bad += 1
             else:
-                m = self.value_at(data, i, msgid, plen, total)
-                if m is None:
-                    bad += 1
-                else:
-                    out.append((msgid, sysid, compid, m))
+                out.append((msgid, sysid, compid, m))
             i += total
         self.bad += bad
         return out, bad
@@ -749,14 +739,16 @@ class Framer:
         """The value ``parse`` gives for the checked packet ``data[i:i + total]``: the wire tuple
         for the raw ids, the zero-padded payload for the payload ids, else a pymavlink message;
         None if pymavlink cannot make sense of it."""
-        if msgid in self.raw_ids or msgid in self.payload_ids:
+        kind = self._hot.get(msgid)
+        if kind is not None:
             sp = self.specs.get(msgid) or self.spec(msgid)
             payload = data[i + 10 : i + 10 + plen]
-            if plen < sp.size:
-                payload = payload + bytes(sp.size - plen)
-            elif plen > sp.size:
-                payload = payload[: sp.size]
-            return payload if msgid in self.payload_ids else sp.struct.unpack(payload)
+            size = sp.size
+            if plen < size:
+                payload += bytes(size - plen)
+            elif plen > size:
+                payload = payload[:size]
+            return payload if kind == 2 else sp.struct.unpack(payload)
         try:
             return self.plain.decode(bytearray(data[i : i + total]))
         except Exception:  # a packet pymavlink cannot make sense of: never a crash
