@@ -858,6 +858,7 @@ def frame_batch(framers: list[Framer], endpoint, msgid, payload, pstart, psize,
     pstart = np.ascontiguousarray(pstart, dtype=np.int64)
     psize = np.ascontiguousarray(psize, dtype=np.int64)
     payload = np.ascontiguousarray(payload, dtype=np.uint8).reshape(-1)
+    group = endpoint if group is None else np.ascontiguousarray(group, dtype=np.int64)
     k = framing_kernels()
     if any(fr.mav.signing.sign_outgoing for fr in framers):
         raw = payload.tobytes()
@@ -866,12 +867,10 @@ def frame_batch(framers: list[Framer], endpoint, msgid, payload, pstart, psize,
         bounds = np.zeros(len(pkts) + 1, dtype=np.int64)
         np.cumsum([len(p) for p in pkts], out=bounds[1:])
         buf = b"".join(pkts)
-        group = endpoint if group is None else np.ascontiguousarray(group, dtype=np.int64)
         lo, hi, ep = k.datagrams(bounds, group, max_datagram)
         return buf, bounds.tolist(), [[a, b, e] for a, b, e in zip(lo.tolist(), hi.tolist(), ep.tolist())]
     mavs = [fr.mav for fr in framers]
     senders = np.array([(m.seq, m.srcSystem, m.srcComponent) for m in mavs], dtype=np.int64).reshape(-1, 3)
-    group = endpoint if group is None else np.ascontiguousarray(group, dtype=np.int64)
     out, bounds, dgrams = k.frame_datagrams(payload, pstart, psize, msgid, crc_extra_table(), endpoint, group, senders,
                                             max_datagram)
     for m, q in zip(mavs, senders[:, 0].tolist()):
