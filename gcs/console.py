@@ -4,12 +4,13 @@ The console only parses and queues. Applying a command (an operator outranks the
 the AI for a drone until ``release``) is the supervision layer's job; it drains a
 ``CommandSource`` once per tick with ``poll(tick, t_s)``, which never blocks.
 
-Drones are named by their sysid ``D`` (1..N, the ally with index D - 1). Angles are in degrees,
-counter-clockwise from +x (east), like the world's ``move_angle_rad``. A track is designated by
-its id, or, for scripts that cannot know ids in advance, by ``nearest X Y`` (the confirmed track
-nearest a point) or ``bearing DEG [TOL]`` (the confirmed track nearest the restricted area
-within TOL degrees, default 30, of that bearing seen from the area's centre); ``resolve_track``
-turns a designation into a track id on the tracks of the tick.
+Drones are named by their sysid ``D`` (1..N, the ally with index D - 1), as a number or as
+``status`` prints it (``D2``). Angles are in degrees, counter-clockwise from +x (east), like the
+world's ``move_angle_rad``. A track is designated by its id, as a number or as ``tracks`` prints
+it (``7`` or ``T7``), or, for scripts that cannot know ids in advance, by ``nearest X Y`` (the
+confirmed track nearest a point) or ``bearing DEG [TOL]`` (the confirmed track nearest the
+restricted area within TOL degrees, default 30, of that bearing seen from the area's centre);
+``resolve_track`` turns a designation into a track id on the tracks of the tick.
 
 Sources: ``LineSource`` (a reader thread over a text stream: the interactive ``--console`` or
 piped stdin), ``ScriptSource`` (``--script NAME|FILE``, lines ``@TICK command`` or
@@ -42,6 +43,14 @@ DEFAULT_BEARING_TOL_DEG = 30.0
 
 class CommandError(ValueError):
     """A line that is not a valid command; the message is one line of help."""
+
+
+def plural(n: int, noun: str, nouns: str | None = None) -> str:
+    """``n`` and the noun in the number it takes: ``1 track``, ``2 tracks``, ``1 enemy``, ``0 enemies``.
+
+    ``nouns``: the plural when it is not ``noun + "s"``.
+    """
+    return f"{n} {noun if n == 1 else (nouns if nouns is not None else noun + 's')}"
 
 
 # -- track designations ----------------------------------------------------------------------
@@ -248,11 +257,11 @@ class Quit(Command):
     kind: ClassVar[str] = "quit"
 
 
-TRACK_USAGE = "TRACK is an id, 'nearest X Y' or 'bearing DEG [TOL]'"
+TRACK_USAGE = "TRACK is an id (7 or T7, as tracks prints it), 'nearest X Y' or 'bearing DEG [TOL]'"
 USAGE: dict[str, str] = {
     "status": "status  — the drones: position, controller, target",
     "tracks": "tracks  — the tracks: id, position, range and bearing from the area, payload",
-    "takeover": "takeover D  — the operator flies drone D (D is the sysid, 1..N)",
+    "takeover": "takeover D  — the operator flies drone D (D is the sysid, 1..N, or D1 as status prints it)",
     "release": "release D  — give drone D back to the expert / AI",
     "vel": "vel D SPEED_RATIO ANGLE_DEG  — speed ratio in [0, 1], angle in degrees CCW from east",
     "goto": "goto D X Y  — fly drone D to the point (X, Y) metres and hold",
@@ -292,14 +301,25 @@ def _number(text: str, verb: str, what: str) -> float:
     return x
 
 
+def _drones_are(n_drones: int) -> str:
+    return "the only drone is 1" if n_drones == 1 else f"drones are 1..{n_drones}"
+
+
+def _id(text: str, prefix: str) -> int:
+    """An integer id, written bare (``7``) or as the printouts show it (``T7``, ``D2``, any case)."""
+    if text[:1].lower() == prefix and len(text) > 1:
+        text = text[1:]
+    return int(text)
+
+
 def _drone(text: str, verb: str, n_drones: int | None) -> int:
     try:
-        d = int(text)
+        d = _id(text, "d")
     except ValueError:
-        raise _bad(verb, f"D must be a drone's sysid (an integer), got {text!r}") from None
+        raise _bad(verb, f"D must be a drone's sysid (an integer, or D2 as status prints it), got {text!r}") from None
     if d < 1 or (n_drones is not None and d > n_drones):
-        span = f"1..{n_drones}" if n_drones is not None else "1 or more"
-        raise _bad(verb, f"no drone {d} (drones are {span})")
+        span = _drones_are(n_drones) if n_drones is not None else "drones are 1 or more"
+        raise _bad(verb, f"no drone {d} ({span})")
     return d
 
 
@@ -321,9 +341,9 @@ def _track(args: list[str], verb: str) -> TrackRef:
     if rest:
         raise _bad(verb, f"unexpected {' '.join(rest)!r}")
     try:
-        tid = int(head)
+        tid = _id(head, "t")
     except ValueError:
-        raise _bad(verb, f"TRACK must be an id, 'nearest X Y' or 'bearing DEG', got {head!r}") from None
+        raise _bad(verb, f"TRACK must be an id (7 or T7), 'nearest X Y' or 'bearing DEG', got {args[0]!r}") from None
     if tid < 0:
         raise _bad(verb, f"track ids are not negative, got {tid}")
     return TrackId(id=tid)
@@ -363,7 +383,7 @@ def parse_command(line: str, n_drones: int | None = None) -> Command | None:
         return Assign(text=text, drone=_drone(args[0], verb, n_drones), target=_track(args[1:], verb))
     want = _ARITY[verb]
     if len(args) != want:
-        raise _bad(verb, f"expected {want} argument{'s' if want != 1 else ''}, got {len(args)}")
+        raise _bad(verb, f"expected {plural(want, 'argument')}, got {len(args)}")
     if verb == "status":
         return Status(text=text)
     if verb == "tracks":
@@ -633,7 +653,8 @@ class ScriptSource:
         for line in self.lines:
             d = line.command.drone
             if d is not None and d > n_drones:
-                raise UserError(f"{line.where}: no drone {d} (this trial has drones 1..{n_drones})")
+                has = "drone 1 only" if n_drones == 1 else f"drones 1..{n_drones}"
+                raise UserError(f"{line.where}: no drone {d} (this trial has {has})")
 
     def poll(self, tick: int, t_s: float) -> list[Command]:
         """The commands due by now that were not returned yet, in file order.
@@ -813,7 +834,7 @@ def format_status(
     ok = np.asarray(functional, dtype=bool)
     up = np.ones(n, dtype=bool) if link_up is None else np.asarray(link_up, dtype=bool)
     flags = [f for f, on in (("PAUSED", paused), ("DEMO", demo)) if on]
-    head = f"tick {tick}  t={t_s:.1f}s  {n} drones, {int(ok.sum())} up"
+    head = f"tick {tick}  t={t_s:.1f}s  {plural(n, 'drone')}, {int(ok.sum())} up"
     if outcome:
         head += f"  outcome {outcome}"
     if flags:
@@ -845,7 +866,7 @@ def format_tracks(
     rng = np.hypot(rel[:, 0], rel[:, 1])
     brg = np.degrees(np.arctan2(rel[:, 1], rel[:, 0]))
     order = np.argsort(rng, kind="stable")
-    lines = [f"{ids.size} tracks (range and bearing from the area's centre)"]
+    lines = [f"{plural(int(ids.size), 'track')} (range and bearing from the area's centre)"]
     for k in order:
         conf = "" if confirmed is None else (" confirmed" if bool(confirmed[k]) else " tentative")
         spd = "" if vel_m_s is None else f"  {float(np.hypot(*np.asarray(vel_m_s)[k])):4.1f} m/s"

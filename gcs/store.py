@@ -1,7 +1,8 @@
 """The trial store: every trial's header, samples, operator interventions and demonstrations.
 
 One SQLite database ``DIR/trials.sqlite`` (``--record DIR``, default ``runs/``) in WAL mode,
-append-only per trial. A ``TrialRecorder`` buffers what one tick produces and ``end_tick``
+append-only per trial. The directory and the file are created when the first trial begins, not
+before: a command that fails before a trial starts leaves nothing behind. A ``TrialRecorder`` buffers what one tick produces and ``end_tick``
 commits it as one transaction, so a process killed with SIGKILL loses at most the tick in
 progress: WAL with ``synchronous=NORMAL`` keeps every committed transaction across a process
 crash (only a power cut can roll back the last few).
@@ -175,28 +176,77 @@ def _connect(path: Path) -> sqlite3.Connection:
 
 
 class TrialStore:
-    """The store under one directory. ``TrialStore(DIR)`` creates it; ``TrialStore.open`` does not."""
+    """The store under one directory. ``TrialStore(DIR)`` writes it; ``TrialStore.open`` reads an existing one.
+
+    ``TrialStore(DIR)`` opens an existing store at once (a file that is not a store is a
+    ``UserError`` there) but creates a missing one only at the first ``begin_trial``; until
+    then it checks that it could (a ``UserError`` if not) and reads as an empty store.
+    """
 
     def __init__(self, root: str | Path = "runs", *, create: bool = True) -> None:
         self.root = Path(root)
         self.path = self.root / DB_NAME
-        if not self.path.exists():
-            if not create:
-                raise UserError(f"no trial store at {self.path} (record one with --record {self.root})")
-            try:
-                self.root.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise UserError(f"cannot create the trial store directory {self.root} ({exc.strerror})") from None
+        self._create = create
+        self._con: sqlite3.Connection | None = None
+        self._empty: sqlite3.Connection | None = None
+        if self.path.exists():
+            self._open()
+        elif not create:
+            raise UserError(f"no trial store at {self.path} (record one with --record {self.root})")
+        else:
+            self._check_creatable()
+
+    def _check_creatable(self) -> None:
+        """A directory that could never hold the store is an error now, before anything starts."""
+        where = self.root
+        while not where.exists() and where != where.parent:
+            where = where.parent
+        why = None
+        if not where.is_dir():
+            why = "Not a directory" if where == self.root else f"{where} is not a directory"
+        elif not os.access(where, os.W_OK | os.X_OK):
+            why = "Permission denied" if where == self.root else f"{where} is not writable"
+        if why is not None:
+            raise UserError(f"cannot create the trial store directory {self.root} ({why})")
+
+    def _open(self) -> sqlite3.Connection:
+        con = None
         try:
-            self._con = _connect(self.path)
-            if create:
-                self._con.executescript(_SCHEMA)
-                self._con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
-            version = self._con.execute("PRAGMA user_version").fetchone()[0]
+            con = _connect(self.path)
+            if self._create:
+                con.executescript(_SCHEMA)
+                con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+            version = con.execute("PRAGMA user_version").fetchone()[0]
         except sqlite3.DatabaseError as exc:
+            if con is not None:
+                con.close()
             raise UserError(f"{self.path}: not a trial store ({exc})") from None
         if version != SCHEMA_VERSION:
+            con.close()
             raise UserError(f"{self.path}: not a trial store (schema version {version}, expected {SCHEMA_VERSION})")
+        self._con = con
+        return con
+
+    def _writer(self) -> sqlite3.Connection:
+        """The connection, creating the directory and the database on first use."""
+        if self._con is not None:
+            return self._con
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create the trial store directory {self.root} ({exc.strerror})") from None
+        return self._open()
+
+    def _db(self) -> sqlite3.Connection:
+        """The connection to read from: the store's, or while it is not created an empty one in memory."""
+        if self._con is not None:
+            return self._con
+        if self.path.exists():  # another process created it meanwhile
+            return self._open()
+        if self._empty is None:
+            self._empty = sqlite3.connect(":memory:", isolation_level=None, check_same_thread=False)
+            self._empty.executescript(_SCHEMA)
+        return self._empty
 
     @classmethod
     def open(cls, root: str | Path = "runs") -> "TrialStore":
@@ -204,7 +254,10 @@ class TrialStore:
         return cls(root, create=False)
 
     def close(self) -> None:
-        self._con.close()
+        for con in (self._con, self._empty):
+            if con is not None:
+                con.close()
+        self._con = self._empty = None
 
     def __enter__(self) -> "TrialStore":
         return self
@@ -224,14 +277,17 @@ class TrialStore:
         tlog_path: str | Path | None = None,
         info: dict | None = None,
     ) -> "TrialRecorder":
-        """Insert the trial's header (committed at once) and return its recorder."""
-        cur = self._con.execute(
+        """Insert the trial's header (committed at once) and return its recorder.
+
+        The first trial creates the store's directory and database."""
+        con = self._writer()
+        cur = con.execute(
             "INSERT INTO trials (scenario, seed, tactic, policy, started_at, tlog_path, pid, info)"
             " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
             (scenario, seed, tactic, policy, _now(), None if tlog_path is None else str(tlog_path),
              os.getpid(), json.dumps(info or {})),
         )
-        return TrialRecorder(self._con, int(cur.lastrowid))
+        return TrialRecorder(con, int(cur.lastrowid))
 
     # -- reading --------------------------------------------------------------------------
 
@@ -243,30 +299,30 @@ class TrialStore:
     _COLS = "id, scenario, seed, tactic, policy, outcome, ticks, started_at, ended_at, tlog_path, info"
 
     def trials(self) -> list[TrialInfo]:
-        rows = self._con.execute(f"SELECT {self._COLS} FROM trials ORDER BY id").fetchall()
+        rows = self._db().execute(f"SELECT {self._COLS} FROM trials ORDER BY id").fetchall()
         return [self._info(r) for r in rows]
 
     def trial(self, trial_id: int) -> TrialInfo:
-        row = self._con.execute(f"SELECT {self._COLS} FROM trials WHERE id = ?", (int(trial_id),)).fetchone()
+        row = self._db().execute(f"SELECT {self._COLS} FROM trials WHERE id = ?", (int(trial_id),)).fetchone()
         if row is None:
             raise UserError(f"no trial {trial_id} in {self.path}")
         return self._info(row)
 
     def interventions(self, trial_id: int) -> list[dict]:
-        rows = self._con.execute(
+        rows = self._db().execute(
             "SELECT tick, wall_time, command, drone, kind FROM interventions WHERE trial_id = ?"
             " ORDER BY rowid", (int(trial_id),)).fetchall()
         return [dict(tick=r[0], wall_time=r[1], command=r[2], drone=r[3], kind=r[4]) for r in rows]
 
     def demonstrations(self, trial_id: int) -> list[dict]:
         """Spans ``[start_tick, stop_tick]``; ``stop_tick`` is None if the trial ended (or died) mid-demo."""
-        rows = self._con.execute(
+        rows = self._db().execute(
             "SELECT start_tick, stop_tick FROM demonstrations WHERE trial_id = ? ORDER BY rowid",
             (int(trial_id),)).fetchall()
         return [dict(start_tick=r[0], stop_tick=r[1]) for r in rows]
 
     def sample_counts(self, trial_id: int) -> dict[str, int]:
-        rows = self._con.execute("SELECT source, COUNT(*) FROM samples WHERE trial_id = ? GROUP BY source",
+        rows = self._db().execute("SELECT source, COUNT(*) FROM samples WHERE trial_id = ? GROUP BY source",
                                  (int(trial_id),)).fetchall()
         counts = {s: 0 for s in SOURCES}
         counts.update({r[0]: r[1] for r in rows})
@@ -300,7 +356,7 @@ class TrialStore:
                     ors.append("(tick >= ? AND tick <= ?)")
                     params += [s["start_tick"], s["stop_tick"]]
             where += f" AND ({' OR '.join(ors)})"
-        rows = self._con.execute(
+        rows = self._db().execute(
             f"SELECT tick, drone, obs, action, reward, next_obs, done, source, reward_h FROM samples WHERE {where}"
             " ORDER BY tick, drone, rowid", params).fetchall()
         if not rows:

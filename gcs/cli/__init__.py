@@ -2,7 +2,11 @@
 
 Each subcommand lives in ``gcs/cli/<name>.py`` and exposes ``add_arguments(parser)`` and
 ``run(args) -> int``. Modules are imported only when their subcommand runs, so ``cuas --help``
-stays fast. A ``UserError`` (bad input, bad configuration) prints one line and exits 2.
+stays fast. Every error of bad input (a bad flag, a ``UserError``: bad input, bad configuration)
+is one line ``cuas SUBCOMMAND: error: ...`` on stderr and exit code 2. Ctrl-C prints
+``cuas SUBCOMMAND: interrupted`` and exits 130. A reader that closes stdout early
+(``cuas track --out - | head``) ends the command quietly with exit code 141 (128 + SIGPIPE, what
+a shell reports for a tool killed by SIGPIPE).
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 from typing import Sequence
 
@@ -30,12 +35,33 @@ SUBCOMMANDS: dict[str, str] = {
     "demo": "the main job of make demo",
 }
 
+EXIT_USAGE = 2  # bad input: one line on stderr
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
+EXIT_BROKEN_PIPE = 141  # stdout closed by its reader (128 + SIGPIPE)
+
+SEED_MAX = 2**31 - 1  # the seeds numpy's generators take, and the range of ``cuas train``'s seed
+
+
+def seed_type(text: str) -> int:
+    """The argparse ``type`` of every ``--seed``: an integer in [0, 2**31 - 1].
+
+    numpy's generators refuse negative seeds with a traceback deep inside the world; this makes a
+    bad seed the usual one-line error (``cuas sim: error: argument --seed: ...``, exit 2).
+    """
+    try:
+        value = int(text, 10)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, {SEED_MAX}], got {text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be in [0, {SEED_MAX}], got {value}")
+    return value
+
 
 class ArgumentParser(argparse.ArgumentParser):
     """argparse with one-line errors and exit code 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
 def _module(name: str):
@@ -59,10 +85,43 @@ def build_parser(only: str | None = None) -> ArgumentParser:
     return parser
 
 
+def _innermost(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The (sub)parser of the (sub)command ``args`` chose: ``cuas trials list``'s for ``trials list``."""
+    while True:
+        action = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+        chosen = getattr(args, action.dest, None) if action is not None else None
+        if chosen is None or chosen not in action.choices:
+            return parser
+        parser = action.choices[chosen]
+
+
 def emit_json(obj: dict) -> None:
     """Machine-readable output: one JSON object on stdout."""
     sys.stdout.write(json.dumps(obj, sort_keys=False) + "\n")
     sys.stdout.flush()
+
+
+def _stdout_is_closed() -> bool:
+    """True when stdout is a pipe or socket whose reader has gone (a write would fail with EPIPE)."""
+    try:
+        import select
+
+        fd = sys.__stdout__.fileno()
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll, or no stdout to ask: assume it was stdout
+        return True
+
+
+def silence_stdout() -> None:
+    """Point stdout at /dev/null, so that flushing it at exit does not fail a second time."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.__stdout__.fileno())
+        os.close(devnull)
+    except (AttributeError, OSError, ValueError):
+        pass
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -71,23 +130,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     # only the named subcommand's module is imported; with none (``cuas --help``), none is
     only = first if first in SUBCOMMANDS else ""
     parser = build_parser(only)
-    args = parser.parse_args(argv)
-    if args.command is None:
-        parser.print_help()
-        return 2
     try:
-        mod = _module(args.command)
-    except ModuleNotFoundError:
-        print(f"cuas {args.command}: not available in this build", file=sys.stderr)
-        return 2
-    try:
-        return int(mod.run(args) or 0)
-    except UserError as exc:
-        print(f"cuas {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"cuas {args.command}: interrupted", file=sys.stderr)
-        return 130
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # named by the subcommand that did not know them: "cuas gcs: error: ..."
+            _innermost(parser, args).error(f"unrecognized arguments: {' '.join(extra)}")
+        if args.command is None:
+            parser.print_help()
+            return EXIT_USAGE
+        name = f"cuas {args.command}"
+        try:
+            mod = _module(args.command)
+        except ModuleNotFoundError:
+            print(f"{name}: error: not available in this build", file=sys.stderr)
+            return EXIT_USAGE
+        try:
+            code = int(mod.run(args) or 0)
+            sys.stdout.flush()  # a closed pipe shows here, inside the handlers, not at exit
+            return code
+        except UserError as exc:
+            print(f"{name}: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        except KeyboardInterrupt:
+            print(f"{name}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        if not _stdout_is_closed():  # a broken pipe of something else (a socket) is a real error
+            raise
+        silence_stdout()
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from gcs.cli import seed_type
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tactic", choices=("closest", "threat"), default="threat", help="tactics layer (default threat)")
@@ -12,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="drone layer: the analytical interceptor, the shipped checkpoint, or a checkpoint file")
     p.add_argument("--scenario", default="default", metavar="NAME|FILE.yaml", help="scenario (default default)")
     p.add_argument("--episodes", type=int, default=100, help="number of trials (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="evaluation seeds are SEED*100000 + i (default 0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="evaluation seeds are SEED*100000 + i (default 0)")
     p.add_argument("--link", choices=("mavlink", "inproc"), default="inproc", help="link to the world (default inproc)")
     p.add_argument("--observation", choices=("tracks", "truth"), default="tracks",
                    help="tracks from the estimator (default) or truth (in-process ablation)")
@@ -51,8 +53,11 @@ def run(args: argparse.Namespace) -> int:
 
         emit_json(res)
     else:
+        from gcs.console import plural
+
         print(f"{args.tactic} + {args.policy} on {args.scenario}: success {res['success_rate']:.1%} "
-              f"(std {res['success_std']:.3f}) over {res['episodes']} episodes; {res['defeats']} defeats, "
-              f"{res['timeouts']} time-outs, {res['mean_steps']:.0f} ticks on average")
+              f"(std {res['success_std']:.3f}) over {plural(res['episodes'], 'episode')}; "
+              f"{plural(res['defeats'], 'defeat')}, {plural(res['timeouts'], 'time-out')}, "
+              f"{res['mean_steps']:.0f} ticks on average")
     del outcomes
     return 0

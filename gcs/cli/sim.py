@@ -12,12 +12,13 @@ import sys
 import time
 from pathlib import Path
 
+from gcs.cli import seed_type
 from sim_vehicles.config import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="default", help="scenario name or YAML file (default: default)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first trial (trial k uses seed + k)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of the first trial (trial k uses seed + k)")
     p.add_argument("--episodes", type=int, default=1, help="number of trials")
     p.add_argument("--policy", choices=("pursuit", "random", "hold"), default="pursuit",
                    help="built-in truth policy: pure pursuit of the closest enemy, random, or hover")
@@ -56,6 +57,7 @@ def run_trial(scenario, seed: int, policy_name: str, traj=None, detlog=None) -> 
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs.console import plural
     from sim_vehicles.plot import Trajectory, plot_trajectory
     from sim_vehicles.scenario import load_scenario
 
@@ -106,11 +108,13 @@ def run(args: argparse.Namespace) -> int:
 
         emit_json(result)
     elif n == 1:
-        print(f"{scenario.name} seed {args.seed} ({args.policy}): {first['outcome']} after {first['ticks']} ticks, "
-              f"{first['neutralized']}/{first['enemies']} enemies neutralized, {first['allies_lost']} allies lost")
+        print(f"{scenario.name} seed {args.seed} ({args.policy}): {first['outcome']} after {plural(first['ticks'], 'tick')}, "
+              f"{first['neutralized']}/{plural(first['enemies'], 'enemy', 'enemies')} neutralized, "
+              f"{plural(first['allies_lost'], 'ally', 'allies')} lost")
         if args.plot:
             print(f"trajectory plot: {args.plot}")
     else:
-        print(f"{scenario.name} ({args.policy}): success {rate:.1%} over {n} trials "
-              f"({outcomes['defeat']} defeats, {outcomes['timeout']} time-outs, mean {result['mean_steps']:.0f} ticks)")
+        print(f"{scenario.name} ({args.policy}): success {rate:.1%} over {plural(n, 'trial')} "
+              f"({plural(outcomes['defeat'], 'defeat')}, {plural(outcomes['timeout'], 'time-out')}, "
+              f"mean {result['mean_steps']:.0f} ticks)")
     return 0

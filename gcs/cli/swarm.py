@@ -7,6 +7,7 @@ import json
 import signal
 import sys
 
+from gcs.cli import seed_type
 from sim_vehicles.config import UserError
 
 
@@ -19,7 +20,7 @@ def host_port(text: str) -> tuple[str, int]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="default", help="scenario NAME or FILE.yaml (default: default)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the first trial (a reset from the GCS picks its own)")
+    p.add_argument("--seed", type=seed_type, default=None, help="seed of the first trial (a reset from the GCS picks its own)")
     p.add_argument("--gcs", type=host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
                    help="where the vehicles send (the GCS listens there; default 127.0.0.1:14550)")
     clock = p.add_mutually_exclusive_group()
@@ -40,6 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs.console import plural
     from gcs.protocol import codec
     from sim_vehicles.swarm import Swarm, SwarmConfig
 
@@ -63,7 +65,11 @@ def run(args: argparse.Namespace) -> int:
         swarm = Swarm(cfg)
     except OSError as exc:
         raise UserError(f"cannot open the endpoints: {exc.strerror or exc}") from None
+    interrupted = False
+
     def _stop(signum, frame):  # SIGINT or SIGTERM: stop serving, close the logs, print the counts
+        nonlocal interrupted
+        interrupted = interrupted or signum == signal.SIGINT
         if not swarm.running:  # a second Ctrl-C while closing: give up at once
             raise KeyboardInterrupt
         swarm.running = False
@@ -81,15 +87,18 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(info), flush=True)
         else:
-            print(f"cuas swarm: {swarm.scenario.name}, {swarm.world.n_allies} allies, {swarm.world.n_enemies} enemies, "
+            print(f"cuas swarm: {swarm.scenario.name}, {plural(swarm.world.n_allies, 'ally', 'allies')}, "
+                  f"{plural(swarm.world.n_enemies, 'enemy', 'enemies')}, "
                   f"{info['mode']}, sending to {info['gcs']} (clock port {info['clock']})", flush=True)
         if swarm.running:
             swarm.run(duration_s=args.duration)
     except KeyboardInterrupt:
-        pass
+        interrupted = True
     finally:
         stats = swarm.stats()
         swarm.close()
         if args.json:
             print(json.dumps({"event": "exit", **stats}), flush=True)
-    return 0
+    if interrupted:  # Ctrl-C: stopped cleanly, then "cuas swarm: interrupted" and 130 like every subcommand
+        raise KeyboardInterrupt
+    return 0  # SIGTERM (how `cuas run` stops its swarm) or --duration: a normal end

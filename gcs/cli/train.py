@@ -60,6 +60,10 @@ def add_config_arguments(p: argparse.ArgumentParser, cls) -> None:
         elif type(None) in args:  # float | None
             inner = next(a for a in args if a is not type(None))
             p.add_argument(_flag(f.name), type=inner, **kw)
+        elif f.name == "seed":  # negative seeds: the one-line error of every --seed
+            from gcs.cli import seed_type
+
+            p.add_argument(_flag(f.name), type=seed_type, **kw)
         else:
             p.add_argument(_flag(f.name), type=tp, **kw)
 
@@ -117,7 +121,10 @@ def run(args: argparse.Namespace) -> int:
 
         emit_json(summary)
     else:
-        print(f"trained {summary['trials']} trials ({summary['ticks']} ticks, {summary['updates']} updates, "
+        from gcs.console import plural
+
+        print(f"trained {plural(summary['trials'], 'trial')} ({plural(summary['ticks'], 'tick')}, "
+              f"{plural(summary['updates'], 'update')}, "
               f"{summary['ticks_per_s']:.0f} ticks/s): success over the last 20 trials "
               f"{summary['success_rate_last_20']:.0%}; policy in {out / 'policy.pt'}")
     return 0

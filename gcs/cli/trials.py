@@ -36,6 +36,7 @@ def _row(t) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from gcs.cli import emit_json
+    from gcs.console import plural
 
     if args.action is None:
         raise UserError("say what to do: list, show ID or export --demonstrations OUT")
@@ -69,9 +70,9 @@ def run(args: argparse.Namespace) -> int:
             for k, v in obj["trial"].items():
                 print(f"{k:<11} {v}")
             print("samples     " + ", ".join(f"{k} {v}" for k, v in obj["samples"].items()))
-            print(f"demos       {len(obj['demonstrations'])}: "
-                  + ", ".join(f"{d['start_tick']}-{d['stop_tick'] if d['stop_tick'] is not None else 'end'}"
-                              for d in obj["demonstrations"]))
+            spans = ", ".join(f"{d['start_tick']}-{d['stop_tick'] if d['stop_tick'] is not None else 'end'}"
+                              for d in obj["demonstrations"])
+            print(f"demos       {len(obj['demonstrations'])}" + (f": {spans}" if spans else ""))
             print(f"interventions {len(obj['interventions'])}")
             for i in obj["interventions"]:
                 print(f"  @{i['tick']:<6} {i['kind']:<9} {i['command']}")
@@ -83,5 +84,6 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             emit_json({"out": str(args.demonstrations), "samples": n, "trials": trial_ids, "sources": list(sources)})
         else:
-            print(f"wrote {n} demonstration samples from {len(trial_ids)} trial(s) to {args.demonstrations}")
+            print(f"wrote {plural(n, 'demonstration sample')} from {plural(len(trial_ids), 'trial')} "
+                  f"to {args.demonstrations}")
         return 0

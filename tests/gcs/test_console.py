@@ -116,6 +116,69 @@ def test_parser_never_raises_anything_else(line):
         assert "\n" not in str(exc)
 
 
+@pytest.mark.parametrize(
+    "line, expected",
+    [
+        ("assign 2 T2", C.Assign(drone=2, target=C.TrackId(id=2))),
+        ("assign 2 t2", C.Assign(drone=2, target=C.TrackId(id=2))),
+        ("assign 2 2", C.Assign(drone=2, target=C.TrackId(id=2))),
+        ("assign 1 T0", C.Assign(drone=1, target=C.TrackId(id=0))),
+        ("assign D3 T17", C.Assign(drone=3, target=C.TrackId(id=17))),
+        ("takeover D2", C.Takeover(drone=2)),
+        ("vel d1 0.5 90", C.Vel(drone=1, speed_ratio=0.5, angle_deg=90.0)),
+    ],
+)
+def test_ids_are_accepted_as_status_and_tracks_print_them(line, expected):
+    cmd = C.parse_command(line, n_drones=5)
+    assert cmd == expected and type(cmd) is type(expected)
+
+
+def test_every_track_id_tracks_prints_can_be_assigned():
+    printed = C.format_tracks(IDS, POS)
+    tokens = [row.split()[0] for row in printed.splitlines()[1:]]
+    assert sorted(tokens) == ["T12", "T15", "T4", "T9"]
+    for tok in tokens:
+        assert C.parse_command(f"assign 1 {tok}", n_drones=3).target == C.TrackId(id=int(tok[1:]))
+    drones = [row.split()[0] for row in C.format_status(1, 1.0, np.zeros((3, 2)), np.ones(3, bool)).splitlines()[1:]]
+    assert [C.parse_command(f"takeover {d}", n_drones=3).drone for d in drones] == [1, 2, 3]
+
+
+@pytest.mark.parametrize(
+    "line, words",
+    [
+        ("assign 1 T", "TRACK must be"),
+        ("assign 1 Tx", "TRACK must be"),
+        ("assign 1 X2", "TRACK must be"),
+        ("assign 1 T-3", "not negative"),
+        ("assign T1 T2", "D must be a drone's sysid"),
+        ("takeover D", "D must be a drone's sysid"),
+        ("takeover D9", "no drone 9"),
+    ],
+)
+def test_prefixed_ids_that_are_still_wrong(line, words):
+    with pytest.raises(C.CommandError, match=words) as info:
+        C.parse_command(line, n_drones=5)
+    assert "\n" not in str(info.value)
+
+
+def test_counts_take_the_right_number():
+    assert [C.plural(n, "track") for n in (0, 1, 2)] == ["0 tracks", "1 track", "2 tracks"]
+    assert [C.plural(n, "enemy", "enemies") for n in (0, 1, 2)] == ["0 enemies", "1 enemy", "2 enemies"]
+    one = C.format_tracks(np.array([5]), np.array([[3100.0, 3000.0]]))
+    assert one.splitlines()[0].startswith("1 track (")
+    assert C.format_tracks(IDS, POS).splitlines()[0].startswith("4 tracks (")
+    assert "  1 drone, 1 up" in C.format_status(3, 3.0, np.zeros((1, 2)), np.ones(1, bool)).splitlines()[0]
+    assert "  2 drones, 2 up" in C.format_status(3, 3.0, np.zeros((2, 2)), np.ones(2, bool)).splitlines()[0]
+    with pytest.raises(C.CommandError, match="expected 1 argument, got 0"):
+        C.parse_command("takeover")
+    with pytest.raises(C.CommandError, match="expected 3 arguments, got 1"):
+        C.parse_command("vel 1")
+    with pytest.raises(C.CommandError, match=r"no drone 2 \(the only drone is 1\)"):
+        C.parse_command("takeover 2", n_drones=1)
+    with pytest.raises(UserError, match=r"x.cuas:1: no drone 2 \(this trial has drone 1 only\)"):
+        C.ScriptSource("takeover 2", "x.cuas").check_drones(1)
+
+
 def test_help_text_covers_every_command():
     assert len(C.help_text().splitlines()) == len(C.USAGE)
     assert C.help_text("assign").startswith("assign D TRACK")

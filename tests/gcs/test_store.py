@@ -170,3 +170,57 @@ def test_sigkill_loses_at_most_the_current_tick(tmp_path):
         assert len(store.interventions(t.id)) == 24
         assert store.demonstrations(t.id) == [{"start_tick": 5, "stop_tick": None}]
         assert len(store.samples(t.id, demonstrations_only=True, sources=("ai",))) == 4 * 20
+
+
+# -- created when the first trial begins -------------------------------------------------------
+
+
+def test_the_store_is_created_when_the_first_trial_begins(tmp_path):
+    root = tmp_path / "a" / "b"
+    with TrialStore(root) as store:
+        assert not (tmp_path / "a").exists()  # a station that fails before its first trial leaves nothing
+        assert store.trials() == [] and store.sample_counts(1) == {"operator": 0, "expert": 0, "ai": 0}
+        assert store.interventions(1) == [] and store.demonstrations(1) == []
+        with pytest.raises(UserError, match="no trial 1"):
+            store.trial(1)
+        assert not (tmp_path / "a").exists()  # reading does not create it either
+        rec = store.begin_trial(scenario="default", seed=3)
+        assert store.path.is_file() and store.path == root / "trials.sqlite"
+        rec.add_samples(1, [0], np.zeros((1, 2)), np.zeros((1, 3)), 0.0, np.zeros((1, 2)), False, "ai")
+        rec.end_tick(1)
+        rec.finish("success", 1)
+        assert [t.seed for t in store.trials()] == [3] and store.sample_counts(rec.trial_id)["ai"] == 1
+    with TrialStore.open(root) as store:
+        assert store._con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert store.trial(1).outcome == "success"
+
+
+def test_a_store_created_meanwhile_by_another_process_is_read_and_appended_to(tmp_path):
+    with TrialStore(tmp_path / "runs") as waiting:
+        assert waiting.trials() == []
+        first = _record_trial(tmp_path / "runs")  # another writer creates it
+        assert [t.id for t in waiting.trials()] == [first]
+        second = waiting.begin_trial(scenario="decoy")
+        second.finish("defeat", 0)
+        assert [t.id for t in waiting.trials()] == [first, second.trial_id]
+
+
+def test_a_bad_record_directory_is_refused_before_anything_starts(tmp_path):
+    (tmp_path / "file").write_text("x")
+    for root in (tmp_path / "file", tmp_path / "file" / "runs"):
+        with pytest.raises(UserError, match="cannot create the trial store directory"):
+            TrialStore(root)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "trials.sqlite").write_bytes(b"not a database, longer than one sqlite header" * 4)
+    with pytest.raises(UserError, match="not a trial store"):
+        TrialStore(tmp_path / "junk")  # an existing file is checked at once, as before
+
+
+@pytest.mark.parametrize("demo, line", [(None, "demos       0"), ((3, 6), "demos       1: 3-6")])
+def test_trials_show_lists_the_demonstrations(tmp_path, demo, line):
+    tid = _record_trial(tmp_path, demo=demo)
+    r = subprocess.run([sys.executable, "-m", "gcs", "trials", "show", str(tid), "--record", str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert [ln for ln in r.stdout.splitlines() if ln.startswith("demos")] == [line]
