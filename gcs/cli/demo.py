@@ -4,17 +4,24 @@ Two ``cuas run`` trials of the ``decoy`` scenario, each a ``cuas swarm`` subproc
 ground station in this process over MAVLink/UDP, lockstep: the AI alone (``closest`` tactic,
 heuristic drone layer), then the same with the shipped operator script ``decoy-operator``
 in the loop. Prints both outcomes side by side and where the plots, tlogs and records went.
+
+Ctrl-C, SIGTERM and SIGHUP stop it the same clean way (the trial in play recorded as ``aborted``,
+its swarm stopped; see ``cuas run``): exit code 130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 WAYS = (("AI alone", []), ("operator in the loop", ["--script", "decoy-operator"]))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from gcs.cli.run import EPILOG
+
+    p.epilog = EPILOG
     p.add_argument("--out", default="demo-out", help="directory for the trial store, plots and tlogs (default demo-out/)")
     p.add_argument("--seed", type=int, default=0, help="seed of the decoy trial (default 0)")
     p.add_argument("--tactic", default="closest", choices=("closest", "threat"), help="tactics layer (default closest)")
@@ -28,6 +35,17 @@ def _table(rows: list[tuple[str, str, str]]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs.cli.run import Terminated, sigterm_as_interrupt
+
+    try:
+        with sigterm_as_interrupt():
+            return _run(args)
+    except Terminated as exc:
+        print(f"cuas demo: terminated ({exc.name})", file=sys.stderr)
+        return exc.exit_code
+
+
+def _run(args: argparse.Namespace) -> int:
     from gcs.cli import build_parser, emit_json
     from gcs.cli.run import run_with_swarm
 
