@@ -6,8 +6,9 @@ A scenario is a YAML file loaded into the frozen dataclasses below. Shipped scen
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, Mapping
@@ -138,4 +139,21 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ConfigError(f"{source}: expected a mapping at the top level")
     data = dict(data)
     data.setdefault("name", text if text in SCENARIO_NAMES else Path(text).stem)
+    return scenario_from_mapping(data, source)
+
+
+def scenario_text(scenario: Scenario) -> str:
+    """The scenario as compact JSON: every field, exactly (floats round-trip), ASCII; what the
+    swarm announces on the link so that a ground station needs no copy of the file."""
+    return json.dumps(asdict(scenario), sort_keys=True, separators=(",", ":"))
+
+
+def scenario_from_text(text: str, source: str = "<text>") -> Scenario:
+    """The inverse of ``scenario_text`` (validated like a YAML file; errors name ``source``)."""
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: not a scenario ({exc})") from None
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: expected a mapping at the top level")
     return scenario_from_mapping(data, source)

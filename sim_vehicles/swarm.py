@@ -16,10 +16,17 @@ ticks every ``dt / speedup`` of wall time with whatever setpoints the vehicles h
 batch is: per ground radar CUAS_SENSOR_STATE + CUAS_DETECTIONS, per ally LOCAL_POSITION_NED +
 ATTITUDE + CUAS_ALLY_STATE + CUAS_DETECTIONS, then the clock's CUAS_TRIAL_STATUS (which counts
 the batch's messages). HEARTBEAT, SYS_STATUS, GLOBAL_POSITION_INT flow at wall-time rates.
+
+Announcement. The clock tells what it runs, so that a ground station learns its fleet from the
+link: CUAS_SCENARIO (the scenario as JSON in parts, the trial's seed, its allies and sensors,
+the clock's speed) goes out before the first batch of every trial and once a second. Every
+CUAS_TRIAL_STATUS names the swarm (``session``, drawn at start) and the trial (``trial``, one
+more at every reset), so that a station tells another trial or another swarm from this one.
 """
 
 from __future__ import annotations
 
+import secrets
 import select
 import selectors
 import socket
@@ -34,7 +41,7 @@ import numpy as np
 from gcs.protocol import codec
 from gcs.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
 from sim_vehicles.redlink import RedLink
-from sim_vehicles.scenario import Scenario, load_scenario
+from sim_vehicles.scenario import Scenario, load_scenario, scenario_text
 from sim_vehicles.vehicles import (
     GLOBAL_POSITION_INT, HEARTBEAT, SYS_STATUS, AllyAutopilots, Counters, kernels, wire_args,
 )
@@ -156,7 +163,10 @@ class Swarm:
         self.cfg = cfg
         self.d = codec.dialect()
         self.scenario: Scenario = load_scenario(cfg.scenario)
-        self.world = World(self.scenario, seed=cfg.seed)
+        self.session = secrets.randbits(32) or 1  # this process on the link (CUAS_TRIAL_STATUS.session)
+        self.trial = 0  # one more at every new trial (CUAS_TRIAL_STATUS.trial)
+        self._text: tuple[Scenario, str] | None = None  # the scenario and its announced text
+        self.world = World(self.scenario, seed=_seed(cfg.seed))
         self.counters = Counters()
         self.fleet = AllyAutopilots(self.d, self.world, self.counters, lockstep=cfg.lockstep)
         self.red = RedLink(cfg.host, cfg.red_port)
@@ -189,6 +199,7 @@ class Swarm:
         self._next_poll = 0.0
         self.requester = None
         self._new_trial()
+        self._announce()
         self._send_batch(0.0, np.zeros(self.world.n_allies), 0)
 
     # -- endpoints ------------------------------------------------------------------------
@@ -215,6 +226,7 @@ class Swarm:
         while len(self.sensors) < w.n_gr:
             g = len(self.sensors)
             self.sensors.append(self._endpoint("sensor", g, codec.SENSOR_SYSID_BASE + 1 + g, codec.PERIPHERAL_COMPID, 200 + g))
+        self.trial += 1
         self.fleet.reset(w)
         self.red.reset(w.n_enemies)
         self.gr_rate = np.ones(w.n_gr)
@@ -556,6 +568,13 @@ class Swarm:
         if self.last_batch is not None and rid == self.last_batch[0] and rid != 0:
             self._resend(addr)
             return
+        if rid != 0 and rid == self.last_request and m.op == OP_RESET and self.last_batch is not None:
+            # real time: a repeated reset (its reply lost, or the GCS slow) after the clock ticked on:
+            # the trial it started as it is now, never a second reset
+            plan, status = self.last_batch[1], self.last_batch[2]
+            self._send_plan(plan)
+            self._send_status((status[0], (rid, *status[1][1:])))
+            return
         if rid < self.last_request:
             self.counters.bump("stale clock request", f"request {rid} after {self.last_request}")
             self._status(rid, STATE_STALE, 0, addr)
@@ -581,8 +600,9 @@ class Swarm:
                 self._status(m.request_id, STATE_ERROR, 0, addr)
                 return
         self.last_request = m.request_id
-        self.world = World(self.scenario, seed=int(m.seed) if m.has_seed else None)
+        self.world = World(self.scenario, seed=int(m.seed) if m.has_seed else _seed(None))
         self._new_trial()
+        self._announce()
         self._send_batch(0.0, np.zeros(self.world.n_allies), m.request_id)
 
     def _step(self, m, addr) -> None:
@@ -623,7 +643,7 @@ class Swarm:
             request_id, tick, float(reward), self.dt_s, n, n_gr,
             w.n_enemies - np.count_nonzero(w.enemies.functional), n - np.count_nonzero(w.allies.functional),
             int(endpoint.shape[0]),
-            codec.OUTCOME_CODES[w.outcome], STATE_OK if self.cfg.lockstep else STATE_REALTIME))
+            codec.OUTCOME_CODES[w.outcome], STATE_OK if self.cfg.lockstep else STATE_REALTIME, self.session, self.trial))
         self.last_batch = (request_id, plan, status)
         self._send_plan(plan)
         self._send_status(status)
@@ -675,7 +695,18 @@ class Swarm:
         w = self.world
         self.send(self.clock, [(54006, (
             request_id, w.tick, 0.0, self.dt_s, w.n_allies, w.n_gr, int((~w.enemies.functional).sum()),
-            int((~w.allies.functional).sum()), n_msgs, codec.OUTCOME_CODES[w.outcome], state))], to=addr)
+            int((~w.allies.functional).sum()), n_msgs, codec.OUTCOME_CODES[w.outcome], state, self.session, self.trial))],
+            to=addr)
+
+    def _announce(self) -> None:
+        """CUAS_SCENARIO: what this swarm runs (scenario, trial, seed, fleet), to the GCS and the
+        clock's peers."""
+        if self._text is None or self._text[0] is not self.scenario:
+            self._text = (self.scenario, scenario_text(self.scenario))
+        w = self.world
+        self.send(self.clock, codec.scenario_announcement(
+            self._text[1], name=self.scenario.name, seed=int(w.seed), session=self.session, trial=self.trial,
+            speedup=0.0 if self.cfg.lockstep else self.cfg.speedup, n_allies=w.n_allies, n_sensors=w.n_gr))
 
     # -- wall-time streams ------------------------------------------------------------------
 
@@ -718,6 +749,8 @@ class Swarm:
             if now + slack >= t:
                 self.send(ep, [self._sensor_heartbeat()])
                 self.stream_due[key] = max(t + 1.0, now + 0.5)
+                if ep is self.clock:
+                    self._announce()
         self.red.heartbeats(now, w)
         return nxt
 
@@ -788,6 +821,11 @@ class Swarm:
                 c["signing_rejected"] = c.get("signing_rejected", 0) + ep.fr.rejected
                 c["replays_rejected"] = c.get("replays_rejected", 0) + getattr(ep.mav, "replays", 0)
         return {"ticks": self.ticks, "messages_sent": self.messages_sent, "bytes_sent": self.bytes_sent, "ignored": c}
+
+
+def _seed(seed: int | None) -> int:
+    """The seed a trial runs with: the one asked for, or a fresh one (announced, so the trial can be replayed)."""
+    return secrets.randbits(31) if seed is None else int(seed)
 
 
 def _open_detlog(path: str):

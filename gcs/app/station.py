@@ -16,14 +16,20 @@ Each tick ``Station``:
    interventions, demonstrations), mirrors the confirmed tracks as ADSB_VEHICLE messages,
    updates the viewer (it throttles itself to the screen rate) and the one-line live status.
 
-Clock: the link decides. Over MAVLink the station asks the swarm for a reset and reads from the
-reply whether the swarm runs lockstep (the station steps it as fast as it can) or in real time
-(the station answers each tick the swarm produces; the reply's state is read from the link's
-last status, ``MavlinkLink`` having no public accessor for it). ``pause`` stops a lockstep clock;
+Clock: the link decides. Over MAVLink the station asks the swarm for a reset and the link reads
+from the reply whether the swarm runs lockstep (the station steps it as fast as it can) or in
+real time (the station answers each tick the swarm produces). ``pause`` stops a lockstep clock;
 a real-time swarm cannot be stopped, so there ``pause`` makes every drone hold still until
 ``resume``. In real time the station sends the setpoints, then does its bookkeeping, then waits
 (it wraps the link's ``wait_tick`` for the duration of one ``step``); a silent swarm never ends
-the session: the links are watched meanwhile and a swarm that starts again is taken back.
+the session: the links are watched meanwhile.
+
+Fleet and scenario: the link's. What the swarm announced (``MavlinkLink.swarm``) replaces the
+station's scenario at every trial, so the parameters, the drones and the records are the swarm's.
+When the link carries another trial than the one in play (``TrialChanged``: the swarm was
+restarted, or someone else reset it), the trial in play ends as ``interrupted``, recorded, and
+the next one takes over the new trial (real time) or resets it (lockstep), with a fresh picture:
+tracker, decision stack, operator orders, script, ``--max-ticks``.
 
 The blue link's tlog: the station taps its own link sockets (``TlogTap``) and writes every
 packet it receives and sends, one file per recorded trial, in the ``.tlog`` format of the
@@ -49,7 +55,7 @@ from typing import Sequence, TextIO
 import numpy as np
 
 from gcs import console as C
-from gcs.link.base import Link, LinkError, TickData
+from gcs.link.base import Link, LinkError, TickData, TrialChanged
 from gcs.protocol import codec
 from policies.drone import observe
 from policies.stack import Decision, DecisionStack
@@ -59,7 +65,6 @@ from sim_vehicles.config import UserError
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.world import AllyActions
 
-STATE_REALTIME = 4  # CUAS_TRIAL_STATUS.state of a swarm that ticks by itself
 SETPOINT_MSGID = 84  # SET_POSITION_TARGET_LOCAL_NED
 WAIT_SLICE_S = 0.5  # real time: how long to wait for a tick before looking at the links again
 SOURCE_NAMES = {int(s): s.name.lower() for s in Source}
@@ -378,7 +383,7 @@ class StationConfig:
 class TrialResult:
     """How one trial ended, and where its records went."""
 
-    outcome: str  # success | defeat | timeout | aborted (quit) | stopped (max_ticks)
+    outcome: str  # success | defeat | timeout | aborted (quit) | stopped (max_ticks) | interrupted (another trial on the link)
     ticks: int
     neutralized: int
     allies_lost: int
@@ -394,11 +399,14 @@ class TrialResult:
     reassigned: int = 0
     loop_ms: list = field(default_factory=list)
     loop_cpu_ms: list = field(default_factory=list)
+    scenario: str | None = None
+    allies: int = 0
+    interrupted_by: str | None = None  # why an ``interrupted`` trial ended
 
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in ("outcome", "ticks", "neutralized", "allies_lost", "interventions",
                                            "seed", "trial_id", "record", "tlog", "png", "clock", "wall_s",
-                                           "lost_links", "reassigned")}
+                                           "lost_links", "reassigned", "scenario", "allies", "interrupted_by")}
         return d
 
 
@@ -435,8 +443,10 @@ class Station:
             raise
         except Exception as exc:  # a file that is not a checkpoint of ours
             raise UserError(f"--policy {config.policy}: cannot load the checkpoint ({exc})") from None
-        self.stack = DecisionStack(self.params, ai, tactic=config.tactic, obs_velocity=self.obs_velocity)
-        self._make_tracker = lambda: make_tracker(Tracker, scenario)
+        self._ai = ai
+        self._build = lambda sc: (DecisionStack(sc.params, ai, tactic=config.tactic, obs_velocity=self.obs_velocity),
+                                  lambda: make_tracker(Tracker, sc))
+        self.stack, self._make_tracker = self._build(scenario)
         self.sources = sources if sources is not None else C.Sources([])
         self.viewer = viewer
         self.out = sys.stdout if out is None else out
@@ -452,16 +462,28 @@ class Station:
         self.quit = False
         self.paused = False
         self.realtime = bool(getattr(link, "realtime", False))
+        self.take_over = False  # the next trial takes over the link's newer trial (real time) instead of a reset
+        self.change: str | None = None  # why the last trial was interrupted
         self.loop_ms: list[float] = []  # per tick: last datagram in -> last setpoint out (MAVLink only)
         self.loop_cpu_ms: list[float] = []  # the same span in this thread's CPU time
 
     # -- one trial ------------------------------------------------------------------------
 
     def run_trial(self, seed: int | None) -> TrialResult:
-        """Play one trial to its end (or to ``quit``) and return how it ended."""
+        """Play one trial to its end (or to ``quit``) and return how it ended. After a trial that
+        ended ``interrupted`` in real time, this one takes over the link's new trial (its seed is
+        the swarm's) instead of resetting."""
         wall0 = time.monotonic()
-        tick = self.link.reset(seed)
-        self._detect_clock()
+        if self.take_over and hasattr(self.link, "adopt"):
+            self.take_over = False
+            tick = self._adopt()
+            info = getattr(self.link, "swarm", None)
+            seed = info.seed if info is not None else None
+        else:
+            tick = self.link.reset(seed)
+        self.change = None
+        self.realtime = bool(getattr(self.link, "realtime", False))
+        self._follow_scenario()
         self._begin(tick, seed)
         # the cyclic garbage collector runs between ticks (after_tick), never inside one
         gc.collect()
@@ -482,6 +504,10 @@ class Station:
                 try:
                     tick = self._step(actions)
                 except _Quit:
+                    break
+                except TrialChanged as exc:
+                    self.change = str(exc)
+                    self.take_over = self.realtime
                     break
             self.on_end(tick)
         except BaseException:
@@ -528,23 +554,22 @@ class Station:
         """The next tick of a real-time swarm, however long it takes.
 
         While no tick comes, the station watches the links (allies whose heartbeats stop are
-        marked lost after 3 s), answers the console, and waits on. A swarm that starts again
-        (its ticks restart below ``after``) is taken back from its first complete tick.
+        marked lost after 3 s), answers the console, and waits on; the status line says the swarm
+        is silent once no tick came for three tick periods (and at least 2 s). A newer trial on
+        the link ends the wait (``TrialChanged``, from the link).
         """
         link = self.link
         last = self._last_tick
-        silent_s = time.monotonic()
+        t0 = time.monotonic()
+        info = getattr(link, "swarm", None)
+        period_s = self.params.dt_s / info.speedup if info is not None and info.realtime else self.params.dt_s
         while True:
             try:
                 return wait(link, after, WAIT_SLICE_S)
+            except TrialChanged:
+                raise
             except LinkError:
                 pass
-            rt = getattr(link, "_rt_status", {})
-            older = [t for t in rt if t <= after]
-            if older and min(older) < after:  # a new swarm on the port: its clock restarted
-                after = min(older) - 1
-                self.line.say(f"cuas gcs: the swarm's clock restarted at tick {after + 1}; taking it over")
-                continue
             if last is not None:
                 if self.n and hasattr(link, "heartbeat_states"):
                     up, since = link.heartbeat_states(self.n)
@@ -552,8 +577,10 @@ class Station:
                 self._commands(last)
                 if self.quit:
                     raise _Quit()
-                self.line.show(f"tick {last.status.tick} | no tick from the swarm for "
-                               f"{time.monotonic() - silent_s:.0f} s | allies up {int(self.link_was_up.sum())}/{self.n}")
+                silent_s = time.monotonic() - t0
+                if silent_s >= max(3 * period_s, 2.0):
+                    self.line.show(f"tick {last.status.tick} | no tick from the swarm for {silent_s:.0f} s | "
+                                   f"allies up {int(self.link_was_up.sum())}/{self.n}")
 
     def _last_setpoint(self) -> tuple[float, float] | None:
         if not self.taps:
@@ -561,11 +588,32 @@ class Station:
         t = max(self.taps, key=lambda t: t.last_setpoint_s)
         return t.last_setpoint_s, t.last_setpoint_cpu_s
 
-    def _detect_clock(self) -> None:
-        st = getattr(self.link, "_status", {}).get(getattr(self.link, "request_id", None))
-        if st is not None and getattr(st, "state", 0) == STATE_REALTIME:
-            self.link.realtime = True  # type: ignore[attr-defined]
-        self.realtime = bool(getattr(self.link, "realtime", False))
+    def _adopt(self) -> TickData:
+        """Real time: the link's newer trial, from its first complete tick (console answered meanwhile)."""
+        while True:
+            try:
+                return self.link.adopt(timeout_s=WAIT_SLICE_S)  # type: ignore[attr-defined]
+            except TrialChanged:
+                continue  # yet another trial came meanwhile: take that one
+            except LinkError:
+                if self._last_tick is not None:
+                    self._commands(self._last_tick)
+                if self.quit:
+                    raise _Quit() from None
+
+    def _follow_scenario(self) -> None:
+        """Fly the scenario the swarm announced for this trial (its parameters: ranges, restricted
+        area, radars); the decision stack and tracker follow when it is not the station's."""
+        info = getattr(self.link, "swarm", None)
+        if info is None or info.scenario == self.scenario:
+            return
+        if self.scenario is not None:
+            self.line.say(f"cuas gcs: the swarm runs {info.scenario.name} now (was {self.scenario.name}); following it")
+        self.scenario = info.scenario
+        self.params = info.scenario.params
+        self.stack, self._make_tracker = self._build(info.scenario)
+        if self.viewer is not None and hasattr(self.viewer, "set_params"):
+            self.viewer.set_params(self.params)
 
     def _begin(self, tick: TickData, seed: int | None) -> None:
         n = len(tick.allies)
@@ -612,8 +660,15 @@ class Station:
             self.rec = self.store.begin_trial(
                 scenario=self.scenario.name, seed=seed, tactic=self.config.tactic, policy=self.config.policy,
                 tlog_path=str(self.tlog_path) if self.tlog_path else None,
-                info={"clock": "realtime" if self.realtime else "lockstep", "allies": n},
+                info={"clock": "realtime" if self.realtime else "lockstep", "allies": n, **self._swarm_ids()},
             )
+
+    def _swarm_ids(self) -> dict:
+        """The swarm's and its trial's identity on the link, for the trial record."""
+        info = getattr(self.link, "swarm", None)
+        if info is None:
+            return {}
+        return {"swarm_session": info.session, "swarm_trial": info.trial, "sensors": info.n_sensors}
 
     # -- the tick -----------------------------------------------------------------------------
 
@@ -760,6 +815,8 @@ class Station:
                since_s: np.ndarray) -> None:
         """Lost and found links: events, messages, and the operator's orders of a lost drone moved."""
         link_up = np.asarray(link_up, dtype=bool)
+        if link_up.shape != self.link_was_up.shape:  # not this trial's fleet (never from one link's trial)
+            return
         up = link_up & functional
         newly = np.flatnonzero(self.link_was_up & ~up & functional)
         back = np.flatnonzero(~self.link_was_up & up)
@@ -848,21 +905,26 @@ class Station:
         self._status(int(st.tick), tick, force=True)  # the status line always ends on the trial's last tick
         self.line.end()
         ticks = int(st.tick - 1)  # the ticks the world advanced (reset delivers tick 1), as in policies.rollout
-        outcome = str(st.outcome) if st.outcome is not None else ("aborted" if self.quit else "stopped")
+        if self.change is not None:
+            outcome = "interrupted"
+        else:
+            outcome = str(st.outcome) if st.outcome is not None else ("aborted" if self.quit else "stopped")
         res = TrialResult(
             outcome=outcome, ticks=ticks, neutralized=int(st.neutralized), allies_lost=int(st.allies_lost),
             interventions=self.interventions, seed=seed, clock="realtime" if self.realtime else "lockstep",
             wall_s=round(wall_s, 3), lost_links=list(self.lost_links), reassigned=self.reassigned,
             loop_ms=list(self.loop_ms), loop_cpu_ms=list(self.loop_cpu_ms),
+            scenario=self.scenario.name, allies=self.n, interrupted_by=self.change,
         )
         self._close_tlog()
         if self.rec is not None:
             res.trial_id = int(self.rec.trial_id)
             res.record = str(Path(self.store.root) / "trials.sqlite") if hasattr(self.store, "root") else None
             res.tlog = str(self.tlog_path) if self.tlog_path else None
+            extra = {"interrupted_by": self.change} if self.change is not None else {}
             self.rec.finish(outcome, ticks=ticks, neutralized=res.neutralized, allies_lost=res.allies_lost,
                             interventions=res.interventions, lost_links=res.lost_links, reassigned=res.reassigned,
-                            clock=res.clock, wall_s=res.wall_s)
+                            clock=res.clock, wall_s=res.wall_s, **extra)
             if self.config.plot:
                 root = Path(self.store.root) if hasattr(self.store, "root") else Path(self.config.record or "runs")
                 png = root / "plots" / f"trial-{res.trial_id}.png"

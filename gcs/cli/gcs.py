@@ -1,7 +1,13 @@
 """``cuas gcs``: the ground station, listening for a running ``cuas swarm`` (real time or lockstep).
 
-The station runs whatever clock the swarm runs: a real-time swarm ticks by itself and the
-station answers every tick; a ``--lockstep`` swarm is stepped as fast as the station can.
+The station learns its fleet from the link: the swarm announces its scenario (every parameter),
+the trial's seed, its allies and ground radars, and its clock. ``--scenario`` is not needed; given,
+it must be the swarm's (else one line and exit 2). Without ``--seed`` the first trial replays the
+swarm's seed (trial i: that seed + i). The station runs whatever clock the swarm runs: a
+real-time swarm ticks by itself and the station answers every tick; a ``--lockstep`` swarm is
+stepped as fast as the station can. A swarm restarted while the station runs (or reset by
+someone else) ends the trial in play as ``interrupted``, recorded, and the station goes on with
+the new one; such a trial does not count in ``--episodes``.
 """
 
 from __future__ import annotations
@@ -10,14 +16,16 @@ import argparse
 import sys
 from pathlib import Path
 
+from gcs.cli import seed_type
 from gcs.cli.swarm import host_port
+from gcs.console import plural
 from sim_vehicles.config import UserError
 
 
 def add_station_arguments(p: argparse.ArgumentParser) -> None:
     """The flags ``cuas gcs`` and ``cuas run`` share."""
     p.add_argument("--scenario", default=None, help="scenario NAME or FILE.yaml (default: default)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the (first) trial (default 0; trial i uses SEED + i)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of the (first) trial (default 0; trial i uses SEED + i)")
     p.add_argument("--episodes", type=int, default=1, metavar="N", help="play N trials, one after another (default 1)")
     p.add_argument("--tactic", default="closest", choices=("closest", "threat"),
                    help="tactics layer: closest (the paper's rule, default) or threat (threat-weighted assignment)")
@@ -38,11 +46,28 @@ def add_station_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the outcome as one JSON object on stdout")
 
 
+def positive_seconds(text: str) -> float:
+    """A duration flag: a positive number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text}: must be a positive number of seconds")
+    return value
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_station_arguments(p)
+    p.set_defaults(seed=None)
+    for a in p._actions:
+        if a.dest == "scenario":
+            a.help = "the scenario the swarm must be running, NAME or FILE.yaml (default: whatever it runs)"
+        elif a.dest == "seed":
+            a.help = "seed of the first trial (default: the swarm's; trial i uses SEED + i)"
     p.add_argument("--listen", type=host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
                    help="where the GCS listens for the swarm (default 127.0.0.1:14550)")
-    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+    p.add_argument("--connect-timeout", type=positive_seconds, default=30.0, metavar="S",
                    help="how long to wait for a swarm to be heard (default 30 s)")
 
 
@@ -100,9 +125,12 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
 
 def describe(res, label: str = "") -> list[str]:
     """The human-readable outcome of one trial, and where its records are."""
-    head = (f"{label}{res.outcome} after {res.ticks} ticks: {res.neutralized} enemies neutralized, "
-            f"{res.allies_lost} allies lost, {res.interventions} operator interventions ({res.clock}, {res.wall_s:.1f} s)")
+    head = (f"{label}{res.outcome} after {plural(res.ticks, 'tick')}: {plural(res.neutralized, 'enemy', 'enemies')} neutralized, "
+            f"{plural(res.allies_lost, 'ally', 'allies')} lost, {plural(res.interventions, 'operator intervention')} "
+            f"({res.clock}, {res.wall_s:.1f} s)")
     lines = [head]
+    if res.interrupted_by:
+        lines.append(f"  interrupted: {res.interrupted_by}")
     if res.trial_id is not None:
         lines.append(f"  trial record: {res.record} (trial {res.trial_id}; `cuas trials show {res.trial_id}"
                      f"{'' if str(res.record).startswith('runs/') else ' --record ' + str(Path(res.record).parent)}`)")
@@ -132,13 +160,22 @@ def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
     from gcs.link.base import LinkError
 
     results = []
+    base = args.seed
+    if base is None:  # the swarm's seed (``cuas gcs`` without --seed)
+        info = getattr(station.link, "swarm", None)
+        base = info.seed if info is not None else 0
+    played = 0
     try:
-        for i in range(args.episodes):
-            res = station.run_trial(args.seed + i)
+        while played < args.episodes:
+            res = station.run_trial(base + played)
             results.append(res)
+            if res.outcome != "interrupted":  # a trial the link took away does not count
+                played += 1
             if report and not args.json:
-                label = f"trial {i + 1}/{args.episodes}: " if args.episodes > 1 else ""
+                label = f"trial {played}/{args.episodes}: " if args.episodes > 1 and res.outcome != "interrupted" else ""
                 print("\n".join(describe(res, label)), flush=True)
+                if res.outcome == "interrupted" and not station.quit:
+                    print("  the station goes on with the new trial", flush=True)
             if station.quit:
                 break
     except LinkError as exc:
@@ -148,22 +185,44 @@ def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
     return results
 
 
+def check_scenario(wanted: str | None, info) -> None:
+    """``--scenario``, when given, must be what the swarm runs (the link's fleet is the swarm's)."""
+    from sim_vehicles.scenario import load_scenario
+
+    if wanted is None:
+        return
+    mine = load_scenario(wanted)
+    if mine != info.scenario:
+        raise UserError(f"--scenario {wanted}: the swarm at {info.address[0]}:{info.address[1]} runs "
+                        f"{info.scenario.name}{'' if mine.name != info.scenario.name else ' with other parameters'}; "
+                        f"start the GCS without --scenario, or the swarm with --scenario {wanted}")
+
+
 def run(args: argparse.Namespace) -> int:
+    from gcs.link.base import LinkError
     from gcs.link.mavlink import MavlinkLink
     from sim_vehicles.scenario import load_scenario
 
     check_args(args)
-    scenario = load_scenario(args.scenario or "default")
+    if args.scenario is not None:
+        load_scenario(args.scenario)  # a bad name or file is an error before anything starts
     key = signing_key(args)
     try:
-        link = MavlinkLink(scenario, listen=args.listen, signing_key=key, connect_timeout_s=args.connect_timeout,
+        link = MavlinkLink(None, listen=args.listen, signing_key=key, connect_timeout_s=args.connect_timeout,
                            quiet=args.json)
     except OSError as exc:
         raise UserError(f"--listen {args.listen[0]}:{args.listen[1]}: cannot bind ({exc.strerror or exc})") from None
     print(f"cuas gcs: listening on {link.address[0]}:{link.address[1]} for a swarm "
           f"({args.tactic} tactic, {args.policy} drone layer)", file=sys.stderr, flush=True)
     try:
-        station = make_station(args, link, scenario)
+        try:
+            info = link.wait_for_swarm()
+        except LinkError as exc:
+            raise UserError(str(exc)) from None
+        check_scenario(args.scenario, info)
+        if not args.json:
+            print(f"cuas gcs: {info.describe()}", file=sys.stderr, flush=True)
+        station = make_station(args, link, info.scenario)
         results = play(args, station)
     finally:
         link.close()

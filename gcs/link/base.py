@@ -90,6 +90,12 @@ class LinkError(RuntimeError):
     """The other end stopped answering (after the bounded retries)."""
 
 
+class TrialChanged(LinkError):
+    """The link carries another trial than the one being played: the swarm was restarted (another
+    swarm now answers at the clock), or someone else reset it. The trial in play cannot go on;
+    ``MavlinkLink.adopt`` takes over the new one (real time), ``reset`` starts a fresh one."""
+
+
 def tick_data_from_wire(
     tick: int,
     dt_s: float,

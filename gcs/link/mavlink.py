@@ -11,8 +11,19 @@ Lockstep (default): ``step(commands)`` sends every ally's SET_POSITION_TARGET_LO
 CUAS_ALLY_COMMAND and every radar's CUAS_SENSOR_COMMAND stamped with the current tick, then a
 CUAS_CLOCK step request, and waits for the tick's whole batch; a lost datagram is a timeout and
 a retry with the same request id (the swarm answers a repeated id with the same batch).
-Real time (``realtime=True``): ``step(commands)`` sends the commands and returns the next tick
-the swarm produced by itself.
+Real time (``realtime=True``, or learnt from the swarm's reply to the reset): ``step(commands)``
+sends the commands and returns the next tick the swarm produced by itself.
+
+The fleet comes from the link. The swarm's clock announces what it runs (CUAS_SCENARIO: the
+scenario with every parameter, the trial's seed, its allies and sensors, its speed), before every
+trial and once a second; ``wait_for_swarm`` waits for it and ``swarm`` is what was announced for
+the trial in play. A link made without a scenario never asks the swarm to change its own.
+Every CUAS_TRIAL_STATUS names the swarm process (``session``) and its trial (``trial``): the
+link plays one trial at a time, drops what belongs to an older one, and raises ``TrialChanged``
+when a newer one appears (a restarted swarm, or someone else's reset); ``adopt`` takes it over.
+A system id belongs to the address it is heard from until that address has been silent for
+``LOST_AFTER_S``: the same sysids from a second swarm sending to this port are ignored (counted,
+logged once) while the first one runs.
 """
 
 from __future__ import annotations
@@ -21,16 +32,18 @@ import select
 import socket
 import sys
 import time
+import zlib
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
-from gcs.link.base import (GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, LinkError, TickData, assemble_tick,
-                           tick_data_from_wire)
+from gcs.link.base import (GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, LinkError, TickData, TrialChanged,
+                           assemble_tick, tick_data_from_wire)
 from gcs.protocol import codec
 from gcs.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
-from sim_vehicles.scenario import Scenario, load_scenario
+from sim_vehicles.config import ConfigError
+from sim_vehicles.scenario import Scenario, load_scenario, scenario_from_text
 from sim_vehicles.world import AllyActions
 
 LOST_AFTER_S = 3.0
@@ -39,7 +52,9 @@ MAX_DATAGRAM = 1400
 BURST_POLL_S = 0.0003  # while a batch arrives, how often the main socket is read
 BULK_MIN = 10  # datagrams in a burst from which the bulk receive path costs less (machine A: ~10)
 ID_HEARTBEAT, ID_ATTITUDE, ID_LPN, ID_ACK, ID_PARAM_VALUE = 0, 30, 32, 77, 22
-ID_DET, ID_ALLY, ID_SENSOR, ID_STATUS = 54000, 54001, 54002, 54006
+ID_DET, ID_ALLY, ID_SENSOR, ID_STATUS, ID_SCENARIO = 54000, 54001, 54002, 54006, codec.ID_SCENARIO
+STATE_REALTIME = 4  # CUAS_TRIAL_STATUS.state of a swarm that ticks by itself
+KEEP_ANNOUNCED = 8  # trials whose announcement is kept
 
 
 @dataclass
@@ -49,6 +64,7 @@ class VehicleState:
     sysid: int
     compid: int = 0
     addr: tuple | None = None
+    last_heard: float = -1e9  # monotonic seconds of the last datagram from ``addr``
     last_heartbeat: float = -1e9  # monotonic seconds
     mav_type: int = -1
     autopilot: int = -1
@@ -105,6 +121,45 @@ class Status(NamedTuple):
     n_msgs: int
     outcome: int
     state: int
+    session: int
+    trial: int
+
+    @property
+    def key(self) -> tuple[int, int]:
+        return self.session, self.trial
+
+
+@dataclass(frozen=True)
+class SwarmInfo:
+    """What a swarm's clock announced of one trial (CUAS_SCENARIO)."""
+
+    session: int
+    trial: int
+    seed: int
+    scenario: Scenario
+    digest: int
+    n_allies: int
+    n_sensors: int
+    speedup: float  # 0: lockstep
+    address: tuple | None  # the clock's
+
+    @property
+    def key(self) -> tuple[int, int]:
+        return self.session, self.trial
+
+    @property
+    def realtime(self) -> bool:
+        return self.speedup > 0
+
+    def describe(self) -> str:
+        clock = f"real time x{self.speedup:g}" if self.realtime else "lockstep"
+        where = f" at {self.address[0]}:{self.address[1]}" if self.address else ""
+        return (f"swarm{where}: {self.scenario.name}, seed {self.seed}, {_count(self.n_allies, 'ally', 'allies')}, "
+                f"{_count(self.n_sensors, 'ground radar')}, {clock}")
+
+
+def _count(n: int, one: str, many: str | None = None) -> str:
+    return f"{n} {one if n == 1 else (many or one + 's')}"
 
 
 class _Batch:
@@ -126,7 +181,7 @@ class MavlinkLink:
 
     def __init__(
         self,
-        scenario: Scenario | str,
+        scenario: Scenario | str | None = None,
         *,
         listen: tuple[str, int] = ("127.0.0.1", 14550),
         signing_key: bytes | None = None,
@@ -137,8 +192,10 @@ class MavlinkLink:
         quiet: bool = False,
         busy_poll_s: float = DEFAULT_BUDGET_S,
     ) -> None:
-        self.scenario_ref = scenario if isinstance(scenario, str) else scenario.name
-        self.scenario = load_scenario(scenario) if isinstance(scenario, str) else scenario
+        # the scenario a reset asks for (a caller that owns the swarm); None: the swarm's own, learnt
+        # from its announcement (``cuas gcs``)
+        self.scenario_ref = "" if scenario is None else (scenario if isinstance(scenario, str) else scenario.name)
+        self.scenario: Scenario | None = load_scenario(scenario) if isinstance(scenario, str) else scenario
         self.realtime = realtime
         self.step_timeout_s = step_timeout_s
         self.retries = retries
@@ -181,12 +238,20 @@ class MavlinkLink:
         self.tick: int | None = None
         self.n_allies = 0
         self.n_sensors = 0
-        self.dt_s = self.scenario.params.dt_s
+        self.dt_s = self.scenario.params.dt_s if self.scenario is not None else 1.0
         self._batches: dict[int, _Batch] = {}
         # systems we accept: before the first reset every ally and sensor id, then the trial's
         self._max_ally, self._max_sensor = codec.MAX_ALLIES, codec.CLOCK_SYSID - 1
         self._status: dict[int, object] = {}  # request id -> last CUAS_TRIAL_STATUS
-        self._rt_status: dict[int, object] = {}  # tick -> status (real time)
+        self._rt_status: dict[int, object] = {}  # tick -> status (real time) of the trial in play
+        self.trial_key: tuple[int, int] | None = None  # (session, trial) in play
+        self._next: tuple[tuple[int, int], dict] | None = None  # a newer trial seen: its key, tick -> status
+        self.announced: dict[tuple[int, int], SwarmInfo] = {}  # (session, trial) -> what the swarm said
+        self._parts: dict[tuple, dict[int, str]] = {}  # announcements being assembled
+        self._by_digest: dict[int, Scenario] = {}
+        self.stale_statuses = 0  # statuses of an older trial, dropped
+        self._adopt_after: int | None = None  # ``adopt`` entered a trial and waits for its first tick after this
+        self.signed_in = 0  # datagrams whose first packet was signed (for the error messages)
         self._acks: dict[tuple[int, int], int] = {}
         self._next_heartbeat = 0.0
         self._status_on_ctrl = False  # learnt from where the clock's replies arrive
@@ -206,6 +271,23 @@ class MavlinkLink:
         if kind not in self._logged:
             self._logged.add(kind)
             print(f"cuas gcs: ignored {kind}{': ' + detail if detail else ''} (counted; logged once)", file=sys.stderr)
+
+    def _claim(self, s: int, addr, now: float) -> bool:
+        """May ``addr`` speak for system ``s``? Yes if it is the address ``s`` was heard from, or
+        that address has been silent for ``LOST_AFTER_S`` (a restarted swarm takes over); no while
+        another one still speaks for it (a second swarm sending to this port)."""
+        v = self.vehicles.get(s)
+        if v is None:
+            v = self.vehicle(s)
+        if v.addr == addr or v.addr is None or now - v.last_heard > LOST_AFTER_S:
+            v.addr = addr
+            v.last_heard = now
+            return True
+        self._bump("packets for a sysid that another address speaks for",
+                   f"sysid {s} from {addr[0]}:{addr[1]}, while {v.addr[0]}:{v.addr[1]} spoke for it less than "
+                   f"{LOST_AFTER_S:g} s ago (a second swarm sending to this port, or a restarted one: "
+                   f"taken over once the first is silent for {LOST_AFTER_S:g} s)")
+        return False
 
     def vehicle(self, sysid: int) -> VehicleState:
         v = self.vehicles.get(sysid)
@@ -312,6 +394,8 @@ class MavlinkLink:
     def _datagram(self, data: bytes, addr, clock: bool = False) -> None:
         """A received datagram: queued, handled with the others of its burst by ``_flush``."""
         self._pending.append((data, addr, clock))
+        if len(data) > 2 and data[2] & 1:
+            self.signed_in += 1
 
     def _flush(self) -> None:
         """Handle the queued datagrams. A burst of ``bulk_min`` or more (a lockstep tick of a
@@ -337,6 +421,18 @@ class MavlinkLink:
             self._bump("malformed or badly signed packet", f"from {addr[0]}:{addr[1]}")
         s = sysid
         known = self._known(s)
+        # each system's packets must come from the address that speaks for it (``_claim``): one
+        # claim per datagram and system, in arrival order; off the clock's socket only (replies to us)
+        okd = np.flatnonzero(ok & known & ~np.array([p[2] for p in pend], dtype=bool)[dgram])
+        foreign = None  # per packet: from an address that may not speak for its system
+        if okd.size:
+            pair = dgram * 256 + sysid
+            keys, at = np.unique(pair[okd], return_index=True)
+            now = time.monotonic()
+            refused = [kk for kk in keys[np.argsort(at)].tolist() if not self._claim(kk & 255, pend[kk >> 8][1], now)]
+            if refused:
+                foreign = np.isin(pair, refused)
+                known = known & ~foreign
         tm = self.dt_s * 1000.0  # LPN and ATTITUDE carry their tick as time_boot_ms
         kind, order, hb, rows, row_at, tick = k.sort_burst(buf, start, plen, msgid, sysid, ok, known, HOT_IDS,
                                                            self._hot_sizes, HOT_TICK_AT, np.array([tm, tm, 0.0, 0.0, 0.0]))
@@ -345,7 +441,8 @@ class MavlinkLink:
             other = ()
         else:
             for j in np.flatnonzero(kind == -2).tolist():
-                self._bump("packet from an unknown system", f"sysid {sysid[j]}")
+                if foreign is None or not foreign[j]:  # those were counted by _claim
+                    self._bump("packet from an unknown system", f"sysid {sysid[j]}")
             other = np.flatnonzero(kind == len(HOT_IDS)).tolist()
         # the sender of each system: its component and (off the clock's socket) its address
         # (the last packet of each system gives both; systems in the order they first appear)
@@ -384,17 +481,21 @@ class MavlinkLink:
         self.messages_received += len(items)
         last_s = v = None  # a datagram's packets come from one system: looked up once
         last_t = b_t = None  # and mostly of one tick: its batch looked up once
+        refused = ()  # systems this address may not speak for (``_claim``, once per datagram and system)
         for mid, s, comp, m in items:
             if s != last_s:
                 if not self._known(s):
                     self._bump("packet from an unknown system", f"sysid {s}")
                     continue
+                if s in refused:
+                    continue
+                if not clock and not self._claim(s, addr, time.monotonic()):
+                    refused = (*refused, s)
+                    continue
                 v = self.vehicles.get(s)
                 if v is None:
                     v = self.vehicle(s)
                 last_s = s
-            if not clock:
-                v.addr = addr
             v.compid = comp
             if mid == ID_LPN or mid == ID_ATTITUDE:  # payload bytes: time_boot_ms first
                 t = int(round(int.from_bytes(m[:4], "little") / (self.dt_s * 1000.0)))
@@ -466,11 +567,22 @@ class MavlinkLink:
             v = self.vehicle(s)
         if mid == ID_STATUS:
             st = Status(*[m[k] for k in self._ix_status])
-            if st.request_id:
+            if st.request_id:  # a reply to one of our requests
                 self._status_on_ctrl = clock
-            self._status[st.request_id] = st
-            if st.request_id == 0:
+                self._status[st.request_id] = st
+            elif st.key == self.trial_key:  # a tick the swarm made by itself (real time)
                 self._rt_status[st.tick] = st
+            elif self._newer(st.key):  # a new swarm's first batch, or a trial someone else started
+                if self._next is None or self._next[0] != st.key:
+                    self._next = (st.key, {})
+                ticks = self._next[1]
+                ticks[st.tick] = st
+                for t in [t for t in ticks if t < st.tick - 4]:
+                    del ticks[t]
+            else:
+                self.stale_statuses += 1
+        elif mid == ID_SCENARIO:
+            self._announcement(m, v.addr)
         elif mid == ID_HEARTBEAT:
             v.last_heartbeat = time.monotonic()
             v.mav_type, v.autopilot = m.type, m.autopilot
@@ -483,6 +595,70 @@ class MavlinkLink:
             v.params[pid.rstrip("\x00")] = m.param_value
         else:
             v.last[m.msgname] = m
+
+    def _newer(self, key: tuple[int, int]) -> bool:
+        """Is ``key`` a trial after the one in play (another swarm, or a later trial of this one)?"""
+        cur = self.trial_key
+        return cur is None or key[0] != cur[0] or key[1] > cur[1]
+
+    def _announcement(self, m, addr) -> None:
+        """One part of a CUAS_SCENARIO announcement; the whole, once every part is in."""
+        key, digest = (int(m.session), int(m.trial)), int(m.digest)
+        known = self.announced.get(key)
+        if known is None or known.digest != digest:
+            parts = self._parts.setdefault((key, digest), {})
+            text = m.text.decode("ascii", "replace") if isinstance(m.text, bytes) else str(m.text)
+            parts[int(m.part)] = text.rstrip("\x00")
+            if len(parts) < m.parts or any(k not in parts for k in range(m.parts)):
+                while len(self._parts) > 2 * KEEP_ANNOUNCED:  # parts of announcements never completed
+                    del self._parts[next(iter(self._parts))]
+                return
+            del self._parts[(key, digest)]
+            text = "".join(parts[k] for k in range(m.parts))
+            if zlib.crc32(text.encode("ascii", "replace")) != digest:
+                self._bump("scenario announcement that fails its check", f"session {key[0]} trial {key[1]}")
+                return
+            scenario = self._by_digest.get(digest)
+            if scenario is None:
+                try:
+                    scenario = scenario_from_text(text, "the swarm's scenario")
+                except ConfigError as exc:
+                    self._bump("scenario announcement that is not a valid scenario", str(exc))
+                    return
+                self._by_digest[digest] = scenario
+            self.announced[key] = SwarmInfo(session=key[0], trial=key[1], seed=int(m.seed), scenario=scenario,
+                                            digest=digest, n_allies=int(m.n_allies), n_sensors=int(m.n_sensors),
+                                            speedup=float(m.speedup), address=addr)
+            while len(self.announced) > KEEP_ANNOUNCED:
+                del self.announced[next(iter(self.announced))]
+        if self.trial_key is not None and self._newer(key) and (self._next is None or self._next[0] != key):
+            self._next = (key, {})  # a restarted swarm announces itself before its first tick reaches us
+
+    @property
+    def swarm(self) -> SwarmInfo | None:
+        """What the swarm announced of the trial in play (before any: the latest announcement)."""
+        if self.trial_key is not None and self.trial_key in self.announced:
+            return self.announced[self.trial_key]
+        clock = self.vehicles.get(codec.CLOCK_SYSID)
+        same = [i for i in self.announced.values() if clock is not None and i.address == clock.addr]
+        return same[-1] if same else (list(self.announced.values())[-1] if self.announced else None)
+
+    @property
+    def trial_changed(self) -> SwarmInfo | bool:
+        """A newer trial on the link (what was announced of it, or True); False if none."""
+        if self._next is None or self.trial_key is None:
+            return False
+        return self.announced.get(self._next[0]) or True
+
+    def _change_error(self) -> TrialChanged:
+        key = self._next[0] if self._next else None
+        info = self.announced.get(key) if key else None
+        if key is not None and self.trial_key is not None and key[0] == self.trial_key[0]:
+            what = "the swarm started another trial" + (f" ({info.scenario.name}, seed {info.seed})" if info else "")
+            return TrialChanged(what + "; someone else reset it?")
+        clock = self.vehicles.get(codec.CLOCK_SYSID)
+        where = f" ({info.describe()})" if info else (f" (at {clock.addr[0]}:{clock.addr[1]})" if clock and clock.addr else "")
+        return TrialChanged(f"another swarm answers the clock now{where}: the swarm was restarted?")
 
     # -- sending ------------------------------------------------------------------------------
 
@@ -538,12 +714,39 @@ class MavlinkLink:
     # -- the clock ----------------------------------------------------------------------------
 
     def wait_for_clock(self, timeout_s: float | None = None) -> None:
-        deadline = time.monotonic() + (self.connect_timeout_s if timeout_s is None else timeout_s)
+        """Wait until the swarm's clock has been heard (bounded: ``connect_timeout_s``)."""
+        limit = self.connect_timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + limit
         while codec.CLOCK_SYSID not in self.vehicles or self.vehicles[codec.CLOCK_SYSID].addr is None:
             if time.monotonic() >= deadline:
-                raise LinkError(f"no swarm heard on {self.address[0]}:{self.address[1]} "
-                                f"within {self.connect_timeout_s:g} s (is `cuas swarm` running with --gcs to this port?)")
+                raise LinkError(f"no swarm heard on {self.address[0]}:{self.address[1]} within {limit:g} s "
+                                f"(is `cuas swarm` running with --gcs {self.address[0]}:{self.address[1]}?)"
+                                + self._signing_hint())
             self.pump(0.05)
+
+    def wait_for_swarm(self, timeout_s: float | None = None) -> SwarmInfo:
+        """Wait until the swarm's clock has been heard and has announced what it runs; returns that."""
+        limit = self.connect_timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + limit
+        self.wait_for_clock(limit)
+        while True:
+            info = self.swarm
+            if info is not None and info.address == self.vehicles[codec.CLOCK_SYSID].addr:
+                return info
+            if time.monotonic() >= deadline:
+                a = self.vehicles[codec.CLOCK_SYSID].addr
+                raise LinkError(f"the swarm's clock at {a[0]}:{a[1]} announced no scenario (CUAS_SCENARIO) within "
+                                f"{limit:g} s: is it a `cuas swarm` of this version?")
+            self.pump(0.05)
+
+    def _signing_hint(self) -> str:
+        """What the failure messages add when the packets' signing is a likely cause."""
+        if self.fr.rejected:
+            return (f"; {self.fr.rejected} packets were rejected as unsigned or wrongly signed: "
+                    "does --signing-key name the swarm's key?")
+        if self.signed_in and self.mav.signing.secret_key is None:
+            return "; the swarm signs its packets and rejects unsigned commands: give the GCS its --signing-key"
+        return ""
 
     def _clock(self, op: int, *, seed: int | None = None, tick: int = 0, n_commands: int = 0, scenario: str = "") -> tuple:
         """A CUAS_CLOCK request as ``(msgid, field values in declaration order)``, which ``_send``
@@ -551,9 +754,11 @@ class MavlinkLink:
         return (54005, (0 if seed is None else int(seed) & 0xFFFFFFFFFFFFFFFF, self.request_id, tick, n_commands,
                         codec.CLOCK_SYSID, codec.CLOCK_COMPID, op, int(seed is not None), scenario.encode()[:64]))
 
-    def _exchange(self, sends: list, tick_expected: int | None, commands: tuple | None = None) -> tuple:
+    def _exchange(self, sends: list, tick_expected: int | None, commands: tuple | None = None,
+                  watch: bool = True) -> tuple:
         """Send (the ``commands`` plan, then ``sends``, the last of them to the clock), wait for the
-        status of ``self.request_id`` and its full batch; retry on loss."""
+        status of ``self.request_id`` and its full batch; retry on loss. ``watch``: a newer trial
+        on the link ends the wait (``TrialChanged``)."""
         rid = self.request_id
         for attempt in range(self.retries + 1):
             if attempt:
@@ -574,7 +779,10 @@ class MavlinkLink:
                         raise LinkError(f"swarm refused request {rid} (state {st.state}, tick {st.tick})")
                     b = self._batches.get(st.tick)
                     if (b.size() if b else 0) >= st.n_msgs and self._batch_complete(st, b):
+                        del self._status[rid]
                         return st, b
+                elif watch and self._next is not None:
+                    raise self._change_error()
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
@@ -585,7 +793,7 @@ class MavlinkLink:
                     self.pump(min(left, 0.01))
             if st is not None and st.state == 0:
                 sends, commands = sends[-1:], None  # the batch was incomplete: the repeated request gets it again
-        raise LinkError(f"swarm not answering request {rid} after {self.retries} retries")
+        raise LinkError(f"swarm not answering request {rid} after {self.retries} retries" + self._signing_hint())
 
     def _batch_complete(self, st, b) -> bool:
         if b is None:
@@ -668,17 +876,59 @@ class MavlinkLink:
             st.neutralized, st.allies_lost, link_up, since)
 
     def reset(self, seed: int | None) -> TickData:
-        """Start a new trial of the link's scenario with ``seed``; returns tick 1's data."""
-        self.wait_for_clock()
+        """Start a new trial with ``seed`` (None: the swarm draws one), of the link's scenario if it
+        was made with one, else of the swarm's own; returns tick 1's data. Whether the swarm runs
+        lockstep or real time is read from its reply (``realtime``)."""
+        if self.scenario is None:
+            self.wait_for_swarm()
+        else:
+            self.wait_for_clock()
         self.request_id += 1
         self._batches.clear()
         self._rt_status.clear()
+        self._next = None  # this reset starts the trial to play
         # the new trial may have more allies than the last: accept every id until its status
         self._max_ally, self._max_sensor = codec.MAX_ALLIES, codec.CLOCK_SYSID - 1
         clock = self.vehicles[codec.CLOCK_SYSID].addr
         msg = self._clock(1, seed=seed, scenario=self.scenario_ref)
-        st, b = self._exchange([(clock, [msg])], None)
+        st, b = self._exchange([(clock, [msg])], None, watch=False)
+        self._enter(st.key, {t: x for t, x in self._next[1].items() if t > st.tick}
+                    if self._next is not None and self._next[0] == st.key else {}, keep=(st.tick,))
+        self.realtime = st.state == STATE_REALTIME
         return self._tick_data(st, b)
+
+    def adopt(self, timeout_s: float | None = None) -> TickData:
+        """Real time: take over the newer trial on the link (after ``TrialChanged``) from its first
+        complete tick, without resetting it."""
+        if self._next is not None:
+            key, ticks = self._next
+            first = min(ticks) if ticks else 0
+            self._enter(key, dict(ticks), keep=range(first, first + 3) if ticks else ())
+            # its vehicles may be more than the last trial's: accept every id until its first tick
+            self._max_ally, self._max_sensor = codec.MAX_ALLIES, codec.CLOCK_SYSID - 1
+            self.realtime = True
+            self.tick = None
+            self._adopt_after = first - 1
+        elif self._adopt_after is None:
+            raise LinkError("no other trial on the link to take over")
+        tick = self.wait_tick(after=self._adopt_after, timeout_s=timeout_s)  # a timeout: call again
+        self._adopt_after = None
+        return tick
+
+    def _enter(self, key: tuple[int, int], ticks: dict, keep) -> None:
+        """Play trial ``key`` from now: its scenario (if announced), its real-time statuses so far;
+        the batches of other ticks than ``keep`` belong to another trial and go."""
+        self.trial_key = key
+        self._next = None
+        self._rt_status = ticks
+        keep = set(keep)
+        for t in [t for t in self._batches if t not in keep and t not in ticks]:
+            del self._batches[t]
+        info = self.announced.get(key)
+        if info is not None:
+            self.scenario = info.scenario
+        elif self.scenario is None and self.swarm is not None:
+            self.scenario = self.swarm.scenario
 
     def step(self, commands: AllyActions) -> TickData:
         """Send this tick's commands; lockstep: advance one tick; real time: the next tick."""
@@ -764,6 +1014,8 @@ class MavlinkLink:
         """Real time: the first complete tick later than ``after``."""
         deadline = time.monotonic() + (timeout_s if timeout_s is not None else max(5.0, 3 * self.dt_s * 10))
         while time.monotonic() < deadline:
+            if self._next is not None and self.trial_key is not None:
+                raise self._change_error()
             for t in sorted(self._rt_status):
                 if t > after:
                     st = self._rt_status[t]

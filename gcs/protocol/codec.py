@@ -23,6 +23,7 @@ import struct
 import sys
 import tempfile
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -50,6 +51,8 @@ FLIGHT_ALT_M = 50.0  # the world is 2-D: every drone flies at this height above 
 EARTH_RADIUS_M = 6378137.0
 
 DET_PER_MSG = 48
+ID_SCENARIO = 54008
+SCENARIO_TEXT_PER_MSG = 180  # CUAS_SCENARIO.text
 FLEET_PER_MSG = 30
 OUTCOME_CODES = {None: 0, "success": 1, "defeat": 2, "timeout": 3}
 OUTCOME_NAMES = {v: k for k, v in OUTCOME_CODES.items()}
@@ -913,3 +916,16 @@ def detections_from_payloads(payloads: list[bytes], counts_per_endpoint_parts: l
         rec["count"], rec["dx"], rec["dy"], rec["info"], np.asarray(counts_per_endpoint_parts, dtype=np.int64),
         DET_PER_MSG)
     return int(rec["res_mm"][0]), offsets, info, rows
+
+
+def scenario_announcement(text: str, *, name: str, seed: int, session: int, trial: int, speedup: float,
+                          n_allies: int, n_sensors: int) -> list[tuple]:
+    """The CUAS_SCENARIO messages that announce a trial, as ``(msgid, field values)`` for
+    ``Framer.encode``: the scenario ``text`` (ASCII JSON) in parts, each with the trial's header."""
+    raw = text.encode("ascii")
+    chunks = [raw[i : i + SCENARIO_TEXT_PER_MSG] for i in range(0, len(raw), SCENARIO_TEXT_PER_MSG)] or [b""]
+    if len(chunks) > 255:
+        raise ValueError(f"a scenario of {len(raw)} bytes does not fit 255 CUAS_SCENARIO parts")
+    digest = zlib.crc32(raw)
+    head = (int(seed) & 0xFFFFFFFFFFFFFFFF, session, trial, digest, float(speedup), n_allies, n_sensors)
+    return [(ID_SCENARIO, (*head, k, len(chunks), name.encode()[:32], c)) for k, c in enumerate(chunks)]

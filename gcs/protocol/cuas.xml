@@ -136,6 +136,9 @@
       <field type="uint16_t" name="n_msgs">Messages of the tick's batch before this one.</field>
       <field type="uint8_t" name="outcome" enum="CUAS_OUTCOME">Outcome so far.</field>
       <field type="uint8_t" name="state" enum="CUAS_CLOCK_STATE">How the request was answered.</field>
+      <extensions/>
+      <field type="uint32_t" name="session">The swarm process's identity (drawn at its start): a new value is another swarm.</field>
+      <field type="uint32_t" name="trial">The trial of that swarm (1 at its start, one more at every reset): a new value is another trial.</field>
     </message>
     <message id="54007" name="CUAS_FLEET_SETPOINT">
       <description>Red link: velocity setpoints of up to 30 consecutive vehicles (NED, m/s) in one message.</description>
@@ -144,6 +147,20 @@
       <field type="float[30]" name="ve" units="m/s">East velocity.</field>
       <field type="uint16_t" name="first">Index of the first entry in the fleet (enemy index; its sysid is index + 1 where that fits).</field>
       <field type="uint8_t" name="count">Valid entries.</field>
+    </message>
+    <message id="54008" name="CUAS_SCENARIO">
+      <description>The simulation clock's announcement of what it runs, so that a ground station learns its fleet from the link: sent after every reset and once a second, in parts; the parts' text, joined, is the scenario as compact JSON (every parameter the station needs), checked by its CRC-32.</description>
+      <field type="uint64_t" name="seed">Seed of the trial.</field>
+      <field type="uint32_t" name="session">The swarm process's identity (as in CUAS_TRIAL_STATUS).</field>
+      <field type="uint32_t" name="trial">The trial of that swarm (as in CUAS_TRIAL_STATUS).</field>
+      <field type="uint32_t" name="digest">CRC-32 of the whole scenario text.</field>
+      <field type="float" name="speedup">Real time: simulated seconds per wall second; 0 in lockstep.</field>
+      <field type="uint16_t" name="n_allies">Ally vehicles in the trial (sysid 1..n).</field>
+      <field type="uint16_t" name="n_sensors">Ground sensor endpoints in the trial (sysid 201..200+n).</field>
+      <field type="uint8_t" name="part">Index of this part.</field>
+      <field type="uint8_t" name="parts">Number of parts.</field>
+      <field type="char[32]" name="name">Scenario name.</field>
+      <field type="char[180]" name="text">This part of the scenario text.</field>
     </message>
   </messages>
 </mavlink>

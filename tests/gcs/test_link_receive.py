@@ -37,7 +37,8 @@ def _state(link: MavlinkLink):
                     {k: (val if isinstance(val, (bytes, tuple)) else val.get_msgbuf()) for k, val in v.last.items()})
                 for s, v in link.vehicles.items()}
     return (batches, vehicles, dict(link.counters), dict(link._status), dict(link._rt_status), link.messages_received,
-            link.bytes_received, link.datagrams_received, link.fr.rejected, link._status_on_ctrl)
+            link.bytes_received, link.datagrams_received, link.fr.rejected, link._status_on_ctrl, link._next,
+            link.trial_key)
 
 
 def _message(fr: codec.Framer, kind: int, tick: int, part: int, rng) -> bytes:
@@ -54,7 +55,7 @@ def _message(fr: codec.Framer, kind: int, tick: int, part: int, rng) -> bytes:
         return fr.frame(kind, codec.records(fr, kind, 1, tick=tick, res_mm=100, part=part, parts=part + 1, count=3,
                                             dx=rng.integers(-9, 9, 48)).tobytes())
     if kind == ID_STATUS:
-        return fr.encode(kind, 1 + part, tick, 0.5, 0.1, 5, 2, 0, 0, 7, 0, 0)
+        return fr.encode(kind, 1 + part, tick, 0.5, 0.1, 5, 2, 0, 0, 7, 0, 0, 77, 1 + part % 2)
     d = codec.dialect()
     return fr.pack(d.MAVLink_heartbeat_message(2, 3, 128, part, 4, 3))
 
@@ -164,7 +165,8 @@ def _world_batch(link: MavlinkLink, w, rewards, reverse_slots: bool):
             b.det[(s, p)] = dets[q].tobytes()
             q += 1
     st = Status(request_id=1, tick=tick, team_reward=0.25, dt_s=w.params.dt_s, n_allies=n, n_sensors=g,
-                neutralized=int((~w.enemies.functional).sum()), allies_lost=0, n_msgs=b.size(), outcome=0, state=0)
+                neutralized=int((~w.enemies.functional).sum()), allies_lost=0, n_msgs=b.size(), outcome=0, state=0,
+                session=1, trial=1)
     return st, b
 
 

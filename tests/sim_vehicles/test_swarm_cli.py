@@ -77,9 +77,9 @@ def test_sigterm_stops_cleanly(tmp_path):
 
 
 def test_a_stop_right_after_ready_still_prints_the_exit_counters():
-    """SIGINT soon after the ready line, a GCS link listening: the swarm stops cleanly and prints its
-    exit counters. It used to die now and then (about 1 round in 8) with a KeyboardInterrupt raised
-    outside its serving loop: exit 130, no counters. 20 rounds."""
+    """SIGINT soon after the ready line, a GCS link listening: the swarm stops cleanly, prints its
+    exit counters, then exits 130 like every interrupted subcommand. It used to die now and then
+    (about 1 round in 8) with a KeyboardInterrupt raised outside its serving loop: no counters. 20 rounds."""
     from gcs.link.mavlink import MavlinkLink
     from tests.gcs._live import SwarmProcess
 
@@ -90,7 +90,7 @@ def test_a_stop_right_after_ready_still_prints_the_exit_counters():
             sw = SwarmProcess("default", link.address[1], seed=0)
             link.pump(0.3)
             stats = sw.stop()
-            if stats.get("event") != "exit" or sw.proc.returncode != 0:
+            if stats.get("event") != "exit" or sw.proc.returncode != 130:
                 bad.append((k, sw.proc.returncode, sw.stderr.strip()[-200:]))
         finally:
             link.close()
