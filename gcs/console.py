@@ -490,6 +490,19 @@ class StandingOrders:
             return False
         return True
 
+    def in_force(self) -> list[str]:
+        """The standing orders, one short text per drone that has one: ``D3 vel``, ``D1 -> T2``."""
+        out = []
+        for i in range(self.n):
+            parts = []
+            if self.mode[i] != _FREE:
+                parts.append({_HOLD: "hold", _VEL: "vel", _GOTO: "goto"}[int(self.mode[i])])
+            if self.designation[i] is not None:
+                parts.append(f"-> T{self.locked[i]}" if self.locked[i] != NO_TRACK else "-> (target)")
+            if parts:
+                out.append(f"D{i + 1} " + " ".join(parts))
+        return out
+
     @property
     def flown(self) -> np.ndarray:
         """(N,) bool: the operator flies these drones (takeover, vel, goto)."""

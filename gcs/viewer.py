@@ -616,6 +616,18 @@ class Viewer:
         self._closed = False
         self._static()
 
+    def set_params(self, params: WorldParams) -> None:
+        """Another scenario on the link (a restarted swarm): redraw the static scene for it."""
+        if params == self.params:
+            return
+        self.params = params
+        self.origin_m = np.asarray(params.p_ra_m, dtype=float)
+        self._vis["/cuas/radar"].delete()
+        self._trail_t.clear()
+        self._trail_allies.clear()
+        self._trail_enemies.clear()
+        self._static()
+
     # -- meshcat plumbing --------------------------------------------------------------------------
 
     @staticmethod

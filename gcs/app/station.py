@@ -955,10 +955,20 @@ class Station:
                 track_cov=ft.pos_cov_m2[conf] if conf.size else None,
                 track_payload=np.asarray(ft.payload)[conf] if conf.size else None,
                 assignments=dec.target_id if dec is not None else None,
+                ally_ids=np.asarray(a.sysid), ally_controller=self._controllers(), hud=self._hud(tick),
             ))
         except Exception as exc:  # the viewer is a window on the loop, never its master
             self.line.say(f"viewer: {exc}; viewer off")
             self.viewer = None
+
+    def _hud(self, tick: TickData) -> str:
+        """The viewer's heads-up line: tick, outcome so far, neutralized, allies up, orders in force."""
+        a = tick.allies
+        st = tick.status
+        orders = self.orders.in_force()
+        return (f"tick {st.tick} | {st.outcome or 'running'}{' (paused)' if self.paused else ''} | "
+                f"neutralized {st.neutralized} | allies up {int((a.functional & a.link_up).sum())}/{len(a)} | "
+                f"operator: {', '.join(orders) if orders else '-'}")
 
     def _controllers(self) -> list[str]:
         d = self.decision
@@ -992,6 +1002,11 @@ class Station:
         self._close_tlog()
         if self.mirror is not None:
             self.mirror.close()
+        if self.viewer is not None:
+            try:
+                self.viewer.close()
+            except Exception:
+                pass
         try:
             self.sources.close()
         except Exception:

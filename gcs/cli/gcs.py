@@ -34,6 +34,8 @@ def add_station_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--console", action="store_true", help="operator console on stdin (a prompt on a terminal; piped lines otherwise)")
     p.add_argument("--script", metavar="NAME|FILE", help="operator script: a file, or a shipped one (decoy-operator)")
     p.add_argument("--viz", action="store_true", help="meshcat viewer (its URL is printed on stderr)")
+    p.add_argument("--viz-host", default="127.0.0.1", metavar="ADDR",
+                   help="address the viewer listens on (default 127.0.0.1: this machine only)")
     p.add_argument("--viz-truth", action="store_true",
                    help="show the enemies' truth in the viewer: not available over the link (the swarm does not publish truth)")
     p.add_argument("--record", default="runs", metavar="DIR", help="trial store, tlogs and plots under DIR (default runs/)")
@@ -111,7 +113,7 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
         try:
             from gcs.viewer import Viewer
 
-            viewer = Viewer(scenario.params, out=sys.stderr)
+            viewer = Viewer(scenario.params, out=sys.stderr, host=args.viz_host)
         except Exception as exc:  # no meshcat, no free port: the station runs without a window
             print(f"cuas: viewer not available ({exc}); running without it", file=sys.stderr)
     cfg = StationConfig(
@@ -125,7 +127,9 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
 
 def describe(res, label: str = "") -> list[str]:
     """The human-readable outcome of one trial, and where its records are."""
-    head = (f"{label}{res.outcome} after {plural(res.ticks, 'tick')}: {plural(res.neutralized, 'enemy', 'enemies')} neutralized, "
+    # the status line's last tick is the tick reached: one more than the ticks played (tick 1 is the reset's)
+    head = (f"{label}{res.outcome} after {plural(res.ticks, 'tick')} (at tick {res.ticks + 1}): "
+            f"{plural(res.neutralized, 'enemy', 'enemies')} neutralized, "
             f"{plural(res.allies_lost, 'ally', 'allies')} lost, {plural(res.interventions, 'operator intervention')} "
             f"({res.clock}, {res.wall_s:.1f} s)")
     lines = [head]
@@ -199,6 +203,17 @@ def check_scenario(wanted: str | None, info) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs.cli.run import Terminated, sigterm_as_interrupt
+
+    try:
+        with sigterm_as_interrupt():  # SIGTERM/SIGHUP take Ctrl-C's path: the trial recorded, all closed
+            return _run(args)
+    except Terminated as exc:
+        print(f"cuas gcs: terminated ({exc.name})", file=sys.stderr)
+        return exc.exit_code
+
+
+def _run(args: argparse.Namespace) -> int:
     from gcs.link.base import LinkError
     from gcs.link.mavlink import MavlinkLink
     from sim_vehicles.scenario import load_scenario

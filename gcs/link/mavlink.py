@@ -442,7 +442,7 @@ class MavlinkLink:
         else:
             for j in np.flatnonzero(kind == -2).tolist():
                 if foreign is None or not foreign[j]:  # those were counted by _claim
-                    self._bump("packet from an unknown system", f"sysid {sysid[j]}")
+                    self._unknown(int(sysid[j]))
             other = np.flatnonzero(kind == len(HOT_IDS)).tolist()
         # the sender of each system: its component and (off the clock's socket) its address
         # (the last packet of each system gives both; systems in the order they first appear)
@@ -485,7 +485,7 @@ class MavlinkLink:
         for mid, s, comp, m in items:
             if s != last_s:
                 if not self._known(s):
-                    self._bump("packet from an unknown system", f"sysid {s}")
+                    self._unknown(s)
                     continue
                 if s in refused:
                     continue
@@ -548,6 +548,13 @@ class MavlinkLink:
                 slot.update(zip(keys, values))
             else:
                 slot.update((key, val) for key, val, x in zip(keys, values, ticks) if x == t)
+
+    def _unknown(self, s: int) -> None:
+        g = self._max_sensor - codec.SENSOR_SYSID_BASE
+        self._bump("packet from an unknown system",
+                   f"sysid {s}; the trial's are allies 1..{self._max_ally}"
+                   + (f", ground radars {codec.SENSOR_SYSID_BASE + 1}..{self._max_sensor}" if g > 0 else "")
+                   + f" and the clock {codec.CLOCK_SYSID}")
 
     def _known(self, s):
         """Is ``s`` (a sysid, or an array of them) a system of the trial: an ally, a ground

@@ -204,3 +204,36 @@ def test_the_swarm_announces_exactly_its_scenario() -> None:
     assert info.scenario == load_scenario("overloaded")
     assert (info.seed, info.n_allies, info.n_sensors, info.speedup) == (7, len(s.ready["allies"]), 1, 1.0)
     assert info.address[1] == s.ready["clock"]
+
+
+def test_a_vehicle_that_is_not_the_swarms_is_ignored_and_said_once(capsys) -> None:
+    """A stray MAVLink vehicle (sysid 7, heartbeats and positions) sends to the GCS port during a
+    5-ally trial: it never becomes a drone of the station; one line says so; the trial goes on."""
+    from gcs.protocol import codec
+
+    port = free_port()
+    stray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    d = codec.dialect()
+    mav = codec.make_mav(7, 1)
+    hb = codec.pack(mav, d.MAVLink_heartbeat_message(2, 3, 128, 4, 4, 3))
+    lpn = codec.pack(mav, d.MAVLink_local_position_ned_message(1000, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0))
+    with SwarmProcess("decoy", port, seed=0) as swarm:
+        link = MavlinkLink(None, listen=("127.0.0.1", port), quiet=True, connect_timeout_s=20.0)
+        try:
+            info = link.wait_for_swarm()
+
+            class Stray(Station):
+                def on_tick(self, tick):
+                    stray.sendto(hb + lpn, ("127.0.0.1", port))
+                    return super().on_tick(tick)
+
+            st = Stray(link, info.scenario, StationConfig(record=None, status=False, max_ticks=30))
+            res = st.run_trial(0)
+        finally:
+            link.close()
+            stray.close()
+    assert res.outcome == "stopped" and res.allies == 5 == len(swarm.ready["allies"])
+    assert link.counters["packet from an unknown system"] >= 29
+    err = capsys.readouterr().err
+    said = [ln for ln in err.splitlines() if "unknown system" in ln]
+    assert len(said) == 1 and "sysid 7" in said[0] and "allies 1..5" in said[0], err
