@@ -15,6 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from gcs.cli import seed_type
+
 WAYS = (("AI alone", []), ("operator in the loop", ["--script", "decoy-operator"]))
 
 
@@ -23,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.epilog = EPILOG
     p.add_argument("--out", default="demo-out", help="directory for the trial store, plots and tlogs (default demo-out/)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the decoy trial (default 0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of the decoy trial (default 0)")
     p.add_argument("--tactic", default="closest", choices=("closest", "threat"), help="tactics layer (default closest)")
     p.add_argument("--json", action="store_true", help="print both outcomes as one JSON object")
 

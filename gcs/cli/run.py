@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Iterator
 
-from gcs.cli.gcs import add_station_arguments, check_args, make_station, play, result_json, signing_key
+from gcs.cli.gcs import add_station_arguments, check_args, make_station, play, positive_seconds, result_json, signing_key
 from sim_vehicles.config import UserError
 
 
@@ -118,7 +118,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_station_arguments(p)
     p.add_argument("--speedup", type=float, default=None, metavar="X",
                    help="real time at X times the world's clock (default: lockstep, or 1 with --console/--viz)")
-    p.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
+    p.add_argument("--connect-timeout", type=positive_seconds, default=60.0, metavar="S",
                    help="how long to wait for the swarm to start (default 60 s)")
 
 
@@ -132,7 +132,10 @@ class SwarmProcess:
         cmd += ["--lockstep"] if speedup is None else ["--speedup", f"{speedup:g}"]
         if key_file:
             cmd += ["--signing-key", key_file]
-        self.log = tempfile.TemporaryFile(mode="w+") if log_dir is None else open(log_dir / "swarm.log", "w+")
+        # its output goes to a temporary file, copied to LOG_DIR/swarm.log at close once a trial was
+        # recorded there (a start that fails leaves no files behind)
+        self.log = tempfile.TemporaryFile(mode="w+")
+        self.log_dir = log_dir
         self.proc = subprocess.Popen(dies_with_parent(cmd), stdin=subprocess.DEVNULL, stdout=self.log,
                                      stderr=subprocess.STDOUT)
 
@@ -153,6 +156,13 @@ class SwarmProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5.0)
+        try:
+            if self.log_dir is not None and (self.log_dir / "trials.sqlite").exists():
+                self.log.flush()
+                self.log.seek(0)
+                (self.log_dir / "swarm.log").write_text(self.log.read())
+        except OSError:
+            pass  # the swarm's log is a help, never a reason to lose the outcome
         self.log.close()
 
 
@@ -187,10 +197,7 @@ def run_with_swarm(args: argparse.Namespace, *, status: bool = True, report: boo
     speedup = args.speedup if args.speedup is not None else (1.0 if (args.console or args.viz) else None)
     link = MavlinkLink(scenario, listen=("127.0.0.1", 0), signing_key=key, connect_timeout_s=args.connect_timeout,
                        quiet=True)
-    log_dir = None
-    if not args.no_record:
-        log_dir = Path(args.record)
-        log_dir.mkdir(parents=True, exist_ok=True)
+    log_dir = None if args.no_record else Path(args.record)
     with sigterm_as_interrupt():
         viewer = None
         swarm = SwarmProcess(name, args.seed, link.address[1], speedup=speedup, key_file=args.signing_key,

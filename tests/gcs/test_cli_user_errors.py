@@ -66,6 +66,9 @@ def _error_lines(stderr: str) -> list[str]:
     ["train", "--seed", "-1", "--trials", "1", "--link", "inproc", "--out", "run"],
     ["sim", "--seed", "2147483648"],
     ["sim", "--seed", "seven"],
+    ["run", "--seed", "-1", "--scenario", "decoy", "--record", "rec"],
+    ["demo", "--seed", "-2", "--out", "out"],
+    ["gcs", "--seed", "-3", "--record", "rec"],
 ])
 def test_a_bad_seed_is_one_line_naming_the_subcommand(argv, tmp_path):
     r = cuas(*argv, cwd=tmp_path)
@@ -90,6 +93,14 @@ def test_gcs_without_a_swarm_leaves_no_store(tmp_path):
     errors = _error_lines(r.stderr)
     assert len(errors) == 1 and errors[0].startswith("cuas gcs: error: ") and "no swarm heard" in errors[0], r.stderr
     assert list(tmp_path.iterdir()) == []  # the default --record runs/ was not created
+
+
+@pytest.mark.parametrize("sub", ["gcs", "run"])
+@pytest.mark.parametrize("value", ["-1", "0", "nan", "x"])
+def test_a_connect_timeout_that_is_not_a_positive_duration_is_refused(sub, value, tmp_path):
+    r = cuas(sub, "--connect-timeout", value, "--record", "rec", cwd=tmp_path)
+    one_line_error(r, f"cuas {sub}: error: argument --connect-timeout:", value)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_gcs_with_a_negative_seed_leaves_no_store(tmp_path):
