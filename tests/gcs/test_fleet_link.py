@@ -237,3 +237,19 @@ def test_a_vehicle_that_is_not_the_swarms_is_ignored_and_said_once(capsys) -> No
     err = capsys.readouterr().err
     said = [ln for ln in err.splitlines() if "unknown system" in ln]
     assert len(said) == 1 and "sysid 7" in said[0] and "allies 1..5" in said[0], err
+
+
+@pytest.mark.parametrize("gcs_key", ["other", None])
+def test_a_signing_key_mismatch_is_named_in_the_error(tmp_path: Path, gcs_key: str | None) -> None:
+    """A swarm signing with one key, a GCS with another (or none): the one-line error says
+    --signing-key, not only 'no swarm heard' or 'not answering'."""
+    port = free_port()
+    (tmp_path / "swarm.key").write_bytes(bytes(range(32)))
+    (tmp_path / "other.key").write_bytes(bytes(range(1, 33)))
+    extra = ("--signing-key", str(tmp_path / f"{gcs_key}.key")) if gcs_key else ()
+    with SwarmProcess("decoy", port, seed=0, extra=("--signing-key", str(tmp_path / "swarm.key"))):
+        code, res, err = finish(gcs_proc(port, "--connect-timeout", "3", "--no-record", *extra), 60.0)
+    assert code == 2 and res is None
+    lines = [ln for ln in err.splitlines() if ln.startswith("cuas gcs: error:")]
+    assert len(lines) == 1 and "--signing-key" in lines[0], err
+    assert "Traceback" not in err
