@@ -199,8 +199,10 @@ class Swarm:
         self._next_poll = 0.0
         self.requester = None
         self._new_trial()
-        self._announce()
+        # the first trial's batch, then its announcement: a GCS that hears the clock first has the
+        # whole batch in its socket already, and drops it at its reset
         self._send_batch(0.0, np.zeros(self.world.n_allies), 0)
+        self._announce()
 
     # -- endpoints ------------------------------------------------------------------------
 

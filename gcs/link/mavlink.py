@@ -891,6 +891,7 @@ class MavlinkLink:
         else:
             self.wait_for_clock()
         self.request_id += 1
+        self.pump(0.0)  # what has come is of the trial before: filed now, then dropped with it
         self._batches.clear()
         self._rt_status.clear()
         self._next = None  # this reset starts the trial to play
