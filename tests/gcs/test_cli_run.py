@@ -132,6 +132,23 @@ def test_real_time_run_with_piped_console(tmp_path):
     assert "tick 1 " in r.stderr and "  D1 " in r.stderr and "  D5 " in r.stderr  # the status reply (stderr with --json)
 
 
+def test_real_time_at_speedup_1_says_nothing_of_a_silent_swarm(tmp_path):
+    """A swarm ticking once a second is not silent: no "no tick from the swarm", no clock restart."""
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "gcs", "run", "--scenario", "decoy", "--console", "--max-ticks", "7",
+                          "--no-record"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = p.communicate("status\n", timeout=90)  # stdin stays open until the end: the console lives
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    assert "stopped after 7 ticks" in out + err
+    assert "no tick from the swarm" not in err and "restarted" not in err, err
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["run", "--policy", "/nonexistent/policy.pt"], "--policy"),
     (["run", "--script", "no-such-script"], "no script"),
