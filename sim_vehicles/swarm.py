@@ -753,6 +753,11 @@ class Swarm:
                 self.stream_due[key] = max(t + 1.0, now + 0.5)
                 if ep is self.clock:
                     self._announce()
+                    if not self.cfg.lockstep and not w.alive and self.last_batch is not None:
+                        # real time, the trial over: its last tick again once a second, so that a GCS
+                        # that lost its status (a lossy link) still learns the outcome
+                        self._send_plan(self.last_batch[1])
+                        self._send_status(self.last_batch[2])
         self.red.heartbeats(now, w)
         return nxt
 

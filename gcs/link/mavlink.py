@@ -251,6 +251,9 @@ class MavlinkLink:
         self._by_digest: dict[int, Scenario] = {}
         self.stale_statuses = 0  # statuses of an older trial, dropped
         self._adopt_after: int | None = None  # ``adopt`` entered a trial and waits for its first tick after this
+        self._rt_arrived: dict[int, float] = {}  # real time: tick -> when its status came
+        self._fill: dict[tuple[str, int], object] = {}  # each vehicle's last state messages of the trial in play
+        self.patched_ticks = 0  # real-time ticks given with some vehicle's messages repeated
         self.signed_in = 0  # datagrams whose first packet was signed (for the error messages)
         self._acks: dict[tuple[int, int], int] = {}
         self._next_heartbeat = 0.0
@@ -579,6 +582,10 @@ class MavlinkLink:
                 self._status[st.request_id] = st
             elif st.key == self.trial_key:  # a tick the swarm made by itself (real time)
                 self._rt_status[st.tick] = st
+                self._rt_arrived[st.tick] = time.monotonic()
+                if len(self._rt_arrived) > 64:
+                    for t in [t for t in self._rt_arrived if t not in self._rt_status]:
+                        del self._rt_arrived[t]
             elif self._newer(st.key):  # a new swarm's first batch, or a trial someone else started
                 if self._next is None or self._next[0] != st.key:
                     self._next = (st.key, {})
@@ -767,6 +774,7 @@ class MavlinkLink:
         status of ``self.request_id`` and its full batch; retry on loss. ``watch``: a newer trial
         on the link ends the wait (``TrialChanged``)."""
         rid = self.request_id
+        got_at = 0.0  # when the reply came
         for attempt in range(self.retries + 1):
             if attempt:
                 self.retransmits += 1
@@ -787,6 +795,10 @@ class MavlinkLink:
                     b = self._batches.get(st.tick)
                     if (b.size() if b else 0) >= st.n_msgs and self._batch_complete(st, b):
                         del self._status[rid]
+                        return st, b
+                    got_at = got_at or time.monotonic()
+                    if st.state == STATE_REALTIME and time.monotonic() - got_at >= self._grace_s():
+                        del self._status[rid]  # a real-time reset: its first tick goes as the others (``wait_tick``)
                         return st, b
                 elif watch and self._next is not None:
                     raise self._change_error()
@@ -903,6 +915,12 @@ class MavlinkLink:
         self._enter(st.key, {t: x for t, x in self._next[1].items() if t > st.tick}
                     if self._next is not None and self._next[0] == st.key else {}, keep=(st.tick,))
         self.realtime = st.state == STATE_REALTIME
+        if self.realtime and not self._batch_complete(st, b):  # datagrams lost: as any real-time tick
+            self._rt_status[st.tick] = st
+            self._rt_arrived[st.tick] = 0.0
+            return self.wait_tick(after=st.tick - 1)
+        if self.realtime:
+            self._keep_fill(st, b)
         return self._tick_data(st, b)
 
     def adopt(self, timeout_s: float | None = None) -> TickData:
@@ -929,6 +947,9 @@ class MavlinkLink:
         self.trial_key = key
         self._next = None
         self._rt_status = ticks
+        self._fill = {}
+        now = time.monotonic()
+        self._rt_arrived = {t: now for t in ticks}
         keep = set(keep)
         for t in [t for t in self._batches if t not in keep and t not in ticks]:
             del self._batches[t]
@@ -1019,21 +1040,107 @@ class MavlinkLink:
         self.messages_sent += msgid.shape[0]
 
     def wait_tick(self, after: int, timeout_s: float | None = None) -> TickData:
-        """Real time: the first complete tick later than ``after``."""
+        """Real time: the first tick later than ``after`` whose status came. A real-time swarm
+        sends each datagram once: a tick whose batch lost some (a lossy link) is given once its
+        status is older than ``_grace_s`` or a later status came, with each missing message
+        replaced by that vehicle's last one of this trial (``_patched``: its reward 0, its
+        detections none); a tick that cannot be (a vehicle not heard yet in this trial) is
+        skipped, its messages kept for the next."""
         deadline = time.monotonic() + (timeout_s if timeout_s is not None else max(5.0, 3 * self.dt_s * 10))
         while time.monotonic() < deadline:
             if self._next is not None and self.trial_key is not None:
                 raise self._change_error()
-            for t in sorted(self._rt_status):
-                if t > after:
-                    st = self._rt_status[t]
-                    b = self._batches.get(t)
-                    if b is not None and self._batch_complete(st, b):
-                        for old in [x for x in self._rt_status if x <= t]:
-                            del self._rt_status[old]
-                        return self._tick_data(st, b)
-            self.pump(0.02)
+            now = time.monotonic()
+            waiting = sorted(t for t in self._rt_status if t > after)
+            for j, t in enumerate(waiting):
+                st = self._rt_status[t]
+                b = self._batches.get(t) or _Batch()
+                complete = self._batch_complete(st, b)
+                if not complete and j == len(waiting) - 1 and now - self._rt_arrived.get(t, now) < self._grace_s():
+                    break  # the newest status: stragglers may still come
+                if not complete:
+                    pb = self._patched(st, b)
+                    if pb is None:  # a vehicle with nothing yet in this trial: its next tick may do
+                        self._keep_fill(st, b)
+                        del self._rt_status[t]
+                        continue
+                    self.patched_ticks += 1
+                for old in [x for x in self._rt_status if x <= t]:
+                    del self._rt_status[old]
+                self._keep_fill(st, b)
+                return self._tick_data(st, b if complete else pb)
+            self.pump(0.02 if not waiting else min(0.02, self._grace_s()))
         raise LinkError(f"no tick after {after} within the timeout")
+
+    def _grace_s(self) -> float:
+        """How long a real-time tick's batch may trail its status: a quarter of a tick period, 10-100 ms."""
+        info = self.announced.get(self.trial_key) if self.trial_key else None
+        period = self.dt_s / info.speedup if info is not None and info.realtime else self.dt_s
+        return min(max(0.25 * period, 0.01), 0.1)
+
+    def _keep_fill(self, st, b: _Batch) -> None:
+        """The vehicles' states of this tick, for the ticks that will lack them (``_patched``)."""
+        f = self._fill
+        for s in range(1, st.n_allies + 1):
+            for kind, slot in (("lpn", b.lpn), ("att", b.att), ("ally", b.ally)):
+                m = slot.get(s)
+                if m is not None:
+                    f[(kind, s)] = m
+        for k in range(st.n_sensors):
+            m = b.sensor.get(codec.SENSOR_SYSID_BASE + 1 + k)
+            if m is not None:
+                f[("sensor", codec.SENSOR_SYSID_BASE + 1 + k)] = m
+
+    def _patched(self, st, b: _Batch) -> _Batch | None:
+        """A complete batch from an incomplete one: a missing LOCAL_POSITION_NED, ATTITUDE,
+        CUAS_ALLY_STATE or CUAS_SENSOR_STATE is the vehicle's last of this trial (a state message
+        repeated: its reward 0 and no detections), the detection parts that came are kept; None
+        if some vehicle has not been heard yet in this trial."""
+        f = self._fill
+        out = _Batch()
+        for s in range(1, st.n_allies + 1):
+            for kind, src, dst in (("lpn", b.lpn, out.lpn), ("att", b.att, out.att)):
+                m = src.get(s)
+                if m is None:
+                    m = f.get((kind, s))
+                    if m is None:
+                        return None
+                dst[s] = m
+            m = b.ally.get(s)
+            if m is None:
+                m = f.get(("ally", s))
+                if m is None:
+                    return None
+                r = np.frombuffer(m, dtype=ALLY_DTYPE).copy()
+                r["reward"], r["det_parts"] = 0.0, 0
+                out.ally[s] = r.tobytes()
+            else:
+                out.ally[s] = self._parts_that_came(s, m, ALLY_PARTS_AT, b, out)
+        for k in range(st.n_sensors):
+            s = codec.SENSOR_SYSID_BASE + 1 + k
+            m = b.sensor.get(s)
+            if m is None:
+                m = f.get(("sensor", s))
+                if m is None:
+                    return None
+                out.sensor[s] = (*m[:4], 0, 0)  # not active, no detections
+            else:
+                out.sensor[s] = self._parts_that_came(s, m, None, b, out)
+        return out
+
+    @staticmethod
+    def _parts_that_came(s: int, state, parts_at: int | None, b: _Batch, out: _Batch):
+        """``state`` (an ally's payload bytes, or a sensor's wire tuple) with its detection parts
+        counted again over those in ``b``, which go to ``out`` numbered in order."""
+        n = state[parts_at] if parts_at is not None else state[5]
+        came = [p for p in range(n) if (s, p) in b.det]
+        for j, p in enumerate(came):
+            out.det[(s, j)] = b.det[(s, p)]
+        if len(came) == n:
+            return state
+        if parts_at is None:
+            return (*state[:5], len(came))
+        return state[:parts_at] + bytes([len(came)]) + state[parts_at + 1 :]
 
     def stats(self) -> dict:
         return {
@@ -1042,6 +1149,7 @@ class MavlinkLink:
             "messages_sent": self.messages_sent,
             "bytes_sent": self.bytes_sent,
             "retransmits": self.retransmits,
+            "patched_ticks": self.patched_ticks,
             "ignored": dict(self.counters),
             "signing_rejected": self.fr.rejected,
         }

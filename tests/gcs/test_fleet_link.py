@@ -253,3 +253,32 @@ def test_a_signing_key_mismatch_is_named_in_the_error(tmp_path: Path, gcs_key: s
     lines = [ln for ln in err.splitlines() if ln.startswith("cuas gcs: error:")]
     assert len(lines) == 1 and "--signing-key" in lines[0], err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("scenario,max_ticks", [("decoy", 60), ("overloaded", 40)])
+def test_real_time_through_10_percent_loss_every_tick_goes_on(scenario: str, max_ticks: int) -> None:
+    """A real-time swarm sends every datagram once: through a proxy dropping 10 % of them both
+    ways, the station still gets nearly every tick (a lost message is the vehicle's last one) and
+    the trial reaches --max-ticks; at 50 vs 100 a whole batch (~50 datagrams) almost never comes."""
+    from gcs.faults import FaultConfig, LossyProxy
+
+    import threading
+
+    link = MavlinkLink(None, listen=("127.0.0.1", 0), quiet=True, connect_timeout_s=30.0)
+    proxy = LossyProxy(link.address, FaultConfig(loss=0.1, seed=3), duration_s=120.0).start()
+    watchdog = threading.Timer(90.0, link.close)  # a station starved of ticks waits for ever: end it
+    watchdog.start()
+    try:
+        with SwarmProcess(scenario, proxy.listen[1], seed=0, lockstep=False, speedup=10.0):
+            info = link.wait_for_swarm()
+            st = Watched(link, info.scenario, StationConfig(record=None, status=False, max_ticks=max_ticks))
+            res = st.run_trial(0)
+    finally:
+        watchdog.cancel()
+        proxy.close()
+        link.close()
+    ticks = [k for k, _ in st.seen]
+    assert res.outcome == "stopped" and res.allies == info.n_allies
+    assert len(ticks) >= 0.8 * (ticks[-1] - ticks[0] + 1), ticks  # few ticks skipped
+    assert link.patched_ticks > 0.2 * len(ticks)
+    assert proxy.stats()["up"]["dropped"] > 0 and proxy.stats()["down"]["dropped"] > 0
