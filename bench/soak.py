@@ -452,9 +452,10 @@ def report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, sw
         t["finished"] for t in trials) and all(
         p.get("trial_id") in by_id and by_id[p["trial_id"]]["ticks"] == p["ticks"] for p in played)
     verdict["simulated_minutes_reached"] = ticks_total >= target_ticks
-    # the GCS answers (sends setpoints for) the ticks it gets whole; in real time a tick with a
-    # datagram lost is never whole, and is skipped
-    verdict["gcs_answered_90pct_of_ticks"] = ticks_total > 0 and answered_total >= 0.9 * ticks_total
+    # the GCS answers (sends setpoints for) every tick whose status reaches it (a vehicle's lost
+    # messages are its last ones); a tick whose status is lost is skipped: at loss L about 1 - L
+    # of the ticks are answered, and the verdict asks for 1 - 1.5 L
+    verdict["gcs_answered_the_ticks_it_heard"] = ticks_total > 0 and answered_total >= (1 - 1.5 * args.loss) * ticks_total
     verdict["gcs_exit_0"] = exits.get("gcs") == 0
     verdict["ok"] = all(verdict.values())
     up = (proxy_stats or {}).get("up", {})

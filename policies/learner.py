@@ -647,6 +647,7 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
         if start == 0 and cfg.log_updates:
             upd_file = open(out_dir / "updates.jsonl", "w")
     t0, c0 = time.perf_counter(), time.process_time()
+    ticks_at_start = ticks_total  # a resumed run's earlier ticks are not this session's
     v_step = p.v_sr_max_m_s * p.dt_s
     noise_scale = np.array([cfg.noise_speed, cfg.noise_angle_rad])
     neg_r_h = np.float32(-cfg.r_h_scale)  # the array code's -r_h_scale * (float32 rows): a float32
@@ -747,7 +748,8 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                 f.close()
     wall = time.perf_counter() - t0
     return {
-        "trials": cfg.trials, "updates": learner.updates, "ticks": ticks_total, "wall_s": wall,
+        "trials": cfg.trials, "updates": learner.updates, "ticks": ticks_total, "ticks_session": ticks_total - ticks_at_start,
+        "wall_s": wall,
         "cpu_s": time.process_time() - c0,
         "success_rate_last_20": float(np.mean(history[-20:])) if history else 0.0,
         "success_rate_all": float(np.mean(history)) if history else 0.0,

@@ -407,6 +407,10 @@ class TrialResult:
         d = {k: getattr(self, k) for k in ("outcome", "ticks", "neutralized", "allies_lost", "interventions",
                                            "seed", "trial_id", "record", "tlog", "png", "clock", "wall_s",
                                            "lost_links", "reassigned", "scenario", "allies", "interrupted_by")}
+        if self.loop_ms:  # the loop's latency: last datagram of a tick in -> its last setpoint out
+            q = np.percentile(self.loop_ms, [50, 99])
+            d.update(loop_ms_p50=round(float(q[0]), 3), loop_ms_p99=round(float(q[1]), 3),
+                     loop_ms_max=round(float(max(self.loop_ms)), 3))
         return d
 
 

@@ -96,6 +96,16 @@ def config_from_args(args: argparse.Namespace):
     return config_from(data, where)
 
 
+def _train(train, *a, **k) -> dict:
+    """``train``, a link that fails (its swarm not starting, not answering) a one-line error."""
+    from gcs.link.base import LinkError
+
+    try:
+        return train(*a, **k)
+    except LinkError as exc:
+        raise UserError(f"the link failed: {exc} (the checkpoints so far are kept: --resume)") from None
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -108,14 +118,14 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.resume)
         if not out.is_dir():
             raise UserError(f"--resume {out}: no such run directory")
-        result = train(None, out, resume=True, progress=not args.no_progress)  # type: ignore[arg-type]
+        result = _train(train, None, out, resume=True, progress=not args.no_progress)
     else:
         cfg = config_from_args(args)
         out = Path(args.out) if args.out else Path("runs") / time.strftime("train-%Y%m%d-%H%M%S")
-        result = train(cfg, out, progress=not args.no_progress)
+        result = _train(train, cfg, out, progress=not args.no_progress)
     summary = {k: v for k, v in result.items() if k not in ("update_log", "learner")}
     summary["out"] = str(out)
-    summary["ticks_per_s"] = summary["ticks"] / max(summary["wall_s"], 1e-9)
+    summary["ticks_per_s"] = summary.get("ticks_session", summary["ticks"]) / max(summary["wall_s"], 1e-9)
     if args.json:
         from gcs.cli import emit_json
 

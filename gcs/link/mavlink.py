@@ -1073,10 +1073,12 @@ class MavlinkLink:
         raise LinkError(f"no tick after {after} within the timeout")
 
     def _grace_s(self) -> float:
-        """How long a real-time tick's batch may trail its status: a quarter of a tick period, 10-100 ms."""
+        """How long a real-time tick's batch may trail its status (the last datagram the swarm sends
+        of a tick: what has not come by then was lost, unless a proxy reorders): 2 % of a tick
+        period, 2-20 ms."""
         info = self.announced.get(self.trial_key) if self.trial_key else None
         period = self.dt_s / info.speedup if info is not None and info.realtime else self.dt_s
-        return min(max(0.25 * period, 0.01), 0.1)
+        return min(max(0.02 * period, 0.002), 0.02)
 
     def _keep_fill(self, st, b: _Batch) -> None:
         """The vehicles' states of this tick, for the ticks that will lack them (``_patched``)."""

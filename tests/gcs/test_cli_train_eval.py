@@ -104,8 +104,11 @@ def test_resume_continues_without_losing_or_repeating_a_trial(cuas_here, tmp_pat
     torch.save(ck2, r2 / "last.pt")
     with open(r2 / "metrics.csv", "a") as f:  # a half-finished trial 3 that the crash left behind
         f.write("3,garbage\n")
-    r = cuas_here("train", "--resume", r2, "--no-progress")
+    r = cuas_here("train", "--resume", r2, "--no-progress", "--json")
     assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert 0 < summary["ticks_session"] < summary["ticks"]  # this session played trial 3 only
+    assert summary["ticks_per_s"] == pytest.approx(summary["ticks_session"] / summary["wall_s"])
     resumed = (r2 / "metrics.csv").read_text().splitlines()
     assert [row.split(",")[0] for row in resumed[1:]] == ["1", "2", "3"]
     strip = lambda rows: [",".join(x.split(",")[:-1]) for x in rows]  # noqa: E731 (wall time differs)

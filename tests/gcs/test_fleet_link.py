@@ -67,6 +67,7 @@ def test_gcs_flies_the_swarms_fleet(tmp_path: Path, scenario: str, seed: int, gc
     assert res["scenario"] == scenario and res["allies"] == n_swarm, res
     assert res["seed"] == seed  # without --seed: the swarm's
     assert res["outcome"] == "stopped" and res["ticks"] >= 8
+    assert 0 < res["loop_ms_p50"] <= res["loop_ms_p99"] <= res["loop_ms_max"]  # --json reports the loop latency
     assert "restarted" not in err and "link back" not in err, err
     assert f"-{scenario}-s{seed}-" in Path(res["tlog"]).name
     with sqlite3.connect(record / "trials.sqlite") as con:
