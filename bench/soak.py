@@ -234,6 +234,14 @@ class LineLog:
 # -- the soak ----------------------------------------------------------------------------------
 
 
+def _commit() -> str:
+    """The commit of the code measured, "+dirty" when tracked files differ from it."""
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True)
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def run(args: argparse.Namespace) -> dict:
     cuas = str(Path(sys.executable).with_name("cuas"))
     if not Path(cuas).is_file():
@@ -464,6 +472,7 @@ def report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, sw
         "what": "soak: overloaded (50 allies vs 100 enemies), cuas swarm in real time -> gcs.faults lossy proxy -> "
                 "cuas gcs, many trials; RSS, trial store and GCS loop latency over time (bench/soak.py)",
         "date": date.today().isoformat(),
+        "commit": _commit(),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip() + f", {os.cpu_count()} CPUs, "
                    f"Python {platform.python_version()}, load {os.getloadavg()[0]:.2f} at the end",
         **calib_start,
