@@ -23,14 +23,13 @@ import pytest
 from gcs.app.station import Station, StationConfig
 from gcs.link.mavlink import MavlinkLink
 from tests.gcs._live import SwarmProcess
+from tests.gcs.conftest import free_udp_port
 
 GCS = [sys.executable, "-m", "gcs", "gcs"]
 
 
 def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_udp_port()  # outside the ephemeral range: no swarm endpoint can take it meanwhile
 
 
 def gcs_proc(port: int, *extra: str) -> subprocess.Popen:
