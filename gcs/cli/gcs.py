@@ -22,10 +22,17 @@ from gcs.console import plural
 from sim_vehicles.config import UserError
 
 
-def add_station_arguments(p: argparse.ArgumentParser) -> None:
-    """The flags ``cuas gcs`` and ``cuas run`` share."""
-    p.add_argument("--scenario", default=None, help="scenario NAME or FILE.yaml (default: default)")
-    p.add_argument("--seed", type=seed_type, default=0, help="seed of the (first) trial (default 0; trial i uses SEED + i)")
+def add_station_arguments(p: argparse.ArgumentParser, *, from_link: bool = False) -> None:
+    """The flags ``cuas gcs`` and ``cuas run`` share; ``from_link``: the scenario and the seed are
+    the running swarm's unless given (``cuas gcs``)."""
+    if from_link:
+        p.add_argument("--scenario", default=None,
+                       help="the scenario the swarm must be running, NAME or FILE.yaml (default: whatever it runs)")
+        p.add_argument("--seed", type=seed_type, default=None,
+                       help="seed of the first trial (default: the swarm's; trial i uses SEED + i)")
+    else:
+        p.add_argument("--scenario", default=None, help="scenario NAME or FILE.yaml (default: default)")
+        p.add_argument("--seed", type=seed_type, default=0, help="seed of the (first) trial (default 0; trial i uses SEED + i)")
     p.add_argument("--episodes", type=int, default=1, metavar="N", help="play N trials, one after another (default 1)")
     p.add_argument("--tactic", default="closest", choices=("closest", "threat"),
                    help="tactics layer: closest (the paper's rule, default) or threat (threat-weighted assignment)")
@@ -60,13 +67,7 @@ def positive_seconds(text: str) -> float:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_station_arguments(p)
-    p.set_defaults(seed=None)
-    for a in p._actions:
-        if a.dest == "scenario":
-            a.help = "the scenario the swarm must be running, NAME or FILE.yaml (default: whatever it runs)"
-        elif a.dest == "seed":
-            a.help = "seed of the first trial (default: the swarm's; trial i uses SEED + i)"
+    add_station_arguments(p, from_link=True)
     p.add_argument("--listen", type=host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
                    help="where the GCS listens for the swarm (default 127.0.0.1:14550)")
     p.add_argument("--connect-timeout", type=positive_seconds, default=30.0, metavar="S",
