@@ -657,13 +657,6 @@ class MavlinkLink:
         same = [i for i in self.announced.values() if clock is not None and i.address == clock.addr]
         return same[-1] if same else (list(self.announced.values())[-1] if self.announced else None)
 
-    @property
-    def trial_changed(self) -> SwarmInfo | bool:
-        """A newer trial on the link (what was announced of it, or True); False if none."""
-        if self._next is None or self.trial_key is None:
-            return False
-        return self.announced.get(self._next[0]) or True
-
     def _change_error(self) -> TrialChanged:
         key = self._next[0] if self._next else None
         info = self.announced.get(key) if key else None
@@ -1152,6 +1145,7 @@ class MavlinkLink:
             "bytes_sent": self.bytes_sent,
             "retransmits": self.retransmits,
             "patched_ticks": self.patched_ticks,
+            "stale_statuses": self.stale_statuses,
             "ignored": dict(self.counters),
             "signing_rejected": self.fr.rejected,
         }
