@@ -426,7 +426,9 @@ class MavlinkLink:
         known = self._known(s)
         # each system's packets must come from the address that speaks for it (``_claim``): one
         # claim per datagram and system, in arrival order; off the clock's socket only (replies to us)
-        okd = np.flatnonzero(ok & known & ~np.array([p[2] for p in pend], dtype=bool)[dgram])
+        clock = [p[2] for p in pend]  # per datagram: came on the clock's socket
+        off_clock = ~np.array(clock, dtype=bool)[dgram]  # per packet
+        okd = np.flatnonzero(ok & known & off_clock)
         foreign = None  # per packet: from an address that may not speak for its system
         if okd.size:
             pair = dgram * 256 + sysid
@@ -449,8 +451,6 @@ class MavlinkLink:
             other = np.flatnonzero(kind == len(HOT_IDS)).tolist()
         # the sender of each system: its component and (off the clock's socket) its address
         # (the last packet of each system gives both; systems in the order they first appear)
-        clock = [p[2] for p in pend]
-        off_clock = ~np.array(clock, dtype=bool)[dgram]
         sys_l, last, last_off = k.senders(s, kind >= 0, off_clock)
         vehicles = self.vehicles
         for sy, co, d in zip(sys_l.tolist(), compid[last].tolist(), np.where(last_off >= 0, dgram[last_off], -1).tolist()):
