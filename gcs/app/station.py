@@ -473,14 +473,17 @@ class Station:
 
     # -- one trial ------------------------------------------------------------------------
 
-    def run_trial(self, seed: int | None) -> TrialResult:
+    def run_trial(self, seed: int | None) -> TrialResult | None:
         """Play one trial to its end (or to ``quit``) and return how it ended. After a trial that
         ended ``interrupted`` in real time, this one takes over the link's new trial (its seed is
-        the swarm's) instead of resetting."""
+        the swarm's) instead of resetting; None if the operator quit while waiting for it."""
         wall0 = time.monotonic()
         if self.take_over and hasattr(self.link, "adopt"):
             self.take_over = False
-            tick = self._adopt()
+            try:
+                tick = self._adopt()
+            except _Quit:
+                return None
             info = getattr(self.link, "swarm", None)
             seed = info.seed if info is not None else None
         else:

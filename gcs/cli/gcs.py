@@ -173,6 +173,8 @@ def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
     try:
         while played < args.episodes:
             res = station.run_trial(base + played)
+            if res is None:  # the operator quit before the next trial began
+                break
             results.append(res)
             if res.outcome != "interrupted":  # a trial the link took away does not count
                 played += 1
