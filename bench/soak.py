@@ -45,7 +45,6 @@ import random
 import re
 import select
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -60,6 +59,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gcs.cli.bench import calibration  # noqa: E402  (the same figures as the other docs/results JSONs)
+from gcs.faults import free_udp_port  # noqa: E402  (ports outside the ephemeral range)
 
 WARM_TICKS = 5  # of each trial, left out of the loop percentiles (cuas bench gcs leaves out its first 5)
 RSS_SLOPE_MAX_MB = 0.5  # per trial: above it a process's memory is taken to grow with the trials
@@ -69,25 +69,6 @@ SILENT = re.compile(r"tick (\d+) \| no tick from the swarm for (\d+) s")  # the 
 
 
 # -- small helpers -------------------------------------------------------------------------------
-
-
-def free_udp_port(rng: random.Random) -> int:
-    """A free loopback UDP port outside the kernel's ephemeral range (the swarm binds ~60
-    ephemeral ports: none of them can take this one before its process binds it)."""
-    try:
-        lo, hi = map(int, Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split())
-    except (OSError, ValueError):
-        lo, hi = 32768, 60999
-    span = (1024, lo - 1) if lo - 1024 >= 2000 else (max(hi + 1, 1024), 65535)
-    for _ in range(200):
-        port = rng.randint(*span)
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-        return port
-    raise RuntimeError("no free UDP port outside the ephemeral range")
 
 
 def rss_kb(pid: int) -> int | None:

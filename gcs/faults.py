@@ -114,6 +114,27 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
+def free_udp_port(rng: random.Random | None = None) -> int:
+    """A free loopback UDP port outside the kernel's ephemeral range, so that a socket bound to
+    port 0 meanwhile (every swarm endpoint is one) can never take it before its user binds it."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            lo, hi = map(int, f.read().split())
+    except (OSError, ValueError):
+        lo, hi = 32768, 60999
+    span = (1024, lo - 1) if lo - 1024 >= 2000 else (max(hi + 1, 1024), 65535)
+    rng = rng or random.Random()
+    for _ in range(200):
+        port = rng.randint(*span)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            try:
+                sock.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        return port
+    raise RuntimeError("no free UDP port outside the ephemeral range")
+
+
 def parse_addr(text: str) -> tuple[str, int]:
     """``HOST:PORT`` (or ``PORT``) -> (host, port); host defaults to 127.0.0.1."""
     host, sep, port = text.rpartition(":")
