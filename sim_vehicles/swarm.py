@@ -568,14 +568,12 @@ class Swarm:
         self.requester = addr
         rid = m.request_id
         if self.last_batch is not None and rid == self.last_batch[0] and rid != 0:
-            self._resend(addr)
+            self._resend()
             return
         if rid != 0 and rid == self.last_request and m.op == OP_RESET and self.last_batch is not None:
             # real time: a repeated reset (its reply lost, or the GCS slow) after the clock ticked on:
             # the trial it started as it is now, never a second reset
-            plan, status = self.last_batch[1], self.last_batch[2]
-            self._send_plan(plan)
-            self._send_status((status[0], (rid, *status[1][1:])))
+            self._resend(rid)
             return
         if rid < self.last_request:
             self.counters.bump("stale clock request", f"request {rid} after {self.last_request}")
@@ -688,10 +686,12 @@ class Swarm:
         to = self.requester if status[1][0] and self.requester is not None else None
         self.send(self.clock, [status], to=to)
 
-    def _resend(self, addr) -> None:
+    def _resend(self, request_id: int | None = None) -> None:
+        """The last batch again; its status answering ``request_id`` when given (a repeated real-time reset)."""
         assert self.last_batch is not None
-        self._send_plan(self.last_batch[1])
-        self._send_status(self.last_batch[2])
+        _, plan, status = self.last_batch
+        self._send_plan(plan)
+        self._send_status(status if request_id is None else (status[0], (request_id, *status[1][1:])))
 
     def _status(self, request_id: int, state: int, n_msgs: int, addr) -> None:
         w = self.world
@@ -756,8 +756,7 @@ class Swarm:
                     if not self.cfg.lockstep and not w.alive and self.last_batch is not None:
                         # real time, the trial over: its last tick again once a second, so that a GCS
                         # that lost its status (a lossy link) still learns the outcome
-                        self._send_plan(self.last_batch[1])
-                        self._send_status(self.last_batch[2])
+                        self._resend()
         self.red.heartbeats(now, w)
         return nxt
 
