@@ -655,7 +655,9 @@ class MavlinkLink:
             return self.announced[self.trial_key]
         clock = self.vehicles.get(codec.CLOCK_SYSID)
         same = [i for i in self.announced.values() if clock is not None and i.address == clock.addr]
-        return same[-1] if same else (list(self.announced.values())[-1] if self.announced else None)
+        if same or self.trial_key is not None:  # never another swarm's announcement for the trial in play
+            return same[-1] if same else None
+        return list(self.announced.values())[-1] if self.announced else None
 
     def _change_error(self) -> TrialChanged:
         key = self._next[0] if self._next else None
@@ -932,6 +934,12 @@ class MavlinkLink:
             raise LinkError("no other trial on the link to take over")
         tick = self.wait_tick(after=self._adopt_after, timeout_s=timeout_s)  # a timeout: call again
         self._adopt_after = None
+        deadline = time.monotonic() + 2.5  # its announcement (once a second): the trial's scenario and seed
+        while self.trial_key not in self.announced and time.monotonic() < deadline:
+            self.pump(0.05)
+        info = self.announced.get(self.trial_key)
+        if info is not None:
+            self.scenario = info.scenario
         return tick
 
     def _enter(self, key: tuple[int, int], ticks: dict, keep) -> None:
