@@ -24,7 +24,7 @@ kernels: $(STAMP)
 	$(PY) -m estimator.kernels
 	$(PY) -m policies.kernels
 	$(PY) -m policies.update_kernel
-	$(PY) -m gcs.protocol.kernels
+	$(PY) -m sim_vehicles.protocol.kernels
 	$(PY) -m sim_vehicles.kernels
 
 demo: kernels

@@ -26,11 +26,12 @@ from estimator.config import TrackerConfig
 from estimator.scenario_run import record
 from estimator.tracker import Tracker
 from sim_vehicles.params import WorldParams
+from sim_vehicles.scenario import load_scenario, scenario_from_mapping
+from sim_vehicles.config import to_mapping
+from estimator.filters import FilterpyCV, KalmanCV
 
 
 def _workload(n_enemies: int, ticks: int, seed: int = 0):
-    from sim_vehicles.scenario import load_scenario, scenario_from_mapping
-    from sim_vehicles.config import to_mapping
 
     sc = to_mapping(load_scenario("overloaded"))
     sc["enemies"]["count"] = [n_enemies, n_enemies]
@@ -59,7 +60,6 @@ def _time(data, config: TrackerConfig, params, repeats: int) -> tuple[float, flo
 
 def _filter_only(n_tracks: int, ticks: int) -> tuple[float, float]:
     """CPU ms per tick of predict + update of ``n_tracks`` tracks: batched numpy vs filterpy loop."""
-    from estimator.filters import FilterpyCV, KalmanCV
 
     rng = np.random.default_rng(0)
     z0 = rng.uniform(0, 5000, (n_tracks, 2))

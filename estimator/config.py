@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
-from sim_vehicles.config import ConfigError, from_mapping, load_yaml
+from sim_vehicles.config import from_mapping, load_yaml
+from sim_vehicles.errors import ConfigError
 
 POS = {"range": (0.0, None)}
 PROB = {"range": (0.0, 1.0)}

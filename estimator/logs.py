@@ -1,4 +1,4 @@
-"""Reading and writing the detection and track logs of DESIGN section 5 (``cuas track``).
+"""Reading and writing the detection and track logs of docs/design.md, section 5 (``cuas track``).
 
 Input: one JSON object per line, one sensor scan each, in time order. A bad line (not JSON, a
 missing field, a wrong type, NaN or infinity, an unknown sensor kind, a payload out of 0..3,
@@ -22,8 +22,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from estimator.types import SENSOR_KINDS, Scan
-from sim_vehicles.config import UserError
+from sim_vehicles.scans import SENSOR_KINDS, Scan
+from sim_vehicles.errors import UserError
 
 
 class LogError(UserError):

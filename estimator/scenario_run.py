@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.types import Scan, ScanList
+from sim_vehicles.scans import Scan, ScanList
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.sensors import SENSOR_KINDS, Detections
 from sim_vehicles.world import AllyActions, World

@@ -39,7 +39,7 @@ from estimator.config import SensorNoise, TrackerConfig
 from estimator.filters import IMMCV, FilterpyCV, KalmanCV
 from estimator.gating import gate, rows
 from estimator.measurement import detection_cov
-from estimator.types import KIND_CODES, SENSOR_KINDS, Scan
+from sim_vehicles.scans import KIND_CODES, SENSOR_KINDS, Scan
 
 
 def i64(a: np.ndarray) -> np.ndarray:
@@ -96,7 +96,7 @@ class Tracks:
         return self.select(self.confirmed)
 
     def records(self, confirmed_only: bool = False) -> list[dict]:
-        """Track dicts in the output format of DESIGN section 5."""
+        """Track dicts in the output format of docs/design.md, section 5."""
         out = []
         for m in range(len(self)):
             if confirmed_only and not self.confirmed[m]:

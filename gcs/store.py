@@ -21,7 +21,6 @@ import json
 import os
 import sqlite3
 import time
-import zipfile
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -29,16 +28,15 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from sim_vehicles.config import UserError
+from policies.demonstrations import HUMAN_SOURCES, Samples, empty_samples, save_demonstrations
+from sim_vehicles.errors import UserError
 
 SOURCES = ("operator", "expert", "ai")
 # integer codes of policies.supervision.Source (NONE 0, AI 1, EXPERT 2, OPERATOR 3) -> tag;
 # a drone nobody commanded (NONE: it holds) is the system's own doing, so it counts as "ai"
 _SOURCE_BY_CODE = np.array(["ai", "ai", "expert", "operator"])
-HUMAN_SOURCES = ("operator", "expert")
 DB_NAME = "trials.sqlite"
 SCHEMA_VERSION = 1
-DEMO_FORMAT = "hitl-cuas-demonstrations/1"
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -123,37 +121,6 @@ class TrialInfo:
 
     def as_dict(self) -> dict:
         return asdict(self)
-
-
-@dataclass(frozen=True, kw_only=True)
-class Samples:
-    """A batch of samples, one row per (tick, drone); ``source`` holds the command's source."""
-
-    trial: np.ndarray  # (K,) int
-    tick: np.ndarray  # (K,) int
-    drone: np.ndarray  # (K,) int, the drone's index (sysid - 1)
-    obs: np.ndarray  # (K, D) float
-    action: np.ndarray  # (K, A) float
-    reward: np.ndarray  # (K,) float: the world's reward
-    next_obs: np.ndarray  # (K, D) float
-    done: np.ndarray  # (K,) bool
-    source: np.ndarray  # (K,) str: operator | expert | ai
-    reward_h: np.ndarray  # (K,) float: the human reward advice r_H (``reward D +1|-1``), 0 without
-
-    def __len__(self) -> int:
-        return int(self.tick.shape[0])
-
-    @property
-    def human(self) -> np.ndarray:
-        """(K,) bool: the samples whose command came from a human (operator or expert)."""
-        return np.isin(self.source, HUMAN_SOURCES)
-
-
-def _empty_samples(obs_dim: int = 0, act_dim: int = 0) -> Samples:
-    z = np.zeros(0, dtype=np.int64)
-    return Samples(trial=z, tick=z.copy(), drone=z.copy(), obs=np.zeros((0, obs_dim)),
-                   action=np.zeros((0, act_dim)), reward=np.zeros(0), next_obs=np.zeros((0, obs_dim)),
-                   done=np.zeros(0, dtype=bool), source=np.zeros(0, dtype="<U8"), reward_h=np.zeros(0))
 
 
 def _stack(blobs: Sequence[bytes], what: str) -> np.ndarray:
@@ -346,7 +313,7 @@ class TrialStore:
         if demonstrations_only:
             spans = self.demonstrations(trial_id)
             if not spans:
-                return _empty_samples()
+                return empty_samples()
             ors = []
             for s in spans:
                 if s["stop_tick"] is None:
@@ -360,7 +327,7 @@ class TrialStore:
             f"SELECT tick, drone, obs, action, reward, next_obs, done, source, reward_h FROM samples WHERE {where}"
             " ORDER BY tick, drone, rowid", params).fetchall()
         if not rows:
-            return _empty_samples()
+            return empty_samples()
         return Samples(
             trial=np.full(len(rows), int(trial_id), dtype=np.int64),
             tick=np.array([r[0] for r in rows], dtype=np.int64),
@@ -391,7 +358,7 @@ class TrialStore:
                 raise UserError(f"the selected trials have different observation/action sizes {sorted(dims)}")
             merged = Samples(**{k: np.concatenate([getattr(b, k) for b in batches]) for k in Samples.__dataclass_fields__})
         else:
-            merged = _empty_samples()
+            merged = empty_samples()
         save_demonstrations(out, merged)
         return len(merged)
 
@@ -514,33 +481,3 @@ class TrialRecorder:
                           (outcome, _now(), json.dumps(merged), self.trial_id))
         self._con.execute("PRAGMA wal_checkpoint(PASSIVE)")
         self.finished = True
-
-
-# -- the demonstration file -------------------------------------------------------------------
-
-
-def save_demonstrations(out: str | Path, samples: Samples) -> None:
-    """Write ``samples`` as an uncompressed ``.npz`` (see ``docs/gcs.md`` for the arrays)."""
-    out = Path(out)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with open(out, "wb") as f:  # a file object: numpy does not append ".npz" to the name
-            np.savez(f, format=np.array(DEMO_FORMAT), trial=samples.trial, tick=samples.tick, drone=samples.drone,
-                     obs=samples.obs, action=samples.action, reward=samples.reward, next_obs=samples.next_obs,
-                     done=samples.done, source=samples.source.astype("<U8"), reward_h=samples.reward_h)
-    except OSError as exc:
-        raise UserError(f"cannot write {out} ({exc.strerror})") from None
-
-
-def load_demonstrations(path: str | Path) -> Samples:
-    """Read a file written by ``cuas trials export --demonstrations``: human-buffer samples."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "format" not in z.files or str(z["format"]) != DEMO_FORMAT:
-                raise UserError(f"{path}: not a demonstration file ({DEMO_FORMAT})")
-            data = {k: z[k] for k in Samples.__dataclass_fields__ if k in z.files}
-            data.setdefault("reward_h", np.zeros(len(data["tick"])))
-            return Samples(**data)
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise UserError(f"{path}: cannot read demonstrations ({exc})") from None

@@ -38,8 +38,8 @@ import torch
 
 from policies import update_kernel
 from policies.learner import Buffer, Learner, TrainConfig, sample_batch, train
-from policies.rollout import make_link
-from sim_vehicles.config import UserError
+from policies.rollout import LinkFactory, inproc_link
+from sim_vehicles.errors import UserError
 
 
 BENCH_YAML = """
@@ -50,7 +50,7 @@ enemies: {count: [3, 3], spawn_distance_m: [1500.0, 2500.0], speed_m_s: [3.0, 6.
 """
 
 
-def _ticks_per_s(path: str, link_kind: str, observation: str, trials: int, repeats: int = 1,
+def _ticks_per_s(make_link: LinkFactory, path: str, link_kind: str, observation: str, trials: int, repeats: int = 1,
                  **knobs) -> tuple[float, float, list[float]]:
     """(ticks per wall second, ticks per CPU second of this process, every repeat's ticks per wall
     second) of a short training, on a link warmed up by a training of one trial first: the first
@@ -89,7 +89,8 @@ def _update_ms(n: int, compiled: bool = True) -> float:
         return (time.perf_counter() - t0) / n * 1e3
 
 
-def run(quick: bool = False) -> dict:
+def run(quick: bool = False, make_link: LinkFactory = inproc_link) -> dict:
+    """The figures; the MAVLink ones when ``make_link`` (the ground station's) builds that link."""
     torch.set_num_threads(1)
     trials = 2 if quick else 8
     tmp = Path(tempfile.mkdtemp(prefix="cuas", dir="/tmp"))  # short: the path travels in a clock message
@@ -98,18 +99,18 @@ def run(quick: bool = False) -> dict:
     try:
         out: dict = {"train_trials": trials, "update_ms": _update_ms(50 if quick else 500),
                      "update_ms_torch": _update_ms(50 if quick else 200, compiled=False)}
-        rate, cpu, runs = _ticks_per_s(path, "inproc", "tracks", trials, repeats=1 if quick else 3)
+        rate, cpu, runs = _ticks_per_s(make_link, path, "inproc", "tracks", trials, repeats=1 if quick else 3)
         out["train_ticks_per_s_inproc"], out["train_ticks_per_cpu_s_inproc"] = rate, cpu
         out["train_ticks_per_s_inproc_min"], out["train_ticks_per_s_inproc_max"] = min(runs), max(runs)
         out["train_ticks_per_s_inproc_truth"], out["train_ticks_per_cpu_s_inproc_truth"], _ = _ticks_per_s(
-            path, "inproc", "truth", trials)
-        out["train_ticks_per_s_inproc_16x512"], _, _ = _ticks_per_s(path, "inproc", "tracks", trials, train_every=16,
+            make_link, path, "inproc", "truth", trials)
+        out["train_ticks_per_s_inproc_16x512"], _, _ = _ticks_per_s(make_link, path, "inproc", "tracks", trials, train_every=16,
                                                                     batch_size=512)
-        out["train_ticks_per_s_inproc_no_updates"], _, _ = _ticks_per_s(path, "inproc", "tracks", trials,
+        out["train_ticks_per_s_inproc_no_updates"], _, _ = _ticks_per_s(make_link, path, "inproc", "tracks", trials,
                                                                         learning_starts=10**12)
         try:
             out["train_ticks_per_s_mavlink"], out["train_ticks_per_cpu_s_mavlink_gcs"], _ = _ticks_per_s(
-                path, "mavlink", "tracks", trials)
+                make_link, path, "mavlink", "tracks", trials)
             out["mavlink_over_inproc"] = out["train_ticks_per_s_mavlink"] / out["train_ticks_per_s_inproc"]
         except UserError as exc:
             out["train_ticks_per_s_mavlink"] = float("nan")

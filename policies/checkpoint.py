@@ -17,7 +17,7 @@ import torch
 
 from policies.drone import Actor, obs_dim
 from policies.files import replace_atomically
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
 
 FORMAT = "hitl-cuas/drone-layer/1"
 

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from policies.experts import ActorPolicy, Heuristic, load_expert
 from policies import checkpoint
-from policies.rollout import EpisodeResult, Observer, make_link, run_episode, summarize
+from policies.rollout import EpisodeResult, LinkFactory, Observer, inproc_link, run_episode, summarize
 from policies.stack import DecisionStack
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import Scenario, load_scenario
 
 
@@ -43,8 +43,10 @@ def evaluate(
     observation: str = "tracks",
     link_obj=None,
     on_episode=None,
+    make_link: LinkFactory = inproc_link,
 ) -> dict:
-    """Play ``episodes`` trials; returns the figures of ``cuas eval --json`` (plus ``outcomes``)."""
+    """Play ``episodes`` trials; returns the figures of ``cuas eval --json`` (plus ``outcomes``).
+    The trials run on ``link_obj``, or on a link that ``make_link`` builds for ``link``."""
     if episodes < 1:
         raise UserError(f"--episodes {episodes}: at least 1")
     if tactic not in ("closest", "threat"):

@@ -34,7 +34,10 @@ from typing import Any, Callable, TextIO
 import numpy as np
 
 from policies.files import replace_atomically
-from sim_vehicles.config import UserError, to_mapping
+from sim_vehicles.config import to_mapping
+from sim_vehicles.errors import UserError
+from sim_vehicles.scenario import load_scenario
+from policies.learner import TrainConfig
 
 # -- profiles ----------------------------------------------------------------------------------
 
@@ -128,7 +131,6 @@ def get_profile(name: str) -> Profile:
 
 def test_scenario(name: str):
     """The test configuration ``name`` as a ``Scenario``."""
-    from sim_vehicles.scenario import load_scenario
 
     sc = load_scenario(TRAIN_SCENARIO)
     mods = TEST_CONFIGS[name]
@@ -149,7 +151,6 @@ def run_name(a: float, r: int) -> str:
 
 def plan(profile: Profile, out: Path) -> list[dict]:
     """Every job of the sweep, with its dependencies (keys) and an estimated cost (core-seconds)."""
-    from policies.learner import TrainConfig
 
     out = out.resolve()
     jobs: list[dict] = []
@@ -618,7 +619,7 @@ def claims(profile: Profile, f: dict) -> dict:
                 "success_hitl": hitl and hitl["success_rate"], "episodes": hitl and hitl["episodes"],
                 "not_defeated_ai": ai and ai.get("not_defeated_rate"), "not_defeated_hitl": hitl and hitl.get("not_defeated_rate"),
                 "success_operator_with_heuristic": (f["attacks"].get("decoy-hitl-heuristic") or {}).get("success_rate"),
-                "operator": "gcs/scripts/decoy-operator.cuas applied in-process to the policies' Supervisor (policies/script_operator.py)",
+                "operator": "policies/scripts/decoy-operator.cuas applied in-process to the policies' Supervisor (policies/script_operator.py)",
                 "holds": bool(ai["success_rate"] < 0.5 and hitl["success_rate"] >= 0.5) if (ai and hitl) else None,
                 "holds_area_protected": bool(ai["not_defeated_rate"] < 0.5 and hitl["not_defeated_rate"] >= 0.5)
                 if (ai and hitl and "not_defeated_rate" in ai and "not_defeated_rate" in hitl) else None}

@@ -21,7 +21,7 @@ import torch
 
 from policies import checkpoint, kernels
 from policies.drone import flatten, layer_sizes, observe
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
 
 
 class Expert(Protocol):

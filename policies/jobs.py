@@ -31,7 +31,14 @@ from pathlib import Path
 from typing import Any
 
 from policies.files import replace_atomically
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
+from sim_vehicles.scenario import load_scenario, scenario_from_mapping
+from policies.learner import config_from, train
+from policies.evaluate import eval_seed, evaluate, load_drone_policy
+from policies.rollout import EpisodeResult, Observer, summarize
+from policies.script_operator import ScriptOperator
+from policies.stack import DecisionStack
+from sim_vehicles.inproc import InprocLink
 
 Job = dict[str, Any]
 
@@ -39,7 +46,6 @@ Job = dict[str, Any]
 # -- running one job ---------------------------------------------------------------------------
 
 def _scenario(spec):
-    from sim_vehicles.scenario import load_scenario, scenario_from_mapping
 
     return load_scenario(spec) if isinstance(spec, str) else scenario_from_mapping(spec, "job scenario")
 
@@ -47,7 +53,6 @@ def _scenario(spec):
 def _train(job: Job) -> dict:
     import json
 
-    from policies.learner import config_from, train
 
     run_dir = Path(job["run_dir"])
     if (run_dir / "last.pt").exists():
@@ -78,7 +83,6 @@ def sum_wall(rows: list[dict]) -> float:
 
 
 def _eval(job: Job) -> dict:
-    from policies.evaluate import evaluate
 
     res = evaluate(scenario=_scenario(job["scenario"]), tactic=job["tactic"], policy=job["policy"],
                    episodes=int(job["episodes"]), seed=int(job["seed"]), link="inproc")
@@ -88,15 +92,12 @@ def _eval(job: Job) -> dict:
 def _episodes(job: Job) -> dict:
     import numpy as np
 
-    from policies.evaluate import eval_seed, load_drone_policy
-    from policies.rollout import Observer, make_link, summarize
-    from policies.script_operator import ScriptOperator
-    from policies.stack import DecisionStack
+    # deferred: matplotlib only when a plot is drawn
     from sim_vehicles.plot import Trajectory, plot_trajectory
 
     sc = _scenario(job["scenario"])
     ai, obs_velocity = load_drone_policy(job["policy"], sc)
-    link = make_link("inproc", sc)
+    link = InprocLink(sc)
     operator = ScriptOperator(job["script"], sc.params) if job.get("script") else None
     results, first = [], None
     try:
@@ -139,7 +140,6 @@ def shrink_png(path: Path, limit_bytes: int = 250_000) -> None:
 
 def _play(link, stack, observer, seed: int, operator, traj):
     """One trial, the operator script (if any) applied to the supervision layer before each decision."""
-    from policies.rollout import EpisodeResult
 
     tick = link.reset(seed)
     stack.reset()

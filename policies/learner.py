@@ -49,11 +49,13 @@ from torch.optim.optimizer import _get_scalar_dtype
 from policies import checkpoint, kernels, update_kernel
 from policies.drone import ACT_DIM, Actor, Critic, flatten, layer_sizes, obs_dim
 from policies.experts import ActorPolicy, load_expert
-from policies.rollout import Observer, make_link
+from policies.rollout import LinkFactory, Observer, inproc_link
 from policies.samples import transitions
 from policies.stack import DecisionStack
-from sim_vehicles.config import ConfigError, UserError, from_mapping, to_mapping
+from sim_vehicles.config import from_mapping, to_mapping
+from sim_vehicles.errors import ConfigError, UserError
 from sim_vehicles.scenario import load_scenario
+from policies.demonstrations import load_demonstrations
 
 PROB = {"range": (0.0, 1.0)}
 POS = {"range": (0.0, None)}
@@ -524,7 +526,6 @@ def prepare(cfg: TrainConfig):
     expert = load_expert(cfg.expert, scenario.params.v_sr_max_m_s, scenario.params.dt_s)
     demos = None
     if cfg.demonstrations:
-        from gcs.store import load_demonstrations
 
         demos = load_demonstrations(cfg.demonstrations)
         if len(demos) and demos.obs.shape[1] != obs_dim(cfg.obs_velocity):
@@ -575,8 +576,9 @@ class _Progress:
 # -- the loop ----------------------------------------------------------------------------------
 
 def train(cfg: TrainConfig, out: str | Path | None, *, resume: bool = False, progress: bool = False,
-          link=None) -> dict[str, Any]:
-    """Run (or resume) a training; returns a summary. ``out=None`` writes nothing (tests, bench)."""
+          link=None, make_link: LinkFactory = inproc_link) -> dict[str, Any]:
+    """Run (or resume) a training; returns a summary. ``out=None`` writes nothing (tests, bench).
+    The trials run on ``link``, or on a link that ``make_link`` builds for ``cfg.link``."""
     out_dir = Path(out) if out is not None else None
     ckpt = None
     if resume:

@@ -1,7 +1,7 @@
-"""An operator script (``gcs/scripts/*.cuas``) applied in-process to the supervision layer.
+"""An operator script (``policies/scripts/*.cuas``) applied in-process to the supervision layer.
 
 The live ground station applies console commands to its ``Supervisor``; until that application
-exists, the experiments drive the very same script machinery (``gcs.console.ScriptSource``,
+exists, the experiments drive the very same script machinery (``policies.orders.ScriptSource``,
 ``resolve_track``) and the policies' ``Supervisor`` from here, tick by tick, in-process:
 
 - ``assign D TRACK``: the drone pursues that track (the designation is kept and resolved again
@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from gcs import console as C
+from policies import orders as O
 from policies.supervision import Supervisor
 from policies.tracks import TrackArrays
 from sim_vehicles.params import WorldParams
@@ -36,8 +36,8 @@ class ScriptOperator:
         self.reset()
 
     def reset(self) -> None:
-        self.source = C.ScriptSource.load(self.script_name)
-        self.designation: dict[int, C.TrackRef] = {}
+        self.source = O.ScriptSource.load(self.script_name)
+        self.designation: dict[int, O.TrackRef] = {}
         self.assigned: dict[int, int] = {}
         self.goto: dict[int, tuple[float, float]] = {}
         self.hold: set[int] = set()
@@ -59,24 +59,24 @@ class ScriptOperator:
             if d is None or d >= n:
                 continue
             self.commands += 1
-            if isinstance(cmd, C.Assign):
+            if isinstance(cmd, O.Assign):
                 self.designation[d] = cmd.target
                 self.assigned.pop(d, None)
                 self._drop_motion(d, sup)
-            elif isinstance(cmd, C.Unassign):
+            elif isinstance(cmd, O.Unassign):
                 self.designation.pop(d, None)
                 self.assigned.pop(d, None)
                 sup.release(d, "assignment")
-            elif isinstance(cmd, C.Takeover):
+            elif isinstance(cmd, O.Takeover):
                 self._drop_motion(d, sup)
                 self.hold.add(d)
-            elif isinstance(cmd, C.Goto):
+            elif isinstance(cmd, O.Goto):
                 self._drop_motion(d, sup)
                 self.goto[d] = (cmd.x_m, cmd.y_m)
-            elif isinstance(cmd, C.Vel):
+            elif isinstance(cmd, O.Vel):
                 self._drop_motion(d, sup)
                 self.vel[d] = (cmd.speed_ratio, cmd.angle_rad)
-            elif isinstance(cmd, C.Release):
+            elif isinstance(cmd, O.Release):
                 self.designation.pop(d, None)
                 self.assigned.pop(d, None)
                 self._drop_motion(d, sup)
@@ -85,7 +85,7 @@ class ScriptOperator:
         for d, ref in self.designation.items():
             tid = self.assigned.get(d)
             if tid is None or not (tracks.ids == tid).any():
-                tid = C.resolve_track(ref, tracks.ids, tracks.pos_m, center_m=self.params.p_ra_m)
+                tid = O.resolve_track(ref, tracks.ids, tracks.pos_m, center_m=self.params.p_ra_m)
                 if tid is None:
                     self.assigned.pop(d, None)
                     sup.release(d, "assignment")

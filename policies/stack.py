@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.link.base import TickData
+from sim_vehicles.ticks import TickData
 from policies import kernels
 from policies.drone import DroneRules, RuleParams
 from policies.supervision import Source, Supervisor

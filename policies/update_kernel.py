@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 from numba import njit
+from policies.drone import ACT_DIM
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -282,7 +283,6 @@ def blas_threads(n: int):
 
 def compile_all() -> None:
     """Compile (or load from the cache) ``update`` for the learner's array types."""
-    from policies.drone import ACT_DIM
 
     rng = np.random.default_rng(0)
     a_sizes = np.array([5, 4, 3], dtype=np.int64)

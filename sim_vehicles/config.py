@@ -18,15 +18,9 @@ from typing import Any, Mapping, TypeVar
 
 import yaml
 
+from sim_vehicles.errors import ConfigError
+
 T = TypeVar("T")
-
-
-class UserError(Exception):
-    """An error caused by the user's input: printed as one line, exit code 2, no traceback."""
-
-
-class ConfigError(UserError, ValueError):
-    """A configuration value is wrong; the message names the file and the key."""
 
 
 def _type_name(tp: Any) -> str:

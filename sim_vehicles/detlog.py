@@ -1,4 +1,4 @@
-"""Detection logs of a simulated trial: what a replay of the estimator needs (DESIGN section 5).
+"""Detection logs of a simulated trial: what a replay of the estimator needs (docs/design.md, section 5).
 
 ``DetectionLogWriter(path)`` writes, at every ``write_tick(world)``:
 
@@ -21,7 +21,7 @@ import json
 from pathlib import Path
 from typing import TextIO
 
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
 
 
 def sibling(path: str | Path, kind: str) -> Path:

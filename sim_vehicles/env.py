@@ -118,6 +118,7 @@ class InterceptEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array" or self.world is None:
             return None
+        # deferred: matplotlib only when a plot is drawn
         from sim_vehicles.plot import render_frame
 
         return render_frame(self.world)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from sim_vehicles.config import ConfigError
+from sim_vehicles.errors import ConfigError
 
 POS = {"range": (0.0, None)}
 PROB = {"range": (0.0, 1.0)}

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 
 MAX_DATAGRAM = 1400
 

@@ -13,7 +13,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
-from sim_vehicles.config import ConfigError, from_mapping, load_yaml
+from sim_vehicles.config import from_mapping, load_yaml
+from sim_vehicles.errors import ConfigError
 from sim_vehicles.params import WorldParams
 
 PROB = {"range": (0.0, 1.0)}

@@ -105,7 +105,7 @@ class Detections:
         return np.searchsorted(self.det_sensor, np.arange(len(self.sensors) + 1))
 
     def scans(self) -> Iterator[dict]:
-        """The active sensors' scans in the JSON-lines form of DESIGN section 5."""
+        """The active sensors' scans in the JSON-lines form of docs/design.md, section 5."""
         bounds = self.scan_bounds()
         for s in np.flatnonzero(self.sensor_active):
             lo, hi = bounds[s], bounds[s + 1]
@@ -169,6 +169,7 @@ def kernels():
     """``sim_vehicles.kernels``, the world's compiled loops (numba: imported on first use)."""
     global _KERNELS
     if _KERNELS is None:
+        # deferred: numba and the compiled kernels load on first use
         from sim_vehicles import kernels as k
 
         _KERNELS = k

@@ -1,6 +1,6 @@
 """The SITL swarm (``cuas swarm``): one world, one MAVLink 2 endpoint per vehicle over UDP.
 
-Endpoints, each its own socket on loopback (DESIGN section 3):
+Endpoints, each its own socket on loopback (docs/design.md, section 3):
 
 - ally ``i``: sysid ``i + 1``, component 1, an ArduCopter-like autopilot (``vehicles``);
 - ground radar ``g``: sysid ``201 + g``, component 158 (peripheral), ``MAV_AUTOPILOT_INVALID``;
@@ -30,7 +30,6 @@ import secrets
 import select
 import selectors
 import socket
-import struct
 import sys
 import time
 from dataclasses import dataclass
@@ -38,14 +37,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gcs.protocol import codec
-from gcs.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
+from sim_vehicles.protocol import codec
+from sim_vehicles.protocol.tlog import TlogWriter
+from sim_vehicles.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import Scenario, load_scenario, scenario_text
 from sim_vehicles.vehicles import (
     GLOBAL_POSITION_INT, HEARTBEAT, SYS_STATUS, AllyAutopilots, Counters, kernels, wire_args,
 )
 from sim_vehicles.world import World
+from sim_vehicles.detlog import DetectionLogWriter
 
 MAX_DATAGRAM = 1400
 RAW_IDS = (84, 54003, 54004, 54005)  # the per-tick commands: parsed to wire tuples, no message objects
@@ -139,21 +140,6 @@ class Endpoint:
         self.peers: dict[tuple, float] = {}
         self.kind = kind
         self.index = index
-
-
-class TlogWriter:
-    """A ``.tlog``: each packet preceded by its time as a big-endian uint64 of microseconds."""
-
-    def __init__(self, path: str) -> None:
-        self.f = open(path, "wb")
-        self.stamp = struct.Struct(">Q")
-
-    def write(self, packet: bytes) -> None:
-        self.f.write(self.stamp.pack(int(time.time() * 1e6)))
-        self.f.write(packet)
-
-    def close(self) -> None:
-        self.f.close()
 
 
 class Swarm:
@@ -383,8 +369,7 @@ class Swarm:
     def _record_in(self, data: bytes) -> None:
         """A received datagram's packets into the tlog (when one is written)."""
         if self.tlog is not None:
-            for pkt in codec.split_packets(data):
-                self.tlog.write(pkt)
+            self.tlog.write(data)
 
     def _datagram(self, ep: Endpoint, data: bytes, addr) -> None:
         if self.tlog is not None:
@@ -835,8 +820,7 @@ def _seed(seed: int | None) -> int:
 
 
 def _open_detlog(path: str):
-    """The detection log (DESIGN section 5) with its ally-telemetry and truth siblings."""
-    from sim_vehicles.detlog import DetectionLogWriter
+    """The detection log (docs/design.md, section 5) with its ally-telemetry and truth siblings."""
 
     return DetectionLogWriter(path)
 

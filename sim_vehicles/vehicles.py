@@ -1,4 +1,4 @@
-"""The ally drones as autopilots, and the ground radars as sensor endpoints (DESIGN section 3).
+"""The ally drones as autopilots, and the ground radars as sensor endpoints (docs/design.md, section 3).
 
 ``AllyAutopilots`` holds the autopilot side of every ally as arrays (mode, armed, last setpoint,
 failsafe state, parameters) and answers the MAVLink a ground station sends: HEARTBEAT, PARAM_*,
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from sim_vehicles.sensors import kernels
 from sim_vehicles.world import AllyActions, World
 

@@ -18,13 +18,13 @@ import tempfile
 import time
 
 import numpy as np
+from gcs.app.station import Station, StationConfig
+from gcs.link.launch import SwarmProcess, wait_for_swarm
+from gcs.link.mavlink import MavlinkLink
+from sim_vehicles.scenario import load_scenario
 
 
 def _session(scenario_name: str, *, speedup: float | None, tactic: str, max_ticks: int | None, seed: int = 0):
-    from gcs.app.station import Station, StationConfig
-    from gcs.cli.run import SwarmProcess, wait_for_swarm
-    from gcs.link.mavlink import MavlinkLink
-    from sim_vehicles.scenario import load_scenario
 
     scenario = load_scenario(scenario_name)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # an ADSB client that never reads

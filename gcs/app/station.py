@@ -5,7 +5,7 @@ Each tick ``Station``:
 1. takes the link's ``TickData`` (ally telemetry, sensor scans, trial status; never truth) and
    runs the estimator's ``Tracker`` on the scans;
 2. drains the operator's command sources (``--console``, piped stdin, ``--script``) and applies
-   them through the supervision layer (``gcs.console.StandingOrders`` -> ``Supervisor``): an
+   them through the supervision layer (``policies.orders.StandingOrders`` -> ``Supervisor``): an
    operator command outranks the expert and the AI for that drone until released, and every one
    is recorded as an intervention;
 3. takes drones whose link is lost (no heartbeat for 3 s) out of the assignment; an operator's
@@ -44,7 +44,6 @@ import gc
 import math
 import os
 import socket
-import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -54,68 +53,30 @@ from typing import Sequence, TextIO
 
 import numpy as np
 
+from policies import orders as O
 from gcs import console as C
-from gcs.link.base import Link, LinkError, TickData, TrialChanged
-from gcs.protocol import codec
+from sim_vehicles.ticks import Link, TickData
+from sim_vehicles.errors import LinkError, TrialChanged
+from sim_vehicles.protocol import codec
+from sim_vehicles.protocol.tlog import TlogWriter
 from policies.drone import observe
 from policies.stack import Decision, DecisionStack
 from policies.supervision import Source
 from policies.tracks import TrackArrays, from_tracker
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.world import AllyActions
+from policies.evaluate import load_drone_policy
+from policies.rollout import make_tracker
+from gcs.store import TrialStore
 
 SETPOINT_MSGID = 84  # SET_POSITION_TARGET_LOCAL_NED
 WAIT_SLICE_S = 0.5  # real time: how long to wait for a tick before looking at the links again
 SOURCE_NAMES = {int(s): s.name.lower() for s in Source}
-QUERIES = (C.Status, C.Tracks, C.Help)  # commands that change nothing: answered, not recorded
+QUERIES = (O.Status, O.Tracks, O.Help)  # commands that change nothing: answered, not recorded
 
 
 # -- the blue link's tlog and the latency probe ---------------------------------------------
-
-
-def split_packets(data: bytes) -> list[bytes]:
-    """The MAVLink packets of one datagram (v1 and v2 framing); an unframed rest stays whole."""
-    out = []
-    o, n = 0, len(data)
-    while o < n:
-        magic = data[o]
-        if magic == 0xFD and o + 3 <= n:
-            size = 12 + data[o + 1] + (13 if data[o + 2] & 1 else 0)
-        elif magic == 0xFE and o + 2 <= n:
-            size = 8 + data[o + 1]
-        else:
-            out.append(data[o:])
-            break
-        out.append(data[o : o + size])
-        o += size
-    return out
-
-
-class TlogWriter:
-    """A ``.tlog``: each packet preceded by its Unix time as a big-endian uint64 of microseconds."""
-
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.f = open(self.path, "wb", buffering=1 << 16)
-        self.packets = 0
-
-    def write(self, data: bytes) -> None:
-        stamp = struct.pack(">Q", int(time.time() * 1e6))
-        for p in split_packets(data):
-            self.f.write(stamp)
-            self.f.write(p)
-            self.packets += 1
-
-    def flush(self) -> None:
-        self.f.flush()
-
-    def close(self) -> None:
-        try:
-            self.f.close()
-        except OSError:
-            pass
 
 
 class TlogTap:
@@ -262,6 +223,7 @@ class Picture:
         self.track_pos.append(tracks.pos_m)
 
     def plot(self, params, path: str | Path, title: str) -> Path | None:
+        # deferred: matplotlib only when a plot is drawn
         from sim_vehicles.plot import Trajectory, plot_trajectory
 
         if not self.allies:
@@ -429,9 +391,6 @@ class Station:
         status_out: TextIO | None = None,
         store=None,
     ) -> None:
-        from estimator.tracker import Tracker
-        from policies.evaluate import load_drone_policy
-        from policies.rollout import make_tracker
 
         if config.tactic not in ("closest", "threat"):
             raise UserError(f"--tactic {config.tactic!r}: not one of closest, threat")
@@ -449,7 +408,7 @@ class Station:
             raise UserError(f"--policy {config.policy}: cannot load the checkpoint ({exc})") from None
         self._ai = ai
         self._build = lambda sc: (DecisionStack(sc.params, ai, tactic=config.tactic, obs_velocity=self.obs_velocity),
-                                  lambda: make_tracker(Tracker, sc))
+                                  lambda: make_tracker(sc))
         self.stack, self._make_tracker = self._build(scenario)
         self.sources = sources if sources is not None else C.Sources([])
         self.viewer = viewer
@@ -460,7 +419,6 @@ class Station:
         self.taps = tap_link(link)
         self.store = store
         if self.store is None and config.record is not None:
-            from gcs.store import TrialStore
 
             self.store = TrialStore(config.record)
         self.quit = False
@@ -626,7 +584,7 @@ class Station:
         n = len(tick.allies)
         self.n = n
         for src in getattr(self.sources, "sources", []):  # a script plays again from its first line each trial
-            if isinstance(src, C.ScriptSource):
+            if isinstance(src, O.ScriptSource):
                 rewind = getattr(src, "rewind", None)
                 if rewind is not None:
                     rewind()
@@ -635,7 +593,7 @@ class Station:
         self.sources.set_drones(n)
         self.stack.reset()
         self.tracker = self._make_tracker()
-        self.orders = C.StandingOrders(n)
+        self.orders = O.StandingOrders(n)
         self.fire = np.zeros((n, 4), dtype=bool)  # one-shot operator fire orders (emp, jam, spoof, hack)
         self.reward_h = np.zeros(n)
         self.prev: tuple[TickData, Decision, np.ndarray] | None = None
@@ -694,7 +652,7 @@ class Station:
         actions, dec = self.stack.act(tick, tracks)
         if self.fire.any():
             ok = a.functional & a.link_up
-            for j, name in enumerate(C.EFFECTORS):
+            for j, name in enumerate(O.EFFECTORS):
                 getattr(actions, name)[:] |= self.fire[:, j] & ok
             dec.fired |= self.fire.any(axis=1) & ok
             self.fire[:] = False
@@ -757,45 +715,45 @@ class Station:
         for cmd in cmds:
             try:
                 self._apply(cmd, tick)
-            except (C.CommandError, UserError, ValueError, IndexError) as exc:
+            except (O.CommandError, UserError, ValueError, IndexError) as exc:
                 self.line.say(f"? {exc}")
 
-    def _apply(self, cmd: C.Command, tick: TickData) -> None:
+    def _apply(self, cmd: O.Command, tick: TickData) -> None:
         k = int(tick.status.tick)
         a = tick.allies
         i = cmd.index
         if i is not None and not 0 <= i < self.n:
-            raise C.CommandError(f"no drone {cmd.drone} (drones are 1..{self.n}); {C.USAGE[cmd.kind]}")
-        if isinstance(cmd, C.Status):
+            raise O.CommandError(f"no drone {cmd.drone} (drones are 1..{self.n}); {O.USAGE[cmd.kind]}")
+        if isinstance(cmd, O.Status):
             self._say(self._status_text(tick))
             return
-        if isinstance(cmd, C.Tracks):
+        if isinstance(cmd, O.Tracks):
             t = self.tracks
             self._say(C.format_tracks(t.ids, t.pos_m, vel_m_s=t.vel_m_s, payload=t.payload, center_m=self.params.p_ra_m))
             return
-        if isinstance(cmd, C.Help):
-            self._say(C.help_text(cmd.topic))
+        if isinstance(cmd, O.Help):
+            self._say(O.help_text(cmd.topic))
             return
         if self.orders.apply(cmd, a.pos_m):
             pass
-        elif isinstance(cmd, C.Fire):
-            self.fire[i, C.EFFECTORS.index(cmd.effector)] = True
-        elif isinstance(cmd, C.Reward):
+        elif isinstance(cmd, O.Fire):
+            self.fire[i, O.EFFECTORS.index(cmd.effector)] = True
+        elif isinstance(cmd, O.Reward):
             self.reward_h[i] = float(cmd.value)
-        elif isinstance(cmd, C.Pause):
+        elif isinstance(cmd, O.Pause):
             self.paused = True
             self.line.say("paused" + (" (real time: the drones hold still until resume)" if self.realtime else ""))
-        elif isinstance(cmd, C.Resume):
+        elif isinstance(cmd, O.Resume):
             self.paused = False
             self.line.say("resumed")
-        elif isinstance(cmd, C.Demo):
+        elif isinstance(cmd, O.Demo):
             if self.rec is not None:
                 ok = self.rec.demo_start(k) if cmd.action == "start" else self.rec.demo_stop(k)
                 if not ok:
                     self._say(f"demo {cmd.action}: " + ("already recording" if cmd.action == "start" else "not recording"))
             else:
                 self._say("demo: nothing is recorded (--no-record)")
-        elif isinstance(cmd, C.Quit):
+        elif isinstance(cmd, O.Quit):
             self.quit = True
         self.interventions += 1
         if self.rec is not None:
@@ -845,7 +803,7 @@ class Station:
                     msg += f"; its target ({o.designation[i]}) goes to D{j + 1}"
                     self.reassigned += 1
                 o.designation[i] = None
-                o.locked[i] = C.NO_TRACK
+                o.locked[i] = O.NO_TRACK
             self.lost_links.append(note)
             self.line.say(msg)
         for i in back.tolist():
@@ -949,6 +907,7 @@ class Station:
     def _view(self, tick: TickData, dec: Decision | None) -> None:
         if self.viewer is None:
             return
+        # deferred: meshcat only with --viz
         from gcs.viewer import Scene
 
         a = tick.allies

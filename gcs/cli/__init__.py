@@ -18,7 +18,7 @@ import os
 import sys
 from typing import Sequence
 
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
 
 # name -> one-line help. Each has a module gcs/cli/<module>.py
 SUBCOMMANDS: dict[str, str] = {

@@ -10,7 +10,8 @@ import argparse
 import importlib
 import platform
 
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
+from gcs.cli import emit_json
 
 BENCHES = {
     "world": "sim_vehicles.bench",
@@ -46,11 +47,16 @@ def run(args: argparse.Namespace) -> int:
         mod = importlib.import_module(BENCHES[args.name])
     except ModuleNotFoundError as exc:
         raise UserError(f"benchmark {args.name!r} is not available in this build ({exc.name})") from None
-    figures = dict(mod.run(quick=args.quick))
+    if args.name == "train":  # the training's figures over both links: the ground station builds them
+        # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+        from gcs.link.launch import make_link
+
+        figures = dict(mod.run(quick=args.quick, make_link=make_link))
+    else:
+        figures = dict(mod.run(quick=args.quick))
     figures.setdefault("machine", f"{platform.machine()} {platform.processor() or ''}".strip())
     figures.update(calibration())
     if args.json:
-        from gcs.cli import emit_json
 
         emit_json(figures)
     else:

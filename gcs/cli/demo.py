@@ -16,12 +16,15 @@ import sys
 from pathlib import Path
 
 from gcs.cli import seed_type
+from gcs.cli.run import EPILOG
+from gcs.cli.signals import Terminated, sigterm_as_interrupt
+from gcs.cli import build_parser, emit_json
+from gcs.cli.run import run_with_swarm
 
 WAYS = (("AI alone", []), ("operator in the loop", ["--script", "decoy-operator"]))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from gcs.cli.run import EPILOG
 
     p.epilog = EPILOG
     p.add_argument("--out", default="demo-out", help="directory for the trial store, plots and tlogs (default demo-out/)")
@@ -37,7 +40,6 @@ def _table(rows: list[tuple[str, str, str]]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.cli.run import Terminated, sigterm_as_interrupt
 
     try:
         with sigterm_as_interrupt():
@@ -48,8 +50,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gcs.cli import build_parser, emit_json
-    from gcs.cli.run import run_with_swarm
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

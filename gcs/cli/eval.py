@@ -6,6 +6,8 @@ import argparse
 import sys
 
 from gcs.cli import seed_type
+from gcs.cli import emit_json
+from policies.orders import plural
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,6 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    from gcs.link.launch import make_link
     from policies.evaluate import evaluate
 
     torch.set_num_threads(1)
@@ -43,17 +47,16 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         res = evaluate(scenario=args.scenario, tactic=args.tactic, policy=args.policy, episodes=args.episodes,
-                       seed=args.seed, link=args.link, observation=args.observation, on_episode=on_episode)
+                       seed=args.seed, link=args.link, observation=args.observation, on_episode=on_episode,
+                       make_link=make_link)
     finally:
         if bar is not None:
             bar.close()
     outcomes = res.pop("outcomes")
     if args.json:
-        from gcs.cli import emit_json
 
         emit_json(res)
     else:
-        from gcs.console import plural
 
         print(f"{args.tactic} + {args.policy} on {args.scenario}: success {res['success_rate']:.1%} "
               f"(std {res['success_std']:.3f}) over {plural(res['episodes'], 'episode')}; "

@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from gcs.cli import emit_json
+from sim_vehicles.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from policies.experiment import PROFILES
 
     p.add_argument("--profile", choices=list(PROFILES), default="quick", help="scale of the sweep (default quick)")
@@ -27,9 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from policies.experiment import get_profile, run_sweep
     from policies.jobs import make_executor
-    from sim_vehicles.config import UserError
 
     profile = get_profile(args.profile)
     if args.workers < 0:
@@ -37,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     if args.ray is not None and not args.ray.strip():
         raise UserError("--ray: an address (host:port, auto) or local")
     if args.report_only:
+        # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
         from policies.experiment import report
 
         figures = report(profile, args.out)
@@ -44,7 +48,6 @@ def run(args: argparse.Namespace) -> int:
         figures = run_sweep(profile, args.out, lambda: make_executor(args.workers, args.ray), resume=args.resume,
                             stream=None if args.quiet else sys.stderr)
     if args.json:
-        from gcs.cli import emit_json
 
         emit_json({"out": args.out, "profile": profile.name, "scale": figures["scale"], "complete": figures["complete"],
                    "claims": {k: {kk: vv for kk, vv in v.items() if kk not in ("claim", "criterion")}

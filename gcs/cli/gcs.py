@@ -18,8 +18,12 @@ from pathlib import Path
 
 from gcs.cli import seed_type
 from gcs.cli.swarm import host_port
-from gcs.console import plural
-from sim_vehicles.config import UserError
+from policies.orders import plural
+from sim_vehicles.errors import UserError
+from gcs.cli.signals import Terminated, sigterm_as_interrupt
+from gcs.cli import emit_json
+from policies.orders import ScriptSource
+from sim_vehicles.errors import LinkError
 
 
 def add_station_arguments(p: argparse.ArgumentParser, *, from_link: bool = False) -> None:
@@ -86,7 +90,6 @@ def check_args(args: argparse.Namespace) -> None:
     if args.policy not in ("heuristic", "pretrained") and not Path(args.policy).is_file():
         raise UserError(f"--policy {args.policy}: no such checkpoint file (or use heuristic, pretrained)")
     if args.script is not None:
-        from gcs.console import ScriptSource
 
         ScriptSource.load(args.script)  # a bad script fails here, naming FILE:LINE
 
@@ -94,7 +97,8 @@ def check_args(args: argparse.Namespace) -> None:
 def signing_key(args: argparse.Namespace) -> bytes | None:
     if not args.signing_key:
         return None
-    from gcs.protocol import codec
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    from sim_vehicles.protocol import codec
 
     try:
         return codec.load_signing_key(args.signing_key)
@@ -104,6 +108,7 @@ def signing_key(args: argparse.Namespace) -> bytes | None:
 
 def make_station(args: argparse.Namespace, link, scenario, *, status: bool = True):
     """The ``Station`` the flags ask for (console and script sources, viewer, store, mirror)."""
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from gcs.app.station import Station, StationConfig
     from gcs.console import open_sources
 
@@ -112,6 +117,7 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
     viewer = None
     if args.viz:
         try:
+            # deferred: meshcat only with --viz
             from gcs.viewer import Viewer
 
             viewer = Viewer(scenario.params, out=sys.stderr, host=args.viz_host)
@@ -162,7 +168,6 @@ def result_json(results: list) -> dict:
 
 def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
     """Run ``--episodes`` trials with the station; print each outcome (unless ``--json`` or not ``report``)."""
-    from gcs.link.base import LinkError
 
     results = []
     base = args.seed
@@ -194,6 +199,7 @@ def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
 
 def check_scenario(wanted: str | None, info) -> None:
     """``--scenario``, when given, must be what the swarm runs (the link's fleet is the swarm's)."""
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from sim_vehicles.scenario import load_scenario
 
     if wanted is None:
@@ -206,7 +212,6 @@ def check_scenario(wanted: str | None, info) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.cli.run import Terminated, sigterm_as_interrupt
 
     try:
         with sigterm_as_interrupt():  # SIGTERM/SIGHUP take Ctrl-C's path: the trial recorded, all closed
@@ -217,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gcs.link.base import LinkError
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from gcs.link.mavlink import MavlinkLink
     from sim_vehicles.scenario import load_scenario
 
@@ -245,7 +250,6 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         link.close()
     if args.json:
-        from gcs.cli import emit_json
 
         emit_json(result_json(results))
     return 0

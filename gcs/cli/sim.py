@@ -13,7 +13,9 @@ import time
 from pathlib import Path
 
 from gcs.cli import seed_type
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
+from gcs.cli import emit_json
+from policies.orders import plural
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,11 +25,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", choices=("pursuit", "random", "hold"), default="pursuit",
                    help="built-in truth policy: pure pursuit of the closest enemy, random, or hover")
     p.add_argument("--plot", metavar="PNG", help="write the first trial's trajectory plot here")
-    p.add_argument("--detections-log", metavar="FILE", help="write the first trial's detections (DESIGN section 5)")
+    p.add_argument("--detections-log", metavar="FILE", help="write the first trial's detections (docs/design.md, section 5)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def make_policy(name: str, seed: int):
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from sim_vehicles.baselines import PursuitPolicy, RandomPolicy
     from sim_vehicles.world import AllyActions
 
@@ -39,6 +42,7 @@ def make_policy(name: str, seed: int):
 
 
 def run_trial(scenario, seed: int, policy_name: str, traj=None, detlog=None) -> dict:
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from sim_vehicles.world import World
 
     world = World(scenario, seed=seed)
@@ -57,7 +61,7 @@ def run_trial(scenario, seed: int, policy_name: str, traj=None, detlog=None) -> 
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.console import plural
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from sim_vehicles.plot import Trajectory, plot_trajectory
     from sim_vehicles.scenario import load_scenario
 
@@ -67,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     detlog = None
     if args.detections_log:
         try:
+            # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
             from sim_vehicles.detlog import DetectionLogWriter
         except ModuleNotFoundError:
             raise UserError("--detections-log: not available in this build") from None
@@ -104,7 +109,6 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         result["plot"] = str(Path(args.plot))
     if args.json:
-        from gcs.cli import emit_json
 
         emit_json(result)
     elif n == 1:

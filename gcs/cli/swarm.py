@@ -8,7 +8,8 @@ import signal
 import sys
 
 from gcs.cli import seed_type
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
+from policies.orders import plural
 
 
 def host_port(text: str) -> tuple[str, int]:
@@ -32,7 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--red-port", type=int, default=0, help="port of the red link's attacker endpoint (default: ephemeral)")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 bytes)")
     p.add_argument("--tlog", metavar="FILE", help="record the blue link as a .tlog (mavlogdump.py reads it)")
-    p.add_argument("--detections-log", metavar="FILE", help="write every tick's sensor scans (DESIGN section 5)")
+    p.add_argument("--detections-log", metavar="FILE", help="write every tick's sensor scans (docs/design.md, section 5)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds of wall time")
     p.add_argument("--json", action="store_true", help="print the endpoints' ports, and the counts at exit, as JSON lines")
     p.add_argument("--busy-poll-us", type=float, default=None, metavar="US",
@@ -41,8 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.console import plural
-    from gcs.protocol import codec
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    from sim_vehicles.protocol import codec
     from sim_vehicles.swarm import Swarm, SwarmConfig
 
     key = None

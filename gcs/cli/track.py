@@ -1,4 +1,4 @@
-"""``cuas track``: replay a detection log (DESIGN section 5) through the estimator.
+"""``cuas track``: replay a detection log (docs/design.md, section 5) through the estimator.
 
 Reads scans in time order, steps ``estimator.tracker.Tracker`` once per distinct ``t`` and
 writes one track line per ``t``. Ally positions for friend-or-foe come from a telemetry log
@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_vehicles.config import ConfigError, UserError, from_mapping
+from sim_vehicles.config import from_mapping
+from sim_vehicles.errors import ConfigError, UserError
+from gcs.cli import emit_json
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,12 +35,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _sibling(path: str, kind: str) -> Path:
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from sim_vehicles.detlog import sibling
 
     return sibling(path, kind)
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from estimator.config import load_tracker_config
     from estimator.logs import AllyTrack, ReadStats, read_keyed, read_scans, ticks, track_line
     from estimator.metrics import Scorer
@@ -109,7 +115,6 @@ def run(args: argparse.Namespace) -> int:
     for msg in stats.first_errors:
         print(f"cuas track: skipped {msg}", file=sys.stderr)
     if args.json:
-        from gcs.cli import emit_json
 
         emit_json(summary)
     elif args.out != "-":

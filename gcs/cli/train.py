@@ -18,7 +18,12 @@ import time
 import typing
 from pathlib import Path
 
-from sim_vehicles.config import UserError, load_yaml
+from sim_vehicles.config import load_yaml
+from sim_vehicles.errors import UserError
+from gcs.cli import seed_type
+from gcs.cli import emit_json
+from sim_vehicles.errors import LinkError
+from policies.orders import plural
 
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
@@ -61,7 +66,6 @@ def add_config_arguments(p: argparse.ArgumentParser, cls) -> None:
             inner = next(a for a in args if a is not type(None))
             p.add_argument(_flag(f.name), type=inner, **kw)
         elif f.name == "seed":  # negative seeds: the one-line error of every --seed
-            from gcs.cli import seed_type
 
             p.add_argument(_flag(f.name), type=seed_type, **kw)
         else:
@@ -69,6 +73,7 @@ def add_config_arguments(p: argparse.ArgumentParser, cls) -> None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from policies.learner import TrainConfig
 
     p.add_argument("--config", metavar="FILE.yaml", help="training configuration (keys = the flags' names with _)")
@@ -80,6 +85,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace):
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from policies.learner import TrainConfig, config_from
 
     data: dict = {}
@@ -98,10 +104,11 @@ def config_from_args(args: argparse.Namespace):
 
 def _train(train, *a, **k) -> dict:
     """``train``, a link that fails (its swarm not starting, not answering) a one-line error."""
-    from gcs.link.base import LinkError
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    from gcs.link.launch import make_link
 
     try:
-        return train(*a, **k)
+        return train(*a, make_link=make_link, **k)
     except LinkError as exc:
         raise UserError(f"the link failed: {exc} (the checkpoints so far are kept: --resume)") from None
 
@@ -109,6 +116,7 @@ def _train(train, *a, **k) -> dict:
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from policies.learner import train
 
     torch.set_num_threads(1)
@@ -127,11 +135,9 @@ def run(args: argparse.Namespace) -> int:
     summary["out"] = str(out)
     summary["ticks_per_s"] = summary.get("ticks_session", summary["ticks"]) / max(summary["wall_s"], 1e-9)
     if args.json:
-        from gcs.cli import emit_json
 
         emit_json(summary)
     else:
-        from gcs.console import plural
 
         print(f"trained {plural(summary['trials'], 'trial')} ({plural(summary['ticks'], 'tick')}, "
               f"{plural(summary['updates'], 'update')}, "

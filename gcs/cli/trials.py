@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 
 from gcs.store import HUMAN_SOURCES, SOURCES, TrialStore
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
+from gcs.cli import emit_json
+from policies.orders import plural
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -35,8 +37,6 @@ def _row(t) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.cli import emit_json
-    from gcs.console import plural
 
     if args.action is None:
         raise UserError("say what to do: list, show ID or export --demonstrations OUT")

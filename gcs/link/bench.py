@@ -4,7 +4,7 @@ The swarm runs as ``cuas swarm --lockstep`` in a subprocess; this process drives
 ``MavlinkLink`` with hold commands (no policy), decoding every message it receives. Figures per
 scenario: ticks/s, and messages and bytes per tick in both directions (GCS side).
 
-Both ends poll their sockets for up to 2 ms before they sleep (``gcs.protocol.busypoll``): their
+Both ends poll their sockets for up to 2 ms before they sleep (``sim_vehicles.protocol.busypoll``): their
 CPU figures then count the polling too. ``*_no_busy_poll`` is the 5v3 case with both asleep while
 they wait (``cuas swarm --busy-poll-us 0``), with the CPU the link's work takes.
 
@@ -20,33 +20,13 @@ import multiprocessing
 import os
 import select
 import socket
-import subprocess
-import sys
 import time
 
+from gcs.link.launch import SwarmProcess
 from gcs.link.mavlink import MavlinkLink
 from sim_vehicles.world import AllyActions
 
 CASES = (("5v3", "decoy"), ("50v100", "overloaded"))
-
-
-def start_swarm(scenario: str, gcs_port: int, *, seed: int = 0, lockstep: bool = True, speedup: float = 1.0,
-                extra: tuple[str, ...] = ()) -> subprocess.Popen:
-    """Start ``cuas swarm`` in a subprocess sending to 127.0.0.1:``gcs_port``."""
-    cmd = [sys.executable, "-m", "gcs", "swarm", "--scenario", scenario, "--seed", str(seed),
-           "--gcs", f"127.0.0.1:{gcs_port}"]
-    cmd += ["--lockstep"] if lockstep else ["--speedup", str(speedup)]
-    cmd += list(extra)
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
-
-
-def stop(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
 
 
 def _proc_cpu_s(pid: int) -> float:
@@ -129,7 +109,7 @@ def measure(scenario: str, ticks: int, seed: int = 0, busy_poll_s: float | None 
     bp = {} if busy_poll_s is None else {"busy_poll_s": busy_poll_s}
     link = MavlinkLink(scenario, listen=("127.0.0.1", 0), quiet=True, **bp)
     extra = () if busy_poll_s is None else ("--busy-poll-us", f"{busy_poll_s * 1e6:g}")
-    proc = start_swarm(scenario, link.address[1], seed=seed, extra=extra)
+    swarm = SwarmProcess(scenario, seed, link.address[1], extra=extra)
     try:
         data = link.reset(seed)
         n, g = len(data.allies), link.n_sensors
@@ -139,7 +119,7 @@ def measure(scenario: str, ticks: int, seed: int = 0, busy_poll_s: float | None 
         m0, b0, s0, sb0 = link.messages_received, link.bytes_received, link.messages_sent, link.bytes_sent
         d0, ds0 = link.datagrams_received, link.datagrams_sent
         t0 = time.perf_counter()
-        c0, w0 = time.process_time(), _proc_cpu_s(proc.pid)
+        c0, w0 = time.process_time(), _proc_cpu_s(swarm.proc.pid)
         done = 0
         for _ in range(ticks):
             data = link.step(hold)
@@ -149,7 +129,7 @@ def measure(scenario: str, ticks: int, seed: int = 0, busy_poll_s: float | None 
                 data = link.reset(seed)
                 hold = AllyActions.hold(len(data.allies), max(link.n_sensors, 1))
         dt = time.perf_counter() - t0
-        c1, w1 = time.process_time(), _proc_cpu_s(proc.pid)
+        c1, w1 = time.process_time(), _proc_cpu_s(swarm.proc.pid)
         return {
             "cpu_ms_per_tick_gcs": (c1 - c0) / ticks * 1e3,
             "cpu_ms_per_tick_swarm": (w1 - w0) / ticks * 1e3,
@@ -163,7 +143,7 @@ def measure(scenario: str, ticks: int, seed: int = 0, busy_poll_s: float | None 
             "retransmits": link.retransmits,
         }
     finally:
-        stop(proc)
+        swarm.close()
         link.close()
 
 

@@ -38,11 +38,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from gcs.link.base import (GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, LinkError, TickData, TrialChanged,
-                           assemble_tick, tick_data_from_wire)
-from gcs.protocol import codec
-from gcs.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
-from sim_vehicles.config import ConfigError
+from sim_vehicles.ticks import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick, tick_data_from_wire
+from sim_vehicles.errors import LinkError, TrialChanged
+from sim_vehicles.protocol import codec
+from sim_vehicles.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
+from sim_vehicles.errors import ConfigError
 from sim_vehicles.scenario import Scenario, load_scenario, scenario_from_text
 from sim_vehicles.world import AllyActions
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from estimator import classify, kernels
 from estimator.tracker import EO_CODE, GR_CODE, RF_CODE
-from estimator.types import KIND_CODES
+from sim_vehicles.scans import KIND_CODES
 
 RADAR = KIND_CODES["drone_radar"]
 

@@ -7,7 +7,7 @@ import pytest
 
 from estimator.config import TrackerConfig
 from estimator.tracker import Tracker
-from estimator.types import Scan
+from sim_vehicles.scans import Scan
 
 GR = np.array([0.0, 0.0])
 
@@ -327,7 +327,7 @@ def test_flat_scans_of_a_scan_list_track_exactly_like_the_list():
     """A ``ScanList`` carries its detections as flat arrays (the tracker then skips concatenating
     the scans); the tracks must be the same as from the plain list of the same scans."""
     from estimator.scenario_run import record
-    from estimator.types import ScanList
+    from sim_vehicles.scans import ScanList
     from sim_vehicles.params import WorldParams
 
     data = record("decoy", seed=1, ticks=60, chase_fraction=0.5)
@@ -344,7 +344,7 @@ def test_flat_scans_of_a_scan_list_track_exactly_like_the_list():
 
 
 def test_changing_a_scan_list_drops_its_flat_arrays():
-    from estimator.types import ScanList
+    from sim_vehicles.scans import ScanList
 
     s = ScanList.from_spans(0.0, ["dr-1", "eo-1"], ["drone_radar", "eo"], np.zeros((2, 2)), [0, 2], [2, 3],
                             np.arange(8.0).reshape(4, 2), np.array([-1, -1, 2, 0]))
@@ -362,7 +362,7 @@ def test_changing_a_scan_list_drops_its_flat_arrays():
 
 
 def test_malformed_flat_arrays_fall_back_to_the_scans():
-    from estimator.types import ScanList
+    from sim_vehicles.scans import ScanList
 
     good = [scan(0.0, [[100.0, 100.0], [np.nan, 5.0]]), scan(0.0, [[300.0, 100.0]])]
     want = Tracker()
@@ -386,7 +386,7 @@ def test_the_compiled_first_pass_tracks_as_its_steps(scenario, seed, ticks, monk
     """``kernels.first_pass`` (the first pass in one call) leaves every track, counter and
     detection label that its steps (``Tracker._first_pass_steps``: gate, assign, ...) leave."""
     from estimator import kernels
-    from gcs.link.inproc import InprocLink
+    from sim_vehicles.inproc import InprocLink
     from policies.rollout import make_tracker
     from sim_vehicles.world import AllyActions
 
@@ -404,7 +404,7 @@ def test_the_compiled_first_pass_tracks_as_its_steps(scenario, seed, ticks, monk
     for fused in (True, False):
         if not fused:  # every call takes the step-by-step path
             monkeypatch.setattr(kernels, "first_pass", lambda *a: (False,) + real(*a)[1:])
-        tr = make_tracker(Tracker, link.scenario)
+        tr = make_tracker(link.scenario)
         out = []
         for t in stream:
             s = tr.step(t.t_s, t.scans, t.allies.pos_m[t.allies.functional])

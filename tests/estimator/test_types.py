@@ -6,7 +6,7 @@ import pickle
 import numpy as np
 
 from estimator.tracker import Tracker
-from estimator.types import ScanList
+from sim_vehicles.scans import ScanList
 
 
 def _make(ids=("dr-1", "eo-1", "gr-1")):

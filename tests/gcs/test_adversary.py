@@ -28,7 +28,7 @@ import pytest
 
 from gcs.faults import DOWN, FaultConfig, LossyProxy
 from gcs.link.mavlink import MavlinkLink
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from policies.evaluate import eval_seed
 from tests.gcs._live import SwarmProcess, play_trial, udp_binds
 from tests.gcs.conftest import free_udp_port
@@ -39,7 +39,7 @@ TICKS = 60
 
 ATTACKER = r'''
 import json, sys, time, socket
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 cfg = json.loads(sys.argv[1])
 d = codec.dialect()
 wrong = codec.Framer(codec.make_mav(255, 190, bytes(range(32))))   # another key, same sysid as our GCS

@@ -10,10 +10,12 @@ import time
 import numpy as np
 import pytest
 
+from policies import orders as O
 from gcs import console as C
-from gcs.app.station import AdsbMirror, Station, StationConfig, TlogWriter, split_packets
-from gcs.link.inproc import InprocLink
-from gcs.protocol import codec
+from gcs.app.station import AdsbMirror, Station, StationConfig
+from sim_vehicles.protocol.tlog import TlogWriter, split_packets
+from sim_vehicles.inproc import InprocLink
+from sim_vehicles.protocol import codec
 from gcs.store import TrialStore
 from policies.supervision import Source
 from policies.tracks import TrackArrays
@@ -26,7 +28,7 @@ def _station(tmp_path, script_text=None, *, link=None, scenario="decoy", lines=N
     link = link or InprocLink(sc)
     sources = []
     if script_text is not None:
-        sources.append(C.ScriptSource(script_text, "test.cuas"))
+        sources.append(O.ScriptSource(script_text, "test.cuas"))
     out = io.StringIO()
     if lines is not None:
         sources.append(C.LineSource(io.StringIO(lines), out=out))
@@ -42,7 +44,7 @@ def test_decoy_both_ways_in_process(tmp_path):
     alone = st.run_trial(0)
     st.close()
     assert alone.outcome == "defeat"
-    shipped = resources.files("gcs").joinpath("scripts", "decoy-operator.cuas").read_text()
+    shipped = resources.files("policies").joinpath("scripts", "decoy-operator.cuas").read_text()
     st, _ = _station(tmp_path, shipped)
     op = st.run_trial(0)
     st.close()
@@ -184,7 +186,7 @@ def test_adsb_mirror_seen_by_a_pymavlink_client():
 
 
 def test_bad_policy_is_a_user_error(tmp_path):
-    from sim_vehicles.config import UserError
+    from sim_vehicles.errors import UserError
 
     with pytest.raises(UserError, match="--policy"):
         _station(tmp_path, policy=str(tmp_path / "missing.pt"))
@@ -202,7 +204,7 @@ def test_pause_holds_a_lockstep_clock_until_resume(tmp_path):
     reader = os.fdopen(r, "r")
     sc = load_scenario("decoy")
     out = io.StringIO()
-    sources = C.Sources([C.ScriptSource("@10 pause\n@15 quit\n", "t.cuas"), C.LineSource(reader, out=out)])
+    sources = C.Sources([O.ScriptSource("@10 pause\n@15 quit\n", "t.cuas"), C.LineSource(reader, out=out)])
     st = Station(InprocLink(sc), sc, StationConfig(record=str(tmp_path / "runs"), status=False), sources=sources,
                  out=out, status_out=out)
     threading.Timer(1.0, lambda: os.write(w, b"status\nresume\n")).start()

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import threading
 
+from policies import orders as O
 from gcs import console as C
 from gcs.app.station import Station, StationConfig
 from gcs.link.mavlink import MavlinkLink
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from policies.supervision import Source
 from sim_vehicles.scenario import load_scenario
 from sim_vehicles.swarm import Swarm, SwarmConfig
@@ -27,7 +28,7 @@ def test_an_ally_lost_over_the_link_is_replaced(tmp_path):
     link = MavlinkLink(sc, listen=("127.0.0.1", port), quiet=True)
     try:
         st = Station(link, sc, StationConfig(record=str(tmp_path / "runs"), status=False, max_ticks=90),
-                     sources=C.Sources([C.ScriptSource("@5 assign 1 bearing 0 45\n", "t.cuas")]))
+                     sources=C.Sources([O.ScriptSource("@5 assign 1 bearing 0 45\n", "t.cuas")]))
         seen = {}
         orig = st.on_tick
 

@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from policies import orders as O
 from gcs import console as C
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import load_scenario
 from sim_vehicles.world import AllyActions, World
 
@@ -29,32 +30,32 @@ from sim_vehicles.world import AllyActions, World
 @pytest.mark.parametrize(
     "line, expected",
     [
-        ("status", C.Status()),
-        ("  tracks   # what do we see", C.Tracks()),
-        ("takeover 2", C.Takeover(drone=2)),
-        ("release 5", C.Release(drone=5)),
-        ("vel 1 0.5 -90", C.Vel(drone=1, speed_ratio=0.5, angle_deg=-90.0)),
-        ("goto 3 2500 3100.5", C.Goto(drone=3, x_m=2500.0, y_m=3100.5)),
-        ("assign 1 7", C.Assign(drone=1, target=C.TrackId(id=7))),
-        ("assign 1 nearest 4400 3000", C.Assign(drone=1, target=C.NearestTrack(x_m=4400.0, y_m=3000.0))),
-        ("assign 2 bearing 0", C.Assign(drone=2, target=C.BearingTrack(bearing_deg=0.0))),
-        ("assign 2 bearing 180 20", C.Assign(drone=2, target=C.BearingTrack(bearing_deg=180.0, tol_deg=20.0))),
-        ("unassign 4", C.Unassign(drone=4)),
-        ("FIRE 1 Jam", C.Fire(drone=1, effector="jam")),
-        ("reward 2 +1", C.Reward(drone=2, value=1)),
-        ("reward 2 -1", C.Reward(drone=2, value=-1)),
-        ("pause", C.Pause()),
-        ("resume", C.Resume()),
-        ("demo start", C.Demo(action="start")),
-        ("demo stop", C.Demo(action="stop")),
-        ("help", C.Help()),
-        ("help vel", C.Help(topic="vel")),
-        ("quit", C.Quit()),
-        ("exit", C.Quit()),
+        ("status", O.Status()),
+        ("  tracks   # what do we see", O.Tracks()),
+        ("takeover 2", O.Takeover(drone=2)),
+        ("release 5", O.Release(drone=5)),
+        ("vel 1 0.5 -90", O.Vel(drone=1, speed_ratio=0.5, angle_deg=-90.0)),
+        ("goto 3 2500 3100.5", O.Goto(drone=3, x_m=2500.0, y_m=3100.5)),
+        ("assign 1 7", O.Assign(drone=1, target=O.TrackId(id=7))),
+        ("assign 1 nearest 4400 3000", O.Assign(drone=1, target=O.NearestTrack(x_m=4400.0, y_m=3000.0))),
+        ("assign 2 bearing 0", O.Assign(drone=2, target=O.BearingTrack(bearing_deg=0.0))),
+        ("assign 2 bearing 180 20", O.Assign(drone=2, target=O.BearingTrack(bearing_deg=180.0, tol_deg=20.0))),
+        ("unassign 4", O.Unassign(drone=4)),
+        ("FIRE 1 Jam", O.Fire(drone=1, effector="jam")),
+        ("reward 2 +1", O.Reward(drone=2, value=1)),
+        ("reward 2 -1", O.Reward(drone=2, value=-1)),
+        ("pause", O.Pause()),
+        ("resume", O.Resume()),
+        ("demo start", O.Demo(action="start")),
+        ("demo stop", O.Demo(action="stop")),
+        ("help", O.Help()),
+        ("help vel", O.Help(topic="vel")),
+        ("quit", O.Quit()),
+        ("exit", O.Quit()),
     ],
 )
 def test_parse(line, expected):
-    cmd = C.parse_command(line, n_drones=5)
+    cmd = O.parse_command(line, n_drones=5)
     assert cmd == expected and type(cmd) is type(expected)
     assert cmd.text == line.split("#")[0].strip()
     assert cmd.kind == type(expected).kind
@@ -63,13 +64,13 @@ def test_parse(line, expected):
 
 
 def test_blank_and_comment_lines():
-    assert C.parse_command("") is None and C.parse_command("   # just a note") is None
+    assert O.parse_command("") is None and O.parse_command("   # just a note") is None
 
 
 def test_index_and_angle():
-    cmd = C.parse_command("vel 3 1 270")
+    cmd = O.parse_command("vel 3 1 270")
     assert cmd.index == 2 and cmd.angle_rad == pytest.approx(-math.pi / 2)
-    assert C.parse_command("status").index is None
+    assert O.parse_command("status").index is None
 
 
 @pytest.mark.parametrize(
@@ -100,8 +101,8 @@ def test_index_and_angle():
     ],
 )
 def test_bad_lines_give_one_line_of_help(line, words):
-    with pytest.raises(C.CommandError) as info:
-        C.parse_command(line, n_drones=5)
+    with pytest.raises(O.CommandError) as info:
+        O.parse_command(line, n_drones=5)
     msg = str(info.value)
     assert words in msg and "\n" not in msg
     assert "usage:" in msg or "commands:" in msg
@@ -111,25 +112,25 @@ def test_bad_lines_give_one_line_of_help(line, words):
 @given(st.text(max_size=40))
 def test_parser_never_raises_anything_else(line):
     try:
-        C.parse_command(line, n_drones=3)
-    except C.CommandError as exc:
+        O.parse_command(line, n_drones=3)
+    except O.CommandError as exc:
         assert "\n" not in str(exc)
 
 
 @pytest.mark.parametrize(
     "line, expected",
     [
-        ("assign 2 T2", C.Assign(drone=2, target=C.TrackId(id=2))),
-        ("assign 2 t2", C.Assign(drone=2, target=C.TrackId(id=2))),
-        ("assign 2 2", C.Assign(drone=2, target=C.TrackId(id=2))),
-        ("assign 1 T0", C.Assign(drone=1, target=C.TrackId(id=0))),
-        ("assign D3 T17", C.Assign(drone=3, target=C.TrackId(id=17))),
-        ("takeover D2", C.Takeover(drone=2)),
-        ("vel d1 0.5 90", C.Vel(drone=1, speed_ratio=0.5, angle_deg=90.0)),
+        ("assign 2 T2", O.Assign(drone=2, target=O.TrackId(id=2))),
+        ("assign 2 t2", O.Assign(drone=2, target=O.TrackId(id=2))),
+        ("assign 2 2", O.Assign(drone=2, target=O.TrackId(id=2))),
+        ("assign 1 T0", O.Assign(drone=1, target=O.TrackId(id=0))),
+        ("assign D3 T17", O.Assign(drone=3, target=O.TrackId(id=17))),
+        ("takeover D2", O.Takeover(drone=2)),
+        ("vel d1 0.5 90", O.Vel(drone=1, speed_ratio=0.5, angle_deg=90.0)),
     ],
 )
 def test_ids_are_accepted_as_status_and_tracks_print_them(line, expected):
-    cmd = C.parse_command(line, n_drones=5)
+    cmd = O.parse_command(line, n_drones=5)
     assert cmd == expected and type(cmd) is type(expected)
 
 
@@ -138,9 +139,9 @@ def test_every_track_id_tracks_prints_can_be_assigned():
     tokens = [row.split()[0] for row in printed.splitlines()[1:]]
     assert sorted(tokens) == ["T12", "T15", "T4", "T9"]
     for tok in tokens:
-        assert C.parse_command(f"assign 1 {tok}", n_drones=3).target == C.TrackId(id=int(tok[1:]))
+        assert O.parse_command(f"assign 1 {tok}", n_drones=3).target == O.TrackId(id=int(tok[1:]))
     drones = [row.split()[0] for row in C.format_status(1, 1.0, np.zeros((3, 2)), np.ones(3, bool)).splitlines()[1:]]
-    assert [C.parse_command(f"takeover {d}", n_drones=3).drone for d in drones] == [1, 2, 3]
+    assert [O.parse_command(f"takeover {d}", n_drones=3).drone for d in drones] == [1, 2, 3]
 
 
 @pytest.mark.parametrize(
@@ -156,32 +157,32 @@ def test_every_track_id_tracks_prints_can_be_assigned():
     ],
 )
 def test_prefixed_ids_that_are_still_wrong(line, words):
-    with pytest.raises(C.CommandError, match=words) as info:
-        C.parse_command(line, n_drones=5)
+    with pytest.raises(O.CommandError, match=words) as info:
+        O.parse_command(line, n_drones=5)
     assert "\n" not in str(info.value)
 
 
 def test_counts_take_the_right_number():
-    assert [C.plural(n, "track") for n in (0, 1, 2)] == ["0 tracks", "1 track", "2 tracks"]
-    assert [C.plural(n, "enemy", "enemies") for n in (0, 1, 2)] == ["0 enemies", "1 enemy", "2 enemies"]
+    assert [O.plural(n, "track") for n in (0, 1, 2)] == ["0 tracks", "1 track", "2 tracks"]
+    assert [O.plural(n, "enemy", "enemies") for n in (0, 1, 2)] == ["0 enemies", "1 enemy", "2 enemies"]
     one = C.format_tracks(np.array([5]), np.array([[3100.0, 3000.0]]))
     assert one.splitlines()[0].startswith("1 track (")
     assert C.format_tracks(IDS, POS).splitlines()[0].startswith("4 tracks (")
     assert "  1 drone, 1 up" in C.format_status(3, 3.0, np.zeros((1, 2)), np.ones(1, bool)).splitlines()[0]
     assert "  2 drones, 2 up" in C.format_status(3, 3.0, np.zeros((2, 2)), np.ones(2, bool)).splitlines()[0]
-    with pytest.raises(C.CommandError, match="expected 1 argument, got 0"):
-        C.parse_command("takeover")
-    with pytest.raises(C.CommandError, match="expected 3 arguments, got 1"):
-        C.parse_command("vel 1")
-    with pytest.raises(C.CommandError, match=r"no drone 2 \(the only drone is 1\)"):
-        C.parse_command("takeover 2", n_drones=1)
+    with pytest.raises(O.CommandError, match="expected 1 argument, got 0"):
+        O.parse_command("takeover")
+    with pytest.raises(O.CommandError, match="expected 3 arguments, got 1"):
+        O.parse_command("vel 1")
+    with pytest.raises(O.CommandError, match=r"no drone 2 \(the only drone is 1\)"):
+        O.parse_command("takeover 2", n_drones=1)
     with pytest.raises(UserError, match=r"x.cuas:1: no drone 2 \(this trial has drone 1 only\)"):
-        C.ScriptSource("takeover 2", "x.cuas").check_drones(1)
+        O.ScriptSource("takeover 2", "x.cuas").check_drones(1)
 
 
 def test_help_text_covers_every_command():
-    assert len(C.help_text().splitlines()) == len(C.USAGE)
-    assert C.help_text("assign").startswith("assign D TRACK")
+    assert len(O.help_text().splitlines()) == len(O.USAGE)
+    assert O.help_text("assign").startswith("assign D TRACK")
 
 
 # -- track designations ----------------------------------------------------------------------
@@ -192,27 +193,27 @@ POS = np.array([[4300.0, 3100.0], [2650.0, 3100.0], [2600.0, 2900.0], [3000.0, 1
 
 
 def test_resolve_by_id():
-    assert C.resolve_track(C.TrackId(id=9), IDS, POS) == 9
-    assert C.resolve_track(C.TrackId(id=10), IDS, POS) is None
+    assert O.resolve_track(O.TrackId(id=9), IDS, POS) == 9
+    assert O.resolve_track(O.TrackId(id=10), IDS, POS) is None
 
 
 def test_resolve_nearest_only_confirmed():
-    ref = C.NearestTrack(x_m=2600.0, y_m=3000.0)
-    assert C.resolve_track(ref, IDS, POS) in (9, 12)
-    assert C.resolve_track(ref, IDS, POS, confirmed=np.array([True, False, True, True])) == 12
-    assert C.resolve_track(ref, IDS, POS, confirmed=np.zeros(4, bool)) is None
-    assert C.resolve_track(ref, IDS[:0], POS[:0]) is None
+    ref = O.NearestTrack(x_m=2600.0, y_m=3000.0)
+    assert O.resolve_track(ref, IDS, POS) in (9, 12)
+    assert O.resolve_track(ref, IDS, POS, confirmed=np.array([True, False, True, True])) == 12
+    assert O.resolve_track(ref, IDS, POS, confirmed=np.zeros(4, bool)) is None
+    assert O.resolve_track(ref, IDS[:0], POS[:0]) is None
 
 
 def test_resolve_bearing():
-    east = C.BearingTrack(bearing_deg=0.0, tol_deg=45.0)
-    assert C.resolve_track(east, IDS, POS, center_m=(3000.0, 3000.0)) == 4
-    west = C.BearingTrack(bearing_deg=-179.0, tol_deg=30.0)  # wraps around +-180
-    assert C.resolve_track(west, IDS, POS, center_m=(3000.0, 3000.0)) in (9, 12)
-    north = C.BearingTrack(bearing_deg=90.0, tol_deg=10.0)
-    assert C.resolve_track(north, IDS, POS, center_m=(3000.0, 3000.0)) is None
-    south = C.BearingTrack(bearing_deg=270.0, tol_deg=5.0)
-    assert C.resolve_track(south, IDS, POS, center_m=(3000.0, 3000.0)) == 15
+    east = O.BearingTrack(bearing_deg=0.0, tol_deg=45.0)
+    assert O.resolve_track(east, IDS, POS, center_m=(3000.0, 3000.0)) == 4
+    west = O.BearingTrack(bearing_deg=-179.0, tol_deg=30.0)  # wraps around +-180
+    assert O.resolve_track(west, IDS, POS, center_m=(3000.0, 3000.0)) in (9, 12)
+    north = O.BearingTrack(bearing_deg=90.0, tol_deg=10.0)
+    assert O.resolve_track(north, IDS, POS, center_m=(3000.0, 3000.0)) is None
+    south = O.BearingTrack(bearing_deg=270.0, tol_deg=5.0)
+    assert O.resolve_track(south, IDS, POS, center_m=(3000.0, 3000.0)) == 15
 
 
 # -- scripts ---------------------------------------------------------------------------------
@@ -229,7 +230,7 @@ takeover 1            # no stamp yet: at once
 
 
 def test_script_timeline():
-    s = C.ScriptSource(SCRIPT, "x.cuas", n_drones=2)
+    s = O.ScriptSource(SCRIPT, "x.cuas", n_drones=2)
     assert [c.kind for c in s.poll(1, 1.0)] == ["takeover"]
     assert s.poll(9, 9.0) == []
     assert [c.kind for c in s.poll(10, 10.0)] == ["vel", "goto"]
@@ -252,26 +253,26 @@ def test_script_timeline():
 )
 def test_bad_script_fails_on_load(text, words):
     with pytest.raises(UserError, match=words):
-        C.ScriptSource(text, "x.cuas", n_drones=2)
+        O.ScriptSource(text, "x.cuas", n_drones=2)
 
 
 def test_script_drones_checked_once_known():
-    s = C.ScriptSource("@5 takeover 4", "x.cuas")
+    s = O.ScriptSource("@5 takeover 4", "x.cuas")
     s.check_drones(5)
     with pytest.raises(UserError, match="x.cuas:1: no drone 4"):
         s.check_drones(3)
 
 
 def test_load_shipped_and_file(tmp_path):
-    assert "decoy-operator" in C.shipped_scripts()
-    s = C.ScriptSource.load("decoy-operator", n_drones=5)
+    assert "decoy-operator" in O.shipped_scripts()
+    s = O.ScriptSource.load("decoy-operator", n_drones=5)
     assert s.name == "decoy-operator.cuas" and len(s.lines) > 5
-    assert any(isinstance(l.command, C.Assign) and isinstance(l.command.target, C.BearingTrack) for l in s.lines)
+    assert any(isinstance(l.command, O.Assign) and isinstance(l.command.target, O.BearingTrack) for l in s.lines)
     f = tmp_path / "mine.cuas"
     f.write_text("@3 pause\n")
-    assert [c.kind for c in C.ScriptSource.load(f).poll(3, 3.0)] == ["pause"]
+    assert [c.kind for c in O.ScriptSource.load(f).poll(3, 3.0)] == ["pause"]
     with pytest.raises(UserError, match="no script 'nope'.*decoy-operator"):
-        C.ScriptSource.load("nope")
+        O.ScriptSource.load("nope")
 
 
 # -- line sources ----------------------------------------------------------------------------
@@ -294,7 +295,7 @@ def test_piped_lines():
     assert time.perf_counter() - t0 < 0.05
     os.write(w, b"takeover 1\nwarp 9\nhelp goto\n\nvel 1 2 0\nvel 1 0.3 45\n")
     got = _poll_until(src, 2)
-    assert got == [C.Takeover(drone=1), C.Vel(drone=1, speed_ratio=0.3, angle_deg=45.0)]
+    assert got == [O.Takeover(drone=1), O.Vel(drone=1, speed_ratio=0.3, angle_deg=45.0)]
     text = out.getvalue().splitlines()
     assert text[0].startswith("? unknown command 'warp'")
     assert text[1].startswith("goto D X Y")
@@ -360,7 +361,7 @@ def test_interactive_terminal():
 def test_sources_together():
     r, w = os.pipe()
     line = C.LineSource(os.fdopen(r, "r"), n_drones=2, out=io.StringIO())
-    both = C.Sources([C.ScriptSource("@2 pause", "s"), line])
+    both = C.Sources([O.ScriptSource("@2 pause", "s"), line])
     os.write(w, b"resume\n")
     time.sleep(0.2)
     assert [c.kind for c in both.poll(2, 2.0)] == ["pause", "resume"]
@@ -370,7 +371,7 @@ def test_sources_together():
 
 def test_open_sources_script_only():
     src = C.open_sources(script="decoy-operator")
-    assert len(src.sources) == 1 and isinstance(src.sources[0], C.ScriptSource)
+    assert len(src.sources) == 1 and isinstance(src.sources[0], O.ScriptSource)
     src.set_drones(5)
     with pytest.raises(UserError, match="no drone 5"):
         src.set_drones(4)
@@ -382,7 +383,7 @@ def test_line_source_learns_the_number_of_drones():
     src = C.LineSource(os.fdopen(r, "r"), out=out)
     src.set_drones(2)
     os.write(w, b"takeover 3\ntakeover 2\n")
-    assert _poll_until(src, 1) == [C.Takeover(drone=2)]
+    assert _poll_until(src, 1) == [O.Takeover(drone=2)]
     assert "no drone 3" in out.getvalue()
     os.close(w)
     src.close()
@@ -410,7 +411,7 @@ def test_format_status_and_tracks():
 # -- standing orders and the shipped decoy script, applied on truth ------------------------------
 
 
-def _run_decoy(seed: int, script: C.ScriptSource | None) -> tuple[str, bool]:
+def _run_decoy(seed: int, script: O.ScriptSource | None) -> tuple[str, bool]:
     """The script through ``StandingOrders`` on perfect tracks (the living enemies, id = index).
 
     Each drone flies pure pursuit at its target: the operator's designation when it resolves,
@@ -418,7 +419,7 @@ def _run_decoy(seed: int, script: C.ScriptSource | None) -> tuple[str, bool]:
     """
     w = World(load_scenario("decoy"), seed=seed)
     p, n = w.params, w.n_allies
-    orders = C.StandingOrders(n)
+    orders = O.StandingOrders(n)
     while w.alive:
         e, a = w.enemies, w.allies
         ids = np.flatnonzero(e.functional & (e.launch_tick <= w.tick))
@@ -444,14 +445,14 @@ def _run_decoy(seed: int, script: C.ScriptSource | None) -> tuple[str, bool]:
 
 
 def test_standing_orders():
-    o = C.StandingOrders(3)
+    o = O.StandingOrders(3)
     pos = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]])
-    assert o.apply(C.parse_command("takeover 1"), pos) and o.apply(C.parse_command("goto 2 100 50"), pos)
-    assert o.apply(C.parse_command("vel 3 0.5 90"), pos) and not o.apply(C.parse_command("fire 1 jam"), pos)
+    assert o.apply(O.parse_command("takeover 1"), pos) and o.apply(O.parse_command("goto 2 100 50"), pos)
+    assert o.apply(O.parse_command("vel 3 0.5 90"), pos) and not o.apply(O.parse_command("fire 1 jam"), pos)
     motion, flown = o.motion(pos, 10.0, 1.0)
     assert flown.all()
     np.testing.assert_allclose(motion, [[0.0, 0.0], [1.0, math.pi / 2], [0.5, math.pi / 2]], atol=1e-12)
-    o.apply(C.parse_command("assign 2 nearest 0 0"), pos)  # ends the goto: the drone layer flies
+    o.apply(O.parse_command("assign 2 nearest 0 0"), pos)  # ends the goto: the drone layer flies
     assert o.flown.tolist() == [True, False, True]
     ids, tpos = np.array([5, 6]), np.array([[10.0, 0.0], [500.0, 0.0]])
     assert o.targets(ids, tpos).tolist() == [-1, 5, -1]
@@ -459,8 +460,8 @@ def test_standing_orders():
     assert o.targets(ids, tpos).tolist() == [-1, 5, -1]
     assert o.targets(ids[1:], tpos[1:]).tolist() == [-1, 6, -1]  # 5 is gone: resolved again
     assert o.targets(ids[:0], tpos[:0]).tolist() == [-1, -1, -1]
-    o.apply(C.parse_command("release 2"), pos)
-    o.apply(C.parse_command("release 1"), pos)
+    o.apply(O.parse_command("release 2"), pos)
+    o.apply(O.parse_command("release 1"), pos)
     assert not o.designated.any() and o.flown.tolist() == [False, False, True]
 
 
@@ -468,7 +469,7 @@ def test_standing_orders():
 def test_decoy_operator_script_defeats_the_attack_on_truth(seed):
     outcome, threat_alive = _run_decoy(seed, None)
     assert outcome == "defeat" and threat_alive  # the closest tactic alone is drawn off
-    outcome, threat_alive = _run_decoy(seed, C.ScriptSource.load("decoy-operator", n_drones=5))
+    outcome, threat_alive = _run_decoy(seed, O.ScriptSource.load("decoy-operator", n_drones=5))
     assert outcome == "success" and not threat_alive
 
 
@@ -477,20 +478,21 @@ def test_decoy_operator_script_with_the_decision_stack(observation):
     """The script through the real stack: tracker (or truth), closest tactic, heuristic drone layer."""
     pytest.importorskip("policies.stack")
     from policies.experts import Heuristic
-    from policies.rollout import Observer, make_link
+    from policies.rollout import Observer
+    from sim_vehicles.inproc import InprocLink
     from policies.stack import DecisionStack
 
     sc = load_scenario("decoy")
     p = sc.params
     outcomes = []
-    for script in (None, C.ScriptSource.load("decoy-operator")):
-        link = make_link("inproc", sc)
+    for script in (None, O.ScriptSource.load("decoy-operator")):
+        link = InprocLink(sc)
         stack = DecisionStack(p, Heuristic(p.v_sr_max_m_s, p.dt_s), tactic="closest")
         obs = Observer(observation, link, sc)
         tick = link.reset(0)
         stack.reset()
         obs.reset()
-        orders = C.StandingOrders(len(tick.allies))
+        orders = O.StandingOrders(len(tick.allies))
         if script is not None:
             script.set_drones(len(tick.allies))
         while not tick.status.done:

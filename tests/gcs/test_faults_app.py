@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.link.base import LinkError
+from sim_vehicles.errors import LinkError
 from gcs.link.mavlink import MavlinkLink
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from sim_vehicles.world import AllyActions
 from tests.gcs._live import SwarmProcess, play_trial
 from tests.gcs.conftest import free_udp_port

@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 
 from gcs.faults import DOWN, UP, FaultConfig, LossyProxy
-from gcs.link.bench import start_swarm, stop
+from gcs.link.launch import SwarmProcess
 from gcs.link.mavlink import MavlinkLink
 from policies.evaluate import eval_seed, load_drone_policy
 from policies.rollout import Observer, run_episode
@@ -74,7 +74,7 @@ class Lane:
                                 step_timeout_s=step_timeout_s, retries=400, connect_timeout_s=20.0)
         self.proxy = LossyProxy(self.link.address, faults, duration_s=3600.0).start() if faults else None
         port = self.proxy.listen[1] if self.proxy else self.link.address[1]
-        self.proc = start_swarm(scenario_spec, port, seed=0)
+        self.proc = SwarmProcess(scenario_spec, 0, port)
 
     def play(self, seeds: list[int], deadline: float) -> list[Trial]:
         sc = self.scenario
@@ -98,10 +98,10 @@ class Lane:
         return out
 
     def alive(self) -> bool:
-        return self.proc.poll() is None
+        return self.proc.failed() is None
 
     def close(self) -> None:
-        stop(self.proc)
+        self.proc.close()
         if self.proxy is not None:
             self.proxy.close()
         self.link.close()
@@ -211,13 +211,13 @@ def test_next_trial_with_more_allies_than_the_last_one_clean_link():
     system", the batch never completed and ``reset`` failed with LinkError after its retries
     (found by the 30-trial test; fixed in MavlinkLink.reset). Seeds 1 (4 allies) then 0 (6 allies)."""
     link = MavlinkLink("default", listen=("127.0.0.1", 0), quiet=True, step_timeout_s=0.1, retries=20)
-    proc = start_swarm("default", link.address[1], seed=0)
+    proc = SwarmProcess("default", 0, link.address[1])
     try:
         assert len(link.reset(1).allies) == 4
         assert len(link.reset(0).allies) == 6
         assert link.counters.get("packet from an unknown system", 0) == 0
     finally:
-        stop(proc)
+        proc.close()
         link.close()
 
 
@@ -231,18 +231,18 @@ def test_cuas_gcs_through_the_lossy_proxy_plays_its_trials_to_the_end(tmp_path: 
     spec.write_text(SHORT_SCENARIO)
     gcs_port = free_udp_port()
     proxy = LossyProxy(("127.0.0.1", gcs_port), LOSSY, duration_s=600.0).start()
-    sw = start_swarm(str(spec), proxy.listen[1], seed=0)
+    sw = SwarmProcess(str(spec), 0, proxy.listen[1])
     try:
         r = subprocess.run([sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{gcs_port}", "--scenario", str(spec),
                             "--episodes", "2", "--tactic", "threat", "--no-record", "--quiet", "--json"],
                            capture_output=True, text=True, timeout=400)
         assert r.returncode == 0, r.stderr[-800:]
-        assert sw.poll() is None, "the swarm died"
+        assert sw.failed() is None, "the swarm died"
         lines = [json.loads(x) for x in r.stdout.splitlines() if x.startswith("{")]
         assert lines, r.stdout
         st = proxy.stats()
     finally:
-        stop(sw)
+        sw.close()
         proxy.close()
     res = lines[-1]
     assert res["episodes"] == 2 and all(o in ("success", "defeat", "timeout") for o in res["outcomes"]), res

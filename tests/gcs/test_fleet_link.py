@@ -209,7 +209,7 @@ def test_the_swarm_announces_exactly_its_scenario() -> None:
 def test_a_vehicle_that_is_not_the_swarms_is_ignored_and_said_once(capsys) -> None:
     """A stray MAVLink vehicle (sysid 7, heartbeats and positions) sends to the GCS port during a
     5-ally trial: it never becomes a drone of the station; one line says so; the trial goes on."""
-    from gcs.protocol import codec
+    from sim_vehicles.protocol import codec
 
     port = free_port()
     stray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

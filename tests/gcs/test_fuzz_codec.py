@@ -1,4 +1,4 @@
-"""Fuzzing the codec (``gcs.protocol.codec``): generated and mutated MAVLink 2 frames.
+"""Fuzzing the codec (``sim_vehicles.protocol.codec``): generated and mutated MAVLink 2 frames.
 
 Both parsers of the codec are fuzzed: ``decode_datagram`` (pymavlink's parser, used by the red
 link) and ``Framer.parse`` (the fast path the swarm and the GCS link use), the latter both with
@@ -22,7 +22,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 
 D = codec.dialect()
 CLASSES = sorted(D.mavlink_map.values(), key=lambda c: c.id)

@@ -22,7 +22,7 @@ import threading
 import time
 
 from gcs.link.mavlink import MavlinkLink
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from policies.evaluate import eval_seed
 from tests.gcs._live import SwarmProcess, play_trial
 

@@ -1,4 +1,4 @@
-"""In-process equivalence (DESIGN section 1): the same seed gives the same trial over both links.
+"""In-process equivalence (docs/design.md, section 1): the same seed gives the same trial over both links.
 
 3 seeds x 500 ticks of ``decoy`` with a fixed simple policy that reads the scans and uses every
 command channel: ``InprocLink`` and ``MavlinkLink`` (a ``cuas swarm --lockstep`` subprocess over
@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.link.base import TickData
-from gcs.link.bench import start_swarm, stop
-from gcs.link.inproc import InprocLink
+from sim_vehicles.ticks import TickData
+from gcs.link.launch import SwarmProcess
+from sim_vehicles.inproc import InprocLink
 from gcs.link.mavlink import MavlinkLink
 from sim_vehicles.world import AllyActions
 
@@ -78,12 +78,12 @@ def run_both(mav: MavlinkLink, inp: InprocLink, seed: int, ticks: int) -> tuple[
 
 def test_inproc_and_mavlink_give_the_same_trials():
     mav = MavlinkLink("decoy", listen=("127.0.0.1", 0), quiet=True, step_timeout_s=0.5)
-    proc = start_swarm("decoy", mav.address[1], seed=99)
+    proc = SwarmProcess("decoy", 99, mav.address[1])
     try:
         inp = InprocLink("decoy")
         results = [run_both(mav, inp, seed, 500) for seed in (0, 1, 2)]
     finally:
-        stop(proc)
+        proc.close()
         mav.close()
     for ticks, outcome, dets in results:
         assert ticks > 50 and dets > 100  # the trials did something: the policy saw detections
@@ -105,14 +105,14 @@ def test_equivalence_survives_lost_datagrams():
         if rng.random() >= 0.1:
             real_datagram(data, addr, clock)
 
-    proc = start_swarm("decoy", mav.address[1], seed=0)
+    proc = SwarmProcess("decoy", 0, mav.address[1])
     try:
         inp = InprocLink("decoy")
         mav.wait_for_clock()
         mav._sendto, mav._datagram = lossy_sendto, lossy_datagram
         ticks, _, _ = run_both(mav, inp, 7, 150)
     finally:
-        stop(proc)
+        proc.close()
         mav.close()
     assert ticks >= 100
     assert mav.retransmits > 0
@@ -120,7 +120,7 @@ def test_equivalence_survives_lost_datagrams():
 
 def test_the_links_scans_carry_their_detections_as_flat_arrays_too():
     """``tick_data_from_wire`` gives a ``ScanList``: its flat arrays are the scans, in order."""
-    from estimator.types import KIND_CODES, ScanList
+    from sim_vehicles.scans import KIND_CODES, ScanList
 
     link = InprocLink("overloaded")
     td = link.reset(seed=2)

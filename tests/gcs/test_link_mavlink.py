@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from tests.gcs.conftest import free_udp_port, swarm_thread
-from gcs.link.base import LinkError
+from sim_vehicles.errors import LinkError
 from gcs.link.mavlink import MavlinkLink
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from sim_vehicles.vehicles import FS_HOLD, FS_NONE, FS_RTL
 from sim_vehicles.world import AllyActions
 

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from gcs.link.mavlink import (ALLY_DTYPE, ATT_DTYPE, ID_ALLY, ID_ATTITUDE, ID_DET, ID_LPN, ID_SENSOR, ID_STATUS, LPN_DTYPE,
                              MavlinkLink, _Batch)
-from gcs.protocol import codec, kernels
+from sim_vehicles.protocol import codec, kernels
 
 FUZZ = settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 KEY = bytes(range(32))

@@ -1,5 +1,5 @@
 """pymavlink's ``mavlogdump.py`` on a swarm's tlog shows the project's messages by name the way
-``docs/link.md`` (*Reading a tlog*) says: ``python -m gcs.protocol mavlogdump``."""
+``docs/link.md`` (*Reading a tlog*) says: ``python -m gcs.tlog mavlogdump``."""
 
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def _documented_command() -> list[str]:
     """The first dump command of docs/link.md's *Reading a tlog*, as words."""
     text = (ROOT / "docs" / "link.md").read_text()
     section = text.split("## Reading a tlog", 1)[1].split("\n## ", 1)[0]
-    line = next(ln for ln in section.splitlines() if ln.startswith("python -m gcs.protocol mavlogdump "))
+    line = next(ln for ln in section.splitlines() if ln.startswith("python -m gcs.tlog mavlogdump "))
     return line.split("#", 1)[0].split()
 
 
@@ -49,7 +49,7 @@ def test_plain_mavlogdump_does_not_know_the_dialect(tlog):
 
 def test_the_documented_way_names_the_project_messages(tlog):
     words = _documented_command()
-    assert words[:4] == ["python", "-m", "gcs.protocol", "mavlogdump"]
+    assert words[:4] == ["python", "-m", "gcs.tlog", "mavlogdump"]
     r = _run(sys.executable, *words[1:4], *words[4:-1], str(tlog))
     assert r.returncode == 0, r.stderr
     out = r.stdout
@@ -66,7 +66,7 @@ def test_the_documented_way_names_the_project_messages(tlog):
 
 
 def test_mavlogdump_options_pass_through(tlog):
-    r = _run(sys.executable, "-m", "gcs.protocol", "mavlogdump", "--types", "CUAS_TRIAL_STATUS", "--format", "csv",
+    r = _run(sys.executable, "-m", "gcs.tlog", "mavlogdump", "--types", "CUAS_TRIAL_STATUS", "--format", "csv",
              str(tlog))
     assert r.returncode == 0, r.stderr
     rows = r.stdout.splitlines()
@@ -81,15 +81,15 @@ def test_bad_input_is_one_line(tmp_path):
         ([], "say what to do"),
         (["dialect-path", "extra"], "takes no arguments"),
     ):
-        r = _run(sys.executable, "-m", "gcs.protocol", *argv, cwd=tmp_path)
+        r = _run(sys.executable, "-m", "gcs.tlog", *argv, cwd=tmp_path)
         lines = r.stderr.strip().splitlines()
         assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, (argv, r.stderr)
-        assert lines[0].startswith("python -m gcs.protocol: error: ") and words in lines[0], (argv, lines)
+        assert lines[0].startswith("python -m gcs.tlog: error: ") and words in lines[0], (argv, lines)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_dialect_path_is_the_generated_module():
-    r = _run(sys.executable, "-m", "gcs.protocol", "dialect-path")
+    r = _run(sys.executable, "-m", "gcs.tlog", "dialect-path")
     assert r.returncode == 0, r.stderr
     path = Path(r.stdout.strip())
     assert path.name == "cuas.py" and path.is_file()

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from sim_vehicles.world import AllyActions
 
 D = codec.dialect()
@@ -20,7 +20,7 @@ HOT_IDS = (30, 32, 84, 54000, 54001, 54002, 54003, 54004, 54005, 54006, 54007)
 
 
 def test_dialect_is_generated_into_the_cache_not_the_package(tmp_path):
-    code = ("from gcs.protocol import codec; m = codec.dialect(); print(m.__file__); "
+    code = ("from sim_vehicles.protocol import codec; m = codec.dialect(); print(m.__file__); "
             "print(m.MAVLINK_MSG_ID_CUAS_DETECTIONS, m.MAVLINK_MSG_ID_HEARTBEAT)")
     env = {"HITL_CUAS_CACHE": str(tmp_path), "PATH": "/usr/bin:/bin"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)

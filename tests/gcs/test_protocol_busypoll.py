@@ -1,4 +1,4 @@
-"""gcs.protocol.busypoll: spin, then sleep; only while the recent waits were short; never with one CPU."""
+"""sim_vehicles.protocol.busypoll: spin, then sleep; only while the recent waits were short; never with one CPU."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import time
 
 import pytest
 
-from gcs.protocol import busypoll
-from gcs.protocol.busypoll import BusyPoll
+from sim_vehicles.protocol import busypoll
+from sim_vehicles.protocol.busypoll import BusyPoll
 
 
 class Poll:

@@ -1,4 +1,4 @@
-"""The compiled framing of ``gcs.protocol.kernels`` against the per-packet framer it replaced.
+"""The compiled framing of ``sim_vehicles.protocol.kernels`` against the per-packet framer it replaced.
 
 ``codec.frame_batch`` must give, packet for packet, the bytes of ``Framer.frame`` called one
 packet at a time (sequence numbers, trailing-zero truncation, CRC), unsigned and signed, and
@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcs.protocol import codec, kernels
+from sim_vehicles.protocol import codec, kernels
 
 FUZZ = settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 KEY = bytes(range(32))
@@ -230,7 +230,7 @@ def test_command_values_are_the_codec_formulas(seed, n, n_gr, flag_kind, v_max, 
         _same(getattr(got, k), v)
 
 
-# -- a tick's values (vehicles.world_wire, link.base.tick_data_from_wire) -------------------------
+# -- a tick's values (vehicles.world_wire, sim_vehicles.ticks.tick_data_from_wire) -------------------------
 
 
 def _ally_wire_arrays(pos_m, vel_m_s, heading_rad, eo_rad, reward, functional, radar_on, emp_used, gcs_controlled):
@@ -261,8 +261,8 @@ def _tick_data_arrays(tick, dt_s, allies, gr_pos_m, gr_active, det):
     """``tick_data_from_wire``'s allies and scans as numpy code (the reference): ``(pos, vel,
     heading, functional, radar_on, emp_used), (codes, sensor positions, lens, positions,
     payloads, sensor ids)``."""
-    from estimator.types import KIND_CODES
-    from gcs.link.base import SLOT_BITS, SLOT_CODES, SLOT_KINDS
+    from sim_vehicles.scans import KIND_CODES
+    from sim_vehicles.ticks import SLOT_BITS, SLOT_CODES, SLOT_KINDS
 
     n = allies.north_m.shape[0]
     n_gr = int(np.asarray(gr_pos_m).reshape(-1, 2).shape[0])
@@ -318,7 +318,7 @@ def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
     """A world's tick through ``world_wire`` and ``tick_data_from_wire`` (both links build what
     the GCS sees with them), against the numpy formulations, bit for bit; ``scramble`` sets
     random status bits and radar activity (what a third-party vehicle could claim)."""
-    from gcs.link.base import tick_data_from_wire
+    from sim_vehicles.ticks import tick_data_from_wire
     from sim_vehicles.vehicles import world_wire
 
     w, rewards, g = _stepped_world(scenario, seed, ticks, scramble)
@@ -334,7 +334,7 @@ def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
     for k in ("endpoint", "offsets", "info", "bounds"):
         _same(getattr(dw, k), getattr(dref, k))
     # the in-process link's one compiled pass gives what these two give
-    from gcs.link.inproc import InprocLink
+    from sim_vehicles.inproc import InprocLink
 
     link = InprocLink(w.scenario)
     link.world = w

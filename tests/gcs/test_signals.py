@@ -235,7 +235,7 @@ def test_sigkill_still_ends_the_swarm_and_the_viewer(tmp_path):
 
 def test_sigterm_handler_is_ctrl_c_in_process():
     """``sigterm_as_interrupt``: SIGTERM raises Terminated (a KeyboardInterrupt) once; then restored."""
-    from gcs.cli.run import Terminated, sigterm_as_interrupt
+    from gcs.cli.signals import Terminated, sigterm_as_interrupt
 
     before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(KeyboardInterrupt) as info:

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from gcs.cli import main as cuas
-from gcs.store import TrialStore, load_demonstrations
-from sim_vehicles.config import UserError
+from gcs.store import TrialStore
+from policies.demonstrations import load_demonstrations
+from sim_vehicles.errors import UserError
 
 
 def _record_trial(root: Path, ticks: int = 10, n: int = 3, demo: tuple[int, int] | None = (3, 6)) -> int:

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from tests.gcs.conftest import free_udp_port, swarm_thread
 
 mavsdk = pytest.importorskip("mavsdk")

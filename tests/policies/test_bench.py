@@ -2,11 +2,12 @@
 
 import math
 
+from gcs.link.launch import make_link
 from policies import bench
 
 
 def test_quick_train_bench_reports_every_figure():
-    out = bench.run(quick=True)
+    out = bench.run(quick=True, make_link=make_link)  # the MAVLink figures need the station's link
     names = ["update_ms", "update_ms_torch", "train_ticks_per_s_inproc", "train_ticks_per_cpu_s_inproc",
              "train_ticks_per_s_inproc_truth", "train_ticks_per_s_inproc_16x512",
              "train_ticks_per_s_inproc_no_updates", "train_ticks_per_s_mavlink", "mavlink_over_inproc"]

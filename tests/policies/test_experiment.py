@@ -13,7 +13,7 @@ import pytest
 
 from policies import experiment as E
 from policies.jobs import InlineExecutor, make_executor, sum_wall
-from sim_vehicles.config import UserError
+from sim_vehicles.errors import UserError
 
 # One advice pair x 1 run x 4 trials, 2 checkpoints x 1 test configuration x 1 episode, one attack.
 MICRO = dataclasses.replace(

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from gcs.link.inproc import InprocLink
+from sim_vehicles.inproc import InprocLink
 from policies.drone import Actor, from_command, obs_dim, observe, station_motion
 from policies.experts import ActorPolicy, Away, Heuristic
 from policies.rollout import Observer, run_episode, summarize

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gcs.link.inproc import InprocLink
+from sim_vehicles.inproc import InprocLink
 from sim_vehicles.redlink import RedLink
 from sim_vehicles.scenario import load_scenario
 from sim_vehicles.world import AllyActions

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from sim_vehicles.config import ConfigError
+from sim_vehicles.errors import ConfigError
 from sim_vehicles.scenario import SCENARIO_NAMES, load_scenario
 from sim_vehicles.world import World
 

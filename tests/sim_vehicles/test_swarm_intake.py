@@ -18,7 +18,7 @@ import time
 import numpy as np
 import pytest
 
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from sim_vehicles import swarm
 from sim_vehicles.swarm import Swarm, SwarmConfig
 

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.protocol import codec
+from sim_vehicles.protocol import codec
 from sim_vehicles.scenario import load_scenario
 from sim_vehicles.vehicles import GLOBAL_POSITION_INT, AllyAutopilots, Counters
 from sim_vehicles.world import World

@@ -12,8 +12,8 @@ from typing import Protocol
 
 import numpy as np
 
-from estimator.types import KIND_CODES, Scan, ScanList
-from gcs.protocol import codec
+from sim_vehicles.scans import KIND_CODES, Scan, ScanList
+from sim_vehicles.protocol import codec
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.world import AllyActions
 
@@ -84,16 +84,6 @@ class Link(Protocol):
 
     def close(self) -> None:
         ...
-
-
-class LinkError(RuntimeError):
-    """The other end stopped answering (after the bounded retries)."""
-
-
-class TrialChanged(LinkError):
-    """The link carries another trial than the one being played: the swarm was restarted (another
-    swarm now answers at the clock), or someone else reset it. The trial in play cannot go on;
-    ``MavlinkLink.adopt`` takes over the new one (real time), ``reset`` starts a fresh one."""
 
 
 def tick_data_from_wire(

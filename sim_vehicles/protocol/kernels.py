@@ -25,7 +25,7 @@ call, which is how the link and the swarm use it (``codec.scan_burst``; small bu
 - ``sort_burst``: the packets of a burst grouped by message for the link's bulk filing, with
   their payloads as rows and their ticks.
 
-``python -m gcs.protocol.kernels`` compiles them (``make kernels`` does).
+``python -m sim_vehicles.protocol.kernels`` compiles them (``make kernels`` does).
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 from numba import njit
+from sim_vehicles.protocol.records import DET_DTYPE, DET_PER_MSG
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -660,7 +661,7 @@ def inproc_view(pos, vel, heading, eo, functional, radar_on, emp_used, gcs_contr
                 det_pos, det_payload, sensor_kind, sensor_owner, res_mm, gr_active, status_bits, slot_bits, slot_codes,
                 gr_code):
     """The in-process link's tick (``InprocLink._data``): ``vehicles.world_wire``'s values then
-    ``link.base.tick_data_from_wire``'s, in one call: ``ally_telemetry``, the ground radars'
+    ``sim_vehicles.ticks.tick_data_from_wire``'s, in one call: ``ally_telemetry``, the ground radars'
     float32 positions, ``quantise_detections``, ``allies_view``, the rows of each endpoint's
     slots (``searchsorted``: the world's detections come sorted by sensor, so by endpoint and
     slot), ``scan_layout`` and ``scan_detections``. Returns the view's ``pos, vel, heading, eo,
@@ -854,7 +855,6 @@ def compile_all() -> None:
                      i64[:3], i64[:3])
         b1 = np.ones(1, dtype=np.bool_)
         sort_burst(buf, i64[:1], i64[:1], i64[:1], i64[:1], b1, b1, i64[:2], i64[:2] + 4, i64[:2], np.zeros(2))
-    from gcs.protocol.codec import DET_DTYPE, DET_PER_MSG
 
     b1 = np.ones(1, dtype=np.bool_)
     senders(i64[:1], b1, b1)

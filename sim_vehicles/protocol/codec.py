@@ -32,6 +32,8 @@ from typing import NamedTuple
 import numpy as np
 
 from sim_vehicles.geometry import columns
+from sim_vehicles.protocol.records import DET_DTYPE, DET_PER_MSG
+from sim_vehicles.world import AllyActions
 
 XML_PATH = Path(__file__).with_name("cuas.xml")
 GCS_SYSID = 255
@@ -50,7 +52,6 @@ ORIGIN_ALT_M = 584.0
 FLIGHT_ALT_M = 50.0  # the world is 2-D: every drone flies at this height above home
 EARTH_RADIUS_M = 6378137.0
 
-DET_PER_MSG = 48
 ID_SCENARIO = 54008
 SCENARIO_TEXT_PER_MSG = 180  # CUAS_SCENARIO.text
 FLEET_PER_MSG = 30
@@ -286,26 +287,6 @@ def _mav_error():
     return _MAVERROR
 
 
-def split_packets(data: bytes) -> list[bytes]:
-    """The MAVLink 2 packets of a datagram by their framing alone (no checks): for .tlog records,
-    which hold one packet each."""
-    out = []
-    i, n = 0, len(data)
-    while i + 12 <= n:
-        if data[i] != 0xFD:
-            j = data.find(b"\xfd", i + 1)
-            if j < 0:
-                break
-            i = j
-            continue
-        total = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-        if i + total > n:
-            break
-        out.append(data[i : i + total])
-        i += total
-    return out
-
-
 # -- units at the boundary ---------------------------------------------------------------------
 
 
@@ -415,16 +396,12 @@ def command_wire(actions, v_max_m_s: float, v_as_max_rad_s: float) -> dict[str, 
     return {"vn": vn, "ve": ve, "yaw_rate": yaw_rate, "eo_rate": eo_rate, "flags": flags, "gr_rate": gr_rate}
 
 
-_ALLY_ACTIONS = None
 
 
 def vehicle_actions(vn, ve, sr, rate, eo, flags, gr):
     """The ``AllyActions`` of the vehicles' side from ``kernels.action_fields``' values (and the
     NED velocity ``vn, ve`` they came from: the moving angle is numpy's ``arctan2`` of it)."""
-    global _ALLY_ACTIONS
-    if _ALLY_ACTIONS is None:  # imported here: sim_vehicles imports this module
-        from sim_vehicles.world import AllyActions as _ALLY_ACTIONS
-    return _ALLY_ACTIONS(
+    return AllyActions(
         speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo,
         radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr,
     )
@@ -521,10 +498,11 @@ _CRC_EXTRA: np.ndarray | None = None
 
 
 def framing_kernels() -> ModuleType:
-    """``gcs.protocol.kernels`` (numba: imported on first use)."""
+    """``sim_vehicles.protocol.kernels`` (numba: imported on first use)."""
     global _KERNELS
     if _KERNELS is None:
-        from gcs.protocol import kernels
+        # deferred: numba and the compiled kernels load on first use
+        from sim_vehicles.protocol import kernels
 
         _KERNELS = kernels
     return _KERNELS
@@ -881,9 +859,6 @@ def frame_batch(framers: list[Framer], endpoint, msgid, payload, pstart, psize,
     return out.tobytes(), bounds.tolist(), dgrams.tolist()
 
 
-# CUAS_DETECTIONS in wire order, as a numpy record: both ends build and read them in bulk
-DET_DTYPE = np.dtype([("tick", "<u4"), ("res_mm", "<u2"), ("dx", "<i2", (DET_PER_MSG,)), ("dy", "<i2", (DET_PER_MSG,)),
-                      ("part", "u1"), ("parts", "u1"), ("count", "u1"), ("info", "u1", (DET_PER_MSG,))])
 
 
 def detection_records(tick: int, det: DetWire) -> tuple[np.ndarray, np.ndarray]:

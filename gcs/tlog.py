@@ -1,10 +1,10 @@
-"""``python -m gcs.protocol``: the project's MAVLink dialect for third-party tools.
+"""``python -m gcs.tlog``: the project's MAVLink dialect for third-party tools.
 
-``python -m gcs.protocol mavlogdump [mavlogdump.py options] LOG``
+``python -m gcs.tlog mavlogdump [mavlogdump.py options] LOG``
     runs pymavlink's own ``mavlogdump.py`` (the one beside this Python) on LOG with the ``cuas``
     dialect, so that the project's messages show by name (``CUAS_TRIAL_STATUS {tick : ...}``)
     instead of ``UNKNOWN_54006``. Every option of mavlogdump.py works (``--types``, ``--format``...).
-``python -m gcs.protocol dialect-path``
+``python -m gcs.tlog dialect-path``
     prints the path of the generated dialect module (``cuas.py``, made by ``codec.dialect()``).
 
 Why a wrapper: pymavlink's ``mavutil`` loads a dialect only as the module
@@ -21,8 +21,10 @@ import shutil
 import sys
 from pathlib import Path
 from types import ModuleType
+from sim_vehicles.protocol import codec
+from gcs.cli import EXIT_BROKEN_PIPE, silence_stdout
 
-PROG = "python -m gcs.protocol"
+PROG = "python -m gcs.tlog"
 DIALECT_NAME = "cuas"
 USAGE = (f"usage: {PROG} mavlogdump [mavlogdump.py options] LOG   (the tlog, with the project's messages by name)\n"
          f"       {PROG} dialect-path                         (where the generated dialect module is)")
@@ -33,7 +35,6 @@ def register_dialect(name: str = DIALECT_NAME) -> ModuleType:
 
     ``mavutil.mavlink_connection(..., dialect=name)`` and ``mavutil.set_dialect(name)`` then use it.
     """
-    from gcs.protocol import codec
 
     mod = codec.dialect()
     for package_name in ("pymavlink.dialects.v20", "pymavlink.dialects.v10"):
@@ -100,7 +101,6 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()
         return code
     except BrokenPipeError:  # `... | head`: the reader has gone
-        from gcs.cli import EXIT_BROKEN_PIPE, silence_stdout
 
         silence_stdout()
         return EXIT_BROKEN_PIPE
@@ -118,7 +118,6 @@ def _main(argv: list[str]) -> int:
     if command == "dialect-path":
         if rest:
             return _error(f"dialect-path takes no arguments, got {' '.join(rest)}")
-        from gcs.protocol import codec
 
         print(codec.dialect().__file__)
         return 0

@@ -11,7 +11,7 @@ SENSOR_KINDS = ("ground_radar", "drone_radar", "eo", "rf")
 
 @dataclass(frozen=True)
 class Scan:
-    """One sensor's report at one time: positions without identities (DESIGN section 5).
+    """One sensor's report at one time: positions without identities (docs/design.md, section 5).
 
     ``payload[k]`` is the class 0..3 when the sensor identified it, -1 otherwise.
     """

@@ -2,7 +2,7 @@
 
 It gives exactly what the MAVLink link gives for the same seed: commands, telemetry, detections
 and the red link's enemy commands go through the same rounding functions of the codec as on the
-wire (``gcs.protocol.codec``), so the trajectories are bit-identical; only the sockets are gone.
+wire (``sim_vehicles.protocol.codec``), so the trajectories are bit-identical; only the sockets are gone.
 The equivalence test in ``tests/gcs/test_link_equivalence.py`` checks it.
 """
 
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.link.base import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick
-from gcs.protocol import codec
+from sim_vehicles.ticks import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick
+from sim_vehicles.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.vehicles import wire_args
 from sim_vehicles.world import AllyActions, World
