@@ -15,7 +15,7 @@ from sim_vehicles.errors import UserError
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
-    from policies.experiment import PROFILES
+    from policies.experiment_plan import PROFILES
 
     p.add_argument("--profile", choices=list(PROFILES), default="quick", help="scale of the sweep (default quick)")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory (results.json, summary.md, plots/, runs/, jobs/)")
@@ -31,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
-    from policies.experiment import get_profile, run_sweep
+    from policies.experiment import run_sweep
+    from policies.experiment_plan import get_profile
     from policies.jobs import make_executor
 
     profile = get_profile(args.profile)

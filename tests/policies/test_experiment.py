@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from policies import experiment as E
+from policies import experiment_plan as EP
 from policies.jobs import InlineExecutor, make_executor, sum_wall
 from sim_vehicles.errors import UserError
 
 # One advice pair x 1 run x 4 trials, 2 checkpoints x 1 test configuration x 1 episode, one attack.
 MICRO = dataclasses.replace(
-    E.PROFILES["smoke"], name="micro", test_configs=("fast",), attacks=("decoy-ai",),
+    EP.PROFILES["smoke"], name="micro", test_configs=("fast",), attacks=("decoy-ai",),
 )
 
 
@@ -37,7 +38,7 @@ def swept(tmp_path_factory):
 
 def test_micro_sweep_writes_every_output(swept):
     out, f, log, ran = swept
-    jobs = E.plan(MICRO, out)
+    jobs = EP.plan(MICRO, out)
     assert sorted(ran) == sorted(j["key"] for j in jobs) and f["complete"]
     assert {j["kind"] for j in jobs} == {"train", "eval", "episodes"}
     # the figures: one curve per advice level, points at every checkpoint, mean and std per test configuration
@@ -69,7 +70,7 @@ def test_resume_skips_finished_jobs(swept):
     ran: list[str] = []
     f2 = E.run_sweep(MICRO, out, InlineExecutor(), resume=True, stream=None, on_result=lambda j, r: ran.append(j["key"]))
     assert sorted(ran) == ["eval-a0-r0-t000002-fast", "train-a0.2-r0"]
-    assert f2["complete"] and f2["time"]["jobs_skipped_as_done"] == len(E.plan(MICRO, out)) - 2
+    assert f2["complete"] and f2["time"]["jobs_skipped_as_done"] == len(EP.plan(MICRO, out)) - 2
     assert f2["curves"] == f["curves"]  # same seeds, same checkpoints: same figures
     ran.clear()
     E.run_sweep(MICRO, out, InlineExecutor(), resume=True, stream=None, on_result=lambda j, r: ran.append(j["key"]))
@@ -99,15 +100,15 @@ def test_out_dir_rules(swept, tmp_path):
 
 
 def test_profiles_scale():
-    paper, quick = E.PROFILES["paper"], E.PROFILES["quick"]
+    paper, quick = EP.PROFILES["paper"], EP.PROFILES["quick"]
     assert paper.advice == (0.0, 0.1, 0.2, 1.0) and paper.runs == 10 and paper.trials == 1000
     assert paper.checkpoint_every == 10 and paper.eval_episodes == 10 and len(paper.checkpoint_trials()) == 100
     assert quick.advice == paper.advice and quick.trials < paper.trials
     assert "quick" in quick.describe() and "3 runs" in quick.describe()
     with pytest.raises(UserError, match="--profile"):
-        E.get_profile("nope")
-    fast = E.test_scenario("fast")
-    assert fast.enemies.speed_m_s == (6.0, 9.0) and E.test_scenario("crowded").enemies.count == (6, 10)
+        EP.get_profile("nope")
+    fast = EP.test_scenario("fast")
+    assert fast.enemies.speed_m_s == (6.0, 9.0) and EP.test_scenario("crowded").enemies.count == (6, 10)
 
 
 def test_sum_wall_adds_resumed_segments():
@@ -151,7 +152,7 @@ def test_ray_local_runs_the_same_jobs(tmp_path):
     assert ex.name == "ray" and ex.slots == 1
     ran: list[str] = []
     f = E.run_sweep(tiny, tmp_path / "ray", ex, stream=None, on_result=lambda j, r: ran.append(j["key"]))
-    assert f["complete"] and sorted(ran) == sorted(j["key"] for j in E.plan(tiny, tmp_path / "ray"))
+    assert f["complete"] and sorted(ran) == sorted(j["key"] for j in EP.plan(tiny, tmp_path / "ray"))
     assert f["time"]["executor"] == "ray" and f["curves"]["0.2"]["trials"] == [2]
 
 

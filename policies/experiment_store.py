@@ -1,0 +1,76 @@
+"""A sweep's output directory on disk: its manifest (``sweep.json``), the job result files, the code version.
+
+A job is done when its result file ``jobs/KEY.json`` exists; every file is written atomically,
+so an interrupted sweep leaves only whole results behind.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from policies.experiment_plan import Profile
+from policies.files import replace_atomically
+from sim_vehicles.config import to_mapping
+from sim_vehicles.errors import UserError
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(obj, indent=1, sort_keys=False) + "\n"
+    replace_atomically(path, lambda tmp: tmp.write_text(text))
+
+
+def result_path(out: Path, key: str) -> Path:
+    return out / "jobs" / f"{key}.json"
+
+
+def load_done(out: Path, jobs: list[dict]) -> dict[str, dict]:
+    done = {}
+    for j in jobs:
+        p = result_path(out, j["key"])
+        if p.exists():
+            try:
+                done[j["key"]] = json.loads(p.read_text())
+            except json.JSONDecodeError:
+                p.unlink()  # cannot happen with atomic writes; be safe
+    return done
+
+
+def code_version() -> dict:
+    """The git commit of the code running now, and whether the work tree had local changes."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                                    capture_output=True, text=True, timeout=10).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": head or None, "dirty": dirty,
+            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def check_out_dir(profile: Profile, out: Path, resume: bool) -> None:
+    manifest = out / "sweep.json"
+    wanted = to_mapping(profile)
+    if resume:
+        if not manifest.exists():
+            if out.exists() and any(out.iterdir()):
+                raise UserError(f"--resume: {out} holds no sweep (no sweep.json)")
+        else:
+            have = json.loads(manifest.read_text()).get("profile") or {}
+            now = json.loads(json.dumps(wanted))
+            if any(have[k] != now[k] for k in have.keys() & now.keys()):
+                raise UserError(f"--resume: {out} holds a sweep of profile {have.get('name')!r} with another scale; "
+                                f"use the same --profile or another --out")
+            return
+    elif out.exists() and any(out.iterdir()):
+        raise UserError(f"--out {out}: exists and is not empty (use --resume to continue the sweep in it)")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(manifest, {"profile": wanted, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                                 "code": code_version()})
