@@ -1,4 +1,4 @@
-"""A sweep's outputs: ``results.json`` (every number), the plots and ``summary.md`` (tables and the claims' verdicts)."""
+"""A sweep's outputs: ``results.json`` (every number), the plots, ``summary.md`` (tables, the claims' verdicts)."""
 
 from __future__ import annotations
 

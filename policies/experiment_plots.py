@@ -1,4 +1,7 @@
-"""A sweep's plots (PNG, matplotlib's Agg backend): success-rate curves per advice level, panels per test configuration, training success."""
+"""A sweep's plots (PNG, matplotlib's Agg backend).
+
+Success-rate curves per advice level, panels per test configuration, the training trials' success.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +11,6 @@ from pathlib import Path
 import numpy as np
 
 from policies.experiment_plan import TEST_DESCRIPTIONS
-
 
 COLORS = {"0": "tab:gray", "0.1": "tab:orange", "0.2": "tab:blue", "1": "tab:red"}
 
