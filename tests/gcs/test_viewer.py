@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from gcs.viewer import EXPERT, OPERATOR, Scene, Viewer, arrow_mesh, circle_segments, ellipse_segments
+from gcs.viewer import Scene, Viewer
+from gcs.viewer_colours import EXPERT, OPERATOR
+from gcs.viewer_meshes import arrow_mesh, circle_segments, ellipse_segments
 from sim_vehicles.params import WorldParams
 
 
