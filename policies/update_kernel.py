@@ -34,7 +34,9 @@ import math
 
 import numpy as np
 from numba import njit
+
 from policies.drone import ACT_DIM
+from sim_vehicles import compiled
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -271,6 +273,13 @@ def update(x, u, x2, rew, rew_h, done, human, online, target, grad_c, grad_a, m_
     t32 = np.float32(tau)
     for k in range(target.shape[0]):
         target[k] = target[k] * keep_t + t32 * online[k]
+
+
+def compiled_by_default() -> bool:
+    """The default of ``TrainConfig.compiled_update``: this pass, unless ``CUAS_KERNELS=0`` asks
+    for every kernel's readable reference (``sim_vehicles.compiled``), which for the update is
+    torch's autograd and Adam (``Learner._torch_update``)."""
+    return compiled.enabled()
 
 
 def blas_threads(n: int):
