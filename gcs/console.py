@@ -1,9 +1,10 @@
 """The operator console's front-end: commands typed or piped on a text stream, several sources at
 once, and the text of ``status`` and ``tracks``.
 
-The order language itself (parsing, track designations, scripts, the standing orders the
-supervision layer applies) is ``policies.orders``; this module reads lines into it and formats
-what the operator sees. See ``docs/gcs.md``.
+The order language itself is ``policies.orders`` (parsing), with ``policies.designations`` (track
+designations), ``policies.script_source`` (scripts) and ``policies.standing_orders`` (the standing
+orders the supervision layer applies); this module reads lines into it and formats what the
+operator sees. See ``docs/gcs.md``.
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from typing import Iterable, Sequence, TextIO
 
 import numpy as np
 
-from policies.orders import (PAYLOAD_NAMES, Command, CommandError, CommandSource, Help, ScriptSource, help_text,
-                             parse_command, plural)
+from policies.orders import (PAYLOAD_NAMES, Command, CommandError, CommandSource, Help, help_text, parse_command,
+                             plural)
+from policies.script_source import ScriptSource
 
 class LineSource:
     """Commands typed or piped on a text stream, read by a daemon thread into a queue.

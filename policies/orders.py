@@ -1,41 +1,31 @@
-"""The operator's order language: commands parsed into typed values, scripts, standing orders.
+"""The operator's order language: commands parsed into typed values, and the protocol of their sources.
 
-This module only parses, queues and keeps orders. Applying a command (an operator outranks the expert and
-the AI for a drone until ``release``) is the supervision layer's job; it drains a
-``CommandSource`` once per tick with ``poll(tick, t_s)``, which never blocks.
+This module only parses. Applying a command (an operator outranks the expert and the AI for a
+drone until ``release``) is the supervision layer's job; it drains a ``CommandSource`` once per
+tick with ``poll(tick, t_s)``, which never blocks.
 
 Drones are named by their sysid ``D`` (1..N, the ally with index D - 1), as a number or as
 ``status`` prints it (``D2``). Angles are in degrees, counter-clockwise from +x (east), like the
-world's ``move_angle_rad``. A track is designated by its id, as a number or as ``tracks`` prints
-it (``7`` or ``T7``), or, for scripts that cannot know ids in advance, by ``nearest X Y`` (the
-confirmed track nearest a point) or ``bearing DEG [TOL]`` (the confirmed track nearest the
-restricted area within TOL degrees, default 30, of that bearing seen from the area's centre);
-``resolve_track`` turns a designation into a track id on the tracks of the tick.
+world's ``move_angle_rad``. A track is designated by its id (``7`` or ``T7``), ``nearest X Y`` or
+``bearing DEG [TOL]`` (``policies.designations``).
 
-Sources: ``ScriptSource`` (``--script NAME|FILE``, lines ``@TICK command`` or ``@T=SECONDSs
-command``) here; the console's ``LineSource`` (typed or piped lines) and ``Sources`` (several at
-once) are in ``gcs.console``. ``StandingOrders`` keeps what the
-commands leave standing (designations, takeover, vel, goto) and re-evaluates it each tick for
-the supervision layer. See ``docs/gcs.md``.
+Sources: ``ScriptSource`` (``--script NAME|FILE``) is in ``policies.script_source``; the console's
+``LineSource`` (typed or piped lines) and ``Sources`` (several at once) are in ``gcs.console``.
+``policies.standing_orders.StandingOrders`` keeps what the commands leave standing (designations,
+takeover, vel, goto) and re-evaluates it each tick for the supervision layer. See ``docs/gcs.md``.
 """
 
 from __future__ import annotations
 
 import math
-import re
 import shlex
 from dataclasses import dataclass, field
-from importlib import resources
-from pathlib import Path
-from typing import ClassVar, Protocol, Sequence
+from typing import ClassVar, Protocol
 
-import numpy as np
-
-from sim_vehicles.errors import UserError
+from policies.designations import DEFAULT_BEARING_TOL_DEG, BearingTrack, NearestTrack, TrackId, TrackRef
 
 EFFECTORS = ("emp", "jam", "spoof", "hack")
 PAYLOAD_NAMES = {-1: "?", 0: "safe", 1: "unknown", 2: "moderate", 3: "dangerous"}
-DEFAULT_BEARING_TOL_DEG = 30.0
 
 
 class CommandError(ValueError):
@@ -48,78 +38,6 @@ def plural(n: int, noun: str, nouns: str | None = None) -> str:
     ``nouns``: the plural when it is not ``noun + "s"``.
     """
     return f"{n} {noun if n == 1 else (nouns if nouns is not None else noun + 's')}"
-
-
-# -- track designations ----------------------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True)
-class TrackId:
-    """A track by its id."""
-
-    id: int
-
-    def __str__(self) -> str:
-        return str(self.id)
-
-
-@dataclass(frozen=True, kw_only=True)
-class NearestTrack:
-    """The confirmed track nearest the point (x_m, y_m)."""
-
-    x_m: float
-    y_m: float
-
-    def __str__(self) -> str:
-        return f"nearest {self.x_m:g} {self.y_m:g}"
-
-
-@dataclass(frozen=True, kw_only=True)
-class BearingTrack:
-    """The confirmed track nearest the area within ``tol_deg`` of ``bearing_deg`` seen from its centre."""
-
-    bearing_deg: float
-    tol_deg: float = DEFAULT_BEARING_TOL_DEG
-
-    def __str__(self) -> str:
-        return f"bearing {self.bearing_deg:g} {self.tol_deg:g}"
-
-
-TrackRef = TrackId | NearestTrack | BearingTrack
-
-
-def resolve_track(
-    ref: TrackRef,
-    track_ids: np.ndarray,
-    track_pos_m: np.ndarray,
-    *,
-    confirmed: np.ndarray | None = None,
-    center_m: Sequence[float] = (3000.0, 3000.0),
-) -> int | None:
-    """The id of the track ``ref`` designates among this tick's tracks, or None if none fits.
-
-    ``TrackId`` must be present (confirmed or not); the other designations consider confirmed
-    tracks only. The supervision layer should keep the designation and resolve it again each tick
-    while it yields None or its track is gone, so that a script stays right when tracks appear
-    late or are re-initiated under a new id.
-    """
-    ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
-    if isinstance(ref, TrackId):
-        return ref.id if (ids == ref.id).any() else None
-    pos = np.asarray(track_pos_m, dtype=float).reshape(-1, 2)
-    ok = np.ones(ids.shape[0], dtype=bool) if confirmed is None else np.asarray(confirmed, dtype=bool).reshape(-1)
-    if isinstance(ref, NearestTrack):
-        d = np.hypot(pos[:, 0] - ref.x_m, pos[:, 1] - ref.y_m)
-    else:
-        rel = pos - np.asarray(center_m, dtype=float)
-        bearing = np.degrees(np.arctan2(rel[:, 1], rel[:, 0]))
-        off = np.abs((bearing - ref.bearing_deg + 180.0) % 360.0 - 180.0)
-        ok = ok & (off <= ref.tol_deg)
-        d = np.hypot(rel[:, 0], rel[:, 1])
-    if not ok.any():
-        return None
-    d = np.where(ok, d, np.inf)
-    return int(ids[int(np.argmin(d))])
 
 
 # -- commands ------------------------------------------------------------------------------
@@ -424,151 +342,6 @@ def parse_command(line: str, n_drones: int | None = None) -> Command | None:
     return Reward(text=text, drone=d, value=-1 if args[1] == "-1" else 1)
 
 
-# -- standing orders -----------------------------------------------------------------------
-
-
-NO_TRACK = -1
-_FREE, _HOLD, _VEL, _GOTO = 0, 1, 2, 3
-
-
-class StandingOrders:
-    """What the operator's commands leave standing, re-evaluated every tick on plain arrays.
-
-    ``apply`` takes the commands of ``poll``; each tick ``targets`` gives the track id each
-    drone's designation resolves to (a resolved id is kept while its track lives, resolved again
-    when it is gone, -1 while nothing fits) and ``motion`` the operator's speed ratio and moving
-    angle where the operator flies the drone. The caller hands both to the supervision layer
-    (``Supervisor.assign`` / ``move`` / ``release``). Semantics:
-
-    - ``takeover D``: the operator flies D; it holds its position (speed 0) until told otherwise;
-    - ``vel D SR ANG``: the operator flies D at that speed ratio and angle;
-    - ``goto D X Y``: the operator flies D straight to (X, Y) at full speed, then holds there;
-    - ``assign D TRACK``: D's target is TRACK; the flight goes back to the drone layer (it ends a
-      takeover, ``vel`` or ``goto`` of D); ``unassign D`` gives the target back to the tactics;
-    - ``release D``: the operator lets go of D entirely (target and flight).
-
-    Other commands (fire, reward, pause, demo, ...) are one-shot: the live loop acts on them.
-    """
-
-    def __init__(self, n_drones: int) -> None:
-        self.n = int(n_drones)
-        self.designation: list[TrackRef | None] = [None] * self.n
-        self.locked = np.full(self.n, NO_TRACK, dtype=np.int64)
-        self.mode = np.full(self.n, _FREE, dtype=np.int8)
-        self.vel = np.zeros((self.n, 2))  # (speed ratio, angle rad) for vel
-        self.goal_m = np.zeros((self.n, 2))  # goto point, or the hold point
-
-    def apply(self, cmd: Command, ally_pos_m: np.ndarray) -> bool:
-        """Record a standing command; False for a one-shot command (nothing recorded here)."""
-        i = cmd.index
-        if i is None or not 0 <= i < self.n:
-            return False
-        if isinstance(cmd, Takeover):
-            self.mode[i] = _HOLD
-            self.goal_m[i] = np.asarray(ally_pos_m, dtype=float).reshape(-1, 2)[i]
-        elif isinstance(cmd, Vel):
-            self.mode[i] = _VEL
-            self.vel[i] = (cmd.speed_ratio, cmd.angle_rad)
-        elif isinstance(cmd, Goto):
-            self.mode[i] = _GOTO
-            self.goal_m[i] = (cmd.x_m, cmd.y_m)
-        elif isinstance(cmd, Assign):
-            self.designation[i] = cmd.target
-            self.locked[i] = NO_TRACK
-            self.mode[i] = _FREE
-        elif isinstance(cmd, Unassign):
-            self.designation[i] = None
-            self.locked[i] = NO_TRACK
-        elif isinstance(cmd, Release):
-            self.designation[i] = None
-            self.locked[i] = NO_TRACK
-            self.mode[i] = _FREE
-        else:
-            return False
-        return True
-
-    def in_force(self) -> list[str]:
-        """The standing orders, one short text per drone that has one: ``D3 vel``, ``D1 -> T2``."""
-        out = []
-        for i in range(self.n):
-            parts = []
-            if self.mode[i] != _FREE:
-                parts.append({_HOLD: "hold", _VEL: "vel", _GOTO: "goto"}[int(self.mode[i])])
-            if self.designation[i] is not None:
-                parts.append(f"-> T{self.locked[i]}" if self.locked[i] != NO_TRACK else "-> (target)")
-            if parts:
-                out.append(f"D{i + 1} " + " ".join(parts))
-        return out
-
-    @property
-    def flown(self) -> np.ndarray:
-        """(N,) bool: the operator flies these drones (takeover, vel, goto)."""
-        return self.mode != _FREE
-
-    @property
-    def designated(self) -> np.ndarray:
-        """(N,) bool: the operator chose these drones' target."""
-        return np.array([d is not None for d in self.designation], dtype=bool)
-
-    def targets(
-        self,
-        track_ids: np.ndarray,
-        track_pos_m: np.ndarray,
-        *,
-        confirmed: np.ndarray | None = None,
-        center_m: Sequence[float] = (3000.0, 3000.0),
-    ) -> np.ndarray:
-        """(N,) the track id each designation points at this tick, -1 where none (or none fits)."""
-        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
-        alive = np.isin(self.locked, ids) & (self.locked != NO_TRACK)
-        for i in np.flatnonzero(~alive & self.designated):  # only the drones whose track is gone
-            tid = resolve_track(self.designation[i], ids, track_pos_m, confirmed=confirmed, center_m=center_m)
-            self.locked[i] = NO_TRACK if tid is None else tid
-        out = self.locked.copy()
-        out[~self.designated] = NO_TRACK
-        return out
-
-    def motion(self, ally_pos_m: np.ndarray, v_max_m_s: float, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 2) operator (speed ratio, moving angle rad) and (N,) bool where the operator flies."""
-        pos = np.asarray(ally_pos_m, dtype=float).reshape(-1, 2)
-        out = np.zeros((self.n, 2))
-        to = self.goal_m - pos
-        dist = np.hypot(to[:, 0], to[:, 1])
-        seek = (self.mode == _GOTO) | (self.mode == _HOLD)
-        out[seek, 0] = np.minimum(1.0, dist[seek] / max(v_max_m_s * dt_s, 1e-9))
-        out[seek, 1] = np.arctan2(to[seek, 1], to[seek, 0])
-        vel = self.mode == _VEL
-        out[vel] = self.vel[vel]
-        return out, self.flown
-
-    def to_supervisor(
-        self,
-        supervisor,
-        track_ids: np.ndarray,
-        track_pos_m: np.ndarray,
-        ally_pos_m: np.ndarray,
-        *,
-        v_max_m_s: float,
-        dt_s: float,
-        confirmed: np.ndarray | None = None,
-        center_m: Sequence[float] = (3000.0, 3000.0),
-    ) -> None:
-        """Write this tick's operator orders into a ``policies.supervision.Supervisor``.
-
-        The standing orders own the supervisor's operator orders: every drone's target and
-        motion order is set from them (none where the operator gave none), in arrays.
-        """
-        if supervisor.orders.target_id.shape[0] != self.n:
-            supervisor.resize(self.n)
-        o = supervisor.orders
-        o.target_id[:] = self.targets(track_ids, track_pos_m, confirmed=confirmed, center_m=center_m)
-        o.assign_until_t_s[:] = np.inf
-        motion, flown = self.motion(ally_pos_m, v_max_m_s, dt_s)
-        o.motion[flown] = motion[flown]
-        o.motion_on[:] = flown
-        o.motion_until_t_s[:] = np.inf
-
-
 # -- sources -------------------------------------------------------------------------------
 
 
@@ -583,113 +356,3 @@ class CommandSource(Protocol):
 
     def close(self) -> None:
         ...
-
-
-@dataclass(frozen=True, kw_only=True)
-class ScriptLine:
-    """One command of a script with its trigger: a tick, or a simulated time in seconds."""
-
-    tick: int | None
-    t_s: float | None
-    command: Command
-    where: str  # FILE:LINE, for error messages
-
-    def due(self, tick: int, t_s: float) -> bool:
-        return (self.tick is not None and tick >= self.tick) or (self.t_s is not None and t_s >= self.t_s)
-
-
-_STAMP = re.compile(r"^@(?:(?P<tick>\d+)|[tT]=(?P<sec>\d+(?:\.\d*)?|\.\d+)s)$")
-
-
-class ScriptSource:
-    """A script: each line ``@TICK command``, ``@T=SECONDSs command`` or ``command``.
-
-    A line without a stamp runs with the previous line's stamp (the first ones at once). ``#``
-    starts a comment. Every line is parsed on load, so a bad script fails before the trial starts.
-    """
-
-    def __init__(self, text: str, name: str = "<script>", n_drones: int | None = None) -> None:
-        self.name = name
-        self.lines: list[ScriptLine] = []
-        tick: int | None = 0
-        t_s: float | None = None
-        for no, raw in enumerate(text.splitlines(), start=1):
-            where = f"{name}:{no}"
-            body = raw.split("#", 1)[0].strip()
-            if not body:
-                continue
-            if body.startswith("@"):
-                stamp, _, body = body.partition(" ")
-                m = _STAMP.match(stamp)
-                if m is None:
-                    raise UserError(f"{where}: bad stamp {stamp!r} (use @TICK or @T=SECONDSs)")
-                if m["tick"] is not None:
-                    tick, t_s = int(m["tick"]), None
-                else:
-                    tick, t_s = None, float(m["sec"])
-                body = body.strip()
-                if not body:
-                    raise UserError(f"{where}: a stamp without a command")
-            try:
-                cmd = parse_command(body, n_drones)
-            except CommandError as exc:
-                raise UserError(f"{where}: {exc}") from None
-            assert cmd is not None
-            self.lines.append(ScriptLine(tick=tick, t_s=t_s, command=cmd, where=where))
-        self._next = 0
-
-    @classmethod
-    def load(cls, name_or_path: str | Path, n_drones: int | None = None) -> "ScriptSource":
-        """A script file, or the name of one shipped in ``policies/scripts/NAME.cuas``."""
-        path = Path(name_or_path)
-        if path.is_file():
-            try:
-                return cls(path.read_text(), str(path), n_drones)
-            except (OSError, UnicodeDecodeError) as exc:
-                raise UserError(f"{path}: cannot read the script ({exc})") from None
-        shipped = shipped_scripts()
-        name = str(name_or_path)
-        if name in shipped:
-            res = resources.files("policies").joinpath("scripts", f"{name}.cuas")
-            return cls(res.read_text(), f"{name}.cuas", n_drones)
-        raise UserError(f"no script {name!r}: not a file, nor a shipped script ({', '.join(shipped) or 'none'})")
-
-    def set_drones(self, n_drones: int) -> None:
-        """Once the number of allies is known: every drone the script names must exist (UserError)."""
-        self.check_drones(n_drones)
-
-    def check_drones(self, n_drones: int) -> None:
-        """Once the number of allies is known: every drone the script names must exist."""
-        for line in self.lines:
-            d = line.command.drone
-            if d is not None and d > n_drones:
-                has = "drone 1 only" if n_drones == 1 else f"drones 1..{n_drones}"
-                raise UserError(f"{line.where}: no drone {d} (this trial has {has})")
-
-    def poll(self, tick: int, t_s: float) -> list[Command]:
-        """The commands due by now that were not returned yet, in file order.
-
-        Lines are consumed in order: a line waits for the ones before it, so a script reads top
-        to bottom as a timeline even if the stamps mix ticks and seconds.
-        """
-        out = []
-        while self._next < len(self.lines) and self.lines[self._next].due(tick, t_s):
-            out.append(self.lines[self._next].command)
-            self._next += 1
-        return out
-
-    @property
-    def finished(self) -> bool:
-        return self._next >= len(self.lines)
-
-    def close(self) -> None:
-        pass
-
-
-def shipped_scripts() -> list[str]:
-    """The names of the operator scripts shipped in the package."""
-    try:
-        folder = resources.files("policies").joinpath("scripts")
-        return sorted(p.name[: -len(".cuas")] for p in folder.iterdir() if p.name.endswith(".cuas"))
-    except (FileNotFoundError, NotADirectoryError):
-        return []

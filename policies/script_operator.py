@@ -1,7 +1,7 @@
 """An operator script (``policies/scripts/*.cuas``) applied in-process to the supervision layer.
 
 The live ground station applies console commands to its ``Supervisor``; until that application
-exists, the experiments drive the very same script machinery (``policies.orders.ScriptSource``,
+exists, the experiments drive the very same script machinery (``policies.script_source.ScriptSource``,
 ``resolve_track``) and the policies' ``Supervisor`` from here, tick by tick, in-process:
 
 - ``assign D TRACK``: the drone pursues that track (the designation is kept and resolved again
@@ -22,6 +22,8 @@ import math
 import numpy as np
 
 from policies import orders as O
+from policies.designations import TrackRef, resolve_track
+from policies.script_source import ScriptSource
 from policies.supervision import Supervisor
 from policies.tracks import TrackArrays
 from sim_vehicles.params import WorldParams
@@ -36,8 +38,8 @@ class ScriptOperator:
         self.reset()
 
     def reset(self) -> None:
-        self.source = O.ScriptSource.load(self.script_name)
-        self.designation: dict[int, O.TrackRef] = {}
+        self.source = ScriptSource.load(self.script_name)
+        self.designation: dict[int, TrackRef] = {}
         self.assigned: dict[int, int] = {}
         self.goto: dict[int, tuple[float, float]] = {}
         self.hold: set[int] = set()
@@ -85,7 +87,7 @@ class ScriptOperator:
         for d, ref in self.designation.items():
             tid = self.assigned.get(d)
             if tid is None or not (tracks.ids == tid).any():
-                tid = O.resolve_track(ref, tracks.ids, tracks.pos_m, center_m=self.params.p_ra_m)
+                tid = resolve_track(ref, tracks.ids, tracks.pos_m, center_m=self.params.p_ra_m)
                 if tid is None:
                     self.assigned.pop(d, None)
                     sup.release(d, "assignment")

@@ -5,7 +5,7 @@ Each tick ``Station``:
 1. takes the link's ``TickData`` (ally telemetry, sensor scans, trial status; never truth) and
    runs the estimator's ``Tracker`` on the scans;
 2. drains the operator's command sources (``--console``, piped stdin, ``--script``) and applies
-   them through the supervision layer (``policies.orders.StandingOrders`` -> ``Supervisor``): an
+   them through the supervision layer (``policies.standing_orders.StandingOrders`` -> ``Supervisor``): an
    operator command outranks the expert and the AI for that drone until released, and every one
    is recorded as an intervention;
 3. takes drones whose link is lost (no heartbeat for 3 s) out of the assignment; an operator's
@@ -54,6 +54,8 @@ from typing import Sequence, TextIO
 import numpy as np
 
 from policies import orders as O
+from policies.script_source import ScriptSource
+from policies.standing_orders import NO_TRACK, StandingOrders
 from gcs import console as C
 from sim_vehicles.ticks import Link, TickData
 from sim_vehicles.errors import LinkError, TrialChanged
@@ -584,7 +586,7 @@ class Station:
         n = len(tick.allies)
         self.n = n
         for src in getattr(self.sources, "sources", []):  # a script plays again from its first line each trial
-            if isinstance(src, O.ScriptSource):
+            if isinstance(src, ScriptSource):
                 rewind = getattr(src, "rewind", None)
                 if rewind is not None:
                     rewind()
@@ -593,7 +595,7 @@ class Station:
         self.sources.set_drones(n)
         self.stack.reset()
         self.tracker = self._make_tracker()
-        self.orders = O.StandingOrders(n)
+        self.orders = StandingOrders(n)
         self.fire = np.zeros((n, 4), dtype=bool)  # one-shot operator fire orders (emp, jam, spoof, hack)
         self.reward_h = np.zeros(n)
         self.prev: tuple[TickData, Decision, np.ndarray] | None = None
@@ -803,7 +805,7 @@ class Station:
                     msg += f"; its target ({o.designation[i]}) goes to D{j + 1}"
                     self.reassigned += 1
                 o.designation[i] = None
-                o.locked[i] = O.NO_TRACK
+                o.locked[i] = NO_TRACK
             self.lost_links.append(note)
             self.line.say(msg)
         for i in back.tolist():

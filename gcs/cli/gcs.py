@@ -22,7 +22,7 @@ from policies.orders import plural
 from sim_vehicles.errors import UserError
 from gcs.cli.signals import Terminated, sigterm_as_interrupt
 from gcs.cli import emit_json
-from policies.orders import ScriptSource
+from policies.script_source import ScriptSource
 from sim_vehicles.errors import LinkError
 
 

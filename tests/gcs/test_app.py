@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from policies import orders as O
+from policies.script_source import ScriptSource
 from gcs import console as C
 from gcs.app.station import AdsbMirror, Station, StationConfig
 from sim_vehicles.protocol.tlog import TlogWriter, split_packets
@@ -28,7 +28,7 @@ def _station(tmp_path, script_text=None, *, link=None, scenario="decoy", lines=N
     link = link or InprocLink(sc)
     sources = []
     if script_text is not None:
-        sources.append(O.ScriptSource(script_text, "test.cuas"))
+        sources.append(ScriptSource(script_text, "test.cuas"))
     out = io.StringIO()
     if lines is not None:
         sources.append(C.LineSource(io.StringIO(lines), out=out))
@@ -204,7 +204,7 @@ def test_pause_holds_a_lockstep_clock_until_resume(tmp_path):
     reader = os.fdopen(r, "r")
     sc = load_scenario("decoy")
     out = io.StringIO()
-    sources = C.Sources([O.ScriptSource("@10 pause\n@15 quit\n", "t.cuas"), C.LineSource(reader, out=out)])
+    sources = C.Sources([ScriptSource("@10 pause\n@15 quit\n", "t.cuas"), C.LineSource(reader, out=out)])
     st = Station(InprocLink(sc), sc, StationConfig(record=str(tmp_path / "runs"), status=False), sources=sources,
                  out=out, status_out=out)
     threading.Timer(1.0, lambda: os.write(w, b"status\nresume\n")).start()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 
-from policies import orders as O
+from policies.script_source import ScriptSource
 from gcs import console as C
 from gcs.app.station import Station, StationConfig
 from gcs.link.mavlink import MavlinkLink
@@ -28,7 +28,7 @@ def test_an_ally_lost_over_the_link_is_replaced(tmp_path):
     link = MavlinkLink(sc, listen=("127.0.0.1", port), quiet=True)
     try:
         st = Station(link, sc, StationConfig(record=str(tmp_path / "runs"), status=False, max_ticks=90),
-                     sources=C.Sources([O.ScriptSource("@5 assign 1 bearing 0 45\n", "t.cuas")]))
+                     sources=C.Sources([ScriptSource("@5 assign 1 bearing 0 45\n", "t.cuas")]))
         seen = {}
         orig = st.on_tick
 

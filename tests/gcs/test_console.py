@@ -18,6 +18,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from policies import orders as O
+from policies.designations import BearingTrack, NearestTrack, TrackId, resolve_track
+from policies.script_source import ScriptSource, shipped_scripts
+from policies.standing_orders import StandingOrders
 from gcs import console as C
 from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import load_scenario
@@ -36,10 +39,10 @@ from sim_vehicles.world import AllyActions, World
         ("release 5", O.Release(drone=5)),
         ("vel 1 0.5 -90", O.Vel(drone=1, speed_ratio=0.5, angle_deg=-90.0)),
         ("goto 3 2500 3100.5", O.Goto(drone=3, x_m=2500.0, y_m=3100.5)),
-        ("assign 1 7", O.Assign(drone=1, target=O.TrackId(id=7))),
-        ("assign 1 nearest 4400 3000", O.Assign(drone=1, target=O.NearestTrack(x_m=4400.0, y_m=3000.0))),
-        ("assign 2 bearing 0", O.Assign(drone=2, target=O.BearingTrack(bearing_deg=0.0))),
-        ("assign 2 bearing 180 20", O.Assign(drone=2, target=O.BearingTrack(bearing_deg=180.0, tol_deg=20.0))),
+        ("assign 1 7", O.Assign(drone=1, target=TrackId(id=7))),
+        ("assign 1 nearest 4400 3000", O.Assign(drone=1, target=NearestTrack(x_m=4400.0, y_m=3000.0))),
+        ("assign 2 bearing 0", O.Assign(drone=2, target=BearingTrack(bearing_deg=0.0))),
+        ("assign 2 bearing 180 20", O.Assign(drone=2, target=BearingTrack(bearing_deg=180.0, tol_deg=20.0))),
         ("unassign 4", O.Unassign(drone=4)),
         ("FIRE 1 Jam", O.Fire(drone=1, effector="jam")),
         ("reward 2 +1", O.Reward(drone=2, value=1)),
@@ -120,11 +123,11 @@ def test_parser_never_raises_anything_else(line):
 @pytest.mark.parametrize(
     "line, expected",
     [
-        ("assign 2 T2", O.Assign(drone=2, target=O.TrackId(id=2))),
-        ("assign 2 t2", O.Assign(drone=2, target=O.TrackId(id=2))),
-        ("assign 2 2", O.Assign(drone=2, target=O.TrackId(id=2))),
-        ("assign 1 T0", O.Assign(drone=1, target=O.TrackId(id=0))),
-        ("assign D3 T17", O.Assign(drone=3, target=O.TrackId(id=17))),
+        ("assign 2 T2", O.Assign(drone=2, target=TrackId(id=2))),
+        ("assign 2 t2", O.Assign(drone=2, target=TrackId(id=2))),
+        ("assign 2 2", O.Assign(drone=2, target=TrackId(id=2))),
+        ("assign 1 T0", O.Assign(drone=1, target=TrackId(id=0))),
+        ("assign D3 T17", O.Assign(drone=3, target=TrackId(id=17))),
         ("takeover D2", O.Takeover(drone=2)),
         ("vel d1 0.5 90", O.Vel(drone=1, speed_ratio=0.5, angle_deg=90.0)),
     ],
@@ -139,7 +142,7 @@ def test_every_track_id_tracks_prints_can_be_assigned():
     tokens = [row.split()[0] for row in printed.splitlines()[1:]]
     assert sorted(tokens) == ["T12", "T15", "T4", "T9"]
     for tok in tokens:
-        assert O.parse_command(f"assign 1 {tok}", n_drones=3).target == O.TrackId(id=int(tok[1:]))
+        assert O.parse_command(f"assign 1 {tok}", n_drones=3).target == TrackId(id=int(tok[1:]))
     drones = [row.split()[0] for row in C.format_status(1, 1.0, np.zeros((3, 2)), np.ones(3, bool)).splitlines()[1:]]
     assert [O.parse_command(f"takeover {d}", n_drones=3).drone for d in drones] == [1, 2, 3]
 
@@ -177,7 +180,7 @@ def test_counts_take_the_right_number():
     with pytest.raises(O.CommandError, match=r"no drone 2 \(the only drone is 1\)"):
         O.parse_command("takeover 2", n_drones=1)
     with pytest.raises(UserError, match=r"x.cuas:1: no drone 2 \(this trial has drone 1 only\)"):
-        O.ScriptSource("takeover 2", "x.cuas").check_drones(1)
+        ScriptSource("takeover 2", "x.cuas").check_drones(1)
 
 
 def test_help_text_covers_every_command():
@@ -193,27 +196,27 @@ POS = np.array([[4300.0, 3100.0], [2650.0, 3100.0], [2600.0, 2900.0], [3000.0, 1
 
 
 def test_resolve_by_id():
-    assert O.resolve_track(O.TrackId(id=9), IDS, POS) == 9
-    assert O.resolve_track(O.TrackId(id=10), IDS, POS) is None
+    assert resolve_track(TrackId(id=9), IDS, POS) == 9
+    assert resolve_track(TrackId(id=10), IDS, POS) is None
 
 
 def test_resolve_nearest_only_confirmed():
-    ref = O.NearestTrack(x_m=2600.0, y_m=3000.0)
-    assert O.resolve_track(ref, IDS, POS) in (9, 12)
-    assert O.resolve_track(ref, IDS, POS, confirmed=np.array([True, False, True, True])) == 12
-    assert O.resolve_track(ref, IDS, POS, confirmed=np.zeros(4, bool)) is None
-    assert O.resolve_track(ref, IDS[:0], POS[:0]) is None
+    ref = NearestTrack(x_m=2600.0, y_m=3000.0)
+    assert resolve_track(ref, IDS, POS) in (9, 12)
+    assert resolve_track(ref, IDS, POS, confirmed=np.array([True, False, True, True])) == 12
+    assert resolve_track(ref, IDS, POS, confirmed=np.zeros(4, bool)) is None
+    assert resolve_track(ref, IDS[:0], POS[:0]) is None
 
 
 def test_resolve_bearing():
-    east = O.BearingTrack(bearing_deg=0.0, tol_deg=45.0)
-    assert O.resolve_track(east, IDS, POS, center_m=(3000.0, 3000.0)) == 4
-    west = O.BearingTrack(bearing_deg=-179.0, tol_deg=30.0)  # wraps around +-180
-    assert O.resolve_track(west, IDS, POS, center_m=(3000.0, 3000.0)) in (9, 12)
-    north = O.BearingTrack(bearing_deg=90.0, tol_deg=10.0)
-    assert O.resolve_track(north, IDS, POS, center_m=(3000.0, 3000.0)) is None
-    south = O.BearingTrack(bearing_deg=270.0, tol_deg=5.0)
-    assert O.resolve_track(south, IDS, POS, center_m=(3000.0, 3000.0)) == 15
+    east = BearingTrack(bearing_deg=0.0, tol_deg=45.0)
+    assert resolve_track(east, IDS, POS, center_m=(3000.0, 3000.0)) == 4
+    west = BearingTrack(bearing_deg=-179.0, tol_deg=30.0)  # wraps around +-180
+    assert resolve_track(west, IDS, POS, center_m=(3000.0, 3000.0)) in (9, 12)
+    north = BearingTrack(bearing_deg=90.0, tol_deg=10.0)
+    assert resolve_track(north, IDS, POS, center_m=(3000.0, 3000.0)) is None
+    south = BearingTrack(bearing_deg=270.0, tol_deg=5.0)
+    assert resolve_track(south, IDS, POS, center_m=(3000.0, 3000.0)) == 15
 
 
 # -- scripts ---------------------------------------------------------------------------------
@@ -230,7 +233,7 @@ takeover 1            # no stamp yet: at once
 
 
 def test_script_timeline():
-    s = O.ScriptSource(SCRIPT, "x.cuas", n_drones=2)
+    s = ScriptSource(SCRIPT, "x.cuas", n_drones=2)
     assert [c.kind for c in s.poll(1, 1.0)] == ["takeover"]
     assert s.poll(9, 9.0) == []
     assert [c.kind for c in s.poll(10, 10.0)] == ["vel", "goto"]
@@ -253,26 +256,26 @@ def test_script_timeline():
 )
 def test_bad_script_fails_on_load(text, words):
     with pytest.raises(UserError, match=words):
-        O.ScriptSource(text, "x.cuas", n_drones=2)
+        ScriptSource(text, "x.cuas", n_drones=2)
 
 
 def test_script_drones_checked_once_known():
-    s = O.ScriptSource("@5 takeover 4", "x.cuas")
+    s = ScriptSource("@5 takeover 4", "x.cuas")
     s.check_drones(5)
     with pytest.raises(UserError, match="x.cuas:1: no drone 4"):
         s.check_drones(3)
 
 
 def test_load_shipped_and_file(tmp_path):
-    assert "decoy-operator" in O.shipped_scripts()
-    s = O.ScriptSource.load("decoy-operator", n_drones=5)
+    assert "decoy-operator" in shipped_scripts()
+    s = ScriptSource.load("decoy-operator", n_drones=5)
     assert s.name == "decoy-operator.cuas" and len(s.lines) > 5
-    assert any(isinstance(l.command, O.Assign) and isinstance(l.command.target, O.BearingTrack) for l in s.lines)
+    assert any(isinstance(l.command, O.Assign) and isinstance(l.command.target, BearingTrack) for l in s.lines)
     f = tmp_path / "mine.cuas"
     f.write_text("@3 pause\n")
-    assert [c.kind for c in O.ScriptSource.load(f).poll(3, 3.0)] == ["pause"]
+    assert [c.kind for c in ScriptSource.load(f).poll(3, 3.0)] == ["pause"]
     with pytest.raises(UserError, match="no script 'nope'.*decoy-operator"):
-        O.ScriptSource.load("nope")
+        ScriptSource.load("nope")
 
 
 # -- line sources ----------------------------------------------------------------------------
@@ -361,7 +364,7 @@ def test_interactive_terminal():
 def test_sources_together():
     r, w = os.pipe()
     line = C.LineSource(os.fdopen(r, "r"), n_drones=2, out=io.StringIO())
-    both = C.Sources([O.ScriptSource("@2 pause", "s"), line])
+    both = C.Sources([ScriptSource("@2 pause", "s"), line])
     os.write(w, b"resume\n")
     time.sleep(0.2)
     assert [c.kind for c in both.poll(2, 2.0)] == ["pause", "resume"]
@@ -371,7 +374,7 @@ def test_sources_together():
 
 def test_open_sources_script_only():
     src = C.open_sources(script="decoy-operator")
-    assert len(src.sources) == 1 and isinstance(src.sources[0], O.ScriptSource)
+    assert len(src.sources) == 1 and isinstance(src.sources[0], ScriptSource)
     src.set_drones(5)
     with pytest.raises(UserError, match="no drone 5"):
         src.set_drones(4)
@@ -411,7 +414,7 @@ def test_format_status_and_tracks():
 # -- standing orders and the shipped decoy script, applied on truth ------------------------------
 
 
-def _run_decoy(seed: int, script: O.ScriptSource | None) -> tuple[str, bool]:
+def _run_decoy(seed: int, script: ScriptSource | None) -> tuple[str, bool]:
     """The script through ``StandingOrders`` on perfect tracks (the living enemies, id = index).
 
     Each drone flies pure pursuit at its target: the operator's designation when it resolves,
@@ -419,7 +422,7 @@ def _run_decoy(seed: int, script: O.ScriptSource | None) -> tuple[str, bool]:
     """
     w = World(load_scenario("decoy"), seed=seed)
     p, n = w.params, w.n_allies
-    orders = O.StandingOrders(n)
+    orders = StandingOrders(n)
     while w.alive:
         e, a = w.enemies, w.allies
         ids = np.flatnonzero(e.functional & (e.launch_tick <= w.tick))
@@ -445,7 +448,7 @@ def _run_decoy(seed: int, script: O.ScriptSource | None) -> tuple[str, bool]:
 
 
 def test_standing_orders():
-    o = O.StandingOrders(3)
+    o = StandingOrders(3)
     pos = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]])
     assert o.apply(O.parse_command("takeover 1"), pos) and o.apply(O.parse_command("goto 2 100 50"), pos)
     assert o.apply(O.parse_command("vel 3 0.5 90"), pos) and not o.apply(O.parse_command("fire 1 jam"), pos)
@@ -469,7 +472,7 @@ def test_standing_orders():
 def test_decoy_operator_script_defeats_the_attack_on_truth(seed):
     outcome, threat_alive = _run_decoy(seed, None)
     assert outcome == "defeat" and threat_alive  # the closest tactic alone is drawn off
-    outcome, threat_alive = _run_decoy(seed, O.ScriptSource.load("decoy-operator", n_drones=5))
+    outcome, threat_alive = _run_decoy(seed, ScriptSource.load("decoy-operator", n_drones=5))
     assert outcome == "success" and not threat_alive
 
 
@@ -485,14 +488,14 @@ def test_decoy_operator_script_with_the_decision_stack(observation):
     sc = load_scenario("decoy")
     p = sc.params
     outcomes = []
-    for script in (None, O.ScriptSource.load("decoy-operator")):
+    for script in (None, ScriptSource.load("decoy-operator")):
         link = InprocLink(sc)
         stack = DecisionStack(p, Heuristic(p.v_sr_max_m_s, p.dt_s), tactic="closest")
         obs = Observer(observation, link, sc)
         tick = link.reset(0)
         stack.reset()
         obs.reset()
-        orders = O.StandingOrders(len(tick.allies))
+        orders = StandingOrders(len(tick.allies))
         if script is not None:
             script.set_drones(len(tick.allies))
         while not tick.status.done:
