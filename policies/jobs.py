@@ -35,7 +35,7 @@ from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import load_scenario, scenario_from_mapping
 from policies.learner import config_from, train
 from policies.evaluate import eval_seed, evaluate, load_drone_policy
-from policies.rollout import EpisodeResult, Observer, summarize
+from policies.rollout import EpisodeHooks, EpisodeResult, Observer, run_episode, summarize
 from policies.script_operator import ScriptOperator
 from policies.stack import DecisionStack
 from sim_vehicles.inproc import InprocLink
@@ -138,28 +138,32 @@ def shrink_png(path: Path, limit_bytes: int = 250_000) -> None:
     replace_atomically(path, lambda tmp: small.save(tmp, optimize=True), suffix=".tmp.png")
 
 
-def _play(link, stack, observer, seed: int, operator, traj):
-    """One trial, the operator script (if any) applied to the supervision layer before each decision."""
+class _Episode(EpisodeHooks):
+    """An experiment's trial: the operator script (if any) applied to the supervision layer before
+    each decision, the world's truth recorded for the trajectory plot (if asked)."""
 
-    tick = link.reset(seed)
-    stack.reset()
-    observer.reset()
-    if operator is not None:
-        operator.reset()
-    if traj is not None:
-        traj.record(link.world)
-    total = 0.0
-    while not tick.status.done:
-        tracks = observer(tick)
-        if operator is not None:
-            operator.apply(tick.status.tick, tick.t_s, tick.allies.pos_m, stack.live_tracks(tracks), stack.supervisor)
-        actions, _ = stack.act(tick, tracks)
-        tick = link.step(actions)
-        total += tick.status.team_reward
-        if traj is not None:
-            traj.record(link.world)
-    return EpisodeResult(outcome=str(tick.status.outcome), ticks=int(tick.status.tick - 1), team_return=total,
-                         neutralized=int(tick.status.neutralized), allies_lost=int(tick.status.allies_lost))
+    def __init__(self, link, stack, operator, traj) -> None:
+        self.link, self.stack, self.operator, self.traj = link, stack, operator, traj
+
+    def begin(self, tick) -> None:
+        if self.operator is not None:
+            self.operator.reset()
+        if self.traj is not None:
+            self.traj.record(self.link.world)
+
+    def before_act(self, tick, tracks) -> None:
+        if self.operator is not None:
+            self.operator.apply(tick.status.tick, tick.t_s, tick.allies.pos_m, self.stack.live_tracks(tracks),
+                                self.stack.supervisor)
+
+    def after_step(self, tick) -> None:
+        if self.traj is not None:
+            self.traj.record(self.link.world)
+
+
+def _play(link, stack, observer, seed: int, operator, traj) -> EpisodeResult:
+    """One trial of ``_episodes`` (``policies.episode.run_episode``)."""
+    return run_episode(link, stack, observer, seed, hooks=_Episode(link, stack, operator, traj))
 
 
 KINDS = {"train": _train, "eval": _eval, "episodes": _episodes}

@@ -50,7 +50,7 @@ from policies import checkpoint, update_kernel
 from policies.buffers import Buffer, route, sample_batch
 from policies.drone import ACT_DIM, Actor, Critic, flatten, layer_sizes, obs_dim
 from policies.experts import ActorPolicy, load_expert
-from policies.rollout import LinkFactory, Observer, inproc_link
+from policies.rollout import EpisodeHooks, LinkFactory, Observer, inproc_link, run_episode
 from policies.samples import transitions
 from policies.stack import DecisionStack
 from sim_vehicles.config import from_mapping, to_mapping
@@ -560,86 +560,21 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
             upd_file = open(out_dir / "updates.jsonl", "w")
     t0, c0 = time.perf_counter(), time.process_time()
     ticks_at_start = ticks_total  # a resumed run's earlier ticks are not this session's
-    v_step = p.v_sr_max_m_s * p.dt_s
-    noise_scale = np.array([cfg.noise_speed, cfg.noise_angle_rad])
-    neg_r_h = np.float32(-cfg.r_h_scale)  # the array code's -r_h_scale * (float32 rows): a float32
+    run = _Training(cfg, rng, learner, b_h, b_a, stack, observer, grader, p, ticks_total, update_log, upd_file)
     try:
         for k in range(start, cfg.trials):
             eps = epsilon(cfg, k)
             seed = trial_seed(cfg.seed, k)
-            tick = link.reset(seed)
-            stack.reset()
-            observer.reset()
-            tracks = observer(tick)
-            n = len(tick.allies)
-            losses: dict[str, list[float]] = {"critic_loss": [], "actor_loss": [], "bc_loss": [], "q_filter_pass": []}
-            team_return, ticks = 0.0, 0
-
-            def draw(n: int):
-                """Step 1 for every drone: explore w.p. eps_k; then the expert w.p. phi_H, else noise."""
-                explore = rng.random(n) < eps
-                by_expert = explore & (rng.random(n) < cfg.phi)
-                noisy = explore & ~by_expert
-                noise = np.zeros((n, 2))
-                m = int(noisy.sum())
-                if m:  # (a draw of none leaves the generator as it was)
-                    noise[noisy] = rng.normal(size=(m, 2)) * noise_scale
-                return by_expert, noise
-
-            by_expert, noise = draw(n)
-            actions, dec = stack.act(tick, tracks, expert_on=by_expert, noise=noise)
-            while True:
-                nxt = link.step(actions)
-                ticks += 1
-                ticks_total += 1
-                team_return += nxt.status.team_reward
-                done_trial = nxt.status.done
-                tracks2 = observer(nxt)
-                if not done_trial:
-                    by_expert, noise = draw(n)
-                    actions2, dec2 = stack.act(nxt, tracks2, expert_on=by_expert, noise=noise)
-                    killed_ids = dec2.killed_ids
-                else:
-                    actions2 = dec2 = None
-                    killed_ids = stack._assess(nxt.status.neutralized)
-                    tracks2 = stack.live_tracks(tracks2)
-
-                # per-drone transitions of tick t, routed by their source tag (step 2)
-                tr = transitions(dec, tick.status.neutralized, nxt, tracks2, killed_ids, obs_velocity=cfg.obs_velocity,
-                                 reward=cfg.reward, kill_bonus=cfg.kill_bonus, v_step_m=v_step)
-                if len(tr):
-                    graded = rng.random(len(tr)) < cfg.grade
-                    cmd_h = _NO_COMMANDS
-                    if grader is not None and graded.any():  # reward advice r_H: the expert's commands
-                        cmd_h = np.ascontiguousarray(grader.act(tr.rel_m[graded], tr.target_vel_m_s[graded]),
-                                                     dtype=float).reshape(-1, 2)
-                    # compiled: r_H from those, and the samples into B_H or B_A by their source
-                    route(graded, cmd_h, neg_r_h, tr, b_h, b_a)
-
-                # step 3 every train_every ticks
-                if ticks_total % cfg.train_every == 0 and len(b_h) + len(b_a) >= max(cfg.learning_starts, 1):
-                    batch, human_rows = sample_batch(rng, b_h, b_a, cfg.batch_size, cfg.advice)
-                    res = learner.update(batch, human_rows)
-                    for kk in losses:
-                        if kk in res and not math.isnan(res[kk]):
-                            losses[kk].append(res[kk])
-                    if len(update_log) < cfg.log_updates:
-                        update_log.append(res)
-                        if upd_file is not None:
-                            upd_file.write(json.dumps(res) + "\n")
-                            if len(update_log) == cfg.log_updates:
-                                upd_file.close()
-                                upd_file = None
-                if done_trial:
-                    break
-                tick, tracks, actions, dec = nxt, tracks2, actions2, dec2
-
-            history.append(nxt.status.outcome == "success")
+            run.eps = eps
+            run_episode(link, stack, observer, seed, hooks=run)
+            last = run.last.status
+            ticks_total, losses = run.ticks_total, run.losses
+            history.append(last.outcome == "success")
             recent = history[-20:]
             row_out = {
-                "trial": k + 1, "seed": seed, "outcome": nxt.status.outcome, "ticks": ticks,
-                "team_return": round(team_return, 4), "neutralized": nxt.status.neutralized,
-                "allies_lost": nxt.status.allies_lost, "epsilon": round(eps, 4), "b_h": len(b_h), "b_a": len(b_a),
+                "trial": k + 1, "seed": seed, "outcome": last.outcome, "ticks": run.ticks,
+                "team_return": round(run.team_return, 4), "neutralized": last.neutralized,
+                "allies_lost": last.allies_lost, "epsilon": round(eps, 4), "b_h": len(b_h), "b_a": len(b_a),
                 "updates": learner.updates,
                 **{kk: (round(float(np.mean(v)), 6) if v else "") for kk, v in losses.items()},
                 "success_rate_20": round(float(np.mean(recent)), 4), "ticks_total": ticks_total,
@@ -655,7 +590,7 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
                 _save(out_dir, cfg, learner, b_h, b_a, rng, k + 1, ticks_total, history)
     finally:
         bar.close()
-        for f in (csv_file, jl_file, upd_file):
+        for f in (csv_file, jl_file, run.upd_file):
             if f is not None:
                 f.close()
     wall = time.perf_counter() - t0
@@ -667,6 +602,94 @@ def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, p
         "success_rate_all": float(np.mean(history)) if history else 0.0,
         "update_log": update_log, "learner": learner,
     }
+
+
+class _Training(EpisodeHooks):
+    """Steps 1-3 on the episode loop (``policies.episode.run_episode``), trial after trial.
+
+    Per tick t: ``explore`` draws step 1 for every drone (explore w.p. eps_k; then the expert
+    w.p. phi_H, else noise); once tick t+1 is decided (``after_act``; its killed tracks are the
+    stack's assessment), or is the trial's last (``end``), the per-drone transitions of tick t are
+    graded (reward advice), routed to B_H or B_A by their source tag (step 2), and every
+    ``train_every`` ticks a batch makes an update (step 3). The random draws come in this order:
+    exploration of t+1, grading of t, the batch.
+    """
+
+    def __init__(self, cfg: TrainConfig, rng: np.random.Generator, learner: Learner, b_h: Buffer, b_a: Buffer,
+                 stack: DecisionStack, observer: Observer, grader, params, ticks_total: int, update_log: list,
+                 upd_file) -> None:
+        self.cfg, self.rng, self.learner, self.b_h, self.b_a = cfg, rng, learner, b_h, b_a
+        self.stack, self.observer, self.grader = stack, observer, grader
+        self.ticks_total, self.update_log, self.upd_file = ticks_total, update_log, upd_file
+        self.v_step = params.v_sr_max_m_s * params.dt_s
+        self.noise_scale = np.array([cfg.noise_speed, cfg.noise_angle_rad])
+        self.neg_r_h = np.float32(-cfg.r_h_scale)  # the array code's -r_h_scale * (float32 rows): a float32
+        self.eps = cfg.eps_start
+
+    def begin(self, tick) -> None:
+        self.n = len(tick.allies)
+        self.prev = None  # (tick t, its decision) until tick t+1 closes its transitions
+        self.losses: dict[str, list[float]] = {"critic_loss": [], "actor_loss": [], "bc_loss": [], "q_filter_pass": []}
+        self.team_return, self.ticks = 0.0, 0
+        self.last = tick
+
+    def explore(self, tick):
+        rng, n = self.rng, self.n
+        explore = rng.random(n) < self.eps
+        by_expert = explore & (rng.random(n) < self.cfg.phi)
+        noisy = explore & ~by_expert
+        noise = np.zeros((n, 2))
+        m = int(noisy.sum())
+        if m:  # (a draw of none leaves the generator as it was)
+            noise[noisy] = rng.normal(size=(m, 2)) * self.noise_scale
+        return by_expert, noise
+
+    def after_act(self, tick, tracks, actions, decision):
+        if self.prev is not None:
+            self._learn(tick, tracks, decision.killed_ids)
+        self.prev = (tick, decision)
+        return actions
+
+    def after_step(self, tick) -> None:
+        self.ticks += 1
+        self.ticks_total += 1
+        self.team_return += tick.status.team_reward
+        self.last = tick
+
+    def end(self, tick) -> None:
+        if self.prev is None:
+            return
+        tracks = self.observer(tick)
+        killed_ids = self.stack._assess(tick.status.neutralized)
+        self._learn(tick, self.stack.live_tracks(tracks), killed_ids)
+
+    def _learn(self, nxt, tracks2, killed_ids) -> None:
+        """The transitions of the previous tick into the buffers (step 2), an update when due (step 3)."""
+        cfg, rng, b_h, b_a = self.cfg, self.rng, self.b_h, self.b_a
+        tick, dec = self.prev
+        tr = transitions(dec, tick.status.neutralized, nxt, tracks2, killed_ids, obs_velocity=cfg.obs_velocity,
+                         reward=cfg.reward, kill_bonus=cfg.kill_bonus, v_step_m=self.v_step)
+        if len(tr):
+            graded = rng.random(len(tr)) < cfg.grade
+            cmd_h = _NO_COMMANDS
+            if self.grader is not None and graded.any():  # reward advice r_H: the expert's commands
+                cmd_h = np.ascontiguousarray(self.grader.act(tr.rel_m[graded], tr.target_vel_m_s[graded]),
+                                             dtype=float).reshape(-1, 2)
+            # compiled: r_H from those, and the samples into B_H or B_A by their source
+            route(graded, cmd_h, self.neg_r_h, tr, b_h, b_a)
+        if self.ticks_total % cfg.train_every == 0 and len(b_h) + len(b_a) >= max(cfg.learning_starts, 1):
+            batch, human_rows = sample_batch(rng, b_h, b_a, cfg.batch_size, cfg.advice)
+            res = self.learner.update(batch, human_rows)
+            for kk in self.losses:
+                if kk in res and not math.isnan(res[kk]):
+                    self.losses[kk].append(res[kk])
+            if len(self.update_log) < cfg.log_updates:
+                self.update_log.append(res)
+                if self.upd_file is not None:
+                    self.upd_file.write(json.dumps(res) + "\n")
+                    if len(self.update_log) == cfg.log_updates:
+                        self.upd_file.close()
+                        self.upd_file = None
 
 
 def _save(out_dir: Path, cfg: TrainConfig, learner: Learner, b_h: Buffer, b_a: Buffer, rng, trials_done: int,

@@ -2,25 +2,28 @@
 
 ``Observer`` turns a tick's data into ``TrackArrays``: through the estimator's tracker from the
 scans (``tracks``, the default), or from the world's truth (``truth``, an ablation available only
-on the in-process link, which owns the world). ``run_episode`` plays one trial to its end;
-``LinkFactory`` is what builds the link named by ``--link`` (``inproc_link`` here, the ground
-station's ``gcs.link.launch.make_link`` for both links).
+on the in-process link, which owns the world). ``run_episode`` (``policies.episode``: the one
+episode loop, here for its callers) plays one trial to its end; ``LinkFactory`` is what builds the
+link named by ``--link`` (``inproc_link`` here, the ground station's ``gcs.link.launch.make_link``
+for both links).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from sim_vehicles.ticks import Link, TickData
-from policies.stack import Decision, DecisionStack
+from policies.episode import EpisodeHooks, EpisodeResult, run_episode
 from policies.tracks import TrackArrays, from_tracker, from_truth
 from sim_vehicles.errors import UserError
 from sim_vehicles.inproc import InprocLink
 from sim_vehicles.scenario import Scenario
-from estimator.tracker import Tracker
+from estimator.tracker import Tracker, Tracks
+
+__all__ = ["EpisodeHooks", "EpisodeResult", "LINKS", "LinkFactory", "OBSERVATIONS", "Observer", "inproc_link",
+           "make_tracker", "run_episode", "summarize"]
 
 OBSERVATIONS = ("tracks", "truth")
 LINKS = ("mavlink", "inproc")
@@ -40,7 +43,9 @@ def inproc_link(kind: str, scenario: Scenario | str) -> Link:
 
 
 class Observer:
-    """Tracks for the policy layers, from the tracker (default) or from truth."""
+    """Tracks for the policy layers, from the tracker (default) or from truth; a fresh tracker
+    every trial (``reset``). ``last``: the tracker's own output of the last call (covariances,
+    confirmation; the station's viewer), None from truth."""
 
     def __init__(self, mode: str, link: Link, scenario: Scenario) -> None:
         if mode not in OBSERVATIONS:
@@ -50,57 +55,24 @@ class Observer:
         self.mode = mode
         self.link = link
         self.scenario = scenario
-        self.tracker = None
+        self.tracker: Tracker | None = None
+        self.last: Tracks | None = None
 
     def reset(self) -> None:
+        self.last = None
         if self.mode == "tracks":
-
             self.tracker = make_tracker(self.scenario)
 
     def __call__(self, tick: TickData) -> TrackArrays:
         if self.mode == "truth":
             return from_truth(self.link.world)  # type: ignore[attr-defined]
-        tracks = self.tracker.step(tick.t_s, tick.scans, tick.allies.pos_m[tick.allies.functional])
+        self.last = tracks = self.tracker.step(tick.t_s, tick.scans, tick.allies.pos_m[tick.allies.functional])
         return from_tracker(tracks)
 
 
 def make_tracker(scenario: Scenario) -> Tracker:
     """The estimator's tracker with the scenario's measurement noise (default tracker config)."""
     return Tracker(sensor_params=scenario.params)
-
-
-@dataclass
-class EpisodeResult:
-    outcome: str
-    ticks: int
-    team_return: float
-    neutralized: int
-    allies_lost: int
-
-
-def run_episode(
-    link: Link,
-    stack: DecisionStack,
-    observer: Observer,
-    seed: int,
-    on_tick: Callable[[TickData, TrackArrays, Decision], None] | None = None,
-) -> EpisodeResult:
-    """Play one trial to its end (success, defeat or time-out) and return its outcome."""
-    tick = link.reset(seed)
-    stack.reset()
-    observer.reset()
-    total = 0.0
-    while not tick.status.done:
-        tracks = observer(tick)
-        actions, decision = stack.act(tick, tracks)
-        if on_tick is not None:
-            on_tick(tick, tracks, decision)
-        tick = link.step(actions)
-        total += tick.status.team_reward
-    return EpisodeResult(
-        outcome=str(tick.status.outcome), ticks=int(tick.status.tick - 1), team_return=total,
-        neutralized=int(tick.status.neutralized), allies_lost=int(tick.status.allies_lost),
-    )
 
 
 def summarize(results: list[EpisodeResult]) -> dict:

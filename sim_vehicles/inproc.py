@@ -8,9 +8,13 @@ The equivalence test in ``tests/gcs/test_link_equivalence.py`` checks it.
 
 from __future__ import annotations
 
+import time
+from typing import Any, Callable
+
 import numpy as np
 
-from sim_vehicles.ticks import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick
+from sim_vehicles.errors import LinkError
+from sim_vehicles.ticks import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, TrialStatus, assemble_tick
 from sim_vehicles.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
 from sim_vehicles.vehicles import wire_args
@@ -18,11 +22,19 @@ from sim_vehicles.world import AllyActions, World
 
 
 class InprocLink:
-    """A ``Link`` that owns a ``World`` in this process."""
+    """A ``Link`` that owns a ``World`` in this process: lockstep, no sockets, every ally always heard."""
+
+    realtime = False
+    swarm = None  # nothing announces the trial: the world is here
 
     def __init__(self, scenario: Scenario | str) -> None:
         self.scenario = load_scenario(scenario) if isinstance(scenario, str) else scenario
         self.world: World | None = None
+        self._status: TrialStatus | None = None
+
+    @property
+    def status(self) -> TrialStatus | None:
+        return self._status
 
     def _data(self, reward: float, ally_rewards: np.ndarray) -> TickData:
         """``tick_data_from_wire(world_wire(...))``: what the MAVLink link's GCS builds from the
@@ -33,9 +45,11 @@ class InprocLink:
         pos, vel, heading, eo, state, spos, lens, codes, fpos, payload, owner, ally, slot = codec.framing_kernels().inproc_view(
             *wire_args(w), w.detections.sensor_active[: w.n_gr], STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
         dt = w.params.dt_s
-        return assemble_tick(w.tick, w.tick * dt, w.n_gr, pos, vel, heading, eo, state, spos, lens, codes, fpos, payload,
+        data = assemble_tick(w.tick, w.tick * dt, w.n_gr, pos, vel, heading, eo, state, spos, lens, codes, fpos, payload,
                              owner, ally, slot, np.asarray(ally_rewards, dtype=np.float64).astype(float), w.outcome,
                              float(reward), int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()))
+        self._status = data.status
+        return data
 
     def reset(self, seed: int | None) -> TickData:
         self.world = World(self.scenario, seed=seed)
@@ -51,5 +65,27 @@ class InprocLink:
         res = w.step(acts, enemy)
         return self._data(res.reward, res.ally_rewards)
 
+    def send(self, commands: AllyActions) -> int:
+        raise LinkError("InprocLink.send: the in-process link is lockstep (step sends and advances)")
+
+    def wait_tick(self, after: int, timeout_s: float | None = None) -> TickData:
+        raise LinkError("InprocLink.wait_tick: the in-process link is lockstep (no tick comes by itself)")
+
+    def adopt(self, timeout_s: float | None = None) -> TickData:
+        raise LinkError("InprocLink.adopt: no other trial on an in-process link")
+
+    def pump(self, timeout_s: float = 0.0) -> int:
+        """Nothing to service: waits ``timeout_s``."""
+        if timeout_s > 0:
+            time.sleep(timeout_s)
+        return 0
+
+    def heartbeat_states(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        return np.ones(n, dtype=bool), np.zeros(n)
+
+    def tap(self, wrap: Callable[[Any], Any]) -> list:
+        return []  # no sockets
+
     def close(self) -> None:
         self.world = None
+        self._status = None

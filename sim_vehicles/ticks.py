@@ -8,7 +8,7 @@ clock. Commands are ``AllyActions`` rows indexed like ``AlliesView`` (sysid = in
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -69,10 +69,41 @@ class TickData:
     status: TrialStatus
 
 
+class Announcement(Protocol):
+    """What the world at the far end of a link announced of the trial in play (``MavlinkLink.swarm``)."""
+
+    session: int  # the swarm process
+    trial: int  # its trial
+    seed: int
+    scenario: Scenario  # every parameter, as the swarm runs it
+    n_sensors: int  # ground radars
+    speedup: float  # 0: lockstep
+
+    @property
+    def realtime(self) -> bool:
+        ...
+
+
 class Link(Protocol):
-    """A lockstep link to one world: reset it, then step it one tick per command set."""
+    """What a ground station needs of a link to one world, and what every link implements.
+
+    A lockstep link (``realtime`` False: the in-process link, a ``--lockstep`` swarm) advances its
+    world one tick per ``step``. A real-time link's world ticks by itself: the station answers each
+    tick, ``step`` being ``send`` (the commands go out at once) then ``wait_tick`` (the next tick),
+    so that the station can do its bookkeeping and time its loop in between. Errors: ``LinkError``
+    (no answer in time), ``TrialChanged`` (the link carries another trial than the one in play).
+    """
 
     scenario: Scenario
+    realtime: bool
+    """The world ticks by itself (read from the far end at every ``reset``/``adopt``)."""
+    swarm: Announcement | None
+    """What the far end announced of the trial in play; None for a link that owns its world."""
+
+    @property
+    def status(self) -> TrialStatus | None:
+        """The trial status of the latest tick the link gave (None before the first)."""
+        ...
 
     def reset(self, seed: int | None) -> TickData:
         """Start a new trial of the link's scenario with ``seed``; returns tick 1's data."""
@@ -80,6 +111,35 @@ class Link(Protocol):
 
     def step(self, commands: AllyActions) -> TickData:
         """Send the commands for this tick, advance the world one tick, return the new data."""
+        ...
+
+    def send(self, commands: AllyActions) -> int:
+        """Real time: send this tick's commands and return at once with the tick they answer; the
+        next tick comes from ``wait_tick(after=that tick)``. A lockstep link raises ``LinkError``."""
+        ...
+
+    def wait_tick(self, after: int, timeout_s: float | None = None) -> TickData:
+        """Real time: the first tick later than ``after`` (``LinkError`` if none came within
+        ``timeout_s``; call again to wait on). A lockstep link raises ``LinkError``."""
+        ...
+
+    def adopt(self, timeout_s: float | None = None) -> TickData:
+        """Real time: take over the newer trial on the link (after ``TrialChanged``) from its first
+        complete tick, without resetting it (``LinkError`` if none is there, or on a timeout)."""
+        ...
+
+    def pump(self, timeout_s: float = 0.0) -> int:
+        """Service the link for up to ``timeout_s`` without a tick (heartbeats, arrivals)."""
+        ...
+
+    def heartbeat_states(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Allies 1..n now: link up (bool), seconds since their last heartbeat."""
+        ...
+
+    def tap(self, wrap: Callable[[Any], Any]) -> list:
+        """Put ``wrap(sock)`` in place of every socket the link reads and sends on (its data socket
+        first): a tlog of the traffic and the loop's latency probe. Returns the wrappers ([] for a
+        link without sockets)."""
         ...
 
     def close(self) -> None:

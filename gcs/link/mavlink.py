@@ -38,7 +38,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sim_vehicles.ticks import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, assemble_tick, tick_data_from_wire
+from sim_vehicles.ticks import (GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, TrialStatus, assemble_tick,
+                                 tick_data_from_wire)
 from sim_vehicles.errors import LinkError, TrialChanged
 from sim_vehicles.protocol import codec
 from sim_vehicles.protocol.busypoll import DEFAULT_BUDGET_S, BusyPoll
@@ -236,6 +237,7 @@ class MavlinkLink:
         self._logged: set = set()
         self.request_id = 0
         self.tick: int | None = None
+        self._last_status: TrialStatus | None = None  # of the latest tick given (``status``)
         self.n_allies = 0
         self.n_sensors = 0
         self.dt_s = self.scenario.params.dt_s if self.scenario is not None else 1.0
@@ -305,6 +307,17 @@ class MavlinkLink:
         last = np.array([v.last_heartbeat if (v := get(s)) is not None else -np.inf for s in range(1, n + 1)])
         since = time.monotonic() - last
         return since < LOST_AFTER_S, since
+
+    @property
+    def status(self) -> TrialStatus | None:
+        """The trial status of the latest tick the link gave (None before the first)."""
+        return self._last_status
+
+    def tap(self, wrap) -> list:
+        """Put ``wrap(sock)`` in place of the data socket and the clock's (a tlog of every packet,
+        the station's latency probe); returns the two wrappers, the data socket's first."""
+        self.sock, self.ctrl = wrap(self.sock), wrap(self.ctrl)
+        return [self.sock, self.ctrl]
 
     def allies_online(self) -> list[int]:
         return sorted(s for s, v in self.vehicles.items() if 1 <= s <= codec.MAX_ALLIES and v.link_up)
@@ -863,10 +876,13 @@ class MavlinkLink:
             rec["dx"], rec["dy"], rec["info"], np.asarray(parts, dtype=np.int64), codec.DET_PER_MSG, res_mm,
             STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
         if ok:
-            return assemble_tick(st.tick, st.tick * st.dt_s, g, pos, vel, heading, eo, state, spos, lens, codes, fpos,
+            data = assemble_tick(st.tick, st.tick * st.dt_s, g, pos, vel, heading, eo, state, spos, lens, codes, fpos,
                                  payload, owner, ally_i, slot, al["reward"].astype(np.float64), codec.OUTCOME_NAMES.get(st.outcome),
                                  st.team_reward, st.neutralized, st.allies_lost, link_up, since)
-        return self._tick_data_from_wire(st, lp, at, al, sens, gr_pos, gr_active, payloads, parts, link_up, since)
+        else:
+            data = self._tick_data_from_wire(st, lp, at, al, sens, gr_pos, gr_active, payloads, parts, link_up, since)
+        self._last_status = data.status
+        return data
 
     def _tick_data_from_wire(self, st, lp, at, al, sens, gr_pos, gr_active, payloads, parts, link_up, since) -> TickData:
         """``_tick_data`` through ``tick_data_from_wire`` (detections out of slot order)."""
@@ -961,9 +977,31 @@ class MavlinkLink:
             self.scenario = self.swarm.scenario
 
     def step(self, commands: AllyActions) -> TickData:
-        """Send this tick's commands; lockstep: advance one tick; real time: the next tick."""
+        """Send this tick's commands; lockstep: advance one tick; real time: the next tick
+        (``send`` then ``wait_tick``)."""
         if self.tick is None:
             raise LinkError("MavlinkLink.step before reset")
+        if self.realtime:
+            return self.wait_tick(after=self.send(commands))
+        k = self.tick
+        plan = self._plan_commands(commands)
+        self.request_id += 1
+        clock = self.vehicles[codec.CLOCK_SYSID].addr
+        st, b = self._exchange([(clock, [self._clock(0, tick=k, n_commands=len(plan[0]))])], k + 1, plan)
+        return self._tick_data(st, b)
+
+    def send(self, commands: AllyActions) -> int:
+        """Real time: send this tick's commands at once; returns the tick they answer (the next one
+        comes from ``wait_tick(after=it)``, meanwhile the caller does its bookkeeping)."""
+        if self.tick is None:
+            raise LinkError("MavlinkLink.send before reset")
+        if not self.realtime:
+            raise LinkError("MavlinkLink.send: the swarm runs lockstep (step sends and advances)")
+        self._send_commands(self._plan_commands(commands))
+        return self.tick
+
+    def _plan_commands(self, commands: AllyActions) -> tuple:
+        """The tick's commands for every vehicle heard (``_command_plan``)."""
         k = self.tick
         p = self.scenario.params
         w = codec.command_wire(commands, p.v_sr_max_m_s, p.v_as_max_rad_s)
@@ -980,14 +1018,7 @@ class MavlinkLink:
             if v is not None and v.addr is not None:
                 addrs.append(v.addr)
                 gx.append(g)
-        plan = self._command_plan(k, w, np.array(ix, dtype=np.int64), np.array(gx, dtype=np.int64), addrs)
-        if self.realtime:
-            self._send_commands(plan)
-            return self.wait_tick(after=k)
-        self.request_id += 1
-        clock = self.vehicles[codec.CLOCK_SYSID].addr
-        st, b = self._exchange([(clock, [self._clock(0, tick=k, n_commands=len(addrs))])], k + 1, plan)
-        return self._tick_data(st, b)
+        return self._command_plan(k, w, np.array(ix, dtype=np.int64), np.array(gx, dtype=np.int64), addrs)
 
     def _command_plan(self, k: int, w: dict, ix: np.ndarray, gx: np.ndarray, addrs: list) -> tuple:
         """The tick's commands as payloads in one buffer, laid out for ``codec.frame_batch``:
