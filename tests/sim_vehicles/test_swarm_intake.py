@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from sim_vehicles.protocol import codec
-from sim_vehicles import swarm
+from sim_vehicles import swarm_intake
 from sim_vehicles.swarm import Swarm, SwarmConfig
 
 KEY = bytes(range(32))
@@ -95,7 +95,7 @@ def _burst(rng, fr: codec.Framer, d, n: int, g: int, tick: int, t_ms: int) -> li
 
 @pytest.mark.parametrize("key", [None, KEY], ids=["unsigned", "signed"])
 def test_bulk_intake_leaves_the_state_of_message_by_message_handling(key, monkeypatch):
-    monkeypatch.setattr(swarm, "BULK_MIN", 0)
+    monkeypatch.setattr(swarm_intake, "BULK_MIN", 0)
     rng = np.random.default_rng(3)
     cfg = dict(scenario="decoy", seed=1, gcs=("127.0.0.1", 9), quiet=True, signing_key=key)
     new, ref = Swarm(SwarmConfig(**cfg)), Swarm(SwarmConfig(**cfg))
