@@ -38,8 +38,9 @@ import io
 import math
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence, TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -176,15 +177,27 @@ class Viewer:
             self._vis[path].set_property("visible", on)
             self._visible[path] = on
 
-    def _mesh(self, path: str, verts: np.ndarray, faces: np.ndarray, rgb: np.ndarray | None = None,
-              opacity: float = 1.0, color: int = 0xFFFFFF) -> None:
+    def _mesh(
+        self,
+        path: str,
+        verts: np.ndarray,
+        faces: np.ndarray,
+        rgb: np.ndarray | None = None,
+        opacity: float = 1.0,
+        color: int = 0xFFFFFF,
+    ) -> None:
         if faces.shape[0] == 0:
             self._show(path, False)
             return
         g = self._g()
         geom = g.TriangularMeshGeometry(verts, faces, color=rgb)
-        mat = g.MeshBasicMaterial(color=color, vertexColors=rgb is not None, opacity=opacity,
-                                  transparent=opacity < 1.0, depthWrite=opacity >= 1.0)
+        mat = g.MeshBasicMaterial(
+            color=color,
+            vertexColors=rgb is not None,
+            opacity=opacity,
+            transparent=opacity < 1.0,
+            depthWrite=opacity >= 1.0,
+        )
         self._vis[path].set_object(geom, mat)
         self._show(path, True)
 
@@ -196,8 +209,9 @@ class Viewer:
         g = self._g()
         rgb = np.broadcast_to(np.asarray(rgb, dtype=np.float32), points.shape)
         geom = g.PointsGeometry(points.T.astype(np.float32), color=np.ascontiguousarray(rgb.T, dtype=np.float32))
-        self._vis[path].set_object(g.LineSegments(geom, g.LineBasicMaterial(vertexColors=True, opacity=opacity,
-                                                                             transparent=opacity < 1.0)))
+        self._vis[path].set_object(
+            g.LineSegments(geom, g.LineBasicMaterial(vertexColors=True, opacity=opacity, transparent=opacity < 1.0))
+        )
         self._show(path, True)
 
     def _xy(self, pos_m: np.ndarray) -> np.ndarray:
@@ -223,22 +237,31 @@ class Viewer:
         # restricted area (filled, red) and the ally GCS's operating range (a faint ring)
         verts, faces = fan_mesh(p.r_ra_m * KM, 0.0, 2 * math.pi, 48)
         self._mesh("/cuas/area", verts, faces, color=0xCC2222, opacity=0.6)
-        self._lines("/cuas/gcs_range", lift(circle_segments(np.zeros((1, 2)), p.r_gc_m * KM, 96), 0.0),
-                    (0.35, 0.5, 0.4))
+        self._lines(
+            "/cuas/gcs_range", lift(circle_segments(np.zeros((1, 2)), p.r_gc_m * KM, 96), 0.0), (0.35, 0.5, 0.4)
+        )
         # ground radars: a post and a sector that turns with the radar's heading
         verts, faces = fan_mesh(p.r_gr_m * KM, -p.rho_gr_rad / 2, p.rho_gr_rad / 2, 32)
         for k, xy in enumerate(gr):
-            v[f"/cuas/radar/{k}/fov"].set_object(g.TriangularMeshGeometry(verts, faces),
-                                                 g.MeshBasicMaterial(color=0xE8D44D, opacity=0.12, transparent=True,
-                                                                     depthWrite=False))
+            v[f"/cuas/radar/{k}/fov"].set_object(
+                g.TriangularMeshGeometry(verts, faces),
+                g.MeshBasicMaterial(color=0xE8D44D, opacity=0.12, transparent=True, depthWrite=False),
+            )
             v[f"/cuas/radar/{k}/post"].set_object(g.Box([0.05, 0.05, 0.12]), g.MeshLambertMaterial(color=0xE8D44D))
             v[f"/cuas/radar/{k}/post"].set_transform(tf.translation_matrix([0, 0, 0.06]))
             v[f"/cuas/radar/{k}"].set_transform(tf.translation_matrix([xy[0], xy[1], 0.0]))
         # camera: above and south of the area, looking at it (meshcat's camera frame is y-up)
         v["/Cameras/default"].set_transform(tf.translation_matrix([0.0, 0.0, 0.0]))
         v["/Cameras/default/rotated/<object>"].set_property("position", list(self.camera_km))
-        for path in ("/cuas/allies", "/cuas/control", "/cuas/tracks", "/cuas/ellipses", "/cuas/assign", "/cuas/trails",
-                     "/cuas/truth"):
+        for path in (
+            "/cuas/allies",
+            "/cuas/control",
+            "/cuas/tracks",
+            "/cuas/ellipses",
+            "/cuas/assign",
+            "/cuas/trails",
+            "/cuas/truth",
+        ):
             self._visible[path] = True  # unknown: the first frame sets it either way
             self._show(path, False)
 
@@ -310,7 +333,9 @@ class Viewer:
         else:
             self._show("/cuas/control", False)
 
-        ids = np.zeros(0, dtype=np.int64) if s.track_ids is None else np.asarray(s.track_ids, dtype=np.int64).reshape(-1)
+        ids = (
+            np.zeros(0, dtype=np.int64) if s.track_ids is None else np.asarray(s.track_ids, dtype=np.int64).reshape(-1)
+        )
         tpos = self._xy(s.track_pos_m) if ids.size else np.zeros((0, 2))
         keep = np.isfinite(tpos).all(axis=1)
         payload_all = None if s.track_payload is None else np.asarray(s.track_payload).reshape(-1)
@@ -366,8 +391,11 @@ class Viewer:
         # truth of the enemy, only if asked
         if self.truth and s.enemy_pos_m is not None:
             epos = self._xy(s.enemy_pos_m)
-            alive = (np.ones(epos.shape[0], dtype=bool) if s.enemy_functional is None
-                     else np.asarray(s.enemy_functional, dtype=bool)) & np.isfinite(epos).all(axis=1)
+            alive = (
+                np.ones(epos.shape[0], dtype=bool)
+                if s.enemy_functional is None
+                else np.asarray(s.enemy_functional, dtype=bool)
+            ) & np.isfinite(epos).all(axis=1)
             centers = np.column_stack((epos[alive], np.full(int(alive.sum()), z_air)))
             verts, faces = instances(SPHERE_V * (0.45 * m), SPHERE_F, centers)
             self._mesh("/cuas/truth", verts, faces, np.broadcast_to(RED, verts.shape).copy() if verts.size else None)
@@ -382,8 +410,7 @@ class Viewer:
                 self._vis[f"/cuas/radar/{k}/fov"].set_transform(tf.rotation_matrix(float(h), [0, 0, 1]))
 
         if self._overlay_sink is not None:
-            self._overlay.draw(self._overlay_sink, s.ally_ids, s.hud, ally, fin, ok, ctl, ids, tpos, payload_all,
-                               z_air)
+            self._overlay.draw(self._overlay_sink, s.ally_ids, s.hud, ally, fin, ok, ctl, ids, tpos, payload_all, z_air)
         self._drawn = s
         self.frames += 1
 
@@ -393,7 +420,7 @@ class Viewer:
         ctl = np.full(n, 3, dtype=np.int64)
         if s.ally_controller is not None:
             names = list(s.ally_controller)[:n]
-            ctl[:len(names)] = [CONTROLLER_INDEX.get(str(c).strip().lower(), 3) for c in names]
+            ctl[: len(names)] = [CONTROLLER_INDEX.get(str(c).strip().lower(), 3) for c in names]
         return ctl
 
     def close(self) -> None:

@@ -13,13 +13,15 @@ RED = (0.9, 0.1, 0.1)
 ASSIGN = (1.0, 0.85, 0.1)
 TRAIL = (0.45, 0.7, 1.0)
 TRUTH_TRAIL = (0.85, 0.35, 0.35)
-PAYLOAD_RGB = np.array([
-    (1.0, 1.0, 1.0),  # -1: not identified
-    (0.1, 0.85, 0.2),  # 0 safe
-    (0.6, 0.6, 0.6),  # 1 unknown
-    (1.0, 0.55, 0.0),  # 2 moderate
-    (0.95, 0.1, 0.1),  # 3 dangerous
-])
+PAYLOAD_RGB = np.array(
+    [
+        (1.0, 1.0, 1.0),  # -1: not identified
+        (0.1, 0.85, 0.2),  # 0 safe
+        (0.6, 0.6, 0.6),  # 1 unknown
+        (1.0, 0.55, 0.0),  # 2 moderate
+        (0.95, 0.1, 0.1),  # 3 dangerous
+    ]
+)
 CONTROLLERS = ("ai", "expert", "operator", "-")  # Scene.ally_controller's values ("none" reads as "-")
 CONTROLLER_RGB = np.array([BLUE, EXPERT, OPERATOR, BLUE])
 CONTROLLER_INDEX = {"ai": 0, "expert": 1, "operator": 2, "-": 3, "none": 3, "": 3}

@@ -7,7 +7,8 @@ heads-up line when it changes. The page (``viewer_page``) places the labels on t
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -25,9 +26,20 @@ class Overlay:
         self._label_what: tuple[np.ndarray, ...] | None = None
         self._hud: str | None = None
 
-    def draw(self, sink: Callable[[dict], None], ally_ids: np.ndarray | None, hud: str | None, ally: np.ndarray,
-             fin: np.ndarray, ok: np.ndarray, ctl: np.ndarray, ids: np.ndarray, tpos: np.ndarray,
-             payload: np.ndarray | None, z: float) -> None:
+    def draw(
+        self,
+        sink: Callable[[dict], None],
+        ally_ids: np.ndarray | None,
+        hud: str | None,
+        ally: np.ndarray,
+        fin: np.ndarray,
+        ok: np.ndarray,
+        ctl: np.ndarray,
+        ids: np.ndarray,
+        tpos: np.ndarray,
+        payload: np.ndarray | None,
+        z: float,
+    ) -> None:
         """Label texts only when they change, all their positions in one message, the heads-up line.
 
         ``ally``/``tpos``: (N, 2)/(M, 2) drone and track positions in scene units, ``fin`` the drones
@@ -46,8 +58,10 @@ class Overlay:
             keys = [f"a{d}" for d in drone.tolist()] + [f"t{t}" for t in ids.tolist()]
             texts = [f"D{d}{CONTROLLER_SUFFIX[c]}" for d, c in zip(drone.tolist(), ctl.tolist())]
             texts += [f"T{t}" for t in ids.tolist()]
-            classes = [f"ally ctl-{CONTROLLERS[c] if c < 3 else 'none'}{'' if good else ' lost'}"
-                       for c, good in zip(ctl.tolist(), ok.tolist())]
+            classes = [
+                f"ally ctl-{CONTROLLERS[c] if c < 3 else 'none'}{'' if good else ' lost'}"
+                for c, good in zip(ctl.tolist(), ok.tolist())
+            ]
             classes += [f"track pay{p}" for p in pay.tolist()]
             labels = dict(zip(keys, zip(texts, classes)))
             changed = {k: list(v) for k, v in labels.items() if self._labels.get(k) != v}

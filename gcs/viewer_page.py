@@ -8,7 +8,7 @@ the page projects the labels through meshcat's camera every time it renders.
 from __future__ import annotations
 
 import html
-from typing import Sequence
+from collections.abc import Sequence
 
 from gcs.viewer_colours import ASSIGN, BLUE, EXPERT, LOST, OPERATOR, PAYLOAD_RGB, WHITE
 
@@ -23,14 +23,22 @@ def _legend_html() -> str:
     def sw(rgb: Sequence[float], text: str, cls: str = "sw") -> str:
         return f'<span class="{cls}" style="background:{_css(rgb)}"></span>{html.escape(text)}'
 
-    payload = " ".join(f'<span style="color:{_css(c)}">{n}</span>' for c, n in zip(
-        PAYLOAD_RGB[[1, 2, 3, 4, 0]], ("safe", "unknown", "moderate", "dangerous", "not identified")))
-    return "".join((
-        '<div class="row">', sw(BLUE, "AI"), sw(EXPERT, "expert (ex)"), sw(OPERATOR, "operator (op)"),
-        sw(LOST, "lost / no link"), "</div>",
-        f'<div class="row">{sw(WHITE, "track T7, ring: payload", "dot")} {payload}</div>',
-        f'<div class="row">{sw(ASSIGN, "assignment: ally -> its track", "bar")}</div>',
-    ))
+    payload = " ".join(
+        f'<span style="color:{_css(c)}">{n}</span>'
+        for c, n in zip(PAYLOAD_RGB[[1, 2, 3, 4, 0]], ("safe", "unknown", "moderate", "dangerous", "not identified"))
+    )
+    return "".join(
+        (
+            '<div class="row">',
+            sw(BLUE, "AI"),
+            sw(EXPERT, "expert (ex)"),
+            sw(OPERATOR, "operator (op)"),
+            sw(LOST, "lost / no link"),
+            "</div>",
+            f'<div class="row">{sw(WHITE, "track T7, ring: payload", "dot")} {payload}</div>',
+            f'<div class="row">{sw(ASSIGN, "assignment: ally -> its track", "bar")}</div>',
+        )
+    )
 
 
 _PAGE = """<!DOCTYPE html>
@@ -125,9 +133,14 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 
 def page_html() -> str:
     """The viewer's web page: meshcat's viewer (its ``main.min.js``) with the overlay."""
-    return (_PAGE.replace("__LEGEND__", _legend_html()).replace("__OVERLAY__", OVERLAY)
-            .replace("__AI_TEXT__", _css(_lighter(BLUE, 0.35))).replace("__EXPERT__", _css(EXPERT))
-            .replace("__OPERATOR__", _css(OPERATOR)).replace("__LOST_TEXT__", _css(_lighter(LOST, 0.25))))
+    return (
+        _PAGE.replace("__LEGEND__", _legend_html())
+        .replace("__OVERLAY__", OVERLAY)
+        .replace("__AI_TEXT__", _css(_lighter(BLUE, 0.35)))
+        .replace("__EXPERT__", _css(EXPERT))
+        .replace("__OPERATOR__", _css(OPERATOR))
+        .replace("__LOST_TEXT__", _css(_lighter(LOST, 0.25)))
+    )
 
 
 def _lighter(rgb: Sequence[float], k: float) -> tuple[float, ...]:

@@ -19,8 +19,9 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -71,8 +72,9 @@ class ViewerServer:
         self._log = tempfile.TemporaryFile()
         # a session of its own: a Ctrl-C at the terminal reaches this process, which then stops the
         # server after its last frame, rather than the server first (a frame would wait on it)
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, env=env,
-                                     start_new_session=True)
+        self.proc = subprocess.Popen(
+            cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, env=env, start_new_session=True
+        )
         self._atexit = functools.partial(_end_process, self.proc)
         atexit.register(self._atexit)
         try:
@@ -105,8 +107,10 @@ class ViewerServer:
                     self.proc.wait(5.0)
                     self._log.seek(0)
                     tail = [ln for ln in self._log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
-                    raise RuntimeError(f"the viewer's server exited ({self.proc.returncode})"
-                                       + (f": {tail[-1].strip()}" if tail else ""))
+                    raise RuntimeError(
+                        f"the viewer's server exited ({self.proc.returncode})"
+                        + (f": {tail[-1].strip()}" if tail else "")
+                    )
                 buf += chunk
                 *lines, buf = buf.split(b"\n")
                 for ln in lines:
@@ -129,8 +133,12 @@ class ViewerServer:
         """One overlay message (labels, order, positions, heads-up line) to the page, through the server."""
         import umsgpack
 
-        body = {k: umsgpack.Ext(0x17, np.ascontiguousarray(v, dtype=np.float32).tobytes())  # a Float32Array
-                if isinstance(v, np.ndarray) else v for k, v in msg.items()}
+        body = {
+            k: umsgpack.Ext(0x17, np.ascontiguousarray(v, dtype=np.float32).tobytes())  # a Float32Array
+            if isinstance(v, np.ndarray)
+            else v
+            for k, v in msg.items()
+        }
         sock = self._window.zmq_socket
         sock.send_multipart([OVERLAY.encode(), str(msg.get("kind", "")).encode(), umsgpack.packb(body)])
         sock.recv()
@@ -184,12 +192,17 @@ def _bridge(web_host: str, port: int | None):
             self.web_url = f"http://{_url_host(web_host)}:{self.fileserver_port}/static/"
 
         def make_app(self):
-            return App([
-                (r"/static/(?:index\.html)?", Page),
-                (r"/static/(.*)", zs.StaticFileHandlerNoCache, {"path": zs.VIEWER_ROOT,
-                                                                "default_filename": zs.VIEWER_HTML}),
-                (r"/", zs.WebSocketHandler, {"bridge": self}),
-            ])
+            return App(
+                [
+                    (r"/static/(?:index\.html)?", Page),
+                    (
+                        r"/static/(.*)",
+                        zs.StaticFileHandlerNoCache,
+                        {"path": zs.VIEWER_ROOT, "default_filename": zs.VIEWER_HTML},
+                    ),
+                    (r"/", zs.WebSocketHandler, {"bridge": self}),
+                ]
+            )
 
         def handle_zmq(self, frames) -> None:
             if frames[0] != OVERLAY.encode():
@@ -213,8 +226,9 @@ def _bridge(web_host: str, port: int | None):
 
         def send_scene(self, websocket) -> None:
             super().send_scene(websocket)
-            websocket.write_message(umsgpack.packb({"type": OVERLAY, "kind": "labels", "reset": True,
-                                                    "set": self.labels}), binary=True)
+            websocket.write_message(
+                umsgpack.packb({"type": OVERLAY, "kind": "labels", "reset": True, "set": self.labels}), binary=True
+            )
             for kind in ("order", "pos", "hud"):
                 if kind in self.last:
                     websocket.write_message(self.last[kind], binary=True)

@@ -31,8 +31,9 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, TextIO
+from typing import TextIO
 
 from policies.experiment_figures import build_figures
 from policies.experiment_outputs import write_outputs
@@ -55,8 +56,15 @@ def report(profile: Profile, out: str | Path) -> dict:
     return figures
 
 
-def run_sweep(profile: Profile, out: str | Path, executor, *, resume: bool = False,
-              stream: TextIO | None = sys.stderr, on_result: Callable[[dict, dict], None] | None = None) -> dict:
+def run_sweep(
+    profile: Profile,
+    out: str | Path,
+    executor,
+    *,
+    resume: bool = False,
+    stream: TextIO | None = sys.stderr,
+    on_result: Callable[[dict, dict], None] | None = None,
+) -> dict:
     """Run every unfinished job of the sweep, then write the figures; returns the figures.
 
     ``executor`` is an executor of ``policies.jobs`` or a function that makes one (called once
@@ -73,8 +81,10 @@ def run_sweep(profile: Profile, out: str | Path, executor, *, resume: bool = Fal
     progress = SweepProgress(jobs, done, stream)
     skipped = len(done)
     skipped_keys = set(done)
-    progress.start(f"{profile.describe()}; executor {executor.name} ({executor.slots} slots)"
-                   + (f"; {skipped} jobs already done, skipped" if skipped else ""))
+    progress.start(
+        f"{profile.describe()}; executor {executor.name} ({executor.slots} slots)"
+        + (f"; {skipped} jobs already done, skipped" if skipped else "")
+    )
     pending = sorted((j for j in jobs if j["key"] not in done), key=job_priority)
     failed: dict[str, str] = {}
     inflight: dict[int, dict] = {}
@@ -110,19 +120,35 @@ def run_sweep(profile: Profile, out: str | Path, executor, *, resume: bool = Fal
     finally:
         executor.close()
     wall = time.perf_counter() - t0
-    figures = build_figures(profile, out, jobs, done, failed, wall_s=wall, executor=executor.name,
-                            slots=executor.slots, skipped=skipped)
-    figures["code"] = {"sweep_created": json.loads((out / "sweep.json").read_text()).get("code"),
-                       "this_session": session_code}
+    figures = build_figures(
+        profile, out, jobs, done, failed, wall_s=wall, executor=executor.name, slots=executor.slots, skipped=skipped
+    )
+    figures["code"] = {
+        "sweep_created": json.loads((out / "sweep.json").read_text()).get("code"),
+        "this_session": session_code,
+    }
     with open(out / "sessions.jsonl", "a") as fh:  # which code ran which jobs, session after session
-        fh.write(json.dumps({**session_code, "wall_s": round(wall, 1), "executor": executor.name,
-                             "jobs_run": sorted(k for k in done if k not in skipped_keys),
-                             "failed": sorted(failed)}) + "\n")
+        fh.write(
+            json.dumps(
+                {
+                    **session_code,
+                    "wall_s": round(wall, 1),
+                    "executor": executor.name,
+                    "jobs_run": sorted(k for k in done if k not in skipped_keys),
+                    "failed": sorted(failed),
+                }
+            )
+            + "\n"
+        )
     write_outputs(profile, out, figures)
     if stream is not None:
-        stream.write(f"sweep finished in {fmt_s(wall)}: {out / 'results.json'}, {out / 'summary.md'}, plots in {out / 'plots'}\n")
+        stream.write(
+            f"sweep finished in {fmt_s(wall)}: {out / 'results.json'}, {out / 'summary.md'}, plots in {out / 'plots'}\n"
+        )
         if failed:
-            stream.write(f"{len(failed)} jobs failed or were skipped: {', '.join(sorted(failed)[:5])}"
-                         f"{' ...' if len(failed) > 5 else ''}\n")
+            stream.write(
+                f"{len(failed)} jobs failed or were skipped: {', '.join(sorted(failed)[:5])}"
+                f"{' ...' if len(failed) > 5 else ''}\n"
+            )
     del by_key
     return figures

@@ -76,7 +76,7 @@ def plot_panels(f: dict, path: Path, tests: list[str]) -> Path:
         ax.set_title(grp if grp == "pooled" else f"{grp}: {TEST_DESCRIPTIONS.get(grp, '')}", fontsize=8)
         ax.grid(alpha=0.3)
         ax.set_xlabel("training trials", fontsize=8)
-    for ax in list(axes.flat)[len(groups):]:
+    for ax in list(axes.flat)[len(groups) :]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7, loc="lower right")
     fig.tight_layout()
@@ -96,8 +96,13 @@ def plot_training(f: dict, path: Path, width: int) -> Path:
     for tag, t in f["training"].items():
         y = np.array([np.nan if v is None else v for v in t["train_success_curve"]], dtype=float)
         if y.size:
-            ax.plot(np.arange(1, y.size + 1), y, color=COLORS.get(tag), lw=1.4,
-                    label=f"{_label(tag)} ({t['runs_done']} runs)")
+            ax.plot(
+                np.arange(1, y.size + 1),
+                y,
+                color=COLORS.get(tag),
+                lw=1.4,
+                label=f"{_label(tag)} ({t['runs_done']} runs)",
+            )
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("training trial")
     ax.set_ylabel(f"training success (last {width} trials)")

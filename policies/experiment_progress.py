@@ -42,10 +42,12 @@ class SweepProgress:
     def line(self, note: str = "") -> str:
         c = self.counts()
         eta = self.eta_s()
-        return (f"[{len(self.done)}/{self.total} jobs | runs {c['train']}/{self.n_kind['train']} | evals "
-                f"{c['eval']}/{self.n_kind['eval']} | attacks {c['episodes']}/{self.n_kind['episodes']}"
-                f"{' | failed ' + str(self.failed) if self.failed else ''} | elapsed "
-                f"{fmt_s(time.perf_counter() - self.t0)} | ETA {fmt_s(eta) if eta is not None else '?'}] {note}")
+        return (
+            f"[{len(self.done)}/{self.total} jobs | runs {c['train']}/{self.n_kind['train']} | evals "
+            f"{c['eval']}/{self.n_kind['eval']} | attacks {c['episodes']}/{self.n_kind['episodes']}"
+            f"{' | failed ' + str(self.failed) if self.failed else ''} | elapsed "
+            f"{fmt_s(time.perf_counter() - self.t0)} | ETA {fmt_s(eta) if eta is not None else '?'}] {note}"
+        )
 
     def start(self, note: str) -> None:
         self._say(self.line(note))
@@ -69,6 +71,8 @@ def job_note(job: dict, res: dict | None, err: str | None) -> str:
     if err is not None:
         return f"FAILED {job['key']}: {err.splitlines()[0]}"
     if job["kind"] == "train":
-        return (f"trained {run_name(job['advice'], job['run'])}: {res['trials']} trials in {fmt_s(res['elapsed_s'])}, "
-                f"training success {res['success_rate_all']:.0%}")
+        return (
+            f"trained {run_name(job['advice'], job['run'])}: {res['trials']} trials in {fmt_s(res['elapsed_s'])}, "
+            f"training success {res['success_rate_all']:.0%}"
+        )
     return f"{job['key']}: success {res['success_rate']:.0%} ({res['episodes']} ep, {res['elapsed_s']:.0f} s)"

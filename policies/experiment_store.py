@@ -45,14 +45,21 @@ def code_version() -> dict:
 
     root = Path(__file__).resolve().parent.parent
     try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
-                              timeout=10).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                                    capture_output=True, text=True, timeout=10).stdout.strip())
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
+        ).stdout.strip()
+        dirty = bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=root,
+                capture_output=True,
+                text=True,
+                timeout=10,
+            ).stdout.strip()
+        )
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "dirty": None}
-    return {"commit": head or None, "dirty": dirty,
-            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    return {"commit": head or None, "dirty": dirty, "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
 def check_out_dir(profile: Profile, out: Path, resume: bool) -> None:
@@ -66,11 +73,15 @@ def check_out_dir(profile: Profile, out: Path, resume: bool) -> None:
             have = json.loads(manifest.read_text()).get("profile") or {}
             now = json.loads(json.dumps(wanted))
             if any(have[k] != now[k] for k in have.keys() & now.keys()):
-                raise UserError(f"--resume: {out} holds a sweep of profile {have.get('name')!r} with another scale; "
-                                f"use the same --profile or another --out")
+                raise UserError(
+                    f"--resume: {out} holds a sweep of profile {have.get('name')!r} with another scale; "
+                    f"use the same --profile or another --out"
+                )
             return
     elif out.exists() and any(out.iterdir()):
         raise UserError(f"--out {out}: exists and is not empty (use --resume to continue the sweep in it)")
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(manifest, {"profile": wanted, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                                 "code": code_version()})
+    write_json_atomic(
+        manifest,
+        {"profile": wanted, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "code": code_version()},
+    )

@@ -264,8 +264,21 @@ def _track(args: list[str], verb: str) -> TrackRef:
     return TrackId(id=tid)
 
 
-_ARITY = {"status": 0, "tracks": 0, "pause": 0, "resume": 0, "quit": 0, "takeover": 1, "release": 1,
-          "unassign": 1, "vel": 3, "goto": 3, "fire": 2, "reward": 2, "demo": 1}
+_ARITY = {
+    "status": 0,
+    "tracks": 0,
+    "pause": 0,
+    "resume": 0,
+    "quit": 0,
+    "takeover": 1,
+    "release": 1,
+    "unassign": 1,
+    "vel": 3,
+    "goto": 3,
+    "fire": 2,
+    "reward": 2,
+    "demo": 1,
+}
 _ALIASES = {"exit": "quit", "q": "quit", "?": "help", "h": "help"}
 
 
@@ -348,11 +361,8 @@ def parse_command(line: str, n_drones: int | None = None) -> Command | None:
 class CommandSource(Protocol):
     """Where commands come from. ``poll`` returns the commands due at this tick and never blocks."""
 
-    def poll(self, tick: int, t_s: float) -> list[Command]:
-        ...
+    def poll(self, tick: int, t_s: float) -> list[Command]: ...
 
-    def set_drones(self, n_drones: int) -> None:
-        ...
+    def set_drones(self, n_drones: int) -> None: ...
 
-    def close(self) -> None:
-        ...
+    def close(self) -> None: ...

@@ -70,7 +70,7 @@ class ScriptSource:
         self._next = 0
 
     @classmethod
-    def load(cls, name_or_path: str | Path, n_drones: int | None = None) -> "ScriptSource":
+    def load(cls, name_or_path: str | Path, n_drones: int | None = None) -> ScriptSource:
         """A script file, or the name of one shipped in ``policies/scripts/NAME.cuas``."""
         path = Path(name_or_path)
         if path.is_file():

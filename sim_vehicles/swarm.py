@@ -139,7 +139,9 @@ class Swarm(SwarmIntake, SwarmClock):
             self.allies.append(self._endpoint("ally", i, i + 1, codec.AUTOPILOT_COMPID, i))
         while len(self.sensors) < w.n_gr:
             g = len(self.sensors)
-            self.sensors.append(self._endpoint("sensor", g, codec.SENSOR_SYSID_BASE + 1 + g, codec.PERIPHERAL_COMPID, 200 + g))
+            self.sensors.append(
+                self._endpoint("sensor", g, codec.SENSOR_SYSID_BASE + 1 + g, codec.PERIPHERAL_COMPID, 200 + g)
+            )
         self.trial += 1
         self.fleet.reset(w)
         self.red.reset(w.n_enemies)
@@ -162,8 +164,12 @@ class Swarm(SwarmIntake, SwarmClock):
         if not msgs:
             return
         fr = ep.fr
-        pkts = [(fr.frame(m[0], m[1]) if type(m[1]) is bytes else fr.encode(m[0], *m[1])) if type(m) is tuple else fr.pack(m)
-                for m in msgs]
+        pkts = [
+            (fr.frame(m[0], m[1]) if type(m[1]) is bytes else fr.encode(m[0], *m[1]))
+            if type(m) is tuple
+            else fr.pack(m)
+            for m in msgs
+        ]
         dests = [to] if to is not None else self._dests(ep)
         buf = b""
         out = []
@@ -205,7 +211,9 @@ class Swarm(SwarmIntake, SwarmClock):
 
     def _sensor_heartbeat(self):
         d = self.d
-        return d.MAVLink_heartbeat_message(d.MAV_TYPE_ONBOARD_CONTROLLER, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3)
+        return d.MAVLink_heartbeat_message(
+            d.MAV_TYPE_ONBOARD_CONTROLLER, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3
+        )
 
     def _streams(self, now: float) -> float:
         """Send what is due, in rounds (every vehicle's due streams together, one datagram each);

@@ -49,7 +49,6 @@ class Clock(NamedTuple):
     scenario: bytes
 
 
-
 _CLOCK_IX: tuple | None = None
 
 
@@ -64,7 +63,7 @@ def clock_request(fr: codec.Framer, t: tuple) -> Clock:
 class SwarmClock:
     """The clock's side of the swarm: requests answered, trials reset, ticks stepped and sent."""
 
-    def _handle_clock(self, m: "Clock", addr) -> None:
+    def _handle_clock(self, m: Clock, addr) -> None:
         self.requester = addr
         rid = m.request_id
         if self.last_batch is not None and rid == self.last_batch[0] and rid != 0:
@@ -137,13 +136,33 @@ class SwarmClock:
         w = self.world
         tick, n_gr, n = w.tick, w.n_gr, w.n_allies
         payload, endpoint, msgid, pstart, psize = codec.batch_payload(
-            self.clock.fr, wire_args(w), tick, self.dt_s, w.gr_heading_rad, w.detections.sensor_active[:n_gr], ally_rewards)
+            self.clock.fr,
+            wire_args(w),
+            tick,
+            self.dt_s,
+            w.gr_heading_rad,
+            w.detections.sensor_active[:n_gr],
+            ally_rewards,
+        )
         plan = (self.sensors[:n_gr] + self.allies[:n], endpoint, msgid, payload, pstart, psize)
-        status = (54006, (
-            request_id, tick, float(reward), self.dt_s, n, n_gr,
-            w.n_enemies - np.count_nonzero(w.enemies.functional), n - np.count_nonzero(w.allies.functional),
-            int(endpoint.shape[0]),
-            codec.OUTCOME_CODES[w.outcome], STATE_OK if self.cfg.lockstep else STATE_REALTIME, self.session, self.trial))
+        status = (
+            54006,
+            (
+                request_id,
+                tick,
+                float(reward),
+                self.dt_s,
+                n,
+                n_gr,
+                w.n_enemies - np.count_nonzero(w.enemies.functional),
+                n - np.count_nonzero(w.allies.functional),
+                int(endpoint.shape[0]),
+                codec.OUTCOME_CODES[w.outcome],
+                STATE_OK if self.cfg.lockstep else STATE_REALTIME,
+                self.session,
+                self.trial,
+            ),
+        )
         self.last_batch = (request_id, plan, status)
         self._send_plan(plan)
         self._send_status(status)
@@ -157,8 +176,9 @@ class SwarmClock:
         eps, endpoint, msgid, payload, pstart, psize = plan
         if not eps:
             return
-        buf, bounds, dgrams = codec.frame_batch([ep.fr for ep in eps], endpoint, msgid, payload, pstart, psize,
-                                                MAX_DATAGRAM)
+        buf, bounds, dgrams = codec.frame_batch(
+            [ep.fr for ep in eps], endpoint, msgid, payload, pstart, psize, MAX_DATAGRAM
+        )
         now = time.monotonic()
         dests = [self._dests(ep, now) for ep in eps]
         view = memoryview(buf)
@@ -195,10 +215,30 @@ class SwarmClock:
 
     def _status(self, request_id: int, state: int, n_msgs: int, addr) -> None:
         w = self.world
-        self.send(self.clock, [(54006, (
-            request_id, w.tick, 0.0, self.dt_s, w.n_allies, w.n_gr, int((~w.enemies.functional).sum()),
-            int((~w.allies.functional).sum()), n_msgs, codec.OUTCOME_CODES[w.outcome], state, self.session, self.trial))],
-            to=addr)
+        self.send(
+            self.clock,
+            [
+                (
+                    54006,
+                    (
+                        request_id,
+                        w.tick,
+                        0.0,
+                        self.dt_s,
+                        w.n_allies,
+                        w.n_gr,
+                        int((~w.enemies.functional).sum()),
+                        int((~w.allies.functional).sum()),
+                        n_msgs,
+                        codec.OUTCOME_CODES[w.outcome],
+                        state,
+                        self.session,
+                        self.trial,
+                    ),
+                )
+            ],
+            to=addr,
+        )
 
     def _announce(self) -> None:
         """CUAS_SCENARIO: what this swarm runs (scenario, trial, seed, fleet), to the GCS and the
@@ -206,9 +246,19 @@ class SwarmClock:
         if self._text is None or self._text[0] is not self.scenario:
             self._text = (self.scenario, scenario_text(self.scenario))
         w = self.world
-        self.send(self.clock, codec.scenario_announcement(
-            self._text[1], name=self.scenario.name, seed=int(w.seed), session=self.session, trial=self.trial,
-            speedup=0.0 if self.cfg.lockstep else self.cfg.speedup, n_allies=w.n_allies, n_sensors=w.n_gr))
+        self.send(
+            self.clock,
+            codec.scenario_announcement(
+                self._text[1],
+                name=self.scenario.name,
+                seed=int(w.seed),
+                session=self.session,
+                trial=self.trial,
+                speedup=0.0 if self.cfg.lockstep else self.cfg.speedup,
+                n_allies=w.n_allies,
+                n_sensors=w.n_gr,
+            ),
+        )
 
 
 def trial_seed(seed: int | None) -> int:
