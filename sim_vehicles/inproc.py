@@ -43,7 +43,7 @@ class InprocLink:
         w = self.world
         assert w is not None
         pos, vel, heading, eo, state, spos, lens, codes, fpos, payload, owner, ally, slot = codec.framing_kernels().inproc_view(
-            *wire_args(w), w.detections.sensor_active[: w.n_gr], STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
+            wire_args(w), w.detections.sensor_active[: w.n_gr], codec.ViewCodes(STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE))
         dt = w.params.dt_s
         data = assemble_tick(w.tick, w.tick * dt, w.n_gr, pos, vel, heading, eo, state, spos, lens, codes, fpos, payload,
                              owner, ally, slot, np.asarray(ally_rewards, dtype=np.float64).astype(float), w.outcome,

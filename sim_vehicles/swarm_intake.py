@@ -155,7 +155,8 @@ class SwarmIntake:
         if self.tlog is not None:
             for _, data, _ in got:
                 self._record_in(data)
-        blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok = codec.scan_burst([g[1] for g in got], [g[0].fr for g in got])
+        burst = codec.scan_burst([g[1] for g in got], [g[0].fr for g in got])
+        blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok = burst
         k = codec.framing_kernels()
         for d in np.flatnonzero(bad).tolist():
             addr = got[d][2]
@@ -168,7 +169,7 @@ class SwarmIntake:
         sys_d = np.array([g[0].sysid for g in got], dtype=np.int64)
         ep_ix = np.array([g[0].index for g in got], dtype=np.int64)[dgram]
         ids, kinds, target_at = _own_commands(self.clock.fr)
-        hot = k.own_commands(buf, start, plen, msgid, ok, dgram, kind_d, sys_d, ids, kinds, target_at)
+        hot = k.own_commands(burst, kind_d, sys_d, codec.OwnCommands(ids, kinds, target_at))
         # 0: one at a time; 1, 2, 3: 84, 54003, 54004 in bulk
         rows = {}
         for code, mid in enumerate(ids.tolist(), 1):

@@ -52,17 +52,17 @@ SENSORS_PRESENT = (
 )
 
 
-def wire_args(world: World) -> tuple:
-    """The world's arguments of ``kernels.wire_values`` (and the first ones of ``inproc_view``):
+def wire_args(world: World) -> codec.WorldValues:
+    """The world's argument of ``kernels.wire_values`` (and the first one of ``inproc_view``):
     the allies' state, the ground radars' positions, the tick's detections and sensor table, and
     the detections' resolution on the wire (the last one)."""
     a, det = world.allies, world.detections
     i64 = np.int64
     res = codec.det_resolution_mm(float(det.sensors.range_m.max()) if len(det.sensors) else 0.0)
-    return (a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.functional, a.radar_on, a.emp_used, a.gcs_controlled,
-            codec.ALLY_BITS, world._gr_pos, np.asarray(det.det_sensor, dtype=i64), det.det_pos_m,
-            np.asarray(det.det_payload, dtype=i64), np.asarray(det.sensors.kind, dtype=i64),
-            np.asarray(det.sensors.owner, dtype=i64), res)
+    return codec.WorldValues(a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.functional, a.radar_on, a.emp_used,
+                             a.gcs_controlled, codec.ALLY_BITS, world._gr_pos, np.asarray(det.det_sensor, dtype=i64),
+                             det.det_pos_m, np.asarray(det.det_payload, dtype=i64), np.asarray(det.sensors.kind, dtype=i64),
+                             np.asarray(det.sensors.owner, dtype=i64), res)
 
 
 def world_wire(world: World, ally_rewards) -> tuple[codec.AllyWire, np.ndarray, np.ndarray, codec.DetWire]:
@@ -74,7 +74,7 @@ def world_wire(world: World, ally_rewards) -> tuple[codec.AllyWire, np.ndarray, 
     n_gr, n = world.n_gr, world.n_allies
     args = wire_args(world)
     res = args[-1]
-    cols, flags, spos, endpoint, offsets, info = codec.framing_kernels().wire_values(*args)
+    cols, flags, spos, endpoint, offsets, info = codec.framing_kernels().wire_values(args)
     allies = codec.AllyWire(north_m=cols[0], east_m=cols[1], vn_m_s=cols[2], ve_m_s=cols[3], yaw_rad=cols[4],
                             eo_rad=cols[5], reward=np.asarray(ally_rewards, dtype=np.float64).copy(), flags=flags)
     dw = codec.DetWire(res_mm=res, endpoint=endpoint, offsets=offsets, info=info,
@@ -370,10 +370,12 @@ class AllyAutopilots:
         # the wire's effector bits (``codec.effector_flags``): this tick's effector commands (``fire``
         # holds only _FIRE_BITS) and the radar switch; the setpoints where fresh; then what
         # ``codec.actions_from_wire`` makes of them: one compiled pass (``kernels.vehicle_fields``)
+        commands = codec.AutopilotCommands(self.cmd_tick, self.fire, self.radar_on, self.mode, self.sp_time_s,
+                                           self.param_array("GUID_TIMEOUT"), self.sp_vn, self.sp_ve, self.sp_yaw_rate,
+                                           self.eo_rate)
         vn, ve, sr, rate, eo, fl, gr = codec.framing_kernels().vehicle_fields(
-            self.cmd_tick, int(tick), self.fire, self.radar_on, int(codec.E_RADAR_ON), self.mode, int(codec.MODE_GUIDED),
-            float(w.t_s), self.sp_time_s, self.param_array("GUID_TIMEOUT"), self.sp_vn, self.sp_ve, self.sp_yaw_rate,
-            self.eo_rate, np.asarray(gr_rate, dtype=np.float64).reshape(-1), float(self.v_max), float(self.v_as))
+            commands, int(tick), float(w.t_s), np.asarray(gr_rate, dtype=np.float64).reshape(-1), float(self.v_max),
+            float(self.v_as))
         act = codec.vehicle_actions(vn, ve, sr, rate, eo, fl, gr)
         rtl = self.mode == codec.MODE_RTL
         if rtl.any():

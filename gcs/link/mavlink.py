@@ -429,7 +429,8 @@ class MavlinkLink:
                 self.bytes_received += len(data)
                 self._datagram_one(data, addr, clock)
             return
-        blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok = codec.scan_burst([p[0] for p in pend], [self.fr] * len(pend))
+        burst = codec.scan_burst([p[0] for p in pend], [self.fr] * len(pend))
+        blob, buf, start, plen, msgid, sysid, compid, signed, dgram, bad, ok = burst
         self.bytes_received += len(blob)
         k = codec.framing_kernels()
         for d in np.flatnonzero(bad).tolist():
@@ -452,8 +453,8 @@ class MavlinkLink:
                 foreign = np.isin(pair, refused)
                 known = known & ~foreign
         tm = self.dt_s * 1000.0  # LPN and ATTITUDE carry their tick as time_boot_ms
-        kind, order, hb, rows, row_at, tick = k.sort_burst(buf, start, plen, msgid, sysid, ok, known, HOT_IDS,
-                                                           self._hot_sizes, HOT_TICK_AT, np.array([tm, tm, 0.0, 0.0, 0.0]))
+        hot = codec.HotMessages(HOT_IDS, self._hot_sizes, HOT_TICK_AT, np.array([tm, tm, 0.0, 0.0, 0.0]))
+        kind, order, hb, rows, row_at, tick = k.sort_burst(burst, known, hot)
         n_ok = int(ok.sum())
         if n_ok == len(kind) and not (~known).any() and hb[-1] == len(kind):  # the common burst: all good, all hot
             other = ()
@@ -872,9 +873,8 @@ class MavlinkLink:
         # tick_data_from_wire's values in one compiled pass (kernels.wire_view; the same bits,
         # tests/gcs/test_link_receive.py), but for detections out of slot order (a third party's)
         ok, pos, vel, heading, eo, state, spos, lens, codes, fpos, payload, owner, ally_i, slot = codec.framing_kernels().wire_view(
-            lp["x"], lp["y"], lp["vx"], lp["vy"], at["yaw"], al["eo_rad"], al["flags"], gr_pos, gr_active, rec["count"],
-            rec["dx"], rec["dy"], rec["info"], np.asarray(parts, dtype=np.int64), codec.DET_PER_MSG, res_mm,
-            STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
+            codec.AllyFields(lp["x"], lp["y"], lp["vx"], lp["vy"], at["yaw"], al["eo_rad"], al["flags"]), gr_pos, gr_active,
+            rec, np.asarray(parts, dtype=np.int64), res_mm, codec.ViewCodes(STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE))
         if ok:
             data = assemble_tick(st.tick, st.tick * st.dt_s, g, pos, vel, heading, eo, state, spos, lens, codes, fpos,
                                  payload, owner, ally_i, slot, al["reward"].astype(np.float64), codec.OUTCOME_NAMES.get(st.outcome),

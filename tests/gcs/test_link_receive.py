@@ -202,18 +202,19 @@ def _compare_tick_views(scenario, seed, ticks, reverse_slots) -> list:
     try:
         st_, b = _world_batch(link, w, rewards, reverse_slots)
         calls = []
-        real = kernels.wire_view
+        passes = codec.framing_kernels()
+        real = passes.wire_view
 
         def spy(*a):
             out = real(*a)
             calls.append(out[0])
             return out
 
-        kernels.wire_view = spy
+        passes.wire_view = spy
         try:
             one = link._tick_data(st_, b)
         finally:
-            kernels.wire_view = real
+            passes.wire_view = real
         lp = np.frombuffer(b"".join(b.lpn[s] for s in range(1, w.n_allies + 1)), dtype=LPN_DTYPE)
         at = np.frombuffer(b"".join(b.att[s] for s in range(1, w.n_allies + 1)), dtype=ATT_DTYPE)
         al = np.frombuffer(b"".join(b.ally[s] for s in range(1, w.n_allies + 1)), dtype=ALLY_DTYPE)

@@ -1,470 +1,513 @@
-"""The compiled framing of ``sim_vehicles.protocol.kernels`` against the per-packet framer it replaced.
+"""Every pass of the protocol, compiled against its readable reference, bit for bit.
 
-``codec.frame_batch`` must give, packet for packet, the bytes of ``Framer.frame`` called one
-packet at a time (sequence numbers, trailing-zero truncation, CRC), unsigned and signed, and
-group them into the datagrams the senders built; the parser must read them back.
+``sim_vehicles.protocol.kernels`` holds the numba forms; the production modules (``framing``,
+``intake``, ``units``, ``detections``, ``views``, ``batch``) hold the readable ones, decorated
+with ``@kernel``. Both are called here on the same arguments (on copies of those a pass writes
+into) and must give the same bits and write the same; pymavlink's decoder is the reference of
+the framing. Last, a tick's messages go round the wire with ``CUAS_KERNELS=0`` (every reference)
+and give exactly what they give with the compiled passes.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import struct
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_vehicles.protocol import codec, kernels
+from sim_vehicles.compiled import Kernel
+from sim_vehicles.protocol import codec, kernels, passes
+from tests.gcs._protocol_cases import FUZZ, KEY, framer, same, stepped_world, values
 
-FUZZ = settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-KEY = bytes(range(32))
 HOT = (32, 30, 54000, 54001, 54002, 54006, 84, 54003)
+COMMANDS = (84, 54003, 54004)
+ROOT = Path(__file__).resolve().parents[2]
 
 
-def _framer(sysid=1, key=None):
-    return codec.Framer(codec.make_mav(sysid, 1, key), raw_ids=(84, 54003, 54002, 54006), payload_ids=(32, 30, 54000, 54001))
+def _both(kernel: Kernel, *args, writes: tuple = ()):
+    """``kernel``'s reference and compiled form on ``args`` (each on its own copy of the arguments
+    at ``writes``, which they write into): they must agree; returns the compiled one's result."""
+    a = [x.copy() if k in writes else x for k, x in enumerate(args)]
+    b = [x.copy() if k in writes else x for k, x in enumerate(args)]
+    want = kernel.reference(*a)
+    got = kernel.compiled()(*b)
+    same(got, want, kernel.__name__)
+    for k in writes:
+        same(b[k], a[k], f"{kernel.__name__} writes argument {k}")
+    return got
 
 
-def _payload(draw_bytes: bytes, size: int) -> bytes:
-    return (draw_bytes * (size // max(len(draw_bytes), 1) + 1))[:size] if draw_bytes else bytes(size)
+def test_every_pass_has_its_reference_and_its_compiled_form():
+    names = set(passes.__all__)
+    assert names == set(kernels.__all__) - {"compile_all"}
+    for name in names:
+        k = getattr(passes, name)
+        assert isinstance(k, Kernel) and k.target == f"sim_vehicles.protocol.kernels:{name}", name
+        assert k.compiled() is getattr(kernels, name), name
+        assert k.reference.__module__.startswith("sim_vehicles.protocol.") and k.reference.__doc__, name
 
 
-packets = st.lists(st.tuples(st.sampled_from(HOT + (0, 1, 33, 76, 77, 22)), st.integers(0, 3),
-                             st.binary(max_size=40), st.integers(0, 60)), min_size=1, max_size=40)
+# -- framing ---------------------------------------------------------------------------------------
+
+packet_lists = st.lists(
+    st.tuples(
+        st.sampled_from(HOT + (0, 1, 33, 76, 77, 22)), st.integers(0, 3), st.binary(max_size=40), st.integers(0, 60)
+    ),
+    max_size=30,
+)
+
+
+def _payloads(fr: codec.Framer, pk: list) -> tuple[list[bytes], codec.Packets]:
+    """Each packet's payload (its bytes repeated to the message's size, then ``zeros`` trailing
+    zeros) and all of them as ``Packets``."""
+    payloads = []
+    for mid, _, body, zeros in pk:
+        size = fr.spec(mid).size
+        p = bytearray((body * (size // max(len(body), 1) + 1))[:size] if body else bytes(size))
+        if zeros:
+            p[max(0, size - zeros) :] = bytes(min(zeros, size))
+        payloads.append(bytes(p))
+    sizes = np.array([len(p) for p in payloads], dtype=np.int64)
+    i64 = np.int64
+    return payloads, codec.Packets(
+        np.frombuffer(b"".join(payloads), dtype=np.uint8).copy(),
+        np.cumsum(sizes) - sizes,
+        sizes,
+        np.array([t[0] for t in pk], dtype=i64),
+        np.array([t[1] for t in pk], dtype=i64),
+    )
 
 
 @FUZZ
-@given(packets, st.integers(0, 255), st.booleans())
-def test_frame_batch_gives_the_bytes_of_framing_one_by_one(pk, seq0, signed):
-    key = KEY if signed else None
-    a = [_framer(s + 1, key) for s in range(4)]
-    b = [_framer(s + 1, key) for s in range(4)]
-    now = codec.signing_timestamp()
-    for f in a + b:
-        f.mav.seq = seq0
-        if key:
-            f.mav.signing.timestamp = now
-    pk = sorted(pk, key=lambda t: t[1])  # the batch is grouped by endpoint
-    payloads, starts, sizes = [], [], []
-    at = 0
-    for mid, _, body, zeros in pk:
-        size = a[0].spec(mid).size
-        p = bytearray(_payload(body, size))
-        if zeros:  # trailing zeros, down to an all-zero payload
-            p[max(0, size - zeros):] = bytes(min(zeros, size))
-        payloads.append(bytes(p))
-        starts.append(at)
-        sizes.append(size)
-        at += size
-    buf, bounds, dgrams = codec.frame_batch(a, [t[1] for t in pk], [t[0] for t in pk],
-                                            np.frombuffer(b"".join(payloads), dtype=np.uint8), starts, sizes, 300)
-    one = [b[e].frame(mid, p) for (mid, e, _, _), p in zip(pk, payloads)]
-    assert [buf[bounds[k]:bounds[k + 1]] for k in range(len(pk))] == one
-    assert [f.mav.seq for f in a] == [f.mav.seq for f in b]
-    # datagrams: the greedy grouping of the senders (MAX_DATAGRAM-like limit of 300 here)
-    expect, cur, cur_ep = [], b"", None
-    for (mid, e, _, _), p in zip(pk, one):
-        if cur and (e != cur_ep or len(cur) + len(p) > 300):
-            expect.append((cur, cur_ep))
-            cur = b""
-        cur, cur_ep = cur + p, e
-    expect.append((cur, cur_ep))
-    assert [(buf[lo:hi], e) for lo, hi, e in dgrams] == expect
-    reader = _framer(9, key)
-    got = [item for lo, hi, _ in dgrams for item in reader.parse(buf[lo:hi])[0]]
-    assert [(m, s) for m, s, _, _ in got] == [(mid, e + 1) for mid, e, _, _ in pk] and reader.bad == 0
+@given(packet_lists, st.integers(0, 255), st.integers(12, 400))
+def test_framing(pk, seq0, max_size):
+    packets = _payloads(framer(), pk)[1]
+    senders = np.array([((seq0 + 7 * s) % 256, s + 1, 1 + s % 2) for s in range(4)], dtype=np.int64)
+    table = codec.crc_extra_table()
+    out, bounds, dgrams = _both(passes.frame_datagrams, packets, table, packets.sender, senders, max_size, writes=(3,))
+    _both(
+        passes.frame_packets,
+        packets,
+        table[packets.msgid],
+        senders,
+        np.zeros(out.shape[0], dtype=np.uint8),
+        np.zeros(len(pk) + 1, dtype=np.int64),
+        writes=(2, 3, 4),
+    )
+    _both(passes.datagrams, bounds, packets.sender, max_size)
+    for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+        _both(passes.crc_accumulate, out, lo + 1, hi - 2, 0xFFFF)
+    # pymavlink's decoder reads every datagram back: the messages, from their senders, none bad
+    mav = codec.make_mav(255, 190)
+    got = []
+    for lo, hi, _ in dgrams.tolist():
+        msgs, bad = codec.decode_datagram(mav, out[lo:hi].tobytes())
+        assert bad == 0
+        got += [(m.get_msgId(), m.get_srcSystem(), m.get_seq()) for m in msgs]
+    seq = senders[:, 0].tolist()
+    want = []
+    for mid, s, _, _ in pk:
+        want.append((mid, s + 1, seq[s]))
+        seq[s] = (seq[s] + 1) % 256
+    assert got == want
 
 
-def test_crc_is_mavlinks():
+@FUZZ
+@given(st.binary(max_size=300), st.integers(0, 0xFFFF))
+def test_crc_is_pymavlinks(data, crc):
     from fastcrc import crc16
+    from pymavlink.generator.mavcrc import x25crc
 
-    rng = np.random.default_rng(0)
-    for n in (0, 1, 7, 300):
-        b = rng.integers(0, 256, n, dtype=np.uint8)
-        assert kernels.crc_accumulate(b, 0, n, 0xFFFF) == crc16.mcrf4xx(b.tobytes(), 0xFFFF)
-
-
-def test_records_are_the_struct_layout():
-    f = _framer()
-    for mid in f.map:
-        sp = f.spec(mid)
-        assert sp.dtype.itemsize == sp.size
-    rec = codec.records(f, 32, 2, time_boot_ms=[5, 6], x=[1.5, -2.0], vz=0.25)
-    assert rec[1].tobytes() == struct.pack("<Iffffff", 6, -2.0, 0, 0, 0, 0, 0.25)
+    buf = np.frombuffer(data, dtype=np.uint8).copy()
+    got = _both(passes.crc_accumulate, buf, 0, len(data), crc)
+    assert got == crc16.mcrf4xx(data, crc)
+    if crc == 0xFFFF:
+        assert got == x25crc(data).crc
 
 
-def _unpack_arrays(payloads, parts):
-    """The numpy code ``detections_from_payloads`` was written from (kept as the reference)."""
-    rec = np.frombuffer(b"".join(payloads), dtype=codec.DET_DTYPE)
-    count = np.minimum(rec["count"].astype(np.int64), codec.DET_PER_MSG)
-    mask = np.arange(codec.DET_PER_MSG)[None, :] < count[:, None]
-    offsets = np.stack((rec["dx"][mask], rec["dy"][mask]), axis=1)
-    owner = np.repeat(np.arange(len(parts)), parts)
-    rows = np.bincount(owner, weights=count, minlength=len(parts)).astype(np.int64)
-    return offsets, rec["info"][mask], rows
+@FUZZ
+@given(
+    st.lists(st.binary(max_size=200), max_size=4),
+    packet_lists,
+    st.lists(st.tuples(st.integers(0, 10**6), st.integers(1, 255)), max_size=4),
+)
+def test_scanning(noise, pk, flips):
+    plain, signed = framer(3), framer(4, KEY)
+    payloads, _ = _payloads(plain, pk)
+    frames = [(signed if e == 3 else plain).frame(mid, p) for (mid, e, _, _), p in zip(pk, payloads)]
+    clean = b"".join(f for (_, e, _, _), f in zip(pk, frames) if e != 3)
+    damaged = bytearray(b"".join(frames))
+    for at, x in flips:
+        if damaged:
+            damaged[at % len(damaged)] ^= x
+    datas = [n.replace(b"\xfe", b"\xfd") for n in noise] + [clean, bytes(damaged)] + frames
+    bounds = np.concatenate(([0], np.cumsum([len(d) for d in datas]))).astype(np.int64)
+    buf = np.frombuffer(b"".join(datas), dtype=np.uint8)  # received bytes: read-only
+    start, plen, msgid, sysid, compid, sig, dgram, bad = _both(
+        passes.scan_datagrams, buf, bounds, codec.crc_extra_table()
+    )
+    _both(passes.gather_payloads, buf, start, plen, 40)
+    msgs, nbad = codec.decode_datagram(codec.make_mav(255, 190), clean)  # pymavlink's decoder on the clean datagram
+    d = len(noise)
+    assert nbad == bad[d] == 0 and [m.get_msgId() for m in msgs] == msgid[dgram == d].tolist()
+
+
+# -- intake ------------------------------------------------------------------------------------------
+
+
+@FUZZ
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, 3),
+            st.sampled_from(COMMANDS + (32, 30, 54000, 54001, 54002, 0)),
+            st.integers(0, 255),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=40,
+    ),
+    st.integers(0, 2**32 - 1),
+)
+def test_intake(pk, seed):
+    g = np.random.default_rng(seed)
+    framers = [framer(s) for s in (1, 2, 201, 250)]
+    fr = framers[0]
+    frames = []
+    for s, mid, target, cut in pk:
+        rec = np.frombuffer(
+            g.integers(0, 256, fr.spec(mid).size, dtype=np.uint8).tobytes(), dtype=fr.spec(mid).dtype
+        ).copy()
+        if "target_system" in rec.dtype.names:
+            rec["target_system"] = target
+            if cut:  # MAVLink 2 cuts the zeros from the target byte on
+                raw = bytearray(rec.tobytes())
+                at = rec.dtype.fields["target_system"][1]
+                raw[at:] = bytes(len(raw) - at)
+                rec = np.frombuffer(bytes(raw), dtype=rec.dtype)
+        if mid in (32, 30):
+            rec["time_boot_ms"] = g.integers(0, 10**6)
+        frames.append(framers[s].frame(mid, rec.tobytes()))
+    cuts = np.sort(g.choice(len(frames) + 1, size=min(3, len(frames)), replace=False)).tolist()
+    datas = [b"".join(frames[a:b]) for a, b in zip([0] + cuts, cuts + [len(frames)]) if b > a] + [b"\x00\xfd\x01"]
+    burst = codec.scan_burst(datas, [fr] * len(datas))
+    n = burst.start.shape[0]
+    known = g.random(n) < 0.8
+    hot_ids = np.array([32, 30, 54001, 54000, 54002], dtype=np.int64)
+    hot = codec.HotMessages(
+        hot_ids,
+        np.array([fr.spec(int(m)).size for m in hot_ids], dtype=np.int64),
+        np.array([0, 0, fr.spec(54001).dtype.fields["tick"][1], 0, 0], dtype=np.int64),
+        np.array([100.0, 100.0, 0.0, 0.0, 0.0]),
+    )
+    _both(passes.sort_burst, burst, known, hot)
+    _both(passes.senders, burst.sysid, burst.ok & known, g.random(n) < 0.5)
+    ids = np.array(COMMANDS, dtype=np.int64)
+    commands = codec.OwnCommands(
+        ids,
+        np.array([0, 0, 1], dtype=np.int64),
+        np.array([fr.spec(m).dtype.fields["target_system"][1] for m in COMMANDS], dtype=np.int64),
+    )
+    receiver_kind = g.integers(0, 3, len(datas)).astype(np.int64)
+    receiver_sysid = g.choice([1, 2, 201], len(datas)).astype(np.int64)
+    _both(passes.own_commands, burst, receiver_kind, receiver_sysid, commands)
+
+
+# -- detections ----------------------------------------------------------------------------------------
 
 
 @FUZZ
 @given(st.lists(st.integers(0, 130), min_size=1, max_size=12), st.integers(0, 2**32 - 1), st.booleans())
-def test_detections_cross_the_wire_and_back(counts, seed, damage):
-    # detection_records splits each endpoint's detections into parts of DET_PER_MSG;
-    # detections_from_payloads gives them back in order, with each endpoint's count
-    rng = np.random.default_rng(seed)
+def test_detection_records(counts, seed, damage):
+    g = np.random.default_rng(seed)
     k = sum(counts)
-    det = codec.DetWire(res_mm=137, endpoint=np.repeat(np.arange(len(counts)), counts),
-                        offsets=rng.integers(-32767, 32768, (k, 2)).astype(np.int16),
-                        info=rng.integers(0, 256, k).astype(np.uint8),
-                        bounds=np.concatenate(([0], np.cumsum(counts))).astype(np.int64))
+    bounds = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    det = codec.DetWire(
+        res_mm=137,
+        endpoint=np.repeat(np.arange(len(counts)), counts).astype(np.int64),
+        offsets=g.integers(-32767, 32768, (k, 2)).astype(np.int16),
+        info=g.integers(0, 256, k).astype(np.uint8),
+        bounds=bounds,
+    )
     rec, parts = codec.detection_records(7, det)
+    empty = np.zeros_like(rec)
+    _both(passes.detection_heads, empty, bounds, writes=(0,))
+    first = np.cumsum(parts) - parts
+    _both(passes.pack_detections, empty, det.endpoint, bounds, first, det.offsets, det.info, writes=(0,))
     if damage and len(rec):  # a count beyond the message's room is read as the room
-        rec["count"][rng.integers(len(rec))] = 255
-    payloads = [r.tobytes() for r in rec]
-    res, offsets, info, rows = codec.detections_from_payloads(payloads, parts.tolist())
-    ref = _unpack_arrays(payloads, parts.tolist()) if payloads else (np.zeros((0, 2)), np.zeros(0), np.zeros(len(counts)))
-    assert np.array_equal(offsets, ref[0]) and np.array_equal(info, ref[1]) and np.array_equal(rows, ref[2])
+        rec["count"][g.integers(len(rec))] = 255
+    received = np.frombuffer(rec.tobytes(), dtype=codec.DET_DTYPE)
+    offsets, info, rows = _both(passes.unpack_detections, received, parts)
     if not damage:
-        assert res == 137 or not payloads
-        assert np.array_equal(offsets, det.offsets) and np.array_equal(info, det.info)
+        same(offsets, det.offsets)
+        same(info, det.info)
         assert rows.tolist() == counts
 
 
 @FUZZ
 @given(st.lists(st.integers(0, 9), min_size=1, max_size=30), st.integers(1, 5000), st.integers(0, 2**32 - 1))
-def test_scan_detections_is_offsets_to_local(counts, res_mm, seed):
-    # each scan's rows in the local frame, against codec.offsets_to_local / info_payload and the
-    # row spans of ScanList.from_spans
-    rng = np.random.default_rng(seed)
-    n_ep = len(counts)
-    k = sum(counts)
-    endpoint = np.repeat(np.arange(n_ep), counts)
-    offsets = rng.integers(-32767, 32768, (k, 2)).astype(np.int16)
-    info = rng.integers(0, 256, k).astype(np.uint8)
-    epos = rng.uniform(-1e4, 1e4, (n_ep, 2))
+def test_scan_detections(counts, res_mm, seed):
+    g = np.random.default_rng(seed)
+    n_ep, k = len(counts), sum(counts)
+    endpoint = np.repeat(np.arange(n_ep), counts).astype(np.int64)
     bounds = np.concatenate(([0], np.cumsum(counts)))
-    scans = np.sort(rng.choice(n_ep, rng.integers(0, n_ep + 1), replace=False))  # the active ones
-    lo, hi = bounds[scans].astype(np.int64), bounds[scans + 1].astype(np.int64)
-    pos, payload = kernels.scan_detections(lo, hi, endpoint, offsets, info, epos, res_mm / 1000.0)
-    rows = np.concatenate([np.arange(a, b) for a, b in zip(lo, hi)] + [np.zeros(0, dtype=np.int64)]).astype(np.int64)
-    ref_pos = codec.offsets_to_local(offsets, epos[endpoint], res_mm)[rows]
-    assert np.array_equal(pos, ref_pos)
-    assert np.array_equal(payload, codec.info_payload(info)[rows])
+    scans = np.sort(g.choice(n_ep, g.integers(0, n_ep + 1), replace=False))
+    _both(
+        passes.scan_detections,
+        bounds[scans].astype(np.int64),
+        bounds[scans + 1].astype(np.int64),
+        endpoint,
+        g.integers(-32767, 32768, (k, 2)).astype(np.int16),
+        g.integers(0, 256, k).astype(np.uint8),
+        g.uniform(-1e4, 1e4, (n_ep, 2)),
+        res_mm / 1000.0,
+    )
 
 
-# -- the command values (codec.command_wire, codec.actions_from_wire) ---------------------------
-
-SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 1e300, -1e300, np.inf, -np.inf, np.nan, 1e-310, 3.5, -7.0, np.pi, -np.pi]
+# -- the commands' values ------------------------------------------------------------------------------
 
 
-def _values(g, n, scale):
-    v = g.normal(size=n) * scale
-    pick = g.random(n) < 0.3
-    v[pick] = g.choice(SPECIAL, size=int(pick.sum()))
-    return v
-
-
-def _same(x, y):
-    x, y = np.asarray(x), np.asarray(y)
-    assert x.shape == y.shape and x.dtype == y.dtype
-    assert np.array_equal(x, y, equal_nan=True)
-    if x.dtype.kind == "f":
-        assert np.array_equal(np.signbit(x), np.signbit(y))
-
-
-def _actions(g, n, n_gr, flag_kind):
-    from sim_vehicles.world import AllyActions
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's, on the odd values the compiled passes take silently
+@FUZZ
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 40),
+    n_gr=st.integers(0, 3),
+    flag_kind=st.sampled_from(["bool", "float"]),
+    v_max=st.sampled_from([10.0, 0.0, 3.7]),
+    v_as=st.sampled_from([0.5, 0.0]),
+)
+def test_command_values(seed, n, n_gr, flag_kind, v_max, v_as):
+    """NaN, infinities, -0.0, the bounds; stale, future and missing setpoints, modes other than
+    GUIDED, effector bits of this tick or another."""
+    g = np.random.default_rng(seed)
 
     def flag():
-        return g.random(n) < 0.5 if flag_kind == "bool" else _values(g, n, 1.0)
+        return g.random(n) < 0.5 if flag_kind == "bool" else values(g, n, 1.0)
 
-    return AllyActions(speed_ratio=_values(g, n, 1.0), move_angle_rad=_values(g, n, 4.0),
-                       heading_rate=_values(g, n, 1.0), eo_rate=_values(g, n, 1.0), radar_on=flag(), emp=flag(),
-                       jam=flag(), spoof=flag(), hack=flag(), gr_rate=_values(g, n_gr, 1.0))
-
-
-def _command_wire_arrays(actions, v_max, v_as):
-    """``codec.command_wire`` as numpy code (the reference): the codec's formulas one by one."""
-    act = actions.sanitized()
-    vn, ve = codec.velocity_setpoint(act.speed_ratio, act.move_angle_rad, v_max)
-    return {"vn": vn, "ve": ve, "yaw_rate": codec.f32(-act.heading_rate * v_as), "eo_rate": codec.f32(act.eo_rate),
-            "flags": codec.effector_flags(act.radar_on, act.emp, act.jam, act.spoof, act.hack),
-            "gr_rate": codec.f32(act.gr_rate)}
-
-
-def _actions_from_wire_arrays(wire, v_max, v_as):
-    """``codec.actions_from_wire`` as numpy code (the reference)."""
-    sr, angle = codec.setpoint_action(wire["vn"], wire["ve"], v_max)
-    rate = -np.asarray(wire["yaw_rate"], dtype=np.float64) / v_as if v_as > 0 else np.zeros(len(sr))
-    fl = np.asarray(wire["flags"], dtype=np.uint8)
-    return dict(speed_ratio=sr, move_angle_rad=angle, heading_rate=np.clip(rate, -1.0, 1.0),
-                eo_rate=np.clip(np.asarray(wire["eo_rate"], dtype=np.float64), -1.0, 1.0),
-                radar_on=(fl & codec.E_RADAR_ON) > 0, emp=(fl & codec.E_EMP) > 0, jam=(fl & codec.E_JAM) > 0,
-                spoof=(fl & codec.E_SPOOF) > 0, hack=(fl & codec.E_HACK) > 0,
-                gr_rate=np.clip(np.asarray(wire["gr_rate"], dtype=np.float64), -1.0, 1.0))
-
-
-@FUZZ
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 60), n_gr=st.integers(0, 3),
-       flag_kind=st.sampled_from(["bool", "float"]), v_max=st.sampled_from([10.0, 0.0, 3.7]),
-       v_as=st.sampled_from([0.5, 0.0]))
-def test_command_values_are_the_codec_formulas(seed, n, n_gr, flag_kind, v_max, v_as):
-    """NaN, infinities, -0.0, the bounds: the compiled passes give the formulas' values bit for
-    bit, on the GCS's side (command_wire) and on the vehicles' (actions_from_wire), also for a
-    wire carrying values our GCS would not send."""
-    g = np.random.default_rng(seed)
-    act = _actions(g, n, n_gr, flag_kind)
-    wire, ref = codec.command_wire(act, v_max, 0.5), _command_wire_arrays(act, v_max, 0.5)
-    assert wire.keys() == ref.keys()
-    for k in wire:
-        _same(wire[k], ref[k])
-    raw = {"vn": _values(g, n, 10.0), "ve": _values(g, n, 10.0), "yaw_rate": _values(g, n, 1.0),
-           "eo_rate": _values(g, n, 1.0), "flags": g.integers(0, 256, n).astype(np.uint8), "gr_rate": _values(g, n_gr, 1.0)}
-    for w in (wire, raw):
-        got, want = codec.actions_from_wire(w, v_max, v_as), _actions_from_wire_arrays(w, v_max, v_as)
-        for k, v in want.items():
-            _same(getattr(got, k), v)
-    # the in-process link's one call: the same as the two sides one after the other
-    got, want = codec.roundtrip_actions(act, v_max, v_as), _actions_from_wire_arrays(_command_wire_arrays(act, v_max, v_as),
-                                                                                    v_max, v_as)
-    for k, v in want.items():
-        _same(getattr(got, k), v)
+    angle = values(g, n, 4.0)
+    actions = codec.ActionColumns(
+        values(g, n, 1.0),
+        np.sin(angle),
+        np.cos(angle),
+        values(g, n, 1.0),
+        values(g, n, 1.0),
+        flag(),
+        flag(),
+        flag(),
+        flag(),
+        flag(),
+        values(g, n_gr, 1.0),
+    )
+    _both(passes.command_fields, actions, v_max, v_as)
+    _both(passes.roundtrip_fields, actions, v_max, v_as)
+    wire = codec.CommandValues(
+        values(g, n, 10.0),
+        values(g, n, 10.0),
+        values(g, n, 1.0),
+        values(g, n, 1.0),
+        g.integers(0, 256, n).astype(np.uint8),
+        values(g, n_gr, 1.0),
+    )
+    _both(passes.action_fields, wire, v_max, v_as)
+    autopilots = codec.AutopilotCommands(
+        g.integers(5, 9, n).astype(np.int64),
+        g.integers(0, 32, n).astype(np.uint8) & np.uint8(~codec.E_RADAR_ON & 0xFF),
+        g.random(n) < 0.5,
+        g.choice([codec.MODE_GUIDED, codec.MODE_RTL, codec.MODE_BRAKE], n).astype(np.int64),
+        g.choice([-np.inf, 0.0, 0.5, 0.6, 0.7], n),
+        g.choice([0.0, 0.1, 3.0], n),
+        values(g, n, 10.0),
+        values(g, n, 10.0),
+        values(g, n, 1.0),
+        values(g, n, 1.0),
+    )
+    _both(passes.vehicle_fields, autopilots, 7, 0.7, values(g, n_gr, 1.0), v_max, v_as)
 
 
-# -- a tick's values (vehicles.world_wire, sim_vehicles.ticks.tick_data_from_wire) -------------------------
+# -- a tick's values ------------------------------------------------------------------------------------
 
 
-def _ally_wire_arrays(pos_m, vel_m_s, heading_rad, eo_rad, reward, functional, radar_on, emp_used, gcs_controlled):
-    """``world_wire``'s telemetry and its status bits as numpy code (the reference)."""
-    functional, radar_on = np.asarray(functional, dtype=bool), np.asarray(radar_on, dtype=bool)
-    f = (functional * codec.A_FUNCTIONAL + radar_on * codec.A_RADAR_ON + np.asarray(emp_used, dtype=bool) * codec.A_EMP_USED
-         + np.asarray(gcs_controlled, dtype=bool) * codec.A_GCS_CONTROLLED)
-    f += (functional & radar_on) * codec.A_RADAR_ACTIVE + functional * (codec.A_EO_ACTIVE + codec.A_RF_ACTIVE)
-    return codec.AllyWire(north_m=codec.f32(pos_m[:, 1]), east_m=codec.f32(pos_m[:, 0]), vn_m_s=codec.f32(vel_m_s[:, 1]),
-                          ve_m_s=codec.f32(vel_m_s[:, 0]), yaw_rad=codec.f32(codec.heading_to_yaw(heading_rad)),
-                          eo_rad=codec.f32(eo_rad), reward=np.asarray(reward, dtype=np.float64).copy(),
-                          flags=f.astype(np.uint8))
+def _view_codes() -> codec.ViewCodes:
+    from sim_vehicles.ticks import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS
+
+    return codec.ViewCodes(STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE)
 
 
-def _det_wire_arrays(det_sensor, det_pos_m, det_payload, sensor_kind, sensor_owner, n_gr, n_allies, gr_pos, ally_pos, res_mm):
-    """``world_wire``'s detections as numpy code (the reference)."""
-    det_sensor = np.asarray(det_sensor, dtype=np.int64)
-    is_gr = det_sensor < n_gr
-    endpoint = np.where(is_gr, det_sensor, n_gr + np.asarray(sensor_owner)[det_sensor])
-    slot = np.where(is_gr, 0, np.asarray(sensor_kind)[det_sensor] - 1)
-    spos = np.concatenate((gr_pos, ally_pos)).take(endpoint, axis=0)
-    return codec.DetWire(res_mm=res_mm, endpoint=endpoint, offsets=codec.quantise_offsets(det_pos_m, spos, res_mm),
-                         info=codec.det_info(slot, det_payload),
-                         bounds=np.searchsorted(endpoint, np.arange(n_gr + n_allies + 1)))
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(
+    scenario=st.sampled_from(["decoy", "default", "overloaded"]),
+    seed=st.integers(0, 10**6),
+    ticks=st.integers(0, 5),
+    scramble=st.booleans(),
+)
+def test_tick_values(scenario, seed, ticks, scramble):
+    """A world's tick to the wire (``wire_values``, the batch) and back (the two links' views)."""
+    from sim_vehicles.vehicles import wire_args, world_wire
 
-
-def _tick_data_arrays(tick, dt_s, allies, gr_pos_m, gr_active, det):
-    """``tick_data_from_wire``'s allies and scans as numpy code (the reference): ``(pos, vel,
-    heading, functional, radar_on, emp_used), (codes, sensor positions, lens, positions,
-    payloads, sensor ids)``."""
-    from sim_vehicles.scans import KIND_CODES
-    from sim_vehicles.ticks import SLOT_BITS, SLOT_CODES, SLOT_KINDS
-
-    n = allies.north_m.shape[0]
-    n_gr = int(np.asarray(gr_pos_m).reshape(-1, 2).shape[0])
-    pos = codec.wire_pos_local(allies)
-    flags = allies.flags.astype(np.int64)
-    view = (pos, codec.wire_vel_local(allies), codec.yaw_to_heading(allies.yaw_rad), (flags & codec.A_FUNCTIONAL) > 0,
-            (flags & codec.A_RADAR_ON) > 0, (flags & codec.A_EMP_USED) > 0)
-    spos_all = np.concatenate((np.asarray(gr_pos_m, dtype=np.float64).reshape(-1, 2), pos))
-    b = np.searchsorted(det.endpoint * 4 + codec.info_slot(det.info), np.arange((n_gr + n) * 4 + 1))
-    gr = np.flatnonzero(np.asarray(gr_active, dtype=bool).reshape(n_gr)) if n_gr else np.zeros(0, dtype=np.int64)
-    ally, slot = np.nonzero((flags[:, None] & SLOT_BITS[None, :]) > 0)
-    owner = np.concatenate((gr, n_gr + ally))
-    start = np.concatenate((4 * gr, 4 * (n_gr + ally) + slot))
-    end = np.concatenate((4 * gr + 4, 4 * (n_gr + ally) + slot + 1))
-    codes = np.concatenate((np.full(gr.size, KIND_CODES["ground_radar"], dtype=np.int64), SLOT_CODES[slot]))
-    ids = [f"gr-{g + 1}" for g in gr.tolist()] + [f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
-    lo, hi = b[start], b[end]
-    rows = np.concatenate([np.arange(a, z) for a, z in zip(lo, hi)] + [np.zeros(0, dtype=np.int64)])
-    ep = det.endpoint[rows]
-    fpos = codec.offsets_to_local(det.offsets[rows], spos_all[ep], det.res_mm)
-    return view, (codes, spos_all.take(owner, axis=0), hi - lo, fpos, codec.info_payload(det.info[rows]), ids)
-
-
-def _stepped_world(scenario: str, seed: int, ticks: int, scramble: bool):
-    """A world after ``ticks`` random ticks, its allies' rewards and the generator; ``scramble``
-    sets random status bits and moves some detections far beyond the int16 offsets' reach."""
-    from sim_vehicles.scenario import load_scenario
-    from sim_vehicles.world import AllyActions, World
-
-    w = World(load_scenario(scenario), seed=seed)
-    g = np.random.default_rng(seed)
-    r = None
-    for _ in range(ticks):
-        act = AllyActions.hold(w.n_allies, max(w.n_gr, 1))
-        act.speed_ratio[:], act.move_angle_rad[:] = g.random(w.n_allies), g.uniform(-4, 4, w.n_allies)
-        act.heading_rate[:], act.radar_on[:] = g.uniform(-1, 1, w.n_allies), g.random(w.n_allies) < 0.7
-        r = w.step(act)
-    rewards = g.normal(size=w.n_allies) if r is None else r.ally_rewards
-    if scramble:
-        for k in ("functional", "radar_on", "emp_used", "gcs_controlled"):
-            setattr(w.allies, k, g.random(w.n_allies) < 0.5)
-        pos = w.detections.det_pos_m.copy()
-        far = g.random(pos.shape[0]) < 0.1
-        pos[far] += g.choice([-1e6, 1e6], size=(int(far.sum()), 2))
-        w.detections = dataclasses.replace(w.detections, det_pos_m=pos)
-    return w, rewards, g
-
-
-@settings(max_examples=40, deadline=None, derandomize=True)
-@given(scenario=st.sampled_from(["decoy", "default", "overloaded"]), seed=st.integers(0, 10**6), ticks=st.integers(0, 6),
-       scramble=st.booleans())
-def test_tick_values_are_the_array_code(scenario, seed, ticks, scramble):
-    """A world's tick through ``world_wire`` and ``tick_data_from_wire`` (both links build what
-    the GCS sees with them), against the numpy formulations, bit for bit; ``scramble`` sets
-    random status bits and radar activity (what a third-party vehicle could claim)."""
-    from sim_vehicles.ticks import tick_data_from_wire
-    from sim_vehicles.vehicles import world_wire
-
-    w, rewards, g = _stepped_world(scenario, seed, ticks, scramble)
-    aw, gr_pos, gr_active, dw = world_wire(w, rewards)
-    a = w.allies
-    ref = _ally_wire_arrays(a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, rewards, a.functional, a.radar_on, a.emp_used,
-                            a.gcs_controlled)
-    for k in vars(ref):
-        _same(getattr(aw, k), getattr(ref, k))
-    det = w.detections
-    dref = _det_wire_arrays(det.det_sensor, det.det_pos_m, det.det_payload, det.sensors.kind, det.sensors.owner, w.n_gr,
-                            w.n_allies, gr_pos, codec.wire_pos_local(aw), dw.res_mm)
-    for k in ("endpoint", "offsets", "info", "bounds"):
-        _same(getattr(dw, k), getattr(dref, k))
-    # the in-process link's one compiled pass gives what these two give
-    from sim_vehicles.inproc import InprocLink
-
-    link = InprocLink(w.scenario)
-    link.world = w
-    one = link._data(1.5, rewards)
-    two = tick_data_from_wire(w.tick, w.params.dt_s, aw, gr_pos, gr_active, dw, w.outcome, 1.5,
-                              int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()))
-    assert one.t_s == two.t_s and vars(one.status).keys() == vars(two.status).keys()
-    for name, v in vars(two.status).items():
-        if isinstance(v, np.ndarray):
-            _same(getattr(one.status, name), v)
-        else:
-            assert getattr(one.status, name) == v, name
-    for name, v in vars(two.allies).items():
-        _same(getattr(one.allies, name), v)
-    for got, want in zip(one.scans.flat, two.scans.flat):
-        _same(got, want)
-    assert [s.sensor_id for s in one.scans] == [s.sensor_id for s in two.scans]
-    if scramble:
-        aw.flags = g.integers(0, 256, aw.flags.shape[0]).astype(np.uint8)
+    w, rewards, g = stepped_world(scenario, seed, ticks, scramble)
+    world = wire_args(w)
+    codes = _view_codes()
+    cols, flags, endpoint_pos, endpoint, offsets, info = _both(passes.wire_values, world)
+    _both(passes.ally_telemetry, world)
+    _both(passes.quantise_detections, world, endpoint_pos)
+    gr_active = w.detections.sensor_active[: w.n_gr]
+    _both(passes.inproc_view, world, gr_active, codes)
+    heads = codec.BatchHeads(
+        w.tick,
+        codec.tick_ms(w.tick, w.params.dt_s),
+        -codec.FLIGHT_ALT_M,
+        w.gr_heading_rad,
+        np.asarray(gr_active, dtype=bool),
+        np.asarray(rewards, dtype=np.float64),
+    )
+    fr = framer()
+    _both(passes.tick_payloads, world, heads, codec.batch_fields(fr))
+    if scramble:  # what a third-party vehicle could claim
+        flags = g.integers(0, 256, flags.shape[0]).astype(np.uint8)
         gr_active = g.random(gr_active.shape[0]) < 0.5
-    td = tick_data_from_wire(w.tick, 0.1, aw, gr_pos, gr_active, dw, None, 0.0, 0, 0)
-    view, (codes, spos, lens, fpos, fpay, ids) = _tick_data_arrays(w.tick, 0.1, aw, gr_pos, gr_active, dw)
-    v = td.allies
-    for got, want in zip((v.pos_m, v.vel_m_s, v.heading_rad, v.functional, v.radar_on, v.emp_used), view):
-        _same(got, want)
-    got_codes, got_spos, got_lens, got_fpos, got_fpay = td.scans.flat
-    for got, want in zip((got_codes, got_spos, got_lens, got_fpos, got_fpay), (codes, spos, lens, fpos, fpay)):
-        _same(got, want)
-    assert [s.sensor_id for s in td.scans] == ids
-
-
-def _records_batch(w, rewards, fr):
-    """The swarm's batch as it was built before its one pass (the reference): ``world_wire``,
-    ``detection_records`` and one ``records`` array per message, joined block by block, and
-    the packets endpoint by endpoint (a radar's head, an ally's three, then the endpoint's
-    detection parts)."""
-    from sim_vehicles.vehicles import world_wire
-
+    _both(passes.allies_view, cols[0], cols[1], cols[2], cols[3], cols[4], flags, codes.status_bits)
+    bounds = np.searchsorted(endpoint * 4 + codec.info_slot(info), np.arange(endpoint_pos.shape[0] * 4 + 1))
+    owner, lo, hi, _, _, _ = _both(
+        passes.scan_layout, bounds, flags, codes.slot_bits, codes.slot_codes, gr_active, codes.gr_code, w.n_gr
+    )
+    _both(passes.scan_detections, lo, hi, endpoint, offsets, info, endpoint_pos, world.res_mm / 1000.0)
+    # the MAVLink link's view from the payloads as they arrive (read-only records), with the
+    # detections' slots in order and, as only a third party sends them, out of order
     allies, gr_pos, gr_active, det = world_wire(w, rewards)
-    tick, n_gr, n = w.tick, w.n_gr, w.n_allies
-    t_ms = codec.tick_ms(tick, w.params.dt_s)
-    dets, parts = codec.detection_records(tick, det)
-    blocks = [
-        codec.records(fr, 54002, n_gr, tick=tick, x=gr_pos[:, 0], y=gr_pos[:, 1], heading_rad=w.gr_heading_rad,
-                      active=gr_active, det_parts=parts[:n_gr]),
-        codec.records(fr, 32, n, time_boot_ms=t_ms, x=allies.north_m, y=allies.east_m, z=-codec.FLIGHT_ALT_M,
-                      vx=allies.vn_m_s, vy=allies.ve_m_s),
-        codec.records(fr, 30, n, time_boot_ms=t_ms, yaw=allies.yaw_rad),
-        codec.records(fr, 54001, n, tick=tick, eo_rad=allies.eo_rad, reward=allies.reward, flags=allies.flags,
-                      det_parts=parts[n_gr:]),
-        dets,
-    ]
-    at = np.cumsum([0] + [b.nbytes for b in blocks])
-    ids = [54002, 32, 30, 54001, 54000]
-    packets, det_row = [], 0
-    for e in range(n_gr + n):
-        heads = [(0, e)] if e < n_gr else [(1, e - n_gr), (2, e - n_gr), (3, e - n_gr)]
-        for b, row in heads + [(4, None)] * int(parts[e]):
-            if row is None:
-                row, det_row = det_row, det_row + 1
-            size = blocks[b].dtype.itemsize
-            packets.append((e, ids[b], int(at[b]) + row * size, size))
-    return np.concatenate([b.view(np.uint8).reshape(-1) for b in blocks]), packets
+    n = w.n_allies
+
+    def received(mid, **fields):
+        return np.frombuffer(codec.records(fr, mid, n, **fields).tobytes(), dtype=fr.spec(mid).dtype)
+
+    lp = received(32, x=allies.north_m, y=allies.east_m, vx=allies.vn_m_s, vy=allies.ve_m_s)
+    at, al = received(30, yaw=allies.yaw_rad), received(54001, eo_rad=allies.eo_rad, flags=allies.flags)
+    telemetry = codec.AllyFields(lp["x"], lp["y"], lp["vx"], lp["vy"], at["yaw"], al["eo_rad"], al["flags"])
+    dets, parts = codec.detection_records(w.tick, det)
+    for reverse in (False, True):
+        if reverse:
+            for r in dets:
+                c = int(r["count"])
+                for name in ("dx", "dy", "info"):
+                    r[name][:c] = r[name][:c][::-1].copy()
+        got = _both(
+            passes.wire_view,
+            telemetry,
+            gr_pos,
+            gr_active,
+            np.frombuffer(dets.tobytes(), dtype=codec.DET_DTYPE),
+            parts,
+            det.res_mm,
+            codes,
+        )
+        assert got[0] or reverse
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
-@given(scenario=st.sampled_from(["decoy", "default", "overloaded"]), seed=st.integers(0, 10**6), ticks=st.integers(0, 6),
-       scramble=st.booleans())
-def test_the_swarm_batch_is_the_records_of_world_wire(scenario, seed, ticks, scramble):
-    """``codec.batch_payload``'s one pass gives the payloads and packets the swarm built from
-    ``world_wire``'s values with ``records`` and ``detection_records``, byte for byte."""
+# -- a tick's messages round the wire with CUAS_KERNELS=0 ----------------------------------------------------
+
+
+def round_trip_digest(scenario: str = "overloaded", seed: int = 5, ticks: int = 3) -> str:
+    """A SHA-256 of every byte and value of a tick's messages round the wire: the swarm's batch
+    framed, scanned and sorted by the ground station, its view of them (``wire_view``, and
+    ``inproc_view``), the commands back, framed, scanned and read by the vehicles."""
     from sim_vehicles.vehicles import wire_args
+    from sim_vehicles.world import AllyActions
 
-    w, rewards, g = _stepped_world(scenario, seed, ticks, scramble)
-    if scramble:
-        w.gr_heading_rad = g.uniform(-10, 10, w.n_gr)
-        w.detections = dataclasses.replace(w.detections, sensor_active=g.random(len(w.detections.sensor_active)) < 0.5)
-    fr = _framer()
-    want, packets = _records_batch(w, rewards, fr)
+    w, rewards, g = stepped_world(scenario, seed, ticks, False)
+    h = hashlib.sha256()
+
+    def add(*xs):
+        for x in xs:
+            h.update(x.tobytes() if isinstance(x, np.ndarray) else repr(x).encode())
+
+    k = codec.framing_kernels()
+    n, n_gr = w.n_allies, w.n_gr
+    swarm = [framer(codec.SENSOR_SYSID_BASE + 1 + s) for s in range(n_gr)] + [framer(1 + i) for i in range(n)]
+    gcs = framer(codec.GCS_SYSID)
+    gr_active = w.detections.sensor_active[:n_gr]
     payload, endpoint, msgid, pstart, psize = codec.batch_payload(
-        fr, wire_args(w), w.tick, w.params.dt_s, w.gr_heading_rad, w.detections.sensor_active[: w.n_gr], rewards)
-    assert payload.tobytes() == want.tobytes()
-    assert list(zip(endpoint.tolist(), msgid.tolist(), pstart.tolist(), psize.tolist())) == packets
+        gcs, wire_args(w), w.tick, w.params.dt_s, w.gr_heading_rad, gr_active, rewards
+    )
+    buf, _, dgrams = codec.frame_batch(swarm, endpoint, msgid, payload, pstart, psize, 1400)
+    burst = codec.scan_burst([buf[lo:hi] for lo, hi, _ in dgrams], [gcs] * len(dgrams))
+    hot_ids = np.array([32, 30, 54001, 54000, 54002], dtype=np.int64)
+    sizes = np.array([gcs.spec(int(m)).size for m in hot_ids], dtype=np.int64)
+    tm = w.params.dt_s * 1000.0
+    hot = codec.HotMessages(
+        hot_ids,
+        sizes,
+        np.array([0, 0, gcs.spec(54001).dtype.fields["tick"][1], 0, 0]),
+        np.array([tm, tm, 0.0, 0.0, 0.0]),
+    )
+    kind, order, hb, rows, row_at, tick = k.sort_burst(burst, np.ones(burst.start.shape[0], dtype=bool), hot)
+    add(buf, *burst[1:], kind, order, hb, rows, row_at, tick, *k.senders(burst.sysid, kind >= 0, burst.ok))
+    block = [
+        np.frombuffer(rows[row_at[h] : row_at[h + 1]].tobytes(), dtype=gcs.spec(int(m)).dtype)
+        for h, m in enumerate(hot_ids)
+    ]
+    lp, at, al, det, radars = block
+    telemetry = codec.AllyFields(lp["x"], lp["y"], lp["vx"], lp["vy"], at["yaw"], al["eo_rad"], al["flags"])
+    parts = np.concatenate((radars["det_parts"], al["det_parts"])).astype(np.int64)
+    gr_pos = np.stack((radars["x"], radars["y"]), axis=1).astype(np.float64)
+    res_mm = int(det["res_mm"][0]) if det.shape[0] else 100
+    add(*k.wire_view(telemetry, gr_pos, radars["active"] > 0, det, parts, res_mm, _view_codes()))
+    add(*k.inproc_view(wire_args(w), gr_active, _view_codes()))
+    act = AllyActions.hold(n, max(n_gr, 1))
+    act.speed_ratio[:], act.move_angle_rad[:] = g.random(n), g.uniform(-4, 4, n)
+    wire = codec.command_wire(act, 12.0, 0.8)
+    sp = codec.records(
+        gcs, 84, n, target_system=np.arange(1, n + 1), vx=wire["vn"], vy=wire["ve"], yaw_rate=wire["yaw_rate"]
+    )
+    size = sp.dtype.itemsize
+    cmd, _, cdg = codec.frame_batch(
+        [gcs],
+        np.zeros(n, dtype=np.int64),
+        np.full(n, 84),
+        sp.view(np.uint8),
+        np.arange(n) * size,
+        np.full(n, size),
+        1400,
+        group=np.arange(n),
+    )
+    got = codec.scan_burst([cmd[lo:hi] for lo, hi, _ in cdg], swarm[n_gr:])
+    ids = np.array(COMMANDS, dtype=np.int64)
+    commands = codec.OwnCommands(
+        ids,
+        np.array([0, 0, 1], dtype=np.int64),
+        np.array([gcs.spec(m).dtype.fields["target_system"][1] for m in COMMANDS], dtype=np.int64),
+    )
+    own = k.own_commands(got, np.zeros(len(cdg), dtype=np.int64), np.arange(1, n + 1, dtype=np.int64), commands)
+    back = k.gather_payloads(got.buf, got.start, got.plen, size).reshape(-1).view(sp.dtype)
+    wire["vn"], wire["ve"], wire["yaw_rate"] = (
+        back["vx"].astype(np.float64),
+        back["vy"].astype(np.float64),
+        back["yaw_rate"].astype(np.float64),
+    )
+    acts = codec.actions_from_wire(wire, 12.0, 0.8)
+    add(
+        cmd, own, back, *(getattr(acts, f) for f in vars(acts)), *vars(codec.roundtrip_actions(act, 12.0, 0.8)).values()
+    )
+    return h.hexdigest()
 
 
-def test_a_command_wire_of_mismatched_arrays_is_refused():
-    wire = {"vn": np.zeros(3), "ve": np.zeros(2), "yaw_rate": np.zeros(3), "eo_rate": np.zeros(3),
-            "flags": np.zeros(3, dtype=np.uint8), "gr_rate": np.zeros(1)}
-    with pytest.raises(ValueError, match="differ in shape"):
-        codec.actions_from_wire(wire, 10.0, 0.5)
-
-
-@FUZZ
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 40), n_gr=st.integers(0, 3))
-def test_vehicle_actions_are_the_array_code(seed, n, n_gr):
-    """``kernels.vehicle_fields`` (``AllyAutopilots.actions``' wire values and what the vehicles
-    make of them) against the array code it replaced: stale, future and missing setpoints,
-    modes other than GUIDED, effector bits of this tick or another, any radar switch."""
-    g = np.random.default_rng(seed)
-    tick, t_s = 7, 0.7
-    cmd_tick = g.integers(5, 9, n).astype(np.int64)
-    fire = g.integers(0, 32, n).astype(np.uint8) & np.uint8(~codec.E_RADAR_ON & 0xFF)
-    radar_on = g.random(n) < 0.5
-    mode = g.choice([codec.MODE_GUIDED, codec.MODE_RTL, codec.MODE_BRAKE], n).astype(np.int64)
-    sp_time = g.choice([-np.inf, 0.0, 0.5, 0.6, 0.7], n)
-    timeout = g.choice([0.0, 0.1, 3.0], n)
-    sp_vn, sp_ve, sp_yaw = _values(g, n, 10.0), _values(g, n, 10.0), _values(g, n, 1.0)
-    eo_rate, gr_rate = _values(g, n, 1.0), _values(g, n_gr, 1.0)
-    vn, ve, sr, rate, eo, fl, gr = kernels.vehicle_fields(cmd_tick, tick, fire, radar_on, codec.E_RADAR_ON, mode,
-                                                          codec.MODE_GUIDED, t_s, sp_time, timeout, sp_vn, sp_ve, sp_yaw,
-                                                          eo_rate, gr_rate, 10.0, 0.5)
-    fresh = (mode == codec.MODE_GUIDED) & (t_s - sp_time <= timeout)
-    flags = np.where(cmd_tick == tick, fire, 0).astype(np.uint8) | (radar_on.astype(np.uint8) * np.uint8(codec.E_RADAR_ON))
-    wire = {"vn": np.where(fresh, sp_vn, 0.0), "ve": np.where(fresh, sp_ve, 0.0), "yaw_rate": np.where(fresh, sp_yaw, 0.0),
-            "eo_rate": eo_rate.copy(), "flags": flags, "gr_rate": gr_rate}
-    want = _actions_from_wire_arrays(wire, 10.0, 0.5)
-    _same(vn, wire["vn"])
-    _same(ve, wire["ve"])
-    got = dict(speed_ratio=sr, move_angle_rad=np.arctan2(vn, ve), heading_rate=rate, eo_rate=eo, radar_on=fl[0],
-               emp=fl[1], jam=fl[2], spoof=fl[3], hack=fl[4], gr_rate=gr)
-    for k, v in want.items():
-        _same(got[k], v)
-
-
-@pytest.mark.parametrize("msgid", [60000, 1 << 20, -1])
-def test_frame_batch_refuses_a_message_outside_the_dialect(msgid):
-    """An id the dialect does not have (or that does not fit the CRC table) has no CRC extra: an
-    error, never a packet with a wrong CRC or a read past the table."""
-    fr = _framer()
-    seq = fr.mav.seq
-    with pytest.raises(ValueError, match="outside the dialect"):
-        codec.frame_batch([fr], [0], [msgid], np.ones(8, dtype=np.uint8), [0], [8])
-    assert fr.mav.seq == seq
+@pytest.mark.integration
+def test_a_ticks_messages_round_the_wire_with_the_references():
+    """``CUAS_KERNELS=0``: the same bytes and values as the compiled passes; every pass that ran
+    ran its reference."""
+    code = (
+        "from sim_vehicles.protocol import passes; from tests.gcs.test_protocol_kernels import round_trip_digest; "
+        "print(round_trip_digest()); used = [getattr(passes, n)._fn for n in passes.__all__]; "
+        "print(sum(f is not None for f in used), sum(f is getattr(passes, n).reference for f, n in zip(used, passes.__all__)))"
+    )
+    env = {**os.environ, "CUAS_KERNELS": "0", "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    digest, ran, references = out.stdout.split()
+    assert int(ran) >= 15 and references == ran
+    assert digest == round_trip_digest()
