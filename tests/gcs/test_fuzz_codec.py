@@ -30,10 +30,14 @@ KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
 
 INT_RANGES = {
-    "int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1),
-    "int16_t": (-(2**15), 2**15 - 1), "uint16_t": (0, 2**16 - 1),
-    "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1),
-    "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1),
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
 }
 
 FUZZ = settings(max_examples=100, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
@@ -169,7 +173,7 @@ def test_roundtrip_every_message_unsigned(parser, msg):
     if g.raw is not None:  # the hot path's flat wire tuple, read through the spec's layout
         sp = codec.Framer(_sender()).spec(cls.id)
         for (start, length, is_array), (name, t, _) in zip(sp.layout, _field_specs(cls)):
-            v = g.raw[start] if not is_array or t == "char" else list(g.raw[start:start + length])
+            v = g.raw[start] if not is_array or t == "char" else list(g.raw[start : start + length])
             if t == "char":
                 v = v.split(b"\x00", 1)[0].decode("ascii", errors="replace")
             assert _same(t, vals[name], v), name
@@ -275,7 +279,7 @@ def _mutated(draw, frames: list[bytes]) -> tuple[bytes, set[int], bool]:
         return max(k for k in range(len(frames)) if starts[k] <= pos)
 
     def changed() -> set[int]:
-        return {k for k in range(len(frames)) if bytes(data[starts[k]:starts[k + 1]]) != frames[k]}
+        return {k for k in range(len(frames)) if bytes(data[starts[k] : starts[k + 1]]) != frames[k]}
 
     if kind in ("flip", "flips"):
         for _ in range(1 if kind == "flip" else draw(st.integers(2, 8))):
@@ -367,7 +371,9 @@ def test_tampered_signature_rejected(parser, msg, pos):
 def test_replayed_signed_frame_is_rejected_and_counted(parser):
     tx = _sender(KEY)
     rx = Rx(parser, KEY)
-    sp = D.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0b110111000111, 0, 0, 0, 5.0, 0.0, 0, 0, 0, 0, 0, 0)
+    sp = D.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, 1, 0b110111000111, 0, 0, 0, 5.0, 0.0, 0, 0, 0, 0, 0, 0
+    )
     first = codec.pack(tx, sp)
     out, bad = rx(first)
     assert len(out) == 1 and bad == 0
@@ -466,7 +472,6 @@ def test_a_corrupt_frame_does_not_swallow_the_next_intact_one(parser):
     assert [g.buf for g in _known(out)] == [f1]
 
 
-
 @pytest.mark.parametrize("msgid", [32, 84, 54003])
 def test_a_payload_longer_than_the_message_is_read_up_to_its_size(msgid):
     """MAVLink 2 lets a sender add extension fields this dialect does not know: the payload is then
@@ -480,10 +485,14 @@ def test_a_payload_longer_than_the_message_is_read_up_to_its_size(msgid):
     out, bad = codec.decode_datagram(_receiver(), pkt)
     assert bad == 0 and [m.get_msgId() for m in out] == [msgid]
     ref = sp.struct.unpack(payload)
-    for fr, want in ((codec.Framer(_receiver(), raw_ids=(msgid,)), ref),
-                     (codec.Framer(_receiver(), payload_ids=(msgid,)), payload)):
+    for fr, want in (
+        (codec.Framer(_receiver(), raw_ids=(msgid,)), ref),
+        (codec.Framer(_receiver(), payload_ids=(msgid,)), payload),
+    ):
         items, bad = fr.parse(pkt)
         assert bad == 0 and [(i[0], i[1]) for i in items] == [(msgid, 7)]
         assert items[0][3] == want
     items, bad = codec.Framer(_receiver()).parse(pkt)
-    assert bad == 0 and bytes(items[0][3].get_msgbuf())[10:10 + sp.size] == bytes(out[0].get_msgbuf())[10:10 + sp.size]
+    assert (
+        bad == 0 and bytes(items[0][3].get_msgbuf())[10 : 10 + sp.size] == bytes(out[0].get_msgbuf())[10 : 10 + sp.size]
+    )

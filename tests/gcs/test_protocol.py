@@ -20,8 +20,10 @@ HOT_IDS = (30, 32, 84, 54000, 54001, 54002, 54003, 54004, 54005, 54006, 54007)
 
 
 def test_dialect_is_generated_into_the_cache_not_the_package(tmp_path):
-    code = ("from sim_vehicles.protocol import codec; m = codec.dialect(); print(m.__file__); "
-            "print(m.MAVLINK_MSG_ID_CUAS_DETECTIONS, m.MAVLINK_MSG_ID_HEARTBEAT)")
+    code = (
+        "from sim_vehicles.protocol import codec; m = codec.dialect(); print(m.__file__); "
+        "print(m.MAVLINK_MSG_ID_CUAS_DETECTIONS, m.MAVLINK_MSG_ID_HEARTBEAT)"
+    )
     env = {"HITL_CUAS_CACHE": str(tmp_path), "PATH": "/usr/bin:/bin"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
@@ -52,7 +54,9 @@ def _random_values(cls, rng):
         else:
             bits = int("".join(c for c in t if c.isdigit()))
             lo, hi = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if not t.startswith("u") else (0, 2**bits - 1)
-            draw = lambda lo=lo, hi=hi: int(rng.integers(lo, hi, endpoint=True, dtype=np.int64)) if bits < 64 else int(rng.integers(0, 2**62))  # noqa: E731
+            draw = lambda lo=lo, hi=hi, bits=bits: (
+                int(rng.integers(lo, hi, endpoint=True, dtype=np.int64)) if bits < 64 else int(rng.integers(0, 2**62))
+            )  # noqa: E731
         vals.append([draw() for _ in range(n)] if n else draw())
     return vals
 
@@ -164,7 +168,9 @@ def test_geodetic_roundtrip(x, y):
     assert back == pytest.approx([x, y], abs=1e-6)
     # 1e-7 degree (GLOBAL_POSITION_INT) is about 1 cm
     lat2, lon2 = codec.local_to_geodetic([x + 0.011, y + 0.011])
-    assert int(round(lat2[0] * 1e7)) != int(round(lat[0] * 1e7)) or int(round(lon2[0] * 1e7)) != int(round(lon[0] * 1e7))
+    assert int(round(lat2[0] * 1e7)) != int(round(lat[0] * 1e7)) or int(round(lon2[0] * 1e7)) != int(
+        round(lon[0] * 1e7)
+    )
 
 
 @settings(max_examples=100, deadline=None)

@@ -97,8 +97,11 @@ def test_both_ends_poll_in_lockstep_only():
     from sim_vehicles.swarm import Swarm, SwarmConfig
 
     for lockstep in (True, False):
-        s = Swarm(SwarmConfig(scenario="decoy", seed=0, gcs=("127.0.0.1", 9), lockstep=lockstep, quiet=True,
-                              busy_poll_s=0.001))
+        s = Swarm(
+            SwarmConfig(
+                scenario="decoy", seed=0, gcs=("127.0.0.1", 9), lockstep=lockstep, quiet=True, busy_poll_s=0.001
+            )
+        )
         link = MavlinkLink("decoy", listen=("127.0.0.1", 0), quiet=True, realtime=not lockstep, busy_poll_s=0.001)
         try:
             want = 0.001 if lockstep else 0.0
