@@ -294,8 +294,8 @@ def test_piped_lines():
     reader, out = os.fdopen(r, "r"), io.StringIO()
     src = C.LineSource(reader, n_drones=3, out=out)
     t0 = time.perf_counter()
-    assert src.poll(1, 1.0) == []  # nothing typed: returns at once
-    assert time.perf_counter() - t0 < 0.05
+    assert src.poll(1, 1.0) == []  # nothing typed: returns without waiting out its 1 s
+    assert time.perf_counter() - t0 < 0.5
     os.write(w, b"takeover 1\nwarp 9\nhelp goto\n\nvel 1 2 0\nvel 1 0.3 45\n")
     got = _poll_until(src, 2)
     assert got == [O.Takeover(drone=1), O.Vel(drone=1, speed_ratio=0.3, angle_deg=45.0)]
@@ -303,6 +303,18 @@ def test_piped_lines():
     assert text[0].startswith("? unknown command 'warp'")
     assert text[1].startswith("goto D X Y")
     assert text[2].startswith("? SPEED_RATIO must be in [0, 1]")
+    os.close(w)
+    assert src.eof.wait(5)
+    src.close()
+
+
+@pytest.mark.timing
+def test_a_poll_with_nothing_typed_returns_at_once():
+    r, w = os.pipe()
+    src = C.LineSource(os.fdopen(r, "r"), n_drones=3, out=io.StringIO())
+    t0 = time.perf_counter()
+    assert src.poll(1, 1.0) == []
+    assert time.perf_counter() - t0 < 0.05
     os.close(w)
     assert src.eof.wait(5)
     src.close()

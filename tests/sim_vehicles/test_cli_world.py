@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def cuas(*args):
     return subprocess.run([sys.executable, "-m", "gcs", *args], capture_output=True, text=True, timeout=300)
@@ -33,7 +35,13 @@ def test_bench_world_json():
     figures = json.loads(proc.stdout)
     assert figures["world_ticks_per_s_5v3"] > 0 and figures["world_ticks_per_s_50v100"] > 0
     # every benchmark carries the machine's own speed, to compare runs across machines
-    assert 0 < figures["calib_numpy_small_op_us"] < 100 and 0 < figures["calib_python_loop_ns"] < 10_000
+    assert 0 < figures["calib_numpy_small_op_us"] and 0 < figures["calib_python_loop_ns"]
+
+
+@pytest.mark.timing
+def test_bench_world_calibration_is_of_a_working_machine():
+    figures = json.loads(cuas("bench", "world", "--quick", "--json").stdout)
+    assert figures["calib_numpy_small_op_us"] < 100 and figures["calib_python_loop_ns"] < 10_000
 
 
 def test_bad_arguments_exit_2():
