@@ -24,15 +24,16 @@ Encodings (documented in docs/learning.md):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from policies import kernels
-from policies.tracks import TrackArrays
-from sim_vehicles.geometry import columns
+from policies.tracks import TrackRows
+from sim_vehicles.compiled import kernel
+from sim_vehicles.geometry import columns, wrap_angle
 
 ACT_DIM = 3
 
@@ -53,11 +54,29 @@ def observe(rel_m: np.ndarray, target_vel_m_s: np.ndarray | None = None) -> np.n
     vel = np.ascontiguousarray(target_vel_m_s, dtype=float).reshape(-1, 2) if with_vel else rel
     if vel.shape[0] != rel.shape[0]:
         raise ValueError(f"observe: {rel.shape[0]} relative positions and {vel.shape[0]} velocities")
-    # compiled up to the tanh (policies.kernels.observe_rows; the array code is the reference of
-    # tests/policies/test_kernels.py), numpy's tanh for the three scales at once
-    out, scales = kernels.observe_rows(rel, vel, with_vel)
-    out[:, 2:5] = np.tanh(scales).T
+    out, scales = observe_rows(rel, vel, with_vel)
+    out[:, 2:5] = np.tanh(scales).T  # numpy's tanh of the three scales at once, in either form
     return out
+
+
+@kernel("policies.kernels:observe_rows")
+def observe_rows(rel_m: np.ndarray, vel_m_s: np.ndarray, with_vel: bool) -> tuple[np.ndarray, np.ndarray]:
+    """``observe`` up to its ``tanh``: the rows (M, 5 or 7) float32 with the direction
+    ``(dx, dy) / max(d, 1e-6)``, zeros where the ``tanh`` columns go, and the target's velocity
+    / 10 m/s when ``with_vel``; and the float64 arguments ``d / 10, d / 100, d / 1000`` (3, M) of
+    those columns, d = sqrt(dx^2 + dy^2)."""
+    x, y = rel_m[:, 0], rel_m[:, 1]
+    d = np.sqrt(x * x + y * y)
+    s = np.maximum(d, 1e-6)
+    out = np.zeros((rel_m.shape[0], 7 if with_vel else 5), dtype=np.float32)
+    out[:, 0] = x / s
+    out[:, 1] = y / s
+    if with_vel:
+        out[:, 5] = vel_m_s[:, 0] / 10.0
+        out[:, 6] = vel_m_s[:, 1] / 10.0
+    scales = np.empty((3, rel_m.shape[0]))
+    scales[0], scales[1], scales[2] = d / 10.0, d / 100.0, d / 1000.0
+    return out, scales
 
 
 def to_command(a: np.ndarray) -> np.ndarray:
@@ -128,6 +147,13 @@ def layer_sizes(net: nn.Sequential) -> np.ndarray:
     return np.array([lin[0].in_features, *(m.out_features for m in lin)], dtype=np.int64)
 
 
+def actor_head(z: torch.Tensor) -> torch.Tensor:
+    """The actor's action rows ``g = [sigmoid(z_0), z_12 / max(|z_12|, 1e-6)]`` from its output rows z."""
+    sr = torch.sigmoid(z[:, :1])
+    direction = z[:, 1:] / torch.clamp(torch.linalg.vector_norm(z[:, 1:], dim=1, keepdim=True), min=1e-6)
+    return torch.cat((sr, direction), dim=1)
+
+
 class Actor(nn.Module):
     """g(x): observation -> action [u^SR, cos u^MA, sin u^MA]."""
 
@@ -138,9 +164,7 @@ class Actor(nn.Module):
     def forward_raw(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(action, pre-activation output); the latter is what lambda_g regularises."""
         z = mlp_forward(self.net, x)
-        sr = torch.sigmoid(z[:, :1])
-        direction = z[:, 1:] / torch.clamp(torch.linalg.vector_norm(z[:, 1:], dim=1, keepdim=True), min=1e-6)
-        return torch.cat((sr, direction), dim=1), z
+        return actor_head(z), z
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.forward_raw(x)[0]
@@ -157,6 +181,27 @@ class Critic(nn.Module):
         return mlp_forward(self.net, torch.cat((x, a), dim=1)).squeeze(1)
 
 
+@kernel("policies.kernels:actor_command")
+def actor_command(obs: np.ndarray, flat: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """The actor's commands (M, 2) for observation rows ``obs`` (M, sizes[0]) float32: its MLP of
+    widths ``sizes`` (input, hidden..., 3) over the flat parameters ``flat`` (each layer's weight
+    (out, in), then its bias, in ``parameters()`` order, float32), ``z = W_L relu(... relu(W_1 x
+    + b_1) ...) + b_L``, its head ``actor_head(z)``, then ``to_command``: torch's forward pass of
+    ``Actor`` on those parameters. (The compiled pass sums with fused multiply-adds: torch's
+    commands to within about 2e-7, not its bits.)"""
+    with torch.no_grad():
+        z, w = torch.from_numpy(obs), torch.from_numpy(flat)
+        at, n_layers = 0, len(sizes) - 1
+        for layer in range(n_layers):
+            n_in, n_out = int(sizes[layer]), int(sizes[layer + 1])
+            weight, bias = w[at : at + n_out * n_in].view(n_out, n_in), w[at + n_out * n_in : at + n_out * (n_in + 1)]
+            at += n_out * (n_in + 1)
+            z = F.linear(z, weight, bias)
+            if layer < n_layers - 1:
+                z = F.relu(z)
+        return to_command(actor_head(z).numpy())
+
+
 @dataclass(frozen=True, kw_only=True)
 class RuleParams:
     """Knobs of the rule-based part of the drone layer."""
@@ -169,76 +214,151 @@ class RuleParams:
     station_radius_m: float = 300.0  # a drone without a target returns within this of its station
 
 
-@dataclass
-class Effectors:
-    """Effector and pointing commands for N drones (arrays)."""
+class DroneRows(NamedTuple):
+    """The drones of a tick as the drone layer's passes read them (N rows, each array contiguous)."""
 
-    emp: np.ndarray
-    jam: np.ndarray
-    spoof: np.ndarray
-    hack: np.ndarray
-    heading_rate: np.ndarray
-    eo_rate: np.ndarray
+    pos_m: np.ndarray  # (N, 2)
+    heading_rad: np.ndarray  # (N,)
+    eo_rad: np.ndarray  # (N,) EO camera angle relative to the heading
+    ok: np.ndarray  # (N,) bool: functional and commandable (may be given a target)
+    functional: np.ndarray  # (N,) bool
+
+
+class RuleKnobs(NamedTuple):
+    """``RuleParams`` and the drones' turn rates, as the rules' passes read them (``DroneRules.knobs``)."""
+
+    fire_range_m: float  # r_N
+    fire_sigmas: float
+    fire_margin_max_m: float
+    escalate_ticks: int
+    emp_ticks: int
+    turn_per_tick_rad: float  # v_AS dt: the heading's largest turn in one tick
+    eo_turn_per_tick_rad: float  # v_EO dt
+    eo_max_rad: float
+
+
+class StationKnobs(NamedTuple):
+    """Where a drone without a target goes back to, and how fast (``station_rows``)."""
+
+    station_m: np.ndarray  # (2,) the team's station
+    radius_m: float
+    v_max_m_s: float
+    dt_s: float
+
+
+class Engagement(NamedTuple):
+    """Per drone: ticks in range of its track so far, and that track's id (-1: none). Updated in place."""
+
+    ticks: np.ndarray  # (N,) int64
+    track_id: np.ndarray  # (N,) int64
+
+
+class Fire(NamedTuple):
+    """What ``rules_fire`` decides, per drone."""
+
+    rel_m: np.ndarray  # (N, 2) target track - drone (zero without a target)
+    has: np.ndarray  # (N,) bool: ok, with a target row
+    emp: np.ndarray  # (N,) bool
+    link: np.ndarray  # (N,) bool: jamming and hacking
+    spoof: np.ndarray  # (N,) bool
+
+
+class Pointing(NamedTuple):
+    """Heading and EO rates in [-1, 1] of their maxima (``rules_point``)."""
+
+    heading_rate: np.ndarray  # (N,)
+    eo_rate: np.ndarray  # (N,)
 
 
 class DroneRules:
-    """Effectors and pointing by rule; keeps per-drone engagement counters across ticks."""
+    """Effectors and pointing by rule (``rules_fire``, ``rules_point``); keeps the per-drone
+    engagement counters across ticks."""
 
     def __init__(self, prm: RuleParams, v_as_max_rad_s: float, v_eo_max_rad_s: float, eo_max_rad: float, dt_s: float) -> None:
         self.prm = prm
-        self.v_as = v_as_max_rad_s
-        self.v_eo = v_eo_max_rad_s
-        self.eo_max = eo_max_rad
-        self.dt = dt_s
-        self.engaged = np.zeros(0, dtype=np.int64)
-        self.engaged_id = np.zeros(0, dtype=np.int64)
+        self.knobs = RuleKnobs(
+            fire_range_m=float(prm.fire_range_m), fire_sigmas=float(prm.fire_sigmas),
+            fire_margin_max_m=float(prm.fire_margin_max_m), escalate_ticks=int(prm.escalate_ticks),
+            emp_ticks=int(prm.emp_ticks), turn_per_tick_rad=float(v_as_max_rad_s * dt_s),
+            eo_turn_per_tick_rad=float(v_eo_max_rad_s * dt_s), eo_max_rad=float(eo_max_rad))
+        self.reset()
 
     def reset(self) -> None:
-        self.engaged = np.zeros(0, dtype=np.int64)
-        self.engaged_id = np.zeros(0, dtype=np.int64)
+        self.engagement = Engagement(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
 
-    def counters(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """The engagement counters of ``n`` drones (ticks in range, the track engaged; new ones
-        at zero when the number of drones changed), which ``kernels.rules_fire`` updates in place."""
-        if self.engaged.shape[0] != n:
-            self.engaged = np.zeros(n, dtype=np.int64)
-            self.engaged_id = np.full(n, -1, dtype=np.int64)
-        return self.engaged, self.engaged_id
-
-    def apply(
-        self,
-        heading_rad: np.ndarray,
-        eo_rad: np.ndarray,
-        ally_pos_m: np.ndarray,
-        ally_ok: np.ndarray,
-        emp_allowed: np.ndarray,
-        target_row: np.ndarray,
-        tracks: TrackArrays,
-    ) -> Effectors:
-        n = heading_rad.shape[0]
-        self.counters(n)
-        # compiled (policies.kernels.rules_fire, rules_point): the same arithmetic as the array
-        # code they replaced (tests/policies/test_kernels.py), numpy's arctan2 between them
-        k = len(tracks)
-        rel, has, emp, link, spoof = kernels.rules_fire(
-            np.ascontiguousarray(ally_pos_m, dtype=float), np.ascontiguousarray(ally_ok, dtype=bool),
-            np.ascontiguousarray(emp_allowed, dtype=bool), np.ascontiguousarray(target_row, dtype=np.int64),
-            np.ascontiguousarray(tracks.pos_m, dtype=float).reshape(k, 2), np.ascontiguousarray(tracks.std(), dtype=float),
-            np.ascontiguousarray(tracks.ids, dtype=np.int64), np.ascontiguousarray(tracks.gcs_controlled, dtype=bool),
-            self.engaged, self.engaged_id, float(self.prm.fire_range_m), float(self.prm.fire_sigmas),
-            float(self.prm.fire_margin_max_m), int(self.prm.escalate_ticks), int(self.prm.emp_ticks))
-        # pointing: heading and EO at the target; without a target, scan (turn at full rate)
-        bearing = np.arctan2(rel[:, 1], rel[:, 0])
-        heading_rate, eo_rate = kernels.rules_point(
-            bearing, np.ascontiguousarray(heading_rad, dtype=float), np.ascontiguousarray(eo_rad, dtype=float), has,
-            self.v_as * self.dt, self.v_eo * self.dt, float(self.eo_max))
-        return Effectors(emp=emp, jam=link, spoof=spoof, hack=link.copy(), heading_rate=heading_rate, eo_rate=eo_rate)
+    def counters(self, n: int) -> Engagement:
+        """The engagement counters of ``n`` drones (new ones at zero when the number of drones
+        changed), which ``rules_fire`` updates in place."""
+        if self.engagement.ticks.shape[0] != n:
+            self.engagement = Engagement(np.zeros(n, dtype=np.int64), np.full(n, -1, dtype=np.int64))
+        return self.engagement
 
 
-def station_motion(ally_pos_m: np.ndarray, station_m, radius_m: float, v_max_m_s: float, dt_s: float) -> np.ndarray:
-    """(speed ratio, angle) that brings a drone without a target back within ``radius_m`` of its station."""
-    # compiled up to the angle (policies.kernels.station_rows), numpy's arctan2 for it
-    to, speed = kernels.station_rows(np.ascontiguousarray(ally_pos_m, dtype=float).reshape(-1, 2),
-                                     np.ascontiguousarray(station_m, dtype=float).reshape(2), float(radius_m),
-                                     float(v_max_m_s), float(dt_s))
+@kernel("policies.kernels:rules_fire")
+def rules_fire(drones: DroneRows, target_row: np.ndarray, emp_allowed: np.ndarray, tracks: TrackRows,
+               engagement: Engagement, rules: RuleKnobs) -> Fire:
+    """The effectors of drones with a target row (``has``: ok and ``target_row >= 0``; a row may
+    be claimed without tracks, at distance 0), with d the distance to the target track and
+    sigma its RMS position error:
+
+        in range  d <= r_N + min(fire_sigmas sigma, fire_margin_max)   (effectors that cost nothing when they miss)
+        sure      d <= r_N
+        engaged   +1 per tick in range of the same track, 1 on another, 0 out of range (``engagement``, in place)
+        jam, hack in range and (the track is seen by an RF sensor, or engaged > escalate_ticks)
+        spoof     in range and (it is not, or engaged > escalate_ticks)
+        EMP       sure and engaged > emp_ticks and ``emp_allowed``   (the last resort: it may destroy the drone)
+    """
+    n = target_row.shape[0]
+    has = (target_row >= 0) & drones.ok
+    rel, margin = np.zeros((n, 2)), np.zeros(n)
+    track_id, rf = np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool)
+    if tracks.ids.shape[0]:
+        r = target_row[has]
+        rel[has] = tracks.pos_m[r] - drones.pos_m[has]
+        margin[has] = np.minimum(rules.fire_sigmas * tracks.pos_std_m[r], rules.fire_margin_max_m)
+        track_id[has] = tracks.ids[r]
+        rf[has] = tracks.gcs_controlled[r]
+    d = np.sqrt(rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1])
+    in_range = has & (d <= rules.fire_range_m + margin)
+    sure = has & (d <= rules.fire_range_m)
+    engagement.ticks[:] = np.where(in_range, np.where(track_id == engagement.track_id, engagement.ticks + 1, 1), 0)
+    engagement.track_id[:] = np.where(in_range, track_id, -1)
+    escalated = engagement.ticks > rules.escalate_ticks
+    link = in_range & (rf | escalated)
+    spoof = in_range & (~rf | escalated)
+    emp = sure & (engagement.ticks > rules.emp_ticks) & emp_allowed
+    return Fire(rel_m=rel, has=has, emp=emp, link=link, spoof=spoof)
+
+
+@kernel("policies.kernels:rules_point")
+def rules_point(bearing_rad: np.ndarray, drones: DroneRows, has: np.ndarray, rules: RuleKnobs) -> Pointing:
+    """Heading and EO camera at the target, from the bearings to it (``np.arctan2`` of
+    ``Fire.rel_m``); a drone without a target scans (turns at full rate), its EO straight ahead:
+
+        heading_rate = clip(wrap(bearing - heading) / (v_AS dt), -1, 1)       (1 without a target)
+        eo_rate      = clip((clip(wrap(bearing - heading'), -eo_max, eo_max) - eo) / (v_EO dt), -1, 1)
+
+    with heading' the heading after this tick's turn (the EO's want 0 without a target)."""
+    turn = wrap_angle(bearing_rad - drones.heading_rad) / max(rules.turn_per_tick_rad, 1e-9)
+    heading_rate = np.where(has, np.clip(turn, -1.0, 1.0), 1.0)
+    new_heading = drones.heading_rad + rules.turn_per_tick_rad * heading_rate
+    want = np.where(has, np.clip(wrap_angle(bearing_rad - new_heading), -rules.eo_max_rad, rules.eo_max_rad), 0.0)
+    eo_rate = np.clip((want - drones.eo_rad) / max(rules.eo_turn_per_tick_rad, 1e-9), -1.0, 1.0)
+    return Pointing(heading_rate=heading_rate, eo_rate=eo_rate)
+
+
+@kernel("policies.kernels:station_rows")
+def station_rows(ally_pos_m: np.ndarray, station: StationKnobs) -> tuple[np.ndarray, np.ndarray]:
+    """``station_motion`` before its angle: the vectors to the station (N, 2) and the speed ratios
+    (N,): ``clip((d - radius / 2) / (v_max dt), 0, 1)`` beyond ``radius``, 0 within it."""
+    to = station.station_m[None, :] - ally_pos_m
+    d = np.sqrt(to[:, 0] * to[:, 0] + to[:, 1] * to[:, 1])
+    back = np.clip((d - station.radius_m * 0.5) / (station.v_max_m_s * station.dt_s), 0.0, 1.0)
+    ratio = np.where(d > station.radius_m, back, 0.0)
+    return to, ratio
+
+
+def station_motion(ally_pos_m: np.ndarray, station: StationKnobs) -> np.ndarray:
+    """(speed ratio, angle) that brings a drone without a target back within the radius of its station."""
+    to, speed = station_rows(np.ascontiguousarray(ally_pos_m, dtype=float).reshape(-1, 2), station)
     return columns(speed, np.arctan2(to[:, 1], to[:, 0]))

@@ -19,8 +19,10 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from policies import checkpoint, kernels
-from policies.drone import flatten, layer_sizes, observe
+from policies import checkpoint
+from policies.drone import actor_command, flatten, layer_sizes, observe
+from policies.tactics import intercept_rows
+from sim_vehicles.compiled import kernel
 from sim_vehicles.errors import UserError
 
 
@@ -44,11 +46,24 @@ class Heuristic:
     def act(self, rel_m: np.ndarray, target_vel_m_s: np.ndarray) -> np.ndarray:
         rel = np.ascontiguousarray(rel_m, dtype=float).reshape(-1, 2)
         vel = np.ascontiguousarray(target_vel_m_s, dtype=float).reshape(-1, 2)
-        if rel.shape != vel.shape:  # the pass reads them row by row, unchecked
+        if rel.shape != vel.shape:  # the compiled pass reads them row by row, unchecked
             raise ValueError(f"heuristic: {rel.shape[0]} relative positions and {vel.shape[0]} velocities")
-        # compiled (policies.kernels.lead_command; the array code is the reference of
-        # tests/policies/test_kernels.py)
-        return kernels.lead_command(rel, vel, float(self.v_max), float(self.dt))
+        return lead_command(rel, vel, float(self.v_max), float(self.dt))
+
+
+@kernel("policies.kernels:lead_command")
+def lead_command(rel_m: np.ndarray, vel_m_s: np.ndarray, v_max_m_s: float, dt_s: float) -> np.ndarray:
+    """Lead pursuit (M, 2): aim at where the target will be at the intercept time tau
+    (``intercept_rows`` at top speed), at least one tick ahead (one tick when there is no
+    intercept), at the speed ratio that gets there in one tick, capped at 1:
+
+        aim = rel + v max(tau, dt);   (speed ratio, angle) = (min(|aim| / (v_max dt), 1), atan2(aim))
+    """
+    tau = intercept_rows(rel_m, vel_m_s, v_max_m_s)
+    lead = np.where(np.isfinite(tau), np.maximum(tau, dt_s), dt_s)
+    aim = rel_m + vel_m_s * lead[:, None]
+    speed = np.clip(np.sqrt(aim[:, 0] * aim[:, 0] + aim[:, 1] * aim[:, 1]) / (v_max_m_s * dt_s), 0.0, 1.0)
+    return np.stack((speed, np.arctan2(aim[:, 1], aim[:, 0])), axis=1)
 
 
 class Away:
@@ -64,7 +79,7 @@ class Away:
 class ActorPolicy:
     """A torch actor as a command source (the AI of an evaluation or of training, or an expert).
 
-    It acts with a compiled forward pass (``kernels.actor_command``) on the actor's current
+    It acts with ``drone.actor_command`` (a compiled forward pass) on the actor's current
     parameters, which it reads in place (made views of one flat tensor if they are not already):
     each call sees the latest update, and a torch forward of a few rows, a dozen operations of
     dispatch, is not paid per tick. A CUDA actor's parameters are copied to the CPU per call."""
@@ -83,7 +98,7 @@ class ActorPolicy:
     def act_observed(self, obs: np.ndarray) -> np.ndarray:
         """Commands for observation rows (``drone.observe``'s, with this policy's velocity option)."""
         w = self._cpu if self._cpu is not None else self._flat.detach().cpu().numpy()
-        return kernels.actor_command(obs, w, self._sizes)
+        return actor_command(obs, w, self._sizes)
 
 
 def load_expert(spec: str, v_max_m_s: float = 10.0, dt_s: float = 1.0) -> Expert:

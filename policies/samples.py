@@ -16,15 +16,16 @@ per-ally reward r^i of the step.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from sim_vehicles.ticks import TickData
-from policies import kernels
 from policies.drone import observe
 from policies.stack import Decision
 from policies.supervision import Source
-from policies.tracks import TrackArrays
+from policies.tracks import TrackArrays, TrackRows, index_rows
+from sim_vehicles.compiled import kernel
+from sim_vehicles.ticks import TickData
 
 SOURCE_NAMES = {int(Source.NONE): "ai", int(Source.AI): "ai", int(Source.EXPERT): "expert", int(Source.OPERATOR): "operator"}
 
@@ -51,6 +52,71 @@ class Transitions:
         return np.array([SOURCE_NAMES[int(s)] for s in self.source], dtype="<U8")
 
 
+class Decided(NamedTuple):
+    """What tick t's ``Decision`` says of each drone (N rows), as ``transition_rows`` reads it."""
+
+    has_target: np.ndarray  # (N,) bool
+    target_id: np.ndarray  # (N,) int64
+    fired: np.ndarray  # (N,) bool
+    rel_m: np.ndarray  # (N, 2) target - drone at t
+
+
+class NextTick(NamedTuple):
+    """What tick t+1 says of each drone and of the kills, as ``transition_rows`` reads it."""
+
+    functional: np.ndarray  # (N,) bool
+    pos_m: np.ndarray  # (N, 2)
+    rewards: np.ndarray  # (N,) the world's r^i of the step (read with the paper's reward only; else empty)
+    killed_ids: np.ndarray  # track ids the stack assessed destroyed at t+1
+    neutralized_rose: bool  # the neutralization count rose from t to t+1
+
+
+class RewardKnobs(NamedTuple):
+    """The reward of the samples (the module's docstring)."""
+
+    shaped: bool  # progress and kill bonus; else the world's r^i
+    kill_bonus: float
+    v_step_m: float  # v_max dt
+
+
+class Picked(NamedTuple):
+    """``transition_rows``'s answer: one row per sample of tick t."""
+
+    drone: np.ndarray  # (M,) int64 drone index
+    killed: np.ndarray  # (M,) bool: its target was destroyed (a terminal sample)
+    rel_m: np.ndarray  # (M, 2) the same track - the drone at t+1 (zeros after a kill)
+    vel_m_s: np.ndarray  # (M, 2) that track's velocity at t+1 (zeros after a kill)
+    reward: np.ndarray  # (M,)
+
+
+@kernel("policies.kernels:transition_rows")
+def transition_rows(decided: Decided, nxt: NextTick, tracks_next: TrackRows, reward: RewardKnobs) -> Picked:
+    """The samples of tick t up to their observations: the drones with a target at t that are
+    functional at t+1 whose track is still there at t+1 (``index_rows``), or was destroyed (its id
+    among ``killed_ids``, or gone when the drone fired at t and the neutralization count rose);
+    their target's position relative to them at t+1 and its velocity; their reward, shaped
+    ``(d_t - d_{t+1}) / (v_max dt)`` or ``kill_bonus`` on a kill, or the world's r^i."""
+    i = np.flatnonzero(decided.has_target & nxt.functional).astype(np.int64)
+    tid = decided.target_id[i]
+    row = index_rows(tracks_next.ids, tid)
+    assessed = (tid[:, None] == nxt.killed_ids[None, :]).any(axis=1)
+    killed = assessed | ((row < 0) & decided.fired[i] & nxt.neutralized_rose)
+    keep = (row >= 0) | killed
+    i, row, killed = i[keep], row[keep], killed[keep]
+    alive = row >= 0
+    rel2, vel2 = np.zeros((i.shape[0], 2)), np.zeros((i.shape[0], 2))
+    rel2[alive] = tracks_next.pos_m[row[alive]] - nxt.pos_m[i[alive]]
+    vel2[alive] = tracks_next.vel_m_s[row[alive]]
+    if reward.shaped:
+        rel_t = decided.rel_m[i]
+        d1 = np.sqrt(rel_t[:, 0] * rel_t[:, 0] + rel_t[:, 1] * rel_t[:, 1])
+        d2 = np.sqrt(rel2[:, 0] * rel2[:, 0] + rel2[:, 1] * rel2[:, 1])
+        rew = np.where(killed, reward.kill_bonus, (d1 - d2) / reward.v_step_m)
+    else:
+        rew = nxt.rewards[i].astype(float)
+    return Picked(drone=i, killed=killed, rel_m=rel2, vel_m_s=vel2, reward=rew)
+
+
 def transitions(
     dec: Decision,
     neutralized_before: int,
@@ -64,9 +130,6 @@ def transitions(
     v_step_m: float = 10.0,
 ) -> Transitions:
     """The samples of tick t from its ``Decision`` and tick t+1's data and (live) tracks."""
-    # compiled (policies.kernels.transition_rows): the array code's arithmetic, the reference of
-    # tests/policies/test_kernels.py; numpy's tanh in ``observe``
-    k = len(tracks_next)
     n = dec.has_target.shape[0]
     if reward == "shaped":
         ally_rewards = np.zeros(0)
@@ -75,15 +138,16 @@ def transitions(
     if nxt.allies.functional.shape[0] != n or nxt.allies.pos_m.shape[0] != n or (
             reward != "shaped" and ally_rewards.shape[0] != n):
         raise ValueError(f"transitions: a decision for {n} drones and tick data for {nxt.allies.functional.shape[0]}")
-    i, killed, rel2, vel2, rew = kernels.transition_rows(
-        np.ascontiguousarray(dec.has_target, dtype=bool), np.ascontiguousarray(nxt.allies.functional, dtype=bool),
-        np.ascontiguousarray(dec.target_id, dtype=np.int64), np.ascontiguousarray(dec.fired, dtype=bool),
-        np.ascontiguousarray(dec.rel_m, dtype=float), np.ascontiguousarray(tracks_next.ids, dtype=np.int64),
-        np.ascontiguousarray(tracks_next.pos_m, dtype=float).reshape(k, 2),
-        np.ascontiguousarray(tracks_next.vel_m_s, dtype=float).reshape(k, 2),
-        np.ascontiguousarray(nxt.allies.pos_m, dtype=float), np.ascontiguousarray(killed_ids, dtype=np.int64).reshape(-1),
-        bool(nxt.status.neutralized > neutralized_before), reward == "shaped", float(kill_bonus), float(v_step_m),
-        ally_rewards)
+    f = np.ascontiguousarray
+    picked = transition_rows(
+        Decided(has_target=f(dec.has_target, dtype=bool), target_id=f(dec.target_id, dtype=np.int64),
+                fired=f(dec.fired, dtype=bool), rel_m=f(dec.rel_m, dtype=float)),
+        NextTick(functional=f(nxt.allies.functional, dtype=bool), pos_m=f(nxt.allies.pos_m, dtype=float),
+                 rewards=ally_rewards, killed_ids=f(killed_ids, dtype=np.int64).reshape(-1),
+                 neutralized_rose=bool(nxt.status.neutralized > neutralized_before)),
+        tracks_next.rows,
+        RewardKnobs(shaped=reward == "shaped", kill_bonus=float(kill_bonus), v_step_m=float(v_step_m)))
+    i, killed, rel2, vel2, rew = picked
     obs2 = observe(rel2, vel2 if obs_velocity else None)
     done = killed | (nxt.status.outcome in ("success", "defeat"))
     return Transitions(

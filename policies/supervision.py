@@ -14,8 +14,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
+
+from sim_vehicles.compiled import kernel
 
 NO_TARGET = -1  # assignment value: no track
 
@@ -35,7 +38,6 @@ class Source(IntEnum):
 
 
 _EXPERT, _OPERATOR = int(Source.EXPERT), int(Source.OPERATOR)  # plain ints: numpy compares an IntEnum ~4x slower
-_NONE, _AI = np.int8(Source.NONE), np.int8(Source.AI)  # the int8 of ``arbitrate``'s sources
 
 
 def is_human(source: np.ndarray) -> np.ndarray:
@@ -125,49 +127,52 @@ class Supervisor:
         o.target_id[o.assign_until_t_s < t_s] = NO_TARGET
         o.motion_on[o.motion_until_t_s < t_s] = False
 
-    def assignment(
-        self,
-        ai_target: np.ndarray,
-        track_ids: np.ndarray,
-        expert_target: np.ndarray | None = None,
-        expert_on: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Per drone: the track row to pursue (-1: none) and the source of that choice.
+    def assignment(self, ai_target: np.ndarray, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``supervised_assignment`` of the tactics' rows ``ai_target`` under these orders."""
+        return supervised_assignment(np.asarray(ai_target, dtype=np.int64), self.orders.target_id,
+                                     np.asarray(track_ids, dtype=np.int64))
 
-        An operator order naming a track that no longer exists is dropped (it falls through).
-        """
-        n = ai_target.shape[0]
-        o = self.orders
-        if expert_target is None and not (o.target_id >= 0).any():  # no operator order: the AI's where it has one
-            return np.array(ai_target, copy=True), np.where(ai_target >= 0, _AI, _NONE)
-        rows = np.full(n, -1, dtype=np.int64)
-        if track_ids.size and n:
-            match = o.target_id[:, None] == np.asarray(track_ids)[None, :]
-            has = match.any(axis=1)
-            rows[has] = match.argmax(axis=1)[has]
-        op_on = rows >= 0
-        layers = [(ai_target, ai_target >= 0, Source.AI), (rows, op_on, Source.OPERATOR)]
-        if expert_target is not None and expert_on is not None:
-            layers.append((expert_target, np.asarray(expert_on) & (expert_target >= 0), Source.EXPERT))
-        return arbitrate(*layers)
+    def motion(self, ai_motion: np.ndarray, ai_on: np.ndarray, expert_motion: np.ndarray | None = None,
+               expert_on: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``supervised_motion`` of these layers under these orders (no expert: one that flies no drone)."""
+        n = np.shape(ai_motion)[0]
+        if expert_motion is None or expert_on is None:
+            expert_motion, expert_on = np.zeros((n, 2)), np.zeros(n, dtype=bool)
+        f = np.ascontiguousarray
+        return supervised_motion(MotionLayers(
+            ai=f(ai_motion, dtype=float), ai_on=f(ai_on, dtype=bool), expert=f(expert_motion, dtype=float),
+            expert_on=f(expert_on, dtype=bool), operator=self.orders.motion, operator_on=self.orders.motion_on))
 
-    def motion(
-        self,
-        ai_motion: np.ndarray,
-        ai_on: np.ndarray,
-        expert_motion: np.ndarray | None = None,
-        expert_on: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Per drone: (speed ratio, moving angle) and its source."""
-        if not self.orders.motion_on.any():  # no operator order: the expert's where on, else the AI's where on
-            values = np.array(ai_motion, copy=True)
-            src = np.where(np.asarray(ai_on, dtype=bool), _AI, _NONE)
-            if expert_motion is not None and expert_on is not None:
-                on = np.asarray(expert_on, dtype=bool)
-                values[on] = np.asarray(expert_motion)[on]
-                src[on] = _EXPERT
-            return values, src
-        layers = [(ai_motion, ai_on, Source.AI), (self.orders.motion, self.orders.motion_on, Source.OPERATOR)]
-        if expert_motion is not None and expert_on is not None:
-            layers.append((expert_motion, expert_on, Source.EXPERT))
-        return arbitrate(*layers)
+
+@kernel("policies.kernels:supervised_assignment")
+def supervised_assignment(ai_row: np.ndarray, operator_target_id: np.ndarray,
+                          track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per drone, the track row to pursue (-1: none) and the source of that choice (int8): the
+    first track whose id the operator's order names, else the tactics' row ``ai_row``. An order
+    naming a track that no longer exists is dropped (it falls through to the tactics')."""
+    n = ai_row.shape[0]
+    rows = np.full(n, -1, dtype=np.int64)
+    if (operator_target_id >= 0).any() and track_ids.shape[0]:
+        named = operator_target_id[:, None] == track_ids[None, :]
+        found = named.any(axis=1)
+        rows[found] = named.argmax(axis=1)[found]
+    return arbitrate((ai_row, ai_row >= 0, Source.AI), (rows, rows >= 0, Source.OPERATOR))
+
+
+class MotionLayers(NamedTuple):
+    """The motion commands of every source, per drone (N rows), as ``supervised_motion`` reads them."""
+
+    ai: np.ndarray  # (N, 2) speed ratio, moving angle: the drone layer's (station keeping without a target)
+    ai_on: np.ndarray  # (N,) bool: the drone is commandable
+    expert: np.ndarray  # (N, 2)
+    expert_on: np.ndarray  # (N,) bool
+    operator: np.ndarray  # (N, 2) the standing orders' (``OperatorOrders.motion``)
+    operator_on: np.ndarray  # (N,) bool
+
+
+@kernel("policies.kernels:supervised_motion")
+def supervised_motion(layers: MotionLayers) -> tuple[np.ndarray, np.ndarray]:
+    """Per drone, (speed ratio, moving angle) and its source (int8): operator > expert > AI
+    (``arbitrate``; a drone no layer commands keeps the AI's values, tagged ``Source.NONE``)."""
+    return arbitrate((layers.ai, layers.ai_on, Source.AI), (layers.expert, layers.expert_on, Source.EXPERT),
+                     (layers.operator, layers.operator_on, Source.OPERATOR))

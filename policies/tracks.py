@@ -7,13 +7,38 @@ option, from the world's truth (``--observation truth``, in-process link only).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from policies import kernels
+from sim_vehicles.compiled import kernel
 
 UNKNOWN_PAYLOAD = -1
+
+
+class TrackRows(NamedTuple):
+    """The tracks as the compiled passes read them: K rows, each array contiguous and of its dtype."""
+
+    ids: np.ndarray  # (K,) int64
+    pos_m: np.ndarray  # (K, 2) float64
+    vel_m_s: np.ndarray  # (K, 2) float64
+    payload: np.ndarray  # (K,) int64, -1 unknown
+    gcs_controlled: np.ndarray  # (K,) bool
+    pos_std_m: np.ndarray  # (K,) float64, zeros when exact
+
+
+class TrackerRows(NamedTuple):
+    """The estimator's track snapshot as ``confirmed_tracks`` reads it (K rows, every track)."""
+
+    ids: np.ndarray  # (K,) int64
+    pos_m: np.ndarray  # (K, 2)
+    vel_m_s: np.ndarray  # (K, 2)
+    payload: np.ndarray  # (K,) int64
+    gcs_controlled: np.ndarray  # (K,) bool
+    cov: np.ndarray  # (K, 4, 4) state covariance, position first
+    confirmed: np.ndarray  # (K,) bool
 
 
 @dataclass(frozen=True)
@@ -48,14 +73,50 @@ class TrackArrays:
         """(K,) position error scale (zeros when exact)."""
         return np.zeros(len(self)) if self.pos_std_m is None else self.pos_std_m
 
+    @functools.cached_property
+    def rows(self) -> TrackRows:
+        """The arrays as the compiled passes read them (made once; a length that is not K is a
+        ValueError here, not a read past the end there)."""
+        f, k = np.ascontiguousarray, len(self)
+        return TrackRows(ids=f(self.ids, dtype=np.int64), pos_m=f(self.pos_m, dtype=float).reshape(k, 2),
+                         vel_m_s=f(self.vel_m_s, dtype=float).reshape(k, 2),
+                         payload=f(self.payload, dtype=np.int64).reshape(k),
+                         gcs_controlled=f(self.gcs_controlled, dtype=bool).reshape(k),
+                         pos_std_m=f(self.std(), dtype=float).reshape(k))
+
     def index_of(self, ids: np.ndarray) -> np.ndarray:
         """Row of each id in ``ids`` (-1 where absent)."""
         ids = np.asarray(ids, dtype=np.int64)
         if len(self) == 0 or ids.size == 0:
             return np.full(ids.shape, -1, dtype=np.int64)
-        # compiled (policies.kernels.index_rows): a stable sort and a binary search, as numpy's
-        rows = kernels.index_rows(np.ascontiguousarray(self.ids, dtype=np.int64), np.ascontiguousarray(ids.reshape(-1)))
+        rows = index_rows(np.ascontiguousarray(self.ids, dtype=np.int64), np.ascontiguousarray(ids.reshape(-1)))
         return rows.reshape(ids.shape)
+
+
+@kernel("policies.kernels:index_rows")
+def index_rows(track_ids: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """The row of each of ``ids`` in ``track_ids``, -1 where absent (a repeated track id: its
+    first row): a stable sort of the track ids, then a binary search of each id in them."""
+    out = np.full(ids.shape[0], -1, dtype=np.int64)
+    if track_ids.shape[0] == 0:
+        return out
+    order = np.argsort(track_ids, kind="stable")
+    sorted_ids = track_ids[order]
+    at = np.clip(np.searchsorted(sorted_ids, ids), 0, track_ids.shape[0] - 1)
+    hit = sorted_ids[at] == ids
+    out[hit] = order[at[hit]]
+    return out
+
+
+@kernel("policies.kernels:confirmed_tracks")
+def confirmed_tracks(snapshot: TrackerRows) -> TrackRows:
+    """The confirmed rows of a tracker snapshot, with their RMS position error
+    ``sqrt(max(P_xx + P_yy, 0))``."""
+    keep = snapshot.confirmed
+    cov = snapshot.cov[keep]
+    return TrackRows(ids=snapshot.ids[keep], pos_m=snapshot.pos_m[keep], vel_m_s=snapshot.vel_m_s[keep],
+                     payload=snapshot.payload[keep], gcs_controlled=snapshot.gcs_controlled[keep],
+                     pos_std_m=np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0)))
 
 
 _SNAPSHOT = ("vel_m_s", "payload", "gcs_controlled", "cov", "confirmed")
@@ -64,14 +125,16 @@ _SNAPSHOT = ("vel_m_s", "payload", "gcs_controlled", "cov", "confirmed")
 def from_tracker(tracks, confirmed_only: bool = True) -> TrackArrays:
     """Adapt the estimator's track view (array attributes) to ``TrackArrays``."""
     if confirmed_only and all(hasattr(tracks, name) for name in _SNAPSHOT) and np.ndim(tracks.cov) == 3:
-        # the tracker's snapshot: one compiled pass, the values of the array code below
+        # the tracker's snapshot: one pass (``confirmed_tracks``), the values of the code below
         f, k = np.ascontiguousarray, len(tracks.ids)
-        ids, pos, vel, payload, rf, std = kernels.confirmed_tracks(
-            f(tracks.ids, dtype=np.int64).reshape(k), f(tracks.pos_m, dtype=float).reshape(k, 2),
-            f(tracks.vel_m_s, dtype=float).reshape(k, 2), f(tracks.payload, dtype=np.int64).reshape(k),
-            f(tracks.gcs_controlled, dtype=bool).reshape(k), f(tracks.cov, dtype=float),
-            f(tracks.confirmed, dtype=bool).reshape(k))
-        return TrackArrays(ids=ids, pos_m=pos, vel_m_s=vel, payload=payload, gcs_controlled=rf, pos_std_m=std)
+        rows = confirmed_tracks(TrackerRows(
+            ids=f(tracks.ids, dtype=np.int64).reshape(k), pos_m=f(tracks.pos_m, dtype=float).reshape(k, 2),
+            vel_m_s=f(tracks.vel_m_s, dtype=float).reshape(k, 2), payload=f(tracks.payload, dtype=np.int64).reshape(k),
+            gcs_controlled=f(tracks.gcs_controlled, dtype=bool).reshape(k), cov=f(tracks.cov, dtype=float),
+            confirmed=f(tracks.confirmed, dtype=bool).reshape(k)))
+        out = TrackArrays(*rows)
+        out.__dict__["rows"] = rows  # its ``rows`` already: contiguous, of their dtypes
+        return out
     ids = np.asarray(tracks.ids, dtype=np.int64)
     k = ids.shape[0]
     get = lambda name, default: np.asarray(getattr(tracks, name)) if hasattr(tracks, name) else default  # noqa: E731

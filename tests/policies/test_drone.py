@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from policies.drone import Actor, Critic, DroneRules, RuleParams, from_command, observe, to_command
+from policies.drone import (Actor, Critic, DroneRows, DroneRules, RuleParams, actor_command, flatten, from_command,
+                            layer_sizes, observe, rules_fire, rules_point, to_command)
 from policies.experts import ActorPolicy, Away, Heuristic
 from policies.tracks import TrackArrays
 
@@ -43,14 +44,25 @@ def rules():
     return DroneRules(RuleParams(fire_range_m=10.0, escalate_ticks=2, emp_ticks=4), 0.2, math.pi, 5.0, 1.0)
 
 
+def apply(r: DroneRules, ally_pos, rows, tracks):
+    """One tick of the rules for drones at ``ally_pos``, heading 0, all ok, the EMP allowed: the
+    effectors (``rules_fire``) and the pointing at the bearings to their targets (``rules_point``)."""
+    n = len(rows)
+    drones = DroneRows(pos_m=np.asarray(ally_pos, dtype=float), heading_rad=np.zeros(n), eo_rad=np.zeros(n),
+                       ok=np.ones(n, dtype=bool), functional=np.ones(n, dtype=bool))
+    rows = np.asarray(rows, dtype=np.int64)
+    fire = rules_fire(drones, rows, np.ones(n, dtype=bool), tracks.rows, r.counters(n), r.knobs)
+    return fire, rules_point(np.arctan2(fire.rel_m[:, 1], fire.rel_m[:, 0]), drones, fire.has, r.knobs)
+
+
 def test_effector_follows_what_works_on_the_target():
     r = rules()
     allies = np.zeros((3, 2))
     tracks = tr([[5.0, 0.0], [0.0, 8.0], [50.0, 0.0]], [True, False, False])
-    fx = r.apply(np.zeros(3), np.zeros(3), allies, np.ones(3, dtype=bool), np.ones(3, dtype=bool), np.array([0, 1, 2]), tracks)
-    assert fx.jam.tolist() == [True, False, False] and fx.hack.tolist() == [True, False, False]
-    assert fx.spoof.tolist() == [False, True, False]  # pre-programmed: spoofing
-    assert not fx.emp.any()  # the third is out of range: nothing fires
+    fire, _ = apply(r, allies, [0, 1, 2], tracks)
+    assert fire.link.tolist() == [True, False, False]  # jamming and hacking
+    assert fire.spoof.tolist() == [False, True, False]  # pre-programmed: spoofing
+    assert not fire.emp.any()  # the third is out of range: nothing fires
 
 
 def test_escalation_then_emp_last():
@@ -58,8 +70,8 @@ def test_escalation_then_emp_last():
     tracks = tr([[5.0, 0.0]], [False])
     seen = []
     for _ in range(6):
-        fx = r.apply(np.zeros(1), np.zeros(1), np.zeros((1, 2)), np.ones(1, dtype=bool), np.ones(1, dtype=bool), np.array([0]), tracks)
-        seen.append((bool(fx.spoof[0]), bool(fx.jam[0]), bool(fx.emp[0])))
+        fire, _ = apply(r, np.zeros((1, 2)), [0], tracks)
+        seen.append((bool(fire.spoof[0]), bool(fire.link[0]), bool(fire.emp[0])))
     assert seen[0] == (True, False, False)
     assert seen[2] == (True, True, False)  # after escalate_ticks: every non-EMP effector
     assert seen[4] == (True, True, True)  # EMP only after emp_ticks
@@ -68,10 +80,12 @@ def test_escalation_then_emp_last():
 def test_heading_and_eo_point_at_the_target():
     r = rules()
     tracks = tr([[0.0, 100.0]], [False])  # bearing pi/2, heading 0: turn left at full rate
-    fx = r.apply(np.zeros(1), np.zeros(1), np.zeros((1, 2)), np.ones(1, dtype=bool), np.ones(1, dtype=bool), np.array([0]), tracks)
-    assert fx.heading_rate[0] == 1.0
+    _, pointing = apply(r, np.zeros((1, 2)), [0], tracks)
+    assert pointing.heading_rate[0] == 1.0
     # EO: the remaining angle after this tick's turn (pi/2 - 0.2), reachable at pi rad/s in one tick
-    assert fx.eo_rate[0] == pytest.approx((math.pi / 2 - 0.2) / math.pi)
+    assert pointing.eo_rate[0] == pytest.approx((math.pi / 2 - 0.2) / math.pi)
+    _, pointing = apply(r, np.zeros((1, 2)), [-1], tracks)  # no target: scan, EO straight ahead
+    assert pointing.heading_rate[0] == 1.0 and pointing.eo_rate[0] == 0.0
 
 
 def test_heuristic_leads_the_target_and_lands_on_it():
@@ -105,6 +119,25 @@ def test_actor_policy_acts_as_the_torch_actor(hidden, obs_velocity):
         assert got.shape == (m, 2) and got.dtype == np.float64
         assert np.abs(got - want).max() < 1e-6
         assert np.all((got[:, 0] >= 0) & (got[:, 0] <= 1) & (np.abs(got[:, 1]) <= math.pi))
+
+
+@pytest.mark.parametrize("hidden,obs_velocity", [((64, 64), False), ((16, 16, 16), True)])
+def test_actor_command_s_readable_form_is_torch_s_forward_pass(hidden, obs_velocity):
+    """``actor_command``'s readable form is ``Actor``'s forward pass on the same parameters, bit for
+    bit; the compiled pass is held to it to float32 rounding (it sums with fused multiply-adds)."""
+    torch.manual_seed(5)
+    actor = Actor(7 if obs_velocity else 5, hidden)
+    flat, sizes = flatten(list(actor.parameters())).detach().numpy(), layer_sizes(actor.net)
+    rng = np.random.default_rng(2)
+    for m in (0, 1, 3, 64):
+        rel = rng.normal(size=(m, 2)) * 10 ** rng.uniform(-1, 3.5, size=(m, 1))
+        vel = rng.normal(size=(m, 2)) * 5
+        obs = observe(rel, vel if obs_velocity else None)
+        want = torch_commands(actor, rel, vel, obs_velocity)
+        got = actor_command.reference(obs, flat, sizes)
+        assert got.dtype == want.dtype == np.float64 and got.shape == want.shape == (m, 2)
+        assert got.tobytes() == want.tobytes()
+        assert np.abs(actor_command.compiled()(obs, flat, sizes) - got).max(initial=0.0) < 1e-6
 
 
 def test_actor_policy_reads_the_current_parameters():

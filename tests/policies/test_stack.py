@@ -7,15 +7,16 @@ import numpy as np
 import pytest
 import torch
 
-from sim_vehicles.inproc import InprocLink
-from policies.drone import Actor, from_command, obs_dim, observe, station_motion
+import policies.experts
+from policies.drone import Actor, actor_command, obs_dim
 from policies.experts import ActorPolicy, Away, Heuristic
 from policies.rollout import Observer, run_episode, summarize
-from policies.stack import Decision, DecisionStack
+from policies.stack import DecisionStack
 from policies.supervision import Source
 from policies.tracks import TrackArrays, from_truth
+from sim_vehicles.inproc import InprocLink
 from sim_vehicles.scenario import load_scenario
-from sim_vehicles.world import AllyActions
+from tests.policies.test_kernels import NUMPY_IS_LIBM, readable_forms
 
 
 @pytest.fixture
@@ -66,95 +67,23 @@ def test_heuristic_threat_wins_a_few_trials_on_truth():
     assert res["success_rate"] == 1.0
 
 
-# -- the compiled stack (kernels.stack_front, stack_back) against the array code it replaced ----
-
-
-def reference_act(stack, tick, tracks, *, expert_on=None, noise=None):
-    """``DecisionStack.act`` as array code over its components (the reference of the compiled
-    passes): supervision of the assignment, targets, station keeping, observation, AI, expert,
-    supervision of the motion, clipping, rules."""
-    p = stack.params
-    allies = tick.allies
-    n = len(allies)
-    if stack.supervisor.orders.target_id.shape[0] != n:
-        stack.supervisor.resize(n)
-    stack.supervisor.expire(tick.t_s)
-    killed = stack._assess(tick.status.neutralized)
-    tracks = stack.live_tracks(tracks)
-    ok = allies.functional & allies.link_up if stack.require_link_up else allies.functional.copy()
-    ai_rows = stack.tactic.assign(allies.pos_m, ok, tracks)
-    rows, assign_src = stack.supervisor.assignment(ai_rows, tracks.ids)
-    has = ok & (rows >= 0)
-    rel, vel = np.zeros((n, 2)), np.zeros((n, 2))
-    target_id = np.full(n, -1, dtype=np.int64)
-    if len(tracks):
-        r = rows[has]
-        rel[has] = tracks.pos_m[r] - allies.pos_m[has]
-        vel[has] = tracks.vel_m_s[r]
-        target_id[has] = tracks.ids[r]
-    idx = np.flatnonzero(has)
-    ai_motion = station_motion(allies.pos_m, p.p_gc_m, stack.rules.prm.station_radius_m, p.v_sr_max_m_s, p.dt_s)
-    obs = np.zeros((n, 7 if stack.obs_velocity else 5), dtype=np.float32)
-    if idx.size:
-        obs[idx] = obs_rows = observe(rel[idx], vel[idx] if stack.obs_velocity else None)
-        if getattr(stack.ai, "obs_velocity", None) == stack.obs_velocity and hasattr(stack.ai, "act_observed"):
-            cmd = stack.ai.act_observed(obs_rows)
-        else:
-            cmd = np.asarray(stack.ai.act(rel[idx], vel[idx]), dtype=float)
-        if noise is not None:
-            cmd = cmd + np.asarray(noise, dtype=float)[idx]
-        ai_motion[idx] = cmd
-    expert_motion = exp_on = None
-    if stack.expert is not None and expert_on is not None:
-        exp_on = np.asarray(expert_on, dtype=bool) & has
-        expert_motion = np.zeros((n, 2))
-        e_idx = np.flatnonzero(exp_on)
-        if e_idx.size:
-            expert_motion[e_idx] = stack.expert.act(rel[e_idx], vel[e_idx])
-    motion, motion_src = stack.supervisor.motion(ai_motion, ok, expert_motion, exp_on)
-    motion[:, 0] = np.clip(motion[:, 0], 0.0, 1.0)
-    motion[:, 1] = (motion[:, 1] + np.pi) % (2 * np.pi) - np.pi
-    motion[~allies.functional] = 0.0
-    fx = stack.rules.apply(allies.heading_rad, allies.eo_rad, allies.pos_m, ok, np.ones(n, dtype=bool), rows, tracks)
-    fired = fx.emp | fx.jam | fx.spoof | fx.hack
-    stack._fired_ids = target_id[fired]
-    actions = AllyActions(
-        speed_ratio=motion[:, 0].copy(), move_angle_rad=motion[:, 1].copy(), heading_rate=fx.heading_rate,
-        eo_rate=fx.eo_rate, radar_on=np.ones(n, dtype=bool), emp=fx.emp, jam=fx.jam, spoof=fx.spoof, hack=fx.hack,
-        gr_rate=np.ones(len(p.p_gr_m)),
-    )
-    decision = Decision(
-        target_id=target_id, assign_source=assign_src, rel_m=rel, target_vel_m_s=vel, obs=obs, motion=motion,
-        action=from_command(motion), motion_source=motion_src, has_target=has, fired=fired, killed_ids=killed,
-    )
-    return actions, decision
-
-
-# Values that come through an angle: numpy's arctan2, cos and sin in the reference, libm's in the
-# kernels. They give the same bits where numpy has no SIMD version of them (x86-64 up to AVX2,
-# checked exactly below); numpy's AVX-512 versions may differ in the last bits.
-_ANGLED = {"move_angle_rad", "heading_rate", "eo_rate", "motion", "action"}
+# -- the compiled stack against its readable form -----------------------------------------------
 
 
 def _same(name, got, want):
+    """Bit for bit, the zeros' signs too; the values that come through an angle (numpy's arctan2,
+    cos and sin in the readable form, libm's in the kernels) to 1e-12 where numpy's are not libm's."""
     got, want = np.asarray(got), np.asarray(want)
     assert got.dtype == want.dtype and got.shape == want.shape, name
-    if name in _ANGLED and not _NUMPY_IS_LIBM:
+    if name in _ANGLED and not NUMPY_IS_LIBM:
         np.testing.assert_allclose(got, want, rtol=1e-6 if got.dtype == np.float32 else 1e-12, atol=1e-12, err_msg=name)
     else:
         np.testing.assert_array_equal(got, want, err_msg=name)
-        if got.dtype.kind == "f":  # the zeros' signs too
+        if got.dtype.kind == "f":
             np.testing.assert_array_equal(np.signbit(got), np.signbit(want), err_msg=name)
 
 
-def _numpy_is_libm() -> bool:
-    rng = np.random.default_rng(0)
-    y, x = rng.normal(size=(2, 4000)) * 100
-    return (np.array_equal(np.arctan2(y, x), [math.atan2(a, b) for a, b in zip(y, x)])
-            and np.array_equal(np.cos(x), [math.cos(a) for a in x]) and np.array_equal(np.sin(x), [math.sin(a) for a in x]))
-
-
-_NUMPY_IS_LIBM = _numpy_is_libm()
+_ANGLED = {"move_angle_rad", "heading_rate", "eo_rate", "motion", "action"}
 
 
 def _random_tracks(rng, world, k_extra):
@@ -187,11 +116,14 @@ def _random_tracks(rng, world, k_extra):
                          [(0, "threat", False, "actor", "heuristic"), (1, "closest", True, "actor", "away"),
                           (2, "threat", True, "heuristic", "heuristic"), (3, "threat", False, "actor", None),
                           (4, "closest", False, "heuristic", "away"), (5, "threat", False, "actor", "heuristic")])
-def test_stack_as_the_array_code(seed, tactic, obs_velocity, ai_kind, expert_kind):
-    """Two stacks, one acting by the compiled passes and one by ``reference_act``, see the same
-    ticks (the first stack's actions drive the world), the same tracks, operator orders, expert
-    drones and noise: every action and every field of the decision is the same, and so are the
-    stacks' states (engagement counters, the tactics' current targets, fired tracks)."""
+def test_stack_as_its_readable_form(monkeypatch, seed, tactic, obs_velocity, ai_kind, expert_kind):
+    """Two stacks, one acting by the compiled passes and one by every readable form
+    (``test_kernels.readable_forms``: the stack's, the supervision's, the tactics', the drone
+    layer's, the expert's), see the same ticks (the first stack's actions drive the world), the
+    same tracks, operator orders, expert drones and noise: every action and every field of the
+    decision is the same, and so are the stacks' states (engagement counters, the tactics' current
+    targets, fired tracks). The actor acts by torch's forward pass in the readable form: the two
+    AIs here share the compiled one, whose commands the other form checks (test_drone.py)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     sc = load_scenario("default")
@@ -234,13 +166,17 @@ def test_stack_as_the_array_code(seed, tactic, obs_velocity, ai_kind, expert_kin
         if noise is not None and rng.random() < 0.1:
             noise[0, 1] = np.nan
         got_a, got_d = new.act(t, tracks, expert_on=expert_on, noise=noise)
-        want_a, want_d = reference_act(ref, t, tracks, expert_on=expert_on, noise=noise)
+        with monkeypatch.context() as m:
+            readable_forms(m)
+            if ai_kind == "actor":  # the compiled forward pass for both
+                m.setattr(policies.experts, "actor_command", actor_command)
+            want_a, want_d = ref.act(t, tracks, expert_on=expert_on, noise=noise)
         for f in dataclasses.fields(want_a):
             _same(f.name, getattr(got_a, f.name), getattr(want_a, f.name))
         for f in dataclasses.fields(want_d):
             _same(f.name, getattr(got_d, f.name), getattr(want_d, f.name))
-        for name in ("engaged", "engaged_id"):
-            _same(name, getattr(new.rules, name), getattr(ref.rules, name))
+        for name in ("ticks", "track_id"):
+            _same(name, getattr(new.rules.engagement, name), getattr(ref.rules.engagement, name))
         _same("current_ids", new.tactic.current_ids, ref.tactic.current_ids)
         _same("fired_ids", new._fired_ids, ref._fired_ids)
         _same("orders", new.supervisor.orders.target_id, ref.supervisor.orders.target_id)
@@ -253,8 +189,8 @@ def test_stack_as_the_array_code(seed, tactic, obs_velocity, ai_kind, expert_kin
 
 def test_numpy_angles_are_libm_here():
     """Where numpy has no SIMD arctan2, cos and sin (x86-64 up to AVX2), its bits are libm's, so the
-    compiled stack gives the trainings of the array code bit for bit; elsewhere this says so."""
-    if not _NUMPY_IS_LIBM:
+    compiled stack gives the trainings of the readable form bit for bit; elsewhere this says so."""
+    if not NUMPY_IS_LIBM:
         pytest.skip("numpy's arctan2/cos/sin are not libm's on this CPU (AVX-512): the stack agrees to 1e-12")
     special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1e-300, -1e-300, np.pi, -np.pi])
     for y in special:

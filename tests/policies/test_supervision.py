@@ -2,7 +2,9 @@
 
 import numpy as np
 
-from policies.supervision import NO_TARGET, Source, Supervisor, arbitrate, is_human
+from policies.supervision import (NO_TARGET, MotionLayers, Source, Supervisor, arbitrate, is_human,
+                                  supervised_assignment, supervised_motion)
+from tests.policies.test_kernels import both, same
 
 
 def test_arbitrate_priority_and_tags():
@@ -67,10 +69,10 @@ def test_store_tags_of_the_sources():
     assert SOURCE_NAMES[Source.AI] == "ai" and SOURCE_NAMES[Source.NONE] == "ai"
 
 
-def test_without_operator_orders_the_short_paths_give_arbitrate_s_answer():
-    """With no standing order the supervisor skips the general merge; it must give what
-    ``arbitrate`` gives for the same layers, values, dtypes and tags, for any mix of present
-    layers (and for -0.0 and NaN values, which a copy keeps)."""
+def test_the_supervisor_gives_arbitrate_s_answer():
+    """With no standing order the compiled passes of the supervisor skip the general merge; they
+    must give what ``arbitrate`` gives for the same layers, values, dtypes and tags, for any mix of
+    present layers (and for -0.0 and NaN values, which a copy keeps)."""
     rng = np.random.default_rng(5)
     for n in (0, 1, 5, 9):
         sup = Supervisor(n)
@@ -96,3 +98,30 @@ def test_without_operator_orders_the_short_paths_give_arbitrate_s_answer():
                 assert vals.dtype == ref_vals.dtype and src.dtype == ref_src.dtype
                 assert vals.tobytes() == ref_vals.tobytes() and src.tolist() == ref_src.tolist()
                 assert vals is not ai  # a copy: the caller may write into it
+
+
+def test_the_compiled_supervision_as_its_readable_form():
+    """``supervised_assignment`` and ``supervised_motion`` against their readable forms: orders
+    for tracks that exist, that do not, repeated track ids (the first row), an order for track
+    id -1 beside another order, no tracks; every mix of the motion layers, NaN and -0.0 values."""
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        n, k = int(rng.integers(0, 8)), int(rng.integers(0, 6))
+        track_ids = rng.integers(-1, 8, k).astype(np.int64)
+        orders = np.where(rng.random(n) < 0.4, rng.integers(-1, 10, n), -1).astype(np.int64)
+        ai_row = rng.integers(-1, max(k, 1), n).astype(np.int64)
+        got, want, _, _ = both(supervised_assignment, ai_row, orders, track_ids)
+        same(got, want)
+        rows, src = want
+        for i in range(n):  # what it means
+            named = [j for j in range(k) if track_ids[j] == orders[i]] if (orders >= 0).any() else []
+            assert (rows[i], src[i]) == ((named[0], Source.OPERATOR) if named else
+                                         (ai_row[i], Source.AI if ai_row[i] >= 0 else Source.NONE))
+        values = [rng.normal(size=(n, 2)) for _ in range(3)]
+        for v in values:
+            v[rng.random((n, 2)) < 0.1] = rng.choice([np.nan, -0.0])
+        on = [rng.random(n) < p for p in (0.8, 0.3, 0.3)]
+        layers = MotionLayers(ai=values[0], ai_on=on[0], expert=values[1], expert_on=on[1], operator=values[2],
+                              operator_on=on[2])
+        got, want, _, _ = both(supervised_motion, layers)
+        same(got, want)
