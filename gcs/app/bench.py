@@ -18,7 +18,7 @@ import tempfile
 import time
 
 import numpy as np
-from gcs.app.station import Station, StationConfig
+from gcs.app.station import Crew, Station, StationConfig
 from gcs.link.launch import SwarmProcess, wait_for_swarm
 from gcs.link.mavlink import MavlinkLink
 from sim_vehicles.scenario import load_scenario
@@ -33,9 +33,8 @@ def _session(scenario_name: str, *, speedup: float | None, tactic: str, max_tick
         link = MavlinkLink(scenario, listen=("127.0.0.1", 0), quiet=True, connect_timeout_s=60.0)
         swarm = SwarmProcess(scenario_name, seed, link.address[1], speedup=speedup, key_file=None)
         try:
-            cfg = StationConfig(tactic=tactic, record=tmp, plot=False, status=False, max_ticks=max_ticks,
-                                mirror=(sink.getsockname(),))
-            station = Station(link, scenario, cfg)
+            cfg = StationConfig(record=tmp, plot=False, status=False, max_ticks=max_ticks, mirror=(sink.getsockname(),))
+            station = Station(link, Crew(link, scenario, tactic=tactic), cfg)
             wait_for_swarm(link, swarm, 60.0)
             t0 = time.perf_counter()
             res = station.run_trial(seed)

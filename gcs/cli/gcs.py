@@ -107,11 +107,13 @@ def signing_key(args: argparse.Namespace) -> bytes | None:
 
 
 def make_station(args: argparse.Namespace, link, scenario, *, status: bool = True):
-    """The ``Station`` the flags ask for (console and script sources, viewer, store, mirror)."""
+    """The ``Station`` the flags ask for (its crew: tactic and drone layer; console and script
+    sources, viewer, store, mirror)."""
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
-    from gcs.app.station import Station, StationConfig
+    from gcs.app.station import Crew, Station, StationConfig
     from gcs.console import open_sources
 
+    crew = Crew(link, scenario, tactic=args.tactic, policy=args.policy)
     reply_out = sys.stderr if args.json else sys.stdout
     sources = open_sources(console=args.console, script=args.script, out=reply_out)
     viewer = None
@@ -124,12 +126,12 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
         except Exception as exc:  # no meshcat, no free port: the station runs without a window
             print(f"cuas: viewer not available ({exc}); running without it", file=sys.stderr)
     cfg = StationConfig(
-        tactic=args.tactic, policy=args.policy, record=None if args.no_record else args.record,
+        record=None if args.no_record else args.record,
         mirror=tuple(args.mirror), status=status and not args.quiet, max_ticks=args.max_ticks,
         console_tty=bool(args.console and sys.stdin.isatty()),
         status_every_s=10.0 if args.console and sys.stdin.isatty() else None,
     )
-    return Station(link, scenario, cfg, sources=sources, viewer=viewer, out=reply_out)
+    return Station(link, crew, cfg, sources=sources, viewer=viewer, out=reply_out)
 
 
 def describe(res, label: str = "") -> list[str]:
@@ -172,7 +174,7 @@ def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
     results = []
     base = args.seed
     if base is None:  # the swarm's seed (``cuas gcs`` without --seed)
-        info = getattr(station.link, "swarm", None)
+        info = station.link.swarm
         base = info.seed if info is not None else 0
     played = 0
     try:

@@ -12,7 +12,7 @@ import pytest
 
 from policies.script_source import ScriptSource
 from gcs import console as C
-from gcs.app.station import AdsbMirror, Station, StationConfig
+from gcs.app.station import AdsbMirror, Crew, Station, StationConfig
 from sim_vehicles.protocol.tlog import TlogWriter, split_packets
 from sim_vehicles.inproc import InprocLink
 from sim_vehicles.protocol import codec
@@ -23,9 +23,11 @@ from sim_vehicles.scenario import load_scenario
 from tests.gcs.conftest import free_udp_port
 
 
-def _station(tmp_path, script_text=None, *, link=None, scenario="decoy", lines=None, record=True, **cfg):
+def _station(tmp_path, script_text=None, *, link=None, scenario="decoy", lines=None, record=True, policy="heuristic",
+             **cfg):
     sc = load_scenario(scenario)
     link = link or InprocLink(sc)
+    crew = Crew(link, sc, policy=policy)
     sources = []
     if script_text is not None:
         sources.append(ScriptSource(script_text, "test.cuas"))
@@ -34,7 +36,7 @@ def _station(tmp_path, script_text=None, *, link=None, scenario="decoy", lines=N
         sources.append(C.LineSource(io.StringIO(lines), out=out))
         time.sleep(0.2)  # the reader thread queues the lines
     config = StationConfig(record=str(tmp_path / "runs") if record else None, status=False, **cfg)
-    st = Station(link, sc, config, sources=C.Sources(sources), out=out, status_out=out)
+    st = Station(link, crew, config, sources=C.Sources(sources), out=out, status_out=out)
     return st, out
 
 
@@ -118,14 +120,14 @@ def test_lost_ally_is_taken_out_and_its_target_reassigned(tmp_path):
     link = LossyLink(sc, lost=0, at=60)
     seen = {}
     st, out = _station(tmp_path, "@5 assign 1 bearing 0 45\n@90 quit\n", link=link)
-    orig = st.on_tick
+    orig = st.after_act
 
-    def on_tick(tick):
-        a = orig(tick)
+    def after_act(tick, tracks, actions, decision):
+        a = orig(tick, tracks, actions, decision)
         seen[int(tick.status.tick)] = st.decision
         return a
 
-    st.on_tick = on_tick
+    st.after_act = after_act
     res = st.run_trial(0)
     st.close()
     before = seen[59]
@@ -205,7 +207,8 @@ def test_pause_holds_a_lockstep_clock_until_resume(tmp_path):
     sc = load_scenario("decoy")
     out = io.StringIO()
     sources = C.Sources([ScriptSource("@10 pause\n@15 quit\n", "t.cuas"), C.LineSource(reader, out=out)])
-    st = Station(InprocLink(sc), sc, StationConfig(record=str(tmp_path / "runs"), status=False), sources=sources,
+    link = InprocLink(sc)
+    st = Station(link, Crew(link, sc), StationConfig(record=str(tmp_path / "runs"), status=False), sources=sources,
                  out=out, status_out=out)
     threading.Timer(1.0, lambda: os.write(w, b"status\nresume\n")).start()
     t0 = time.monotonic()
@@ -263,7 +266,8 @@ def test_viewer_gets_the_gcs_picture_throttled(tmp_path):
     scenes = []
     orig = viewer.update
     viewer.update = lambda scene: (scenes.append(scene), orig(scene))[1]
-    st = Station(InprocLink(sc), sc, StationConfig(record=None, status=False, max_ticks=40), viewer=viewer)
+    link = InprocLink(sc)
+    st = Station(link, Crew(link, sc), StationConfig(record=None, status=False, max_ticks=40), viewer=viewer)
     res = st.run_trial(0)
     st.close()
     assert res.outcome == "stopped" and viewer.frames >= 40
@@ -273,7 +277,7 @@ def test_viewer_gets_the_gcs_picture_throttled(tmp_path):
     assert last.enemy_pos_m is None  # never truth
     assert any(e[0] == "object" for e in vis.log)
     slow = Viewer(sc.params, visualizer=_Vis(), max_fps=2.0)
-    st = Station(InprocLink(sc), sc, StationConfig(record=None, status=False, max_ticks=40), viewer=slow)
+    st = Station(link, Crew(link, sc), StationConfig(record=None, status=False, max_ticks=40), viewer=slow)
     t0 = time.monotonic()
     st.run_trial(0)
     wall = time.monotonic() - t0

@@ -6,7 +6,7 @@ import threading
 
 from policies.script_source import ScriptSource
 from gcs import console as C
-from gcs.app.station import Station, StationConfig
+from gcs.app.station import Crew, Station, StationConfig
 from gcs.link.mavlink import MavlinkLink
 from sim_vehicles.protocol import codec
 from policies.supervision import Source
@@ -27,21 +27,24 @@ def test_an_ally_lost_over_the_link_is_replaced(tmp_path):
     th.start()
     link = MavlinkLink(sc, listen=("127.0.0.1", port), quiet=True)
     try:
-        st = Station(link, sc, StationConfig(record=str(tmp_path / "runs"), status=False, max_ticks=90),
+        st = Station(link, Crew(link, sc), StationConfig(record=str(tmp_path / "runs"), status=False, max_ticks=90),
                      sources=C.Sources([ScriptSource("@5 assign 1 bearing 0 45\n", "t.cuas")]))
         seen = {}
-        orig = st.on_tick
+        orig_before, orig_after = st.before_act, st.after_act
 
-        def on_tick(tick):
-            k = int(tick.status.tick)
-            if k == 20:
+        def before_act(tick, tracks):
+            if int(tick.status.tick) == 20:
                 d = codec.dialect()
                 assert link.command_long(1, d.MAV_CMD_SET_MESSAGE_INTERVAL, (0, -1)) == d.MAV_RESULT_ACCEPTED
-            a = orig(tick)
-            seen[k] = (st.decision.target_id.copy(), tick.allies.link_up.copy(), st.decision.assign_source.copy())
+            orig_before(tick, tracks)
+
+        def after_act(tick, tracks, actions, decision):
+            a = orig_after(tick, tracks, actions, decision)
+            seen[int(tick.status.tick)] = (st.decision.target_id.copy(), tick.allies.link_up.copy(),
+                                           st.decision.assign_source.copy())
             return a
 
-        st.on_tick = on_tick
+        st.before_act, st.after_act = before_act, after_act
         res = st.run_trial(3)
         st.close()
     finally:

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.app.station import Station, StationConfig
+from gcs.app.station import Crew, Station, StationConfig
 from gcs.link.mavlink import MavlinkLink
 from tests.gcs._live import SwarmProcess
 from tests.gcs.conftest import free_udp_port
@@ -92,12 +92,12 @@ def test_a_scenario_that_is_not_the_swarms_is_one_line_and_exit_2(tmp_path: Path
 class Watched(Station):
     """A station that keeps what it believed at every tick."""
 
-    def __init__(self, *a, **k) -> None:
-        super().__init__(*a, **k)
+    def __init__(self, link, scenario, config) -> None:
+        super().__init__(link, Crew(link, scenario), config)
         self.seen: list[tuple[int, np.ndarray]] = []
 
-    def on_tick(self, tick):
-        actions = super().on_tick(tick)
+    def after_act(self, tick, tracks, actions, decision):
+        actions = super().after_act(tick, tracks, actions, decision)
         self.seen.append((int(tick.status.tick), self.tracks.pos_m.copy()))
         return actions
 
@@ -172,13 +172,13 @@ def test_lockstep_a_restarted_swarm_interrupts_the_trial_then_a_reset_plays_the_
         assert not info.realtime
 
         class Restart(Station):
-            def on_tick(self, tick):
+            def before_act(self, tick, tracks):
                 if tick.status.tick == 20 and len(swarms) == 1:
                     a.kill()
                     swarms.append(SwarmProcess("overloaded", port, seed=5))
-                return super().on_tick(tick)
+                super().before_act(tick, tracks)
 
-        st = Restart(link, info.scenario, StationConfig(record=None, status=False, max_ticks=40))
+        st = Restart(link, Crew(link, info.scenario), StationConfig(record=None, status=False, max_ticks=40))
         first = st.run_trial(0)
         second = st.run_trial(1)
     finally:
@@ -223,11 +223,11 @@ def test_a_vehicle_that_is_not_the_swarms_is_ignored_and_said_once(capsys) -> No
             info = link.wait_for_swarm()
 
             class Stray(Station):
-                def on_tick(self, tick):
+                def before_act(self, tick, tracks):
                     stray.sendto(hb + lpn, ("127.0.0.1", port))
-                    return super().on_tick(tick)
+                    super().before_act(tick, tracks)
 
-            st = Stray(link, info.scenario, StationConfig(record=None, status=False, max_ticks=30))
+            st = Stray(link, Crew(link, info.scenario), StationConfig(record=None, status=False, max_ticks=30))
             res = st.run_trial(0)
         finally:
             link.close()

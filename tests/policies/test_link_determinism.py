@@ -16,7 +16,7 @@ enemies: {count: [1, 2], spawn_distance_m: [300.0, 400.0], speed_m_s: [3.0, 3.0]
 
 
 def test_same_first_100_updates_over_mavlink_and_inproc():
-    pytest.importorskip("gcs.link.mavlink")
+    launch = pytest.importorskip("gcs.link.launch")  # the ground station's links (policies has the in-process one only)
     short = Path(tempfile.mkdtemp(prefix="cuas", dir="/tmp"))  # the clock message carries 64 bytes of path
     path = short / "small.yaml"
     path.write_text(SMALL_YAML)
@@ -25,7 +25,7 @@ def test_same_first_100_updates_over_mavlink_and_inproc():
         cfg = TrainConfig(scenario=str(path), link=link, trials=6, seed=7, learning_starts=50, train_every=1,
                           log_updates=100, advice=0.3)
         try:
-            logs[link] = train(cfg, None)["update_log"]
+            logs[link] = train(cfg, None, make_link=launch.make_link)["update_log"]
         finally:
             if link == "mavlink":
                 shutil.rmtree(short, ignore_errors=True)

@@ -1,0 +1,47 @@
+"""What the ground station decides with, built by whoever starts it (``gcs.cli.gcs.make_station``).
+
+A ``Crew`` is the station's decision stack (supervision > tactics > drone layer) and its observer
+(the estimator's tracker, a fresh one every trial) for one scenario, and the same again for the
+scenario a swarm switches to between trials (``follow``: the parameters, drones and radars are the
+swarm's). The drone layer is loaded once, when the crew is built: a bad ``--policy`` is a
+``UserError`` before the station exists.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from policies.evaluate import load_drone_policy
+from policies.rollout import Observer
+from policies.stack import DecisionStack
+from sim_vehicles.errors import UserError
+from sim_vehicles.scenario import Scenario
+from sim_vehicles.ticks import Link
+
+TACTICS = ("closest", "threat")
+
+
+class Crew:
+    """The decision stack and the observer of a station on ``link``, for ``scenario``."""
+
+    def __init__(self, link: Link, scenario: Scenario, *, tactic: str = "closest", policy: str = "heuristic") -> None:
+        if tactic not in TACTICS:
+            raise UserError(f"--tactic {tactic!r}: not one of {', '.join(TACTICS)}")
+        if policy not in ("heuristic", "pretrained", "away") and not Path(policy).is_file():
+            raise UserError(f"--policy {policy!r}: not heuristic, pretrained, nor a checkpoint file")
+        try:
+            self.ai, self.obs_velocity = load_drone_policy(policy, scenario)
+        except UserError:
+            raise
+        except Exception as exc:  # a file that is not a checkpoint of ours
+            raise UserError(f"--policy {policy}: cannot load the checkpoint ({exc})") from None
+        self.link = link
+        self.tactic = tactic
+        self.policy = policy
+        self.follow(scenario)
+
+    def follow(self, scenario: Scenario) -> None:
+        """A new stack and observer for ``scenario`` (the same drone layer)."""
+        self.scenario = scenario
+        self.stack = DecisionStack(scenario.params, self.ai, tactic=self.tactic, obs_velocity=self.obs_velocity)
+        self.observer = Observer("tracks", self.link, scenario)
