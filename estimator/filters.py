@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from estimator import kalman
+from estimator.measurement import H, sym2_to_full
 from estimator.models import ConstantVelocity
 
 State = dict[str, np.ndarray]
@@ -58,7 +59,8 @@ class KalmanCV:
         st["x"], st["P"] = kalman.predict(st["x"], st["P"], *self.model.matrices(dt_s))
 
     def update(self, st: State, idx: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
-        kalman.update_rows(st["x"], st["P"], idx, z, r)
+        c = np.ascontiguousarray  # the kernel's types (no copy when they are)
+        kalman.update_rows(st["x"], st["P"], c(idx, dtype=np.int64), c(z, dtype=float), c(r, dtype=float))
 
     def combined(self, st: State) -> tuple[np.ndarray, np.ndarray]:
         return st["x"], st["P"]
@@ -81,8 +83,13 @@ class IMMCV:
         self.init_speed_std = init_speed_std_m_s
 
     def empty(self) -> State:
-        return {"x": np.zeros((0, 4)), "P": np.zeros((0, 4, 4)), "xm": np.zeros((0, 2, 4)),
-                "Pm": np.zeros((0, 2, 4, 4)), "mu": np.zeros((0, 2))}
+        return {
+            "x": np.zeros((0, 4)),
+            "P": np.zeros((0, 4, 4)),
+            "xm": np.zeros((0, 2, 4)),
+            "Pm": np.zeros((0, 2, 4, 4)),
+            "mu": np.zeros((0, 2)),
+        }
 
     def init(self, z: np.ndarray, r: np.ndarray) -> State:
         x, p = _init_state(z, r, self.init_speed_std)
@@ -96,16 +103,20 @@ class IMMCV:
         x0 = np.einsum("mij,mik->mjk", w, xm)
         dx = xm[:, :, None, :] - x0[:, None, :, :]  # (M, i, j, 4)
         p0 = np.einsum("mij,mikl->mjkl", w, pm) + np.einsum("mij,mijk,mijl->mjkl", w, dx, dx)
-        for j, model in enumerate(self.models):
-            x0[:, j], p0[:, j] = kalman.predict(x0[:, j], p0[:, j], *model.matrices(dt_s))
+        for j, model in enumerate(self.models):  # (the kernels take contiguous arrays)
+            x0[:, j], p0[:, j] = kalman.predict(
+                np.ascontiguousarray(x0[:, j]), np.ascontiguousarray(p0[:, j]), *model.matrices(dt_s)
+            )
         st["xm"], st["Pm"], st["mu"] = x0, p0, c
         self._combine(st)
 
     def update(self, st: State, idx: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
         xm, pm = st["xm"][idx], st["Pm"][idx]
         loglik = np.empty((idx.size, 2))
+        f = np.ascontiguousarray  # the kernels take contiguous float64 arrays
+        z, r = f(z, dtype=float), f(r, dtype=float)
         for j in range(2):
-            x, p, y, s = kalman.update(xm[:, j], pm[:, j], z, r)
+            x, p, y, s = kalman.update(f(xm[:, j]), f(pm[:, j]), z, r)
             xm[:, j], pm[:, j] = x, p
             det = s[:, 0] * s[:, 2] - s[:, 1] ** 2
             d2 = (y[:, 0] ** 2 * s[:, 2] - 2 * y[:, 0] * y[:, 1] * s[:, 1] + y[:, 1] ** 2 * s[:, 0]) / det
@@ -155,7 +166,7 @@ class FilterpyCV:
         for i in range(z.shape[0]):
             kf = self._kf_class(dim_x=4, dim_z=2)
             kf.x, kf.P = x[i].copy(), p[i].copy()
-            kf.H = np.hstack((np.eye(2), np.zeros((2, 2))))
+            kf.H = H.copy()
             kfs[i] = kf
         return {"x": x, "P": p, "kf": kfs}
 
@@ -166,9 +177,10 @@ class FilterpyCV:
             st["x"][i], st["P"][i] = kf.x, kf.P
 
     def update(self, st: State, idx: np.ndarray, z: np.ndarray, r: np.ndarray) -> None:
+        rf = sym2_to_full(r)
         for k, i in enumerate(idx):
             kf = st["kf"][i]
-            kf.update(z[k], R=np.array([[r[k, 0], r[k, 1]], [r[k, 1], r[k, 2]]]))
+            kf.update(z[k], R=rf[k])
             st["x"][i], st["P"][i] = kf.x, kf.P
 
     def inflate(self, st: State, idx: np.ndarray, dv_m_s: float) -> None:

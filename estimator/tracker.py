@@ -3,27 +3,34 @@
 Composed from the small parts of this package, in the manner of Stone Soup's
 ``MultiTargetTracker``; each ``step(t, scans, ally_pos)``:
 
-1. checks and flattens the scans (bad scans and detections are dropped and counted, never raised);
-2. predicts every track to ``t`` (``filters``);
+1. checks and flattens the scans (``detections``; bad scans and detections are dropped and
+   counted, never raised);
+2. predicts every track to ``t`` (``filters``, ``kalman``);
 3. gives each detection its covariance from its sensor's position (``measurement``);
 4. gates detections against the tracks and against the allies' own reported positions
    (``gating``); assigns them per scan by global nearest neighbour (``association``) to the
    allies first (a detection an ally takes is friendly and dropped: friend or foe), then what
-   is left to the tracks;
+   is left to the tracks (``passes.first_pass``);
 5. fuses each track's detections of the tick and updates the track (``kalman``); classifies
    (``classify``: payload from EO, GCS control from RF);
 6. second passes over the detections left: the wide (coasting) tracks, then a manoeuvre rescue
-   of confirmed tracks that got nothing (a wider gate, an update from the widened covariance);
+   of confirmed tracks that got nothing (a wider gate, an update from the widened covariance;
+   ``passes``);
 7. starts tracks from the detections nobody took (``initiator``), except those inside an ally's
    gate;
-8. runs the life cycle: M-of-N confirmation, deletion after ``max_coast_s`` without detection
-   (confirmed) or N ticks unconfirmed (tentative) or when the position covariance passes
-   ``max_pos_std_m``, or after ``rf_max_misses`` / ``gr_max_misses`` ticks in a row in
-   which an RF sensor was in range / the track was inside a ground radar's beam and nothing
-   came, and merging of duplicate tracks. Ids are never reused.
+8. runs the life cycle (``lifecycle``): M-of-N confirmation, deletion after ``max_coast_s``
+   without detection (confirmed) or N ticks unconfirmed (tentative) or when the position
+   covariance passes ``max_pos_std_m``, or after ``rf_max_misses`` / ``gr_max_misses`` ticks in
+   a row in which an RF sensor was in range / the track was inside a ground radar's beam and
+   nothing came, and merging of duplicate tracks. Ids are never reused.
 
 With ``fusion: sequential`` steps 3-7 run once per scan, each scan seeing the tracks updated by
 the scans before it; with ``batch`` (the default) once for the whole tick.
+
+Each part's hot loops are kernels (``sim_vehicles.compiled``): readable NumPy functions with
+their math in their docstrings, run as the compiled twins of ``estimator/kernels/`` unless
+``CUAS_KERNELS=0``. The tracker hands them the arrays of ``estimator.types`` (the detections,
+the filter states, one record per track) and parameters bundled once per tracker.
 """
 
 from __future__ import annotations
@@ -33,13 +40,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator import classify, initiator, kernels
-from estimator.association import DENSE_LIMIT, INFEASIBLE, assign
+from estimator import classify
+from estimator.association import LIMITS, assign
 from estimator.config import SensorNoise, TrackerConfig
+from estimator.detections import ScanArrays, flatten
 from estimator.filters import IMMCV, FilterpyCV, KalmanCV
-from estimator.gating import gate, rows
-from estimator.measurement import detection_cov
-from sim_vehicles.scans import KIND_CODES, SENSOR_KINDS, Scan
+from estimator.gating import rows
+from estimator.initiator import births
+from estimator.lifecycle import LifeRules, ReportRules, ground_radar_beams, life_cycle, snapshot
+from estimator.measurement import NoiseVariances, detection_cov
+from estimator.passes import PassRules, first_pass, fused_updates, mark_updated, rescue_pairs, weak_split
+from estimator.types import SENSOR_CODES, Detections, Gaussians, TrackStates, Updates, new_tracks, no_detections
+from sim_vehicles.scans import KIND_CODES, Scan
 
 
 def i64(a: np.ndarray) -> np.ndarray:
@@ -47,11 +59,20 @@ def i64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
+def f64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a contiguous float64 array (the kernels' type; no copy when it is one)."""
+    return np.ascontiguousarray(a, dtype=float)
+
+
 _SCAN_FIELDS = operator.attrgetter("sensor_kind", "sensor_pos_m", "pos_m", "payload")
-EO_CODE, RF_CODE, GR_CODE = KIND_CODES["eo"], KIND_CODES["rf"], KIND_CODES["ground_radar"]
-WIDE_TRACK_M2 = 400.0  # tracks with a wider position variance (20 m std) are gated in a second pass, against the leftovers
+EO_CODE, RF_CODE, GR_CODE = SENSOR_CODES.eo, SENSOR_CODES.rf, SENSOR_CODES.ground_radar
+WIDE_TRACK_M2 = (
+    400.0  # tracks with a wider position variance (20 m std) are gated in a second pass, against the leftovers
+)
 NOT_TRACKED, FRIENDLY = -1, -2  # values of Tracker.last_detection_track besides track ids
 MAX_ABS_POS_M = 1e7  # a coordinate beyond this (or NaN) is a bad detection
+BEAM_MARGIN_RAD = 0.02  # a track is inside a ground radar's beam this far inside its edges
+NO_UPDATES = Updates(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -88,11 +109,11 @@ class Tracks:
         """(M,) probability of the most probable class."""
         return self.payload_prob.max(axis=1) if len(self) else np.zeros(0)
 
-    def select(self, mask: np.ndarray) -> "Tracks":
+    def select(self, mask: np.ndarray) -> Tracks:
         """The tracks where ``mask`` (bool or index array) holds."""
         return Tracks(self.t_s, *(getattr(self, f)[mask] for f in _ARRAY_FIELDS))
 
-    def confirmed_only(self) -> "Tracks":
+    def confirmed_only(self) -> Tracks:
         return self.select(self.confirmed)
 
     def records(self, confirmed_only: bool = False) -> list[dict]:
@@ -101,18 +122,31 @@ class Tracks:
         for m in range(len(self)):
             if confirmed_only and not self.confirmed[m]:
                 continue
-            out.append({
-                "id": int(self.ids[m]),
-                "pos": [float(self.pos_m[m, 0]), float(self.pos_m[m, 1])],
-                "vel": [float(self.vel_m_s[m, 0]), float(self.vel_m_s[m, 1])],
-                "payload": int(self.payload[m]),
-                "confirmed": bool(self.confirmed[m]),
-            })
+            out.append(
+                {
+                    "id": int(self.ids[m]),
+                    "pos": [float(self.pos_m[m, 0]), float(self.pos_m[m, 1])],
+                    "vel": [float(self.vel_m_s[m, 0]), float(self.vel_m_s[m, 1])],
+                    "payload": int(self.payload[m]),
+                    "confirmed": bool(self.confirmed[m]),
+                }
+            )
         return out
 
 
-_ARRAY_FIELDS = ("ids", "pos_m", "vel_m_s", "cov", "payload", "payload_prob", "gcs_controlled", "confirmed",
-                 "age_ticks", "hits", "t_last_update_s")
+_ARRAY_FIELDS = (
+    "ids",
+    "pos_m",
+    "vel_m_s",
+    "cov",
+    "payload",
+    "payload_prob",
+    "gcs_controlled",
+    "confirmed",
+    "age_ticks",
+    "hits",
+    "t_last_update_s",
+)
 
 
 @dataclass
@@ -133,22 +167,6 @@ class TrackerStats:
     extra: dict = field(default_factory=dict)
 
 
-@dataclass
-class _Batch:
-    """Flat detections of one tick (or one scan in sequential mode)."""
-
-    pos: np.ndarray  # (K, 2)
-    spos: np.ndarray  # (K, 2)
-    scan: np.ndarray  # (K,) scan index
-    kind: np.ndarray  # (K,)
-    payload: np.ndarray  # (K,)
-    src: np.ndarray  # (K,) index of the detection in the input (scans in order, detections in order)
-
-    def take(self, idx: np.ndarray) -> "_Batch":
-        return _Batch(rows(self.pos, idx), rows(self.spos, idx), rows(self.scan, idx), rows(self.kind, idx),
-                      rows(self.payload, idx), rows(self.src, idx))
-
-
 class Tracker:
     """Multi-sensor multi-target tracker of the enemy drones.
 
@@ -165,17 +183,40 @@ class Tracker:
         self._beams = np.zeros((0, 5))
         self._rf_sensors = np.zeros((0, 2))
         if c.motion_model == "imm":
-            self.filter = IMMCV((c.accel_std_m_s2, c.imm_manoeuvre_accel_std_m_s2), c.imm_switch_prob, c.init_speed_std_m_s)
+            self.filter = IMMCV(
+                (c.accel_std_m_s2, c.imm_manoeuvre_accel_std_m_s2), c.imm_switch_prob, c.init_speed_std_m_s
+            )
         elif c.motion_model == "cv-filterpy":
             self.filter = FilterpyCV(c.accel_std_m_s2, c.init_speed_std_m_s)
         else:
             self.filter = KalmanCV(c.accel_std_m_s2, c.init_speed_std_m_s)
-        self._log_likelihoods = classify.log_likelihoods(c.payload_correct_prob)
+        # the kernels' parameters, built once (their types fixed: each kernel is compiled for them)
+        self._noise_var = NoiseVariances.of(self.noise)
+        self._likelihoods = classify.log_likelihoods(c.payload_correct_prob)
+        self._pass_rules = PassRules(WIDE_TRACK_M2, float(c.gate_chi2), float(c.ally_gate_chi2), FRIENDLY, LIMITS)
+        self._life_rules = LifeRules(
+            int(c.confirm_n),
+            int(c.confirm_m),
+            float(c.max_pos_std_m**2),
+            float(c.max_coast_s),
+            int(c.rf_max_misses),
+            self.rf_range_m,
+            int(c.gr_max_misses),
+            self.gr_range_m * 0.98,
+            BEAM_MARGIN_RAD,
+            float(c.merge_chi2),
+            float(c.merge_pos_std_m**2),
+            float(c.merge_vel_std_m_s**2),
+            WIDE_TRACK_M2,
+        )
+        self._report_rules = ReportRules(
+            float(c.payload_confident_prob), float(c.confirmed_max_pos_std_m**2), float(c.confirmed_coast_onboard_s)
+        )
         self.stats = TrackerStats()
         self.t_s: float | None = None
         self._next_id = 1
         self._st = self.filter.empty()
-        self._cols = self._empty_cols()
+        self._cols = new_tracks(np.zeros(0, dtype=np.int64), 0.0, classify.prior(0))  # one record per track
         self._snapshot = self._make_snapshot(0.0)
         self._n_input = 0
         self.last_detection_track = np.zeros(0, dtype=np.int64)
@@ -184,30 +225,24 @@ class Tracker:
 
     # -- state ------------------------------------------------------------------------------
 
-    @staticmethod
-    def _empty_cols() -> dict[str, np.ndarray]:
-        return {
-            "ids": np.zeros(0, dtype=np.int64), "hist": np.zeros(0, dtype=np.int64),
-            "age": np.zeros(0, dtype=np.int64), "hits": np.zeros(0, dtype=np.int64),
-            "confirmed": np.zeros(0, dtype=bool), "t_hit": np.zeros(0), "logp": classify.prior(0),
-            "gcs": np.zeros(0, dtype=bool), "hit_now": np.zeros(0, dtype=bool),
-            "rf_now": np.zeros(0, dtype=bool), "rf_miss": np.zeros(0, dtype=np.int64),
-            "onboard": np.zeros(0, dtype=bool), "gr_miss": np.zeros(0, dtype=np.int64),
-        }
-
     @property
     def n_tracks(self) -> int:
-        return int(self._cols["ids"].shape[0])
+        return int(self._cols.shape[0])
 
     @property
     def tracks(self) -> Tracks:
         """The tracks after the last step."""
         return self._snapshot
 
+    def _states(self) -> TrackStates:
+        """The filter's (combined) states as the kernels take them."""
+        x, p = self.filter.combined(self._st)
+        return TrackStates(f64(x), f64(p))
+
     def _keep(self, mask: np.ndarray) -> None:
-        for d in (self._st, self._cols):
-            for k in d:
-                d[k] = d[k][mask]
+        for k in self._st:
+            self._st[k] = self._st[k][mask]
+        self._cols = self._cols[mask]
 
     def _append(self, st_new: dict, n: int, t_s: float) -> np.ndarray:
         """Append n new tracks; returns their indices."""
@@ -216,21 +251,13 @@ class Tracker:
             self._st[k] = np.concatenate((self._st[k], st_new[k]))
         ids = np.arange(self._next_id, self._next_id + n)
         self._next_id += n
-        new = {
-            "ids": ids, "hist": np.zeros(n, dtype=np.int64), "age": np.zeros(n, dtype=np.int64),
-            "hits": np.zeros(n, dtype=np.int64), "confirmed": np.zeros(n, dtype=bool), "t_hit": np.full(n, t_s),
-            "logp": classify.prior(n), "gcs": np.zeros(n, dtype=bool), "hit_now": np.ones(n, dtype=bool),
-            "rf_now": np.zeros(n, dtype=bool), "rf_miss": np.zeros(n, dtype=np.int64),
-            "onboard": np.zeros(n, dtype=bool), "gr_miss": np.zeros(n, dtype=np.int64),
-        }
-        for k in self._cols:
-            self._cols[k] = np.concatenate((self._cols[k], new[k]))
+        self._cols = np.concatenate((self._cols, new_tracks(ids, t_s, classify.prior(n))))
         self.stats.births += n
         return np.arange(m0, m0 + n)
 
     # -- input ------------------------------------------------------------------------------
 
-    def _flatten(self, scans: list[Scan], flat: tuple | None = None) -> _Batch:
+    def _flatten(self, scans: list[Scan], flat: tuple | None = None) -> Detections:
         """Scans to flat arrays: a compiled path for well-formed input (from the flat arrays of a
         ``ScanList`` when it has them), a checking one otherwise."""
         try:
@@ -245,16 +272,16 @@ class Tracker:
             return b
         b = self._flatten_checked(scans)
         self._rf_sensors = self._rf_positions(scans)
-        ok = (np.abs(b.pos) <= MAX_ABS_POS_M).all(axis=1) & (np.abs(b.spos) <= MAX_ABS_POS_M).all(axis=1)
+        ok = (np.abs(b.pos_m) <= MAX_ABS_POS_M).all(axis=1) & (np.abs(b.sensor_pos_m) <= MAX_ABS_POS_M).all(axis=1)
         if not ok.all():
             self.stats.bad_detections += int((~ok).sum())
             b = b.take(ok)
         return b
 
     @staticmethod
-    def _flatten_fast(scans: list[Scan]) -> tuple[_Batch, np.ndarray, int, int] | None:
-        """``(batch, RF sensor positions, input detections, bad detections)``, or None for input
-        that needs the checking path."""
+    def _flatten_fast(scans: list[Scan]) -> tuple[Detections, np.ndarray, int, int] | None:
+        """``(detections, RF sensor positions, input detections, bad detections)``, or None for
+        input that needs the checking path."""
         if not scans:
             return None
         kinds_raw, spos_l, pos_l, pay_l = zip(*map(_SCAN_FIELDS, scans))
@@ -264,31 +291,42 @@ class Tracker:
         lens_l = list(map(len, pos_l))
         if lens_l != list(map(len, pay_l)):
             return None
-        return Tracker._flatten_arrays(np.array(kinds_l, dtype=np.int64), np.concatenate(spos_l), np.array(lens_l),
-                                       np.concatenate(pos_l), np.concatenate(pay_l))
+        return Tracker._flatten_arrays(
+            np.array(kinds_l, dtype=np.int64),
+            np.concatenate(spos_l),
+            np.array(lens_l),
+            np.concatenate(pos_l),
+            np.concatenate(pay_l),
+        )
 
     @staticmethod
-    def _flatten_arrays(kinds: np.ndarray, spos: np.ndarray, lens: np.ndarray, pos: np.ndarray,
-                        payload: np.ndarray) -> tuple[_Batch, np.ndarray, int, int] | None:
+    def _flatten_arrays(
+        kinds: np.ndarray, spos: np.ndarray, lens: np.ndarray, pos: np.ndarray, payload: np.ndarray
+    ) -> tuple[Detections, np.ndarray, int, int] | None:
         """``_flatten_fast`` from the scans' arrays already concatenated (kind codes, sensor
         positions, lengths) and their detections' (positions, payloads); None when malformed."""
         kinds, lens = np.asarray(kinds), np.asarray(lens)
         spos = np.asarray(spos).astype(float, copy=False).reshape(-1, 2)
         pos = np.asarray(pos).astype(float, copy=False)
         payload = np.asarray(payload)
-        if kinds.dtype.kind not in "iu" or lens.dtype.kind not in "iu" or kinds.shape != lens.shape or kinds.ndim != 1 \
-                or spos.shape[0] != kinds.shape[0] or pos.ndim != 2 or pos.shape[1] != 2 \
-                or payload.shape != (pos.shape[0],) or payload.dtype.kind not in "iu":
+        if (
+            kinds.dtype.kind not in "iu"
+            or lens.dtype.kind not in "iu"
+            or kinds.shape != lens.shape
+            or kinds.ndim != 1
+            or spos.shape[0] != kinds.shape[0]
+            or pos.ndim != 2
+            or pos.shape[1] != 2
+            or payload.shape != (pos.shape[0],)
+            or payload.dtype.kind not in "iu"
+        ):
             return None
-        f = np.ascontiguousarray
-        p, sp, sc, kd, pl, src, n_bad, rf = kernels.flatten(f(pos), f(spos), f(lens, dtype=np.int64),
-                                                            f(kinds, dtype=np.int64), f(payload, dtype=np.int64),
-                                                            MAX_ABS_POS_M, len(SENSOR_KINDS), RF_CODE)
-        if n_bad < 0:  # malformed scans (kinds, sensor positions, lengths)
+        out = flatten(ScanArrays(i64(kinds), f64(spos), i64(lens), f64(pos), i64(payload)), SENSOR_CODES, MAX_ABS_POS_M)
+        if out.n_bad < 0:  # malformed scans (kinds, sensor positions, lengths)
             return None
-        return _Batch(p, sp, sc, kd, pl, src), rf, pos.shape[0], n_bad
+        return out.dets, out.rf_sensor_pos_m, pos.shape[0], out.n_bad
 
-    def _flatten_checked(self, scans: list[Scan]) -> _Batch:
+    def _flatten_checked(self, scans: list[Scan]) -> Detections:
         pos, spos, scan_i, kind, payload, src = [], [], [], [], [], []
         offset = 0
         for i, s in enumerate(scans):
@@ -320,10 +358,15 @@ class Tracker:
             src.append(np.arange(start, start + p.shape[0]))
         self._n_input = offset
         if not pos:
-            e = np.zeros(0, dtype=np.int64)
-            return _Batch(np.zeros((0, 2)), np.zeros((0, 2)), e, e, e, e)
-        return _Batch(np.concatenate(pos), np.concatenate(spos), np.concatenate(scan_i), np.concatenate(kind),
-                      np.concatenate(payload), np.concatenate(src))
+            return no_detections()
+        return Detections(
+            np.concatenate(pos),
+            np.concatenate(spos),
+            np.concatenate(scan_i),
+            np.concatenate(kind),
+            np.concatenate(payload),
+            np.concatenate(src),
+        )
 
     @staticmethod
     def _rf_positions(scans: list[Scan]) -> np.ndarray:
@@ -352,204 +395,176 @@ class Tracker:
             self.stats.bad_ticks += 1
             return self._snapshot
         allies = np.zeros((0, 2)) if ally_pos_m is None else np.asarray(ally_pos_m, dtype=float).reshape(-1, 2)
-        allies = allies[np.isfinite(allies).all(axis=1)]
+        allies = f64(allies[np.isfinite(allies).all(axis=1)])
         flat = getattr(scans, "flat", None)
         if flat is None:  # a ScanList with its flat arrays is read through them alone (its Scans unbuilt)
             scans = list(scans or [])
-        batch = self._flatten(scans, flat)
-        self.last_detection_track = np.full(max(self._n_input, batch.pos.shape[0]), NOT_TRACKED, dtype=np.int64)
-        self.stats.detections += batch.pos.shape[0]
+        dets = self._flatten(scans, flat)
+        self.last_detection_track = np.full(max(self._n_input, dets.pos_m.shape[0]), NOT_TRACKED, dtype=np.int64)
+        self.stats.detections += dets.pos_m.shape[0]
 
         if self.t_s is not None and t_s > self.t_s and self.n_tracks:
             self.filter.predict(self._st, t_s - self.t_s)
         self.t_s = t_s
-        self._cols["hit_now"][:] = False
-        self._cols["rf_now"][:] = False
-        cov = detection_cov(batch.spos, batch.pos, self.noise)
-        self._beams = self._ground_radar_beams(batch) if self.config.gr_max_misses > 0 else np.zeros((0, 5))
-        if self.config.fusion == "sequential" and batch.pos.shape[0]:
-            bounds = np.flatnonzero(np.diff(batch.scan)) + 1
-            for idx in np.split(np.arange(batch.pos.shape[0]), bounds):
-                self._process(batch.take(idx), rows(cov, idx), allies, t_s)
+        self._cols["hit_now"] = False
+        self._cols["rf_now"] = False
+        cov = detection_cov(f64(dets.sensor_pos_m), f64(dets.pos_m), self._noise_var)
+        self._beams = (
+            ground_radar_beams(dets, SENSOR_CODES)
+            if self.config.gr_max_misses > 0 and dets.pos_m.shape[0]
+            else np.zeros((0, 5))
+        )
+        if self.config.fusion == "sequential" and dets.pos_m.shape[0]:
+            bounds = np.flatnonzero(np.diff(dets.scan)) + 1
+            for idx in np.split(np.arange(dets.pos_m.shape[0]), bounds):
+                self._process(dets.take(idx), rows(cov, idx), allies, t_s)
         else:
-            self._process(batch, cov, allies, t_s)
+            self._process(dets, cov, allies, t_s)
         self._life_cycle(t_s)
         self._snapshot = self._make_snapshot(t_s)
         return self._snapshot
 
-    def _process(self, b: _Batch, cov: np.ndarray, allies: np.ndarray, t_s: float) -> None:
-        """Associate and update for one batch of detections (the tick, or one scan)."""
+    def _process(self, b: Detections, cov: np.ndarray, allies: np.ndarray, t_s: float) -> None:
+        """Associate and update for one batch of detections (the tick, or one scan): the passes of
+        ``estimator.passes``, then births from what is left."""
         c = self.config
-        k = b.pos.shape[0]
-        if k == 0:
+        if b.pos_m.shape[0] == 0:
             return
         m = self.n_tracks
-        x, p = self.filter.combined(self._st)
-        f = np.ascontiguousarray
-        # pass 1: tracks of moderate spread and the allies; wide (coasting) tracks wait for pass 2.
-        # Friend or foe first: each ally takes (at most) one detection per scan, its own; then the
-        # tracks, with what the allies left. One compiled pass (kernels.first_pass), or step by
-        # step when a problem's columns are sparse (its labels numbered by np.unique)
-        x, p = f(x, dtype=float), f(p, dtype=float)
-        pos, cov, scan = f(b.pos, dtype=float).reshape(-1, 2), f(cov, dtype=float).reshape(-1, 3), i64(b.scan)
-        ok, lam, n_tight, n_friendly, n_amb, on_track, ti, free = kernels.first_pass(
-            x, p, allies, WIDE_TRACK_M2, pos, cov, scan, i64(b.src), self.last_detection_track, float(c.gate_chi2),
-            float(c.ally_gate_chi2), k, FRIENDLY, DENSE_LIMIT, INFEASIBLE)
-        if not ok:
-            lam, n_tight, n_friendly, n_amb, on_track, ti, free = self._first_pass_steps(b, cov, allies, x, p, k)
-        self.stats.friendly_detections += n_friendly
-        self.stats.ambiguous_pairs += n_amb
-        pend_d = pend_t = np.zeros(0, dtype=np.int64)
-        if on_track.size:
+        meas = Gaussians(b.pos_m, cov)
+        # pass 1: tracks of moderate spread and the allies (friend or foe first); wide (coasting)
+        # tracks wait for pass 2
+        fp = first_pass(self._states(), allies, b, cov, self.last_detection_track, self._pass_rules)
+        self.stats.friendly_detections += fp.n_friendly
+        self.stats.ambiguous_pairs += fp.ambiguous_pairs
+        given, pending, free = fp.given, NO_UPDATES, fp.free
+        if given.det.size:
             if c.rescue_speed_m_s > 0 and c.weak_update_ratio > 0:
-                # a precise track fed only by much coarser detections may have lost its target in a
-                # manoeuvre: its update waits for the rescue pass, which may find the precise ones
-                on_track, ti, pend_d, pend_t = kernels.weak_split(on_track, ti, b.pos, cov, self._cols["confirmed"],
-                                                                  lam, float(c.weak_update_ratio), m)
-            if on_track.size:
-                self._update(b, cov, on_track, ti, m, t_s, 0.0)
-
+                given, pending = weak_split(given, meas, self._cols, fp.lam, float(c.weak_update_ratio))
+            if given.det.size:
+                self._update(b, meas, given, m, t_s, 0.0)
         # pass 2: the wide tracks against what is left
-        if free.size and n_tight < m:
-            wide = np.flatnonzero(~(lam <= WIDE_TRACK_M2))  # the rows not in ``tight``
-            free = self._second_pass(b, cov, free, wide, m, t_s, 0.0)
+        if free.size and fp.n_tight < m:
+            wide = np.flatnonzero(~(fp.lam <= WIDE_TRACK_M2))  # the rows not in the first pass
+            free = self._second_pass(b, meas, free, wide, m, t_s, 0.0, NO_UPDATES)
         # pass 3: manoeuvre rescue of confirmed tracks still without a detection (or with weak ones)
         if free.size and c.rescue_speed_m_s > 0 and m:
             cand = np.flatnonzero(self._cols["confirmed"][:m] & ~self._cols["hit_now"][:m])
-            free = self._second_pass(b, cov, free, cand, m, t_s, c.rescue_speed_m_s, pend_d, pend_t)
-        elif pend_d.size:
-            self._update(b, cov, pend_d, pend_t, m, t_s, 0.0)
+            free = self._second_pass(b, meas, free, cand, m, t_s, c.rescue_speed_m_s, pending)
+        elif pending.det.size:
+            self._update(b, meas, pending, m, t_s, 0.0)
         # new tracks from what is left (not next to an ally)
         if free.size:
-            z, r, member = initiator.births(rows(b.pos, free), rows(cov, free), b.scan.take(free), c.gate_chi2)
+            leftover = Gaussians(rows(b.pos_m, free), rows(cov, free))
+            z, r, member = births(leftover, b.scan.take(free), float(c.gate_chi2))
             if z.shape[0]:
                 new_idx = self._append(self.filter.init(z, r), z.shape[0], t_s)
                 used = member >= 0
                 self.last_detection_track[b.src.take(free[used])] = self._cols["ids"].take(new_idx[member[used]])
-                self._classify(new_idx[member[used]], free[used], b)
+                self._classify(Updates(free[used], new_idx[member[used]]), b)
 
-    def _first_pass_steps(self, b: _Batch, cov: np.ndarray, allies: np.ndarray, x: np.ndarray, p: np.ndarray, k: int):
-        """``kernels.first_pass`` step by step, through ``gate`` and ``assign``."""
-        c = self.config
-        lam, tight, tgt_pos, tgt_cov = kernels.first_pass_targets(x, p, allies, WIDE_TRACK_M2)
-        n_tight = tight.size
-        g = max(c.gate_chi2, c.ally_gate_chi2)
-        d, t, d2, logdet = gate(b.pos, cov, tgt_pos, tgt_cov, g)
-        ad, ac, aw, near_ally, td, tc, tw = kernels.split_pairs(d, t, d2, logdet, b.scan, n_tight, allies.shape[0],
-                                                                float(c.gate_chi2), float(c.ally_gate_chi2), k)
-        ally_col, _ = assign(ad, ac, aw, k)
-        friendly, n_friendly, td, tc, tw = kernels.drop_friendly(ally_col, td, tc, tw, b.src, self.last_detection_track,
-                                                                 FRIENDLY)
-        col_of_det, st = assign(td, tc, tw, k)
-        on_track, ti, free = kernels.on_tracks(col_of_det, friendly, near_ally, tight, n_tight)
-        return lam, n_tight, n_friendly, st["ambiguous_pairs"], on_track, ti, free
-
-    def _update(self, b: _Batch, cov: np.ndarray, di: np.ndarray, ti: np.ndarray, m: int, t_s: float,
-                inflate_m_s: float) -> None:
-        """Fuse detections ``di`` into their tracks ``ti`` and update those tracks."""
-        di, ti = i64(di), i64(ti)
-        upd, zu, ru = kernels.fused_updates(ti, di, b.pos, cov, m)
+    def _update(self, b: Detections, meas: Gaussians, given: Updates, m: int, t_s: float, inflate_m_s: float) -> None:
+        """Fuse the detections ``given.det`` into their tracks ``given.track`` and update those tracks."""
+        given = Updates(i64(given.det), i64(given.track))
+        upd, zu, ru = fused_updates(given, meas, m)
         if inflate_m_s > 0:
             self.filter.inflate(self._st, upd, inflate_m_s)
             self.stats.rescues += int(upd.size)
         self.filter.update(self._st, upd, zu, ru)
-        self._classify(ti, di, b)
-        cols = self._cols
-        kernels.mark_updated(upd, ti, di, cols["hit_now"], cols["t_hit"], float(t_s), self.last_detection_track, b.src,
-                             cols["ids"])
+        self._classify(given, b)
+        mark_updated(upd, given, self._cols, float(t_s), self.last_detection_track, b.src)
 
-    def _second_pass(self, b: _Batch, cov: np.ndarray, free: np.ndarray, cand: np.ndarray, m: int, t_s: float,
-                     inflate_m_s: float, pend_d: np.ndarray | None = None, pend_t: np.ndarray | None = None) -> np.ndarray:
+    def _second_pass(
+        self,
+        b: Detections,
+        meas: Gaussians,
+        free: np.ndarray,
+        cand: np.ndarray,
+        m: int,
+        t_s: float,
+        inflate_m_s: float,
+        pending: Updates,
+    ) -> np.ndarray:
         """Associate the free detections to the tracks ``cand``, their covariance widened by a
         velocity change ``inflate_m_s`` over one tick (0: as they are); update those that get
         one (from the widened covariance: a manoeuvring target's track jumps to it), with their
-        pending detections ``pend_d`` (of tracks ``pend_t``) too; tracks with pending detections
-        and nothing new are updated from those as usual. Returns the detections still free."""
-        pend_d = np.zeros(0, dtype=np.int64) if pend_d is None else pend_d
-        pend_t = np.zeros(0, dtype=np.int64) if pend_t is None else pend_t
-        got_t = self._rescue_assign(b, cov, free, cand, m, inflate_m_s)
+        ``pending`` updates too; tracks with pending updates and nothing new are updated from
+        those as usual. Returns the detections still free."""
+        got_t = self._rescue_assign(b, meas, free, cand, inflate_m_s)
         if got_t is None:
-            if pend_d.size:
-                self._update(b, cov, pend_d, pend_t, m, t_s, 0.0)
+            if pending.det.size:
+                self._update(b, meas, pending, m, t_s, 0.0)
             return free
         got, ti = got_t
         rescued = np.zeros(m, dtype=bool)
         rescued[ti] = True
-        with_new = rescued.take(pend_t) if pend_t.size else np.zeros(0, dtype=bool)
-        if pend_d.size and (~with_new).any():
-            self._update(b, cov, pend_d[~with_new], pend_t[~with_new], m, t_s, 0.0)
-        self._update(b, cov, np.concatenate((free[got], pend_d[with_new])), np.concatenate((ti, pend_t[with_new])),
-                     m, t_s, inflate_m_s)
+        with_new = rescued.take(pending.track) if pending.track.size else np.zeros(0, dtype=bool)
+        if pending.det.size and (~with_new).any():
+            self._update(b, meas, Updates(pending.det[~with_new], pending.track[~with_new]), m, t_s, 0.0)
+        self._update(
+            b,
+            meas,
+            Updates(np.concatenate((free[got], pending.det[with_new])), np.concatenate((ti, pending.track[with_new]))),
+            m,
+            t_s,
+            inflate_m_s,
+        )
         return free[~got]
 
-    def _rescue_assign(self, b: _Batch, cov: np.ndarray, free: np.ndarray, cand: np.ndarray, m: int,
-                       inflate_m_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+    def _rescue_assign(
+        self, b: Detections, meas: Gaussians, free: np.ndarray, cand: np.ndarray, inflate_m_s: float
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         """GNN of the free detections to the widened tracks ``cand``: (mask over free, track rows) or None."""
         if cand.size == 0 or free.size == 0:
             return None
-        x, p = self.filter.combined(self._st)
-        f = np.ascontiguousarray
-        d, col, cost = kernels.rescue_pairs(f(x, dtype=float), f(p, dtype=float), i64(cand), float(inflate_m_s**2), b.pos,
-                                            cov, i64(free), b.scan, float(self.config.gate_chi2))
-        if d.size == 0:
+        pairs = rescue_pairs(
+            self._states(), i64(cand), float(inflate_m_s**2), meas, b.scan, i64(free), float(self.config.gate_chi2)
+        )
+        if pairs.det.size == 0:
             return None
-        col_of, _ = assign(d, col, cost, free.size)
+        col_of = assign(pairs, free.size, LIMITS).col_of_det
         got = col_of >= 0
         if not got.any():
             return None
         return got, cand[col_of[got] % cand.size]
 
-    def _classify(self, track: np.ndarray, det: np.ndarray, b: _Batch) -> None:
+    def _classify(self, given: Updates, b: Detections) -> None:
         """Onboard/ground flags, GCS control from RF and the payload update (``classify``) of
-        the tracks ``track`` from their detections ``det`` of ``b`` (kinds and EO payloads)."""
-        cols = self._cols
-        kernels.classify(i64(track), i64(det), b.kind, b.payload, cols["onboard"], cols["gcs"], cols["rf_now"],
-                         cols["logp"], EO_CODE, RF_CODE, GR_CODE, *self._log_likelihoods)
+        the tracks ``given.track`` from their detections ``given.det`` of ``b``."""
+        classify.update(Updates(i64(given.det), i64(given.track)), b, self._cols, SENSOR_CODES, self._likelihoods)
 
     def _life_cycle(self, t_s: float) -> None:
-        c = self.config
-        cols = self._cols
         if self.n_tracks == 0:
             return
-        x, p = self.filter.combined(self._st)
-        f = np.ascontiguousarray
-        # compiled: the counters, the tests, and the duplicates (close in position and velocity
-        # to a better track: more hits, then older; wide, coasting tracks are left out of that
-        # search, they would widen it and rarely duplicate)
-        keep, merged, deleted = kernels.life_cycle(
-            cols["hist"], cols["hit_now"], cols["age"], cols["hits"], cols["confirmed"], cols["t_hit"], f(x, dtype=float),
-            f(p, dtype=float), cols["gcs"], cols["rf_now"], cols["rf_miss"], cols["gr_miss"],
-            f(self._rf_sensors, dtype=float).reshape(-1, 2), f(self._beams, dtype=float).reshape(-1, 5), float(t_s),
-            int(c.confirm_n), int(c.confirm_m), float(c.max_pos_std_m**2), float(c.max_coast_s), int(c.rf_max_misses),
-            float(self.rf_range_m), int(c.gr_max_misses), float(self.gr_range_m * 0.98), cols["ids"],
-            float(c.merge_chi2), float(c.merge_pos_std_m**2), float(c.merge_vel_std_m_s**2), WIDE_TRACK_M2)
+        keep, merged, deleted = life_cycle(
+            self._cols,
+            self._states(),
+            f64(self._rf_sensors).reshape(-1, 2),
+            f64(self._beams).reshape(-1, 5),
+            float(t_s),
+            self._life_rules,
+        )
         self.stats.merges += merged
         self.stats.deletions += deleted
         if deleted:
             self._keep(keep)
 
-    @staticmethod
-    def _ground_radar_beams(b: _Batch) -> np.ndarray:
-        """Per ground-radar scan of the tick with at least 3 detections: its position, the
-        centre of its detections' bearings and their angular extent (lo, hi) about it, as rows
-        ``[x, y, centre, lo, hi]``."""
-        if b.pos.shape[0] == 0:
-            return np.zeros((0, 5))
-        f = np.ascontiguousarray
-        return kernels.ground_radar_beams(f(b.pos, dtype=float), f(b.spos, dtype=float), f(b.scan, dtype=np.int64),
-                                          f(b.kind, dtype=np.int64), GR_CODE)
-
     def _make_snapshot(self, t_s: float) -> Tracks:
-        x, p = self.filter.combined(self._st)
-        c, cols = self.config, self._cols
-        prob = np.exp(cols["logp"])  # classify.payload_decision's probabilities; its decision is in the pass
-        f = np.ascontiguousarray
-        # compiled: the copies, the payload decision, the confirmed tracks as reported
-        ids, pos, vel, cov, payload, confirmed, gcs, age, hits, t_hit = kernels.snapshot(
-            cols["ids"], f(x, dtype=float), f(p, dtype=float), f(prob, dtype=float).reshape(-1, classify.N_CLASSES),
-            float(c.payload_confident_prob), cols["confirmed"], float(c.confirmed_max_pos_std_m**2), cols["onboard"],
-            cols["t_hit"], float(t_s), float(c.confirmed_coast_onboard_s), cols["gcs"], cols["age"], cols["hits"])
+        prob = np.exp(self._cols["logp"])  # the payload class probabilities; the decision is the snapshot's
+        s = snapshot(
+            self._cols, self._states(), f64(prob).reshape(-1, classify.N_CLASSES), float(t_s), self._report_rules
+        )
         return Tracks(
-            t_s=t_s, ids=ids, pos_m=pos, vel_m_s=vel, cov=cov, payload=payload, payload_prob=prob,
-            gcs_controlled=gcs, confirmed=confirmed, age_ticks=age, hits=hits, t_last_update_s=t_hit,
+            t_s=t_s,
+            ids=s.ids,
+            pos_m=s.pos_m,
+            vel_m_s=s.vel_m_s,
+            cov=s.cov,
+            payload=s.payload,
+            payload_prob=prob,
+            gcs_controlled=s.gcs,
+            confirmed=s.confirmed,
+            age_ticks=s.age,
+            hits=s.hits,
+            t_last_update_s=s.t_hit,
         )

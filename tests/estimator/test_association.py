@@ -1,4 +1,6 @@
-"""Gating and global-nearest-neighbour association: fast paths agree with a brute-force solution."""
+"""Gating and global-nearest-neighbour association agree with a brute-force solution (whichever
+form runs: the compiled kernels, or the readable ones under ``CUAS_KERNELS=0``), and the compiled
+solver and rounds with scipy's."""
 
 from __future__ import annotations
 
@@ -7,12 +9,26 @@ import itertools
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from scipy.optimize import linear_sum_assignment
 
-from estimator import kernels
-from estimator.association import DENSE_LIMIT, INFEASIBLE, assign
+from estimator.association import (
+    DENSE_LIMIT,
+    INFEASIBLE,
+    LIMITS,
+    Candidates,
+    assign,
+    assign_rounds,
+    min_cost_assignment,
+)
 from estimator.gating import gate, strip_pairs
+from estimator.types import Gaussians
+
+
+def _assign(det, col, cost, n_det):
+    """``assign`` of plain index and cost arrays: the column of each detection, and the assignment."""
+    pairs = Candidates(np.asarray(det, dtype=np.int64), np.asarray(col, dtype=np.int64), np.asarray(cost, dtype=float))
+    a = assign(pairs, n_det, LIMITS)
+    return a.col_of_det, a
 
 
 @settings(max_examples=100, deadline=None)
@@ -21,7 +37,7 @@ def test_strip_pairs_equals_brute_force(seed, k, t, r):
     rng = np.random.default_rng(seed)
     a = rng.uniform(0, 1000, (k, 2))
     b = rng.uniform(0, 1000, (t, 2))
-    d, j = strip_pairs(a, b, r)
+    d, j = strip_pairs(a, b, np.full(k, r))
     got = set(zip(d.tolist(), j.tolist()))
     want = {(i, m) for i in range(k) for m in range(t) if np.all(np.abs(a[i] - b[m]) <= r)}
     assert got == want
@@ -33,7 +49,7 @@ def test_gate_keeps_exactly_the_pairs_inside_the_mahalanobis_gate():
     tgt = rng.uniform(0, 200, (10, 2))
     dcov = np.tile([25.0, 5.0, 16.0], (30, 1))
     tcov = np.tile([9.0, -2.0, 4.0], (10, 1))
-    d, t, d2, _ = gate(det, dcov, tgt, tcov, 9.0)
+    d, t, d2, _ = gate(Gaussians(det, dcov), Gaussians(tgt, tcov), 9.0)
     s = np.array([[34.0, 3.0], [3.0, 20.0]])
     si = np.linalg.inv(s)
     want = {(i, m) for i in range(30) for m in range(10) if (det[i] - tgt[m]) @ si @ (det[i] - tgt[m]) <= 9.0}
@@ -41,8 +57,14 @@ def test_gate_keeps_exactly_the_pairs_inside_the_mahalanobis_gate():
 
 
 @settings(max_examples=150, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), k=st.integers(0, 60), t=st.integers(0, 30), extent=st.floats(1.0, 3000.0),
-       spread=st.floats(0.5, 1000.0), gate_chi2=st.floats(1.0, 30.0))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    k=st.integers(0, 60),
+    t=st.integers(0, 30),
+    extent=st.floats(1.0, 3000.0),
+    spread=st.floats(0.5, 1000.0),
+    gate_chi2=st.floats(1.0, 30.0),
+)
 def test_gate_equals_brute_force_for_any_spread_and_crowding(seed, k, t, extent, spread, gate_chi2):
     """Crowded scenes (every detection in every box: the output arrays must grow) and sparse
     ones, target spreads across the search groups, elongated covariances."""
@@ -57,11 +79,13 @@ def test_gate_equals_brute_force_for_any_spread_and_crowding(seed, k, t, extent,
         return np.stack((a, b, c), axis=1)
 
     dcov, tcov = covs(k), covs(t)
-    d, j, d2, logdet = gate(det, dcov, tgt, tcov, gate_chi2)
+    d, j, d2, logdet = gate(Gaussians(det, dcov), Gaussians(tgt, tcov), gate_chi2)
     want = {}
     for i in range(k):
         for m in range(t):
-            s = np.array([[dcov[i, 0] + tcov[m, 0], dcov[i, 1] + tcov[m, 1]], [dcov[i, 1] + tcov[m, 1], dcov[i, 2] + tcov[m, 2]]])
+            s = np.array(
+                [[dcov[i, 0] + tcov[m, 0], dcov[i, 1] + tcov[m, 1]], [dcov[i, 1] + tcov[m, 1], dcov[i, 2] + tcov[m, 2]]]
+            )
             y = det[i] - tgt[m]
             v = y @ np.linalg.solve(s, y)
             if v <= gate_chi2 * (1 - 1e-9):
@@ -103,7 +127,7 @@ def test_assignment_matches_brute_force(seed, n_det, n_col, density):
     if det.size > 10:
         det, col = det[:10], col[:10]
     cost = rng.uniform(0, 10, det.size)
-    out, _ = assign(det, col, cost, n_det)
+    out, _ = _assign(det, col, cost, n_det)
     n, c, _ = _brute(det, col, cost, n_det)
     got = [(d, out[d]) for d in range(n_det) if out[d] >= 0]
     assert len(got) == n
@@ -117,12 +141,12 @@ def test_two_crossing_targets_are_not_swapped():
     det = np.array([0, 0, 1, 1])
     col = np.array([0, 1, 0, 1])
     cost = np.array([1.0, 4.0, 4.0, 1.0])
-    out, _ = assign(det, col, cost, 2)
+    out, _ = _assign(det, col, cost, 2)
     assert out.tolist() == [0, 1]
 
 
 def test_one_detection_wanted_by_two_columns_goes_to_the_cheaper():
-    out, _ = assign(np.array([0, 0]), np.array([3, 7]), np.array([5.0, 2.0]), 1)
+    out, _ = _assign([0, 0], [3, 7], [5.0, 2.0], 1)
     assert out.tolist() == [7]
 
 
@@ -131,16 +155,24 @@ def test_max_cardinality_before_cost():
     det = np.array([0, 0, 1])
     col = np.array([0, 1, 0])
     cost = np.array([0.1, 9.0, 5.0])
-    out, _ = assign(det, col, cost, 2)
+    out, _ = _assign(det, col, cost, 2)
     assert out.tolist() == [1, 0]
 
 
 @settings(max_examples=200, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), nr=st.integers(1, 9), nc=st.integers(1, 9), ties=st.booleans(),
-       repeats=st.booleans(), offset=st.sampled_from([0.0, -9278.50865323, -5.3, 1234.5]), holes=st.floats(0.0, 0.7))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    nr=st.integers(1, 9),
+    nc=st.integers(1, 9),
+    ties=st.booleans(),
+    repeats=st.booleans(),
+    offset=st.sampled_from([0.0, -9278.50865323, -5.3, 1234.5]),
+    holes=st.floats(0.0, 0.7),
+)
 def test_the_compiled_solver_gives_scipys_solution(seed, nr, nc, ties, repeats, offset, holes):
-    """Same steps as scipy's shortest augmenting path: the same solution, ties included (integer
-    ties, and identical rows of non-integer and negative costs, whose rounding decides them)."""
+    """``min_cost_assignment``'s kernel takes the same steps as scipy's shortest augmenting path
+    (its reference): the same solution, ties included (integer ties, and identical rows of
+    non-integer and negative costs, whose rounding decides them)."""
     rng = np.random.default_rng(seed)
     m = rng.uniform(0, 10, (nr, nc))
     if ties:
@@ -150,7 +182,7 @@ def test_the_compiled_solver_gives_scipys_solution(seed, nr, nc, ties, repeats, 
     m = m + offset
     m[rng.random((nr, nc)) < holes] = INFEASIBLE
     a, b = linear_sum_assignment(m)
-    c, d = kernels.lsap(m)
+    c, d = min_cost_assignment.compiled()(m)
     assert a.tolist() == c.tolist() and b.tolist() == d.tolist()
 
 
@@ -169,12 +201,18 @@ def _rounds_by_scipy(cost, free):
 
 
 @settings(max_examples=200, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), nr=st.integers(1, 12), nc=st.integers(1, 6), ties=st.booleans(),
-       repeats=st.booleans(), frac_free=st.floats(0.0, 1.0))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    nr=st.integers(1, 12),
+    nc=st.integers(1, 6),
+    ties=st.booleans(),
+    repeats=st.booleans(),
+    frac_free=st.floats(0.0, 1.0),
+)
 def test_the_compiled_rounds_are_scipys_rounds(seed, nr, nc, ties, repeats, frac_free):
-    """``assign_rounds``: more rows than columns take several rounds; ties and identical rows
-    decided as scipy decides them; a cost that is not finite in a free row refuses the lot (its
-    caller then asks scipy), and one in a row that is not free is never read."""
+    """``assign_rounds`` (both forms): more rows than columns take several rounds; ties and
+    identical rows decided as scipy decides them; a cost that is not finite in a free row refuses
+    the lot (its caller then asks scipy), and one in a row that is not free is never read."""
     rng = np.random.default_rng(seed)
     m = rng.uniform(0, 10, (nr, nc)) * 10.0 ** rng.integers(0, 5)
     if ties:
@@ -185,12 +223,14 @@ def test_the_compiled_rounds_are_scipys_rounds(seed, nr, nc, ties, repeats, frac
     blocked = np.setdiff1d(np.arange(nr), free)
     if blocked.size:
         m[blocked[0], rng.integers(0, nc)] = rng.choice([np.nan, np.inf])
-    ok, got = kernels.assign_rounds(m, free)
-    assert ok and got.tolist() == _rounds_by_scipy(m, free).tolist()
+    for rounds in (assign_rounds.reference, assign_rounds.compiled()):
+        ok, got = rounds(m, free)
+        assert ok and got.tolist() == _rounds_by_scipy(m, free).tolist()
     if free.size:
         m[free[-1], rng.integers(0, nc)] = rng.choice([np.nan, np.inf, -np.inf])
-        ok, got = kernels.assign_rounds(m, free)
-        assert not ok and (got == -1).all()
+        for rounds in (assign_rounds.reference, assign_rounds.compiled()):
+            ok, got = rounds(m, free)
+            assert not ok and (got == -1).all()
 
 
 def test_a_problem_too_large_for_one_matrix_is_solved_cluster_by_cluster():
@@ -207,8 +247,8 @@ def test_a_problem_too_large_for_one_matrix_is_solved_cluster_by_cluster():
     det, col = np.array(det), np.array(col)
     cost = rng.uniform(0, 10, det.size)
     assert (k0 * c0) > DENSE_LIMIT
-    out, stats = assign(det, col, cost, k0)
-    assert stats["clusters"] == 40
+    out, stats = _assign(det, col, cost, k0)
+    assert stats.clusters == 40
     m = np.full((k0, c0), INFEASIBLE)
     m[det, col] = cost
     a, b = linear_sum_assignment(m)

@@ -4,21 +4,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator import classify, kernels
+from estimator import classify
 from estimator.tracker import EO_CODE, GR_CODE, RF_CODE
+from estimator.types import SENSOR_CODES, Detections, Updates, new_tracks
 from sim_vehicles.scans import KIND_CODES
 
 RADAR = KIND_CODES["drone_radar"]
 
 
 def _run(track, kind, payload, m, p=0.7):
-    onboard, gcs, rf_now = np.zeros(m, bool), np.zeros(m, bool), np.zeros(m, bool)
-    logp = classify.prior(m)
+    cols = new_tracks(np.arange(m), 0.0, classify.prior(m))
     # each report is a detection of its own (``det`` indexes ``kind`` and ``payload``), in reverse order
     det = np.arange(len(track))[::-1].copy()
-    kernels.classify(np.array(track), det, np.array(kind)[det], np.array(payload)[det], onboard, gcs, rf_now, logp,
-                     EO_CODE, RF_CODE, GR_CODE, *classify.log_likelihoods(p))
-    return onboard, gcs, rf_now, logp
+    k = len(track)
+    dets = Detections(
+        np.zeros((k, 2)),
+        np.zeros((k, 2)),
+        np.zeros(k, dtype=np.int64),
+        np.array(kind, dtype=np.int64)[det],
+        np.array(payload, dtype=np.int64)[det],
+        np.arange(k),
+    )
+    given = Updates(det, np.array(track, dtype=np.int64))
+    classify.update(given, dets, cols, SENSOR_CODES, classify.log_likelihoods(p))
+    return cols["onboard"], cols["gcs"], cols["rf_now"], cols["logp"]
 
 
 def test_agreeing_reports_accumulate_and_are_normalised():
@@ -29,7 +38,7 @@ def test_agreeing_reports_accumulate_and_are_normalised():
     np.testing.assert_allclose(np.exp(logp[0]), want / want.sum(), rtol=1e-12)
     np.testing.assert_allclose(np.exp(logp[1]), [q, p, q, q] / np.sum([q, p, q, q]), rtol=1e-12)
     np.testing.assert_allclose(np.exp(logp[2]), 0.25, rtol=1e-12)  # no report: still uniform
-    payload, _ = classify.payload_decision(logp, 0.9)
+    payload = classify.payload_of(np.exp(logp), 0.9)
     assert payload.tolist() == [2, -1, -1]  # one report of 0.7 is not confident
 
 

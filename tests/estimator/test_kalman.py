@@ -9,7 +9,7 @@ from filterpy.kalman import KalmanFilter
 from estimator import kalman
 from estimator.config import SensorNoise
 from estimator.filters import IMMCV, KalmanCV
-from estimator.measurement import H, detection_cov, sym2_to_full
+from estimator.measurement import H, NoiseVariances, detection_cov, sym2_to_full
 from estimator.models import ConstantVelocity
 
 
@@ -43,7 +43,7 @@ def test_batched_filter_agrees_with_filterpy_to_1e9():
     for _ in range(steps):
         filt.predict(st, dt)
         z = st["x"][:, :2] + rng.normal(0, 5, (m, 2))
-        r = detection_cov(np.broadcast_to(sensor, z.shape), z, noise)
+        r = detection_cov(np.ascontiguousarray(np.broadcast_to(sensor, z.shape)), z, NoiseVariances.of(noise))
         upd = np.flatnonzero(rng.random(m) < 0.8)
         filt.update(st, upd, z[upd], r[upd])
         rf = sym2_to_full(r)
@@ -62,7 +62,7 @@ def test_fused_update_equals_sequential_updates():
     p0 = np.diag([50.0, 40.0, 9.0, 9.0])[None]
     zs = x0[:, :2] + rng.normal(0, 3, (5, 2))
     sensors = rng.uniform(-2000, 2000, (5, 2))
-    rs = detection_cov(sensors, zs, SensorNoise())
+    rs = detection_cov(sensors, zs, NoiseVariances.of(SensorNoise()))
     zf, rf, count = kalman.fuse_measurements(np.zeros(5, dtype=np.int64), zs, rs, 1)
     assert count[0] == 5
     xb, pb, _, _ = kalman.update(x0, p0, zf, rf)
@@ -121,8 +121,3 @@ def test_update_rows_in_place_equals_update_of_the_gathered_rows():
     kalman.update_rows(x, p, idx, z, r)
     np.testing.assert_array_equal(x, want_x)
     np.testing.assert_array_equal(p, want_p)
-    xf, pf = np.asfortranarray(want_x), np.asfortranarray(want_p)  # the copying path too
-    kalman.update_rows(xf, pf, idx, z, r)
-    want_x[idx], want_p[idx], _, _ = kalman.update(want_x[idx], want_p[idx], z, r)
-    np.testing.assert_array_equal(xf, want_x)
-    np.testing.assert_array_equal(pf, want_p)

@@ -10,11 +10,11 @@ from hypothesis import strategies as st
 
 from estimator import kalman
 from estimator.config import SensorNoise
-from estimator.measurement import detection_cov, sym2_to_full
+from estimator.measurement import NoiseVariances, detection_cov, sym2_to_full
 from sim_vehicles.params import WorldParams
 from sim_vehicles.sensors import noise as paper_noise
 
-NOISE = SensorNoise(d_de_m=10.0, d_ae_rad=math.pi / 180.0, min_var_m2=0.0)
+NOISE = NoiseVariances.of(SensorNoise(d_de_m=10.0, d_ae_rad=math.pi / 180.0, min_var_m2=0.0))
 
 
 def test_covariance_along_x_by_hand():
@@ -39,7 +39,7 @@ def test_covariance_matches_the_simulated_noise():
     dist = np.linalg.norm(dp, axis=1)
     err = paper_noise(dp, dist, rng.random((n, 2)), params)
     emp = np.cov(err.T)
-    r = sym2_to_full(detection_cov(np.zeros((1, 2)), dp[:1], SensorNoise.from_params(params)))[0]
+    r = sym2_to_full(detection_cov(np.zeros((1, 2)), dp[:1], NoiseVariances.of(SensorNoise.from_params(params))))[0]
     np.testing.assert_allclose(emp, r, rtol=0.02, atol=0.02)
 
 
@@ -49,7 +49,7 @@ coords = st.floats(-5000.0, 5000.0, allow_nan=False)
 @settings(max_examples=200, deadline=None)
 @given(sx=coords, sy=coords, tx=coords, ty=coords)
 def test_detection_covariance_is_symmetric_positive_definite(sx, sy, tx, ty):
-    r = sym2_to_full(detection_cov(np.array([[sx, sy]]), np.array([[tx, ty]]), SensorNoise()))[0]
+    r = sym2_to_full(detection_cov(np.array([[sx, sy]]), np.array([[tx, ty]]), NoiseVariances.of(SensorNoise())))[0]
     assert np.all(np.isfinite(r))
     assert np.linalg.eigvalsh(r).min() > 0.0
 
@@ -68,7 +68,7 @@ def test_update_keeps_covariance_symmetric_psd_and_never_grows(seed, pos_var, ve
     x = rng.normal(size=(1, 4)) * 100
     ang = rng.uniform(-math.pi, math.pi)
     z = x[:, :2] + rng.normal(size=(1, 2))
-    r = detection_cov(z - dist * np.array([[math.cos(ang), math.sin(ang)]]), z, SensorNoise())
+    r = detection_cov(z - dist * np.array([[math.cos(ang), math.sin(ang)]]), z, NoiseVariances.of(SensorNoise()))
     x2, p2, _, _ = kalman.update(x, p[None], z, r)
     p2 = p2[0]
     np.testing.assert_allclose(p2, p2.T, atol=1e-9 * max(1.0, np.abs(p2).max()))

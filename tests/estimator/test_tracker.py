@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from estimator.config import TrackerConfig
 from estimator.tracker import Tracker
@@ -15,8 +17,14 @@ GR = np.array([0.0, 0.0])
 def scan(t, pos, kind="ground_radar", sensor=GR, payload=None, sid=None):
     pos = np.asarray(pos, dtype=float).reshape(-1, 2)
     pl = np.full(pos.shape[0], -1) if payload is None else np.asarray(payload)
-    return Scan(t_s=t, sensor_id=sid or f"{kind}-x", sensor_kind=kind, sensor_pos_m=np.asarray(sensor, dtype=float),
-                pos_m=pos, payload=pl)
+    return Scan(
+        t_s=t,
+        sensor_id=sid or f"{kind}-x",
+        sensor_kind=kind,
+        sensor_pos_m=np.asarray(sensor, dtype=float),
+        pos_m=pos,
+        payload=pl,
+    )
 
 
 def straight(t, start=(1000.0, 500.0), vel=(-4.0, 3.0)):
@@ -37,7 +45,6 @@ def test_one_target_is_confirmed_on_the_second_hit_and_keeps_its_id():
     np.testing.assert_allclose(tracks.pos_m[0], straight(29.0), atol=3.0)
     np.testing.assert_allclose(tracks.vel_m_s[0], [-4.0, 3.0], atol=0.5)
     assert tracks.cov.shape == (1, 4, 4) and tracks.pos_cov_m2.shape == (1, 2, 2)
-
 
 
 @pytest.mark.parametrize("merge_chi2", [4.0, 0.0])
@@ -64,14 +71,17 @@ def test_a_duplicate_track_is_merged_into_the_better_one_and_counted(merge_chi2)
         assert list(tracks.ids) == [1, 2, 3]
         assert tr.stats.merges == 0 and tr.stats.deletions == deleted
 
+
 def test_several_sensors_in_one_tick_make_one_track():
     tr = Tracker(TrackerConfig(), None)
     for k in range(5):
         t = float(k)
         p = straight(t)
-        scans = [scan(t, p + [1.0, 0.0], "rf", sensor=(0, 0), sid="rf-1"),
-                 scan(t, p - [0.0, 1.5], "rf", sensor=(2000, 0), sid="rf-2"),
-                 scan(t, p + [0.5, 0.5], "drone_radar", sensor=p + [100, 0], sid="dr-1")]
+        scans = [
+            scan(t, p + [1.0, 0.0], "rf", sensor=(0, 0), sid="rf-1"),
+            scan(t, p - [0.0, 1.5], "rf", sensor=(2000, 0), sid="rf-2"),
+            scan(t, p + [0.5, 0.5], "drone_radar", sensor=p + [100, 0], sid="dr-1"),
+        ]
         tracks = tr.step(t, scans, np.zeros((0, 2)))
         assert len(tracks) == 1
     assert tracks.gcs_controlled[0]
@@ -83,9 +93,16 @@ def test_fusion_modes_agree_when_nothing_is_ambiguous():
     for k in range(15):
         t = float(k)
         a, b = straight(t), straight(t, start=(-800.0, 900.0), vel=(5.0, -1.0))
-        batches.append((t, [scan(t, [a + rng.uniform(-2, 2, 2), b + rng.uniform(-2, 2, 2)], sid="gr-1"),
-                            scan(t, [b + rng.uniform(-2, 2, 2)], "drone_radar", sensor=b + [50, 0], sid="dr-1"),
-                            scan(t, [a + rng.uniform(-2, 2, 2)], "rf", sensor=(300, 300), sid="rf-1")]))
+        batches.append(
+            (
+                t,
+                [
+                    scan(t, [a + rng.uniform(-2, 2, 2), b + rng.uniform(-2, 2, 2)], sid="gr-1"),
+                    scan(t, [b + rng.uniform(-2, 2, 2)], "drone_radar", sensor=b + [50, 0], sid="dr-1"),
+                    scan(t, [a + rng.uniform(-2, 2, 2)], "rf", sensor=(300, 300), sid="rf-1"),
+                ],
+            )
+        )
     out = {}
     for mode in ("batch", "sequential"):
         # the weak-update rescue looks at a scan's detections as a whole, so it is off here
@@ -120,8 +137,9 @@ def test_an_enemy_next_to_an_ally_is_still_tracked():
         enemy = straight(t)
         ally = enemy + [12.0, 0.0]  # escorting at 12 m
         sensor = enemy + [150.0, 150.0]
-        tracks = tr.step(t, [scan(t, np.vstack((enemy + [0.5, 0.2], ally + [-0.3, 0.4])), "drone_radar", sensor=sensor)],
-                         ally[None])
+        tracks = tr.step(
+            t, [scan(t, np.vstack((enemy + [0.5, 0.2], ally + [-0.3, 0.4])), "drone_radar", sensor=sensor)], ally[None]
+        )
     assert len(tracks) == 1 and tracks.confirmed[0]
     np.testing.assert_allclose(tracks.pos_m[0], straight(9.0), atol=2.0)
 
@@ -184,12 +202,30 @@ def test_bad_input_never_raises_and_is_counted():
     tr = Tracker(TrackerConfig(), None)
     tr.step(0.0, [scan(0.0, [[100.0, 100.0], [np.nan, 5.0]])], None)
     assert tr.stats.bad_detections == 1
-    bad_kind = Scan(t_s=1.0, sensor_id="x", sensor_kind="sonar", sensor_pos_m=np.zeros(2), pos_m=np.ones((1, 2)),
-                    payload=np.array([-1]))
-    bad_pos = Scan(t_s=1.0, sensor_id="y", sensor_kind="eo", sensor_pos_m=np.array([np.inf, 0.0]),
-                   pos_m=np.ones((1, 2)), payload=np.array([-1]))
-    ragged = Scan(t_s=1.0, sensor_id="z", sensor_kind="eo", sensor_pos_m=np.zeros(2), pos_m=np.ones((2, 2)),
-                  payload=np.array([-1]))
+    bad_kind = Scan(
+        t_s=1.0,
+        sensor_id="x",
+        sensor_kind="sonar",
+        sensor_pos_m=np.zeros(2),
+        pos_m=np.ones((1, 2)),
+        payload=np.array([-1]),
+    )
+    bad_pos = Scan(
+        t_s=1.0,
+        sensor_id="y",
+        sensor_kind="eo",
+        sensor_pos_m=np.array([np.inf, 0.0]),
+        pos_m=np.ones((1, 2)),
+        payload=np.array([-1]),
+    )
+    ragged = Scan(
+        t_s=1.0,
+        sensor_id="z",
+        sensor_kind="eo",
+        sensor_pos_m=np.zeros(2),
+        pos_m=np.ones((2, 2)),
+        payload=np.array([-1]),
+    )
     tracks = tr.step(1.0, [bad_kind, bad_pos, ragged, scan(1.0, [[101.0, 100.0]])], np.array([[np.nan, 1.0]]))
     assert tr.stats.bad_scans == 3
     assert len(tracks) == 1 and tracks.confirmed[0]
@@ -225,9 +261,6 @@ def test_records_have_the_section_5_fields():
     assert rec[0]["confirmed"] is True and rec[0]["payload"] == -1
 
 
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
 _val = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e4, 1e4), st.just(1e300))
 
 
@@ -250,9 +283,16 @@ def test_step_never_raises_on_garbage(data, t, allies):
     tr.step(0.0, [scan(0.0, [[100.0, 100.0]])], None)
     scans = []
     for kind, spos, pos, payload in data:
-        scans.append(Scan(t_s=t, sensor_id="g", sensor_kind=kind, sensor_pos_m=np.array(spos, dtype=float),
-                          pos_m=np.array(pos, dtype=float).reshape(-1, 2) if pos else np.zeros((0, 2)),
-                          payload=np.array(payload, dtype=np.int64)))
+        scans.append(
+            Scan(
+                t_s=t,
+                sensor_id="g",
+                sensor_kind=kind,
+                sensor_pos_m=np.array(spos, dtype=float),
+                pos_m=np.array(pos, dtype=float).reshape(-1, 2) if pos else np.zeros((0, 2)),
+                payload=np.array(payload, dtype=np.int64),
+            )
+        )
     out = tr.step(t, scans, np.array(allies, dtype=float).reshape(-1, 2) if allies else None)
     assert np.isfinite(out.pos_m).all() and np.isfinite(out.cov).all()
     tr.step(t + 1.0 if np.isfinite(t) else 1.0, scans, None)
@@ -263,8 +303,14 @@ def test_onboard_tracks_go_unconfirmed_at_once_ground_radar_tracks_coast():
     for k in range(5):
         t = float(k)
         p = straight(t)
-        tr.step(t, [scan(t, p, "drone_radar", sensor=p + [100, 0], sid="dr-1"),
-                    scan(t, straight(t, start=(-500, 0)), "ground_radar", sid="gr-1")], None)
+        tr.step(
+            t,
+            [
+                scan(t, p, "drone_radar", sensor=p + [100, 0], sid="dr-1"),
+                scan(t, straight(t, start=(-500, 0)), "ground_radar", sid="gr-1"),
+            ],
+            None,
+        )
     ids = tr.tracks.ids.copy()
     tracks = tr.step(5.0, [], None)
     assert tracks.confirmed.all()  # one tick without detection: still confirmed
@@ -314,8 +360,10 @@ def test_a_reversing_target_keeps_its_track_when_only_coarse_detections_gate(rat
             vel = np.array([0.0, -9.0])  # flees straight back
         pos = pos + vel
         sensor = pos + [150.0, 0.0]
-        scans = [scan(float(k), pos + rng.uniform(-0.5, 0.5, 2), "drone_radar", sensor=sensor, sid="dr-1"),
-                 scan(float(k), pos + [rng.uniform(-4, 4), rng.uniform(-15, 15)], "ground_radar", sensor=gr, sid="gr-1")]
+        scans = [
+            scan(float(k), pos + rng.uniform(-0.5, 0.5, 2), "drone_radar", sensor=sensor, sid="dr-1"),
+            scan(float(k), pos + [rng.uniform(-4, 4), rng.uniform(-15, 15)], "ground_radar", sensor=gr, sid="gr-1"),
+        ]
         tracks = tr.step(float(k), scans, None)
         ids.update(tracks.ids[tracks.confirmed].tolist())
     assert len(ids) == tracks_expected, ids  # without the rule, a second track starts
@@ -327,8 +375,8 @@ def test_flat_scans_of_a_scan_list_track_exactly_like_the_list():
     """A ``ScanList`` carries its detections as flat arrays (the tracker then skips concatenating
     the scans); the tracks must be the same as from the plain list of the same scans."""
     from estimator.scenario_run import record
-    from sim_vehicles.scans import ScanList
     from sim_vehicles.params import WorldParams
+    from sim_vehicles.scans import ScanList
 
     data = record("decoy", seed=1, ticks=60, chase_fraction=0.5)
     assert isinstance(data[0].scans, ScanList) and data[0].scans.flat is not None
@@ -346,11 +394,25 @@ def test_flat_scans_of_a_scan_list_track_exactly_like_the_list():
 def test_changing_a_scan_list_drops_its_flat_arrays():
     from sim_vehicles.scans import ScanList
 
-    s = ScanList.from_spans(0.0, ["dr-1", "eo-1"], ["drone_radar", "eo"], np.zeros((2, 2)), [0, 2], [2, 3],
-                            np.arange(8.0).reshape(4, 2), np.array([-1, -1, 2, 0]))
+    s = ScanList.from_spans(
+        0.0,
+        ["dr-1", "eo-1"],
+        ["drone_radar", "eo"],
+        np.zeros((2, 2)),
+        [0, 2],
+        [2, 3],
+        np.arange(8.0).reshape(4, 2),
+        np.array([-1, -1, 2, 0]),
+    )
     assert [len(x) for x in s] == [2, 1] and s.flat[3].tolist() == [[0, 1], [2, 3], [4, 5]]
-    for change in (lambda s: s.append(s[0]), lambda s: s.pop(), lambda s: s.__setitem__(0, s[1]),
-                   lambda s: s.__delitem__(0), lambda s: s.extend([]), lambda s: s.sort(key=len)):
+    for change in (
+        lambda s: s.append(s[0]),
+        lambda s: s.pop(),
+        lambda s: s.__setitem__(0, s[1]),
+        lambda s: s.__delitem__(0),
+        lambda s: s.extend([]),
+        lambda s: s.sort(key=len),
+    ):
         t = ScanList(list(s), s.flat)
         change(t)
         assert t.flat is None
@@ -370,11 +432,13 @@ def test_malformed_flat_arrays_fall_back_to_the_scans():
     flat = ScanList(good).flat  # None: built from a list, no arrays
     assert flat is None
     codes, spos = np.array([1, 1]), np.zeros((2, 2))
-    for bad in ((codes, spos, np.array([2, 2]), np.ones((3, 2)), np.zeros(3, int)),  # lengths do not add up
-                (np.array([1, 9]), spos, np.array([2, 1]), np.ones((3, 2)), np.zeros(3, int)),  # unknown kind
-                (codes, np.full((2, 2), np.nan), np.array([2, 1]), np.ones((3, 2)), np.zeros(3, int)),
-                (codes, spos, np.array([2, 1]), np.ones((3, 2)), np.zeros(3)),  # float payloads
-                ("not", "arrays")):
+    for bad in (
+        (codes, spos, np.array([2, 2]), np.ones((3, 2)), np.zeros(3, int)),  # lengths do not add up
+        (np.array([1, 9]), spos, np.array([2, 1]), np.ones((3, 2)), np.zeros(3, int)),  # unknown kind
+        (codes, np.full((2, 2), np.nan), np.array([2, 1]), np.ones((3, 2)), np.zeros(3, int)),
+        (codes, spos, np.array([2, 1]), np.ones((3, 2)), np.zeros(3)),  # float payloads
+        ("not", "arrays"),
+    ):
         tr = Tracker()
         tracks = tr.step(0.0, ScanList(good, bad), None)
         assert tr.stats.bad_detections == 1 and len(tracks) == len(want.tracks)
@@ -382,12 +446,13 @@ def test_malformed_flat_arrays_fall_back_to_the_scans():
 
 
 @pytest.mark.parametrize("scenario,seed,ticks", [("decoy", 1, 60), ("default", 2, 60), ("overloaded", 3, 15)])
-def test_the_compiled_first_pass_tracks_as_its_steps(scenario, seed, ticks, monkeypatch):
-    """``kernels.first_pass`` (the first pass in one call) leaves every track, counter and
-    detection label that its steps (``Tracker._first_pass_steps``: gate, assign, ...) leave."""
-    from estimator import kernels
-    from sim_vehicles.inproc import InprocLink
+def test_the_compiled_first_pass_tracks_as_the_readable_one(scenario, seed, ticks, monkeypatch):
+    """``passes.first_pass``'s kernel (the first pass in one call) leaves every track, counter and
+    detection label that its readable form (``gate``, ``assign``, ... step by step) leaves."""
+    from estimator import tracker as tracker_module
+    from estimator.passes import first_pass
     from policies.rollout import make_tracker
+    from sim_vehicles.inproc import InprocLink
     from sim_vehicles.world import AllyActions
 
     link = InprocLink(scenario)
@@ -399,28 +464,33 @@ def test_the_compiled_first_pass_tracks_as_its_steps(scenario, seed, ticks, monk
         act.speed_ratio[:], act.move_angle_rad[:] = g.random(len(tick.allies)), g.uniform(-4, 4, len(tick.allies))
         tick = link.step(act)
         stream.append(tick)
-    real = kernels.first_pass
     results = []
-    for fused in (True, False):
-        if not fused:  # every call takes the step-by-step path
-            monkeypatch.setattr(kernels, "first_pass", lambda *a: (False,) + real(*a)[1:])
+    for form in (first_pass.compiled(), first_pass.reference):
+        monkeypatch.setattr(tracker_module, "first_pass", form)
         tr = make_tracker(link.scenario)
         out = []
         for t in stream:
             s = tr.step(t.t_s, t.scans, t.allies.pos_m[t.allies.functional])
-            out.append((s.ids.tobytes(), s.pos_m.tobytes(), s.cov.tobytes(), s.confirmed.tobytes(),
-                        tr.last_detection_track.tobytes()))
+            out.append(
+                (
+                    s.ids.tobytes(),
+                    s.pos_m.tobytes(),
+                    s.cov.tobytes(),
+                    s.confirmed.tobytes(),
+                    tr.last_detection_track.tobytes(),
+                )
+            )
         results.append((out, vars(tr.stats).copy()))
-    monkeypatch.setattr(kernels, "first_pass", real)
     assert results[0] == results[1]
 
 
 @pytest.mark.parametrize("gap_m", [12.0, 3.0, 0.5])
-def test_the_compiled_first_pass_near_an_ally_as_its_steps(gap_m, monkeypatch):
+def test_the_compiled_first_pass_near_an_ally_as_the_readable_one(gap_m, monkeypatch):
     """An enemy escorted at ``gap_m``: its detections fall inside the ally's gate while the ally
     takes its own (what ``near_ally`` keeps from births); the one-call first pass must leave
-    what its steps leave."""
-    from estimator import kernels
+    what its readable form leaves."""
+    from estimator import tracker as tracker_module
+    from estimator.passes import first_pass
 
     rng = np.random.default_rng(int(gap_m * 10))
     stream = []
@@ -430,18 +500,16 @@ def test_the_compiled_first_pass_near_an_ally_as_its_steps(gap_m, monkeypatch):
         ally = enemy + [gap_m, 0.0]
         sensor = enemy + [150.0, 150.0]
         dets = np.vstack((enemy + rng.normal(size=2) * 0.5, ally + rng.normal(size=2) * 0.5))
-        stream.append((t, [scan(t, dets, "drone_radar", sensor=sensor), scan(t, dets[:1] + 1.0, "ground_radar")],
-                       ally[None]))
-    real = kernels.first_pass
+        stream.append(
+            (t, [scan(t, dets, "drone_radar", sensor=sensor), scan(t, dets[:1] + 1.0, "ground_radar")], ally[None])
+        )
     results = []
-    for fused in (True, False):
-        if not fused:
-            monkeypatch.setattr(kernels, "first_pass", lambda *a: (False,) + real(*a)[1:])
+    for form in (first_pass.compiled(), first_pass.reference):
+        monkeypatch.setattr(tracker_module, "first_pass", form)
         tr = Tracker(TrackerConfig(), None)
         out = []
         for t, scans, allies in stream:
             s = tr.step(t, scans, allies)
             out.append((s.ids.tobytes(), s.pos_m.tobytes(), s.cov.tobytes(), tr.last_detection_track.tobytes()))
         results.append((out, vars(tr.stats).copy()))
-    monkeypatch.setattr(kernels, "first_pass", real)
     assert results[0] == results[1]
