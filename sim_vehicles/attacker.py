@@ -4,18 +4,22 @@ Enemies fly straight to the restricted area at their own speed. The attack plan 
 they launch (``direct``: all at once; ``staggered``: random launch delays) and, in the ``decoy``
 plan, gives a few enemies the decoy role: they fly to a stand-off distance from the area,
 loiter there, and flee straight away from any ally that comes within ``evade_range_m``.
+``attacker`` is the command (a kernel: ``sim_vehicles.kernels`` holds its compiled form).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from sim_vehicles.compiled import kernel
 from sim_vehicles.geometry import norm2d
 from sim_vehicles.params import WorldParams
 from sim_vehicles.scenario import EnemySpec
+from sim_vehicles.state import Allies, Enemies
 
 ROLE_THREAT, ROLE_DECOY = 0, 1
 
@@ -94,39 +98,48 @@ def spawn_enemies(rng: np.random.Generator, spec: EnemySpec, params: WorldParams
     )
 
 
-def enemy_velocity(
-    enemies: EnemyState,
-    tick: int,
-    ally_pos_m: np.ndarray,
-    ally_functional: np.ndarray,
-    spec: EnemySpec,
-    params: WorldParams,
-) -> np.ndarray:
-    """The attacker's command for every enemy this tick (m/s, zero for the grounded or dead)."""
-    p_ra = np.asarray(params.p_ra_m, dtype=float)
-    to_ra = p_ra - enemies.pos_m
+class AttackPlan(NamedTuple):
+    """What the scripted attacker's command reads of the scenario (constant during a trial)."""
+
+    p_ra_m: np.ndarray  # (2,) p_RA, the area every threat flies at
+    dt_s: float
+    standoff_m: float  # a decoy's stand-off distance from the area
+    evade_range_m: float  # a decoy flees an ally that comes this close
+
+    @classmethod
+    def of(cls, spec: EnemySpec, params: WorldParams) -> "AttackPlan":
+        return cls(p_ra_m=np.asarray(params.p_ra_m, dtype=float), dt_s=float(params.dt_s),
+                   standoff_m=float(spec.decoy.standoff_m), evade_range_m=float(spec.decoy.evade_range_m))
+
+
+@kernel("sim_vehicles.kernels:attacker")
+def attacker(enemies: Enemies, allies: Allies, tick: int, plan: AttackPlan) -> np.ndarray:
+    """The scripted attacker's command for every enemy at tick ``tick`` (E, 2) m/s: straight to the
+    restricted area at most at the enemy's speed (without overshooting it); a decoy to its
+    stand-off point on its side of the area, or, when the nearest functional ally (the first one
+    of equals) is within ``evade_range_m``, straight away from it at full speed; zero for the
+    grounded and the dead."""
+    to_ra = plan.p_ra_m - enemies.pos_m
     dist = norm2d(to_ra)
-    step = np.minimum(enemies.speed_m_s, dist / params.dt_s)
+    step = np.minimum(enemies.speed_m_s, dist / plan.dt_s)
     vel = to_ra / np.maximum(dist, 1e-9)[:, None] * step[:, None]
     decoy = enemies.role == ROLE_DECOY
     if decoy.any():
-        d = spec.decoy
         idx = np.flatnonzero(decoy)
         p = enemies.pos_m[idx]
         out = -to_ra[idx] / np.maximum(dist[idx], 1e-9)[:, None]
-        goal = p_ra + out * d.standoff_m
+        goal = plan.p_ra_m + out * plan.standoff_m
         to_goal = goal - p
         gd = norm2d(to_goal)
-        v = to_goal / np.maximum(gd, 1e-9)[:, None] * np.minimum(enemies.speed_m_s[idx], gd / params.dt_s)[:, None]
-        if ally_functional.any():
-            rel = p[:, None, :] - ally_pos_m[ally_functional][None, :, :]
+        v = to_goal / np.maximum(gd, 1e-9)[:, None] * np.minimum(enemies.speed_m_s[idx], gd / plan.dt_s)[:, None]
+        if allies.functional.any():
+            rel = p[:, None, :] - allies.pos_m[allies.functional][None, :, :]
             rd = norm2d(rel)
             j = np.argmin(rd, axis=1)
             near = rd[np.arange(idx.size), j]
-            flee = near < d.evade_range_m
+            flee = near < plan.evade_range_m
             away = rel[np.arange(idx.size), j] / np.maximum(near, 1e-9)[:, None]
             v[flee] = away[flee] * enemies.speed_m_s[idx][flee, None]
         vel[idx] = v
-    active = enemies.functional & (enemies.launch_tick <= tick)
-    vel[~active] = 0.0
+    vel[~(enemies.functional & (enemies.launch_tick <= tick))] = 0.0
     return vel

@@ -10,18 +10,28 @@ The detected position is ``o = p_TA + h(dp)`` with the paper's noise ``h``:
     dp_A = dp_perp   * d_AE * U(-0.5, 0.5)        (across it; dp_perp = (dp_y, -dp_x))
 
 so the range error has variance d_DE^2 / 12 and the cross-range error (|dp| d_AE)^2 / 12.
+
+``sense`` runs one tick of it. Its loops are kernels (``sim_vehicles.compiled``): ``sensor_state``
+(every sensor's pose and activity, every target's position and visibility, from the state),
+``count_pairs`` and ``detect_pairs`` (the pairs within range and allowed, then those in the field
+of view that pass the draw) and ``place`` (the noise h(dp) and the payloads). The readable forms
+are here; the compiled ones in ``sim_vehicles.kernels`` walk the pairs sensor by sensor, target by
+target, with the same arithmetic (detections equal bit for bit), and leave the random draws and
+the headings' cosines and sines to numpy, so that the world's random stream is the same.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
+from sim_vehicles.compiled import kernel
 from sim_vehicles.geometry import TWO_PI, wrap_angle  # noqa: F401  (re-exported)
 from sim_vehicles.params import WorldParams
+from sim_vehicles.state import Allies, Enemies, GroundRadars
 
 GROUND_RADAR, DRONE_RADAR, EO, RF = 0, 1, 2, 3
 SENSOR_KINDS = ("ground_radar", "drone_radar", "eo", "rf")
@@ -138,8 +148,9 @@ class Detections:
             }
 
 
-def noise(dp: np.ndarray, dist: np.ndarray, u: np.ndarray, params: WorldParams) -> np.ndarray:
-    """The paper's h(dp) for rows of relative positions ``dp`` with uniform draws ``u`` in [0,1)^2.
+def noise(dp: np.ndarray, dist: np.ndarray, u: np.ndarray, params: WorldParams | SensorSetup) -> np.ndarray:
+    """The paper's h(dp) for rows of relative positions ``dp`` with uniform draws ``u`` in [0,1)^2
+    (``params``: anything with ``d_de_m`` and ``d_ae_rad``).
 
     h = dp / |dp| * d_DE * (u0 - 1/2) + (dp_y, -dp_x) * d_AE * (u1 - 1/2)
     """
@@ -162,53 +173,150 @@ def allowed_pairs(table: SensorTable, target_rf: np.ndarray, target_owner: np.nd
     return allowed
 
 
-_KERNELS = None
+class SensorState(NamedTuple):
+    """Every sensor's pose and activity and every target's position and visibility at one tick:
+    the scene the sensors look at (targets: the allies, then the enemies)."""
+
+    sensor_pos_m: np.ndarray  # (S, 2)
+    sensor_heading_rad: np.ndarray  # (S,) centre of the field of view, wrapped
+    sensor_active: np.ndarray  # (S,) bool
+    target_pos_m: np.ndarray  # (T, 2)
+    target_visible: np.ndarray  # (T,) bool: functional allies, enemies in flight
 
 
-def kernels():
-    """``sim_vehicles.kernels``, the world's compiled loops (numba: imported on first use)."""
-    global _KERNELS
-    if _KERNELS is None:
-        # deferred: numba and the compiled kernels load on first use
-        from sim_vehicles import kernels as k
+class SensorSetup(NamedTuple):
+    """What the pair loops read of a trial's sensors and targets (constant during the trial)."""
 
-        _KERNELS = k
-    return _KERNELS
+    range2_m2: np.ndarray  # (S,) range squared
+    cos_half_fov: np.ndarray  # (S,) -1 for omnidirectional sensors
+    prob: np.ndarray  # (S,) detection probability
+    kind: np.ndarray  # (S,) int GROUND_RADAR | DRONE_RADAR | EO | RF
+    pair_allowed: np.ndarray  # (S, T) bool, ``allowed_pairs``
+    target_payload: np.ndarray  # (T,) int l^ED of the enemies, -1 for the allies
+    n_allies: int  # targets 0..n_allies-1 are the allies
+    d_de_m: float  # d_DE of h(dp)
+    d_ae_rad: float  # d_AE of h(dp)
+    r_eo_payload_m: float  # an EO sensor reads an enemy's payload within this range
+
+    @classmethod
+    def of(cls, table: SensorTable, params: WorldParams, pair_allowed: np.ndarray, target_payload: np.ndarray,
+           n_allies: int) -> "SensorSetup":
+        return cls(range2_m2=table.range2_m2, cos_half_fov=table.cos_half_fov, prob=table.prob, kind=table.kind,
+                   pair_allowed=pair_allowed, target_payload=np.asarray(target_payload, dtype=np.int64),
+                   n_allies=int(n_allies), d_de_m=float(params.d_de_m), d_ae_rad=float(params.d_ae_rad),
+                   r_eo_payload_m=float(params.r_eo_payload_m))
 
 
-def sense(
-    rng: np.random.Generator,
-    params: WorldParams,
-    table: SensorTable,
-    t_s: float,
-    sensor_pos_m: np.ndarray,
-    sensor_heading_rad: np.ndarray,
-    sensor_active: np.ndarray,
-    target_pos_m: np.ndarray,
-    target_visible: np.ndarray,
-    pair_allowed: np.ndarray,
-    target_payload: np.ndarray,
-    n_allies: int,
-) -> Detections:
-    """Run every sensor against every target once.
+class Boresight(NamedTuple):
+    """numpy's cosine and sine of every sensor's heading (the unit vector of its boresight)."""
 
-    Targets are the allies (rows ``0..n_allies-1``) followed by the enemies; ``pair_allowed`` is
-    ``allowed_pairs(...)`` of the trial.
+    cos_heading: np.ndarray  # (S,)
+    sin_heading: np.ndarray  # (S,)
+
+
+class Pairs(NamedTuple):
+    """The detected (sensor, target) pairs, sensor by sensor, target by target."""
+
+    sensor: np.ndarray  # (K,) int64 sensor row
+    target: np.ndarray  # (K,) int64 target row
+    dx_m: np.ndarray  # (K,) dp = target - sensor
+    dy_m: np.ndarray  # (K,)
+    dist_m: np.ndarray  # (K,) |dp|
+
+
+class Placed(NamedTuple):
+    """Each detection's reported position, payload and cause."""
+
+    pos_m: np.ndarray  # (K, 2) p_TA + h(dp)
+    payload: np.ndarray  # (K,) int64, NO_PAYLOAD when not identified
+    truth_kind: np.ndarray  # (K,) int64 TRUTH_ALLY | TRUTH_ENEMY
+    truth_index: np.ndarray  # (K,) int64 ally or enemy index
+
+
+@kernel("sim_vehicles.kernels:sensor_state")
+def sensor_state(radars: GroundRadars, allies: Allies, enemies: Enemies, tick: int) -> SensorState:
+    """The scene of tick ``tick``: the ground radars, then each ally's radar, EO (boresight heading
+    + EO angle) and RF at the ally's position, headings wrapped; a ground radar always active, an
+    ally's sensors when it is functional (its radar also only when on); the targets' positions and
+    which are visible (functional allies, enemies functional and launched)."""
+    n_gr, n = radars.pos_m.shape[0], allies.pos_m.shape[0]
+    heading = np.repeat(allies.heading_rad, 3)
+    heading[1::3] += allies.eo_rad
+    active = np.ones(n_gr + 3 * n, dtype=bool)
+    drone_active = np.repeat(allies.functional, 3)
+    drone_active[0::3] &= allies.radar_on
+    active[n_gr:] = drone_active
+    flying = enemies.functional & (enemies.launch_tick <= tick)
+    return SensorState(sensor_pos_m=np.concatenate((radars.pos_m, np.repeat(allies.pos_m, 3, axis=0))),
+                       sensor_heading_rad=np.concatenate((radars.heading_rad, wrap_angle(heading))),
+                       sensor_active=active, target_pos_m=np.concatenate((allies.pos_m, enemies.pos_m)),
+                       target_visible=np.concatenate((allies.functional, flying)))
+
+
+def _pairs_in_reach(scene: SensorState, setup: SensorSetup) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``dx, dy, d2, mask`` of every (sensor, target) pair: dp = target - sensor, its squared
+    length, and the pairs within range and allowed, with the sensor active and the target visible."""
+    dx = scene.target_pos_m[None, :, 0] - scene.sensor_pos_m[:, 0, None]
+    dy = scene.target_pos_m[None, :, 1] - scene.sensor_pos_m[:, 1, None]
+    d2 = dx * dx + dy * dy
+    mask = d2 <= setup.range2_m2[:, None]
+    mask &= setup.pair_allowed
+    mask &= scene.sensor_active[:, None]
+    mask &= scene.target_visible[None, :]
+    return dx, dy, d2, mask
+
+
+@kernel("sim_vehicles.kernels:count_pairs")
+def count_pairs(scene: SensorState, setup: SensorSetup) -> int:
+    """How many pairs are within range and allowed (sensor active, target visible): the number of
+    detection draws of the tick."""
+    return int(np.count_nonzero(_pairs_in_reach(scene, setup)[3]))
+
+
+@kernel("sim_vehicles.kernels:detect_pairs")
+def detect_pairs(scene: SensorState, boresight: Boresight, setup: SensorSetup, draws: np.ndarray) -> Pairs:
+    """The pairs of ``count_pairs`` (in the order of ``np.flatnonzero`` of their mask), the q-th
+    drawing ``draws[q]``, that are detected: in the field of view, i.e. the angle between dp and
+    the boresight b at most half the field of view (``dp . b >= |dp| cos(fov / 2)``;
+    omnidirectional sensors have cos = -1), and ``draws[q] < prob``."""
+    dx, dy, d2, mask = _pairs_in_reach(scene, setup)
+    idx = np.flatnonzero(mask)
+    si, ti = np.divmod(idx, mask.shape[1])
+    dpx, dpy = dx.ravel()[idx], dy.ravel()[idx]
+    dist = np.sqrt(d2.ravel()[idx])
+    keep = dpx * boresight.cos_heading[si] + dpy * boresight.sin_heading[si] >= dist * setup.cos_half_fov[si]
+    keep &= draws < setup.prob[si]
+    return Pairs(sensor=si[keep], target=ti[keep], dx_m=dpx[keep], dy_m=dpy[keep], dist_m=dist[keep])
+
+
+@kernel("sim_vehicles.kernels:place")
+def place(scene: SensorState, pairs: Pairs, setup: SensorSetup, draws: np.ndarray) -> Placed:
+    """Each detection's reported position ``p_TA + h(dp)`` with the uniform ``draws`` (K, 2), its
+    payload (an EO sensor within ``r_eo_payload_m`` of an enemy reads it) and its cause."""
+    t = pairs.target
+    dp = np.stack((pairs.dx_m, pairs.dy_m), axis=1)
+    pos = scene.target_pos_m[t] + noise(dp, np.maximum(pairs.dist_m, 1e-9), draws, setup)
+    is_enemy = t >= setup.n_allies
+    payload = np.full(t.shape[0], NO_PAYLOAD, dtype=np.int64)
+    ident = is_enemy & (setup.kind[pairs.sensor] == EO) & (pairs.dist_m <= setup.r_eo_payload_m)
+    payload[ident] = setup.target_payload[t[ident]]
+    return Placed(pos_m=pos, payload=payload, truth_kind=np.where(is_enemy, TRUTH_ENEMY, TRUTH_ALLY),
+                  truth_index=np.where(is_enemy, t - setup.n_allies, t))
+
+
+def sense(rng: np.random.Generator, params: WorldParams, table: SensorTable, setup: SensorSetup, t_s: float,
+          scene: SensorState) -> Detections:
+    """Run every sensor against every target once: the tick's detections of ``scene``.
+
+    The draws, in this order: one per pair within range and allowed, two per detection (its
+    noise), then the clutter's.
     """
-    k = kernels()
-    # the pairs in range and allowed, and the field of view: the angle between dp and the
-    # boresight is at most half the field of view, i.e. cos(angle) >= cos(half_fov)
-    # (omnidirectional sensors have cos(half_fov) = -1); then the detection draws, the noise
-    # h(dp) and the payloads: compiled passes over the pairs, the random draws from numpy
-    n_draws = k.count_pairs(sensor_pos_m, table.range2_m2, sensor_active, target_pos_m, target_visible, pair_allowed)
-    si, ti, dpx, dpy, dist = k.detect_pairs(
-        sensor_pos_m, np.cos(sensor_heading_rad), np.sin(sensor_heading_rad), table.cos_half_fov, table.range2_m2,
-        sensor_active, target_pos_m, target_visible, pair_allowed, rng.random(n_draws), table.prob)
-    u = rng.random((si.shape[0], 2))
-    pos, payload, truth_kind, truth_index = k.place(
-        si, ti, dpx, dpy, dist, u, target_pos_m, params.d_de_m, params.d_ae_rad, table.kind, EO,
-        params.r_eo_payload_m, n_allies, target_payload, NO_PAYLOAD, TRUTH_ALLY, TRUTH_ENEMY)
-
+    heading = scene.sensor_heading_rad
+    n_draws = count_pairs(scene, setup)
+    pairs = detect_pairs(scene, Boresight(np.cos(heading), np.sin(heading)), setup, rng.random(n_draws))
+    si = pairs.sensor
+    pos, payload, truth_kind, truth_index = place(scene, pairs, setup, rng.random((si.shape[0], 2)))
+    sensor_active, sensor_pos_m, sensor_heading_rad = scene.sensor_active, scene.sensor_pos_m, heading
     if params.clutter_per_scan > 0.0:
         counts = rng.poisson(params.clutter_per_scan, size=len(table)) * sensor_active
         cs = np.repeat(np.arange(len(table)), counts)

@@ -22,8 +22,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sim_vehicles.intake import CommandRows, CommandRule, CommandTargets, SetpointRows, Setpoints, apply_commands, \
+    apply_setpoints
+from sim_vehicles.intake import legacy_kernels as kernels  # noqa: F401  (the swarm's radar rates still call it)
 from sim_vehicles.protocol import codec
-from sim_vehicles.sensors import kernels
 from sim_vehicles.world import AllyActions, World
 
 FS_NONE, FS_HOLD, FS_RTL = 0, 1, 2
@@ -238,13 +240,13 @@ class AllyAutopilots:
 
     def setpoints(self, i: np.ndarray, time_boot_ms, frame, mask, vx, vy, yaw_rate) -> None:
         """``setpoint`` for rows of setpoints in arrival order, with no other message between
-        them, applied one after the other in one compiled pass (``kernels.apply_setpoints``)."""
+        them, applied one after the other in one compiled pass (``intake.apply_setpoints``)."""
         f64, i64 = np.float64, np.int64
-        out = kernels().apply_setpoints(
-            np.asarray(i, dtype=i64), np.asarray(time_boot_ms, dtype=i64), np.asarray(frame, dtype=i64),
-            np.asarray(mask, dtype=i64), np.asarray(vx, dtype=f64), np.asarray(vy, dtype=f64),
-            np.asarray(yaw_rate, dtype=f64), self.sp_stamp_ms, self.mode, codec.MODE_GUIDED, self.sp_vn, self.sp_ve,
-            self.sp_yaw_rate, self.sp_time_s, float(self.world.t_s))
+        rows = SetpointRows(np.asarray(i, dtype=i64), np.asarray(time_boot_ms, dtype=i64), np.asarray(frame, dtype=i64),
+                            np.asarray(mask, dtype=i64), np.asarray(vx, dtype=f64), np.asarray(vy, dtype=f64),
+                            np.asarray(yaw_rate, dtype=f64))
+        out = apply_setpoints(rows, Setpoints(self.sp_stamp_ms, self.mode, self.sp_vn, self.sp_ve, self.sp_yaw_rate,
+                                              self.sp_time_s), int(codec.MODE_GUIDED), float(self.world.t_s))
         if out.any():
             for k in np.flatnonzero(out == 1).tolist():
                 self.counters.bump("unsupported setpoint", f"frame {frame[k]} mask {int(mask[k]):#x}")
@@ -253,11 +255,11 @@ class AllyAutopilots:
 
     def ally_commands(self, i: np.ndarray, tick, eo_rate, flags) -> None:
         """``ally_command`` for rows in arrival order, applied one after the other in one compiled
-        pass (``kernels.apply_commands``)."""
-        out = kernels().apply_commands(
-            np.asarray(i, dtype=np.int64), np.asarray(tick, dtype=np.int64), np.asarray(eo_rate, dtype=np.float64),
-            np.asarray(flags, dtype=np.int64), self.cmd_tick, self.eo_rate, self.radar_on, self.fire, codec.E_RADAR_ON,
-            _FIRE_BITS, -np.inf, np.inf)
+        pass (``intake.apply_commands``)."""
+        rows = CommandRows(np.asarray(i, dtype=np.int64), np.asarray(tick, dtype=np.int64),
+                           np.asarray(eo_rate, dtype=np.float64), np.asarray(flags, dtype=np.int64))
+        out = apply_commands(rows, CommandTargets(self.cmd_tick, self.eo_rate, self.radar_on, self.fire),
+                             CommandRule(int(codec.E_RADAR_ON), int(_FIRE_BITS), -np.inf, np.inf))
         for k in np.flatnonzero(out).tolist():
             self.counters.bump("NaN command", f"vehicle {i[k] + 1}")
 

@@ -5,6 +5,11 @@ same scenario and seed give the same trial bit for bit. ``step`` applies the all
 ``u_t`` to the state ``x_t`` and returns the reward ``r(x_t, u_t)``; the state becomes ``x_{t+1}``
 and the sensors observe it. See ``docs/model.md`` for the equations and the choices made where
 the paper is silent.
+
+The tick's loops are kernels (``sim_vehicles.compiled``): their readable forms, with the model's
+equations, are in ``motion`` (the actions' domain, the drones' motion), ``reward`` (r(x_t, u_t),
+the effectors), ``sensors`` (the scene, the detections), ``attacker`` (the enemies' command) and
+``onepass`` (the tick in two passes); ``CUAS_KERNELS=0`` runs them instead of the compiled ones.
 """
 
 from __future__ import annotations
@@ -14,11 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_vehicles.attacker import ROLE_DECOY, EnemyState, spawn_enemies
-from sim_vehicles.params import WorldParams
-from sim_vehicles.scenario import Scenario
+from sim_vehicles.attacker import AttackPlan, EnemyState, attacker, spawn_enemies
 from sim_vehicles.geometry import norm2d, wrap_angle
-from sim_vehicles.sensors import Detections, SensorTable, allowed_pairs, kernels, sense
+from sim_vehicles.motion import move_allies, move_enemies, sanitize
+from sim_vehicles.onepass import step_actions, step_motion
+from sim_vehicles.params import WorldParams
+from sim_vehicles.reward import reward, track_distances
+from sim_vehicles.scenario import Scenario
+from sim_vehicles.sensors import Detections, SensorSetup, SensorState, SensorTable, allowed_pairs, sense, sensor_state
+from sim_vehicles.state import Actions, Allies, Enemies, GroundRadars, ModelParams, TickInputs
 
 OUTCOMES = ("success", "defeat", "timeout")
 
@@ -55,18 +64,19 @@ class AllyActions:
 
     def sanitized(self) -> "AllyActions":
         """A copy with every value in its domain: clipped, angles wrapped, NaN read as 0 / off
-        (one compiled pass, ``kernels.sanitize``)."""
+        (``motion.sanitize``)."""
         cols = [np.asarray(x) for x in (self.speed_ratio, self.move_angle_rad, self.heading_rate, self.eo_rate,
                                         self.radar_on, self.emp, self.jam, self.spoof, self.hack)]
         n = cols[0].shape
         if len(n) != 1 or len({c.shape for c in cols}) != 1:
             raise ValueError(f"AllyActions: the per-ally arrays differ in shape ({', '.join(str(c.shape) for c in cols)})")
         gr = np.asarray(self.gr_rate, dtype=float).reshape(-1)
-        sr, ma, hr, eo, flags, gr = kernels().sanitize(*cols, gr)
-        return AllyActions(
-            speed_ratio=sr, move_angle_rad=ma, heading_rate=hr, eo_rate=eo,
-            radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr,
-        )
+        return AllyActions(*sanitize(Actions(*cols, gr)))
+
+    def arrays(self) -> Actions:
+        """The same arrays as the kernels take them."""
+        return Actions(self.speed_ratio, self.move_angle_rad, self.heading_rate, self.eo_rate, self.radar_on, self.emp,
+                       self.jam, self.spoof, self.hack, self.gr_rate)
 
 
 @dataclass
@@ -188,14 +198,23 @@ class World:
         n, ne = self.n_allies, self.n_enemies
         self.sensors = SensorTable.build(p, n)
         self._gr_pos = np.asarray(p.p_gr_m, dtype=float).reshape(-1, 2)
-        self._p_ra = np.asarray(p.p_ra_m, dtype=float)
         self._egcs_pos = np.nan_to_num(self.enemies.gcs_pos_m)
         rf = np.concatenate((np.zeros(n, dtype=bool), self.enemies.gcs_controlled))
         owner = np.concatenate((np.arange(n), np.full(ne, -2)))
         self._pair_allowed = allowed_pairs(self.sensors, rf, owner)
         self._target_payload = np.concatenate((np.full(n, -1), self.enemies.payload))
+        self._sensing = SensorSetup.of(self.sensors, p, self._pair_allowed, self._target_payload, n)
+        self._model_params = ModelParams.of(p)
+        self._plan = AttackPlan.of(self.scenario.enemies, p)
         self._update_control()
         self.detections = self._sense()
+
+    def _views(self) -> tuple[Allies, Enemies]:
+        """The truth state x_t as the kernels take it (the state's own arrays, not copies)."""
+        a, e = self.allies, self.enemies
+        return (Allies(a.pos_m, a.heading_rad, a.eo_rad, a.functional, a.gcs_pos_m, a.radar_on, a.emp_used),
+                Enemies(e.pos_m, e.payload, e.gcs_controlled, self._egcs_pos, e.functional, e.speed_m_s, e.launch_tick,
+                        e.role, e.spoof_immune))
 
     # -- dynamics -------------------------------------------------------------------------
 
@@ -205,15 +224,14 @@ class World:
         a.gcs_controlled = d <= self.params.r_gc_m
 
     def attacker_command(self) -> np.ndarray:
-        """The scripted attacker's velocity command for every enemy at this tick, (E, 2) m/s.
+        """The scripted attacker's velocity command for every enemy at this tick, (E, 2) m/s
+        (``attacker.attacker``).
 
         The red link carries exactly this to the enemy vehicles; ``step`` uses it when it is not
         given an ``enemy_vel_m_s`` of its own.
         """
-        a, e, spec = self.allies, self.enemies, self.scenario.enemies
-        return kernels().attacker(e.pos_m, e.speed_m_s, e.role, e.functional, e.launch_tick, self.tick, a.pos_m,
-                                  a.functional, self._p_ra, self.params.dt_s, ROLE_DECOY, spec.decoy.standoff_m,
-                                  spec.decoy.evade_range_m)
+        allies, enemies = self._views()
+        return attacker(enemies, allies, self.tick, self._plan)
 
     def _recall(self, act: AllyActions) -> None:
         """An ally out of its GCS's range is not controlled (g = 0): it flies back toward the GCS
@@ -266,110 +284,107 @@ class World:
         if not self.alive:  # absorbing state: nothing moves, nothing is earned
             empty = np.zeros(0, dtype=np.int64)
             return StepResult(0.0, np.zeros(n), empty, empty, empty, True, False, self.outcome)
-        p = self.params
-        a, e = self.allies, self.enemies
-        if type(actions) is AllyActions and a.gcs_controlled.all():
-            cols = (actions.speed_ratio, actions.move_angle_rad, actions.heading_rate, actions.eo_rate, actions.radar_on,
-                    actions.emp, actions.jam, actions.spoof, actions.hack, actions.gr_rate)
-            shape, gr_shape = (n,), (self.n_gr,)
-            if all(type(c) is np.ndarray and c.shape == shape for c in cols[:-1]) and type(cols[-1]) is np.ndarray \
-                    and cols[-1].shape == gr_shape:
-                return self._step_one_pass(cols, enemy_vel_m_s)
+        one_pass = self._one_pass_actions(actions)
+        if one_pass is not None:
+            return self._step_one_pass(one_pass, enemy_vel_m_s)
+        p, a, e = self.params, self.allies, self.enemies
         act = actions.sanitized()
         enemy_cmd = self.attacker_command() if enemy_vel_m_s is None else enemy_vel_m_s
         self._recall(act)
         f_a = a.functional
         act.emp &= f_a  # a dead ally fires nothing (and, below, does not move)
         destroyed = self._emp_destroyed(act.emp)
-        k = kernels()
+        allies, enemies = self._views()
+        u = act.arrays()
+        # the attacker's command computed on x_t (within each enemy's speed already), or the red
+        # link's, held to what each enemy can do
+        own = enemy_vel_m_s is None
+        vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(ne, 2)
+        inputs = TickInputs(
+            tanh_track=np.tanh(track_distances(a.pos_m, e.pos_m, p.tanh_scale_m)),
+            tanh_control=np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio)),
+            cos_move=np.cos(act.move_angle_rad), sin_move=np.sin(act.move_angle_rad), destroyed=destroyed,
+            enemy_vel_m_s=vel, enemy_limited=not own, tick=self.tick)
 
-        # reward r(x_t, u_t) and neutralization f^ED_{t+1} (compiled; the tanh stays numpy's)
-        tanh_d = np.tanh(k.track_distances(a.pos_m, e.pos_m, p.tanh_scale_m))
-        tanh_u = np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio))
-        ally_rewards, hit, out_of_link = k.reward(
-            a.pos_m, e.pos_m, f_a, e.functional, e.payload, act.emp, act.jam, act.hack, act.spoof, e.spoof_immune,
-            e.gcs_controlled, tanh_d, tanh_u, p.r_n_m, self._egcs_pos, p.r_egcs_m)
-        e.functional = e.functional & ~hit & ~out_of_link
+        # reward r(x_t, u_t) and neutralization f^ED_{t+1}
+        r = reward(allies, enemies, u, inputs, self._model_params)
+        e.functional = e.functional & ~r.hit & ~r.out_of_link
         a.emp_used = a.emp_used | act.emp
         a.functional = f_a.copy()
         a.functional[destroyed] = False
 
-        # motion of the allies (only functional ones move) and of the ground radars
-        a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.gcs_controlled = k.move_allies(
-            a.pos_m, a.heading_rad, a.eo_rad, f_a, act.speed_ratio, np.cos(act.move_angle_rad), np.sin(act.move_angle_rad),
-            act.heading_rate, act.eo_rate,
-            p.v_sr_max_m_s, p.v_as_max_rad_s, p.v_eo_max_rad_s, p.eo_max_rad, p.dt_s, a.gcs_pos_m, p.r_gc_m)
+        # motion of the allies (only functional ones move), of the ground radars and of the enemies
+        a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.gcs_controlled = move_allies(allies, u, inputs,
+                                                                                   self._model_params)
         a.radar_on = act.radar_on.copy()
         self.gr_heading_rad = wrap_angle(self.gr_heading_rad + p.v_gr_max_rad_s * act.gr_rate * p.dt_s)
-
-        # motion of the enemies: the attacker's command computed on x_t (within each enemy's
-        # speed already), or the red link's, held to what each enemy can do
-        own = enemy_vel_m_s is None
-        vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(ne, 2)
-        e.pos_m, in_ra = k.move_enemies(e.pos_m, vel, not own, e.speed_m_s, e.functional, e.launch_tick, self.tick,
-                                        p.dt_s, self._p_ra, p.r_ra_m)
-        e.vel_m_s = vel
+        flown = move_enemies(enemies._replace(functional=e.functional), inputs, self._model_params)
+        e.pos_m, e.vel_m_s = flown.pos_m, vel
         self.tick += 1
 
         # termination on x_{t+1}
-        terminated, truncated = self._end_tick(in_ra)
+        terminated, truncated = self._end_tick(flown.in_area)
         return StepResult(
-            reward=float(ally_rewards.sum()),
-            ally_rewards=ally_rewards,
-            neutralized=np.flatnonzero(hit),
-            lost_link=np.flatnonzero(out_of_link),
+            reward=float(r.ally_rewards.sum()),
+            ally_rewards=r.ally_rewards,
+            neutralized=np.flatnonzero(r.hit),
+            lost_link=np.flatnonzero(r.out_of_link),
             emp_destroyed=destroyed,
             terminated=terminated,
             truncated=truncated,
             outcome=self.outcome,
         )
 
-    def _step_one_pass(self, cols: tuple, enemy_vel_m_s: np.ndarray | None) -> StepResult:
-        """``step`` when every ally is within its GCS's range (nothing to recall) and the actions
-        are arrays of the right lengths: the same operations in two compiled passes
-        (``kernels.step_actions``, ``kernels.step_motion``) around numpy's tanh, cosine and sine
-        and the EMP's draw (the same state and result bit for bit:
+    def _one_pass_actions(self, actions: AllyActions) -> Actions | None:
+        """``actions`` as ``_step_one_pass`` takes them, or None when the general step must run:
+        some ally is out of its GCS's range (it is recalled), or the actions are not arrays of the
+        right lengths."""
+        if type(actions) is AllyActions and self.allies.gcs_controlled.all():
+            cols = actions.arrays()
+            shape = (self.n_allies,)
+            if all(type(c) is np.ndarray and c.shape == shape for c in cols[:-1]) and type(cols[-1]) is np.ndarray \
+                    and cols[-1].shape == (self.n_gr,):
+                return cols
+        return None
+
+    def _step_one_pass(self, actions: Actions, enemy_vel_m_s: np.ndarray | None) -> StepResult:
+        """``step`` when every ally is within its GCS's range (nothing to recall): the same
+        operations in two kernels (``onepass.step_actions``, ``onepass.step_motion``) around
+        numpy's tanh, cosine and sine and the EMP's draw (the same state and result bit for bit:
         ``tests/sim_vehicles/test_world_kernels.py``)."""
-        p, a, e, k = self.params, self.allies, self.enemies, kernels()
-        enemy_cmd = self.attacker_command() if enemy_vel_m_s is None else enemy_vel_m_s
-        f_a = a.functional
-        sr, ma, hr, eo, flags, gr, d, u = k.step_actions(*cols, f_a, a.pos_m, e.pos_m, p.tanh_scale_m)
-        destroyed = self._emp_destroyed(flags[1])
+        a, e, params = self.allies, self.enemies, self._model_params
+        allies, enemies = self._views()
         own = enemy_vel_m_s is None
+        enemy_cmd = attacker(enemies, allies, self.tick, self._plan) if own else enemy_vel_m_s
+        terms = step_actions(actions, allies, enemies, params)
+        act = terms.actions
+        destroyed = self._emp_destroyed(act.emp)
         vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(self.n_enemies, 2)
-        (ally_rewards, hit, out_of_link, e.functional, a.emp_used, a.functional, a.pos_m, a.vel_m_s, a.heading_rad,
-         a.eo_rad, a.gcs_controlled, self.gr_heading_rad, e.pos_m, in_ra, any_enemy, sensor_pos, sensor_heading, active,
-         target_pos, visible) = k.step_motion(
-            a.pos_m, e.pos_m, f_a, e.functional, e.payload, flags, e.spoof_immune, e.gcs_controlled, np.tanh(d),
-            np.tanh(u), p.r_n_m, self._egcs_pos, p.r_egcs_m, a.emp_used, destroyed, a.heading_rad, a.eo_rad, sr,
-            np.cos(ma), np.sin(ma), hr, eo, p.v_sr_max_m_s, p.v_as_max_rad_s, p.v_eo_max_rad_s, p.eo_max_rad, p.dt_s,
-            a.gcs_pos_m, p.r_gc_m, self._gr_pos, self.gr_heading_rad, p.v_gr_max_rad_s, gr, vel, not own, e.speed_m_s,
-            e.launch_tick, self.tick, self._p_ra, p.r_ra_m)
-        a.radar_on = flags[0].copy()
-        e.vel_m_s = vel
+        inputs = TickInputs(np.tanh(terms.track_arg), np.tanh(terms.control_arg), np.cos(act.move_angle_rad),
+                            np.sin(act.move_angle_rad), destroyed, vel, not own, self.tick)
+        out = step_motion(allies, enemies, GroundRadars(self._gr_pos, self.gr_heading_rad), act, inputs, params)
+        e.functional, e.pos_m, e.vel_m_s = out.enemy_functional, out.enemy_pos_m, vel
+        a.functional, a.emp_used, a.radar_on = out.ally_functional, out.emp_used, act.radar_on.copy()
+        a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad = out.ally_pos_m, out.ally_vel_m_s, out.heading_rad, out.eo_rad
+        a.gcs_controlled, self.gr_heading_rad = out.gcs_controlled, out.gr_heading_rad
         self.tick += 1
-        terminated, truncated = self._termination(in_ra, any_enemy)
-        self.detections = self._sense_of(sensor_pos, sensor_heading, active, target_pos, visible)
+        terminated, truncated = self._termination(out.in_area, out.any_enemy)
+        self.detections = self._sense_of(out.scene)
         return StepResult(
-            reward=float(ally_rewards.sum()), ally_rewards=ally_rewards, neutralized=np.flatnonzero(hit),
-            lost_link=np.flatnonzero(out_of_link), emp_destroyed=destroyed, terminated=terminated,
-            truncated=truncated, outcome=self.outcome,
+            reward=out.reward, ally_rewards=out.ally_rewards, neutralized=out.neutralized, lost_link=out.lost_link,
+            emp_destroyed=destroyed, terminated=terminated, truncated=truncated, outcome=self.outcome,
         )
 
     # -- sensing --------------------------------------------------------------------------
 
     def _sense(self) -> Detections:
-        a, e = self.allies, self.enemies
-        # every sensor's position, heading and activity, the targets and their visibility (compiled)
-        sensor_pos, sensor_heading, active, target_pos, visible = kernels().sensor_state(
-            self._gr_pos, self.gr_heading_rad, a.pos_m, a.heading_rad, a.eo_rad, a.functional, a.radar_on, e.pos_m,
-            e.functional, e.launch_tick, self.tick)
-        return self._sense_of(sensor_pos, sensor_heading, active, target_pos, visible)
+        """The sensors' detections of the state as it is (``sensors.sensor_state``, ``sense``)."""
+        allies, enemies = self._views()
+        return self._sense_of(sensor_state(GroundRadars(self._gr_pos, self.gr_heading_rad), allies, enemies, self.tick))
 
-    def _sense_of(self, sensor_pos, sensor_heading, active, target_pos, visible) -> Detections:
-        """The sensors' detections of this tick from their inputs (``kernels.sensor_state``'s)."""
-        return sense(self.rng, self.params, self.sensors, self.t_s, sensor_pos, sensor_heading, active,
-                     target_pos, visible, self._pair_allowed, self._target_payload, self.n_allies)
+    def _sense_of(self, scene: SensorState) -> Detections:
+        """The sensors' detections of this tick's ``scene``."""
+        return sense(self.rng, self.params, self.sensors, self._sensing, self.t_s, scene)
 
     # -- views ----------------------------------------------------------------------------
 

@@ -1,17 +1,20 @@
-"""The compiled tick of the world (``sim_vehicles.kernels``: ``track_distances``, ``reward``,
-``move_allies``, ``move_enemies``, ``attacker``, ``sensor_state``, and the one-pass path of
-``World.step`` through ``step_actions`` and ``step_motion`` when no ally is out of its GCS's range)
-against the array code it replaced, bit for bit.
+"""The world's compiled tick (``sim_vehicles.kernels``) against its readable references, bit for bit.
 
-``step_arrays`` is ``World.step`` as numpy code before the kernels (kept here as the
-reference), and ``attacker.enemy_velocity`` is the attacker's formula the ``attacker`` kernel
-reproduces. Random trials are played both ways from the same state with actions that fire every
-effector, send allies out of their GCS's range, carry NaN and infinities, and with the red
-link's enemy commands (too fast, NaN, infinite) as well as the attacker's own. Every array of the
-state, every field of the step's result and the random stream must be the same.
+Every kernel's reference is the array code in the module that owns the model (``motion``,
+``reward``, ``onepass``, ``sensors``, ``attacker``); ``CUAS_KERNELS=0`` runs them. Random trials are
+played both ways from the same state with actions that fire every effector, send allies out of
+their GCS's range, carry NaN and infinities, and with the red link's enemy commands (too fast,
+NaN, infinite) as well as the attacker's own: every array of the state, every field of the step's
+result and the random stream must be the same. Each kernel call of such trials is also replayed
+on its reference (``Kernel.compiled()`` against ``Kernel.reference``), the one-pass step is held to
+the general one, and a trial run in a process with ``CUAS_KERNELS=0`` to one run without.
 """
 
 import copy
+import hashlib
+import os
+import subprocess
+import sys
 from unittest import mock
 
 import numpy as np
@@ -19,113 +22,57 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_vehicles.attacker import enemy_velocity
-from sim_vehicles.geometry import norm2d, wrap_angle
+from sim_vehicles.attacker import ROLE_DECOY, AttackPlan, attacker
 from sim_vehicles.kernels import _pairwise_sum
+from sim_vehicles.motion import sanitize
 from sim_vehicles.scenario import load_scenario
-from sim_vehicles.sensors import TRUTH_ENEMY, sense
-from sim_vehicles.world import AllyActions, StepResult, World
+from sim_vehicles.sensors import TRUTH_ENEMY
+from sim_vehicles.state import Actions, Allies, Enemies
+from sim_vehicles.world import AllyActions, World
+from tests.sim_vehicles.references import KERNELS, kernels, same
+
+def test_every_kernel_of_the_world_is_here():
+    names = sorted(k.target.partition(":")[2] for k in KERNELS)
+    assert names == sorted(["sanitize", "move_allies", "move_enemies", "track_distances", "reward", "step_actions",
+                            "step_motion", "sensor_state", "count_pairs", "detect_pairs", "place", "attacker",
+                            "apply_setpoints", "apply_commands"])
+    assert all(k.compiled() is not k.reference for k in KERNELS)
 
 
-def step_arrays(w: World, actions: AllyActions, enemy_vel_m_s=None) -> StepResult:
-    n, ne = w.n_allies, w.n_enemies
-    if not w.alive:
-        empty = np.zeros(0, dtype=np.int64)
-        return StepResult(0.0, np.zeros(n), empty, empty, empty, True, False, w.outcome)
-    p = w.params
-    act = actions.sanitized()
-    a, e = w.allies, w.enemies
-    if enemy_vel_m_s is None:
-        enemy_cmd = enemy_velocity(e, w.tick, a.pos_m, a.functional, w.scenario.enemies, p)
-    else:
-        enemy_cmd = enemy_vel_m_s
-    w._recall(act)  # array code in the world too: allies out of their GCS's range fly back
-    f_a = a.functional
-    act.emp &= f_a
-    dx = a.pos_m[:, 0, None] - e.pos_m[None, :, 0]
-    dy = a.pos_m[:, 1, None] - e.pos_m[None, :, 1]
-    d1 = np.abs(dx) + np.abs(dy)
-    weight = (f_a[:, None] & e.functional[None, :]) * e.payload[None, :]
-    effective = (act.emp[:, None] | (act.spoof[:, None] & ~e.spoof_immune[None, :])
-                 | ((act.jam | act.hack)[:, None] & e.gcs_controlled[None, :]))  # u^{i,j}_t
-    u_ij = effective & f_a[:, None]
-    in_range = np.hypot(dx, dy) <= p.r_n_m
-    r_track = -(weight * np.tanh(d1 / p.tanh_scale_m)).sum(axis=1)
-    r_track -= f_a * np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio))
-    r_neut = (weight * (u_ij & in_range)).sum(axis=1)
-    ally_rewards = r_track + r_neut
-    hit = (u_ij & in_range).any(axis=0) & e.functional
-    out_of_link = e.gcs_controlled & e.functional & (norm2d(e.pos_m - np.nan_to_num(e.gcs_pos_m)) > p.r_egcs_m)
-    e.functional = e.functional & ~hit & ~out_of_link
-    fired = np.flatnonzero(act.emp)
-    survive = w.rng.random(fired.size) >= p.pr_empd
-    destroyed = fired[~survive]
-    a.emp_used = a.emp_used | act.emp
-    a.functional = a.functional.copy()
-    a.functional[destroyed] = False
-    speed = p.v_sr_max_m_s * act.speed_ratio * f_a
-    a.vel_m_s = np.stack((np.cos(act.move_angle_rad), np.sin(act.move_angle_rad)), axis=1) * speed[:, None]
-    a.pos_m = a.pos_m + a.vel_m_s * p.dt_s
-    a.heading_rad = wrap_angle(a.heading_rad + p.v_as_max_rad_s * act.heading_rate * p.dt_s * f_a)
-    a.eo_rad = np.clip(a.eo_rad + p.v_eo_max_rad_s * act.eo_rate * p.dt_s * f_a, -p.eo_max_rad, p.eo_max_rad)
-    a.radar_on = act.radar_on.copy()
-    if enemy_vel_m_s is None:
-        vel = enemy_cmd
-    else:
-        vel = np.array(enemy_cmd, dtype=float).reshape(ne, 2)
-        vel[vel != vel] = 0.0
-        norm = norm2d(vel)
-        vel *= (np.minimum(norm, e.speed_m_s) / np.maximum(norm, 1e-12))[:, None]
-    vel[~(e.functional & (e.launch_tick <= w.tick))] = 0.0
-    e.vel_m_s = vel
-    e.pos_m = e.pos_m + e.vel_m_s * p.dt_s
-    w.gr_heading_rad = wrap_angle(w.gr_heading_rad + p.v_gr_max_rad_s * act.gr_rate * p.dt_s)
-    w.tick += 1
-    a.gcs_controlled = norm2d(a.pos_m - a.gcs_pos_m) <= p.r_gc_m
-    in_ra = e.functional & (norm2d(e.pos_m - np.asarray(p.p_ra_m, dtype=float)) <= p.r_ra_m)
-    w._sense = lambda: sense_arrays(w)  # the array code of the sensors' inputs
-    terminated, truncated = w._end_tick(bool(in_ra.any()))  # the world's own (array code, not compiled)
-    return StepResult(float(ally_rewards.sum()), ally_rewards, np.flatnonzero(hit), np.flatnonzero(out_of_link),
-                      destroyed, terminated, truncated, w.outcome)
+def test_a_kernel_file_refuses_fields_it_was_not_written_for():
+    """numba's cache keys on a loop's own file: a NamedTuple whose fields changed elsewhere must not
+    run the loops compiled for the old ones."""
+    from typing import NamedTuple
 
+    from sim_vehicles.kernels import autopilots, layout, pairs, tick
 
-def sense_arrays(w: World):
-    """``World._sense`` as numpy code before ``kernels.sensor_state``."""
-    a, e = w.allies, w.enemies
-    owner_pos = np.repeat(a.pos_m, 3, axis=0)
-    heading = np.repeat(a.heading_rad, 3)
-    heading[1::3] += a.eo_rad  # EO rows: heading + EO angle
-    sensor_pos = np.concatenate((w._gr_pos, owner_pos))
-    sensor_heading = np.concatenate((w.gr_heading_rad, wrap_angle(heading)))
-    active = np.ones(len(w.sensors), dtype=bool)
-    drone_active = np.repeat(a.functional, 3)
-    drone_active[0::3] &= a.radar_on
-    active[w.n_gr:] = drone_active
-    flying = e.functional & (e.launch_tick <= w.tick)
-    return sense(w.rng, w.params, w.sensors, w.t_s, sensor_pos, sensor_heading, active,
-                 np.concatenate((a.pos_m, e.pos_m)), np.concatenate((a.functional, flying)), w._pair_allowed,
-                 w._target_payload, w.n_allies)
+    for module in (tick, pairs, autopilots):
+        layout.check(module.__name__, module.TYPES, module.LAYOUT)  # as at import
 
+    class Allies(NamedTuple):  # the state's Allies with two fields swapped
+        heading_rad: np.ndarray
+        pos_m: np.ndarray
 
-def _same(x, y, what):
-    x, y = np.asarray(x), np.asarray(y)
-    assert x.shape == y.shape, what
-    assert x.dtype.kind == y.dtype.kind, what
-    assert np.array_equal(x, y, equal_nan=True), what
-    if x.dtype.kind == "f":
-        assert np.array_equal(np.signbit(x), np.signbit(y)), what  # -0.0 is not 0.0
+    with pytest.raises(ImportError, match="fields of its NamedTuples changed"):
+        layout.check("tick", (Allies,) + tick.TYPES[1:], tick.LAYOUT)
 
 
 def _same_world(w1: World, w2: World) -> None:
     for part in ("allies", "enemies"):
         for name, v in vars(getattr(w1, part)).items():
-            _same(v, getattr(getattr(w2, part), name), f"{part}.{name}")
-    _same(w1.gr_heading_rad, w2.gr_heading_rad, "gr_heading_rad")
+            same(v, getattr(getattr(w2, part), name), f"{part}.{name}")
+    same(w1.gr_heading_rad, w2.gr_heading_rad, "gr_heading_rad")
     assert (w1.tick, w1.alive, w1.outcome) == (w2.tick, w2.alive, w2.outcome)
     for name, v in vars(w1.detections).items():
         if isinstance(v, np.ndarray):
-            _same(v, getattr(w2.detections, name), f"detections.{name}")
+            same(v, getattr(w2.detections, name), f"detections.{name}")
     assert w1.rng.random() == w2.rng.random()  # the same number of draws
+
+
+def _same_result(r1, r2) -> None:
+    for name in ("reward", "ally_rewards", "neutralized", "lost_link", "emp_destroyed"):
+        same(getattr(r1, name), getattr(r2, name), name)
+    assert (r1.terminated, r1.truncated, r1.outcome) == (r2.terminated, r2.truncated, r2.outcome)
 
 
 def _actions(g: np.random.Generator, w: World, chase: bool) -> AllyActions:
@@ -153,54 +100,122 @@ def _actions(g: np.random.Generator, w: World, chase: bool) -> AllyActions:
     return a
 
 
+def _enemy_command(g: np.random.Generator, w: World) -> np.ndarray:
+    """The attacker's command as the red link could bring it: sometimes too fast, NaN or infinite."""
+    ev = w.attacker_command() * g.choice([1.0, 3.0])
+    if g.random() < 0.2:
+        ev[g.integers(ev.shape[0]), g.integers(2)] = g.choice([np.nan, np.inf, 1e300])
+    return ev
+
+
+def _world(scenario: str, seed: int, far: bool) -> World:
+    w = World(load_scenario(scenario), seed=seed % 1000)
+    if far:  # some allies out of their GCS's range: they fly back, with no effector
+        g = np.random.default_rng(seed)
+        pos = w.allies.pos_m.copy()
+        pos[g.random(w.n_allies) < 0.5] += 5e3
+        w.allies.pos_m = pos
+        w._update_control()
+    return w
+
+
+def _play_both(w1: World, w2: World, g: np.random.Generator, ticks: int, red_link: bool, step2=None) -> None:
+    """The same actions on both worlds, tick by tick (``step2`` steps the second one)."""
+    for _ in range(ticks):
+        act = _actions(g, w1, chase=g.random() < 0.7)
+        ev = _enemy_command(g, w1) if red_link else None
+        with kernels(True):
+            r1 = w1.step(act, None if ev is None else ev.copy())
+        r2 = (step2 or w2.step)(act, None if ev is None else ev.copy())
+        _same_result(r1, r2)
+        _same_world(w1, w2)
+
+
 @pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded"])
 @settings(max_examples=12, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), red_link=st.booleans(), far=st.booleans())
-def test_compiled_step_equals_the_array_code(scenario, seed, red_link, far):
-    w1 = World(load_scenario(scenario), seed=seed % 1000)
-    g = np.random.default_rng(seed)
-    if far:  # some allies out of their GCS's range: they fly back, with no effector
-        pos = w1.allies.pos_m.copy()
-        pos[g.random(w1.n_allies) < 0.5] += 5e3
-        w1.allies.pos_m = pos
-        w1._update_control()
+def test_compiled_step_equals_the_references(scenario, seed, red_link, far):
+    w1 = _world(scenario, seed, far)
     w2 = copy.deepcopy(w1)
+
+    def step_references(act, ev):
+        with kernels(False):
+            return w2.step(act, ev)
+
     with mock.patch.object(World, "_step_one_pass", autospec=True, side_effect=World._step_one_pass) as spy:
-        for t in range(40 if scenario != "overloaded" else 12):
-            act = _actions(g, w1, chase=g.random() < 0.7)
-            ev = None
-            if red_link:
-                ev = enemy_velocity(w1.enemies, w1.tick, w1.allies.pos_m, w1.allies.functional, w1.scenario.enemies,
-                                    w1.params) * g.choice([1.0, 3.0])
-                if g.random() < 0.2:
-                    ev[g.integers(ev.shape[0]), g.integers(2)] = g.choice([np.nan, np.inf, 1e300])
-            r1 = w1.step(act, None if ev is None else ev.copy())
-            with np.errstate(invalid="ignore"):  # the array code's inf - inf and inf * 0 (NaN, as the kernels give)
-                r2 = step_arrays(w2, act, None if ev is None else ev.copy())
-            for name in ("reward", "ally_rewards", "neutralized", "lost_link", "emp_destroyed"):
-                _same(getattr(r1, name), getattr(r2, name), name)
-            assert (r1.terminated, r1.truncated, r1.outcome) == (r2.terminated, r2.truncated, r2.outcome)
-            _same_world(w1, w2)
+        _play_both(w1, w2, np.random.default_rng(seed), 40 if scenario != "overloaded" else 12, red_link,
+                   step_references)
     assert spy.call_count > 0 or far  # World.step's one-pass path was taken (and, allies far, the recall's)
+
+
+@pytest.mark.parametrize("scenario", ["default", "decoy"])
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), red_link=st.booleans())
+def test_one_pass_step_is_the_general_step(scenario, seed, red_link):
+    """With every ally within its GCS's range, the two kernels of the one-pass step give what the
+    general step (sanitize, reward, move_allies, move_enemies, sensor_state) gives."""
+    w1 = _world(scenario, seed, far=False)
+    w2 = copy.deepcopy(w1)
+    w2._one_pass_actions = lambda actions: None
+
+    def step_general(act, ev):
+        with kernels(True):
+            return w2.step(act, ev)
+
+    _play_both(w1, w2, np.random.default_rng(seed), 40, red_link, step_general)
+
+
+@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded"])
+@pytest.mark.parametrize("far", [False, True])
+def test_each_kernel_call_of_a_trial_equals_its_reference(scenario, far):
+    """Every kernel call of random trials, compiled, replayed on the kernel's reference: the same
+    result and the same changes to its arguments (``move_enemies`` holds the command in place)."""
+    calls = []
+
+    def recording(k, fn):
+        def call(*args):
+            before = copy.deepcopy(args)
+            out = fn(*args)
+            calls.append((k, before, copy.deepcopy(args), copy.deepcopy(out)))
+            return out
+
+        return call
+
+    for seed, red_link in ((1, False), (2, True)):
+        g = np.random.default_rng(seed)
+        with kernels(True):
+            for k in KERNELS:
+                k._fn = recording(k, k.compiled())
+            w = _world(scenario, seed, far)  # its first scene too
+            for _ in range(25 if scenario != "overloaded" else 6):
+                w.step(_actions(g, w, chase=g.random() < 0.7), _enemy_command(g, w) if red_link else None)
+    seen = {k.target for k, *_ in calls}
+    assert {"sim_vehicles.kernels:attacker", "sim_vehicles.kernels:sensor_state", "sim_vehicles.kernels:count_pairs",
+            "sim_vehicles.kernels:detect_pairs", "sim_vehicles.kernels:place"} <= seen
+    general = {"sim_vehicles.kernels:" + n for n in ("sanitize", "reward", "move_allies", "move_enemies",
+                                                       "track_distances")}
+    assert (general <= seen) if far else ("sim_vehicles.kernels:step_motion" in seen)
+    for k, before, after, out in calls:
+        args = copy.deepcopy(before)
+        with np.errstate(invalid="ignore"):
+            ref = k.reference(*args)
+        same(out, ref, k.target)
+        same(after, args, f"{k.target} arguments")
 
 
 @settings(max_examples=200, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 12), ne=st.integers(0, 12), spread=st.sampled_from([1.0, 50.0, 600.0]))
-def test_compiled_attacker_equals_enemy_velocity(seed, n, ne, spread):
+def test_compiled_attacker_equals_its_reference(seed, n, ne, spread):
     """Random enemies (threats and decoys, launched or not, dead or alive) around the area and
-    random allies: the kernel gives ``enemy_velocity``'s command bit for bit."""
-    from sim_vehicles.attacker import ROLE_DECOY, EnemyState
-    from sim_vehicles.kernels import attacker
-
+    random allies: the kernel gives the reference's command bit for bit."""
     g = np.random.default_rng(seed)
     sc = load_scenario("decoy")
-    p, spec = sc.params, sc.enemies
-    p_ra = np.asarray(p.p_ra_m, dtype=float)
-    e = EnemyState(
-        pos_m=p_ra + g.normal(size=(ne, 2)) * spread * g.choice([1.0, 10.0]), payload=np.ones(ne, dtype=np.int64),
-        gcs_controlled=g.random(ne) < 0.5, gcs_pos_m=np.zeros((ne, 2)), functional=g.random(ne) < 0.8,
-        speed_m_s=g.uniform(0.0, 8.0, ne), launch_tick=g.integers(0, 4, ne), role=g.integers(0, 2, ne),
-        spoof_immune=np.zeros(ne, dtype=bool), vel_m_s=np.zeros((ne, 2)), gcs_sites_m=np.zeros((1, 2)))
+    plan = AttackPlan.of(sc.enemies, sc.params)
+    p_ra = plan.p_ra_m
+    e = Enemies(pos_m=p_ra + g.normal(size=(ne, 2)) * spread * g.choice([1.0, 10.0]), payload=np.ones(ne, dtype=np.int64),
+                gcs_controlled=g.random(ne) < 0.5, gcs_pos_m=np.zeros((ne, 2)), functional=g.random(ne) < 0.8,
+                speed_m_s=g.uniform(0.0, 8.0, ne), launch_tick=g.integers(0, 4, ne), role=g.integers(0, 2, ne),
+                spoof_immune=np.zeros(ne, dtype=bool))
     if ne and g.random() < 0.3:
         e.pos_m[0] = p_ra  # on the area's centre: the 1e-9 guards
     ally_pos = p_ra + g.normal(size=(n, 2)) * spread
@@ -212,17 +227,16 @@ def test_compiled_attacker_equals_enemy_velocity(seed, n, ne, spread):
         e.role[0], e.functional[0], e.launch_tick[0] = ROLE_DECOY, True, 0
         ally_pos[0], ally_pos[1] = e.pos_m[0] + (3.0, 4.0), e.pos_m[0] + (-4.0, 3.0)
         f_a[:2] = True
+    a = Allies(pos_m=ally_pos, heading_rad=np.zeros(n), eo_rad=np.zeros(n), functional=f_a, gcs_pos_m=np.zeros((n, 2)),
+               radar_on=np.ones(n, dtype=bool), emp_used=np.zeros(n, dtype=bool))
     tick = int(g.integers(0, 4))
-    ref = enemy_velocity(e, tick, ally_pos, f_a, spec, p)
-    got = attacker(e.pos_m, e.speed_m_s, e.role, e.functional, e.launch_tick, tick, ally_pos, f_a, p_ra, p.dt_s,
-                   ROLE_DECOY, spec.decoy.standoff_m, spec.decoy.evade_range_m)
-    _same(got, ref, "command")
+    same(attacker.compiled()(e, a, tick, plan), attacker.reference(e, a, tick, plan), "command")
 
 
 @pytest.mark.parametrize("red_link", [False, True])
-def test_boundaries_are_those_of_the_array_code(red_link):
+def test_boundaries_are_those_of_the_references(red_link):
     """Exactly at r_N from an ally firing, exactly at r_RA from the area's centre (a grounded
-    enemy, so that it stays there): inside, for the kernels as for the array code."""
+    enemy, so that it stays there): inside, for the kernels as for the references."""
     w1 = next(w for w in (World(load_scenario("default"), seed=s) for s in range(100)) if w.n_enemies >= 2)
     p = w1.params
     e = copy.deepcopy(w1.enemies)
@@ -237,17 +251,20 @@ def test_boundaries_are_those_of_the_array_code(red_link):
     act = AllyActions.hold(w1.n_allies, max(w1.n_gr, 1))
     act.jam[0] = True
     ev = np.zeros((w1.n_enemies, 2)) if red_link else None
-    r1, r2 = w1.step(act, ev), step_arrays(w2, act, ev)
+    with kernels(True):
+        r1 = w1.step(act, ev)
+    with kernels(False):
+        r2 = w2.step(act, None if ev is None else ev.copy())
     assert list(r1.neutralized) == list(r2.neutralized) == [1]
     assert r1.outcome == r2.outcome == "defeat"
-    _same(r1.ally_rewards, r2.ally_rewards, "ally_rewards")
+    _same_result(r1, r2)
     _same_world(w1, w2)
 
 
-def test_link_loss_and_a_launch_at_the_next_tick_are_those_of_the_array_code():
+def test_link_loss_and_a_launch_at_the_next_tick_are_those_of_the_references():
     """An enemy that leaves its GCS's range this tick (lost with its link, so not moved) and
     one that launches at the next tick (seen by the sensors of x_{t+1}): the one-pass step of
-    the world as the array code."""
+    the world as the references."""
     w1 = next(w for w in (World(load_scenario("default"), seed=s) for s in range(100)) if w.n_enemies >= 3)
     e = copy.deepcopy(w1.enemies)
     e.gcs_controlled[0] = True
@@ -258,13 +275,55 @@ def test_link_loss_and_a_launch_at_the_next_tick_are_those_of_the_array_code():
     w2 = copy.deepcopy(w1)
     act = AllyActions.hold(w1.n_allies, max(w1.n_gr, 1))
     with mock.patch.object(World, "_step_one_pass", autospec=True, side_effect=World._step_one_pass) as spy:
-        r1 = w1.step(act)
-    r2 = step_arrays(w2, act)
-    assert spy.call_count == 1 and list(r1.lost_link) == list(r2.lost_link) == [0]
+        with kernels(True):
+            r1 = w1.step(act)
+        with kernels(False):
+            r2 = w2.step(act)
+    assert spy.call_count == 2 and list(r1.lost_link) == list(r2.lost_link) == [0]
     det = w1.detections
     assert not w1.enemies.functional[0] and ((det.truth_kind == TRUTH_ENEMY) & (det.truth_index == 1)).any()
-    _same(r1.ally_rewards, r2.ally_rewards, "ally_rewards")
+    _same_result(r1, r2)
     _same_world(w1, w2)
+
+
+# a trial's digest: every tick's state, result and detections, and the random stream after it
+TRIAL = """
+import hashlib, sys
+import numpy as np
+from sim_vehicles.baselines import PursuitPolicy
+from sim_vehicles.scenario import load_scenario
+from sim_vehicles.world import World
+h = hashlib.sha256()
+for name, ticks in (("default", 150), ("decoy", 150), ("overloaded", 8)):
+    w = World(load_scenario(name), seed=5)
+    policy = PursuitPolicy()
+    for _ in range(ticks):
+        if not w.alive:
+            break
+        r = w.step(policy(w))
+        for part in (w.allies, w.enemies, w.detections):
+            for v in vars(part).values():
+                if isinstance(v, np.ndarray):
+                    h.update(np.ascontiguousarray(v).tobytes())
+        h.update(repr((r.reward, r.ally_rewards.tolist(), r.neutralized.tolist(), w.tick, w.outcome)).encode())
+    h.update(repr(w.rng.random()).encode())
+print(h.hexdigest())
+"""
+
+
+@pytest.mark.integration
+def test_a_trial_with_cuas_kernels_0_is_the_compiled_trial():
+    """``CUAS_KERNELS=0`` in a fresh process (every kernel's reference) plays the trials of the
+    default run (compiled) bit for bit."""
+    def digest(value: str | None) -> str:
+        env = {k: v for k, v in os.environ.items() if k != "CUAS_KERNELS"}
+        if value is not None:
+            env["CUAS_KERNELS"] = value
+        out = subprocess.run([sys.executable, "-c", TRIAL], env=env, capture_output=True, text=True, check=True)
+        return out.stdout.strip()
+
+    compiled, readable = digest(None), digest("0")
+    assert len(compiled) == len(hashlib.sha256().hexdigest()) and compiled == readable
 
 
 @pytest.mark.parametrize("n", [0, 1, 7, 8, 9, 100, 127, 128, 129, 136, 255, 256, 257, 1000, 3001])
@@ -283,22 +342,9 @@ def test_pairwise_sum_is_numpys(n):
     m = g.normal(size=(4, n)) * g.uniform(0.01, 1e3, size=(4, n))
     if n > 1:
         m[0, 1] = -0.0
-    _same(row_sums(m), m.sum(axis=1), f"sums of {n}")
-
-
-def sanitized_arrays(act: AllyActions) -> AllyActions:
-    """``AllyActions.sanitized`` as numpy code (the reference)."""
-    rates = np.array((act.speed_ratio, act.heading_rate, act.eo_rate), dtype=float)
-    np.clip(rates, -1.0, 1.0, out=rates)
-    rates[rates != rates] = 0.0
-    np.maximum(rates[0], 0.0, out=rates[0])
-    angle = wrap_angle(act.move_angle_rad)
-    angle[angle != angle] = 0.0
-    flags = np.array((act.radar_on, act.emp, act.jam, act.spoof, act.hack), dtype=float) > 0.5
-    gr = np.clip(np.asarray(act.gr_rate, dtype=float), -1.0, 1.0)
-    gr[gr != gr] = 0.0
-    return AllyActions(speed_ratio=rates[0], move_angle_rad=angle, heading_rate=rates[1], eo_rate=rates[2],
-                       radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr)
+    m[3] = -0.0
+    same(row_sums(m), m.sum(axis=1), f"sums of {n}")
+    same(row_sums(m), np.array([float(row.sum()) for row in m]), f"sums of {n}, one row at a time")  # the team reward
 
 
 SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 1e300, -1e300, np.inf, -np.inf, np.nan, 1e-310, np.pi, -np.pi, 3 * np.pi]
@@ -306,7 +352,7 @@ SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 1e300, -1e300, np.inf, -np.inf, np.nan, 1e
 
 @settings(max_examples=200, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 30), n_gr=st.integers(0, 3), flags=st.sampled_from(["bool", "float", "int"]))
-def test_compiled_sanitize_equals_the_array_code(seed, n, n_gr, flags):
+def test_compiled_sanitize_equals_its_reference(seed, n, n_gr, flags):
     g = np.random.default_rng(seed)
 
     def values(k, scale):
@@ -319,12 +365,14 @@ def test_compiled_sanitize_equals_the_array_code(seed, n, n_gr, flags):
         return {"bool": g.random(n) < 0.5, "float": values(n, 1.0), "int": g.integers(-1, 3, n)}[flags]
 
     with np.errstate(invalid="ignore"):
-        act = AllyActions(speed_ratio=values(n, 1.0), move_angle_rad=values(n, 5.0), heading_rate=values(n, 1.0),
-                          eo_rate=values(n, 1.0), radar_on=flag(), emp=flag(), jam=flag(), spoof=flag(), hack=flag(),
-                          gr_rate=values(n_gr, 1.0))
-        got, ref = act.sanitized(), sanitized_arrays(act)
-    for name, v in vars(ref).items():
-        _same(getattr(got, name), v, name)
+        act = Actions(speed_ratio=values(n, 1.0), move_angle_rad=values(n, 5.0), heading_rate=values(n, 1.0),
+                      eo_rate=values(n, 1.0), radar_on=flag(), emp=flag(), jam=flag(), spoof=flag(), hack=flag(),
+                      gr_rate=values(n_gr, 1.0))
+        ref = sanitize.reference(act)
+        same(sanitize.compiled()(act), ref, "sanitized")
+        with kernels(True):
+            got = AllyActions(*act).sanitized()
+    same(got.arrays(), ref, "AllyActions.sanitized")
 
 
 def test_sanitize_refuses_arrays_of_different_lengths():
