@@ -107,9 +107,13 @@ class AttackPlan(NamedTuple):
     evade_range_m: float  # a decoy flees an ally that comes this close
 
     @classmethod
-    def of(cls, spec: EnemySpec, params: WorldParams) -> "AttackPlan":
-        return cls(p_ra_m=np.asarray(params.p_ra_m, dtype=float), dt_s=float(params.dt_s),
-                   standoff_m=float(spec.decoy.standoff_m), evade_range_m=float(spec.decoy.evade_range_m))
+    def of(cls, spec: EnemySpec, params: WorldParams) -> AttackPlan:
+        return cls(
+            p_ra_m=np.asarray(params.p_ra_m, dtype=float),
+            dt_s=float(params.dt_s),
+            standoff_m=float(spec.decoy.standoff_m),
+            evade_range_m=float(spec.decoy.evade_range_m),
+        )
 
 
 @kernel("sim_vehicles.kernels:attacker")

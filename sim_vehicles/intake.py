@@ -121,8 +121,11 @@ class LegacyKernels:
 
     @staticmethod
     def apply_commands(i, tick, value, flags, cmd_tick, values, radar_on, fire, radar_bit, fire_mask, lo, hi):
-        return apply_commands(CommandRows(i, tick, value, flags), CommandTargets(cmd_tick, values, radar_on, fire),
-                              CommandRule(radar_bit, fire_mask, lo, hi))
+        return apply_commands(
+            CommandRows(i, tick, value, flags),
+            CommandTargets(cmd_tick, values, radar_on, fire),
+            CommandRule(radar_bit, fire_mask, lo, hi),
+        )
 
 
 def legacy_kernels() -> LegacyKernels:

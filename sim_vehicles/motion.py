@@ -59,8 +59,18 @@ def sanitize(actions: Actions) -> Actions:
     flags = np.array((actions.radar_on, actions.emp, actions.jam, actions.spoof, actions.hack), dtype=float) > 0.5
     gr = np.clip(np.asarray(actions.gr_rate, dtype=float), -1.0, 1.0)
     gr[gr != gr] = 0.0
-    return Actions(speed_ratio=rates[0], move_angle_rad=angle, heading_rate=rates[1], eo_rate=rates[2],
-                   radar_on=flags[0], emp=flags[1], jam=flags[2], spoof=flags[3], hack=flags[4], gr_rate=gr)
+    return Actions(
+        speed_ratio=rates[0],
+        move_angle_rad=angle,
+        heading_rate=rates[1],
+        eo_rate=rates[2],
+        radar_on=flags[0],
+        emp=flags[1],
+        jam=flags[2],
+        spoof=flags[3],
+        hack=flags[4],
+        gr_rate=gr,
+    )
 
 
 @kernel("sim_vehicles.kernels:move_allies")
@@ -72,10 +82,16 @@ def move_allies(allies: Allies, actions: Actions, inputs: TickInputs, params: Mo
     vel = np.stack((inputs.cos_move, inputs.sin_move), axis=1) * speed[:, None]
     pos = allies.pos_m + vel * params.dt_s
     heading = wrap_angle(allies.heading_rad + params.v_as_max_rad_s * actions.heading_rate * params.dt_s * f)
-    eo = np.clip(allies.eo_rad + params.v_eo_max_rad_s * actions.eo_rate * params.dt_s * f,
-                 -params.eo_max_rad, params.eo_max_rad)
-    return AllyMotion(pos_m=pos, vel_m_s=vel, heading_rad=heading, eo_rad=eo,
-                      gcs_controlled=norm2d(pos - allies.gcs_pos_m) <= params.r_gc_m)
+    eo = np.clip(
+        allies.eo_rad + params.v_eo_max_rad_s * actions.eo_rate * params.dt_s * f, -params.eo_max_rad, params.eo_max_rad
+    )
+    return AllyMotion(
+        pos_m=pos,
+        vel_m_s=vel,
+        heading_rad=heading,
+        eo_rad=eo,
+        gcs_controlled=norm2d(pos - allies.gcs_pos_m) <= params.r_gc_m,
+    )
 
 
 @kernel("sim_vehicles.kernels:move_enemies")

@@ -61,14 +61,17 @@ def step_actions(actions: Actions, allies: Allies, enemies: Enemies, params: Mod
     allies alone, ``track_distances`` and the argument ``|u^MA| + |u^SR|`` of the control term."""
     act = sanitize.reference(actions)
     act = act._replace(emp=act.emp & allies.functional)
-    return ActionTerms(actions=act,
-                       track_arg=track_distances.reference(allies.pos_m, enemies.pos_m, params.tanh_scale_m),
-                       control_arg=np.abs(act.move_angle_rad) + np.abs(act.speed_ratio))
+    return ActionTerms(
+        actions=act,
+        track_arg=track_distances.reference(allies.pos_m, enemies.pos_m, params.tanh_scale_m),
+        control_arg=np.abs(act.move_angle_rad) + np.abs(act.speed_ratio),
+    )
 
 
 @kernel("sim_vehicles.kernels:step_motion")
-def step_motion(allies: Allies, enemies: Enemies, radars: GroundRadars, actions: Actions, inputs: TickInputs,
-                params: ModelParams) -> StepMotion:
+def step_motion(
+    allies: Allies, enemies: Enemies, radars: GroundRadars, actions: Actions, inputs: TickInputs, params: ModelParams
+) -> StepMotion:
     """``World.step`` from numpy's tanh, cosine and sine on (``inputs``), with the sanitized
     ``actions`` of ``step_actions``: ``reward``, the enemies left functional and the allies (the
     EMP's ``inputs.destroyed`` no longer functional), ``move_allies`` (the functional allies of
@@ -82,14 +85,32 @@ def step_motion(allies: Allies, enemies: Enemies, radars: GroundRadars, actions:
     gr_heading = wrap_angle(radars.heading_rad + params.v_gr_max_rad_s * actions.gr_rate * params.dt_s)
     enemies = enemies._replace(functional=enemy_functional)
     flown = move_enemies.reference(enemies, inputs, params)
-    allies = allies._replace(pos_m=moved.pos_m, heading_rad=moved.heading_rad, eo_rad=moved.eo_rad,
-                             functional=ally_functional, radar_on=actions.radar_on)
-    scene = sensor_state.reference(radars._replace(heading_rad=gr_heading), allies,
-                                   enemies._replace(pos_m=flown.pos_m), inputs.tick + 1)
-    return StepMotion(reward=float(r.ally_rewards.sum()), ally_rewards=r.ally_rewards,
-                      neutralized=np.flatnonzero(r.hit), lost_link=np.flatnonzero(r.out_of_link),
-                      enemy_functional=enemy_functional, any_enemy=bool(enemy_functional.any()),
-                      enemy_pos_m=flown.pos_m, in_area=flown.in_area, ally_functional=ally_functional,
-                      emp_used=allies.emp_used | actions.emp, ally_pos_m=moved.pos_m, ally_vel_m_s=moved.vel_m_s,
-                      heading_rad=moved.heading_rad, eo_rad=moved.eo_rad, gcs_controlled=moved.gcs_controlled,
-                      gr_heading_rad=gr_heading, scene=scene)
+    allies = allies._replace(
+        pos_m=moved.pos_m,
+        heading_rad=moved.heading_rad,
+        eo_rad=moved.eo_rad,
+        functional=ally_functional,
+        radar_on=actions.radar_on,
+    )
+    scene = sensor_state.reference(
+        radars._replace(heading_rad=gr_heading), allies, enemies._replace(pos_m=flown.pos_m), inputs.tick + 1
+    )
+    return StepMotion(
+        reward=float(r.ally_rewards.sum()),
+        ally_rewards=r.ally_rewards,
+        neutralized=np.flatnonzero(r.hit),
+        lost_link=np.flatnonzero(r.out_of_link),
+        enemy_functional=enemy_functional,
+        any_enemy=bool(enemy_functional.any()),
+        enemy_pos_m=flown.pos_m,
+        in_area=flown.in_area,
+        ally_functional=ally_functional,
+        emp_used=allies.emp_used | actions.emp,
+        ally_pos_m=moved.pos_m,
+        ally_vel_m_s=moved.vel_m_s,
+        heading_rad=moved.heading_rad,
+        eo_rad=moved.eo_rad,
+        gcs_controlled=moved.gcs_controlled,
+        gr_heading_rad=gr_heading,
+        scene=scene,
+    )

@@ -49,8 +49,11 @@ def reward(allies: Allies, enemies: Enemies, actions: Actions, inputs: TickInput
     dx = allies.pos_m[:, 0, None] - enemies.pos_m[None, :, 0]
     dy = allies.pos_m[:, 1, None] - enemies.pos_m[None, :, 1]
     weight = (f_a[:, None] & f_e[None, :]) * enemies.payload[None, :]  # w_ij
-    effective = (actions.emp[:, None] | (actions.spoof[:, None] & ~enemies.spoof_immune[None, :])
-                 | ((actions.jam | actions.hack)[:, None] & enemies.gcs_controlled[None, :]))
+    effective = (
+        actions.emp[:, None]
+        | (actions.spoof[:, None] & ~enemies.spoof_immune[None, :])
+        | ((actions.jam | actions.hack)[:, None] & enemies.gcs_controlled[None, :])
+    )
     u_ij = effective & f_a[:, None]
     in_range = np.hypot(dx, dy) <= params.r_n_m
     r_track = -(weight * inputs.tanh_track).sum(axis=1)

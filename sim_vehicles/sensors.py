@@ -23,8 +23,9 @@ the headings' cosines and sines to numpy, so that the world's random stream is t
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -39,7 +40,6 @@ KIND_PREFIX = ("gr", "dr", "eo", "rf")
 
 TRUTH_ALLY, TRUTH_ENEMY, TRUTH_CLUTTER = 0, 1, 2
 NO_PAYLOAD = -1
-
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class SensorTable:
     is_rf: np.ndarray  # (S,) bool
 
     @staticmethod
-    def build(params: WorldParams, n_allies: int) -> "SensorTable":
+    def build(params: WorldParams, n_allies: int) -> SensorTable:
         n_gr = len(params.p_gr_m)
         kinds = [GROUND_RADAR] * n_gr
         owners = [-1] * n_gr
@@ -199,12 +199,26 @@ class SensorSetup(NamedTuple):
     r_eo_payload_m: float  # an EO sensor reads an enemy's payload within this range
 
     @classmethod
-    def of(cls, table: SensorTable, params: WorldParams, pair_allowed: np.ndarray, target_payload: np.ndarray,
-           n_allies: int) -> "SensorSetup":
-        return cls(range2_m2=table.range2_m2, cos_half_fov=table.cos_half_fov, prob=table.prob, kind=table.kind,
-                   pair_allowed=pair_allowed, target_payload=np.asarray(target_payload, dtype=np.int64),
-                   n_allies=int(n_allies), d_de_m=float(params.d_de_m), d_ae_rad=float(params.d_ae_rad),
-                   r_eo_payload_m=float(params.r_eo_payload_m))
+    def of(
+        cls,
+        table: SensorTable,
+        params: WorldParams,
+        pair_allowed: np.ndarray,
+        target_payload: np.ndarray,
+        n_allies: int,
+    ) -> SensorSetup:
+        return cls(
+            range2_m2=table.range2_m2,
+            cos_half_fov=table.cos_half_fov,
+            prob=table.prob,
+            kind=table.kind,
+            pair_allowed=pair_allowed,
+            target_payload=np.asarray(target_payload, dtype=np.int64),
+            n_allies=int(n_allies),
+            d_de_m=float(params.d_de_m),
+            d_ae_rad=float(params.d_ae_rad),
+            r_eo_payload_m=float(params.r_eo_payload_m),
+        )
 
 
 class Boresight(NamedTuple):
@@ -247,10 +261,13 @@ def sensor_state(radars: GroundRadars, allies: Allies, enemies: Enemies, tick: i
     drone_active[0::3] &= allies.radar_on
     active[n_gr:] = drone_active
     flying = enemies.functional & (enemies.launch_tick <= tick)
-    return SensorState(sensor_pos_m=np.concatenate((radars.pos_m, np.repeat(allies.pos_m, 3, axis=0))),
-                       sensor_heading_rad=np.concatenate((radars.heading_rad, wrap_angle(heading))),
-                       sensor_active=active, target_pos_m=np.concatenate((allies.pos_m, enemies.pos_m)),
-                       target_visible=np.concatenate((allies.functional, flying)))
+    return SensorState(
+        sensor_pos_m=np.concatenate((radars.pos_m, np.repeat(allies.pos_m, 3, axis=0))),
+        sensor_heading_rad=np.concatenate((radars.heading_rad, wrap_angle(heading))),
+        sensor_active=active,
+        target_pos_m=np.concatenate((allies.pos_m, enemies.pos_m)),
+        target_visible=np.concatenate((allies.functional, flying)),
+    )
 
 
 def _pairs_in_reach(scene: SensorState, setup: SensorSetup) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -300,12 +317,22 @@ def place(scene: SensorState, pairs: Pairs, setup: SensorSetup, draws: np.ndarra
     payload = np.full(t.shape[0], NO_PAYLOAD, dtype=np.int64)
     ident = is_enemy & (setup.kind[pairs.sensor] == EO) & (pairs.dist_m <= setup.r_eo_payload_m)
     payload[ident] = setup.target_payload[t[ident]]
-    return Placed(pos_m=pos, payload=payload, truth_kind=np.where(is_enemy, TRUTH_ENEMY, TRUTH_ALLY),
-                  truth_index=np.where(is_enemy, t - setup.n_allies, t))
+    return Placed(
+        pos_m=pos,
+        payload=payload,
+        truth_kind=np.where(is_enemy, TRUTH_ENEMY, TRUTH_ALLY),
+        truth_index=np.where(is_enemy, t - setup.n_allies, t),
+    )
 
 
-def sense(rng: np.random.Generator, params: WorldParams, table: SensorTable, setup: SensorSetup, t_s: float,
-          scene: SensorState) -> Detections:
+def sense(
+    rng: np.random.Generator,
+    params: WorldParams,
+    table: SensorTable,
+    setup: SensorSetup,
+    t_s: float,
+    scene: SensorState,
+) -> Detections:
     """Run every sensor against every target once: the tick's detections of ``scene``.
 
     The draws, in this order: one per pair within range and allowed, two per detection (its

@@ -103,9 +103,18 @@ class ModelParams(NamedTuple):
     r_ra_m: float  # r_RA
 
     @classmethod
-    def of(cls, p: WorldParams) -> "ModelParams":
-        return cls(dt_s=float(p.dt_s), v_sr_max_m_s=float(p.v_sr_max_m_s), v_as_max_rad_s=float(p.v_as_max_rad_s),
-                   v_eo_max_rad_s=float(p.v_eo_max_rad_s), eo_max_rad=float(p.eo_max_rad),
-                   v_gr_max_rad_s=float(p.v_gr_max_rad_s), r_gc_m=float(p.r_gc_m), r_n_m=float(p.r_n_m),
-                   r_egcs_m=float(p.r_egcs_m), tanh_scale_m=float(p.tanh_scale_m),
-                   p_ra_m=np.asarray(p.p_ra_m, dtype=float), r_ra_m=float(p.r_ra_m))
+    def of(cls, p: WorldParams) -> ModelParams:
+        return cls(
+            dt_s=float(p.dt_s),
+            v_sr_max_m_s=float(p.v_sr_max_m_s),
+            v_as_max_rad_s=float(p.v_as_max_rad_s),
+            v_eo_max_rad_s=float(p.v_eo_max_rad_s),
+            eo_max_rad=float(p.eo_max_rad),
+            v_gr_max_rad_s=float(p.v_gr_max_rad_s),
+            r_gc_m=float(p.r_gc_m),
+            r_n_m=float(p.r_n_m),
+            r_egcs_m=float(p.r_egcs_m),
+            tanh_scale_m=float(p.tanh_scale_m),
+            p_ra_m=np.asarray(p.p_ra_m, dtype=float),
+            r_ra_m=float(p.r_ra_m),
+        )

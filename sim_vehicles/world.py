@@ -52,31 +52,62 @@ class AllyActions:
     gr_rate: np.ndarray  # u^GR in [-1, 1]
 
     @staticmethod
-    def hold(n_allies: int, n_gr: int = 1) -> "AllyActions":
+    def hold(n_allies: int, n_gr: int = 1) -> AllyActions:
         """Hover in place, radars on and scanning, no effector."""
         z = np.zeros(n_allies)
         f = np.zeros(n_allies, dtype=bool)
         return AllyActions(
-            speed_ratio=z.copy(), move_angle_rad=z.copy(), heading_rate=z.copy(), eo_rate=z.copy(),
-            radar_on=np.ones(n_allies, dtype=bool), emp=f.copy(), jam=f.copy(), spoof=f.copy(),
-            hack=f.copy(), gr_rate=np.ones(n_gr),
+            speed_ratio=z.copy(),
+            move_angle_rad=z.copy(),
+            heading_rate=z.copy(),
+            eo_rate=z.copy(),
+            radar_on=np.ones(n_allies, dtype=bool),
+            emp=f.copy(),
+            jam=f.copy(),
+            spoof=f.copy(),
+            hack=f.copy(),
+            gr_rate=np.ones(n_gr),
         )
 
-    def sanitized(self) -> "AllyActions":
+    def sanitized(self) -> AllyActions:
         """A copy with every value in its domain: clipped, angles wrapped, NaN read as 0 / off
         (``motion.sanitize``)."""
-        cols = [np.asarray(x) for x in (self.speed_ratio, self.move_angle_rad, self.heading_rate, self.eo_rate,
-                                        self.radar_on, self.emp, self.jam, self.spoof, self.hack)]
+        cols = [
+            np.asarray(x)
+            for x in (
+                self.speed_ratio,
+                self.move_angle_rad,
+                self.heading_rate,
+                self.eo_rate,
+                self.radar_on,
+                self.emp,
+                self.jam,
+                self.spoof,
+                self.hack,
+            )
+        ]
         n = cols[0].shape
         if len(n) != 1 or len({c.shape for c in cols}) != 1:
-            raise ValueError(f"AllyActions: the per-ally arrays differ in shape ({', '.join(str(c.shape) for c in cols)})")
+            raise ValueError(
+                f"AllyActions: the per-ally arrays differ in shape ({', '.join(str(c.shape) for c in cols)})"
+            )
         gr = np.asarray(self.gr_rate, dtype=float).reshape(-1)
         return AllyActions(*sanitize(Actions(*cols, gr)))
 
     def arrays(self) -> Actions:
         """The same arrays as the kernels take them."""
-        return Actions(self.speed_ratio, self.move_angle_rad, self.heading_rate, self.eo_rate, self.radar_on, self.emp,
-                       self.jam, self.spoof, self.hack, self.gr_rate)
+        return Actions(
+            self.speed_ratio,
+            self.move_angle_rad,
+            self.heading_rate,
+            self.eo_rate,
+            self.radar_on,
+            self.emp,
+            self.jam,
+            self.spoof,
+            self.hack,
+            self.gr_rate,
+        )
 
 
 @dataclass
@@ -178,8 +209,13 @@ class World:
         self.outcome = None
         self._derive()
 
-    def set_state(self, allies: AllyState | None = None, enemies: EnemyState | None = None,
-                  gr_heading_rad: np.ndarray | None = None, tick: int | None = None) -> None:
+    def set_state(
+        self,
+        allies: AllyState | None = None,
+        enemies: EnemyState | None = None,
+        gr_heading_rad: np.ndarray | None = None,
+        tick: int | None = None,
+    ) -> None:
         """Replace parts of the truth state (hand-built test cases, replays); the rest is kept."""
         if allies is not None:
             self.allies = allies
@@ -212,9 +248,20 @@ class World:
     def _views(self) -> tuple[Allies, Enemies]:
         """The truth state x_t as the kernels take it (the state's own arrays, not copies)."""
         a, e = self.allies, self.enemies
-        return (Allies(a.pos_m, a.heading_rad, a.eo_rad, a.functional, a.gcs_pos_m, a.radar_on, a.emp_used),
-                Enemies(e.pos_m, e.payload, e.gcs_controlled, self._egcs_pos, e.functional, e.speed_m_s, e.launch_tick,
-                        e.role, e.spoof_immune))
+        return (
+            Allies(a.pos_m, a.heading_rad, a.eo_rad, a.functional, a.gcs_pos_m, a.radar_on, a.emp_used),
+            Enemies(
+                e.pos_m,
+                e.payload,
+                e.gcs_controlled,
+                self._egcs_pos,
+                e.functional,
+                e.speed_m_s,
+                e.launch_tick,
+                e.role,
+                e.spoof_immune,
+            ),
+        )
 
     # -- dynamics -------------------------------------------------------------------------
 
@@ -303,8 +350,13 @@ class World:
         inputs = TickInputs(
             tanh_track=np.tanh(track_distances(a.pos_m, e.pos_m, p.tanh_scale_m)),
             tanh_control=np.tanh(np.abs(act.move_angle_rad) + np.abs(act.speed_ratio)),
-            cos_move=np.cos(act.move_angle_rad), sin_move=np.sin(act.move_angle_rad), destroyed=destroyed,
-            enemy_vel_m_s=vel, enemy_limited=not own, tick=self.tick)
+            cos_move=np.cos(act.move_angle_rad),
+            sin_move=np.sin(act.move_angle_rad),
+            destroyed=destroyed,
+            enemy_vel_m_s=vel,
+            enemy_limited=not own,
+            tick=self.tick,
+        )
 
         # reward r(x_t, u_t) and neutralization f^ED_{t+1}
         r = reward(allies, enemies, u, inputs, self._model_params)
@@ -314,8 +366,9 @@ class World:
         a.functional[destroyed] = False
 
         # motion of the allies (only functional ones move), of the ground radars and of the enemies
-        a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.gcs_controlled = move_allies(allies, u, inputs,
-                                                                                   self._model_params)
+        a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.gcs_controlled = move_allies(
+            allies, u, inputs, self._model_params
+        )
         a.radar_on = act.radar_on.copy()
         self.gr_heading_rad = wrap_angle(self.gr_heading_rad + p.v_gr_max_rad_s * act.gr_rate * p.dt_s)
         flown = move_enemies(enemies._replace(functional=e.functional), inputs, self._model_params)
@@ -342,8 +395,11 @@ class World:
         if type(actions) is AllyActions and self.allies.gcs_controlled.all():
             cols = actions.arrays()
             shape = (self.n_allies,)
-            if all(type(c) is np.ndarray and c.shape == shape for c in cols[:-1]) and type(cols[-1]) is np.ndarray \
-                    and cols[-1].shape == (self.n_gr,):
+            if (
+                all(type(c) is np.ndarray and c.shape == shape for c in cols[:-1])
+                and type(cols[-1]) is np.ndarray
+                and cols[-1].shape == (self.n_gr,)
+            ):
                 return cols
         return None
 
@@ -360,8 +416,16 @@ class World:
         act = terms.actions
         destroyed = self._emp_destroyed(act.emp)
         vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(self.n_enemies, 2)
-        inputs = TickInputs(np.tanh(terms.track_arg), np.tanh(terms.control_arg), np.cos(act.move_angle_rad),
-                            np.sin(act.move_angle_rad), destroyed, vel, not own, self.tick)
+        inputs = TickInputs(
+            np.tanh(terms.track_arg),
+            np.tanh(terms.control_arg),
+            np.cos(act.move_angle_rad),
+            np.sin(act.move_angle_rad),
+            destroyed,
+            vel,
+            not own,
+            self.tick,
+        )
         out = step_motion(allies, enemies, GroundRadars(self._gr_pos, self.gr_heading_rad), act, inputs, params)
         e.functional, e.pos_m, e.vel_m_s = out.enemy_functional, out.enemy_pos_m, vel
         a.functional, a.emp_used, a.radar_on = out.ally_functional, out.emp_used, act.radar_on.copy()
@@ -371,8 +435,14 @@ class World:
         terminated, truncated = self._termination(out.in_area, out.any_enemy)
         self.detections = self._sense_of(out.scene)
         return StepResult(
-            reward=out.reward, ally_rewards=out.ally_rewards, neutralized=out.neutralized, lost_link=out.lost_link,
-            emp_destroyed=destroyed, terminated=terminated, truncated=truncated, outcome=self.outcome,
+            reward=out.reward,
+            ally_rewards=out.ally_rewards,
+            neutralized=out.neutralized,
+            lost_link=out.lost_link,
+            emp_destroyed=destroyed,
+            terminated=terminated,
+            truncated=truncated,
+            outcome=self.outcome,
         )
 
     # -- sensing --------------------------------------------------------------------------

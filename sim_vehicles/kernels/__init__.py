@@ -42,14 +42,39 @@ from sim_vehicles.attacker import AttackPlan
 from sim_vehicles.intake import CommandRows, CommandRule, CommandTargets, SetpointRows, Setpoints
 from sim_vehicles.kernels.autopilots import apply_commands, apply_setpoints
 from sim_vehicles.kernels.pairs import count_pairs, detect_pairs, place
-from sim_vehicles.kernels.tick import (_pairwise_sum, attacker, move_allies, move_enemies, reward, sanitize,
-                                       sensor_state, step_actions, step_motion, track_distances)
+from sim_vehicles.kernels.tick import (
+    _pairwise_sum,
+    attacker,
+    move_allies,
+    move_enemies,
+    reward,
+    sanitize,
+    sensor_state,
+    step_actions,
+    step_motion,
+    track_distances,
+)
 from sim_vehicles.sensors import Boresight, SensorSetup, SensorState
 from sim_vehicles.state import Actions, Allies, Enemies, GroundRadars, ModelParams, TickInputs
 
-__all__ = ["apply_commands", "apply_setpoints", "attacker", "compile_all", "count_pairs", "detect_pairs", "move_allies",
-           "move_enemies", "place", "reward", "sanitize", "sensor_state", "step_actions", "step_motion",
-           "track_distances", "_pairwise_sum"]
+__all__ = [
+    "apply_commands",
+    "apply_setpoints",
+    "attacker",
+    "compile_all",
+    "count_pairs",
+    "detect_pairs",
+    "move_allies",
+    "move_enemies",
+    "place",
+    "reward",
+    "sanitize",
+    "sensor_state",
+    "step_actions",
+    "step_motion",
+    "track_distances",
+    "_pairwise_sum",
+]
 
 
 def compile_all() -> None:
@@ -69,7 +94,9 @@ def compile_all() -> None:
     apply_setpoints(SetpointRows(i1, i1, i1, i1, f1, f1, f1), Setpoints(i1, i1, f1, f1, f1, f1), 4, 0.0)
     u8 = np.zeros(2, dtype=np.uint8)
     apply_commands(CommandRows(i1, i1, f1, i1), CommandTargets(i1, f1, b1, u8), CommandRule(1, 30, -np.inf, np.inf))
-    apply_commands(CommandRows(i1, i1, f1, i1[:0]), CommandTargets(i1, f1, b1[:0], u8[:0]), CommandRule(0, 0, -1.0, 1.0))
+    apply_commands(
+        CommandRows(i1, i1, f1, i1[:0]), CommandTargets(i1, f1, b1[:0], u8[:0]), CommandRule(0, 0, -1.0, 1.0)
+    )
     d2 = track_distances(f2, f2, 1.0)
     inputs = TickInputs(d2, f1, f1, f1, i1, f2.copy(), True, 1)
     attacker(enemies, allies, 1, AttackPlan(f1, 1.0, 1.0, 1.0))

@@ -8,14 +8,21 @@ import math
 import numpy as np
 from numba import njit
 
-from sim_vehicles.intake import NOT_FINITE, UNSUPPORTED, CommandRows, CommandRule, CommandTargets, SetpointRows, \
-    Setpoints
+from sim_vehicles.intake import (
+    NOT_FINITE,
+    UNSUPPORTED,
+    CommandRows,
+    CommandRule,
+    CommandTargets,
+    SetpointRows,
+    Setpoints,
+)
 from sim_vehicles.kernels.layout import check
 
 _jit = njit(cache=True, error_model="numpy")
 
 TYPES = (SetpointRows, Setpoints, CommandRows, CommandTargets, CommandRule)
-LAYOUT = 0x296ad538  # layout(TYPES) the loops below were written (and cached) for
+LAYOUT = 0x296AD538  # layout(TYPES) the loops below were written (and cached) for
 check(__name__, TYPES, LAYOUT)
 
 
@@ -29,8 +36,9 @@ def _apply_setpoints(rows, setpoints, guided_mode, t_s):
         if rows.frame[r] != 1 or (m & 24) == 24:
             out[r] = UNSUPPORTED
             continue
-        if not (math.isfinite(rows.vx_m_s[r]) and math.isfinite(rows.vy_m_s[r])
-                and math.isfinite(rows.yaw_rate_rad_s[r])):
+        if not (
+            math.isfinite(rows.vx_m_s[r]) and math.isfinite(rows.vy_m_s[r]) and math.isfinite(rows.yaw_rate_rad_s[r])
+        ):
             out[r] = NOT_FINITE
             continue
         a = rows.vehicle[r]

@@ -21,6 +21,8 @@ def check(module: str, types: tuple, expected: int) -> None:
     """Raise ImportError unless ``types`` have the ``expected`` layout."""
     got = layout(types)
     if got != expected:
-        raise ImportError(f"{module}: the fields of its NamedTuples changed (layout {got:#010x}, its loops were written "
-                          f"for {expected:#010x}): check the loops against them, then set LAYOUT there (numba's cache "
-                          "keys on a loop's own file)")
+        raise ImportError(
+            f"{module}: the fields of its NamedTuples changed (layout {got:#010x}, its loops were written "
+            f"for {expected:#010x}): check the loops against them, then set LAYOUT there (numba's cache "
+            "keys on a loop's own file)"
+        )

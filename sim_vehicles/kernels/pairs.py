@@ -14,13 +14,22 @@ import numpy as np
 from numba import njit
 
 from sim_vehicles.kernels.layout import check
-from sim_vehicles.sensors import EO, NO_PAYLOAD, TRUTH_ALLY, TRUTH_ENEMY, Boresight, Pairs, Placed, SensorSetup, \
-    SensorState
+from sim_vehicles.sensors import (
+    EO,
+    NO_PAYLOAD,
+    TRUTH_ALLY,
+    TRUTH_ENEMY,
+    Boresight,
+    Pairs,
+    Placed,
+    SensorSetup,
+    SensorState,
+)
 
 _jit = njit(cache=True, error_model="numpy")
 
 TYPES = (SensorState, SensorSetup, Boresight, Pairs, Placed)
-LAYOUT = 0x71d422ab  # layout(TYPES) the loops below were written (and cached) for
+LAYOUT = 0x71D422AB  # layout(TYPES) the loops below were written (and cached) for
 check(__name__, TYPES, LAYOUT)
 
 

@@ -24,9 +24,22 @@ from sim_vehicles.state import Actions, Allies, Enemies, GroundRadars, ModelPara
 _jit = njit(cache=True, error_model="numpy")
 TWO_PI = 2.0 * math.pi
 
-TYPES = (Allies, Enemies, GroundRadars, Actions, TickInputs, ModelParams, SensorState, Reward, AllyMotion, EnemyMotion,
-         AttackPlan, ActionTerms, StepMotion)
-LAYOUT = 0x352644ba  # layout(TYPES) the loops below were written (and cached) for
+TYPES = (
+    Allies,
+    Enemies,
+    GroundRadars,
+    Actions,
+    TickInputs,
+    ModelParams,
+    SensorState,
+    Reward,
+    AllyMotion,
+    EnemyMotion,
+    AttackPlan,
+    ActionTerms,
+    StepMotion,
+)
+LAYOUT = 0x352644BA  # layout(TYPES) the loops below were written (and cached) for
 check(__name__, TYPES, LAYOUT)
 
 
@@ -150,8 +163,9 @@ def track_distances(ally_pos_m, enemy_pos_m, tanh_scale_m):
     out = np.empty((n, ne))
     for i in range(n):
         for j in range(ne):
-            out[i, j] = (abs(ally_pos_m[i, 0] - enemy_pos_m[j, 0])
-                         + abs(ally_pos_m[i, 1] - enemy_pos_m[j, 1])) / tanh_scale_m
+            out[i, j] = (
+                abs(ally_pos_m[i, 0] - enemy_pos_m[j, 0]) + abs(ally_pos_m[i, 1] - enemy_pos_m[j, 1])
+            ) / tanh_scale_m
     return out
 
 
@@ -169,11 +183,16 @@ def _reward(allies, enemies, actions, inputs, params):
         for j in range(ne):
             w = enemies.payload[j] if f_a[i] and f_e[j] else 0
             row[j] = w * inputs.tanh_track[i, j]
-            eff = actions.emp[i] or (actions.spoof[i] and not enemies.spoof_immune[j]) or (
-                (actions.jam[i] or actions.hack[i]) and enemies.gcs_controlled[j])
+            eff = (
+                actions.emp[i]
+                or (actions.spoof[i] and not enemies.spoof_immune[j])
+                or ((actions.jam[i] or actions.hack[i]) and enemies.gcs_controlled[j])
+            )
             if eff and f_a[i]:
-                if math.hypot(allies.pos_m[i, 0] - enemies.pos_m[j, 0],
-                              allies.pos_m[i, 1] - enemies.pos_m[j, 1]) <= params.r_n_m:
+                if (
+                    math.hypot(allies.pos_m[i, 0] - enemies.pos_m[j, 0], allies.pos_m[i, 1] - enemies.pos_m[j, 1])
+                    <= params.r_n_m
+                ):
                     neut += w
                     hit[j] = True
         r_track = -(0.0 + _pairwise_sum(row, 0, ne))
@@ -182,9 +201,14 @@ def _reward(allies, enemies, actions, inputs, params):
     out = np.empty(ne, dtype=np.bool_)
     for j in range(ne):
         hit[j] = hit[j] and f_e[j]
-        out[j] = enemies.gcs_controlled[j] and f_e[j] and (
-            math.hypot(enemies.pos_m[j, 0] - enemies.gcs_pos_m[j, 0],
-                       enemies.pos_m[j, 1] - enemies.gcs_pos_m[j, 1]) > params.r_egcs_m)
+        out[j] = (
+            enemies.gcs_controlled[j]
+            and f_e[j]
+            and (
+                math.hypot(enemies.pos_m[j, 0] - enemies.gcs_pos_m[j, 0], enemies.pos_m[j, 1] - enemies.gcs_pos_m[j, 1])
+                > params.r_egcs_m
+            )
+        )
     return rewards, hit, out
 
 
@@ -361,8 +385,9 @@ def _step_actions(actions, allies, enemies, params):
 
 
 def step_actions(actions: Actions, allies: Allies, enemies: Enemies, params: ModelParams) -> ActionTerms:
-    sr, ma, hr, eo, flags, gr, track_arg, control_arg = _step_actions(tuple(actions), tuple(allies), tuple(enemies),
-                                                                      tuple(params))
+    sr, ma, hr, eo, flags, gr, track_arg, control_arg = _step_actions(
+        tuple(actions), tuple(allies), tuple(enemies), tuple(params)
+    )
     return ActionTerms(_actions(sr, ma, hr, eo, flags, gr), track_arg, control_arg)
 
 
@@ -403,18 +428,54 @@ def _step_motion(allies, enemies, radars, actions, inputs, params):
     gr_heading = np.empty(n_gr)
     for g in range(n_gr):
         gr_heading[g] = _wrap(radars.heading_rad[g] + params.v_gr_max_rad_s * actions.gr_rate[g] * params.dt_s)
-    enemies = Enemies(enemies.pos_m, enemies.payload, enemies.gcs_controlled, enemies.gcs_pos_m, enemy_functional,
-                      enemies.speed_m_s, enemies.launch_tick, enemies.role, enemies.spoof_immune)
+    enemies = Enemies(
+        enemies.pos_m,
+        enemies.payload,
+        enemies.gcs_controlled,
+        enemies.gcs_pos_m,
+        enemy_functional,
+        enemies.speed_m_s,
+        enemies.launch_tick,
+        enemies.role,
+        enemies.spoof_immune,
+    )
     enemy_pos, in_area = _move_enemies(enemies, inputs, params)
     allies = Allies(pos, heading, eo, ally_functional, allies.gcs_pos_m, actions.radar_on, emp_used)
-    enemies = Enemies(enemy_pos, enemies.payload, enemies.gcs_controlled, enemies.gcs_pos_m, enemy_functional,
-                      enemies.speed_m_s, enemies.launch_tick, enemies.role, enemies.spoof_immune)
+    enemies = Enemies(
+        enemy_pos,
+        enemies.payload,
+        enemies.gcs_controlled,
+        enemies.gcs_pos_m,
+        enemy_functional,
+        enemies.speed_m_s,
+        enemies.launch_tick,
+        enemies.role,
+        enemies.spoof_immune,
+    )
     scene = _sensor_state(GroundRadars(radars.pos_m, gr_heading), allies, enemies, inputs.tick + 1)
-    return (0.0 + _pairwise_sum(rewards, 0, n), rewards, _indices(hit), _indices(out), enemy_functional, any_enemy,
-            enemy_pos, in_area, ally_functional, emp_used, pos, vel, heading, eo, linked, gr_heading, scene)
+    return (
+        0.0 + _pairwise_sum(rewards, 0, n),
+        rewards,
+        _indices(hit),
+        _indices(out),
+        enemy_functional,
+        any_enemy,
+        enemy_pos,
+        in_area,
+        ally_functional,
+        emp_used,
+        pos,
+        vel,
+        heading,
+        eo,
+        linked,
+        gr_heading,
+        scene,
+    )
 
 
-def step_motion(allies: Allies, enemies: Enemies, radars: GroundRadars, actions: Actions, inputs: TickInputs,
-                params: ModelParams) -> StepMotion:
+def step_motion(
+    allies: Allies, enemies: Enemies, radars: GroundRadars, actions: Actions, inputs: TickInputs, params: ModelParams
+) -> StepMotion:
     out = _step_motion(tuple(allies), tuple(enemies), tuple(radars), tuple(actions), tuple(inputs), tuple(params))
     return StepMotion(*out[:-1], SensorState._make(out[-1]))

@@ -4,8 +4,8 @@ the readable references, and a bit-for-bit comparison."""
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Iterator
 from unittest import mock
 
 import numpy as np
@@ -13,8 +13,14 @@ import numpy as np
 from sim_vehicles import attacker, intake, motion, onepass, reward, sensors
 from sim_vehicles.compiled import Kernel
 
-KERNELS = list({k.target: k for m in (motion, reward, onepass, sensors, attacker, intake)
-                for k in vars(m).values() if isinstance(k, Kernel)}.values())
+KERNELS = list(
+    {
+        k.target: k
+        for m in (motion, reward, onepass, sensors, attacker, intake)
+        for k in vars(m).values()
+        if isinstance(k, Kernel)
+    }.values()
+)
 
 
 @contextmanager

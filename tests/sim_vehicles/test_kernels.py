@@ -17,10 +17,26 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_vehicles import intake
-from sim_vehicles.intake import CommandRows, CommandRule, CommandTargets, SetpointRows, Setpoints, apply_commands, \
-    apply_setpoints
+from sim_vehicles.intake import (
+    CommandRows,
+    CommandRule,
+    CommandTargets,
+    SetpointRows,
+    Setpoints,
+    apply_commands,
+    apply_setpoints,
+)
 from sim_vehicles.params import WorldParams
-from sim_vehicles.sensors import Boresight, SensorSetup, SensorState, SensorTable, count_pairs, detect_pairs, place, sense
+from sim_vehicles.sensors import (
+    Boresight,
+    SensorSetup,
+    SensorState,
+    SensorTable,
+    count_pairs,
+    detect_pairs,
+    place,
+    sense,
+)
 from tests.sim_vehicles.references import kernels, same
 
 
@@ -91,13 +107,23 @@ def _values(g: np.random.Generator, n: int) -> np.ndarray:
 def test_compiled_setpoints_equal_the_reference(seed, n, rows):
     g = np.random.default_rng(seed)
     i64 = np.int64
-    batch = SetpointRows(vehicle=g.integers(0, n, rows), time_boot_ms=g.integers(0, 10**6, rows),
-                         frame=g.choice(np.array([1, 1, 1, 8], dtype=i64), rows),
-                         type_mask=g.choice(np.array([0, 8, 16, 24, 2048, 3527, 0xDC7], dtype=i64), rows),
-                         vx_m_s=_values(g, rows), vy_m_s=_values(g, rows), yaw_rate_rad_s=_values(g, rows))
-    state = Setpoints(stamp_ms=np.full(n, -1, dtype=i64), mode=g.choice(np.array([4, 4, 5], dtype=i64), n),
-                      vn_m_s=g.normal(size=n), ve_m_s=g.normal(size=n), yaw_rate_rad_s=g.normal(size=n),
-                      time_s=np.full(n, -np.inf))
+    batch = SetpointRows(
+        vehicle=g.integers(0, n, rows),
+        time_boot_ms=g.integers(0, 10**6, rows),
+        frame=g.choice(np.array([1, 1, 1, 8], dtype=i64), rows),
+        type_mask=g.choice(np.array([0, 8, 16, 24, 2048, 3527, 0xDC7], dtype=i64), rows),
+        vx_m_s=_values(g, rows),
+        vy_m_s=_values(g, rows),
+        yaw_rate_rad_s=_values(g, rows),
+    )
+    state = Setpoints(
+        stamp_ms=np.full(n, -1, dtype=i64),
+        mode=g.choice(np.array([4, 4, 5], dtype=i64), n),
+        vn_m_s=g.normal(size=n),
+        ve_m_s=g.normal(size=n),
+        yaw_rate_rad_s=g.normal(size=n),
+        time_s=np.full(n, -np.inf),
+    )
     mine = copy.deepcopy(state)
     out = apply_setpoints.compiled()(batch, state, 4, 12.5)
     same(out, apply_setpoints.reference(batch, mine, 4, 12.5), "codes")
@@ -111,15 +137,21 @@ def test_compiled_commands_equal_the_reference(seed, n, rows, flags):
     """An ally's command (flags, no clipping) and a ground radar's rate (no flags, clipped to [-1, 1]),
     and the positional form the swarm still calls."""
     g = np.random.default_rng(seed)
-    batch = CommandRows(vehicle=g.integers(0, n, rows), tick=g.integers(0, 100, rows), value=_values(g, rows),
-                        flags=g.integers(0, 64, rows) if flags else np.zeros(0, dtype=np.int64))
+    batch = CommandRows(
+        vehicle=g.integers(0, n, rows),
+        tick=g.integers(0, 100, rows),
+        value=_values(g, rows),
+        flags=g.integers(0, 64, rows) if flags else np.zeros(0, dtype=np.int64),
+    )
     if flags:
-        targets = CommandTargets(np.full(n, -1, dtype=np.int64), np.zeros(n), np.ones(n, dtype=bool),
-                                 np.zeros(n, dtype=np.uint8))
+        targets = CommandTargets(
+            np.full(n, -1, dtype=np.int64), np.zeros(n), np.ones(n, dtype=bool), np.zeros(n, dtype=np.uint8)
+        )
         rule = CommandRule(1, 30, -np.inf, np.inf)
     else:
-        targets = CommandTargets(np.full(n, -1, dtype=np.int64), np.ones(n), np.zeros(0, dtype=bool),
-                                 np.zeros(0, dtype=np.uint8))
+        targets = CommandTargets(
+            np.full(n, -1, dtype=np.int64), np.ones(n), np.zeros(0, dtype=bool), np.zeros(0, dtype=np.uint8)
+        )
         rule = CommandRule(0, 0, -1.0, 1.0)
     mine, legacy = copy.deepcopy(targets), copy.deepcopy(targets)
     out = apply_commands.compiled()(batch, targets, rule)

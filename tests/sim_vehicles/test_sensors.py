@@ -39,12 +39,12 @@ def gr_hits(w, n_ticks):
 def test_ground_radar_field_of_view_and_range():
     # radar at (2000, 3000) looking east (heading 0), field of view pi/2, range 3000
     targets = [
-        GR + [1000.0, 0.0],        # on the boresight: seen
-        GR + [1000.0, 990.0],      # 44.7 deg: seen
-        GR + [1000.0, 1010.0],     # 45.3 deg: outside the field of view
-        GR + [2999.0, 0.0],        # within range
-        GR + [3001.0, 0.0],        # beyond range
-        GR + [-1000.0, 0.0],       # behind
+        GR + [1000.0, 0.0],  # on the boresight: seen
+        GR + [1000.0, 990.0],  # 44.7 deg: seen
+        GR + [1000.0, 1010.0],  # 45.3 deg: outside the field of view
+        GR + [2999.0, 0.0],  # within range
+        GR + [3001.0, 0.0],  # beyond range
+        GR + [-1000.0, 0.0],  # behind
     ]
     w = gr_world(targets, params={"pr_gr": 1.0, "pr_dr": 1.0, "pr_eo": 1.0, "pr_rf": 1.0})
     w.set_state(gr_heading_rad=np.array([0.0]))
@@ -116,8 +116,9 @@ def test_rf_sees_only_gcs_controlled_enemies_and_is_omnidirectional():
 
 def test_drone_radar_and_eo_see_allies_and_enemies_but_not_themselves():
     a0 = np.array([1000.0, 1000.0])
-    w = build_world([a0, a0 + [200.0, 0.0]], [a0 + [100.0, 10.0]], heading=[0.0, math.pi],
-                    params={"pr_dr": 1.0, "pr_eo": 1.0})
+    w = build_world(
+        [a0, a0 + [200.0, 0.0]], [a0 + [100.0, 10.0]], heading=[0.0, math.pi], params={"pr_dr": 1.0, "pr_eo": 1.0}
+    )
     d = w.detections
     for kind in (DRONE_RADAR, EO):
         k = rows(w, kind)
@@ -130,8 +131,9 @@ def test_drone_radar_and_eo_see_allies_and_enemies_but_not_themselves():
 def test_eo_field_of_view_follows_heading_plus_eo_angle_and_identifies_payload():
     a0 = np.array([1000.0, 1000.0])
     # targets north at 100 m (payload range) and 200 m (detected, not identified)
-    w = build_world([a0], [a0 + [0.0, 100.0], a0 + [0.0, 200.0]], payload=[2, 3], heading=[0.0],
-                    params={"pr_eo": 1.0, "pr_dr": 1.0})
+    w = build_world(
+        [a0], [a0 + [0.0, 100.0], a0 + [0.0, 200.0]], payload=[2, 3], heading=[0.0], params={"pr_eo": 1.0, "pr_dr": 1.0}
+    )
     assert len(rows(w, EO)) == 0  # EO looks east (heading 0, EO angle 0), the targets are north
     w.allies.eo_rad[:] = math.pi / 2
     w.set_state()
@@ -154,7 +156,9 @@ def test_dead_drones_are_not_seen_and_do_not_sense():
 
 
 def test_clutter_rate():
-    w = gr_world([(3000.0, 5800.0)], params={"clutter_per_scan": 2.0, "pr_gr": 0.0, "pr_rf": 0.0, "pr_eo": 0.0, "pr_dr": 0.0})
+    w = gr_world(
+        [(3000.0, 5800.0)], params={"clutter_per_scan": 2.0, "pr_gr": 0.0, "pr_rf": 0.0, "pr_eo": 0.0, "pr_dr": 0.0}
+    )
     counts = []
     for _ in range(300):
         w.step(still(w))

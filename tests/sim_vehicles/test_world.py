@@ -68,8 +68,13 @@ def test_radar_switch(make_world):
 @pytest.mark.parametrize(
     "effector, controlled, expected",
     [
-        ("emp", False, True), ("spoof", False, True), ("jam", False, False), ("hack", False, False),
-        ("jam", True, True), ("hack", True, True), (None, True, False),
+        ("emp", False, True),
+        ("spoof", False, True),
+        ("jam", False, False),
+        ("hack", False, False),
+        ("jam", True, True),
+        ("hack", True, True),
+        (None, True, False),
     ],
 )
 def test_neutralization_rule(make_world, effector, controlled, expected):

@@ -31,11 +31,27 @@ from sim_vehicles.state import Actions, Allies, Enemies
 from sim_vehicles.world import AllyActions, World
 from tests.sim_vehicles.references import KERNELS, kernels, same
 
+
 def test_every_kernel_of_the_world_is_here():
     names = sorted(k.target.partition(":")[2] for k in KERNELS)
-    assert names == sorted(["sanitize", "move_allies", "move_enemies", "track_distances", "reward", "step_actions",
-                            "step_motion", "sensor_state", "count_pairs", "detect_pairs", "place", "attacker",
-                            "apply_setpoints", "apply_commands"])
+    assert names == sorted(
+        [
+            "sanitize",
+            "move_allies",
+            "move_enemies",
+            "track_distances",
+            "reward",
+            "step_actions",
+            "step_motion",
+            "sensor_state",
+            "count_pairs",
+            "detect_pairs",
+            "place",
+            "attacker",
+            "apply_setpoints",
+            "apply_commands",
+        ]
+    )
     assert all(k.compiled() is not k.reference for k in KERNELS)
 
 
@@ -93,8 +109,12 @@ def _actions(g: np.random.Generator, w: World, chase: bool) -> AllyActions:
     a.gr_rate[:] = g.uniform(-1.3, 1.3, a.gr_rate.shape[0])
     for name, prob in (("emp", 0.05), ("jam", 0.2), ("spoof", 0.2), ("hack", 0.2)):
         getattr(a, name)[:] = g.random(n) < prob
-    for name, bad in (("speed_ratio", np.nan), ("move_angle_rad", np.inf), ("eo_rate", np.nan),
-                      ("heading_rate", -np.inf)):
+    for name, bad in (
+        ("speed_ratio", np.nan),
+        ("move_angle_rad", np.inf),
+        ("eo_rate", np.nan),
+        ("heading_rate", -np.inf),
+    ):
         if g.random() < 0.1:
             getattr(a, name)[g.integers(n)] = bad
     return a
@@ -143,8 +163,9 @@ def test_compiled_step_equals_the_references(scenario, seed, red_link, far):
             return w2.step(act, ev)
 
     with mock.patch.object(World, "_step_one_pass", autospec=True, side_effect=World._step_one_pass) as spy:
-        _play_both(w1, w2, np.random.default_rng(seed), 40 if scenario != "overloaded" else 12, red_link,
-                   step_references)
+        _play_both(
+            w1, w2, np.random.default_rng(seed), 40 if scenario != "overloaded" else 12, red_link, step_references
+        )
     assert spy.call_count > 0 or far  # World.step's one-pass path was taken (and, allies far, the recall's)
 
 
@@ -190,10 +211,16 @@ def test_each_kernel_call_of_a_trial_equals_its_reference(scenario, far):
             for _ in range(25 if scenario != "overloaded" else 6):
                 w.step(_actions(g, w, chase=g.random() < 0.7), _enemy_command(g, w) if red_link else None)
     seen = {k.target for k, *_ in calls}
-    assert {"sim_vehicles.kernels:attacker", "sim_vehicles.kernels:sensor_state", "sim_vehicles.kernels:count_pairs",
-            "sim_vehicles.kernels:detect_pairs", "sim_vehicles.kernels:place"} <= seen
-    general = {"sim_vehicles.kernels:" + n for n in ("sanitize", "reward", "move_allies", "move_enemies",
-                                                       "track_distances")}
+    assert {
+        "sim_vehicles.kernels:attacker",
+        "sim_vehicles.kernels:sensor_state",
+        "sim_vehicles.kernels:count_pairs",
+        "sim_vehicles.kernels:detect_pairs",
+        "sim_vehicles.kernels:place",
+    } <= seen
+    general = {
+        "sim_vehicles.kernels:" + n for n in ("sanitize", "reward", "move_allies", "move_enemies", "track_distances")
+    }
     assert (general <= seen) if far else ("sim_vehicles.kernels:step_motion" in seen)
     for k, before, after, out in calls:
         args = copy.deepcopy(before)
@@ -204,7 +231,12 @@ def test_each_kernel_call_of_a_trial_equals_its_reference(scenario, far):
 
 
 @settings(max_examples=200, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 12), ne=st.integers(0, 12), spread=st.sampled_from([1.0, 50.0, 600.0]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 12),
+    ne=st.integers(0, 12),
+    spread=st.sampled_from([1.0, 50.0, 600.0]),
+)
 def test_compiled_attacker_equals_its_reference(seed, n, ne, spread):
     """Random enemies (threats and decoys, launched or not, dead or alive) around the area and
     random allies: the kernel gives the reference's command bit for bit."""
@@ -212,10 +244,17 @@ def test_compiled_attacker_equals_its_reference(seed, n, ne, spread):
     sc = load_scenario("decoy")
     plan = AttackPlan.of(sc.enemies, sc.params)
     p_ra = plan.p_ra_m
-    e = Enemies(pos_m=p_ra + g.normal(size=(ne, 2)) * spread * g.choice([1.0, 10.0]), payload=np.ones(ne, dtype=np.int64),
-                gcs_controlled=g.random(ne) < 0.5, gcs_pos_m=np.zeros((ne, 2)), functional=g.random(ne) < 0.8,
-                speed_m_s=g.uniform(0.0, 8.0, ne), launch_tick=g.integers(0, 4, ne), role=g.integers(0, 2, ne),
-                spoof_immune=np.zeros(ne, dtype=bool))
+    e = Enemies(
+        pos_m=p_ra + g.normal(size=(ne, 2)) * spread * g.choice([1.0, 10.0]),
+        payload=np.ones(ne, dtype=np.int64),
+        gcs_controlled=g.random(ne) < 0.5,
+        gcs_pos_m=np.zeros((ne, 2)),
+        functional=g.random(ne) < 0.8,
+        speed_m_s=g.uniform(0.0, 8.0, ne),
+        launch_tick=g.integers(0, 4, ne),
+        role=g.integers(0, 2, ne),
+        spoof_immune=np.zeros(ne, dtype=bool),
+    )
     if ne and g.random() < 0.3:
         e.pos_m[0] = p_ra  # on the area's centre: the 1e-9 guards
     ally_pos = p_ra + g.normal(size=(n, 2)) * spread
@@ -227,8 +266,15 @@ def test_compiled_attacker_equals_its_reference(seed, n, ne, spread):
         e.role[0], e.functional[0], e.launch_tick[0] = ROLE_DECOY, True, 0
         ally_pos[0], ally_pos[1] = e.pos_m[0] + (3.0, 4.0), e.pos_m[0] + (-4.0, 3.0)
         f_a[:2] = True
-    a = Allies(pos_m=ally_pos, heading_rad=np.zeros(n), eo_rad=np.zeros(n), functional=f_a, gcs_pos_m=np.zeros((n, 2)),
-               radar_on=np.ones(n, dtype=bool), emp_used=np.zeros(n, dtype=bool))
+    a = Allies(
+        pos_m=ally_pos,
+        heading_rad=np.zeros(n),
+        eo_rad=np.zeros(n),
+        functional=f_a,
+        gcs_pos_m=np.zeros((n, 2)),
+        radar_on=np.ones(n, dtype=bool),
+        emp_used=np.zeros(n, dtype=bool),
+    )
     tick = int(g.integers(0, 4))
     same(attacker.compiled()(e, a, tick, plan), attacker.reference(e, a, tick, plan), "command")
 
@@ -315,6 +361,7 @@ print(h.hexdigest())
 def test_a_trial_with_cuas_kernels_0_is_the_compiled_trial():
     """``CUAS_KERNELS=0`` in a fresh process (every kernel's reference) plays the trials of the
     default run (compiled) bit for bit."""
+
     def digest(value: str | None) -> str:
         env = {k: v for k, v in os.environ.items() if k != "CUAS_KERNELS"}
         if value is not None:
@@ -351,7 +398,12 @@ SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, 1e300, -1e300, np.inf, -np.inf, np.nan, 1e
 
 
 @settings(max_examples=200, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 30), n_gr=st.integers(0, 3), flags=st.sampled_from(["bool", "float", "int"]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 30),
+    n_gr=st.integers(0, 3),
+    flags=st.sampled_from(["bool", "float", "int"]),
+)
 def test_compiled_sanitize_equals_its_reference(seed, n, n_gr, flags):
     g = np.random.default_rng(seed)
 
@@ -365,9 +417,18 @@ def test_compiled_sanitize_equals_its_reference(seed, n, n_gr, flags):
         return {"bool": g.random(n) < 0.5, "float": values(n, 1.0), "int": g.integers(-1, 3, n)}[flags]
 
     with np.errstate(invalid="ignore"):
-        act = Actions(speed_ratio=values(n, 1.0), move_angle_rad=values(n, 5.0), heading_rate=values(n, 1.0),
-                      eo_rate=values(n, 1.0), radar_on=flag(), emp=flag(), jam=flag(), spoof=flag(), hack=flag(),
-                      gr_rate=values(n_gr, 1.0))
+        act = Actions(
+            speed_ratio=values(n, 1.0),
+            move_angle_rad=values(n, 5.0),
+            heading_rate=values(n, 1.0),
+            eo_rate=values(n, 1.0),
+            radar_on=flag(),
+            emp=flag(),
+            jam=flag(),
+            spoof=flag(),
+            hack=flag(),
+            gr_rate=values(n_gr, 1.0),
+        )
         ref = sanitize.reference(act)
         same(sanitize.compiled()(act), ref, "sanitized")
         with kernels(True):
