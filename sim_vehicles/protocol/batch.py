@@ -130,4 +130,5 @@ def batch_payload(fr: Framer, args: tuple, tick: int, dt_s: float, gr_heading_ra
         np.asarray(gr_active, dtype=np.bool_),
         np.asarray(ally_rewards, dtype=np.float64),
     )
-    return tick_payloads(WorldValues(*args), heads, batch_fields(fr))
+    world = args if isinstance(args, WorldValues) else WorldValues(*args)
+    return tick_payloads(world, heads, batch_fields(fr))

@@ -6,36 +6,31 @@ Each replaces, with the same signature and the same bits, the readable reference
 commands' values), ``detections``, ``views`` and ``batch`` (a tick's values, compiled together
 in ``kernels.tick``). ``python -m sim_vehicles.protocol.kernels`` compiles them all (``make
 kernels`` does).
+
+A pass that takes NamedTuples is entered here: the wrapper of its name hands each one to the
+compiled ``enter_NAME`` as a plain tuple, which rebuilds it and calls the pass. Numba types a
+plain tuple of arrays in its C dispatcher but a NamedTuple in Python, about 1.5 us more a call,
+and a lockstep tick makes a dozen such calls.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from sim_vehicles.protocol.kernels.framing import (
-    crc_accumulate,
-    datagrams,
-    frame_datagrams,
-    frame_packets,
-    gather_payloads,
-    scan_datagrams,
-)
-from sim_vehicles.protocol.kernels.intake import own_commands, senders, sort_burst
+from sim_vehicles.protocol.kernels import framing as _framing
+from sim_vehicles.protocol.kernels import intake as _intake
+from sim_vehicles.protocol.kernels import tick as _tick
+from sim_vehicles.protocol.kernels import units as _units
+from sim_vehicles.protocol.kernels.framing import crc_accumulate, datagrams, gather_payloads, scan_datagrams
+from sim_vehicles.protocol.kernels.intake import senders
 from sim_vehicles.protocol.kernels.tick import (
     allies_view,
-    ally_telemetry,
     detection_heads,
-    inproc_view,
     pack_detections,
-    quantise_detections,
     scan_detections,
     scan_layout,
-    tick_payloads,
     unpack_detections,
-    wire_values,
-    wire_view,
 )
-from sim_vehicles.protocol.kernels.units import action_fields, command_fields, roundtrip_fields, vehicle_fields
 from sim_vehicles.protocol.records import (
     DET_DTYPE,
     ActionColumns,
@@ -80,6 +75,65 @@ __all__ = [
     "tick_payloads",
     "compile_all",
 ]
+
+
+# -- the passes that take NamedTuples, entered with plain tuples ---------------------------------------------
+
+
+def frame_packets(packets, crc_extra, senders, out, bounds):
+    return _framing.enter_frame_packets(tuple(packets), crc_extra, senders, out, bounds)
+
+
+def frame_datagrams(packets, crc_table, group, senders, max_size):
+    return _framing.enter_frame_datagrams(tuple(packets), crc_table, group, senders, max_size)
+
+
+def own_commands(burst, receiver_kind, receiver_sysid, commands):
+    return _intake.enter_own_commands(tuple(burst), receiver_kind, receiver_sysid, tuple(commands))
+
+
+def sort_burst(burst, known, hot):
+    return _intake.enter_sort_burst(tuple(burst), known, tuple(hot))
+
+
+def command_fields(actions, v_max_m_s, v_as_max_rad_s):
+    return _units.enter_command_fields(tuple(actions), v_max_m_s, v_as_max_rad_s)
+
+
+def action_fields(wire, v_max_m_s, v_as_max_rad_s):
+    return _units.enter_action_fields(tuple(wire), v_max_m_s, v_as_max_rad_s)
+
+
+def roundtrip_fields(actions, v_max_m_s, v_as_max_rad_s):
+    return _units.enter_roundtrip_fields(tuple(actions), v_max_m_s, v_as_max_rad_s)
+
+
+def vehicle_fields(autopilots, tick, t_s, gr_rate, v_max_m_s, v_as_max_rad_s):
+    return _units.enter_vehicle_fields(tuple(autopilots), tick, t_s, gr_rate, v_max_m_s, v_as_max_rad_s)
+
+
+def ally_telemetry(world):
+    return _tick.enter_ally_telemetry(tuple(world))
+
+
+def quantise_detections(world, endpoint_pos):
+    return _tick.enter_quantise_detections(tuple(world), endpoint_pos)
+
+
+def wire_values(world):
+    return _tick.enter_wire_values(tuple(world))
+
+
+def inproc_view(world, gr_active, codes):
+    return _tick.enter_inproc_view(tuple(world), gr_active, tuple(codes))
+
+
+def wire_view(telemetry, gr_pos, gr_active, detections, parts, res_mm, codes):
+    return _tick.enter_wire_view(tuple(telemetry), gr_pos, gr_active, detections, parts, res_mm, tuple(codes))
+
+
+def tick_payloads(world, heads, layout):
+    return _tick.enter_tick_payloads(tuple(world), tuple(heads), tuple(layout))
 
 
 def _world(n: int = 1) -> WorldValues:

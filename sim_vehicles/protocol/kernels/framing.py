@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from sim_vehicles.protocol.records import Packets
+
 _jit = njit(cache=True, error_model="numpy")
 
 
@@ -192,3 +194,16 @@ def gather_payloads(buf, start, plen, size):
         for j in range(m):
             out[k, j] = buf[at + j]
     return out
+
+
+# -- entries: the NamedTuple arguments as plain tuples (``kernels.__init__``'s wrappers), rebuilt here -------
+
+
+@_jit
+def enter_frame_packets(packets, crc_extra, senders, out, bounds):
+    return frame_packets(Packets(*packets), crc_extra, senders, out, bounds)
+
+
+@_jit
+def enter_frame_datagrams(packets, crc_table, group, senders, max_size):
+    return frame_datagrams(Packets(*packets), crc_table, group, senders, max_size)

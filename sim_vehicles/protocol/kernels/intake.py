@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from sim_vehicles.protocol.records import Burst, HotMessages, OwnCommands
+
 _jit = njit(cache=True, error_model="numpy")
 
 
@@ -103,3 +105,16 @@ def senders(sysid, use, off_clock):
             last_off[sy] = j
     sys_out = order[:n].copy()
     return sys_out, last[sys_out], last_off[sys_out]
+
+
+# -- entries: the NamedTuple arguments as plain tuples (``kernels.__init__``'s wrappers), rebuilt here -------
+
+
+@_jit
+def enter_own_commands(burst, receiver_kind, receiver_sysid, commands):
+    return own_commands(Burst(*burst), receiver_kind, receiver_sysid, OwnCommands(*commands))
+
+
+@_jit
+def enter_sort_burst(burst, known, hot):
+    return sort_burst(Burst(*burst), known, HotMessages(*hot))

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from sim_vehicles.protocol.records import DET_PER_MSG
+from sim_vehicles.protocol.records import DET_PER_MSG, AllyFields, BatchHeads, BatchLayout, ViewCodes, WorldValues
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -416,3 +416,36 @@ def tick_payloads(world, heads, layout):
             endpoint[k], msgid[k], pstart[k], psize[k] = e, ids[4], base[4] + (first[e] + j) * size[4], size[4]
             k += 1
     return payload, endpoint, msgid, pstart, psize
+
+
+# -- entries: the NamedTuple arguments as plain tuples (``kernels.__init__``'s wrappers), rebuilt here -------
+
+
+@_jit
+def enter_ally_telemetry(world):
+    return ally_telemetry(WorldValues(*world))
+
+
+@_jit
+def enter_quantise_detections(world, endpoint_pos):
+    return quantise_detections(WorldValues(*world), endpoint_pos)
+
+
+@_jit
+def enter_wire_values(world):
+    return wire_values(WorldValues(*world))
+
+
+@_jit
+def enter_inproc_view(world, gr_active, codes):
+    return inproc_view(WorldValues(*world), gr_active, ViewCodes(*codes))
+
+
+@_jit
+def enter_wire_view(telemetry, gr_pos, gr_active, detections, parts, res_mm, codes):
+    return wire_view(AllyFields(*telemetry), gr_pos, gr_active, detections, parts, res_mm, ViewCodes(*codes))
+
+
+@_jit
+def enter_tick_payloads(world, heads, layout):
+    return tick_payloads(WorldValues(*world), BatchHeads(*heads), BatchLayout(*layout))

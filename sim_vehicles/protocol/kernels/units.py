@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from sim_vehicles.protocol.records import E_RADAR_ON, MODE_GUIDED, CommandValues
+from sim_vehicles.protocol.records import E_RADAR_ON, MODE_GUIDED, ActionColumns, AutopilotCommands, CommandValues
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -103,3 +103,26 @@ def vehicle_fields(autopilots, tick, t_s, gr_rate, v_max_m_s, v_as_max_rad_s):
         yaw[i] = a.setpoint_yaw_rate[i] if fresh else 0.0
     sr, hr, eo, fl, gr = action_fields(CommandValues(vn, ve, yaw, a.eo_rate, flags, gr_rate), v_max_m_s, v_as_max_rad_s)
     return vn, ve, sr, hr, eo, fl, gr
+
+
+# -- entries: the NamedTuple arguments as plain tuples (``kernels.__init__``'s wrappers), rebuilt here -------
+
+
+@_jit
+def enter_command_fields(actions, v_max_m_s, v_as_max_rad_s):
+    return command_fields(ActionColumns(*actions), v_max_m_s, v_as_max_rad_s)
+
+
+@_jit
+def enter_action_fields(wire, v_max_m_s, v_as_max_rad_s):
+    return action_fields(CommandValues(*wire), v_max_m_s, v_as_max_rad_s)
+
+
+@_jit
+def enter_roundtrip_fields(actions, v_max_m_s, v_as_max_rad_s):
+    return roundtrip_fields(ActionColumns(*actions), v_max_m_s, v_as_max_rad_s)
+
+
+@_jit
+def enter_vehicle_fields(autopilots, tick, t_s, gr_rate, v_max_m_s, v_as_max_rad_s):
+    return vehicle_fields(AutopilotCommands(*autopilots), tick, t_s, gr_rate, v_max_m_s, v_as_max_rad_s)
