@@ -8,8 +8,10 @@ products are BLAS's ``sgemm`` (numba's ``np.dot``, scipy's OpenBLAS, held to ``c
 threads by ``blas_threads``) and the rest are loops, ~0.5-0.7 ms in all.
 
 What: the same losses, the same Adam (torch's formula, no weight decay, no AMSGrad) and the same
-gradient-norm clipping as the torch path, which stays the reference and the path on a GPU. The
-gradients are derived by hand, layer by layer:
+gradient-norm clipping as the torch path, which stays the readable reference (torch's autograd and
+Adam over the learner's formulas), the path on a GPU, and the default when ``CUAS_KERNELS=0`` asks
+for every kernel's readable form (``compiled_by_default``, the default of
+``TrainConfig.compiled_update``). The gradients are derived by hand, layer by layer:
 
 - an ``mlp``'s layer ``a' = relu(a W^T + b)``: ``dW = dz^T a``, ``db = sum_rows dz``,
   ``da = dz W``, and ``dz = da' * (a' > 0)`` (torch's ReLU gradient: zero where the output is 0);

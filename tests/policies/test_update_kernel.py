@@ -145,3 +145,15 @@ def test_a_batch_of_mismatched_rows_is_refused_before_the_pass():
     with pytest.raises(ValueError, match="rows"):
         got.update({**batch, "act": batch["act"][:5]}, human)
     assert torch.equal(got._online.flat, before) and got.updates == 0
+
+
+def test_the_kernel_switch_decides_the_default(monkeypatch):
+    """``CUAS_KERNELS=0`` (or ``off``) makes torch's autograd and Adam the default update, as every
+    other kernel's readable form (the default is taken when the learner's module is imported:
+    test_kernels.py's training with the switch checks a fresh process)."""
+    from policies import update_kernel
+
+    assert TrainConfig().compiled_update is update_kernel.compiled_by_default()  # this process's switch
+    for value, want in (("1", True), ("0", False), ("off", False), ("", True)):
+        monkeypatch.setenv("CUAS_KERNELS", value)
+        assert update_kernel.compiled_by_default() is want
