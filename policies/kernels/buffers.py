@@ -4,7 +4,9 @@
 Each function here is the compiled twin of the readable function of the same name in
 ``policies.buffers``, which is the reference (its docstring has the math); the tests hold this
 one to it, value for value. ``route_samples``' cosine and sine are libm's (numpy's bits up to
-AVX2).
+AVX2). A twin that takes or gives NamedTuples enters its loop (``_NAME``) with plain tuples and
+names what it gives, as in ``policies.kernels.stack`` (``LAYOUT``: the fields the loops were
+written for).
 """
 
 from __future__ import annotations
@@ -14,7 +16,12 @@ import math
 import numpy as np
 from numba import njit
 
-from policies.buffers import Batch, Rows
+from policies.buffers import Advice, Batch, Rows, Samples
+from sim_vehicles.kernels.layout import check
+
+TYPES = (Rows, Samples, Advice, Batch)
+LAYOUT = 0x3783524E  # layout(TYPES) the loops below were written (and cached) for
+check(__name__, TYPES, LAYOUT)
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -29,9 +36,14 @@ def _clip(x, lo, hi):
     return x
 
 
-@_jit
-def ring_add(sel, rows, slots, ptr):
+def ring_add(sel: np.ndarray, rows: Rows, slots: np.ndarray, ptr: int) -> int:
     """``policies.buffers.ring_add``, compiled."""
+    return _ring_add(sel, tuple(rows), slots, ptr)
+
+
+@_jit
+def _ring_add(sel, rows, slots, ptr):
+    rows = Rows(*rows)
     cap = slots.shape[0]
     obs, act, nxt = slots.obs, slots.act, slots.next_obs
     rew, rew_h, done = slots.rew, slots.rew_h, slots.done
@@ -52,9 +64,15 @@ def ring_add(sel, rows, slots, ptr):
     return m
 
 
-@_jit
-def route_samples(samples, advice, b_h, b_h_ptr, b_a, b_a_ptr):
+def route_samples(samples: Samples, advice: Advice, b_h: np.ndarray, b_h_ptr: int, b_a: np.ndarray,
+                  b_a_ptr: int) -> tuple[int, int]:
     """``policies.buffers.route_samples``, compiled."""
+    return _route_samples(tuple(samples), tuple(advice), b_h, b_h_ptr, b_a, b_a_ptr)
+
+
+@_jit
+def _route_samples(samples, advice, b_h, b_h_ptr, b_a, b_a_ptr):
+    samples, advice = Samples(*samples), Advice(*advice)
     m = samples.source.shape[0]
     rew_h = np.zeros(m)
     done = np.empty(m, dtype=np.float32)
@@ -73,13 +91,17 @@ def route_samples(samples, advice, b_h, b_h_ptr, b_a, b_a_ptr):
             d0, d1, d2 = act[q, 0] - u0, act[q, 1] - u1, act[q, 2] - u2
             rew_h[q] = neg_scale * ((d0 * d0 + d1 * d1) + d2 * d2)
             g += 1
-    rows = Rows(samples.obs, act, samples.rew, rew_h, samples.next_obs, done)
-    return ring_add(human, rows, b_h, b_h_ptr), ring_add(ai, rows, b_a, b_a_ptr)
+    rows = (samples.obs, act, samples.rew, rew_h, samples.next_obs, done)
+    return _ring_add(human, rows, b_h, b_h_ptr), _ring_add(ai, rows, b_a, b_a_ptr)
+
+
+def ring_gather(idx_h: np.ndarray, idx_a: np.ndarray, b_h: np.ndarray, b_a: np.ndarray) -> Batch:
+    """``policies.buffers.ring_gather``, compiled."""
+    return Batch._make(_ring_gather(idx_h, idx_a, b_h, b_a))
 
 
 @_jit
-def ring_gather(idx_h, idx_a, b_h, b_a):
-    """``policies.buffers.ring_gather``, compiled."""
+def _ring_gather(idx_h, idx_a, b_h, b_a):
     n_h, n = idx_h.shape[0], idx_h.shape[0] + idx_a.shape[0]
     d_obs, d_act = b_h.obs.shape[1], b_h.act.shape[1]
     obs, nxt = np.empty((n, d_obs), dtype=np.float32), np.empty((n, d_obs), dtype=np.float32)
@@ -95,4 +117,4 @@ def ring_gather(idx_h, idx_a, b_h, b_a):
         for c in range(d_act):
             act[q, c] = slot.act[c]
         rew[q], rew_h[q], done[q] = slot.rew, slot.rew_h, slot.done
-    return Batch(obs, act, rew, rew_h, nxt, done)
+    return obs, act, rew, rew_h, nxt, done

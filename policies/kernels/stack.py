@@ -7,6 +7,12 @@ that owns the model (``policies.stack``, ``policies.supervision``, ``policies.dr
 readable one is the reference (its docstring has the math), the tests hold this one to it. The
 same arithmetic in the same order (no ``fastmath``), so the same numbers, with the exceptions the
 package's docstring lists (libm's angles; ``actor_command``'s fused multiply-adds).
+
+A twin that takes or gives NamedTuples is a Python function that enters its loop (``_NAME``) with
+plain tuples, which the loop names back (``DroneRows(*drones)``; a loop called from another one
+takes the NamedTuples themselves), and names the plain tuple the loop gives (``Fire._make``):
+numba types a plain tuple of arrays in its C dispatcher, a NamedTuple in Python, field by field,
+at every call. The field order is thus part of the compiled code: ``LAYOUT`` is checked at import.
 """
 
 from __future__ import annotations
@@ -16,8 +22,16 @@ import math
 import numpy as np
 from numba import njit
 
-from policies.drone import Fire, Pointing
-from policies.stack import Back, Front, Targets
+from policies.drone import DroneRows, Engagement, Fire, Pointing, RuleKnobs, StationKnobs
+from policies.stack import Back, Choices, Front, StackKnobs, Targets
+from policies.supervision import MotionLayers
+from policies.tracks import TrackRows
+from sim_vehicles.kernels.layout import check
+
+TYPES = (DroneRows, RuleKnobs, StationKnobs, Engagement, Fire, Pointing, TrackRows, MotionLayers, Choices, StackKnobs,
+         Targets, Front, Back)
+LAYOUT = 0xA204D099  # layout(TYPES) the loops below were written (and cached) for
+check(__name__, TYPES, LAYOUT)
 
 _jit = njit(cache=True, error_model="numpy")
 TWO_PI = 2 * math.pi
@@ -82,9 +96,14 @@ def observe_rows(rel_m, vel_m_s, with_vel):
     return out, scales
 
 
-@_jit
-def station_rows(ally_pos_m, station):
+def station_rows(ally_pos_m: np.ndarray, station: StationKnobs) -> tuple[np.ndarray, np.ndarray]:
     """``policies.drone.station_rows``, compiled."""
+    return _station_rows(ally_pos_m, tuple(station))
+
+
+@_jit
+def _station_rows(ally_pos_m, station):
+    station = StationKnobs(*station)
     n = ally_pos_m.shape[0]
     to = np.empty((n, 2))
     ratio = np.empty(n)
@@ -97,9 +116,17 @@ def station_rows(ally_pos_m, station):
     return to, ratio
 
 
-@_jit
-def rules_fire(drones, target_row, emp_allowed, tracks, engagement, rules):
+def rules_fire(drones: DroneRows, target_row: np.ndarray, emp_allowed: np.ndarray, tracks: TrackRows,
+               engagement: Engagement, rules: RuleKnobs) -> Fire:
     """``policies.drone.rules_fire``, compiled."""
+    fire = _rules_fire(tuple(drones), target_row, emp_allowed, tuple(tracks), tuple(engagement), tuple(rules))
+    return Fire._make(fire)
+
+
+@_jit
+def _rules_fire(drones, target_row, emp_allowed, tracks, engagement, rules):
+    drones, tracks = DroneRows(*drones), TrackRows(*tracks)
+    engagement, rules = Engagement(*engagement), RuleKnobs(*rules)
     n = target_row.shape[0]
     k = tracks.ids.shape[0]
     ticks, engaged_id = engagement.ticks, engagement.track_id
@@ -133,12 +160,17 @@ def rules_fire(drones, target_row, emp_allowed, tracks, engagement, rules):
         link[i] = in_range and (rf or escalated)
         spoof[i] = in_range and ((not rf) or escalated)
         emp[i] = sure and ticks[i] > rules.emp_ticks and emp_allowed[i]
-    return Fire(rel, has, emp, link, spoof)
+    return rel, has, emp, link, spoof
+
+
+def rules_point(bearing_rad: np.ndarray, drones: DroneRows, has: np.ndarray, rules: RuleKnobs) -> Pointing:
+    """``policies.drone.rules_point``, compiled."""
+    return Pointing._make(_rules_point(bearing_rad, tuple(drones), has, tuple(rules)))
 
 
 @_jit
-def rules_point(bearing_rad, drones, has, rules):
-    """``policies.drone.rules_point``, compiled."""
+def _rules_point(bearing_rad, drones, has, rules):
+    drones, rules = DroneRows(*drones), RuleKnobs(*rules)
     n = bearing_rad.shape[0]
     heading_rate = np.empty(n)
     eo_rate = np.empty(n)
@@ -152,7 +184,7 @@ def rules_point(bearing_rad, drones, has, rules):
         new_heading = drones.heading_rad[i] + turn * hr
         want = _clip(_wrap(bearing_rad[i] - new_heading), -eo_max, eo_max) if has[i] else 0.0
         eo_rate[i] = _clip((want - drones.eo_rad[i]) / eo_scale, -1.0, 1.0)
-    return Pointing(heading_rate, eo_rate)
+    return heading_rate, eo_rate
 
 
 @_jit
@@ -180,9 +212,14 @@ def supervised_assignment(ai_row, operator_target_id, track_ids):
     return rows, source
 
 
-@_jit
-def supervised_motion(layers):
+def supervised_motion(layers: MotionLayers) -> tuple[np.ndarray, np.ndarray]:
     """``policies.supervision.supervised_motion``, compiled."""
+    return _supervised_motion(tuple(layers))
+
+
+@_jit
+def _supervised_motion(layers):
+    layers = MotionLayers(*layers)
     n = layers.ai.shape[0]
     values = np.empty((n, 2))
     source = np.empty(n, dtype=np.int8)
@@ -197,9 +234,14 @@ def supervised_motion(layers):
     return values, source
 
 
-@_jit
-def target_rows(ok, rows, tracks, ally_pos_m):
+def target_rows(ok: np.ndarray, rows: np.ndarray, tracks: TrackRows, ally_pos_m: np.ndarray) -> Targets:
     """``policies.stack.target_rows``, compiled."""
+    return Targets._make(_target_rows(ok, rows, tuple(tracks), ally_pos_m))
+
+
+@_jit
+def _target_rows(ok, rows, tracks, ally_pos_m):
+    tracks = TrackRows(*tracks)
     n, k = ok.shape[0], tracks.ids.shape[0]
     has = np.empty(n, dtype=np.bool_)
     rel, vel = np.zeros((n, 2)), np.zeros((n, 2))
@@ -222,46 +264,66 @@ def target_rows(ok, rows, tracks, ally_pos_m):
             pursuers[q] = i
             rel_p[q, 0], rel_p[q, 1], vel_p[q, 0], vel_p[q, 1] = rel[i, 0], rel[i, 1], vel[i, 0], vel[i, 1]
             q += 1
-    return Targets(has, rel, vel, target_id, pursuers, rel_p, vel_p)
+    return has, rel, vel, target_id, pursuers, rel_p, vel_p
 
 
-@_jit
-def stack_front(drones, choices, tracks, engagement, knobs):
+def stack_front(drones: DroneRows, choices: Choices, tracks: TrackRows, engagement: Engagement,
+                knobs: StackKnobs) -> Front:
     """``policies.stack.stack_front``, compiled. The angles are libm's ``atan2``, which gives
     numpy's ``arctan2`` bits where numpy has no SIMD version of it (x86-64 up to AVX2;
     tests/policies/test_stack.py checks it)."""
+    plain_knobs = (tuple(knobs.rules), tuple(knobs.station), knobs.obs_velocity)
+    (rows, assign_source, targets, obs_rows, scales, station_motion, expert_on, expert_drones, fire, fired, fired_ids,
+     pointing) = _stack_front(tuple(drones), tuple(choices), tuple(tracks), tuple(engagement), plain_knobs)
+    return Front(rows, assign_source, Targets._make(targets), obs_rows, scales, station_motion, expert_on,
+                 expert_drones, Fire._make(fire), fired, fired_ids, Pointing._make(pointing))
+
+
+@_jit
+def _stack_front(drones, choices, tracks, engagement, knobs):
+    drones, choices = DroneRows(*drones), Choices(*choices)
+    tracks, engagement = TrackRows(*tracks), Engagement(*engagement)
+    rules, station, obs_velocity = RuleKnobs(*knobs[0]), StationKnobs(*knobs[1]), knobs[2]
     n = drones.ok.shape[0]
     rows, assign_source = supervised_assignment(choices.ai_row, choices.operator_target_id, tracks.ids)
-    targets = target_rows(drones.ok, rows, tracks, drones.pos_m)
-    obs_rows, scales = observe_rows(targets.pursuer_rel_m, targets.pursuer_vel_m_s, knobs.obs_velocity)
-    to, ratio = station_rows(drones.pos_m, knobs.station)
+    found = _target_rows(drones.ok, rows, tracks, drones.pos_m)
+    targets = Targets(*found)
+    obs_rows, scales = observe_rows(targets.pursuer_rel_m, targets.pursuer_vel_m_s, obs_velocity)
+    to, ratio = _station_rows(drones.pos_m, station)
     station_motion = np.empty((n, 2))
     expert_on = np.empty(n, dtype=np.bool_)
     for i in range(n):
         station_motion[i, 0] = ratio[i]
         station_motion[i, 1] = math.atan2(to[i, 1], to[i, 0])
         expert_on[i] = choices.expert_on[i] and targets.has[i]
-    fire = rules_fire(drones, rows, np.ones(n, dtype=np.bool_), tracks, engagement, knobs.rules)
+    fired_at = _rules_fire(drones, rows, np.ones(n, dtype=np.bool_), tracks, engagement, rules)
+    fire = Fire(*fired_at)
     bearing = np.empty(n)
     fired = np.empty(n, dtype=np.bool_)
     for i in range(n):
         bearing[i] = math.atan2(fire.rel_m[i, 1], fire.rel_m[i, 0])
         fired[i] = fire.emp[i] or fire.link[i] or fire.spoof[i]
-    pointing = rules_point(bearing, drones, fire.has, knobs.rules)
-    return Front(rows, assign_source, targets, obs_rows, scales, station_motion, expert_on, _rows_of(expert_on), fire,
-                 fired, targets.target_id[_rows_of(fired)], pointing)
+    pointing = _rules_point(bearing, drones, fire.has, rules)
+    return (rows, assign_source, found, obs_rows, scales, station_motion, expert_on, _rows_of(expert_on), fired_at,
+            fired, targets.target_id[_rows_of(fired)], pointing)
+
+
+def stack_back(layers: MotionLayers, pursuers: np.ndarray, ai_command: np.ndarray, noise: np.ndarray,
+               functional: np.ndarray, obs_rows: np.ndarray) -> Back:
+    """``policies.stack.stack_back``, compiled. The action rows' ``cos`` and ``sin`` are libm's,
+    which give numpy's bits where numpy has no SIMD version of them."""
+    return Back._make(_stack_back(tuple(layers), pursuers, ai_command, noise, functional, obs_rows))
 
 
 @_jit
-def stack_back(layers, pursuers, ai_command, noise, functional, obs_rows):
-    """``policies.stack.stack_back``, compiled. The action rows' ``cos`` and ``sin`` are libm's,
-    which give numpy's bits where numpy has no SIMD version of them."""
+def _stack_back(layers, pursuers, ai_command, noise, functional, obs_rows):
+    layers = MotionLayers(*layers)
     with_noise = noise.shape[0] > 0
     for q in range(pursuers.shape[0]):
         d = pursuers[q]
         for c in range(2):
             layers.ai[d, c] = ai_command[q, c] + noise[d, c] if with_noise else ai_command[q, c]
-    motion, source = supervised_motion(layers)
+    motion, source = _supervised_motion(layers)
     n = motion.shape[0]
     speed = np.empty(n)
     angle = np.empty(n)
@@ -280,7 +342,7 @@ def stack_back(layers, pursuers, ai_command, noise, functional, obs_rows):
     for q in range(pursuers.shape[0]):
         for c in range(obs_rows.shape[1]):
             obs[pursuers[q], c] = obs_rows[q, c]
-    return Back(motion, source, speed, angle, action, obs)
+    return motion, source, speed, angle, action, obs
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract"})

@@ -5,7 +5,9 @@ threat-weighted cost of the tactics (``policies.tactics``), the heuristic expert
 Each function here is the compiled twin of the readable function of the same name in the module
 that owns the model; the readable one is the reference (its docstring has the math), the tests
 hold this one to it: the same arithmetic in the same order (no ``fastmath``), so the same
-numbers (``lead_command``'s angle is libm's ``atan2``: numpy's bits up to AVX2).
+numbers (``lead_command``'s angle is libm's ``atan2``: numpy's bits up to AVX2). A twin that takes
+or gives NamedTuples enters its loop (``_NAME``) with plain tuples and names what it gives, as in
+``policies.kernels.stack`` (``LAYOUT``: the fields the loops were written for).
 """
 
 from __future__ import annotations
@@ -15,9 +17,14 @@ import math
 import numpy as np
 from numba import njit
 
-from policies.samples import Picked
-from policies.tactics import ThreatScene
-from policies.tracks import TrackRows
+from policies.samples import Decided, NextTick, Picked, RewardKnobs
+from policies.tactics import ThreatKnobs, ThreatScene
+from policies.tracks import TrackerRows, TrackRows
+from sim_vehicles.kernels.layout import check
+
+TYPES = (TrackRows, TrackerRows, ThreatKnobs, ThreatScene, Decided, NextTick, RewardKnobs, Picked)
+LAYOUT = 0x2A0603CF  # layout(TYPES) the loops below were written (and cached) for
+check(__name__, TYPES, LAYOUT)
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -174,21 +181,32 @@ def _threat_cost(ally_pos_m, tracks, current_row, knobs):
     return cost
 
 
-@_jit
-def threat_scene(ally_pos_m, ally_ok, tracks, current, by_id, knobs):
+def threat_scene(ally_pos_m: np.ndarray, ally_ok: np.ndarray, tracks: TrackRows, current: np.ndarray, by_id: bool,
+                 knobs: ThreatKnobs) -> ThreatScene:
     """``policies.tactics.threat_scene``, compiled."""
+    return ThreatScene._make(_threat_scene(ally_pos_m, ally_ok, tuple(tracks), current, by_id, tuple(knobs)))
+
+
+@_jit
+def _threat_scene(ally_pos_m, ally_ok, tracks, current, by_id, knobs):
+    tracks, knobs = TrackRows(*tracks), ThreatKnobs(*knobs)
     if not _finite_scene(ally_pos_m, ally_ok, tracks):
-        return ThreatScene(False, np.zeros(0, dtype=np.int64), np.zeros((0, 0)))
+        return False, np.zeros(0, dtype=np.int64), np.zeros((0, 0))
     free = _rows_of(ally_ok)
     if tracks.ids.shape[0] < 2 or free.shape[0] == 0:
-        return ThreatScene(True, free, np.zeros((0, 0)))
+        return True, free, np.zeros((0, 0))
     rows = index_rows(tracks.ids, current) if by_id else current
-    return ThreatScene(True, free, _threat_cost(ally_pos_m, tracks, rows, knobs))
+    return True, free, _threat_cost(ally_pos_m, tracks, rows, knobs)
+
+
+def confirmed_tracks(snapshot: TrackerRows) -> TrackRows:
+    """``policies.tracks.confirmed_tracks``, compiled."""
+    return TrackRows._make(_confirmed_tracks(tuple(snapshot)))
 
 
 @_jit
-def confirmed_tracks(snapshot):
-    """``policies.tracks.confirmed_tracks``, compiled."""
+def _confirmed_tracks(snapshot):
+    snapshot = TrackerRows(*snapshot)
     ids, pos, vel, cov, confirmed = snapshot.ids, snapshot.pos_m, snapshot.vel_m_s, snapshot.cov, snapshot.confirmed
     k = ids.shape[0]
     m = 0
@@ -207,12 +225,17 @@ def confirmed_tracks(snapshot):
             o_rf[r] = snapshot.gcs_controlled[q]
             o_std[r] = math.sqrt(_maximum(cov[q, 0, 0] + cov[q, 1, 1], 0.0))
             r += 1
-    return TrackRows(o_ids, o_pos, o_vel, o_pay, o_rf, o_std)
+    return o_ids, o_pos, o_vel, o_pay, o_rf, o_std
+
+
+def transition_rows(decided: Decided, nxt: NextTick, tracks_next: TrackRows, reward: RewardKnobs) -> Picked:
+    """``policies.samples.transition_rows``, compiled."""
+    return Picked._make(_transition_rows(tuple(decided), tuple(nxt), tuple(tracks_next), tuple(reward)))
 
 
 @_jit
-def transition_rows(decided, nxt, tracks_next, reward):
-    """``policies.samples.transition_rows``, compiled."""
+def _transition_rows(decided, nxt, tracks_next, reward):
+    decided, nxt, tracks_next, reward = Decided(*decided), NextTick(*nxt), TrackRows(*tracks_next), RewardKnobs(*reward)
     n = decided.has_target.shape[0]
     m = 0
     cand = np.empty(n, dtype=np.int64)
@@ -264,4 +287,4 @@ def transition_rows(decided, nxt, tracks_next, reward):
             d1 = math.sqrt(rel_t[d, 0] * rel_t[d, 0] + rel_t[d, 1] * rel_t[d, 1])
             rew[j] = (d1 - d2) / reward.v_step_m
         j += 1
-    return Picked(drone, killed, rel2, vel2, rew)
+    return drone, killed, rel2, vel2, rew
