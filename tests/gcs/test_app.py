@@ -210,12 +210,21 @@ def test_pause_holds_a_lockstep_clock_until_resume(tmp_path):
     link = InprocLink(sc)
     st = Station(link, Crew(link, sc), StationConfig(record=str(tmp_path / "runs"), status=False), sources=sources,
                  out=out, status_out=out)
-    threading.Timer(1.0, lambda: os.write(w, b"status\nresume\n")).start()
-    t0 = time.monotonic()
+    held = {}
+
+    def operator():  # types once the station has paused (at tick 10, however long that takes), a second later
+        deadline = time.monotonic() + 120.0  # bounded: a station that never pauses fails below, it does not hang
+        while "paused" not in out.getvalue() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        held["t0"] = time.monotonic()
+        time.sleep(1.0)
+        os.write(w, b"status\nresume\n")
+
+    threading.Thread(target=operator, daemon=True).start()
     res = st.run_trial(0)
     st.close()
     os.close(w)
-    assert time.monotonic() - t0 >= 1.0  # the clock stood still until resume
+    assert time.monotonic() - held["t0"] >= 1.0  # the clock stood still until resume
     assert res.outcome == "aborted" and res.ticks == 14
     assert "paused" in out.getvalue() and "resumed" in out.getvalue() and "PAUSED" in out.getvalue()
     store = TrialStore.open(tmp_path / "runs")
