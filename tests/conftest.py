@@ -11,8 +11,9 @@
   (``addopts``); ``make test-timing`` runs it. The correctness part of such a test stays in a test of its own.
 - ``slow``: long tests (minutes each), out of the default run; ``-m slow`` runs them.
 
-``pytest --tier-audit`` checks the integration marks: a test that starts a process or opens an
-internet socket without the mark fails the run, and so does a marked one that does neither.
+``pytest --tier-audit`` checks the marks (it watches ``subprocess``, ``os.fork``/``posix_spawn`` and the
+internet sockets' bind/connect/sendto): a test that starts a process or opens an internet socket
+without the integration mark fails the run; the in-process tests of the integration modules are listed.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ import threading
 
 import pytest
 
-# modules whose every test starts a process or talks over loopback (paths from tests/)
+# modules whose tests start a process or talk over loopback (paths from tests/); a few in-process tests among
+# them are counted with them (`--tier-audit` lists them)
 INTEGRATION_MODULES = {
     "gcs/test_adversary.py",
     "gcs/test_app_link.py",
@@ -40,7 +42,10 @@ INTEGRATION_MODULES = {
     "gcs/test_fleet_link.py",
     "gcs/test_fuzz_live.py",
     "gcs/test_link_bench.py",
+    "gcs/test_link_equivalence.py",
     "gcs/test_link_mavlink.py",
+    "gcs/test_link_receive.py",
+    "gcs/test_mavlogdump.py",
     "gcs/test_readme_tour.py",
     "gcs/test_signals.py",
     "gcs/test_third_party_mavlogdump.py",
@@ -50,12 +55,14 @@ INTEGRATION_MODULES = {
     "gcs/test_viewer_server.py",
     "policies/test_bench.py",
     "sim_vehicles/test_cli_world.py",
+    "sim_vehicles/test_redlink.py",
     "sim_vehicles/test_swarm_cli.py",
+    "sim_vehicles/test_swarm_intake.py",
     "test_layers.py",
 }
 
-# fixtures that give a test a loopback port or a process
-INTEGRATION_FIXTURES = {"udp_port"}
+# fixtures that give a test a loopback port, or the outputs of a process (a module-scoped run)
+INTEGRATION_FIXTURES = {"udp_port", "swept"}
 
 # modules whose tests share an expensive module-scoped fixture (a training, a sweep, a README tour): under
 # `pytest -n N --dist loadgroup` (make test) each stays on one worker, so that the fixture is built once
@@ -180,10 +187,11 @@ def pytest_runtest_call(item: pytest.Item):
         if audit is not None:
             did = sorted(audit.seen.get(item.nodeid, ()))
             marked = item.get_closest_marker("integration") is not None
+            by_fixture = INTEGRATION_FIXTURES.intersection(getattr(item, "fixturenames", ()))
             if did and not marked:
-                item.user_properties.append(("tier_audit", f"not marked integration, but did {did}"))
-            elif marked and not did:
-                item.user_properties.append(("tier_audit", "marked integration, but started no process and opened no socket"))
+                item.user_properties.append(("tier_audit", f"FAIL not marked integration, but did {did}"))
+            elif marked and not did and not by_fixture:  # a module-scoped fixture's work shows on its first test only
+                item.user_properties.append(("tier_audit", "note: in-process, counted with its integration module"))
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
@@ -195,10 +203,20 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 _found: list[tuple[str, str]] = []
 
 
+def _failures() -> int:
+    return sum(what.startswith("FAIL") for _, what in _found)
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
     if not config.getoption("--tier-audit"):
         return
     terminalreporter.section("tier audit")
-    for nodeid, what in sorted(_found):
+    for nodeid, what in sorted(_found, key=lambda f: (not f[1].startswith("FAIL"), f[0])):
         terminalreporter.write_line(f"{nodeid}: {what}")
-    terminalreporter.write_line(f"{len(_found)} mismatches")
+    terminalreporter.write_line(f"{_failures()} tests not marked integration that are; "
+                                f"{len(_found) - _failures()} in-process tests in integration modules")
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if session.config.getoption("--tier-audit") and _failures() and exitstatus == 0:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

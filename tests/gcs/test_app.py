@@ -162,6 +162,7 @@ def test_split_packets_and_tlog(tmp_path):
     assert abs(t_us / 1e6 - time.time()) < 60
 
 
+@pytest.mark.integration
 def test_adsb_mirror_seen_by_a_pymavlink_client():
     from pymavlink import mavutil
 

@@ -338,6 +338,7 @@ CHILD = textwrap.dedent(
 )
 
 
+@pytest.mark.integration
 def test_interactive_terminal():
     """In a pseudo-terminal (what a plain terminal or tmux gives): a prompt, input() line editing."""
     master, slave = pty.openpty()

@@ -19,6 +19,7 @@ KEY = bytes(range(32))
 HOT_IDS = (30, 32, 84, 54000, 54001, 54002, 54003, 54004, 54005, 54006, 54007)
 
 
+@pytest.mark.integration
 def test_dialect_is_generated_into_the_cache_not_the_package(tmp_path):
     code = (
         "from sim_vehicles.protocol import codec; m = codec.dialect(); print(m.__file__); "

@@ -77,6 +77,7 @@ def test_a_bad_budget_is_an_error(bad):
         BusyPoll(bad)
 
 
+@pytest.mark.integration
 def test_a_datagram_sent_during_the_spin_is_seen():
     rx, tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
@@ -92,6 +93,7 @@ def test_a_datagram_sent_during_the_spin_is_seen():
         tx.close()
 
 
+@pytest.mark.integration
 def test_both_ends_poll_in_lockstep_only():
     from gcs.link.mavlink import MavlinkLink
     from sim_vehicles.swarm import Swarm, SwarmConfig

@@ -145,6 +145,7 @@ CHILD = textwrap.dedent(
 )
 
 
+@pytest.mark.integration
 def test_sigkill_loses_at_most_the_current_tick(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
     proc = subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path)], stdout=subprocess.PIPE, text=True, env=env)
@@ -218,6 +219,7 @@ def test_a_bad_record_directory_is_refused_before_anything_starts(tmp_path):
         TrialStore(tmp_path / "junk")  # an existing file is checked at once, as before
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("demo, line", [(None, "demos       0"), ((3, 6), "demos       1: 3-6")])
 def test_trials_show_lists_the_demonstrations(tmp_path, demo, line):
     tid = _record_trial(tmp_path, demo=demo)

@@ -409,6 +409,7 @@ def _page_scene(t: int) -> Scene:
                                hud=f"tick {t} | running | neutralized 1 | allies up 5/5 | operator: D2 vel")
 
 
+@pytest.mark.integration
 def test_scene_drawn_in_headless_chromium(tmp_path):
     browser = _chromium()
     if browser is None:

@@ -145,6 +145,7 @@ def test_script_operator_drives_the_supervisor():
     assert (sup.orders.target_id == -1).all() and not sup.orders.motion_on.any()
 
 
+@pytest.mark.integration
 def test_ray_local_runs_the_same_jobs(tmp_path):
     pytest.importorskip("ray", reason="ray is not installed (pip install 'hitl-cuas[ray]')")
     tiny = dataclasses.replace(MICRO, name="tiny-ray", advice=(0.2,), trials=2, checkpoint_every=2, attacks=())
@@ -156,6 +157,7 @@ def test_ray_local_runs_the_same_jobs(tmp_path):
     assert f["time"]["executor"] == "ray" and f["curves"]["0.2"]["trials"] == [2]
 
 
+@pytest.mark.integration
 def test_bad_flags_exit_2(tmp_path):
     for args, word in ((["--profile", "nope", "--out", str(tmp_path / "a")], "--profile"),
                        (["--workers", "-1", "--out", str(tmp_path / "b")], "--workers"),

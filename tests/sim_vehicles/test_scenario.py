@@ -61,6 +61,7 @@ def test_unknown_scenario_name():
         load_scenario("nosuch")
 
 
+@pytest.mark.integration
 def test_cli_exits_2_with_one_line(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("params:\n  pr_gr: 2\n")
