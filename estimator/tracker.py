@@ -50,7 +50,16 @@ from estimator.initiator import births
 from estimator.lifecycle import LifeRules, ReportRules, ground_radar_beams, life_cycle, snapshot
 from estimator.measurement import NoiseVariances, detection_cov
 from estimator.passes import PassRules, first_pass, fused_updates, mark_updated, rescue_pairs, weak_split
-from estimator.types import SENSOR_CODES, Detections, Gaussians, TrackStates, Updates, new_tracks, no_detections
+from estimator.types import (
+    SENSOR_CODES,
+    Detections,
+    Gaussians,
+    TrackStates,
+    Updates,
+    join_tracks,
+    new_tracks,
+    no_detections,
+)
 from sim_vehicles.scans import KIND_CODES, Scan
 
 
@@ -237,12 +246,12 @@ class Tracker:
     def _states(self) -> TrackStates:
         """The filter's (combined) states as the kernels take them."""
         x, p = self.filter.combined(self._st)
-        return TrackStates(f64(x), f64(p))
+        return TrackStates(x, p)  # float64, C-contiguous: the filters' arrays
 
     def _keep(self, mask: np.ndarray) -> None:
         for k in self._st:
             self._st[k] = self._st[k][mask]
-        self._cols = self._cols[mask]
+        self._cols = self._cols.compress(mask)  # (a mask index of records is three times slower)
 
     def _append(self, st_new: dict, n: int, t_s: float) -> np.ndarray:
         """Append n new tracks; returns their indices."""
@@ -251,7 +260,7 @@ class Tracker:
             self._st[k] = np.concatenate((self._st[k], st_new[k]))
         ids = np.arange(self._next_id, self._next_id + n)
         self._next_id += n
-        self._cols = np.concatenate((self._cols, new_tracks(ids, t_s, classify.prior(n))))
+        self._cols = join_tracks(self._cols, new_tracks(ids, t_s, classify.prior(n)))
         self.stats.births += n
         return np.arange(m0, m0 + n)
 
@@ -408,7 +417,7 @@ class Tracker:
         self.t_s = t_s
         self._cols["hit_now"] = False
         self._cols["rf_now"] = False
-        cov = detection_cov(f64(dets.sensor_pos_m), f64(dets.pos_m), self._noise_var)
+        cov = detection_cov(dets.sensor_pos_m, dets.pos_m, self._noise_var)
         self._beams = (
             ground_radar_beams(dets, SENSOR_CODES)
             if self.config.gr_max_misses > 0 and dets.pos_m.shape[0]
@@ -465,7 +474,6 @@ class Tracker:
 
     def _update(self, b: Detections, meas: Gaussians, given: Updates, m: int, t_s: float, inflate_m_s: float) -> None:
         """Fuse the detections ``given.det`` into their tracks ``given.track`` and update those tracks."""
-        given = Updates(i64(given.det), i64(given.track))
         upd, zu, ru = fused_updates(given, meas, m)
         if inflate_m_s > 0:
             self.filter.inflate(self._st, upd, inflate_m_s)
@@ -518,7 +526,7 @@ class Tracker:
         if cand.size == 0 or free.size == 0:
             return None
         pairs = rescue_pairs(
-            self._states(), i64(cand), float(inflate_m_s**2), meas, b.scan, i64(free), float(self.config.gate_chi2)
+            self._states(), cand, float(inflate_m_s**2), meas, b.scan, free, float(self.config.gate_chi2)
         )
         if pairs.det.size == 0:
             return None
@@ -531,7 +539,7 @@ class Tracker:
     def _classify(self, given: Updates, b: Detections) -> None:
         """Onboard/ground flags, GCS control from RF and the payload update (``classify``) of
         the tracks ``given.track`` from their detections ``given.det`` of ``b``."""
-        classify.update(Updates(i64(given.det), i64(given.track)), b, self._cols, SENSOR_CODES, self._likelihoods)
+        classify.update(given, b, self._cols, SENSOR_CODES, self._likelihoods)
 
     def _life_cycle(self, t_s: float) -> None:
         if self.n_tracks == 0:
@@ -539,8 +547,8 @@ class Tracker:
         keep, merged, deleted = life_cycle(
             self._cols,
             self._states(),
-            f64(self._rf_sensors).reshape(-1, 2),
-            f64(self._beams).reshape(-1, 5),
+            self._rf_sensors,
+            self._beams,
             float(t_s),
             self._life_rules,
         )
@@ -550,10 +558,10 @@ class Tracker:
             self._keep(keep)
 
     def _make_snapshot(self, t_s: float) -> Tracks:
-        prob = np.exp(self._cols["logp"])  # the payload class probabilities; the decision is the snapshot's
-        s = snapshot(
-            self._cols, self._states(), f64(prob).reshape(-1, classify.N_CLASSES), float(t_s), self._report_rules
-        )
+        # the payload class probabilities (from a contiguous copy: numpy's contiguous loop, as before the records);
+        # the decision is the snapshot's
+        prob = np.exp(np.ascontiguousarray(self._cols["logp"]))
+        s = snapshot(self._cols, self._states(), prob, float(t_s), self._report_rules)
         return Tracks(
             t_s=t_s,
             ids=s.ids,

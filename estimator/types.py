@@ -99,6 +99,12 @@ track (``cols["hit_now"]`` in NumPy, ``cols.hit_now`` in a kernel). One array is
 kernel that reads a few columns does not pay for unboxing every one."""
 
 
+def join_tracks(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The track records ``a``, then ``b``: their bytes concatenated (numpy's concatenation of
+    structured arrays promotes the dtypes field by field, four times slower)."""
+    return np.concatenate((a.view(np.uint8), b.view(np.uint8))).view(TRACK_DTYPE)
+
+
 def new_tracks(ids: np.ndarray, t_s: float, log_prior: np.ndarray) -> np.ndarray:
     """The columns of tracks born now (hit at ``t_s``) with ids ``ids`` and payload ``log_prior``."""
     cols = np.zeros(ids.shape[0], dtype=TRACK_DTYPE)
