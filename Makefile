@@ -6,14 +6,18 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test test-timing lint bench install clean chromium kernels
 
+# --no-compile: no byte-compiling of the 14,000 files of the dependencies at install (about a minute of CPU);
+# Python compiles the few it imports, once, at their first import
+PIP := $(PY) -m pip install -q --no-compile
+
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	# the CPU build of torch first, so that pip never pulls a CUDA build
-	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test,ray]'
+	$(PIP) torch==2.13.0
+	$(PIP) -e '.[test,ray]'
 	# MAVProxy's declared dependencies pull opencv and vtk, which a headless client does not need
-	$(PY) -m pip install -q --no-deps MAVProxy
+	$(PIP) --no-deps MAVProxy
 	touch $(STAMP)
 
 install: $(STAMP)

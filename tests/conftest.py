@@ -64,14 +64,15 @@ INTEGRATION_MODULES = {
 # fixtures that give a test a loopback port, or the outputs of a process (a module-scoped run)
 INTEGRATION_FIXTURES = {"udp_port", "swept"}
 
-# modules whose tests share an expensive module-scoped fixture (a training, a sweep, a README tour): under
-# `pytest -n N --dist loadgroup` (make test) each stays on one worker, so that the fixture is built once
-SHARED_FIXTURE_MODULES = {
-    "gcs/test_cli_run.py",
-    "gcs/test_cli_train_eval.py",
-    "gcs/test_mavlogdump.py",
-    "gcs/test_readme_tour.py",
-    "policies/test_experiment.py",
+# the expensive module-scoped fixtures (a training, a sweep, a recorded run; the README tour's chains), by module:
+# under `pytest -n N --dist loadgroup` (make test) the tests that use one stay on one worker, so that it is built
+# once; a test using several goes with the first named. The other tests of those modules are spread as any.
+SHARED_FIXTURES = {
+    "gcs/test_cli_run.py": ("decoy_runs",),
+    "gcs/test_cli_train_eval.py": ("run_dir",),
+    "gcs/test_mavlogdump.py": ("tlog",),
+    "gcs/test_readme_tour.py": ("store", "t0", "detections_log"),
+    "policies/test_experiment.py": ("swept",),
 }
 
 _TESTS_DIR = os.path.dirname(os.path.abspath(__file__))
@@ -91,12 +92,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     rank: dict[str, int] = {}
     for item in items:
         rel = _rel(item)
-        if rel in INTEGRATION_MODULES or INTEGRATION_FIXTURES.intersection(getattr(item, "fixturenames", ())):
+        names = getattr(item, "fixturenames", ())
+        if rel in INTEGRATION_MODULES or INTEGRATION_FIXTURES.intersection(names):
             item.add_marker(pytest.mark.integration)
-        if rel in SHARED_FIXTURE_MODULES:
-            item.add_marker(pytest.mark.xdist_group(rel))
+        shared = [f for f in SHARED_FIXTURES.get(rel, ()) if f in names]
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(f"{rel}::{shared[0]}"))
         integration = item.get_closest_marker("integration") is not None
-        rank[rel] = min(rank.get(rel, 2), 0 if rel in SHARED_FIXTURE_MODULES else 1 if integration else 2)
+        rank[rel] = min(rank.get(rel, 2), 0 if rel in SHARED_FIXTURES else 1 if integration else 2)
     items.sort(key=lambda item: rank[_rel(item)])  # stable: the order within a rank is the collection's
 
 
