@@ -51,7 +51,7 @@ chromium:
 # pytest runs on JOBS workers (pytest-xdist; the modules that share an expensive fixture stay on one worker),
 # after the kernels are compiled (beside the chromium check). Then the lint: ruff check, ruff format --check and
 # the import-linter contracts. Every step runs even when one before it failed; the exit status says if any did.
-PYTEST := $(PY) -m pytest -q -rs -n $(JOBS) --dist loadgroup
+PYTEST := $(PY) -m pytest -q -rs --durations=20 -n $(JOBS) --dist loadgroup
 
 test: $(STAMP)
 	@$(MAKE) --no-print-directory -j$(JOBS) chromium $(KERNEL_TARGETS)
