@@ -23,12 +23,12 @@ import time
 import numpy as np
 
 from estimator.config import TrackerConfig
+from estimator.filters import FilterpyCV, KalmanCV
 from estimator.scenario_run import record
 from estimator.tracker import Tracker
+from sim_vehicles.config import to_mapping
 from sim_vehicles.params import WorldParams
 from sim_vehicles.scenario import load_scenario, scenario_from_mapping
-from sim_vehicles.config import to_mapping
-from estimator.filters import FilterpyCV, KalmanCV
 
 
 def _workload(n_enemies: int, ticks: int, seed: int = 0):

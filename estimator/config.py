@@ -10,9 +10,10 @@ cycle, classification). The sensor noise comes from the world's parameters (pape
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 from sim_vehicles.config import from_mapping, load_yaml
 from sim_vehicles.errors import ConfigError
@@ -33,7 +34,7 @@ class SensorNoise:
     """Floor on each axis' variance, so a target next to its sensor keeps an invertible covariance."""
 
     @staticmethod
-    def from_params(params: Any) -> "SensorNoise":
+    def from_params(params: Any) -> SensorNoise:
         """From any object with ``d_de_m`` and ``d_ae_rad`` (e.g. ``sim_vehicles.params.WorldParams``)."""
         if isinstance(params, SensorNoise):
             return params

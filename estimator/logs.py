@@ -16,14 +16,15 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
-from sim_vehicles.scans import SENSOR_KINDS, Scan
 from sim_vehicles.errors import UserError
+from sim_vehicles.scans import SENSOR_KINDS, Scan
 
 
 class LogError(UserError):
@@ -79,7 +80,9 @@ def parse_scan(obj: Any) -> Scan:
             if isinstance(p, bool) or not isinstance(p, int) or not 0 <= p <= 3:
                 raise ValueError(f"detections[{k}].payload: expected an integer 0..3, got {json.dumps(p)[:40]}")
             payload[k] = p
-    return Scan(t_s=t, sensor_id=obj["sensor_id"], sensor_kind=kind, sensor_pos_m=np.array(spos), pos_m=pos, payload=payload)
+    return Scan(
+        t_s=t, sensor_id=obj["sensor_id"], sensor_kind=kind, sensor_pos_m=np.array(spos), pos_m=pos, payload=payload
+    )
 
 
 @dataclass
@@ -155,7 +158,9 @@ def read_keyed(path: str | Path, key: str) -> tuple[np.ndarray, list]:
                 if key not in obj:
                     raise ValueError(f"missing field {key!r}")
             except (ValueError, KeyError, TypeError) as exc:
-                raise LogError(f"{path}:{lineno}: {exc if isinstance(exc, ValueError) else 'missing field t'}") from None
+                raise LogError(
+                    f"{path}:{lineno}: {exc if isinstance(exc, ValueError) else 'missing field t'}"
+                ) from None
             if times and t < times[-1]:
                 raise LogError(f"{path}:{lineno}: t: time goes backwards ({t:g} after {times[-1]:g})")
             times.append(t)

@@ -118,8 +118,19 @@ class Scorer:
         self.id_changes = 0
         self.pay_n = self.pay_ok = self.gcs_n = self.gcs_ok = 0
 
-    def add(self, tr, enemy_pos_m, enemy_index, enemy_payload, enemy_gcs, ally_pos_m, det_pos_m, det_truth_kind,
-            det_truth_index, det_track=None) -> None:
+    def add(
+        self,
+        tr,
+        enemy_pos_m,
+        enemy_index,
+        enemy_payload,
+        enemy_gcs,
+        ally_pos_m,
+        det_pos_m,
+        det_truth_kind,
+        det_truth_index,
+        det_track=None,
+    ) -> None:
         """One tick: confirmed ``tr`` (a ``Tracks``), the flying enemies and the tick's detections
         with their causes; ``det_track`` (the tracker's ``last_detection_track``, same order as the
         detections) scores friend-or-foe by cause."""
@@ -186,8 +197,10 @@ class Scorer:
                     self.ally_tt += int((de >= self.ally_m).sum())
 
     def figures(self) -> dict:
-        within = [int(e in self.first_match and self.first_match[e] - self.first_det[e] <= self.confirm_within)
-                  for e in self.first_det]
+        within = [
+            int(e in self.first_match and self.first_match[e] - self.first_det[e] <= self.confirm_within)
+            for e in self.first_det
+        ]
         track_rmse = float(np.sqrt(self.se_track / max(self.n_track, 1)))
         raw_rmse = float(np.sqrt(self.se_raw / max(self.n_raw, 1)))
         det_rmse = float(np.sqrt(self.se_det / max(self.n_det, 1)))
@@ -218,6 +231,16 @@ def run_figures(ticks, tracker, c: float = 50.0, p: float = 2.0, ally_m: float =
     sc = Scorer(c, p, ally_m, confirm_within)
     for td in ticks:
         tr = tracker.step(td.t_s, td.scans, td.ally_pos_m).confirmed_only()
-        sc.add(tr, td.enemy_pos_m, td.enemy_index, td.enemy_payload, td.enemy_gcs, td.ally_pos_m, td.det_pos_m,
-               td.det_truth_kind, td.det_truth_index, getattr(tracker, "last_detection_track", None))
+        sc.add(
+            tr,
+            td.enemy_pos_m,
+            td.enemy_index,
+            td.enemy_payload,
+            td.enemy_gcs,
+            td.ally_pos_m,
+            td.det_pos_m,
+            td.det_truth_kind,
+            td.det_truth_index,
+            getattr(tracker, "last_detection_track", None),
+        )
     return sc.figures()

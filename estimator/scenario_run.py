@@ -23,9 +23,16 @@ def scans_from_detections(det: Detections) -> ScanList:
     the in-process link gives the GCS)."""
     bounds = det.scan_bounds()
     active = np.flatnonzero(det.sensor_active)
-    return ScanList.from_spans(det.t_s, [det.sensors.ids[s] for s in active],
-                               [SENSOR_KINDS[k] for k in det.sensors.kind[active]], det.sensor_pos_m[active],
-                               bounds[active], bounds[active + 1], det.det_pos_m, det.det_payload)
+    return ScanList.from_spans(
+        det.t_s,
+        [det.sensors.ids[s] for s in active],
+        [SENSOR_KINDS[k] for k in det.sensors.kind[active]],
+        det.sensor_pos_m[active],
+        bounds[active],
+        bounds[active + 1],
+        det.det_pos_m,
+        det.det_payload,
+    )
 
 
 @dataclass
@@ -63,13 +70,21 @@ def pursuit_actions(world: World, chase_fraction: float, fire: bool = False) -> 
     act.move_angle_rad[:n_chase] = np.arctan2(tgt[:, 1], tgt[:, 0])
     if fire:
         act.spoof[:n_chase] = d.min(axis=1) <= world.params.r_n_m
-    act.heading_rate[:n_chase] = np.clip((np.arctan2(tgt[:, 1], tgt[:, 0]) - world.allies.heading_rad[:n_chase] + math.pi)
-                                         % (2 * math.pi) - math.pi, -1, 1)
+    act.heading_rate[:n_chase] = np.clip(
+        (np.arctan2(tgt[:, 1], tgt[:, 0]) - world.allies.heading_rad[:n_chase] + math.pi) % (2 * math.pi) - math.pi,
+        -1,
+        1,
+    )
     return act
 
 
-def record(scenario: str | Scenario = "overloaded", seed: int = 0, ticks: int = 300, chase_fraction: float = 0.0,
-           fire: bool = False) -> list[TickData]:
+def record(
+    scenario: str | Scenario = "overloaded",
+    seed: int = 0,
+    ticks: int = 300,
+    chase_fraction: float = 0.0,
+    fire: bool = False,
+) -> list[TickData]:
     """Run a world for up to ``ticks`` ticks (stops at the end of the trial) and keep every tick."""
     w = World(load_scenario(scenario) if isinstance(scenario, str) else scenario, seed=seed)
     out = []
@@ -77,12 +92,20 @@ def record(scenario: str | Scenario = "overloaded", seed: int = 0, ticks: int = 
         det = w.detections
         e = w.enemies
         live = e.functional & (e.launch_tick <= w.tick)
-        out.append(TickData(
-            t_s=w.t_s, scans=scans_from_detections(det), ally_pos_m=w.allies.pos_m[w.allies.functional].copy(),
-            enemy_pos_m=e.pos_m[live].copy(), enemy_index=np.flatnonzero(live), enemy_payload=e.payload[live].copy(),
-            enemy_gcs=e.gcs_controlled[live].copy(), det_pos_m=det.det_pos_m.copy(),
-            det_truth_kind=det.truth_kind.copy(), det_truth_index=det.truth_index.copy(),
-        ))
+        out.append(
+            TickData(
+                t_s=w.t_s,
+                scans=scans_from_detections(det),
+                ally_pos_m=w.allies.pos_m[w.allies.functional].copy(),
+                enemy_pos_m=e.pos_m[live].copy(),
+                enemy_index=np.flatnonzero(live),
+                enemy_payload=e.payload[live].copy(),
+                enemy_gcs=e.gcs_controlled[live].copy(),
+                det_pos_m=det.det_pos_m.copy(),
+                det_truth_kind=det.truth_kind.copy(),
+                det_truth_index=det.truth_index.copy(),
+            )
+        )
         if not w.alive:
             break
         w.step(pursuit_actions(w, chase_fraction, fire))

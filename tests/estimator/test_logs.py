@@ -57,8 +57,13 @@ def test_parser_reads_what_the_writer_wrote(tmp_path):
     assert allies.at(0.5).shape == (0, 2)
 
 
-GOOD = {"t": 1.0, "sensor_id": "gr-1", "sensor_kind": "ground_radar", "sensor_pos": [0.0, 0.0],
-        "detections": [{"pos": [1.0, 2.0]}, {"pos": [3.0, 4.0], "payload": 3}]}
+GOOD = {
+    "t": 1.0,
+    "sensor_id": "gr-1",
+    "sensor_kind": "ground_radar",
+    "sensor_pos": [0.0, 0.0],
+    "detections": [{"pos": [1.0, 2.0]}, {"pos": [3.0, 4.0], "payload": 3}],
+}
 
 
 def test_parse_a_good_line():
@@ -90,8 +95,13 @@ def test_parse_bad_lines(change, message):
 
 def test_bad_lines_stop_with_the_line_number_or_are_skipped(tmp_path):
     p = tmp_path / "d.jsonl"
-    lines = [json.dumps(GOOD), '{"t": NaN, "sensor_id": "a", "sensor_kind": "eo", "sensor_pos": [0, 0], "detections": []}',
-             json.dumps(dict(GOOD, t=0.5)), "not json", json.dumps(dict(GOOD, t=2.0))]
+    lines = [
+        json.dumps(GOOD),
+        '{"t": NaN, "sensor_id": "a", "sensor_kind": "eo", "sensor_pos": [0, 0], "detections": []}',
+        json.dumps(dict(GOOD, t=0.5)),
+        "not json",
+        json.dumps(dict(GOOD, t=2.0)),
+    ]
     p.write_text("\n".join(lines) + "\n")
     with pytest.raises(LogError, match=r"d.jsonl:2: t: not a finite number"):
         list(read_scans(p))

@@ -11,8 +11,16 @@ from sim_vehicles.scans import ScanList
 
 def _make(ids=("dr-1", "eo-1", "gr-1")):
     pos = np.arange(12.0).reshape(6, 2) * 10
-    return ScanList.from_spans(2.0, list(ids), ["drone_radar", "eo", "ground_radar"], np.array([[0.0, 0], [1, 1], [5, 5]]),
-                               [0, 2, 3], [2, 3, 6], pos, np.array([1, -1, 2, 0, 0, 3]))
+    return ScanList.from_spans(
+        2.0,
+        list(ids),
+        ["drone_radar", "eo", "ground_radar"],
+        np.array([[0.0, 0], [1, 1], [5, 5]]),
+        [0, 2, 3],
+        [2, 3, 6],
+        pos,
+        np.array([1, -1, 2, 0, 0, 3]),
+    )
 
 
 def _rows(scans):
@@ -26,8 +34,16 @@ def test_scans_are_built_on_first_read_and_the_tracker_reads_only_the_flat_array
         calls.append(1)
         return ["dr-1", "eo-1", "gr-1"]
 
-    s = ScanList.from_spans(2.0, ids, np.array([1, 2, 0]), np.array([[0.0, 0], [1, 1], [5, 5]]), [0, 2, 3], [2, 3, 6],
-                            np.arange(12.0).reshape(6, 2) * 10, np.array([1, -1, 2, 0, 0, 3]))
+    s = ScanList.from_spans(
+        2.0,
+        ids,
+        np.array([1, 2, 0]),
+        np.array([[0.0, 0], [1, 1], [5, 5]]),
+        [0, 2, 3],
+        [2, 3, 6],
+        np.arange(12.0).reshape(6, 2) * 10,
+        np.array([1, -1, 2, 0, 0, 3]),
+    )
     Tracker().step(2.0, s, np.zeros((0, 2)))
     assert calls == []  # not built by the tracker
     assert _rows(s) == _rows(_make()) and calls == [1]
