@@ -107,8 +107,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--tier-audit", action="store_true",
-                     help="fail a test whose integration mark does not match what it did (a process, an internet socket)")
+    parser.addoption(
+        "--tier-audit",
+        action="store_true",
+        help="fail a test whose integration mark does not match what it did (a process, an internet socket)",
+    )
 
 
 class _Audit:
@@ -216,8 +219,10 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
     terminalreporter.section("tier audit")
     for nodeid, what in sorted(_found, key=lambda f: (not f[1].startswith("FAIL"), f[0])):
         terminalreporter.write_line(f"{nodeid}: {what}")
-    terminalreporter.write_line(f"{_failures()} tests not marked integration that are; "
-                                f"{len(_found) - _failures()} in-process tests in integration modules")
+    terminalreporter.write_line(
+        f"{_failures()} tests not marked integration that are; "
+        f"{len(_found) - _failures()} in-process tests in integration modules"
+    )
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

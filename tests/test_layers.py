@@ -20,8 +20,14 @@ LINT = str(Path(sys.executable).with_name("lint-imports"))
 
 
 def _lint(cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([LINT, "--no-cache", "--config", str(cwd / "pyproject.toml")], cwd=cwd,
-                          capture_output=True, text=True, timeout=120, env={"PYTHONPATH": str(cwd), "PATH": "/usr/bin:/bin"})
+    return subprocess.run(
+        [LINT, "--no-cache", "--config", str(cwd / "pyproject.toml")],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={"PYTHONPATH": str(cwd), "PATH": "/usr/bin:/bin"},
+    )
 
 
 def test_the_layers_and_no_cycles_hold():
@@ -85,14 +91,20 @@ def function_local_imports(path: Path) -> list[tuple[int, str, bool]]:
 
 
 def test_every_function_local_import_says_why():
-    bad = [f"{f.relative_to(ROOT)}:{line} imports {mod}"
-           for pk in PACKAGES for f in sorted((ROOT / pk).rglob("*.py"))
-           for line, mod, explained in function_local_imports(f) if not explained]
+    bad = [
+        f"{f.relative_to(ROOT)}:{line} imports {mod}"
+        for pk in PACKAGES
+        for f in sorted((ROOT / pk).rglob("*.py"))
+        for line, mod, explained in function_local_imports(f)
+        if not explained
+    ]
     assert not bad, "function-local imports without a '# deferred: why' comment:\n" + "\n".join(bad)
 
 
 def test_the_check_of_reasons_can_fail(tmp_path):
     f = tmp_path / "m.py"
-    f.write_text("def a():\n    from gcs import console\n\n\ndef b():\n    # deferred: meshcat only with --viz\n"
-                 "    import numpy\n    from gcs import viewer\n")
+    f.write_text(
+        "def a():\n    from gcs import console\n\n\ndef b():\n    # deferred: meshcat only with --viz\n"
+        "    import numpy\n    from gcs import viewer\n"
+    )
     assert function_local_imports(f) == [(2, "gcs", False), (8, "gcs", True)]

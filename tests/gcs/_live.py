@@ -24,14 +24,35 @@ from policies.stack import DecisionStack
 
 
 class SwarmProcess:
-    def __init__(self, scenario: str, gcs_port: int, *, seed: int = 0, lockstep: bool = True, speedup: float = 1.0,
-                 extra: tuple[str, ...] = (), ready_timeout_s: float = 30.0) -> None:
-        cmd = [sys.executable, "-m", "gcs", "swarm", "--scenario", scenario, "--seed", str(seed),
-               "--gcs", f"127.0.0.1:{gcs_port}", "--json"]
+    def __init__(
+        self,
+        scenario: str,
+        gcs_port: int,
+        *,
+        seed: int = 0,
+        lockstep: bool = True,
+        speedup: float = 1.0,
+        extra: tuple[str, ...] = (),
+        ready_timeout_s: float = 30.0,
+    ) -> None:
+        cmd = [
+            sys.executable,
+            "-m",
+            "gcs",
+            "swarm",
+            "--scenario",
+            scenario,
+            "--seed",
+            str(seed),
+            "--gcs",
+            f"127.0.0.1:{gcs_port}",
+            "--json",
+        ]
         cmd += ["--lockstep"] if lockstep else ["--speedup", str(speedup)]
         cmd += list(extra)
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                     env=os.environ.copy())
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy()
+        )
         self.ready = self._line(ready_timeout_s)
         self.exit: dict | None = None
         self.stderr = ""
@@ -84,7 +105,7 @@ class SwarmProcess:
             self.proc.kill()
             self.proc.wait(10)
 
-    def __enter__(self) -> "SwarmProcess":
+    def __enter__(self) -> SwarmProcess:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -102,14 +123,26 @@ class Record:
     det_counts: list = field(default_factory=list)  # per tick, detections seen
     link_down_ticks: int = 0
 
-    def same_trajectory(self, other: "Record") -> bool:
-        return (self.outcome == other.outcome and self.ticks == other.ticks and len(self.ally_pos) == len(other.ally_pos)
-                and all(np.array_equal(a, b) for a, b in zip(self.ally_pos, other.ally_pos))
-                and self.det_counts == other.det_counts)
+    def same_trajectory(self, other: Record) -> bool:
+        return (
+            self.outcome == other.outcome
+            and self.ticks == other.ticks
+            and len(self.ally_pos) == len(other.ally_pos)
+            and all(np.array_equal(a, b) for a, b in zip(self.ally_pos, other.ally_pos))
+            and self.det_counts == other.det_counts
+        )
 
 
-def play_trial(link, seed: int, *, tactic: str = "threat", policy: str = "heuristic", max_ticks: int | None = None,
-               deadline: float | None = None, on_tick=None) -> Record:
+def play_trial(
+    link,
+    seed: int,
+    *,
+    tactic: str = "threat",
+    policy: str = "heuristic",
+    max_ticks: int | None = None,
+    deadline: float | None = None,
+    on_tick=None,
+) -> Record:
     """One trial of ``link``'s scenario with the GCS-side stack of ``policies.evaluate``."""
     sc = link.scenario
     ai, obs_velocity = load_drone_policy(policy, sc)
@@ -173,5 +206,5 @@ def _addr(h: str, v6: bool) -> str:
     if not v6:
         return str(ipaddress.IPv4Address(raw[::-1]))
     # /proc prints IPv6 as four host-order 32-bit words
-    words = b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4))
+    words = b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4))
     return str(ipaddress.IPv6Address(words))

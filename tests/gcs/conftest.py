@@ -12,7 +12,6 @@ import pytest
 from gcs import faults
 from sim_vehicles.swarm import Swarm, SwarmConfig
 
-
 _PORTS = random.Random(os.getpid())
 
 

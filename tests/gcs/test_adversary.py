@@ -28,8 +28,8 @@ import pytest
 
 from gcs.faults import DOWN, FaultConfig, LossyProxy
 from gcs.link.mavlink import MavlinkLink
-from sim_vehicles.protocol import codec
 from policies.evaluate import eval_seed
+from sim_vehicles.protocol import codec
 from tests.gcs._live import SwarmProcess, play_trial, udp_binds
 from tests.gcs.conftest import free_udp_port
 
@@ -37,7 +37,7 @@ KEY = bytes(range(100, 132))
 SEED = eval_seed(0, 0)
 TICKS = 60
 
-ATTACKER = r'''
+ATTACKER = r"""
 import json, sys, time, socket
 from sim_vehicles.protocol import codec
 cfg = json.loads(sys.argv[1])
@@ -84,7 +84,7 @@ while time.monotonic() < end:
         sent["replayed"] += 1; sent["replayed_frames"] += len(codec.Framer(codec.make_mav(1, 1)).parse(data)[0])
     time.sleep(0.01)
 print(json.dumps(sent), flush=True)
-'''
+"""
 
 
 def _key_file(tmp_path: Path) -> Path:
@@ -97,8 +97,9 @@ class Session:
     """Signed swarm -> clean proxy (tapping the GCS's traffic) -> signed GCS link."""
 
     def __init__(self, key_file: Path) -> None:
-        self.link = MavlinkLink("default", listen=("127.0.0.1", 0), signing_key=KEY, quiet=True,
-                                step_timeout_s=0.25, retries=40)
+        self.link = MavlinkLink(
+            "default", listen=("127.0.0.1", 0), signing_key=KEY, quiet=True, step_timeout_s=0.25, retries=40
+        )
         self.captured: list[tuple[bytes, tuple]] = []
         self.tapping = True
 
@@ -108,7 +109,11 @@ class Session:
 
         self.proxy = LossyProxy(self.link.address, FaultConfig(), duration_s=300.0, tap=tap).start()
         self.sw = SwarmProcess("default", self.proxy.listen[1], seed=0, extra=("--signing-key", str(key_file)))
-        self.ports = {"allies": self.sw.ready["allies"], "sensors": self.sw.ready["sensors"], "clock": self.sw.ready["clock"]}
+        self.ports = {
+            "allies": self.sw.ready["allies"],
+            "sensors": self.sw.ready["sensors"],
+            "clock": self.sw.ready["clock"],
+        }
 
     def warm_up(self) -> None:
         """A first trial where the real GCS sends a signed RTL, then GUIDED, to ally 1 (captured)."""
@@ -131,8 +136,12 @@ def _play(session: Session, attacker: subprocess.Popen | None) -> dict:
 
     def on_tick(tick):
         time.sleep(0.02)  # lockstep does not care; it keeps the trial inside the attack window
-        modes_ok.append(all(link.vehicles[s].mode == codec.MODE_GUIDED and link.vehicles[s].armed
-                            for s in range(1, len(tick.allies) + 1)))
+        modes_ok.append(
+            all(
+                link.vehicles[s].mode == codec.MODE_GUIDED and link.vehicles[s].armed
+                for s in range(1, len(tick.allies) + 1)
+            )
+        )
 
     rec = play_trial(link, SEED, max_ticks=TICKS, deadline=time.monotonic() + 60.0, on_tick=on_tick)
     return {"rec": rec, "modes_ok": modes_ok}
@@ -159,10 +168,16 @@ def test_forged_and_replayed_commands_move_nothing_and_are_counted(tmp_path):
         rtl = [x for x in to_vehicle if codec.MODE_RTL in _command_modes(x[0])]
         assert rtl, "the signed RTL command was not captured"
         replays = rtl + to_vehicle[-40:]
-        cfg = {**s.ports, "gcs": s.link.address[1], "duration_s": 4.0,
-               "replays": [data.hex() for data, _ in replays], "replay_ports": [port for _, port in replays]}
-        attacker = subprocess.Popen([sys.executable, "-c", ATTACKER, json.dumps(cfg)], stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE, text=True)
+        cfg = {
+            **s.ports,
+            "gcs": s.link.address[1],
+            "duration_s": 4.0,
+            "replays": [data.hex() for data, _ in replays],
+            "replay_ports": [port for _, port in replays],
+        }
+        attacker = subprocess.Popen(
+            [sys.executable, "-c", ATTACKER, json.dumps(cfg)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         assert attacker.stdout.readline().strip() == "attacking"
         time.sleep(0.3)
         got = _play(s, attacker)
@@ -191,9 +206,16 @@ def test_forged_and_replayed_commands_move_nothing_and_are_counted(tmp_path):
     assert ign["signing_rejected"] >= sent["forged_frames"] + ign["replays_rejected"] - 5, (ign, sent)
     assert clean_stats["ignored"].get("replays_rejected", 0) == 0
     assert link_stats["signing_rejected"] >= sent["forged_gcs"] * 0.99
-    print({"forged_frames_sent": sent["forged_frames"], "replayed_frames_sent": sent["replayed_frames"],
-           "forged_at_gcs": sent["forged_gcs"], "swarm_signing_rejected": ign["signing_rejected"],
-           "swarm_replays_rejected": ign["replays_rejected"], "gcs_signing_rejected": link_stats["signing_rejected"]})
+    print(
+        {
+            "forged_frames_sent": sent["forged_frames"],
+            "replayed_frames_sent": sent["replayed_frames"],
+            "forged_at_gcs": sent["forged_gcs"],
+            "swarm_signing_rejected": ign["signing_rejected"],
+            "swarm_replays_rejected": ign["replays_rejected"],
+            "gcs_signing_rejected": link_stats["signing_rejected"],
+        }
+    )
 
 
 def _command_modes(data: bytes) -> set[int]:
@@ -211,8 +233,25 @@ def _command_modes(data: bytes) -> set[int]:
 
 
 def _swarm_stderr(*extra: str) -> str:
-    r = subprocess.run([sys.executable, "-m", "gcs", "swarm", "--scenario", "decoy", "--lockstep", "--duration", "0.5",
-                        "--gcs", "127.0.0.1:9", *extra], capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs",
+            "swarm",
+            "--scenario",
+            "decoy",
+            "--lockstep",
+            "--duration",
+            "0.5",
+            "--gcs",
+            "127.0.0.1:9",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     return r.stderr
 
@@ -226,8 +265,24 @@ def test_swarm_without_a_key_says_once_it_is_unauthenticated(tmp_path):
 
 def test_cuas_gcs_without_a_key_says_once_it_is_unauthenticated(tmp_path):
     def run(*extra: str) -> str:
-        r = subprocess.run([sys.executable, "-m", "gcs", "gcs", "--no-record", "--quiet", "--connect-timeout", "0.3",
-                            "--listen", f"127.0.0.1:{free_udp_port()}", *extra], capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "gcs",
+                "gcs",
+                "--no-record",
+                "--quiet",
+                "--connect-timeout",
+                "0.3",
+                "--listen",
+                f"127.0.0.1:{free_udp_port()}",
+                *extra,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert r.returncode == 2 and "no swarm heard" in r.stderr, r.stderr  # nobody there: a clean error
         return r.stderr
 
@@ -252,8 +307,12 @@ def test_gcs_link_without_a_key_says_once_it_is_unauthenticated(capfd):
 def test_bad_key_file_is_a_one_line_error(tmp_path):
     bad = tmp_path / "short.key"
     bad.write_bytes(b"0123")
-    r = subprocess.run([sys.executable, "-m", "gcs", "swarm", "--signing-key", str(bad), "--duration", "0.1"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "gcs", "swarm", "--signing-key", str(bad), "--duration", "0.1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "32 bytes" in r.stderr and "Traceback" not in r.stderr
 
@@ -314,4 +373,3 @@ def test_adsb_mirror_to_loopback_binds_loopback():
     finally:
         m.sock.close()
         sink.close()
-

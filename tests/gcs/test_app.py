@@ -3,28 +3,29 @@
 from __future__ import annotations
 
 import io
-from importlib import resources
 import struct
 import time
+from importlib import resources
 
 import numpy as np
 import pytest
 
-from policies.script_source import ScriptSource
 from gcs import console as C
 from gcs.app.station import AdsbMirror, Crew, Station, StationConfig
-from sim_vehicles.protocol.tlog import TlogWriter, split_packets
-from sim_vehicles.inproc import InprocLink
-from sim_vehicles.protocol import codec
 from gcs.store import TrialStore
+from policies.script_source import ScriptSource
 from policies.supervision import Source
 from policies.tracks import TrackArrays
+from sim_vehicles.inproc import InprocLink
+from sim_vehicles.protocol import codec
+from sim_vehicles.protocol.tlog import TlogWriter, split_packets
 from sim_vehicles.scenario import load_scenario
 from tests.gcs.conftest import free_udp_port
 
 
-def _station(tmp_path, script_text=None, *, link=None, scenario="decoy", lines=None, record=True, policy="heuristic",
-             **cfg):
+def _station(
+    tmp_path, script_text=None, *, link=None, scenario="decoy", lines=None, record=True, policy="heuristic", **cfg
+):
     sc = load_scenario(scenario)
     link = link or InprocLink(sc)
     crew = Crew(link, sc, policy=policy)
@@ -169,9 +170,13 @@ def test_adsb_mirror_seen_by_a_pymavlink_client():
     port = free_udp_port()
     client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=254)
     mirror = AdsbMirror([("127.0.0.1", port)])
-    tracks = TrackArrays(ids=np.array([4, 9]), pos_m=np.array([[3000.0, 4000.0], [1000.0, 3000.0]]),
-                         vel_m_s=np.array([[0.0, -5.0], [5.0, 0.0]]), payload=np.array([3, -1]),
-                         gcs_controlled=np.zeros(2, dtype=bool))
+    tracks = TrackArrays(
+        ids=np.array([4, 9]),
+        pos_m=np.array([[3000.0, 4000.0], [1000.0, 3000.0]]),
+        vel_m_s=np.array([[0.0, -5.0], [5.0, 0.0]]),
+        payload=np.array([3, -1]),
+        gcs_controlled=np.zeros(2, dtype=bool),
+    )
     got = {}
     deadline = time.monotonic() + 5.0
     while time.monotonic() < deadline and len(got) < 2:
@@ -209,8 +214,14 @@ def test_pause_holds_a_lockstep_clock_until_resume(tmp_path):
     out = io.StringIO()
     sources = C.Sources([ScriptSource("@10 pause\n@15 quit\n", "t.cuas"), C.LineSource(reader, out=out)])
     link = InprocLink(sc)
-    st = Station(link, Crew(link, sc), StationConfig(record=str(tmp_path / "runs"), status=False), sources=sources,
-                 out=out, status_out=out)
+    st = Station(
+        link,
+        Crew(link, sc),
+        StationConfig(record=str(tmp_path / "runs"), status=False),
+        sources=sources,
+        out=out,
+        status_out=out,
+    )
     held = {}
 
     def operator():  # types once the station has paused (at tick 10, however long that takes), a second later

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import threading
 
-from policies.script_source import ScriptSource
 from gcs import console as C
 from gcs.app.station import Crew, Station, StationConfig
 from gcs.link.mavlink import MavlinkLink
-from sim_vehicles.protocol import codec
+from policies.script_source import ScriptSource
 from policies.supervision import Source
+from sim_vehicles.protocol import codec
 from sim_vehicles.scenario import load_scenario
 from sim_vehicles.swarm import Swarm, SwarmConfig
 from tests.gcs.conftest import free_udp_port
@@ -27,8 +27,12 @@ def test_an_ally_lost_over_the_link_is_replaced(tmp_path):
     th.start()
     link = MavlinkLink(sc, listen=("127.0.0.1", port), quiet=True)
     try:
-        st = Station(link, Crew(link, sc), StationConfig(record=str(tmp_path / "runs"), status=False, max_ticks=90),
-                     sources=C.Sources([ScriptSource("@5 assign 1 bearing 0 45\n", "t.cuas")]))
+        st = Station(
+            link,
+            Crew(link, sc),
+            StationConfig(record=str(tmp_path / "runs"), status=False, max_ticks=90),
+            sources=C.Sources([ScriptSource("@5 assign 1 bearing 0 45\n", "t.cuas")]),
+        )
         seen = {}
         orig_before, orig_after = st.before_act, st.after_act
 
@@ -40,8 +44,11 @@ def test_an_ally_lost_over_the_link_is_replaced(tmp_path):
 
         def after_act(tick, tracks, actions, decision):
             a = orig_after(tick, tracks, actions, decision)
-            seen[int(tick.status.tick)] = (st.decision.target_id.copy(), tick.allies.link_up.copy(),
-                                           st.decision.assign_source.copy())
+            seen[int(tick.status.tick)] = (
+                st.decision.target_id.copy(),
+                tick.allies.link_up.copy(),
+                st.decision.assign_source.copy(),
+            )
             return a
 
         st.before_act, st.after_act = before_act, after_act

@@ -30,46 +30,106 @@ class Case:
 
 CASES = [
     # configuration: scenario files
-    Case("scenario-unknown-key", ["eval", "--scenario", "s.yaml", "--episodes", "1", "--no-progress"],
-         ["s.yaml", "allies.colour", "unknown key"], {"s.yaml": "description: x\nallies:\n  count: [3, 4]\n  colour: red\n"}),
-    Case("scenario-out-of-range", ["eval", "--scenario", "s.yaml", "--episodes", "1", "--no-progress"],
-         ["allies.count", "outside"], {"s.yaml": "description: x\nallies:\n  count: [0, 4]\n"}),
-    Case("scenario-bad-yaml", ["eval", "--scenario", "s.yaml", "--episodes", "1", "--no-progress"],
-         ["s.yaml", "invalid YAML", "line 2"], {"s.yaml": "allies: [\n"}),
+    Case(
+        "scenario-unknown-key",
+        ["eval", "--scenario", "s.yaml", "--episodes", "1", "--no-progress"],
+        ["s.yaml", "allies.colour", "unknown key"],
+        {"s.yaml": "description: x\nallies:\n  count: [3, 4]\n  colour: red\n"},
+    ),
+    Case(
+        "scenario-out-of-range",
+        ["eval", "--scenario", "s.yaml", "--episodes", "1", "--no-progress"],
+        ["allies.count", "outside"],
+        {"s.yaml": "description: x\nallies:\n  count: [0, 4]\n"},
+    ),
+    Case(
+        "scenario-bad-yaml",
+        ["eval", "--scenario", "s.yaml", "--episodes", "1", "--no-progress"],
+        ["s.yaml", "invalid YAML", "line 2"],
+        {"s.yaml": "allies: [\n"},
+    ),
     Case("scenario-unknown-name", ["sim", "--scenario", "nosuch"], ["nosuch", "not one of default, decoy, overloaded"]),
     # configuration: training
-    Case("train-config-unknown-key", ["train", "--config", "t.yaml", "--out", "run", "--trials", "1", "--link", "inproc"],
-         ["advise", "unknown key"], {"t.yaml": "advise: 0.2\n"}, absent=["run"]),
-    Case("train-config-out-of-range", ["train", "--config", "t.yaml", "--out", "run", "--trials", "1", "--link", "inproc"],
-         ["advice", "2.0", "outside"], {"t.yaml": "advice: 2.0\n"}, absent=["run"]),
+    Case(
+        "train-config-unknown-key",
+        ["train", "--config", "t.yaml", "--out", "run", "--trials", "1", "--link", "inproc"],
+        ["advise", "unknown key"],
+        {"t.yaml": "advise: 0.2\n"},
+        absent=["run"],
+    ),
+    Case(
+        "train-config-out-of-range",
+        ["train", "--config", "t.yaml", "--out", "run", "--trials", "1", "--link", "inproc"],
+        ["advice", "2.0", "outside"],
+        {"t.yaml": "advice: 2.0\n"},
+        absent=["run"],
+    ),
     Case("train-resume-no-checkpoint", ["train", "--resume", "empty"], ["empty", "last.pt"], {"empty/.keep": ""}),
     # command-line arguments
     Case("cli-episodes-zero", ["eval", "--episodes", "0"], ["--episodes 0", "at least 1"]),
     Case("cli-bad-choice", ["eval", "--tactic", "foo"], ["--tactic", "invalid choice"]),
     Case("cli-bad-address", ["swarm", "--gcs", "nohost"], ["--gcs", "HOST:PORT"]),
     Case("cli-bad-speedup", ["swarm", "--speedup", "-1"], ["--speedup", "positive"]),
-    Case("cli-train-flag-out-of-range", ["train", "--advice", "1.5", "--out", "run", "--trials", "1", "--link", "inproc"],
-         ["advice", "1.5", "outside"], absent=["run"]),
+    Case(
+        "cli-train-flag-out-of-range",
+        ["train", "--advice", "1.5", "--out", "run", "--trials", "1", "--link", "inproc"],
+        ["advice", "1.5", "outside"],
+        absent=["run"],
+    ),
     # operator commands
-    Case("operator-script-unknown-command", ["gcs", "--script", "op.cuas", "--no-record"],
-         ["op.cuas:1", "unknown command"], {"op.cuas": "this is not a command\n"}),
+    Case(
+        "operator-script-unknown-command",
+        ["gcs", "--script", "op.cuas", "--no-record"],
+        ["op.cuas:1", "unknown command"],
+        {"op.cuas": "this is not a command\n"},
+    ),
     # detection logs
-    Case("detections-unknown-kind", ["track", "--detections", "d.jsonl", "--out", "o.jsonl"],
-         ["d.jsonl:2", "sensor_kind", "sonar"], {"d.jsonl": DET_OK + DET_OK.replace("ground_radar", "sonar").replace("1.0", "2.0")},
-         absent=["o.jsonl"]),
-    Case("detections-bad-json", ["track", "--detections", "d.jsonl", "--out", "o.jsonl"],
-         ["d.jsonl:1", "not valid JSON"], {"d.jsonl": '{"t": 1.0, "sensor_id": "gr-1"\n'}, absent=["o.jsonl"]),
-    Case("detections-keep-old-output", ["track", "--detections", "d.jsonl", "--out", "o.jsonl"],
-         ["d.jsonl:1", "not valid JSON"], {"d.jsonl": "not json\n", "o.jsonl": '{"t": 0.0, "tracks": []}\n'},
-         untouched={"o.jsonl": '{"t": 0.0, "tracks": []}\n'}),
+    Case(
+        "detections-unknown-kind",
+        ["track", "--detections", "d.jsonl", "--out", "o.jsonl"],
+        ["d.jsonl:2", "sensor_kind", "sonar"],
+        {"d.jsonl": DET_OK + DET_OK.replace("ground_radar", "sonar").replace("1.0", "2.0")},
+        absent=["o.jsonl"],
+    ),
+    Case(
+        "detections-bad-json",
+        ["track", "--detections", "d.jsonl", "--out", "o.jsonl"],
+        ["d.jsonl:1", "not valid JSON"],
+        {"d.jsonl": '{"t": 1.0, "sensor_id": "gr-1"\n'},
+        absent=["o.jsonl"],
+    ),
+    Case(
+        "detections-keep-old-output",
+        ["track", "--detections", "d.jsonl", "--out", "o.jsonl"],
+        ["d.jsonl:1", "not valid JSON"],
+        {"d.jsonl": "not json\n", "o.jsonl": '{"t": 0.0, "tracks": []}\n'},
+        untouched={"o.jsonl": '{"t": 0.0, "tracks": []}\n'},
+    ),
     # checkpoint files
-    Case("checkpoint-missing", ["eval", "--policy", "nothere.pt", "--episodes", "1", "--no-progress"], ["nothere.pt", "no such file"]),
-    Case("checkpoint-garbage", ["eval", "--policy", "bad.pt", "--episodes", "1", "--no-progress"],
-         ["bad.pt", "cannot be read"], {"bad.pt": b"garbage\n"}),
+    Case(
+        "checkpoint-missing",
+        ["eval", "--policy", "nothere.pt", "--episodes", "1", "--no-progress"],
+        ["nothere.pt", "no such file"],
+    ),
+    Case(
+        "checkpoint-garbage",
+        ["eval", "--policy", "bad.pt", "--episodes", "1", "--no-progress"],
+        ["bad.pt", "cannot be read"],
+        {"bad.pt": b"garbage\n"},
+    ),
     # signing keys and the trial store
     Case("signing-key-short", ["swarm", "--signing-key", "k", "--duration", "0.1"], ["k", "32 bytes"], {"k": b"0123"}),
-    Case("signing-key-missing", ["gcs", "--signing-key", "nokey", "--no-record", "--connect-timeout", "0.1"], ["nokey", "cannot read"]),
-    Case("trial-store-missing", ["trials", "list", "--record", "nostore"], ["no trial store", "nostore"], absent=["nostore"]),
+    Case(
+        "signing-key-missing",
+        ["gcs", "--signing-key", "nokey", "--no-record", "--connect-timeout", "0.1"],
+        ["nokey", "cannot read"],
+    ),
+    Case(
+        "trial-store-missing",
+        ["trials", "list", "--record", "nostore"],
+        ["no trial store", "nostore"],
+        absent=["nostore"],
+    ),
 ]
 
 

@@ -17,8 +17,15 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def cuas(*args: str, timeout: float = 120.0, stdin: str | None = None, cwd: Path | None = None):
-    return subprocess.run([sys.executable, "-m", "gcs", *args], capture_output=True, text=True, timeout=timeout,
-                          input=stdin, cwd=cwd, stdin=None if stdin is not None else subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        input=stdin,
+        cwd=cwd,
+        stdin=None if stdin is not None else subprocess.DEVNULL,
+    )
 
 
 def run_json(*args: str, **kw) -> dict:
@@ -34,8 +41,18 @@ def decoy_runs(tmp_path_factory):
     """The decoy attack both ways over the link: the AI alone, then with the operator script."""
     rec = tmp_path_factory.mktemp("runs")
     alone = run_json("run", "--scenario", "decoy", "--tactic", "closest", "--record", str(rec), "--quiet")
-    op = run_json("run", "--scenario", "decoy", "--tactic", "closest", "--script", "decoy-operator",
-                  "--record", str(rec), "--quiet")
+    op = run_json(
+        "run",
+        "--scenario",
+        "decoy",
+        "--tactic",
+        "closest",
+        "--script",
+        "decoy-operator",
+        "--record",
+        str(rec),
+        "--quiet",
+    )
     return rec, alone, op
 
 
@@ -74,8 +91,12 @@ def test_tlog_is_read_by_mavlogdump(decoy_runs):
     tool = shutil.which("mavlogdump.py") or str(Path(sys.executable).with_name("mavlogdump.py"))
     if not Path(tool).exists():
         pytest.skip("mavlogdump.py not installed")
-    r = subprocess.run([sys.executable, tool, "--types", "SET_POSITION_TARGET_LOCAL_NED,LOCAL_POSITION_NED,HEARTBEAT",
-                        alone["tlog"]], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, tool, "--types", "SET_POSITION_TARGET_LOCAL_NED,LOCAL_POSITION_NED,HEARTBEAT", alone["tlog"]],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     setpoints = [ln for ln in lines if "SET_POSITION_TARGET_LOCAL_NED" in ln]
@@ -91,14 +112,49 @@ def test_cuas_gcs_with_a_swarm_and_a_third_party_adsb_client(tmp_path):
 
     gcs_port, mirror_port = free_udp_port(), free_udp_port()
     client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{mirror_port}", source_system=254)
-    swarm = subprocess.Popen([sys.executable, "-m", "gcs", "swarm", "--scenario", "decoy", "--lockstep",
-                              "--gcs", f"127.0.0.1:{gcs_port}", "--duration", "110"],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    swarm = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs",
+            "swarm",
+            "--scenario",
+            "decoy",
+            "--lockstep",
+            "--gcs",
+            f"127.0.0.1:{gcs_port}",
+            "--duration",
+            "110",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
+    )
     try:
-        gcs = subprocess.Popen([sys.executable, "-m", "gcs", "gcs", "--scenario", "decoy", "--listen",
-                                f"127.0.0.1:{gcs_port}", "--mirror", f"127.0.0.1:{mirror_port}", "--max-ticks", "60",
-                                "--record", str(tmp_path / "runs"), "--json", "--quiet"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+        gcs = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "gcs",
+                "gcs",
+                "--scenario",
+                "decoy",
+                "--listen",
+                f"127.0.0.1:{gcs_port}",
+                "--mirror",
+                f"127.0.0.1:{mirror_port}",
+                "--max-ticks",
+                "60",
+                "--record",
+                str(tmp_path / "runs"),
+                "--json",
+                "--quiet",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            stdin=subprocess.DEVNULL,
+        )
         seen = []
         deadline = time.monotonic() + 100
         while time.monotonic() < deadline and gcs.poll() is None:
@@ -122,14 +178,30 @@ def test_cuas_gcs_with_a_swarm_and_a_third_party_adsb_client(tmp_path):
 def test_real_time_run_with_piped_console(tmp_path):
     """``--console`` with piped stdin: a bad line is answered with one line of help, good ones applied."""
     cmds = "fly away\nstatus\ntakeover 1\nvel 2 0.5 90\nfire 9 emp\nquit\n"
-    r = cuas("run", "--scenario", "decoy", "--console", "--speedup", "10", "--max-ticks", "40", "--record",
-             str(tmp_path / "runs"), "--json", "--quiet", stdin=cmds, timeout=120)
+    r = cuas(
+        "run",
+        "--scenario",
+        "decoy",
+        "--console",
+        "--speedup",
+        "10",
+        "--max-ticks",
+        "40",
+        "--record",
+        str(tmp_path / "runs"),
+        "--json",
+        "--quiet",
+        stdin=cmds,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout.strip().splitlines()[-1])
     assert res["clock"] == "realtime"
     assert res["outcome"] == "aborted" and res["interventions"] == 3  # takeover, vel, quit
     assert "? unknown command 'fly'" in r.stderr and "no drone 9" in r.stderr
-    assert "tick 1 " in r.stderr and "  D1 " in r.stderr and "  D5 " in r.stderr  # the status reply (stderr with --json)
+    assert (
+        "tick 1 " in r.stderr and "  D1 " in r.stderr and "  D5 " in r.stderr
+    )  # the status reply (stderr with --json)
 
 
 def test_real_time_at_speedup_1_says_nothing_of_a_silent_swarm(tmp_path):
@@ -137,8 +209,13 @@ def test_real_time_at_speedup_1_says_nothing_of_a_silent_swarm(tmp_path):
     import subprocess
     import sys
 
-    p = subprocess.Popen([sys.executable, "-m", "gcs", "run", "--scenario", "decoy", "--console", "--max-ticks", "7",
-                          "--no-record"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "gcs", "run", "--scenario", "decoy", "--console", "--max-ticks", "7", "--no-record"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         out, err = p.communicate("status\n", timeout=90)  # stdin stays open until the end: the console lives
     finally:
@@ -149,16 +226,19 @@ def test_real_time_at_speedup_1_says_nothing_of_a_silent_swarm(tmp_path):
     assert "no tick from the swarm" not in err and "restarted" not in err, err
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["run", "--policy", "/nonexistent/policy.pt"], "--policy"),
-    (["run", "--script", "no-such-script"], "no script"),
-    (["run", "--episodes", "0"], "--episodes"),
-    (["run", "--viz-truth"], "--viz-truth"),
-    (["gcs", "--viz-truth"], "--viz-truth"),
-    (["run", "--tactic", "nearest"], "--tactic"),
-    (["gcs", "--listen", "nowhere"], "--listen"),
-    (["run", "--scenario", "no-such-scenario"], "no-such-scenario"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["run", "--policy", "/nonexistent/policy.pt"], "--policy"),
+        (["run", "--script", "no-such-script"], "no script"),
+        (["run", "--episodes", "0"], "--episodes"),
+        (["run", "--viz-truth"], "--viz-truth"),
+        (["gcs", "--viz-truth"], "--viz-truth"),
+        (["run", "--tactic", "nearest"], "--tactic"),
+        (["gcs", "--listen", "nowhere"], "--listen"),
+        (["run", "--scenario", "no-such-scenario"], "no-such-scenario"),
+    ],
+)
 def test_bad_flags_are_one_line_errors(argv, needle, tmp_path):
     r = cuas(*argv, "--record", str(tmp_path / "runs"), timeout=60)
     assert r.returncode == 2, (r.stdout, r.stderr)
@@ -167,8 +247,16 @@ def test_bad_flags_are_one_line_errors(argv, needle, tmp_path):
 
 
 def test_gcs_without_a_swarm_is_a_one_line_error(tmp_path):
-    r = cuas("gcs", "--listen", f"127.0.0.1:{free_udp_port()}", "--connect-timeout", "1", "--record",
-             str(tmp_path / "runs"), timeout=60)
+    r = cuas(
+        "gcs",
+        "--listen",
+        f"127.0.0.1:{free_udp_port()}",
+        "--connect-timeout",
+        "1",
+        "--record",
+        str(tmp_path / "runs"),
+        timeout=60,
+    )
     assert r.returncode == 2
     assert "no swarm heard" in r.stderr and "Traceback" not in r.stderr
 
@@ -177,8 +265,19 @@ def test_gcs_without_a_swarm_is_a_one_line_error(tmp_path):
 def test_decoy_over_several_seeds(tmp_path):
     """The AI alone is deceived on every seed; the operator script wins most of them."""
     alone = run_json("run", "--scenario", "decoy", "--episodes", "5", "--record", str(tmp_path), "--quiet", timeout=600)
-    op = run_json("run", "--scenario", "decoy", "--script", "decoy-operator", "--episodes", "5", "--record",
-                  str(tmp_path), "--quiet", timeout=1200)
+    op = run_json(
+        "run",
+        "--scenario",
+        "decoy",
+        "--script",
+        "decoy-operator",
+        "--episodes",
+        "5",
+        "--record",
+        str(tmp_path),
+        "--quiet",
+        timeout=1200,
+    )
     assert alone["outcomes"].count("defeat") == 5
     assert op["outcomes"].count("success") >= 3
 
@@ -186,8 +285,20 @@ def test_decoy_over_several_seeds(tmp_path):
 @pytest.mark.slow
 def test_run_with_viewer(tmp_path):
     pytest.importorskip("meshcat")
-    r = cuas("run", "--scenario", "decoy", "--viz", "--speedup", "20", "--max-ticks", "10", "--record",
-             str(tmp_path), "--quiet", timeout=180)
+    r = cuas(
+        "run",
+        "--scenario",
+        "decoy",
+        "--viz",
+        "--speedup",
+        "20",
+        "--max-ticks",
+        "10",
+        "--record",
+        str(tmp_path),
+        "--quiet",
+        timeout=180,
+    )
     assert r.returncode == 0, r.stderr
     assert "viewer: http" in r.stderr
 

@@ -14,8 +14,9 @@ from sim_vehicles.world import AllyActions, World
 
 
 def cuas(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "gcs", "track", *map(str, args)], capture_output=True, text=True,
-                          timeout=120, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs", "track", *map(str, args)], capture_output=True, text=True, timeout=120, cwd=cwd
+    )
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +56,13 @@ def test_without_ally_telemetry_allies_become_tracks(log, tmp_path):
 
 
 def _bad_log(tmp_path, bad_line: str):
-    good = {"t": 1.0, "sensor_id": "gr-1", "sensor_kind": "ground_radar", "sensor_pos": [2000.0, 3000.0],
-            "detections": [{"pos": [2510.3, 3390.8]}, {"pos": [1200.0, 2000.5], "payload": 3}]}
+    good = {
+        "t": 1.0,
+        "sensor_id": "gr-1",
+        "sensor_kind": "ground_radar",
+        "sensor_pos": [2000.0, 3000.0],
+        "detections": [{"pos": [2510.3, 3390.8]}, {"pos": [1200.0, 2000.5], "payload": 3}],
+    }
     p = tmp_path / "bad.jsonl"
     p.write_text(json.dumps(good) + "\n" + bad_line + "\n" + json.dumps(dict(good, t=2.0)) + "\n")
     return p
@@ -65,10 +71,22 @@ def _bad_log(tmp_path, bad_line: str):
 @pytest.mark.parametrize(
     "bad_line, message",
     [
-        ('{"t": 2.0, "sensor_id": "gr-1", "sensor_kind": "ground_radar", "sensor_pos": [0, 0]}', "missing field 'detections'"),
-        ('{"t": 2.0, "sensor_id": "x", "sensor_kind": "eo", "sensor_pos": [0, 0], "detections": [{"pos": [NaN, 1]}]}', "not a finite number"),
-        ('{"t": 2.0, "sensor_id": "x", "sensor_kind": "lidar", "sensor_pos": [0, 0], "detections": []}', "unknown kind"),
-        ('{"t": 0.5, "sensor_id": "x", "sensor_kind": "eo", "sensor_pos": [0, 0], "detections": []}', "time goes backwards"),
+        (
+            '{"t": 2.0, "sensor_id": "gr-1", "sensor_kind": "ground_radar", "sensor_pos": [0, 0]}',
+            "missing field 'detections'",
+        ),
+        (
+            '{"t": 2.0, "sensor_id": "x", "sensor_kind": "eo", "sensor_pos": [0, 0], "detections": [{"pos": [NaN, 1]}]}',
+            "not a finite number",
+        ),
+        (
+            '{"t": 2.0, "sensor_id": "x", "sensor_kind": "lidar", "sensor_pos": [0, 0], "detections": []}',
+            "unknown kind",
+        ),
+        (
+            '{"t": 0.5, "sensor_id": "x", "sensor_kind": "eo", "sensor_pos": [0, 0], "detections": []}',
+            "time goes backwards",
+        ),
     ],
 )
 def test_bad_line_stops_with_its_number_or_is_skipped(tmp_path, bad_line, message):

@@ -61,8 +61,16 @@ def run_dir(tmp_path_factory):
 
 
 def test_train_writes_config_metrics_and_checkpoints(run_dir):
-    for name in ("config.yaml", "metrics.csv", "metrics.jsonl", "updates.jsonl", "last.pt", "policy.pt",
-                 "checkpoints/trial_000001.pt", "checkpoints/trial_000002.pt"):
+    for name in (
+        "config.yaml",
+        "metrics.csv",
+        "metrics.jsonl",
+        "updates.jsonl",
+        "last.pt",
+        "policy.pt",
+        "checkpoints/trial_000001.pt",
+        "checkpoints/trial_000002.pt",
+    ):
         assert (run_dir / name).is_file(), name
     rows = (run_dir / "metrics.csv").read_text().splitlines()
     assert rows[0].startswith("trial,seed,outcome") and len(rows) == 3
@@ -71,7 +79,9 @@ def test_train_writes_config_metrics_and_checkpoints(run_dir):
 
 
 def test_eval_json_of_a_trained_policy(run_dir):
-    r = cuas("eval", "--policy", run_dir / "policy.pt", "--episodes", 2, "--observation", "truth", "--json", "--no-progress")
+    r = cuas(
+        "eval", "--policy", run_dir / "policy.pt", "--episodes", 2, "--observation", "truth", "--json", "--no-progress"
+    )
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert set(res) == {"episodes", "success_rate", "success_std", "defeats", "timeouts", "mean_steps"}
@@ -87,8 +97,17 @@ def test_eval_heuristic_threat_on_tracks():
 def test_resume_continues_without_losing_or_repeating_a_trial(cuas_here, tmp_path):
     small = tmp_path / "small.yaml"
     small.write_text(SMALL_YAML)
-    FAST = ["--link", "inproc", "--observation", "truth", "--learning-starts", "50", "--no-progress",
-            "--scenario", small]
+    FAST = [
+        "--link",
+        "inproc",
+        "--observation",
+        "truth",
+        "--learning-starts",
+        "50",
+        "--no-progress",
+        "--scenario",
+        small,
+    ]
     out = tmp_path / "run"
     r = cuas_here("train", "--trials", 3, "--checkpoint-every", 2, "--seed", 2, "--out", out, *FAST)
     assert r.returncode == 0, r.stderr
@@ -115,13 +134,16 @@ def test_resume_continues_without_losing_or_repeating_a_trial(cuas_here, tmp_pat
     assert strip(resumed) == strip(full)
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--advice", "1.5"], "advice"),
-    (["--expert", "missing.pt"], "missing.pt"),
-    (["--expert", "bogus"], "bogus"),
-    (["--scenario", "nope"], "nope"),
-    (["--config", "missing.yaml"], "missing.yaml"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--advice", "1.5"], "advice"),
+        (["--expert", "missing.pt"], "missing.pt"),
+        (["--expert", "bogus"], "bogus"),
+        (["--scenario", "nope"], "nope"),
+        (["--config", "missing.yaml"], "missing.yaml"),
+    ],
+)
 def test_train_bad_input_one_line_exit_2_no_run_dir(cuas_here, tmp_path, args, needle):
     out = tmp_path / "run"
     r = cuas_here("train", "--trials", 1, "--out", out, *FAST, *args)

@@ -59,17 +59,20 @@ def _error_lines(stderr: str) -> list[str]:
 # -- item 1: a negative --seed ------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("argv", [
-    ["sim", "--seed", "-1"],
-    ["eval", "--seed", "-1", "--episodes", "1", "--no-progress"],
-    ["swarm", "--seed", "-1", "--lockstep", "--duration", "1"],
-    ["train", "--seed", "-1", "--trials", "1", "--link", "inproc", "--out", "run"],
-    ["sim", "--seed", "2147483648"],
-    ["sim", "--seed", "seven"],
-    ["run", "--seed", "-1", "--scenario", "decoy", "--record", "rec"],
-    ["demo", "--seed", "-2", "--out", "out"],
-    ["gcs", "--seed", "-3", "--record", "rec"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["sim", "--seed", "-1"],
+        ["eval", "--seed", "-1", "--episodes", "1", "--no-progress"],
+        ["swarm", "--seed", "-1", "--lockstep", "--duration", "1"],
+        ["train", "--seed", "-1", "--trials", "1", "--link", "inproc", "--out", "run"],
+        ["sim", "--seed", "2147483648"],
+        ["sim", "--seed", "seven"],
+        ["run", "--seed", "-1", "--scenario", "decoy", "--record", "rec"],
+        ["demo", "--seed", "-2", "--out", "out"],
+        ["gcs", "--seed", "-3", "--record", "rec"],
+    ],
+)
 def test_a_bad_seed_is_one_line_naming_the_subcommand(argv, tmp_path):
     r = cuas(*argv, cwd=tmp_path)
     line = one_line_error(r, f"cuas {argv[0]}: error: argument --seed:", argv[2])
@@ -104,16 +107,38 @@ def test_a_connect_timeout_that_is_not_a_positive_duration_is_refused(sub, value
 
 
 def test_gcs_with_a_negative_seed_leaves_no_store(tmp_path):
-    r = cuas("gcs", "--seed", "-1", "--connect-timeout", "1", "--listen", f"127.0.0.1:{free_udp_port()}",
-             "--record", "store", cwd=tmp_path)
+    r = cuas(
+        "gcs",
+        "--seed",
+        "-1",
+        "--connect-timeout",
+        "1",
+        "--listen",
+        f"127.0.0.1:{free_udp_port()}",
+        "--record",
+        "store",
+        cwd=tmp_path,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert len(_error_lines(r.stderr)) == 1, r.stderr
     assert list(tmp_path.iterdir()) == []
 
 
 def _start_swarm(port: int, cwd: Path) -> subprocess.Popen:
-    p = popen("swarm", "--scenario", "decoy", "--seed", "0", "--lockstep", "--json", "--gcs", f"127.0.0.1:{port}",
-              cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p = popen(
+        "swarm",
+        "--scenario",
+        "decoy",
+        "--seed",
+        "0",
+        "--lockstep",
+        "--json",
+        "--gcs",
+        f"127.0.0.1:{port}",
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     ready, _, _ = select.select([p.stdout], [], [], 60)
     assert ready, "the swarm did not start"
     assert json.loads(p.stdout.readline())["event"] == "ready"
@@ -137,8 +162,19 @@ def test_an_operator_script_naming_a_missing_drone_leaves_no_store(tmp_path):
     port = free_udp_port()
     swarm = _start_swarm(port, tmp_path)
     try:
-        r = cuas("gcs", "--listen", f"127.0.0.1:{port}", "--scenario", "decoy", "--script", "op.cuas",
-                 "--connect-timeout", "30", "--quiet", cwd=work)
+        r = cuas(
+            "gcs",
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--scenario",
+            "decoy",
+            "--script",
+            "op.cuas",
+            "--connect-timeout",
+            "30",
+            "--quiet",
+            cwd=work,
+        )
     finally:
         _stop(swarm)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
@@ -162,8 +198,17 @@ def test_a_reader_closing_stdout_early_ends_the_command_quietly(tmp_path):
     det = tmp_path / "det.jsonl"
     scan = {"sensor_id": "gr-1", "sensor_kind": "ground_radar", "sensor_pos": [0, 0], "detections": []}
     det.write_text("".join(json.dumps({"t": float(t), **scan}) + "\n" for t in range(1, 30_001)))
-    p = popen("track", "--detections", str(det), "--out", "-", "--no-allies", cwd=tmp_path,
-              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p = popen(
+        "track",
+        "--detections",
+        str(det),
+        "--out",
+        "-",
+        "--no-allies",
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     try:
         first = p.stdout.readline()
         p.stdout.close()  # what head does after its line: ~1 MB of track lines are still to come
@@ -184,9 +229,18 @@ def test_a_reader_closing_stdout_early_through_the_shell(tmp_path):
     scan = {"sensor_id": "gr-1", "sensor_kind": "ground_radar", "sensor_pos": [0, 0], "detections": []}
     det.write_text("".join(json.dumps({"t": float(t), **scan}) + "\n" for t in range(1, 30_001)))
     cmd = " ".join(f"'{c}'" for c in COMMAND)
-    r = subprocess.run(["bash", "-c", f"{cmd} track --detections det.jsonl --out - --no-allies | head -n 1; "
-                                      "echo \"status ${PIPESTATUS[0]}\""],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=120, env=_env())
+    r = subprocess.run(
+        [
+            "bash",
+            "-c",
+            f'{cmd} track --detections det.jsonl --out - --no-allies | head -n 1; echo "status ${{PIPESTATUS[0]}}"',
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=_env(),
+    )
     assert r.stdout.splitlines() == ['{"t": 1.0, "tracks": []}', "status 141"], r.stdout
     assert r.stderr == ""
 
@@ -223,14 +277,17 @@ def test_ctrl_c_on_swarm_is_interrupted_exit_130(tmp_path, json_lines):
 # -- item 6: mistyped flags name the subcommand ---------------------------------------------------
 
 
-@pytest.mark.parametrize("argv, prog", [
-    (["gcs", "--foo"], "cuas gcs"),
-    (["sim", "--foo"], "cuas sim"),
-    (["swarm", "--lockstep", "--foo", "bar"], "cuas swarm"),
-    (["track", "--detections", "d.jsonl", "--out", "o.jsonl", "--foo"], "cuas track"),
-    (["trials", "list", "--foo"], "cuas trials list"),
-    (["--foo", "sim"], "cuas sim"),
-])
+@pytest.mark.parametrize(
+    "argv, prog",
+    [
+        (["gcs", "--foo"], "cuas gcs"),
+        (["sim", "--foo"], "cuas sim"),
+        (["swarm", "--lockstep", "--foo", "bar"], "cuas swarm"),
+        (["track", "--detections", "d.jsonl", "--out", "o.jsonl", "--foo"], "cuas track"),
+        (["trials", "list", "--foo"], "cuas trials list"),
+        (["--foo", "sim"], "cuas sim"),
+    ],
+)
 def test_a_mistyped_flag_names_the_subcommand(argv, prog, tmp_path):
     r = cuas(*argv, cwd=tmp_path)
     extra = " ".join(a for a in argv if a in ("--foo", "bar"))
@@ -238,13 +295,16 @@ def test_a_mistyped_flag_names_the_subcommand(argv, prog, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("argv, start", [
-    (["sim", "--episodes", "0"], "cuas sim: error: --episodes"),  # a UserError of the subcommand
-    (["eval", "--tactic", "foo"], "cuas eval: error: argument --tactic: invalid choice"),  # argparse
-    (["swarm", "--speedup", "0"], "cuas swarm: error: --speedup"),
-    (["track", "--out", "o.jsonl"], "cuas track: error: the following arguments are required: --detections"),
-    (["trials"], "cuas trials: error: say what to do"),
-    (["train", "--trials", "many"], "cuas train: error: argument --trials: invalid int value"),
-])
+@pytest.mark.parametrize(
+    "argv, start",
+    [
+        (["sim", "--episodes", "0"], "cuas sim: error: --episodes"),  # a UserError of the subcommand
+        (["eval", "--tactic", "foo"], "cuas eval: error: argument --tactic: invalid choice"),  # argparse
+        (["swarm", "--speedup", "0"], "cuas swarm: error: --speedup"),
+        (["track", "--out", "o.jsonl"], "cuas track: error: the following arguments are required: --detections"),
+        (["trials"], "cuas trials: error: say what to do"),
+        (["train", "--trials", "many"], "cuas train: error: argument --trials: invalid int value"),
+    ],
+)
 def test_every_one_line_error_reads_cuas_subcommand_error(argv, start, tmp_path):
     assert one_line_error(cuas(*argv, cwd=tmp_path)).startswith(start)

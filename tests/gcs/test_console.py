@@ -15,17 +15,17 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from gcs import console as C
 from policies import orders as O
 from policies.designations import BearingTrack, NearestTrack, TrackId, resolve_track
 from policies.script_source import ScriptSource, shipped_scripts
 from policies.standing_orders import StandingOrders
-from gcs import console as C
 from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import load_scenario
 from sim_vehicles.world import AllyActions, World
-
 
 # -- parsing ---------------------------------------------------------------------------------
 
@@ -409,14 +409,26 @@ def test_line_source_learns_the_number_of_drones():
 
 
 def test_format_status_and_tracks():
-    text = C.format_status(12, 12.0, np.array([[3000.0, 3000.0], [2500.0, 2900.0]]), np.array([True, False]),
-                           controller=["operator", "ai"], target=np.array([7, -1]), paused=True)
+    text = C.format_status(
+        12,
+        12.0,
+        np.array([[3000.0, 3000.0], [2500.0, 2900.0]]),
+        np.array([True, False]),
+        controller=["operator", "ai"],
+        target=np.array([7, -1]),
+        paused=True,
+    )
     lines = text.splitlines()
     assert lines[0].startswith("tick 12") and "PAUSED" in lines[0] and "1 up" in lines[0]
     assert "D1" in lines[1] and "operator" in lines[1] and "track 7" in lines[1]
     assert "down" in lines[2]
-    t = C.format_tracks(IDS, POS, payload=np.array([3, 1, -1, 0]), confirmed=np.array([True, True, False, True]),
-                        vel_m_s=np.zeros((4, 2)))
+    t = C.format_tracks(
+        IDS,
+        POS,
+        payload=np.array([3, 1, -1, 0]),
+        confirmed=np.array([True, True, False, True]),
+        vel_m_s=np.zeros((4, 2)),
+    )
     rows = t.splitlines()
     assert rows[0].startswith("4 tracks") and len(rows) == 5
     assert "T9" in rows[1] and "unknown" in rows[1]  # nearest the area first
@@ -495,8 +507,8 @@ def test_decoy_operator_script_with_the_decision_stack(observation):
     pytest.importorskip("policies.stack")
     from policies.experts import Heuristic
     from policies.rollout import Observer
-    from sim_vehicles.inproc import InprocLink
     from policies.stack import DecisionStack
+    from sim_vehicles.inproc import InprocLink
 
     sc = load_scenario("decoy")
     p = sc.params
@@ -517,8 +529,15 @@ def test_decoy_operator_script_with_the_decision_stack(observation):
                 for c in script.poll(tick.status.tick, tick.t_s):
                     orders.apply(c, tick.allies.pos_m)
                 live = stack.live_tracks(tracks)  # not the tracks already assessed destroyed
-                orders.to_supervisor(stack.supervisor, live.ids, live.pos_m, tick.allies.pos_m,
-                                     v_max_m_s=p.v_sr_max_m_s, dt_s=p.dt_s, center_m=p.p_ra_m)
+                orders.to_supervisor(
+                    stack.supervisor,
+                    live.ids,
+                    live.pos_m,
+                    tick.allies.pos_m,
+                    v_max_m_s=p.v_sr_max_m_s,
+                    dt_s=p.dt_s,
+                    center_m=p.p_ra_m,
+                )
             actions, _ = stack.act(tick, tracks)
             tick = link.step(actions)
         outcomes.append(tick.status.outcome)

@@ -59,8 +59,9 @@ class Swarm:
 
     def __init__(self, argv: list[str], cwd: Path, log: Path) -> None:
         self.log = open(log, "w+")
-        self.proc = subprocess.Popen(argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=self.log, text=True)
+        self.proc = subprocess.Popen(
+            argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self.log, text=True
+        )
         deadline = time.monotonic() + 30.0
         line = ""
         while time.monotonic() < deadline and self.proc.poll() is None:
@@ -108,8 +109,9 @@ class Observer:
         before = os.environ.get("MAVLINK20")
         os.environ["MAVLINK20"] = "1"
         try:
-            self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=254,
-                                                   source_component=191, dialect="common")
+            self.conn = mavutil.mavlink_connection(
+                f"udpin:127.0.0.1:{self.port}", source_system=254, source_component=191, dialect="common"
+            )
         finally:
             if before is None:
                 del os.environ["MAVLINK20"]
@@ -125,8 +127,13 @@ class Observer:
 
     def _hello(self) -> None:
         mav = self.conn.mav
-        m = mav.heartbeat_encode(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
-                                 0, 0, mavutil.mavlink.MAV_STATE_ACTIVE)
+        m = mav.heartbeat_encode(
+            mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavutil.mavlink.MAV_STATE_ACTIVE,
+        )
         buf = m.pack(mav)
         with self.lock:
             ports = list(self.ports)
@@ -193,8 +200,16 @@ class Console:
 
     def __init__(self, argv: list[str], cwd: Path) -> None:
         self.transcript = io.StringIO()
-        self.child = pexpect.spawn(argv[0], argv[1:], cwd=str(cwd), encoding="utf-8", codec_errors="replace",
-                                   timeout=20, dimensions=(80, 240), env=dict(os.environ, MPLBACKEND="Agg"))
+        self.child = pexpect.spawn(
+            argv[0],
+            argv[1:],
+            cwd=str(cwd),
+            encoding="utf-8",
+            codec_errors="replace",
+            timeout=20,
+            dimensions=(80, 240),
+            env=dict(os.environ, MPLBACKEND="Agg"),
+        )
         self.child.logfile_read = self.transcript
 
     def text(self) -> str:
@@ -204,8 +219,10 @@ class Console:
         try:
             self.child.expect(pattern, timeout=timeout)
         except (pexpect.TIMEOUT, pexpect.EOF) as exc:
-            raise AssertionError(f"the console: no {pattern!r} within {timeout:g} s ({type(exc).__name__}); "
-                                 f"it wrote:\n{self.text()[-4000:]}") from None
+            raise AssertionError(
+                f"the console: no {pattern!r} within {timeout:g} s ({type(exc).__name__}); "
+                f"it wrote:\n{self.text()[-4000:]}"
+            ) from None
         return self.child.match
 
     def say(self, line: str) -> None:
@@ -231,8 +248,14 @@ class Console:
 
 
 def cuas(*args: str, cwd: Path) -> dict:
-    r = subprocess.run([cuas_executable(), *args, "--json"], cwd=cwd, capture_output=True, text=True, timeout=60,
-                       stdin=subprocess.DEVNULL)
+    r = subprocess.run(
+        [cuas_executable(), *args, "--json"],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
 
@@ -277,12 +300,16 @@ def operator_session(console: Console, swarm: Swarm, obs: Observer, *, scenario:
         return [max(tr[0][0] for tr in tracks)] if all(tracks) else None
 
     (since_ms,) = obs.wait(heard_all, 10.0, "every drone's telemetry")
-    st = wait_status(console, lambda s: s["t_s"] * 1000 >= since_ms and all(r[2] == "ok" for r in s["drones"].values()),
-                     20.0, "every drone up in status")
+    st = wait_status(
+        console,
+        lambda s: s["t_s"] * 1000 >= since_ms and all(r[2] == "ok" for r in s["drones"].values()),
+        20.0,
+        "every drone up in status",
+    )
     assert st["n"] == n and sorted(st["drones"]) == list(range(1, n + 1)), st
     ms = int(round(st["t_s"] * 1000))
     for s, (x, y, _, _) in st["drones"].items():
-        at = obs.wait(lambda: dict(obs.track(s)).get(ms), 3.0, f"drone {s} at t={ms} ms ({obs.track(s)[-3:]})")
+        at = obs.wait(lambda s=s: dict(obs.track(s)).get(ms), 3.0, f"drone {s} at t={ms} ms ({obs.track(s)[-3:]})")
         assert abs(at[0] - y) <= 1.0 and abs(at[1] - x) <= 1.0, (s, (x, y), at)  # NED: x north, y east
 
     console.say("takeover 3")
@@ -329,7 +356,11 @@ def operator_session(console: Console, swarm: Swarm, obs: Observer, *, scenario:
     assert t["interventions"] == 4 and t["ticks"] > 0 and t["info"]["allies"] == n, t
     show = cuas("trials", "show", str(t["id"]), "--record", str(record), cwd=record.parent)
     assert [(i["kind"], i["drone"]) for i in show["interventions"]] == [
-        ("takeover", 3), ("vel", 3), ("release", 3), ("quit", None)], show["interventions"]
+        ("takeover", 3),
+        ("vel", 3),
+        ("release", 3),
+        ("quit", None),
+    ], show["interventions"]
     assert show["samples"].get("operator", 0) > 0, show["samples"]
 
 
@@ -346,10 +377,32 @@ def test_operator_at_the_console(tmp_path, scenario, seed, first):
     port = free_udp_port()
     record = tmp_path / "rec"
     exe = cuas_executable()
-    swarm_argv = [exe, "swarm", "--scenario", scenario, "--seed", str(seed), "--speedup", "2",
-                  "--gcs", f"127.0.0.1:{port}", "--json"]
-    gcs_argv = [exe, "gcs", "--tactic", "closest", "--policy", "pretrained", "--console",
-                "--listen", f"127.0.0.1:{port}", "--record", str(record)]
+    swarm_argv = [
+        exe,
+        "swarm",
+        "--scenario",
+        scenario,
+        "--seed",
+        str(seed),
+        "--speedup",
+        "2",
+        "--gcs",
+        f"127.0.0.1:{port}",
+        "--json",
+    ]
+    gcs_argv = [
+        exe,
+        "gcs",
+        "--tactic",
+        "closest",
+        "--policy",
+        "pretrained",
+        "--console",
+        "--listen",
+        f"127.0.0.1:{port}",
+        "--record",
+        str(record),
+    ]
     swarm = console = obs = None
     try:
         if first == "gcs":

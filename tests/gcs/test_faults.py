@@ -37,14 +37,14 @@ class Echo:
         while not self.stop.is_set():
             try:
                 data, addr = self.sock.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 return
             seq, _ = SEQ.unpack_from(data)
             self.got.append(seq)
             self.peers.add(addr)
-            self.sock.sendto(SEQ.pack(seq, time.monotonic()) + data[SEQ.size:], addr)
+            self.sock.sendto(SEQ.pack(seq, time.monotonic()) + data[SEQ.size :], addr)
 
     def close(self) -> None:
         self.stop.set()
@@ -78,7 +78,7 @@ def _run(cfg: FaultConfig, n: int = N, pace_every: int = 50) -> tuple[list[int],
         while time.monotonic() < deadline and time.monotonic() - last < quiet:
             try:
                 data, _ = c.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             back.append(SEQ.unpack_from(data)[0])
             last = time.monotonic()
@@ -244,17 +244,37 @@ def test_cli_runs_bounded_and_reports_json():
     echo = Echo()
     try:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "gcs.faults", "--forward", f"127.0.0.1:{echo.addr[1]}", "--listen", "127.0.0.1:0",
-             "--loss", "0.2", "--jitter-ms", "100", "--duration", "1.0", "--json"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            [
+                sys.executable,
+                "-m",
+                "gcs.faults",
+                "--forward",
+                f"127.0.0.1:{echo.addr[1]}",
+                "--listen",
+                "127.0.0.1:0",
+                "--loss",
+                "0.2",
+                "--jitter-ms",
+                "100",
+                "--duration",
+                "1.0",
+                "--json",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         out, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err
         st = json.loads(out)
         assert st["config"]["loss"] == 0.2 and st["config"]["jitter_ms"] == 100.0
         assert "-> 127.0.0.1:" in err
-        bad = subprocess.run([sys.executable, "-m", "gcs.faults", "--forward", "127.0.0.1:9", "--loss", "2"],
-                             capture_output=True, text=True, timeout=20)
+        bad = subprocess.run(
+            [sys.executable, "-m", "gcs.faults", "--forward", "127.0.0.1:9", "--loss", "2"],
+            capture_output=True,
+            text=True,
+            timeout=20,
+        )
         assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "loss" in bad.stderr
     finally:
         echo.close()

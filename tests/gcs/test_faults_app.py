@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_vehicles.errors import LinkError
 from gcs.link.mavlink import MavlinkLink
+from sim_vehicles.errors import LinkError
 from sim_vehicles.protocol import codec
 from sim_vehicles.world import AllyActions
 from tests.gcs._live import SwarmProcess, play_trial
@@ -84,8 +84,26 @@ def test_swarm_killed_mid_trial_allies_lost_within_3_s_then_found_again():
 
 
 def _train(out: Path, *extra: str, scenario: Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "gcs", "train", "--link", "inproc", "--scenario", str(scenario), "--trials", "8",
-           "--checkpoint-every", "2", "--learning-starts", "50", "--seed", "3", "--no-progress", *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gcs",
+        "train",
+        "--link",
+        "inproc",
+        "--scenario",
+        str(scenario),
+        "--trials",
+        "8",
+        "--checkpoint-every",
+        "2",
+        "--learning-starts",
+        "50",
+        "--seed",
+        "3",
+        "--no-progress",
+        *extra,
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -112,8 +130,12 @@ def test_training_killed_mid_run_resumes_with_no_trial_lost_or_repeated(tmp_path
         run.wait(10)
         done_at_kill = len(_rows(run_dir))
         assert 0 < done_at_kill < 8
-        res = subprocess.run([sys.executable, "-m", "gcs", "train", "--resume", str(run_dir), "--no-progress", "--json"],
-                             capture_output=True, text=True, timeout=300)
+        res = subprocess.run(
+            [sys.executable, "-m", "gcs", "train", "--resume", str(run_dir), "--no-progress", "--json"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert res.returncode == 0, res.stderr[-500:]
         assert ref.wait(300) == 0, ref.stderr.read()[-500:]
     finally:
@@ -125,8 +147,13 @@ def test_training_killed_mid_run_resumes_with_no_trial_lost_or_repeated(tmp_path
     assert [r["seed"] for r in rows] == [r["seed"] for r in ref_rows]  # the same trials as without the kill
     csv = (run_dir / "metrics.csv").read_text().splitlines()
     assert len(csv) == 1 + 8
-    print({"trials_done_when_killed": done_at_kill, "trials_after_resume": len(rows),
-           "same_outcomes_as_uninterrupted": sum(a["outcome"] == b["outcome"] for a, b in zip(rows, ref_rows))})
+    print(
+        {
+            "trials_done_when_killed": done_at_kill,
+            "trials_after_resume": len(rows),
+            "same_outcomes_as_uninterrupted": sum(a["outcome"] == b["outcome"] for a, b in zip(rows, ref_rows)),
+        }
+    )
 
 
 # -- the ground station killed (needs ``cuas gcs`` and its trial store) -------------------------------
@@ -185,8 +212,23 @@ class Observer:
 
 
 def _gcs(port: int, store: Path, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{port}", "--record", str(store),
-           "--scenario", "decoy", "--tactic", "threat", "--connect-timeout", "20", *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gcs",
+        "gcs",
+        "--listen",
+        f"127.0.0.1:{port}",
+        "--record",
+        str(store),
+        "--scenario",
+        "decoy",
+        "--tactic",
+        "threat",
+        "--connect-timeout",
+        "20",
+        *extra,
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -212,7 +254,9 @@ def _record_check(store: Path, trial_id: int) -> dict:
     con = sqlite3.connect(f"file:{store / DB_NAME}?mode=ro", uri=True, timeout=5.0)
     try:
         ok = con.execute("PRAGMA integrity_check").fetchone()[0]
-        ticks = [r[0] for r in con.execute("SELECT DISTINCT tick FROM samples WHERE trial_id = ? ORDER BY tick", (trial_id,))]
+        ticks = [
+            r[0] for r in con.execute("SELECT DISTINCT tick FROM samples WHERE trial_id = ? ORDER BY tick", (trial_id,))
+        ]
     finally:
         con.close()
     return {"integrity": ok, "sample_ticks": ticks}
@@ -268,7 +312,11 @@ def test_gcs_killed_mid_trial_allies_hold_then_return_new_gcs_carries_on(tmp_pat
             if chk["sample_ticks"]:  # one commit per tick: no gap, nothing past the last tick
                 st = chk["sample_ticks"]
                 assert st == list(range(st[0], st[-1] + 1)) and st[-1] <= last_tick, st
-            _report_kill = {"hold_after_s": round(seen_hold, 2), "rtl_after_s": round(seen_rtl, 2), "last_tick": last_tick}
+            _report_kill = {
+                "hold_after_s": round(seen_hold, 2),
+                "rtl_after_s": round(seen_rtl, 2),
+                "last_tick": last_tick,
+            }
             # a new GCS on the same store finds the vehicles and carries on
             g2 = _gcs(port, store, "--max-ticks", "30", "--json")
             out, err = g2.communicate(timeout=120)
@@ -283,7 +331,11 @@ def test_gcs_killed_mid_trial_allies_hold_then_return_new_gcs_carries_on(tmp_pat
             after = _trials(store)
             assert len(after) == 2 and after[0] == first[0]  # the killed trial's record untouched
             assert after[1].ticks >= 1
-            _report_kill["second_gcs"] = {"ticks": after[1].ticks, "outcome": after[1].outcome, "tracks_max": max(tracks)}
+            _report_kill["second_gcs"] = {
+                "ticks": after[1].ticks,
+                "outcome": after[1].outcome,
+                "tracks_max": max(tracks),
+            }
             print(_report_kill)
         finally:
             obs.close()
@@ -299,9 +351,28 @@ def test_swarm_killed_mid_trial_cuas_gcs_keeps_running_marks_allies_lost_and_tak
     mark none lost: no tick came, so the station never looked; fixed in the station.)"""
     port = free_udp_port()
     sw = SwarmProcess("decoy", port, seed=0, lockstep=False, speedup=5.0)
-    g = subprocess.Popen([sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{port}", "--scenario", "decoy",
-                          "--no-record", "--quiet", "--json", "--max-ticks", "80", "--connect-timeout", "20"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    g = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs",
+            "gcs",
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--scenario",
+            "decoy",
+            "--no-record",
+            "--quiet",
+            "--json",
+            "--max-ticks",
+            "80",
+            "--connect-timeout",
+            "20",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     sw2 = None
     try:
         time.sleep(6.0)  # about 25 ticks

@@ -70,8 +70,14 @@ class Lane:
 
     def __init__(self, scenario_spec: str, faults: FaultConfig | None, *, step_timeout_s: float = 0.15) -> None:
         self.scenario = load_scenario(scenario_spec)
-        self.link = MavlinkLink(self.scenario, listen=("127.0.0.1", 0), quiet=True,
-                                step_timeout_s=step_timeout_s, retries=400, connect_timeout_s=20.0)
+        self.link = MavlinkLink(
+            self.scenario,
+            listen=("127.0.0.1", 0),
+            quiet=True,
+            step_timeout_s=step_timeout_s,
+            retries=400,
+            connect_timeout_s=20.0,
+        )
         self.proxy = LossyProxy(self.link.address, faults, duration_s=3600.0).start() if faults else None
         port = self.proxy.listen[1] if self.proxy else self.link.address[1]
         self.proc = SwarmProcess(scenario_spec, 0, port)
@@ -86,7 +92,7 @@ class Lane:
             lost = 0
             t0 = time.monotonic()
 
-            def on_tick(tick, tracks, decision):
+            def on_tick(tick, tracks, decision, seed=seed):
                 nonlocal lost
                 a = tick.allies
                 lost += bool((a.functional & ~a.link_up).any())
@@ -145,9 +151,13 @@ def _loss_held(proxy_stats: list[dict]) -> dict:
         rec = sum(p[d]["received"] for p in proxy_stats)
         drop = sum(p[d]["dropped"] for p in proxy_stats)
         out_n = sum(p[d]["delivered"] for p in proxy_stats)
-        out[d] = {"received": rec, "dropped": drop, "loss_rate": drop / rec if rec else 0.0,
-                  "delay_ms_max": max(p[d]["delay_ms_max"] for p in proxy_stats),
-                  "delay_ms_mean": sum(p[d]["delay_ms_mean"] * p[d]["delivered"] for p in proxy_stats) / max(1, out_n)}
+        out[d] = {
+            "received": rec,
+            "dropped": drop,
+            "loss_rate": drop / rec if rec else 0.0,
+            "delay_ms_max": max(p[d]["delay_ms_max"] for p in proxy_stats),
+            "delay_ms_mean": sum(p[d]["delay_ms_mean"] * p[d]["delivered"] for p in proxy_stats) / max(1, out_n),
+        }
     return out
 
 
@@ -181,14 +191,21 @@ def _compare(name: str, spec: str, n: int, lanes: int, budget_s: float) -> None:
     clean_retransmits = sum(s["retransmits"] for s in clean_link)
     assert retransmits > 0 and clean_retransmits * 10 <= retransmits, (clean_retransmits, retransmits)
     s_clean, s_lossy = _success(clean), _success(lossy)
-    _report(name, {
-        "episodes": n, "success_clean": s_clean, "success_lossy": s_lossy,
-        "same_outcome": sum(a.outcome == b.outcome for a, b in zip(clean, lossy)),
-        "ticks_clean": sum(t.ticks for t in clean), "ticks_lossy": sum(t.ticks for t in lossy),
-        "ticks_with_an_ally_link_down": sum(t.lost_ticks for t in lossy),
-        "retransmits": retransmits, "loss": held,
-        "wall_s_per_tick_lossy": sum(t.wall_s for t in lossy) / max(1, sum(t.ticks for t in lossy)),
-    })
+    _report(
+        name,
+        {
+            "episodes": n,
+            "success_clean": s_clean,
+            "success_lossy": s_lossy,
+            "same_outcome": sum(a.outcome == b.outcome for a, b in zip(clean, lossy)),
+            "ticks_clean": sum(t.ticks for t in clean),
+            "ticks_lossy": sum(t.ticks for t in lossy),
+            "ticks_with_an_ally_link_down": sum(t.lost_ticks for t in lossy),
+            "retransmits": retransmits,
+            "loss": held,
+            "wall_s_per_tick_lossy": sum(t.wall_s for t in lossy) / max(1, sum(t.ticks for t in lossy)),
+        },
+    )
     assert s_lossy >= s_clean - 0.10, f"success {s_clean:.0%} clean vs {s_lossy:.0%} at 20 % loss"
 
 
@@ -233,9 +250,28 @@ def test_cuas_gcs_through_the_lossy_proxy_plays_its_trials_to_the_end(tmp_path: 
     proxy = LossyProxy(("127.0.0.1", gcs_port), LOSSY, duration_s=600.0).start()
     sw = SwarmProcess(str(spec), 0, proxy.listen[1])
     try:
-        r = subprocess.run([sys.executable, "-m", "gcs", "gcs", "--listen", f"127.0.0.1:{gcs_port}", "--scenario", str(spec),
-                            "--episodes", "2", "--tactic", "threat", "--no-record", "--quiet", "--json"],
-                           capture_output=True, text=True, timeout=400)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "gcs",
+                "gcs",
+                "--listen",
+                f"127.0.0.1:{gcs_port}",
+                "--scenario",
+                str(spec),
+                "--episodes",
+                "2",
+                "--tactic",
+                "threat",
+                "--no-record",
+                "--quiet",
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=400,
+        )
         assert r.returncode == 0, r.stderr[-800:]
         assert sw.failed() is None, "the swarm died"
         lines = [json.loads(x) for x in r.stdout.splitlines() if x.startswith("{")]

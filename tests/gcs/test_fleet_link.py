@@ -33,8 +33,13 @@ def free_port() -> int:
 
 
 def gcs_proc(port: int, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([*GCS, "--listen", f"127.0.0.1:{port}", "--connect-timeout", "30", "--json", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    return subprocess.Popen(
+        [*GCS, "--listen", f"127.0.0.1:{port}", "--connect-timeout", "30", "--json", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def finish(proc: subprocess.Popen, timeout_s: float = 60.0) -> tuple[int, dict | None, str]:
@@ -43,13 +48,19 @@ def finish(proc: subprocess.Popen, timeout_s: float = 60.0) -> tuple[int, dict |
     except subprocess.TimeoutExpired:
         proc.kill()
         out, err = proc.communicate()
-        raise AssertionError(f"cuas gcs did not end within {timeout_s} s:\n{err[-2000:]}")
+        raise AssertionError(f"cuas gcs did not end within {timeout_s} s:\n{err[-2000:]}") from None
     return proc.returncode, (json.loads(out) if out.strip() else None), err
 
 
-@pytest.mark.parametrize("scenario,seed,gcs_first", [
-    ("decoy", 0, False), ("decoy", 3, True), ("default", 3, False), ("overloaded", 0, True),
-])
+@pytest.mark.parametrize(
+    "scenario,seed,gcs_first",
+    [
+        ("decoy", 0, False),
+        ("decoy", 3, True),
+        ("default", 3, False),
+        ("overloaded", 0, True),
+    ],
+)
 def test_gcs_flies_the_swarms_fleet(tmp_path: Path, scenario: str, seed: int, gcs_first: bool) -> None:
     port = free_port()
     record = tmp_path / "rec"
@@ -260,9 +271,9 @@ def test_real_time_through_10_percent_loss_every_tick_goes_on(scenario: str, max
     """A real-time swarm sends every datagram once: through a proxy dropping 10 % of them both
     ways, the station still gets nearly every tick (a lost message is the vehicle's last one) and
     the trial reaches --max-ticks; at 50 vs 100 a whole batch (~50 datagrams) almost never comes."""
-    from gcs.faults import FaultConfig, LossyProxy
-
     import threading
+
+    from gcs.faults import FaultConfig, LossyProxy
 
     link = MavlinkLink(None, listen=("127.0.0.1", 0), quiet=True, connect_timeout_s=30.0)
     proxy = LossyProxy(link.address, FaultConfig(loss=0.1, seed=3), duration_s=120.0).start()

@@ -22,8 +22,8 @@ import threading
 import time
 
 from gcs.link.mavlink import MavlinkLink
-from sim_vehicles.protocol import codec
 from policies.evaluate import eval_seed
+from sim_vehicles.protocol import codec
 from tests.gcs._live import SwarmProcess, play_trial
 
 BURST = 3000
@@ -147,5 +147,14 @@ def test_burst_of_bad_datagrams_counted_and_trial_unaffected():
     assert counters[LINK_BAD] == fz.sent["gcs"], (counters, fz.sent)
     # logged once per kind, not once per datagram
     assert stderr.count(f"ignored {SWARM_BAD}") == 1
-    print({"burst": BURST, "sent": fz.sent, "kinds": fz.kinds, "ticks": rec.ticks, "outcome": rec.outcome,
-           "swarm_counted": stats["ignored"][SWARM_BAD], "gcs_counted": counters[LINK_BAD]})
+    print(
+        {
+            "burst": BURST,
+            "sent": fz.sent,
+            "kinds": fz.kinds,
+            "ticks": rec.ticks,
+            "outcome": rec.outcome,
+            "swarm_counted": stats["ignored"][SWARM_BAD],
+            "gcs_counted": counters[LINK_BAD],
+        }
+    )

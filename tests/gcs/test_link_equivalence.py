@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim_vehicles.ticks import TickData
 from gcs.link.launch import SwarmProcess
-from sim_vehicles.inproc import InprocLink
 from gcs.link.mavlink import MavlinkLink
+from sim_vehicles.inproc import InprocLink
+from sim_vehicles.ticks import TickData
 from sim_vehicles.world import AllyActions
 
 
@@ -50,7 +50,12 @@ def assert_same(x: TickData, y: TickData, k: int) -> None:
     assert x.t_s == y.t_s, k
     sx, sy = x.status, y.status
     assert (sx.tick, sx.outcome, sx.team_reward, sx.neutralized, sx.allies_lost) == (
-        sy.tick, sy.outcome, sy.team_reward, sy.neutralized, sy.allies_lost), k
+        sy.tick,
+        sy.outcome,
+        sy.team_reward,
+        sy.neutralized,
+        sy.allies_lost,
+    ), k
     assert np.array_equal(sx.ally_rewards, sy.ally_rewards), k
     assert [s.sensor_id for s in x.scans] == [s.sensor_id for s in y.scans], k
     for p, q in zip(x.scans, y.scans):
@@ -85,7 +90,7 @@ def test_inproc_and_mavlink_give_the_same_trials():
     finally:
         proc.close()
         mav.close()
-    for ticks, outcome, dets in results:
+    for ticks, _outcome, dets in results:
         assert ticks > 50 and dets > 100  # the trials did something: the policy saw detections
     assert mav.retransmits == 0
 

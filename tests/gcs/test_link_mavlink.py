@@ -9,12 +9,12 @@ import time
 import numpy as np
 import pytest
 
-from tests.gcs.conftest import free_udp_port, swarm_thread
-from sim_vehicles.errors import LinkError
 from gcs.link.mavlink import MavlinkLink
+from sim_vehicles.errors import LinkError
 from sim_vehicles.protocol import codec
 from sim_vehicles.vehicles import FS_HOLD, FS_NONE, FS_RTL
 from sim_vehicles.world import AllyActions
+from tests.gcs.conftest import free_udp_port, swarm_thread
 
 D = codec.dialect()
 KEY = bytes(range(32))
@@ -51,9 +51,14 @@ def test_every_vehicle_is_seen_with_its_state(rt):
     assert pump_until(link, lambda: 201 in link.vehicles and link.vehicles[201].autopilot != -1, 2.5)
     assert link.vehicles[201].autopilot == D.MAV_AUTOPILOT_INVALID  # the radar is not an autopilot
     assert link.vehicles[201].compid == codec.PERIPHERAL_COMPID
-    assert pump_until(link, lambda: "GLOBAL_POSITION_INT" in link.vehicles[1].last and "SYS_STATUS" in link.vehicles[1].last)
+    assert pump_until(
+        link, lambda: "GLOBAL_POSITION_INT" in link.vehicles[1].last and "SYS_STATUS" in link.vehicles[1].last
+    )
     ss = link.vehicles[1].last["SYS_STATUS"]
-    assert ss.onboard_control_sensors_present & 32 and ss.onboard_control_sensors_health == ss.onboard_control_sensors_present
+    assert (
+        ss.onboard_control_sensors_present & 32
+        and ss.onboard_control_sensors_health == ss.onboard_control_sensors_present
+    )
 
 
 def test_commands_are_acknowledged(rt):
@@ -93,12 +98,19 @@ def test_gcs_loss_failsafe_holds_then_returns_home_then_resumes(rt):
     sw, link = rt
     assert pump_until(link, lambda: link.allies_online() == [1, 2, 3, 4, 5])
     addr = link.vehicles[1].addr
-    link._send(addr, [D.MAVLink_param_set_message(1, 1, b"FS_GCS_TIMEOUT", 0.5, 9),
-                      D.MAVLink_param_set_message(1, 1, b"FS_GCS_HOLD", 0.5, 9)])
+    link._send(
+        addr,
+        [
+            D.MAVLink_param_set_message(1, 1, b"FS_GCS_TIMEOUT", 0.5, 9),
+            D.MAVLink_param_set_message(1, 1, b"FS_GCS_HOLD", 0.5, 9),
+        ],
+    )
     link._next_heartbeat = 0.0
     assert pump_until(link, lambda: sw.fleet.gcs_seen[0] and sw.fleet.params[0]["FS_GCS_HOLD"] == 0.5)
     # move vehicle 1 away from home with a setpoint, then go silent
-    link._send(addr, [D.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 1479, 0, 0, 0, 5.0, 5.0, 0, 0, 0, 0, 0, 0)])
+    link._send(
+        addr, [D.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 1479, 0, 0, 0, 5.0, 5.0, 0, 0, 0, 0, 0, 0)]
+    )
     time.sleep(0.3)
     deadline = time.monotonic() + 3.0
     while sw.fleet.fs[0] != FS_HOLD and time.monotonic() < deadline:
@@ -256,8 +268,15 @@ def test_clock_request_frames_as_pymavlink_packs_it():
             ref = d.MAVLink(None, srcSystem=codec.GCS_SYSID, srcComponent=codec.GCS_COMPID)
             ref.seq = link.mav.seq
             assert link.fr.encode(mid, *fields) == msg.pack(ref)
-            assert (msg.request_id, msg.tick, msg.op) == (link.request_id, kw.get("tick", 0), 1 if "scenario" in kw else 0)
-            assert (msg.seed, msg.has_seed, msg.n_commands) == (kw.get("seed") or 0, int(kw.get("seed") is not None),
-                                                                kw.get("n_commands", 0))
+            assert (msg.request_id, msg.tick, msg.op) == (
+                link.request_id,
+                kw.get("tick", 0),
+                1 if "scenario" in kw else 0,
+            )
+            assert (msg.seed, msg.has_seed, msg.n_commands) == (
+                kw.get("seed") or 0,
+                int(kw.get("seed") is not None),
+                kw.get("n_commands", 0),
+            )
     finally:
         link.close()

@@ -15,7 +15,9 @@ from tests.gcs.conftest import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
 MAVLOGDUMP = Path(sys.executable).with_name("mavlogdump.py")
-ENV = dict(os.environ, PYTHONPATH=str(ROOT) + (os.pathsep + os.environ["PYTHONPATH"] if os.environ.get("PYTHONPATH") else ""))
+ENV = dict(
+    os.environ, PYTHONPATH=str(ROOT) + (os.pathsep + os.environ["PYTHONPATH"] if os.environ.get("PYTHONPATH") else "")
+)
 
 
 def _run(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -25,8 +27,24 @@ def _run(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def tlog(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("tlog") / "blue.tlog"
-    r = _run(sys.executable, "-m", "gcs", "swarm", "--scenario", "decoy", "--seed", "0", "--speedup", "20",
-             "--gcs", f"127.0.0.1:{free_udp_port()}", "--duration", "1.5", "--tlog", str(path))
+    r = _run(
+        sys.executable,
+        "-m",
+        "gcs",
+        "swarm",
+        "--scenario",
+        "decoy",
+        "--seed",
+        "0",
+        "--speedup",
+        "20",
+        "--gcs",
+        f"127.0.0.1:{free_udp_port()}",
+        "--duration",
+        "1.5",
+        "--tlog",
+        str(path),
+    )
     assert r.returncode == 0, r.stderr
     assert path.stat().st_size > 1000
     return path
@@ -66,8 +84,9 @@ def test_the_documented_way_names_the_project_messages(tlog):
 
 
 def test_mavlogdump_options_pass_through(tlog):
-    r = _run(sys.executable, "-m", "gcs.tlog", "mavlogdump", "--types", "CUAS_TRIAL_STATUS", "--format", "csv",
-             str(tlog))
+    r = _run(
+        sys.executable, "-m", "gcs.tlog", "mavlogdump", "--types", "CUAS_TRIAL_STATUS", "--format", "csv", str(tlog)
+    )
     assert r.returncode == 0, r.stderr
     rows = r.stdout.splitlines()
     assert rows[0].startswith("timestamp,CUAS_TRIAL_STATUS.request_id,CUAS_TRIAL_STATUS.tick,")

@@ -93,10 +93,8 @@ def adapt(command: str, *, values: dict[str, str] | None = None, extra: tuple[st
 
 # the tour commands run elsewhere (they need a terminal and two processes)
 ELSEWHERE = {
-    "cuas swarm --scenario decoy --seed 0 --speedup 10 --gcs 127.0.0.1:14550 --tlog out/blue.tlog":
-        "test_console_pty.test_readme_realtime_pair",
-    "cuas gcs --tactic closest --policy pretrained --console --viz --record runs/":
-        "test_console_pty.test_readme_realtime_pair",
+    "cuas swarm --scenario decoy --seed 0 --speedup 10 --gcs 127.0.0.1:14550 --tlog out/blue.tlog": "test_console_pty.test_readme_realtime_pair",
+    "cuas gcs --tactic closest --policy pretrained --console --viz --record runs/": "test_console_pty.test_readme_realtime_pair",
 }
 COVERED: set[str] = set()  # filled by ``covers`` as this module is imported
 
@@ -116,8 +114,9 @@ def tour(tmp_path_factory) -> Path:
 def run(argv: list[str], cwd: Path, timeout: float = 120.0) -> subprocess.CompletedProcess:
     env = dict(os.environ, MPLBACKEND="Agg")
     t0 = time.monotonic()
-    r = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env,
-                       stdin=subprocess.DEVNULL)
+    r = subprocess.run(
+        argv, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env, stdin=subprocess.DEVNULL
+    )
     r.wall_s = time.monotonic() - t0  # type: ignore[attr-defined]
     assert "Traceback" not in r.stderr, f"{shlex.join(argv)}:\n{r.stderr[-3000:]}"
     assert r.returncode == 0, f"{shlex.join(argv)} exited {r.returncode}:\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"
@@ -138,7 +137,8 @@ def test_every_tour_command_is_covered():
     assert len(cmds) == len(set(cmds)) >= 10, cmds  # the block was found, no command twice
     assert set(cmds) == COVERED | set(ELSEWHERE), (
         f"in the README but run by no test: {sorted(set(cmds) - COVERED - set(ELSEWHERE))}; "
-        f"run by a test but no longer in the README: {sorted((COVERED | set(ELSEWHERE)) - set(cmds))}")
+        f"run by a test but no longer in the README: {sorted((COVERED | set(ELSEWHERE)) - set(cmds))}"
+    )
     assert not COVERED & set(ELSEWHERE)
     from tests.gcs import test_console_pty
 
@@ -148,8 +148,10 @@ def test_every_tour_command_is_covered():
 
 def test_tour_parser_sees_commands_joined_by_a_semicolon(tmp_path):
     fake = tmp_path / "README.md"
-    fake.write_text(f"intro\n```sh\ncuas nope\n```\n{TOUR_HEADING}\n\ntext\n\n```sh\n# a comment\n"
-                    "cuas a --x 1\n\ncuas b ; cuas c --y\n```\n```sh\ncuas later\n```\n")
+    fake.write_text(
+        f"intro\n```sh\ncuas nope\n```\n{TOUR_HEADING}\n\ntext\n\n```sh\n# a comment\n"
+        "cuas a --x 1\n\ncuas b ; cuas c --y\n```\n```sh\ncuas later\n```\n"
+    )
     assert tour_commands(fake) == ["cuas a --x 1", "cuas b", "cuas c --y"]
 
 
@@ -210,8 +212,23 @@ def store(tour) -> dict:
     """The README's ``cuas run`` (its default ``--record runs/``), then the demonstration trial."""
     r = run(adapt(tour_command(RUN)), tour)
     (tour / "demo.cuas").write_text(DEMO_SCRIPT)
-    demo = run([cuas_executable(), "run", "--scenario", "decoy", "--seed", "1", "--script", "demo.cuas",
-                "--max-ticks", "60", "--quiet", "--json"], tour)
+    demo = run(
+        [
+            cuas_executable(),
+            "run",
+            "--scenario",
+            "decoy",
+            "--seed",
+            "1",
+            "--script",
+            "demo.cuas",
+            "--max-ticks",
+            "60",
+            "--quiet",
+            "--json",
+        ],
+        tour,
+    )
     return {"run": r, "demo": one_json(demo)}
 
 
@@ -308,8 +325,13 @@ def test_train_from_the_demonstrations(tour, demos):
 
 EXPERIMENT = "cuas experiment --profile quick --out runs/exp-quick"
 BENCH = "cuas bench world|link|track|train|gcs --json"
-BENCH_KEYS = {"world": "world_ticks_per_s_5v3", "link": "link_ticks_per_s_5v3", "track": "track_ms_per_tick_100",
-              "train": "train_ticks_per_s_inproc", "gcs": "gcs_loop_ms_p99_50v100"}
+BENCH_KEYS = {
+    "world": "world_ticks_per_s_5v3",
+    "link": "link_ticks_per_s_5v3",
+    "track": "track_ms_per_tick_100",
+    "train": "train_ticks_per_s_inproc",
+    "gcs": "gcs_loop_ms_p99_50v100",
+}
 
 
 def check_experiment(out: Path, r: subprocess.CompletedProcess, profile: str) -> None:
@@ -329,8 +351,11 @@ def test_experiment_quick_as_printed(tour):
 
 def test_experiment_command_with_the_smoke_profile(tour):
     # the README's experiment command with its scale flag at the smoke profile (a stand-in)
-    r = run(adapt(tour_command(EXPERIMENT), values={"--profile": "smoke", "--out": "runs/exp-smoke"}, extra=("--quiet",)),
-            tour, timeout=300)
+    r = run(
+        adapt(tour_command(EXPERIMENT), values={"--profile": "smoke", "--out": "runs/exp-smoke"}, extra=("--quiet",)),
+        tour,
+        timeout=300,
+    )
     check_experiment(tour / "runs" / "exp-smoke", r, "smoke")
 
 

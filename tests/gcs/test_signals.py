@@ -85,7 +85,7 @@ def _addr(hex_addr: str) -> str:
     raw = bytes.fromhex(hex_addr)
     if len(raw) == 4:
         return str(ipaddress.IPv4Address(raw[::-1]))
-    words = b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4))
+    words = b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4))
     return str(ipaddress.IPv6Address(words))
 
 
@@ -146,15 +146,31 @@ def is_viewer_server(pid: int) -> bool:
 
 
 def _start(record: Path, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "gcs", "run", "--scenario", "decoy", "--seed", "0", "--max-ticks", "100000",
-           "--record", str(record), "--quiet", *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gcs",
+        "run",
+        "--scenario",
+        "decoy",
+        "--seed",
+        "0",
+        "--max-ticks",
+        "100000",
+        "--record",
+        str(record),
+        "--quiet",
+        *extra,
+    ]
     # a session of its own: the signal goes to this one process, as from a service manager or `kill PID`
-    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+    return subprocess.Popen(
+        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
 
 
-def _running_trial(proc: subprocess.Popen, record: Path, viz: bool, seen: set[int],
-                   timeout_s: float = 25.0) -> set[int]:
+def _running_trial(
+    proc: subprocess.Popen, record: Path, viz: bool, seen: set[int], timeout_s: float = 25.0
+) -> set[int]:
     """Wait until the trial is in play (its record begun) with the swarm (and the viewer's server) up.
 
     ``seen`` collects every descendant met on the way (for the clean-up of a failed test)."""
@@ -203,8 +219,9 @@ def test_sigterm_ends_everything_and_keeps_the_record(tmp_path, viz):
         assert "terminated (SIGTERM)" in err
         assert "Traceback" not in err, err[-1500:]
         left = {k for k in kids if alive(k)}
-        assert wait_until(lambda: not {k for k in kids if alive(k)}, 5.0), \
+        assert wait_until(lambda: not {k for k in kids if alive(k)}, 5.0), (
             f"still alive after cuas run ended: {[(k, cmdline(k)) for k in left if alive(k)]}"
+        )
         trials = TrialStore(record, create=False).trials()
         assert [t.outcome for t in trials] == ["aborted"], trials
     finally:
@@ -224,8 +241,9 @@ def test_sigkill_still_ends_the_swarm_and_the_viewer(tmp_path):
         assert len(kids) >= 2, [cmdline(k) for k in kids]
         proc.kill()
         proc.wait(10)
-        assert wait_until(lambda: not {k for k in kids if alive(k)}, 10.0), \
+        assert wait_until(lambda: not {k for k in kids if alive(k)}, 10.0), (
             f"outlived a killed cuas run: {[(k, cmdline(k)) for k in kids if alive(k)]}"
+        )
     finally:
         if proc.poll() is None:
             proc.kill()

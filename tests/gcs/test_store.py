@@ -22,7 +22,9 @@ from sim_vehicles.errors import UserError
 
 def _record_trial(root: Path, ticks: int = 10, n: int = 3, demo: tuple[int, int] | None = (3, 6)) -> int:
     with TrialStore(root) as store:
-        rec = store.begin_trial(scenario="decoy", seed=7, tactic="closest", policy="heuristic", tlog_path=root / "t.tlog")
+        rec = store.begin_trial(
+            scenario="decoy", seed=7, tactic="closest", policy="heuristic", tlog_path=root / "t.tlog"
+        )
         for t in range(1, ticks + 1):
             if demo and t == demo[0]:
                 rec.demo_start(t)
@@ -30,8 +32,17 @@ def _record_trial(root: Path, ticks: int = 10, n: int = 3, demo: tuple[int, int]
             in_demo = bool(demo) and demo[0] <= t <= demo[1]
             source = np.array(["operator" if (in_demo and i == 0) else "ai" for i in range(n)])
             obs = np.stack([np.array([t, i, 0.5]) for i in range(n)])
-            rec.add_samples(t, np.arange(n), obs, np.full((n, 2), 0.1 * t), np.full(n, -1.0), obs + 1,
-                            t == ticks, source, reward_h=np.where(source == "operator", 1.0, 0.0))
+            rec.add_samples(
+                t,
+                np.arange(n),
+                obs,
+                np.full((n, 2), 0.1 * t),
+                np.full(n, -1.0),
+                obs + 1,
+                t == ticks,
+                source,
+                reward_h=np.where(source == "operator", 1.0, 0.0),
+            )
             if demo and t == demo[1]:
                 rec.demo_stop(t)
             rec.end_tick(t)
@@ -44,7 +55,14 @@ def test_round_trip(tmp_path):
     with TrialStore.open(tmp_path) as store:
         assert store._con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         t = store.trial(tid)
-        assert (t.scenario, t.seed, t.tactic, t.policy, t.outcome, t.ticks) == ("decoy", 7, "closest", "heuristic", "success", 10)
+        assert (t.scenario, t.seed, t.tactic, t.policy, t.outcome, t.ticks) == (
+            "decoy",
+            7,
+            "closest",
+            "heuristic",
+            "success",
+            10,
+        )
         assert t.info == {"neutralized": 3} and t.ended_at and t.tlog_path.endswith("t.tlog")
         s = store.samples(tid)
         assert len(s) == 30 and s.obs.shape == (30, 3) and s.action.shape == (30, 2)
@@ -82,8 +100,16 @@ def test_export_and_load(tmp_path):
 def test_source_codes_and_bad_sources(tmp_path):
     with TrialStore(tmp_path) as store:
         rec = store.begin_trial(scenario="default")
-        rec.add_samples(1, np.arange(4), np.zeros((4, 2)), np.zeros((4, 3)), 0.0, np.zeros((4, 2)), False,
-                        np.array([0, 1, 2, 3], dtype=np.int8))  # policies.supervision.Source codes
+        rec.add_samples(
+            1,
+            np.arange(4),
+            np.zeros((4, 2)),
+            np.zeros((4, 3)),
+            0.0,
+            np.zeros((4, 2)),
+            False,
+            np.array([0, 1, 2, 3], dtype=np.int8),
+        )  # policies.supervision.Source codes
         with pytest.raises(ValueError):
             rec.add_samples(1, [0], np.zeros((1, 2)), np.zeros((1, 3)), 0.0, np.zeros((1, 2)), False, "human")
         with pytest.raises(ValueError):
@@ -223,7 +249,11 @@ def test_a_bad_record_directory_is_refused_before_anything_starts(tmp_path):
 @pytest.mark.parametrize("demo, line", [(None, "demos       0"), ((3, 6), "demos       1: 3-6")])
 def test_trials_show_lists_the_demonstrations(tmp_path, demo, line):
     tid = _record_trial(tmp_path, demo=demo)
-    r = subprocess.run([sys.executable, "-m", "gcs", "trials", "show", str(tid), "--record", str(tmp_path)],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "gcs", "trials", "show", str(tid), "--record", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     assert [ln for ln in r.stdout.splitlines() if ln.startswith("demos")] == [line]

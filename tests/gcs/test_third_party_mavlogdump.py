@@ -14,13 +14,35 @@ MAVLOGDUMP = str(Path(sys.executable).with_name("mavlogdump.py"))
 def test_mavlogdump_reads_the_swarm_tlog(tmp_path):
     tlog = tmp_path / "blue.tlog"
     port = free_udp_port()
-    run = subprocess.run([sys.executable, "-m", "gcs", "swarm", "--scenario", "decoy", "--speedup", "20",
-                          "--gcs", f"127.0.0.1:{port}", "--duration", "1.5", "--tlog", str(tlog)],
-                         capture_output=True, text=True, timeout=60)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs",
+            "swarm",
+            "--scenario",
+            "decoy",
+            "--speedup",
+            "20",
+            "--gcs",
+            f"127.0.0.1:{port}",
+            "--duration",
+            "1.5",
+            "--tlog",
+            str(tlog),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert run.returncode == 0, run.stderr
     assert tlog.stat().st_size > 1000
-    dump = subprocess.run([sys.executable, MAVLOGDUMP, "--types", "HEARTBEAT,LOCAL_POSITION_NED,GLOBAL_POSITION_INT",
-                           str(tlog)], capture_output=True, text=True, timeout=60)
+    dump = subprocess.run(
+        [sys.executable, MAVLOGDUMP, "--types", "HEARTBEAT,LOCAL_POSITION_NED,GLOBAL_POSITION_INT", str(tlog)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert dump.returncode == 0, dump.stderr
     lines = dump.stdout.splitlines()
     assert sum("HEARTBEAT" in line for line in lines) >= 5
@@ -44,8 +66,12 @@ def test_tlog_holds_both_directions_one_packet_per_record(tmp_path):
                 d = link.step(AllyActions.hold(len(d.allies), 1))
         finally:
             link.close()
-    dump = subprocess.run([sys.executable, MAVLOGDUMP, "--types", "SET_POSITION_TARGET_LOCAL_NED,LOCAL_POSITION_NED",
-                           str(tlog)], capture_output=True, text=True, timeout=60)
+    dump = subprocess.run(
+        [sys.executable, MAVLOGDUMP, "--types", "SET_POSITION_TARGET_LOCAL_NED,LOCAL_POSITION_NED", str(tlog)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert dump.returncode == 0, dump.stderr
     lines = dump.stdout.splitlines()
     assert sum("SET_POSITION_TARGET_LOCAL_NED" in line for line in lines) == 5 * 10

@@ -21,8 +21,14 @@ MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("ma
 def test_mavproxy_sees_every_vehicle_downloads_params_and_gets_acks(tmp_path):
     port = free_udp_port()
     with swarm_thread(scenario="decoy", seed=1, gcs=("127.0.0.1", port), lockstep=False, speedup=5.0) as sw:
-        cmd = [sys.executable, MAVPROXY, f"--master=udpin:127.0.0.1:{port}", "--non-interactive",
-               f"--state-basedir={tmp_path}", "--cmd=set param_ftp 0; param fetch; repeat add 1.5 mode RTL; repeat add 1.5 arm throttle"]
+        cmd = [
+            sys.executable,
+            MAVPROXY,
+            f"--master=udpin:127.0.0.1:{port}",
+            "--non-interactive",
+            f"--state-basedir={tmp_path}",
+            "--cmd=set param_ftp 0; param fetch; repeat add 1.5 mode RTL; repeat add 1.5 arm throttle",
+        ]
         try:
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=9, cwd=tmp_path).stdout
         except subprocess.TimeoutExpired as exc:

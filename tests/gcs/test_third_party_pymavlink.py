@@ -14,8 +14,9 @@ from tests.gcs.conftest import free_udp_port, swarm_thread
 def test_pymavlink_client_sees_every_ally_and_moves_one():
     port = free_udp_port()
     with swarm_thread(scenario="decoy", seed=5, gcs=("127.0.0.1", port), lockstep=False, speedup=10.0) as sw:
-        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
-                                          dialect="common")
+        conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=255, source_component=190, dialect="common"
+        )
         try:
             seen: dict[int, object] = {}
             lpn: dict[int, object] = {}
@@ -39,7 +40,8 @@ def test_pymavlink_client_sees_every_ally_and_moves_one():
             t_end = time.monotonic() + 1.5
             while time.monotonic() < t_end:
                 conn.mav.set_position_target_local_ned_send(
-                    0, 3, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, 8.0, 0.0, 0, 0, 0, 0, 0, 0)
+                    0, 3, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, 8.0, 0.0, 0, 0, 0, 0, 0, 0
+                )
                 conn.recv_match(blocking=True, timeout=0.1)
             after = sw.world.allies.pos_m.copy()
             moved = np.linalg.norm(after - before, axis=1)

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs.viewer import Scene, Viewer
 from gcs.viewer_colours import EXPERT, OPERATOR
@@ -32,11 +33,11 @@ class FakeVis:
         self.log.append((f"overlay {msg['kind']}", ""))
         self.overlay.append(msg)
 
-    def __getitem__(self, path: str) -> "FakeVis._Node":
+    def __getitem__(self, path: str) -> FakeVis._Node:
         return FakeVis._Node(self, path)
 
     class _Node:
-        def __init__(self, vis: "FakeVis", path: str) -> None:
+        def __init__(self, vis: FakeVis, path: str) -> None:
             self.vis, self.path = vis, path
 
         def set_object(self, *args) -> None:
@@ -211,7 +212,15 @@ def test_labels_carry_the_console_ids_and_are_sent_only_when_their_text_changes(
     v.update(sc)
     labels = {m["kind"]: m for m in vis.overlay}
     assert {k: t for k, (t, _) in labels["labels"]["set"].items()} == {
-        "a1": "D1", "a2": "D2", "a3": "D3", "a4": "D4", "a5": "D5", "t100": "T100", "t101": "T101", "t102": "T102"}
+        "a1": "D1",
+        "a2": "D2",
+        "a3": "D3",
+        "a4": "D4",
+        "a5": "D5",
+        "t100": "T100",
+        "t101": "T101",
+        "t102": "T102",
+    }
     assert labels["order"]["keys"] == ["a1", "a2", "a3", "a4", "a5", "t100", "t101", "t102"]
     pos = labels["pos"]["pos"]
     assert pos.shape == (8, 3)
@@ -221,12 +230,17 @@ def test_labels_carry_the_console_ids_and_are_sent_only_when_their_text_changes(
     # the objects move: their labels move (one message), their texts are not sent again
     n0 = len(vis.overlay)
     clock.t += 1
-    moved = dataclasses.replace(make_scene(5, 3, t_s=1.0, seed=2), ally_functional=sc.ally_functional,
-                                track_payload=sc.track_payload, ally_controller=["ai"] * 5)  # only the places change
+    moved = dataclasses.replace(
+        make_scene(5, 3, t_s=1.0, seed=2),
+        ally_functional=sc.ally_functional,
+        track_payload=sc.track_payload,
+        ally_controller=["ai"] * 5,
+    )  # only the places change
     v.update(moved)
     assert _kinds(vis, n0) == ["pos"]
-    np.testing.assert_allclose(vis.overlay[-1]["pos"][:5, :2], (moved.ally_pos_m - WorldParams().p_ra_m) * 1e-3,
-                               rtol=1e-5)
+    np.testing.assert_allclose(
+        vis.overlay[-1]["pos"][:5, :2], (moved.ally_pos_m - WorldParams().p_ra_m) * 1e-3, rtol=1e-5
+    )
     # nothing moves, nothing changes: nothing sent
     n0 = len(vis.overlay)
     clock.t += 1
@@ -247,9 +261,17 @@ def test_labels_carry_the_console_ids_and_are_sent_only_when_their_text_changes(
     n0 = len(vis.overlay)
     clock.t += 1
     keep = np.array([True, False, True])
-    v.update(dataclasses.replace(moved, t_s=4.0, ally_controller=["ai", "operator", "ai", "ai", "ai"],
-                                 track_ids=moved.track_ids[keep], track_pos_m=moved.track_pos_m[keep],
-                                 track_cov=moved.track_cov[keep], track_payload=moved.track_payload[keep]))
+    v.update(
+        dataclasses.replace(
+            moved,
+            t_s=4.0,
+            ally_controller=["ai", "operator", "ai", "ai", "ai"],
+            track_ids=moved.track_ids[keep],
+            track_pos_m=moved.track_pos_m[keep],
+            track_cov=moved.track_cov[keep],
+            track_payload=moved.track_payload[keep],
+        )
+    )
     kinds = _kinds(vis, n0)
     assert kinds[:2] == ["labels", "order"]
     drop = vis.overlay[n0]
@@ -265,9 +287,15 @@ def test_ally_ids_lost_drones_and_no_fix():
     sc = make_scene(4, 0)
     pos = sc.ally_pos_m.copy()
     pos[2] = np.nan  # no fix: not drawn, its label hidden
-    v.update(dataclasses.replace(sc, ally_pos_m=pos, ally_ids=np.array([3, 7, 9, 12]),
-                                 ally_functional=np.array([True, False, True, True]),
-                                 ally_controller=["expert", "operator", "ai", "-"]))
+    v.update(
+        dataclasses.replace(
+            sc,
+            ally_pos_m=pos,
+            ally_ids=np.array([3, 7, 9, 12]),
+            ally_functional=np.array([True, False, True, True]),
+            ally_controller=["expert", "operator", "ai", "-"],
+        )
+    )
     labels = next(m for m in vis.overlay if m["kind"] == "labels")["set"]
     assert [labels[k][0] for k in ("a3", "a7", "a9", "a12")] == ["D3 ex", "D7 op", "D9", "D12"]
     assert "lost" in labels["a7"][1] and "lost" not in labels["a3"][1]
@@ -280,8 +308,11 @@ def test_controller_colours_and_rings():
     v = Viewer(WorldParams(), visualizer=vis, clock=Clock())
     import dataclasses
 
-    sc = dataclasses.replace(make_scene(5, 2), ally_functional=np.array([True, True, True, True, False]),
-                             ally_controller=["ai", "operator", "expert", "-", "operator"])
+    sc = dataclasses.replace(
+        make_scene(5, 2),
+        ally_functional=np.array([True, True, True, True, False]),
+        ally_controller=["ai", "operator", "expert", "-", "operator"],
+    )
     v.update(sc)
     rgb = np.asarray(vis.objects["/cuas/allies"][0].color)[::4]  # one colour per arrowhead (4 vertices)
     np.testing.assert_allclose(rgb[0], (0.15, 0.45, 1.0))
@@ -312,7 +343,10 @@ def test_heads_up_line_sent_when_it_changes():
         clock.t += 1
         v.update(dataclasses.replace(sc, t_s=float(t), hud=hud))
     assert [m["text"] for m in vis.overlay if m["kind"] == "hud"] == [
-        "tick 1 | running", "tick 2 | PAUSED | operator: D3 vel", ""]
+        "tick 1 | running",
+        "tick 2 | PAUSED | operator: D3 vel",
+        "",
+    ]
 
 
 # -- the real page -------------------------------------------------------------------------------
@@ -336,20 +370,24 @@ def _pixels(shot: Path) -> dict[str, float]:
     h, w = r.shape
     scene = np.ones((h, w), dtype=bool)
     scene[:45, :] = False
-    scene[h - 110:, :660] = False
+    scene[h - 110 :, :660] = False
     blue = (b > 180) & (r < 110) & (g < 170) & (b - r > 100) & scene  # AI-flown ally arrowheads
     white = (r > 225) & (g > 225) & (b > 225) & scene  # track spheres
     operator = (r > 200) & (g < 110) & (b > 150) & (r - g > 120) & scene  # the taken-over drone, its ring, label
     expert = (r < 80) & (g > 170) & (b > 190) & scene  # the expert-flown drone
     ground = (np.abs(g - 42) < 12) & (np.abs(r - 30) < 12)  # the ground plane, not the empty background
-    return {"blue": int(blue.sum()), "white": int(white.sum()), "operator": int(operator.sum()),
-            "expert": int(expert.sum()), "ground": float(ground.mean()),
-            "colours": len(np.unique(img.reshape(-1, 3) // 8, axis=0))}
+    return {
+        "blue": int(blue.sum()),
+        "white": int(white.sum()),
+        "operator": int(operator.sum()),
+        "expert": int(expert.sum()),
+        "ground": float(ground.mean()),
+        "colours": len(np.unique(img.reshape(-1, 3) // 8, axis=0)),
+    }
 
 
 def _drawn(px: dict[str, float]) -> bool:
-    return (px["blue"] > 30 and px["white"] > 30 and px["operator"] > 30 and px["ground"] > 0.2
-            and px["colours"] > 20)
+    return px["blue"] > 30 and px["white"] > 30 and px["operator"] > 30 and px["ground"] > 0.2 and px["colours"] > 20
 
 
 class _Overlay(HTMLParser):
@@ -385,10 +423,22 @@ class _Overlay(HTMLParser):
 
 def _chromium_run(browser: str, url: str, budget_ms: int, *mode: str) -> subprocess.CompletedProcess:
     profile = tempfile.mkdtemp(prefix="cuas-chromium-")
-    cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           "--no-first-run", f"--user-data-dir={profile}", "--window-size=1280,800",
-           f"--virtual-time-budget={budget_ms}", *mode, url]
+    cmd = [
+        browser,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--enable-unsafe-swiftshader",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        f"--user-data-dir={profile}",
+        "--window-size=1280,800",
+        f"--virtual-time-budget={budget_ms}",
+        *mode,
+        url,
+    ]
     try:
         return subprocess.run(cmd, capture_output=True, text=True, timeout=90, check=False)
     finally:
@@ -402,11 +452,13 @@ def _page_scene(t: int) -> Scene:
     import dataclasses
 
     spread = np.array([(-1400.0, 500.0), (-500.0, 1300.0), (300.0, -700.0), (1200.0, 400.0), (-200.0, -1700.0)])
-    return dataclasses.replace(make_scene(5, 3, t_s=float(t), seed=1),
-                               ally_pos_m=np.asarray(WorldParams().p_ra_m) + spread + 20.0 * t,
-                               ally_functional=np.ones(5, dtype=bool),
-                               ally_controller=["ai", "operator", "ai", "expert", "ai"],
-                               hud=f"tick {t} | running | neutralized 1 | allies up 5/5 | operator: D2 vel")
+    return dataclasses.replace(
+        make_scene(5, 3, t_s=float(t), seed=1),
+        ally_pos_m=np.asarray(WorldParams().p_ra_m) + spread + 20.0 * t,
+        ally_functional=np.ones(5, dtype=bool),
+        ally_controller=["ai", "operator", "ai", "expert", "ai"],
+        hud=f"tick {t} | running | neutralized 1 | allies up 5/5 | operator: D2 vel",
+    )
 
 
 @pytest.mark.integration
@@ -449,6 +501,6 @@ def test_scene_drawn_in_headless_chromium(tmp_path):
     assert {"D1", "D2 op", "D3", "D4 ex", "D5", "T100", "T101", "T102"} <= set(by_text), page.labels
     assert "ctl-operator" in by_text["D2 op"][0] and "ctl-expert" in by_text["D4 ex"][0]
     assert "ctl-ai" in by_text["D1"][0] and "track" in by_text["T100"][0]
-    for text, (cls, style) in by_text.items():  # placed on the page (projected), and shown
+    for text, (_cls, style) in by_text.items():  # placed on the page (projected), and shown
         assert "left:" in style and "top:" in style and "display: none" not in style, (text, style)
     assert page.hud.strip() == HUD

@@ -77,8 +77,14 @@ CHILD = textwrap.dedent("""
 
 @pytest.mark.parametrize("where", ["main", "thread"])
 def test_the_server_ends_when_its_parent_is_killed(where):
-    child = subprocess.Popen([sys.executable, "-c", CHILD, where], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, where],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     server = None
     try:
         line = child.stdout.readline()

@@ -14,9 +14,17 @@ def out() -> dict:
 
 
 def test_quick_train_bench_reports_every_figure(out):
-    names = ["update_ms", "update_ms_torch", "train_ticks_per_s_inproc", "train_ticks_per_cpu_s_inproc",
-             "train_ticks_per_s_inproc_truth", "train_ticks_per_s_inproc_16x512",
-             "train_ticks_per_s_inproc_no_updates", "train_ticks_per_s_mavlink", "mavlink_over_inproc"]
+    names = [
+        "update_ms",
+        "update_ms_torch",
+        "train_ticks_per_s_inproc",
+        "train_ticks_per_cpu_s_inproc",
+        "train_ticks_per_s_inproc_truth",
+        "train_ticks_per_s_inproc_16x512",
+        "train_ticks_per_s_inproc_no_updates",
+        "train_ticks_per_s_mavlink",
+        "mavlink_over_inproc",
+    ]
     for name in names:
         assert math.isfinite(out[name]) and out[name] > 0, (name, out.get(name), out.get("mavlink_note"))
     assert out["train_ticks_per_s_inproc_min"] <= out["train_ticks_per_s_inproc"] <= out["train_ticks_per_s_inproc_max"]

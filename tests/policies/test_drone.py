@@ -6,8 +6,21 @@ import numpy as np
 import pytest
 import torch
 
-from policies.drone import (Actor, Critic, DroneRows, DroneRules, RuleParams, actor_command, flatten, from_command,
-                            layer_sizes, observe, rules_fire, rules_point, to_command)
+from policies.drone import (
+    Actor,
+    Critic,
+    DroneRows,
+    DroneRules,
+    RuleParams,
+    actor_command,
+    flatten,
+    from_command,
+    layer_sizes,
+    observe,
+    rules_fire,
+    rules_point,
+    to_command,
+)
 from policies.experts import ActorPolicy, Away, Heuristic
 from policies.tracks import TrackArrays
 
@@ -36,8 +49,13 @@ def test_one_network_for_any_number_of_drones(n):
 
 def tr(pos, rf):
     k = len(pos)
-    return TrackArrays(ids=np.arange(k) + 7, pos_m=np.asarray(pos, dtype=float), vel_m_s=np.zeros((k, 2)),
-                       payload=np.full(k, -1), gcs_controlled=np.asarray(rf))
+    return TrackArrays(
+        ids=np.arange(k) + 7,
+        pos_m=np.asarray(pos, dtype=float),
+        vel_m_s=np.zeros((k, 2)),
+        payload=np.full(k, -1),
+        gcs_controlled=np.asarray(rf),
+    )
 
 
 def rules():
@@ -48,8 +66,13 @@ def apply(r: DroneRules, ally_pos, rows, tracks):
     """One tick of the rules for drones at ``ally_pos``, heading 0, all ok, the EMP allowed: the
     effectors (``rules_fire``) and the pointing at the bearings to their targets (``rules_point``)."""
     n = len(rows)
-    drones = DroneRows(pos_m=np.asarray(ally_pos, dtype=float), heading_rad=np.zeros(n), eo_rad=np.zeros(n),
-                       ok=np.ones(n, dtype=bool), functional=np.ones(n, dtype=bool))
+    drones = DroneRows(
+        pos_m=np.asarray(ally_pos, dtype=float),
+        heading_rad=np.zeros(n),
+        eo_rad=np.zeros(n),
+        ok=np.ones(n, dtype=bool),
+        functional=np.ones(n, dtype=bool),
+    )
     rows = np.asarray(rows, dtype=np.int64)
     fire = rules_fire(drones, rows, np.ones(n, dtype=bool), tracks.rows, r.counters(n), r.knobs)
     return fire, rules_point(np.arctan2(fire.rel_m[:, 1], fire.rel_m[:, 0]), drones, fire.has, r.knobs)
@@ -164,8 +187,14 @@ def test_actor_policy_reads_the_current_parameters():
     assert lr.actor.net[0].weight.untyped_storage().data_ptr() == lr._online.flat.untyped_storage().data_ptr()
     before = pol.act(rel, vel)
     x = torch.from_numpy(observe(rel))
-    batch = {"obs": x.numpy(), "act": np.tile(np.float32([[1.0, 0.0, 1.0]]), (5, 1)), "rew": np.ones(5),
-             "rew_h": np.zeros(5), "next_obs": x.numpy(), "done": np.zeros(5)}
+    batch = {
+        "obs": x.numpy(),
+        "act": np.tile(np.float32([[1.0, 0.0, 1.0]]), (5, 1)),
+        "rew": np.ones(5),
+        "rew_h": np.zeros(5),
+        "next_obs": x.numpy(),
+        "done": np.zeros(5),
+    }
     for _ in range(4):
         lr.update(batch, np.ones(5, dtype=bool))
     after = pol.act(rel, vel)
@@ -185,13 +214,23 @@ def test_observe_and_from_command_bit_for_bit_as_their_array_forms():
             rel[0] = (0.0, 0.0) if t % 2 else (-0.0, 0.0)
         vel = rng.normal(size=(m, 2)) * 7
         d = np.linalg.norm(rel, axis=1)
-        cols = [rel / np.maximum(d, 1e-6)[:, None], np.tanh(d / 10.0)[:, None], np.tanh(d / 100.0)[:, None],
-                np.tanh(d / 1000.0)[:, None]]
+        cols = [
+            rel / np.maximum(d, 1e-6)[:, None],
+            np.tanh(d / 10.0)[:, None],
+            np.tanh(d / 100.0)[:, None],
+            np.tanh(d / 1000.0)[:, None],
+        ]
         for v in (None, vel):
             want = np.concatenate(cols + ([] if v is None else [v / 10.0]), axis=1).astype(np.float32)
             got = observe(rel, v)
-            assert got.dtype == want.dtype and np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+            assert (
+                got.dtype == want.dtype
+                and np.array_equal(got, want)
+                and np.array_equal(np.signbit(got), np.signbit(want))
+            )
         cmd = np.stack((rng.uniform(-0.5, 1.5, m), rng.uniform(-7, 7, m)), axis=1)
         want = np.stack((np.clip(cmd[:, 0], 0.0, 1.0), np.cos(cmd[:, 1]), np.sin(cmd[:, 1])), axis=1).astype(np.float32)
         got = from_command(cmd)
-        assert got.dtype == want.dtype and np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+        assert (
+            got.dtype == want.dtype and np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+        )

@@ -18,13 +18,17 @@ from sim_vehicles.errors import UserError
 
 # One advice pair x 1 run x 4 trials, 2 checkpoints x 1 test configuration x 1 episode, one attack.
 MICRO = dataclasses.replace(
-    EP.PROFILES["smoke"], name="micro", test_configs=("fast",), attacks=("decoy-ai",),
+    EP.PROFILES["smoke"],
+    name="micro",
+    test_configs=("fast",),
+    attacks=("decoy-ai",),
 )
 
 
 def cuas(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "gcs", "experiment", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs", "experiment", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +72,9 @@ def test_resume_skips_finished_jobs(swept):
     (out / "jobs" / "eval-a0-r0-t000002-fast.json").unlink()
     (out / "jobs" / "train-a0.2-r0.json").unlink()  # its run directory (last.pt) stays: the run resumes
     ran: list[str] = []
-    f2 = E.run_sweep(MICRO, out, InlineExecutor(), resume=True, stream=None, on_result=lambda j, r: ran.append(j["key"]))
+    f2 = E.run_sweep(
+        MICRO, out, InlineExecutor(), resume=True, stream=None, on_result=lambda j, r: ran.append(j["key"])
+    )
     assert sorted(ran) == ["eval-a0-r0-t000002-fast", "train-a0.2-r0"]
     assert f2["complete"] and f2["time"]["jobs_skipped_as_done"] == len(EP.plan(MICRO, out)) - 2
     assert f2["curves"] == f["curves"]  # same seeds, same checkpoints: same figures
@@ -126,8 +132,13 @@ def test_script_operator_drives_the_supervisor():
     op = ScriptOperator("decoy-operator", p)
     sup = Supervisor(5)
     allies = np.full((5, 2), 3000.0)
-    east = TrackArrays(ids=np.array([7, 8]), pos_m=np.array([[4300.0, 3000.0], [2450.0, 3000.0]]),
-                       vel_m_s=np.zeros((2, 2)), payload=np.array([3, 1]), gcs_controlled=np.zeros(2, bool))
+    east = TrackArrays(
+        ids=np.array([7, 8]),
+        pos_m=np.array([[4300.0, 3000.0], [2450.0, 3000.0]]),
+        vel_m_s=np.zeros((2, 2)),
+        payload=np.array([3, 1]),
+        gcs_controlled=np.zeros(2, bool),
+    )
     op.apply(0, 0.0, allies, east, sup)
     assert (sup.orders.target_id == -1).all() and not sup.orders.motion_on.any()  # nothing due before @5
     op.apply(5, 5.0, allies, east, sup)
@@ -159,10 +170,12 @@ def test_ray_local_runs_the_same_jobs(tmp_path):
 
 @pytest.mark.integration
 def test_bad_flags_exit_2(tmp_path):
-    for args, word in ((["--profile", "nope", "--out", str(tmp_path / "a")], "--profile"),
-                       (["--workers", "-1", "--out", str(tmp_path / "b")], "--workers"),
-                       (["--profile", "smoke"], "--out"),
-                       (["--workers", "two", "--out", str(tmp_path / "c")], "--workers")):
+    for args, word in (
+        (["--profile", "nope", "--out", str(tmp_path / "a")], "--profile"),
+        (["--workers", "-1", "--out", str(tmp_path / "b")], "--workers"),
+        (["--profile", "smoke"], "--out"),
+        (["--workers", "two", "--out", str(tmp_path / "c")], "--workers"),
+    ):
         proc = cuas(*args)
         assert proc.returncode == 2, (args, proc.stderr)
         assert word in proc.stderr and "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) <= 2

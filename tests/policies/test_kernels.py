@@ -31,8 +31,17 @@ import policies.supervision
 import policies.tactics
 import policies.tracks
 from policies.buffers import Advice, Buffer, Rows, Samples, ring_add, ring_gather, route_samples
-from policies.drone import (DroneRows, DroneRules, Engagement, RuleParams, StationKnobs, observe_rows, rules_fire,
-                            rules_point, station_rows)
+from policies.drone import (
+    DroneRows,
+    DroneRules,
+    Engagement,
+    RuleParams,
+    StationKnobs,
+    observe_rows,
+    rules_fire,
+    rules_point,
+    station_rows,
+)
 from policies.experts import lead_command
 from policies.samples import Decided, NextTick, RewardKnobs, transition_rows
 from policies.stack import target_rows
@@ -40,8 +49,16 @@ from policies.tactics import ThreatParams, intercept_rows, intercept_time, row_i
 from policies.tracks import TrackArrays, TrackerRows, confirmed_tracks, from_tracker, index_rows
 from sim_vehicles.compiled import Kernel
 
-READABLE_MODULES = (policies.tracks, policies.tactics, policies.experts, policies.drone, policies.supervision,
-                    policies.stack, policies.samples, policies.buffers)
+READABLE_MODULES = (
+    policies.tracks,
+    policies.tactics,
+    policies.experts,
+    policies.drone,
+    policies.supervision,
+    policies.stack,
+    policies.samples,
+    policies.buffers,
+)
 
 
 def readable_forms(monkeypatch) -> None:
@@ -76,7 +93,12 @@ def same(got, want, where: str = "", close: bool = False) -> None:
         assert got == want or (got != got and want != want), where
         return
     assert isinstance(got, np.ndarray) and got.dtype == want.dtype and got.shape == want.shape, (
-        where, getattr(got, "dtype", None), want.dtype, getattr(got, "shape", None), want.shape)
+        where,
+        getattr(got, "dtype", None),
+        want.dtype,
+        getattr(got, "shape", None),
+        want.shape,
+    )
     if want.dtype.names:  # a record array: its bytes
         assert got.tobytes() == want.tobytes(), where
     elif close and want.dtype.kind == "f":
@@ -90,9 +112,11 @@ def same(got, want, where: str = "", close: bool = False) -> None:
 def _numpy_is_libm() -> bool:
     """Whether numpy's arctan2, cos and sin give libm's bits here (no SIMD versions: x86-64 up to AVX2)."""
     y, x = np.random.default_rng(0).normal(size=(2, 4000)) * 100
-    return (np.array_equal(np.arctan2(y, x), [math.atan2(a, b) for a, b in zip(y, x)])
-            and np.array_equal(np.cos(x), [math.cos(a) for a in x])
-            and np.array_equal(np.sin(x), [math.sin(a) for a in x]))
+    return (
+        np.array_equal(np.arctan2(y, x), [math.atan2(a, b) for a, b in zip(y, x)])
+        and np.array_equal(np.cos(x), [math.cos(a) for a in x])
+        and np.array_equal(np.sin(x), [math.sin(a) for a in x])
+    )
 
 
 NUMPY_IS_LIBM = _numpy_is_libm()
@@ -103,9 +127,14 @@ def _tracks(rng, k, integer_grid=False, ids=None) -> TrackArrays:
     vel = rng.normal(size=(k, 2)) * 4
     if integer_grid:  # coarse positions: ties in the cost matrix
         pos, vel = np.round(pos / 500) * 500, np.round(vel)
-    return TrackArrays(ids=np.arange(k) + 10 if ids is None else ids, pos_m=pos, vel_m_s=vel,
-                       payload=rng.integers(-1, 4, size=k), gcs_controlled=rng.random(k) < 0.5,
-                       pos_std_m=np.abs(rng.normal(size=k)) * 3)
+    return TrackArrays(
+        ids=np.arange(k) + 10 if ids is None else ids,
+        pos_m=pos,
+        vel_m_s=vel,
+        payload=rng.integers(-1, 4, size=k),
+        gcs_controlled=rng.random(k) < 0.5,
+        pos_std_m=np.abs(rng.normal(size=k)) * 3,
+    )
 
 
 def _spoil(rng, *arrays, nan=0.03, zero=0.05) -> None:
@@ -135,8 +164,12 @@ def test_intercept_rows_degenerate_cases():
 
 
 @settings(max_examples=300, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), m=st.integers(0, 40), speed=st.sampled_from([0.0, 3.0, 10.0, 12.5]),
-       snap=st.booleans())
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    m=st.integers(0, 40),
+    speed=st.sampled_from([0.0, 3.0, 10.0, 12.5]),
+    snap=st.booleans(),
+)
 def test_intercept_rows_random_rows(seed, m, speed, snap):
     rng = np.random.default_rng(seed)
     rel = rng.normal(size=(m, 2)) * rng.choice([1e-7, 1.0, 100.0, 3000.0], size=(m, 1))
@@ -164,8 +197,14 @@ def threat_arrays(ally_pos_m, ally_ok, tracks, *, speed_m_s, p_ra_m, r_ra_m, cur
 
 
 @settings(max_examples=300, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 9), k=st.integers(0, 9), ties=st.booleans(),
-       current=st.booleans(), spoil=st.booleans())
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 9),
+    k=st.integers(0, 9),
+    ties=st.booleans(),
+    current=st.booleans(),
+    spoil=st.booleans(),
+)
 def test_threat_scene_and_assignment(seed, n, k, ties, current, spoil):
     """The scene (finiteness, free drones, cost matrix with its hysteresis, by row and by id),
     the current targets by id, and the assignment's rounds."""
@@ -199,8 +238,13 @@ def test_threat_ignores_positions_of_drones_that_are_not_ok_but_refuses_bad_trac
     ally[1] = np.nan  # a drone with no telemetry yet
     kw = dict(speed_m_s=10.0, p_ra_m=(0.0, 0.0), r_ra_m=100.0)
     assert np.array_equal(threat(ally, ok, tracks, **kw), threat_arrays(ally, ok, tracks, **kw))
-    bad = TrackArrays(ids=tracks.ids, pos_m=np.where(np.arange(3)[:, None] == 1, np.nan, tracks.pos_m),
-                      vel_m_s=tracks.vel_m_s, payload=tracks.payload, gcs_controlled=tracks.gcs_controlled)
+    bad = TrackArrays(
+        ids=tracks.ids,
+        pos_m=np.where(np.arange(3)[:, None] == 1, np.nan, tracks.pos_m),
+        vel_m_s=tracks.vel_m_s,
+        payload=tracks.payload,
+        gcs_controlled=tracks.gcs_controlled,
+    )
     fast = dataclasses.replace(tracks, vel_m_s=np.where(np.arange(3)[:, None] == 2, np.inf, tracks.vel_m_s))
     lost = ally.copy()
     lost[3, 1] = -np.inf  # a drone that is ok with a position that is not
@@ -216,8 +260,13 @@ def test_index_rows(track_ids, ids):
     got, want, _, _ = both(index_rows, np.array(track_ids, dtype=np.int64), np.array(ids, dtype=np.int64))
     same(got, want)
     k = len(track_ids)
-    tracks = TrackArrays(ids=np.array(track_ids, dtype=np.int64), pos_m=np.zeros((k, 2)), vel_m_s=np.zeros((k, 2)),
-                         payload=np.zeros(k, dtype=np.int64), gcs_controlled=np.zeros(k, dtype=bool))
+    tracks = TrackArrays(
+        ids=np.array(track_ids, dtype=np.int64),
+        pos_m=np.zeros((k, 2)),
+        vel_m_s=np.zeros((k, 2)),
+        payload=np.zeros(k, dtype=np.int64),
+        gcs_controlled=np.zeros(k, dtype=bool),
+    )
     assert tracks.index_of(np.array(ids, dtype=np.int64)).tolist() == want.tolist()
     assert tracks.index_of(np.zeros((0,), dtype=np.int64)).shape == (0,)
     for q, i in enumerate(ids):  # what it means
@@ -267,8 +316,14 @@ def test_drone_rules(seed, n, k, exact, snap):
         std = None if exact else np.abs(rng.normal(size=k)) * 4
         if std is not None and k and rng.random() < 0.2:
             std[0] = np.nan
-        tracks = TrackArrays(ids=track_ids, pos_m=pos, vel_m_s=np.zeros((k, 2)), payload=np.zeros(k, dtype=np.int64),
-                             gcs_controlled=rng.random(k) < 0.5, pos_std_m=std).rows
+        tracks = TrackArrays(
+            ids=track_ids,
+            pos_m=pos,
+            vel_m_s=np.zeros((k, 2)),
+            payload=np.zeros(k, dtype=np.int64),
+            gcs_controlled=rng.random(k) < 0.5,
+            pos_std_m=std,
+        ).rows
         ally = rng.normal(size=(n, 2)) * 15
         rows = (rng.integers(-1, k, n) if k else rng.integers(-1, 2, n)).astype(np.int64)  # >= 0 without tracks too
         heading = rng.uniform(-4, 4, n)
@@ -278,8 +333,13 @@ def test_drone_rules(seed, n, k, exact, snap):
             ally[0] = pos[0] - (10.0, 0.0)
             r = np.maximum(rows, 0)
             heading = np.where(rows >= 0, np.arctan2(pos[r, 1] - ally[:, 1], pos[r, 0] - ally[:, 0]), heading)
-        drones = DroneRows(pos_m=ally, heading_rad=heading, eo_rad=rng.uniform(-1.5, 1.5, n), ok=ok,
-                           functional=ok | (rng.random(n) < 0.5))
+        drones = DroneRows(
+            pos_m=ally,
+            heading_rad=heading,
+            eo_rad=rng.uniform(-1.5, 1.5, n),
+            ok=ok,
+            functional=ok | (rng.random(n) < 0.5),
+        )
         fire = rules_fire.compiled()(drones, rows, emp_ok, tracks, got_state, rules.knobs)
         ref = rules_fire.reference(drones, rows, emp_ok, tracks, want_state, rules.knobs)
         same(fire, ref)
@@ -319,8 +379,15 @@ def test_target_rows(seed, n, k):
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(0, 8), st.integers(0, 6), st.booleans(), st.booleans(),
-       st.sampled_from(["shaped", "paper"]), st.booleans())
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(0, 8),
+    st.integers(0, 6),
+    st.booleans(),
+    st.booleans(),
+    st.sampled_from(["shaped", "paper"]),
+    st.booleans(),
+)
 def test_transition_rows(seed, n, k, rose, snap, reward, repeated_ids):
     """Drones with and without targets, targets gone or kept, kills assessed or inferred from a
     fire while the neutralization count rose, repeated track ids, zero distances."""
@@ -336,9 +403,13 @@ def test_transition_rows(seed, n, k, rose, snap, reward, repeated_ids):
     rel_t = pick(rng.normal(0.0, 30.0, (n, 2)))
     decided = Decided(has_target=has_target, target_id=target_id, fired=fired, rel_m=rel_t)
     rewards = rng.normal(size=n) if reward == "paper" else np.zeros(0)
-    nxt = NextTick(functional=functional, pos_m=ally_pos, rewards=rewards,
-                   killed_ids=rng.choice(14, size=rng.integers(0, 3), replace=False).astype(np.int64),
-                   neutralized_rose=rose)
+    nxt = NextTick(
+        functional=functional,
+        pos_m=ally_pos,
+        rewards=rewards,
+        killed_ids=rng.choice(14, size=rng.integers(0, 3), replace=False).astype(np.int64),
+        neutralized_rose=rose,
+    )
     knobs = RewardKnobs(shaped=reward == "shaped", kill_bonus=2.0, v_step_m=10.0)
     got, want, _, _ = both(transition_rows, decided, nxt, tracks.rows, knobs)
     same(got, want)
@@ -364,9 +435,15 @@ def test_confirmed_tracks(seed, k):
             cov[q, 0, 0] = cov[q, 1, 1] = -0.0
         elif pick == 1:
             cov[q, 1, 1] = np.nan
-    snap = TrackerRows(ids=g.integers(0, 100, k), pos_m=g.normal(size=(k, 2)) * 1e3, vel_m_s=g.normal(size=(k, 2)),
-                       payload=g.integers(-1, 4, k), gcs_controlled=g.random(k) < 0.5, cov=cov,
-                       confirmed=g.random(k) < 0.7)
+    snap = TrackerRows(
+        ids=g.integers(0, 100, k),
+        pos_m=g.normal(size=(k, 2)) * 1e3,
+        vel_m_s=g.normal(size=(k, 2)),
+        payload=g.integers(-1, 4, k),
+        gcs_controlled=g.random(k) < 0.5,
+        cov=cov,
+        confirmed=g.random(k) < 0.7,
+    )
     got, want, _, _ = both(confirmed_tracks, snap)
     for x, y in zip(got, want):
         assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()  # NaN's bits too
@@ -382,8 +459,14 @@ def test_confirmed_tracks(seed, k):
 def _buffers(g, cap, n_obs, fill):
     b = Buffer(cap, n_obs)
     m = int(fill)
-    b.add(obs=g.normal(size=(m, n_obs)), act=g.normal(size=(m, 3)), rew=g.normal(size=m), rew_h=g.normal(size=m),
-          next_obs=g.normal(size=(m, n_obs)), done=(g.random(m) < 0.3).astype(float))
+    b.add(
+        obs=g.normal(size=(m, n_obs)),
+        act=g.normal(size=(m, 3)),
+        rew=g.normal(size=m),
+        rew_h=g.normal(size=m),
+        next_obs=g.normal(size=(m, n_obs)),
+        done=(g.random(m) < 0.3).astype(float),
+    )
     return b
 
 
@@ -398,9 +481,14 @@ def test_ring_add_route_samples_and_ring_gather(n_obs):
         m = int(g.integers(0, 7))
         obs = g.normal(size=(m, n_obs)).astype(np.float32)
         _spoil(g, obs)
-        samples = Samples(obs=obs, act=g.normal(size=(m, 3)).astype(np.float32), rew=g.normal(size=m) * 1e3,
-                          next_obs=g.normal(size=(m, n_obs)).astype(np.float32), done=g.random(m) < 0.3,
-                          source=g.integers(0, 4, m).astype(np.int8))
+        samples = Samples(
+            obs=obs,
+            act=g.normal(size=(m, 3)).astype(np.float32),
+            rew=g.normal(size=m) * 1e3,
+            next_obs=g.normal(size=(m, n_obs)).astype(np.float32),
+            done=g.random(m) < 0.3,
+            source=g.integers(0, 4, m).astype(np.int8),
+        )
         graded = g.random(m) < 0.5
         command = np.stack((g.uniform(-0.5, 1.5, int(graded.sum())), g.uniform(-7, 7, int(graded.sum()))), axis=1)
         if g.random() < 0.3:
@@ -414,8 +502,9 @@ def test_ring_add_route_samples_and_ring_gather(n_obs):
             same(got_args[4], slots_a, "B_A")
         ptr_h, ptr_a = (ptr_h + want[0]) % 9, (ptr_a + want[1]) % 9
         sel = g.random(m) < 0.6
-        rows = Rows(samples.obs, samples.act, samples.rew, g.normal(size=m), samples.next_obs,
-                    samples.done.astype(np.float32))
+        rows = Rows(
+            samples.obs, samples.act, samples.rew, g.normal(size=m), samples.next_obs, samples.done.astype(np.float32)
+        )
         got, want, got_args, want_args = both(ring_add, sel, rows, slots_h, ptr_h)
         assert got == want == int(sel.sum())
         same(got_args[2], want_args[2], "ring_add")
@@ -427,8 +516,14 @@ def test_ring_add_route_samples_and_ring_gather(n_obs):
 
 def test_a_buffer_s_fields_are_views_of_its_slots():
     b = Buffer(4, 5)
-    b.add(obs=np.ones((2, 5)), act=np.ones((2, 3)), rew=np.array([1.0, 2.0]), rew_h=np.zeros(2),
-          next_obs=np.ones((2, 5)), done=np.array([0.0, 1.0]))
+    b.add(
+        obs=np.ones((2, 5)),
+        act=np.ones((2, 3)),
+        rew=np.array([1.0, 2.0]),
+        rew_h=np.zeros(2),
+        next_obs=np.ones((2, 5)),
+        done=np.array([0.0, 1.0]),
+    )
     assert b.slots["rew"][:2].tolist() == [1.0, 2.0] and b.rew.base is b.slots and b.done.dtype == np.float32
     assert b.state()["obs"].flags.c_contiguous and b.state()["obs"].shape == (2, 5)
 
@@ -475,8 +570,14 @@ def test_a_short_training_with_every_readable_form(tmp_path):
     runs = {}
     for switch in ("1", "0"):
         env = dict(os.environ, CUAS_KERNELS=switch)
-        res = subprocess.run([sys.executable, "-c", _TRAIN, str(tmp_path / "5v3.yaml")], env=env, capture_output=True,
-                             text=True, timeout=600, cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+        res = subprocess.run(
+            [sys.executable, "-c", _TRAIN, str(tmp_path / "5v3.yaml")],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))),
+        )
         assert res.returncode == 0, res.stderr[-3000:]
         runs[switch] = json.loads(res.stdout.strip().splitlines()[-1])
     compiled, readable = runs["1"], runs["0"]

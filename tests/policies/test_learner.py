@@ -20,8 +20,19 @@ def constant_net(net: nn.Sequential, bias) -> None:
 
 
 def hand_learner(compiled: bool = True, **kw) -> Learner:
-    cfg = TrainConfig(hidden=(4,), gamma=0.9, lambda_q=1e-4, lambda_g=1e-3, beta=0.5, policy_delay=1,
-                      lr_critic=1e-8, lr_actor=1e-8, grad_clip=0.0, compiled_update=compiled, **kw)
+    cfg = TrainConfig(
+        hidden=(4,),
+        gamma=0.9,
+        lambda_q=1e-4,
+        lambda_g=1e-3,
+        beta=0.5,
+        policy_delay=1,
+        lr_critic=1e-8,
+        lr_actor=1e-8,
+        grad_clip=0.0,
+        compiled_update=compiled,
+        **kw,
+    )
     torch.manual_seed(0)
     lr = Learner(cfg, torch.device("cpu"))
     for q in (lr.q1, lr.q2, lr.q1_t, lr.q2_t):
@@ -103,8 +114,14 @@ def test_sample_batch_draws_from_b_h_with_the_advice_probability():
     rng = np.random.default_rng(0)
     bh, ba = Buffer(100, 5), Buffer(100, 5)
     for b, v in ((bh, 1.0), (ba, 0.0)):
-        b.add(obs=np.zeros((50, 5)), act=np.zeros((50, 3)), rew=np.full(50, v), rew_h=np.zeros(50),
-              next_obs=np.zeros((50, 5)), done=np.zeros(50))
+        b.add(
+            obs=np.zeros((50, 5)),
+            act=np.zeros((50, 3)),
+            rew=np.full(50, v),
+            rew_h=np.zeros(50),
+            next_obs=np.zeros((50, 5)),
+            done=np.zeros(50),
+        )
     batch, human = sample_batch(rng, bh, ba, 20000, 0.2)
     assert human.mean() == pytest.approx(0.2, abs=0.01)
     assert np.array_equal(batch["rew"] == 1.0, human)
@@ -127,8 +144,9 @@ def _sample_batch_by_get(rng, b_h, b_a, n, advice):
     return {k: np.concatenate([p[k] for p in parts]) for k in Buffer.FIELDS}, np.concatenate(human)
 
 
-@pytest.mark.parametrize("n_h_rows, n_a_rows, advice", [(0, 40, 0.3), (40, 0, 0.3), (7, 40, 0.0), (7, 40, 1.0),
-                                                        (30, 45, 0.2), (1, 1, 0.5)])
+@pytest.mark.parametrize(
+    "n_h_rows, n_a_rows, advice", [(0, 40, 0.3), (40, 0, 0.3), (7, 40, 0.0), (7, 40, 1.0), (30, 45, 0.2), (1, 1, 0.5)]
+)
 def test_sample_batch_is_the_rows_buffer_get_gives(n_h_rows, n_a_rows, advice):
     """The batch's one pass (``kernels.ring_gather``) gives ``Buffer.get``'s rows, B_H's first,
     from the same draws of the generator, which it leaves in the same state; the buffers hold
@@ -142,8 +160,14 @@ def test_sample_batch_is_the_rows_buffer_get_gives(n_h_rows, n_a_rows, advice):
             obs = g.normal(size=(k, 5))
             obs[g.random((k, 5)) < 0.05] = np.nan
             obs[g.random((k, 5)) < 0.05] = -0.0
-            b.add(obs=obs, act=g.normal(size=(k, 3)), rew=g.normal(size=k), rew_h=g.normal(size=k),
-                  next_obs=g.normal(size=(k, 5)), done=(g.random(k) < 0.3).astype(float))
+            b.add(
+                obs=obs,
+                act=g.normal(size=(k, 3)),
+                rew=g.normal(size=k),
+                rew_h=g.normal(size=k),
+                next_obs=g.normal(size=(k, 5)),
+                done=(g.random(k) < 0.3).astype(float),
+            )
         bufs.append(b)
     for n in (1, 5, 128):
         r1, r2 = np.random.default_rng(n), np.random.default_rng(n)
@@ -159,8 +183,14 @@ def test_sample_batch_is_the_rows_buffer_get_gives(n_h_rows, n_a_rows, advice):
 def test_ring_buffer_wraps():
     b = Buffer(4, 5)
     for v in range(6):
-        b.add(obs=np.zeros((1, 5)), act=np.zeros((1, 3)), rew=np.array([v]), rew_h=np.zeros(1),
-              next_obs=np.zeros((1, 5)), done=np.zeros(1))
+        b.add(
+            obs=np.zeros((1, 5)),
+            act=np.zeros((1, 3)),
+            rew=np.array([v]),
+            rew_h=np.zeros(1),
+            next_obs=np.zeros((1, 5)),
+            done=np.zeros(1),
+        )
     assert len(b) == 4 and sorted(b.rew.tolist()) == [2, 3, 4, 5]
 
 
@@ -197,17 +227,28 @@ def random_batches(n: int, rows: int = 64, seed: int = 0) -> list:
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
-        out.append(({"obs": rng.standard_normal((rows, 5), dtype=np.float32),
-                     "act": rng.random((rows, 3), dtype=np.float32),
-                     "rew": rng.standard_normal(rows), "rew_h": -rng.random(rows),
-                     "next_obs": rng.standard_normal((rows, 5), dtype=np.float32),
-                     "done": (rng.random(rows) < 0.1).astype(float)}, rng.random(rows) < 0.3))
+        out.append(
+            (
+                {
+                    "obs": rng.standard_normal((rows, 5), dtype=np.float32),
+                    "act": rng.random((rows, 3), dtype=np.float32),
+                    "rew": rng.standard_normal(rows),
+                    "rew_h": -rng.random(rows),
+                    "next_obs": rng.standard_normal((rows, 5), dtype=np.float32),
+                    "done": (rng.random(rows) < 0.1).astype(float),
+                },
+                rng.random(rows) < 0.3,
+            )
+        )
     return out
 
 
 def parameters(lr: Learner) -> list:
-    return [p.detach().clone() for name in ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t")
-            for p in getattr(lr, name).parameters()]
+    return [
+        p.detach().clone()
+        for name in ("actor", "q1", "q2", "actor_t", "q1_t", "q2_t")
+        for p in getattr(lr, name).parameters()
+    ]
 
 
 @pytest.mark.parametrize("clip", [10.0, 0.05, 0.0])
@@ -248,7 +289,10 @@ def test_flat_adam_is_torch_adam_over_the_parameters(monkeypatch, clip):
     # the checkpoint's optimizer state is torch's per-parameter one
     st = flat.state()
     for name, params in (("opt_actor", plain._actor_params), ("opt_critic", plain._critic_params)):
-        mine, theirs = st[name], optimizers[id(getattr(plain, "_actor_vec" if name == "opt_actor" else "_critic_vec"))].state_dict()
+        mine, theirs = (
+            st[name],
+            optimizers[id(getattr(plain, "_actor_vec" if name == "opt_actor" else "_critic_vec"))].state_dict(),
+        )
         assert mine["param_groups"] == theirs["param_groups"]
         assert mine["state"].keys() == theirs["state"].keys() == set(range(len(params)))
         for i in mine["state"]:
@@ -295,8 +339,14 @@ def test_adding_selected_rows_is_adding_them_masked():
     one, two = Buffer(7, 5), Buffer(7, 5)
     for _ in range(12):
         m = int(g.integers(0, 6))
-        rows = (g.normal(size=(m, 5)).astype(np.float32), g.normal(size=(m, 3)).astype(np.float32), g.normal(size=m) * 1e3,
-                g.normal(size=m), g.normal(size=(m, 5)).astype(np.float32), (g.random(m) < 0.3).astype(np.float32))
+        rows = (
+            g.normal(size=(m, 5)).astype(np.float32),
+            g.normal(size=(m, 3)).astype(np.float32),
+            g.normal(size=m) * 1e3,
+            g.normal(size=m),
+            g.normal(size=(m, 5)).astype(np.float32),
+            (g.random(m) < 0.3).astype(np.float32),
+        )
         sel = g.random(m) < 0.6
         one.add_selected(sel, *rows)
         two.add(**{name: v[sel] for name, v in zip(Buffer.FIELDS, rows)})
@@ -319,9 +369,14 @@ def test_routing_with_reward_advice_is_the_array_code():
     new_h, new_a, ref_h, ref_a = Buffer(9, 5), Buffer(9, 5), Buffer(9, 5), Buffer(9, 5)
     for _ in range(20):
         m = int(g.integers(0, 7))
-        tr = SimpleNamespace(obs=g.normal(size=(m, 5)).astype(np.float32), act=g.normal(size=(m, 3)).astype(np.float32),
-                             rew=g.normal(size=m) * 1e3, next_obs=g.normal(size=(m, 5)).astype(np.float32),
-                             done=g.random(m) < 0.3, source=g.integers(0, 4, m).astype(np.int8))
+        tr = SimpleNamespace(
+            obs=g.normal(size=(m, 5)).astype(np.float32),
+            act=g.normal(size=(m, 3)).astype(np.float32),
+            rew=g.normal(size=m) * 1e3,
+            next_obs=g.normal(size=(m, 5)).astype(np.float32),
+            done=g.random(m) < 0.3,
+            source=g.integers(0, 4, m).astype(np.int8),
+        )
         graded = g.random(m) < 0.5
         cmd_h = np.stack((g.uniform(-0.5, 1.5, int(graded.sum())), g.uniform(-7, 7, int(graded.sum()))), axis=1)
         if cmd_h.size and g.random() < 0.3:
@@ -336,7 +391,9 @@ def test_routing_with_reward_advice_is_the_array_code():
         ref_h.add(**{name: v[human] for name, v in zip(Buffer.FIELDS, rows)})
         ref_a.add(**{name: v[~human] for name, v in zip(Buffer.FIELDS, rows)})
         ang = cmd_h[:, 1]  # the kernel's cos and sin are libm's: numpy's bits up to AVX2, not with AVX-512
-        libm = np.array_equal(np.cos(ang), [math.cos(a) for a in ang]) and np.array_equal(np.sin(ang), [math.sin(a) for a in ang])
+        libm = np.array_equal(np.cos(ang), [math.cos(a) for a in ang]) and np.array_equal(
+            np.sin(ang), [math.sin(a) for a in ang]
+        )
         for new, ref in ((new_h, ref_h), (new_a, ref_a)):
             assert (new.size, new.ptr) == (ref.size, ref.ptr)
             for name in Buffer.FIELDS:

@@ -22,8 +22,16 @@ def test_same_first_100_updates_over_mavlink_and_inproc():
     path.write_text(SMALL_YAML)
     logs = {}
     for link in ("inproc", "mavlink"):
-        cfg = TrainConfig(scenario=str(path), link=link, trials=6, seed=7, learning_starts=50, train_every=1,
-                          log_updates=100, advice=0.3)
+        cfg = TrainConfig(
+            scenario=str(path),
+            link=link,
+            trials=6,
+            seed=7,
+            learning_starts=50,
+            train_every=1,
+            log_updates=100,
+            advice=0.3,
+        )
         try:
             logs[link] = train(cfg, None, make_link=launch.make_link)["update_log"]
         finally:

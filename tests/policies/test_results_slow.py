@@ -37,10 +37,12 @@ def test_q_filter_protects_against_a_bad_expert(tmp_path):
     imitates it; with it, the imitation term is switched off where the critic knows better."""
     rates = {}
     for qf in (False, True):
-        cfg = TrainConfig(link="inproc", observation="truth", expert="away", advice=0.5, beta=0.2, trials=40,
-                          seed=0, q_filter=qf)
+        cfg = TrainConfig(
+            link="inproc", observation="truth", expert="away", advice=0.5, beta=0.2, trials=40, seed=0, q_filter=qf
+        )
         out = tmp_path / f"qf{int(qf)}"
         train(cfg, out)
-        rates[qf] = evaluate(scenario="default", policy=str(out / "policy.pt"), episodes=20, seed=1,
-                             observation="truth")["success_rate"]
+        rates[qf] = evaluate(
+            scenario="default", policy=str(out / "policy.pt"), episodes=20, seed=1, observation="truth"
+        )["success_rate"]
     assert rates[True] >= rates[False] + 0.3, rates

@@ -96,7 +96,8 @@ def _random_tracks(rng, world, k_extra):
     extra = rng.uniform(-3000, 3000, (k_extra, 2))
     near = rng.random(k_extra) < 0.6
     extra[near] = world.allies.pos_m[rng.integers(len(world.allies.pos_m), size=int(near.sum()))] + rng.normal(
-        0.0, 8.0, (int(near.sum()), 2))
+        0.0, 8.0, (int(near.sum()), 2)
+    )
     pos = np.concatenate([t.pos_m + rng.normal(0.0, 3.0, t.pos_m.shape), extra])
     if k and rng.random() < 0.2:
         pos[rng.integers(k)] = pos[0]  # two tracks at one place
@@ -107,15 +108,27 @@ def _random_tracks(rng, world, k_extra):
         ids[len(t)] = 99
     order = rng.permutation(k)
     ids = ids[order].astype(np.int64)
-    return TrackArrays(ids=ids, pos_m=pos[order], vel_m_s=vel[order],
-                       payload=rng.integers(-1, 4, k).astype(np.int64), gcs_controlled=rng.random(k) < 0.5,
-                       pos_std_m=None if rng.random() < 0.3 else rng.uniform(0.0, 8.0, k))
+    return TrackArrays(
+        ids=ids,
+        pos_m=pos[order],
+        vel_m_s=vel[order],
+        payload=rng.integers(-1, 4, k).astype(np.int64),
+        gcs_controlled=rng.random(k) < 0.5,
+        pos_std_m=None if rng.random() < 0.3 else rng.uniform(0.0, 8.0, k),
+    )
 
 
-@pytest.mark.parametrize("seed, tactic, obs_velocity, ai_kind, expert_kind",
-                         [(0, "threat", False, "actor", "heuristic"), (1, "closest", True, "actor", "away"),
-                          (2, "threat", True, "heuristic", "heuristic"), (3, "threat", False, "actor", None),
-                          (4, "closest", False, "heuristic", "away"), (5, "threat", False, "actor", "heuristic")])
+@pytest.mark.parametrize(
+    "seed, tactic, obs_velocity, ai_kind, expert_kind",
+    [
+        (0, "threat", False, "actor", "heuristic"),
+        (1, "closest", True, "actor", "away"),
+        (2, "threat", True, "heuristic", "heuristic"),
+        (3, "threat", False, "actor", None),
+        (4, "closest", False, "heuristic", "away"),
+        (5, "threat", False, "actor", "heuristic"),
+    ],
+)
 def test_stack_as_its_readable_form(monkeypatch, seed, tactic, obs_velocity, ai_kind, expert_kind):
     """Two stacks, one acting by the compiled passes and one by every readable form
     (``test_kernels.readable_forms``: the stack's, the supervision's, the tactics', the drone
@@ -133,18 +146,24 @@ def test_stack_as_its_readable_form(monkeypatch, seed, tactic, obs_velocity, ai_
     def make():
         ai = ActorPolicy(Actor(obs_dim(obs_velocity)), obs_velocity) if ai_kind == "actor" else Heuristic()
         expert = {"heuristic": Heuristic(), "away": Away(), None: None}[expert_kind]
-        return DecisionStack(sc.params, ai, tactic=tactic, expert=expert, obs_velocity=obs_velocity,
-                             require_link_up=bool(seed % 2))
+        return DecisionStack(
+            sc.params, ai, tactic=tactic, expert=expert, obs_velocity=obs_velocity, require_link_up=bool(seed % 2)
+        )
 
     new, ref = make(), make()
     torch.manual_seed(seed)
     ref.ai = new.ai if ai_kind == "actor" else ref.ai  # one actor's parameters for both
     for step in range(60):
         n = len(tick.allies)
-        allies = dataclasses.replace(tick.allies, functional=tick.allies.functional & (rng.random(n) < 0.9),
-                                     link_up=rng.random(n) < 0.9)
+        allies = dataclasses.replace(
+            tick.allies, functional=tick.allies.functional & (rng.random(n) < 0.9), link_up=rng.random(n) < 0.9
+        )
         t = dataclasses.replace(tick, allies=allies)
-        tracks = TrackArrays.empty() if rng.random() < 0.1 else _random_tracks(rng, link.world, int(rng.integers(0, 4)) if rng.random() < 0.2 else 3)
+        tracks = (
+            TrackArrays.empty()
+            if rng.random() < 0.1
+            else _random_tracks(rng, link.world, int(rng.integers(0, 4)) if rng.random() < 0.2 else 3)
+        )
         for s in (new, ref):  # the same operator orders on both
             s.supervisor.resize(n)
         if rng.random() < 0.3:

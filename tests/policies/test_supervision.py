@@ -2,8 +2,16 @@
 
 import numpy as np
 
-from policies.supervision import (NO_TARGET, MotionLayers, Source, Supervisor, arbitrate, is_human,
-                                  supervised_assignment, supervised_motion)
+from policies.supervision import (
+    NO_TARGET,
+    MotionLayers,
+    Source,
+    Supervisor,
+    arbitrate,
+    is_human,
+    supervised_assignment,
+    supervised_motion,
+)
 from tests.policies.test_kernels import both, same
 
 
@@ -23,7 +31,12 @@ def test_arbitrate_none_where_nothing_commands():
 
 
 def test_human_sources_route_to_b_h():
-    assert is_human(np.array([Source.NONE, Source.AI, Source.EXPERT, Source.OPERATOR])).tolist() == [False, False, True, True]
+    assert is_human(np.array([Source.NONE, Source.AI, Source.EXPERT, Source.OPERATOR])).tolist() == [
+        False,
+        False,
+        True,
+        True,
+    ]
     assert Source.OPERATOR.is_human and not Source.AI.is_human
 
 
@@ -80,8 +93,10 @@ def test_the_supervisor_gives_arbitrate_s_answer():
             ai_rows = rng.integers(-1, 4, size=n)
             ids = np.arange(10, 14)
             rows, src = sup.assignment(ai_rows, ids)
-            ref_rows, ref_src = arbitrate((ai_rows, ai_rows >= 0, Source.AI),
-                                          (np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool), Source.OPERATOR))
+            ref_rows, ref_src = arbitrate(
+                (ai_rows, ai_rows >= 0, Source.AI),
+                (np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool), Source.OPERATOR),
+            )
             assert rows.dtype == ref_rows.dtype and src.dtype == ref_src.dtype
             assert rows.tolist() == ref_rows.tolist() and src.tolist() == ref_src.tolist()
             ai = rng.normal(size=(n, 2))
@@ -115,13 +130,15 @@ def test_the_compiled_supervision_as_its_readable_form():
         rows, src = want
         for i in range(n):  # what it means
             named = [j for j in range(k) if track_ids[j] == orders[i]] if (orders >= 0).any() else []
-            assert (rows[i], src[i]) == ((named[0], Source.OPERATOR) if named else
-                                         (ai_row[i], Source.AI if ai_row[i] >= 0 else Source.NONE))
+            assert (rows[i], src[i]) == (
+                (named[0], Source.OPERATOR) if named else (ai_row[i], Source.AI if ai_row[i] >= 0 else Source.NONE)
+            )
         values = [rng.normal(size=(n, 2)) for _ in range(3)]
         for v in values:
             v[rng.random((n, 2)) < 0.1] = rng.choice([np.nan, -0.0])
         on = [rng.random(n) < p for p in (0.8, 0.3, 0.3)]
-        layers = MotionLayers(ai=values[0], ai_on=on[0], expert=values[1], expert_on=on[1], operator=values[2],
-                              operator_on=on[2])
+        layers = MotionLayers(
+            ai=values[0], ai_on=on[0], expert=values[1], expert_on=on[1], operator=values[2], operator_on=on[2]
+        )
         got, want, _, _ = both(supervised_motion, layers)
         same(got, want)

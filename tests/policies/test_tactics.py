@@ -13,20 +13,24 @@ def tracks(pos, vel=None, payload=None, rf=None):
     pos = np.asarray(pos, dtype=float).reshape(-1, 2)
     k = pos.shape[0]
     return TrackArrays(
-        ids=np.arange(100, 100 + k), pos_m=pos,
+        ids=np.arange(100, 100 + k),
+        pos_m=pos,
         vel_m_s=np.zeros((k, 2)) if vel is None else np.asarray(vel, dtype=float).reshape(-1, 2),
         payload=np.full(k, -1) if payload is None else np.asarray(payload),
         gcs_controlled=np.zeros(k, dtype=bool) if rf is None else np.asarray(rf),
     )
 
 
-@pytest.mark.parametrize("rel, vel, expected", [
-    ((100.0, 0.0), (0.0, 0.0), 10.0),  # stationary target 100 m away at 10 m/s
-    ((150.0, 0.0), (-5.0, 0.0), 10.0),  # head-on: closing at 15 m/s
-    ((50.0, 0.0), (5.0, 0.0), 10.0),  # running away: closing at 5 m/s
-    ((0.0, 0.0), (3.0, 0.0), 0.0),  # already there
-    ((30.0, 0.0), (0.0, 8.0), 5.0),  # crossing: |(30, 8t)| = 10 t  ->  t = 5
-])
+@pytest.mark.parametrize(
+    "rel, vel, expected",
+    [
+        ((100.0, 0.0), (0.0, 0.0), 10.0),  # stationary target 100 m away at 10 m/s
+        ((150.0, 0.0), (-5.0, 0.0), 10.0),  # head-on: closing at 15 m/s
+        ((50.0, 0.0), (5.0, 0.0), 10.0),  # running away: closing at 5 m/s
+        ((0.0, 0.0), (3.0, 0.0), 0.0),  # already there
+        ((30.0, 0.0), (0.0, 8.0), 5.0),  # crossing: |(30, 8t)| = 10 t  ->  t = 5
+    ],
+)
 def test_intercept_time_hand_worked(rel, vel, expected):
     assert intercept_time(np.array([rel]), np.array([vel]), 10.0)[0] == pytest.approx(expected)
 
@@ -47,8 +51,15 @@ def test_closest_without_tracks_assigns_nothing():
 
 
 def assign(allies, tr, **kw):
-    return threat(np.asarray(allies, dtype=float), np.ones(len(allies), dtype=bool), tr, speed_m_s=10.0,
-                  p_ra_m=P_RA, r_ra_m=100.0, **kw)
+    return threat(
+        np.asarray(allies, dtype=float),
+        np.ones(len(allies), dtype=bool),
+        tr,
+        speed_m_s=10.0,
+        p_ra_m=P_RA,
+        r_ra_m=100.0,
+        **kw,
+    )
 
 
 def test_threat_covers_every_track_before_doubling_up():

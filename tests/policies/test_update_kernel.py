@@ -41,19 +41,25 @@ def close(a, b, rel=1e-4):
     return float(np.abs(np.asarray(a) - np.asarray(b)).max()) <= rel * scale
 
 
-@pytest.mark.parametrize("hidden, obs_velocity, q_filter, beta", [
-    ((64, 64), False, False, 0.5),
-    ((16,), True, True, 0.5),
-    ((8, 8, 8), False, True, 0.0),
-    ((64, 64), False, True, 1.0),
-])
+@pytest.mark.parametrize(
+    "hidden, obs_velocity, q_filter, beta",
+    [
+        ((64, 64), False, False, 0.5),
+        ((16,), True, True, 0.5),
+        ((8, 8, 8), False, True, 0.0),
+        ((64, 64), False, True, 1.0),
+    ],
+)
 def test_one_update_has_torch_gradients(monkeypatch, hidden, obs_velocity, q_filter, beta):
-    ref, got = pair(hidden=hidden, obs_velocity=obs_velocity, q_filter=q_filter, beta=beta, policy_delay=1,
-                    grad_clip=0.0)
+    ref, got = pair(
+        hidden=hidden, obs_velocity=obs_velocity, q_filter=q_filter, beta=beta, policy_delay=1, grad_clip=0.0
+    )
     n_obs = 7 if obs_velocity else 5
     for i, (batch, human) in enumerate(random_batches(3, rows=96, seed=2)):
         if obs_velocity:
-            batch = {k: (np.concatenate([v, v[:, :2]], axis=1) if k in ("obs", "next_obs") else v) for k, v in batch.items()}
+            batch = {
+                k: (np.concatenate([v, v[:, :2]], axis=1) if k in ("obs", "next_obs") else v) for k, v in batch.items()
+            }
         assert batch["obs"].shape[1] == n_obs
         want, out_ref = torch_gradients(monkeypatch, ref, (batch, human))
         out = got.update(batch, human)

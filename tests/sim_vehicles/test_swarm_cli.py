@@ -18,8 +18,20 @@ def cuas(*args, timeout=60):
 def test_swarm_runs_and_reports(tmp_path):
     port = free_udp_port()
     det = tmp_path / "det.jsonl"
-    r = cuas("swarm", "--scenario", "decoy", "--speedup", "20", "--gcs", f"127.0.0.1:{port}", "--duration", "1",
-             "--json", "--detections-log", str(det))
+    r = cuas(
+        "swarm",
+        "--scenario",
+        "decoy",
+        "--speedup",
+        "20",
+        "--gcs",
+        f"127.0.0.1:{port}",
+        "--duration",
+        "1",
+        "--json",
+        "--detections-log",
+        str(det),
+    )
     assert r.returncode == 0, r.stderr
     lines = [json.loads(line) for line in r.stdout.splitlines()]
     ready, end = lines[0], lines[-1]
@@ -52,16 +64,43 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
 def test_signed_swarm_is_quiet_about_authentication(tmp_path):
     key = tmp_path / "key"
     key.write_bytes(bytes(range(32)))
-    r = cuas("swarm", "--scenario", "decoy", "--lockstep", "--duration", "0.3", "--signing-key", str(key),
-             "--gcs", f"127.0.0.1:{free_udp_port()}")
+    r = cuas(
+        "swarm",
+        "--scenario",
+        "decoy",
+        "--lockstep",
+        "--duration",
+        "0.3",
+        "--signing-key",
+        str(key),
+        "--gcs",
+        f"127.0.0.1:{free_udp_port()}",
+    )
     assert r.returncode == 0 and "unauthenticated" not in r.stderr
 
 
 def test_sigterm_stops_cleanly(tmp_path):
     tlog = tmp_path / "x.tlog"
-    p = subprocess.Popen([sys.executable, "-m", "gcs", "swarm", "--scenario", "decoy", "--speedup", "10", "--json",
-                          "--gcs", f"127.0.0.1:{free_udp_port()}", "--tlog", str(tlog)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs",
+            "swarm",
+            "--scenario",
+            "decoy",
+            "--speedup",
+            "10",
+            "--json",
+            "--gcs",
+            f"127.0.0.1:{free_udp_port()}",
+            "--tlog",
+            str(tlog),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert json.loads(p.stdout.readline())["event"] == "ready"
         time.sleep(0.5)
@@ -73,7 +112,6 @@ def test_sigterm_stops_cleanly(tmp_path):
     assert p.returncode == 0
     assert json.loads(out.splitlines()[-1])["event"] == "exit"
     assert tlog.stat().st_size > 0
-
 
 
 def test_a_stop_right_after_ready_still_prints_the_exit_counters():

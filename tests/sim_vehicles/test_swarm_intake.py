@@ -18,8 +18,8 @@ import time
 import numpy as np
 import pytest
 
-from sim_vehicles.protocol import codec
 from sim_vehicles import swarm_intake
+from sim_vehicles.protocol import codec
 from sim_vehicles.swarm import Swarm, SwarmConfig
 
 KEY = bytes(range(32))
@@ -36,10 +36,30 @@ def reference_drain(self, ep) -> None:
 
 def _state(sw: Swarm):
     f = sw.fleet
-    arrays = {k: getattr(f, k).copy() for k in ("mode", "armed", "sp_vn", "sp_ve", "sp_yaw_rate", "sp_time_s", "sp_stamp_ms",
-                                                  "cmd_tick", "eo_rate", "radar_on", "fire")}
-    return (arrays, [dict(p) for p in f.params], sw.gr_rate.copy(), sw.gr_cmd_tick.copy(), dict(sw.counters.counts),
-            [sorted(ep.peers) for ep in sw.allies + sw.sensors])
+    arrays = {
+        k: getattr(f, k).copy()
+        for k in (
+            "mode",
+            "armed",
+            "sp_vn",
+            "sp_ve",
+            "sp_yaw_rate",
+            "sp_time_s",
+            "sp_stamp_ms",
+            "cmd_tick",
+            "eo_rate",
+            "radar_on",
+            "fire",
+        )
+    }
+    return (
+        arrays,
+        [dict(p) for p in f.params],
+        sw.gr_rate.copy(),
+        sw.gr_cmd_tick.copy(),
+        dict(sw.counters.counts),
+        [sorted(ep.peers) for ep in sw.allies + sw.sensors],
+    )
 
 
 def _equal(a, b) -> bool:
@@ -60,18 +80,39 @@ def _burst(rng, fr: codec.Framer, d, n: int, g: int, tick: int, t_ms: int) -> li
                 vx = float("nan") if rng.random() < 0.05 else float(rng.normal())
                 frame = 1 if rng.random() < 0.93 else 8
                 mask = 1479 if rng.random() < 0.9 else int(rng.choice([1479 | 8, 1479 | 16 | 8, 3527]))
-                pk += fr.encode(84, t_ms, target, 1, frame, mask, 0.0, 0.0, 0.0, vx, float(rng.normal()), 0.0, 0.0, 0.0,
-                                0.0, 0.0, float(rng.normal()))
+                pk += fr.encode(
+                    84,
+                    t_ms,
+                    target,
+                    1,
+                    frame,
+                    mask,
+                    0.0,
+                    0.0,
+                    0.0,
+                    vx,
+                    float(rng.normal()),
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    float(rng.normal()),
+                )
             elif r < 0.85:
                 eo = float("nan") if rng.random() < 0.05 else float(rng.uniform(-1, 1))
                 pk += fr.encode(54003, tick, eo, target, 1, int(rng.integers(0, 32)))
             elif r < 0.9:
                 mode = int(rng.choice([codec.MODE_GUIDED, codec.MODE_LOITER, codec.MODE_RTL, 99]))
-                pk += fr.pack(d.MAVLink_command_long_message(target, 1, d.MAV_CMD_DO_SET_MODE, 0, 1, mode, 0, 0, 0, 0, 0))
+                pk += fr.pack(
+                    d.MAVLink_command_long_message(target, 1, d.MAV_CMD_DO_SET_MODE, 0, 1, mode, 0, 0, 0, 0, 0)
+                )
             elif r < 0.95:
                 pk += fr.pack(d.MAVLink_param_request_read_message(target, 1, b"FS_GCS_TIMEOUT", -1))
             elif r < 0.975:
-                pk += fr.pack(d.MAVLink_set_mode_message(target, 1, int(rng.choice([codec.MODE_GUIDED, codec.MODE_BRAKE]))))
+                pk += fr.pack(
+                    d.MAVLink_set_mode_message(target, 1, int(rng.choice([codec.MODE_GUIDED, codec.MODE_BRAKE])))
+                )
             else:  # a radar's command at an ally's endpoint (to the ally, or routed to the radar)
                 to = int(rng.choice([0, i + 1, codec.SENSOR_SYSID_BASE + 1]))
                 pk += fr.encode(54004, tick, float(rng.uniform(-2, 2)), to, 158)

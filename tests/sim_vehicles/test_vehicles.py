@@ -17,9 +17,17 @@ def _one(world, i):
     a = world.allies
     lat, lon = codec.local_to_geodetic(a.pos_m[i])
     hdg = int(round(math.degrees(float(codec.heading_to_yaw(a.heading_rad[i]))) * 100)) % 36000
-    return (codec.tick_ms(world.tick, world.params.dt_s), int(round(lat[0] * 1e7)), int(round(lon[0] * 1e7)),
-            int((codec.ORIGIN_ALT_M + codec.FLIGHT_ALT_M) * 1000), int(codec.FLIGHT_ALT_M * 1000),
-            int(round(a.vel_m_s[i, 1] * 100)), int(round(a.vel_m_s[i, 0] * 100)), 0, hdg)
+    return (
+        codec.tick_ms(world.tick, world.params.dt_s),
+        int(round(lat[0] * 1e7)),
+        int(round(lon[0] * 1e7)),
+        int((codec.ORIGIN_ALT_M + codec.FLIGHT_ALT_M) * 1000),
+        int(codec.FLIGHT_ALT_M * 1000),
+        int(round(a.vel_m_s[i, 1] * 100)),
+        int(round(a.vel_m_s[i, 0] * 100)),
+        0,
+        hdg,
+    )
 
 
 @settings(max_examples=60, deadline=None)
