@@ -2,8 +2,8 @@
 readable forms of the kernels ``step_actions`` and ``step_motion`` (``sim_vehicles.kernels``, which
 fuse the loops of their parts into one pass each).
 
-A tick is ``step_actions`` (the actions in their domain, the EMP of the functional allies, the
-arguments of the reward's two tanh), then numpy (the tanh, the moving angles' cosines and sines,
+A tick is ``step_actions`` (the scripted attacker's command on x_t, the actions in their domain,
+the EMP of the functional allies, the arguments of the reward's two tanh), then numpy (the tanh, the moving angles' cosines and sines,
 the EMP's draw), then ``step_motion``: the reward and the neutralizations on x_t
 (``reward.reward``), the allies and enemies left functional, the motion of the allies, the ground
 radars and the enemies (``motion``), and the sensors' scene of x_{t+1} (``sensors.sensor_state``).
@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from sim_vehicles.attacker import AttackPlan, attacker
 from sim_vehicles.compiled import kernel
 from sim_vehicles.geometry import wrap_angle
 from sim_vehicles.motion import move_allies, move_enemies, sanitize
@@ -25,11 +26,14 @@ from sim_vehicles.state import Actions, Allies, Enemies, GroundRadars, ModelPara
 
 
 class ActionTerms(NamedTuple):
-    """The tick's actions in their domain, and the arguments of the reward's tanh."""
+    """The scripted attacker's command, the tick's actions in their domain, and the arguments of
+    the reward's tanh."""
 
+    attacker_vel_m_s: np.ndarray  # (E, 2) ``attacker.attacker`` on x_t
     actions: Actions  # sanitized, the EMP of the functional allies only
     track_arg: np.ndarray  # (N, E) ||p_i - p_j||_1 / s
     control_arg: np.ndarray  # (N,) |u^MA| + |u^SR|
+    emp_fired: np.ndarray  # (K,) int64: the allies firing their EMP (each draws its destruction)
 
 
 class StepMotion(NamedTuple):
@@ -56,15 +60,21 @@ class StepMotion(NamedTuple):
 
 
 @kernel("sim_vehicles.kernels:step_actions")
-def step_actions(actions: Actions, allies: Allies, enemies: Enemies, params: ModelParams) -> ActionTerms:
-    """``World.step`` up to its first numpy functions: ``sanitize``, the EMP of the functional
-    allies alone, ``track_distances`` and the argument ``|u^MA| + |u^SR|`` of the control term."""
+def step_actions(
+    actions: Actions, allies: Allies, enemies: Enemies, tick: int, plan: AttackPlan, params: ModelParams
+) -> ActionTerms:
+    """``World.step`` up to its first numpy functions: the scripted attacker's command of tick
+    ``tick`` (which the tick uses unless the red link brings one), ``sanitize``, the EMP of the
+    functional allies alone, ``track_distances`` and the argument ``|u^MA| + |u^SR|`` of the
+    control term."""
     act = sanitize.reference(actions)
     act = act._replace(emp=act.emp & allies.functional)
     return ActionTerms(
+        attacker_vel_m_s=attacker.reference(enemies, allies, tick, plan),
         actions=act,
         track_arg=track_distances.reference(allies.pos_m, enemies.pos_m, params.tanh_scale_m),
         control_arg=np.abs(act.move_angle_rad) + np.abs(act.speed_ratio),
+        emp_fired=np.flatnonzero(act.emp),
     )
 
 

@@ -148,7 +148,7 @@ class Detections:
             }
 
 
-def noise(dp: np.ndarray, dist: np.ndarray, u: np.ndarray, params: WorldParams | SensorSetup) -> np.ndarray:
+def noise(dp: np.ndarray, dist: np.ndarray, u: np.ndarray, params: WorldParams | Readout) -> np.ndarray:
     """The paper's h(dp) for rows of relative positions ``dp`` with uniform draws ``u`` in [0,1)^2
     (``params``: anything with ``d_de_m`` and ``d_ae_rad``).
 
@@ -184,19 +184,32 @@ class SensorState(NamedTuple):
     target_visible: np.ndarray  # (T,) bool: functional allies, enemies in flight
 
 
-class SensorSetup(NamedTuple):
-    """What the pair loops read of a trial's sensors and targets (constant during the trial)."""
+class Coverage(NamedTuple):
+    """Which (sensor, target) pairs a trial's sensors may detect, and how likely: what the pair
+    loops read (constant during the trial)."""
 
     range2_m2: np.ndarray  # (S,) range squared
     cos_half_fov: np.ndarray  # (S,) -1 for omnidirectional sensors
     prob: np.ndarray  # (S,) detection probability
-    kind: np.ndarray  # (S,) int GROUND_RADAR | DRONE_RADAR | EO | RF
     pair_allowed: np.ndarray  # (S, T) bool, ``allowed_pairs``
+
+
+class Readout(NamedTuple):
+    """How a detection is reported: the noise h(dp) and the payloads (constant during the trial)."""
+
+    kind: np.ndarray  # (S,) int GROUND_RADAR | DRONE_RADAR | EO | RF
     target_payload: np.ndarray  # (T,) int l^ED of the enemies, -1 for the allies
     n_allies: int  # targets 0..n_allies-1 are the allies
     d_de_m: float  # d_DE of h(dp)
     d_ae_rad: float  # d_AE of h(dp)
     r_eo_payload_m: float  # an EO sensor reads an enemy's payload within this range
+
+
+class SensorSetup(NamedTuple):
+    """A trial's sensors and targets as ``sense`` reads them."""
+
+    coverage: Coverage
+    readout: Readout
 
     @classmethod
     def of(
@@ -207,18 +220,16 @@ class SensorSetup(NamedTuple):
         target_payload: np.ndarray,
         n_allies: int,
     ) -> SensorSetup:
-        return cls(
-            range2_m2=table.range2_m2,
-            cos_half_fov=table.cos_half_fov,
-            prob=table.prob,
+        coverage = Coverage(table.range2_m2, table.cos_half_fov, table.prob, pair_allowed)
+        readout = Readout(
             kind=table.kind,
-            pair_allowed=pair_allowed,
             target_payload=np.asarray(target_payload, dtype=np.int64),
             n_allies=int(n_allies),
             d_de_m=float(params.d_de_m),
             d_ae_rad=float(params.d_ae_rad),
             r_eo_payload_m=float(params.r_eo_payload_m),
         )
+        return cls(coverage, readout)
 
 
 class Boresight(NamedTuple):
@@ -270,58 +281,58 @@ def sensor_state(radars: GroundRadars, allies: Allies, enemies: Enemies, tick: i
     )
 
 
-def _pairs_in_reach(scene: SensorState, setup: SensorSetup) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _pairs_in_reach(scene: SensorState, coverage: Coverage) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``dx, dy, d2, mask`` of every (sensor, target) pair: dp = target - sensor, its squared
     length, and the pairs within range and allowed, with the sensor active and the target visible."""
     dx = scene.target_pos_m[None, :, 0] - scene.sensor_pos_m[:, 0, None]
     dy = scene.target_pos_m[None, :, 1] - scene.sensor_pos_m[:, 1, None]
     d2 = dx * dx + dy * dy
-    mask = d2 <= setup.range2_m2[:, None]
-    mask &= setup.pair_allowed
+    mask = d2 <= coverage.range2_m2[:, None]
+    mask &= coverage.pair_allowed
     mask &= scene.sensor_active[:, None]
     mask &= scene.target_visible[None, :]
     return dx, dy, d2, mask
 
 
 @kernel("sim_vehicles.kernels:count_pairs")
-def count_pairs(scene: SensorState, setup: SensorSetup) -> int:
+def count_pairs(scene: SensorState, coverage: Coverage) -> int:
     """How many pairs are within range and allowed (sensor active, target visible): the number of
     detection draws of the tick."""
-    return int(np.count_nonzero(_pairs_in_reach(scene, setup)[3]))
+    return int(np.count_nonzero(_pairs_in_reach(scene, coverage)[3]))
 
 
 @kernel("sim_vehicles.kernels:detect_pairs")
-def detect_pairs(scene: SensorState, boresight: Boresight, setup: SensorSetup, draws: np.ndarray) -> Pairs:
+def detect_pairs(scene: SensorState, boresight: Boresight, coverage: Coverage, draws: np.ndarray) -> Pairs:
     """The pairs of ``count_pairs`` (in the order of ``np.flatnonzero`` of their mask), the q-th
     drawing ``draws[q]``, that are detected: in the field of view, i.e. the angle between dp and
     the boresight b at most half the field of view (``dp . b >= |dp| cos(fov / 2)``;
     omnidirectional sensors have cos = -1), and ``draws[q] < prob``."""
-    dx, dy, d2, mask = _pairs_in_reach(scene, setup)
+    dx, dy, d2, mask = _pairs_in_reach(scene, coverage)
     idx = np.flatnonzero(mask)
     si, ti = np.divmod(idx, mask.shape[1])
     dpx, dpy = dx.ravel()[idx], dy.ravel()[idx]
     dist = np.sqrt(d2.ravel()[idx])
-    keep = dpx * boresight.cos_heading[si] + dpy * boresight.sin_heading[si] >= dist * setup.cos_half_fov[si]
-    keep &= draws < setup.prob[si]
+    keep = dpx * boresight.cos_heading[si] + dpy * boresight.sin_heading[si] >= dist * coverage.cos_half_fov[si]
+    keep &= draws < coverage.prob[si]
     return Pairs(sensor=si[keep], target=ti[keep], dx_m=dpx[keep], dy_m=dpy[keep], dist_m=dist[keep])
 
 
 @kernel("sim_vehicles.kernels:place")
-def place(scene: SensorState, pairs: Pairs, setup: SensorSetup, draws: np.ndarray) -> Placed:
+def place(target_pos_m: np.ndarray, pairs: Pairs, readout: Readout, draws: np.ndarray) -> Placed:
     """Each detection's reported position ``p_TA + h(dp)`` with the uniform ``draws`` (K, 2), its
     payload (an EO sensor within ``r_eo_payload_m`` of an enemy reads it) and its cause."""
     t = pairs.target
     dp = np.stack((pairs.dx_m, pairs.dy_m), axis=1)
-    pos = scene.target_pos_m[t] + noise(dp, np.maximum(pairs.dist_m, 1e-9), draws, setup)
-    is_enemy = t >= setup.n_allies
+    pos = target_pos_m[t] + noise(dp, np.maximum(pairs.dist_m, 1e-9), draws, readout)
+    is_enemy = t >= readout.n_allies
     payload = np.full(t.shape[0], NO_PAYLOAD, dtype=np.int64)
-    ident = is_enemy & (setup.kind[pairs.sensor] == EO) & (pairs.dist_m <= setup.r_eo_payload_m)
-    payload[ident] = setup.target_payload[t[ident]]
+    ident = is_enemy & (readout.kind[pairs.sensor] == EO) & (pairs.dist_m <= readout.r_eo_payload_m)
+    payload[ident] = readout.target_payload[t[ident]]
     return Placed(
         pos_m=pos,
         payload=payload,
         truth_kind=np.where(is_enemy, TRUTH_ENEMY, TRUTH_ALLY),
-        truth_index=np.where(is_enemy, t - setup.n_allies, t),
+        truth_index=np.where(is_enemy, t - readout.n_allies, t),
     )
 
 
@@ -339,10 +350,12 @@ def sense(
     noise), then the clutter's.
     """
     heading = scene.sensor_heading_rad
-    n_draws = count_pairs(scene, setup)
-    pairs = detect_pairs(scene, Boresight(np.cos(heading), np.sin(heading)), setup, rng.random(n_draws))
+    n_draws = count_pairs(scene, setup.coverage)
+    pairs = detect_pairs(scene, Boresight(np.cos(heading), np.sin(heading)), setup.coverage, rng.random(n_draws))
     si = pairs.sensor
-    pos, payload, truth_kind, truth_index = place(scene, pairs, setup, rng.random((si.shape[0], 2)))
+    pos, payload, truth_kind, truth_index = place(
+        scene.target_pos_m, pairs, setup.readout, rng.random((si.shape[0], 2))
+    )
     sensor_active, sensor_pos_m, sensor_heading_rad = scene.sensor_active, scene.sensor_pos_m, heading
     if params.clutter_per_scan > 0.0:
         counts = rng.poisson(params.clutter_per_scan, size=len(table)) * sensor_active

@@ -299,11 +299,10 @@ class World:
         self.detections = self._sense()
         return ends
 
-    def _emp_destroyed(self, emp: np.ndarray) -> np.ndarray:
-        """EMP auto-destruction: one Bernoulli draw per ally firing its EMP (``emp``; see
-        docs/model.md), and nothing else of the tick draws before the sensors. No draw when none
-        fires (a draw of none leaves the generator as it was). Returns the allies destroyed."""
-        fired = np.flatnonzero(emp)
+    def _emp_destroyed(self, fired: np.ndarray) -> np.ndarray:
+        """EMP auto-destruction: one Bernoulli draw per ally firing its EMP (the indices ``fired``;
+        see docs/model.md), and nothing else of the tick draws before the sensors. No draw when
+        none fires (a draw of none leaves the generator as it was). Returns the allies destroyed."""
         return fired[self.rng.random(fired.size) < self.params.pr_empd] if fired.size else fired
 
     def _termination(self, in_ra: bool, any_enemy: bool) -> tuple[bool, bool]:
@@ -340,7 +339,7 @@ class World:
         self._recall(act)
         f_a = a.functional
         act.emp &= f_a  # a dead ally fires nothing (and, below, does not move)
-        destroyed = self._emp_destroyed(act.emp)
+        destroyed = self._emp_destroyed(np.flatnonzero(act.emp))
         allies, enemies = self._views()
         u = act.arrays()
         # the attacker's command computed on x_t (within each enemy's speed already), or the red
@@ -395,11 +394,10 @@ class World:
         if type(actions) is AllyActions and self.allies.gcs_controlled.all():
             cols = actions.arrays()
             shape = (self.n_allies,)
-            if (
-                all(type(c) is np.ndarray and c.shape == shape for c in cols[:-1])
-                and type(cols[-1]) is np.ndarray
-                and cols[-1].shape == (self.n_gr,)
-            ):
+            for c in cols[:-1]:
+                if type(c) is not np.ndarray or c.shape != shape:
+                    return None
+            if type(cols[-1]) is np.ndarray and cols[-1].shape == (self.n_gr,):
                 return cols
         return None
 
@@ -411,10 +409,10 @@ class World:
         a, e, params = self.allies, self.enemies, self._model_params
         allies, enemies = self._views()
         own = enemy_vel_m_s is None
-        enemy_cmd = attacker(enemies, allies, self.tick, self._plan) if own else enemy_vel_m_s
-        terms = step_actions(actions, allies, enemies, params)
+        terms = step_actions(actions, allies, enemies, self.tick, self._plan, params)
+        enemy_cmd = terms.attacker_vel_m_s if own else enemy_vel_m_s
         act = terms.actions
-        destroyed = self._emp_destroyed(act.emp)
+        destroyed = self._emp_destroyed(terms.emp_fired)
         vel = enemy_cmd if own else np.array(enemy_cmd, dtype=float).reshape(self.n_enemies, 2)
         inputs = TickInputs(
             np.tanh(terms.track_arg),

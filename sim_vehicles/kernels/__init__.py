@@ -24,11 +24,14 @@ arrays of the array code in between.
 The arguments and results are the references' NamedTuples (``sim_vehicles.state`` and the
 modules above), but they cross into numba as plain tuples: numba types a NamedTuple argument by
 its class and field names at every call (~0.1 us a field; ~10 us a tick of 5 allies) and boxes a
-NamedTuple result by unpickling its class, a plain tuple by its values alone. So each kernel below
-passes ``tuple(x)`` to its loop, the loop takes the names back (``Allies(*allies)``) and returns a
-plain tuple in its result's field order, and the kernel names it (``Reward._make``). The field
-order is thus part of the compiled code: each file of the package checks at import that the
-fields are those its loops were written for (``layout``).
+NamedTuple result by unpickling its class, a plain tuple by its values alone. So each kernel of
+the package passes ``tuple(x)`` to its loop, the loop takes the names back (``Allies(*allies)``)
+and returns a plain tuple in its result's field order, and the kernel names it
+(``tuple.__new__(Reward, values)``). The field order is thus part of the compiled code: each file
+of the package checks at import that the fields are those its loops were written for
+(``layout``). Every array crossing into numba costs its unboxing (~0.1 us), so a kernel takes what
+its loops read: ``step_actions`` computes the attacker's command too (the allies and enemies
+cross once), ``place`` takes the targets' positions, not the whole scene.
 
 The loops are in ``tick`` (all that ``World.step`` fuses: numba's cache keys on a loop's own file),
 ``pairs`` and ``autopilots``. ``python -m sim_vehicles.kernels`` compiles them (``make kernels`` does).
@@ -54,7 +57,7 @@ from sim_vehicles.kernels.tick import (
     step_motion,
     track_distances,
 )
-from sim_vehicles.sensors import Boresight, SensorSetup, SensorState
+from sim_vehicles.sensors import Boresight, Coverage, Readout, SensorState
 from sim_vehicles.state import Actions, Allies, Enemies, GroundRadars, ModelParams, TickInputs
 
 __all__ = [
@@ -86,10 +89,10 @@ def compile_all() -> None:
     radars = GroundRadars(f2, f1)
     params = ModelParams(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, f1, 1.0)
     scene = SensorState(f2, f1, b1, f2, b1)
-    setup = SensorSetup(f1, f1, f1, i1, b2, i1, 1, 1.0, 1.0, 1.0)
-    count_pairs(scene, setup)
-    pairs = detect_pairs(scene, Boresight(f1, f1), setup, f1)
-    place(scene, pairs, setup, f2)
+    coverage = Coverage(f1, f1, f1, b2)
+    count_pairs(scene, coverage)
+    pairs = detect_pairs(scene, Boresight(f1, f1), coverage, f1)
+    place(f2, pairs, Readout(i1, i1, 1, 1.0, 1.0, 1.0), f2)
     sensor_state(radars, allies, enemies, 1)
     apply_setpoints(SetpointRows(i1, i1, i1, i1, f1, f1, f1), Setpoints(i1, i1, f1, f1, f1, f1), 4, 0.0)
     u8 = np.zeros(2, dtype=np.uint8)
@@ -99,10 +102,13 @@ def compile_all() -> None:
     )
     d2 = track_distances(f2, f2, 1.0)
     inputs = TickInputs(d2, f1, f1, f1, i1, f2.copy(), True, 1)
-    attacker(enemies, allies, 1, AttackPlan(f1, 1.0, 1.0, 1.0))
+    plan = AttackPlan(f1, 1.0, 1.0, 1.0)
+    attacker(enemies, allies, 1, plan)
     for flag in (b1, f1):  # the actions of the policies and of the wire
         sanitize(Actions(f1, f1, f1, f1, flag, flag, flag, flag, flag, f1))
-        terms = step_actions(Actions(f1, f1, f1, f1, flag, flag, flag, flag, flag, f1), allies, enemies, params)
+        terms = step_actions(
+            Actions(f1, f1, f1, f1, flag, flag, flag, flag, flag, f1), allies, enemies, 1, plan, params
+        )
     act = terms.actions  # World.step's general path and its one-pass path
     reward(allies, enemies, act, inputs, params)
     move_allies(allies, act, inputs, params)

@@ -20,44 +20,46 @@ from sim_vehicles.sensors import (
     TRUTH_ALLY,
     TRUTH_ENEMY,
     Boresight,
+    Coverage,
     Pairs,
     Placed,
-    SensorSetup,
+    Readout,
     SensorState,
 )
 
 _jit = njit(cache=True, error_model="numpy")
+_named = tuple.__new__  # a NamedTuple of values in its field order, without its Python-level __new__ (~0.4 us)
 
-TYPES = (SensorState, SensorSetup, Boresight, Pairs, Placed)
-LAYOUT = 0x71D422AB  # layout(TYPES) the loops below were written (and cached) for
+TYPES = (SensorState, Coverage, Readout, Boresight, Pairs, Placed)
+LAYOUT = 0x7C7EC677  # layout(TYPES) the loops below were written (and cached) for
 check(__name__, TYPES, LAYOUT)
 
 
 @_jit
-def _count_pairs(scene, setup):
-    scene, setup = SensorState(*scene), SensorSetup(*setup)
-    n_s, n_t = setup.pair_allowed.shape
+def _count_pairs(scene, coverage):
+    scene, coverage = SensorState(*scene), Coverage(*coverage)
+    n_s, n_t = coverage.pair_allowed.shape
     k = 0
     for s in range(n_s):
         if not scene.sensor_active[s]:
             continue
-        sx, sy, r2 = scene.sensor_pos_m[s, 0], scene.sensor_pos_m[s, 1], setup.range2_m2[s]
+        sx, sy, r2 = scene.sensor_pos_m[s, 0], scene.sensor_pos_m[s, 1], coverage.range2_m2[s]
         for t in range(n_t):
             dx = scene.target_pos_m[t, 0] - sx
             dy = scene.target_pos_m[t, 1] - sy
-            if dx * dx + dy * dy <= r2 and setup.pair_allowed[s, t] and scene.target_visible[t]:
+            if dx * dx + dy * dy <= r2 and coverage.pair_allowed[s, t] and scene.target_visible[t]:
                 k += 1
     return k
 
 
-def count_pairs(scene: SensorState, setup: SensorSetup) -> int:
-    return _count_pairs(tuple(scene), tuple(setup))
+def count_pairs(scene: SensorState, coverage: Coverage) -> int:
+    return _count_pairs(tuple(scene), tuple(coverage))
 
 
 @_jit
-def _detect_pairs(scene, boresight, setup, draws):
-    scene, boresight, setup = SensorState(*scene), Boresight(*boresight), SensorSetup(*setup)
-    n_s, n_t = setup.pair_allowed.shape
+def _detect_pairs(scene, boresight, coverage, draws):
+    scene, boresight, coverage = SensorState(*scene), Boresight(*boresight), Coverage(*coverage)
+    n_s, n_t = coverage.pair_allowed.shape
     m = draws.shape[0]
     si = np.empty(m, dtype=np.int64)
     ti = np.empty(m, dtype=np.int64)
@@ -69,13 +71,13 @@ def _detect_pairs(scene, boresight, setup, draws):
     for s in range(n_s):
         if not scene.sensor_active[s]:
             continue
-        sx, sy, r2 = scene.sensor_pos_m[s, 0], scene.sensor_pos_m[s, 1], setup.range2_m2[s]
-        c, sn, lim, pr = boresight.cos_heading[s], boresight.sin_heading[s], setup.cos_half_fov[s], setup.prob[s]
+        sx, sy, r2 = scene.sensor_pos_m[s, 0], scene.sensor_pos_m[s, 1], coverage.range2_m2[s]
+        c, sn, lim, pr = boresight.cos_heading[s], boresight.sin_heading[s], coverage.cos_half_fov[s], coverage.prob[s]
         for t in range(n_t):
             dx = scene.target_pos_m[t, 0] - sx
             dy = scene.target_pos_m[t, 1] - sy
             d2 = dx * dx + dy * dy
-            if d2 <= r2 and setup.pair_allowed[s, t] and scene.target_visible[t]:
+            if d2 <= r2 and coverage.pair_allowed[s, t] and scene.target_visible[t]:
                 d = math.sqrt(d2)
                 if dx * c + dy * sn >= d * lim and draws[q] < pr:
                     si[k] = s
@@ -88,15 +90,15 @@ def _detect_pairs(scene, boresight, setup, draws):
     return si[:k], ti[:k], dxs[:k], dys[:k], dist[:k]
 
 
-def detect_pairs(scene: SensorState, boresight: Boresight, setup: SensorSetup, draws: np.ndarray) -> Pairs:
-    return Pairs._make(_detect_pairs(tuple(scene), tuple(boresight), tuple(setup), draws))
+def detect_pairs(scene: SensorState, boresight: Boresight, coverage: Coverage, draws: np.ndarray) -> Pairs:
+    return _named(Pairs, _detect_pairs(tuple(scene), tuple(boresight), tuple(coverage), draws))
 
 
 @_jit
-def _place(scene, pairs, setup, draws):
-    scene, pairs, setup = SensorState(*scene), Pairs(*pairs), SensorSetup(*setup)
+def _place(target_pos_m, pairs, readout, draws):
+    pairs, readout = Pairs(*pairs), Readout(*readout)
     m = pairs.sensor.shape[0]
-    n_allies = setup.n_allies
+    n_allies = readout.n_allies
     pos = np.empty((m, 2))
     payload = np.empty(m, dtype=np.int64)
     tkind = np.empty(m, dtype=np.int64)
@@ -106,14 +108,14 @@ def _place(scene, pairs, setup, draws):
         d = pairs.dist_m[q]
         if d < 1e-9:  # np.maximum(dist, 1e-9)
             d = 1e-9
-        a = (draws[q, 0] - 0.5) * setup.d_de_m / d
-        b = (draws[q, 1] - 0.5) * setup.d_ae_rad
+        a = (draws[q, 0] - 0.5) * readout.d_de_m / d
+        b = (draws[q, 1] - 0.5) * readout.d_ae_rad
         dx, dy = pairs.dx_m[q], pairs.dy_m[q]
-        pos[q, 0] = scene.target_pos_m[t, 0] + (dx * a + dy * b)
-        pos[q, 1] = scene.target_pos_m[t, 1] + (dy * a - dx * b)
+        pos[q, 0] = target_pos_m[t, 0] + (dx * a + dy * b)
+        pos[q, 1] = target_pos_m[t, 1] + (dy * a - dx * b)
         enemy = t >= n_allies
-        if enemy and setup.kind[pairs.sensor[q]] == EO and pairs.dist_m[q] <= setup.r_eo_payload_m:
-            payload[q] = setup.target_payload[t]
+        if enemy and readout.kind[pairs.sensor[q]] == EO and pairs.dist_m[q] <= readout.r_eo_payload_m:
+            payload[q] = readout.target_payload[t]
         else:
             payload[q] = NO_PAYLOAD
         tkind[q] = TRUTH_ENEMY if enemy else TRUTH_ALLY
@@ -121,5 +123,5 @@ def _place(scene, pairs, setup, draws):
     return pos, payload, tkind, tindex
 
 
-def place(scene: SensorState, pairs: Pairs, setup: SensorSetup, draws: np.ndarray) -> Placed:
-    return Placed._make(_place(tuple(scene), tuple(pairs), tuple(setup), draws))
+def place(target_pos_m: np.ndarray, pairs: Pairs, readout: Readout, draws: np.ndarray) -> Placed:
+    return _named(Placed, _place(target_pos_m, tuple(pairs), tuple(readout), draws))

@@ -22,6 +22,7 @@ from sim_vehicles.sensors import SensorState
 from sim_vehicles.state import Actions, Allies, Enemies, GroundRadars, ModelParams, TickInputs
 
 _jit = njit(cache=True, error_model="numpy")
+_named = tuple.__new__  # a NamedTuple of values in its field order, without its Python-level __new__ (~0.4 us)
 TWO_PI = 2.0 * math.pi
 
 TYPES = (
@@ -39,7 +40,7 @@ TYPES = (
     ActionTerms,
     StepMotion,
 )
-LAYOUT = 0x352644BA  # layout(TYPES) the loops below were written (and cached) for
+LAYOUT = 0x177C0082  # layout(TYPES) the loops below were written (and cached) for
 check(__name__, TYPES, LAYOUT)
 
 
@@ -80,7 +81,7 @@ def _sensor_state(radars, allies, enemies, tick):
 
 
 def sensor_state(radars: GroundRadars, allies: Allies, enemies: Enemies, tick: int) -> SensorState:
-    return SensorState._make(_sensor_state(tuple(radars), tuple(allies), tuple(enemies), tick))
+    return _named(SensorState, _sensor_state(tuple(radars), tuple(allies), tuple(enemies), tick))
 
 
 # -- reward ------------------------------------------------------------------------------------
@@ -213,7 +214,7 @@ def _reward(allies, enemies, actions, inputs, params):
 
 
 def reward(allies: Allies, enemies: Enemies, actions: Actions, inputs: TickInputs, params: ModelParams) -> Reward:
-    return Reward._make(_reward(tuple(allies), tuple(enemies), tuple(actions), tuple(inputs), tuple(params)))
+    return _named(Reward, _reward(tuple(allies), tuple(enemies), tuple(actions), tuple(inputs), tuple(params)))
 
 
 # -- motion ------------------------------------------------------------------------------------
@@ -258,7 +259,7 @@ def _sanitize(actions):
 
 def _actions(sr, ma, hr, eo, flags, gr) -> Actions:
     """``Actions`` with the flags as the rows of one array (numba boxes an array ~1 us a piece)."""
-    return Actions(sr, ma, hr, eo, flags[0], flags[1], flags[2], flags[3], flags[4], gr)
+    return _named(Actions, (sr, ma, hr, eo, flags[0], flags[1], flags[2], flags[3], flags[4], gr))
 
 
 def sanitize(actions: Actions) -> Actions:
@@ -290,7 +291,7 @@ def _move_allies(allies, actions, inputs, params):
 
 
 def move_allies(allies: Allies, actions: Actions, inputs: TickInputs, params: ModelParams) -> AllyMotion:
-    return AllyMotion._make(_move_allies(tuple(allies), tuple(actions), tuple(inputs), tuple(params)))
+    return _named(AllyMotion, _move_allies(tuple(allies), tuple(actions), tuple(inputs), tuple(params)))
 
 
 @_jit
@@ -322,7 +323,7 @@ def _move_enemies(enemies, inputs, params):
 
 
 def move_enemies(enemies: Enemies, inputs: TickInputs, params: ModelParams) -> EnemyMotion:
-    return EnemyMotion._make(_move_enemies(tuple(enemies), tuple(inputs), tuple(params)))
+    return _named(EnemyMotion, _move_enemies(tuple(enemies), tuple(inputs), tuple(params)))
 
 
 # -- the attacker ------------------------------------------------------------------------------
@@ -373,25 +374,6 @@ def attacker(enemies: Enemies, allies: Allies, tick: int, plan: AttackPlan) -> n
 
 
 @_jit
-def _step_actions(actions, allies, enemies, params):
-    allies, enemies, params = Allies(*allies), Enemies(*enemies), ModelParams(*params)
-    sr, ma, hr, eo, flags, gr = _sanitize(actions)
-    n = sr.shape[0]
-    u = np.empty(n)
-    for i in range(n):
-        flags[1, i] = flags[1, i] and allies.functional[i]  # the EMP of the functional allies
-        u[i] = abs(ma[i]) + abs(sr[i])
-    return sr, ma, hr, eo, flags, gr, track_distances(allies.pos_m, enemies.pos_m, params.tanh_scale_m), u
-
-
-def step_actions(actions: Actions, allies: Allies, enemies: Enemies, params: ModelParams) -> ActionTerms:
-    sr, ma, hr, eo, flags, gr, track_arg, control_arg = _step_actions(
-        tuple(actions), tuple(allies), tuple(enemies), tuple(params)
-    )
-    return ActionTerms(_actions(sr, ma, hr, eo, flags, gr), track_arg, control_arg)
-
-
-@_jit
 def _indices(mask):
     """np.flatnonzero(mask)."""
     k = 0
@@ -404,6 +386,29 @@ def _indices(mask):
             out[k] = j
             k += 1
     return out
+
+
+@_jit
+def _step_actions(actions, allies, enemies, tick, plan, params):
+    allies, enemies, params = Allies(*allies), Enemies(*enemies), ModelParams(*params)
+    command = _attacker(enemies, allies, tick, plan)
+    sr, ma, hr, eo, flags, gr = _sanitize(actions)
+    n = sr.shape[0]
+    u = np.empty(n)
+    for i in range(n):
+        flags[1, i] = flags[1, i] and allies.functional[i]  # the EMP of the functional allies
+        u[i] = abs(ma[i]) + abs(sr[i])
+    track_arg = track_distances(allies.pos_m, enemies.pos_m, params.tanh_scale_m)
+    return command, sr, ma, hr, eo, flags, gr, track_arg, u, _indices(flags[1])
+
+
+def step_actions(
+    actions: Actions, allies: Allies, enemies: Enemies, tick: int, plan: AttackPlan, params: ModelParams
+) -> ActionTerms:
+    command, sr, ma, hr, eo, flags, gr, track_arg, control_arg, emp_fired = _step_actions(
+        tuple(actions), tuple(allies), tuple(enemies), tick, tuple(plan), tuple(params)
+    )
+    return _named(ActionTerms, (command, _actions(sr, ma, hr, eo, flags, gr), track_arg, control_arg, emp_fired))
 
 
 @_jit
@@ -478,4 +483,4 @@ def step_motion(
     allies: Allies, enemies: Enemies, radars: GroundRadars, actions: Actions, inputs: TickInputs, params: ModelParams
 ) -> StepMotion:
     out = _step_motion(tuple(allies), tuple(enemies), tuple(radars), tuple(actions), tuple(inputs), tuple(params))
-    return StepMotion(*out[:-1], SensorState._make(out[-1]))
+    return _named(StepMotion, (*out[:-1], _named(SensorState, out[-1])))

@@ -75,15 +75,17 @@ def scenes(draw):
 @given(scenes())
 def test_compiled_sensing_equals_the_references(scene):
     p, table, setup, scene, seed = scene
-    n = count_pairs.compiled()(scene, setup)
-    same(n, count_pairs.reference(scene, setup), "count_pairs")
+    coverage, readout = setup
+    n = count_pairs.compiled()(scene, coverage)
+    same(n, count_pairs.reference(scene, coverage), "count_pairs")
     g = np.random.default_rng(seed)
     boresight = Boresight(np.cos(scene.sensor_heading_rad), np.sin(scene.sensor_heading_rad))
     draws = g.random(n)
-    pairs = detect_pairs.compiled()(scene, boresight, setup, draws)
-    same(pairs, detect_pairs.reference(scene, boresight, setup, draws), "detect_pairs")
+    pairs = detect_pairs.compiled()(scene, boresight, coverage, draws)
+    same(pairs, detect_pairs.reference(scene, boresight, coverage, draws), "detect_pairs")
     draws = g.random((pairs.sensor.shape[0], 2))
-    same(place.compiled()(scene, pairs, setup, draws), place.reference(scene, pairs, setup, draws), "place")
+    got = place.compiled()(scene.target_pos_m, pairs, readout, draws)
+    same(got, place.reference(scene.target_pos_m, pairs, readout, draws), "place")
 
     r1, r2 = np.random.default_rng(seed + 1), np.random.default_rng(seed + 1)
     with kernels(True):
