@@ -33,11 +33,18 @@ The kernels, by the module of their readable form (which has the math):
 - ``policies.samples``: ``transition_rows``;
 - ``policies.buffers``: ``ring_add``, ``route_samples``, ``ring_gather``.
 
-They take the NamedTuples and record arrays their readable forms take (``TrackRows``,
+They take and give the NamedTuples and record arrays their readable forms do (``TrackRows``,
 ``DroneRows``, ``StackKnobs``, a buffer's slots, ...), by concern in three files: ``tracks``,
-``stack``, ``buffers``. No kernel calls a kernel of another file: numba's disk cache is keyed on
-the file of the function alone, so such a call could stay compiled against an older version of
-the other file (hence ``_clip`` in each, as in the codec's and the world's kernels).
+``stack``, ``buffers``. The NamedTuples cross into numba as plain tuples: a twin that takes or
+gives them is a Python function that enters its loop (``_NAME``) with ``tuple(x)``, the loop names
+them back (``DroneRows(*drones)``) and gives a plain tuple, which the twin names
+(``Fire._make``), because numba types a NamedTuple argument in Python, field by field, at every
+call, and boxes a NamedTuple result by unpickling its class (a plain tuple of arrays is typed in
+its C dispatcher); as the world's kernels do. The field order is thus part of the compiled code,
+and each file checks at import the fields its loops were written for (``LAYOUT``). No kernel
+calls a kernel of another file: numba's disk cache is keyed on the file of the function alone, so
+such a call could stay compiled against an older version of the other file (hence ``_clip`` in
+each, as in the codec's and the world's kernels).
 
 ``python -m policies.kernels`` compiles them (``make kernels`` does, with the tracker's).
 """
