@@ -26,7 +26,7 @@ install: $(STAMP)
 # compiled once into the packages' __pycache__, loaded after. Each module compiles in its own process, JOBS at a
 # time (about 2 min on 2 cores, 3-4 min one after the other); the longest first.
 JOBS ?= 2
-KERNEL_MODULES := policies.kernels sim_vehicles.protocol.kernels estimator.kernels policies.update_kernel \
+KERNEL_MODULES := estimator.kernels sim_vehicles.protocol.kernels policies.kernels policies.update_kernel \
 	sim_vehicles.kernels
 KERNEL_TARGETS := $(addprefix kernel-,$(KERNEL_MODULES))
 .PHONY: $(KERNEL_TARGETS)
