@@ -113,24 +113,3 @@ def apply_commands(rows: CommandRows, targets: CommandTargets, rule: CommandRule
             targets.radar_on[a] = (rows.flags[r] & rule.radar_bit) > 0
             targets.fire[a] = rows.flags[r] & rule.fire_mask
     return out
-
-
-class LegacyKernels:
-    """``sensors.kernels()``'s old module, for call sites still on its positional ``apply_commands``
-    (the swarm's radar rates): the same arguments, as the structured kernel."""
-
-    @staticmethod
-    def apply_commands(i, tick, value, flags, cmd_tick, values, radar_on, fire, radar_bit, fire_mask, lo, hi):
-        return apply_commands(
-            CommandRows(i, tick, value, flags),
-            CommandTargets(cmd_tick, values, radar_on, fire),
-            CommandRule(radar_bit, fire_mask, lo, hi),
-        )
-
-
-def legacy_kernels() -> LegacyKernels:
-    """What ``kernels()`` gave the swarm (``from sim_vehicles.vehicles import kernels``)."""
-    return _LEGACY
-
-
-_LEGACY = LegacyKernels()

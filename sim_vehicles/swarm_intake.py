@@ -18,7 +18,8 @@ import numpy as np
 from sim_vehicles.protocol import codec
 from sim_vehicles.swarm_clock import clock_request
 from sim_vehicles.swarm_endpoints import Endpoint
-from sim_vehicles.vehicles import HEARTBEAT, kernels
+from sim_vehicles.intake import CommandRows, CommandRule, CommandTargets, apply_commands
+from sim_vehicles.vehicles import HEARTBEAT
 
 BURST_POLL_S = 0.0003  # lockstep: while commands arrive, how often the vehicle sockets are read
 BULK_MIN = 16  # datagrams in a burst from which the bulk intake costs less (machine A: ~16)
@@ -233,8 +234,11 @@ class SwarmIntake:
                 self.fleet.ally_commands(i, rec["tick"].astype(np.int64), rec["eo_rate"].astype(np.float64),
                                          rec["flags"].astype(np.int64))
             else:  # the radars' rates, clipped to [-1, 1]
-                out = kernels().apply_commands(i, rec["tick"].astype(np.int64), rec["rate"].astype(np.float64), _NO_FLAGS,
-                                     self.gr_cmd_tick, self.gr_rate, _NO_BOOL, _NO_U8, 0, 0, -1.0, 1.0)
+                out = apply_commands(
+                    CommandRows(i, rec["tick"].astype(np.int64), rec["rate"].astype(np.float64), _NO_FLAGS),
+                    CommandTargets(self.gr_cmd_tick, self.gr_rate, _NO_BOOL, _NO_U8),
+                    CommandRule(0, 0, -1.0, 1.0),
+                )
                 for q in np.flatnonzero(out).tolist():
                     self.counters.bump("NaN command", f"sensor {codec.SENSOR_SYSID_BASE + 1 + i[q]}")
 

@@ -24,7 +24,6 @@ import numpy as np
 
 from sim_vehicles.intake import CommandRows, CommandRule, CommandTargets, SetpointRows, Setpoints, apply_commands, \
     apply_setpoints
-from sim_vehicles.intake import legacy_kernels as kernels  # noqa: F401  (the swarm's radar rates still call it)
 from sim_vehicles.protocol import codec
 from sim_vehicles.world import AllyActions, World
 
