@@ -16,8 +16,9 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gcs.link.mavlink import (ALLY_DTYPE, ATT_DTYPE, ID_ALLY, ID_ATTITUDE, ID_DET, ID_LPN, ID_SENSOR, ID_STATUS, LPN_DTYPE,
-                             MavlinkLink, _Batch)
+from gcs.link.batches import _Batch
+from gcs.link.mavlink import MavlinkLink
+from gcs.link.wire import ALLY_DTYPE, ATT_DTYPE, ID_ALLY, ID_ATTITUDE, ID_DET, ID_LPN, ID_SENSOR, ID_STATUS, LPN_DTYPE
 from sim_vehicles.protocol import codec, kernels
 
 FUZZ = settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
@@ -133,7 +134,7 @@ def _world_batch(link: MavlinkLink, w, rewards, reverse_slots: bool):
     """A world's tick as the GCS files it: the swarm's payloads (``Swarm._send_batch``'s
     records) in a ``_Batch``, and its status. ``reverse_slots``: each detection message's rows
     in reverse order (slots out of order within an endpoint, as only a third party sends)."""
-    from gcs.link.mavlink import Status
+    from gcs.link.wire import Status
     from sim_vehicles.vehicles import world_wire
 
     fr = link.fr
