@@ -37,8 +37,11 @@ import numpy as np
 import torch
 
 from policies import update_kernel
-from policies.learner import Buffer, Learner, TrainConfig, sample_batch, train
+from policies.buffers import Buffer, sample_batch
+from policies.learner import Learner
 from policies.rollout import LinkFactory, inproc_link
+from policies.train_config import TrainConfig
+from policies.training import train
 from sim_vehicles.errors import UserError
 
 

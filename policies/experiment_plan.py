@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from policies.learner import TrainConfig
+from policies.train_config import TrainConfig
 from sim_vehicles.config import to_mapping
 from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import load_scenario

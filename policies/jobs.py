@@ -33,7 +33,8 @@ from typing import Any
 from policies.files import replace_atomically
 from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import load_scenario, scenario_from_mapping
-from policies.learner import config_from, train
+from policies.train_config import config_from
+from policies.training import train
 from policies.evaluate import eval_seed, evaluate, load_drone_policy
 from policies.rollout import EpisodeHooks, EpisodeResult, Observer, run_episode, summarize
 from policies.script_operator import ScriptOperator

@@ -74,7 +74,7 @@ def add_config_arguments(p: argparse.ArgumentParser, cls) -> None:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
-    from policies.learner import TrainConfig
+    from policies.train_config import TrainConfig
 
     p.add_argument("--config", metavar="FILE.yaml", help="training configuration (keys = the flags' names with _)")
     p.add_argument("--out", metavar="DIR", help="run directory (must not exist or be empty); default runs/train-TIME")
@@ -86,7 +86,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace):
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
-    from policies.learner import TrainConfig, config_from
+    from policies.train_config import TrainConfig, config_from
 
     data: dict = {}
     if getattr(args, "config", None):
@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
-    from policies.learner import train
+    from policies.training import train
 
     torch.set_num_threads(1)
     if args.resume:

@@ -166,7 +166,8 @@ def test_actor_command_s_readable_form_is_torch_s_forward_pass(hidden, obs_veloc
 def test_actor_policy_reads_the_current_parameters():
     """The policy acts with the parameters as they are now: after an optimizer step, a
     ``load_state_dict``, and for the learner's actor (already a view of its flat tensor)."""
-    from policies.learner import Learner, TrainConfig
+    from policies.learner import Learner
+    from policies.train_config import TrainConfig
 
     rng = np.random.default_rng(1)
     rel, vel = rng.normal(size=(5, 2)) * 100, rng.normal(size=(5, 2))

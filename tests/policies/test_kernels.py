@@ -544,7 +544,8 @@ def test_every_kernel_has_a_compiled_twin_of_its_name():
 
 _TRAIN = """
 import json, sys
-from policies.learner import TrainConfig, train
+from policies.train_config import TrainConfig
+from policies.training import train
 cfg = TrainConfig(link="inproc", observation="tracks", trials=2, learning_starts=200, log_updates=5, seed=3,
                   scenario=sys.argv[1])
 r = train(cfg, None)

@@ -7,7 +7,10 @@ import pytest
 import torch
 from torch import nn
 
-from policies.learner import Buffer, Learner, TrainConfig, epsilon, sample_batch, train
+from policies.buffers import Buffer, sample_batch
+from policies.learner import Learner
+from policies.train_config import TrainConfig, epsilon
+from policies.training import train
 
 
 def constant_net(net: nn.Sequential, bias) -> None:
@@ -333,7 +336,7 @@ def test_state_round_trip_continues_the_same_updates(compiled):
 def test_adding_selected_rows_is_adding_them_masked():
     """``Buffer.add_selected`` (one compiled pass) leaves the state ``add`` of the selected rows
     leaves: slots (across the ring's wrap), float32 values of float64 rewards, size and pointer."""
-    from policies.learner import Buffer
+    from policies.buffers import Buffer
 
     g = np.random.default_rng(4)
     one, two = Buffer(7, 5), Buffer(7, 5)
@@ -361,8 +364,8 @@ def test_routing_with_reward_advice_is_the_array_code():
     0 elsewhere, and each row in B_H when its source is the expert or the operator."""
     from types import SimpleNamespace
 
+    from policies.buffers import Buffer, route
     from policies.drone import from_command
-    from policies.learner import Buffer, route
     from policies.supervision import is_human
 
     g = np.random.default_rng(8)

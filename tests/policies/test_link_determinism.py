@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from policies.learner import TrainConfig, train
+from policies.train_config import TrainConfig
+from policies.training import train
 
 SMALL_YAML = """
 description: a quick trial for tests

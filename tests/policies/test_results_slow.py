@@ -4,7 +4,8 @@ import pytest
 
 from policies import checkpoint
 from policies.evaluate import evaluate
-from policies.learner import TrainConfig, train
+from policies.train_config import TrainConfig
+from policies.training import train
 
 
 def test_pretrained_checkpoint_loads():

@@ -6,7 +6,9 @@ import pytest
 import torch
 
 import policies.learner as learner_mod
-from policies.learner import Learner, TrainConfig
+from policies.learner import Learner
+from policies.train_config import TrainConfig
+from policies.training import train
 from tests.policies.test_learner import constant_net, random_batches
 
 
@@ -139,7 +141,7 @@ def test_training_uses_the_compiled_update_and_one_blas_thread():
     with blas_threads(1):
         assert all(lib["num_threads"] == 1 for lib in threadpool_info() if lib["user_api"] == "blas")
     cfg = TrainConfig(link="inproc", observation="truth", trials=1, learning_starts=100, log_updates=5, seed=1)
-    r = learner_mod.train(cfg, None)
+    r = train(cfg, None)
     assert r["learner"].compiled and r["updates"] > 0 and len(r["update_log"]) == 5
     assert not Learner(TrainConfig(compiled_update=False), torch.device("cpu")).compiled
 

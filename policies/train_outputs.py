@@ -1,0 +1,112 @@
+"""What a training writes in its run directory and reads back: the metrics files (one row a
+trial, cut back to a checkpoint's trials on resume), the checkpoints (resumable ``last.pt``, the
+per-trial ones, ``policy.pt``), and the progress bar on stderr.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from policies import checkpoint
+from policies.buffers import Buffer
+from policies.learner import Learner
+from policies.train_config import TrainConfig
+from sim_vehicles.config import to_mapping
+from sim_vehicles.errors import UserError
+
+METRICS = (
+    "trial",
+    "seed",
+    "outcome",
+    "ticks",
+    "team_return",
+    "neutralized",
+    "allies_lost",
+    "epsilon",
+    "b_h",
+    "b_a",
+    "updates",
+    "critic_loss",
+    "actor_loss",
+    "bc_loss",
+    "q_filter_pass",
+    "success_rate_20",
+    "ticks_total",
+    "wall_s",
+)
+
+
+def _read_checkpoint_for_resume(out: Path) -> dict[str, Any]:
+    last = out / "last.pt"
+    if not last.exists():
+        raise UserError(f"--resume {out}: no checkpoint (last.pt) in that directory")
+    return checkpoint.read(last)
+
+
+def _truncate_metrics(out: Path, n_trials: int) -> None:
+    """Keep the first ``n_trials`` rows of the metrics files (the trials the checkpoint contains)."""
+    csv_path, jl_path = out / "metrics.csv", out / "metrics.jsonl"
+    if csv_path.exists():
+        lines = csv_path.read_text().splitlines(keepends=True)
+        csv_path.write_text("".join(lines[: 1 + n_trials]))
+    if jl_path.exists():
+        lines = jl_path.read_text().splitlines(keepends=True)
+        jl_path.write_text("".join(lines[:n_trials]))
+
+
+class _Progress:
+    """A tqdm bar on stderr with the running success rate (silent when disabled)."""
+
+    def __init__(self, total: int, initial: int, enabled: bool) -> None:
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit="trial", file=sys.stderr, dynamic_ncols=True)
+
+    def update(self, success: float, eps: float) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"success {success:.0%} eps {eps:.2f}")
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _save(
+    out_dir: Path,
+    cfg: TrainConfig,
+    learner: Learner,
+    b_h: Buffer,
+    b_a: Buffer,
+    rng,
+    trials_done: int,
+    ticks_total: int,
+    history: list[bool],
+) -> None:
+    """Checkpoint (resumable) plus the small policy file, both atomically."""
+    conf = to_mapping(cfg)
+    data = {
+        "config": conf,
+        "learner": learner.state(),
+        "actor": learner.network_state(),
+        "b_h": b_h.state(),
+        "b_a": b_a.state(),
+        "numpy_rng": rng.bit_generator.state,
+        "torch_rng": torch.get_rng_state(),
+        "trials_done": trials_done,
+        "ticks_total": ticks_total,
+        "history": list(history),
+        "updates": learner.updates,
+    }
+    ck = out_dir / "checkpoints" / f"trial_{trials_done:06d}.pt"
+    checkpoint.write(ck, {"config": conf, "actor": learner.network_state(), "trials_done": trials_done})
+    checkpoint.write(out_dir / "last.pt", data)
+    checkpoint.write(
+        out_dir / "policy.pt", {"config": conf, "actor": learner.network_state(), "trials_done": trials_done}
+    )
