@@ -41,18 +41,42 @@ def _actor_digest(policy: Path) -> str:
 
 def training(tmp: Path, link: str, tactic: str) -> dict:
     out = tmp / f"train-{link}-{tactic}"
-    subprocess.run([CUAS, "train", "--scenario", str(tmp / "5v3.yaml"), "--link", link, "--tactic", tactic,
-                    "--trials", "3", "--seed", "0", "--learning-starts", "0", "--out", str(out)],
-                   check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(
+        [
+            CUAS,
+            "train",
+            "--scenario",
+            str(tmp / "5v3.yaml"),
+            "--link",
+            link,
+            "--tactic",
+            tactic,
+            "--trials",
+            "3",
+            "--seed",
+            "0",
+            "--learning-starts",
+            "0",
+            "--out",
+            str(out),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+    )
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     for r in rows:
         r.pop("wall_s", None)
-    return {"trials": rows, "updates_sha256": hashlib.sha256((out / "updates.jsonl").read_bytes()).hexdigest(),
-            "actor_sha256": _actor_digest(out / "policy.pt")}
+    return {
+        "trials": rows,
+        "updates_sha256": hashlib.sha256((out / "updates.jsonl").read_bytes()).hexdigest(),
+        "actor_sha256": _actor_digest(out / "policy.pt"),
+    }
 
 
 def demo(tmp: Path) -> dict:
-    res = subprocess.run([CUAS, "demo", "--json", "--out", str(tmp / "demo")], check=True, capture_output=True, text=True)
+    res = subprocess.run(
+        [CUAS, "demo", "--json", "--out", str(tmp / "demo")], check=True, capture_output=True, text=True
+    )
     got = json.loads(res.stdout)
     keep = ("outcome", "ticks", "neutralized", "allies_lost", "interventions")
     return {way: {k: got[way][k] for k in keep if k in got[way]} for way in got}
@@ -62,8 +86,11 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="fp", dir="/tmp") as d:  # short: the path travels in a clock message
         tmp = Path(d)
         (tmp / "5v3.yaml").write_text(BENCH_YAML)
-        result = {f"train_{link}_{tactic}": training(tmp, link, tactic)
-                  for link in ("inproc", "mavlink") for tactic in ("closest", "threat")}
+        result = {
+            f"train_{link}_{tactic}": training(tmp, link, tactic)
+            for link in ("inproc", "mavlink")
+            for tactic in ("closest", "threat")
+        }
         result["demo"] = demo(tmp)
     text = json.dumps(result, indent=1, sort_keys=True)
     if len(sys.argv) > 1:

@@ -28,8 +28,14 @@ HERE = Path(__file__).resolve().parent.parent
 
 def run_bench(tree: Path, name: str, timeout_s: float) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    r = subprocess.run([sys.executable, "-m", "gcs", "bench", name, "--json"], cwd=tree, env=env,
-                       capture_output=True, text=True, timeout=timeout_s)
+    r = subprocess.run(
+        [sys.executable, "-m", "gcs", "bench", name, "--json"],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
     if r.returncode != 0:
         raise SystemExit(f"bench {name} in {tree} failed ({r.returncode}): {r.stderr.strip()[-400:]}")
     return json.loads(r.stdout)
@@ -37,8 +43,9 @@ def run_bench(tree: Path, name: str, timeout_s: float) -> dict:
 
 def git_head(tree: Path) -> str:
     r = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    dirty = subprocess.run(["git", "-C", str(tree), "status", "--porcelain", "--untracked-files=no"],
-                           capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "-C", str(tree), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
+    ).stdout.strip()
     return r.stdout.strip() + ("+dirty" if dirty else "")
 
 
@@ -59,20 +66,31 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.time()
             fig = run_bench(tree, args.bench, args.timeout)
             runs.append({"round": k, "side": side, "started": t0, "figures": fig})
-            print(f"round {k + 1}/{args.rounds} {side}: " + ", ".join(
-                f"{n} {v:g}" for n, v in fig.items() if isinstance(v, (int, float)) and "per_s" in n), flush=True)
+            print(
+                f"round {k + 1}/{args.rounds} {side}: "
+                + ", ".join(f"{n} {v:g}" for n, v in fig.items() if isinstance(v, (int, float)) and "per_s" in n),
+                flush=True,
+            )
     summary = {}
     names = [n for n, v in runs[0]["figures"].items() if isinstance(v, (int, float))]
     for n in names:
         old = [r["figures"][n] for r in runs if r["side"] == "old" and n in r["figures"]]
         new = [r["figures"][n] for r in runs if r["side"] == "new" and n in r["figures"]]
         ratios = [b / a for a, b in zip(old, new) if a]
-        summary[n] = {"old_median": statistics.median(old), "new_median": statistics.median(new),
-                      "ratio_median": statistics.median(ratios) if ratios else None}
-    out = {"what": f"paired rounds of `cuas bench {args.bench}`, old then new, {args.rounds} rounds (bench/paired.py)",
-           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": f"{os.uname().machine}, "
-           f"{os.cpu_count()} CPUs", "old": git_head(args.old), "new": git_head(args.new), "summary": summary,
-           "runs": runs}
+        summary[n] = {
+            "old_median": statistics.median(old),
+            "new_median": statistics.median(new),
+            "ratio_median": statistics.median(ratios) if ratios else None,
+        }
+    out = {
+        "what": f"paired rounds of `cuas bench {args.bench}`, old then new, {args.rounds} rounds (bench/paired.py)",
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "machine": f"{os.uname().machine}, {os.cpu_count()} CPUs",
+        "old": git_head(args.old),
+        "new": git_head(args.new),
+        "summary": summary,
+        "runs": runs,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
     for n in names:

@@ -45,8 +45,9 @@ def main() -> int:
     for name in args.names.split(","):
         t0 = time.perf_counter()
         load = os.getloadavg()[0]
-        res = subprocess.run([CUAS, "bench", name, "--json"] + (["--quick"] if args.quick else []),
-                             capture_output=True, text=True)
+        res = subprocess.run(
+            [CUAS, "bench", name, "--json"] + (["--quick"] if args.quick else []), capture_output=True, text=True
+        )
         if res.returncode != 0:
             print(f"cuas bench {name}: exit {res.returncode}: {res.stderr.strip()[-500:]}", file=sys.stderr)
             return 1

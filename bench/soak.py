@@ -128,14 +128,27 @@ def recorded(record: Path, *, with_samples: bool = False) -> list[dict]:
         return []
     try:
         rows = con.execute("SELECT id, seed, outcome, ticks, ended_at, tlog_path FROM trials ORDER BY id").fetchall()
-        samples = dict(con.execute("SELECT trial_id, count(*) FROM samples GROUP BY trial_id").fetchall()) \
-            if with_samples else {}
+        samples = (
+            dict(con.execute("SELECT trial_id, count(*) FROM samples GROUP BY trial_id").fetchall())
+            if with_samples
+            else {}
+        )
     except sqlite3.Error:
         return []
     finally:
         con.close()
-    return [{"id": r[0], "seed": r[1], "outcome": r[2], "ticks": r[3], "finished": r[4] is not None,
-             "tlog": r[5], "samples": samples.get(r[0])} for r in rows]
+    return [
+        {
+            "id": r[0],
+            "seed": r[1],
+            "outcome": r[2],
+            "ticks": r[3],
+            "finished": r[4] is not None,
+            "tlog": r[5],
+            "samples": samples.get(r[0]),
+        }
+        for r in rows
+    ]
 
 
 def tlog_loop_ms(path: str | Path) -> tuple[np.ndarray, int]:
@@ -218,8 +231,9 @@ class LineLog:
 def _commit() -> str:
     """The commit of the code measured, "+dirty" when tracked files differ from it."""
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
-                           capture_output=True, text=True)
+    dirty = subprocess.run(
+        ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
+    )
     return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
@@ -252,23 +266,80 @@ def run(args: argparse.Namespace) -> dict:
     swarm_ready = None
     try:
         procs["proxy"] = subprocess.Popen(
-            [sys.executable, "-m", "gcs.faults", "--listen", f"127.0.0.1:{proxy_port}", "--forward",
-             f"127.0.0.1:{gcs_port}", "--loss", f"{args.loss:g}", "--seed", str(args.seed),
-             "--duration", f"{budget_s + 60:.0f}", "--json"],
-            cwd=work, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=open(work / "proxy.log", "w"),
-            text=True)
+            [
+                sys.executable,
+                "-m",
+                "gcs.faults",
+                "--listen",
+                f"127.0.0.1:{proxy_port}",
+                "--forward",
+                f"127.0.0.1:{gcs_port}",
+                "--loss",
+                f"{args.loss:g}",
+                "--seed",
+                str(args.seed),
+                "--duration",
+                f"{budget_s + 60:.0f}",
+                "--json",
+            ],
+            cwd=work,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=open(work / "proxy.log", "w"),
+            text=True,
+        )
         procs["gcs"] = subprocess.Popen(
-            [cuas, "gcs", "--listen", f"127.0.0.1:{gcs_port}", "--episodes", str(episodes), "--max-ticks",
-             str(args.max_ticks), "--record", str(record), "--tactic", args.tactic, "--policy", args.policy,
-             "--console", "--json", "--connect-timeout", "60"],
-            cwd=work, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            [
+                cuas,
+                "gcs",
+                "--listen",
+                f"127.0.0.1:{gcs_port}",
+                "--episodes",
+                str(episodes),
+                "--max-ticks",
+                str(args.max_ticks),
+                "--record",
+                str(record),
+                "--tactic",
+                args.tactic,
+                "--policy",
+                args.policy,
+                "--console",
+                "--json",
+                "--connect-timeout",
+                "60",
+            ],
+            cwd=work,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         gcs_err = LineLog(procs["gcs"].stderr, work / "gcs.log")
         logs.append(gcs_err)
         procs["swarm"] = subprocess.Popen(
-            [cuas, "swarm", "--scenario", "overloaded", "--seed", str(args.seed), "--speedup", f"{args.speedup:g}",
-             "--gcs", f"127.0.0.1:{proxy_port}", "--json"],
-            cwd=work, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=open(work / "swarm.log", "w"),
-            text=True)
+            [
+                cuas,
+                "swarm",
+                "--scenario",
+                "overloaded",
+                "--seed",
+                str(args.seed),
+                "--speedup",
+                f"{args.speedup:g}",
+                "--gcs",
+                f"127.0.0.1:{proxy_port}",
+                "--json",
+            ],
+            cwd=work,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=open(work / "swarm.log", "w"),
+            text=True,
+        )
         r, _, _ = select.select([procs["swarm"].stdout], [], [], 60.0)
         if not r:
             raise RuntimeError("cuas swarm did not print its ready line within 60 s")
@@ -290,8 +361,13 @@ def run(args: argparse.Namespace) -> dict:
             silent = SILENT.match(last_status)
             if stalled is None and silent is not None and int(silent.group(2)) >= args.stall_s:
                 # the GCS has had no tick it could use for that long: the soak ends here (quit, below)
-                stalled = {"at_s": round(now - t0, 1), "tick": int(silent.group(1)), "silent_s": int(silent.group(2)),
-                           "trials_finished": finished_seen, "line": silent.group(0)}
+                stalled = {
+                    "at_s": round(now - t0, 1),
+                    "tick": int(silent.group(1)),
+                    "silent_s": int(silent.group(2)),
+                    "trials_finished": finished_seen,
+                    "line": silent.group(0),
+                }
                 print(f"  {now - t0:6.0f} s  the GCS stalled: {silent.group(0)}; quitting", flush=True)
             trials = recorded(record)
             done = [t for t in trials if t["finished"]]
@@ -302,10 +378,13 @@ def run(args: argparse.Namespace) -> dict:
                 if boundary:
                     finished_seen = len(done)
                     trial_samples.append({**s, "trials_finished": finished_seen})
-                    print(f"  {now - t0:6.0f} s  trial {finished_seen} recorded ({done[-1]['outcome']}, "
-                          f"{done[-1]['ticks']} ticks; {sum(t['ticks'] for t in done)}/{target_ticks} ticks)  "
-                          f"RSS swarm {fmt_mb(s['rss_kb']['swarm'])} gcs {fmt_mb(s['rss_kb']['gcs'])}  "
-                          f"store {s['store_bytes'] / 1e6:.1f} MB", flush=True)
+                    print(
+                        f"  {now - t0:6.0f} s  trial {finished_seen} recorded ({done[-1]['outcome']}, "
+                        f"{done[-1]['ticks']} ticks; {sum(t['ticks'] for t in done)}/{target_ticks} ticks)  "
+                        f"RSS swarm {fmt_mb(s['rss_kb']['swarm'])} gcs {fmt_mb(s['rss_kb']['gcs'])}  "
+                        f"store {s['store_bytes'] / 1e6:.1f} MB",
+                        flush=True,
+                    )
                 next_sample = now + args.sample_s
             if quit_sent_at is None and (stalled is not None or sum(t["ticks"] for t in done) >= target_ticks):
                 procs["gcs"].stdin.write("quit\n")
@@ -346,8 +425,22 @@ def run(args: argparse.Namespace) -> dict:
                     pass
         for log in logs:
             log.close()
-    res = report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, swarm_ready, calib_start,
-                 started, target_ticks, episodes, quit_sent_at, {k: p.returncode for k, p in procs.items()})
+    res = report(
+        args,
+        work,
+        record,
+        samples,
+        trial_samples,
+        gcs_json,
+        proxy_stats,
+        swarm_ready,
+        calib_start,
+        started,
+        target_ticks,
+        episodes,
+        quit_sent_at,
+        {k: p.returncode for k, p in procs.items()},
+    )
     res["stalled"] = stalled
     res["error"] = error
     res["verdict"]["no_stall"] = stalled is None
@@ -384,8 +477,22 @@ def sample(procs, record: Path, work: Path, t_s: float, trials: list[dict], gcs_
     }
 
 
-def report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, swarm_ready, calib_start, started,
-           target_ticks, episodes, quit_sent_at, exits) -> dict:
+def report(
+    args,
+    work,
+    record,
+    samples,
+    trial_samples,
+    gcs_json,
+    proxy_stats,
+    swarm_ready,
+    calib_start,
+    started,
+    target_ticks,
+    episodes,
+    quit_sent_at,
+    exits,
+) -> dict:
     trials = recorded(record, with_samples=True)
     played = (gcs_json or {}).get("trials") or ([gcs_json] if gcs_json and "trial_id" in gcs_json else [])
     per_trial = []
@@ -396,10 +503,21 @@ def report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, sw
         answered_total += answered
         warm = loop[WARM_TICKS:]
         all_loop.append(warm)
-        per_trial.append({"id": t["id"], "seed": t["seed"], "outcome": t["outcome"], "ticks": t["ticks"],
-                          "ticks_answered": answered, "samples": t["samples"], "finished": t["finished"],
-                          "loop_ticks": int(warm.size), "loop_ms_p50": pct(warm, 50), "loop_ms_p99": pct(warm, 99),
-                          "loop_ms_max": round(float(warm.max()), 3) if warm.size else None})
+        per_trial.append(
+            {
+                "id": t["id"],
+                "seed": t["seed"],
+                "outcome": t["outcome"],
+                "ticks": t["ticks"],
+                "ticks_answered": answered,
+                "samples": t["samples"],
+                "finished": t["finished"],
+                "loop_ticks": int(warm.size),
+                "loop_ms_p50": pct(warm, 50),
+                "loop_ms_p99": pct(warm, 99),
+                "loop_ms_max": round(float(warm.max()), 3) if warm.size else None,
+            }
+        )
     loop = np.concatenate(all_loop) if all_loop else np.zeros(0)
     later = np.concatenate(all_loop[1:]) if len(all_loop) > 1 else np.zeros(0)
     # per-trial series at each trial's end (trial k's row is taken once k trials are finished)
@@ -411,11 +529,15 @@ def report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, sw
         pts = [(kk, s["rss_kb"][name] / 1024) for kk, s in zip(k, ts) if s["rss_kb"].get(name) is not None and kk >= 2]
         sl = slope([p[0] for p in pts], [p[1] for p in pts])
         rss = [s["rss_kb"].get(name) for s in samples if s["rss_kb"].get(name) is not None]
-        growth[name] = {"rss_mb_first": round(rss[0] / 1024, 1) if rss else None,
-                        "rss_mb_after_trial_1": round(ts[0]["rss_kb"][name] / 1024, 1) if ts and ts[0]["rss_kb"].get(name) else None,
-                        "rss_mb_last": round(rss[-1] / 1024, 1) if rss else None,
-                        "rss_mb_max": round(max(rss) / 1024, 1) if rss else None,
-                        "rss_slope_mb_per_trial": None if sl is None else round(sl, 4)}
+        growth[name] = {
+            "rss_mb_first": round(rss[0] / 1024, 1) if rss else None,
+            "rss_mb_after_trial_1": round(ts[0]["rss_kb"][name] / 1024, 1)
+            if ts and ts[0]["rss_kb"].get(name)
+            else None,
+            "rss_mb_last": round(rss[-1] / 1024, 1) if rss else None,
+            "rss_mb_max": round(max(rss) / 1024, 1) if rss else None,
+            "rss_slope_mb_per_trial": None if sl is None else round(sl, 4),
+        }
         if name != "proxy":
             verdict[f"{name}_rss_bounded"] = sl is not None and sl <= RSS_SLOPE_MAX_MB
     # the store: bytes per recorded tick, first half of the trials against the second
@@ -429,40 +551,60 @@ def report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, sw
         h = len(st) // 2
         a = (st[h][1] - st[0][1]) / max(st[h][0] - st[0][0], 1)
         b = (st[-1][1] - st[h][1]) / max(st[-1][0] - st[h][0], 1)
-        rate = {"bytes_per_tick_first_half": round(a, 1), "bytes_per_tick_second_half": round(b, 1),
-                "ratio": round(b / a, 3) if a > 0 else None}
+        rate = {
+            "bytes_per_tick_first_half": round(a, 1),
+            "bytes_per_tick_second_half": round(b, 1),
+            "ratio": round(b / a, 3) if a > 0 else None,
+        }
         verdict["store_growth_linear"] = a > 0 and b / a <= STORE_RATE_RATIO_MAX
     else:
         verdict["store_growth_linear"] = False
     wal = [s["store_files"].get("trials.sqlite-wal", 0) for s in samples]
     ticks_total = sum(t["ticks"] for t in trials)
     by_id = {t["id"]: t for t in trials}
-    verdict["every_trial_recorded"] = bool(played) and len(played) == len(trials) and all(
-        t["finished"] for t in trials) and all(
-        p.get("trial_id") in by_id and by_id[p["trial_id"]]["ticks"] == p["ticks"] for p in played)
+    verdict["every_trial_recorded"] = (
+        bool(played)
+        and len(played) == len(trials)
+        and all(t["finished"] for t in trials)
+        and all(p.get("trial_id") in by_id and by_id[p["trial_id"]]["ticks"] == p["ticks"] for p in played)
+    )
     verdict["simulated_minutes_reached"] = ticks_total >= target_ticks
     # the GCS answers (sends setpoints for) every tick whose status reaches it (a vehicle's lost
     # messages are its last ones); a tick whose status is lost is skipped: at loss L about 1 - L
     # of the ticks are answered, and the verdict asks for 1 - 1.5 L
-    verdict["gcs_answered_the_ticks_it_heard"] = ticks_total > 0 and answered_total >= (1 - 1.5 * args.loss) * ticks_total
+    verdict["gcs_answered_the_ticks_it_heard"] = (
+        ticks_total > 0 and answered_total >= (1 - 1.5 * args.loss) * ticks_total
+    )
     verdict["gcs_exit_0"] = exits.get("gcs") == 0
     verdict["ok"] = all(verdict.values())
     up = (proxy_stats or {}).get("up", {})
     down = (proxy_stats or {}).get("down", {})
     result = {
         "what": "soak: overloaded (50 allies vs 100 enemies), cuas swarm in real time -> gcs.faults lossy proxy -> "
-                "cuas gcs, many trials; RSS, trial store and GCS loop latency over time (bench/soak.py)",
+        "cuas gcs, many trials; RSS, trial store and GCS loop latency over time (bench/soak.py)",
         "date": date.today().isoformat(),
         "commit": _commit(),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip() + f", {os.cpu_count()} CPUs, "
-                   f"Python {platform.python_version()}, load {os.getloadavg()[0]:.2f} at the end",
+        f"Python {platform.python_version()}, load {os.getloadavg()[0]:.2f} at the end",
         **calib_start,
         "calib_end": calibration(),
-        "config": {"scenario": "overloaded", "seed": args.seed, "speedup": args.speedup, "loss": args.loss,
-                   "minutes_sim_target": args.minutes_sim, "target_ticks": target_ticks, "max_ticks": args.max_ticks,
-                   "episodes_ceiling": episodes, "tactic": args.tactic, "policy": args.policy,
-                   "sample_s": args.sample_s, "work": str(work), "loop_warm_ticks_left_out": WARM_TICKS,
-                   "rss_slope_max_mb_per_trial": RSS_SLOPE_MAX_MB, "store_rate_ratio_max": STORE_RATE_RATIO_MAX},
+        "config": {
+            "scenario": "overloaded",
+            "seed": args.seed,
+            "speedup": args.speedup,
+            "loss": args.loss,
+            "minutes_sim_target": args.minutes_sim,
+            "target_ticks": target_ticks,
+            "max_ticks": args.max_ticks,
+            "episodes_ceiling": episodes,
+            "tactic": args.tactic,
+            "policy": args.policy,
+            "sample_s": args.sample_s,
+            "work": str(work),
+            "loop_warm_ticks_left_out": WARM_TICKS,
+            "rss_slope_max_mb_per_trial": RSS_SLOPE_MAX_MB,
+            "store_rate_ratio_max": STORE_RATE_RATIO_MAX,
+        },
         "swarm_ready": swarm_ready,
         "wall_s": round(time.time() - started, 1),
         "quit_sent_at_s": None if quit_sent_at is None else round(quit_sent_at, 1),
@@ -471,15 +613,19 @@ def report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, sw
             "trials_played": len(played),
             "trials_recorded": len(trials),
             "trials_finished": sum(t["finished"] for t in trials),
-            "outcomes": {o: sum(t["outcome"] == o for t in trials) for o in sorted({str(t["outcome"]) for t in trials})},
+            "outcomes": {
+                o: sum(t["outcome"] == o for t in trials) for o in sorted({str(t["outcome"]) for t in trials})
+            },
             "ticks_total": ticks_total,
             "simulated_minutes": round(ticks_total * 1.0 / 60.0, 2),
             "ticks_answered_by_gcs": answered_total,
             "ticks_answered_share": round(answered_total / ticks_total, 4) if ticks_total else None,
             "gcs_silence_lines": sum("no tick from the swarm" in ln for ln in gcs_lines_all(work)),
             "gcs_link_lost_lines": sum("link lost" in ln for ln in gcs_lines_all(work)),
-            "loop_ms_p50": pct(loop, 50), "loop_ms_p99": pct(loop, 99),
-            "loop_ms_max": round(float(loop.max()), 3) if loop.size else None, "loop_ticks": int(loop.size),
+            "loop_ms_p50": pct(loop, 50),
+            "loop_ms_p99": pct(loop, 99),
+            "loop_ms_max": round(float(loop.max()), 3) if loop.size else None,
+            "loop_ticks": int(loop.size),
             "loop_ms_p99_after_trial_1": pct(later, 99),
             "rss": growth,
             "store_bytes_end": samples[-1]["store_bytes"] if samples else None,
@@ -489,8 +635,10 @@ def report(args, work, record, samples, trial_samples, gcs_json, proxy_stats, sw
             "wal_bytes_max": max(wal) if wal else None,
             "tlogs_bytes_end": samples[-1]["tlogs_bytes"] if samples else None,
             "plots_bytes_end": samples[-1]["plots_bytes"] if samples else None,
-            "loss_up": up.get("loss_rate"), "loss_down": down.get("loss_rate"),
-            "datagrams_up": up.get("received"), "datagrams_down": down.get("received"),
+            "loss_up": up.get("loss_rate"),
+            "loss_down": down.get("loss_rate"),
+            "datagrams_up": up.get("received"),
+            "datagrams_down": down.get("received"),
         },
         "verdict": verdict,
         "trials": per_trial,
@@ -506,29 +654,45 @@ def print_summary(res: dict, out: Path) -> None:
     f = res["figures"]
     rss = f["rss"]
     rows = [("", "swarm", "gcs", "proxy")]
-    for key, label in (("rss_mb_first", "RSS first sample, MB"), ("rss_mb_after_trial_1", "RSS after trial 1, MB"),
-                       ("rss_mb_last", "RSS last sample, MB"), ("rss_mb_max", "RSS max, MB"),
-                       ("rss_slope_mb_per_trial", "RSS slope, MB/trial (2..)")):
+    for key, label in (
+        ("rss_mb_first", "RSS first sample, MB"),
+        ("rss_mb_after_trial_1", "RSS after trial 1, MB"),
+        ("rss_mb_last", "RSS last sample, MB"),
+        ("rss_mb_max", "RSS max, MB"),
+        ("rss_slope_mb_per_trial", "RSS slope, MB/trial (2..)"),
+    ):
         rows.append((label, *(str(rss[p][key]) for p in ("swarm", "gcs", "proxy"))))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
     print()
     for r in rows:
         print("  " + "  ".join(c.ljust(w[i]) if i == 0 else c.rjust(w[i]) for i, c in enumerate(r)))
     rate = f["store_rate"] or {}
-    print(f"  trials played {f['trials_played']}, recorded {f['trials_recorded']} (finished {f['trials_finished']}); "
-          f"outcomes {f['outcomes']}")
-    print(f"  simulated {f['simulated_minutes']} min ({f['ticks_total']} ticks) in {res['wall_s']:.0f} s of wall time "
-          f"at x{res['config']['speedup']:g}, loss up {f['loss_up']} / down {f['loss_down']}")
-    print(f"  ticks the GCS answered {f['ticks_answered_by_gcs']} ({f['ticks_answered_share']} of the swarm's); "
-          f"'no tick from the swarm' lines {f['gcs_silence_lines']}, 'link lost' lines {f['gcs_link_lost_lines']}")
-    print(f"  GCS loop (ms, {f['loop_ticks']} ticks): p50 {f['loop_ms_p50']}  p99 {f['loop_ms_p99']}  max {f['loop_ms_max']}"
-          f"  (p99 after trial 1: {f['loop_ms_p99_after_trial_1']})")
-    print(f"  store {f['store_pages_bytes_end']} bytes of pages ({f['store_bytes_end']} in its files) at the end, "
-          f"{f['store_slope_bytes_per_trial']} bytes/trial; "
-          f"bytes/tick {rate.get('bytes_per_tick_first_half')} then {rate.get('bytes_per_tick_second_half')}; "
-          f"WAL max {f['wal_bytes_max']}; tlogs {f['tlogs_bytes_end']}, plots {f['plots_bytes_end']}")
-    print(f"  calibration: numpy small op {res['calib_numpy_small_op_us']} us, python loop {res['calib_python_loop_ns']} ns "
-          f"(end: {res['calib_end']['calib_numpy_small_op_us']} us, {res['calib_end']['calib_python_loop_ns']} ns)")
+    print(
+        f"  trials played {f['trials_played']}, recorded {f['trials_recorded']} (finished {f['trials_finished']}); "
+        f"outcomes {f['outcomes']}"
+    )
+    print(
+        f"  simulated {f['simulated_minutes']} min ({f['ticks_total']} ticks) in {res['wall_s']:.0f} s of wall time "
+        f"at x{res['config']['speedup']:g}, loss up {f['loss_up']} / down {f['loss_down']}"
+    )
+    print(
+        f"  ticks the GCS answered {f['ticks_answered_by_gcs']} ({f['ticks_answered_share']} of the swarm's); "
+        f"'no tick from the swarm' lines {f['gcs_silence_lines']}, 'link lost' lines {f['gcs_link_lost_lines']}"
+    )
+    print(
+        f"  GCS loop (ms, {f['loop_ticks']} ticks): p50 {f['loop_ms_p50']}  p99 {f['loop_ms_p99']}  max {f['loop_ms_max']}"
+        f"  (p99 after trial 1: {f['loop_ms_p99_after_trial_1']})"
+    )
+    print(
+        f"  store {f['store_pages_bytes_end']} bytes of pages ({f['store_bytes_end']} in its files) at the end, "
+        f"{f['store_slope_bytes_per_trial']} bytes/trial; "
+        f"bytes/tick {rate.get('bytes_per_tick_first_half')} then {rate.get('bytes_per_tick_second_half')}; "
+        f"WAL max {f['wal_bytes_max']}; tlogs {f['tlogs_bytes_end']}, plots {f['plots_bytes_end']}"
+    )
+    print(
+        f"  calibration: numpy small op {res['calib_numpy_small_op_us']} us, python loop {res['calib_python_loop_ns']} ns "
+        f"(end: {res['calib_end']['calib_numpy_small_op_us']} us, {res['calib_end']['calib_python_loop_ns']} ns)"
+    )
     if res.get("stalled"):
         print(f"  STALLED: {res['stalled']}")
     if res.get("error"):
@@ -539,7 +703,9 @@ def print_summary(res: dict, out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench/soak.py", description=__doc__.split("\n\n")[0])
-    p.add_argument("--minutes-sim", type=float, default=30.0, help="simulated minutes to play, over all trials (default 30)")
+    p.add_argument(
+        "--minutes-sim", type=float, default=30.0, help="simulated minutes to play, over all trials (default 30)"
+    )
     p.add_argument("--speedup", type=float, default=10.0, help="the swarm's real-time speedup (default 10)")
     p.add_argument("--loss", type=float, default=0.1, help="datagram loss of the proxy, both ways (default 0.1)")
     p.add_argument("--out", default=None, help="the JSON (default docs/results/soak-DATE.json)")
@@ -548,15 +714,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sample-s", type=float, default=5.0, help="seconds between samples (default 5)")
     p.add_argument("--tactic", default="closest", choices=("closest", "threat"))
     p.add_argument("--policy", default="heuristic")
-    p.add_argument("--stall-s", type=float, default=60.0,
-                   help="end the soak when the GCS has had no usable tick for this long (default 60 s)")
+    p.add_argument(
+        "--stall-s",
+        type=float,
+        default=60.0,
+        help="end the soak when the GCS has had no usable tick for this long (default 60 s)",
+    )
     p.add_argument("--work", default=None, help="where the trial store and logs go (default /tmp/cuas-soak-PID)")
     args = p.parse_args(argv)
-    if not (args.minutes_sim > 0 and args.speedup > 0 and 0 <= args.loss < 1 and args.max_ticks >= 1 and args.sample_s > 0):
+    if not (
+        args.minutes_sim > 0 and args.speedup > 0 and 0 <= args.loss < 1 and args.max_ticks >= 1 and args.sample_s > 0
+    ):
         p.error("--minutes-sim, --speedup, --sample-s positive; --loss in [0, 1); --max-ticks at least 1")
     out = Path(args.out) if args.out else ROOT / "docs" / "results" / f"soak-{date.today().isoformat()}.json"
-    print(f"soak: overloaded x{args.speedup:g}, {args.loss:.0%} loss both ways, {args.minutes_sim:g} simulated minutes "
-          f"in trials of at most {args.max_ticks} ticks", flush=True)
+    print(
+        f"soak: overloaded x{args.speedup:g}, {args.loss:.0%} loss both ways, {args.minutes_sim:g} simulated minutes "
+        f"in trials of at most {args.max_ticks} ticks",
+        flush=True,
+    )
     res = run(args)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1) + "\n")

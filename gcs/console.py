@@ -12,14 +12,15 @@ from __future__ import annotations
 import queue
 import sys
 import threading
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence, TextIO
+from typing import TextIO
 
 import numpy as np
 
-from policies.orders import (PAYLOAD_NAMES, Command, CommandError, CommandSource, Help, help_text, parse_command,
-                             plural)
+from policies.orders import PAYLOAD_NAMES, Command, CommandError, CommandSource, Help, help_text, parse_command, plural
 from policies.script_source import ScriptSource
+
 
 class LineSource:
     """Commands typed or piped on a text stream, read by a daemon thread into a queue.
@@ -207,6 +208,8 @@ def format_tracks(
         conf = "" if confirmed is None else (" confirmed" if bool(confirmed[k]) else " tentative")
         spd = "" if vel_m_s is None else f"  {float(np.hypot(*np.asarray(vel_m_s)[k])):4.1f} m/s"
         pl = "" if payload is None else f"  {PAYLOAD_NAMES.get(int(payload[k]), '?')}"
-        lines.append(f"  T{int(ids[k]):<4} ({pos[k, 0]:7.0f}, {pos[k, 1]:7.0f})  {rng[k]:6.0f} m  "
-                     f"{brg[k]:5.0f} deg{spd}{pl}{conf}")
+        lines.append(
+            f"  T{int(ids[k]):<4} ({pos[k, 0]:7.0f}, {pos[k, 1]:7.0f})  {rng[k]:6.0f} m  "
+            f"{brg[k]:5.0f} deg{spd}{pl}{conf}"
+        )
     return "\n".join(lines)

@@ -206,12 +206,12 @@ class LossyProxy:
         s.setblocking(False)
         return s
 
-    def start(self) -> "LossyProxy":
+    def start(self) -> LossyProxy:
         self._thread = threading.Thread(target=self.run, name="lossy-proxy", daemon=True)
         self._thread.start()
         return self
 
-    def __enter__(self) -> "LossyProxy":
+    def __enter__(self) -> LossyProxy:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -368,8 +368,13 @@ class LossyProxy:
 
     def stats(self) -> dict:
         """Counters per direction plus the configuration (one flat-ish JSON-able dict)."""
-        out = {"listen": f"{self.listen[0]}:{self.listen[1]}", "forward": f"{self.forward[0]}:{self.forward[1]}",
-               "config": asdict(self.cfg), "sessions": len(self._sessions), "sessions_refused": self.sessions_refused}
+        out = {
+            "listen": f"{self.listen[0]}:{self.listen[1]}",
+            "forward": f"{self.forward[0]}:{self.forward[1]}",
+            "config": asdict(self.cfg),
+            "sessions": len(self._sessions),
+            "sessions_refused": self.sessions_refused,
+        }
         for d, st in self.stats_by_dir.items():
             s = asdict(st)
             s["loss_rate"] = st.loss_rate
@@ -381,7 +386,12 @@ class LossyProxy:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m gcs.faults", description=__doc__.split("\n\n")[0])
-    p.add_argument("--listen", default="127.0.0.1:0", metavar="HOST:PORT", help="where clients send (default an ephemeral loopback port)")
+    p.add_argument(
+        "--listen",
+        default="127.0.0.1:0",
+        metavar="HOST:PORT",
+        help="where clients send (default an ephemeral loopback port)",
+    )
     p.add_argument("--forward", required=True, metavar="HOST:PORT", help="the server the datagrams go to")
     p.add_argument("--loss", type=float, default=0.0, help="drop probability per datagram")
     p.add_argument("--duplicate", type=float, default=0.0, help="duplicate probability per datagram")
@@ -396,15 +406,25 @@ def main(argv: list[str] | None = None) -> int:
     try:
         listen = parse_addr(args.listen)
         forward = parse_addr(args.forward)
-        cfg = FaultConfig(loss=args.loss, duplicate=args.duplicate, reorder=args.reorder,
-                          delay_ms=args.delay_ms, jitter_ms=args.jitter_ms, seed=args.seed)
+        cfg = FaultConfig(
+            loss=args.loss,
+            duplicate=args.duplicate,
+            reorder=args.reorder,
+            delay_ms=args.delay_ms,
+            jitter_ms=args.jitter_ms,
+            seed=args.seed,
+        )
         proxy = LossyProxy(forward, cfg, listen=listen, duration_s=args.duration, allow_remote=args.allow_remote)
     except (ValueError, OSError) as exc:
         print(f"gcs.faults: error: {exc}", file=sys.stderr)
         return 2
-    print(f"gcs.faults: {proxy.listen[0]}:{proxy.listen[1]} -> {forward[0]}:{forward[1]} "
-          f"(loss {cfg.loss:g}, duplicate {cfg.duplicate:g}, reorder {cfg.reorder:g}, "
-          f"delay {cfg.delay_ms:g} ms + jitter {cfg.jitter_ms:g} ms, seed {cfg.seed})", file=sys.stderr, flush=True)
+    print(
+        f"gcs.faults: {proxy.listen[0]}:{proxy.listen[1]} -> {forward[0]}:{forward[1]} "
+        f"(loss {cfg.loss:g}, duplicate {cfg.duplicate:g}, reorder {cfg.reorder:g}, "
+        f"delay {cfg.delay_ms:g} ms + jitter {cfg.jitter_ms:g} ms, seed {cfg.seed})",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         proxy.run()
     except KeyboardInterrupt:
@@ -417,8 +437,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         for d in (UP, DOWN):
             s = st[d]
-            print(f"gcs.faults: {d}: {s['received']} in, {s['dropped']} dropped, {s['duplicated']} duplicated, "
-                  f"{s['reordered']} reordered, {s['delivered']} out", file=sys.stderr)
+            print(
+                f"gcs.faults: {d}: {s['received']} in, {s['dropped']} dropped, {s['duplicated']} duplicated, "
+                f"{s['reordered']} reordered, {s['delivered']} out",
+                file=sys.stderr,
+            )
     return 0
 
 

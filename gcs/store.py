@@ -21,10 +21,11 @@ import json
 import os
 import sqlite3
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -84,7 +85,7 @@ CREATE TABLE IF NOT EXISTS demonstrations (
 
 
 def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
 def _blob(x: np.ndarray) -> bytes:
@@ -216,7 +217,7 @@ class TrialStore:
         return self._empty
 
     @classmethod
-    def open(cls, root: str | Path = "runs") -> "TrialStore":
+    def open(cls, root: str | Path = "runs") -> TrialStore:
         """Open an existing store for reading; a missing store is a ``UserError``."""
         return cls(root, create=False)
 
@@ -226,7 +227,7 @@ class TrialStore:
                 con.close()
         self._con = self._empty = None
 
-    def __enter__(self) -> "TrialStore":
+    def __enter__(self) -> TrialStore:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -243,7 +244,7 @@ class TrialStore:
         policy: str | None = None,
         tlog_path: str | Path | None = None,
         info: dict | None = None,
-    ) -> "TrialRecorder":
+    ) -> TrialRecorder:
         """Insert the trial's header (committed at once) and return its recorder.
 
         The first trial creates the store's directory and database."""
@@ -251,17 +252,35 @@ class TrialStore:
         cur = con.execute(
             "INSERT INTO trials (scenario, seed, tactic, policy, started_at, tlog_path, pid, info)"
             " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-            (scenario, seed, tactic, policy, _now(), None if tlog_path is None else str(tlog_path),
-             os.getpid(), json.dumps(info or {})),
+            (
+                scenario,
+                seed,
+                tactic,
+                policy,
+                _now(),
+                None if tlog_path is None else str(tlog_path),
+                os.getpid(),
+                json.dumps(info or {}),
+            ),
         )
         return TrialRecorder(con, int(cur.lastrowid))
 
     # -- reading --------------------------------------------------------------------------
 
     def _info(self, row: tuple) -> TrialInfo:
-        return TrialInfo(id=row[0], scenario=row[1], seed=row[2], tactic=row[3], policy=row[4], outcome=row[5],
-                         ticks=row[6], started_at=row[7], ended_at=row[8], tlog_path=row[9],
-                         info=json.loads(row[10] or "{}"))
+        return TrialInfo(
+            id=row[0],
+            scenario=row[1],
+            seed=row[2],
+            tactic=row[3],
+            policy=row[4],
+            outcome=row[5],
+            ticks=row[6],
+            started_at=row[7],
+            ended_at=row[8],
+            tlog_path=row[9],
+            info=json.loads(row[10] or "{}"),
+        )
 
     _COLS = "id, scenario, seed, tactic, policy, outcome, ticks, started_at, ended_at, tlog_path, info"
 
@@ -276,21 +295,33 @@ class TrialStore:
         return self._info(row)
 
     def interventions(self, trial_id: int) -> list[dict]:
-        rows = self._db().execute(
-            "SELECT tick, wall_time, command, drone, kind FROM interventions WHERE trial_id = ?"
-            " ORDER BY rowid", (int(trial_id),)).fetchall()
+        rows = (
+            self._db()
+            .execute(
+                "SELECT tick, wall_time, command, drone, kind FROM interventions WHERE trial_id = ? ORDER BY rowid",
+                (int(trial_id),),
+            )
+            .fetchall()
+        )
         return [dict(tick=r[0], wall_time=r[1], command=r[2], drone=r[3], kind=r[4]) for r in rows]
 
     def demonstrations(self, trial_id: int) -> list[dict]:
         """Spans ``[start_tick, stop_tick]``; ``stop_tick`` is None if the trial ended (or died) mid-demo."""
-        rows = self._db().execute(
-            "SELECT start_tick, stop_tick FROM demonstrations WHERE trial_id = ? ORDER BY rowid",
-            (int(trial_id),)).fetchall()
+        rows = (
+            self._db()
+            .execute(
+                "SELECT start_tick, stop_tick FROM demonstrations WHERE trial_id = ? ORDER BY rowid", (int(trial_id),)
+            )
+            .fetchall()
+        )
         return [dict(start_tick=r[0], stop_tick=r[1]) for r in rows]
 
     def sample_counts(self, trial_id: int) -> dict[str, int]:
-        rows = self._db().execute("SELECT source, COUNT(*) FROM samples WHERE trial_id = ? GROUP BY source",
-                                 (int(trial_id),)).fetchall()
+        rows = (
+            self._db()
+            .execute("SELECT source, COUNT(*) FROM samples WHERE trial_id = ? GROUP BY source", (int(trial_id),))
+            .fetchall()
+        )
         counts = {s: 0 for s in SOURCES}
         counts.update({r[0]: r[1] for r in rows})
         return counts
@@ -323,9 +354,15 @@ class TrialStore:
                     ors.append("(tick >= ? AND tick <= ?)")
                     params += [s["start_tick"], s["stop_tick"]]
             where += f" AND ({' OR '.join(ors)})"
-        rows = self._db().execute(
-            f"SELECT tick, drone, obs, action, reward, next_obs, done, source, reward_h FROM samples WHERE {where}"
-            " ORDER BY tick, drone, rowid", params).fetchall()
+        rows = (
+            self._db()
+            .execute(
+                f"SELECT tick, drone, obs, action, reward, next_obs, done, source, reward_h FROM samples WHERE {where}"
+                " ORDER BY tick, drone, rowid",
+                params,
+            )
+            .fetchall()
+        )
         if not rows:
             return empty_samples()
         return Samples(
@@ -356,7 +393,9 @@ class TrialStore:
             dims = {(b.obs.shape[1], b.action.shape[1]) for b in batches}
             if len(dims) > 1:
                 raise UserError(f"the selected trials have different observation/action sizes {sorted(dims)}")
-            merged = Samples(**{k: np.concatenate([getattr(b, k) for b in batches]) for k in Samples.__dataclass_fields__})
+            merged = Samples(
+                **{k: np.concatenate([getattr(b, k) for b in batches]) for k in Samples.__dataclass_fields__}
+            )
         else:
             merged = empty_samples()
         save_demonstrations(out, merged)
@@ -416,24 +455,42 @@ class TrialRecorder:
         if bad:
             raise ValueError(f"unknown sample source {bad[0]!r} (known: {', '.join(SOURCES)})")
         rows = zip(
-            [self.trial_id] * k, [int(tick)] * k, drone.tolist(), _rows(obs), _rows(action), reward.tolist(),
-            _rows(next_obs), done.astype(int).tolist(), [str(x) for x in source.tolist()], reward_h.tolist(),
+            [self.trial_id] * k,
+            [int(tick)] * k,
+            drone.tolist(),
+            _rows(obs),
+            _rows(action),
+            reward.tolist(),
+            _rows(next_obs),
+            done.astype(int).tolist(),
+            [str(x) for x in source.tolist()],
+            reward_h.tolist(),
         )
         self._samples.extend(rows)
 
-    def add_intervention(self, tick: int, command: str, kind: str, drone: int | None = None,
-                         wall_time: float | None = None) -> None:
+    def add_intervention(
+        self, tick: int, command: str, kind: str, drone: int | None = None, wall_time: float | None = None
+    ) -> None:
         """Buffer one operator command as applied (``drone`` is the sysid, None for global commands)."""
-        self._interventions.append((self.trial_id, int(tick), time.time() if wall_time is None else float(wall_time),
-                                    str(command), None if drone is None else int(drone), str(kind)))
+        self._interventions.append(
+            (
+                self.trial_id,
+                int(tick),
+                time.time() if wall_time is None else float(wall_time),
+                str(command),
+                None if drone is None else int(drone),
+                str(kind),
+            )
+        )
 
     def demo_start(self, tick: int) -> bool:
         """Open a demonstration span at ``tick``; False (nothing changes) if one is open already."""
         if self._demo_open:
             return False
         self._demo_open = True
-        self._demo_rows.append(("INSERT INTO demonstrations (trial_id, start_tick) VALUES (?, ?)",
-                                (self.trial_id, int(tick))))
+        self._demo_rows.append(
+            ("INSERT INTO demonstrations (trial_id, start_tick) VALUES (?, ?)", (self.trial_id, int(tick)))
+        )
         return True
 
     def demo_stop(self, tick: int) -> bool:
@@ -441,9 +498,13 @@ class TrialRecorder:
         if not self._demo_open:
             return False
         self._demo_open = False
-        self._demo_rows.append(("UPDATE demonstrations SET stop_tick = ? WHERE rowid ="
-                                " (SELECT MAX(rowid) FROM demonstrations WHERE trial_id = ? AND stop_tick IS NULL)",
-                                (int(tick), self.trial_id)))
+        self._demo_rows.append(
+            (
+                "UPDATE demonstrations SET stop_tick = ? WHERE rowid ="
+                " (SELECT MAX(rowid) FROM demonstrations WHERE trial_id = ? AND stop_tick IS NULL)",
+                (int(tick), self.trial_id),
+            )
+        )
         return True
 
     def end_tick(self, tick: int) -> None:
@@ -477,7 +538,9 @@ class TrialRecorder:
         self.end_tick(last)
         row = self._con.execute("SELECT info FROM trials WHERE id = ?", (self.trial_id,)).fetchone()
         merged = {**json.loads(row[0] or "{}"), **info}
-        self._con.execute("UPDATE trials SET outcome = ?, ended_at = ?, info = ? WHERE id = ?",
-                          (outcome, _now(), json.dumps(merged), self.trial_id))
+        self._con.execute(
+            "UPDATE trials SET outcome = ?, ended_at = ?, info = ? WHERE id = ?",
+            (outcome, _now(), json.dumps(merged), self.trial_id),
+        )
         self._con.execute("PRAGMA wal_checkpoint(PASSIVE)")
         self.finished = True

@@ -21,13 +21,16 @@ import shutil
 import sys
 from pathlib import Path
 from types import ModuleType
-from sim_vehicles.protocol import codec
+
 from gcs.cli import EXIT_BROKEN_PIPE, silence_stdout
+from sim_vehicles.protocol import codec
 
 PROG = "python -m gcs.tlog"
 DIALECT_NAME = "cuas"
-USAGE = (f"usage: {PROG} mavlogdump [mavlogdump.py options] LOG   (the tlog, with the project's messages by name)\n"
-         f"       {PROG} dialect-path                         (where the generated dialect module is)")
+USAGE = (
+    f"usage: {PROG} mavlogdump [mavlogdump.py options] LOG   (the tlog, with the project's messages by name)\n"
+    f"       {PROG} dialect-path                         (where the generated dialect module is)"
+)
 
 
 def register_dialect(name: str = DIALECT_NAME) -> ModuleType:
@@ -101,7 +104,6 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()
         return code
     except BrokenPipeError:  # `... | head`: the reader has gone
-
         silence_stdout()
         return EXIT_BROKEN_PIPE
 

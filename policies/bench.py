@@ -44,7 +44,6 @@ from policies.train_config import TrainConfig
 from policies.training import train
 from sim_vehicles.errors import UserError
 
-
 BENCH_YAML = """
 description: 5 allies vs 3 enemies, otherwise the default scenario (bench train)
 allies: {count: [5, 5], spawn_radius_m: [0.0, 300.0]}
@@ -53,8 +52,9 @@ enemies: {count: [3, 3], spawn_distance_m: [1500.0, 2500.0], speed_m_s: [3.0, 6.
 """
 
 
-def _ticks_per_s(make_link: LinkFactory, path: str, link_kind: str, observation: str, trials: int, repeats: int = 1,
-                 **knobs) -> tuple[float, float, list[float]]:
+def _ticks_per_s(
+    make_link: LinkFactory, path: str, link_kind: str, observation: str, trials: int, repeats: int = 1, **knobs
+) -> tuple[float, float, list[float]]:
     """(ticks per wall second, ticks per CPU second of this process, every repeat's ticks per wall
     second) of a short training, on a link warmed up by a training of one trial first: the first
     trial of a process (and of a swarm process) loads the compiled kernels, about 0.3 s that a
@@ -80,8 +80,14 @@ def _update_ms(n: int, compiled: bool = True) -> float:
     b_h, b_a = Buffer(4096, 5), Buffer(4096, 5)
     for b in (b_h, b_a):
         m = 4096
-        b.add(obs=rng.random((m, 5), dtype=np.float32), act=rng.random((m, 3), dtype=np.float32),
-              rew=rng.random(m), rew_h=np.zeros(m), next_obs=rng.random((m, 5), dtype=np.float32), done=np.zeros(m))
+        b.add(
+            obs=rng.random((m, 5), dtype=np.float32),
+            act=rng.random((m, 3), dtype=np.float32),
+            rew=rng.random(m),
+            rew_h=np.zeros(m),
+            next_obs=rng.random((m, 5), dtype=np.float32),
+            done=np.zeros(m),
+        )
     with update_kernel.blas_threads(cfg.threads):
         for _ in range(20):  # the first calls load the compiled pass (once per process)
             learner.update(*sample_batch(rng, b_h, b_a, cfg.batch_size, cfg.advice))
@@ -100,20 +106,27 @@ def run(quick: bool = False, make_link: LinkFactory = inproc_link) -> dict:
     path = str(tmp / "5v3.yaml")
     (tmp / "5v3.yaml").write_text(BENCH_YAML)
     try:
-        out: dict = {"train_trials": trials, "update_ms": _update_ms(50 if quick else 500),
-                     "update_ms_torch": _update_ms(50 if quick else 200, compiled=False)}
+        out: dict = {
+            "train_trials": trials,
+            "update_ms": _update_ms(50 if quick else 500),
+            "update_ms_torch": _update_ms(50 if quick else 200, compiled=False),
+        }
         rate, cpu, runs = _ticks_per_s(make_link, path, "inproc", "tracks", trials, repeats=1 if quick else 3)
         out["train_ticks_per_s_inproc"], out["train_ticks_per_cpu_s_inproc"] = rate, cpu
         out["train_ticks_per_s_inproc_min"], out["train_ticks_per_s_inproc_max"] = min(runs), max(runs)
         out["train_ticks_per_s_inproc_truth"], out["train_ticks_per_cpu_s_inproc_truth"], _ = _ticks_per_s(
-            make_link, path, "inproc", "truth", trials)
-        out["train_ticks_per_s_inproc_16x512"], _, _ = _ticks_per_s(make_link, path, "inproc", "tracks", trials, train_every=16,
-                                                                    batch_size=512)
-        out["train_ticks_per_s_inproc_no_updates"], _, _ = _ticks_per_s(make_link, path, "inproc", "tracks", trials,
-                                                                        learning_starts=10**12)
+            make_link, path, "inproc", "truth", trials
+        )
+        out["train_ticks_per_s_inproc_16x512"], _, _ = _ticks_per_s(
+            make_link, path, "inproc", "tracks", trials, train_every=16, batch_size=512
+        )
+        out["train_ticks_per_s_inproc_no_updates"], _, _ = _ticks_per_s(
+            make_link, path, "inproc", "tracks", trials, learning_starts=10**12
+        )
         try:
             out["train_ticks_per_s_mavlink"], out["train_ticks_per_cpu_s_mavlink_gcs"], _ = _ticks_per_s(
-                make_link, path, "mavlink", "tracks", trials)
+                make_link, path, "mavlink", "tracks", trials
+            )
             out["mavlink_over_inproc"] = out["train_ticks_per_s_mavlink"] / out["train_ticks_per_s_inproc"]
         except UserError as exc:
             out["train_ticks_per_s_mavlink"] = float("nan")

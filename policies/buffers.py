@@ -23,8 +23,9 @@ _NO_ROWS = np.zeros(0, dtype=np.int64)
 def slot_dtype(n_obs: int) -> np.dtype:
     """One slot of a buffer: a transition (x, u, r, r_H, x', done), float32."""
     f = np.float32
-    return np.dtype([("obs", f, (n_obs,)), ("act", f, (ACT_DIM,)), ("rew", f), ("rew_h", f), ("next_obs", f, (n_obs,)),
-                     ("done", f)])
+    return np.dtype(
+        [("obs", f, (n_obs,)), ("act", f, (ACT_DIM,)), ("rew", f), ("rew_h", f), ("next_obs", f, (n_obs,)), ("done", f)]
+    )
 
 
 class Rows(NamedTuple):
@@ -131,8 +132,9 @@ def ring_add(sel: np.ndarray, rows: Rows, slots: np.ndarray, ptr: int) -> int:
 
 
 @kernel("policies.kernels:route_samples")
-def route_samples(samples: Samples, advice: Advice, b_h: np.ndarray, b_h_ptr: int, b_a: np.ndarray,
-                  b_a_ptr: int) -> tuple[int, int]:
+def route_samples(
+    samples: Samples, advice: Advice, b_h: np.ndarray, b_h_ptr: int, b_a: np.ndarray, b_a_ptr: int
+) -> tuple[int, int]:
     """Step 2 for a tick's samples: the reward advice of the samples ``advice.graded``,
 
         r_H = -r_h_scale |a - from_command(u_H)|^2   (float32; 0 for the samples not graded)
@@ -163,11 +165,17 @@ def route(graded: np.ndarray, cmd_h: np.ndarray, neg_r_h: np.float32, tr, b_h: B
     f = np.ascontiguousarray
     if cmd_h.shape[0] and cmd_h.shape[0] != np.count_nonzero(graded):  # the pass reads one row per graded sample
         raise ValueError(f"route: {cmd_h.shape[0]} expert commands for {np.count_nonzero(graded)} graded samples")
-    samples = Samples(obs=f(tr.obs, dtype=np.float32), act=f(tr.act, dtype=np.float32), rew=f(tr.rew, dtype=float),
-                      next_obs=f(tr.next_obs, dtype=np.float32), done=f(tr.done, dtype=bool),
-                      source=f(tr.source, dtype=np.int8))
-    n_h, n_a = route_samples(samples, Advice(f(graded, dtype=bool), cmd_h, neg_r_h), b_h.slots, b_h.ptr, b_a.slots,
-                             b_a.ptr)
+    samples = Samples(
+        obs=f(tr.obs, dtype=np.float32),
+        act=f(tr.act, dtype=np.float32),
+        rew=f(tr.rew, dtype=float),
+        next_obs=f(tr.next_obs, dtype=np.float32),
+        done=f(tr.done, dtype=bool),
+        source=f(tr.source, dtype=np.int8),
+    )
+    n_h, n_a = route_samples(
+        samples, Advice(f(graded, dtype=bool), cmd_h, neg_r_h), b_h.slots, b_h.ptr, b_a.slots, b_a.ptr
+    )
     b_h.advance(n_h)
     b_a.advance(n_a)
 

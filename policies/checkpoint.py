@@ -57,6 +57,8 @@ def load_policy(path: str | Path) -> tuple[Actor, bool, dict[str, Any]]:
         actor = Actor(obs_dim(obs_velocity), hidden)
         actor.load_state_dict(data["actor"])
     except (KeyError, RuntimeError, TypeError, ValueError) as exc:
-        raise UserError(f"checkpoint {path}: incompatible with this drone layer ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
+        raise UserError(
+            f"checkpoint {path}: incompatible with this drone layer ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})"
+        ) from None
     actor.eval()
     return actor, obs_velocity, cfg

@@ -47,9 +47,18 @@ class Samples:
 
 def empty_samples(obs_dim: int = 0, act_dim: int = 0) -> Samples:
     z = np.zeros(0, dtype=np.int64)
-    return Samples(trial=z, tick=z.copy(), drone=z.copy(), obs=np.zeros((0, obs_dim)),
-                   action=np.zeros((0, act_dim)), reward=np.zeros(0), next_obs=np.zeros((0, obs_dim)),
-                   done=np.zeros(0, dtype=bool), source=np.zeros(0, dtype="<U8"), reward_h=np.zeros(0))
+    return Samples(
+        trial=z,
+        tick=z.copy(),
+        drone=z.copy(),
+        obs=np.zeros((0, obs_dim)),
+        action=np.zeros((0, act_dim)),
+        reward=np.zeros(0),
+        next_obs=np.zeros((0, obs_dim)),
+        done=np.zeros(0, dtype=bool),
+        source=np.zeros(0, dtype="<U8"),
+        reward_h=np.zeros(0),
+    )
 
 
 def save_demonstrations(out: str | Path, samples: Samples) -> None:
@@ -58,9 +67,20 @@ def save_demonstrations(out: str | Path, samples: Samples) -> None:
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         with open(out, "wb") as f:  # a file object: numpy does not append ".npz" to the name
-            np.savez(f, format=np.array(DEMO_FORMAT), trial=samples.trial, tick=samples.tick, drone=samples.drone,
-                     obs=samples.obs, action=samples.action, reward=samples.reward, next_obs=samples.next_obs,
-                     done=samples.done, source=samples.source.astype("<U8"), reward_h=samples.reward_h)
+            np.savez(
+                f,
+                format=np.array(DEMO_FORMAT),
+                trial=samples.trial,
+                tick=samples.tick,
+                drone=samples.drone,
+                obs=samples.obs,
+                action=samples.action,
+                reward=samples.reward,
+                next_obs=samples.next_obs,
+                done=samples.done,
+                source=samples.source.astype("<U8"),
+                reward_h=samples.reward_h,
+            )
     except OSError as exc:
         raise UserError(f"cannot write {out} ({exc.strerror})") from None
 

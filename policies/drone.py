@@ -274,13 +274,20 @@ class DroneRules:
     """Effectors and pointing by rule (``rules_fire``, ``rules_point``); keeps the per-drone
     engagement counters across ticks."""
 
-    def __init__(self, prm: RuleParams, v_as_max_rad_s: float, v_eo_max_rad_s: float, eo_max_rad: float, dt_s: float) -> None:
+    def __init__(
+        self, prm: RuleParams, v_as_max_rad_s: float, v_eo_max_rad_s: float, eo_max_rad: float, dt_s: float
+    ) -> None:
         self.prm = prm
         self.knobs = RuleKnobs(
-            fire_range_m=float(prm.fire_range_m), fire_sigmas=float(prm.fire_sigmas),
-            fire_margin_max_m=float(prm.fire_margin_max_m), escalate_ticks=int(prm.escalate_ticks),
-            emp_ticks=int(prm.emp_ticks), turn_per_tick_rad=float(v_as_max_rad_s * dt_s),
-            eo_turn_per_tick_rad=float(v_eo_max_rad_s * dt_s), eo_max_rad=float(eo_max_rad))
+            fire_range_m=float(prm.fire_range_m),
+            fire_sigmas=float(prm.fire_sigmas),
+            fire_margin_max_m=float(prm.fire_margin_max_m),
+            escalate_ticks=int(prm.escalate_ticks),
+            emp_ticks=int(prm.emp_ticks),
+            turn_per_tick_rad=float(v_as_max_rad_s * dt_s),
+            eo_turn_per_tick_rad=float(v_eo_max_rad_s * dt_s),
+            eo_max_rad=float(eo_max_rad),
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -295,8 +302,14 @@ class DroneRules:
 
 
 @kernel("policies.kernels:rules_fire")
-def rules_fire(drones: DroneRows, target_row: np.ndarray, emp_allowed: np.ndarray, tracks: TrackRows,
-               engagement: Engagement, rules: RuleKnobs) -> Fire:
+def rules_fire(
+    drones: DroneRows,
+    target_row: np.ndarray,
+    emp_allowed: np.ndarray,
+    tracks: TrackRows,
+    engagement: Engagement,
+    rules: RuleKnobs,
+) -> Fire:
     """The effectors of drones with a target row (``has``: ok and ``target_row >= 0``; a row may
     be claimed without tracks, at distance 0), with d the distance to the target track and
     sigma its RMS position error:

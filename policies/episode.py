@@ -16,25 +16,24 @@ decision) and ``after_act`` (grading, batches), in the order its trainings have 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from sim_vehicles.ticks import Link, TickData
-from sim_vehicles.world import AllyActions
 from policies.stack import Decision, DecisionStack
 from policies.tracks import TrackArrays
+from sim_vehicles.ticks import Link, TickData
+from sim_vehicles.world import AllyActions
 
 
 class Observing(Protocol):
     """Tracks from a tick (``policies.rollout.Observer``: the tracker, or truth), fresh every trial."""
 
-    def reset(self) -> None:
-        ...
+    def reset(self) -> None: ...
 
-    def __call__(self, tick: TickData) -> TrackArrays:
-        ...
+    def __call__(self, tick: TickData) -> TrackArrays: ...
 
 
 @dataclass
@@ -134,5 +133,10 @@ def run_episode(
         h.after_step(tick)
     h.end(tick)
     st = tick.status
-    return EpisodeResult(outcome=str(st.outcome), ticks=int(st.tick - 1), team_return=total,
-                         neutralized=int(st.neutralized), allies_lost=int(st.allies_lost))
+    return EpisodeResult(
+        outcome=str(st.outcome),
+        ticks=int(st.tick - 1),
+        team_return=total,
+        neutralized=int(st.neutralized),
+        allies_lost=int(st.allies_lost),
+    )

@@ -6,8 +6,8 @@ up (``policies.learner.trial_seed``), so an evaluation never replays a training 
 
 from __future__ import annotations
 
-from policies.experts import ActorPolicy, Heuristic, load_expert
 from policies import checkpoint
+from policies.experts import ActorPolicy, Heuristic, load_expert
 from policies.rollout import EpisodeResult, LinkFactory, Observer, inproc_link, run_episode, summarize
 from policies.stack import DecisionStack
 from sim_vehicles.errors import UserError

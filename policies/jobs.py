@@ -30,21 +30,22 @@ from concurrent.futures import wait as futures_wait
 from pathlib import Path
 from typing import Any
 
-from policies.files import replace_atomically
-from sim_vehicles.errors import UserError
-from sim_vehicles.scenario import load_scenario, scenario_from_mapping
-from policies.train_config import config_from
-from policies.training import train
 from policies.evaluate import eval_seed, evaluate, load_drone_policy
+from policies.files import replace_atomically
 from policies.rollout import EpisodeHooks, EpisodeResult, Observer, run_episode, summarize
 from policies.script_operator import ScriptOperator
 from policies.stack import DecisionStack
+from policies.train_config import config_from
+from policies.training import train
+from sim_vehicles.errors import UserError
 from sim_vehicles.inproc import InprocLink
+from sim_vehicles.scenario import load_scenario, scenario_from_mapping
 
 Job = dict[str, Any]
 
 
 # -- running one job ---------------------------------------------------------------------------
+
 
 def _scenario(spec):
 
@@ -53,7 +54,6 @@ def _scenario(spec):
 
 def _train(job: Job) -> dict:
     import json
-
 
     run_dir = Path(job["run_dir"])
     if (run_dir / "last.pt").exists():
@@ -64,9 +64,12 @@ def _train(job: Job) -> dict:
         res = train(config_from(job["config"], "job config"), run_dir)
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
     return {
-        "trials": res["trials"], "updates": res["updates"], "ticks": res["ticks"],
+        "trials": res["trials"],
+        "updates": res["updates"],
+        "ticks": res["ticks"],
         "train_wall_s": sum_wall(rows),
-        "success_rate_all": res["success_rate_all"], "success_rate_last_20": res["success_rate_last_20"],
+        "success_rate_all": res["success_rate_all"],
+        "success_rate_last_20": res["success_rate_last_20"],
         "train_success": [r["outcome"] == "success" for r in rows],
         "checkpoints": sorted(p.name for p in (run_dir / "checkpoints").glob("trial_*.pt")),
     }
@@ -85,8 +88,14 @@ def sum_wall(rows: list[dict]) -> float:
 
 def _eval(job: Job) -> dict:
 
-    res = evaluate(scenario=_scenario(job["scenario"]), tactic=job["tactic"], policy=job["policy"],
-                   episodes=int(job["episodes"]), seed=int(job["seed"]), link="inproc")
+    res = evaluate(
+        scenario=_scenario(job["scenario"]),
+        tactic=job["tactic"],
+        policy=job["policy"],
+        episodes=int(job["episodes"]),
+        seed=int(job["seed"]),
+        link="inproc",
+    )
     return res
 
 
@@ -154,8 +163,9 @@ class _Episode(EpisodeHooks):
 
     def before_act(self, tick, tracks) -> None:
         if self.operator is not None:
-            self.operator.apply(tick.status.tick, tick.t_s, tick.allies.pos_m, self.stack.live_tracks(tracks),
-                                self.stack.supervisor)
+            self.operator.apply(
+                tick.status.tick, tick.t_s, tick.allies.pos_m, self.stack.live_tracks(tracks), self.stack.supervisor
+            )
 
     def after_step(self, tick) -> None:
         if self.traj is not None:
@@ -198,6 +208,7 @@ def _run_job_safe(job: Job) -> tuple[dict | None, str | None]:
 
 
 # -- executors ---------------------------------------------------------------------------------
+
 
 class InlineExecutor:
     """Jobs run one at a time in this process (``--workers 0``; debugging, tiny sweeps)."""
@@ -272,8 +283,12 @@ class RayExecutor:
         except ImportError:
             raise UserError("--ray: the ray package is not installed (pip install 'hitl-cuas[ray]')") from None
         self.ray = ray
-        kwargs: dict[str, Any] = {"ignore_reinit_error": True, "include_dashboard": False,
-                                  "log_to_driver": False, "configure_logging": False}
+        kwargs: dict[str, Any] = {
+            "ignore_reinit_error": True,
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "configure_logging": False,
+        }
         root = str(Path(__file__).resolve().parent.parent)
         env = {"PYTHONPATH": root + os.pathsep + os.environ.get("PYTHONPATH", "")}
         if address == "local":
@@ -288,7 +303,9 @@ class RayExecutor:
         try:
             ray.init(address=addr, **kwargs)
         except Exception as exc:
-            raise UserError(f"--ray {address}: cannot connect ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})") from None
+            raise UserError(
+                f"--ray {address}: cannot connect ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})"
+            ) from None
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.slots = max(1, cpus if workers is None else min(workers, cpus) if address == "local" else cpus)
         self._remote = ray.remote(num_cpus=1, max_retries=2)(_run_job_safe)

@@ -10,20 +10,30 @@ for both links).
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-from sim_vehicles.ticks import Link, TickData
+from estimator.tracker import Tracker, Tracks
 from policies.episode import EpisodeHooks, EpisodeResult, run_episode
 from policies.tracks import TrackArrays, from_tracker, from_truth
 from sim_vehicles.errors import UserError
 from sim_vehicles.inproc import InprocLink
 from sim_vehicles.scenario import Scenario
-from estimator.tracker import Tracker, Tracks
+from sim_vehicles.ticks import Link, TickData
 
-__all__ = ["EpisodeHooks", "EpisodeResult", "LINKS", "LinkFactory", "OBSERVATIONS", "Observer", "inproc_link",
-           "make_tracker", "run_episode", "summarize"]
+__all__ = [
+    "EpisodeHooks",
+    "EpisodeResult",
+    "LINKS",
+    "LinkFactory",
+    "OBSERVATIONS",
+    "Observer",
+    "inproc_link",
+    "make_tracker",
+    "run_episode",
+    "summarize",
+]
 
 OBSERVATIONS = ("tracks", "truth")
 LINKS = ("mavlink", "inproc")
@@ -51,7 +61,9 @@ class Observer:
         if mode not in OBSERVATIONS:
             raise UserError(f"--observation {mode!r}: not one of {', '.join(OBSERVATIONS)}")
         if mode == "truth" and not hasattr(link, "world"):
-            raise UserError("--observation truth needs the in-process link (--link inproc): the GCS never sees truth over MAVLink")
+            raise UserError(
+                "--observation truth needs the in-process link (--link inproc): the GCS never sees truth over MAVLink"
+            )
         self.mode = mode
         self.link = link
         self.scenario = scenario

@@ -27,7 +27,12 @@ from policies.tracks import TrackArrays, TrackRows, index_rows
 from sim_vehicles.compiled import kernel
 from sim_vehicles.ticks import TickData
 
-SOURCE_NAMES = {int(Source.NONE): "ai", int(Source.AI): "ai", int(Source.EXPERT): "expert", int(Source.OPERATOR): "operator"}
+SOURCE_NAMES = {
+    int(Source.NONE): "ai",
+    int(Source.AI): "ai",
+    int(Source.EXPERT): "expert",
+    int(Source.OPERATOR): "operator",
+}
 
 
 @dataclass
@@ -135,22 +140,41 @@ def transitions(
         ally_rewards = np.zeros(0)
     else:
         ally_rewards = np.ascontiguousarray(nxt.status.ally_rewards, dtype=float).reshape(-1)
-    if nxt.allies.functional.shape[0] != n or nxt.allies.pos_m.shape[0] != n or (
-            reward != "shaped" and ally_rewards.shape[0] != n):
+    if (
+        nxt.allies.functional.shape[0] != n
+        or nxt.allies.pos_m.shape[0] != n
+        or (reward != "shaped" and ally_rewards.shape[0] != n)
+    ):
         raise ValueError(f"transitions: a decision for {n} drones and tick data for {nxt.allies.functional.shape[0]}")
     f = np.ascontiguousarray
     picked = transition_rows(
-        Decided(has_target=f(dec.has_target, dtype=bool), target_id=f(dec.target_id, dtype=np.int64),
-                fired=f(dec.fired, dtype=bool), rel_m=f(dec.rel_m, dtype=float)),
-        NextTick(functional=f(nxt.allies.functional, dtype=bool), pos_m=f(nxt.allies.pos_m, dtype=float),
-                 rewards=ally_rewards, killed_ids=f(killed_ids, dtype=np.int64).reshape(-1),
-                 neutralized_rose=bool(nxt.status.neutralized > neutralized_before)),
+        Decided(
+            has_target=f(dec.has_target, dtype=bool),
+            target_id=f(dec.target_id, dtype=np.int64),
+            fired=f(dec.fired, dtype=bool),
+            rel_m=f(dec.rel_m, dtype=float),
+        ),
+        NextTick(
+            functional=f(nxt.allies.functional, dtype=bool),
+            pos_m=f(nxt.allies.pos_m, dtype=float),
+            rewards=ally_rewards,
+            killed_ids=f(killed_ids, dtype=np.int64).reshape(-1),
+            neutralized_rose=bool(nxt.status.neutralized > neutralized_before),
+        ),
         tracks_next.rows,
-        RewardKnobs(shaped=reward == "shaped", kill_bonus=float(kill_bonus), v_step_m=float(v_step_m)))
+        RewardKnobs(shaped=reward == "shaped", kill_bonus=float(kill_bonus), v_step_m=float(v_step_m)),
+    )
     i, killed, rel2, vel2, rew = picked
     obs2 = observe(rel2, vel2 if obs_velocity else None)
     done = killed | (nxt.status.outcome in ("success", "defeat"))
     return Transitions(
-        drone=i, obs=dec.obs[i], act=dec.action[i], rew=rew, next_obs=obs2, done=done,
-        source=dec.motion_source[i], rel_m=dec.rel_m[i], target_vel_m_s=dec.target_vel_m_s[i],
+        drone=i,
+        obs=dec.obs[i],
+        act=dec.action[i],
+        rew=rew,
+        next_obs=obs2,
+        done=done,
+        source=dec.motion_source[i],
+        rel_m=dec.rel_m[i],
+        target_vel_m_s=dec.target_vel_m_s[i],
     )

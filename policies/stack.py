@@ -27,8 +27,21 @@ from typing import NamedTuple
 
 import numpy as np
 
-from policies.drone import (DroneRows, DroneRules, Engagement, Fire, Pointing, RuleKnobs, RuleParams, StationKnobs,
-                            from_command, observe_rows, rules_fire, rules_point, station_motion)
+from policies.drone import (
+    DroneRows,
+    DroneRules,
+    Engagement,
+    Fire,
+    Pointing,
+    RuleKnobs,
+    RuleParams,
+    StationKnobs,
+    from_command,
+    observe_rows,
+    rules_fire,
+    rules_point,
+    station_motion,
+)
 from policies.supervision import MotionLayers, Source, Supervisor, supervised_assignment, supervised_motion
 from policies.tactics import Tactic, ThreatParams
 from policies.tracks import TrackArrays, TrackRows
@@ -128,13 +141,21 @@ def target_rows(ok: np.ndarray, rows: np.ndarray, tracks: TrackRows, ally_pos_m:
         vel[has] = tracks.vel_m_s[r]
         target_id[has] = tracks.ids[r]
     pursuers = np.flatnonzero(has).astype(np.int64)
-    return Targets(has=has, rel_m=rel, vel_m_s=vel, target_id=target_id, pursuers=pursuers,
-                   pursuer_rel_m=rel[pursuers], pursuer_vel_m_s=vel[pursuers])
+    return Targets(
+        has=has,
+        rel_m=rel,
+        vel_m_s=vel,
+        target_id=target_id,
+        pursuers=pursuers,
+        pursuer_rel_m=rel[pursuers],
+        pursuer_vel_m_s=vel[pursuers],
+    )
 
 
 @kernel("policies.kernels:stack_front")
-def stack_front(drones: DroneRows, choices: Choices, tracks: TrackRows, engagement: Engagement,
-                knobs: StackKnobs) -> Front:
+def stack_front(
+    drones: DroneRows, choices: Choices, tracks: TrackRows, engagement: Engagement, knobs: StackKnobs
+) -> Front:
     """``DecisionStack.act`` from the tactics' rows up to the motion commands: the supervision of
     the assignment, the targets, the pursuers' observations up to their ``tanh``, the station
     keeping, the drones the expert flies, and the effectors and the pointing of the drone rules
@@ -147,15 +168,31 @@ def stack_front(drones: DroneRows, choices: Choices, tracks: TrackRows, engageme
     fire = rules_fire(drones, rows, np.ones(n, dtype=bool), tracks, engagement, knobs.rules)
     fired = fire.emp | fire.link | fire.spoof
     pointing = rules_point(np.arctan2(fire.rel_m[:, 1], fire.rel_m[:, 0]), drones, fire.has, knobs.rules)
-    return Front(rows=rows, assign_source=assign_source, targets=targets, obs_rows=obs_rows, scales=scales,
-                 station_motion=station_motion(drones.pos_m, knobs.station), expert_on=expert_on,
-                 expert_drones=np.flatnonzero(expert_on).astype(np.int64), fire=fire, fired=fired,
-                 fired_ids=targets.target_id[fired], pointing=pointing)
+    return Front(
+        rows=rows,
+        assign_source=assign_source,
+        targets=targets,
+        obs_rows=obs_rows,
+        scales=scales,
+        station_motion=station_motion(drones.pos_m, knobs.station),
+        expert_on=expert_on,
+        expert_drones=np.flatnonzero(expert_on).astype(np.int64),
+        fire=fire,
+        fired=fired,
+        fired_ids=targets.target_id[fired],
+        pointing=pointing,
+    )
 
 
 @kernel("policies.kernels:stack_back")
-def stack_back(layers: MotionLayers, pursuers: np.ndarray, ai_command: np.ndarray, noise: np.ndarray,
-               functional: np.ndarray, obs_rows: np.ndarray) -> Back:
+def stack_back(
+    layers: MotionLayers,
+    pursuers: np.ndarray,
+    ai_command: np.ndarray,
+    noise: np.ndarray,
+    functional: np.ndarray,
+    obs_rows: np.ndarray,
+) -> Back:
     """``DecisionStack.act`` after the commands' sources: the AI's commands ``ai_command`` of the
     drones ``pursuers`` (plus the exploration ``noise`` (N, 2), unless it has no rows) over the
     station keeping ``layers.ai`` (written in place); the supervision of the motion; the speed
@@ -169,8 +206,14 @@ def stack_back(layers: MotionLayers, pursuers: np.ndarray, ai_command: np.ndarra
     motion[~functional] = 0.0
     obs = np.zeros((motion.shape[0], obs_rows.shape[1]), dtype=np.float32)
     obs[pursuers] = obs_rows
-    return Back(motion=motion, motion_source=motion_source, speed_ratio=motion[:, 0].copy(),
-                move_angle_rad=motion[:, 1].copy(), action=from_command(motion), obs=obs)
+    return Back(
+        motion=motion,
+        motion_source=motion_source,
+        speed_ratio=motion[:, 0].copy(),
+        move_angle_rad=motion[:, 1].copy(),
+        action=from_command(motion),
+        obs=obs,
+    )
 
 
 class DecisionStack:
@@ -198,9 +241,12 @@ class DecisionStack:
         self.tactic = Tactic(tactic, params.v_sr_max_m_s, params.p_ra_m, params.r_ra_m, threat)
         rules = rules if rules is not None else RuleParams(fire_range_m=params.r_n_m)
         self.rules = DroneRules(rules, params.v_as_max_rad_s, params.v_eo_max_rad_s, params.eo_max_rad, params.dt_s)
-        station = StationKnobs(station_m=np.ascontiguousarray(params.p_gc_m, dtype=float).reshape(2),
-                               radius_m=float(rules.station_radius_m), v_max_m_s=float(params.v_sr_max_m_s),
-                               dt_s=float(params.dt_s))
+        station = StationKnobs(
+            station_m=np.ascontiguousarray(params.p_gc_m, dtype=float).reshape(2),
+            radius_m=float(rules.station_radius_m),
+            v_max_m_s=float(params.v_sr_max_m_s),
+            dt_s=float(params.dt_s),
+        )
         self.knobs = StackKnobs(rules=self.rules.knobs, station=station, obs_velocity=bool(obs_velocity))
         self.reset()
 
@@ -258,12 +304,18 @@ class DecisionStack:
         # shaped to its drones or tracks here: a wrong length is a ValueError, not a read past the end)
         ai_rows = self.tactic.assign(allies.pos_m, ok, tracks)
         f = np.ascontiguousarray
-        drones = DroneRows(pos_m=f(allies.pos_m, dtype=float).reshape(n, 2),
-                           heading_rad=f(allies.heading_rad, dtype=float).reshape(n),
-                           eo_rad=f(allies.eo_rad, dtype=float).reshape(n), ok=f(ok, dtype=bool).reshape(n),
-                           functional=f(allies.functional, dtype=bool).reshape(n))
-        choices = Choices(ai_row=f(ai_rows, dtype=np.int64).reshape(n), operator_target_id=orders.target_id,
-                          expert_on=f(expert_on, dtype=bool).reshape(n) if with_expert else np.zeros(n, dtype=bool))
+        drones = DroneRows(
+            pos_m=f(allies.pos_m, dtype=float).reshape(n, 2),
+            heading_rad=f(allies.heading_rad, dtype=float).reshape(n),
+            eo_rad=f(allies.eo_rad, dtype=float).reshape(n),
+            ok=f(ok, dtype=bool).reshape(n),
+            functional=f(allies.functional, dtype=bool).reshape(n),
+        )
+        choices = Choices(
+            ai_row=f(ai_rows, dtype=np.int64).reshape(n),
+            operator_target_id=orders.target_id,
+            expert_on=f(expert_on, dtype=bool).reshape(n) if with_expert else np.zeros(n, dtype=bool),
+        )
         front = stack_front(drones, choices, tracks.rows, self.rules.counters(n), self.knobs)
         targets = front.targets
         self._fired_ids = front.fired_ids
@@ -282,20 +334,41 @@ class DecisionStack:
         e = front.expert_drones
         if e.size:
             expert_motion[e] = self.expert.act(targets.rel_m[e], targets.vel_m_s[e])
-        layers = MotionLayers(ai=front.station_motion, ai_on=drones.ok, expert=expert_motion, expert_on=front.expert_on,
-                              operator=orders.motion, operator_on=orders.motion_on)
+        layers = MotionLayers(
+            ai=front.station_motion,
+            ai_on=drones.ok,
+            expert=expert_motion,
+            expert_on=front.expert_on,
+            operator=orders.motion,
+            operator_on=orders.motion_on,
+        )
         noise_rows = f(noise, dtype=float).reshape(n, 2) if noise is not None else _NO_ROWS
         back = stack_back(layers, targets.pursuers, cmd, noise_rows, drones.functional, front.obs_rows)
         fire, pointing = front.fire, front.pointing
         actions = AllyActions(
-            speed_ratio=back.speed_ratio, move_angle_rad=back.move_angle_rad, heading_rate=pointing.heading_rate,
-            eo_rate=pointing.eo_rate, radar_on=np.ones(n, dtype=bool), emp=fire.emp, jam=fire.link, spoof=fire.spoof,
-            hack=fire.link.copy(), gr_rate=np.ones(len(p.p_gr_m)),
+            speed_ratio=back.speed_ratio,
+            move_angle_rad=back.move_angle_rad,
+            heading_rate=pointing.heading_rate,
+            eo_rate=pointing.eo_rate,
+            radar_on=np.ones(n, dtype=bool),
+            emp=fire.emp,
+            jam=fire.link,
+            spoof=fire.spoof,
+            hack=fire.link.copy(),
+            gr_rate=np.ones(len(p.p_gr_m)),
         )
         decision = Decision(
-            target_id=targets.target_id, assign_source=front.assign_source, rel_m=targets.rel_m,
-            target_vel_m_s=targets.vel_m_s, obs=back.obs, motion=back.motion, action=back.action,
-            motion_source=back.motion_source, has_target=targets.has, fired=front.fired, killed_ids=killed,
+            target_id=targets.target_id,
+            assign_source=front.assign_source,
+            rel_m=targets.rel_m,
+            target_vel_m_s=targets.vel_m_s,
+            obs=back.obs,
+            motion=back.motion,
+            action=back.action,
+            motion_source=back.motion_source,
+            has_target=targets.has,
+            fired=front.fired,
+            killed_ids=killed,
         )
         return actions, decision
 

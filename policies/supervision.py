@@ -75,10 +75,13 @@ class OperatorOrders:
     motion_until_t_s: np.ndarray  # (N,)
 
     @staticmethod
-    def none(n: int) -> "OperatorOrders":
+    def none(n: int) -> OperatorOrders:
         return OperatorOrders(
-            target_id=np.full(n, NO_TARGET, dtype=np.int64), assign_until_t_s=np.full(n, np.inf),
-            motion=np.zeros((n, 2)), motion_on=np.zeros(n, dtype=bool), motion_until_t_s=np.full(n, np.inf),
+            target_id=np.full(n, NO_TARGET, dtype=np.int64),
+            assign_until_t_s=np.full(n, np.inf),
+            motion=np.zeros((n, 2)),
+            motion_on=np.zeros(n, dtype=bool),
+            motion_until_t_s=np.full(n, np.inf),
         )
 
 
@@ -129,24 +132,38 @@ class Supervisor:
 
     def assignment(self, ai_target: np.ndarray, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``supervised_assignment`` of the tactics' rows ``ai_target`` under these orders."""
-        return supervised_assignment(np.asarray(ai_target, dtype=np.int64), self.orders.target_id,
-                                     np.asarray(track_ids, dtype=np.int64))
+        return supervised_assignment(
+            np.asarray(ai_target, dtype=np.int64), self.orders.target_id, np.asarray(track_ids, dtype=np.int64)
+        )
 
-    def motion(self, ai_motion: np.ndarray, ai_on: np.ndarray, expert_motion: np.ndarray | None = None,
-               expert_on: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def motion(
+        self,
+        ai_motion: np.ndarray,
+        ai_on: np.ndarray,
+        expert_motion: np.ndarray | None = None,
+        expert_on: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``supervised_motion`` of these layers under these orders (no expert: one that flies no drone)."""
         n = np.shape(ai_motion)[0]
         if expert_motion is None or expert_on is None:
             expert_motion, expert_on = np.zeros((n, 2)), np.zeros(n, dtype=bool)
         f = np.ascontiguousarray
-        return supervised_motion(MotionLayers(
-            ai=f(ai_motion, dtype=float), ai_on=f(ai_on, dtype=bool), expert=f(expert_motion, dtype=float),
-            expert_on=f(expert_on, dtype=bool), operator=self.orders.motion, operator_on=self.orders.motion_on))
+        return supervised_motion(
+            MotionLayers(
+                ai=f(ai_motion, dtype=float),
+                ai_on=f(ai_on, dtype=bool),
+                expert=f(expert_motion, dtype=float),
+                expert_on=f(expert_on, dtype=bool),
+                operator=self.orders.motion,
+                operator_on=self.orders.motion_on,
+            )
+        )
 
 
 @kernel("policies.kernels:supervised_assignment")
-def supervised_assignment(ai_row: np.ndarray, operator_target_id: np.ndarray,
-                          track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def supervised_assignment(
+    ai_row: np.ndarray, operator_target_id: np.ndarray, track_ids: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Per drone, the track row to pursue (-1: none) and the source of that choice (int8): the
     first track whose id the operator's order names, else the tactics' row ``ai_row``. An order
     naming a track that no longer exists is dropped (it falls through to the tactics')."""
@@ -174,5 +191,8 @@ class MotionLayers(NamedTuple):
 def supervised_motion(layers: MotionLayers) -> tuple[np.ndarray, np.ndarray]:
     """Per drone, (speed ratio, moving angle) and its source (int8): operator > expert > AI
     (``arbitrate``; a drone no layer commands keeps the AI's values, tagged ``Source.NONE``)."""
-    return arbitrate((layers.ai, layers.ai_on, Source.AI), (layers.expert, layers.expert_on, Source.EXPERT),
-                     (layers.operator, layers.operator_on, Source.OPERATOR))
+    return arbitrate(
+        (layers.ai, layers.ai_on, Source.AI),
+        (layers.expert, layers.expert_on, Source.EXPERT),
+        (layers.operator, layers.operator_on, Source.OPERATOR),
+    )

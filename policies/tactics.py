@@ -52,8 +52,9 @@ def intercept_time(rel_m: np.ndarray, target_vel_m_s: np.ndarray, speed_m_s: flo
     """
     rel = np.asarray(rel_m, dtype=float)
     v = np.broadcast_to(np.asarray(target_vel_m_s, dtype=float), rel.shape)
-    flat = intercept_rows(np.ascontiguousarray(rel.reshape(-1, 2)), np.ascontiguousarray(v.reshape(-1, 2)),
-                          float(speed_m_s))
+    flat = intercept_rows(
+        np.ascontiguousarray(rel.reshape(-1, 2)), np.ascontiguousarray(v.reshape(-1, 2)), float(speed_m_s)
+    )
     return flat.reshape(rel.shape[:-1])
 
 
@@ -97,11 +98,18 @@ class ThreatParams:
     def knobs(self, speed_m_s: float, p_ra_m, r_ra_m: float) -> ThreatKnobs:
         """These knobs with the drones' top speed and the area, as ``threat_scene`` reads them."""
         return ThreatKnobs(
-            speed_m_s=float(speed_m_s), area_x_m=float(p_ra_m[0]), area_y_m=float(p_ra_m[1]),
+            speed_m_s=float(speed_m_s),
+            area_x_m=float(p_ra_m[0]),
+            area_y_m=float(p_ra_m[1]),
             area_radius_m=float(r_ra_m),
-            t_ref_s=float(self.t_ref_s), v_min_m_s=float(self.v_min_m_s), late_penalty_s=float(self.late_penalty_s),
-            threat_weight_s=float(self.threat_weight_s), hysteresis_s=float(self.hysteresis_s),
-            hysteresis_frac=float(self.hysteresis_frac), unknown_payload=float(self.unknown_payload))
+            t_ref_s=float(self.t_ref_s),
+            v_min_m_s=float(self.v_min_m_s),
+            late_penalty_s=float(self.late_penalty_s),
+            threat_weight_s=float(self.threat_weight_s),
+            hysteresis_s=float(self.hysteresis_s),
+            hysteresis_frac=float(self.hysteresis_frac),
+            unknown_payload=float(self.unknown_payload),
+        )
 
 
 class ThreatKnobs(NamedTuple):
@@ -128,7 +136,9 @@ class ThreatScene(NamedTuple):
     cost: np.ndarray  # (N, K) c_ij, or (0, 0) with fewer than two tracks or no free drone
 
 
-def threat_value(tracks: TrackArrays, p_ra_m, r_ra_m: float, prm: ThreatParams = ThreatParams()) -> tuple[np.ndarray, np.ndarray]:
+def threat_value(
+    tracks: TrackArrays, p_ra_m, r_ra_m: float, prm: ThreatParams = ThreatParams()
+) -> tuple[np.ndarray, np.ndarray]:
     """(V_j, tta_j) of every track."""
     return _value_and_tta(tracks.rows, prm.knobs(0.0, p_ra_m, r_ra_m))
 
@@ -162,15 +172,17 @@ def threat_cost(ally_pos_m: np.ndarray, tracks: TrackRows, current_row: np.ndarr
 
 
 @kernel("policies.kernels:threat_scene")
-def threat_scene(ally_pos_m: np.ndarray, ally_ok: np.ndarray, tracks: TrackRows, current: np.ndarray, by_id: bool,
-                 knobs: ThreatKnobs) -> ThreatScene:
+def threat_scene(
+    ally_pos_m: np.ndarray, ally_ok: np.ndarray, tracks: TrackRows, current: np.ndarray, by_id: bool, knobs: ThreatKnobs
+) -> ThreatScene:
     """``threat`` up to its rounds of assignments: whether the positions of the drones ``ally_ok``
     and the tracks' positions and velocities are finite, the free drones (the rows of
     ``ally_ok``), and the cost matrix (``threat_cost``) with each drone's current target row
     ``current``, or, when ``by_id``, the row of its current track id ``current``
     (``index_rows``)."""
-    finite = bool(np.isfinite(ally_pos_m[ally_ok]).all() and np.isfinite(tracks.pos_m).all()
-                  and np.isfinite(tracks.vel_m_s).all())
+    finite = bool(
+        np.isfinite(ally_pos_m[ally_ok]).all() and np.isfinite(tracks.pos_m).all() and np.isfinite(tracks.vel_m_s).all()
+    )
     if not finite:
         return ThreatScene(finite=False, free=np.zeros(0, dtype=np.int64), cost=np.zeros((0, 0)))
     free = np.flatnonzero(ally_ok).astype(np.int64)
@@ -224,7 +236,11 @@ def threat(
     rows = tracks.rows  # shaped to the tracks (a length that is not theirs is a ValueError)
     by_id = current_ids is not None
     given = current_ids if by_id else current_rows
-    cur = np.full(n, UNASSIGNED, dtype=np.int64) if given is None else np.ascontiguousarray(given, dtype=np.int64).reshape(n)
+    cur = (
+        np.full(n, UNASSIGNED, dtype=np.int64)
+        if given is None
+        else np.ascontiguousarray(given, dtype=np.int64).reshape(n)
+    )
     knobs = knobs if knobs is not None else prm.knobs(speed_m_s, p_ra_m, r_ra_m)
     scene = threat_scene(ally, ok, rows, cur, by_id, knobs)
     if not scene.finite:
@@ -277,8 +293,16 @@ class Tactic:
         if self.name == "closest":
             rows = closest(ally_pos_m, ally_ok, tracks)
         else:
-            rows = threat(ally_pos_m, ally_ok, tracks, speed_m_s=self.speed_m_s, p_ra_m=self.p_ra_m,
-                          r_ra_m=self.r_ra_m, prm=self.prm, knobs=self.knobs,
-                          current_ids=self.current_ids if self.current_ids.shape[0] == n else None)
+            rows = threat(
+                ally_pos_m,
+                ally_ok,
+                tracks,
+                speed_m_s=self.speed_m_s,
+                p_ra_m=self.p_ra_m,
+                r_ra_m=self.r_ra_m,
+                prm=self.prm,
+                knobs=self.knobs,
+                current_ids=self.current_ids if self.current_ids.shape[0] == n else None,
+            )
         self.current_ids = row_ids(np.ascontiguousarray(rows, dtype=np.int64), tracks.rows.ids)
         return rows

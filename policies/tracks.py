@@ -56,16 +56,22 @@ class TrackArrays:
         return int(self.ids.shape[0])
 
     @staticmethod
-    def empty() -> "TrackArrays":
+    def empty() -> TrackArrays:
         return TrackArrays(
-            ids=np.zeros(0, dtype=np.int64), pos_m=np.zeros((0, 2)), vel_m_s=np.zeros((0, 2)),
-            payload=np.zeros(0, dtype=np.int64), gcs_controlled=np.zeros(0, dtype=bool),
+            ids=np.zeros(0, dtype=np.int64),
+            pos_m=np.zeros((0, 2)),
+            vel_m_s=np.zeros((0, 2)),
+            payload=np.zeros(0, dtype=np.int64),
+            gcs_controlled=np.zeros(0, dtype=bool),
         )
 
-    def select(self, mask: np.ndarray) -> "TrackArrays":
+    def select(self, mask: np.ndarray) -> TrackArrays:
         return TrackArrays(
-            ids=self.ids[mask], pos_m=self.pos_m[mask], vel_m_s=self.vel_m_s[mask],
-            payload=self.payload[mask], gcs_controlled=self.gcs_controlled[mask],
+            ids=self.ids[mask],
+            pos_m=self.pos_m[mask],
+            vel_m_s=self.vel_m_s[mask],
+            payload=self.payload[mask],
+            gcs_controlled=self.gcs_controlled[mask],
             pos_std_m=None if self.pos_std_m is None else self.pos_std_m[mask],
         )
 
@@ -78,11 +84,14 @@ class TrackArrays:
         """The arrays as the compiled passes read them (made once; a length that is not K is a
         ValueError here, not a read past the end there)."""
         f, k = np.ascontiguousarray, len(self)
-        return TrackRows(ids=f(self.ids, dtype=np.int64), pos_m=f(self.pos_m, dtype=float).reshape(k, 2),
-                         vel_m_s=f(self.vel_m_s, dtype=float).reshape(k, 2),
-                         payload=f(self.payload, dtype=np.int64).reshape(k),
-                         gcs_controlled=f(self.gcs_controlled, dtype=bool).reshape(k),
-                         pos_std_m=f(self.std(), dtype=float).reshape(k))
+        return TrackRows(
+            ids=f(self.ids, dtype=np.int64),
+            pos_m=f(self.pos_m, dtype=float).reshape(k, 2),
+            vel_m_s=f(self.vel_m_s, dtype=float).reshape(k, 2),
+            payload=f(self.payload, dtype=np.int64).reshape(k),
+            gcs_controlled=f(self.gcs_controlled, dtype=bool).reshape(k),
+            pos_std_m=f(self.std(), dtype=float).reshape(k),
+        )
 
     def index_of(self, ids: np.ndarray) -> np.ndarray:
         """Row of each id in ``ids`` (-1 where absent)."""
@@ -114,9 +123,14 @@ def confirmed_tracks(snapshot: TrackerRows) -> TrackRows:
     ``sqrt(max(P_xx + P_yy, 0))``."""
     keep = snapshot.confirmed
     cov = snapshot.cov[keep]
-    return TrackRows(ids=snapshot.ids[keep], pos_m=snapshot.pos_m[keep], vel_m_s=snapshot.vel_m_s[keep],
-                     payload=snapshot.payload[keep], gcs_controlled=snapshot.gcs_controlled[keep],
-                     pos_std_m=np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0)))
+    return TrackRows(
+        ids=snapshot.ids[keep],
+        pos_m=snapshot.pos_m[keep],
+        vel_m_s=snapshot.vel_m_s[keep],
+        payload=snapshot.payload[keep],
+        gcs_controlled=snapshot.gcs_controlled[keep],
+        pos_std_m=np.sqrt(np.maximum(cov[:, 0, 0] + cov[:, 1, 1], 0.0)),
+    )
 
 
 _SNAPSHOT = ("vel_m_s", "payload", "gcs_controlled", "cov", "confirmed")
@@ -127,11 +141,17 @@ def from_tracker(tracks, confirmed_only: bool = True) -> TrackArrays:
     if confirmed_only and all(hasattr(tracks, name) for name in _SNAPSHOT) and np.ndim(tracks.cov) == 3:
         # the tracker's snapshot: one pass (``confirmed_tracks``), the values of the code below
         f, k = np.ascontiguousarray, len(tracks.ids)
-        rows = confirmed_tracks(TrackerRows(
-            ids=f(tracks.ids, dtype=np.int64).reshape(k), pos_m=f(tracks.pos_m, dtype=float).reshape(k, 2),
-            vel_m_s=f(tracks.vel_m_s, dtype=float).reshape(k, 2), payload=f(tracks.payload, dtype=np.int64).reshape(k),
-            gcs_controlled=f(tracks.gcs_controlled, dtype=bool).reshape(k), cov=f(tracks.cov, dtype=float),
-            confirmed=f(tracks.confirmed, dtype=bool).reshape(k)))
+        rows = confirmed_tracks(
+            TrackerRows(
+                ids=f(tracks.ids, dtype=np.int64).reshape(k),
+                pos_m=f(tracks.pos_m, dtype=float).reshape(k, 2),
+                vel_m_s=f(tracks.vel_m_s, dtype=float).reshape(k, 2),
+                payload=f(tracks.payload, dtype=np.int64).reshape(k),
+                gcs_controlled=f(tracks.gcs_controlled, dtype=bool).reshape(k),
+                cov=f(tracks.cov, dtype=float),
+                confirmed=f(tracks.confirmed, dtype=bool).reshape(k),
+            )
+        )
         out = TrackArrays(*rows)
         out.__dict__["rows"] = rows  # its ``rows`` already: contiguous, of their dtypes
         return out
@@ -158,6 +178,9 @@ def from_truth(world) -> TrackArrays:
     flying = e.functional & (e.launch_tick <= world.tick)
     idx = np.flatnonzero(flying)
     return TrackArrays(
-        ids=idx.astype(np.int64), pos_m=e.pos_m[idx].copy(), vel_m_s=e.vel_m_s[idx].copy(),
-        payload=e.payload[idx].astype(np.int64), gcs_controlled=e.gcs_controlled[idx].copy(),
+        ids=idx.astype(np.int64),
+        pos_m=e.pos_m[idx].copy(),
+        vel_m_s=e.vel_m_s[idx].copy(),
+        payload=e.payload[idx].astype(np.int64),
+        gcs_controlled=e.gcs_controlled[idx].copy(),
     )

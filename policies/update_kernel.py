@@ -156,9 +156,41 @@ def _adam(param, grad, m, v, step, lr, beta1, beta2, eps, clip):
 
 
 @_jit
-def update(x, u, x2, rew, rew_h, done, human, online, target, grad_c, grad_a, m_c, v_c, m_a, v_a,
-           step_c, step_a, a_sizes, c_sizes, gamma, lambda_q, beta, lambda_g, q_filter, do_actor,
-           clip, lr_c, lr_a, beta1, beta2, eps, tau, out):
+def update(
+    x,
+    u,
+    x2,
+    rew,
+    rew_h,
+    done,
+    human,
+    online,
+    target,
+    grad_c,
+    grad_a,
+    m_c,
+    v_c,
+    m_a,
+    v_a,
+    step_c,
+    step_a,
+    a_sizes,
+    c_sizes,
+    gamma,
+    lambda_q,
+    beta,
+    lambda_g,
+    q_filter,
+    do_actor,
+    clip,
+    lr_c,
+    lr_a,
+    beta1,
+    beta2,
+    eps,
+    tau,
+    out,
+):
     """One step-3 update (the module's docstring). ``online`` and ``target`` are the flat
     parameters (actor, Q_1, Q_2 in that order), ``grad_c``/``grad_a`` the critics'/actor's
     gradients (written), ``m_*``, ``v_*`` Adam's moments and ``step_*`` its step counts including
@@ -306,10 +338,41 @@ def compile_all() -> None:
     x = rng.random((2, 5), dtype=f)
     u = rng.random((2, 3), dtype=f)
     z1 = np.zeros(2, dtype=f)
-    update(x, u, x, z1, z1, z1, np.ones(2, dtype=f), online, target, np.zeros(2 * n_c, dtype=f),
-           np.zeros(n_a, dtype=f), np.zeros(2 * n_c, dtype=f), np.zeros(2 * n_c, dtype=f),
-           np.zeros(n_a, dtype=f), np.zeros(n_a, dtype=f), 1.0, 1.0, a_sizes, c_sizes, 0.95, 1e-4, 0.5,
-           1e-3, True, True, 10.0, 1e-3, 1e-3, 0.9, 0.999, 1e-8, 0.01, np.zeros(5))
+    update(
+        x,
+        u,
+        x,
+        z1,
+        z1,
+        z1,
+        np.ones(2, dtype=f),
+        online,
+        target,
+        np.zeros(2 * n_c, dtype=f),
+        np.zeros(n_a, dtype=f),
+        np.zeros(2 * n_c, dtype=f),
+        np.zeros(2 * n_c, dtype=f),
+        np.zeros(n_a, dtype=f),
+        np.zeros(n_a, dtype=f),
+        1.0,
+        1.0,
+        a_sizes,
+        c_sizes,
+        0.95,
+        1e-4,
+        0.5,
+        1e-3,
+        True,
+        True,
+        10.0,
+        1e-3,
+        1e-3,
+        0.9,
+        0.999,
+        1e-8,
+        0.01,
+        np.zeros(5),
+    )
 
 
 if __name__ == "__main__":

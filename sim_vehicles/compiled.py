@@ -18,7 +18,8 @@ from __future__ import annotations
 import functools
 import importlib
 import os
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 ENV = "CUAS_KERNELS"
 

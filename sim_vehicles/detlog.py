@@ -34,7 +34,9 @@ def sibling(path: str | Path, kind: str) -> Path:
 class DetectionLogWriter:
     """Writes the detection, ally-telemetry and truth logs of a ``World``, tick by tick."""
 
-    def __init__(self, path: str | Path, truth_path: str | Path | None = None, allies_path: str | Path | None = None) -> None:
+    def __init__(
+        self, path: str | Path, truth_path: str | Path | None = None, allies_path: str | Path | None = None
+    ) -> None:
         self.path = Path(path)
         self.truth_path = Path(truth_path) if truth_path is not None else sibling(path, "truth")
         self.allies_path = Path(allies_path) if allies_path is not None else sibling(path, "allies")
@@ -64,12 +66,20 @@ class DetectionLogWriter:
         e = world.enemies
         flying = e.functional & (e.launch_tick <= world.tick)
         enemies = [
-            {"index": int(j), "pos": [float(e.pos_m[j, 0]), float(e.pos_m[j, 1])], "payload": int(e.payload[j]),
-             "gcs_controlled": bool(e.gcs_controlled[j])}
-            for j in range(e.pos_m.shape[0]) if flying[j]
+            {
+                "index": int(j),
+                "pos": [float(e.pos_m[j, 0]), float(e.pos_m[j, 1])],
+                "payload": int(e.payload[j]),
+                "gcs_controlled": bool(e.gcs_controlled[j]),
+            }
+            for j in range(e.pos_m.shape[0])
+            if flying[j]
         ]
-        truth = {"t": t, "enemies": enemies,
-                 "scans": [{"sensor_id": r["sensor_id"], "causes": r["causes"]} for r in det.truth_records()]}
+        truth = {
+            "t": t,
+            "enemies": enemies,
+            "scans": [{"sensor_id": r["sensor_id"], "causes": r["causes"]} for r in det.truth_records()],
+        }
         self._truth.write(json.dumps(truth) + "\n")
         a = world.allies
         allies = [[float(a.pos_m[i, 0]), float(a.pos_m[i, 1])] for i in range(a.pos_m.shape[0]) if a.functional[i]]
@@ -84,7 +94,7 @@ class DetectionLogWriter:
             f.close()
         self._files = []
 
-    def __enter__(self) -> "DetectionLogWriter":
+    def __enter__(self) -> DetectionLogWriter:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -75,14 +75,21 @@ class InterceptEnv(gym.Env):
     def __init__(self, scenario: Scenario | str = "default", n_enemies: int | None = 1, render_mode: str | None = None):
         sc = _scenario(scenario)
         allies = dataclasses.replace(sc.allies, count=(1, 1))
-        enemies = sc.enemies if n_enemies is None else dataclasses.replace(
-            sc.enemies, count=(n_enemies, n_enemies),
-            decoy=dataclasses.replace(sc.enemies.decoy, count=min(sc.enemies.decoy.count, n_enemies - 1)),
+        enemies = (
+            sc.enemies
+            if n_enemies is None
+            else dataclasses.replace(
+                sc.enemies,
+                count=(n_enemies, n_enemies),
+                decoy=dataclasses.replace(sc.enemies.decoy, count=min(sc.enemies.decoy.count, n_enemies - 1)),
+            )
         )
         self.scenario = dataclasses.replace(sc, allies=allies, enemies=enemies)
         self.render_mode = render_mode
         self.observation_space = spaces.Box(-OBS_LIMIT_M, OBS_LIMIT_M, shape=(2,), dtype=np.float32)
-        self.action_space = spaces.Box(np.array([0.0, -np.pi], dtype=np.float32), np.array([1.0, np.pi], dtype=np.float32))
+        self.action_space = spaces.Box(
+            np.array([0.0, -np.pi], dtype=np.float32), np.array([1.0, np.pi], dtype=np.float32)
+        )
         self.world: World | None = None
         self.target = -1
 
@@ -95,8 +102,12 @@ class InterceptEnv(gym.Env):
 
     def _info(self, res) -> dict:
         w = self.world
-        return {"target": self.target, "tick": w.tick, "outcome": w.outcome,
-                "neutralized": int((~w.enemies.functional).sum())}
+        return {
+            "target": self.target,
+            "tick": w.tick,
+            "outcome": w.outcome,
+            "neutralized": int((~w.enemies.functional).sum()),
+        }
 
     def step(self, action):
         w = self.world
@@ -150,11 +161,11 @@ class CuasParallelEnv(ParallelEnv):
         self.world: World | None = None
         self._rng = np.random.default_rng(seed)
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache  # noqa: B019  (PettingZoo's pattern: one space object per agent)
     def observation_space(self, agent: str) -> spaces.Space:
         return spaces.Box(-OBS_LIMIT_M, OBS_LIMIT_M, shape=(2,), dtype=np.float32)
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache  # noqa: B019  (PettingZoo's pattern: one space object per agent)
     def action_space(self, agent: str) -> spaces.Space:
         return spaces.Box(np.array([0.0, -np.pi], dtype=np.float32), np.array([1.0, np.pi], dtype=np.float32))
 

@@ -9,14 +9,15 @@ The equivalence test in ``tests/gcs/test_link_equivalence.py`` checks it.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from sim_vehicles.errors import LinkError
-from sim_vehicles.ticks import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, TrialStatus, assemble_tick
 from sim_vehicles.protocol import codec
 from sim_vehicles.scenario import Scenario, load_scenario
+from sim_vehicles.ticks import GR_CODE, SLOT_BITS, SLOT_CODES, STATUS_BITS, TickData, TrialStatus, assemble_tick
 from sim_vehicles.vehicles import wire_args
 from sim_vehicles.world import AllyActions, World
 
@@ -42,12 +43,37 @@ class InprocLink:
         (``kernels.inproc_view``; tests/gcs/test_protocol_kernels.py holds it to the two)."""
         w = self.world
         assert w is not None
-        pos, vel, heading, eo, state, spos, lens, codes, fpos, payload, owner, ally, slot = codec.framing_kernels().inproc_view(
-            wire_args(w), w.detections.sensor_active[: w.n_gr], codec.ViewCodes(STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE))
+        pos, vel, heading, eo, state, spos, lens, codes, fpos, payload, owner, ally, slot = (
+            codec.framing_kernels().inproc_view(
+                wire_args(w),
+                w.detections.sensor_active[: w.n_gr],
+                codec.ViewCodes(STATUS_BITS, SLOT_BITS, SLOT_CODES, GR_CODE),
+            )
+        )
         dt = w.params.dt_s
-        data = assemble_tick(w.tick, w.tick * dt, w.n_gr, pos, vel, heading, eo, state, spos, lens, codes, fpos, payload,
-                             owner, ally, slot, np.asarray(ally_rewards, dtype=np.float64).astype(float), w.outcome,
-                             float(reward), int((~w.enemies.functional).sum()), int((~w.allies.functional).sum()))
+        data = assemble_tick(
+            w.tick,
+            w.tick * dt,
+            w.n_gr,
+            pos,
+            vel,
+            heading,
+            eo,
+            state,
+            spos,
+            lens,
+            codes,
+            fpos,
+            payload,
+            owner,
+            ally,
+            slot,
+            np.asarray(ally_rewards, dtype=np.float64).astype(float),
+            w.outcome,
+            float(reward),
+            int((~w.enemies.functional).sum()),
+            int((~w.allies.functional).sum()),
+        )
         self._status = data.status
         return data
 

@@ -34,8 +34,13 @@ class Trajectory:
         self.enemy_alive.append(e.functional.copy())
         self.gr_heading_rad = world.gr_heading_rad.copy()
 
-    def record_arrays(self, ally_pos_m: np.ndarray, enemy_pos_m: np.ndarray, enemy_alive: np.ndarray,
-                      gr_heading_rad: np.ndarray | None = None) -> None:
+    def record_arrays(
+        self,
+        ally_pos_m: np.ndarray,
+        enemy_pos_m: np.ndarray,
+        enemy_alive: np.ndarray,
+        gr_heading_rad: np.ndarray | None = None,
+    ) -> None:
         """Append positions given as arrays (for a GCS that logs what it saw)."""
         self.ally_pos_m.append(np.asarray(ally_pos_m, dtype=float).copy())
         self.enemy_pos_m.append(np.asarray(enemy_pos_m, dtype=float).copy())
@@ -56,8 +61,17 @@ def _draw_background(ax, params: WorldParams, gr_heading_rad: np.ndarray | None)
         if gr_heading_rad is not None:
             h = math.degrees(float(gr_heading_rad[i]))
             half = math.degrees(params.rho_gr_rad / 2)
-            ax.add_patch(Wedge(gr, params.r_gr_m, h - half, h + half, color="gold", alpha=0.12,
-                               label="radar field of view" if i == 0 else None))
+            ax.add_patch(
+                Wedge(
+                    gr,
+                    params.r_gr_m,
+                    h - half,
+                    h + half,
+                    color="gold",
+                    alpha=0.12,
+                    label="radar field of view" if i == 0 else None,
+                )
+            )
 
 
 def plot_trajectory(traj: Trajectory, path: str | Path, title: str | None = None) -> Path:
@@ -74,8 +88,14 @@ def plot_trajectory(traj: Trajectory, path: str | Path, title: str | None = None
     if traj.ally_pos_m:
         allies = np.stack(traj.ally_pos_m)  # (T, N, 2)
         for i in range(allies.shape[1]):
-            ax.plot(allies[:, i, 0], allies[:, i, 1], color="tab:blue", lw=1.0, alpha=0.8,
-                    label="ally drones" if i == 0 else None)
+            ax.plot(
+                allies[:, i, 0],
+                allies[:, i, 1],
+                color="tab:blue",
+                lw=1.0,
+                alpha=0.8,
+                label="ally drones" if i == 0 else None,
+            )
             ok = np.flatnonzero(~np.isnan(allies[:, i, 0]))
             if ok.size:
                 ax.plot(*allies[ok[0], i], marker="o", color="tab:blue", ms=3)

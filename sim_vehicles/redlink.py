@@ -54,7 +54,6 @@ class RedLink:
 
     def command(self, world) -> np.ndarray:
         """The attacker sends this tick's command; the fleet returns what it received, (E, 2) local."""
-        d = self.d
         cmd = np.asarray(world.attacker_command(), dtype=np.float64).reshape(-1, 2)
         e = cmd.shape[0]
         if self.enemy_vel.shape[0] != e:
@@ -122,16 +121,25 @@ class RedLink:
             self.mav_fleet.srcSystem = k + 1
             alive = bool(world.enemies.functional[k])
             state = d.MAV_STATE_ACTIVE if alive else d.MAV_STATE_FLIGHT_TERMINATION
-            pkt = codec.pack(self.mav_fleet, d.MAVLink_heartbeat_message(
-                d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_GENERIC, d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, state, 3))
+            pkt = codec.pack(
+                self.mav_fleet,
+                d.MAVLink_heartbeat_message(
+                    d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_GENERIC, d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, state, 3
+                ),
+            )
             if len(buf) + len(pkt) > MAX_DATAGRAM:
                 self.fleet.sendto(bytes(buf), self.attacker_addr)
                 buf = bytearray()
             buf += pkt
         if buf:
             self.fleet.sendto(bytes(buf), self.attacker_addr)
-        self.attacker.sendto(codec.pack(self.mav_attacker, d.MAVLink_heartbeat_message(
-            d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3)), self.fleet_addr)
+        self.attacker.sendto(
+            codec.pack(
+                self.mav_attacker,
+                d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3),
+            ),
+            self.fleet_addr,
+        )
         # the attacker reads its vehicles' heartbeats (link up/down of the red GCS)
         while True:
             try:

@@ -32,6 +32,7 @@ KIND_CODES = {k: i for i, k in enumerate(SENSOR_KINDS)}
 
 def _filled(name: str):
     """A ``list`` method that first builds the pending scans (reads)."""
+
     def method(self, *args, **kwargs):
         if self._pending is not None:
             self._fill()
@@ -43,6 +44,7 @@ def _filled(name: str):
 
 def _dropping_flat(name: str):
     """A ``list`` method that changes the list: builds the pending scans, then drops ``flat``."""
+
     def method(self, *args, **kwargs):
         if self._pending is not None:
             self._fill()
@@ -76,12 +78,43 @@ class ScanList(list):
         make, self._pending = self._pending, None
         list.extend(self, make())
 
-    for _name in ("__iter__", "__len__", "__getitem__", "__contains__", "__reversed__", "__repr__", "__eq__",
-                  "__ne__", "__lt__", "__le__", "__gt__", "__ge__", "__add__", "__mul__", "__rmul__", "copy",
-                  "index", "count", "__reduce_ex__", "__sizeof__"):
+    for _name in (
+        "__iter__",
+        "__len__",
+        "__getitem__",
+        "__contains__",
+        "__reversed__",
+        "__repr__",
+        "__eq__",
+        "__ne__",
+        "__lt__",
+        "__le__",
+        "__gt__",
+        "__ge__",
+        "__add__",
+        "__mul__",
+        "__rmul__",
+        "copy",
+        "index",
+        "count",
+        "__reduce_ex__",
+        "__sizeof__",
+    ):
         locals()[_name] = _filled(_name)
-    for _name in ("append", "extend", "insert", "remove", "pop", "clear", "sort", "reverse", "__setitem__",
-                  "__delitem__", "__iadd__", "__imul__"):
+    for _name in (
+        "append",
+        "extend",
+        "insert",
+        "remove",
+        "pop",
+        "clear",
+        "sort",
+        "reverse",
+        "__setitem__",
+        "__delitem__",
+        "__iadd__",
+        "__imul__",
+    ):
         locals()[_name] = _dropping_flat(_name)
     del _name
     __hash__ = None
@@ -92,8 +125,17 @@ class ScanList(list):
         return other + list(self)
 
     @classmethod
-    def from_spans(cls, t_s: float, sensor_ids, kinds, sensor_pos_m: np.ndarray,
-                   lo: np.ndarray, hi: np.ndarray, pos_m: np.ndarray, payload: np.ndarray) -> "ScanList":
+    def from_spans(
+        cls,
+        t_s: float,
+        sensor_ids,
+        kinds,
+        sensor_pos_m: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        pos_m: np.ndarray,
+        payload: np.ndarray,
+    ) -> ScanList:
         """The scans whose detections are rows ``lo[s]:hi[s]`` of ``pos_m`` / ``payload``.
 
         ``kinds``: the sensor kinds' names, or their codes (``KIND_CODES``) as an integer array;
@@ -105,8 +147,16 @@ class ScanList(list):
         return cls.from_flat(t_s, sensor_ids, kinds, sensor_pos_m, lens, pos_m.take(rows, axis=0), payload.take(rows))
 
     @classmethod
-    def from_flat(cls, t_s: float, sensor_ids, kinds, sensor_pos_m: np.ndarray, lens: np.ndarray,
-                  fpos: np.ndarray, fpay: np.ndarray) -> "ScanList":
+    def from_flat(
+        cls,
+        t_s: float,
+        sensor_ids,
+        kinds,
+        sensor_pos_m: np.ndarray,
+        lens: np.ndarray,
+        fpos: np.ndarray,
+        fpay: np.ndarray,
+    ) -> ScanList:
         """The scans whose detections are, scan after scan, ``lens[s]`` rows of ``fpos`` /
         ``fpay`` (arguments otherwise as ``from_spans``)."""
         lens = np.asarray(lens, dtype=np.int64)
@@ -118,12 +168,19 @@ class ScanList(list):
 
         def make() -> list[Scan]:
             ids = sensor_ids() if callable(sensor_ids) else sensor_ids
-            names = [SENSOR_KINDS[c] if 0 <= c < len(SENSOR_KINDS) else kinds[s]
-                     for s, c in enumerate(codes.tolist())]
+            names = [SENSOR_KINDS[c] if 0 <= c < len(SENSOR_KINDS) else kinds[s] for s, c in enumerate(codes.tolist())]
             ends = np.cumsum(lens).tolist()
-            return [Scan(t_s=t_s, sensor_id=sid, sensor_kind=kind, sensor_pos_m=spos[s], pos_m=fpos[e - n:e],
-                         payload=fpay[e - n:e])
-                    for s, (sid, kind, n, e) in enumerate(zip(ids, names, lens.tolist(), ends))]
+            return [
+                Scan(
+                    t_s=t_s,
+                    sensor_id=sid,
+                    sensor_kind=kind,
+                    sensor_pos_m=spos[s],
+                    pos_m=fpos[e - n : e],
+                    payload=fpay[e - n : e],
+                )
+                for s, (sid, kind, n, e) in enumerate(zip(ids, names, lens.tolist(), ends))
+            ]
 
         out = cls((), (codes, spos, lens, fpos, fpay))
         out._pending = make

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 from sim_vehicles.config import from_mapping, load_yaml
 from sim_vehicles.errors import ConfigError
@@ -70,7 +71,9 @@ class EnemySpec:
     """Number of enemy drones, drawn uniformly in [lo, hi]."""
     spawn_distance_m: tuple[float, float] = field(default=(1500.0, 2500.0), metadata={"range": (0.0, None)})
     """Distance of the spawn point from the restricted area's centre."""
-    spawn_bearing_rad: tuple[float, float] = field(default=(-math.pi, math.pi), metadata={"range": (-2 * math.pi, 2 * math.pi)})
+    spawn_bearing_rad: tuple[float, float] = field(
+        default=(-math.pi, math.pi), metadata={"range": (-2 * math.pi, 2 * math.pi)}
+    )
     """Bearing of the spawn point seen from the restricted area (0 = +x, counter-clockwise)."""
     speed_m_s: tuple[float, float] = field(default=(3.0, 6.0), metadata={"range": (0.0, None)})
     """Enemy speed, drawn per enemy."""
@@ -97,7 +100,9 @@ class EnemySpec:
         if abs(sum(self.payload_probs) - 1.0) > 1e-6:
             raise ConfigError(f"{p}payload_probs: must sum to 1, sums to {sum(self.payload_probs):g}")
         if self.plan == "decoy" and self.decoy.count >= self.count[0]:
-            raise ConfigError(f"{p}decoy.count: {self.decoy.count} decoys leave no real threat among {self.count[0]} enemies")
+            raise ConfigError(
+                f"{p}decoy.count: {self.decoy.count} decoys leave no real threat among {self.count[0]} enemies"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
+from sim_vehicles.intake import CommandRows, CommandRule, CommandTargets, apply_commands
 from sim_vehicles.protocol import codec
 from sim_vehicles.swarm_clock import clock_request
 from sim_vehicles.swarm_endpoints import Endpoint
-from sim_vehicles.intake import CommandRows, CommandRule, CommandTargets, apply_commands
 from sim_vehicles.vehicles import HEARTBEAT
 
 BURST_POLL_S = 0.0003  # lockstep: while commands arrive, how often the vehicle sockets are read
@@ -37,10 +37,12 @@ def _own_commands(fr: codec.Framer) -> tuple:
     global _OWN
     if _OWN is None:
         ids = (84, 54003, 54004)
-        _OWN = (np.array(ids, dtype=np.int64), np.array([0, 0, 1], dtype=np.int64),
-                np.array([fr.spec(m).dtype.fields["target_system"][1] for m in ids], dtype=np.int64))
+        _OWN = (
+            np.array(ids, dtype=np.int64),
+            np.array([0, 0, 1], dtype=np.int64),
+            np.array([fr.spec(m).dtype.fields["target_system"][1] for m in ids], dtype=np.int64),
+        )
     return _OWN
-
 
 
 class SwarmIntake:
@@ -165,8 +167,15 @@ class SwarmIntake:
         w = self.world
         # the per-tick commands to the endpoint's own vehicle: SET_POSITION_TARGET_LOCAL_NED and
         # CUAS_ALLY_COMMAND at an ally, CUAS_SENSOR_COMMAND at a radar (target 0 or that system)
-        kind_d = np.array([0 if (g[0].kind == "ally" and g[0].index < w.n_allies) else
-                           (1 if (g[0].kind == "sensor" and g[0].index < w.n_gr) else 2) for g in got], dtype=np.int64)
+        kind_d = np.array(
+            [
+                0
+                if (g[0].kind == "ally" and g[0].index < w.n_allies)
+                else (1 if (g[0].kind == "sensor" and g[0].index < w.n_gr) else 2)
+                for g in got
+            ],
+            dtype=np.int64,
+        )
         sys_d = np.array([g[0].sysid for g in got], dtype=np.int64)
         ep_ix = np.array([g[0].index for g in got], dtype=np.int64)[dgram]
         ids, kinds, target_at = _own_commands(self.clock.fr)
@@ -177,7 +186,10 @@ class SwarmIntake:
             sel = np.flatnonzero(hot == code)
             if sel.size:
                 spec = self.clock.fr.spec(mid)
-                rows[code] = (sel, k.gather_payloads(buf, start[sel], plen[sel], spec.size).reshape(-1).view(spec.dtype))
+                rows[code] = (
+                    sel,
+                    k.gather_payloads(buf, start[sel], plen[sel], spec.size).reshape(-1).view(spec.dtype),
+                )
         # a datagram with a message makes its sender a peer of the endpoint (before its messages)
         slow = np.flatnonzero(ok & (hot == 0))
         if not slow.size:  # the common burst: every packet a per-tick command
@@ -227,12 +239,19 @@ class SwarmIntake:
                 sel, rec = sel[keep], rec[keep]
             i = ep_ix[sel]
             if code == 1:
-                self.fleet.setpoints(i, rec["time_boot_ms"].astype(np.int64), rec["coordinate_frame"].astype(np.int64),
-                                     rec["type_mask"].astype(np.int64), rec["vx"].astype(np.float64),
-                                     rec["vy"].astype(np.float64), rec["yaw_rate"].astype(np.float64))
+                self.fleet.setpoints(
+                    i,
+                    rec["time_boot_ms"].astype(np.int64),
+                    rec["coordinate_frame"].astype(np.int64),
+                    rec["type_mask"].astype(np.int64),
+                    rec["vx"].astype(np.float64),
+                    rec["vy"].astype(np.float64),
+                    rec["yaw_rate"].astype(np.float64),
+                )
             elif code == 2:
-                self.fleet.ally_commands(i, rec["tick"].astype(np.int64), rec["eo_rate"].astype(np.float64),
-                                         rec["flags"].astype(np.int64))
+                self.fleet.ally_commands(
+                    i, rec["tick"].astype(np.int64), rec["eo_rate"].astype(np.float64), rec["flags"].astype(np.int64)
+                )
             else:  # the radars' rates, clipped to [-1, 1]
                 out = apply_commands(
                     CommandRows(i, rec["tick"].astype(np.int64), rec["rate"].astype(np.float64), _NO_FLAGS),
@@ -289,7 +308,15 @@ class SwarmIntake:
             self._handle_clock(clock_request(ep.fr, m), addr)
         elif msgid == 76:
             d = self.d
-            self.send(self.clock, [d.MAVLink_command_ack_message(m.command, d.MAV_RESULT_UNSUPPORTED, 0, 0, m.get_srcSystem(), m.get_srcComponent())], to=addr)
+            self.send(
+                self.clock,
+                [
+                    d.MAVLink_command_ack_message(
+                        m.command, d.MAV_RESULT_UNSUPPORTED, 0, 0, m.get_srcSystem(), m.get_srcComponent()
+                    )
+                ],
+                to=addr,
+            )
 
     def _handle_sensor(self, ep: Endpoint, mid: int, m, addr) -> None:
         d = self.d
@@ -318,6 +345,10 @@ class SwarmIntake:
             extra = []
             if m.command == d.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == HEARTBEAT:
                 res, extra = d.MAV_RESULT_ACCEPTED, [self._sensor_heartbeat()]
-            self.send(ep, [d.MAVLink_command_ack_message(m.command, res, 0, 0, m.get_srcSystem(), m.get_srcComponent())] + extra, to=addr)
+            self.send(
+                ep,
+                [d.MAVLink_command_ack_message(m.command, res, 0, 0, m.get_srcSystem(), m.get_srcComponent())] + extra,
+                to=addr,
+            )
         elif mid == 21:  # no parameters on a radar
             pass

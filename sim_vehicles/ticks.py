@@ -7,17 +7,22 @@ clock. Commands are ``AllyActions`` rows indexed like ``AlliesView`` (sysid = in
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
-from sim_vehicles.scans import KIND_CODES, Scan, ScanList
 from sim_vehicles.protocol import codec
+from sim_vehicles.scans import KIND_CODES, Scan, ScanList
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.world import AllyActions
 
-SLOT_KINDS = (("dr", "drone_radar", codec.A_RADAR_ACTIVE), ("eo", "eo", codec.A_EO_ACTIVE), ("rf", "rf", codec.A_RF_ACTIVE))
+SLOT_KINDS = (
+    ("dr", "drone_radar", codec.A_RADAR_ACTIVE),
+    ("eo", "eo", codec.A_EO_ACTIVE),
+    ("rf", "rf", codec.A_RF_ACTIVE),
+)
 SLOT_BITS = np.array([bit for _, _, bit in SLOT_KINDS], dtype=np.int64)
 SLOT_CODES = np.array([KIND_CODES[kind] for _, kind, _ in SLOT_KINDS], dtype=np.int64)
 GR_CODE = KIND_CODES["ground_radar"]
@@ -80,8 +85,7 @@ class Announcement(Protocol):
     speedup: float  # 0: lockstep
 
     @property
-    def realtime(self) -> bool:
-        ...
+    def realtime(self) -> bool: ...
 
 
 class Link(Protocol):
@@ -142,8 +146,7 @@ class Link(Protocol):
         link without sockets)."""
         ...
 
-    def close(self) -> None:
-        ...
+    def close(self) -> None: ...
 
 
 def tick_data_from_wire(
@@ -169,28 +172,78 @@ def tick_data_from_wire(
     k = codec.framing_kernels()
     # positions and velocities in the local frame (wire_pos_local, wire_vel_local), the heading
     # (yaw_to_heading), the status bits: one compiled pass
-    pos, vel, heading, state = k.allies_view(allies.north_m, allies.east_m, allies.vn_m_s, allies.ve_m_s,
-                                             allies.yaw_rad, allies.flags, STATUS_BITS)
+    pos, vel, heading, state = k.allies_view(
+        allies.north_m, allies.east_m, allies.vn_m_s, allies.ve_m_s, allies.yaw_rad, allies.flags, STATUS_BITS
+    )
     spos_all = np.concatenate((gr_pos_m, pos))  # every endpoint's position: radars, then allies
     # rows are sorted by endpoint, then by slot within an endpoint: one search finds every scan
     key = det.endpoint * 4 + codec.info_slot(det.info)
     b = np.searchsorted(key, np.arange((n_gr + n) * 4 + 1))
     # the active sensors in order: the ground radars, then each ally's slots (radar, EO, RF)
     gr_on = np.asarray(gr_active, dtype=bool).reshape(n_gr)
-    owner, lo, hi, codes, ally, slot = k.scan_layout(b, allies.flags, SLOT_BITS, SLOT_CODES, gr_on,
-                                                     GR_CODE, n_gr)
+    owner, lo, hi, codes, ally, slot = k.scan_layout(b, allies.flags, SLOT_BITS, SLOT_CODES, gr_on, GR_CODE, n_gr)
     # each scan's detections in the local frame (codec.offsets_to_local, info_payload), compiled
     det_pos, payload = k.scan_detections(
-        lo, hi, np.asarray(det.endpoint, dtype=np.int64), np.asarray(det.offsets, dtype=np.int16),
-        np.asarray(det.info, dtype=np.uint8), spos_all, det.res_mm / 1000.0)
-    return assemble_tick(tick, t_s, n_gr, pos, vel, heading, allies.eo_rad.copy(), state, spos_all.take(owner, axis=0),
-                         hi - lo, codes, det_pos, payload, owner, ally, slot, allies.reward.astype(float), outcome,
-                         team_reward, neutralized, allies_lost, link_up, since_heartbeat_s)
+        lo,
+        hi,
+        np.asarray(det.endpoint, dtype=np.int64),
+        np.asarray(det.offsets, dtype=np.int16),
+        np.asarray(det.info, dtype=np.uint8),
+        spos_all,
+        det.res_mm / 1000.0,
+    )
+    return assemble_tick(
+        tick,
+        t_s,
+        n_gr,
+        pos,
+        vel,
+        heading,
+        allies.eo_rad.copy(),
+        state,
+        spos_all.take(owner, axis=0),
+        hi - lo,
+        codes,
+        det_pos,
+        payload,
+        owner,
+        ally,
+        slot,
+        allies.reward.astype(float),
+        outcome,
+        team_reward,
+        neutralized,
+        allies_lost,
+        link_up,
+        since_heartbeat_s,
+    )
 
 
-def assemble_tick(tick: int, t_s: float, n_gr: int, pos, vel, heading, eo, state, sensor_pos, lens, codes, det_pos,
-                  payload, owner, ally, slot, ally_rewards, outcome, team_reward, neutralized, allies_lost,
-                  link_up=None, since_heartbeat_s=None) -> TickData:
+def assemble_tick(
+    tick: int,
+    t_s: float,
+    n_gr: int,
+    pos,
+    vel,
+    heading,
+    eo,
+    state,
+    sensor_pos,
+    lens,
+    codes,
+    det_pos,
+    payload,
+    owner,
+    ally,
+    slot,
+    ally_rewards,
+    outcome,
+    team_reward,
+    neutralized,
+    allies_lost,
+    link_up=None,
+    since_heartbeat_s=None,
+) -> TickData:
     """``TickData`` from the view's arrays (``tick_data_from_wire``, or the in-process link's one
     compiled pass, ``kernels.inproc_view``): the allies' (``state``: functional, radar on, EMP
     used) and the scans' (per scan its sensor's position, its detections' count and kind code,
@@ -211,11 +264,16 @@ def assemble_tick(tick: int, t_s: float, n_gr: int, pos, vel, heading, eo, state
 
     def sensor_ids() -> list[str]:  # built only if a consumer reads the Scan objects
         return [f"gr-{g + 1}" for g in owner[: owner.shape[0] - ally.shape[0]].tolist()] + [
-            f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())]
+            f"{SLOT_KINDS[s][0]}-{i + 1}" for i, s in zip(ally.tolist(), slot.tolist())
+        ]
 
     scans = ScanList.from_flat(t_s, sensor_ids, codes, sensor_pos, lens, det_pos, payload)
     status = TrialStatus(
-        tick=tick, outcome=outcome, team_reward=float(team_reward), ally_rewards=ally_rewards,
-        neutralized=int(neutralized), allies_lost=int(allies_lost),
+        tick=tick,
+        outcome=outcome,
+        team_reward=float(team_reward),
+        ally_rewards=ally_rewards,
+        neutralized=int(neutralized),
+        allies_lost=int(allies_lost),
     )
     return TickData(t_s=t_s, allies=view, scans=scans, status=status)

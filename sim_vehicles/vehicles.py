@@ -22,8 +22,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_vehicles.intake import CommandRows, CommandRule, CommandTargets, SetpointRows, Setpoints, apply_commands, \
-    apply_setpoints
+from sim_vehicles.intake import (
+    CommandRows,
+    CommandRule,
+    CommandTargets,
+    SetpointRows,
+    Setpoints,
+    apply_commands,
+    apply_setpoints,
+)
 from sim_vehicles.protocol import codec
 from sim_vehicles.world import AllyActions, World
 
@@ -45,11 +52,27 @@ PARAM_NAMES = tuple(p[0] for p in PARAM_SPECS)
 
 HEARTBEAT, SYS_STATUS, ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 0, 1, 30, 32, 33
 HOME_POSITION, AUTOPILOT_VERSION, EXTENDED_SYS_STATE = 242, 148, 245
-STREAMABLE = (HEARTBEAT, SYS_STATUS, ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, HOME_POSITION, EXTENDED_SYS_STATE)
+STREAMABLE = (
+    HEARTBEAT,
+    SYS_STATUS,
+    ATTITUDE,
+    LOCAL_POSITION_NED,
+    GLOBAL_POSITION_INT,
+    HOME_POSITION,
+    EXTENDED_SYS_STATE,
+)
 
 SENSORS_PRESENT = (
-    1 | 2 | 4 | 8 | 32  # gyro, accel, mag, baro, GPS
-    | 1024 | 2048 | 4096 | 16384 | 32768  # rate, attitude, yaw, xy control, motor outputs
+    1
+    | 2
+    | 4
+    | 8
+    | 32  # gyro, accel, mag, baro, GPS
+    | 1024
+    | 2048
+    | 4096
+    | 16384
+    | 32768  # rate, attitude, yaw, xy control, motor outputs
 )
 
 
@@ -60,10 +83,24 @@ def wire_args(world: World) -> codec.WorldValues:
     a, det = world.allies, world.detections
     i64 = np.int64
     res = codec.det_resolution_mm(float(det.sensors.range_m.max()) if len(det.sensors) else 0.0)
-    return codec.WorldValues(a.pos_m, a.vel_m_s, a.heading_rad, a.eo_rad, a.functional, a.radar_on, a.emp_used,
-                             a.gcs_controlled, codec.ALLY_BITS, world._gr_pos, np.asarray(det.det_sensor, dtype=i64),
-                             det.det_pos_m, np.asarray(det.det_payload, dtype=i64), np.asarray(det.sensors.kind, dtype=i64),
-                             np.asarray(det.sensors.owner, dtype=i64), res)
+    return codec.WorldValues(
+        a.pos_m,
+        a.vel_m_s,
+        a.heading_rad,
+        a.eo_rad,
+        a.functional,
+        a.radar_on,
+        a.emp_used,
+        a.gcs_controlled,
+        codec.ALLY_BITS,
+        world._gr_pos,
+        np.asarray(det.det_sensor, dtype=i64),
+        det.det_pos_m,
+        np.asarray(det.det_payload, dtype=i64),
+        np.asarray(det.sensors.kind, dtype=i64),
+        np.asarray(det.sensors.owner, dtype=i64),
+        res,
+    )
 
 
 def world_wire(world: World, ally_rewards) -> tuple[codec.AllyWire, np.ndarray, np.ndarray, codec.DetWire]:
@@ -76,10 +113,23 @@ def world_wire(world: World, ally_rewards) -> tuple[codec.AllyWire, np.ndarray, 
     args = wire_args(world)
     res = args[-1]
     cols, flags, spos, endpoint, offsets, info = codec.framing_kernels().wire_values(args)
-    allies = codec.AllyWire(north_m=cols[0], east_m=cols[1], vn_m_s=cols[2], ve_m_s=cols[3], yaw_rad=cols[4],
-                            eo_rad=cols[5], reward=np.asarray(ally_rewards, dtype=np.float64).copy(), flags=flags)
-    dw = codec.DetWire(res_mm=res, endpoint=endpoint, offsets=offsets, info=info,
-                       bounds=np.searchsorted(endpoint, np.arange(n_gr + n + 1)))
+    allies = codec.AllyWire(
+        north_m=cols[0],
+        east_m=cols[1],
+        vn_m_s=cols[2],
+        ve_m_s=cols[3],
+        yaw_rad=cols[4],
+        eo_rad=cols[5],
+        reward=np.asarray(ally_rewards, dtype=np.float64).copy(),
+        flags=flags,
+    )
+    dw = codec.DetWire(
+        res_mm=res,
+        endpoint=endpoint,
+        offsets=offsets,
+        info=info,
+        bounds=np.searchsorted(endpoint, np.arange(n_gr + n + 1)),
+    )
     return allies, spos[:n_gr].copy(), world.detections.sensor_active[:n_gr].copy(), dw
 
 
@@ -96,7 +146,9 @@ class Counters:
             self.logged.add(kind)
             import sys
 
-            print(f"cuas swarm: ignored {kind}{': ' + detail if detail else ''} (counted; logged once)", file=sys.stderr)
+            print(
+                f"cuas swarm: ignored {kind}{': ' + detail if detail else ''} (counted; logged once)", file=sys.stderr
+            )
 
 
 class AllyAutopilots:
@@ -135,7 +187,9 @@ class AllyAutopilots:
         for i in range(n):
             vals = {}
             for name, default, _, _ in PARAM_SPECS:
-                vals[name] = float(i + 1) if name == "SYSID_THISMAV" else (speed_cm if name == "WPNAV_SPEED" else default)
+                vals[name] = (
+                    float(i + 1) if name == "SYSID_THISMAV" else (speed_cm if name == "WPNAV_SPEED" else default)
+                )
             self.params.append(vals)
         self.intervals = [dict() for _ in range(n)]  # msgid -> seconds (set by SET_MESSAGE_INTERVAL)
         self._param_arrays: dict[str, np.ndarray] = {}
@@ -176,7 +230,11 @@ class AllyAutopilots:
         if mid == 76:  # COMMAND_LONG
             return self._command(i, msg)
         if mid == 75:  # COMMAND_INT
-            return [d.MAVLink_command_ack_message(msg.command, d.MAV_RESULT_UNSUPPORTED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())]
+            return [
+                d.MAVLink_command_ack_message(
+                    msg.command, d.MAV_RESULT_UNSUPPORTED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
+            ]
         if mid == 21:  # PARAM_REQUEST_LIST
             return [self._param_value(i, k) for k in range(len(PARAM_NAMES))]
         if mid == 20:  # PARAM_REQUEST_READ
@@ -200,7 +258,11 @@ class AllyAutopilots:
                 self._set_mode(i, msg.custom_mode)
             return []
         if mid == 43:  # MISSION_REQUEST_LIST: no missions on board
-            return [d.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0))]
+            return [
+                d.MAVLink_mission_count_message(
+                    msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0)
+                )
+            ]
         return []
 
     def _elsewhere(self, target: int, sysid: int) -> None:
@@ -241,11 +303,21 @@ class AllyAutopilots:
         """``setpoint`` for rows of setpoints in arrival order, with no other message between
         them, applied one after the other in one compiled pass (``intake.apply_setpoints``)."""
         f64, i64 = np.float64, np.int64
-        rows = SetpointRows(np.asarray(i, dtype=i64), np.asarray(time_boot_ms, dtype=i64), np.asarray(frame, dtype=i64),
-                            np.asarray(mask, dtype=i64), np.asarray(vx, dtype=f64), np.asarray(vy, dtype=f64),
-                            np.asarray(yaw_rate, dtype=f64))
-        out = apply_setpoints(rows, Setpoints(self.sp_stamp_ms, self.mode, self.sp_vn, self.sp_ve, self.sp_yaw_rate,
-                                              self.sp_time_s), int(codec.MODE_GUIDED), float(self.world.t_s))
+        rows = SetpointRows(
+            np.asarray(i, dtype=i64),
+            np.asarray(time_boot_ms, dtype=i64),
+            np.asarray(frame, dtype=i64),
+            np.asarray(mask, dtype=i64),
+            np.asarray(vx, dtype=f64),
+            np.asarray(vy, dtype=f64),
+            np.asarray(yaw_rate, dtype=f64),
+        )
+        out = apply_setpoints(
+            rows,
+            Setpoints(self.sp_stamp_ms, self.mode, self.sp_vn, self.sp_ve, self.sp_yaw_rate, self.sp_time_s),
+            int(codec.MODE_GUIDED),
+            float(self.world.t_s),
+        )
         if out.any():
             for k in np.flatnonzero(out == 1).tolist():
                 self.counters.bump("unsupported setpoint", f"frame {frame[k]} mask {int(mask[k]):#x}")
@@ -255,10 +327,17 @@ class AllyAutopilots:
     def ally_commands(self, i: np.ndarray, tick, eo_rate, flags) -> None:
         """``ally_command`` for rows in arrival order, applied one after the other in one compiled
         pass (``intake.apply_commands``)."""
-        rows = CommandRows(np.asarray(i, dtype=np.int64), np.asarray(tick, dtype=np.int64),
-                           np.asarray(eo_rate, dtype=np.float64), np.asarray(flags, dtype=np.int64))
-        out = apply_commands(rows, CommandTargets(self.cmd_tick, self.eo_rate, self.radar_on, self.fire),
-                             CommandRule(int(codec.E_RADAR_ON), int(_FIRE_BITS), -np.inf, np.inf))
+        rows = CommandRows(
+            np.asarray(i, dtype=np.int64),
+            np.asarray(tick, dtype=np.int64),
+            np.asarray(eo_rate, dtype=np.float64),
+            np.asarray(flags, dtype=np.int64),
+        )
+        out = apply_commands(
+            rows,
+            CommandTargets(self.cmd_tick, self.eo_rate, self.radar_on, self.fire),
+            CommandRule(int(codec.E_RADAR_ON), int(_FIRE_BITS), -np.inf, np.inf),
+        )
         for k in np.flatnonzero(out).tolist():
             self.counters.bump("NaN command", f"vehicle {i[k] + 1}")
 
@@ -327,7 +406,12 @@ class AllyAutopilots:
             if not functional:
                 res = d.MAV_RESULT_DENIED
             else:
-                bits = (p[0] >= 0.5) * codec.E_EMP | (p[1] >= 0.5) * codec.E_JAM | (p[2] >= 0.5) * codec.E_SPOOF | (p[3] >= 0.5) * codec.E_HACK
+                bits = (
+                    (p[0] >= 0.5) * codec.E_EMP
+                    | (p[1] >= 0.5) * codec.E_JAM
+                    | (p[2] >= 0.5) * codec.E_SPOOF
+                    | (p[3] >= 0.5) * codec.E_HACK
+                )
                 self.fire[i] = bits
                 self.cmd_tick[i] = self.world.tick
         elif c == d.MAV_CMD_CUAS_SENSOR:
@@ -343,8 +427,9 @@ class AllyAutopilots:
 
     def _param_value(self, i: int, k: int):
         name = PARAM_NAMES[k]
-        return self.d.MAVLink_param_value_message(name.encode(), self.params[i][name], self.d.MAV_PARAM_TYPE_REAL32,
-                                                  len(PARAM_NAMES), k)
+        return self.d.MAVLink_param_value_message(
+            name.encode(), self.params[i][name], self.d.MAV_PARAM_TYPE_REAL32, len(PARAM_NAMES), k
+        )
 
     # -- the tick -------------------------------------------------------------------------
 
@@ -371,12 +456,26 @@ class AllyAutopilots:
         # the wire's effector bits (``codec.effector_flags``): this tick's effector commands (``fire``
         # holds only _FIRE_BITS) and the radar switch; the setpoints where fresh; then what
         # ``codec.actions_from_wire`` makes of them: one compiled pass (``kernels.vehicle_fields``)
-        commands = codec.AutopilotCommands(self.cmd_tick, self.fire, self.radar_on, self.mode, self.sp_time_s,
-                                           self.param_array("GUID_TIMEOUT"), self.sp_vn, self.sp_ve, self.sp_yaw_rate,
-                                           self.eo_rate)
+        commands = codec.AutopilotCommands(
+            self.cmd_tick,
+            self.fire,
+            self.radar_on,
+            self.mode,
+            self.sp_time_s,
+            self.param_array("GUID_TIMEOUT"),
+            self.sp_vn,
+            self.sp_ve,
+            self.sp_yaw_rate,
+            self.eo_rate,
+        )
         vn, ve, sr, rate, eo, fl, gr = codec.framing_kernels().vehicle_fields(
-            commands, int(tick), float(w.t_s), np.asarray(gr_rate, dtype=np.float64).reshape(-1), float(self.v_max),
-            float(self.v_as))
+            commands,
+            int(tick),
+            float(w.t_s),
+            np.asarray(gr_rate, dtype=np.float64).reshape(-1),
+            float(self.v_max),
+            float(self.v_as),
+        )
         act = codec.vehicle_actions(vn, ve, sr, rate, eo, fl, gr)
         rtl = self.mode == codec.MODE_RTL
         if rtl.any():
@@ -407,8 +506,9 @@ class AllyAutopilots:
             state = d.MAV_STATE_CRITICAL
         else:
             state = d.MAV_STATE_ACTIVE
-        return d.MAVLink_heartbeat_message(d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                                           int(self.mode[i]), state, 3)
+        return d.MAVLink_heartbeat_message(
+            d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(self.mode[i]), state, 3
+        )
 
     def global_positions(self) -> list[tuple]:
         """GLOBAL_POSITION_INT of every ally as its declared values (time_boot_ms, lat, lon, alt,
@@ -419,9 +519,22 @@ class AllyAutopilots:
         lat, lon = codec.local_to_geodetic(a.pos_m)
         yaw = codec.heading_to_yaw(a.heading_rad).tolist()
         alt, rel = int((codec.ORIGIN_ALT_M + codec.FLIGHT_ALT_M) * 1000), int(codec.FLIGHT_ALT_M * 1000)
-        return [(t_ms, int(round(la * 1e7)), int(round(lo * 1e7)), alt, rel, int(round(vn * 100)), int(round(ve * 100)), 0,
-                 int(round(math.degrees(y) * 100)) % 36000)
-                for la, lo, y, vn, ve in zip(lat.tolist(), lon.tolist(), yaw, a.vel_m_s[:, 1].tolist(), a.vel_m_s[:, 0].tolist())]
+        return [
+            (
+                t_ms,
+                int(round(la * 1e7)),
+                int(round(lo * 1e7)),
+                alt,
+                rel,
+                int(round(vn * 100)),
+                int(round(ve * 100)),
+                0,
+                int(round(math.degrees(y) * 100)) % 36000,
+            )
+            for la, lo, y, vn, ve in zip(
+                lat.tolist(), lon.tolist(), yaw, a.vel_m_s[:, 1].tolist(), a.vel_m_s[:, 0].tolist()
+            )
+        ]
 
     def message(self, i: int, mid: int):
         """One telemetry message of ally ``i`` (for streams and REQUEST_MESSAGE); None if unknown."""
@@ -433,27 +546,44 @@ class AllyAutopilots:
             return self.heartbeat(i)
         if mid == SYS_STATUS:
             health = SENSORS_PRESENT if a.functional[i] else 0
-            return d.MAVLink_sys_status_message(SENSORS_PRESENT, SENSORS_PRESENT, health, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
+            return d.MAVLink_sys_status_message(
+                SENSORS_PRESENT, SENSORS_PRESENT, health, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0
+            )
         if mid == ATTITUDE:
             yaw = float(codec.heading_to_yaw(a.heading_rad[i]))
             return d.MAVLink_attitude_message(t_ms, 0.0, 0.0, yaw, 0.0, 0.0, 0.0)
         if mid == LOCAL_POSITION_NED:
-            return d.MAVLink_local_position_ned_message(t_ms, a.pos_m[i, 1], a.pos_m[i, 0], -codec.FLIGHT_ALT_M,
-                                                        a.vel_m_s[i, 1], a.vel_m_s[i, 0], 0.0)
+            return d.MAVLink_local_position_ned_message(
+                t_ms, a.pos_m[i, 1], a.pos_m[i, 0], -codec.FLIGHT_ALT_M, a.vel_m_s[i, 1], a.vel_m_s[i, 0], 0.0
+            )
         if mid == GLOBAL_POSITION_INT:
             return d.MAVLink_global_position_int_message(*self.global_positions()[i])
         if mid == HOME_POSITION:
             lat, lon = codec.local_to_geodetic(a.home_m[i])
             return d.MAVLink_home_position_message(
-                int(round(lat[0] * 1e7)), int(round(lon[0] * 1e7)), int(codec.ORIGIN_ALT_M * 1000),
-                a.home_m[i, 1], a.home_m[i, 0], 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(w.t_s * 1e6))
+                int(round(lat[0] * 1e7)),
+                int(round(lon[0] * 1e7)),
+                int(codec.ORIGIN_ALT_M * 1000),
+                a.home_m[i, 1],
+                a.home_m[i, 0],
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                int(w.t_s * 1e6),
+            )
         if mid == EXTENDED_SYS_STATE:
             return d.MAVLink_extended_sys_state_message(0, d.MAV_LANDED_STATE_IN_AIR)
         if mid == AUTOPILOT_VERSION:
-            caps = (d.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | d.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                    | d.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+            caps = (
+                d.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | d.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | d.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            )
             return d.MAVLink_autopilot_version_message(
-                caps, 0x04050000 | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, i + 1, [0] * 18)
+                caps, 0x04050000 | 255, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, i + 1, [0] * 18
+            )
         return None
 
 

@@ -18,6 +18,7 @@ import tempfile
 import time
 
 import numpy as np
+
 from gcs.app.station import Crew, Station, StationConfig
 from gcs.link.launch import SwarmProcess, wait_for_swarm
 from gcs.link.mavlink import MavlinkLink

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import socket
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -26,7 +26,9 @@ class AdsbMirror:
     link's key), from sysid 255, at most ``rate_hz`` times a second of wall time.
     """
 
-    def __init__(self, targets: Sequence[tuple[str, int]], *, rate_hz: float = 2.0, bind_host: str | None = None) -> None:
+    def __init__(
+        self, targets: Sequence[tuple[str, int]], *, rate_hz: float = 2.0, bind_host: str | None = None
+    ) -> None:
         self.targets = [tuple(t) for t in targets]
         self.min_interval_s = 1.0 / rate_hz if rate_hz > 0 else 0.0
         self.d = codec.dialect()
@@ -50,7 +52,9 @@ class AdsbMirror:
         msgs = []
         if now - self._last_hb >= 1.0:
             self._last_hb = now
-            msgs.append(d.MAVLink_heartbeat_message(d.MAV_TYPE_ADSB, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3))
+            msgs.append(
+                d.MAVLink_heartbeat_message(d.MAV_TYPE_ADSB, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3)
+            )
         if len(tracks):
             lat, lon = codec.local_to_geodetic(tracks.pos_m)
             v = tracks.vel_m_s
@@ -59,10 +63,23 @@ class AdsbMirror:
             alt_mm = int((codec.ORIGIN_ALT_M + codec.FLIGHT_ALT_M) * 1000)
             for k in range(len(tracks)):
                 tid = int(tracks.ids[k])
-                msgs.append(d.MAVLink_adsb_vehicle_message(
-                    ICAO_BASE + tid % 0x240000, int(round(lat[k] * 1e7)), int(round(lon[k] * 1e7)),
-                    d.ADSB_ALTITUDE_TYPE_GEOMETRIC, alt_mm, int(hdg[k]) % 36000, min(int(spd[k]), 65535), 0,
-                    f"T{tid}"[:8].encode(), ADSB_EMITTER_UAV, 0, ADSB_FLAGS, 0))
+                msgs.append(
+                    d.MAVLink_adsb_vehicle_message(
+                        ICAO_BASE + tid % 0x240000,
+                        int(round(lat[k] * 1e7)),
+                        int(round(lon[k] * 1e7)),
+                        d.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                        alt_mm,
+                        int(hdg[k]) % 36000,
+                        min(int(spd[k]), 65535),
+                        0,
+                        f"T{tid}"[:8].encode(),
+                        ADSB_EMITTER_UAV,
+                        0,
+                        ADSB_FLAGS,
+                        0,
+                    )
+                )
         buf = b""
         for m in msgs:
             p = codec.pack(self.mav, m)

@@ -6,10 +6,10 @@ picture the GCS saw of it (``Picture``: ally telemetry and confirmed tracks, for
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -46,13 +46,35 @@ class TrialResult:
     interrupted_by: str | None = None  # why an ``interrupted`` trial ended
 
     def as_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in ("outcome", "ticks", "neutralized", "allies_lost", "interventions",
-                                           "seed", "trial_id", "record", "tlog", "png", "clock", "wall_s",
-                                           "lost_links", "reassigned", "scenario", "allies", "interrupted_by")}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "outcome",
+                "ticks",
+                "neutralized",
+                "allies_lost",
+                "interventions",
+                "seed",
+                "trial_id",
+                "record",
+                "tlog",
+                "png",
+                "clock",
+                "wall_s",
+                "lost_links",
+                "reassigned",
+                "scenario",
+                "allies",
+                "interrupted_by",
+            )
+        }
         if self.loop_ms:  # the loop's latency: last datagram of a tick in -> its last setpoint out
             q = np.percentile(self.loop_ms, [50, 99])
-            d.update(loop_ms_p50=round(float(q[0]), 3), loop_ms_p99=round(float(q[1]), 3),
-                     loop_ms_max=round(float(max(self.loop_ms)), 3))
+            d.update(
+                loop_ms_p50=round(float(q[0]), 3),
+                loop_ms_p99=round(float(q[1]), 3),
+                loop_ms_max=round(float(max(self.loop_ms)), 3),
+            )
         return d
 
 
@@ -90,7 +112,7 @@ class Picture:
             last[cols] = k
         alive[-1] = True
         for j in np.flatnonzero(np.isin(ids, list(self.killed))):  # a cross where assessed destroyed, not where dropped
-            alive[last[j]:, j] = False
+            alive[last[j] :, j] = False
         n_max = max(a.shape[0] for a in self.allies)
         for k in range(t):
             a = self.allies[k]
@@ -108,9 +130,22 @@ class TrialRecord:
     The store's recorder (``rec``) takes the interventions and demonstrations directly.
     """
 
-    def __init__(self, store, taps: list[TlogTap], *, root: Path, tlog: bool, plot: bool, scenario: str,
-                 seed: int | None, tactic: str, policy: str, info: dict, obs_velocity: bool,
-                 say: Callable[[str], None]) -> None:
+    def __init__(
+        self,
+        store,
+        taps: list[TlogTap],
+        *,
+        root: Path,
+        tlog: bool,
+        plot: bool,
+        scenario: str,
+        seed: int | None,
+        tactic: str,
+        policy: str,
+        info: dict,
+        obs_velocity: bool,
+        say: Callable[[str], None],
+    ) -> None:
         self.store, self.taps, self.root, self.plot = store, taps, root, plot
         self.obs_velocity = obs_velocity
         self.say = say
@@ -121,16 +156,23 @@ class TrialRecord:
         if store is None:
             return
         if tlog and taps:
-            stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+            stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ")
             self.tlog_path = root / "tlogs" / f"{stamp}-{scenario}-s{seed}-{os.getpid()}.tlog"
             w = TlogWriter(self.tlog_path)
             for t in taps:
                 t.tlog = w
-        self.rec = store.begin_trial(scenario=scenario, seed=seed, tactic=tactic, policy=policy,
-                                     tlog_path=str(self.tlog_path) if self.tlog_path else None, info=info)
+        self.rec = store.begin_trial(
+            scenario=scenario,
+            seed=seed,
+            tactic=tactic,
+            policy=policy,
+            tlog_path=str(self.tlog_path) if self.tlog_path else None,
+            info=info,
+        )
 
-    def tick(self, tick: TickData, dec: Decision | None, stack: DecisionStack, tracks: TrackArrays,
-             reward_h: np.ndarray) -> None:
+    def tick(
+        self, tick: TickData, dec: Decision | None, stack: DecisionStack, tracks: TrackArrays, reward_h: np.ndarray
+    ) -> None:
         """Close the previous tick's transitions with this tick's data (``tracks``, the stack's
         assessment of what was destroyed), then commit the tick; ``reward_h`` is cleared."""
         if self.rec is None:
@@ -147,7 +189,8 @@ class TrialRecord:
                 row = live.index_of(tid)
                 gained = tick.status.neutralized > t0.status.neutralized
                 killed = np.isin(tid, np.asarray(sorted(stack.dead_ids), dtype=np.int64)) | (
-                    (row < 0) & d0.fired[i] & gained)
+                    (row < 0) & d0.fired[i] & gained
+                )
                 keep = (row >= 0) | killed
                 i, row, killed = i[keep], row[keep], killed[keep]
             if i.size:
@@ -160,8 +203,17 @@ class TrialRecord:
                 rew = np.asarray(tick.status.ally_rewards, dtype=float).reshape(-1)
                 rew = rew[i] if rew.shape[0] == a.pos_m.shape[0] else np.full(i.size, tick.status.team_reward)
                 done = killed | (tick.status.outcome in ("success", "defeat"))
-                self.rec.add_samples(int(t0.status.tick), i, d0.obs[i], d0.action[i], rew, obs2, done,
-                                     d0.motion_source[i].astype(np.int64), rh0[i])
+                self.rec.add_samples(
+                    int(t0.status.tick),
+                    i,
+                    d0.obs[i],
+                    d0.action[i],
+                    rew,
+                    obs2,
+                    done,
+                    d0.motion_source[i].astype(np.int64),
+                    rh0[i],
+                )
             self.picture.killed.update(int(x) for x in stack.dead_ids)
         self.prev = (tick, dec, reward_h.copy()) if dec is not None else None
         reward_h[:] = 0.0
@@ -185,9 +237,18 @@ class TrialRecord:
         res.record = str(Path(self.store.root) / "trials.sqlite") if hasattr(self.store, "root") else None
         res.tlog = str(self.tlog_path) if self.tlog_path else None
         extra = {"interrupted_by": res.interrupted_by} if res.interrupted_by is not None else {}
-        self.rec.finish(res.outcome, ticks=res.ticks, neutralized=res.neutralized, allies_lost=res.allies_lost,
-                        interventions=res.interventions, lost_links=res.lost_links, reassigned=res.reassigned,
-                        clock=res.clock, wall_s=res.wall_s, **extra)
+        self.rec.finish(
+            res.outcome,
+            ticks=res.ticks,
+            neutralized=res.neutralized,
+            allies_lost=res.allies_lost,
+            interventions=res.interventions,
+            lost_links=res.lost_links,
+            reassigned=res.reassigned,
+            clock=res.clock,
+            wall_s=res.wall_s,
+            **extra,
+        )
         if self.plot:
             png = self.root / "plots" / f"trial-{res.trial_id}.png"
             try:

@@ -53,10 +53,10 @@ from typing import TextIO
 import numpy as np
 
 from gcs import console as C
+from gcs.app import status_line as V
 from gcs.app.crew import Crew
 from gcs.app.mirror import AdsbMirror
 from gcs.app.results import Picture, TrialRecord, TrialResult
-from gcs.app import status_line as V
 from gcs.app.status_line import StatusLine
 from gcs.app.tlog_tap import TlogTap, close_tlog, tap_link
 from gcs.store import TrialStore
@@ -70,8 +70,17 @@ from sim_vehicles.errors import LinkError, TrialChanged, UserError
 from sim_vehicles.ticks import Link, TickData
 from sim_vehicles.world import AllyActions
 
-__all__ = ["AdsbMirror", "Crew", "Picture", "Station", "StationConfig", "StatusLine", "TlogTap", "TrialResult",
-           "tap_link"]
+__all__ = [
+    "AdsbMirror",
+    "Crew",
+    "Picture",
+    "Station",
+    "StationConfig",
+    "StatusLine",
+    "TlogTap",
+    "TrialResult",
+    "tap_link",
+]
 
 WAIT_SLICE_S = 0.5  # real time: how long to wait for a tick before looking at the links again
 
@@ -132,8 +141,12 @@ class Station(EpisodeHooks):
         self.sources = sources if sources is not None else C.Sources([])
         self.viewer = viewer
         self.out = sys.stdout if out is None else out
-        self.line = StatusLine(status_out, enabled=config.status, every_s=config.status_every_s,
-                               inplace=False if config.console_tty else None)
+        self.line = StatusLine(
+            status_out,
+            enabled=config.status,
+            every_s=config.status_every_s,
+            inplace=False if config.console_tty else None,
+        )
         self.mirror = AdsbMirror(config.mirror) if config.mirror else None
         self.taps = tap_link(link)
         self.store = store
@@ -219,8 +232,15 @@ class Station(EpisodeHooks):
         self._commands(tick)
         self._lost_links(tick)
         live = self.stack.live_tracks(tracks)
-        self.orders.to_supervisor(self.stack.supervisor, live.ids, live.pos_m, tick.allies.pos_m,
-                                  v_max_m_s=p.v_sr_max_m_s, dt_s=p.dt_s, center_m=p.p_ra_m)
+        self.orders.to_supervisor(
+            self.stack.supervisor,
+            live.ids,
+            live.pos_m,
+            tick.allies.pos_m,
+            v_max_m_s=p.v_sr_max_m_s,
+            dt_s=p.dt_s,
+            center_m=p.p_ra_m,
+        )
 
     def after_act(self, tick: TickData, tracks: TrackArrays, actions: AllyActions, decision: Decision) -> AllyActions:
         """The operator's one-shot fire orders and pause on this tick's commands; ``after_tick``
@@ -346,8 +366,10 @@ class Station(EpisodeHooks):
                 silent_s = time.monotonic() - t0
                 if silent_s >= max(3 * period_s, 2.0):
                     st = link.status or last.status
-                    self.line.show(f"tick {st.tick} | no tick from the swarm for {silent_s:.0f} s | "
-                                   f"allies up {int(self.link_was_up.sum())}/{self.n}")
+                    self.line.show(
+                        f"tick {st.tick} | no tick from the swarm for {silent_s:.0f} s | "
+                        f"allies up {int(self.link_was_up.sum())}/{self.n}"
+                    )
 
     def _last_setpoint(self) -> tuple[float, float] | None:
         if not self.taps:
@@ -416,13 +438,25 @@ class Station(EpisodeHooks):
         self._pending: tuple[TickData, Decision] | None = None
         self._last_tick: TickData | None = tick
         info = self.link.swarm
-        ids = {} if info is None else {"swarm_session": info.session, "swarm_trial": info.trial,
-                                       "sensors": info.n_sensors}
+        ids = (
+            {}
+            if info is None
+            else {"swarm_session": info.session, "swarm_trial": info.trial, "sensors": info.n_sensors}
+        )
         self.trial = TrialRecord(
-            self.store, self.taps, root=self._root(), tlog=self.config.tlog, plot=self.config.plot,
-            scenario=self.scenario.name, seed=seed, tactic=self.crew.tactic, policy=self.crew.policy,
+            self.store,
+            self.taps,
+            root=self._root(),
+            tlog=self.config.tlog,
+            plot=self.config.plot,
+            scenario=self.scenario.name,
+            seed=seed,
+            tactic=self.crew.tactic,
+            policy=self.crew.policy,
             info={"clock": "realtime" if self.realtime else "lockstep", "allies": n, **ids},
-            obs_velocity=self.crew.obs_velocity, say=self.line.say)
+            obs_velocity=self.crew.obs_velocity,
+            say=self.line.say,
+        )
 
     def _root(self) -> Path:
         return Path(self.store.root) if hasattr(self.store, "root") else Path(self.config.record or "runs")
@@ -437,15 +471,27 @@ class Station(EpisodeHooks):
         else:
             outcome = str(st.outcome) if st.outcome is not None else ("aborted" if self.quit else "stopped")
         res = TrialResult(
-            outcome=outcome, ticks=ticks, neutralized=int(st.neutralized), allies_lost=int(st.allies_lost),
-            interventions=self.interventions, seed=seed, clock="realtime" if self.realtime else "lockstep",
-            wall_s=round(wall_s, 3), lost_links=list(self.lost_links), reassigned=self.reassigned,
-            loop_ms=list(self.loop_ms), loop_cpu_ms=list(self.loop_cpu_ms),
-            scenario=self.scenario.name, allies=self.n, interrupted_by=self.change,
+            outcome=outcome,
+            ticks=ticks,
+            neutralized=int(st.neutralized),
+            allies_lost=int(st.allies_lost),
+            interventions=self.interventions,
+            seed=seed,
+            clock="realtime" if self.realtime else "lockstep",
+            wall_s=round(wall_s, 3),
+            lost_links=list(self.lost_links),
+            reassigned=self.reassigned,
+            loop_ms=list(self.loop_ms),
+            loop_cpu_ms=list(self.loop_cpu_ms),
+            scenario=self.scenario.name,
+            allies=self.n,
+            interrupted_by=self.change,
         )
-        title = (f"{self.scenario.name}, seed {seed}, {self.crew.tactic}/{self.crew.policy}"
-                 f"{', operator' if res.interventions else ''}: {outcome} after {ticks} ticks\n"
-                 "allies from telemetry, enemies as the GCS tracked them")
+        title = (
+            f"{self.scenario.name}, seed {seed}, {self.crew.tactic}/{self.crew.policy}"
+            f"{', operator' if res.interventions else ''}: {outcome} after {ticks} ticks\n"
+            "allies from telemetry, enemies as the GCS tracked them"
+        )
         return self.trial.finish(res, self.params, title)
 
     # -- operator commands ----------------------------------------------------------------------
@@ -474,7 +520,9 @@ class Station(EpisodeHooks):
             return
         if isinstance(cmd, O.Tracks):
             t = self.tracks
-            self._say(C.format_tracks(t.ids, t.pos_m, vel_m_s=t.vel_m_s, payload=t.payload, center_m=self.params.p_ra_m))
+            self._say(
+                C.format_tracks(t.ids, t.pos_m, vel_m_s=t.vel_m_s, payload=t.payload, center_m=self.params.p_ra_m)
+            )
             return
         if isinstance(cmd, O.Help):
             self._say(O.help_text(cmd.topic))
@@ -495,7 +543,9 @@ class Station(EpisodeHooks):
             if self.rec is not None:
                 ok = self.rec.demo_start(k) if cmd.action == "start" else self.rec.demo_stop(k)
                 if not ok:
-                    self._say(f"demo {cmd.action}: " + ("already recording" if cmd.action == "start" else "not recording"))
+                    self._say(
+                        f"demo {cmd.action}: " + ("already recording" if cmd.action == "start" else "not recording")
+                    )
             else:
                 self._say("demo: nothing is recorded (--no-record)")
         elif isinstance(cmd, O.Quit):
@@ -521,8 +571,9 @@ class Station(EpisodeHooks):
         a = tick.allies
         self._links(int(tick.status.tick), a.link_up, a.functional, a.pos_m, a.since_heartbeat_s)
 
-    def _links(self, k: int, link_up: np.ndarray, functional: np.ndarray, pos_m: np.ndarray,
-               since_s: np.ndarray) -> None:
+    def _links(
+        self, k: int, link_up: np.ndarray, functional: np.ndarray, pos_m: np.ndarray, since_s: np.ndarray
+    ) -> None:
         """Lost and found links: events, messages, and the operator's orders of a lost drone moved."""
         link_up = np.asarray(link_up, dtype=bool)
         if link_up.shape != self.link_was_up.shape:  # not this trial's fleet (never from one link's trial)
@@ -573,14 +624,25 @@ class Station(EpisodeHooks):
     def _status_text(self, tick: TickData) -> str:
         a = tick.allies
         d = self.decision
-        return C.format_status(int(tick.status.tick), tick.t_s, a.pos_m, a.functional,
-                               controller=V.controllers(d, self.n), target=d.target_id if d is not None else None,
-                               link_up=a.link_up, paused=self.paused, demo=self._demo(), outcome=tick.status.outcome)
+        return C.format_status(
+            int(tick.status.tick),
+            tick.t_s,
+            a.pos_m,
+            a.functional,
+            controller=V.controllers(d, self.n),
+            target=d.target_id if d is not None else None,
+            link_up=a.link_up,
+            paused=self.paused,
+            demo=self._demo(),
+            outcome=tick.status.outcome,
+        )
 
     def _status(self, k: int, tick: TickData, force: bool = False) -> None:
         if self.line.enabled:
-            self.line.show(V.status_text(k, tick, self.decision, len(self.tracks), self.loop_ms, self.paused,
-                                         self._demo()), force=force)
+            self.line.show(
+                V.status_text(k, tick, self.decision, len(self.tracks), self.loop_ms, self.paused, self._demo()),
+                force=force,
+            )
 
     def close(self) -> None:
         close_tlog(self.taps)

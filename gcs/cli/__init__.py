@@ -16,7 +16,7 @@ import importlib
 import json
 import os
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from sim_vehicles.errors import UserError
 

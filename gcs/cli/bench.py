@@ -10,8 +10,8 @@ import argparse
 import importlib
 import platform
 
-from sim_vehicles.errors import UserError
 from gcs.cli import emit_json
+from sim_vehicles.errors import UserError
 
 BENCHES = {
     "world": "sim_vehicles.bench",
@@ -57,7 +57,6 @@ def run(args: argparse.Namespace) -> int:
     figures.setdefault("machine", f"{platform.machine()} {platform.processor() or ''}".strip())
     figures.update(calibration())
     if args.json:
-
         emit_json(figures)
     else:
         width = max(len(k) for k in figures)

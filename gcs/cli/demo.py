@@ -15,11 +15,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from gcs.cli import seed_type
-from gcs.cli.run import EPILOG
+from gcs.cli import build_parser, emit_json, seed_type
+from gcs.cli.run import EPILOG, run_with_swarm
 from gcs.cli.signals import Terminated, sigterm_as_interrupt
-from gcs.cli import build_parser, emit_json
-from gcs.cli.run import run_with_swarm
 
 WAYS = (("AI alone", []), ("operator in the loop", ["--script", "decoy-operator"]))
 
@@ -27,7 +25,9 @@ WAYS = (("AI alone", []), ("operator in the loop", ["--script", "decoy-operator"
 def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.epilog = EPILOG
-    p.add_argument("--out", default="demo-out", help="directory for the trial store, plots and tlogs (default demo-out/)")
+    p.add_argument(
+        "--out", default="demo-out", help="directory for the trial store, plots and tlogs (default demo-out/)"
+    )
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the decoy trial (default 0)")
     p.add_argument("--tactic", default="closest", choices=("closest", "threat"), help="tactics layer (default closest)")
     p.add_argument("--json", action="store_true", help="print both outcomes as one JSON object")
@@ -58,8 +58,21 @@ def _run(args: argparse.Namespace) -> int:
     for label, extra in WAYS:
         if not args.json:
             print(f"decoy attack, seed {args.seed}, {args.tactic} tactic: {label} ...", flush=True)
-        run_args = parser.parse_args(["run", "--scenario", "decoy", "--seed", str(args.seed), "--tactic", args.tactic,
-                                      "--record", str(out), *extra] + (["--json"] if args.json else []))
+        run_args = parser.parse_args(
+            [
+                "run",
+                "--scenario",
+                "decoy",
+                "--seed",
+                str(args.seed),
+                "--tactic",
+                args.tactic,
+                "--record",
+                str(out),
+                *extra,
+            ]
+            + (["--json"] if args.json else [])
+        )
         (res,) = run_with_swarm(run_args, status=not args.json, report=False)
         results.append(res)
         if not args.json:
@@ -81,8 +94,10 @@ def _run(args: argparse.Namespace) -> int:
         ("trial record", f"trial {a.trial_id}", f"trial {o.trial_id}"),
     ]
     print()
-    print(f"The decoy attack (scenario decoy, seed {args.seed}): 5 allies vs 3 enemies; two decoys loiter by the "
-          "restricted area and flee, the real threat comes from the other side.")
+    print(
+        f"The decoy attack (scenario decoy, seed {args.seed}): 5 allies vs 3 enemies; two decoys loiter by the "
+        "restricted area and flee, the real threat comes from the other side."
+    )
     print(_table(rows))
     print(f"  trial store: {a.record}  (`cuas trials list --record {out}`)")
     verdict = {("defeat", "success"): "the closest-enemy tactic alone is deceived; the operator defeats the attack."}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+
 from gcs.cli import emit_json
 from sim_vehicles.errors import UserError
 
@@ -18,13 +19,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from policies.experiment_plan import PROFILES
 
     p.add_argument("--profile", choices=list(PROFILES), default="quick", help="scale of the sweep (default quick)")
-    p.add_argument("--out", metavar="DIR", required=True, help="output directory (results.json, summary.md, plots/, runs/, jobs/)")
-    p.add_argument("--workers", type=int, default=2, metavar="N",
-                   help="local worker processes (default 2; 0 runs the jobs in this process)")
-    p.add_argument("--ray", metavar="ADDRESS", help="run the jobs on the Ray cluster at ADDRESS (host:port, auto, or local)")
+    p.add_argument(
+        "--out", metavar="DIR", required=True, help="output directory (results.json, summary.md, plots/, runs/, jobs/)"
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        metavar="N",
+        help="local worker processes (default 2; 0 runs the jobs in this process)",
+    )
+    p.add_argument(
+        "--ray", metavar="ADDRESS", help="run the jobs on the Ray cluster at ADDRESS (host:port, auto, or local)"
+    )
     p.add_argument("--resume", action="store_true", help="continue the sweep in --out without redoing finished jobs")
-    p.add_argument("--report-only", action="store_true",
-                   help="write results.json, the plots and summary.md from the jobs finished so far; run nothing")
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="write results.json, the plots and summary.md from the jobs finished so far; run nothing",
+    )
     p.add_argument("--json", action="store_true", help="print the claims and the time as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
@@ -46,14 +59,28 @@ def run(args: argparse.Namespace) -> int:
 
         figures = report(profile, args.out)
     else:
-        figures = run_sweep(profile, args.out, lambda: make_executor(args.workers, args.ray), resume=args.resume,
-                            stream=None if args.quiet else sys.stderr)
+        figures = run_sweep(
+            profile,
+            args.out,
+            lambda: make_executor(args.workers, args.ray),
+            resume=args.resume,
+            stream=None if args.quiet else sys.stderr,
+        )
     if args.json:
-
-        emit_json({"out": args.out, "profile": profile.name, "scale": figures["scale"], "complete": figures["complete"],
-                   "claims": {k: {kk: vv for kk, vv in v.items() if kk not in ("claim", "criterion")}
-                              for k, v in figures["claims"].items()},
-                   "time": figures["time"], "failed": sorted(figures["failed"])})
+        emit_json(
+            {
+                "out": args.out,
+                "profile": profile.name,
+                "scale": figures["scale"],
+                "complete": figures["complete"],
+                "claims": {
+                    k: {kk: vv for kk, vv in v.items() if kk not in ("claim", "criterion")}
+                    for k, v in figures["claims"].items()
+                },
+                "time": figures["time"],
+                "failed": sorted(figures["failed"]),
+            }
+        )
     else:
         print(f"{figures['scale']}\nresults in {args.out}/results.json, summary in {args.out}/summary.md")
     return 0 if (figures["complete"] or args.report_only) else 1

@@ -16,44 +16,80 @@ import argparse
 import sys
 from pathlib import Path
 
-from gcs.cli import seed_type
+from gcs.cli import emit_json, seed_type
+from gcs.cli.signals import Terminated, sigterm_as_interrupt
 from gcs.cli.swarm import host_port
 from policies.orders import plural
-from sim_vehicles.errors import UserError
-from gcs.cli.signals import Terminated, sigterm_as_interrupt
-from gcs.cli import emit_json
 from policies.script_source import ScriptSource
-from sim_vehicles.errors import LinkError
+from sim_vehicles.errors import LinkError, UserError
 
 
 def add_station_arguments(p: argparse.ArgumentParser, *, from_link: bool = False) -> None:
     """The flags ``cuas gcs`` and ``cuas run`` share; ``from_link``: the scenario and the seed are
     the running swarm's unless given (``cuas gcs``)."""
     if from_link:
-        p.add_argument("--scenario", default=None,
-                       help="the scenario the swarm must be running, NAME or FILE.yaml (default: whatever it runs)")
-        p.add_argument("--seed", type=seed_type, default=None,
-                       help="seed of the first trial (default: the swarm's; trial i uses SEED + i)")
+        p.add_argument(
+            "--scenario",
+            default=None,
+            help="the scenario the swarm must be running, NAME or FILE.yaml (default: whatever it runs)",
+        )
+        p.add_argument(
+            "--seed",
+            type=seed_type,
+            default=None,
+            help="seed of the first trial (default: the swarm's; trial i uses SEED + i)",
+        )
     else:
         p.add_argument("--scenario", default=None, help="scenario NAME or FILE.yaml (default: default)")
-        p.add_argument("--seed", type=seed_type, default=0, help="seed of the (first) trial (default 0; trial i uses SEED + i)")
+        p.add_argument(
+            "--seed", type=seed_type, default=0, help="seed of the (first) trial (default 0; trial i uses SEED + i)"
+        )
     p.add_argument("--episodes", type=int, default=1, metavar="N", help="play N trials, one after another (default 1)")
-    p.add_argument("--tactic", default="closest", choices=("closest", "threat"),
-                   help="tactics layer: closest (the paper's rule, default) or threat (threat-weighted assignment)")
-    p.add_argument("--policy", default="heuristic", metavar="heuristic|pretrained|PATH.pt",
-                   help="drone layer: heuristic (analytical interceptor, default), pretrained, or a checkpoint")
-    p.add_argument("--console", action="store_true", help="operator console on stdin (a prompt on a terminal; piped lines otherwise)")
+    p.add_argument(
+        "--tactic",
+        default="closest",
+        choices=("closest", "threat"),
+        help="tactics layer: closest (the paper's rule, default) or threat (threat-weighted assignment)",
+    )
+    p.add_argument(
+        "--policy",
+        default="heuristic",
+        metavar="heuristic|pretrained|PATH.pt",
+        help="drone layer: heuristic (analytical interceptor, default), pretrained, or a checkpoint",
+    )
+    p.add_argument(
+        "--console",
+        action="store_true",
+        help="operator console on stdin (a prompt on a terminal; piped lines otherwise)",
+    )
     p.add_argument("--script", metavar="NAME|FILE", help="operator script: a file, or a shipped one (decoy-operator)")
     p.add_argument("--viz", action="store_true", help="meshcat viewer (its URL is printed on stderr)")
-    p.add_argument("--viz-host", default="127.0.0.1", metavar="ADDR",
-                   help="address the viewer listens on (default 127.0.0.1: this machine only)")
-    p.add_argument("--viz-truth", action="store_true",
-                   help="show the enemies' truth in the viewer: not available over the link (the swarm does not publish truth)")
-    p.add_argument("--record", default="runs", metavar="DIR", help="trial store, tlogs and plots under DIR (default runs/)")
+    p.add_argument(
+        "--viz-host",
+        default="127.0.0.1",
+        metavar="ADDR",
+        help="address the viewer listens on (default 127.0.0.1: this machine only)",
+    )
+    p.add_argument(
+        "--viz-truth",
+        action="store_true",
+        help="show the enemies' truth in the viewer: not available over the link (the swarm does not publish truth)",
+    )
+    p.add_argument(
+        "--record", default="runs", metavar="DIR", help="trial store, tlogs and plots under DIR (default runs/)"
+    )
     p.add_argument("--no-record", action="store_true", help="record nothing (no trial store, tlog or plot)")
-    p.add_argument("--mirror", type=host_port, action="append", default=[], metavar="HOST:PORT",
-                   help="send the fused tracks as ADSB_VEHICLE to a MAVLink client there (repeatable; e.g. MAVProxy's adsb module)")
-    p.add_argument("--max-ticks", type=int, default=None, metavar="K", help="stop each trial after K ticks (outcome 'stopped')")
+    p.add_argument(
+        "--mirror",
+        type=host_port,
+        action="append",
+        default=[],
+        metavar="HOST:PORT",
+        help="send the fused tracks as ADSB_VEHICLE to a MAVLink client there (repeatable; e.g. MAVProxy's adsb module)",
+    )
+    p.add_argument(
+        "--max-ticks", type=int, default=None, metavar="K", help="stop each trial after K ticks (outcome 'stopped')"
+    )
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (32 bytes), the swarm's")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.add_argument("--json", action="store_true", help="print the outcome as one JSON object on stdout")
@@ -72,17 +108,29 @@ def positive_seconds(text: str) -> float:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_station_arguments(p, from_link=True)
-    p.add_argument("--listen", type=host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
-                   help="where the GCS listens for the swarm (default 127.0.0.1:14550)")
-    p.add_argument("--connect-timeout", type=positive_seconds, default=30.0, metavar="S",
-                   help="how long to wait for a swarm to be heard (default 30 s)")
+    p.add_argument(
+        "--listen",
+        type=host_port,
+        default=("127.0.0.1", 14550),
+        metavar="HOST:PORT",
+        help="where the GCS listens for the swarm (default 127.0.0.1:14550)",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=positive_seconds,
+        default=30.0,
+        metavar="S",
+        help="how long to wait for a swarm to be heard (default 30 s)",
+    )
 
 
 def check_args(args: argparse.Namespace) -> None:
     """Bad flags are one-line errors before anything starts."""
     if args.viz_truth:
-        raise UserError("--viz-truth: the GCS never sees truth over the link and the swarm does not publish it; "
-                        "use --viz (tracks), or `cuas sim` for a truth view")
+        raise UserError(
+            "--viz-truth: the GCS never sees truth over the link and the swarm does not publish it; "
+            "use --viz (tracks), or `cuas sim` for a truth view"
+        )
     if args.episodes < 1:
         raise UserError(f"--episodes {args.episodes}: at least 1")
     if args.max_ticks is not None and args.max_ticks < 1:
@@ -90,7 +138,6 @@ def check_args(args: argparse.Namespace) -> None:
     if args.policy not in ("heuristic", "pretrained") and not Path(args.policy).is_file():
         raise UserError(f"--policy {args.policy}: no such checkpoint file (or use heuristic, pretrained)")
     if args.script is not None:
-
         ScriptSource.load(args.script)  # a bad script fails here, naming FILE:LINE
 
 
@@ -127,7 +174,9 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
             print(f"cuas: viewer not available ({exc}); running without it", file=sys.stderr)
     cfg = StationConfig(
         record=None if args.no_record else args.record,
-        mirror=tuple(args.mirror), status=status and not args.quiet, max_ticks=args.max_ticks,
+        mirror=tuple(args.mirror),
+        status=status and not args.quiet,
+        max_ticks=args.max_ticks,
         console_tty=bool(args.console and sys.stdin.isatty()),
         status_every_s=10.0 if args.console and sys.stdin.isatty() else None,
     )
@@ -137,24 +186,30 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
 def describe(res, label: str = "") -> list[str]:
     """The human-readable outcome of one trial, and where its records are."""
     # the status line's last tick is the tick reached: one more than the ticks played (tick 1 is the reset's)
-    head = (f"{label}{res.outcome} after {plural(res.ticks, 'tick')} (at tick {res.ticks + 1}): "
-            f"{plural(res.neutralized, 'enemy', 'enemies')} neutralized, "
-            f"{plural(res.allies_lost, 'ally', 'allies')} lost, {plural(res.interventions, 'operator intervention')} "
-            f"({res.clock}, {res.wall_s:.1f} s)")
+    head = (
+        f"{label}{res.outcome} after {plural(res.ticks, 'tick')} (at tick {res.ticks + 1}): "
+        f"{plural(res.neutralized, 'enemy', 'enemies')} neutralized, "
+        f"{plural(res.allies_lost, 'ally', 'allies')} lost, {plural(res.interventions, 'operator intervention')} "
+        f"({res.clock}, {res.wall_s:.1f} s)"
+    )
     lines = [head]
     if res.interrupted_by:
         lines.append(f"  interrupted: {res.interrupted_by}")
     if res.trial_id is not None:
-        lines.append(f"  trial record: {res.record} (trial {res.trial_id}; `cuas trials show {res.trial_id}"
-                     f"{'' if str(res.record).startswith('runs/') else ' --record ' + str(Path(res.record).parent)}`)")
+        lines.append(
+            f"  trial record: {res.record} (trial {res.trial_id}; `cuas trials show {res.trial_id}"
+            f"{'' if str(res.record).startswith('runs/') else ' --record ' + str(Path(res.record).parent)}`)"
+        )
     if res.tlog:
         lines.append(f"  tlog: {res.tlog} (mavlogdump.py reads it)")
     if res.png:
         lines.append(f"  trajectory plot: {res.png}")
     for ev in res.lost_links:
         if ev["event"] == "lost":
-            lines.append(f"  D{ev['drone']} lost its link at tick {ev['tick']}"
-                         + (f"; its target went to D{ev['to']}" if "to" in ev else ""))
+            lines.append(
+                f"  D{ev['drone']} lost its link at tick {ev['tick']}"
+                + (f"; its target went to D{ev['to']}" if "to" in ev else "")
+            )
     return lines
 
 
@@ -164,8 +219,13 @@ def result_json(results: list) -> dict:
         return results[0].as_dict()
     ok = sum(r.outcome == "success" for r in results)
     last = results[-1].as_dict()
-    return {**last, "episodes": len(results), "success_rate": ok / len(results),
-            "outcomes": [r.outcome for r in results], "trials": [r.as_dict() for r in results]}
+    return {
+        **last,
+        "episodes": len(results),
+        "success_rate": ok / len(results),
+        "outcomes": [r.outcome for r in results],
+        "trials": [r.as_dict() for r in results],
+    }
 
 
 def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
@@ -186,7 +246,9 @@ def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
             if res.outcome != "interrupted":  # a trial the link took away does not count
                 played += 1
             if report and not args.json:
-                label = f"trial {played}/{args.episodes}: " if args.episodes > 1 and res.outcome != "interrupted" else ""
+                label = (
+                    f"trial {played}/{args.episodes}: " if args.episodes > 1 and res.outcome != "interrupted" else ""
+                )
                 print("\n".join(describe(res, label)), flush=True)
                 if res.outcome == "interrupted" and not station.quit:
                     print("  the station goes on with the new trial", flush=True)
@@ -208,9 +270,11 @@ def check_scenario(wanted: str | None, info) -> None:
         return
     mine = load_scenario(wanted)
     if mine != info.scenario:
-        raise UserError(f"--scenario {wanted}: the swarm at {info.address[0]}:{info.address[1]} runs "
-                        f"{info.scenario.name}{'' if mine.name != info.scenario.name else ' with other parameters'}; "
-                        f"start the GCS without --scenario, or the swarm with --scenario {wanted}")
+        raise UserError(
+            f"--scenario {wanted}: the swarm at {info.address[0]}:{info.address[1]} runs "
+            f"{info.scenario.name}{'' if mine.name != info.scenario.name else ' with other parameters'}; "
+            f"start the GCS without --scenario, or the swarm with --scenario {wanted}"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -233,12 +297,17 @@ def _run(args: argparse.Namespace) -> int:
         load_scenario(args.scenario)  # a bad name or file is an error before anything starts
     key = signing_key(args)
     try:
-        link = MavlinkLink(None, listen=args.listen, signing_key=key, connect_timeout_s=args.connect_timeout,
-                           quiet=args.json)
+        link = MavlinkLink(
+            None, listen=args.listen, signing_key=key, connect_timeout_s=args.connect_timeout, quiet=args.json
+        )
     except OSError as exc:
         raise UserError(f"--listen {args.listen[0]}:{args.listen[1]}: cannot bind ({exc.strerror or exc})") from None
-    print(f"cuas gcs: listening on {link.address[0]}:{link.address[1]} for a swarm "
-          f"({args.tactic} tactic, {args.policy} drone layer)", file=sys.stderr, flush=True)
+    print(
+        f"cuas gcs: listening on {link.address[0]}:{link.address[1]} for a swarm "
+        f"({args.tactic} tactic, {args.policy} drone layer)",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         try:
             info = link.wait_for_swarm()
@@ -252,6 +321,5 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         link.close()
     if args.json:
-
         emit_json(result_json(results))
     return 0

@@ -20,24 +20,43 @@ import argparse
 import sys
 from pathlib import Path
 
+from gcs.cli import emit_json
+from gcs.cli.gcs import (
+    add_station_arguments,
+    check_args,
+    make_station,
+    play,
+    positive_seconds,
+    result_json,
+    signing_key,
+)
 from gcs.cli.signals import Terminated, sigterm_as_interrupt
 from gcs.link.launch import SwarmProcess, wait_for_swarm
-from gcs.cli.gcs import add_station_arguments, check_args, make_station, play, positive_seconds, result_json, signing_key
 from sim_vehicles.errors import UserError
-from gcs.cli import emit_json
 
-
-EPILOG = ("Exit status: 0 done; 2 bad input; 130 Ctrl-C; 143 SIGTERM (129 SIGHUP). Ctrl-C, SIGTERM and SIGHUP "
-          "end it the same clean way: the trial in play is recorded as aborted, the swarm and the viewer are stopped.")
+EPILOG = (
+    "Exit status: 0 done; 2 bad input; 130 Ctrl-C; 143 SIGTERM (129 SIGHUP). Ctrl-C, SIGTERM and SIGHUP "
+    "end it the same clean way: the trial in play is recorded as aborted, the swarm and the viewer are stopped."
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.epilog = EPILOG
     add_station_arguments(p)
-    p.add_argument("--speedup", type=float, default=None, metavar="X",
-                   help="real time at X times the world's clock (default: lockstep, or 1 with --console/--viz)")
-    p.add_argument("--connect-timeout", type=positive_seconds, default=60.0, metavar="S",
-                   help="how long to wait for the swarm to start (default 60 s)")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        metavar="X",
+        help="real time at X times the world's clock (default: lockstep, or 1 with --console/--viz)",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=positive_seconds,
+        default=60.0,
+        metavar="S",
+        help="how long to wait for the swarm to start (default 60 s)",
+    )
 
 
 def run_with_swarm(args: argparse.Namespace, *, status: bool = True, report: bool = True) -> list:
@@ -53,13 +72,15 @@ def run_with_swarm(args: argparse.Namespace, *, status: bool = True, report: boo
     scenario = load_scenario(name)
     key = signing_key(args)
     speedup = args.speedup if args.speedup is not None else (1.0 if (args.console or args.viz) else None)
-    link = MavlinkLink(scenario, listen=("127.0.0.1", 0), signing_key=key, connect_timeout_s=args.connect_timeout,
-                       quiet=True)
+    link = MavlinkLink(
+        scenario, listen=("127.0.0.1", 0), signing_key=key, connect_timeout_s=args.connect_timeout, quiet=True
+    )
     log_dir = None if args.no_record else Path(args.record)
     with sigterm_as_interrupt():
         viewer = None
-        swarm = SwarmProcess(name, args.seed, link.address[1], speedup=speedup, key_file=args.signing_key,
-                             log_dir=log_dir)
+        swarm = SwarmProcess(
+            name, args.seed, link.address[1], speedup=speedup, key_file=args.signing_key, log_dir=log_dir
+        )
         try:
             station = make_station(args, link, scenario, status=status)
             viewer = getattr(station, "viewer", None)  # kept: the station drops it if it fails
@@ -82,6 +103,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"cuas run: terminated ({exc.name})", file=sys.stderr)
         return exc.exit_code
     if args.json:
-
         emit_json(result_json(results))
     return 0

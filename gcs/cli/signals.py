@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from typing import Iterator
+from collections.abc import Iterator
 
 EXIT_TERMINATED = 128 + int(signal.SIGTERM)  # 143
 

@@ -12,20 +12,25 @@ import sys
 import time
 from pathlib import Path
 
-from gcs.cli import seed_type
-from sim_vehicles.errors import UserError
-from gcs.cli import emit_json
+from gcs.cli import emit_json, seed_type
 from policies.orders import plural
+from sim_vehicles.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="default", help="scenario name or YAML file (default: default)")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the first trial (trial k uses seed + k)")
     p.add_argument("--episodes", type=int, default=1, help="number of trials")
-    p.add_argument("--policy", choices=("pursuit", "random", "hold"), default="pursuit",
-                   help="built-in truth policy: pure pursuit of the closest enemy, random, or hover")
+    p.add_argument(
+        "--policy",
+        choices=("pursuit", "random", "hold"),
+        default="pursuit",
+        help="built-in truth policy: pure pursuit of the closest enemy, random, or hover",
+    )
     p.add_argument("--plot", metavar="PNG", help="write the first trial's trajectory plot here")
-    p.add_argument("--detections-log", metavar="FILE", help="write the first trial's detections (docs/design.md, section 5)")
+    p.add_argument(
+        "--detections-log", metavar="FILE", help="write the first trial's detections (docs/design.md, section 5)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -89,7 +94,9 @@ def run(args: argparse.Namespace) -> int:
             if detlog is not None:
                 detlog.close()
             if traj is not None:
-                plot_trajectory(traj, args.plot, f"{scenario.name}, seed {args.seed}, {args.policy}: {summary['outcome']}")
+                plot_trajectory(
+                    traj, args.plot, f"{scenario.name}, seed {args.seed}, {args.policy}: {summary['outcome']}"
+                )
         outcomes[summary["outcome"]] += 1
         ticks.append(summary["ticks"])
         if tty and args.episodes > 1:
@@ -99,26 +106,34 @@ def run(args: argparse.Namespace) -> int:
     n = args.episodes
     rate = outcomes["success"] / n
     result = {
-        "scenario": scenario.name, "policy": args.policy, "episodes": n,
-        "success_rate": rate, "success_std": math.sqrt(rate * (1 - rate)),
-        "defeats": outcomes["defeat"], "timeouts": outcomes["timeout"],
-        "mean_steps": sum(ticks) / n, "wall_s": round(time.perf_counter() - start, 3),
+        "scenario": scenario.name,
+        "policy": args.policy,
+        "episodes": n,
+        "success_rate": rate,
+        "success_std": math.sqrt(rate * (1 - rate)),
+        "defeats": outcomes["defeat"],
+        "timeouts": outcomes["timeout"],
+        "mean_steps": sum(ticks) / n,
+        "wall_s": round(time.perf_counter() - start, 3),
     }
     if n == 1:
         result.update(first)
     if args.plot:
         result["plot"] = str(Path(args.plot))
     if args.json:
-
         emit_json(result)
     elif n == 1:
-        print(f"{scenario.name} seed {args.seed} ({args.policy}): {first['outcome']} after {plural(first['ticks'], 'tick')}, "
-              f"{first['neutralized']}/{plural(first['enemies'], 'enemy', 'enemies')} neutralized, "
-              f"{plural(first['allies_lost'], 'ally', 'allies')} lost")
+        print(
+            f"{scenario.name} seed {args.seed} ({args.policy}): {first['outcome']} after {plural(first['ticks'], 'tick')}, "
+            f"{first['neutralized']}/{plural(first['enemies'], 'enemy', 'enemies')} neutralized, "
+            f"{plural(first['allies_lost'], 'ally', 'allies')} lost"
+        )
         if args.plot:
             print(f"trajectory plot: {args.plot}")
     else:
-        print(f"{scenario.name} ({args.policy}): success {rate:.1%} over {plural(n, 'trial')} "
-              f"({plural(outcomes['defeat'], 'defeat')}, {plural(outcomes['timeout'], 'time-out')}, "
-              f"mean {result['mean_steps']:.0f} ticks)")
+        print(
+            f"{scenario.name} ({args.policy}): success {rate:.1%} over {plural(n, 'trial')} "
+            f"({plural(outcomes['defeat'], 'defeat')}, {plural(outcomes['timeout'], 'time-out')}, "
+            f"mean {result['mean_steps']:.0f} ticks)"
+        )
     return 0

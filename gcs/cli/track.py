@@ -17,16 +17,24 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs.cli import emit_json
 from sim_vehicles.config import from_mapping
 from sim_vehicles.errors import ConfigError, UserError
-from gcs.cli import emit_json
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detections", required=True, metavar="FILE.jsonl", help="detection log, one scan per line")
     p.add_argument("--out", required=True, metavar="FILE.jsonl", help="track log to write ('-' for stdout)")
-    p.add_argument("--config", metavar="FILE.yaml", help="YAML with 'estimator:' (tracker) and 'params:' (sensor parameters, Table I by default)")
-    p.add_argument("--allies", metavar="FILE.jsonl", help="ally telemetry log {t, allies: [[x, y], ...]} (default: <stem>.allies.jsonl if it exists)")
+    p.add_argument(
+        "--config",
+        metavar="FILE.yaml",
+        help="YAML with 'estimator:' (tracker) and 'params:' (sensor parameters, Table I by default)",
+    )
+    p.add_argument(
+        "--allies",
+        metavar="FILE.jsonl",
+        help="ally telemetry log {t, allies: [[x, y], ...]} (default: <stem>.allies.jsonl if it exists)",
+    )
     p.add_argument("--no-allies", action="store_true", help="no ally telemetry: friend-or-foe off")
     p.add_argument("--truth", metavar="FILE.jsonl", help="truth log to score the tracks against")
     p.add_argument("--skip-bad", action="store_true", help="count and skip bad lines instead of stopping")
@@ -105,20 +113,28 @@ def run(args: argparse.Namespace) -> int:
         else:
             out.flush()
     summary = {
-        "lines": stats.lines, "scans": stats.scans, "ticks": n_ticks, "bad_lines": stats.bad_lines,
-        "bad_detections": tracker.stats.bad_detections, "friendly_detections": tracker.stats.friendly_detections,
-        "tracks_started": tracker.stats.births, "confirmed_at_end": int(tracker.tracks.confirmed.sum()),
+        "lines": stats.lines,
+        "scans": stats.scans,
+        "ticks": n_ticks,
+        "bad_lines": stats.bad_lines,
+        "bad_detections": tracker.stats.bad_detections,
+        "friendly_detections": tracker.stats.friendly_detections,
+        "tracks_started": tracker.stats.births,
+        "confirmed_at_end": int(tracker.tracks.confirmed.sum()),
     }
     if scorer is not None:
-        summary.update({k: (None if isinstance(v, float) and v != v else v)
-                        for k, v in scorer.figures().items() if k != "ticks"})
+        summary.update(
+            {k: (None if isinstance(v, float) and v != v else v) for k, v in scorer.figures().items() if k != "ticks"}
+        )
     for msg in stats.first_errors:
         print(f"cuas track: skipped {msg}", file=sys.stderr)
     if args.json:
-
         emit_json(summary)
     elif args.out != "-":
-        print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in summary.items()), file=sys.stderr)
+        print(
+            " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in summary.items()),
+            file=sys.stderr,
+        )
     return 0
 
 
@@ -148,5 +164,15 @@ def _score(scorer, confirmed, rec: dict, scans, ally_pos, det_track) -> None:
         kind.extend(names.get(c.get("kind"), 2) for c in cs)
         index.extend(int(c.get("index", -1)) for c in cs)
     det_pos = np.concatenate(pos) if pos else np.zeros((0, 2))
-    scorer.add(confirmed, enemy_pos, enemy_index, enemy_payload, enemy_gcs, ally_pos, det_pos,
-               np.array(kind, dtype=np.int64), np.array(index, dtype=np.int64), det_track if complete else None)
+    scorer.add(
+        confirmed,
+        enemy_pos,
+        enemy_index,
+        enemy_payload,
+        enemy_gcs,
+        ally_pos,
+        det_pos,
+        np.array(kind, dtype=np.int64),
+        np.array(index, dtype=np.int64),
+        det_track if complete else None,
+    )

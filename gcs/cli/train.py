@@ -18,12 +18,11 @@ import time
 import typing
 from pathlib import Path
 
-from sim_vehicles.config import load_yaml
-from sim_vehicles.errors import UserError
-from gcs.cli import seed_type
-from gcs.cli import emit_json
-from sim_vehicles.errors import LinkError
+from gcs.cli import emit_json, seed_type
 from policies.orders import plural
+from sim_vehicles.config import load_yaml
+from sim_vehicles.errors import LinkError, UserError
+
 
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
@@ -37,8 +36,13 @@ def field_docs(cls) -> dict[str, str]:
         return {}
     docs, body = {}, tree.body[0].body
     for a, b in zip(body, body[1:]):
-        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and isinstance(b, ast.Expr) \
-                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str):
+        if (
+            isinstance(a, ast.AnnAssign)
+            and isinstance(a.target, ast.Name)
+            and isinstance(b, ast.Expr)
+            and isinstance(b.value, ast.Constant)
+            and isinstance(b.value.value, str)
+        ):
             docs[a.target.id] = b.value.value.strip().splitlines()[0]
     return docs
 
@@ -66,7 +70,6 @@ def add_config_arguments(p: argparse.ArgumentParser, cls) -> None:
             inner = next(a for a in args if a is not type(None))
             p.add_argument(_flag(f.name), type=inner, **kw)
         elif f.name == "seed":  # negative seeds: the one-line error of every --seed
-
             p.add_argument(_flag(f.name), type=seed_type, **kw)
         else:
             p.add_argument(_flag(f.name), type=tp, **kw)
@@ -135,12 +138,12 @@ def run(args: argparse.Namespace) -> int:
     summary["out"] = str(out)
     summary["ticks_per_s"] = summary.get("ticks_session", summary["ticks"]) / max(summary["wall_s"], 1e-9)
     if args.json:
-
         emit_json(summary)
     else:
-
-        print(f"trained {plural(summary['trials'], 'trial')} ({plural(summary['ticks'], 'tick')}, "
-              f"{plural(summary['updates'], 'update')}, "
-              f"{summary['ticks_per_s']:.0f} ticks/s): success over the last 20 trials "
-              f"{summary['success_rate_last_20']:.0%}; policy in {out / 'policy.pt'}")
+        print(
+            f"trained {plural(summary['trials'], 'trial')} ({plural(summary['ticks'], 'tick')}, "
+            f"{plural(summary['updates'], 'update')}, "
+            f"{summary['ticks_per_s']:.0f} ticks/s): success over the last 20 trials "
+            f"{summary['success_rate_last_20']:.0%}; policy in {out / 'policy.pt'}"
+        )
     return 0

@@ -85,7 +85,7 @@ def floor(n_up: int, n_down: int, size_up: int, size_down: int, ticks: int) -> f
                 got += 1
             except BlockingIOError:
                 if not select.select([gcs], [], [], 5.0)[0]:
-                    raise TimeoutError("link floor: the echo process stopped answering")
+                    raise TimeoutError("link floor: the echo process stopped answering") from None
 
     try:
         for _ in range(min(200, ticks)):
@@ -153,14 +153,25 @@ def run(quick: bool = False) -> dict:
         ticks = (300 if tag == "5v3" else 60) if quick else (3000 if tag == "5v3" else 500)
         r = measure(scenario, ticks)
         out[f"link_ticks_per_s_{tag}"] = round(r["ticks_per_s"], 1)
-        for k in ("cpu_ms_per_tick_gcs", "cpu_ms_per_tick_swarm", "msgs_in_per_tick", "bytes_in_per_tick", "msgs_out_per_tick",
-                  "bytes_out_per_tick", "datagrams_in_per_tick", "datagrams_out_per_tick"):
+        for k in (
+            "cpu_ms_per_tick_gcs",
+            "cpu_ms_per_tick_swarm",
+            "msgs_in_per_tick",
+            "bytes_in_per_tick",
+            "msgs_out_per_tick",
+            "bytes_out_per_tick",
+            "datagrams_in_per_tick",
+            "datagrams_out_per_tick",
+        ):
             out[f"link_{k}_{tag}"] = round(r[k], 3 if k.startswith("cpu") else 1)
         out[f"link_retransmits_{tag}"] = r["retransmits"]
         up, down = round(r["datagrams_out_per_tick"]), round(r["datagrams_in_per_tick"])
-        out[f"link_floor_ticks_per_s_{tag}"] = round(floor(
-            up, down, int(r["bytes_out_per_tick"] / max(up, 1)), int(r["bytes_in_per_tick"] / max(down, 1)),
-            ticks), 1)
+        out[f"link_floor_ticks_per_s_{tag}"] = round(
+            floor(
+                up, down, int(r["bytes_out_per_tick"] / max(up, 1)), int(r["bytes_in_per_tick"] / max(down, 1)), ticks
+            ),
+            1,
+        )
         if tag == "5v3":  # both ends asleep while they wait (``--busy-poll-us 0``): the CPU they use
             r = measure(scenario, ticks, busy_poll_s=0.0)
             out[f"link_ticks_per_s_{tag}_no_busy_poll"] = round(r["ticks_per_s"], 1)

@@ -16,8 +16,8 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from gcs.link.mavlink import MavlinkLink
 from sim_vehicles.errors import UserError
@@ -51,10 +51,29 @@ class SwarmProcess:
     """``cuas swarm`` as a child process sending to the station's port (lockstep unless ``speedup``);
     stopped on ``close``. Its output is kept for ``failed``."""
 
-    def __init__(self, scenario: str, seed: int, port: int, *, speedup: float | None = None,
-                 key_file: str | None = None, log_dir: Path | None = None, extra: Sequence[str] = ()) -> None:
-        cmd = [sys.executable, "-m", "gcs", "swarm", "--scenario", scenario, "--seed", str(seed),
-               "--gcs", f"127.0.0.1:{port}"]
+    def __init__(
+        self,
+        scenario: str,
+        seed: int,
+        port: int,
+        *,
+        speedup: float | None = None,
+        key_file: str | None = None,
+        log_dir: Path | None = None,
+        extra: Sequence[str] = (),
+    ) -> None:
+        cmd = [
+            sys.executable,
+            "-m",
+            "gcs",
+            "swarm",
+            "--scenario",
+            scenario,
+            "--seed",
+            str(seed),
+            "--gcs",
+            f"127.0.0.1:{port}",
+        ]
         cmd += ["--lockstep"] if speedup is None else ["--speedup", f"{speedup:g}"]
         if key_file:
             cmd += ["--signing-key", key_file]
@@ -63,8 +82,9 @@ class SwarmProcess:
         # recorded there (a start that fails leaves no files behind)
         self.log = tempfile.TemporaryFile(mode="w+")
         self.log_dir = log_dir
-        self.proc = subprocess.Popen(dies_with_parent(cmd), stdin=subprocess.DEVNULL, stdout=self.log,
-                                     stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            dies_with_parent(cmd), stdin=subprocess.DEVNULL, stdout=self.log, stderr=subprocess.STDOUT
+        )
 
     def failed(self) -> str | None:
         """None while it runs; else why it stopped (its last line of output)."""
@@ -139,7 +159,9 @@ def make_link(kind: str, scenario: Scenario | str) -> Link:
         if not isinstance(scenario, str):
             raise UserError("--link mavlink needs the scenario as a name or a YAML file (the swarm loads it)")
         if len(scenario.encode()) > 64:
-            raise UserError(f"--link mavlink: the scenario reference {scenario!r} is longer than the 64 bytes "
-                            "the clock message carries; use a shorter path")
+            raise UserError(
+                f"--link mavlink: the scenario reference {scenario!r} is longer than the 64 bytes "
+                "the clock message carries; use a shorter path"
+            )
         return SwarmLink(scenario)
     raise UserError(f"--link {kind!r}: not one of {', '.join(LINKS)}")

@@ -270,9 +270,9 @@ class Receiver:
             vehicles = self.vehicles
             for sy, val in dict(zip(keys, values)).items():
                 vehicles[sy].last[name] = val
-        t = ticks[0]
-        one_tick = ticks.count(t) == n
-        for t in [t] if one_tick else sorted(set(ticks)):
+        first = ticks[0]
+        one_tick = ticks.count(first) == n
+        for t in [first] if one_tick else sorted(set(ticks)):
             b = self._batch(t)
             slot = {ID_LPN: b.lpn, ID_ATTITUDE: b.att, ID_ALLY: b.ally, ID_DET: b.det, ID_SENSOR: b.sensor}[mid]
             if one_tick:

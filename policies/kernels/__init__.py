@@ -56,20 +56,55 @@ import numpy as np
 from policies.buffers import Advice, Buffer, Rows, Samples
 from policies.drone import DroneRows, DroneRules, RuleParams, StationKnobs
 from policies.kernels.buffers import ring_add, ring_gather, route_samples
-from policies.kernels.stack import (actor_command, observe_rows, rules_fire, rules_point, stack_back, stack_front,
-                                    station_rows, supervised_assignment, supervised_motion, target_rows)
-from policies.kernels.tracks import (confirmed_tracks, index_rows, intercept_rows, lead_command, row_ids, threat_scene,
-                                     transition_rows)
+from policies.kernels.stack import (
+    actor_command,
+    observe_rows,
+    rules_fire,
+    rules_point,
+    stack_back,
+    stack_front,
+    station_rows,
+    supervised_assignment,
+    supervised_motion,
+    target_rows,
+)
+from policies.kernels.tracks import (
+    confirmed_tracks,
+    index_rows,
+    intercept_rows,
+    lead_command,
+    row_ids,
+    threat_scene,
+    transition_rows,
+)
 from policies.samples import Decided, NextTick, RewardKnobs
 from policies.stack import Choices, StackKnobs
 from policies.supervision import MotionLayers
 from policies.tactics import ThreatParams
 from policies.tracks import TrackerRows, TrackRows
 
-__all__ = ["actor_command", "confirmed_tracks", "index_rows", "intercept_rows", "lead_command", "observe_rows",
-           "ring_add", "ring_gather", "route_samples", "row_ids", "rules_fire", "rules_point", "stack_back",
-           "stack_front", "station_rows", "supervised_assignment", "supervised_motion", "target_rows",
-           "threat_scene", "transition_rows"]
+__all__ = [
+    "actor_command",
+    "confirmed_tracks",
+    "index_rows",
+    "intercept_rows",
+    "lead_command",
+    "observe_rows",
+    "ring_add",
+    "ring_gather",
+    "route_samples",
+    "row_ids",
+    "rules_fire",
+    "rules_point",
+    "stack_back",
+    "stack_front",
+    "station_rows",
+    "supervised_assignment",
+    "supervised_motion",
+    "target_rows",
+    "threat_scene",
+    "transition_rows",
+]
 
 
 def compile_all() -> None:
@@ -77,18 +112,23 @@ def compile_all() -> None:
     learner give them."""
     n = 3
     f2, i, b, e = np.zeros((n, 2)), np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool), np.zeros(n)
-    tracks = TrackRows(ids=i.copy(), pos_m=f2.copy(), vel_m_s=f2.copy(), payload=i.copy(), gcs_controlled=b.copy(),
-                       pos_std_m=e.copy())
+    tracks = TrackRows(
+        ids=i.copy(), pos_m=f2.copy(), vel_m_s=f2.copy(), payload=i.copy(), gcs_controlled=b.copy(), pos_std_m=e.copy()
+    )
     intercept_rows(f2, f2, 10.0)
     lead_command(f2, f2, 10.0, 1.0)
     index_rows(i, i)
     row_ids(i, i.copy())
     threat_scene(f2, b, tracks, i.copy(), True, ThreatParams().knobs(10.0, (0.0, 0.0), 100.0))
-    confirmed_tracks(TrackerRows(ids=i, pos_m=f2, vel_m_s=f2, payload=i, gcs_controlled=b, cov=np.zeros((n, 4, 4)),
-                                 confirmed=b))
-    transition_rows(Decided(has_target=b, target_id=i, fired=b, rel_m=f2),
-                    NextTick(functional=b, pos_m=f2, rewards=e, killed_ids=i, neutralized_rose=True), tracks,
-                    RewardKnobs(shaped=True, kill_bonus=2.0, v_step_m=10.0))
+    confirmed_tracks(
+        TrackerRows(ids=i, pos_m=f2, vel_m_s=f2, payload=i, gcs_controlled=b, cov=np.zeros((n, 4, 4)), confirmed=b)
+    )
+    transition_rows(
+        Decided(has_target=b, target_id=i, fired=b, rel_m=f2),
+        NextTick(functional=b, pos_m=f2, rewards=e, killed_ids=i, neutralized_rose=True),
+        tracks,
+        RewardKnobs(shaped=True, kill_bonus=2.0, v_step_m=10.0),
+    )
 
     rules = DroneRules(RuleParams(), 0.5, 1.0, 1.0, 1.0)
     station = StationKnobs(station_m=np.zeros(2), radius_m=300.0, v_max_m_s=10.0, dt_s=1.0)
@@ -101,8 +141,13 @@ def compile_all() -> None:
     supervised_assignment(i, i, i)
     supervised_motion(layers)
     target_rows(b, i, tracks, f2)
-    front = stack_front(drones, Choices(ai_row=i, operator_target_id=i, expert_on=b), tracks, rules.counters(n),
-                        StackKnobs(rules=rules.knobs, station=station, obs_velocity=False))
+    front = stack_front(
+        drones,
+        Choices(ai_row=i, operator_target_id=i, expert_on=b),
+        tracks,
+        rules.counters(n),
+        StackKnobs(rules=rules.knobs, station=station, obs_velocity=False),
+    )
     stack_back(layers, front.targets.pursuers, np.zeros((0, 2)), np.zeros((0, 2)), b, front.obs_rows)
     actor_command(np.zeros((1, 5), dtype=np.float32), np.zeros(18, dtype=np.float32), np.array([5, 3], dtype=np.int64))
 

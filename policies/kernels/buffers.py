@@ -64,8 +64,9 @@ def _ring_add(sel, rows, slots, ptr):
     return m
 
 
-def route_samples(samples: Samples, advice: Advice, b_h: np.ndarray, b_h_ptr: int, b_a: np.ndarray,
-                  b_a_ptr: int) -> tuple[int, int]:
+def route_samples(
+    samples: Samples, advice: Advice, b_h: np.ndarray, b_h_ptr: int, b_a: np.ndarray, b_a_ptr: int
+) -> tuple[int, int]:
     """``policies.buffers.route_samples``, compiled."""
     return _route_samples(tuple(samples), tuple(advice), b_h, b_h_ptr, b_a, b_a_ptr)
 

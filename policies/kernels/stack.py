@@ -28,8 +28,21 @@ from policies.supervision import MotionLayers
 from policies.tracks import TrackRows
 from sim_vehicles.kernels.layout import check
 
-TYPES = (DroneRows, RuleKnobs, StationKnobs, Engagement, Fire, Pointing, TrackRows, MotionLayers, Choices, StackKnobs,
-         Targets, Front, Back)
+TYPES = (
+    DroneRows,
+    RuleKnobs,
+    StationKnobs,
+    Engagement,
+    Fire,
+    Pointing,
+    TrackRows,
+    MotionLayers,
+    Choices,
+    StackKnobs,
+    Targets,
+    Front,
+    Back,
+)
 LAYOUT = 0xA204D099  # layout(TYPES) the loops below were written (and cached) for
 check(__name__, TYPES, LAYOUT)
 
@@ -116,8 +129,14 @@ def _station_rows(ally_pos_m, station):
     return to, ratio
 
 
-def rules_fire(drones: DroneRows, target_row: np.ndarray, emp_allowed: np.ndarray, tracks: TrackRows,
-               engagement: Engagement, rules: RuleKnobs) -> Fire:
+def rules_fire(
+    drones: DroneRows,
+    target_row: np.ndarray,
+    emp_allowed: np.ndarray,
+    tracks: TrackRows,
+    engagement: Engagement,
+    rules: RuleKnobs,
+) -> Fire:
     """``policies.drone.rules_fire``, compiled."""
     fire = _rules_fire(tuple(drones), target_row, emp_allowed, tuple(tracks), tuple(engagement), tuple(rules))
     return Fire._make(fire)
@@ -267,16 +286,41 @@ def _target_rows(ok, rows, tracks, ally_pos_m):
     return has, rel, vel, target_id, pursuers, rel_p, vel_p
 
 
-def stack_front(drones: DroneRows, choices: Choices, tracks: TrackRows, engagement: Engagement,
-                knobs: StackKnobs) -> Front:
+def stack_front(
+    drones: DroneRows, choices: Choices, tracks: TrackRows, engagement: Engagement, knobs: StackKnobs
+) -> Front:
     """``policies.stack.stack_front``, compiled. The angles are libm's ``atan2``, which gives
     numpy's ``arctan2`` bits where numpy has no SIMD version of it (x86-64 up to AVX2;
     tests/policies/test_stack.py checks it)."""
     plain_knobs = (tuple(knobs.rules), tuple(knobs.station), knobs.obs_velocity)
-    (rows, assign_source, targets, obs_rows, scales, station_motion, expert_on, expert_drones, fire, fired, fired_ids,
-     pointing) = _stack_front(tuple(drones), tuple(choices), tuple(tracks), tuple(engagement), plain_knobs)
-    return Front(rows, assign_source, Targets._make(targets), obs_rows, scales, station_motion, expert_on,
-                 expert_drones, Fire._make(fire), fired, fired_ids, Pointing._make(pointing))
+    (
+        rows,
+        assign_source,
+        targets,
+        obs_rows,
+        scales,
+        station_motion,
+        expert_on,
+        expert_drones,
+        fire,
+        fired,
+        fired_ids,
+        pointing,
+    ) = _stack_front(tuple(drones), tuple(choices), tuple(tracks), tuple(engagement), plain_knobs)
+    return Front(
+        rows,
+        assign_source,
+        Targets._make(targets),
+        obs_rows,
+        scales,
+        station_motion,
+        expert_on,
+        expert_drones,
+        Fire._make(fire),
+        fired,
+        fired_ids,
+        Pointing._make(pointing),
+    )
 
 
 @_jit
@@ -304,12 +348,30 @@ def _stack_front(drones, choices, tracks, engagement, knobs):
         bearing[i] = math.atan2(fire.rel_m[i, 1], fire.rel_m[i, 0])
         fired[i] = fire.emp[i] or fire.link[i] or fire.spoof[i]
     pointing = _rules_point(bearing, drones, fire.has, rules)
-    return (rows, assign_source, found, obs_rows, scales, station_motion, expert_on, _rows_of(expert_on), fired_at,
-            fired, targets.target_id[_rows_of(fired)], pointing)
+    return (
+        rows,
+        assign_source,
+        found,
+        obs_rows,
+        scales,
+        station_motion,
+        expert_on,
+        _rows_of(expert_on),
+        fired_at,
+        fired,
+        targets.target_id[_rows_of(fired)],
+        pointing,
+    )
 
 
-def stack_back(layers: MotionLayers, pursuers: np.ndarray, ai_command: np.ndarray, noise: np.ndarray,
-               functional: np.ndarray, obs_rows: np.ndarray) -> Back:
+def stack_back(
+    layers: MotionLayers,
+    pursuers: np.ndarray,
+    ai_command: np.ndarray,
+    noise: np.ndarray,
+    functional: np.ndarray,
+    obs_rows: np.ndarray,
+) -> Back:
     """``policies.stack.stack_back``, compiled. The action rows' ``cos`` and ``sin`` are libm's,
     which give numpy's bits where numpy has no SIMD version of them."""
     return Back._make(_stack_back(tuple(layers), pursuers, ai_command, noise, functional, obs_rows))

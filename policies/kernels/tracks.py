@@ -147,8 +147,12 @@ def _finite_scene(ally_pos_m, ally_ok, tracks):
             return False
     pos, vel = tracks.pos_m, tracks.vel_m_s
     for j in range(pos.shape[0]):
-        if not (math.isfinite(pos[j, 0]) and math.isfinite(pos[j, 1]) and math.isfinite(vel[j, 0])
-                and math.isfinite(vel[j, 1])):
+        if not (
+            math.isfinite(pos[j, 0])
+            and math.isfinite(pos[j, 1])
+            and math.isfinite(vel[j, 0])
+            and math.isfinite(vel[j, 1])
+        ):
             return False
     return True
 
@@ -171,8 +175,9 @@ def _threat_cost(ally_pos_m, tracks, current_row, knobs):
     cost = np.empty((n, k))
     for i in range(n):
         for j in range(k):
-            tau = _intercept(pos[j, 0] - ally_pos_m[i, 0], pos[j, 1] - ally_pos_m[i, 1], vel[j, 0], vel[j, 1],
-                             knobs.speed_m_s)
+            tau = _intercept(
+                pos[j, 0] - ally_pos_m[i, 0], pos[j, 1] - ally_pos_m[i, 1], vel[j, 0], vel[j, 1], knobs.speed_m_s
+            )
             tau = min(tau, 1e5)
             cost[i, j] = (tau + (knobs.late_penalty_s if tau >= tta[j] else 0.0)) - knobs.threat_weight_s * value[j]
         c = current_row[i]
@@ -181,8 +186,9 @@ def _threat_cost(ally_pos_m, tracks, current_row, knobs):
     return cost
 
 
-def threat_scene(ally_pos_m: np.ndarray, ally_ok: np.ndarray, tracks: TrackRows, current: np.ndarray, by_id: bool,
-                 knobs: ThreatKnobs) -> ThreatScene:
+def threat_scene(
+    ally_pos_m: np.ndarray, ally_ok: np.ndarray, tracks: TrackRows, current: np.ndarray, by_id: bool, knobs: ThreatKnobs
+) -> ThreatScene:
     """``policies.tactics.threat_scene``, compiled."""
     return ThreatScene._make(_threat_scene(ally_pos_m, ally_ok, tuple(tracks), current, by_id, tuple(knobs)))
 

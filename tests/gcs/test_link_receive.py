@@ -34,18 +34,39 @@ def _link(key=None, bulk_min=0) -> MavlinkLink:
 
 def _state(link: MavlinkLink):
     batches = {t: {k: dict(getattr(b, k)) for k in _Batch.__slots__ if k != "count"} for t, b in link._batches.items()}
-    vehicles = {s: (v.compid, v.addr, v.mav_type, v.mode, v.armed,
-                    {k: (val if isinstance(val, (bytes, tuple)) else val.get_msgbuf()) for k, val in v.last.items()})
-                for s, v in link.vehicles.items()}
-    return (batches, vehicles, dict(link.counters), dict(link._status), dict(link._rt_status), link.messages_received,
-            link.bytes_received, link.datagrams_received, link.fr.rejected, link._status_on_ctrl, link._next,
-            link.trial_key)
+    vehicles = {
+        s: (
+            v.compid,
+            v.addr,
+            v.mav_type,
+            v.mode,
+            v.armed,
+            {k: (val if isinstance(val, (bytes, tuple)) else val.get_msgbuf()) for k, val in v.last.items()},
+        )
+        for s, v in link.vehicles.items()
+    }
+    return (
+        batches,
+        vehicles,
+        dict(link.counters),
+        dict(link._status),
+        dict(link._rt_status),
+        link.messages_received,
+        link.bytes_received,
+        link.datagrams_received,
+        link.fr.rejected,
+        link._status_on_ctrl,
+        link._next,
+        link.trial_key,
+    )
 
 
 def _message(fr: codec.Framer, kind: int, tick: int, part: int, rng) -> bytes:
     dt_ms = 100
     if kind == ID_LPN:
-        return fr.frame(kind, codec.records(fr, kind, 1, time_boot_ms=tick * dt_ms, x=rng.normal(), y=rng.normal()).tobytes())
+        return fr.frame(
+            kind, codec.records(fr, kind, 1, time_boot_ms=tick * dt_ms, x=rng.normal(), y=rng.normal()).tobytes()
+        )
     if kind == ID_ATTITUDE:
         return fr.frame(kind, codec.records(fr, kind, 1, time_boot_ms=tick * dt_ms, yaw=rng.normal()).tobytes())
     if kind == ID_ALLY:
@@ -53,18 +74,30 @@ def _message(fr: codec.Framer, kind: int, tick: int, part: int, rng) -> bytes:
     if kind == ID_SENSOR:
         return fr.frame(kind, codec.records(fr, kind, 1, tick=tick, x=rng.normal(), active=1, det_parts=part).tobytes())
     if kind == ID_DET:
-        return fr.frame(kind, codec.records(fr, kind, 1, tick=tick, res_mm=100, part=part, parts=part + 1, count=3,
-                                            dx=rng.integers(-9, 9, 48)).tobytes())
+        return fr.frame(
+            kind,
+            codec.records(
+                fr, kind, 1, tick=tick, res_mm=100, part=part, parts=part + 1, count=3, dx=rng.integers(-9, 9, 48)
+            ).tobytes(),
+        )
     if kind == ID_STATUS:
         return fr.encode(kind, 1 + part, tick, 0.5, 0.1, 5, 2, 0, 0, 7, 0, 0, 77, 1 + part % 2)
     d = codec.dialect()
     return fr.pack(d.MAVLink_heartbeat_message(2, 3, 128, part, 4, 3))
 
 
-packet = st.tuples(st.sampled_from((ID_LPN, ID_ATTITUDE, ID_ALLY, ID_SENSOR, ID_DET, ID_STATUS, 0)),
-                   st.sampled_from((1, 2, 3, 5, 6, 9, 201, 202, 203, 250)), st.integers(0, 3), st.integers(0, 2))
-datagram = st.tuples(st.lists(packet, min_size=1, max_size=8), st.integers(0, 2), st.booleans(),
-                     st.lists(st.tuples(st.integers(0, 10_000), st.integers(1, 255)), max_size=2))
+packet = st.tuples(
+    st.sampled_from((ID_LPN, ID_ATTITUDE, ID_ALLY, ID_SENSOR, ID_DET, ID_STATUS, 0)),
+    st.sampled_from((1, 2, 3, 5, 6, 9, 201, 202, 203, 250)),
+    st.integers(0, 3),
+    st.integers(0, 2),
+)
+datagram = st.tuples(
+    st.lists(packet, min_size=1, max_size=8),
+    st.integers(0, 2),
+    st.booleans(),
+    st.lists(st.tuples(st.integers(0, 10_000), st.integers(1, 255)), max_size=2),
+)
 
 
 @FUZZ
@@ -116,18 +149,21 @@ def test_scan_finds_what_the_parser_finds(noise, dgrams):
     blob = b"".join(datas)
     bounds = np.concatenate(([0], np.cumsum([len(d) for d in datas]))).astype(np.int64)
     start, plen, msgid, sysid, compid, signed, dgram, bad = kernels.scan_datagrams(
-        np.frombuffer(blob, dtype=np.uint8), bounds, codec.crc_extra_table())
+        np.frombuffer(blob, dtype=np.uint8), bounds, codec.crc_extra_table()
+    )
     reader = codec.Framer(codec.make_mav(9, 1), raw_ids=tuple(codec.dialect().mavlink_map))
     for d, data in enumerate(datas):
         items, nbad = reader.parse(data)
         mine = dgram == d
         assert nbad == bad[d]
-        assert [(m, s, c) for m, s, c, _ in items] == list(zip(msgid[mine].tolist(), sysid[mine].tolist(), compid[mine].tolist()))
+        assert [(m, s, c) for m, s, c, _ in items] == list(
+            zip(msgid[mine].tolist(), sysid[mine].tolist(), compid[mine].tolist())
+        )
         payloads = kernels.gather_payloads(np.frombuffer(blob, dtype=np.uint8), start[mine], plen[mine], 400)
         for (m, _, _, value), row, p in zip(items, payloads, plen[mine].tolist()):
             size = reader.spec(m).size
             assert reader.spec(m).struct.unpack(row[:size].tobytes()) == value
-            assert not row[min(p, size):].any() or p > size
+            assert not row[min(p, size) :].any() or p > size
 
 
 def _world_batch(link: MavlinkLink, w, rewards, reverse_slots: bool):
@@ -148,32 +184,67 @@ def _world_batch(link: MavlinkLink, w, rewards, reverse_slots: bool):
             for name in ("dx", "dy", "info"):
                 r[name][:c] = r[name][:c][::-1].copy()
     b = _Batch()
-    lpn = codec.records(fr, ID_LPN, n, time_boot_ms=t_ms, x=allies.north_m, y=allies.east_m, z=-codec.FLIGHT_ALT_M,
-                        vx=allies.vn_m_s, vy=allies.ve_m_s)
+    lpn = codec.records(
+        fr,
+        ID_LPN,
+        n,
+        time_boot_ms=t_ms,
+        x=allies.north_m,
+        y=allies.east_m,
+        z=-codec.FLIGHT_ALT_M,
+        vx=allies.vn_m_s,
+        vy=allies.ve_m_s,
+    )
     att = codec.records(fr, ID_ATTITUDE, n, time_boot_ms=t_ms, yaw=allies.yaw_rad)
-    ally = codec.records(fr, ID_ALLY, n, tick=tick, eo_rad=allies.eo_rad, reward=allies.reward, flags=allies.flags,
-                         det_parts=parts[g:])
-    sensor = codec.records(fr, ID_SENSOR, g, tick=tick, x=gr_pos[:, 0], y=gr_pos[:, 1], heading_rad=w.gr_heading_rad,
-                           active=gr_active, det_parts=parts[:g])
+    ally = codec.records(
+        fr, ID_ALLY, n, tick=tick, eo_rad=allies.eo_rad, reward=allies.reward, flags=allies.flags, det_parts=parts[g:]
+    )
+    sensor = codec.records(
+        fr,
+        ID_SENSOR,
+        g,
+        tick=tick,
+        x=gr_pos[:, 0],
+        y=gr_pos[:, 1],
+        heading_rad=w.gr_heading_rad,
+        active=gr_active,
+        det_parts=parts[:g],
+    )
     for i in range(n):
         b.lpn[i + 1], b.att[i + 1], b.ally[i + 1] = lpn[i].tobytes(), att[i].tobytes(), ally[i].tobytes()
     for k in range(g):
-        b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] = sensor[k:k + 1].tolist()[0]
+        b.sensor[codec.SENSOR_SYSID_BASE + 1 + k] = sensor[k : k + 1].tolist()[0]
     owners = [codec.SENSOR_SYSID_BASE + 1 + k for k in range(g)] + list(range(1, n + 1))
     q = 0
     for s, c in zip(owners, parts.tolist()):
         for p in range(c):
             b.det[(s, p)] = dets[q].tobytes()
             q += 1
-    st = Status(request_id=1, tick=tick, team_reward=0.25, dt_s=w.params.dt_s, n_allies=n, n_sensors=g,
-                neutralized=int((~w.enemies.functional).sum()), allies_lost=0, n_msgs=b.size(), outcome=0, state=0,
-                session=1, trial=1)
+    st = Status(
+        request_id=1,
+        tick=tick,
+        team_reward=0.25,
+        dt_s=w.params.dt_s,
+        n_allies=n,
+        n_sensors=g,
+        neutralized=int((~w.enemies.functional).sum()),
+        allies_lost=0,
+        n_msgs=b.size(),
+        outcome=0,
+        state=0,
+        session=1,
+        trial=1,
+    )
     return st, b
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
-@given(scenario=st.sampled_from(["decoy", "default", "overloaded"]), seed=st.integers(0, 10**6), ticks=st.integers(0, 5),
-       reverse_slots=st.booleans())
+@given(
+    scenario=st.sampled_from(["decoy", "default", "overloaded"]),
+    seed=st.integers(0, 10**6),
+    ticks=st.integers(0, 5),
+    reverse_slots=st.booleans(),
+)
 def test_the_compiled_tick_view_is_tick_data_from_wire(scenario, seed, ticks, reverse_slots):
     """``_tick_data``'s one compiled pass (``kernels.wire_view``) gives what
     ``tick_data_from_wire`` gives for the same filed batch, bit for bit; detections out of slot
