@@ -1,7 +1,7 @@
 """Evaluation: success rate of a tactic and a drone-layer policy on a scenario, held-out seeds.
 
 Evaluation seeds are ``seed * 100_000 + i`` (below 2^31); training trials use seeds from 2^31
-up (``policies.learner.trial_seed``), so an evaluation never replays a training trial.
+up (``policies.train_config.trial_seed``), so an evaluation never replays a training trial.
 """
 
 from __future__ import annotations

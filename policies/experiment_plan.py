@@ -40,7 +40,7 @@ class Profile:
     tactic: str = "closest"
     """Tactics layer in training and in the evaluations (the paper's closest-enemy rule)."""
     train: tuple[tuple[str, Any], ...] = ()
-    """Overrides of ``policies.learner.TrainConfig`` (besides advice, trials, seed, ...)."""
+    """Overrides of ``policies.train_config.TrainConfig`` (besides advice, trials, seed, ...)."""
     transfer_advice: float = 0.2
     """Advice level of the drone layer flown on the overloaded and decoy attacks (run 0, last checkpoint)."""
     overloaded_episodes: int = 20

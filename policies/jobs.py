@@ -4,7 +4,7 @@ A job is a plain JSON-ready dict with a ``kind`` and a ``key``; ``run_job(job) -
 anywhere (this process, a local worker process, a Ray worker) and returns a JSON-ready result.
 Kinds:
 
-- ``train``: one training run (``policies.learner.train``) into ``run_dir``; a run directory left
+- ``train``: one training run (``policies.training.train``) into ``run_dir``; a run directory left
   by an interrupted job is resumed from its last checkpoint (``last.pt``), or started again when
   it has none;
 - ``eval``: one checkpoint (or ``heuristic``) on one scenario over N episodes with fixed seeds

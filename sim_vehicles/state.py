@@ -5,12 +5,12 @@ rebinds every tick; a kernel takes a view of them: ``Allies``, ``Enemies`` and `
 (the same field names), the allies' actions u_t as ``Actions`` (``AllyActions``' names), what
 numpy computed and drew for the tick as ``TickInputs``, and ``WorldParams``' values as
 ``ModelParams``. A readable reference (``motion``, ``reward``, ``onepass``, ``sensors``,
-``attacker``) and its compiled kernel (``sim_vehicles/kernels.py``) take the same ones.
+``attacker``) and its compiled kernel (``sim_vehicles/kernels/``) take the same ones.
 
 The compiled side gets them as plain tuples and takes the names back (``Allies(*allies)``): numba
 types a NamedTuple argument by its class and field names at every call (~0.1 us a field), a plain
 tuple by its values only. So the order of the fields is part of the compiled code, and numba's
-cache keys on ``sim_vehicles/kernels.py`` alone: the kernels check at import that the fields are
+cache keys on ``sim_vehicles/kernels/`` alone: the kernels check at import that the fields are
 the ones they were compiled for (``kernels.LAYOUT``).
 """
 

@@ -1,6 +1,6 @@
 """``cuas train``: headless HITL training of the drone layer (``policies.learner``).
 
-Every field of ``policies.learner.TrainConfig`` is a flag (``--name-with-dashes``) and a key of the
+Every field of ``policies.train_config.TrainConfig`` is a flag (``--name-with-dashes``) and a key of the
 ``--config FILE.yaml``; flags override the file, the file overrides the defaults. The run
 directory gets ``config.yaml``, ``metrics.csv``/``metrics.jsonl`` (one row per trial),
 ``updates.jsonl`` (first updates' losses), ``last.pt`` (resumable), ``policy.pt`` (the actor)
