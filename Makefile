@@ -6,9 +6,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test test-timing lint bench install clean chromium kernels
 
-# --no-compile: no byte-compiling of the 14,000 files of the dependencies at install (about a minute of CPU);
-# Python compiles the few it imports, once, at their first import
-PIP := $(PY) -m pip install -q --no-compile
+PIP := $(PY) -m pip install -q
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)

@@ -64,14 +64,14 @@ INTEGRATION_MODULES = {
 # fixtures that give a test a loopback port, or the outputs of a process (a module-scoped run)
 INTEGRATION_FIXTURES = {"udp_port", "swept"}
 
-# the expensive module-scoped fixtures (a training, a sweep, a recorded run; the README tour's chains), by module:
+# the expensive module-scoped fixtures (a training, a sweep, a recorded run, the README tour), by module:
 # under `pytest -n N --dist loadgroup` (make test) the tests that use one stay on one worker, so that it is built
 # once; a test using several goes with the first named. The other tests of those modules are spread as any.
 SHARED_FIXTURES = {
     "gcs/test_cli_run.py": ("decoy_runs",),
     "gcs/test_cli_train_eval.py": ("run_dir",),
     "gcs/test_mavlogdump.py": ("tlog",),
-    "gcs/test_readme_tour.py": ("store", "t0", "detections_log"),
+    "gcs/test_readme_tour.py": ("tour",),  # one directory the tour's commands run in, in the README's order
     "policies/test_experiment.py": ("swept",),
 }
 
