@@ -12,8 +12,6 @@ import signal
 import threading
 from collections.abc import Iterator
 
-EXIT_TERMINATED = 128 + int(signal.SIGTERM)  # 143
-
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM (or SIGHUP), raised in the main thread: a KeyboardInterrupt, so every ``except
