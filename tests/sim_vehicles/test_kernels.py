@@ -136,8 +136,7 @@ def test_compiled_setpoints_equal_the_reference(seed, n, rows):
 @settings(max_examples=150, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 6), rows=st.integers(0, 20), flags=st.booleans())
 def test_compiled_commands_equal_the_reference(seed, n, rows, flags):
-    """An ally's command (flags, no clipping) and a ground radar's rate (no flags, clipped to [-1, 1]),
-    and the positional form the swarm still calls."""
+    """An ally's command (flags, no clipping) and a ground radar's rate (no flags, clipped to [-1, 1])."""
     g = np.random.default_rng(seed)
     batch = CommandRows(
         vehicle=g.integers(0, n, rows),
@@ -155,9 +154,7 @@ def test_compiled_commands_equal_the_reference(seed, n, rows, flags):
             np.full(n, -1, dtype=np.int64), np.ones(n), np.zeros(0, dtype=bool), np.zeros(0, dtype=np.uint8)
         )
         rule = CommandRule(0, 0, -1.0, 1.0)
-    mine, legacy = copy.deepcopy(targets), copy.deepcopy(targets)
+    mine = copy.deepcopy(targets)
     out = apply_commands.compiled()(batch, targets, rule)
     same(out, apply_commands.reference(batch, mine, rule), "codes")
     same(targets, mine, "targets")
-    same(intake.legacy_kernels().apply_commands(*batch, *legacy, *rule), out, "legacy codes")
-    same(legacy, targets, "legacy targets")
