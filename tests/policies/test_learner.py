@@ -219,11 +219,64 @@ def test_same_seed_same_first_updates():
     assert any(x["critic_loss"] != y["critic_loss"] for x, y in zip(a, c))
 
 
-def test_training_routes_expert_samples_to_b_h():
-    r = train(small_cfg(trials=1, advice=0.5), None)
+def _buffer_rows(st: dict) -> np.ndarray:
+    """A checkpointed buffer's rows (obs, act, rew, next_obs, done) side by side, as the float32 it stores."""
+    return np.hstack([st["obs"], st["act"], st["rew"][:, None], st["next_obs"], st["done"][:, None]])
+
+
+def _transition_rows(trs: list, keep) -> np.ndarray:
+    """The same columns of the transitions ``trs`` (in order) whose source passes ``keep``, as float32."""
+    parts = [np.hstack([t.obs, t.act, t.rew[:, None], t.next_obs, t.done[:, None]])[keep(t.source)] for t in trs]
+    return np.concatenate(parts).astype(np.float32)
+
+
+def _train_and_watch(monkeypatch, out, **kw) -> tuple[dict, list, dict]:
+    """A training; every tick's transitions as produced (before step 2), and B_H and B_A as its
+    checkpoint names them."""
+    import policies.training as training_mod
+    from policies import checkpoint
+
+    produced: list = []
+    real = training_mod.transitions
+
+    def spy(*a, **k):
+        tr = real(*a, **k)
+        produced.append(tr)
+        return tr
+
+    monkeypatch.setattr(training_mod, "transitions", spy)
+    r = train(small_cfg(trials=1, **kw), out)
+    return r, produced, checkpoint.read(out / "last.pt")
+
+
+def test_training_routes_expert_samples_to_b_h(monkeypatch, tmp_path):
+    """Step 2: every transition the expert (or the operator) drove goes into B_H, every other one
+    into B_A, each once and in order: the buffers hold exactly the transitions the training produced,
+    split by their source (read from the transitions, not through ``is_human``)."""
+    from policies.supervision import Source
+
+    def human(s):
+        return np.isin(s, (int(Source.EXPERT), int(Source.OPERATOR)))
+
+    def not_human(s):
+        return ~human(s)
+
+    r, produced, ck = _train_and_watch(monkeypatch, tmp_path / "a", advice=0.5)
     assert r["ticks"] > 0 and r["updates"] > 0
-    r0 = train(small_cfg(trials=1, advice=0.0), None)
-    assert r0["ticks"] > 0
+    b_h, b_a = ck["b_h"], ck["b_a"]
+    sources = np.concatenate([t.source for t in produced])
+    n_human = int(human(sources).sum())
+    assert 0 < n_human < sources.size  # both kinds (advice 0.5: the expert flies half the exploring drones)
+    assert b_h["size"] + b_a["size"] < small_cfg().buffer_size  # no ring wrapped: every row is still there
+    assert (b_h["size"], b_a["size"]) == (n_human, sources.size - n_human)
+    np.testing.assert_array_equal(_buffer_rows(b_h), _transition_rows(produced, human))
+    np.testing.assert_array_equal(_buffer_rows(b_a), _transition_rows(produced, not_human))
+    # advice 0: the expert never flies, so B_H stays empty and B_A takes every transition
+    r0, produced0, ck0 = _train_and_watch(monkeypatch, tmp_path / "b", advice=0.0)
+    sources0 = np.concatenate([t.source for t in produced0])
+    assert r0["ticks"] > 0 and not human(sources0).any()
+    assert ck0["b_h"]["size"] == 0 and ck0["b_a"]["size"] == sources0.size > 0
+    np.testing.assert_array_equal(_buffer_rows(ck0["b_a"]), _transition_rows(produced0, not_human))
 
 
 def random_batches(n: int, rows: int = 64, seed: int = 0) -> list:
