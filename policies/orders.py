@@ -17,6 +17,7 @@ takeover, vel, goto) and re-evaluates it each tick for the supervision layer. Se
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shlex
 from dataclasses import dataclass, field
@@ -50,11 +51,16 @@ class Command:
     kind: ClassVar[str] = ""
     text: str = field(default="", compare=False)
     drone: int | None = None
+    all_drones: bool = False  # ``D`` was ``all`` (``ALL_VERBS``): the loop applies it to every drone
 
     @property
     def index(self) -> int | None:
-        """The drone's row in the allies' arrays (sysid - 1), None for a global command."""
-        return None if self.drone is None else self.drone - 1
+        """The drone's row in the allies' arrays (sysid - 1), None for a global command (or ``all``)."""
+        return None if self.drone is None or self.all_drones else self.drone - 1
+
+    def for_drone(self, drone: int) -> Command:
+        """This command for one drone (of an ``all``)."""
+        return dataclasses.replace(self, drone=drone, all_drones=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -109,6 +115,17 @@ class Goto(Command):
 
 
 @dataclass(frozen=True, kw_only=True)
+class Intercept(Command):
+    """Fly drone D straight at its target at top speed once the target is within ``range_m``
+    (takes it over while it is; the drone layer flies it farther out). The target is D's
+    assignment: the tactics layer's, or the operator's ``assign``."""
+
+    kind: ClassVar[str] = "intercept"
+    drone: int
+    range_m: float = math.inf
+
+
+@dataclass(frozen=True, kw_only=True)
 class Assign(Command):
     """Make ``target`` drone D's target, overriding the tactics layer until ``unassign``/``release``."""
 
@@ -136,11 +153,13 @@ class Fire(Command):
 
 @dataclass(frozen=True, kw_only=True)
 class Reward(Command):
-    """Reward advice r_H for drone D's current behaviour: +1 or -1."""
+    """Reward advice r_H for drone D's current behaviour: +1 or -1; ``approach``: a standing
+    judgement, +1 every tick D closes on its target and -1 every tick it opens, until ``release D``."""
 
     kind: ClassVar[str] = "reward"
     drone: int
-    value: int
+    value: int  # +1 | -1; 0 with ``approach``
+    approach: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -176,14 +195,15 @@ TRACK_USAGE = "TRACK is an id (7 or T7, as tracks prints it), 'nearest X Y' or '
 USAGE: dict[str, str] = {
     "status": "status  — the drones: position, controller, target",
     "tracks": "tracks  — the tracks: id, position, range and bearing from the area, payload",
-    "takeover": "takeover D  — the operator flies drone D (D is the sysid, 1..N, or D1 as status prints it)",
+    "takeover": "takeover D  — the operator flies drone D (D is the sysid, 1..N, or D1 as status prints it; all: every drone)",
     "release": "release D  — give drone D back to the expert / AI",
     "vel": "vel D SPEED_RATIO ANGLE_DEG  — speed ratio in [0, 1], angle in degrees CCW from east",
     "goto": "goto D X Y  — fly drone D to the point (X, Y) metres and hold",
+    "intercept": "intercept D [RANGE_M]  — fly drone D straight at its target once it is within RANGE_M (default: now)",
     "assign": f"assign D TRACK  — target TRACK with drone D; {TRACK_USAGE}",
     "unassign": "unassign D  — the tactics layer picks drone D's target again",
     "fire": "fire D emp|jam|spoof|hack  — fire one effector of drone D",
-    "reward": "reward D +1|-1  — reward advice for drone D",
+    "reward": "reward D +1|-1|approach  — reward advice for drone D (approach: +1/-1 each tick it closes/opens)",
     "pause": "pause  — stop the clock",
     "resume": "resume  — restart the clock",
     "demo": "demo start|stop  — record a demonstration",
@@ -275,6 +295,7 @@ _ARITY = {
     "unassign": 1,
     "vel": 3,
     "goto": 3,
+    "intercept": (1, 2),
     "fire": 2,
     "reward": 2,
     "demo": 1,
@@ -310,7 +331,10 @@ def parse_command(line: str, n_drones: int | None = None) -> Command | None:
             raise _bad(verb, "expected D TRACK")
         return Assign(text=text, drone=_drone(args[0], verb, n_drones), target=_track(args[1:], verb))
     want = _ARITY[verb]
-    if len(args) != want:
+    if isinstance(want, tuple):
+        if not want[0] <= len(args) <= want[1]:
+            raise _bad(verb, f"expected {want[0]} or {want[1]} arguments, got {len(args)}")
+    elif len(args) != want:
         raise _bad(verb, f"expected {plural(want, 'argument')}, got {len(args)}")
     if verb == "status":
         return Status(text=text)
@@ -327,7 +351,17 @@ def parse_command(line: str, n_drones: int | None = None) -> Command | None:
         if action not in ("start", "stop"):
             raise _bad(verb, f"expected start or stop, got {args[0]!r}")
         return Demo(text=text, action=action)
-    d = _drone(args[0], verb, n_drones)
+    every = args[0].lower() == "all" and verb in ALL_VERBS
+    d = 0 if every else _drone(args[0], verb, n_drones)
+    cmd = _per_drone(verb, text, d, args)
+    return dataclasses.replace(cmd, all_drones=True) if every else cmd
+
+
+ALL_VERBS = ("takeover", "release", "intercept", "reward")
+"""The commands whose D may be ``all`` (every drone of the trial)."""
+
+
+def _per_drone(verb: str, text: str, d: int, args: list[str]) -> Command:
     if verb == "takeover":
         return Takeover(text=text, drone=d)
     if verb == "release":
@@ -344,14 +378,21 @@ def parse_command(line: str, n_drones: int | None = None) -> Command | None:
         return Vel(text=text, drone=d, speed_ratio=sr, angle_deg=angle)
     if verb == "goto":
         return Goto(text=text, drone=d, x_m=_number(args[1], verb, "X"), y_m=_number(args[2], verb, "Y"))
+    if verb == "intercept":
+        r = _number(args[1], verb, "RANGE_M") if len(args) == 2 else math.inf
+        if not r > 0:
+            raise _bad(verb, f"RANGE_M must be positive, got {r:g}")
+        return Intercept(text=text, drone=d, range_m=r)
     if verb == "fire":
         eff = args[1].lower()
         if eff not in EFFECTORS:
             raise _bad(verb, f"no effector {args[1]!r}")
         return Fire(text=text, drone=d, effector=eff)
     # reward
+    if args[1].lower() == "approach":
+        return Reward(text=text, drone=d, value=0, approach=True)
     if args[1] not in ("+1", "1", "-1"):
-        raise _bad(verb, f"the reward is +1 or -1, got {args[1]!r}")
+        raise _bad(verb, f"the reward is +1, -1 or approach, got {args[1]!r}")
     return Reward(text=text, drone=d, value=-1 if args[1] == "-1" else 1)
 
 

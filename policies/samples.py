@@ -48,9 +48,15 @@ class Transitions:
     source: np.ndarray  # (M,) Source of the motion command
     rel_m: np.ndarray  # (M, 2) relative position at t (what an expert grading the sample sees)
     target_vel_m_s: np.ndarray  # (M, 2)
+    killed: np.ndarray  # (M,) bool: the target was destroyed (``done`` is also true at the trial's end)
+    next_rel_m: np.ndarray  # (M, 2) the same track relative to the drone at t+1 (zeros after a kill)
 
     def __len__(self) -> int:
         return int(self.drone.shape[0])
+
+    def select(self, rows: np.ndarray) -> Transitions:
+        """The samples ``rows`` (bool or indices), in order."""
+        return Transitions(**{k: getattr(self, k)[rows] for k in self.__dataclass_fields__})
 
     def source_names(self) -> np.ndarray:
         """The trial store's tags: ``operator``, ``expert`` or ``ai``."""
@@ -177,4 +183,6 @@ def transitions(
         source=dec.motion_source[i],
         rel_m=dec.rel_m[i],
         target_vel_m_s=dec.target_vel_m_s[i],
+        killed=killed,
+        next_rel_m=rel2,
     )

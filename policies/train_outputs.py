@@ -88,8 +88,11 @@ def _save(
     trials_done: int,
     ticks_total: int,
     history: list[bool],
+    *,
+    numbered: bool = True,
 ) -> None:
-    """Checkpoint (resumable) plus the small policy file, both atomically."""
+    """Checkpoint (resumable) plus the small policy file, both atomically; ``numbered``: and the
+    trial's own ``checkpoints/trial_NNNNNN.pt``."""
     conf = to_mapping(cfg)
     data = {
         "config": conf,
@@ -104,8 +107,9 @@ def _save(
         "history": list(history),
         "updates": learner.updates,
     }
-    ck = out_dir / "checkpoints" / f"trial_{trials_done:06d}.pt"
-    checkpoint.write(ck, {"config": conf, "actor": learner.network_state(), "trials_done": trials_done})
+    if numbered:
+        ck = out_dir / "checkpoints" / f"trial_{trials_done:06d}.pt"
+        checkpoint.write(ck, {"config": conf, "actor": learner.network_state(), "trials_done": trials_done})
     checkpoint.write(out_dir / "last.pt", data)
     checkpoint.write(
         out_dir / "policy.pt", {"config": conf, "actor": learner.network_state(), "trials_done": trials_done}

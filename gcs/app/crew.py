@@ -24,17 +24,32 @@ TACTICS = ("closest", "threat")
 class Crew:
     """The decision stack and the observer of a station on ``link``, for ``scenario``."""
 
-    def __init__(self, link: Link, scenario: Scenario, *, tactic: str = "closest", policy: str = "heuristic") -> None:
+    def __init__(
+        self,
+        link: Link,
+        scenario: Scenario,
+        *,
+        tactic: str = "closest",
+        policy: str = "heuristic",
+        learned=None,
+        expert=None,
+    ) -> None:
+        """``learned``: the drone layer of a live training (``gcs.app.learning.LiveLearning.policy``)
+        instead of ``policy``; ``expert``: its pseudo-human, who flies the drones that explore."""
         if tactic not in TACTICS:
             raise UserError(f"--tactic {tactic!r}: not one of {', '.join(TACTICS)}")
-        if policy not in ("heuristic", "pretrained", "away") and not Path(policy).is_file():
-            raise UserError(f"--policy {policy!r}: not heuristic, pretrained, nor a checkpoint file")
-        try:
-            self.ai, self.obs_velocity = load_drone_policy(policy, scenario)
-        except UserError:
-            raise
-        except Exception as exc:  # a file that is not a checkpoint of ours
-            raise UserError(f"--policy {policy}: cannot load the checkpoint ({exc})") from None
+        self.expert = expert
+        if learned is not None:
+            self.ai, self.obs_velocity, policy = learned, learned.obs_velocity, learned.name
+        else:
+            if policy not in ("heuristic", "pretrained", "away") and not Path(policy).is_file():
+                raise UserError(f"--policy {policy!r}: not heuristic, pretrained, nor a checkpoint file")
+            try:
+                self.ai, self.obs_velocity = load_drone_policy(policy, scenario)
+            except UserError:
+                raise
+            except Exception as exc:  # a file that is not a checkpoint of ours
+                raise UserError(f"--policy {policy}: cannot load the checkpoint ({exc})") from None
         self.link = link
         self.tactic = tactic
         self.policy = policy
@@ -43,5 +58,15 @@ class Crew:
     def follow(self, scenario: Scenario) -> None:
         """A new stack and observer for ``scenario`` (the same drone layer)."""
         self.scenario = scenario
-        self.stack = DecisionStack(scenario.params, self.ai, tactic=self.tactic, obs_velocity=self.obs_velocity)
+        self.stack = DecisionStack(
+            scenario.params, self.ai, tactic=self.tactic, expert=self.expert, obs_velocity=self.obs_velocity
+        )
         self.observer = Observer("tracks", self.link, scenario)
+
+    def set_policy(self, ai, name) -> None:
+        """Fly ``ai`` from now on (a live training's newest checkpoint, between trials)."""
+        if ai.obs_velocity != self.obs_velocity:
+            raise UserError(f"{name}: a drone layer with another observation than the one flying")
+        self.ai = ai
+        self.policy = str(name)
+        self.stack.ai = ai

@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.app.tlog_tap import TlogTap, close_tlog
-from policies.drone import observe
-from policies.stack import Decision, DecisionStack
+from policies.samples import Transitions
 from policies.tracks import TrackArrays
 from sim_vehicles.protocol.tlog import TlogWriter
 from sim_vehicles.ticks import TickData
@@ -124,7 +123,8 @@ class Picture:
 
 class TrialRecord:
     """One trial's records in the trial store ``store`` (None: nothing is recorded): the per-drone
-    samples with their source and the operator's reward advice r_H (``tick``), the blue link's
+    samples with their source and the operator's reward advice r_H (``samples``, committed a tick at
+    a time by ``end_tick``), the blue link's
     tlog through the station's ``taps`` (``tlog``), the trajectory PNG (``plot``) of the ``picture``.
 
     The store's recorder (``rec``) takes the interventions and demonstrations directly.
@@ -143,14 +143,11 @@ class TrialRecord:
         tactic: str,
         policy: str,
         info: dict,
-        obs_velocity: bool,
         say: Callable[[str], None],
     ) -> None:
         self.store, self.taps, self.root, self.plot = store, taps, root, plot
-        self.obs_velocity = obs_velocity
         self.say = say
         self.picture = Picture()
-        self.prev: tuple[TickData, Decision, np.ndarray] | None = None
         self.rec = None
         self.tlog_path: Path | None = None
         if store is None:
@@ -170,54 +167,26 @@ class TrialRecord:
             info=info,
         )
 
-    def tick(
-        self, tick: TickData, dec: Decision | None, stack: DecisionStack, tracks: TrackArrays, reward_h: np.ndarray
-    ) -> None:
-        """Close the previous tick's transitions with this tick's data (``tracks``, the stack's
-        assessment of what was destroyed), then commit the tick; ``reward_h`` is cleared."""
-        if self.rec is None:
-            self.prev = None
-            return
-        k = int(tick.status.tick)
-        if self.prev is not None:
-            t0, d0, rh0 = self.prev
-            a = tick.allies
-            live = stack.live_tracks(tracks)
-            i = np.flatnonzero(d0.has_target & a.functional)
-            if i.size:
-                tid = d0.target_id[i]
-                row = live.index_of(tid)
-                gained = tick.status.neutralized > t0.status.neutralized
-                killed = np.isin(tid, np.asarray(sorted(stack.dead_ids), dtype=np.int64)) | (
-                    (row < 0) & d0.fired[i] & gained
-                )
-                keep = (row >= 0) | killed
-                i, row, killed = i[keep], row[keep], killed[keep]
-            if i.size:
-                rel2 = np.zeros((i.size, 2))
-                vel2 = np.zeros((i.size, 2))
-                alive = row >= 0
-                rel2[alive] = live.pos_m[row[alive]] - a.pos_m[i[alive]]
-                vel2[alive] = live.vel_m_s[row[alive]]
-                obs2 = observe(rel2, vel2 if self.obs_velocity else None)
-                rew = np.asarray(tick.status.ally_rewards, dtype=float).reshape(-1)
-                rew = rew[i] if rew.shape[0] == a.pos_m.shape[0] else np.full(i.size, tick.status.team_reward)
-                done = killed | (tick.status.outcome in ("success", "defeat"))
-                self.rec.add_samples(
-                    int(t0.status.tick),
-                    i,
-                    d0.obs[i],
-                    d0.action[i],
-                    rew,
-                    obs2,
-                    done,
-                    d0.motion_source[i].astype(np.int64),
-                    rh0[i],
-                )
-            self.picture.killed.update(int(x) for x in stack.dead_ids)
-        self.prev = (tick, dec, reward_h.copy()) if dec is not None else None
-        reward_h[:] = 0.0
-        self.rec.end_tick(k)
+    def samples(self, tick: int, tr: Transitions, reward_h: np.ndarray) -> None:
+        """Tick ``tick``'s per-drone samples (``policies.samples.transitions``: the rows the learner
+        gets) with the operator's reward advice ``reward_h`` (one value per row)."""
+        if self.rec is not None and len(tr):
+            self.rec.add_samples(
+                tick,
+                tr.drone,
+                tr.obs,
+                tr.act,
+                tr.rew,
+                tr.next_obs,
+                tr.done,
+                np.asarray(tr.source, dtype=np.int64),
+                reward_h,
+            )
+
+    def end_tick(self, tick: int) -> None:
+        """Commit tick ``tick``: what it recorded becomes durable as one transaction."""
+        if self.rec is not None:
+            self.rec.end_tick(tick)
 
     def abort(self, tick: TickData) -> None:
         """An exception ends the trial: keep what was recorded, mark it."""

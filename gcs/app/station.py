@@ -62,9 +62,11 @@ from gcs.app.tlog_tap import TlogTap, close_tlog, tap_link
 from gcs.store import TrialStore
 from policies import orders as O
 from policies.episode import EpisodeHooks, run_episode
+from policies.samples import transitions
 from policies.script_source import ScriptSource
 from policies.stack import Decision, DecisionStack
 from policies.standing_orders import NO_TRACK, StandingOrders
+from policies.supervision import Source
 from policies.tracks import TrackArrays
 from sim_vehicles.errors import LinkError, TrialChanged, UserError
 from sim_vehicles.ticks import Link, TickData
@@ -112,6 +114,10 @@ class StationConfig:
     """The operator types on this terminal (``--console`` on a TTY)."""
     max_ticks: int | None = None
     """Stop a trial after this many ticks (outcome ``stopped``); None: to the end."""
+    reward: str = "shaped"
+    """The samples' reward (``policies.samples``): shaped (the learner's default) or paper (the world's r^i)."""
+    kill_bonus: float = 2.0
+    """The shaped reward of a kill."""
 
 
 class Station(EpisodeHooks):
@@ -132,8 +138,10 @@ class Station(EpisodeHooks):
         out: TextIO | None = None,
         status_out: TextIO | None = None,
         store=None,
+        learning=None,
     ) -> None:
         self.link = link
+        self.learning = learning  # gcs.app.learning.LiveLearning: the learner beside the loop (--learn)
         self.crew = crew
         self.scenario = crew.scenario
         self.params = crew.scenario.params
@@ -194,6 +202,9 @@ class Station(EpisodeHooks):
         self.trial = None
         self._tick = tick
         self._gc_was: bool | None = None
+        self.team_return = 0.0
+        if self.learning is not None:
+            self.learning.begin_trial(self.params)
         try:
             run_episode(self.link, self.crew.stack, self.crew.observer, seed, hooks=self, first=tick)
         except BaseException:
@@ -207,7 +218,13 @@ class Station(EpisodeHooks):
                 if self._gc_was:
                     gc.enable()
                 gc.unfreeze()
-        return self._finish(self._tick, seed, time.monotonic() - wall0)
+        res = self._finish(self._tick, seed, time.monotonic() - wall0)
+        if self.learning is not None:
+            swap = self.learning.trial_done(res, self.team_return)
+            if swap is not None:  # hot swap: the newest checkpoint flies the next trial
+                self.crew.set_policy(swap, self.learning.flying_path)
+                self.line.say(f"cuas gcs: the drone layer is now {self.learning.flying_path}")
+        return res
 
     # -- the episode loop's hooks -------------------------------------------------------------
 
@@ -240,7 +257,14 @@ class Station(EpisodeHooks):
             v_max_m_s=p.v_sr_max_m_s,
             dt_s=p.dt_s,
             center_m=p.p_ra_m,
+            last_target_id=self.decision.target_id if self.decision is not None else None,
         )
+
+    def explore(self, tick: TickData):
+        """Step 1 of the learner (``--learn``): the drones that explore, the expert's among them."""
+        if self.learning is None:
+            return None, None
+        return self.learning.explore(self.n)
 
     def after_act(self, tick: TickData, tracks: TrackArrays, actions: AllyActions, decision: Decision) -> AllyActions:
         """The operator's one-shot fire orders and pause on this tick's commands; ``after_tick``
@@ -279,6 +303,9 @@ class Station(EpisodeHooks):
 
     def after_step(self, tick: TickData) -> None:
         self._tick = tick
+        self.team_return += tick.status.team_reward
+        if self.learning is not None:
+            self.learning.run.count_tick()
 
     def end(self, tick: TickData) -> None:
         """The final tick (no commands): close the last samples, draw the last frame."""
@@ -286,7 +313,11 @@ class Station(EpisodeHooks):
         self.after_tick()
         self.tracks = self.crew.observer(tick)
         self.full_tracks = self.crew.observer.last
-        self.trial.tick(tick, None, self.stack, self.tracks, self.reward_h)
+        killed_ids = self.stack._assess(tick.status.neutralized)  # the kills of the last tick, as the learner's
+        self._close_samples(tick, self.stack.live_tracks(self.tracks), killed_ids)
+        self._prev = None
+        self.trial.picture.killed.update(int(x) for x in self.stack.dead_ids)
+        self.trial.end_tick(int(tick.status.tick))
         self.trial.picture.record(tick, self.stack.live_tracks(self.tracks))
         if self.mirror is not None:
             self.mirror.update(self.tracks, force=True)
@@ -303,7 +334,13 @@ class Station(EpisodeHooks):
             return
         tick, dec = self._pending
         self._pending = None
-        self.trial.tick(tick, dec, self.stack, self.tracks, self.reward_h)
+        self._close_samples(tick, self.tracks, dec.killed_ids)
+        if self.learning is not None:
+            self.learning.tick(bool((dec.motion_source == Source.OPERATOR).any() or self.reward_h.any()))
+        self._prev = (tick, dec, self.reward_h.copy(), self.orders.judged.copy())
+        self.reward_h[:] = 0.0
+        self.trial.picture.killed.update(int(x) for x in self.stack.dead_ids)
+        self.trial.end_tick(int(tick.status.tick))
         self.trial.picture.record(tick, self.stack.live_tracks(self.tracks))
         if self.mirror is not None:
             self.mirror.update(self.tracks)
@@ -311,6 +348,43 @@ class Station(EpisodeHooks):
         self._status(int(tick.status.tick), tick)
         k = int(tick.status.tick)
         gc.collect(2 if k % 200 == 0 else 0)
+
+    def _close_samples(self, tick: TickData, tracks: TrackArrays, killed_ids: np.ndarray) -> None:
+        """The samples of the tick before, closed with ``tick``'s data (``policies.samples``: the
+        rows ``cuas train`` learns from), into the trial store and to the learner, with the
+        operator's reward advice: ``reward D +1|-1`` given on that tick, or the judgement of a
+        ``reward D approach`` (+1 where D closed on its target or destroyed it, -1 where it opened)."""
+        if self._prev is None or (self.trial.rec is None and self.learning is None):
+            return
+        t0, d0, rh0, judged0 = self._prev
+        cfg, p = self._sample_knobs(), self.params
+        tr = transitions(
+            d0,
+            t0.status.neutralized,
+            tick,
+            tracks,
+            killed_ids,
+            obs_velocity=self.crew.obs_velocity,
+            reward=cfg[0],
+            kill_bonus=cfg[1],
+            v_step_m=p.v_sr_max_m_s * p.dt_s,
+        )
+        rh = rh0[tr.drone]
+        judge = judged0[tr.drone] & (rh == 0)
+        if judge.any():
+            d1 = np.hypot(tr.rel_m[:, 0], tr.rel_m[:, 1])
+            d2 = np.hypot(tr.next_rel_m[:, 0], tr.next_rel_m[:, 1])
+            verdict = np.where(tr.killed | (d2 < d1), 1.0, np.where(d2 > d1, -1.0, 0.0))
+            rh[judge] = verdict[judge]
+        self.trial.samples(int(t0.status.tick), tr, rh)
+        if self.learning is not None:
+            self.learning.learn(tr, rh)
+
+    def _sample_knobs(self) -> tuple[str, float]:
+        """The samples' reward and kill bonus: the learner's when it learns, else the station's."""
+        if self.learning is not None:
+            return self.learning.cfg.reward, self.learning.cfg.kill_bonus
+        return self.config.reward, self.config.kill_bonus
 
     # -- the link -------------------------------------------------------------------------
 
@@ -436,6 +510,7 @@ class Station(EpisodeHooks):
         self.full_tracks = None
         self.decision: Decision | None = None
         self._pending: tuple[TickData, Decision] | None = None
+        self._prev: tuple[TickData, Decision, np.ndarray, np.ndarray] | None = None  # the tick whose samples are open
         self._last_tick: TickData | None = tick
         info = self.link.swarm
         ids = (
@@ -453,8 +528,18 @@ class Station(EpisodeHooks):
             seed=seed,
             tactic=self.crew.tactic,
             policy=self.crew.policy,
-            info={"clock": "realtime" if self.realtime else "lockstep", "allies": n, **ids},
-            obs_velocity=self.crew.obs_velocity,
+            info={
+                "clock": "realtime" if self.realtime else "lockstep",
+                "allies": n,
+                "reward": self._sample_knobs()[0],
+                "kill_bonus": self._sample_knobs()[1],
+                **ids,
+                **(
+                    {"learning": str(self.learning.out_dir), "flying": str(self.learning.flying_path)}
+                    if self.learning is not None
+                    else {}
+                ),
+            },
             say=self.line.say,
         )
 
@@ -511,28 +596,46 @@ class Station(EpisodeHooks):
 
     def _apply(self, cmd: O.Command, tick: TickData) -> None:
         k = int(tick.status.tick)
+        if cmd.all_drones:  # ``all``: the command for every drone that can take it, one intervention
+            up = tick.allies.functional & tick.allies.link_up
+            for d in np.flatnonzero(up).tolist():
+                self._order(cmd.for_drone(d + 1), tick)
+        elif not self._order(cmd, tick):
+            return  # a question (status, tracks, help), not an intervention
+        self.interventions += 1
+        if self.rec is not None:
+            self.rec.add_intervention(
+                k, cmd.text or cmd.kind, cmd.kind, drone=cmd.drone if not cmd.all_drones else None
+            )
+
+    def _order(self, cmd: O.Command, tick: TickData) -> bool:
+        """Carry out one command (for one drone, or a global one); False for a question."""
+        k = int(tick.status.tick)
         a = tick.allies
         i = cmd.index
         if i is not None and not 0 <= i < self.n:
             raise O.CommandError(f"no drone {cmd.drone} (drones are 1..{self.n}); {O.USAGE[cmd.kind]}")
+        if i is not None and not isinstance(cmd, O.Release) and not (a.functional[i] and a.link_up[i]):
+            why = "is destroyed" if not a.functional[i] else "has lost its link"
+            raise O.CommandError(f"D{cmd.drone} {why}: {cmd.text or cmd.kind} not applied")
         if isinstance(cmd, O.Status):
             self._say(self._status_text(tick))
-            return
+            return False
         if isinstance(cmd, O.Tracks):
             t = self.tracks
             self._say(
                 C.format_tracks(t.ids, t.pos_m, vel_m_s=t.vel_m_s, payload=t.payload, center_m=self.params.p_ra_m)
             )
-            return
+            return False
         if isinstance(cmd, O.Help):
             self._say(O.help_text(cmd.topic))
-            return
+            return False
         if self.orders.apply(cmd, a.pos_m):
             pass
         elif isinstance(cmd, O.Fire):
             self.fire[i, O.EFFECTORS.index(cmd.effector)] = True
         elif isinstance(cmd, O.Reward):
-            self.reward_h[i] = float(cmd.value)
+            self.reward_h[i] = float(cmd.value)  # (``reward D approach`` is a standing order)
         elif isinstance(cmd, O.Pause):
             self.paused = True
             self.line.say("paused" + (" (real time: the drones hold still until resume)" if self.realtime else ""))
@@ -550,9 +653,7 @@ class Station(EpisodeHooks):
                 self._say("demo: nothing is recorded (--no-record)")
         elif isinstance(cmd, O.Quit):
             self.quit = True
-        self.interventions += 1
-        if self.rec is not None:
-            self.rec.add_intervention(k, cmd.text or cmd.kind, cmd.kind, drone=cmd.drone)
+        return True
 
     def _say(self, text: str) -> None:
         """A console reply (status, tracks, help) on the console's output."""
@@ -639,13 +740,15 @@ class Station(EpisodeHooks):
 
     def _status(self, k: int, tick: TickData, force: bool = False) -> None:
         if self.line.enabled:
-            self.line.show(
-                V.status_text(k, tick, self.decision, len(self.tracks), self.loop_ms, self.paused, self._demo()),
-                force=force,
-            )
+            text = V.status_text(k, tick, self.decision, len(self.tracks), self.loop_ms, self.paused, self._demo())
+            if self.learning is not None:
+                text += " | " + self.learning.status()
+            self.line.show(text, force=force)
 
     def close(self) -> None:
         close_tlog(self.taps)
+        if self.learning is not None:
+            self.learning.close()
         if self.mirror is not None:
             self.mirror.close()
         if self.viewer is not None:

@@ -53,9 +53,38 @@ def add_station_arguments(p: argparse.ArgumentParser, *, from_link: bool = False
     )
     p.add_argument(
         "--policy",
-        default="heuristic",
+        default=None,
         metavar="heuristic|pretrained|PATH.pt",
         help="drone layer: heuristic (analytical interceptor, default), pretrained, or a checkpoint",
+    )
+    g = p.add_argument_group(
+        "live training (the learner of cuas train beside the loop; the operator's advice is learned)"
+    )
+    g.add_argument(
+        "--learn",
+        metavar="DIR",
+        help="train the drone layer while the station flies it: run directory DIR (cuas train's files); "
+        "the station flies DIR's newest checkpoint, swapped in between trials",
+    )
+    g.add_argument("--resume", action="store_true", help="continue the training in --learn DIR from its last.pt")
+    g.add_argument(
+        "--learn-config",
+        metavar="FILE.yaml",
+        help="the learner's knobs (cuas train's keys, but scenario, link, observation, tactic, trials)",
+    )
+    g.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        metavar="N",
+        help="a numbered checkpoint (and a hot swap) every N trials (default 1; last.pt after every trial)",
+    )
+    g.add_argument(
+        "--r-h-scale",
+        type=float,
+        default=None,
+        metavar="X",
+        help="r_H = X * (+1|-1) for the operator's reward advice (and -X |u - u_H|^2 for the expert's; default 0.25)",
     )
     p.add_argument(
         "--console",
@@ -135,7 +164,18 @@ def check_args(args: argparse.Namespace) -> None:
         raise UserError(f"--episodes {args.episodes}: at least 1")
     if args.max_ticks is not None and args.max_ticks < 1:
         raise UserError(f"--max-ticks {args.max_ticks}: at least 1")
-    if args.policy not in ("heuristic", "pretrained") and not Path(args.policy).is_file():
+    if args.learn is not None:
+        if args.policy is not None:
+            raise UserError("--policy and --learn: a live training flies its own checkpoints")
+    else:
+        for flag in ("resume", "learn_config", "checkpoint_every", "r_h_scale"):
+            if getattr(args, flag) not in (None, False):
+                raise UserError(f"--{flag.replace('_', '-')}: only with --learn DIR")
+    if args.checkpoint_every is not None and args.checkpoint_every < 1:
+        raise UserError(f"--checkpoint-every {args.checkpoint_every}: at least 1")
+    if args.policy is None:
+        args.policy = "heuristic" if args.learn is None else f"learned ({args.learn})"
+    elif args.policy not in ("heuristic", "pretrained") and not Path(args.policy).is_file():
         raise UserError(f"--policy {args.policy}: no such checkpoint file (or use heuristic, pretrained)")
     if args.script is not None:
         ScriptSource.load(args.script)  # a bad script fails here, naming FILE:LINE
@@ -160,7 +200,21 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
     from gcs.app.station import Crew, Station, StationConfig
     from gcs.console import open_sources
 
-    crew = Crew(link, scenario, tactic=args.tactic, policy=args.policy)
+    learning = None
+    if args.learn is not None:
+        # deferred: torch and the learner only with --learn
+        from gcs.app.learning import LiveLearning, learn_config
+
+        cfg = learn_config(
+            args.learn_config,
+            {"checkpoint_every": args.checkpoint_every or 1, "r_h_scale": args.r_h_scale},
+            scenario=scenario.name,
+            tactic=args.tactic,
+        )
+        learning = LiveLearning(cfg, args.learn, resume=args.resume)
+        crew = Crew(link, scenario, tactic=args.tactic, learned=learning.policy, expert=learning.expert)
+    else:
+        crew = Crew(link, scenario, tactic=args.tactic, policy=args.policy)
     reply_out = sys.stderr if args.json else sys.stdout
     sources = open_sources(console=args.console, script=args.script, out=reply_out)
     viewer = None
@@ -180,7 +234,7 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
         console_tty=bool(args.console and sys.stdin.isatty()),
         status_every_s=10.0 if args.console and sys.stdin.isatty() else None,
     )
-    return Station(link, crew, cfg, sources=sources, viewer=viewer, out=reply_out)
+    return Station(link, crew, cfg, sources=sources, viewer=viewer, out=reply_out, learning=learning)
 
 
 def describe(res, label: str = "") -> list[str]:
@@ -236,6 +290,8 @@ def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
     if base is None:  # the swarm's seed (``cuas gcs`` without --seed)
         info = station.link.swarm
         base = info.seed if info is not None else 0
+    if station.learning is not None:  # a resumed training goes on with the seeds after its trials
+        base += station.learning.run.trials_done
     played = 0
     try:
         while played < args.episodes:
