@@ -326,14 +326,9 @@ class TrialStore:
         counts.update({r[0]: r[1] for r in rows})
         return counts
 
-    def samples(
-        self,
-        trial_id: int,
-        *,
-        sources: Iterable[str] = SOURCES,
-        demonstrations_only: bool = False,
-    ) -> Samples:
-        """The trial's samples in (tick, drone) order, optionally only inside demonstration spans."""
+    def _where(self, trial_id: int, sources: Iterable[str], demonstrations_only: bool) -> tuple[str, list[Any]] | None:
+        """The WHERE clause (and its parameters) of the trial's samples of ``sources``, optionally
+        only inside its demonstration spans; None when it has no span to look in."""
         self.trial(trial_id)
         sources = tuple(sources)
         bad = [s for s in sources if s not in SOURCES]
@@ -344,7 +339,7 @@ class TrialStore:
         if demonstrations_only:
             spans = self.demonstrations(trial_id)
             if not spans:
-                return empty_samples()
+                return None
             ors = []
             for s in spans:
                 if s["stop_tick"] is None:
@@ -354,6 +349,29 @@ class TrialStore:
                     ors.append("(tick >= ? AND tick <= ?)")
                     params += [s["start_tick"], s["stop_tick"]]
             where += f" AND ({' OR '.join(ors)})"
+        return where, params
+
+    def demonstration_count(self, trial_id: int, *, sources: Iterable[str] = HUMAN_SOURCES) -> int:
+        """How many samples of ``sources`` lie inside the trial's demonstration spans: what
+        ``export_demonstrations`` writes of it."""
+        found = self._where(trial_id, sources, True)
+        if found is None:
+            return 0
+        where, params = found
+        return int(self._db().execute(f"SELECT COUNT(*) FROM samples WHERE {where}", params).fetchone()[0])
+
+    def samples(
+        self,
+        trial_id: int,
+        *,
+        sources: Iterable[str] = SOURCES,
+        demonstrations_only: bool = False,
+    ) -> Samples:
+        """The trial's samples in (tick, drone) order, optionally only inside demonstration spans."""
+        found = self._where(trial_id, sources, demonstrations_only)
+        if found is None:
+            return empty_samples()
+        where, params = found
         rows = (
             self._db()
             .execute(

@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
 
 from gcs.cli import emit_json
 from gcs.store import HUMAN_SOURCES, SOURCES, TrialStore
 from policies.orders import plural
 from sim_vehicles.errors import UserError
+
+EXIT_NOTHING_TO_EXPORT = 1  # no demonstration sample in the trials looked at: one line on stderr, no file written
+EXPORT_EPILOG = (
+    "Exit status: 0 written; 1 nothing to export (no demonstration span with samples of those sources in the "
+    "trials: no file is written); 2 bad input (a missing store, an unknown trial)."
+)
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -21,7 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     show = sub.add_parser("show", help="one trial: header, sample counts, interventions, demonstrations")
     show.add_argument("id", type=int, help="trial id (from list)")
     _common(show)
-    export = sub.add_parser("export", help="write demonstration samples to a human-buffer file (.npz)")
+    export = sub.add_parser(
+        "export", help="write demonstration samples to a human-buffer file (.npz)", epilog=EXPORT_EPILOG
+    )
     export.add_argument("--demonstrations", metavar="OUT", required=True, help="output file (.npz)")
     export.add_argument(
         "--trial", metavar="ID", type=int, action="append", help="only this trial (repeatable; default: every trial)"
@@ -41,8 +52,38 @@ def _row(t) -> dict:
     return d
 
 
-def run(args: argparse.Namespace) -> int:
+def _ids(ids: Sequence[int]) -> str:
+    """``1-3, 5``: trial ids as runs of consecutive ones."""
+    runs: list[list[int]] = []
+    for i in sorted(set(ids)):
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
 
+
+def nothing_to_export(store: TrialStore, trial_ids: Sequence[int], sources: Sequence[str], out: str) -> str:
+    """The one line of an export that finds nothing: which trials were looked at, and why none counts."""
+    what = "samples" if set(sources) == set(SOURCES) else " or ".join(s for s in SOURCES if s in sources) + " samples"
+    written = f"nothing written to {out}" + (" (the file there is left as it was)" if Path(out).exists() else "")
+    if not trial_ids:
+        return f"nothing to export: no trials in {store.path}; {written}"
+    ids = list(dict.fromkeys(trial_ids))
+    looked = f"trial {ids[0]}" if len(ids) == 1 else f"trials {_ids(ids)}"
+    looked += f" of {store.path}: " + ("it holds no" if len(ids) == 1 else "none holds a")
+    spanned = [i for i in ids if store.demonstrations(i)]
+    why = ""
+    if spanned:
+        who = f"trial {spanned[0]} has" if len(spanned) == 1 else f"trials {_ids(spanned)} have"
+        why = f" ({who} spans, with no {what} in them)"
+    return (
+        f"nothing to export from {looked} demonstration span ('demo start' ... 'demo stop', at the console or "
+        f"in a script) with {what}{why}; {written}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
     if args.action is None:
         raise UserError("say what to do: list, show ID or export --demonstrations OUT")
     with TrialStore.open(args.record) as store:
@@ -94,8 +135,14 @@ def run(args: argparse.Namespace) -> int:
             return 0
         # export
         sources = {"human": HUMAN_SOURCES, "any": SOURCES}.get(args.source, (args.source,))
-        n = store.export_demonstrations(args.demonstrations, trial_ids=args.trial, sources=sources)
-        trial_ids = args.trial or [t.id for t in store.trials()]
+        trial_ids = [store.trial(i).id for i in args.trial] if args.trial else [t.id for t in store.trials()]
+        if not any(store.demonstration_count(i, sources=sources) for i in trial_ids):
+            print(
+                f"cuas trials: error: {nothing_to_export(store, trial_ids, sources, args.demonstrations)}",
+                file=sys.stderr,
+            )
+            return EXIT_NOTHING_TO_EXPORT
+        n = store.export_demonstrations(args.demonstrations, trial_ids=trial_ids, sources=sources)
         if args.json:
             emit_json({"out": str(args.demonstrations), "samples": n, "trials": trial_ids, "sources": list(sources)})
         else:
