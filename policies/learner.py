@@ -161,11 +161,8 @@ class Learner:
         cfg, dev = self.cfg, self.device
         t = {k: torch.as_tensor(v, device=dev) for k, v in batch.items()}
         h = torch.as_tensor(human, device=dev, dtype=torch.float32)
-        x, u, x2 = t["obs"], t["act"], t["next_obs"]
-        with torch.no_grad():
-            u2 = self.actor_t(x2)
-            q_next = torch.minimum(self.q1_t(x2, u2), self.q2_t(x2, u2))
-            y = t["rew"] + t["rew_h"] + cfg.gamma * (1.0 - t["done"]) * q_next
+        x, u = t["obs"], t["act"]
+        y = self._critic_target(t)
         q1, q2 = self.q1(x, u), self.q2(x, u)
         critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y) + cfg.lambda_q * ((q1 * q1).mean() + (q2 * q2).mean())
         for p in self._critic_params:
@@ -198,6 +195,19 @@ class Learner:
                 q_filter_pass=float(n_keep) / n_h if n_h > 0 else float("nan"),
             )
         return out
+
+    def critic_target(self, batch: dict[str, np.ndarray]) -> np.ndarray:
+        """The critic target y of every row of ``batch`` (the module's docstring): the world's
+        reward, the human's r_H, and the discounted target networks' value of x'."""
+        t = {k: torch.as_tensor(v, device=self.device) for k, v in batch.items()}
+        return self._critic_target(t).cpu().numpy()
+
+    def _critic_target(self, t: dict[str, torch.Tensor]) -> torch.Tensor:
+        with torch.no_grad():
+            x2 = t["next_obs"]
+            u2 = self.actor_t(x2)
+            q_next = torch.minimum(self.q1_t(x2, u2), self.q2_t(x2, u2))
+            return t["rew"] + t["rew_h"] + self.cfg.gamma * (1.0 - t["done"]) * q_next
 
     def state(self) -> dict[str, Any]:
         """The networks' and the optimizers' state dicts, in the per-parameter form of a

@@ -41,8 +41,9 @@ class TrainingRun:
     """The learner, B_H and B_A, the exploration draws and the counters of one training.
 
     ``ckpt``: a checkpoint to continue (``last.pt``: networks, optimizers, buffers, generators,
-    counters), else a fresh run; ``demos``: demonstrations loaded into B_H (with their r_H) and
-    pre-trained on (``pretrain_updates``) when the run is fresh. ``out_dir`` None writes nothing.
+    counters), else a fresh run; ``demos``: demonstrations loaded into B_H and pre-trained on
+    (``pretrain_updates``) when the run is fresh, with the operator's reward advice (+1|-1 in the
+    file) as r_H = ``r_h_scale`` x that, as ``learn`` gives it live. ``out_dir`` None writes nothing.
     """
 
     def __init__(self, cfg: TrainConfig, device: torch.device, demos, out_dir: Path | None, ckpt=None) -> None:
@@ -77,7 +78,7 @@ class TrainingRun:
                 obs=demos.obs,
                 act=demos.action,
                 rew=demos.reward,
-                rew_h=demos.reward_h,
+                rew_h=cfg.r_h_scale * demos.reward_h,  # the operator's +1|-1 (the store's), scaled as live
                 next_obs=demos.next_obs,
                 done=demos.done.astype(np.float32),
             )
