@@ -13,6 +13,7 @@ import torch
 
 from policies import checkpoint
 from policies.buffers import Buffer
+from policies.files import replace_atomically
 from policies.learner import Learner
 from policies.train_config import TrainConfig
 from sim_vehicles.config import to_mapping
@@ -45,6 +46,61 @@ def _read_checkpoint_for_resume(out: Path) -> dict[str, Any]:
     if not last.exists():
         raise UserError(f"--resume {out}: no checkpoint (last.pt) in that directory")
     return checkpoint.read(last)
+
+
+_RESUME_KEYS = (
+    "config",
+    "learner",
+    "b_h",
+    "b_a",
+    "numpy_rng",
+    "torch_rng",
+    "trials_done",
+    "ticks_total",
+    "history",
+    "updates",
+)
+
+
+def _trials_done_for_resume(out: Path, ckpt: dict[str, Any]) -> int:
+    """The trials that ``ckpt`` (``out/last.pt``) has played; a one-line error when it is not a
+    complete training checkpoint (a policy file, say), before anything is written."""
+    missing = [k for k in _RESUME_KEYS if k not in ckpt]
+    if missing or not isinstance(ckpt["config"], dict) or not isinstance(ckpt["trials_done"], int):
+        what = f"no {missing[0]!r}" if missing else "a bad config or trials_done"
+        raise UserError(f"--resume {out}: last.pt is not a complete training checkpoint ({what})")
+    return ckpt["trials_done"]
+
+
+def _write_resume_trials(out: Path, ckpt: dict[str, Any], cfg: TrainConfig) -> None:
+    """A resumed run's new trials count (``cuas train --resume DIR --trials N``) into ``last.pt``'s
+    config and ``config.yaml`` (both atomically), before its first trial: an interruption keeps it."""
+    # deferred: yaml only when a run directory is written
+    import yaml
+
+    checkpoint.write(out / "last.pt", {**ckpt, "config": {**ckpt["config"], "trials": cfg.trials}})
+    text = yaml.safe_dump(to_mapping(cfg), sort_keys=False)
+    replace_atomically(out / "config.yaml", lambda tmp: tmp.write_text(text))
+
+
+def _finished_summary(ckpt: dict[str, Any]) -> dict[str, Any]:
+    """The summary of a resumed session that has no trial left to play (``TrainingRun.summary``'s keys,
+    from the checkpoint: nothing is loaded, no link is opened, no file is written; ``learner`` None)."""
+    h = [bool(x) for x in ckpt["history"]]
+    last = h[-20:]
+    return {
+        "trials": ckpt["trials_done"],
+        "trials_session": 0,
+        "updates": ckpt["updates"],
+        "ticks": ckpt["ticks_total"],
+        "ticks_session": 0,
+        "wall_s": 0.0,
+        "cpu_s": 0.0,
+        "success_rate_last_20": sum(last) / len(last) if last else 0.0,
+        "success_rate_all": sum(h) / len(h) if h else 0.0,
+        "update_log": [],
+        "learner": None,
+    }
 
 
 def _truncate_metrics(out: Path, n_trials: int) -> None:

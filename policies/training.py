@@ -19,11 +19,18 @@ from policies import update_kernel
 from policies.demonstrations import load_demonstrations
 from policies.drone import ACT_DIM, obs_dim
 from policies.experts import ActorPolicy, load_expert
+from policies.orders import plural
 from policies.rollout import EpisodeHooks, LinkFactory, Observer, inproc_link, run_episode
 from policies.samples import transitions
 from policies.stack import DecisionStack
 from policies.train_config import TrainConfig, config_from, trial_seed
-from policies.train_outputs import _Progress, _read_checkpoint_for_resume
+from policies.train_outputs import (
+    _finished_summary,
+    _Progress,
+    _read_checkpoint_for_resume,
+    _trials_done_for_resume,
+    _write_resume_trials,
+)
 from policies.training_run import TrainingRun
 from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import load_scenario
@@ -61,30 +68,56 @@ def train(
     out: str | Path | None,
     *,
     resume: bool = False,
+    trials: int | None = None,
     progress: bool = False,
     link=None,
     make_link: LinkFactory = inproc_link,
 ) -> dict[str, Any]:
     """Run (or resume) a training; returns a summary. ``out=None`` writes nothing (tests, bench).
-    The trials run on ``link``, or on a link that ``make_link`` builds for ``cfg.link``."""
+    The trials run on ``link``, or on a link that ``make_link`` builds for ``cfg.link``.
+
+    ``resume``: continue the run in ``out`` from its ``last.pt`` with the configuration saved there
+    (``cfg`` is ignored); ``trials`` (resume only) replaces its trials count, to extend the run (at
+    least the trials already done; written back into ``last.pt`` and ``config.yaml``). A resumed run
+    with no trial left to play returns at once (``trials_session`` 0: no link, no trial, no file written
+    but a changed trials count).
+    The summary's ``trials_session``/``ticks_session`` count this session's trials and ticks."""
     out_dir = Path(out) if out is not None else None
-    ckpt = None
+    ckpt, done = None, 0
+    if trials is not None and not resume:
+        raise ValueError("train(trials=...) extends a resumed run (resume=True); a fresh run takes cfg.trials")
     if resume:
         assert out_dir is not None
         ckpt = _read_checkpoint_for_resume(out_dir)
-        cfg = config_from(ckpt["config"], f"{out_dir}/last.pt config")
+        done = _trials_done_for_resume(out_dir, ckpt)
+        cfg = saved = config_from(ckpt["config"], f"{out_dir}/last.pt config")
+        if trials is not None:
+            if trials < done:
+                raise UserError(
+                    f"--trials {trials}: {out_dir} has played {plural(done, 'trial')} already "
+                    f"(with --resume, --trials extends a run and cannot shorten it)"
+                )
+            cfg = config_from({**ckpt["config"], "trials": trials}, "--trials")
+        if done >= cfg.trials:
+            if cfg.trials != saved.trials:
+                _write_resume_trials(out_dir, ckpt, cfg)
+            return _finished_summary(ckpt)
     scenario, device, expert, demos = prepare(cfg)
     if out_dir is not None and not resume and out_dir.exists() and any(out_dir.iterdir()):
         raise UserError(f"--out {out_dir}: exists and is not empty (use --resume {out_dir} to continue it)")
+    if resume and cfg.trials != saved.trials:
+        _write_resume_trials(out_dir, ckpt, cfg)
     own_link = link is None
     link = make_link(cfg.link, cfg.scenario if cfg.link == "mavlink" else scenario) if link is None else link
     try:
         observer = Observer(cfg.observation, link, scenario)
         with update_kernel.blas_threads(cfg.threads):
-            return _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, progress)
+            result = _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, progress)
     finally:
         if own_link:
             link.close()
+    result["trials_session"] = result["trials"] - done
+    return result
 
 
 def _loop(cfg, scenario, device, expert, demos, link, observer, out_dir, ckpt, progress) -> dict[str, Any]:

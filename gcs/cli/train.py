@@ -4,7 +4,9 @@ Every field of ``policies.train_config.TrainConfig`` is a flag (``--name-with-da
 ``--config FILE.yaml``; flags override the file, the file overrides the defaults. The run
 directory gets ``config.yaml``, ``metrics.csv``/``metrics.jsonl`` (one row per trial),
 ``updates.jsonl`` (first updates' losses), ``last.pt`` (resumable), ``policy.pt`` (the actor)
-and ``checkpoints/trial_NNNNNN.pt`` every ``--checkpoint-every`` trials.
+and ``checkpoints/trial_NNNNNN.pt`` every ``--checkpoint-every`` trials. ``--resume DIR`` continues
+a run with the configuration saved in it: ``--trials N`` extends it (N at least the trials done), any
+other training flag or ``--config`` is an error, and a run with no trial left says so (no rate).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import sys
 import textwrap
 import time
 import typing
@@ -81,7 +84,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--config", metavar="FILE.yaml", help="training configuration (keys = the flags' names with _)")
     p.add_argument("--out", metavar="DIR", help="run directory (must not exist or be empty); default runs/train-TIME")
-    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue the run in DIR from its last checkpoint, with the configuration saved there; "
+        "the only training flag it takes is --trials N, to extend the run to N trials in all "
+        "(N >= the trials done; written back into DIR/config.yaml)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_config_arguments(p, TrainConfig)
@@ -103,6 +112,17 @@ def config_from_args(args: argparse.Namespace):
             data[f.name] = tuple(v) if isinstance(v, list) else v
     where = args.config if getattr(args, "config", None) else "train"
     return config_from(data, where)
+
+
+def resume_conflicts(args: argparse.Namespace) -> list[str]:
+    """The flags given with ``--resume`` that would change the saved configuration (all but ``--trials``)."""
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    from policies.train_config import TrainConfig
+
+    given = ["--config"] if getattr(args, "config", None) else []
+    return given + [
+        _flag(f.name) for f in dataclasses.fields(TrainConfig) if f.name != "trials" and hasattr(args, f.name)
+    ]
 
 
 def _train(train, *a, **k) -> dict:
@@ -129,19 +149,37 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.resume)
         if not out.is_dir():
             raise UserError(f"--resume {out}: no such run directory")
-        result = _train(train, None, out, resume=True, progress=not args.no_progress)
+        conflicts = resume_conflicts(args)
+        if conflicts:
+            raise UserError(
+                f"--resume {out} continues the saved configuration; {', '.join(conflicts)} cannot change "
+                "(only --trials extends the run)"
+            )
+        trials = getattr(args, "trials", None)
+        result = _train(train, None, out, resume=True, trials=trials, progress=not args.no_progress)
     else:
         cfg = config_from_args(args)
         out = Path(args.out) if args.out else Path("runs") / time.strftime("train-%Y%m%d-%H%M%S")
         result = _train(train, cfg, out, progress=not args.no_progress)
     summary = {k: v for k, v in result.items() if k not in ("update_log", "learner")}
     summary["out"] = str(out)
-    summary["ticks_per_s"] = summary.get("ticks_session", summary["ticks"]) / max(summary["wall_s"], 1e-9)
+    if summary["trials_session"] == 0:  # a resumed run with no trial left: no session, no rate
+        summary["ticks_per_s"] = None
+        note = f"nothing to do: {out} has finished its {plural(summary['trials'], 'trial')}; --trials M to extend it"
+        if args.json:
+            emit_json(summary)
+            print(note, file=sys.stderr)
+        else:
+            print(note)
+        return 0
+    summary["ticks_per_s"] = summary["ticks_session"] / max(summary["wall_s"], 1e-9)
     if args.json:
         emit_json(summary)
     else:
+        session = summary["trials_session"]
+        this = f", {session} in this session" if session < summary["trials"] else ""  # a resumed run
         print(
-            f"trained {plural(summary['trials'], 'trial')} ({plural(summary['ticks'], 'tick')}, "
+            f"trained {plural(summary['trials'], 'trial')}{this} ({plural(summary['ticks'], 'tick')}, "
             f"{plural(summary['updates'], 'update')}, "
             f"{summary['ticks_per_s']:.0f} ticks/s): success over the last 20 trials "
             f"{summary['success_rate_last_20']:.0%}; policy in {out / 'policy.pt'}"
