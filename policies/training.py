@@ -33,12 +33,13 @@ from policies.train_outputs import (
 )
 from policies.training_run import TrainingRun
 from sim_vehicles.errors import UserError
-from sim_vehicles.scenario import load_scenario
+from sim_vehicles.scenario import Scenario, load_scenario
 
 
-def prepare(cfg: TrainConfig):
-    """Everything that can fail on bad input, before anything is written."""
-    scenario = load_scenario(cfg.scenario)
+def prepare(cfg: TrainConfig, scenario: Scenario | None = None):
+    """Everything that can fail on bad input, before anything is written; ``scenario``: the one
+    the trials run (the live station's, from its link), else ``cfg.scenario`` loaded."""
+    scenario = load_scenario(cfg.scenario) if scenario is None else scenario
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise UserError(f"--device {cfg.device}: CUDA is not available on this machine")
     try:

@@ -33,6 +33,7 @@ from policies.training import prepare
 from policies.training_run import TrainingRun
 from sim_vehicles.config import load_yaml
 from sim_vehicles.errors import UserError
+from sim_vehicles.scenario import Scenario
 
 # what the station decides, not the learner's configuration (given, they must agree with the station)
 STATION_KEYS = ("scenario", "link", "observation", "tactic", "trials")
@@ -57,9 +58,10 @@ def learn_config(path: str | None, overrides: dict, *, scenario: str, tactic: st
 
 
 class LiveLearning:
-    """A ``TrainingRun`` in ``out_dir`` fed by a station, and the frozen drone layer it flies."""
+    """A ``TrainingRun`` in ``out_dir`` fed by a station flying ``scenario``, and the frozen drone
+    layer it flies."""
 
-    def __init__(self, cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False) -> None:
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, *, scenario: Scenario, resume: bool = False) -> None:
         out = Path(out_dir)
         ckpt = None
         if resume:
@@ -73,7 +75,7 @@ class LiveLearning:
             raise UserError(f"--learn {out}: exists and is not empty (add --resume to continue it)")
         if cfg.demonstrations and resume:
             cfg = dataclasses.replace(cfg, demonstrations="", pretrain_updates=0)  # loaded in the first session
-        _, device, self.expert, demos = prepare(cfg)
+        _, device, self.expert, demos = prepare(cfg, scenario)
         self.cfg, self.out_dir = cfg, out
         self.run = TrainingRun(cfg, device, demos, out, ckpt)
         self.run.open_outputs()

@@ -211,7 +211,7 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
             scenario=scenario.name,
             tactic=args.tactic,
         )
-        learning = LiveLearning(cfg, args.learn, resume=args.resume)
+        learning = LiveLearning(cfg, args.learn, scenario=scenario, resume=args.resume)
         crew = Crew(link, scenario, tactic=args.tactic, learned=learning.policy, expert=learning.expert)
     else:
         crew = Crew(link, scenario, tactic=args.tactic, policy=args.policy)

@@ -4,6 +4,8 @@ with its source, the trial store holds the same rows, and an export gives them b
 from __future__ import annotations
 
 import io
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,7 +35,7 @@ def live_trial(tmp_path, script: str, *, max_ticks: int, seed: int = 3, **knobs)
         scenario="default",
         tactic="closest",
     )
-    learning = LiveLearning(cfg, tmp_path / "learn")
+    learning = LiveLearning(cfg, tmp_path / "learn", scenario=sc)
     crew = Crew(link, sc, tactic="closest", learned=learning.policy, expert=learning.expert)
     config = StationConfig(record=str(tmp_path / "rec"), tlog=False, plot=False, status=False, max_ticks=max_ticks)
     out = io.StringIO()
@@ -147,3 +149,59 @@ def test_source_tags_of_the_flown_drones(tmp_path):
     d1 = got.drone == 0
     assert (got.source[d1] == "operator").any() and (got.source[~d1] != "operator").all()
     assert (got.source[d1] == "ai").any()  # farther out than 800 m the AI flies it
+
+
+SMALL_YAML = """
+description: a quick trial for tests
+allies: {count: [3, 3], spawn_radius_m: [0.0, 50.0]}
+enemies: {count: [2, 2], spawn_distance_m: [600.0, 800.0], speed_m_s: [3.0, 3.0]}
+"""
+
+
+@pytest.mark.integration
+def test_a_killed_live_training_resumes_from_its_last_trial(tmp_path):
+    """SIGKILL a recording ``cuas run --learn`` in its third trial: ``--resume`` goes on from the
+    last finished trial with B_H, B_A and the counters of ``last.pt``, and the seeds after it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    exe = [str(Path(sys.executable).with_name("cuas"))]
+    (tmp_path / "small.yaml").write_text(SMALL_YAML)
+    learn = tmp_path / "learn"
+    cfg = tmp_path / "k.yaml"
+    cfg.write_text("learning_starts: 0\nphi_h: 0.5\n")
+    base = [*exe, "run", "--scenario", tmp_path / "small.yaml", "--learn", learn, "--learn-config", cfg]
+    base += ["--script", "teach-intercept", "--record", tmp_path / "rec", "--quiet", "--seed", 7]
+    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    proc = subprocess.Popen([*map(str, base), "--episodes", "50"], env=env, stdout=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            rows = (learn / "metrics.jsonl").read_text().splitlines() if (learn / "metrics.jsonl").exists() else []
+            if len(rows) >= 2:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the training ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    saved = torch.load(learn / "last.pt", map_location="cpu", weights_only=False)
+    done = saved["trials_done"]
+    assert done >= 2 and len((learn / "metrics.jsonl").read_text().splitlines()) >= done
+    assert saved["b_h"]["size"] > 0 and saved["b_a"]["size"] > 0  # the operator's and the AI's samples
+    res = subprocess.run(
+        [*map(str, base), "--resume", "--episodes", "1", "--json"], env=env, capture_output=True, text=True, timeout=240
+    )
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["seed"] == 7 + done  # the seeds after the trials played
+    after = torch.load(learn / "last.pt", map_location="cpu", weights_only=False)
+    assert after["trials_done"] == done + 1
+    assert after["ticks_total"] > saved["ticks_total"] and after["updates"] > saved["updates"]
+    assert after["b_a"]["size"] >= saved["b_a"]["size"] and after["b_h"]["size"] >= saved["b_h"]["size"]
+    rows = [json.loads(x) for x in (learn / "metrics.jsonl").read_text().splitlines()]
+    assert [r["trial"] for r in rows] == list(range(1, done + 2))  # the killed trial's row is gone
