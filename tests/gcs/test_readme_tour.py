@@ -23,9 +23,9 @@ What is substituted, and only where needed:
   place of 14550.
 
 Besides the README's pipeline, one setup step is not a README line: a short ``cuas run`` whose
-operator script records a demonstration (``demo start``/``demo stop``), so that ``cuas trials
-export`` has demonstration samples to write and ``cuas train --demonstrations`` pre-trains on
-them (the decoy-operator trial records none, and an empty export would prove nothing).
+operator script records a demonstration (``demo start``/``demo stop``) of one drone over known
+ticks, so that what ``cuas trials export`` writes of it can be checked exactly (the
+decoy-operator trial records its takeovers as a demonstration too; both are exported).
 """
 
 from __future__ import annotations
@@ -256,12 +256,20 @@ def demos(tour, store) -> subprocess.CompletedProcess:
 
 @covers(EXPORT)
 def test_trials_export_writes_the_demonstration(tour, demos):
-    n = int(demos.stdout.split()[1])  # "wrote N demonstration samples from 2 trial(s) to demos.npz"
-    # drone 3, flown by the operator from tick 3, inside the demonstration of ticks 3..40
-    assert 30 <= n <= 40, demos.stdout
+    n = int(demos.stdout.split()[1])  # "wrote N demonstration samples from 2 trials to demos.npz"
+    assert "from 2 trials" in demos.stdout, demos.stdout
     with np.load(tour / "demos.npz") as z:
         lengths = {k: z[k].shape[0] for k in z.files if z[k].ndim >= 1}
+        trial, tick, drone, source = z["trial"], z["tick"], z["drone"], z["source"]
     assert lengths and set(lengths.values()) == {n}, lengths
+    assert set(source.tolist()) == {"operator"}
+    # the decoy-operator trial: drones 3, 4 and 5 (indices 2-4), taken over at tick 5
+    op = trial == 1
+    assert op.any() and set(drone[op].tolist()) == {2, 3, 4} and tick[op].min() >= 5
+    # the demonstration trial: drone 3, flown by the operator from tick 3, inside the demonstration of ticks 3..40
+    demo = trial == 2
+    assert 30 <= demo.sum() <= 40 and set(drone[demo].tolist()) == {2}, demos.stdout
+    assert op.sum() + demo.sum() == n
 
 
 # -- training, resuming, evaluating ----------------------------------------------------------------
