@@ -9,7 +9,8 @@ changed, fails ``test_every_tour_command_is_covered`` until a test here (or in
 
 What is substituted, and only where needed:
 
-- ``cuas train --trials 300`` runs 3 trials (``--trials 3``; 300 take ~4.5 min), and the
+- ``cuas train --trials 300`` runs 3 trials (``--trials 3``; 300 take ~4.5 min), its resume
+  ``--trials 400`` extends it to 4; ``cuas run --learn ... --episodes 30`` plays 1 trial; and the
   demonstrations training gets ``--trials 2`` (it has no ``--trials``, so it would run the
   default 300); ``--pretrain-updates 2000`` stays;
 - ``cuas eval ... --episodes 20`` plays 1 episode (an ``overloaded`` episode is ~17 s);
@@ -34,6 +35,7 @@ import json
 import os
 import shlex
 import shutil
+import sqlite3
 import subprocess
 import sys
 import time
@@ -275,7 +277,7 @@ def test_trials_export_writes_the_demonstration(tour, demos):
 # -- training, resuming, evaluating ----------------------------------------------------------------
 
 TRAIN = "cuas train --scenario default --advice 0.2 --expert heuristic --trials 300 --seed 0 --out runs/t0"
-RESUME = "cuas train --resume runs/t0"
+RESUME = "cuas train --resume runs/t0 --trials 400"
 EVAL = "cuas eval --tactic threat --policy runs/t0/policy.pt --scenario overloaded --episodes 20 --json"
 PRETRAIN = "cuas train --demonstrations demos.npz --pretrain-updates 2000 --out runs/t1"
 
@@ -303,10 +305,12 @@ def test_train(tour, t0):
 
 @covers(RESUME)
 def test_train_resume(tour, t0):
+    # the finished 3-trial run extended to 4 trials instead of 400: one more, nothing twice
     before = metrics_rows(tour / "runs" / "t0")
-    r = run(adapt(tour_command(RESUME)), tour)
-    assert "trained 3 trials" in r.stdout, r.stdout  # the run was complete: nothing more, nothing twice
-    assert metrics_rows(tour / "runs" / "t0") == before
+    r = run(adapt(tour_command(RESUME), values={"--trials": "4"}), tour, timeout=180)
+    assert "trained 4 trials, 1 in this session" in r.stdout, r.stdout
+    after = metrics_rows(tour / "runs" / "t0")
+    assert after[:3] == before and len(after) == 4
 
 
 @covers(EVAL)
@@ -379,3 +383,28 @@ def test_bench(tour, name):
     v = res[BENCH_KEYS[name]]
     assert isinstance(v, (int, float)) and np.isfinite(v) and v > 0, res
     assert res["calib_numpy_small_op_us"] > 0 and res["calib_python_loop_ns"] > 0
+
+
+# -- live training: the operator teaches the AI (last: it records into the tour's trial store) ------------
+
+LEARN = "cuas run --learn runs/live --script teach-intercept --episodes 30"
+
+
+@covers(LEARN)
+def test_live_training_with_the_teaching_script(tour):
+    # 1 trial instead of 30 (a trial is ~10 s with the learner beside the loop)
+    r = run(adapt(tour_command(LEARN), values={"--episodes": "1"}), tour, timeout=180)
+    assert "operator intervention" in r.stdout, r.stdout
+    d = tour / "runs" / "live"
+    assert sorted(p.name for p in (d / "checkpoints").iterdir()) == ["trial_000000.pt", "trial_000001.pt"]
+    assert len(metrics_rows(d)) == 1 and (d / "last.pt").is_file()
+    assert "the drone layer is now" in r.stderr and "trial_000001.pt" in r.stderr
+    con = sqlite3.connect(tour / "runs" / "trials.sqlite")
+    try:
+        (tid,) = con.execute("SELECT MAX(id) FROM trials").fetchone()
+        sources = dict(con.execute("SELECT source, COUNT(*) FROM samples WHERE trial_id = ? GROUP BY source", (tid,)))
+        rewarded = con.execute("SELECT COUNT(*) FROM samples WHERE trial_id = ? AND reward_h != 0", (tid,)).fetchone()
+    finally:
+        con.close()
+    assert sources.get("operator", 0) > 0 and sources.get("ai", 0) > 0, sources  # action advice, tagged
+    assert rewarded[0] > 0  # reward advice (reward all approach)
