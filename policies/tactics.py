@@ -37,7 +37,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from estimator import kernels as estimator_kernels
+from estimator.association import assign_rounds
 from policies.tracks import TrackArrays, TrackRows, index_rows
 from sim_vehicles.compiled import kernel
 
@@ -253,8 +253,9 @@ def threat(
         out[free] = 0
         return out
     # cover every threat, then double up on the worst: rounds of assignments of the drones
-    # still free, compiled (estimator.kernels.assign_rounds: scipy's algorithm, the same pairs)
-    ok, rounds = estimator_kernels.assign_rounds(cost, free)
+    # still free (estimator.association.assign_rounds: scipy's algorithm, the same pairs; compiled
+    # unless CUAS_KERNELS=0)
+    ok, rounds = assign_rounds(cost, free)
     if ok:
         return rounds
     while free.size:  # a cost that is not finite: scipy's, which refuses what it cannot assign
