@@ -336,7 +336,8 @@ class Station(EpisodeHooks):
         self._pending = None
         self._close_samples(tick, self.tracks, dec.killed_ids)
         if self.learning is not None:
-            self.learning.tick(bool((dec.motion_source == Source.OPERATOR).any() or self.reward_h.any()))
+            advised = (dec.motion_source == Source.OPERATOR).any() or self.reward_h.any() or self.orders.judged.any()
+            self.learning.tick(bool(advised))
         self._prev = (tick, dec, self.reward_h.copy(), self.orders.judged.copy())
         self.reward_h[:] = 0.0
         self.trial.picture.killed.update(int(x) for x in self.stack.dead_ids)
