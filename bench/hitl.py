@@ -1,6 +1,7 @@
 """Is a person's advice learned? Live HITL training with a scripted operator, then the AI alone.
 
     python bench/hitl.py OUT.json [--trials K] [--seeds 0 1 2] [--episodes E] [--arms operator reward none]
+    python bench/hitl.py --table OUT.json          # the markdown table of docs/learning.md
 
 For each arm and learner seed S, one command trains the drone layer live, over the MAVLink link
 against a lockstep swarm subprocess, with the ground station's learner beside the loop:
@@ -129,7 +130,35 @@ def calibration() -> dict:
     return {"numpy_small_op_us": round(small_op_us, 3), "python_loop_ns": round(loop_ns, 1)}
 
 
+ARM_NAMES = {
+    "operator": "operator advice (`teach-intercept`: takeovers and reward)",
+    "reward": "reward advice only (`teach-reward`)",
+    "none": "no advice",
+}
+
+
+def table(path: str) -> str:
+    """The markdown table of a result file: per arm and seed, success before and after."""
+    d = json.loads(Path(path).read_text())
+    k = d["trials"]
+    lines = [
+        f"| arm | seed | AI alone before | after {k} trials | defeats / time-outs after | B_H samples (operator) | samples with r_H |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in d["runs"]:
+        src = r["samples_by_source"]
+        lines.append(
+            f"| {ARM_NAMES[r['arm']]} | {r['seed']} | {r['before']['success_rate']:.0%} | "
+            f"{r['after']['success_rate']:.0%} | {r['after']['defeats']} / {r['after']['timeouts']} | "
+            f"{src.get('operator', 0):,} | {r['samples_with_reward_advice']:,} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> int:
+    if sys.argv[1:2] == ["--table"]:
+        print(table(sys.argv[2]))
+        return 0
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("--trials", type=int, default=30, help="K: live training trials per run (default 30)")
