@@ -19,7 +19,8 @@ greedy, on held-out seeds:
 
     cuas eval --policy CKPT --scenario default --tactic closest --episodes E --seed 1 --json
 
-before training (the fresh actor) and after the K trials (``policy.pt``). Plus the loop's latency
+before training (the fresh actor) and after the K trials (``policy.pt``), and the analytical
+interceptor (``--policy heuristic``) on the same seeds for reference. Plus the loop's latency
 while training in real time: one 5v3 trial at ``--speedup 20`` with the operator script
 (``cuas run --learn ... --json``: ``loop_ms_p99``). Writes one JSON with every figure, the
 commands, the machine's calibration and the commit.
@@ -52,7 +53,7 @@ def cuas(*args: str, json_out: bool = False) -> dict | None:
     return json.loads(res.stdout) if json_out else None
 
 
-def evaluate(policy: Path, episodes: int) -> dict:
+def evaluate(policy: Path | str, episodes: int) -> dict:
     got = cuas(
         "eval",
         "--policy",
@@ -201,6 +202,8 @@ def main() -> int:
                     flush=True,
                 )
                 Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
+        out["reference_heuristic"] = evaluate("heuristic", args.episodes)  # the pseudo-human's own score
+        Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
         if not args.no_latency:
             out["realtime_5v3"] = realtime_latency(tmp)
             print(f"real time 5v3 while training: loop p99 {out['realtime_5v3']['loop_ms_p99']} ms", flush=True)
