@@ -2,6 +2,8 @@
 
     python bench/hitl.py OUT.json [--trials K] [--seeds 0 1 2] [--episodes E] [--arms operator reward none]
     python bench/hitl.py --table OUT.json          # the markdown table of docs/learning.md
+    python bench/hitl.py OUT.json --at 5 10 20 --keep DIR   # also the AI alone after 5, 10, 20 trials; keep the runs
+    python bench/hitl.py --curve DIR OUT.json --at 5 10 20  # the same from the runs kept in DIR
 
 For each arm and learner seed S, one command trains the drone layer live, over the MAVLink link
 against a lockstep swarm subprocess, with the ground station's learner beside the loop:
@@ -70,6 +72,20 @@ def evaluate(policy: Path | str, episodes: int) -> dict:
         json_out=True,
     )
     return {k: got[k] for k in ("success_rate", "defeats", "timeouts", "mean_steps")}
+
+
+def curve(learn: Path, at: list[int], episodes: int) -> dict:
+    """The AI alone after each of the trials ``at`` (their checkpoints)."""
+    return {str(k): evaluate(learn / "checkpoints" / f"trial_{k:06d}.pt", episodes) for k in at}
+
+
+def curve_of_kept(kept: Path, path: str, at: list[int]) -> None:
+    """``--curve``: add the checkpoints' evaluations to a result file from its runs kept in ``kept``."""
+    d = json.loads(Path(path).read_text())
+    for r in d["runs"]:
+        r["curve"] = {**r.get("curve", {}), **curve(kept / f"{r['arm']}-s{r['seed']}" / "learn", at, d["episodes"])}
+        print(r["arm"], r["seed"], {k: v["success_rate"] for k, v in r["curve"].items()}, flush=True)
+        Path(path).write_text(json.dumps(d, indent=1) + "\n")
 
 
 def live_training(tmp: Path, arm: str, seed: int, trials: int) -> tuple[Path, list[str], float]:
@@ -142,15 +158,19 @@ def table(path: str) -> str:
     """The markdown table of a result file: per arm and seed, success before and after."""
     d = json.loads(Path(path).read_text())
     k = d["trials"]
+    at = sorted({int(x) for r in d["runs"] for x in r.get("curve", {})})
     lines = [
-        f"| arm | seed | AI alone before | after {k} trials | defeats / time-outs after | B_H samples (operator) | samples with r_H |",
-        "|---|---|---|---|---|---|---|",
+        "| arm | seed | AI alone before | "
+        + "".join(f"after {x} | " for x in at)
+        + f"after {k} trials | defeats / time-outs after {k} | operator samples | samples with r_H |",
+        "|---|---|---|" + "---|" * len(at) + "---|---|---|---|",
     ]
     for r in d["runs"]:
         src = r["samples_by_source"]
         lines.append(
             f"| {ARM_NAMES[r['arm']]} | {r['seed']} | {r['before']['success_rate']:.0%} | "
-            f"{r['after']['success_rate']:.0%} | {r['after']['defeats']} / {r['after']['timeouts']} | "
+            + "".join(f"{r['curve'][str(x)]['success_rate']:.0%} | " for x in at)
+            + f"{r['after']['success_rate']:.0%} | {r['after']['defeats']} / {r['after']['timeouts']} | "
             f"{src.get('operator', 0):,} | {r['samples_with_reward_advice']:,} |"
         )
     return "\n".join(lines)
@@ -160,6 +180,14 @@ def main() -> int:
     if sys.argv[1:2] == ["--table"]:
         print(table(sys.argv[2]))
         return 0
+    if sys.argv[1:2] == ["--curve"]:
+        ap = argparse.ArgumentParser(description="the checkpoints' evaluations of kept runs")
+        ap.add_argument("kept")
+        ap.add_argument("result")
+        ap.add_argument("--at", type=int, nargs="+", required=True)
+        a = ap.parse_args(sys.argv[2:])
+        curve_of_kept(Path(a.kept), a.result, a.at)
+        return 0
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
     ap.add_argument("--trials", type=int, default=30, help="K: live training trials per run (default 30)")
@@ -167,6 +195,8 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=20, help="held-out evaluation episodes (default 20)")
     ap.add_argument("--arms", nargs="+", default=list(SCRIPTS), choices=list(SCRIPTS))
     ap.add_argument("--no-latency", action="store_true", help="skip the real-time latency run")
+    ap.add_argument("--at", type=int, nargs="*", default=[], help="also evaluate the checkpoints after these trials")
+    ap.add_argument("--keep", metavar="DIR", help="keep the run directories in DIR (default: a temporary one)")
     args = ap.parse_args()
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     dirty = bool(subprocess.run(["git", "status", "--porcelain"], capture_output=True, text=True).stdout.strip())
@@ -181,7 +211,8 @@ def main() -> int:
         "runs": [],
     }
     with tempfile.TemporaryDirectory(prefix="bench-hitl-") as d:
-        tmp = Path(d)
+        tmp = Path(args.keep or d)
+        tmp.mkdir(parents=True, exist_ok=True)
         for arm in args.arms:
             for seed in args.seeds:
                 learn, cmd, wall = live_training(tmp, arm, seed, args.trials)
@@ -192,6 +223,7 @@ def main() -> int:
                     "wall_s": round(wall, 1),
                     "before": evaluate(learn / "checkpoints" / "trial_000000.pt", args.episodes),
                     "after": evaluate(learn / "policy.pt", args.episodes),
+                    "curve": curve(learn, args.at, args.episodes),
                     **advice_counts(learn),
                     "metrics": [json.loads(x) for x in (learn / "metrics.jsonl").read_text().splitlines()],
                 }
