@@ -57,6 +57,17 @@ def learn_config(path: str | None, overrides: dict, *, scenario: str, tactic: st
     return config_from(data, path or "--learn")
 
 
+def check_run_dir(out: Path, *, resume: bool) -> None:
+    """``--learn DIR``: new or empty, or with ``--resume`` a run directory with its ``last.pt``."""
+    if resume:
+        if not out.is_dir():
+            raise UserError(f"--learn {out} --resume: no such run directory")
+        if not (out / "last.pt").is_file():
+            raise UserError(f"--learn {out} --resume: no checkpoint (last.pt) in that directory")
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UserError(f"--learn {out}: exists and is not empty (add --resume to continue it)")
+
+
 class LiveLearning:
     """A ``TrainingRun`` in ``out_dir`` fed by a station flying ``scenario``, and the frozen drone
     layer it flies."""
@@ -64,15 +75,12 @@ class LiveLearning:
     def __init__(self, cfg: TrainConfig, out_dir: str | Path, *, scenario: Scenario, resume: bool = False) -> None:
         out = Path(out_dir)
         ckpt = None
+        check_run_dir(out, resume=resume)
         if resume:
-            if not out.is_dir():
-                raise UserError(f"--learn {out} --resume: no such run directory")
             ckpt = _read_checkpoint_for_resume(out)
             saved = config_from(ckpt["config"], f"{out}/last.pt config")
             # the saved run's knobs; the station's own (scenario, tactic) may move with the swarm
             cfg = dataclasses.replace(saved, scenario=cfg.scenario, tactic=cfg.tactic)
-        elif out.exists() and any(out.iterdir()):
-            raise UserError(f"--learn {out}: exists and is not empty (add --resume to continue it)")
         if cfg.demonstrations and resume:
             cfg = dataclasses.replace(cfg, demonstrations="", pretrain_updates=0)  # loaded in the first session
         _, device, self.expert, demos = prepare(cfg, scenario)

@@ -171,8 +171,22 @@ def check_args(args: argparse.Namespace) -> None:
         for flag in ("resume", "learn_config", "checkpoint_every", "r_h_scale"):
             if getattr(args, flag) not in (None, False):
                 raise UserError(f"--{flag.replace('_', '-')}: only with --learn DIR")
+    if args.learn is not None and args.resume:
+        given = [
+            f"--{f.replace('_', '-')}" for f in ("learn_config", "checkpoint_every", "r_h_scale") if getattr(args, f)
+        ]
+        if given:
+            raise UserError(
+                f"--resume continues --learn {args.learn} with its saved knobs; {', '.join(given)} cannot change them"
+            )
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise UserError(f"--checkpoint-every {args.checkpoint_every}: at least 1")
+    if args.learn is not None:  # the run directory and the knobs, before a swarm is waited for
+        # deferred: torch and the learner only with --learn
+        from gcs.app.learning import check_run_dir, learn_config
+
+        check_run_dir(Path(args.learn), resume=args.resume)
+        learn_config(args.learn_config, {"r_h_scale": args.r_h_scale}, scenario="default", tactic=args.tactic)
     if args.policy is None:
         args.policy = "heuristic" if args.learn is None else f"learned ({args.learn})"
     elif args.policy not in ("heuristic", "pretrained") and not Path(args.policy).is_file():

@@ -308,3 +308,26 @@ def test_a_mistyped_flag_names_the_subcommand(argv, prog, tmp_path):
 )
 def test_every_one_line_error_reads_cuas_subcommand_error(argv, start, tmp_path):
     assert one_line_error(cuas(*argv, cwd=tmp_path)).startswith(start)
+
+
+# -- live training flags ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["run", "--learn", "L", "--policy", "pretrained"], "--policy and --learn"),
+        (["run", "--resume"], "--resume: only with --learn DIR"),
+        (["run", "--r-h-scale", "2"], "--r-h-scale: only with --learn DIR"),
+        (["run", "--learn", "L", "--checkpoint-every", "0"], "--checkpoint-every 0: at least 1"),
+        (["run", "--learn", "L", "--resume"], "no such run directory"),
+        (["run", "--learn", "L", "--resume", "--r-h-scale", "2"], "--r-h-scale cannot change them"),
+        (["gcs", "--learn", "L", "--learn-config", "missing.yaml"], "missing.yaml"),
+    ],
+)
+def test_bad_live_training_flags_are_one_line_and_write_nothing(argv, words, tmp_path):
+    r = cuas(*argv, "--record", "rec", cwd=tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    errors = _error_lines(r.stderr)
+    assert len(errors) == 1 and errors[0].startswith(f"cuas {argv[0]}: error: ") and words in errors[0], r.stderr
+    assert list(tmp_path.iterdir()) == []  # no run directory, no store
