@@ -365,10 +365,10 @@ def operator_session(console: Console, swarm: Swarm, obs: Observer, *, scenario:
 
 
 CASES = [  # scenario, seed, which process starts first
-    pytest.param("decoy", 0, "swarm", id="decoy-s0-swarm-first"),
+    pytest.param("decoy", 0, "swarm", id="decoy-s0-swarm-first", marks=pytest.mark.slow),
     pytest.param("decoy", 3, "gcs", id="decoy-s3-gcs-first"),
     pytest.param("default", 3, "swarm", id="default-s3-swarm-first"),
-    pytest.param("overloaded", 0, "gcs", id="overloaded-s0-gcs-first"),
+    pytest.param("overloaded", 0, "gcs", id="overloaded-s0-gcs-first", marks=pytest.mark.slow),
 ]
 
 

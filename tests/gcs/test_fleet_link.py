@@ -56,8 +56,8 @@ def finish(proc: subprocess.Popen, timeout_s: float = 60.0) -> tuple[int, dict |
     "scenario,seed,gcs_first",
     [
         ("decoy", 0, False),
-        ("decoy", 3, True),
-        ("default", 3, False),
+        pytest.param("decoy", 3, True, marks=pytest.mark.slow),
+        pytest.param("default", 3, False, marks=pytest.mark.slow),
         ("overloaded", 0, True),
     ],
 )

@@ -71,6 +71,7 @@ def run_dir(trained, tmp_path):
     return d
 
 
+@pytest.mark.slow  # three trainings; the README tour extends a run in the default tier
 def test_resume_with_more_trials_plays_exactly_the_new_ones(run_dir, scenario, tmp_path):
     r = cuas("train", "--resume", run_dir, "--trials", 3, "--no-progress", "--json")
     assert r.returncode == 0, r.stderr

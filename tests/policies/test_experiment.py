@@ -156,7 +156,7 @@ def test_script_operator_drives_the_supervisor():
     assert (sup.orders.target_id == -1).all() and not sup.orders.motion_on.any()
 
 
-@pytest.mark.integration
+@pytest.mark.slow  # a local Ray cluster's start-up: about a minute of CPU
 def test_ray_local_runs_the_same_jobs(tmp_path):
     pytest.importorskip("ray", reason="ray is not installed (pip install 'hitl-cuas[ray]')")
     tiny = dataclasses.replace(MICRO, name="tiny-ray", advice=(0.2,), trials=2, checkpoint_every=2, attacks=())

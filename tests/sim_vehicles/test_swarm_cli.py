@@ -8,6 +8,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from tests.gcs.conftest import free_udp_port
 
 
@@ -114,15 +116,17 @@ def test_sigterm_stops_cleanly(tmp_path):
     assert tlog.stat().st_size > 0
 
 
-def test_a_stop_right_after_ready_still_prints_the_exit_counters():
+@pytest.mark.parametrize("rounds", [4, pytest.param(20, marks=pytest.mark.slow)])
+def test_a_stop_right_after_ready_still_prints_the_exit_counters(rounds):
     """SIGINT soon after the ready line, a GCS link listening: the swarm stops cleanly, prints its
     exit counters, then exits 130 like every interrupted subcommand. It used to die now and then
-    (about 1 round in 8) with a KeyboardInterrupt raised outside its serving loop: no counters. 20 rounds."""
+    (about 1 round in 8) with a KeyboardInterrupt raised outside its serving loop: no counters.
+    4 rounds by default (a swarm start each), 20 with ``-m slow``."""
     from gcs.link.mavlink import MavlinkLink
     from tests.gcs._live import SwarmProcess
 
     bad = []
-    for k in range(20):
+    for k in range(rounds):
         link = MavlinkLink("default", listen=("127.0.0.1", 0), quiet=True)
         try:
             sw = SwarmProcess("default", link.address[1], seed=0)
