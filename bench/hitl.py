@@ -80,11 +80,15 @@ def curve(learn: Path, at: list[int], episodes: int) -> dict:
 
 
 def curve_of_kept(kept: Path, path: str, at: list[int]) -> None:
-    """``--curve``: add the checkpoints' evaluations to a result file from its runs kept in ``kept``."""
+    """``--curve``: add the checkpoints' evaluations to a result file from its runs kept in ``kept``
+    (and the analytical interceptor's reference, when the file has none)."""
     d = json.loads(Path(path).read_text())
     for r in d["runs"]:
         r["curve"] = {**r.get("curve", {}), **curve(kept / f"{r['arm']}-s{r['seed']}" / "learn", at, d["episodes"])}
         print(r["arm"], r["seed"], {k: v["success_rate"] for k, v in r["curve"].items()}, flush=True)
+        Path(path).write_text(json.dumps(d, indent=1) + "\n")
+    if "reference_heuristic" not in d:
+        d["reference_heuristic"] = evaluate("heuristic", d["episodes"])
         Path(path).write_text(json.dumps(d, indent=1) + "\n")
 
 
