@@ -4,6 +4,7 @@
     python bench/hitl.py --table OUT.json          # the markdown table of docs/learning.md
     python bench/hitl.py OUT.json --at 5 10 20 --keep DIR   # also the AI alone after 5, 10, 20 trials; keep the runs
     python bench/hitl.py --curve DIR OUT.json --at 5 10 20  # the same from the runs kept in DIR
+    python bench/hitl.py OUT.json --latency-only            # the loop's latency while training, alone
 
 For each arm and learner seed S, one command trains the drone layer live, over the MAVLink link
 against a lockstep swarm subprocess, with the ground station's learner beside the loop:
@@ -199,6 +200,7 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=20, help="held-out evaluation episodes (default 20)")
     ap.add_argument("--arms", nargs="+", default=list(SCRIPTS), choices=list(SCRIPTS))
     ap.add_argument("--no-latency", action="store_true", help="skip the real-time latency run")
+    ap.add_argument("--latency-only", action="store_true", help="only the real-time latency run")
     ap.add_argument("--at", type=int, nargs="*", default=[], help="also evaluate the checkpoints after these trials")
     ap.add_argument("--keep", metavar="DIR", help="keep the run directories in DIR (default: a temporary one)")
     args = ap.parse_args()
@@ -217,7 +219,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench-hitl-") as d:
         tmp = Path(args.keep or d)
         tmp.mkdir(parents=True, exist_ok=True)
-        for arm in args.arms:
+        for arm in [] if args.latency_only else args.arms:
             for seed in args.seeds:
                 learn, cmd, wall = live_training(tmp, arm, seed, args.trials)
                 row = {
@@ -238,7 +240,8 @@ def main() -> int:
                     flush=True,
                 )
                 Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
-        out["reference_heuristic"] = evaluate("heuristic", args.episodes)  # the pseudo-human's own score
+        if not args.latency_only:  # the pseudo-human's own score
+            out["reference_heuristic"] = evaluate("heuristic", args.episodes)
         Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
         if not args.no_latency:
             out["realtime_5v3"] = realtime_latency(tmp)
