@@ -25,7 +25,7 @@ greedy, on held-out seeds:
 before training (the fresh actor) and after the K trials (``policy.pt``), and the analytical
 interceptor (``--policy heuristic``) on the same seeds for reference. Plus the loop's latency
 while training in real time: one 5v3 trial at ``--speedup 20`` with the operator script
-(``cuas run --learn ... --json``: ``loop_ms_p99``). Writes one JSON with every figure, the
+(``cuas run --learn ... --episodes 3 --json``: ``loop_ms_p99`` of each trial). Writes one JSON with every figure, the
 commands, the machine's calibration and the commit.
 """
 
@@ -120,19 +120,26 @@ def advice_counts(learn: Path) -> dict:
     return {"samples_by_source": by_source, "samples_with_reward_advice": rewarded}
 
 
-def realtime_latency(tmp: Path) -> dict:
+def realtime_latency(tmp: Path, episodes: int = 3) -> dict:
+    """The GCS loop's latency (last datagram of a tick in -> its last setpoint out) while the
+    learner trains beside it: ``episodes`` real-time 5v3 trials at speedup 20 with the operator
+    script, updates from the first tick (``learning_starts: 0``). The first trial is the process's
+    first (caches loading, buffers growing): reported, and the claim is on the others."""
     (tmp / "5v3.yaml").write_text(BENCH_5V3)
     cfg = tmp / "hitl-rt.yaml"
     cfg.write_text(HITL_YAML.format(seed=0) + "learning_starts: 0\n")
     cmd = ["run", "--learn", str(tmp / "rt"), "--scenario", str(tmp / "5v3.yaml"), "--speedup", "20"]
     cmd += ["--script", "teach-intercept", "--learn-config", str(cfg), "--record", str(tmp / "rt-rec")]
-    cmd += ["--quiet", "--json"]
+    cmd += ["--episodes", str(episodes), "--quiet", "--json"]
     got = cuas(*cmd, json_out=True)
+    trials = got.get("trials", [got])
+    keys = ("ticks", "outcome", "loop_ms_p50", "loop_ms_p99", "loop_ms_max")
+    rows = [{k: t.get(k) for k in keys} for t in trials]
+    warm = rows[1:] or rows
     return {
         "command": " ".join(["cuas", *cmd]),
-        "ticks": got["ticks"],
-        "outcome": got["outcome"],
-        **{k: got.get(k) for k in ("loop_ms_p50", "loop_ms_p99", "loop_ms_max")},
+        "trials": rows,
+        "warm_loop_ms_p99_max": max(r["loop_ms_p99"] for r in warm),
     }
 
 
@@ -245,7 +252,13 @@ def main() -> int:
         Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
         if not args.no_latency:
             out["realtime_5v3"] = realtime_latency(tmp)
-            print(f"real time 5v3 while training: loop p99 {out['realtime_5v3']['loop_ms_p99']} ms", flush=True)
+            lat = out["realtime_5v3"]
+            print(
+                "real time 5v3 while training: loop p99 by trial "
+                + ", ".join(f"{r['loop_ms_p99']:.1f}" for r in lat["trials"])
+                + " ms",
+                flush=True,
+            )
     Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
     return 0
 
