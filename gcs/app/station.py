@@ -185,6 +185,7 @@ class Station(EpisodeHooks):
         ended ``interrupted`` in real time, this one takes over the link's new trial (its seed is
         the swarm's) instead of resetting; None if the operator quit while waiting for it."""
         wall0 = time.monotonic()
+        gc.collect()  # before the trial's first tick is asked for: a full collection is ~0.2 s with torch loaded
         if self.take_over:
             self.take_over = False
             try:
@@ -231,8 +232,8 @@ class Station(EpisodeHooks):
     def begin(self, tick: TickData) -> None:
         """The trial's first tick: a fresh picture, orders and record."""
         self._begin(tick, self.seed)
-        # the cyclic garbage collector runs between ticks (after_tick), never inside one
-        gc.collect()
+        # the cyclic garbage collector runs between ticks (after_tick), never inside one; what the
+        # full collection before the reset left is frozen out of its way
         gc.freeze()
         self._gc_was = gc.isenabled()
         gc.disable()
