@@ -304,3 +304,26 @@ def test_viewer_gets_the_gcs_picture_throttled(tmp_path):
     wall = time.monotonic() - t0
     st.close()
     assert 1 <= slow.frames <= 2.0 * wall + 2  # at most the screen rate (+ the first frame and the final flush)
+
+
+def test_a_command_for_a_drone_whose_link_is_lost_is_one_line_and_changes_nothing(tmp_path):
+    """Drone 2 loses its link at tick 20: its takeover at 30 is refused in one line (no order,
+    no intervention); ``all`` at 31 applies to the drones that are up; its release still works."""
+    sc = load_scenario("decoy")
+    link = LossyLink(sc, lost=1, at=20)
+    st, out = _station(tmp_path, "@30 takeover 2\n@31 takeover all\n@32 release 2\n@40 quit\n", link=link)
+    flown = {}
+    orig = st.after_act
+
+    def after_act(tick, tracks, actions, decision):
+        a = orig(tick, tracks, actions, decision)
+        flown[int(tick.status.tick)] = st.orders.flown.copy()
+        return a
+
+    st.after_act = after_act
+    res = st.run_trial(0)
+    st.close()
+    refused = [ln for ln in out.getvalue().splitlines() if ln.startswith("? D2 ")]
+    assert refused == ["? D2 has lost its link: takeover 2 not applied"], out.getvalue()
+    assert not flown[30][1] and not flown[31][1] and flown[31][[0, 2, 3, 4]].all()
+    assert res.interventions == 3  # takeover all, release 2, quit

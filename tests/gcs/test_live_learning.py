@@ -102,10 +102,10 @@ def test_an_operator_reward_reaches_the_critic_target(tmp_path):
 
 
 def test_a_live_trial_exported_gives_the_learner_the_rows_it_saw_live(tmp_path):
-    # a demonstration of the whole trial: the operator flies drone 1 in and rewards drone 2
+    # a demonstration of the whole trial: the operator flies drone 1 in and rewards every drone twice
     learning, res = live_trial(
         tmp_path,
-        "@1 demo start\n   intercept 1\n@120 reward 2 +1\n@121 reward 2 -1\n",
+        "@1 demo start\n   intercept 1\n@40 reward all +1\n@41 reward all -1\n",
         max_ticks=200,
         learning_starts=10**6,
     )
@@ -119,6 +119,8 @@ def test_a_live_trial_exported_gives_the_learner_the_rows_it_saw_live(tmp_path):
     assert set(samples.source[samples.reward_h != 0].tolist()) <= {"ai", "operator"}
     loaded = load_demonstrations(demos)
     assert set(loaded.source.tolist()) == {"operator"}
+    assert sorted(set(loaded.reward_h.tolist())) == [-1.0, 0.0, 1.0]  # the operator's advice, as given
+    assert sorted(set(live_h["rew_h"].tolist())) == [-R_H_SCALE, 0.0, R_H_SCALE]  # and as learned
     # cuas train --demonstrations: the same rows into a fresh B_H, r_H scaled as live
     cfg = learn_config(
         None, {"r_h_scale": R_H_SCALE, "demonstrations": str(demos)}, scenario="default", tactic="closest"
