@@ -37,7 +37,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from estimator.association import assign_rounds
+from estimator import association
 from policies.tracks import TrackArrays, TrackRows, index_rows
 from sim_vehicles.compiled import kernel
 
@@ -255,7 +255,7 @@ def threat(
     # cover every threat, then double up on the worst: rounds of assignments of the drones
     # still free (estimator.association.assign_rounds: scipy's algorithm, the same pairs; compiled
     # unless CUAS_KERNELS=0)
-    ok, rounds = assign_rounds(cost, free)
+    ok, rounds = association.assign_rounds(cost, free)
     if ok:
         return rounds
     while free.size:  # a cost that is not finite: scipy's, which refuses what it cannot assign

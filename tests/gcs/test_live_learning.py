@@ -175,10 +175,11 @@ def test_a_killed_live_training_resumes_from_its_last_trial(tmp_path):
     learn = tmp_path / "learn"
     cfg = tmp_path / "k.yaml"
     cfg.write_text("learning_starts: 0\nphi_h: 0.5\n")
-    base = [*exe, "run", "--scenario", tmp_path / "small.yaml", "--learn", learn, "--learn-config", cfg]
+    base = [*exe, "run", "--scenario", tmp_path / "small.yaml", "--learn", learn]
     base += ["--script", "teach-intercept", "--record", tmp_path / "rec", "--quiet", "--seed", 7]
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    proc = subprocess.Popen([*map(str, base), "--episodes", "50"], env=env, stdout=subprocess.DEVNULL)
+    first = [*map(str, base), "--learn-config", str(cfg), "--episodes", "50"]
+    proc = subprocess.Popen(first, env=env, stdout=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline and proc.poll() is None:
