@@ -13,6 +13,7 @@ import numpy as np
 
 from policies.designations import TrackRef, resolve_track
 from policies.orders import Assign, Command, Goto, Intercept, Release, Reward, Takeover, Unassign, Vel
+from policies.tracks import index_rows
 
 NO_TRACK = -1
 _FREE, _HOLD, _VEL, _GOTO, _INTERCEPT = 0, 1, 2, 3, 4
@@ -190,7 +191,7 @@ class StandingOrders:
             want = o.target_id.copy()
             if last_target_id is not None and len(last_target_id) == self.n:
                 want = np.where(want == NO_TRACK, last_target_id, want)
-            row = np.array([np.flatnonzero(ids == t)[0] if t != NO_TRACK and (ids == t).any() else -1 for t in want])
+            row = index_rows(ids, want)  # -1 where the track is gone (or none: no id is -1)
             target_m = np.full((self.n, 2), np.nan)
             found = row >= 0
             target_m[found] = np.asarray(track_pos_m, dtype=float).reshape(-1, 2)[row[found]]
