@@ -131,10 +131,11 @@ class TrainingRun:
         self.losses = {k: [] for k in LOSSES}
         return self.eps
 
-    def trial_done(self, row: dict[str, Any], *, checkpoint_every: int | None = None, last: bool = False) -> dict:
+    def trial_done(self, row: dict[str, Any], *, last: bool = False, resumable_every_trial: bool = False) -> dict:
         """The metrics row of the trial just played (``row``: its trial, seed, outcome, ticks, ...;
         the learner's columns are added here), then the checkpoints: ``last.pt`` and the numbered
-        one every ``checkpoint_every`` trials (default the config's) or when ``last``."""
+        one every ``checkpoint_every`` trials or when ``last``; with ``resumable_every_trial``,
+        ``last.pt`` after the other trials too (the live station: a crash loses one trial at most)."""
         self.trials_done += 1
         self.history.append(row["outcome"] == "success")
         row = {
@@ -154,14 +155,12 @@ class TrainingRun:
             self.csv_file.flush()
             self.jl_file.write(json.dumps(row) + "\n")
             self.jl_file.flush()
-        every = self.cfg.checkpoint_every if checkpoint_every is None else checkpoint_every
-        if self.out_dir is not None and (self.trials_done % every == 0 or last):
-            self.save()
+        if self.out_dir is not None:
+            if self.trials_done % self.cfg.checkpoint_every == 0 or last:
+                self.save()
+            elif resumable_every_trial:
+                self.save(numbered=False)
         return row
-
-    def save_last(self) -> None:
-        """``last.pt`` and ``policy.pt`` only (no numbered checkpoint)."""
-        self.save(numbered=False)
 
     def save(self, *, numbered: bool = True) -> None:
         _save(

@@ -129,10 +129,8 @@ class LiveLearning:
                 "neutralized": res.neutralized,
                 "allies_lost": res.allies_lost,
             },
-            checkpoint_every=self.cfg.checkpoint_every,
+            resumable_every_trial=True,
         )
-        if self.run.trials_done % self.cfg.checkpoint_every != 0:
-            self.run.save_last()
         newest = self._newest()
         if newest == self.flying_path:
             return None
