@@ -359,7 +359,8 @@ class Station(EpisodeHooks):
         if self._prev is None or (self.trial.rec is None and self.learning is None):
             return
         t0, d0, rh0, judged0 = self._prev
-        cfg, p = self._sample_knobs(), self.params
+        reward, kill_bonus = self._sample_knobs()
+        p = self.params
         tr = transitions(
             d0,
             t0.status.neutralized,
@@ -367,8 +368,8 @@ class Station(EpisodeHooks):
             tracks,
             killed_ids,
             obs_velocity=self.crew.obs_velocity,
-            reward=cfg[0],
-            kill_bonus=cfg[1],
+            reward=reward,
+            kill_bonus=kill_bonus,
             v_step_m=p.v_sr_max_m_s * p.dt_s,
         )
         rh = rh0[tr.drone]
@@ -515,6 +516,7 @@ class Station(EpisodeHooks):
         self._prev: tuple[TickData, Decision, np.ndarray, np.ndarray] | None = None  # the tick whose samples are open
         self._last_tick: TickData | None = tick
         info = self.link.swarm
+        reward, kill_bonus = self._sample_knobs()
         ids = (
             {}
             if info is None
@@ -533,8 +535,8 @@ class Station(EpisodeHooks):
             info={
                 "clock": "realtime" if self.realtime else "lockstep",
                 "allies": n,
-                "reward": self._sample_knobs()[0],
-                "kill_bonus": self._sample_knobs()[1],
+                "reward": reward,
+                "kill_bonus": kill_bonus,
                 **ids,
                 **(
                     {"learning": str(self.learning.out_dir), "flying": str(self.learning.flying_path)}
