@@ -1,29 +1,28 @@
 """The experiments of the paper (Section VII, Figs. 3-7) as a sweep of independent jobs.
 
-``run_sweep(profile, out, executor)`` plans the jobs (``policies.jobs``), runs every one that has
-no result file yet, and turns the results into the figures: ``results.json`` (every number),
-PNG plots and ``summary.md``. A job is done when its result file ``jobs/KEY.json`` exists (written
-atomically by the driver), so an interrupted sweep continues with ``resume=True`` without redoing
-finished jobs; an interrupted training run continues from its last checkpoint.
+``run_sweep(profile, out, executor)`` plans the jobs (``policies.experiment_plan``), runs every one
+that has no result file yet, and turns the results into the figures: ``results.json`` (every
+number), PNG plots and ``summary.md``. A job is done when its result file ``jobs/KEY.json``
+exists (written atomically by the driver), so an interrupted sweep continues with ``resume=True``
+without redoing finished jobs; an interrupted training run continues from its last checkpoint.
 
-The protocol (``--profile paper``): for each advice level in {0, 0.1, 0.2, 1.0}, 10 training runs
-of 1000 trials on ``default`` with a checkpoint every 10 trials; every checkpoint evaluated on
-the held-out test configurations (``TEST_CONFIGS``: other seeds, and configurations with other
-counts and enemy speeds than training), 10 episodes each; mean and standard deviation across the
-runs. Then the overloaded attack (50 vs 100) with a drone layer trained with 20 % advice, and the
-decoy attack without and with the operator (the ``decoy-operator`` script through the
-supervision layer, in-process: ``policies.script_operator``). ``--profile quick`` is the same
-protocol scaled down (the scale is written in every output); ``smoke`` is for tests.
+The protocol: every arm of the profile (AI alone, 10 % and 20 % advice, full imitation, and the
+ablations of ``ARMS``) trains ``runs`` paired runs on the profile's training distribution
+(``contested``: calibrated so that the analytical expert wins about 70 % there), each checkpoint
+is evaluated on held-out seeds of that distribution and the last one also on held-out test
+configurations (``TEST_CONFIGS``); the verdicts of the paper's claims come from intervals
+(``policies.experiment_stats``). Then the overloaded attack (50 vs 100) and the decoy attack
+without and with the operator (the ``decoy-operator`` script through the supervision layer,
+in-process: ``policies.script_operator``), flown by run 0 of the profile's ``transfer_arm``.
 
-Tactics: the paper uses the closest-enemy tactic (Section VI) and so does the sweep; the
-overloaded attack is also run with ``threat`` (closest-enemy sends every ally after the same
-few enemies there, whatever the drone layer).
+Provenance: a sweep records the commit of every session (``sessions.jsonl``, ``results.json``)
+and refuses to run on a work tree with uncommitted changes unless ``allow_dirty`` (recorded).
 
-This module is the driver (``run_sweep``, ``report``). The parts: ``experiment_plan`` (profiles,
-test configurations, the jobs), ``experiment_store`` (the output directory: manifest, result
-files), ``experiment_progress`` (the progress lines), ``experiment_figures`` (every number and
-the claims), ``experiment_plots`` and ``experiment_outputs`` (the PNGs, ``results.json``,
-``summary.md``).
+This module is the driver (``run_sweep``, ``report``). The parts: ``experiment_plan`` (arms,
+profiles, test configurations, the jobs), ``experiment_store`` (the output directory: manifest,
+result files), ``experiment_progress`` (the progress lines), ``experiment_figures`` and
+``experiment_stats`` (every number, the intervals, the claims), ``experiment_plots`` and
+``experiment_outputs`` (the PNGs, ``results.json``, ``summary.md``).
 """
 
 from __future__ import annotations
@@ -39,21 +38,42 @@ from policies.experiment_figures import build_figures
 from policies.experiment_outputs import write_outputs
 from policies.experiment_plan import Profile, job_priority, plan
 from policies.experiment_progress import SweepProgress, fmt_s, job_note
-from policies.experiment_store import check_out_dir, code_version, load_done, result_path, write_json_atomic
-from sim_vehicles.errors import UserError
+from policies.experiment_store import (
+    check_clean,
+    check_out_dir,
+    code_version,
+    load_done,
+    read_profile,
+    result_path,
+    write_json_atomic,
+)
 
 
-def report(profile: Profile, out: str | Path) -> dict:
-    """Write the figures from the jobs finished so far (a sweep running or interrupted); runs nothing."""
+def report(out: str | Path) -> dict:
+    """Write the figures from the jobs finished so far (a sweep running or interrupted); runs
+    nothing. The profile is the one the sweep recorded (``sweep.json``)."""
     out = Path(out).resolve()
-    if not (out / "sweep.json").exists():
-        raise UserError(f"--report-only: {out} holds no sweep (no sweep.json)")
-    check_out_dir(profile, out, resume=True)
+    profile = read_profile(out, "--report-only")
     jobs = plan(profile, out)
     done = load_done(out, jobs)
     figures = build_figures(profile, out, jobs, done, {}, wall_s=0.0, executor="none", slots=0, skipped=len(done))
-    write_outputs(profile, out, figures)
+    figures["code"] = _code(out)
+    write_outputs(out, figures)
     return figures
+
+
+def _code(out: Path) -> dict:
+    """The commits that ran the sweep: at its creation, and of every session (``sessions.jsonl``)."""
+    sessions = []
+    if (out / "sessions.jsonl").exists():
+        sessions = [json.loads(s) for s in (out / "sessions.jsonl").read_text().splitlines() if s.strip()]
+    commits = sorted({s.get("commit") for s in sessions if s.get("jobs_run") and s.get("commit")})
+    return {
+        "sweep_created": json.loads((out / "sweep.json").read_text()).get("code"),
+        "commits_that_ran_jobs": commits,
+        "any_dirty_session": any(s.get("dirty") for s in sessions if s.get("jobs_run")),
+        "sessions": len(sessions),
+    }
 
 
 def run_sweep(
@@ -62,6 +82,7 @@ def run_sweep(
     executor,
     *,
     resume: bool = False,
+    allow_dirty: bool = False,
     stream: TextIO | None = sys.stderr,
     on_result: Callable[[dict, dict], None] | None = None,
 ) -> dict:
@@ -71,12 +92,12 @@ def run_sweep(
     the output directory has been checked, so that bad input starts no workers).
     """
     out = Path(out).resolve()
-    check_out_dir(profile, out, resume)
+    session_code = code_version()
+    check_clean(session_code, allow_dirty)
+    check_out_dir(profile, out, resume, session_code)
     if callable(executor) and not hasattr(executor, "submit"):
         executor = executor()
-    session_code = code_version()
     jobs = plan(profile, out)
-    by_key = {j["key"]: j for j in jobs}
     done = load_done(out, jobs)
     progress = SweepProgress(jobs, done, stream)
     skipped = len(done)
@@ -123,15 +144,12 @@ def run_sweep(
     figures = build_figures(
         profile, out, jobs, done, failed, wall_s=wall, executor=executor.name, slots=executor.slots, skipped=skipped
     )
-    figures["code"] = {
-        "sweep_created": json.loads((out / "sweep.json").read_text()).get("code"),
-        "this_session": session_code,
-    }
     with open(out / "sessions.jsonl", "a") as fh:  # which code ran which jobs, session after session
         fh.write(
             json.dumps(
                 {
                     **session_code,
+                    "allow_dirty": allow_dirty,
                     "wall_s": round(wall, 1),
                     "executor": executor.name,
                     "jobs_run": sorted(k for k in done if k not in skipped_keys),
@@ -140,7 +158,8 @@ def run_sweep(
             )
             + "\n"
         )
-    write_outputs(profile, out, figures)
+    figures["code"] = _code(out)
+    write_outputs(out, figures)
     if stream is not None:
         stream.write(
             f"sweep finished in {fmt_s(wall)}: {out / 'results.json'}, {out / 'summary.md'}, plots in {out / 'plots'}\n"
@@ -150,5 +169,4 @@ def run_sweep(
                 f"{len(failed)} jobs failed or were skipped: {', '.join(sorted(failed)[:5])}"
                 f"{' ...' if len(failed) > 5 else ''}\n"
             )
-    del by_key
     return figures

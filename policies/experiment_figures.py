@@ -1,7 +1,10 @@
-"""A sweep's figures: every number (curves, finals, training, attacks, time) from the job results, and the claims.
+"""A sweep's figures: every number (curves, finals, paired comparisons, attacks, time) from the job results, and the claims.
 
-Missing results (a sweep running or interrupted) are NaN / None; the means and standard
-deviations across runs ignore them. ``claims`` gives the paper's claims (a)-(e) with their verdicts.
+Missing results (a sweep running or interrupted) are NaN / None; means and intervals use the runs
+that are done. Per run, ``final`` is the success rate of the last checkpoint (``final_episodes``
+on ``seen``, ``unseen_episodes`` on each held-out configuration) and ``auc`` the mean over every
+checkpoint on ``seen``. Comparisons are paired run by run (``policies.experiment_stats``);
+``claims`` gives the paper's claims (a)-(e) with the test, the interval and the verdict.
 """
 
 from __future__ import annotations
@@ -13,27 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from policies.experiment_plan import TEST_DESCRIPTIONS, Profile, adv_tag, run_name
+from policies.experiment_plan import ARMS, TEST_DESCRIPTIONS, Profile, run_name
+from policies.experiment_stats import binomial_ci, both, mean_ci, paired_diff, variance_test, verdict
 from sim_vehicles.config import to_mapping
-
-
-def _mean(x: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Mean across runs, ignoring runs not evaluated yet (NaN where none is)."""
-    x = np.asarray(x, dtype=float)
-    n = np.isfinite(x).sum(axis=axis)
-    tot = np.where(np.isfinite(x), x, 0.0).sum(axis=axis)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, tot / np.maximum(n, 1), np.nan)
-
-
-def _std(x: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Sample standard deviation across runs (ddof=1; 0 with a single run), ignoring missing runs."""
-    x = np.asarray(x, dtype=float)
-    n = np.isfinite(x).sum(axis=axis)
-    m = np.expand_dims(_mean(x, axis), axis)
-    ss = np.where(np.isfinite(x), (x - m) ** 2, 0.0).sum(axis=axis)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 1, np.sqrt(ss / np.maximum(n - 1, 1)), np.where(n == 1, 0.0, np.nan))
 
 
 def _r(x, nd: int = 4):
@@ -44,6 +29,32 @@ def _r(x, nd: int = 4):
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return None
     return round(float(x), nd)
+
+
+def _rate(res: dict | None) -> float:
+    return float("nan") if res is None else float(res["success_rate"])
+
+
+def per_run(profile: Profile, done: dict[str, dict]) -> dict[str, dict[str, np.ndarray]]:
+    """arm -> {"curve": (runs, checkpoints) on seen, "final_<config>": (runs,), "auc": (runs,)}."""
+    cks = profile.checkpoint_trials()
+    out = {}
+    for arm in profile.arms:
+        curve = np.array(
+            [[_rate(done.get(f"eval-{run_name(arm, r)}-t{k:06d}-seen")) for k in cks] for r in range(profile.runs)]
+        ).reshape(profile.runs, len(cks))
+        entry = {"curve": curve, "final_seen": curve[:, -1]}
+        with np.errstate(invalid="ignore"):
+            entry["auc"] = np.where(np.isfinite(curve).all(axis=1), curve.mean(axis=1), np.nan)
+        for c in profile.test_configs:
+            entry[f"final_{c}"] = np.array(
+                [_rate(done.get(f"eval-{run_name(arm, r)}-t{cks[-1]:06d}-{c}")) for r in range(profile.runs)]
+            )
+        if profile.test_configs:
+            u = np.stack([entry[f"final_{c}"] for c in profile.test_configs], axis=1)
+            entry["final_unseen"] = np.where(np.isfinite(u).all(axis=1), u.mean(axis=1), np.nan)
+        out[arm] = entry
+    return out
 
 
 def build_figures(
@@ -60,67 +71,69 @@ def build_figures(
 ) -> dict:
     """Every number of the sweep from the job results (missing results are NaN / None)."""
     cks = profile.checkpoint_trials()
-    tests = list(profile.test_configs)
-    k_last = min(3, len(cks))
+    runs = per_run(profile, done)
+    groups = ["seen", *profile.test_configs, *(["unseen"] if profile.test_configs else [])]
     curves: dict[str, Any] = {}
     finals: dict[str, Any] = {}
     training: dict[str, Any] = {}
-    for a in profile.advice:
-        tag = adv_tag(a)
-        sr = np.full((profile.runs, len(cks), len(tests)), np.nan)
-        for r in range(profile.runs):
-            for i, k in enumerate(cks):
-                for c_i, c in enumerate(tests):
-                    res = done.get(f"eval-{run_name(a, r)}-t{k:06d}-{c}")
-                    if res is not None:
-                        sr[r, i, c_i] = res["success_rate"]
-        entry: dict[str, Any] = {"trials": cks}
-        fin: dict[str, Any] = {}
-        groups = {c: sr[:, :, ci] for ci, c in enumerate(tests)}
-        groups["pooled"] = sr.mean(axis=2)
-        unseen = [ci for ci, c in enumerate(tests) if c != "seen"]
-        if unseen:
-            groups["unseen"] = sr[:, :, unseen].mean(axis=2)
-        for g, m in groups.items():
-            entry[g] = {"mean": _r(_mean(m)), "std": _r(_std(m)), "runs": _r(m)}
-            last = m[:, -k_last:].mean(axis=1)  # per run: mean over the last checkpoints (NaN: not done)
-            fin[g] = {
-                "mean": _r(_mean(last)),
-                "std": _r(_std(last)),
-                "runs": int(np.isfinite(last).sum()),
-                "auc": _r(_mean(m.mean(axis=1))),
-                "trials_to_80": _first_at(cks, _mean(m), 0.8),
-            }
-        curves[tag] = entry
-        finals[tag] = fin
-        tr = [done.get(f"train-{run_name(a, r)}") for r in range(profile.runs)]
+    for arm in profile.arms:
+        e = runs[arm]
+        curves[arm] = {
+            "trials": cks,
+            "mean": _r([mean_ci(e["curve"][:, i])["mean"] for i in range(len(cks))]),
+            "lo": _r([mean_ci(e["curve"][:, i])["lo"] for i in range(len(cks))]),
+            "hi": _r([mean_ci(e["curve"][:, i])["hi"] for i in range(len(cks))]),
+            "runs": _r(e["curve"]),
+        }
+        finals[arm] = {g: {**mean_ci(e[f"final_{g}"]), "runs": _r(e[f"final_{g}"])} for g in groups}
+        finals[arm]["auc"] = {**mean_ci(e["auc"]), "runs": _r(e["auc"])}
+        tr = [done.get(f"train-{run_name(arm, r)}") for r in range(profile.runs)]
         tr_ok = [t for t in tr if t is not None]
-        training[tag] = {
+        training[arm] = {
+            "label": ARMS[arm].label,
             "runs_done": len(tr_ok),
             "train_wall_s": _r([t["train_wall_s"] for t in tr_ok], 1),
             "success_rate_all": _r([t["success_rate_all"] for t in tr_ok]),
             "train_success_curve": _r(_rolling_mean([t["train_success"] for t in tr_ok], profile.checkpoint_every)),
         }
-    heuristic = {c: _slim(done.get(f"eval-heuristic-{c}")) for c in tests}
+    experts = {
+        "heuristic": {c: _slim(done.get(f"eval-heuristic-{c}")) for c in ("seen", *profile.test_configs)},
+    }
+    if profile.uses_trained_expert():
+        experts["pseudo-human"] = {
+            c: _slim(done.get(f"eval-pseudo-human-{c}")) for c in ("seen", *profile.test_configs)
+        }
+    for who in experts.values():
+        for res in who.values():
+            if res is not None:
+                k = int(round(res["success_rate"] * res["episodes"]))
+                res["interval"] = binomial_ci(k, res["episodes"])
     attacks = {key: _slim(done.get(key)) for key in profile.attacks}
+    for res in attacks.values():
+        if res is not None:
+            res["success_interval"] = binomial_ci(round(res["success_rate"] * res["episodes"]), res["episodes"])
+            res["not_defeated_interval"] = binomial_ci(res["episodes"] - res["defeats"], res["episodes"])
+    kinds = ("train", "eval", "episodes")
     core_s = {
         k: round(sum(done[j["key"]]["elapsed_s"] for j in jobs if j["kind"] == k and j["key"] in done), 1)
-        for k in ("train", "eval", "episodes")
+        for k in kinds
     }
     cpu_s = {
         k: round(sum(done[j["key"]].get("cpu_s", 0.0) for j in jobs if j["kind"] == k and j["key"] in done), 1)
-        for k in ("train", "eval", "episodes")
+        for k in kinds
     }
     figures = {
         "profile": to_mapping(profile),
         "scale": profile.describe(),
-        "test_configs": {c: TEST_DESCRIPTIONS[c] for c in tests},
-        "final_window_checkpoints": k_last,
-        "std": "sample standard deviation across training runs (ddof=1)",
+        "arms": {a: ARMS[a].label for a in profile.arms},
+        "test_configs": {c: TEST_DESCRIPTIONS[c] for c in ("seen", *profile.test_configs)},
+        "intervals": "95 %: bootstrap percentile intervals over runs (10,000 resamples, seed 0) for means and "
+        "paired differences; exact Clopper-Pearson intervals for success rates of single agents",
         "curves": curves,
         "final": finals,
+        "comparisons": comparisons(profile, runs),
         "training": training,
-        "heuristic": heuristic,
+        "experts": experts,
         "attacks": attacks,
         "time": {
             "wall_s_this_session": round(wall_s, 1),
@@ -140,8 +153,40 @@ def build_figures(
         "complete": not failed and all(j["key"] in done for j in jobs),
         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    figures["claims"] = claims(profile, figures)
+    figures["claims"] = claims(profile, figures, runs)
     return figures
+
+
+# which arm against which, on what (the ablations beside the claims)
+COMPARISONS = (
+    ("advice-10", "ai"),
+    ("advice-20", "ai"),
+    ("advice-20", "advice-10"),
+    ("imitation", "advice-10"),
+    ("imitation", "advice-20"),
+    ("action-20", "advice-20"),
+    ("reward-20", "ai"),
+    ("action-20", "ai"),
+    ("trained-20", "advice-20"),
+    ("trained-20", "ai"),
+    ("paper-reward-20", "advice-20"),
+    ("paper-reward-20", "ai"),
+)
+
+
+def comparisons(profile: Profile, runs: dict) -> dict:
+    """Paired differences ``x - y`` of the final success (every group) and of the AUC on seen."""
+    out = {}
+    keys = ["seen", *profile.test_configs, *(["unseen"] if profile.test_configs else []), "auc"]
+    for x, y in COMPARISONS:
+        if x not in runs or y not in runs:
+            continue
+        row = {}
+        for g in keys:
+            k = "auc" if g == "auc" else f"final_{g}"
+            row[g] = paired_diff(runs[x][k], runs[y][k])
+        out[f"{x} - {y}"] = row
+    return out
 
 
 def _slim(res: dict | None) -> dict | None:
@@ -154,13 +199,6 @@ def _slim(res: dict | None) -> dict | None:
     return out
 
 
-def _first_at(trials: list[int], mean: np.ndarray, level: float) -> int | None:
-    for k, m in zip(trials, mean):
-        if np.isfinite(m) and m >= level:
-            return int(k)
-    return None
-
-
 def _rolling_mean(series: list[list[bool]], width: int) -> list[float]:
     if not series:
         return []
@@ -169,80 +207,86 @@ def _rolling_mean(series: list[list[bool]], width: int) -> list[float]:
     return [float(x[max(0, i - width + 1) : i + 1].mean()) for i in range(n)]
 
 
-def claims(profile: Profile, f: dict) -> dict:
-    """The paper's claims (a)-(e), each with the numbers, the criterion and the verdict."""
-    fin = f["final"]
+def claims(profile: Profile, f: dict, runs: dict) -> dict:
+    """The paper's claims (a)-(e), each with its test, its interval and its verdict."""
+    comp = f["comparisons"]
     out: dict[str, Any] = {}
-
-    def g(a, grp, what="mean"):
-        return (fin.get(adv_tag(a)) or {}).get(grp, {}).get(what)
-
-    def ok(*vals):
-        return all(v is not None for v in vals)
-
-    if 0.0 in profile.advice and 0.1 in profile.advice:
-        f0, f1, u0, u1 = g(0.0, "pooled"), g(0.1, "pooled"), g(0.0, "pooled", "auc"), g(0.1, "pooled", "auc")
-        t0, t1 = g(0.0, "pooled", "trials_to_80"), g(0.1, "pooled", "trials_to_80")
+    if "advice-10 - ai" in comp:
+        fin, auc = comp["advice-10 - ai"]["seen"], comp["advice-10 - ai"]["auc"]
         out["a"] = {
-            "claim": "10 % advice trains faster and reaches a higher success rate than AI alone (0 %)",
-            "criterion": "final(0.1) > final(0) and mean over all checkpoints(0.1) > that of 0 (pooled test configurations)",
-            "final_0": f0,
-            "final_0.1": f1,
-            "auc_0": u0,
-            "auc_0.1": u1,
-            "trials_to_80_0": t0,
-            "trials_to_80_0.1": t1,
-            "holds": bool(f1 > f0 and u1 > u0) if ok(f0, f1, u0, u1) else None,
+            "claim": "10 % advice trains faster and reaches a higher success rate than AI alone",
+            "test": "paired differences (10 % - AI alone) over runs of the final success on seen and of the mean "
+            "success over every checkpoint (AUC, 'faster'); both intervals above 0",
+            "final_diff": fin,
+            "auc_diff": auc,
+            "verdict": both(verdict(fin["lo"], fin["hi"]), verdict(auc["lo"], auc["hi"])),
         }
-    if 0.1 in profile.advice and 0.2 in profile.advice:
-        f1, f2, s1, s2 = g(0.1, "pooled"), g(0.2, "pooled"), g(0.1, "pooled", "std"), g(0.2, "pooled", "std")
+    if "advice-20 - advice-10" in comp:
+        fin = comp["advice-20 - advice-10"]["seen"]
+        var = variance_test(runs["advice-20"]["final_seen"], runs["advice-10"]["final_seen"])
+        var_v = (
+            "not measured"
+            if var["p"] is None and var["ratio"] is None
+            else "holds"
+            if (var["p"] is not None and var["p"] < 0.05 and (var["ratio"] or 0) < 1)
+            else "does not hold"
+            if (var["p"] is not None and var["p"] < 0.05)
+            else "inconclusive"
+        )
         out["b"] = {
-            "claim": "20 % advice does better than 10 % and with lower variance across runs",
-            "criterion": "final(0.2) > final(0.1) and std across runs of final(0.2) < that of 0.1",
-            "final_0.1": f1,
-            "final_0.2": f2,
-            "std_0.1": s1,
-            "std_0.2": s2,
-            "holds": bool(f2 > f1 and s2 < s1) if ok(f1, f2, s1, s2) else None,
+            "claim": "20 % advice does better than 10 %, with a lower variance across runs",
+            "test": "paired difference (20 % - 10 %) of the final success on seen, interval above 0; "
+            "Brown-Forsythe test of the spread across runs, p < 0.05 with the 20 % arm's std the lower",
+            "final_diff": fin,
+            "variance": var,
+            "verdict_mean": verdict(fin["lo"], fin["hi"]),
+            "verdict_variance": var_v,
+            "verdict": both(verdict(fin["lo"], fin["hi"]), var_v),
         }
-    if 1.0 in profile.advice and "unseen" in next(iter(fin.values()), {}):
-        others = {adv_tag(a): g(a, "unseen") for a in profile.advice if a != 1.0}
-        full, seen_full = g(1.0, "unseen"), g(1.0, "seen") if "seen" in profile.test_configs else None
-        vals = [v for v in others.values() if v is not None]
+    if "imitation" in runs and profile.test_configs and ("advice-10" in runs or "advice-20" in runs):
+        partners = [a for a in ("advice-10", "advice-20") if a in runs]
+        mid = np.nanmean(np.stack([runs[a]["final_unseen"] for a in partners]), axis=0)
+        d = paired_diff(runs["imitation"]["final_unseen"], mid)
+        per = {c: paired_diff(runs["imitation"][f"final_{c}"], np.nanmean(np.stack([runs[a][f"final_{c}"] for a in partners]), axis=0)) for c in profile.test_configs}  # fmt: skip
         out["c"] = {
-            "claim": "100 % advice (full imitation) does poorly on test configurations it did not train on",
-            "criterion": "final(1.0) on the unseen configurations is below every other advice level's",
-            "final_unseen_1": full,
-            "final_seen_1": seen_full,
-            "final_unseen_others": others,
-            "holds": bool(full < min(vals)) if (full is not None and vals) else None,
+            "claim": "full imitation does poorly on test configurations it did not train on (vs 10-20 % advice)",
+            "test": f"paired difference (full imitation - mean of {', '.join(partners)}) of the final success on the "
+            "held-out configurations (their mean), interval below 0",
+            "unseen_diff": d,
+            "per_config": per,
+            "seen_diff": paired_diff(
+                runs["imitation"]["final_seen"],
+                np.nanmean(np.stack([runs[a]["final_seen"] for a in partners]), axis=0),
+            ),
+            "verdict": verdict(d["lo"], d["hi"], above=False),
         }
     ov = f["attacks"].get("overloaded-threat")
-    ovc = f["attacks"].get("overloaded-closest")
     out["d"] = {
-        "claim": f"a drone layer trained with {adv_tag(profile.transfer_advice * 100)} % advice defeats the overloaded attack (50 vs 100)",
-        "criterion": "success rate >= 0.9 on overloaded (threat tactic)",
-        "success_threat": ov and ov["success_rate"],
-        "episodes": ov and ov["episodes"],
-        "success_closest": ovc and ovc["success_rate"],
-        "success_heuristic_expert": (f["attacks"].get("overloaded-heuristic") or {}).get("success_rate"),
-        "holds": bool(ov["success_rate"] >= 0.9) if ov else None,
+        "claim": f"a drone layer trained with {ARMS[profile.transfer_arm].label} defeats the overloaded attack (50 vs 100)",
+        "test": "exact 95 % interval of the success rate (threat tactic; every enemy neutralized), above 0.5",
+        "success": ov and ov["success_interval"],
+        "success_closest": (f["attacks"].get("overloaded-closest") or {}).get("success_interval"),
+        "success_heuristic_expert": (f["attacks"].get("overloaded-heuristic") or {}).get("success_interval"),
+        "verdict": verdict(ov["success_interval"]["lo"], ov["success_interval"]["hi"], 0.5) if ov else "not measured",
     }
-    ai, hitl, ait = (f["attacks"].get(k) for k in ("decoy-ai", "decoy-hitl", "decoy-ai-threat"))
+    ai, hitl = f["attacks"].get("decoy-ai"), f["attacks"].get("decoy-hitl")
+    if ai and hitl:
+        v = both(
+            verdict(ai["success_interval"]["lo"], ai["success_interval"]["hi"], 0.5, above=False),
+            verdict(hitl["success_interval"]["lo"], hitl["success_interval"]["hi"], 0.5),
+        )
+    else:
+        v = "not measured"
     out["e"] = {
         "claim": "in the decoy attack the trained AI alone is deceived; a human operator working with it defeats it",
-        "criterion": "AI alone (closest enemy) succeeds in under half the trials, operator + AI in at least half",
-        "success_ai": ai and ai["success_rate"],
-        "success_ai_threat": ait and ait["success_rate"],
-        "success_hitl": hitl and hitl["success_rate"],
-        "episodes": hitl and hitl["episodes"],
-        "not_defeated_ai": ai and ai.get("not_defeated_rate"),
-        "not_defeated_hitl": hitl and hitl.get("not_defeated_rate"),
-        "success_operator_with_heuristic": (f["attacks"].get("decoy-hitl-heuristic") or {}).get("success_rate"),
-        "operator": "policies/scripts/decoy-operator.cuas applied in-process to the policies' Supervisor (policies/script_operator.py)",
-        "holds": bool(ai["success_rate"] < 0.5 and hitl["success_rate"] >= 0.5) if (ai and hitl) else None,
-        "holds_area_protected": bool(ai["not_defeated_rate"] < 0.5 and hitl["not_defeated_rate"] >= 0.5)
-        if (ai and hitl and "not_defeated_rate" in ai and "not_defeated_rate" in hitl)
-        else None,
+        "test": "exact 95 % intervals: AI alone (closest enemy) below 0.5, operator script + AI above 0.5",
+        "success_ai": ai and ai["success_interval"],
+        "success_hitl": hitl and hitl["success_interval"],
+        "success_ai_threat": (f["attacks"].get("decoy-ai-threat") or {}).get("success_interval"),
+        "success_operator_with_heuristic": (f["attacks"].get("decoy-hitl-heuristic") or {}).get("success_interval"),
+        "not_defeated_ai": ai and ai["not_defeated_interval"],
+        "not_defeated_hitl": hitl and hitl["not_defeated_interval"],
+        "operator": "policies/scripts/decoy-operator.cuas applied in-process to the policies' Supervisor",
+        "verdict": v,
     }
     return out

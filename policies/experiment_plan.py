@@ -1,8 +1,15 @@
-"""The experiment sweep's plan: its profiles (the scale), the held-out test configurations, its jobs.
+"""The experiment sweep's plan: the arms, the profiles (the scale), the test configurations, the jobs.
 
 ``plan(profile, out)`` lists every job of a sweep (``train`` runs, ``eval`` of each checkpoint on
-each test configuration, ``episodes`` of the attacks) with its dependencies and an estimated
-cost; ``policies.experiment`` runs them. See ``policies.experiment`` for the protocol.
+the training distribution and of the final one on every held-out test configuration, ``episodes``
+of the attacks) with its dependencies and an estimated cost; ``policies.experiment`` runs them.
+
+An **arm** is one way of training the drone layer (``ARMS``): AI alone, the paper's advice levels
+(10 %, 20 %: the expert acts on a share phi_H of the exploring ticks, a share of every batch comes
+from B_H, and the expert grades a share of the samples with r_H), full imitation, and ablations
+that move one part of advice at a time or change the expert or the reward. Every arm trains the
+same ``runs`` runs: run r has learner seed r and the same training worlds in every arm, so the
+arms are compared run by run (paired).
 """
 
 from __future__ import annotations
@@ -17,6 +24,66 @@ from sim_vehicles.config import to_mapping
 from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import load_scenario
 
+# -- the arms ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One way of training: ``TrainConfig`` overrides and the pseudo-human it learns from."""
+
+    label: str
+    train: tuple[tuple[str, Any], ...]
+    expert: str = "heuristic"
+    """``heuristic`` (the analytical interceptor) or ``trained`` (the sweep's briefly trained agent)."""
+
+
+ARMS: dict[str, Arm] = {
+    "ai": Arm("AI alone (no advice)", (("advice", 0.0),)),
+    "advice-10": Arm("10 % advice", (("advice", 0.1),)),
+    "advice-20": Arm("20 % advice", (("advice", 0.2),)),
+    # the paper's "100 %, a full imitation mode" in which the AI "was not given an opportunity to
+    # explore": the expert flies every tick of every training trial (epsilon = phi_H = 1), every
+    # batch row is its own (B_H) and the actor only imitates (beta = 0): behaviour cloning
+    "imitation": Arm(
+        "full imitation (the expert flies every trial; beta = 0)",
+        (("advice", 1.0), ("eps_start", 1.0), ("eps_end", 1.0), ("beta", 0.0)),
+    ),
+    "action-20": Arm("20 % action advice only (no reward advice)", (("advice", 0.2), ("reward_advice", 0.0))),
+    "reward-20": Arm("20 % reward advice only (no expert actions)", (("advice", 0.0), ("reward_advice", 0.2))),
+    "trained-20": Arm("20 % advice from a briefly trained agent", (("advice", 0.2),), expert="trained"),
+    "paper-reward-20": Arm("20 % advice, the paper's reward r^i", (("advice", 0.2), ("reward", "paper"))),
+}
+PSEUDO_HUMAN = {"advice": 0.2, "seed": 1000}
+"""The trained-agent pseudo-human: a run of ``pseudo_trials`` trials with 20 % advice from the
+analytical expert (its own seed), whose last checkpoint then advises the ``trained-20`` arm."""
+
+# -- test configurations ----------------------------------------------------------------------
+
+# Held-out test configurations: modifications of the training scenario (``Profile.scenario``).
+TEST_CONFIGS: dict[str, dict[str, Any]] = {
+    "seen": {},  # the training distribution, on held-out seeds
+    "faster": {"enemies": {"speed_m_s": (8.0, 9.5)}},
+    "blind": {"params": {"pr_gr": 0.6, "pr_dr": 0.6, "pr_eo": 0.6, "pr_rf": 0.6}},
+    "geometry": {"enemies": {"spawn_distance_m": (700.0, 1300.0)}, "allies": {"spawn_radius_m": (300.0, 800.0)}},
+    "crowded": {"enemies": {"count": (6, 9)}},
+}
+TEST_DESCRIPTIONS = {
+    "seen": "the training distribution, held-out seeds",
+    "faster": "enemies at 8-9.5 m/s (training: 5-8 m/s; the allies' top speed is 10 m/s)",
+    "blind": "every sensor's detection probability 0.6 (training: 0.8)",
+    "geometry": "enemies launched 700-1300 m from the area and allies spread 300-800 m from it (training: 1500-2500 m, 0-300 m)",
+    "crowded": "6-9 enemies (training: 1-5)",
+}
+EVAL_SEED = {
+    "seen": 11,
+    "faster": 14,
+    "blind": 15,
+    "geometry": 16,
+    "crowded": 13,
+}  # evaluate's seeds: SEED * 100000 + i
+TRANSFER_SEED = 21
+
+
 # -- profiles ----------------------------------------------------------------------------------
 
 
@@ -25,28 +92,35 @@ class Profile:
     """The scale of a sweep. Every field is written into the outputs."""
 
     name: str
-    advice: tuple[float, ...] = (0.0, 0.1, 0.2, 1.0)
-    """Advice levels (the learner's ``advice``: batch share from B_H, phi_H and reward advice)."""
+    scenario: str = "contested"
+    """The training distribution (a shipped scenario; its calibration is in docs/RESULTS.md)."""
+    arms: tuple[str, ...] = tuple(ARMS)
     runs: int = 10
-    """Training runs per advice level (learner seeds 0 .. runs-1, the same for every level)."""
+    """Training runs per arm (learner seeds 0 .. runs-1, the same training worlds in every arm)."""
     trials: int = 1000
     """Training trials per run."""
     checkpoint_every: int = 10
-    """A checkpoint every this many trials; each one is evaluated."""
-    eval_episodes: int = 10
-    """Evaluation episodes per checkpoint and test configuration."""
-    test_configs: tuple[str, ...] = ("seen", "fast", "crowded")
-    """Held-out test configurations (``TEST_CONFIGS``)."""
+    """A checkpoint every this many trials; each one is evaluated on ``seen``."""
+    eval_episodes: int = 20
+    """Episodes per checkpoint on ``seen`` (the training distribution, held-out seeds)."""
+    final_episodes: int = 200
+    """Episodes of the final checkpoint on ``seen``."""
+    unseen_episodes: int = 50
+    """Episodes of the final checkpoint on each held-out test configuration."""
+    test_configs: tuple[str, ...] = ("faster", "blind", "geometry", "crowded")
+    """Held-out test configurations (``TEST_CONFIGS``), each reported on its own."""
     tactic: str = "closest"
     """Tactics layer in training and in the evaluations (the paper's closest-enemy rule)."""
-    train: tuple[tuple[str, Any], ...] = ()
-    """Overrides of ``policies.train_config.TrainConfig`` (besides advice, trials, seed, ...)."""
-    transfer_advice: float = 0.2
-    """Advice level of the drone layer flown on the overloaded and decoy attacks (run 0, last checkpoint)."""
-    overloaded_episodes: int = 20
-    decoy_episodes: int = 20
-    heuristic_episodes: int = 50
-    """Episodes of the heuristic expert alone per test configuration (the reference line)."""
+    train: tuple[tuple[str, Any], ...] = (("obs_velocity", True),)
+    """Overrides of ``policies.train_config.TrainConfig`` common to every arm."""
+    pseudo_trials: int = 50
+    """Training trials of the trained-agent pseudo-human (``PSEUDO_HUMAN``)."""
+    transfer_arm: str = "advice-20"
+    """The arm whose run 0 (last checkpoint) flies the overloaded and decoy attacks."""
+    attack_episodes: int = 30
+    """Trials per attack variant."""
+    heuristic_episodes: int = 200
+    """Episodes of the experts alone (analytical and trained) per test configuration (reference lines)."""
     attacks: tuple[str, ...] = (
         "overloaded-threat",
         "overloaded-closest",
@@ -58,6 +132,14 @@ class Profile:
     )
     """Which attack runs the sweep includes (keys of the ``episodes`` jobs of ``plan``)."""
 
+    def __post_init__(self) -> None:
+        unknown = [a for a in self.arms if a not in ARMS]
+        if unknown:
+            raise ValueError(f"profile {self.name}: unknown arms {unknown}")
+        bad = [c for c in self.test_configs if c not in TEST_CONFIGS or c == "seen"]
+        if bad:
+            raise ValueError(f"profile {self.name}: unknown test configurations {bad}")
+
     def train_overrides(self) -> dict[str, Any]:
         return dict(self.train)
 
@@ -67,60 +149,64 @@ class Profile:
             ks.append(self.trials)
         return ks
 
+    def uses_trained_expert(self) -> bool:
+        return any(ARMS[a].expert == "trained" for a in self.arms)
+
     def describe(self) -> str:
         n_ck = len(self.checkpoint_trials())
         return (
-            f"profile {self.name}: advice {{{', '.join(f'{a:g}' for a in self.advice)}}} x {self.runs} runs x "
-            f"{self.trials} trials, checkpoint every {self.checkpoint_every} trials ({n_ck} per run), each on "
-            f"{len(self.test_configs)} test configurations ({', '.join(self.test_configs)}) x {self.eval_episodes} "
-            f"episodes; tactic {self.tactic}; overloaded {self.overloaded_episodes} and decoy {self.decoy_episodes} "
-            f"episodes"
+            f"profile {self.name}: {len(self.arms)} arms ({', '.join(self.arms)}) x {self.runs} paired runs x "
+            f"{self.trials} trials on {self.scenario}, checkpoint every {self.checkpoint_every} trials ({n_ck} per run) "
+            f"on seen x {self.eval_episodes} episodes, the last on seen x {self.final_episodes} and on "
+            f"{len(self.test_configs)} held-out configurations ({', '.join(self.test_configs)}) x "
+            f"{self.unseen_episodes}; tactic {self.tactic}; {self.attack_episodes} trials per attack"
         )
 
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile(name="paper"),
+    "study": Profile(
+        name="study",
+        trials=200,
+        checkpoint_every=50,
+        final_episodes=200,
+        unseen_episodes=30,
+    ),
     "quick": Profile(
         name="quick",
-        runs=3,
-        trials=100,
-        checkpoint_every=10,
-        eval_episodes=4,
-        train=(("eps_decay_trials", 30),),
-        overloaded_episodes=3,
-        decoy_episodes=5,
-        heuristic_episodes=20,
+        runs=2,
+        trials=60,
+        checkpoint_every=20,
+        eval_episodes=10,
+        final_episodes=30,
+        unseen_episodes=10,
+        pseudo_trials=20,
+        attack_episodes=4,
+        heuristic_episodes=30,
+        attacks=("overloaded-threat", "decoy-ai", "decoy-hitl"),
     ),
     "smoke": Profile(
         name="smoke",
-        advice=(0.0, 0.2),
+        arms=("ai", "advice-20", "imitation"),
         runs=1,
         trials=4,
         checkpoint_every=2,
         eval_episodes=1,
-        test_configs=("seen", "fast"),
-        train=(("eps_decay_trials", 2), ("learning_starts", 100), ("batch_size", 32)),
-        overloaded_episodes=1,
-        decoy_episodes=1,
+        final_episodes=2,
+        unseen_episodes=1,
+        test_configs=("faster",),
+        train=(("obs_velocity", True), ("eps_decay_trials", 2), ("learning_starts", 100), ("batch_size", 32)),
+        attack_episodes=1,
         heuristic_episodes=1,
         attacks=("overloaded-threat", "decoy-ai", "decoy-hitl"),
     ),
 }
-
-# Held-out test configurations: modifications of the training scenario ``default``.
-TEST_CONFIGS: dict[str, dict[str, Any]] = {
-    "seen": {},  # the training distribution, on held-out seeds
-    "fast": {"enemies": {"speed_m_s": (6.0, 9.0)}},  # faster enemies (training: 3-6 m/s)
-    "crowded": {"enemies": {"count": (6, 10)}},  # more enemies (training: 1-5)
+PROFILE_HELP = {
+    "paper": "the paper's scale (10 runs x 1000 trials, a checkpoint every 10): for a Ray cluster",
+    "study": "the study of docs/RESULTS.md (10 paired runs x 200 trials per arm)",
+    "quick": "the same questions with less power (2 runs x 60 trials), about 10 minutes on 2 cores",
+    "smoke": "a few trials of three arms, for tests",
 }
-TEST_DESCRIPTIONS = {
-    "seen": "default (3-6 allies vs 1-5 enemies at 3-6 m/s), held-out seeds",
-    "fast": "default with enemies at 6-9 m/s (training: 3-6 m/s)",
-    "crowded": "default with 6-10 enemies (training: 1-5)",
-}
-TRAIN_SCENARIO = "default"
-EVAL_SEED = {"seen": 11, "fast": 12, "crowded": 13}  # evaluate's seeds: SEED * 100000 + i
-TRANSFER_SEED = 21
 
 
 def get_profile(name: str) -> Profile:
@@ -129,27 +215,51 @@ def get_profile(name: str) -> Profile:
     return PROFILES[name]
 
 
-def test_scenario(name: str):
-    """The test configuration ``name`` as a ``Scenario``."""
+def profile_from_mapping(data: dict) -> Profile:
+    """The ``Profile`` a sweep's manifest recorded (``to_mapping``), for ``--report-only`` and ``--resume``."""
+    fields = {f.name for f in dataclasses.fields(Profile)}
+    kw = {}
+    for k, v in data.items():
+        if k not in fields:
+            raise UserError(f"sweep.json: profile key {k!r} is not one of this version's ({', '.join(sorted(fields))})")
+        if k == "train":
+            v = tuple(tuple(x) for x in v)
+        elif isinstance(v, list):
+            v = tuple(v)
+        kw[k] = v
+    try:
+        return Profile(**kw)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"sweep.json: {exc}") from None
 
-    sc = load_scenario(TRAIN_SCENARIO)
+
+def test_scenario(name: str, train_scenario: str = "contested"):
+    """The test configuration ``name`` of the training scenario as a ``Scenario``."""
+
+    sc = load_scenario(train_scenario)
     mods = TEST_CONFIGS[name]
     allies = dataclasses.replace(sc.allies, **mods.get("allies", {}))
     enemies = dataclasses.replace(sc.enemies, **mods.get("enemies", {}))
+    params = dataclasses.replace(sc.params, **mods.get("params", {}))
     return dataclasses.replace(
-        sc, name=f"test-{name}", description=TEST_DESCRIPTIONS[name], allies=allies, enemies=enemies
+        sc,
+        name=f"{train_scenario}-{name}",
+        description=TEST_DESCRIPTIONS[name],
+        allies=allies,
+        enemies=enemies,
+        params=params,
     )
 
 
 # -- the plan ----------------------------------------------------------------------------------
 
 
-def adv_tag(a: float) -> str:
-    return f"{a:g}"
+def run_name(arm: str, r: int) -> str:
+    return f"{arm}-r{r}"
 
 
-def run_name(a: float, r: int) -> str:
-    return f"a{adv_tag(a)}-r{r}"
+def pseudo_human_path(out: Path, profile: Profile) -> Path:
+    return out / "runs" / "pseudo-human" / "checkpoints" / f"trial_{profile.pseudo_trials:06d}.pt"
 
 
 def plan(profile: Profile, out: Path) -> list[dict]:
@@ -157,9 +267,10 @@ def plan(profile: Profile, out: Path) -> list[dict]:
 
     out = out.resolve()
     jobs: list[dict] = []
-    scenarios = {c: to_mapping(test_scenario(c)) for c in profile.test_configs}
+    configs = ("seen", *profile.test_configs)
+    scenarios = {c: to_mapping(test_scenario(c, profile.scenario)) for c in configs}
     base = {
-        "scenario": TRAIN_SCENARIO,
+        "scenario": profile.scenario,
         "link": "inproc",
         "observation": "tracks",
         "tactic": profile.tactic,
@@ -168,162 +279,132 @@ def plan(profile: Profile, out: Path) -> list[dict]:
         "trials": profile.trials,
     }
     base.update(profile.train_overrides())
+
+    def train_job(key: str, cfg: dict, run_dir: Path, deps: list[str], **extra) -> dict:
+        TrainConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in cfg.items()})  # fail early
+        return {
+            "kind": "train",
+            "key": key,
+            "deps": deps,
+            "cost": 0.4 * cfg["trials"],
+            "config": cfg,
+            "run_dir": str(run_dir),
+            **extra,
+        }
+
+    def eval_job(key: str, policy: str, c: str, episodes: int, deps: list[str], **extra) -> dict:
+        return {
+            "kind": "eval",
+            "key": key,
+            "deps": deps,
+            "cost": 0.3 * episodes,
+            "test": c,
+            "policy": policy,
+            "scenario": scenarios[c],
+            "tactic": profile.tactic,
+            "episodes": episodes,
+            "seed": EVAL_SEED[c],
+            **extra,
+        }
+
+    pseudo = pseudo_human_path(out, profile)
+    if profile.uses_trained_expert():
+        cfg = {
+            **base,
+            **PSEUDO_HUMAN,
+            "trials": profile.pseudo_trials,
+            "checkpoint_every": profile.pseudo_trials,
+        }
+        jobs.append(train_job("train-pseudo-human", cfg, out / "runs" / "pseudo-human", [], arm="pseudo-human", run=-1))
     for r in range(profile.runs):
-        for a in profile.advice:
-            cfg = {**base, "advice": a, "seed": r}
-            TrainConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in cfg.items()})  # fail early
-            name = run_name(a, r)
+        for arm in profile.arms:
+            spec = ARMS[arm]
+            cfg = {**base, **dict(spec.train), "seed": r}
+            deps = []
+            if spec.expert == "trained":
+                cfg["expert"] = str(pseudo)
+                deps = ["train-pseudo-human"]
+            jobs.append(
+                train_job(f"train-{run_name(arm, r)}", cfg, out / "runs" / run_name(arm, r), deps, arm=arm, run=r)
+            )
+    cks = profile.checkpoint_trials()
+    for r in range(profile.runs):
+        for arm in profile.arms:
+            name = run_name(arm, r)
+            dep = [f"train-{name}"]
+            for k in cks:
+                ck = str(out / "runs" / name / "checkpoints" / f"trial_{k:06d}.pt")
+                n = profile.final_episodes if k == cks[-1] else profile.eval_episodes
+                jobs.append(eval_job(f"eval-{name}-t{k:06d}-seen", ck, "seen", n, dep, arm=arm, run=r, trial=k))
+            for c in profile.test_configs:
+                jobs.append(
+                    eval_job(
+                        f"eval-{name}-t{cks[-1]:06d}-{c}",
+                        ck,
+                        c,
+                        profile.unseen_episodes,
+                        dep,
+                        arm=arm,
+                        run=r,
+                        trial=cks[-1],
+                    )
+                )
+    for c in configs:
+        jobs.append(eval_job(f"eval-heuristic-{c}", "heuristic", c, profile.heuristic_episodes, []))
+        if profile.uses_trained_expert():
+            jobs.append(
+                eval_job(f"eval-pseudo-human-{c}", str(pseudo), c, profile.heuristic_episodes, ["train-pseudo-human"])
+            )
+    if profile.transfer_arm in profile.arms and profile.attacks:
+        name = run_name(profile.transfer_arm, 0)
+        pol = str(out / "runs" / name / "checkpoints" / f"trial_{profile.trials:06d}.pt")
+        plots = out / "plots"
+        n = profile.attack_episodes
+        trained = {"deps": [f"train-{name}"], "policy": pol}
+        expert = {"deps": [], "policy": "heuristic"}
+        tag = ARMS[profile.transfer_arm].label
+        variants = {
+            # key: (scenario, tactic, drone layer, operator script, cost per trial, plot, title)
+            "overloaded-threat": ("overloaded", "threat", trained, None, 4.0, "fig5_overloaded.png",
+                                  f"Fig. 5: overloaded 50 v 100, {tag}, threat tactic"),
+            "overloaded-closest": ("overloaded", "closest", trained, None, 4.0, "overloaded_closest.png",
+                                   f"overloaded 50 v 100, {tag}, closest enemy"),
+            "overloaded-heuristic": ("overloaded", "threat", expert, None, 4.0, "overloaded_heuristic.png",
+                                     "overloaded 50 v 100, heuristic expert, threat tactic"),
+            "decoy-ai": ("decoy", "closest", trained, None, 1.0, "fig6_decoy_ai.png",
+                         f"Fig. 6: decoy, AI alone ({tag}, closest enemy)"),
+            "decoy-ai-threat": ("decoy", "threat", trained, None, 3.0, "decoy_ai_threat.png",
+                                f"decoy, AI alone ({tag}, threat tactic)"),
+            "decoy-hitl": ("decoy", "closest", trained, "decoy-operator", 1.0, "fig7_decoy_hitl.png",
+                           f"Fig. 7: decoy, operator script + AI ({tag})"),
+            "decoy-hitl-heuristic": ("decoy", "closest", expert, "decoy-operator", 3.0, "decoy_hitl_heuristic.png",
+                                     "decoy, operator script + heuristic expert"),
+        }  # fmt: skip
+        for key in profile.attacks:
+            sc, tac, layer, script, cost, png, title = variants[key]
             jobs.append(
                 {
-                    "kind": "train",
-                    "key": f"train-{name}",
-                    "deps": [],
-                    "cost": 1.1 * profile.trials,
-                    "advice": a,
-                    "run": r,
-                    "config": cfg,
-                    "run_dir": str(out / "runs" / name),
+                    **layer,
+                    "kind": "episodes",
+                    "key": key,
+                    "cost": cost * n,
+                    "seed": TRANSFER_SEED,
+                    "script": script,
+                    "scenario": sc,
+                    "tactic": tac,
+                    "episodes": n,
+                    "plot": str(plots / png),
+                    "title": title,
                 }
             )
-    for r in range(profile.runs):
-        for a in profile.advice:
-            name = run_name(a, r)
-            for k in profile.checkpoint_trials():
-                ck = out / "runs" / name / "checkpoints" / f"trial_{k:06d}.pt"
-                for c in profile.test_configs:
-                    jobs.append(
-                        {
-                            "kind": "eval",
-                            "key": f"eval-{name}-t{k:06d}-{c}",
-                            "deps": [f"train-{name}"],
-                            "cost": 0.6 * profile.eval_episodes,
-                            "advice": a,
-                            "run": r,
-                            "trial": k,
-                            "test": c,
-                            "policy": str(ck),
-                            "scenario": scenarios[c],
-                            "tactic": profile.tactic,
-                            "episodes": profile.eval_episodes,
-                            "seed": EVAL_SEED[c],
-                        }
-                    )
-    for c in profile.test_configs:
-        jobs.append(
-            {
-                "kind": "eval",
-                "key": f"eval-heuristic-{c}",
-                "deps": [],
-                "cost": 0.5 * profile.heuristic_episodes,
-                "test": c,
-                "policy": "heuristic",
-                "scenario": scenarios[c],
-                "tactic": profile.tactic,
-                "episodes": profile.heuristic_episodes,
-                "seed": EVAL_SEED[c],
-            }
-        )
-    if profile.transfer_advice in profile.advice and profile.attacks:
-        name = run_name(profile.transfer_advice, 0)
-        pol = str(out / "runs" / name / "checkpoints" / f"trial_{profile.trials:06d}.pt")
-        dep = [f"train-{name}"]
-        plots = out / "plots"
-        common = {"deps": dep, "policy": pol, "seed": TRANSFER_SEED, "script": None}
-        tag = f"{adv_tag(profile.transfer_advice * 100)} % advice"
-        jobs += [
-            {
-                **common,
-                "kind": "episodes",
-                "key": "overloaded-threat",
-                "cost": 4.0 * profile.overloaded_episodes,
-                "scenario": "overloaded",
-                "tactic": "threat",
-                "episodes": profile.overloaded_episodes,
-                "plot": str(plots / "fig5_overloaded.png"),
-                "title": f"Fig. 5: overloaded 50 v 100, {tag}, threat tactic",
-            },
-            {
-                **common,
-                "kind": "episodes",
-                "key": "overloaded-closest",
-                "cost": 4.0 * profile.overloaded_episodes,
-                "scenario": "overloaded",
-                "tactic": "closest",
-                "episodes": profile.overloaded_episodes,
-                "plot": str(plots / "overloaded_closest.png"),
-                "title": f"overloaded 50 v 100, {tag}, closest enemy",
-            },
-            {
-                **common,
-                "kind": "episodes",
-                "key": "decoy-ai",
-                "cost": 1.0 * profile.decoy_episodes,
-                "scenario": "decoy",
-                "tactic": "closest",
-                "episodes": profile.decoy_episodes,
-                "plot": str(plots / "fig6_decoy_ai.png"),
-                "title": f"Fig. 6: decoy, AI alone ({tag}, closest enemy)",
-            },
-            {
-                **common,
-                "kind": "episodes",
-                "key": "decoy-ai-threat",
-                "cost": 3.0 * profile.decoy_episodes,
-                "scenario": "decoy",
-                "tactic": "threat",
-                "episodes": profile.decoy_episodes,
-                "plot": str(plots / "decoy_ai_threat.png"),
-                "title": f"decoy, AI alone ({tag}, threat tactic)",
-            },
-            {
-                **common,
-                "kind": "episodes",
-                "key": "decoy-hitl",
-                "cost": 1.0 * profile.decoy_episodes,
-                "scenario": "decoy",
-                "tactic": "closest",
-                "episodes": profile.decoy_episodes,
-                "script": "decoy-operator",
-                "plot": str(plots / "fig7_decoy_hitl.png"),
-                "title": f"Fig. 7: decoy, operator script + AI ({tag})",
-            },
-        ]
-        ref = {
-            **common,
-            "deps": [],
-            "policy": "heuristic",
-        }  # the expert alone: what the drone layer is measured against
-        jobs += [
-            {
-                **ref,
-                "kind": "episodes",
-                "key": "overloaded-heuristic",
-                "cost": 4.0 * profile.overloaded_episodes,
-                "scenario": "overloaded",
-                "tactic": "threat",
-                "episodes": profile.overloaded_episodes,
-                "plot": str(plots / "overloaded_heuristic.png"),
-                "title": "overloaded 50 v 100, heuristic expert, threat tactic",
-            },
-            {
-                **ref,
-                "kind": "episodes",
-                "key": "decoy-hitl-heuristic",
-                "cost": 3.0 * profile.decoy_episodes,
-                "scenario": "decoy",
-                "tactic": "closest",
-                "episodes": profile.decoy_episodes,
-                "script": "decoy-operator",
-                "plot": str(plots / "decoy_hitl_heuristic.png"),
-                "title": "decoy, operator script + heuristic expert",
-            },
-        ]
-        jobs = [j for j in jobs if j["kind"] != "episodes" or j["key"] in profile.attacks]
     return jobs
 
 
 def job_priority(job: dict) -> tuple:
-    """Short jobs of finished runs first (partial figures early), then trainings run by run."""
+    """The pseudo-human first, short jobs of finished runs next (partial figures early), then
+    trainings run by run (every arm's run 0 before any run 1: a partial sweep is paired)."""
+    if job["key"] == "train-pseudo-human":
+        return (-1, 0, 0)
     if job["kind"] == "train":
-        return (1, job["run"], job["advice"])
+        return (1, job["run"], list(ARMS).index(job["arm"]))
     return (0, job.get("run", -1), job.get("trial", 0))

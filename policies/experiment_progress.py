@@ -5,8 +5,6 @@ from __future__ import annotations
 import time
 from typing import TextIO
 
-from policies.experiment_plan import run_name
-
 
 def fmt_s(s: float) -> str:
     s = int(round(s))
@@ -72,7 +70,7 @@ def job_note(job: dict, res: dict | None, err: str | None) -> str:
         return f"FAILED {job['key']}: {err.splitlines()[0]}"
     if job["kind"] == "train":
         return (
-            f"trained {run_name(job['advice'], job['run'])}: {res['trials']} trials in {fmt_s(res['elapsed_s'])}, "
+            f"trained {job['key'].removeprefix('train-')}: {res['trials']} trials in {fmt_s(res['elapsed_s'])}, "
             f"training success {res['success_rate_all']:.0%}"
         )
     return f"{job['key']}: success {res['success_rate']:.0%} ({res['episodes']} ep, {res['elapsed_s']:.0f} s)"

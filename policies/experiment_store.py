@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from policies.experiment_plan import Profile
+from policies.experiment_plan import Profile, profile_from_mapping
 from policies.files import replace_atomically
 from sim_vehicles.config import to_mapping
 from sim_vehicles.errors import UserError
@@ -40,29 +40,52 @@ def load_done(out: Path, jobs: list[dict]) -> dict[str, dict]:
 
 
 def code_version() -> dict:
-    """The git commit of the code running now, and whether the work tree had local changes."""
+    """The git commit of the code running now, and whether its work tree has local changes
+    (tracked files changed, or untracked files in the packages that run)."""
     import subprocess
 
     root = Path(__file__).resolve().parent.parent
     try:
         head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
         ).stdout.strip()
-        dirty = bool(
-            subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"],
-                cwd=root,
-                capture_output=True,
-                text=True,
-                timeout=10,
-            ).stdout.strip()
-        )
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--", "policies", "estimator", "sim_vehicles", "gcs", "pyproject.toml"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout
     except (OSError, subprocess.SubprocessError):
-        return {"commit": None, "dirty": None}
-    return {"commit": head or None, "dirty": dirty, "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        return {"commit": None, "dirty": None, "changed": []}
+    changed = [line[3:] for line in status.splitlines() if line.strip()]
+    return {
+        "commit": head or None,
+        "dirty": bool(changed) if head else None,
+        "changed": changed[:20],
+        "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
 
 
-def check_out_dir(profile: Profile, out: Path, resume: bool) -> None:
+def check_clean(code: dict, allow_dirty: bool) -> None:
+    """A sweep runs on a committed tree, or with ``--allow-dirty`` (recorded in ``sessions.jsonl``)."""
+    if code.get("dirty") and not allow_dirty:
+        more = f" and {len(code['changed']) - 3} more" if len(code["changed"]) > 3 else ""
+        raise UserError(
+            f"the work tree has uncommitted changes ({', '.join(code['changed'][:3])}{more}): commit them, "
+            "or pass --allow-dirty (the sweep records that it ran on a dirty tree)"
+        )
+
+
+def read_profile(out: Path, flag: str) -> Profile:
+    """The profile of the sweep in ``out`` (its ``sweep.json``)."""
+    manifest = out / "sweep.json"
+    if not manifest.exists():
+        raise UserError(f"{flag}: {out} holds no sweep (no sweep.json)")
+    return profile_from_mapping(json.loads(manifest.read_text()).get("profile") or {})
+
+
+def check_out_dir(profile: Profile, out: Path, resume: bool, code: dict | None = None) -> None:
     manifest = out / "sweep.json"
     wanted = to_mapping(profile)
     if resume:
@@ -72,10 +95,11 @@ def check_out_dir(profile: Profile, out: Path, resume: bool) -> None:
         else:
             have = json.loads(manifest.read_text()).get("profile") or {}
             now = json.loads(json.dumps(wanted))
-            if any(have[k] != now[k] for k in have.keys() & now.keys()):
+            if have != now:
+                diff = sorted(k for k in have.keys() | now.keys() if have.get(k) != now.get(k))
                 raise UserError(
-                    f"--resume: {out} holds a sweep of profile {have.get('name')!r} with another scale; "
-                    f"use the same --profile or another --out"
+                    f"--resume: {out} holds a sweep of profile {have.get('name')!r} that differs in "
+                    f"{', '.join(diff[:4])}; use that --profile or another --out"
                 )
             return
     elif out.exists() and any(out.iterdir()):
@@ -83,5 +107,9 @@ def check_out_dir(profile: Profile, out: Path, resume: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(
         manifest,
-        {"profile": wanted, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "code": code_version()},
+        {
+            "profile": wanted,
+            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "code": code or code_version(),
+        },
     )

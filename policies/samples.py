@@ -8,9 +8,17 @@ track at t+1. When that track was destroyed (assessed by the stack, or gone righ
 drone fired while the neutralization count rose) the sample is terminal with the kill bonus; a
 track that vanished otherwise gives no sample.
 
-Reward (``shaped``, see docs/learning.md): progress toward the target in units of one tick at top
-speed, ``(d_t - d_{t+1}) / (v_max dt)``, or ``kill_bonus`` on the kill. ``paper``: the world's
-per-ally reward r^i of the step.
+Rewards (see docs/learning.md), with ``Phi = -d / (v_max dt)`` the distance to the target in
+ticks at top speed:
+
+- ``shaped`` (the default): progress toward the target, ``Phi(x_{t+1}) - Phi(x_t) = (d_t - d_{t+1})
+  / (v_max dt)``, or ``kill_bonus`` on the kill. It is the potential-based shaping below plus a
+  cost ``(1 - gamma) d_{t+1} / (v_max dt)`` for the distance left, so it is not policy-invariant:
+  it also asks for a quick intercept (measured against ``potential`` in docs/RESULTS.md);
+- ``potential``: the kill bonus with the exact potential-based shaping of Ng et al. (1999) at the
+  learner's discount, ``gamma Phi(x_{t+1}) - Phi(x_t)`` with ``Phi = 0`` once the target is
+  destroyed: ``(d_t - gamma d_{t+1}) / (v_max dt)``, or ``kill_bonus + d_t / (v_max dt)`` on the kill;
+- ``paper``: the world's per-ally reward r^i of the step.
 """
 
 from __future__ import annotations
@@ -82,12 +90,16 @@ class NextTick(NamedTuple):
     neutralized_rose: bool  # the neutralization count rose from t to t+1
 
 
+REWARD_KINDS = {"paper": 0, "shaped": 1, "potential": 2}
+
+
 class RewardKnobs(NamedTuple):
     """The reward of the samples (the module's docstring)."""
 
-    shaped: bool  # progress and kill bonus; else the world's r^i
+    kind: int  # REWARD_KINDS: 0 the world's r^i, 1 shaped, 2 potential
     kill_bonus: float
     v_step_m: float  # v_max dt
+    gamma: float  # the learner's discount (``potential``: gamma Phi' - Phi)
 
 
 class Picked(NamedTuple):
@@ -105,8 +117,10 @@ def transition_rows(decided: Decided, nxt: NextTick, tracks_next: TrackRows, rew
     """The samples of tick t up to their observations: the drones with a target at t that are
     functional at t+1 whose track is still there at t+1 (``index_rows``), or was destroyed (its id
     among ``killed_ids``, or gone when the drone fired at t and the neutralization count rose);
-    their target's position relative to them at t+1 and its velocity; their reward, shaped
-    ``(d_t - d_{t+1}) / (v_max dt)`` or ``kill_bonus`` on a kill, or the world's r^i."""
+    their target's position relative to them at t+1 and its velocity; their reward: shaped
+    ``(d_t - d_{t+1}) / (v_max dt)`` or ``kill_bonus`` on a kill; potential ``(d_t - gamma d_{t+1})
+    / (v_max dt)`` or ``kill_bonus + d_t / (v_max dt)`` on a kill (a destroyed target's potential is
+    0); or the world's r^i."""
     i = np.flatnonzero(decided.has_target & nxt.functional).astype(np.int64)
     tid = decided.target_id[i]
     row = index_rows(tracks_next.ids, tid)
@@ -118,11 +132,14 @@ def transition_rows(decided: Decided, nxt: NextTick, tracks_next: TrackRows, rew
     rel2, vel2 = np.zeros((i.shape[0], 2)), np.zeros((i.shape[0], 2))
     rel2[alive] = tracks_next.pos_m[row[alive]] - nxt.pos_m[i[alive]]
     vel2[alive] = tracks_next.vel_m_s[row[alive]]
-    if reward.shaped:
+    if reward.kind:
         rel_t = decided.rel_m[i]
         d1 = np.sqrt(rel_t[:, 0] * rel_t[:, 0] + rel_t[:, 1] * rel_t[:, 1])
         d2 = np.sqrt(rel2[:, 0] * rel2[:, 0] + rel2[:, 1] * rel2[:, 1])
-        rew = np.where(killed, reward.kill_bonus, (d1 - d2) / reward.v_step_m)
+        if reward.kind == 1:
+            rew = np.where(killed, reward.kill_bonus, (d1 - d2) / reward.v_step_m)
+        else:
+            rew = np.where(killed, reward.kill_bonus + d1 / reward.v_step_m, (d1 - reward.gamma * d2) / reward.v_step_m)
     else:
         rew = nxt.rewards[i].astype(float)
     return Picked(drone=i, killed=killed, rel_m=rel2, vel_m_s=vel2, reward=rew)
@@ -139,17 +156,19 @@ def transitions(
     reward: str = "shaped",
     kill_bonus: float = 2.0,
     v_step_m: float = 10.0,
+    gamma: float = 0.95,
 ) -> Transitions:
     """The samples of tick t from its ``Decision`` and tick t+1's data and (live) tracks."""
     n = dec.has_target.shape[0]
-    if reward == "shaped":
+    kind = REWARD_KINDS[reward]
+    if kind:
         ally_rewards = np.zeros(0)
     else:
         ally_rewards = np.ascontiguousarray(nxt.status.ally_rewards, dtype=float).reshape(-1)
     if (
         nxt.allies.functional.shape[0] != n
         or nxt.allies.pos_m.shape[0] != n
-        or (reward != "shaped" and ally_rewards.shape[0] != n)
+        or (not kind and ally_rewards.shape[0] != n)
     ):
         raise ValueError(f"transitions: a decision for {n} drones and tick data for {nxt.allies.functional.shape[0]}")
     f = np.ascontiguousarray
@@ -168,7 +187,7 @@ def transitions(
             neutralized_rose=bool(nxt.status.neutralized > neutralized_before),
         ),
         tracks_next.rows,
-        RewardKnobs(shaped=reward == "shaped", kill_bonus=float(kill_bonus), v_step_m=float(v_step_m)),
+        RewardKnobs(kind=kind, kill_bonus=float(kill_bonus), v_step_m=float(v_step_m), gamma=float(gamma)),
     )
     i, killed, rel2, vel2, rew = picked
     obs2 = observe(rel2, vel2 if obs_velocity else None)

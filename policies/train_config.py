@@ -69,8 +69,8 @@ class TrainConfig:
     """w^en on the moving angle (Gaussian std, rad)."""
 
     # -- reward ----------------------------------------------------------------------------
-    reward: Literal["shaped", "paper"] = "shaped"
-    """shaped: progress toward the target + kill bonus (docs/learning.md); paper: the world's r^i."""
+    reward: Literal["shaped", "potential", "paper"] = "shaped"
+    """shaped: progress toward the target + kill bonus; potential: the kill bonus with potential-based shaping at gamma (docs/learning.md); paper: the world's r^i."""
     kill_bonus: float = field(default=2.0, metadata=POS)
     """Shaped reward for neutralizing the assigned target."""
     r_h_scale: float = field(default=0.25, metadata=POS)

@@ -212,5 +212,6 @@ class _Training(EpisodeHooks):
             reward=cfg.reward,
             kill_bonus=cfg.kill_bonus,
             v_step_m=self.run.v_step,
+            gamma=cfg.gamma,
         )
         self.run.learn(tr, self.grader)

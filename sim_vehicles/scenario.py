@@ -116,7 +116,7 @@ class Scenario:
     enemies: EnemySpec = EnemySpec()
 
 
-SCENARIO_NAMES = ("default", "decoy", "overloaded")
+SCENARIO_NAMES = ("default", "decoy", "overloaded", "contested")
 
 
 def scenario_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Scenario:

@@ -118,6 +118,8 @@ class StationConfig:
     """The samples' reward (``policies.samples``): shaped (the learner's default) or paper (the world's r^i)."""
     kill_bonus: float = 2.0
     """The shaped reward of a kill."""
+    gamma: float = 0.95
+    """The discount of the shaped reward's potential term (gamma Phi' - Phi), the learner's default."""
 
 
 class Station(EpisodeHooks):
@@ -359,7 +361,7 @@ class Station(EpisodeHooks):
         if self._prev is None or (self.trial.rec is None and self.learning is None):
             return
         t0, d0, rh0, judged0 = self._prev
-        reward, kill_bonus = self._sample_knobs()
+        reward, kill_bonus, gamma = self._sample_knobs()
         p = self.params
         tr = transitions(
             d0,
@@ -371,6 +373,7 @@ class Station(EpisodeHooks):
             reward=reward,
             kill_bonus=kill_bonus,
             v_step_m=p.v_sr_max_m_s * p.dt_s,
+            gamma=gamma,
         )
         rh = rh0[tr.drone]
         judge = judged0[tr.drone] & (rh == 0)
@@ -383,11 +386,10 @@ class Station(EpisodeHooks):
         if self.learning is not None:
             self.learning.learn(tr, rh)
 
-    def _sample_knobs(self) -> tuple[str, float]:
-        """The samples' reward and kill bonus: the learner's when it learns, else the station's."""
-        if self.learning is not None:
-            return self.learning.cfg.reward, self.learning.cfg.kill_bonus
-        return self.config.reward, self.config.kill_bonus
+    def _sample_knobs(self) -> tuple[str, float, float]:
+        """The samples' reward, kill bonus and discount: the learner's when it learns, else the station's."""
+        cfg = self.learning.cfg if self.learning is not None else self.config
+        return cfg.reward, cfg.kill_bonus, cfg.gamma
 
     # -- the link -------------------------------------------------------------------------
 
@@ -516,7 +518,7 @@ class Station(EpisodeHooks):
         self._prev: tuple[TickData, Decision, np.ndarray, np.ndarray] | None = None  # the tick whose samples are open
         self._last_tick: TickData | None = tick
         info = self.link.swarm
-        reward, kill_bonus = self._sample_knobs()
+        reward, kill_bonus, gamma = self._sample_knobs()
         ids = (
             {}
             if info is None
@@ -537,6 +539,7 @@ class Station(EpisodeHooks):
                 "allies": n,
                 "reward": reward,
                 "kill_bonus": kill_bonus,
+                "gamma": gamma,
                 **ids,
                 **(
                     {"learning": str(self.learning.out_dir), "flying": str(self.learning.flying_path)}

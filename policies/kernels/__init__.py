@@ -127,7 +127,7 @@ def compile_all() -> None:
         Decided(has_target=b, target_id=i, fired=b, rel_m=f2),
         NextTick(functional=b, pos_m=f2, rewards=e, killed_ids=i, neutralized_rose=True),
         tracks,
-        RewardKnobs(shaped=True, kill_bonus=2.0, v_step_m=10.0),
+        RewardKnobs(kind=2, kill_bonus=2.0, v_step_m=10.0, gamma=0.95),
     )
 
     rules = DroneRules(RuleParams(), 0.5, 1.0, 1.0, 1.0)

@@ -23,7 +23,7 @@ from policies.tracks import TrackerRows, TrackRows
 from sim_vehicles.kernels.layout import check
 
 TYPES = (TrackRows, TrackerRows, ThreatKnobs, ThreatScene, Decided, NextTick, RewardKnobs, Picked)
-LAYOUT = 0x2A0603CF  # layout(TYPES) the loops below were written (and cached) for
+LAYOUT = 0xFABF74B7  # layout(TYPES) the loops below were written (and cached) for
 check(__name__, TYPES, LAYOUT)
 
 _jit = njit(cache=True, error_model="numpy")
@@ -285,12 +285,19 @@ def _transition_rows(decided, nxt, tracks_next, reward):
             vel2[j, 0] = tracks_next.vel_m_s[r, 0]
             vel2[j, 1] = tracks_next.vel_m_s[r, 1]
             d2 = math.sqrt(rel2[j, 0] * rel2[j, 0] + rel2[j, 1] * rel2[j, 1])
-        if not reward.shaped:
+        if reward.kind == 0:
             rew[j] = nxt.rewards[d]
-        elif kill[q]:
-            rew[j] = reward.kill_bonus
+        elif reward.kind == 1:
+            if kill[q]:
+                rew[j] = reward.kill_bonus
+            else:
+                d1 = math.sqrt(rel_t[d, 0] * rel_t[d, 0] + rel_t[d, 1] * rel_t[d, 1])
+                rew[j] = (d1 - d2) / reward.v_step_m
         else:
             d1 = math.sqrt(rel_t[d, 0] * rel_t[d, 0] + rel_t[d, 1] * rel_t[d, 1])
-            rew[j] = (d1 - d2) / reward.v_step_m
+            if kill[q]:
+                rew[j] = reward.kill_bonus + d1 / reward.v_step_m
+            else:
+                rew[j] = (d1 - reward.gamma * d2) / reward.v_step_m
         j += 1
     return drone, killed, rel2, vel2, rew

@@ -43,7 +43,7 @@ from policies.drone import (
     station_rows,
 )
 from policies.experts import lead_command
-from policies.samples import Decided, NextTick, RewardKnobs, transition_rows
+from policies.samples import REWARD_KINDS, Decided, NextTick, RewardKnobs, transition_rows
 from policies.stack import target_rows
 from policies.tactics import ThreatParams, intercept_rows, intercept_time, row_ids, threat, threat_cost, threat_scene
 from policies.tracks import TrackArrays, TrackerRows, confirmed_tracks, from_tracker, index_rows
@@ -385,7 +385,7 @@ def test_target_rows(seed, n, k):
     st.integers(0, 6),
     st.booleans(),
     st.booleans(),
-    st.sampled_from(["shaped", "paper"]),
+    st.sampled_from(["shaped", "potential", "paper"]),
     st.booleans(),
 )
 def test_transition_rows(seed, n, k, rose, snap, reward, repeated_ids):
@@ -410,14 +410,19 @@ def test_transition_rows(seed, n, k, rose, snap, reward, repeated_ids):
         killed_ids=rng.choice(14, size=rng.integers(0, 3), replace=False).astype(np.int64),
         neutralized_rose=rose,
     )
-    knobs = RewardKnobs(shaped=reward == "shaped", kill_bonus=2.0, v_step_m=10.0)
+    knobs = RewardKnobs(kind=REWARD_KINDS[reward], kill_bonus=2.0, v_step_m=10.0, gamma=0.95)
     got, want, _, _ = both(transition_rows, decided, nxt, tracks.rows, knobs)
     same(got, want)
     for q, d in enumerate(want.drone):  # what it means
         assert has_target[d] and functional[d]
         assert want.killed[q] or decided.target_id[d] in tracks.ids  # a kill, or its track still there
-        if want.killed[q] and reward == "shaped":
-            assert want.reward[q] == 2.0
+        d1 = float(np.hypot(*rel_t[d]))
+        d2 = 0.0 if want.killed[q] else float(np.hypot(*want.rel_m[q]))
+        if reward == "shaped":  # progress Phi' - Phi with Phi = -d / v_step, or the kill bonus
+            assert want.reward[q] == (2.0 if want.killed[q] else pytest.approx((d1 - d2) / 10.0, rel=1e-9, abs=1e-9))
+        if reward == "potential":  # gamma Phi' - Phi, and Phi = 0 once the target is destroyed
+            bonus = 2.0 if want.killed[q] else 0.0
+            assert want.reward[q] == pytest.approx(bonus + (d1 - 0.95 * d2) / 10.0, rel=1e-9, abs=1e-9)
 
 
 @settings(max_examples=60, deadline=None)

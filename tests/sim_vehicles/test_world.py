@@ -216,7 +216,7 @@ def test_ally_out_of_gcs_range_returns(make_world):
     assert w.allies.gcs_controlled[0]
 
 
-@pytest.mark.parametrize("name", ["default", "decoy", "overloaded"])
+@pytest.mark.parametrize("name", ["default", "decoy", "overloaded", "contested"])
 def test_same_seed_same_trial_bit_for_bit(name):
     from sim_vehicles.baselines import PursuitPolicy
 
