@@ -151,7 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="pilot-") as root, ProcessPoolExecutor(a.workers) as pool:
         runs = [
             pool.submit(train_and_check, adv, rew, n, every, a.episodes, a.final, root)
-            for rew, n, every in (("shaped", a.trials, a.check_every), ("potential", a.potential_trials, 100))
+            for rew, n, every in (
+                ("shaped", a.trials, a.check_every),
+                ("potential", a.potential_trials, min(100, a.potential_trials)),
+            )
             for adv in (0.0, 0.2)
         ]
         levers = [pool.submit(lever, name, a.episodes) for name in LEVERS]

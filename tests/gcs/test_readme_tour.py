@@ -356,15 +356,19 @@ def check_experiment(out: Path, r: subprocess.CompletedProcess, profile: str) ->
 @covers(EXPERIMENT)
 @pytest.mark.slow
 def test_experiment_quick_as_printed(tour):
-    # about an hour of worker time on 2 cores: only with -m slow
-    r = run(adapt(tour_command(EXPERIMENT)), tour, timeout=4 * 3600)
+    # about ten minutes on 2 cores: only with -m slow (a developer's tree may be dirty: --allow-dirty)
+    r = run(adapt(tour_command(EXPERIMENT), extra=("--allow-dirty",)), tour, timeout=3600)
     check_experiment(tour / "runs" / "exp-quick", r, "quick")
 
 
 def test_experiment_command_with_the_smoke_profile(tour):
     # the README's experiment command with its scale flag at the smoke profile (a stand-in)
     r = run(
-        adapt(tour_command(EXPERIMENT), values={"--profile": "smoke", "--out": "runs/exp-smoke"}, extra=("--quiet",)),
+        adapt(
+            tour_command(EXPERIMENT),
+            values={"--profile": "smoke", "--out": "runs/exp-smoke"},
+            extra=("--quiet", "--allow-dirty"),
+        ),
         tour,
         timeout=300,
     )

@@ -269,3 +269,30 @@ def test_bad_flags_exit_2(tmp_path):
         assert proc.returncode == 2 and f"{flag}: " in proc.stderr and "no sweep" in proc.stderr, proc.stderr
     proc = cuas("--help")
     assert proc.returncode == 0 and all(p in proc.stdout for p in ("study", "paper", "quick", "smoke"))
+
+
+@pytest.mark.integration
+def test_results_doc_is_written_from_the_json_alone(swept, tmp_path):
+    """bench/results_doc.py: the document from a sweep's record and a pilot, and --check sees a typed-in edit."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    pilot = tmp_path / "pilot.json"
+    run = subprocess.run(
+        [sys.executable, str(root / "bench" / "pilot.py"), str(pilot), "--episodes", "1", "--trials", "2",
+         "--check-every", "1", "--final", "1", "--potential-trials", "1", "--workers", "1"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert {lv["lever"] for lv in json.loads(pilot.read_text())["levers"]} >= {"enemies at 5-8 m/s"}
+    rec, doc = tmp_path / "record", tmp_path / "RESULTS.md"
+    tool = [sys.executable, str(root / "bench" / "results_doc.py"), "--record", str(rec), "--doc", str(doc)]
+    assert subprocess.run([*tool, "--sweep", str(swept[0]), "--pilot", str(pilot)], timeout=120).returncode == 0
+    text = doc.read_text()
+    f = json.loads((rec / "results.json").read_text())
+    assert f"`{f['code']['commits_that_ran_jobs'][0][:12]}`" in text and "## The claims" in text
+    assert all(f"**{c['verdict']}**" in text for c in f["claims"].values())
+    assert (rec / "plots" / "arms.png").exists() and (rec / "sessions.jsonl").exists()
+    assert subprocess.run([*tool, "--check"], capture_output=True, timeout=120).returncode == 0
+    doc.write_text(text.replace("Verdict:", "Verdict (typed):", 1))
+    assert subprocess.run([*tool, "--check"], capture_output=True, timeout=120).returncode == 1

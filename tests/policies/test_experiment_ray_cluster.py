@@ -13,7 +13,6 @@ descendants): ``ray stop`` would stop every Ray instance on the machine, not onl
 
 from __future__ import annotations
 
-import inspect
 import json
 import os
 import shutil
@@ -39,7 +38,6 @@ ROOT = Path(__file__).resolve().parents[2]
 RAY_CLI = Path(sys.executable).with_name("ray")
 TASK_TITLE = "ray::_run_job_safe"  # a Ray worker's process title while it runs a job
 # this test runs on whatever work tree it is in: a sweep that refuses a dirty tree is told to go on
-DIRTY_OK = {"allow_dirty": True} if "allow_dirty" in inspect.signature(E.run_sweep).parameters else {}
 # the numbers of a job's result that do not depend on where or how fast it ran
 PLACE_AND_TIME = {"elapsed_s", "cpu_s", "host", "pid", "train_wall_s"}
 
@@ -199,14 +197,14 @@ def test_sweep_survives_a_dead_worker_node(cluster, tmp_path):
     # which the Ray workers of this tree read instead of compiling them each)
     t1 = time.monotonic()
     inline = tmp_path / "inline"
-    ref = E.run_sweep(profile, inline, InlineExecutor(), stream=None, **DIRTY_OK)
+    ref = E.run_sweep(profile, inline, InlineExecutor(), stream=None, allow_dirty=True)  # a developer's tree
     inline_s = time.monotonic() - t1
     assert ref["complete"]
     log_path = tmp_path / "sweep.log"
     t0 = time.monotonic()
     with open(log_path, "w") as log:
         cli = ["-m", "gcs", "experiment", "--profile", "smoke", "--out", str(out), "--ray", cluster.address]
-        cli += ["--allow-dirty"] if DIRTY_OK else []
+        cli += ["--allow-dirty"]
         sweep = subprocess.Popen(
             [sys.executable, *cli], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=cluster.env
         )
