@@ -45,7 +45,7 @@ LEVERS = {
     "enemies at 6-9 m/s": {"enemies": {"speed_m_s": (6.0, 9.0)}},
     "contested (5-8 m/s, Pd 0.8, slew 0.05)": "contested",
 }
-EVAL_SEED = 31  # disjoint from the study's (11-16) and from every training seed
+EVAL_SEED = 31  # disjoint from the study's (11-17) and from every training seed
 
 
 def _scenario(mods):

@@ -66,6 +66,7 @@ TEST_CONFIGS: dict[str, dict[str, Any]] = {
     "blind": {"params": {"pr_gr": 0.6, "pr_dr": 0.6, "pr_eo": 0.6, "pr_rf": 0.6}},
     "geometry": {"enemies": {"spawn_distance_m": (700.0, 1300.0)}, "allies": {"spawn_radius_m": (300.0, 800.0)}},
     "crowded": {"enemies": {"count": (6, 9)}},
+    "manoeuvre": {"enemies": {"weave_rad": 0.9, "weave_period_s": 30.0}},
 }
 TEST_DESCRIPTIONS = {
     "seen": "the training distribution, held-out seeds",
@@ -73,6 +74,7 @@ TEST_DESCRIPTIONS = {
     "blind": "every sensor's detection probability 0.6 (training: 0.8)",
     "geometry": "enemies launched 700-1300 m from the area and allies spread 300-800 m from it (training: 1500-2500 m, 0-300 m)",
     "crowded": "6-9 enemies (training: 1-5)",
+    "manoeuvre": "threats weave about their course, heading offset up to 0.9 rad with a 30 s period (training: straight)",
 }
 EVAL_SEED = {
     "seen": 11,
@@ -80,6 +82,7 @@ EVAL_SEED = {
     "blind": 15,
     "geometry": 16,
     "crowded": 13,
+    "manoeuvre": 17,
 }  # evaluate's seeds: SEED * 100000 + i
 TRANSFER_SEED = 21
 
@@ -107,7 +110,7 @@ class Profile:
     """Episodes of the final checkpoint on ``seen``."""
     unseen_episodes: int = 50
     """Episodes of the final checkpoint on each held-out test configuration."""
-    test_configs: tuple[str, ...] = ("faster", "blind", "geometry", "crowded")
+    test_configs: tuple[str, ...] = ("faster", "blind", "geometry", "crowded", "manoeuvre")
     """Held-out test configurations (``TEST_CONFIGS``), each reported on its own."""
     tactic: str = "closest"
     """Tactics layer in training and in the evaluations (the paper's closest-enemy rule)."""

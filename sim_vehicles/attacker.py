@@ -1,7 +1,9 @@
 """The enemy's side: initial enemy configuration and the scripted attacker (the enemy GCS).
 
-Enemies fly straight to the restricted area at their own speed. The attack plan decides when
-they launch (``direct``: all at once; ``staggered``: random launch delays) and, in the ``decoy``
+Enemies fly straight to the restricted area at their own speed, or, when the scenario makes them
+manoeuvre (``weave_rad``), with their heading weaving about that course: an offset ``weave_rad
+sin(2 pi t / period + phase_j)`` (enemy j's phase ``j`` times the golden angle), faded out within
+``WEAVE_FADE_M`` of the area so that they still arrive. The attack plan decides when they launch (``direct``: all at once; ``staggered``: random launch delays) and, in the ``decoy``
 plan, gives a few enemies the decoy role: they fly to a stand-off distance from the area,
 loiter there, and flee straight away from any ally that comes within ``evade_range_m``.
 ``attacker`` is the command (a kernel: ``sim_vehicles.kernels`` holds its compiled form).
@@ -22,6 +24,8 @@ from sim_vehicles.scenario import EnemySpec
 from sim_vehicles.state import Allies, Enemies
 
 ROLE_THREAT, ROLE_DECOY = 0, 1
+WEAVE_FADE_M = 200.0  # a weave's amplitude shrinks linearly to 0 within this distance of the area
+GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))  # enemy j's weave phase is j times this
 
 
 @dataclass
@@ -105,6 +109,8 @@ class AttackPlan(NamedTuple):
     dt_s: float
     standoff_m: float  # a decoy's stand-off distance from the area
     evade_range_m: float  # a decoy flees an ally that comes this close
+    weave_rad: float  # amplitude of the threats' heading weave (0: straight)
+    weave_period_ticks: float  # its period
 
     @classmethod
     def of(cls, spec: EnemySpec, params: WorldParams) -> AttackPlan:
@@ -113,13 +119,16 @@ class AttackPlan(NamedTuple):
             dt_s=float(params.dt_s),
             standoff_m=float(spec.decoy.standoff_m),
             evade_range_m=float(spec.decoy.evade_range_m),
+            weave_rad=float(spec.weave_rad),
+            weave_period_ticks=float(spec.weave_period_s / params.dt_s),
         )
 
 
 @kernel("sim_vehicles.kernels:attacker")
 def attacker(enemies: Enemies, allies: Allies, tick: int, plan: AttackPlan) -> np.ndarray:
     """The scripted attacker's command for every enemy at tick ``tick`` (E, 2) m/s: straight to the
-    restricted area at most at the enemy's speed (without overshooting it); a decoy to its
+    restricted area at most at the enemy's speed (without overshooting it), turned by the weave's
+    offset when the threats manoeuvre; a decoy to its
     stand-off point on its side of the area, or, when the nearest functional ally (the first one
     of equals) is within ``evade_range_m``, straight away from it at full speed; zero for the
     grounded and the dead."""
@@ -127,6 +136,12 @@ def attacker(enemies: Enemies, allies: Allies, tick: int, plan: AttackPlan) -> n
     dist = norm2d(to_ra)
     step = np.minimum(enemies.speed_m_s, dist / plan.dt_s)
     vel = to_ra / np.maximum(dist, 1e-9)[:, None] * step[:, None]
+    if plan.weave_rad > 0.0:
+        j = np.arange(vel.shape[0])
+        off = plan.weave_rad * np.minimum(1.0, dist / WEAVE_FADE_M)
+        off = off * np.sin(2.0 * math.pi * tick / plan.weave_period_ticks + j * GOLDEN_RAD)
+        c, s = np.cos(off), np.sin(off)
+        vel = np.stack((c * vel[:, 0] - s * vel[:, 1], s * vel[:, 0] + c * vel[:, 1]), axis=1)
     decoy = enemies.role == ROLE_DECOY
     if decoy.any():
         idx = np.flatnonzero(decoy)

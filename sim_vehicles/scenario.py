@@ -91,6 +91,10 @@ class EnemySpec:
     """Attack plan: all at once, staggered launch times, or a decoy attack."""
     stagger_ticks: tuple[int, int] = field(default=(0, 300), metadata={"range": (0, None)})
     """Launch delay interval for the staggered plan."""
+    weave_rad: float = field(default=0.0, metadata={"range": (0.0, 1.2)})
+    """Manoeuvring threats: amplitude of a sinusoidal weave of their heading about the course to the area (0: straight)."""
+    weave_period_s: float = field(default=60.0, metadata={"range": (1.0, None)})
+    """Period of that weave (each enemy has its own phase)."""
     decoy: DecoySpec = DecoySpec()
 
     def validate(self, where: str = "") -> None:

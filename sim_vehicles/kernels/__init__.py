@@ -102,7 +102,7 @@ def compile_all() -> None:
     )
     d2 = track_distances(f2, f2, 1.0)
     inputs = TickInputs(d2, f1, f1, f1, i1, f2.copy(), True, 1)
-    plan = AttackPlan(f1, 1.0, 1.0, 1.0)
+    plan = AttackPlan(f1, 1.0, 1.0, 1.0, 0.5, 60.0)
     attacker(enemies, allies, 1, plan)
     for flag in (b1, f1):  # the actions of the policies and of the wire
         sanitize(Actions(f1, f1, f1, f1, flag, flag, flag, flag, flag, f1))

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from sim_vehicles.attacker import ROLE_DECOY, AttackPlan
+from sim_vehicles.attacker import GOLDEN_RAD, ROLE_DECOY, WEAVE_FADE_M, AttackPlan
 from sim_vehicles.kernels.layout import check
 from sim_vehicles.motion import AllyMotion, EnemyMotion
 from sim_vehicles.onepass import ActionTerms, StepMotion
@@ -40,7 +40,7 @@ TYPES = (
     ActionTerms,
     StepMotion,
 )
-LAYOUT = 0x177C0082  # layout(TYPES) the loops below were written (and cached) for
+LAYOUT = 0x75EE0445  # layout(TYPES) the loops below were written (and cached) for
 check(__name__, TYPES, LAYOUT)
 
 
@@ -342,6 +342,13 @@ def _attacker(enemies, allies, tick, plan):
         step = min(speed[j], dist / dt)
         vel[j, 0] = tx / m * step
         vel[j, 1] = ty / m * step
+        if plan.weave_rad > 0.0:
+            off = plan.weave_rad * min(1.0, dist / WEAVE_FADE_M)
+            off = off * math.sin(2.0 * math.pi * tick / plan.weave_period_ticks + j * GOLDEN_RAD)
+            c, s = math.cos(off), math.sin(off)
+            vx, vy = vel[j, 0], vel[j, 1]
+            vel[j, 0] = c * vx - s * vy
+            vel[j, 1] = s * vx + c * vy
         if enemies.role[j] == ROLE_DECOY:
             gx = p_ra[0] + -tx / m * plan.standoff_m - pos[j, 0]
             gy = p_ra[1] + -ty / m * plan.standoff_m - pos[j, 1]

@@ -164,6 +164,9 @@ def test_profiles_scale():
         EP.get_profile("nope")
     assert EP.test_scenario("faster").enemies.speed_m_s == (8.0, 9.5)
     assert EP.test_scenario("blind").params.pr_eo == 0.6 and EP.test_scenario("crowded").enemies.count == (6, 9)
+    assert EP.test_scenario("manoeuvre").enemies.weave_rad == 0.9 and EP.test_scenario(
+        "manoeuvre"
+    ).enemies.speed_m_s == (5.0, 8.0)
     seen = EP.test_scenario("seen")
     assert seen.enemies.speed_m_s == (5.0, 8.0) and seen.params.pr_gr == 0.8  # the calibrated contested
 

@@ -279,3 +279,34 @@ def test_decoys_loiter_then_flee():
     before = w.enemies.pos_m[decoy[0]].copy()
     w.step(still(w))
     np.testing.assert_allclose(w.enemies.pos_m[decoy[0]] - before, [-9.0, 0.0], atol=1e-9)
+
+
+def test_manoeuvring_threats_weave_about_their_course():
+    """``weave_rad``: each threat's heading swings about the bearing to the area within the
+    amplitude, at its own phase, at its own speed; 0 (every shipped scenario but the study's
+    ``manoeuvre`` test configuration) flies straight."""
+    import dataclasses
+
+    from sim_vehicles.scenario import load_scenario
+
+    sc = load_scenario("contested")
+    sc = dataclasses.replace(
+        sc, enemies=dataclasses.replace(sc.enemies, count=(5, 5), weave_rad=0.6, weave_period_s=40.0)
+    )
+    w = World(sc, seed=3)
+    p_ra = np.asarray(sc.params.p_ra_m)
+    offsets = []
+    for k in range(0, 80, 4):
+        w.tick = k
+        cmd = w.attacker_command()
+        to_ra = p_ra - w.enemies.pos_m
+        ang = np.arctan2(cmd[:, 1], cmd[:, 0]) - np.arctan2(to_ra[:, 1], to_ra[:, 0])
+        offsets.append(np.angle(np.exp(1j * ang)))
+        assert np.allclose(np.hypot(cmd[:, 0], cmd[:, 1]), w.enemies.speed_m_s)  # the speed is kept
+    off = np.array(offsets)
+    assert np.abs(off).max() <= 0.6 + 1e-9 and np.abs(off).max() > 0.55  # within, and up to, the amplitude
+    assert len({round(float(x), 6) for x in off[0]}) == 5  # every enemy at its own phase
+    straight = World(load_scenario("contested"), seed=3)
+    to_ra = p_ra - straight.enemies.pos_m
+    cmd = straight.attacker_command()
+    assert np.allclose(cmd / np.hypot(cmd[:, :1], cmd[:, 1:]), to_ra / np.hypot(to_ra[:, :1], to_ra[:, 1:]))

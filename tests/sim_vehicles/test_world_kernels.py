@@ -11,6 +11,7 @@ the general one, and a trial run in a process with ``CUAS_KERNELS=0`` to one run
 """
 
 import copy
+import dataclasses
 import hashlib
 import os
 import subprocess
@@ -128,8 +129,16 @@ def _enemy_command(g: np.random.Generator, w: World) -> np.ndarray:
     return ev
 
 
+def _scenario(name: str):
+    """A shipped scenario, or ``weaving``: the study's ``contested`` with manoeuvring threats."""
+    if name == "weaving":
+        sc = load_scenario("contested")
+        return dataclasses.replace(sc, enemies=dataclasses.replace(sc.enemies, weave_rad=0.7, weave_period_s=20.0))
+    return load_scenario(name)
+
+
 def _world(scenario: str, seed: int, far: bool) -> World:
-    w = World(load_scenario(scenario), seed=seed % 1000)
+    w = World(_scenario(scenario), seed=seed % 1000)
     if far:  # some allies out of their GCS's range: they fly back, with no effector
         g = np.random.default_rng(seed)
         pos = w.allies.pos_m.copy()
@@ -151,7 +160,7 @@ def _play_both(w1: World, w2: World, g: np.random.Generator, ticks: int, red_lin
         _same_world(w1, w2)
 
 
-@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded"])
+@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded", "weaving"])
 @settings(max_examples=12, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), red_link=st.booleans(), far=st.booleans())
 def test_compiled_step_equals_the_references(scenario, seed, red_link, far):
@@ -169,7 +178,7 @@ def test_compiled_step_equals_the_references(scenario, seed, red_link, far):
     assert spy.call_count > 0 or far  # World.step's one-pass path was taken (and, allies far, the recall's)
 
 
-@pytest.mark.parametrize("scenario", ["default", "decoy"])
+@pytest.mark.parametrize("scenario", ["default", "decoy", "weaving"])
 @settings(max_examples=8, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), red_link=st.booleans())
 def test_one_pass_step_is_the_general_step(scenario, seed, red_link):
@@ -186,7 +195,7 @@ def test_one_pass_step_is_the_general_step(scenario, seed, red_link):
     _play_both(w1, w2, np.random.default_rng(seed), 40, red_link, step_general)
 
 
-@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded"])
+@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded", "weaving"])
 @pytest.mark.parametrize("far", [False, True])
 def test_each_kernel_call_of_a_trial_equals_its_reference(scenario, far):
     """Every kernel call of random trials, compiled, replayed on the kernel's reference: the same
