@@ -170,10 +170,11 @@ PROFILES: dict[str, Profile] = {
     "paper": Profile(name="paper"),
     "study": Profile(
         name="study",
-        trials=200,
+        trials=150,
         checkpoint_every=50,
         final_episodes=200,
-        unseen_episodes=30,
+        unseen_episodes=20,
+        heuristic_episodes=100,
     ),
     "quick": Profile(
         name="quick",
@@ -206,7 +207,7 @@ PROFILES: dict[str, Profile] = {
 }
 PROFILE_HELP = {
     "paper": "the paper's scale (10 runs x 1000 trials, a checkpoint every 10): for a Ray cluster",
-    "study": "the study of docs/RESULTS.md (10 paired runs x 200 trials per arm)",
+    "study": "the study of docs/RESULTS.md (10 paired runs x 150 trials per arm), about 2 hours on 2 cores",
     "quick": "the same questions with less power (2 runs x 60 trials), about 10 minutes on 2 cores",
     "smoke": "a few trials of three arms, for tests",
 }
