@@ -12,7 +12,7 @@
    settings: closest-enemy tactic, tracks, the target's velocity in the observation), each
    checkpoint every ``check_every`` trials flown alone on ``episodes`` held-out trials and the
    last one on ``final``.
-3. **Which shaping.** The same two runs, ``potential_trials`` long (a checkpoint every 100), with
+3. **Which shaping.** The same two runs, ``potential_trials`` long (checkpoints on the same grid), with
    the exact potential-based reward (``--reward potential``: gamma Phi' - Phi) instead of the
    default progress reward (Phi' - Phi).
 
@@ -142,7 +142,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=1000, help="training trials of the two runs")
     ap.add_argument("--check-every", type=int, default=250, help="a checkpoint flown alone every this many trials")
     ap.add_argument(
-        "--potential-trials", type=int, default=300, help="training trials of the two potential-reward runs"
+        "--potential-trials",
+        type=int,
+        default=250,
+        help="training trials of the two potential-reward runs (checkpoints on the shaped runs' grid)",
     )
     ap.add_argument("--final", type=int, default=200, help="held-out trials of the last checkpoint")
     ap.add_argument("--workers", type=int, default=2)
@@ -153,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
             pool.submit(train_and_check, adv, rew, n, every, a.episodes, a.final, root)
             for rew, n, every in (
                 ("shaped", a.trials, a.check_every),
-                ("potential", a.potential_trials, min(100, a.potential_trials)),
+                ("potential", a.potential_trials, min(a.check_every, a.potential_trials)),
             )
             for adv in (0.0, 0.2)
         ]
