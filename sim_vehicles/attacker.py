@@ -3,9 +3,12 @@
 Enemies fly straight to the restricted area at their own speed, or, when the scenario makes them
 manoeuvre (``weave_rad``), with their heading weaving about that course: an offset ``weave_rad
 sin(2 pi t / period + phase_j)`` (enemy j's phase ``j`` times the golden angle), faded out within
-``WEAVE_FADE_M`` of the area so that they still arrive. The attack plan decides when they launch (``direct``: all at once; ``staggered``: random launch delays) and, in the ``decoy``
-plan, gives a few enemies the decoy role: they fly to a stand-off distance from the area,
-loiter there, and flee straight away from any ally that comes within ``evade_range_m``.
+``WEAVE_FADE_M`` of the area so that they still arrive. The attack plan decides when they launch
+(``direct``: all at once; ``staggered``: random launch delays) and, in the ``decoy`` plan, gives
+a few enemies the decoy role: they fly to a stand-off distance from the area, loiter there, and
+flee straight away from any ally that comes within ``evade_range_m``. ``decoy-family`` draws a
+decoy attack anew every trial (``spawn_decoy_family``: how many decoys and threats, the decoys'
+side, spread and loiter radius, the threats' bearings, speeds, launch delays and payloads).
 ``attacker`` is the command (a kernel: ``sim_vehicles.kernels`` holds its compiled form).
 """
 
@@ -43,6 +46,8 @@ class EnemyState:
     spoof_immune: np.ndarray  # (E,) ignores GPS spoofing
     vel_m_s: np.ndarray  # (E, 2) last velocity
     gcs_sites_m: np.ndarray  # (G, 2) every enemy GCS
+    standoff_m: float | None = None  # the decoys' loiter radius of this trial (None: the spec's)
+    evade_range_m: float | None = None  # they flee an ally this close (None: the spec's)
 
 
 def _unit(angle: np.ndarray) -> np.ndarray:
@@ -51,6 +56,8 @@ def _unit(angle: np.ndarray) -> np.ndarray:
 
 def spawn_enemies(rng: np.random.Generator, spec: EnemySpec, params: WorldParams) -> EnemyState:
     """Draw the enemies of one trial from the scenario's distributions."""
+    if spec.plan == "decoy-family":
+        return spawn_decoy_family(rng, spec, params)
     p_ra = np.asarray(params.p_ra_m, dtype=float)
     n = int(rng.integers(spec.count[0], spec.count[1] + 1))
     bearing = rng.uniform(*spec.spawn_bearing_rad, size=n)
@@ -102,6 +109,61 @@ def spawn_enemies(rng: np.random.Generator, spec: EnemySpec, params: WorldParams
     )
 
 
+def spawn_decoy_family(rng: np.random.Generator, spec: EnemySpec, params: WorldParams) -> EnemyState:
+    """One decoy attack of the family ``spec.family`` (``DecoyFamily``): decoys first, then threats.
+    The decoys' side is uniform around the area; one enemy GCS, 1000 m out on that side, flies them."""
+    f = spec.family
+    p_ra = np.asarray(params.p_ra_m, dtype=float)
+    n_d = int(rng.integers(f.decoys[0], f.decoys[1] + 1))
+    n_t = int(rng.integers(f.threats[0], f.threats[1] + 1))
+    n = n_d + n_t
+    side = rng.uniform(-math.pi, math.pi)
+    spread = rng.uniform(*f.decoy_spread_rad)
+    standoff = float(rng.uniform(*f.standoff_m))
+    evade = float(rng.uniform(*f.evade_range_m))
+    bearing = np.concatenate(
+        (side + spread * rng.uniform(-0.5, 0.5, size=n_d), side + math.pi + rng.uniform(*f.threat_offset_rad, size=n_t))
+    )
+    dist = np.concatenate(
+        (standoff + rng.uniform(*f.decoy_gap_m, size=n_d), rng.uniform(*f.threat_distance_m, size=n_t))
+    )
+    speed = np.concatenate((rng.uniform(*f.decoy_speed_m_s, size=n_d), rng.uniform(*f.threat_speed_m_s, size=n_t)))
+    payload = np.concatenate(
+        (
+            rng.integers(f.decoy_payload[0], f.decoy_payload[1] + 1, size=n_d),
+            rng.integers(f.threat_payload[0], f.threat_payload[1] + 1, size=n_t),
+        )
+    )
+    launch = np.concatenate(
+        (
+            np.zeros(n_d, dtype=np.int64),
+            np.rint(rng.uniform(*f.threat_delay_s, size=n_t) / params.dt_s).astype(np.int64),
+        )
+    )
+    role = np.concatenate((np.full(n_d, ROLE_DECOY), np.full(n_t, ROLE_THREAT)))
+    controlled = np.concatenate((np.ones(n_d, dtype=bool), rng.random(n_t) < spec.gcs_controlled_prob))
+    immune = rng.random(n) < spec.spoof_immune_prob
+    site = p_ra + 1000.0 * _unit(np.array([side]))
+    pos = p_ra + dist[:, None] * _unit(bearing)
+    controlled &= norm2d(pos - site) <= params.r_egcs_m
+    gcs_pos = np.where(controlled[:, None], site, np.nan)
+    return EnemyState(
+        pos_m=pos,
+        payload=payload.astype(np.int64),
+        gcs_controlled=controlled,
+        gcs_pos_m=gcs_pos,
+        functional=np.ones(n, dtype=bool),
+        speed_m_s=speed,
+        launch_tick=launch,
+        role=role,
+        spoof_immune=immune,
+        vel_m_s=np.zeros((n, 2)),
+        gcs_sites_m=site,
+        standoff_m=standoff,
+        evade_range_m=evade,
+    )
+
+
 class AttackPlan(NamedTuple):
     """What the scripted attacker's command reads of the scenario (constant during a trial)."""
 
@@ -113,12 +175,15 @@ class AttackPlan(NamedTuple):
     weave_period_ticks: float  # its period
 
     @classmethod
-    def of(cls, spec: EnemySpec, params: WorldParams) -> AttackPlan:
+    def of(cls, spec: EnemySpec, params: WorldParams, enemies: EnemyState | None = None) -> AttackPlan:
+        """The plan of a trial: ``enemies``' own decoy knobs when it has them, else the spec's."""
+        standoff = enemies.standoff_m if enemies is not None and enemies.standoff_m is not None else None
+        evade = enemies.evade_range_m if enemies is not None and enemies.evade_range_m is not None else None
         return cls(
             p_ra_m=np.asarray(params.p_ra_m, dtype=float),
             dt_s=float(params.dt_s),
-            standoff_m=float(spec.decoy.standoff_m),
-            evade_range_m=float(spec.decoy.evade_range_m),
+            standoff_m=float(spec.decoy.standoff_m if standoff is None else standoff),
+            evade_range_m=float(spec.decoy.evade_range_m if evade is None else evade),
             weave_rad=float(spec.weave_rad),
             weave_period_ticks=float(spec.weave_period_s / params.dt_s),
         )

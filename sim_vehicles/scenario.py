@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -64,6 +64,47 @@ class DecoySpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class DecoyFamily:
+    """A family of decoy attacks (``plan: decoy-family``): every trial draws its own attack from
+    these intervals (uniformly; counts and payloads as integers), seeded by the trial's seed, so
+    that training seeds and held-out evaluation seeds give different attacks. The enemy count is
+    the decoys' plus the threats' (``EnemySpec.count`` is not read). The decoys share a side of the
+    area; the threats come from around the opposite side."""
+
+    decoys: tuple[int, int] = field(default=(1, 3), metadata={"range": (1, 100)})
+    """Number of decoys."""
+    threats: tuple[int, int] = field(default=(1, 2), metadata={"range": (1, 100)})
+    """Number of real threats."""
+    decoy_spread_rad: tuple[float, float] = field(default=(0.0, 2.0), metadata={"range": (0.0, 2 * math.pi)})
+    """Spread of the decoys' bearings about their side (each decoy within +-spread/2 of it)."""
+    standoff_m: tuple[float, float] = field(default=(250.0, 450.0), metadata={"range": (0.0, None)})
+    """The decoys' loiter radius about the area (one per trial)."""
+    decoy_gap_m: tuple[float, float] = field(default=(150.0, 300.0), metadata={"range": (0.0, None)})
+    """Decoys spawn this far beyond their loiter radius."""
+    evade_range_m: tuple[float, float] = field(default=(200.0, 300.0), metadata={"range": (0.0, None)})
+    """A decoy flees the nearest ally closer than this (one per trial)."""
+    decoy_speed_m_s: tuple[float, float] = field(default=(8.0, 9.5), metadata={"range": (0.0, None)})
+    """Decoy speed (per decoy; the allies fly 10 m/s)."""
+    decoy_payload: tuple[int, int] = field(default=(0, 1), metadata={"range": (0, 3)})
+    """Decoys' payload class (per decoy)."""
+    threat_offset_rad: tuple[float, float] = field(default=(-1.2, 1.2), metadata={"range": (-math.pi, math.pi)})
+    """Each threat's bearing from the side opposite the decoys."""
+    threat_distance_m: tuple[float, float] = field(default=(1100.0, 1800.0), metadata={"range": (0.0, None)})
+    """Spawn distance of the threats from the area."""
+    threat_speed_m_s: tuple[float, float] = field(default=(4.0, 7.0), metadata={"range": (0.0, None)})
+    """Threat speed (per threat)."""
+    threat_delay_s: tuple[float, float] = field(default=(0.0, 120.0), metadata={"range": (0.0, None)})
+    """Launch delay of each threat (the decoys launch at once)."""
+    threat_payload: tuple[int, int] = field(default=(2, 3), metadata={"range": (0, 3)})
+    """Threats' payload class (per threat)."""
+
+    def validate(self, where: str = "") -> None:
+        p = f"{where}." if where else ""
+        for f_ in fields(self):
+            _check_interval(getattr(self, f_.name), p, f_.name)
+
+
+@dataclass(frozen=True, kw_only=True)
 class EnemySpec:
     """Enemy drones: count, spawn, speed, payload, control, and the attack plan."""
 
@@ -87,8 +128,8 @@ class EnemySpec:
     """Distance of each enemy GCS from the restricted area."""
     spoof_immune_prob: float = field(default=0.0, metadata=PROB)
     """Probability that an enemy ignores GPS spoofing (inertial navigation). 0 in the paper."""
-    plan: Literal["direct", "staggered", "decoy"] = "direct"
-    """Attack plan: all at once, staggered launch times, or a decoy attack."""
+    plan: Literal["direct", "staggered", "decoy", "decoy-family"] = "direct"
+    """Attack plan: all at once, staggered launch times, a decoy attack, or one of a family of them (``family``)."""
     stagger_ticks: tuple[int, int] = field(default=(0, 300), metadata={"range": (0, None)})
     """Launch delay interval for the staggered plan."""
     weave_rad: float = field(default=0.0, metadata={"range": (0.0, 1.2)})
@@ -96,6 +137,8 @@ class EnemySpec:
     weave_period_s: float = field(default=60.0, metadata={"range": (1.0, None)})
     """Period of that weave (each enemy has its own phase)."""
     decoy: DecoySpec = DecoySpec()
+    family: DecoyFamily = DecoyFamily()
+    """The decoy attacks that ``plan: decoy-family`` draws from."""
 
     def validate(self, where: str = "") -> None:
         p = f"{where}." if where else ""
@@ -120,7 +163,7 @@ class Scenario:
     enemies: EnemySpec = EnemySpec()
 
 
-SCENARIO_NAMES = ("default", "decoy", "overloaded", "contested")
+SCENARIO_NAMES = ("default", "decoy", "overloaded", "contested", "decoy-family")
 
 
 def scenario_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Scenario:

@@ -241,7 +241,7 @@ class World:
         self._target_payload = np.concatenate((np.full(n, -1), self.enemies.payload))
         self._sensing = SensorSetup.of(self.sensors, p, self._pair_allowed, self._target_payload, n)
         self._model_params = ModelParams.of(p)
-        self._plan = AttackPlan.of(self.scenario.enemies, p)
+        self._plan = AttackPlan.of(self.scenario.enemies, p, self.enemies)
         self._update_control()
         self.detections = self._sense()
 

@@ -216,7 +216,7 @@ def test_ally_out_of_gcs_range_returns(make_world):
     assert w.allies.gcs_controlled[0]
 
 
-@pytest.mark.parametrize("name", ["default", "decoy", "overloaded", "contested"])
+@pytest.mark.parametrize("name", ["default", "decoy", "overloaded", "contested", "decoy-family"])
 def test_same_seed_same_trial_bit_for_bit(name):
     from sim_vehicles.baselines import PursuitPolicy
 
@@ -310,3 +310,46 @@ def test_manoeuvring_threats_weave_about_their_course():
     to_ra = p_ra - straight.enemies.pos_m
     cmd = straight.attacker_command()
     assert np.allclose(cmd / np.hypot(cmd[:, :1], cmd[:, 1:]), to_ra / np.hypot(to_ra[:, :1], to_ra[:, 1:]))
+
+
+def test_decoy_family_draws_a_new_attack_every_trial_within_its_intervals():
+    """``plan: decoy-family``: each trial's seed draws the counts, the decoys' side, spread and
+    loiter radius, the threats' bearings (around the opposite side), distances, speeds, launch
+    delays and payloads from ``DecoyFamily``'s intervals; the decoys loiter at that trial's radius."""
+    from sim_vehicles.attacker import ROLE_DECOY
+    from sim_vehicles.scenario import load_scenario
+
+    sc = load_scenario("decoy-family")
+    f, p_ra = sc.enemies.family, np.asarray(sc.params.p_ra_m)
+    counts, radii = set(), set()
+    for seed in range(40):
+        e = World(sc, seed=seed).enemies
+        decoy = e.role == ROLE_DECOY
+        n_d, n_t = int(decoy.sum()), int((~decoy).sum())
+        assert f.decoys[0] <= n_d <= f.decoys[1] and f.threats[0] <= n_t <= f.threats[1]
+        assert decoy[:n_d].all()  # decoys first
+        rel = e.pos_m - p_ra
+        dist, bearing = np.hypot(rel[:, 0], rel[:, 1]), np.arctan2(rel[:, 1], rel[:, 0])
+        assert f.standoff_m[0] <= e.standoff_m <= f.standoff_m[1]
+        assert f.evade_range_m[0] <= e.evade_range_m <= f.evade_range_m[1]
+        gap = dist[decoy] - e.standoff_m
+        assert np.all((gap >= f.decoy_gap_m[0] - 1e-6) & (gap <= f.decoy_gap_m[1] + 1e-6))
+        assert np.all((dist[~decoy] >= f.threat_distance_m[0]) & (dist[~decoy] <= f.threat_distance_m[1]))
+        side = np.angle(np.exp(1j * bearing[decoy]).mean())  # within half the spread of the drawn side
+        off = np.angle(np.exp(1j * (bearing[~decoy] - side - np.pi)))
+        assert np.all(np.abs(off) <= max(map(abs, f.threat_offset_rad)) + f.decoy_spread_rad[1] / 2 + 1e-9)
+        assert np.all(e.payload[~decoy] >= f.threat_payload[0]) and np.all(e.payload[decoy] <= f.decoy_payload[1])
+        assert np.all(e.launch_tick[decoy] == 0)
+        assert np.all(e.launch_tick[~decoy] <= f.threat_delay_s[1] / sc.params.dt_s)
+        assert e.gcs_controlled[decoy].all() or not np.isfinite(e.gcs_pos_m[decoy]).all()
+        counts.add((n_d, n_t))
+        radii.add(round(e.standoff_m))
+    assert len(counts) == 6 and len(radii) > 30  # every combination of counts, a radius per trial
+    w = World(sc, seed=5)
+    w.allies.functional[:] = False  # nobody to flee from
+    for _ in range(200):
+        w.enemies.pos_m += w.attacker_command() * sc.params.dt_s
+        w.tick += 1
+    decoy = w.enemies.role == ROLE_DECOY
+    d = np.hypot(*(w.enemies.pos_m[decoy] - p_ra).T)
+    assert np.allclose(d, w.enemies.standoff_m, atol=1.0)  # loitering at the trial's own radius

@@ -160,7 +160,7 @@ def _play_both(w1: World, w2: World, g: np.random.Generator, ticks: int, red_lin
         _same_world(w1, w2)
 
 
-@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded", "weaving"])
+@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded", "weaving", "decoy-family"])
 @settings(max_examples=12, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), red_link=st.booleans(), far=st.booleans())
 def test_compiled_step_equals_the_references(scenario, seed, red_link, far):
@@ -178,7 +178,7 @@ def test_compiled_step_equals_the_references(scenario, seed, red_link, far):
     assert spy.call_count > 0 or far  # World.step's one-pass path was taken (and, allies far, the recall's)
 
 
-@pytest.mark.parametrize("scenario", ["default", "decoy", "weaving"])
+@pytest.mark.parametrize("scenario", ["default", "decoy", "weaving", "decoy-family"])
 @settings(max_examples=8, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), red_link=st.booleans())
 def test_one_pass_step_is_the_general_step(scenario, seed, red_link):
@@ -195,7 +195,7 @@ def test_one_pass_step_is_the_general_step(scenario, seed, red_link):
     _play_both(w1, w2, np.random.default_rng(seed), 40, red_link, step_general)
 
 
-@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded", "weaving"])
+@pytest.mark.parametrize("scenario", ["default", "decoy", "overloaded", "weaving", "decoy-family"])
 @pytest.mark.parametrize("far", [False, True])
 def test_each_kernel_call_of_a_trial_equals_its_reference(scenario, far):
     """Every kernel call of random trials, compiled, replayed on the kernel's reference: the same
