@@ -33,7 +33,7 @@ from typing import Any
 from policies.evaluate import eval_seed, evaluate, load_drone_policy
 from policies.files import replace_atomically
 from policies.rollout import EpisodeHooks, EpisodeResult, Observer, run_episode, summarize
-from policies.script_operator import ScriptOperator
+from policies.script_operator import make_operator
 from policies.stack import DecisionStack
 from policies.train_config import config_from
 from policies.training import train
@@ -108,7 +108,7 @@ def _episodes(job: Job) -> dict:
     sc = _scenario(job["scenario"])
     ai, obs_velocity = load_drone_policy(job["policy"], sc)
     link = InprocLink(sc)
-    operator = ScriptOperator(job["script"], sc.params) if job.get("script") else None
+    operator = make_operator(job["script"], sc.params) if job.get("script") else None
     results, first = [], None
     try:
         observer = Observer("tracks", link, sc)

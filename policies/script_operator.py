@@ -104,3 +104,11 @@ class ScriptOperator:
             sup.move(d, min(1.0, dist / step_m), math.atan2(dy, dx))
         for d, (sr, ang) in self.vel.items():
             sup.move(d, sr, ang)
+
+
+def make_operator(name: str, params: WorldParams):
+    """The operator called ``name``: the track-watching pseudo-human (``watch-operator``,
+    ``policies.watch_operator``) or a shipped or given operator script."""
+    from policies.watch_operator import WATCH_OPERATOR, WatchOperator
+
+    return WatchOperator(params) if name == WATCH_OPERATOR else ScriptOperator(name, params)

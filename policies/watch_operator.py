@@ -1,0 +1,119 @@
+"""The pseudo-human operator of the decoy family: it reads the tracks only, as a person at the
+console would, and knows nothing of the trial's seed or of which enemy is a decoy.
+
+What it watches, every ``every_ticks`` ticks: each track's distance to the restricted area over
+the last ``window_s`` seconds. A track that has been closing on the area for that whole window,
+faster than ``closing_m_s`` on average and still farther out than ``guard_m``, is *inbound*; the
+others (loitering at a stand-off, running away, just appeared) are not. Its orders:
+
+- each inbound track gets ``per_threat`` drones (``assign D TRACK``): the free drones nearest to it
+  (a drone is free when the operator has not assigned it already);
+- a drone whose assigned track is gone (destroyed, or lost by the tracker) is handed back to the
+  tactics layer (``unassign``), as is a drone whose track stops being inbound after it was given
+  (a track that turned away);
+- every other drone stays with the tactics layer (which, with the closest-enemy rule, chases the
+  loitering decoys).
+
+It has the same ``reset`` / ``apply`` interface as ``policies.script_operator.ScriptOperator`` and
+drives the same ``Supervisor``; its orders are the human advice of the tactics layer's learning
+(``assign``/``unassign``). The loops are over tracks and the handful of drones it orders.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from policies.supervision import Supervisor
+from policies.tracks import TrackArrays
+from sim_vehicles.params import WorldParams
+
+WATCH_OPERATOR = "watch-operator"
+"""Its name where an operator script's is expected (``cuas experiment``'s decoy runs, ``--operator``)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class WatchParams:
+    every_ticks: int = 5
+    """How often the operator looks at the tracks."""
+    window_s: float = 30.0
+    """A track is inbound when it has closed on the area over this whole window..."""
+    closing_m_s: float = 2.0
+    """... at least this fast on average ..."""
+    guard_m: float = 150.0
+    """... and is still this far outside the area's edge."""
+    per_threat: int = 2
+    """Drones sent after each inbound track."""
+
+
+class WatchOperator:
+    """The operator described in the module's docstring (call ``apply`` before the stack's ``act``)."""
+
+    script_name = WATCH_OPERATOR
+
+    def __init__(self, params: WorldParams, prm: WatchParams = WatchParams()) -> None:
+        self.params, self.prm = params, prm
+        self.area = np.asarray(params.p_ra_m, dtype=float)
+        self.reset()
+
+    def reset(self) -> None:
+        self.history: dict[int, deque[tuple[float, float]]] = {}
+        self.assigned: dict[int, int] = {}  # drone -> track id it was sent after
+        self.commands = 0
+
+    def inbound(self, t_s: float, tracks: TrackArrays) -> set[int]:
+        """Record the tracks' distances to the area at ``t_s``; the ids of the inbound tracks."""
+        d = np.hypot(tracks.pos_m[:, 0] - self.area[0], tracks.pos_m[:, 1] - self.area[1])
+        seen = set()
+        out = set()
+        w, edge = self.prm.window_s, self.params.r_ra_m + self.prm.guard_m
+        for tid, dist in zip(tracks.ids.tolist(), d.tolist(), strict=True):
+            seen.add(tid)
+            h = self.history.setdefault(tid, deque())
+            h.append((t_s, dist))
+            while h and h[0][0] < t_s - w - 1e-9:
+                h.popleft()
+            t0, d0 = h[0]
+            if t_s - t0 >= w - 1e-9 and (d0 - dist) / max(t_s - t0, 1e-9) >= self.prm.closing_m_s and dist > edge:
+                # closed on the area over the whole window, not only on average: every step nearer
+                steps = [b[1] - a[1] for a, b in zip(list(h)[:-1], list(h)[1:], strict=True)]
+                if all(s <= 1.0 for s in steps):
+                    out.add(tid)
+        for tid in [t for t in self.history if t not in seen]:
+            del self.history[tid]
+        return out
+
+    def apply(self, tick: int, t_s: float, allies_pos_m: np.ndarray, tracks: TrackArrays, sup: Supervisor) -> None:
+        n = allies_pos_m.shape[0]
+        if sup.orders.target_id.shape[0] != n:
+            sup.resize(n)
+        if tick % self.prm.every_ticks:
+            return
+        inbound = self.inbound(t_s, tracks)
+        live = set(tracks.ids.tolist())
+        for d, tid in list(self.assigned.items()):
+            if tid not in live or tid not in inbound:
+                del self.assigned[d]
+                sup.release(d, "assignment")  # unassign: back to the tactics layer
+                self.commands += 1
+        if not inbound:
+            return
+        row = {tid: k for k, tid in enumerate(tracks.ids.tolist())}
+        chasing = {tid: sum(1 for t in self.assigned.values() if t == tid) for tid in inbound}
+        alive = np.isfinite(allies_pos_m).all(axis=1)
+        # the most urgent first: the inbound track nearest the area
+        for tid in sorted(inbound, key=lambda t: math.dist(tracks.pos_m[row[t]], self.area)):
+            need = self.prm.per_threat - chasing[tid]
+            if need <= 0:
+                continue
+            free = [i for i in range(n) if i not in self.assigned and alive[i]]
+            if not free:
+                break
+            p = tracks.pos_m[row[tid]]
+            for i in sorted(free, key=lambda i: math.dist(allies_pos_m[i], p))[:need]:
+                self.assigned[i] = tid
+                sup.assign(i, tid)
+                self.commands += 1
