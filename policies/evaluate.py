@@ -10,6 +10,7 @@ from policies import checkpoint
 from policies.experts import ActorPolicy, Heuristic, load_expert
 from policies.rollout import EpisodeResult, LinkFactory, Observer, inproc_link, run_episode, summarize
 from policies.stack import DecisionStack
+from policies.tactics_net import TACTIC_CHOICES
 from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import Scenario, load_scenario
 
@@ -49,8 +50,8 @@ def evaluate(
     The trials run on ``link_obj``, or on a link that ``make_link`` builds for ``link``."""
     if episodes < 1:
         raise UserError(f"--episodes {episodes}: at least 1")
-    if tactic not in ("closest", "threat"):
-        raise UserError(f"--tactic {tactic!r}: not one of closest, threat")
+    if tactic not in TACTIC_CHOICES and not tactic.startswith("learned:"):
+        raise UserError(f"--tactic {tactic!r}: not one of {', '.join(TACTIC_CHOICES)}")
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     ai, obs_velocity = load_drone_policy(policy, sc)
     own = link_obj is None

@@ -43,7 +43,8 @@ from policies.drone import (
     station_motion,
 )
 from policies.supervision import MotionLayers, Source, Supervisor, supervised_assignment, supervised_motion
-from policies.tactics import Tactic, ThreatParams
+from policies.tactics import ThreatParams
+from policies.tactics_net import LearnedTactic, make_tactic
 from policies.tracks import TrackArrays, TrackRows
 from sim_vehicles.compiled import kernel
 from sim_vehicles.geometry import wrap_angle
@@ -224,7 +225,7 @@ class DecisionStack:
         params: WorldParams,
         ai,
         *,
-        tactic: str = "threat",
+        tactic: str | LearnedTactic = "threat",
         expert=None,
         supervisor: Supervisor | None = None,
         rules: RuleParams | None = None,
@@ -238,7 +239,7 @@ class DecisionStack:
         self.expert = expert
         self.supervisor = supervisor if supervisor is not None else Supervisor()
         self.obs_velocity = obs_velocity
-        self.tactic = Tactic(tactic, params.v_sr_max_m_s, params.p_ra_m, params.r_ra_m, threat)
+        self.tactic = tactic if isinstance(tactic, LearnedTactic) else make_tactic(tactic, params, threat)
         rules = rules if rules is not None else RuleParams(fire_range_m=params.r_n_m)
         self.rules = DroneRules(rules, params.v_as_max_rad_s, params.v_eo_max_rad_s, params.eo_max_rad, params.dt_s)
         station = StationKnobs(

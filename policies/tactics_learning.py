@@ -1,0 +1,470 @@
+"""The HITL training of the tactics layer (the paper's three steps, at the layer above the drones).
+
+Read it like the drone layer's ``policies.training``: ``TacticsConfig`` holds every knob,
+``TacticsLearner`` the pair scorer, its target copy, the two buffers and the update, and
+``train_tactics`` the loop: trials over a ``Link``, each tick link -> tracker -> ``DecisionStack``
+whose tactics layer is a ``LearnedTactic``; the drone layer is fixed (the analytical interceptor,
+or a drone-layer checkpoint).
+
+- **Step 1, exploration with advice.** At each decision (every ``decide_every`` ticks, or when a
+  drone's target is gone) the tactic takes, with probability ``advice`` (phi_H), the pseudo-human's
+  assignment: the ``threat`` tactic's (``expert: threat``), or the orders of the track-watching
+  operator (``expert: watch-operator``, ``policies.watch_operator``: its ``assign`` orders for the
+  drones it sends, the learned choice for the others); else, with probability epsilon (decaying
+  from ``eps_start`` to ``eps_end`` over ``eps_decay_trials``), every drone a uniformly random
+  track; else the greedy assignment of the scores.
+- **Step 2, two buffers.** A decision gives one sample per drone with a target: (its pair
+  features with every track, the track it took, the reward until the next decision, the next
+  decision's features, done). An advised drone's sample goes to B_H, the others to B_A.
+- **Step 3, the update.** The pair score is a Q-value: Q(s_i, j) is the score of drone i taking
+  track j. Each update draws ``batch_size`` rows, ``bh_fraction`` of them from B_H, and minimises
+
+      Huber(Q(s_i, a_i) - (r + gamma^(k / decide_every) (1 - done) max_j' Q_target(s'_i, j')))
+      + beta * CE(softmax_j Q(s_i, j), a_i)      (the advised rows only: behaviour cloning)
+
+  with a Polyak-averaged target network (``tau``). The reward of a decision is the layer's
+  outcome over the ticks until the next one, shared by the team: ``kill_reward`` per enemy
+  neutralized, ``success_reward`` or ``defeat_reward`` when the trial ends so, ``tick_cost`` per tick,
+  each tick discounted by gamma^(1 / decide_every) (k ticks until the next decision). The trial's
+  end is terminal, a time-out too (the layer's task is to finish within it).
+
+Outputs in the run directory, as the drone layer's: ``config.yaml``, ``metrics.jsonl`` (a row per
+trial), ``checkpoints/trial_NNNNNN.pt`` every ``checkpoint_every`` trials, ``tactics.pt`` (the
+last), and ``last.pt`` after every trial (scorer, target, optimiser, buffers, generators): a run
+killed at any moment resumes from its last finished trial (``resume=True``) and plays the same
+trials as one that was never stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from policies import checkpoint
+from policies.evaluate import load_drone_policy
+from policies.rollout import EpisodeHooks, LinkFactory, Observer, inproc_link, run_episode
+from policies.stack import DecisionStack
+from policies.supervision import NO_TARGET, Supervisor
+from policies.tactics import Tactic
+from policies.tactics_net import N_FEATURES, PAIR_FEATURES, LearnedTactic, PairScorer, save_tactics
+from policies.train_config import trial_seed
+from policies.train_outputs import _Progress
+from policies.watch_operator import WATCH_OPERATOR, WatchOperator
+from sim_vehicles.config import from_mapping, to_mapping
+from sim_vehicles.errors import UserError
+from sim_vehicles.scenario import load_scenario
+
+EXPERTS = ("threat", WATCH_OPERATOR)
+PAIR_RANGE = PAIR_FEATURES.index("range")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TacticsConfig:
+    """Every knob of a tactics-layer training (``cuas train --layer tactics``)."""
+
+    scenario: str = "decoy-family"
+    trials: int = field(default=300, metadata={"range": (1, None)})
+    seed: int = 0
+    link: str = "inproc"
+    observation: str = "tracks"
+    drone_policy: str = "heuristic"
+    """The fixed drone layer: ``heuristic`` or a drone-layer checkpoint."""
+    expert: str = "threat"
+    """The pseudo-human: ``threat`` (the hand-written assignment) or ``watch-operator``."""
+    advice: float = field(default=0.2, metadata={"range": (0.0, 1.0)})
+    """phi_H: the probability that a decision is the pseudo-human's."""
+    eps_start: float = field(default=1.0, metadata={"range": (0.0, 1.0)})
+    eps_end: float = field(default=0.05, metadata={"range": (0.0, 1.0)})
+    eps_decay_trials: int = field(default=100, metadata={"range": (1, None)})
+    decide_every: int = field(default=5, metadata={"range": (1, None)})
+    gamma: float = field(default=0.97, metadata={"range": (0.0, 1.0)})
+    """Discount per decision."""
+    beta: float = field(default=1.0, metadata={"range": (0.0, None)})
+    """Weight of the behaviour-cloning term on the advised rows."""
+    lr: float = field(default=1e-3, metadata={"range": (0.0, None)})
+    hidden: int = field(default=64, metadata={"range": (1, None)})
+    batch_size: int = field(default=64, metadata={"range": (1, None)})
+    bh_fraction: float = field(default=0.5, metadata={"range": (0.0, 1.0)})
+    buffer_size: int = field(default=20_000, metadata={"range": (1, None)})
+    k_max: int = field(default=8, metadata={"range": (1, None)})
+    """Tracks kept per sample (the one taken and the nearest others)."""
+    learning_starts: int = field(default=200, metadata={"range": (0, None)})
+    updates_per_decision: int = field(default=1, metadata={"range": (0, None)})
+    tau: float = field(default=0.01, metadata={"range": (0.0, 1.0)})
+    kill_reward: float = 1.0
+    success_reward: float = 3.0
+    defeat_reward: float = -5.0
+    tick_cost: float = 0.002
+    checkpoint_every: int = field(default=50, metadata={"range": (1, None)})
+    threads: int = field(default=1, metadata={"range": (1, 256)})
+    """torch CPU threads (a network this small is fastest on one)."""
+
+    def validate(self, where: str = "") -> None:
+        p = f"{where}." if where else ""
+        if self.expert not in EXPERTS:
+            raise UserError(f"{p}expert {self.expert!r}: not one of {', '.join(EXPERTS)}")
+
+    def epsilon(self, k: int) -> float:
+        f = min(1.0, k / self.eps_decay_trials)
+        return self.eps_start + f * (self.eps_end - self.eps_start)
+
+
+def tactics_config(data: dict[str, Any], where: str = "config") -> TacticsConfig:
+    return from_mapping(TacticsConfig, data, where)
+
+
+# -- the buffers and the update -----------------------------------------------------------------
+
+
+class PairBuffer:
+    """A ring of per-drone samples, each padded to ``k_max`` tracks (numpy arrays: a batch is an index).
+
+    A sample with more tracks keeps the one taken and the ``k_max - 1`` nearest others
+    (``fit``): a drone's choice among more than ``k_max`` tracks is learned on its nearest ones."""
+
+    FIELDS = ("x", "m", "a", "r", "x2", "m2", "done", "steps")
+
+    def __init__(self, size: int, k_max: int) -> None:
+        self.size, self.k_max, self.n, self.next = size, k_max, 0, 0
+        self.x = np.zeros((size, k_max, N_FEATURES), dtype=np.float32)
+        self.m = np.zeros((size, k_max), dtype=bool)
+        self.a = np.zeros(size, dtype=np.int64)
+        self.r = np.zeros(size, dtype=np.float32)
+        self.x2 = np.zeros((size, k_max, N_FEATURES), dtype=np.float32)
+        self.m2 = np.zeros((size, k_max), dtype=bool)
+        self.done = np.zeros(size, dtype=np.float32)
+        self.steps = np.zeros(size, dtype=np.float32)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def fit(self, f: np.ndarray, keep: int = -1) -> tuple[np.ndarray, np.ndarray, int]:
+        """(k_max, F) features, mask, and the new index of row ``keep`` (-1: none)."""
+        out, m = np.zeros((self.k_max, N_FEATURES), dtype=np.float32), np.zeros(self.k_max, dtype=bool)
+        k = f.shape[0]
+        idx = np.arange(k)
+        if k > self.k_max:
+            order = np.argsort(f[:, PAIR_RANGE], kind="stable")
+            if keep >= 0:
+                order = np.concatenate(([keep], order[order != keep]))
+            idx = order[: self.k_max]
+        out[: idx.size], m[: idx.size] = f[idx], True
+        return out, m, (int(np.flatnonzero(idx == keep)[0]) if keep >= 0 else -1)
+
+    def add(self, feats, action, reward, feats2, done, steps) -> None:
+        i = self.next
+        self.x[i], self.m[i], self.a[i] = self.fit(feats, action)
+        self.x2[i], self.m2[i], _ = self.fit(feats2)
+        self.r[i], self.done[i], self.steps[i] = reward, float(done), float(steps)
+        self.next = (i + 1) % self.size
+        self.n = min(self.n + 1, self.size)
+
+    def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
+        return {f: torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS}
+
+    def state(self) -> dict:
+        keep = slice(0, self.n)
+        return {"size": self.size, "k_max": self.k_max, "n": self.n, "next": self.next,
+                **{f: getattr(self, f)[keep].copy() for f in self.FIELDS}}  # fmt: skip
+
+    @staticmethod
+    def of(state: dict) -> PairBuffer:
+        b = PairBuffer(state["size"], state["k_max"])
+        b.n, b.next = state["n"], state["next"]
+        for f in PairBuffer.FIELDS:
+            getattr(b, f)[: b.n] = state[f]
+        return b
+
+
+def tactics_loss(
+    scorer: PairScorer, target: PairScorer, b: dict[str, torch.Tensor], advised: torch.Tensor, cfg: TacticsConfig
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """The step-3 loss of the module's docstring on the batch ``b`` (``PairBuffer.batch``);
+    ``advised`` (B,) bool marks the rows whose BC term counts."""
+    q = scorer(b["x"]).masked_fill(~b["m"], -1e9)
+    q_a = q.gather(1, b["a"][:, None]).squeeze(1)
+    with torch.no_grad():
+        has_next = b["m2"].any(dim=1)
+        q2 = target(b["x2"]).masked_fill(~b["m2"], -1e9).max(dim=1).values
+        q2 = torch.where(has_next, q2, torch.zeros_like(q2))
+        y = b["r"] + cfg.gamma ** (b["steps"] / cfg.decide_every) * (1.0 - b["done"]) * q2
+    td = F.smooth_l1_loss(q_a, y)
+    bc = F.cross_entropy(q[advised], b["a"][advised]) if bool(advised.any()) else torch.zeros(())
+    loss = td + cfg.beta * bc
+    return loss, {"td_loss": float(td.detach()), "bc_loss": float(bc.detach())}
+
+
+class TacticsLearner:
+    """The scorer, its target, the optimiser and B_H / B_A."""
+
+    def __init__(self, cfg: TacticsConfig, state: dict | None = None) -> None:
+        self.cfg = cfg
+        self.scorer, self.target = PairScorer(cfg.hidden), PairScorer(cfg.hidden)
+        self.opt = torch.optim.Adam(self.scorer.parameters(), lr=cfg.lr)
+        self.b_h, self.b_a = PairBuffer(cfg.buffer_size, cfg.k_max), PairBuffer(cfg.buffer_size, cfg.k_max)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.updates = 0
+        if state is None:
+            self.target.load_state_dict(self.scorer.state_dict())
+        else:
+            self.scorer.load_state_dict(state["scorer"])
+            self.target.load_state_dict(state["target"])
+            self.opt.load_state_dict(state["opt"])
+            self.b_h, self.b_a = PairBuffer.of(state["b_h"]), PairBuffer.of(state["b_a"])
+            self.rng.bit_generator.state = state["rng"]
+            self.updates = state["updates"]
+
+    def state(self) -> dict:
+        return {
+            "scorer": self.scorer.state_dict(),
+            "target": self.target.state_dict(),
+            "opt": self.opt.state_dict(),
+            "b_h": self.b_h.state(),
+            "b_a": self.b_a.state(),
+            "rng": self.rng.bit_generator.state,
+            "updates": self.updates,
+        }
+
+    def update(self) -> dict[str, float] | None:
+        cfg = self.cfg
+        if len(self.b_h) + len(self.b_a) < max(cfg.learning_starts, 1):
+            return None
+        n_h = min(len(self.b_h), round(cfg.batch_size * cfg.bh_fraction)) if len(self.b_a) else cfg.batch_size
+        n_h = min(n_h, len(self.b_h))
+        n_a = min(cfg.batch_size - n_h, len(self.b_a))
+        bh = self.b_h.batch(self.rng.integers(0, len(self.b_h), size=n_h)) if n_h else None
+        ba = self.b_a.batch(self.rng.integers(0, len(self.b_a), size=n_a)) if n_a else None
+        parts = [x for x in (bh, ba) if x is not None]
+        batch = {f: torch.cat([p[f] for p in parts]) for f in PairBuffer.FIELDS}
+        advised = torch.tensor([True] * n_h + [False] * n_a)
+        self.scorer.train()
+        loss, info = tactics_loss(self.scorer, self.target, batch, advised, cfg)
+        self.opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.scorer.parameters(), 10.0)
+        self.opt.step()
+        with torch.no_grad():
+            for p, t in zip(self.scorer.parameters(), self.target.parameters(), strict=True):
+                t.mul_(1.0 - cfg.tau).add_(cfg.tau * p)
+        self.scorer.eval()
+        self.updates += 1
+        return info
+
+
+# -- the loop -----------------------------------------------------------------------------------
+
+
+class _TacticsTraining(EpisodeHooks):
+    """Steps 1-3 on the episode loop: the tactic's ``choose`` draws step 1 at each decision; the
+    samples of a decision are closed at the next one (or at the trial's end)."""
+
+    def __init__(self, learner: TacticsLearner, tactic: LearnedTactic, stack: DecisionStack, params) -> None:
+        self.learner, self.tactic, self.stack, self.params = learner, tactic, stack, params
+        cfg = learner.cfg
+        self.expert_tactic = Tactic("threat", params.v_sr_max_m_s, params.p_ra_m, params.r_ra_m)
+        self.operator = WatchOperator(params) if cfg.expert == WATCH_OPERATOR else None
+        self.shadow = Supervisor()  # the operator's intent; followed only on an advised decision
+        tactic.choose = self.choose
+        self.eps = cfg.eps_start
+
+    def begin(self, tick) -> None:
+        self.pending = None  # (feats, rows, advised) of the last decision, its reward so far, its ticks
+        self.reward, self.steps, self.ticks = 0.0, 0, 0
+        self.neutralized = int(tick.status.neutralized)
+        self.expert_tactic.reset()
+        if self.operator is not None:
+            self.operator.reset()
+            self.shadow.clear(len(tick.allies))
+        self.last = tick
+        self.decisions = self.advised_decisions = 0
+
+    def before_act(self, tick, tracks) -> None:
+        if self.operator is not None:
+            self.operator.apply(
+                tick.status.tick, tick.t_s, tick.allies.pos_m, self.stack.live_tracks(tracks), self.shadow
+            )
+
+    def choose(self, feats: np.ndarray, ok: np.ndarray, greedy: np.ndarray, ally_pos_m, tracks) -> np.ndarray:
+        cfg, rng = self.learner.cfg, self.learner.rng
+        n, k = feats.shape[0], feats.shape[1]
+        advised = np.zeros(n, dtype=bool)
+        rows = greedy
+        if k and rng.random() < self.eps:
+            if rng.random() < cfg.advice:
+                rows, advised = self._advice(ok, greedy, ally_pos_m, tracks)
+            else:
+                rows = np.where(ok, rng.integers(0, k, size=n), -1)
+        self._close(feats, done=False)
+        self.pending = (feats, rows.copy(), advised)
+        self.decisions += 1
+        self.advised_decisions += bool(advised.any())
+        return rows
+
+    def _advice(self, ok: np.ndarray, greedy: np.ndarray, ally_pos_m, tr) -> tuple[np.ndarray, np.ndarray]:
+        if self.operator is None:
+            rows = self.expert_tactic.assign(ally_pos_m, ok, tr)
+            return rows, ok & (rows >= 0)
+        ordered = self.shadow.orders.target_id
+        at = tr.index_of(ordered)
+        take = ok & (ordered != NO_TARGET) & (at >= 0)
+        return np.where(take, at, greedy), take
+
+    def _close(self, feats2: np.ndarray | None, *, done: bool) -> None:
+        """The samples of the pending decision, now that the next one (``feats2``) is known."""
+        if self.pending is None:  # the ticks before the first decision: no sample to credit
+            self.reward, self.steps = 0.0, 0
+            return
+        feats, rows, advised = self.pending
+        for i in np.flatnonzero(rows >= 0).tolist():
+            nxt = feats2[i] if feats2 is not None and i < feats2.shape[0] else np.zeros((0, N_FEATURES), np.float32)
+            buf = self.learner.b_h if advised[i] else self.learner.b_a
+            buf.add(feats[i], int(rows[i]), self.reward, nxt, done, max(self.steps, 1))
+        self.pending, self.reward, self.steps = None, 0.0, 0
+        for _ in range(self.learner.cfg.updates_per_decision):
+            info = self.learner.update()
+            if info is not None:
+                self.info = info
+
+    def after_step(self, tick) -> None:
+        cfg = self.learner.cfg
+        self.ticks += 1
+        gained = int(tick.status.neutralized) - self.neutralized
+        self.neutralized = int(tick.status.neutralized)
+        r = cfg.kill_reward * gained - cfg.tick_cost
+        if tick.status.done:
+            r += cfg.success_reward if tick.status.outcome == "success" else 0.0
+            r += cfg.defeat_reward if tick.status.outcome == "defeat" else 0.0
+        self.reward += r * (cfg.gamma ** (self.steps / cfg.decide_every))
+        self.steps += 1
+        self.last = tick
+
+    def end(self, tick) -> None:
+        self._close(None, done=bool(tick.status.done))
+
+
+def _read_resume(out: Path) -> dict:
+    last = out / "last.pt"
+    if not last.exists():
+        raise UserError(f"--resume {out}: no checkpoint (last.pt) in that directory")
+    ck = checkpoint.read(last)
+    if ck.get("layer") != "tactics":
+        raise UserError(f"--resume {out}: last.pt is not a tactics-layer training checkpoint")
+    return ck
+
+
+def train_tactics(
+    cfg: TacticsConfig | None,
+    out: str | Path | None,
+    *,
+    resume: bool = False,
+    progress: bool = False,
+    make_link: LinkFactory = inproc_link,
+) -> dict[str, Any]:
+    """Run (or resume, from ``out/last.pt`` with its saved config) a tactics-layer training."""
+    out_dir = Path(out) if out is not None else None
+    ck = None
+    if resume:
+        assert out_dir is not None
+        ck = _read_resume(out_dir)
+        cfg = tactics_config(ck["config"], f"{out_dir}/last.pt config")
+    assert cfg is not None
+    scenario = load_scenario(cfg.scenario)
+    ai, obs_velocity = load_drone_policy(cfg.drone_policy, scenario)
+    if out_dir is not None and not resume:
+        if out_dir.exists() and any(out_dir.iterdir()):
+            raise UserError(f"--out {out_dir}: exists and is not empty (use --resume {out_dir} to continue it)")
+        (out_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        import yaml
+
+        (out_dir / "config.yaml").write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)  # the scorer's initial weights (a resumed run loads its own)
+    learner = TacticsLearner(cfg, None if ck is None else ck["learner"])
+    start = 0 if ck is None else int(ck["trials_done"])
+    history: list[bool] = [] if ck is None else list(ck["history"])
+    if ck is not None:
+        torch.set_rng_state(ck["torch_rng"])
+        _truncate(out_dir / "metrics.jsonl", start)
+    p = scenario.params
+    tactic = LearnedTactic(learner.scorer, p, decide_every=cfg.decide_every)
+    link = make_link(cfg.link, cfg.scenario if cfg.link == "mavlink" else scenario)
+    bar = _Progress(cfg.trials, start, progress)
+    t0 = time.perf_counter()
+    try:
+        observer = Observer(cfg.observation, link, scenario)
+        stack = DecisionStack(p, ai, tactic=tactic, obs_velocity=obs_velocity, require_link_up=False)
+        hooks = _TacticsTraining(learner, tactic, stack, p)
+        for k in range(start, cfg.trials):
+            hooks.eps = cfg.epsilon(k)
+            hooks.info = {"td_loss": float("nan"), "bc_loss": float("nan")}
+            seed = trial_seed(cfg.seed, k)
+            res = run_episode(link, stack, observer, seed, hooks=hooks)
+            history.append(res.outcome == "success")
+            row = {
+                "trial": k + 1,
+                "seed": seed,
+                "outcome": res.outcome,
+                "ticks": res.ticks,
+                "neutralized": res.neutralized,
+                "epsilon": round(hooks.eps, 4),
+                "decisions": hooks.decisions,
+                "advised_decisions": hooks.advised_decisions,
+                "b_h": len(learner.b_h),
+                "b_a": len(learner.b_a),
+                "updates": learner.updates,
+                **{key: round(v, 5) for key, v in hooks.info.items()},
+                "success_rate_20": round(sum(history[-20:]) / len(history[-20:]), 3),
+                "wall_s": round(time.perf_counter() - t0, 2),
+            }
+            if out_dir is not None:
+                _save_trial(out_dir, cfg, learner, k + 1, history, row)
+            bar.update(row["success_rate_20"], hooks.eps)
+    finally:
+        bar.close()
+        link.close()
+    return {
+        "trials": cfg.trials,
+        "trials_session": cfg.trials - start,
+        "updates": learner.updates,
+        "success_rate_last_20": sum(history[-20:]) / max(1, len(history[-20:])),
+        "scorer": learner.scorer,
+    }
+
+
+def _truncate(path: Path, n: int) -> None:
+    if path.exists():
+        lines = path.read_text().splitlines(keepends=True)
+        path.write_text("".join(lines[:n]))
+
+
+def _save_trial(out: Path, cfg: TacticsConfig, learner: TacticsLearner, done: int, history, row: dict) -> None:
+    """The trial's metrics row, then ``last.pt`` (atomically), the numbered checkpoint and ``tactics.pt`` when due.
+    A kill between the two leaves a row past ``last.pt``'s trials: resume cuts it."""
+    with (out / "metrics.jsonl").open("a") as fh:
+        fh.write(json.dumps(row) + "\n")
+    meta = {"config": to_mapping(cfg), "trials": done}
+    checkpoint.write(
+        out / "last.pt",
+        {
+            "layer": "tactics",
+            "config": to_mapping(cfg),
+            "learner": learner.state(),
+            "trials_done": done,
+            "history": history,
+            "torch_rng": torch.get_rng_state(),
+        },
+    )
+    if done % cfg.checkpoint_every == 0 or done == cfg.trials:
+        save_tactics(out / "checkpoints" / f"trial_{done:06d}.pt", learner.scorer, meta)
+    if done == cfg.trials:
+        save_tactics(out / "tactics.pt", learner.scorer, meta)
+
+
+__all__ = ["TacticsConfig", "TacticsLearner", "tactics_loss", "train_tactics"]
