@@ -25,3 +25,7 @@ enemies:
     threat_speed_m_s: [4.0, 7.0]
     threat_delay_s: [0.0, 120.0]
     threat_payload: [2, 3]
+params:
+  # the decoys' GCS (1000 m out on their side) reaches 1500 m: a decoy chased away from the area
+  # leaves its range (and is lost) before it reaches the edge of the world
+  r_egcs_m: 1500.0
