@@ -84,24 +84,33 @@ class TacticsConfig:
     eps_end: float = field(default=0.05, metadata={"range": (0.0, 1.0)})
     eps_decay_trials: int = field(default=100, metadata={"range": (1, None)})
     decide_every: int = field(default=5, metadata={"range": (1, None)})
+    """Ticks between the layer's decisions (it decides at once when a drone's target is gone)."""
     gamma: float = field(default=0.97, metadata={"range": (0.0, 1.0)})
     """Discount per decision."""
     beta: float = field(default=1.0, metadata={"range": (0.0, None)})
     """Weight of the behaviour-cloning term on the advised rows."""
     lr: float = field(default=1e-3, metadata={"range": (0.0, None)})
-    hidden: int = field(default=64, metadata={"range": (1, None)})
+    """Adam's learning rate."""
+    scorer_width: int = field(default=64, metadata={"range": (1, None)})
+    """Units of the pair scorer's two hidden layers."""
     batch_size: int = field(default=64, metadata={"range": (1, None)})
     bh_fraction: float = field(default=0.5, metadata={"range": (0.0, 1.0)})
+    """Share of a batch drawn from B_H (while it has rows)."""
     buffer_size: int = field(default=20_000, metadata={"range": (1, None)})
     k_max: int = field(default=8, metadata={"range": (1, None)})
     """Tracks kept per sample (the one taken and the nearest others)."""
     learning_starts: int = field(default=200, metadata={"range": (0, None)})
     updates_per_decision: int = field(default=1, metadata={"range": (0, None)})
+    """Gradient updates after each decision."""
     tau: float = field(default=0.01, metadata={"range": (0.0, 1.0)})
     kill_reward: float = 1.0
+    """Reward per enemy neutralized (shared by the team's samples of the decision)."""
     success_reward: float = 3.0
+    """Reward when the trial ends in success."""
     defeat_reward: float = -5.0
+    """Reward when the trial ends in defeat (an enemy reached the area)."""
     tick_cost: float = 0.002
+    """Cost per tick (a quick end is better)."""
     checkpoint_every: int = field(default=50, metadata={"range": (1, None)})
     threads: int = field(default=1, metadata={"range": (1, 256)})
     """torch CPU threads (a network this small is fastest on one)."""
@@ -206,7 +215,7 @@ class TacticsLearner:
 
     def __init__(self, cfg: TacticsConfig, state: dict | None = None) -> None:
         self.cfg = cfg
-        self.scorer, self.target = PairScorer(cfg.hidden), PairScorer(cfg.hidden)
+        self.scorer, self.target = PairScorer(cfg.scorer_width), PairScorer(cfg.scorer_width)
         self.opt = torch.optim.Adam(self.scorer.parameters(), lr=cfg.lr)
         self.b_h, self.b_a = PairBuffer(cfg.buffer_size, cfg.k_max), PairBuffer(cfg.buffer_size, cfg.k_max)
         self.rng = np.random.default_rng(cfg.seed)

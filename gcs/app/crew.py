@@ -14,11 +14,10 @@ from pathlib import Path
 from policies.evaluate import load_drone_policy
 from policies.rollout import Observer
 from policies.stack import DecisionStack
+from policies.tactics_net import make_tactic
 from sim_vehicles.errors import UserError
 from sim_vehicles.scenario import Scenario
 from sim_vehicles.ticks import Link
-
-TACTICS = ("closest", "threat")
 
 
 class Crew:
@@ -30,14 +29,14 @@ class Crew:
         scenario: Scenario,
         *,
         tactic: str = "closest",
+        # closest, threat, learned (the shipped tactics checkpoint) or learned:PATH (policies.tactics_net.make_tactic)
         policy: str = "heuristic",
         learned=None,
         expert=None,
     ) -> None:
         """``learned``: the drone layer of a live training (``gcs.app.learning.LiveLearning.policy``)
         instead of ``policy``; ``expert``: its pseudo-human, who flies the drones that explore."""
-        if tactic not in TACTICS:
-            raise UserError(f"--tactic {tactic!r}: not one of {', '.join(TACTICS)}")
+        make_tactic(tactic, scenario.params)  # a bad --tactic or --tactic-policy: a UserError before the station exists
         self.expert = expert
         if learned is not None:
             self.ai, self.obs_velocity, policy = learned, learned.obs_velocity, learned.name

@@ -10,7 +10,17 @@ from policies.orders import plural
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--tactic", choices=("closest", "threat"), default="threat", help="tactics layer (default threat)")
+    p.add_argument(
+        "--tactic",
+        choices=("closest", "threat", "learned"),
+        default="threat",
+        help="tactics layer (default threat; learned: a tactics checkpoint, --tactic-policy)",
+    )
+    p.add_argument(
+        "--tactic-policy",
+        metavar="PATH.pt",
+        help="the learned tactics layer's checkpoint (cuas train --layer tactics; default the shipped one)",
+    )
     p.add_argument(
         "--policy",
         default="heuristic",
@@ -37,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from gcs.link.launch import make_link
     from policies.evaluate import evaluate
+    from policies.tactics_net import tactic_spec
 
     torch.set_num_threads(1)
     bar = None
@@ -55,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         res = evaluate(
             scenario=args.scenario,
-            tactic=args.tactic,
+            tactic=tactic_spec(args.tactic, args.tactic_policy),
             policy=args.policy,
             episodes=args.episodes,
             seed=args.seed,
@@ -72,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         emit_json(res)
     else:
         print(
-            f"{args.tactic} + {args.policy} on {args.scenario}: success {res['success_rate']:.1%} "
+            f"{args.tactic if args.tactic_policy is None else args.tactic_policy} + {args.policy} on {args.scenario}: success {res['success_rate']:.1%} "
             f"(std {res['success_std']:.3f}) over {plural(res['episodes'], 'episode')}; "
             f"{plural(res['defeats'], 'defeat')}, {plural(res['timeouts'], 'time-out')}, "
             f"{res['mean_steps']:.0f} ticks on average"

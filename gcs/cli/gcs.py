@@ -48,8 +48,15 @@ def add_station_arguments(p: argparse.ArgumentParser, *, from_link: bool = False
     p.add_argument(
         "--tactic",
         default="closest",
-        choices=("closest", "threat"),
-        help="tactics layer: closest (the paper's rule, default) or threat (threat-weighted assignment)",
+        choices=("closest", "threat", "learned"),
+        help="tactics layer: closest (the paper's rule, default), threat (threat-weighted assignment) or "
+        "learned (a tactics checkpoint: --tactic-policy, default the shipped one)",
+    )
+    p.add_argument(
+        "--tactic-policy",
+        metavar="PATH.pt",
+        default=None,
+        help="the learned tactics layer's checkpoint (cuas train --layer tactics)",
     )
     p.add_argument(
         "--policy",
@@ -164,6 +171,15 @@ def check_args(args: argparse.Namespace) -> None:
         raise UserError(f"--episodes {args.episodes}: at least 1")
     if args.max_ticks is not None and args.max_ticks < 1:
         raise UserError(f"--max-ticks {args.max_ticks}: at least 1")
+    if args.tactic_policy is not None or args.tactic == "learned":
+        # deferred: torch only for a learned tactic
+        from policies.tactics_net import make_tactic, tactic_spec
+        from sim_vehicles.params import WorldParams
+
+        args.tactic = tactic_spec(args.tactic, args.tactic_policy)
+        make_tactic(args.tactic, WorldParams())  # a missing or wrong checkpoint: one line, before a swarm
+        if args.learn is not None:
+            raise UserError("--learn trains the drone layer under closest or threat; --tactic learned flies only")
     if args.learn is not None:
         if args.policy is not None:
             raise UserError("--policy and --learn: a live training flies its own checkpoints")

@@ -50,12 +50,12 @@ def field_docs(cls) -> dict[str, str]:
     return docs
 
 
-def add_config_arguments(p: argparse.ArgumentParser, cls) -> None:
-    """One flag per field of the frozen config dataclass ``cls`` (defaults suppressed: we merge)."""
+def add_config_arguments(p: argparse.ArgumentParser, cls, skip: set[str] = frozenset()) -> None:
+    """One flag per field of the frozen config dataclass ``cls`` but ``skip`` (defaults suppressed: we merge)."""
     hints = typing.get_type_hints(cls)
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
-        if not f.init:
+        if not f.init or f.name in skip:
             continue
         tp = hints[f.name]
         origin, args = typing.get_origin(tp), typing.get_args(tp)
@@ -91,38 +91,60 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the only training flag it takes is --trials N, to extend the run to N trials in all "
         "(N >= the trials done; written back into DIR/config.yaml)",
     )
+    p.add_argument(
+        "--layer",
+        choices=("drone", "tactics"),
+        default="drone",
+        help="which layer learns: the drone layer (default) or the tactics layer, whose knobs are "
+        "policies.tactics_learning.TacticsConfig's, with its own defaults (scenario decoy-family, 300 trials, "
+        "expert threat or watch-operator, advice 0.2; the drone layer is fixed: --drone-policy)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_config_arguments(p, TrainConfig)
+    from policies.tactics_learning import TacticsConfig
+
+    add_config_arguments(p, TacticsConfig, skip={f.name for f in dataclasses.fields(TrainConfig)})
+
+
+def _given(args: argparse.Namespace, cls) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls) if hasattr(args, f.name)]
 
 
 def config_from_args(args: argparse.Namespace):
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    from policies.tactics_learning import TacticsConfig, tactics_config
     from policies.train_config import TrainConfig, config_from
 
+    cls, build = (TacticsConfig, tactics_config) if args.layer == "tactics" else (TrainConfig, config_from)
+    other = TrainConfig if cls is TacticsConfig else TacticsConfig
+    own = {f.name for f in dataclasses.fields(cls)}
+    stray = [n for n in _given(args, other) if n not in own]
+    if stray:
+        raise UserError(f"{_flag(stray[0])}: not a knob of the {args.layer} layer's training")
     data: dict = {}
     if getattr(args, "config", None):
         loaded = load_yaml(args.config)
         if not isinstance(loaded, dict):
             raise UserError(f"{args.config}: expected a mapping at the top level")
         data.update(loaded)
-    for f in dataclasses.fields(TrainConfig):
+    for f in dataclasses.fields(cls):
         if hasattr(args, f.name):
             v = getattr(args, f.name)
             data[f.name] = tuple(v) if isinstance(v, list) else v
     where = args.config if getattr(args, "config", None) else "train"
-    return config_from(data, where)
+    return build(data, where)
 
 
 def resume_conflicts(args: argparse.Namespace) -> list[str]:
     """The flags given with ``--resume`` that would change the saved configuration (all but ``--trials``)."""
     # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    from policies.tactics_learning import TacticsConfig
     from policies.train_config import TrainConfig
 
     given = ["--config"] if getattr(args, "config", None) else []
-    return given + [
-        _flag(f.name) for f in dataclasses.fields(TrainConfig) if f.name != "trials" and hasattr(args, f.name)
-    ]
+    names = {f.name for cls in (TrainConfig, TacticsConfig) for f in dataclasses.fields(cls)}
+    return given + [_flag(n) for n in sorted(names) if n != "trials" and hasattr(args, n)]
 
 
 def _train(train, *a, **k) -> dict:
@@ -143,6 +165,8 @@ def run(args: argparse.Namespace) -> int:
     from policies.training import train
 
     torch.set_num_threads(1)
+    if args.layer == "tactics":
+        return _run_tactics(args)
     if args.resume:
         if args.out and Path(args.out) != Path(args.resume):
             raise UserError("--resume DIR and --out DIR name different directories")
@@ -183,5 +207,37 @@ def run(args: argparse.Namespace) -> int:
             f"{plural(summary['updates'], 'update')}, "
             f"{summary['ticks_per_s']:.0f} ticks/s): success over the last 20 trials "
             f"{summary['success_rate_last_20']:.0%}; policy in {out / 'policy.pt'}"
+        )
+    return 0
+
+
+def _run_tactics(args: argparse.Namespace) -> int:
+    """``cuas train --layer tactics``: ``policies.tactics_learning.train_tactics``."""
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
+    from policies.tactics_learning import train_tactics
+
+    if args.resume:
+        out = Path(args.resume)
+        if args.out and Path(args.out) != out:
+            raise UserError("--resume DIR and --out DIR name different directories")
+        if not out.is_dir():
+            raise UserError(f"--resume {out}: no such run directory")
+        conflicts = resume_conflicts(args)
+        if conflicts:
+            raise UserError(f"--resume {out} continues the saved configuration; {', '.join(conflicts)} cannot change")
+        result = _train(train_tactics, None, out, resume=True, progress=not args.no_progress)
+    else:
+        cfg = config_from_args(args)
+        out = Path(args.out) if args.out else Path("runs") / time.strftime("tactics-%Y%m%d-%H%M%S")
+        result = _train(train_tactics, cfg, out, progress=not args.no_progress)
+    summary = {k: v for k, v in result.items() if k != "scorer"}
+    summary["out"] = str(out)
+    if args.json:
+        emit_json(summary)
+    else:
+        print(
+            f"trained the tactics layer {plural(summary['trials'], 'trial')} "
+            f"({plural(summary['updates'], 'update')}): success over the last 20 trials "
+            f"{summary['success_rate_last_20']:.0%}; tactics in {out / 'tactics.pt'}"
         )
     return 0

@@ -188,3 +188,49 @@ def test_resume_from_a_policy_file_is_refused(cuas_here, run_dir, tmp_path):
     shutil.copy(run_dir / "policy.pt", d / "last.pt")  # a policy file, not a training checkpoint
     r = cuas_here("train", "--resume", d, "--no-progress")
     assert r.returncode == 2 and "complete training checkpoint" in r.stderr
+
+
+def test_train_the_tactics_layer_then_fly_it_in_eval(cuas_here, tmp_path):
+    """``cuas train --layer tactics`` writes the drone layer's kind of run directory with
+    ``tactics.pt``; ``cuas eval --tactic learned --tactic-policy`` flies it."""
+    sc = tmp_path / "small.yaml"
+    sc.write_text(SMALL_YAML)
+    out = tmp_path / "tactics"
+    r = cuas_here("train", "--layer", "tactics", "--scenario", sc, "--trials", 2, "--learning-starts", 5,
+                  "--checkpoint-every", 1, "--out", out, "--json", "--no-progress")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["trials"] == 2 and summary["updates"] > 0
+    assert (out / "tactics.pt").exists() and (out / "checkpoints" / "trial_000001.pt").exists()
+    rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [x["trial"] for x in rows] == [1, 2] and rows[-1]["b_h"] + rows[-1]["b_a"] > 0
+    r = cuas_here("eval", "--tactic", "learned", "--tactic-policy", out / "tactics.pt", "--scenario", sc,
+                  "--episodes", 2, "--json", "--no-progress")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["episodes"] == 2
+    r = cuas_here("train", "--layer", "tactics", "--resume", out, "--no-progress")
+    assert r.returncode == 0 and "2 trials" in r.stdout  # finished: nothing left to play
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["train", "--layer", "tactics", "--reward", "paper"], "--reward: not a knob of the tactics layer"),
+        (["train", "--drone-policy", "heuristic"], "--drone-policy: not a knob of the drone layer"),
+        (["train", "--layer", "tactics", "--expert", "nobody"], "expert 'nobody'"),
+        (["eval", "--tactic", "threat", "--tactic-policy", "x.pt"], "only with --tactic learned"),
+        (["eval", "--tactic", "learned", "--tactic-policy", "missing.pt"], "missing.pt: no such file"),
+    ],
+)
+def test_tactics_layer_bad_input_is_one_line(cuas_here, tmp_path, args, needle):
+    out = tmp_path / "run"
+    extra = ["--out", out] if args[0] == "train" else ["--episodes", 1]
+    r = cuas_here(*args, *extra, "--no-progress")
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
+    assert not out.exists()
+
+
+def test_eval_refuses_a_drone_layer_checkpoint_as_tactics(cuas_here, run_dir):
+    r = cuas_here("eval", "--tactic", "learned", "--tactic-policy", run_dir / "policy.pt", "--episodes", 1)
+    assert r.returncode == 2 and "not a tactics checkpoint" in r.stderr
