@@ -130,3 +130,17 @@ def test_a_tactics_checkpoint_that_is_missing_or_of_the_drone_layer_is_a_one_lin
     (tmp_path / "junk.pt").write_bytes(b"not torch")
     with pytest.raises(UserError, match="not a checkpoint"):
         load_tactics(tmp_path / "junk.pt")
+
+
+def test_the_shipped_tactics_checkpoint_loads_and_a_bad_spec_is_a_one_line_error():
+    from policies.tactics import Tactic
+    from policies.tactics_net import make_tactic, shipped_tactics_path, tactic_spec
+
+    assert shipped_tactics_path().is_file()
+    assert isinstance(make_tactic("learned", PRM), LearnedTactic)
+    assert isinstance(make_tactic("threat", PRM), Tactic)
+    assert tactic_spec("learned", "x.pt") == "learned:x.pt" and tactic_spec("closest", None) == "closest"
+    with pytest.raises(UserError, match="not one of closest, threat, learned"):
+        make_tactic("nearest", PRM)
+    with pytest.raises(UserError, match="only with --tactic learned"):
+        tactic_spec("threat", "x.pt")
