@@ -26,6 +26,7 @@ from policies.designations import TrackRef, resolve_track
 from policies.script_source import ScriptSource
 from policies.supervision import Supervisor
 from policies.tracks import TrackArrays
+from policies.watch_operator import WATCH_OPERATOR, WatchOperator
 from sim_vehicles.params import WorldParams
 
 
@@ -109,6 +110,4 @@ class ScriptOperator:
 def make_operator(name: str, params: WorldParams):
     """The operator called ``name``: the track-watching pseudo-human (``watch-operator``,
     ``policies.watch_operator``) or a shipped or given operator script."""
-    from policies.watch_operator import WATCH_OPERATOR, WatchOperator
-
     return WatchOperator(params) if name == WATCH_OPERATOR else ScriptOperator(name, params)

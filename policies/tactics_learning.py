@@ -390,6 +390,7 @@ def train_tactics(
         if out_dir.exists() and any(out_dir.iterdir()):
             raise UserError(f"--out {out_dir}: exists and is not empty (use --resume {out_dir} to continue it)")
         (out_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        # deferred: yaml only when a run directory is written
         import yaml
 
         (out_dir / "config.yaml").write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))

@@ -102,6 +102,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_config_arguments(p, TrainConfig)
+    # deferred: loaded when the subcommand runs (its --help and bad flags answer at once)
     from policies.tactics_learning import TacticsConfig
 
     add_config_arguments(p, TacticsConfig, skip={f.name for f in dataclasses.fields(TrainConfig)})
@@ -143,8 +144,9 @@ def resume_conflicts(args: argparse.Namespace) -> list[str]:
     from policies.train_config import TrainConfig
 
     given = ["--config"] if getattr(args, "config", None) else []
-    names = {f.name for cls in (TrainConfig, TacticsConfig) for f in dataclasses.fields(cls)}
-    return given + [_flag(n) for n in sorted(names) if n != "trials" and hasattr(args, n)]
+    names = [f.name for f in dataclasses.fields(TrainConfig)]
+    names += [f.name for f in dataclasses.fields(TacticsConfig) if f.name not in names]
+    return given + [_flag(n) for n in names if n != "trials" and hasattr(args, n)]
 
 
 def _train(train, *a, **k) -> dict:

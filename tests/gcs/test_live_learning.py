@@ -184,7 +184,7 @@ def test_a_killed_live_training_resumes_from_its_last_trial(tmp_path):
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline and proc.poll() is None:
             rows = (learn / "metrics.jsonl").read_text().splitlines() if (learn / "metrics.jsonl").exists() else []
-            if len(rows) >= 2:
+            if len(rows) >= 3:  # a trial's row comes before its last.pt: two trials are in last.pt by now
                 break
             time.sleep(0.05)
         assert proc.poll() is None, "the training ended before it could be killed"

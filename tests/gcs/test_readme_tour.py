@@ -14,6 +14,8 @@ What is substituted, and only where needed:
   demonstrations training gets ``--trials 2`` (it has no ``--trials``, so it would run the
   default 300); ``--pretrain-updates 2000`` stays;
 - ``cuas eval ... --episodes 20`` plays 1 episode (an ``overloaded`` episode is ~17 s);
+- ``cuas train --layer tactics ... --trials 300`` runs 2 trials, and its ``cuas eval --tactic learned``
+  1 episode;
 - ``cuas bench NAME --json`` gets ``--quick`` (its own smoke flag);
 - ``cuas experiment --profile quick`` cannot be shortened by its own flags (the profile *is* the
   scale: about an hour of worker time): it runs as printed under ``-m slow`` only; the default
@@ -319,6 +321,35 @@ def test_eval_the_trained_policy(tour, t0):
     r = run(adapt(tour_command(EVAL), values={"--episodes": "1"}), tour)
     res = one_json(r)
     assert res["episodes"] == 1 and 0.0 <= res["success_rate"] <= 1.0 and res["mean_steps"] > 0
+
+
+TRAIN_TACTICS = "cuas train --layer tactics --expert watch-operator --advice 0.2 --trials 300 --out runs/tac"
+EVAL_TACTICS = "cuas eval --tactic learned --tactic-policy runs/tac/tactics.pt --scenario decoy-family --episodes 20"
+
+
+@pytest.fixture(scope="module")
+def tac(tour) -> subprocess.CompletedProcess:
+    # 2 trials instead of 300: the same run directory and tactics checkpoint
+    return run(
+        adapt(tour_command(TRAIN_TACTICS), values={"--trials": "2"}, extra=("--no-progress",)), tour, timeout=300
+    )
+
+
+@covers(TRAIN_TACTICS)
+def test_train_the_tactics_layer(tour, tac):
+    d = tour / "runs" / "tac"
+    assert "trained the tactics layer 2 trials" in tac.stdout, tac.stdout
+    for name in ("config.yaml", "last.pt", "tactics.pt", "metrics.jsonl"):
+        assert (d / name).is_file(), name
+    cfg = (d / "config.yaml").read_text()
+    assert "expert: watch-operator" in cfg and "scenario: decoy-family" in cfg
+
+
+@covers(EVAL_TACTICS)
+def test_eval_the_learned_tactics(tour, tac):
+    # 1 episode instead of 20
+    r = run(adapt(tour_command(EVAL_TACTICS), values={"--episodes": "1"}, extra=("--no-progress",)), tour)
+    assert "runs/tac/tactics.pt + heuristic on decoy-family: success" in r.stdout, r.stdout
 
 
 @covers(PRETRAIN)

@@ -49,6 +49,8 @@ def same(x, y, what: str) -> None:
         return
     if not isinstance(x, np.ndarray):  # a scalar: of the same Python type
         assert type(x) is type(y), f"{what}: {type(x)} vs {type(y)}"
+    if x is None:  # an optional field left unset (an EnemyState's decoy knobs outside the decoy family)
+        return
     x, y = np.asarray(x), np.asarray(y)
     assert x.shape == y.shape, what
     assert x.dtype == y.dtype, f"{what}: {x.dtype} vs {y.dtype}"
