@@ -29,7 +29,6 @@ in 300 s, each capped so that a feature stays of order 1):
 
 from __future__ import annotations
 
-from collections import deque
 from importlib import resources
 from pathlib import Path
 
@@ -39,7 +38,7 @@ from torch import nn
 
 from estimator import association
 from policies.tactics import TACTICS, Tactic, ThreatKnobs, ThreatParams, _value_and_tta, intercept_rows
-from policies.tracks import TrackArrays
+from policies.tracks import TrackArrays, TrendWatch
 from sim_vehicles.errors import UserError
 from sim_vehicles.params import WorldParams
 
@@ -138,36 +137,6 @@ def assign_from_scores(scores: np.ndarray, ok: np.ndarray) -> np.ndarray:
     if not okay:
         raise ValueError("learned tactic: a pair score is not finite")
     return rows
-
-
-class TrendWatch:
-    """Each track's distance to the area over the last ``window_s`` seconds: its observed trend."""
-
-    def __init__(self, area_m, window_s: float = 30.0) -> None:
-        self.area = np.asarray(area_m, dtype=float)
-        self.window_s = window_s
-        self.reset()
-
-    def reset(self) -> None:
-        self.history: dict[int, deque[tuple[float, float]]] = {}
-
-    def update(self, t_s: float, tracks: TrackArrays) -> np.ndarray:
-        """(K,) m/s: how fast each track's distance to the area fell since the oldest sample kept
-        (0 for a track first seen now)."""
-        d = np.hypot(tracks.pos_m[:, 0] - self.area[0], tracks.pos_m[:, 1] - self.area[1])
-        out = np.zeros(len(tracks))
-        ids = tracks.ids.tolist()
-        for r, (tid, dist) in enumerate(zip(ids, d.tolist(), strict=True)):
-            h = self.history.setdefault(tid, deque())
-            h.append((t_s, dist))
-            while h[0][0] < t_s - self.window_s - 1e-9:
-                h.popleft()
-            t0, d0 = h[0]
-            out[r] = (d0 - dist) / (t_s - t0) if t_s > t0 else 0.0
-        alive = set(ids)
-        for tid in [t for t in self.history if t not in alive]:
-            del self.history[tid]
-        return out
 
 
 class LearnedTactic:

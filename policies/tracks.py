@@ -8,6 +8,7 @@ option, from the world's truth (``--observation truth``, in-process link only).
 from __future__ import annotations
 
 import functools
+from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -184,3 +185,34 @@ def from_truth(world) -> TrackArrays:
         payload=e.payload[idx].astype(np.int64),
         gcs_controlled=e.gcs_controlled[idx].copy(),
     )
+
+
+class TrendWatch:
+    """Each track's distance to the area over the last ``window_s`` seconds: its observed trend."""
+
+    def __init__(self, area_m, window_s: float = 30.0) -> None:
+        self.area = np.asarray(area_m, dtype=float)
+        self.window_s = window_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.history: dict[int, deque[tuple[float, float]]] = {}
+
+    def update(self, t_s: float, tracks: TrackArrays) -> np.ndarray:
+        """Record the tracks' distances to the area at ``t_s``; (K,) m/s: how fast each one's
+        distance fell since its oldest sample kept (0 for a track first seen now). A track's
+        samples, oldest first, are ``history[id]`` ((t_s, distance) pairs)."""
+        d = np.hypot(tracks.pos_m[:, 0] - self.area[0], tracks.pos_m[:, 1] - self.area[1])
+        out = np.zeros(len(tracks))
+        ids = tracks.ids.tolist()
+        for r, (tid, dist) in enumerate(zip(ids, d.tolist(), strict=True)):
+            h = self.history.setdefault(tid, deque())
+            h.append((t_s, dist))
+            while h[0][0] < t_s - self.window_s - 1e-9:
+                h.popleft()
+            t0, d0 = h[0]
+            out[r] = (d0 - dist) / (t_s - t0) if t_s > t0 else 0.0
+        alive = set(ids)
+        for tid in [t for t in self.history if t not in alive]:
+            del self.history[tid]
+        return out

@@ -22,13 +22,12 @@ drives the same ``Supervisor``; its orders are the human advice of the tactics l
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from policies.supervision import Supervisor
-from policies.tracks import TrackArrays
+from policies.tracks import TrackArrays, TrendWatch
 from sim_vehicles.params import WorldParams
 
 WATCH_OPERATOR = "watch-operator"
@@ -60,30 +59,22 @@ class WatchOperator:
         self.reset()
 
     def reset(self) -> None:
-        self.history: dict[int, deque[tuple[float, float]]] = {}
+        self.trend = TrendWatch(self.area, self.prm.window_s)
         self.assigned: dict[int, int] = {}  # drone -> track id it was sent after
         self.commands = 0
 
     def inbound(self, t_s: float, tracks: TrackArrays) -> set[int]:
         """Record the tracks' distances to the area at ``t_s``; the ids of the inbound tracks."""
-        d = np.hypot(tracks.pos_m[:, 0] - self.area[0], tracks.pos_m[:, 1] - self.area[1])
-        seen = set()
+        trend = self.trend.update(t_s, tracks)
+        edge = self.params.r_ra_m + self.prm.guard_m
         out = set()
-        w, edge = self.prm.window_s, self.params.r_ra_m + self.prm.guard_m
-        for tid, dist in zip(tracks.ids.tolist(), d.tolist(), strict=True):
-            seen.add(tid)
-            h = self.history.setdefault(tid, deque())
-            h.append((t_s, dist))
-            while h and h[0][0] < t_s - w - 1e-9:
-                h.popleft()
-            t0, d0 = h[0]
-            if t_s - t0 >= w - 1e-9 and (d0 - dist) / max(t_s - t0, 1e-9) >= self.prm.closing_m_s and dist > edge:
-                # closed on the area over the whole window, not only on average: every step nearer
-                steps = [b[1] - a[1] for a, b in zip(list(h)[:-1], list(h)[1:], strict=True)]
-                if all(s <= 1.0 for s in steps):
-                    out.add(tid)
-        for tid in [t for t in self.history if t not in seen]:
-            del self.history[tid]
+        for tid, rate in zip(tracks.ids.tolist(), trend.tolist(), strict=True):
+            h = self.trend.history[tid]
+            if t_s - h[0][0] < self.prm.window_s - 1e-9 or rate < self.prm.closing_m_s or h[-1][1] <= edge:
+                continue
+            # closed on the area over the whole window, not only on average: every look nearer
+            if all(b[1] - a[1] <= 1.0 for a, b in zip(list(h)[:-1], list(h)[1:], strict=True)):
+                out.add(tid)
         return out
 
     def apply(self, tick: int, t_s: float, allies_pos_m: np.ndarray, tracks: TrackArrays, sup: Supervisor) -> None:

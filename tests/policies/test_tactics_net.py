@@ -10,13 +10,12 @@ from policies.tactics_net import (
     PAIR_FEATURES,
     LearnedTactic,
     PairScorer,
-    TrendWatch,
     assign_from_scores,
     load_tactics,
     pair_features,
     save_tactics,
 )
-from policies.tracks import TrackArrays
+from policies.tracks import TrackArrays, TrendWatch
 from sim_vehicles.errors import UserError
 from sim_vehicles.params import WorldParams
 
