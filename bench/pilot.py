@@ -150,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--final", type=int, default=200, help="held-out trials of the last checkpoint")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
+    code = commit()  # the code that runs: taken before the first job (the tree may change while it runs)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="pilot-") as root, ProcessPoolExecutor(a.workers) as pool:
         runs = [
@@ -173,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs": runs,
         "wall_s": round(time.perf_counter() - t0, 1),
         "machine": {"cpu": platform.processor() or platform.machine(), **calibration()},
-        "code": commit(),
+        "code": {**code, "at_end": commit()},
         "command": "python bench/pilot.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
