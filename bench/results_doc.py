@@ -50,7 +50,7 @@ def pilot_section(p: dict) -> list[str]:
     lines = [
         "## Pilot and calibration",
         "",
-        "Before the study, `bench/pilot.py` measured where the drone layer has room to learn "
+        "The calibration, `bench/pilot.py`, measures where the drone layer has room to learn "
         f"([`pilot.json`](results/study/pilot.json), commit `{p['code']['commit'][:12]}`"
         f"{', dirty tree' if p['code']['dirty'] else ''}; `{p['command']}`, {p['wall_s'] / 60:.0f} min). "
         f"First the analytical interceptor alone with the closest-enemy tactic, {p['episodes']} held-out "

@@ -299,3 +299,13 @@ def test_results_doc_is_written_from_the_json_alone(swept, tmp_path):
     assert subprocess.run([*tool, "--check"], capture_output=True, timeout=120).returncode == 0
     doc.write_text(text.replace("Verdict:", "Verdict (typed):", 1))
     assert subprocess.run([*tool, "--check"], capture_output=True, timeout=120).returncode == 1
+
+
+def test_the_committed_results_doc_is_what_its_record_gives():
+    """docs/RESULTS.md is bench/results_doc.py's rendering of docs/results/study (no number typed)."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    r = subprocess.run([sys.executable, str(root / "bench" / "results_doc.py"), "--check"], capture_output=True,
+                       text=True, timeout=120)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
