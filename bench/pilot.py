@@ -25,7 +25,6 @@ import argparse
 import dataclasses
 import json
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -36,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gcs.cli.bench import calibration  # noqa: E402  (the same figures as the other docs/results JSONs)
+from policies.experiment_store import code_version  # noqa: E402  (the sweep's own provenance)
 
 LEVERS = {
     "default (the paper's training distribution)": {},
@@ -124,17 +124,6 @@ def train_and_check(advice: float, reward: str, trials: int, every: int, episode
     }
 
 
-def commit() -> dict:
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(
-        ["git", "status", "--porcelain", "--", "policies", "estimator", "sim_vehicles", "gcs"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-    ).stdout.strip()
-    return {"commit": head, "dirty": bool(dirty)}
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", help="JSON file to write")
@@ -150,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--final", type=int, default=200, help="held-out trials of the last checkpoint")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
-    code = commit()  # the code that runs: taken before the first job (the tree may change while it runs)
+    code = code_version()  # the code that runs: taken before the first job (the tree may change while it runs)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="pilot-") as root, ProcessPoolExecutor(a.workers) as pool:
         runs = [
@@ -174,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs": runs,
         "wall_s": round(time.perf_counter() - t0, 1),
         "machine": {"cpu": platform.processor() or platform.machine(), **calibration()},
-        "code": {**code, "at_end": commit()},
+        "code": {**code, "at_end": code_version()},
         "command": "python bench/pilot.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

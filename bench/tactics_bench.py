@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -32,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gcs.cli.bench import calibration  # noqa: E402  (the same figures as the other docs/results JSONs)
+from policies.experiment_store import code_version  # noqa: E402  (the sweep's own provenance)
 
 EVAL_SEED = 41  # evaluate's seeds: EVAL_SEED * 100000 + i; training trials use 2^31 + ...
 ARMS = {"operator-20": {"expert": "watch-operator", "advice": 0.2}, "self-0": {"expert": "threat", "advice": 0.0}}
@@ -131,17 +131,6 @@ def run(a) -> dict:
     }
 
 
-def commit() -> dict:
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(
-        ["git", "status", "--porcelain", "--", "policies", "estimator", "sim_vehicles", "gcs", "bench"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-    ).stdout.strip()
-    return {"commit": head, "dirty": bool(dirty)}
-
-
 def table(res: dict) -> str:
     def cell(s):
         return f"{100 * s['rate']:.0f} % ({s['k']}/{s['n']}) [{100 * s['lo']:.0f}, {100 * s['hi']:.0f}]"
@@ -172,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     res = run(a)
     res["machine"] = {"cpu": platform.processor() or platform.machine(), **calibration()}
-    res["code"] = commit()
+    res["code"] = code_version(("bench",))
     res["command"] = "python bench/tactics_bench.py " + " ".join(argv if argv is not None else sys.argv[1:])
     res["utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)

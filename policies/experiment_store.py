@@ -39,9 +39,9 @@ def load_done(out: Path, jobs: list[dict]) -> dict[str, dict]:
     return done
 
 
-def code_version() -> dict:
+def code_version(also: tuple[str, ...] = ()) -> dict:
     """The git commit of the code running now, and whether its work tree has local changes
-    (tracked files changed, or untracked files in the packages that run)."""
+    (tracked files changed, or untracked files in the packages that run, or in the paths ``also``)."""
     import subprocess
 
     root = Path(__file__).resolve().parent.parent
@@ -50,7 +50,18 @@ def code_version() -> dict:
             ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
         ).stdout.strip()
         status = subprocess.run(
-            ["git", "status", "--porcelain", "--", "policies", "estimator", "sim_vehicles", "gcs", "pyproject.toml"],
+            [
+                "git",
+                "status",
+                "--porcelain",
+                "--",
+                "policies",
+                "estimator",
+                "sim_vehicles",
+                "gcs",
+                "pyproject.toml",
+                *also,
+            ],
             cwd=root,
             capture_output=True,
             text=True,
