@@ -284,6 +284,10 @@ def claims(profile: Profile, f: dict, runs: dict) -> dict:
         "success_hitl": hitl and hitl["success_interval"],
         "success_ai_threat": (f["attacks"].get("decoy-ai-threat") or {}).get("success_interval"),
         "success_operator_with_heuristic": (f["attacks"].get("decoy-hitl-heuristic") or {}).get("success_interval"),
+        "success_ai_learned_tactics": (f["attacks"].get("decoy-ai-learned") or {}).get("success_interval"),
+        "success_learned_tactics_with_heuristic": (f["attacks"].get("decoy-learned-heuristic") or {}).get(
+            "success_interval"
+        ),
         "not_defeated_ai": ai and ai["not_defeated_interval"],
         "not_defeated_hitl": hitl and hitl["not_defeated_interval"],
         "operator": "policies/scripts/decoy-operator.cuas applied in-process to the policies' Supervisor",

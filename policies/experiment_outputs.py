@@ -97,6 +97,8 @@ def tables(f: dict) -> dict[str, list[str]]:
         "decoy-ai-threat": ("decoy 5 v 3", "threat", "trained", "—"),
         "decoy-hitl": ("decoy 5 v 3", "closest", "trained", "decoy-operator script"),
         "decoy-hitl-heuristic": ("decoy 5 v 3", "closest", "analytical expert", "decoy-operator script"),
+        "decoy-ai-learned": ("decoy 5 v 3", "learned (shipped)", "trained", "—"),
+        "decoy-learned-heuristic": ("decoy 5 v 3", "learned (shipped)", "analytical expert", "—"),
     }
     lines = [
         "| attack | tactic | drone layer | operator | success | not defeated | first trial (plot) |",

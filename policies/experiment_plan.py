@@ -132,6 +132,8 @@ class Profile:
         "decoy-ai-threat",
         "decoy-hitl",
         "decoy-hitl-heuristic",
+        "decoy-ai-learned",
+        "decoy-learned-heuristic",
     )
     """Which attack runs the sweep includes (keys of the ``episodes`` jobs of ``plan``)."""
 
@@ -187,7 +189,7 @@ PROFILES: dict[str, Profile] = {
         pseudo_trials=20,
         attack_episodes=4,
         heuristic_episodes=30,
-        attacks=("overloaded-threat", "decoy-ai", "decoy-hitl"),
+        attacks=("overloaded-threat", "decoy-ai", "decoy-hitl", "decoy-ai-learned"),
     ),
     "smoke": Profile(
         name="smoke",
@@ -202,7 +204,7 @@ PROFILES: dict[str, Profile] = {
         train=(("obs_velocity", True), ("eps_decay_trials", 2), ("learning_starts", 100), ("batch_size", 32)),
         attack_episodes=1,
         heuristic_episodes=1,
-        attacks=("overloaded-threat", "decoy-ai", "decoy-hitl"),
+        attacks=("overloaded-threat", "decoy-ai", "decoy-hitl", "decoy-ai-learned"),
     ),
 }
 PROFILE_HELP = {
@@ -383,6 +385,10 @@ def plan(profile: Profile, out: Path) -> list[dict]:
                            f"Fig. 7: decoy, operator script + AI ({tag})"),
             "decoy-hitl-heuristic": ("decoy", "closest", expert, "decoy-operator", 3.0, "decoy_hitl_heuristic.png",
                                      "decoy, operator script + heuristic expert"),
+            "decoy-ai-learned": ("decoy", "learned", trained, None, 3.0, "decoy_ai_learned.png",
+                                 f"decoy, AI alone ({tag}, learned tactics)"),
+            "decoy-learned-heuristic": ("decoy", "learned", expert, None, 3.0, "decoy_learned_heuristic.png",
+                                        "decoy, learned tactics + heuristic expert"),
         }  # fmt: skip
         for key in profile.attacks:
             sc, tac, layer, script, cost, png, title = variants[key]

@@ -29,7 +29,7 @@ or a drone-layer checkpoint).
   end is terminal, a time-out too (the layer's task is to finish within it).
 
 Outputs in the run directory, as the drone layer's: ``config.yaml``, ``metrics.jsonl`` (a row per
-trial), ``checkpoints/trial_NNNNNN.pt`` every ``checkpoint_every`` trials, ``tactics.pt`` (the
+trial), ``checkpoints/trial_NNNNNN.pt`` every ``checkpoint_every`` trials (and trial 0's, untrained), ``tactics.pt`` (the
 last), and ``last.pt`` after every trial (scorer, target, optimiser, buffers, generators): a run
 killed at any moment resumes from its last finished trial (``resume=True``) and plays the same
 trials as one that was never stopped.
@@ -59,7 +59,7 @@ from policies.train_outputs import _Progress
 from policies.watch_operator import WATCH_OPERATOR, WatchOperator
 from sim_vehicles.config import from_mapping, to_mapping
 from sim_vehicles.errors import UserError
-from sim_vehicles.scenario import load_scenario
+from sim_vehicles.scenario import Scenario, load_scenario
 
 EXPERTS = ("threat", WATCH_OPERATOR)
 PAIR_RANGE = PAIR_FEATURES.index("range")
@@ -272,16 +272,23 @@ class TacticsLearner:
 
 class _TacticsTraining(EpisodeHooks):
     """Steps 1-3 on the episode loop: the tactic's ``choose`` draws step 1 at each decision; the
-    samples of a decision are closed at the next one (or at the trial's end)."""
+    samples of a decision are closed at the next one (or at the trial's end).
 
-    def __init__(self, learner: TacticsLearner, tactic: LearnedTactic, stack: DecisionStack, params) -> None:
-        self.learner, self.tactic, self.stack, self.params = learner, tactic, stack, params
+    ``console``: the loop is a ground station's (``cuas gcs --learn DIR --layer tactics``): the
+    operator's ``assign`` orders in its supervisor (``stack.supervisor``) outrank the layer, so
+    the drones they name are advised (B_H) at every decision they stand; a drone the operator
+    flies itself (``takeover``, ``goto``) gives no sample of this layer."""
+
+    def __init__(self, learner: TacticsLearner, tactic: LearnedTactic, params, *, console: bool = False) -> None:
+        self.learner, self.tactic, self.params, self.console = learner, tactic, params, console
         cfg = learner.cfg
+        self.stack: DecisionStack | None = None  # the stack flying the tactic (set by the loop that runs it)
         self.expert_tactic = Tactic("threat", params.v_sr_max_m_s, params.p_ra_m, params.r_ra_m)
         self.operator = WatchOperator(params) if cfg.expert == WATCH_OPERATOR else None
         self.shadow = Supervisor()  # the operator's intent; followed only on an advised decision
         tactic.choose = self.choose
         self.eps = cfg.eps_start
+        self.info = {"td_loss": float("nan"), "bc_loss": float("nan")}
 
     def begin(self, tick) -> None:
         self.pending = None  # (feats, rows, advised) of the last decision, its reward so far, its ticks
@@ -310,8 +317,14 @@ class _TacticsTraining(EpisodeHooks):
                 rows, advised = self._advice(ok, greedy, ally_pos_m, tracks)
             else:
                 rows = np.where(ok, rng.integers(0, k, size=n), -1)
+        sampled = rows
+        if k and self.console:
+            orders = self.stack.supervisor.orders
+            rows, ordered = self._ordered(orders, ok, rows, tracks)
+            advised = advised & ~ordered | ordered
+            sampled = np.where(orders.motion_on[:n], -1, rows)
         self._close(feats, done=False)
-        self.pending = (feats, rows.copy(), advised)
+        self.pending = (feats, sampled.copy(), advised)
         self.decisions += 1
         self.advised_decisions += bool(advised.any())
         return rows
@@ -320,10 +333,15 @@ class _TacticsTraining(EpisodeHooks):
         if self.operator is None:
             rows = self.expert_tactic.assign(ally_pos_m, ok, tr)
             return rows, ok & (rows >= 0)
-        ordered = self.shadow.orders.target_id
+        return self._ordered(self.shadow.orders, ok, greedy, tr)
+
+    @staticmethod
+    def _ordered(orders, ok: np.ndarray, own: np.ndarray, tr) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of the tracks ``orders`` name (``own`` for the other drones) and which drones they name."""
+        ordered = orders.target_id[: ok.shape[0]]
         at = tr.index_of(ordered)
         take = ok & (ordered != NO_TARGET) & (at >= 0)
-        return np.where(take, at, greedy), take
+        return np.where(take, at, own), take
 
     def _close(self, feats2: np.ndarray | None, *, done: bool) -> None:
         """The samples of the pending decision, now that the next one (``feats2``) is known."""
@@ -368,6 +386,104 @@ def _read_resume(out: Path) -> dict:
     return ck
 
 
+class TacticsRun:
+    """A tactics-layer training in ``out`` (new, or resumed from its ``last.pt`` with its saved
+    config): the learner, the ``LearnedTactic`` it flies (the scorer being trained), the episode
+    hooks of steps 1-3 and the per-trial outputs. ``train_tactics`` feeds it from a headless loop,
+    the ground station (``gcs.app.learning.LiveTactics``) from its own, with ``console=True``.
+    ``station``: the keys the station decides on a resumed run (its scenario, its drone layer);
+    ``scenario``: the station's (default: ``cfg.scenario``'s)."""
+
+    def __init__(
+        self,
+        cfg: TacticsConfig | None,
+        out: str | Path | None,
+        *,
+        resume: bool = False,
+        console: bool = False,
+        station: dict[str, Any] | None = None,
+        scenario: Scenario | None = None,
+    ) -> None:
+        self.out = Path(out) if out is not None else None
+        ck = None
+        if resume:
+            assert self.out is not None
+            ck = _read_resume(self.out)
+            cfg = tactics_config({**ck["config"], **(station or {})}, f"{self.out}/last.pt config")
+        assert cfg is not None
+        self.cfg = cfg
+        self.scenario = scenario if scenario is not None else load_scenario(cfg.scenario)
+        if self.out is not None and not resume:
+            if self.out.exists() and any(self.out.iterdir()):
+                raise UserError(f"--out {self.out}: exists and is not empty (use --resume {self.out} to continue it)")
+            (self.out / "checkpoints").mkdir(parents=True, exist_ok=True)
+            # deferred: yaml only when a run directory is written
+            import yaml
+
+            (self.out / "config.yaml").write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+        torch.set_num_threads(cfg.threads)
+        torch.manual_seed(cfg.seed)  # the scorer's initial weights (a resumed run loads its own)
+        self.learner = TacticsLearner(cfg, None if ck is None else ck["learner"])
+        self.trials_done = 0 if ck is None else int(ck["trials_done"])
+        self.history: list[bool] = [] if ck is None else list(ck["history"])
+        if ck is not None:
+            torch.set_rng_state(ck["torch_rng"])
+            _truncate(self.out / "metrics.jsonl", self.trials_done)
+        if ck is None and self.out is not None:  # trial 0: the untrained scorer, to compare a trained one with
+            save_tactics(
+                self.out / "checkpoints" / "trial_000000.pt",
+                self.learner.scorer,
+                {"config": to_mapping(cfg), "trials": 0},
+            )
+        self.tactic = LearnedTactic(self.learner.scorer, self.scenario.params, decide_every=cfg.decide_every)
+        self.hooks = _TacticsTraining(self.learner, self.tactic, self.scenario.params, console=console)
+        self.t0 = time.perf_counter()
+
+    def begin_trial(self, stack: DecisionStack) -> None:
+        """Before trial ``trials_done + 1``, flown by ``stack``: its epsilon."""
+        self.hooks.stack = stack
+        self.hooks.eps = self.cfg.epsilon(self.trials_done)
+
+    def trial_done(self, res, seed: int | None) -> dict[str, Any]:
+        """The trial's metrics row (``res``: how trial ``seed`` ended); ``last.pt``, and the checkpoints when due (with a run directory)."""
+        h, learner = self.hooks, self.learner
+        self.history.append(res.outcome == "success")
+        self.trials_done += 1
+        row = {
+            "trial": self.trials_done,
+            "seed": seed,
+            "outcome": res.outcome,
+            "ticks": res.ticks,
+            "neutralized": res.neutralized,
+            "epsilon": round(h.eps, 4),
+            "decisions": h.decisions,
+            "advised_decisions": h.advised_decisions,
+            "b_h": len(learner.b_h),
+            "b_a": len(learner.b_a),
+            "updates": learner.updates,
+            **{key: round(v, 5) for key, v in h.info.items()},
+            "success_rate_20": self.success_rate_20,
+            "wall_s": round(time.perf_counter() - self.t0, 2),
+        }
+        if self.out is not None:
+            _save_trial(self.out, self.cfg, learner, self.trials_done, self.history, row)
+        return row
+
+    def save_scorer(self) -> None:
+        """``tactics.pt`` now (a live training has no last trial: it is written when the station stops)."""
+        if self.out is not None and self.trials_done:
+            save_tactics(
+                self.out / "tactics.pt",
+                self.learner.scorer,
+                {"config": to_mapping(self.cfg), "trials": self.trials_done},
+            )
+
+    @property
+    def success_rate_20(self) -> float:
+        last = self.history[-20:]
+        return round(sum(last) / len(last), 3) if last else 0.0
+
+
 def train_tactics(
     cfg: TacticsConfig | None,
     out: str | Path | None,
@@ -377,74 +493,29 @@ def train_tactics(
     make_link: LinkFactory = inproc_link,
 ) -> dict[str, Any]:
     """Run (or resume, from ``out/last.pt`` with its saved config) a tactics-layer training."""
-    out_dir = Path(out) if out is not None else None
-    ck = None
-    if resume:
-        assert out_dir is not None
-        ck = _read_resume(out_dir)
-        cfg = tactics_config(ck["config"], f"{out_dir}/last.pt config")
-    assert cfg is not None
-    scenario = load_scenario(cfg.scenario)
+    run = TacticsRun(cfg, out, resume=resume)
+    cfg, scenario = run.cfg, run.scenario
     ai, obs_velocity = load_drone_policy(cfg.drone_policy, scenario)
-    if out_dir is not None and not resume:
-        if out_dir.exists() and any(out_dir.iterdir()):
-            raise UserError(f"--out {out_dir}: exists and is not empty (use --resume {out_dir} to continue it)")
-        (out_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-        # deferred: yaml only when a run directory is written
-        import yaml
-
-        (out_dir / "config.yaml").write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
-    torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)  # the scorer's initial weights (a resumed run loads its own)
-    learner = TacticsLearner(cfg, None if ck is None else ck["learner"])
-    start = 0 if ck is None else int(ck["trials_done"])
-    history: list[bool] = [] if ck is None else list(ck["history"])
-    if ck is not None:
-        torch.set_rng_state(ck["torch_rng"])
-        _truncate(out_dir / "metrics.jsonl", start)
-    p = scenario.params
-    tactic = LearnedTactic(learner.scorer, p, decide_every=cfg.decide_every)
+    start = run.trials_done
     link = make_link(cfg.link, cfg.scenario if cfg.link == "mavlink" else scenario)
     bar = _Progress(cfg.trials, start, progress)
-    t0 = time.perf_counter()
     try:
         observer = Observer(cfg.observation, link, scenario)
-        stack = DecisionStack(p, ai, tactic=tactic, obs_velocity=obs_velocity, require_link_up=False)
-        hooks = _TacticsTraining(learner, tactic, stack, p)
+        stack = DecisionStack(scenario.params, ai, tactic=run.tactic, obs_velocity=obs_velocity, require_link_up=False)
         for k in range(start, cfg.trials):
-            hooks.eps = cfg.epsilon(k)
-            hooks.info = {"td_loss": float("nan"), "bc_loss": float("nan")}
+            run.begin_trial(stack)
             seed = trial_seed(cfg.seed, k)
-            res = run_episode(link, stack, observer, seed, hooks=hooks)
-            history.append(res.outcome == "success")
-            row = {
-                "trial": k + 1,
-                "seed": seed,
-                "outcome": res.outcome,
-                "ticks": res.ticks,
-                "neutralized": res.neutralized,
-                "epsilon": round(hooks.eps, 4),
-                "decisions": hooks.decisions,
-                "advised_decisions": hooks.advised_decisions,
-                "b_h": len(learner.b_h),
-                "b_a": len(learner.b_a),
-                "updates": learner.updates,
-                **{key: round(v, 5) for key, v in hooks.info.items()},
-                "success_rate_20": round(sum(history[-20:]) / len(history[-20:]), 3),
-                "wall_s": round(time.perf_counter() - t0, 2),
-            }
-            if out_dir is not None:
-                _save_trial(out_dir, cfg, learner, k + 1, history, row)
-            bar.update(row["success_rate_20"], hooks.eps)
+            run.trial_done(run_episode(link, stack, observer, seed, hooks=run.hooks), seed)
+            bar.update(run.success_rate_20, run.hooks.eps)
     finally:
         bar.close()
         link.close()
     return {
         "trials": cfg.trials,
         "trials_session": cfg.trials - start,
-        "updates": learner.updates,
-        "success_rate_last_20": sum(history[-20:]) / max(1, len(history[-20:])),
-        "scorer": learner.scorer,
+        "updates": run.learner.updates,
+        "success_rate_last_20": run.success_rate_20,
+        "scorer": run.learner.scorer,
     }
 
 
@@ -477,4 +548,4 @@ def _save_trial(out: Path, cfg: TacticsConfig, learner: TacticsLearner, done: in
         save_tactics(out / "tactics.pt", learner.scorer, meta)
 
 
-__all__ = ["TacticsConfig", "TacticsLearner", "tactics_loss", "train_tactics"]
+__all__ = ["TacticsConfig", "TacticsLearner", "TacticsRun", "tactics_loss", "train_tactics"]

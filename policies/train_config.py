@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from policies import update_kernel
+from policies.tactics_net import TACTIC_CHOICES
 from sim_vehicles.config import from_mapping
 from sim_vehicles.errors import ConfigError
 
@@ -37,8 +38,8 @@ class TrainConfig:
     """Which link drives the world: lockstep MAVLink/UDP or in-process calls."""
     observation: Literal["tracks", "truth"] = "tracks"
     """Where the drone layer's relative positions come from (truth: in-process ablation only)."""
-    tactic: Literal["closest", "threat"] = "threat"
-    """Tactics layer used while training."""
+    tactic: str = "threat"
+    """Tactics layer used while training: closest, threat, learned (the shipped tactics checkpoint) or learned:PATH."""
     expert: str = "heuristic"
     """The pseudo-human: heuristic, away (deliberately bad), pretrained, or a checkpoint path."""
     device: str = "cpu"
@@ -119,6 +120,10 @@ class TrainConfig:
     """Updates on the demonstrations alone (all rows from B_H) before the first trial."""
 
     def validate(self, where: str = "") -> None:
+        if self.tactic not in TACTIC_CHOICES and not self.tactic.startswith("learned:"):
+            raise ConfigError(
+                f"{where + '.' if where else ''}tactic {self.tactic!r}: one of {', '.join(TACTIC_CHOICES)} or learned:PATH"
+            )
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise ConfigError(f"{where + '.' if where else ''}hidden: positive layer widths expected")
         if self.pretrain_updates and not self.demonstrations:

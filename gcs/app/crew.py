@@ -33,10 +33,17 @@ class Crew:
         policy: str = "heuristic",
         learned=None,
         expert=None,
+        learned_tactic=None,
     ) -> None:
         """``learned``: the drone layer of a live training (``gcs.app.learning.LiveLearning.policy``)
-        instead of ``policy``; ``expert``: its pseudo-human, who flies the drones that explore."""
-        make_tactic(tactic, scenario.params)  # a bad --tactic or --tactic-policy: a UserError before the station exists
+        instead of ``policy``; ``expert``: its pseudo-human, who flies the drones that explore;
+        ``learned_tactic``: the tactics layer of a live training (``LiveTactics.tactic``), named
+        ``tactic`` in the records."""
+        if learned_tactic is None:
+            make_tactic(
+                tactic, scenario.params
+            )  # a bad --tactic or --tactic-policy: a UserError before the station exists
+        self.learned_tactic = learned_tactic
         self.expert = expert
         if learned is not None:
             self.ai, self.obs_velocity, policy = learned, learned.obs_velocity, learned.name
@@ -58,7 +65,11 @@ class Crew:
         """A new stack and observer for ``scenario`` (the same drone layer)."""
         self.scenario = scenario
         self.stack = DecisionStack(
-            scenario.params, self.ai, tactic=self.tactic, expert=self.expert, obs_velocity=self.obs_velocity
+            scenario.params,
+            self.ai,
+            tactic=self.tactic if self.learned_tactic is None else self.learned_tactic,
+            expert=self.expert,
+            obs_velocity=self.obs_velocity,
         )
         self.observer = Observer("tracks", self.link, scenario)
 

@@ -12,6 +12,11 @@ of a headless loop. Every source keeps its tag:
   samples as in ``cuas train``;
 - demonstrations: ``demo start|stop`` marks the spans ``cuas trials export`` writes out.
 
+``--layer tactics`` trains the tactics layer instead (``LiveTactics``): the station flies the pair
+scorer being trained (``policies.tactics_learning.TacticsRun``), the operator's ``assign`` orders
+(console or ``--script``), which outrank the layer, are its advice (B_H) for the drones they
+name; the drone layer is fixed (``--policy``).
+
 The station flies a frozen drone layer: the newest checkpoint, loaded from its file between
 trials (hot swap), never the networks being updated. ``last.pt`` is written after every trial,
 so a station killed mid-training loses at most the trial in play (``--resume``).
@@ -27,6 +32,7 @@ import numpy as np
 from policies import checkpoint
 from policies.experts import ActorPolicy
 from policies.samples import Transitions
+from policies.tactics_learning import TacticsConfig, TacticsRun, tactics_config
 from policies.train_config import TrainConfig, config_from
 from policies.train_outputs import _read_checkpoint_for_resume
 from policies.training import prepare
@@ -55,6 +61,33 @@ def learn_config(path: str | None, overrides: dict, *, scenario: str, tactic: st
     data.update({k: v for k, v in overrides.items() if v is not None})
     data.update(scenario=scenario, tactic=tactic, link="mavlink")
     return config_from(data, path or "--learn")
+
+
+# what the station decides for a tactics-layer training
+TACTICS_STATION_KEYS = ("scenario", "link", "observation", "trials", "drone_policy")
+
+
+def learn_tactics_config(path: str | None, overrides: dict, *, scenario: str, drone_policy: str) -> TacticsConfig:
+    """``--layer tactics``: the defaults of ``cuas train --layer tactics``, then ``--learn-config
+    FILE`` (any ``TacticsConfig`` key but the station's), then the flags."""
+    data: dict = {}
+    if path:
+        loaded = load_yaml(path)
+        if not isinstance(loaded, dict):
+            raise UserError(f"{path}: expected a mapping at the top level")
+        bad = sorted(set(loaded) & set(TACTICS_STATION_KEYS))
+        if bad:
+            raise UserError(f"{path}: {', '.join(bad)}: the station decides (use the cuas gcs/run flags)")
+        data.update(loaded)
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    data.update(scenario=scenario, drone_policy=drone_policy, link="mavlink")
+    cfg = tactics_config(data, path or "--learn")
+    if cfg.expert != "threat":
+        raise UserError(
+            f"{path or '--learn'}: expert {cfg.expert!r}: in the station the operator is the console (or --script); "
+            "the pseudo-human that advises exploring decisions is threat"
+        )
+    return cfg
 
 
 def check_run_dir(out: Path, *, resume: bool) -> None:
@@ -161,3 +194,38 @@ class LiveLearning:
 
     def close(self) -> None:
         self.run.close()
+
+
+class LiveTactics:
+    """A tactics-layer training (``TacticsRun`` with ``console=True``) in ``out_dir``, fed by a
+    station flying ``scenario``: the station flies ``tactic``, the scorer being trained."""
+
+    def __init__(self, cfg: TacticsConfig, out_dir: str | Path, *, scenario: Scenario, resume: bool = False) -> None:
+        out = Path(out_dir)
+        check_run_dir(out, resume=resume)
+        station = {"scenario": cfg.scenario, "drone_policy": cfg.drone_policy}
+        self.run = TacticsRun(cfg, out, resume=resume, console=True, station=station, scenario=scenario)
+        self.cfg, self.out_dir = self.run.cfg, out
+        self.tactic, self.hooks = self.run.tactic, self.run.hooks
+        self.decisions = self.advised = 0
+
+    @property
+    def trials_done(self) -> int:
+        return self.run.trials_done
+
+    def begin_trial(self, stack) -> None:
+        self.run.begin_trial(stack)
+
+    def trial_done(self, res) -> None:
+        self.decisions += self.hooks.decisions
+        self.advised += self.hooks.advised_decisions
+        self.run.trial_done(res, res.seed)
+
+    def status(self) -> str:
+        h = self.hooks
+        share = (self.advised + h.advised_decisions) / max(1, self.decisions + h.decisions)
+        return f"tactics trial {self.trials_done + 1} eps {h.eps:.2f} | operator advice in {share:.0%} of decisions"
+
+    def close(self) -> None:
+        """``tactics.pt``: the scorer as it is now (``--tactic learned --tactic-policy DIR/tactics.pt``)."""
+        self.run.save_scorer()

@@ -141,9 +141,11 @@ class Station(EpisodeHooks):
         status_out: TextIO | None = None,
         store=None,
         learning=None,
+        tactics=None,
     ) -> None:
         self.link = link
         self.learning = learning  # gcs.app.learning.LiveLearning: the learner beside the loop (--learn)
+        self.tactics = tactics  # gcs.app.learning.LiveTactics: the tactics layer's (--learn --layer tactics)
         self.crew = crew
         self.scenario = crew.scenario
         self.params = crew.scenario.params
@@ -208,6 +210,8 @@ class Station(EpisodeHooks):
         self.team_return = 0.0
         if self.learning is not None:
             self.learning.begin_trial(self.params)
+        if self.tactics is not None:
+            self.tactics.begin_trial(self.stack)
         try:
             run_episode(self.link, self.crew.stack, self.crew.observer, seed, hooks=self, first=tick)
         except BaseException:
@@ -222,6 +226,8 @@ class Station(EpisodeHooks):
                     gc.enable()
                 gc.unfreeze()
         res = self._finish(self._tick, seed, time.monotonic() - wall0)
+        if self.tactics is not None:
+            self.tactics.trial_done(res)
         if self.learning is not None:
             swap = self.learning.trial_done(res, self.team_return)
             if swap is not None:  # hot swap: the newest checkpoint flies the next trial
@@ -234,6 +240,8 @@ class Station(EpisodeHooks):
     def begin(self, tick: TickData) -> None:
         """The trial's first tick: a fresh picture, orders and record."""
         self._begin(tick, self.seed)
+        if self.tactics is not None:
+            self.tactics.hooks.begin(tick)
         # the cyclic garbage collector runs between ticks (after_tick), never inside one; what the
         # full collection before the reset left is frozen out of its way
         gc.freeze()
@@ -309,11 +317,15 @@ class Station(EpisodeHooks):
         self.team_return += tick.status.team_reward
         if self.learning is not None:
             self.learning.run.count_tick()
+        if self.tactics is not None:
+            self.tactics.hooks.after_step(tick)
 
     def end(self, tick: TickData) -> None:
         """The final tick (no commands): close the last samples, draw the last frame."""
         self._tick = tick
         self.after_tick()
+        if self.tactics is not None:
+            self.tactics.hooks.end(tick)
         self.tracks = self.crew.observer(tick)
         self.full_tracks = self.crew.observer.last
         killed_ids = self.stack._assess(tick.status.neutralized)  # the kills of the last tick, as the learner's
@@ -546,6 +558,7 @@ class Station(EpisodeHooks):
                     if self.learning is not None
                     else {}
                 ),
+                **({"learning_tactics": str(self.tactics.out_dir)} if self.tactics is not None else {}),
             },
             say=self.line.say,
         )
@@ -750,12 +763,16 @@ class Station(EpisodeHooks):
             text = V.status_text(k, tick, self.decision, len(self.tracks), self.loop_ms, self.paused, self._demo())
             if self.learning is not None:
                 text += " | " + self.learning.status()
+            if self.tactics is not None:
+                text += " | " + self.tactics.status()
             self.line.show(text, force=force)
 
     def close(self) -> None:
         close_tlog(self.taps)
         if self.learning is not None:
             self.learning.close()
+        if self.tactics is not None:
+            self.tactics.close()
         if self.mirror is not None:
             self.mirror.close()
         if self.viewer is not None:

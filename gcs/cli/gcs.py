@@ -47,7 +47,7 @@ def add_station_arguments(p: argparse.ArgumentParser, *, from_link: bool = False
     p.add_argument("--episodes", type=int, default=1, metavar="N", help="play N trials, one after another (default 1)")
     p.add_argument(
         "--tactic",
-        default="closest",
+        default=None,
         choices=("closest", "threat", "learned"),
         help="tactics layer: closest (the paper's rule, default), threat (threat-weighted assignment) or "
         "learned (a tactics checkpoint: --tactic-policy, default the shipped one)",
@@ -73,11 +73,20 @@ def add_station_arguments(p: argparse.ArgumentParser, *, from_link: bool = False
         help="train the drone layer while the station flies it: run directory DIR (cuas train's files); "
         "the station flies DIR's newest checkpoint, swapped in between trials",
     )
+    g.add_argument(
+        "--layer",
+        choices=("drone", "tactics"),
+        default=None,
+        help="the layer --learn trains: drone (default) or tactics (the station flies the pair scorer being "
+        "trained, the operator's assign orders are its advice, --policy the fixed drone layer; "
+        "DIR/tactics.pt when the station stops)",
+    )
     g.add_argument("--resume", action="store_true", help="continue the training in --learn DIR from its last.pt")
     g.add_argument(
         "--learn-config",
         metavar="FILE.yaml",
-        help="the learner's knobs (cuas train's keys, but scenario, link, observation, tactic, trials)",
+        help="the learner's knobs (cuas train's keys, but scenario, link, observation, tactic, trials; "
+        "with --layer tactics cuas train --layer tactics's, but scenario, link, observation, trials, drone_policy)",
     )
     g.add_argument(
         "--checkpoint-every",
@@ -171,6 +180,15 @@ def check_args(args: argparse.Namespace) -> None:
         raise UserError(f"--episodes {args.episodes}: at least 1")
     if args.max_ticks is not None and args.max_ticks < 1:
         raise UserError(f"--max-ticks {args.max_ticks}: at least 1")
+    tactics = args.learn is not None and args.layer == "tactics"
+    if tactics and (args.tactic is not None or args.tactic_policy is not None):
+        raise UserError(
+            "--tactic: --learn DIR --layer tactics flies the tactics layer it trains (DIR/tactics.pt when it stops)"
+        )
+    if tactics and args.r_h_scale is not None:
+        raise UserError("--r-h-scale: the drone layer's reward advice; --layer tactics learns from the assign orders")
+    if args.tactic is None:
+        args.tactic = "closest"
     if args.tactic_policy is not None or args.tactic == "learned":
         # deferred: torch only for a learned tactic
         from policies.tactics_net import make_tactic, tactic_spec
@@ -178,13 +196,11 @@ def check_args(args: argparse.Namespace) -> None:
 
         args.tactic = tactic_spec(args.tactic, args.tactic_policy)
         make_tactic(args.tactic, WorldParams())  # a missing or wrong checkpoint: one line, before a swarm
-        if args.learn is not None:
-            raise UserError("--learn trains the drone layer under closest or threat; --tactic learned flies only")
     if args.learn is not None:
-        if args.policy is not None:
+        if args.policy is not None and not tactics:
             raise UserError("--policy and --learn: a live training flies its own checkpoints")
     else:
-        for flag in ("resume", "learn_config", "checkpoint_every", "r_h_scale"):
+        for flag in ("resume", "learn_config", "checkpoint_every", "r_h_scale", "layer"):
             if getattr(args, flag) not in (None, False):
                 raise UserError(f"--{flag.replace('_', '-')}: only with --learn DIR")
     if args.learn is not None and args.resume:
@@ -202,13 +218,30 @@ def check_args(args: argparse.Namespace) -> None:
         from gcs.app.learning import check_run_dir, learn_config
 
         check_run_dir(Path(args.learn), resume=args.resume)
-        learn_config(args.learn_config, {"r_h_scale": args.r_h_scale}, scenario="default", tactic=args.tactic)
+        if tactics:
+            # deferred: torch and the learner only with --learn
+            from gcs.app.learning import learn_tactics_config
+
+            if args.resume and not _is_tactics_run(Path(args.learn)):
+                raise UserError(f"--learn {args.learn} --resume --layer tactics: not a tactics-layer training")
+            learn_tactics_config(args.learn_config, {}, scenario="default", drone_policy=args.policy or "heuristic")
+        else:
+            learn_config(args.learn_config, {"r_h_scale": args.r_h_scale}, scenario="default", tactic=args.tactic)
+    if tactics:
+        args.tactic = f"learned (training {args.learn})"
     if args.policy is None:
-        args.policy = "heuristic" if args.learn is None else f"learned ({args.learn})"
+        args.policy = "heuristic" if args.learn is None or tactics else f"learned ({args.learn})"
     elif args.policy not in ("heuristic", "pretrained") and not Path(args.policy).is_file():
         raise UserError(f"--policy {args.policy}: no such checkpoint file (or use heuristic, pretrained)")
     if args.script is not None:
         ScriptSource.load(args.script)  # a bad script fails here, naming FILE:LINE
+
+
+def _is_tactics_run(out: Path) -> bool:
+    # deferred: torch only with --learn
+    from policies import checkpoint
+
+    return checkpoint.read(out / "last.pt").get("layer") == "tactics"
 
 
 def signing_key(args: argparse.Namespace) -> bytes | None:
@@ -230,8 +263,20 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
     from gcs.app.station import Crew, Station, StationConfig
     from gcs.console import open_sources
 
-    learning = None
-    if args.learn is not None:
+    learning = tactics = None
+    if args.learn is not None and args.layer == "tactics":
+        # deferred: torch and the learner only with --learn
+        from gcs.app.learning import LiveTactics, learn_tactics_config
+
+        cfg = learn_tactics_config(
+            args.learn_config,
+            {"checkpoint_every": args.checkpoint_every},
+            scenario=scenario.name,
+            drone_policy=args.policy,
+        )
+        tactics = LiveTactics(cfg, args.learn, scenario=scenario, resume=args.resume)
+        crew = Crew(link, scenario, tactic=args.tactic, policy=args.policy, learned_tactic=tactics.tactic)
+    elif args.learn is not None:
         # deferred: torch and the learner only with --learn
         from gcs.app.learning import LiveLearning, learn_config
 
@@ -264,7 +309,7 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
         console_tty=bool(args.console and sys.stdin.isatty()),
         status_every_s=10.0 if args.console and sys.stdin.isatty() else None,
     )
-    return Station(link, crew, cfg, sources=sources, viewer=viewer, out=reply_out, learning=learning)
+    return Station(link, crew, cfg, sources=sources, viewer=viewer, out=reply_out, learning=learning, tactics=tactics)
 
 
 def describe(res, label: str = "") -> list[str]:
@@ -322,6 +367,8 @@ def play(args: argparse.Namespace, station, *, report: bool = True) -> list:
         base = info.seed if info is not None else 0
     if station.learning is not None:  # a resumed training goes on with the seeds after its trials
         base += station.learning.run.trials_done
+    if station.tactics is not None:
+        base += station.tactics.trials_done
     played = 0
     try:
         while played < args.episodes:

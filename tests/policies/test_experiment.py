@@ -17,13 +17,14 @@ from policies.jobs import InlineExecutor, make_executor, sum_wall
 from sim_vehicles.config import to_mapping
 from sim_vehicles.errors import UserError
 
-# Two arms x 1 run x 4 trials, 2 checkpoints on seen, the last one also on 1 test configuration, one attack.
+# Two arms x 1 run x 4 trials, 2 checkpoints on seen, the last one also on 1 test configuration, two attacks
+# (the decoy with the closest-enemy rule and with the shipped learned tactics layer).
 MICRO = dataclasses.replace(
     EP.PROFILES["smoke"],
     name="micro",
     arms=("ai", "advice-20"),
     test_configs=("faster",),
-    attacks=("decoy-ai",),
+    attacks=("decoy-ai", "decoy-ai-learned"),
 )
 
 
@@ -61,6 +62,8 @@ def test_micro_sweep_writes_every_output(swept):
                       "eval-advice-20-r0-t000004-seen": 2, "eval-advice-20-r0-t000004-faster": 1}  # fmt: skip
     assert set(f["comparisons"]) == {"advice-20 - ai"}
     assert f["attacks"]["decoy-ai"]["success_interval"]["n"] == 1
+    assert f["attacks"]["decoy-ai-learned"]["success_interval"]["n"] == 1
+    assert f["claims"]["e"]["success_ai_learned_tactics"]["n"] == 1
     assert set(f["claims"]) >= {"d", "e"} and f["claims"]["e"]["verdict"] in ("not measured", "inconclusive")
     assert "micro" in f["scale"] and "4 trials" in f["scale"]
     on_disk = json.loads((out / "results.json").read_text())

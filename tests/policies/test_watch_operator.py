@@ -52,6 +52,6 @@ def test_it_knows_nothing_but_tracks_a_track_inside_the_guard_or_new_is_not_inbo
         op.apply(tick, float(tick), allies, _tracks([3], [area + [240.0 - 1.0 * tick, 0.0]]), sup)
     assert (sup.orders.target_id == NO_TARGET).all()
     op.reset()
-    for tick in range(1, 25):  # closing fast, but seen for less than a window
+    for tick in range(1, int(op.prm.window_s) - 1):  # closing fast, but seen for less than a window
         op.apply(tick, float(tick), allies, _tracks([4], [area + [1500.0 - 8.0 * tick, 0.0]]), sup)
     assert (sup.orders.target_id == NO_TARGET).all()
