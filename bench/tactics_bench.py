@@ -1,15 +1,16 @@
 """The learned tactics layer against the hand-written ones, on held-out decoy-family attacks.
 
-    python bench/tactics_bench.py docs/results/tactics.json [--trials 300] [--seeds 3] [--episodes 100]
+    python bench/tactics_bench.py docs/results/tactics.json [--trials 100] [--seeds 3] [--episodes 100]
     python bench/tactics_bench.py docs/results/tactics.json --table     # the markdown table of docs/learning.md
 
 Arms (the drone layer is the analytical interceptor in every one):
 
 - ``closest`` and ``threat`` alone, and ``closest`` with the track-watching operator (the pseudo-human);
-- the learned tactics layer trained ``trials`` trials with 20 % advice from the watch-operator
-  (``cuas train --layer tactics --expert watch-operator --advice 0.2``), one run per seed, then alone;
-- the same with 0 % advice (epsilon-greedy self-learning only);
-- the 20 % arm and ``threat`` on ``default`` and on ``overloaded`` (50 v 100).
+- the learned tactics layer trained ``trials`` trials (epsilon decaying over half of them) with
+  20 % advice from the watch-operator (``cuas train --layer tactics --expert watch-operator
+  --advice 0.2``), one run per seed, then alone; the same with 20 % advice from the pseudo-human
+  tactic ``threat``; and with 0 % advice (epsilon-greedy self-learning only);
+- the two advised arms and ``threat`` on ``default`` and on ``overloaded`` (50 v 100).
 
 Every evaluation flies held-out seeds (``EVAL_SEED``, disjoint from the training seeds). Success
 rates come with exact binomial 95 % intervals, pooled over the training seeds and per seed.
@@ -34,7 +35,12 @@ from gcs.cli.bench import calibration  # noqa: E402  (the same figures as the ot
 from policies.experiment_store import code_version  # noqa: E402  (the sweep's own provenance)
 
 EVAL_SEED = 41  # evaluate's seeds: EVAL_SEED * 100000 + i; training trials use 2^31 + ...
-ARMS = {"operator-20": {"expert": "watch-operator", "advice": 0.2}, "self-0": {"expert": "threat", "advice": 0.0}}
+ARMS = {
+    "operator-20": {"expert": "watch-operator", "advice": 0.2},
+    "threat-20": {"expert": "threat", "advice": 0.2},
+    "self-0": {"expert": "threat", "advice": 0.0},
+}
+ADVISED = ("operator-20", "threat-20")
 
 
 def train_job(arm: str, seed: int, trials: int, root: str) -> dict:
@@ -104,7 +110,7 @@ def run(a) -> dict:
             spec = f"learned:{t['path']}"
             name = f"learned {t['arm']} s{t['seed']}"
             evals.append(pool.submit(eval_job, name, "decoy-family", spec, a.episodes))
-            if t["arm"] == "operator-20":
+            if t["arm"] in ADVISED:
                 evals.append(pool.submit(eval_job, name, "default", spec, a.episodes))
                 evals.append(pool.submit(eval_job, name, "overloaded", spec, a.overloaded_episodes))
         base = [f.result() for f in base]
@@ -149,7 +155,7 @@ def table(res: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", help="the JSON to write (or, with --table, to read)")
-    ap.add_argument("--trials", type=int, default=300, help="training trials per run")
+    ap.add_argument("--trials", type=int, default=100, help="training trials per run")
     ap.add_argument("--seeds", type=int, default=3, help="training runs per learned arm")
     ap.add_argument("--episodes", type=int, default=100, help="held-out trials per evaluation")
     ap.add_argument("--overloaded-episodes", type=int, default=20, help="held-out trials on overloaded (50 v 100)")

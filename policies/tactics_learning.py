@@ -87,9 +87,11 @@ class TacticsConfig:
     """Ticks between the layer's decisions (it decides at once when a drone's target is gone)."""
     gamma: float = field(default=0.97, metadata={"range": (0.0, 1.0)})
     """Discount per decision."""
-    beta: float = field(default=1.0, metadata={"range": (0.0, None)})
-    """Weight of the behaviour-cloning term on the advised rows."""
-    lr: float = field(default=1e-3, metadata={"range": (0.0, None)})
+    beta: float = field(default=5.0, metadata={"range": (0.0, None)})
+    """Weight of the behaviour-cloning term on the advised rows. With the watch-operator's advice
+    (20 %, 150 trials, 40 held-out decoy-family trials, seeds 0 and 1) beta 1 and lr 1e-3 won
+    57-85 %, beta 5 with lr 1e-3 or beta 1 with lr 3e-4 (seed 0) 72-75 %, beta 5 with lr 3e-4 90-92 %."""
+    lr: float = field(default=3e-4, metadata={"range": (0.0, None)})
     """Adam's learning rate."""
     scorer_width: int = field(default=64, metadata={"range": (1, None)})
     """Units of the pair scorer's two hidden layers."""
