@@ -70,6 +70,9 @@ class TacticsConfig:
     """Every knob of a tactics-layer training (``cuas train --layer tactics``)."""
 
     scenario: str = "decoy-family"
+    mix: tuple[str, ...] = ()
+    """More scenarios flown in turn with ``scenario``: trial k flies the (k mod (1 + len(mix)))-th
+    (``saturation``: more enemies than drones, the overloaded attack's choice at a small scale)."""
     trials: int = field(default=300, metadata={"range": (1, None)})
     seed: int = 0
     link: str = "inproc"
@@ -415,6 +418,9 @@ class TacticsRun:
         assert cfg is not None
         self.cfg = cfg
         self.scenario = scenario if scenario is not None else load_scenario(cfg.scenario)
+        if console and cfg.mix:
+            raise UserError("mix: a station flies the swarm's scenario only")
+        self.scenarios = [self.scenario, *(load_scenario(name) for name in cfg.mix)]
         if self.out is not None and not resume:
             if self.out.exists() and any(self.out.iterdir()):
                 raise UserError(f"--out {self.out}: exists and is not empty (use --resume {self.out} to continue it)")
@@ -437,12 +443,22 @@ class TacticsRun:
                 self.learner.scorer,
                 {"config": to_mapping(cfg), "trials": 0},
             )
-        self.tactic = LearnedTactic(self.learner.scorer, self.scenario.params, decide_every=cfg.decide_every)
-        self.hooks = _TacticsTraining(self.learner, self.tactic, self.scenario.params, console=console)
+        # per scenario: a tactic (the one scorer, the scenario's area and speeds) and its hooks
+        self.tactics = [
+            LearnedTactic(self.learner.scorer, sc.params, decide_every=cfg.decide_every) for sc in self.scenarios
+        ]
+        self.all_hooks = [_TacticsTraining(self.learner, t, t_sc.params, console=console)
+                          for t, t_sc in zip(self.tactics, self.scenarios, strict=True)]  # fmt: skip
+        self.tactic, self.hooks = self.tactics[0], self.all_hooks[0]
         self.t0 = time.perf_counter()
 
+    def flies(self) -> int:
+        """The index in ``scenarios`` of trial ``trials_done + 1``'s scenario."""
+        return self.trials_done % len(self.scenarios)
+
     def begin_trial(self, stack: DecisionStack) -> None:
-        """Before trial ``trials_done + 1``, flown by ``stack``: its epsilon."""
+        """Before trial ``trials_done + 1``, flown by ``stack`` (with ``tactics[flies()]``): its epsilon."""
+        self.hooks = self.all_hooks[self.flies()]
         self.hooks.stack = stack
         self.hooks.eps = self.cfg.epsilon(self.trials_done)
 
@@ -453,6 +469,7 @@ class TacticsRun:
         self.trials_done += 1
         row = {
             "trial": self.trials_done,
+            "scenario": self.scenarios[(self.trials_done - 1) % len(self.scenarios)].name,
             "seed": seed,
             "outcome": res.outcome,
             "ticks": res.ticks,
@@ -496,22 +513,27 @@ def train_tactics(
 ) -> dict[str, Any]:
     """Run (or resume, from ``out/last.pt`` with its saved config) a tactics-layer training."""
     run = TacticsRun(cfg, out, resume=resume)
-    cfg, scenario = run.cfg, run.scenario
-    ai, obs_velocity = load_drone_policy(cfg.drone_policy, scenario)
+    cfg = run.cfg
+    names = [cfg.scenario, *cfg.mix]
     start = run.trials_done
-    link = make_link(cfg.link, cfg.scenario if cfg.link == "mavlink" else scenario)
+    links, flights = [], []  # per scenario: (link, observer, stack)
     bar = _Progress(cfg.trials, start, progress)
     try:
-        observer = Observer(cfg.observation, link, scenario)
-        stack = DecisionStack(scenario.params, ai, tactic=run.tactic, obs_velocity=obs_velocity, require_link_up=False)
+        for name, sc, tactic in zip(names, run.scenarios, run.tactics, strict=True):
+            ai, obs_velocity = load_drone_policy(cfg.drone_policy, sc)
+            links.append(make_link(cfg.link, name if cfg.link == "mavlink" else sc))
+            stack = DecisionStack(sc.params, ai, tactic=tactic, obs_velocity=obs_velocity, require_link_up=False)
+            flights.append((links[-1], Observer(cfg.observation, links[-1], sc), stack))
         for k in range(start, cfg.trials):
+            link, observer, stack = flights[run.flies()]
             run.begin_trial(stack)
             seed = trial_seed(cfg.seed, k)
             run.trial_done(run_episode(link, stack, observer, seed, hooks=run.hooks), seed)
             bar.update(run.success_rate_20, run.hooks.eps)
     finally:
         bar.close()
-        link.close()
+        for link in links:
+            link.close()
     return {
         "trials": cfg.trials,
         "trials_session": cfg.trials - start,

@@ -163,7 +163,7 @@ class Scenario:
     enemies: EnemySpec = EnemySpec()
 
 
-SCENARIO_NAMES = ("default", "decoy", "overloaded", "contested", "decoy-family")
+SCENARIO_NAMES = ("default", "decoy", "overloaded", "contested", "decoy-family", "saturation")
 
 
 def scenario_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Scenario:

@@ -68,7 +68,8 @@ def add_config_arguments(p: argparse.ArgumentParser, cls, skip: set[str] = froze
         elif origin is typing.Literal:
             p.add_argument(_flag(f.name), choices=list(args), **kw)
         elif origin is tuple:
-            p.add_argument(_flag(f.name), nargs="+", type=int, metavar="N", **kw)
+            item = args[0]
+            p.add_argument(_flag(f.name), nargs="+", type=item, metavar="N" if item is int else "NAME", **kw)
         elif type(None) in args:  # float | None
             inner = next(a for a in args if a is not type(None))
             p.add_argument(_flag(f.name), type=inner, **kw)

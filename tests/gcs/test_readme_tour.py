@@ -14,8 +14,8 @@ What is substituted, and only where needed:
   demonstrations training gets ``--trials 2`` (it has no ``--trials``, so it would run the
   default 300); ``--pretrain-updates 2000`` stays;
 - ``cuas eval ... --episodes 20`` plays 1 episode (an ``overloaded`` episode is ~17 s);
-- ``cuas train --layer tactics ... --trials 300`` runs 2 trials, and its ``cuas eval --tactic learned``
-  1 episode;
+- ``cuas train --layer tactics ... --trials 100`` runs 2 trials, and its ``cuas eval --tactic learned``
+  1 episode; the live ``cuas run --learn ... --layer tactics ... --episodes 20`` plays 1 trial;
 - ``cuas bench NAME --json`` gets ``--quick`` (its own smoke flag);
 - ``cuas experiment --profile quick`` cannot be shortened by its own flags (the profile *is* the
   scale: about an hour of worker time): it runs as printed under ``-m slow`` only; the default
@@ -323,7 +323,7 @@ def test_eval_the_trained_policy(tour, t0):
     assert res["episodes"] == 1 and 0.0 <= res["success_rate"] <= 1.0 and res["mean_steps"] > 0
 
 
-TRAIN_TACTICS = "cuas train --layer tactics --expert watch-operator --advice 0.2 --trials 300 --out runs/tac"
+TRAIN_TACTICS = "cuas train --layer tactics --expert watch-operator --advice 0.2 --trials 100 --out runs/tac"
 EVAL_TACTICS = "cuas eval --tactic learned --tactic-policy runs/tac/tactics.pt --scenario decoy-family --episodes 20"
 
 
@@ -423,6 +423,20 @@ def test_bench(tour, name):
 # -- live training: the operator teaches the AI (last: it records into the tour's trial store) ------------
 
 LEARN = "cuas run --learn runs/live --script teach-intercept --episodes 30"
+
+
+LEARN_TACTICS = "cuas run --scenario decoy --learn runs/tac-live --layer tactics --script decoy-operator --episodes 20"
+
+
+@covers(LEARN_TACTICS)
+def test_live_training_of_the_tactics_layer_with_the_decoy_script(tour):
+    # 1 trial instead of 20
+    r = run(adapt(tour_command(LEARN_TACTICS), values={"--episodes": "1"}), tour, timeout=180)
+    assert "operator intervention" in r.stdout, r.stdout
+    d = tour / "runs" / "tac-live"
+    rows = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and rows[0]["advised_decisions"] > 0 and rows[0]["b_h"] > 0
+    assert (d / "tactics.pt").is_file() and (d / "checkpoints" / "trial_000000.pt").is_file()
 
 
 @covers(LEARN)

@@ -115,3 +115,20 @@ def test_a_wrong_expert_or_a_missing_resume_is_a_one_line_error(tmp_path):
         tactics_config({"expert": "human"})
     with pytest.raises(UserError, match="no checkpoint"):
         train_tactics(None, tmp_path, resume=True)
+
+
+def test_a_mixed_training_flies_its_scenarios_in_turn_with_one_scorer(tmp_path):
+    cfg = TacticsConfig(trials=3, mix=("saturation",), learning_starts=10, batch_size=8)
+    train_tactics(cfg, tmp_path / "mix")
+    rows = [json.loads(s) for s in (tmp_path / "mix" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["scenario"] for r in rows] == ["decoy-family", "saturation", "decoy-family"]
+    assert rows[-1]["updates"] > rows[0]["updates"] > 0  # the same learner across the scenarios
+    assert load_tactics(tmp_path / "mix" / "tactics.pt") is not None
+
+
+def test_a_mix_that_does_not_load_changes_nothing(tmp_path):
+    from sim_vehicles.errors import UserError
+
+    with pytest.raises(UserError, match="scenario 'nowhere'"):
+        train_tactics(TacticsConfig(trials=1, mix=("nowhere",)), tmp_path / "mix")
+    assert not (tmp_path / "mix").exists()
