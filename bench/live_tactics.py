@@ -103,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.table:
         print(table(json.loads(Path(a.out).read_text())))
         return 0
+    code = code_version(
+        ("bench",)
+    )  # the code that runs: taken before the first job (the tree may change while it runs)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="live-tactics-") as tmp:
         run_dir = Path(tmp) / "tac"
@@ -123,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         "evaluations": evals,
         "wall_s": round(time.perf_counter() - t0, 1),
         "machine": {"cpu": platform.processor() or platform.machine(), **calibration()},
-        "code": code_version(("bench",)),
+        "code": {**code, "at_end": code_version(("bench",))},
         "command": "python bench/live_tactics.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

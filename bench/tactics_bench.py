@@ -165,9 +165,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.table:
         print(table(json.loads(Path(a.out).read_text())))
         return 0
+    code = code_version(
+        ("bench",)
+    )  # the code that runs: taken before the first job (the tree may change while it runs)
     res = run(a)
     res["machine"] = {"cpu": platform.processor() or platform.machine(), **calibration()}
-    res["code"] = code_version(("bench",))
+    res["code"] = {**code, "at_end": code_version(("bench",))}
     res["command"] = "python bench/tactics_bench.py " + " ".join(argv if argv is not None else sys.argv[1:])
     res["utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,5 @@
 scenario: decoy-family
+mix: []
 trials: 100
 seed: 0
 link: inproc
@@ -11,9 +12,9 @@ eps_end: 0.05
 eps_decay_trials: 50
 decide_every: 5
 gamma: 0.97
-beta: 1.0
-lr: 0.001
-hidden: 64
+beta: 5.0
+lr: 0.0003
+scorer_width: 64
 batch_size: 64
 bh_fraction: 0.5
 buffer_size: 20000
