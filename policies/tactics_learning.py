@@ -22,7 +22,11 @@ or a drone-layer checkpoint).
       Huber(Q(s_i, a_i) - (r + gamma^(k / decide_every) (1 - done) max_j' Q_target(s'_i, j')))
       + beta * CE(softmax_j Q(s_i, j), a_i)      (the advised rows only: behaviour cloning)
 
-  with a Polyak-averaged target network (``tau``). The reward of a decision is the layer's
+  with a Polyak-averaged target network (``tau``). Reward advice adds r_H to one drone's sample:
+  the operator's ``reward D +1|-1`` live (``r_h_scale`` x the sign, on the decision it was given
+  in), or, with probability ``reward_advice`` per sample, the pseudo-human's grade (+``r_h_scale``
+  where the drone took the track ``threat`` gives it, -``r_h_scale`` where not); the sample stays
+  in the buffer of whoever chose its track. The reward of a decision is the layer's
   outcome over the ticks until the next one, shared by the team: ``kill_reward`` per enemy
   neutralized, ``success_reward`` or ``defeat_reward`` when the trial ends so, ``tick_cost`` per tick,
   each tick discounted by gamma^(1 / decide_every) (k ticks until the next decision). The trial's
@@ -116,6 +120,10 @@ class TacticsConfig:
     """Reward when the trial ends in defeat (an enemy reached the area)."""
     tick_cost: float = 0.002
     """Cost per tick (a quick end is better)."""
+    reward_advice: float = field(default=0.0, metadata={"range": (0.0, 1.0)})
+    """Probability that the ``threat`` pseudo-human grades a drone's sample with r_H (headless)."""
+    r_h_scale: float = field(default=0.25, metadata={"range": (0.0, None)})
+    """r_H = r_h_scale x (+1|-1): the operator's ``reward D +1|-1`` (live) and the pseudo-human's grade."""
     checkpoint_every: int = field(default=50, metadata={"range": (1, None)})
     threads: int = field(default=1, metadata={"range": (1, 256)})
     """torch CPU threads (a network this small is fastest on one)."""
@@ -298,6 +306,8 @@ class _TacticsTraining(EpisodeHooks):
     def begin(self, tick) -> None:
         self.pending = None  # (feats, rows, advised) of the last decision, its reward so far, its ticks
         self.reward, self.steps, self.ticks = 0.0, 0, 0
+        self.reward_h = np.zeros(0)  # r_H per drone of the pending decision
+        self.rewarded = 0
         self.neutralized = int(tick.status.neutralized)
         self.expert_tactic.reset()
         if self.operator is not None:
@@ -322,6 +332,12 @@ class _TacticsTraining(EpisodeHooks):
                 rows, advised = self._advice(ok, greedy, ally_pos_m, tracks)
             else:
                 rows = np.where(ok, rng.integers(0, k, size=n), -1)
+        grade = None  # the pseudo-human's reward advice on this decision
+        if k and cfg.reward_advice > 0.0 and not self.console:
+            graded = (rows >= 0) & (rng.random(n) < cfg.reward_advice)
+            if graded.any():
+                expert = self.expert_tactic.assign(ally_pos_m, ok, tracks)
+                grade = np.where(graded, np.where(rows == expert, 1.0, -1.0), 0.0)
         sampled = rows
         if k and self.console:
             orders = self.stack.supervisor.orders
@@ -330,6 +346,9 @@ class _TacticsTraining(EpisodeHooks):
             sampled = np.where(orders.motion_on[:n], -1, rows)
         self._close(feats, done=False)
         self.pending = (feats, sampled.copy(), advised)
+        self.reward_h = np.zeros(n)
+        if grade is not None:
+            self.advise_reward(grade)
         self.decisions += 1
         self.advised_decisions += bool(advised.any())
         return rows
@@ -339,6 +358,15 @@ class _TacticsTraining(EpisodeHooks):
             rows = self.expert_tactic.assign(ally_pos_m, ok, tr)
             return rows, ok & (rows >= 0)
         return self._ordered(self.shadow.orders, ok, greedy, tr)
+
+    def advise_reward(self, signs: np.ndarray) -> None:
+        """Reward advice on the pending decision: r_H = ``r_h_scale`` x ``signs[i]`` (+1, -1, 0) on
+        drone i's sample (the operator's ``reward D +1|-1``, or the pseudo-human's grade)."""
+        if self.pending is None:
+            return
+        signs = np.asarray(signs, dtype=float)[: self.reward_h.shape[0]]
+        self.reward_h[: signs.shape[0]] += self.learner.cfg.r_h_scale * signs
+        self.rewarded += int(np.count_nonzero(signs))
 
     @staticmethod
     def _ordered(orders, ok: np.ndarray, own: np.ndarray, tr) -> tuple[np.ndarray, np.ndarray]:
@@ -357,7 +385,7 @@ class _TacticsTraining(EpisodeHooks):
         for i in np.flatnonzero(rows >= 0).tolist():
             nxt = feats2[i] if feats2 is not None and i < feats2.shape[0] else np.zeros((0, N_FEATURES), np.float32)
             buf = self.learner.b_h if advised[i] else self.learner.b_a
-            buf.add(feats[i], int(rows[i]), self.reward, nxt, done, max(self.steps, 1))
+            buf.add(feats[i], int(rows[i]), self.reward + self.reward_h[i], nxt, done, max(self.steps, 1))
         self.pending, self.reward, self.steps = None, 0.0, 0
         for _ in range(self.learner.cfg.updates_per_decision):
             info = self.learner.update()
@@ -477,6 +505,7 @@ class TacticsRun:
             "epsilon": round(h.eps, 4),
             "decisions": h.decisions,
             "advised_decisions": h.advised_decisions,
+            "rewarded": h.rewarded,
             "b_h": len(learner.b_h),
             "b_a": len(learner.b_a),
             "updates": learner.updates,

@@ -353,6 +353,8 @@ class Station(EpisodeHooks):
         if self.learning is not None:
             advised = (dec.motion_source == Source.OPERATOR).any() or self.reward_h.any() or self.orders.judged.any()
             self.learning.tick(bool(advised))
+        if self.tactics is not None and self.reward_h.any():  # reward D +1|-1: on the layer's pending decision
+            self.tactics.hooks.advise_reward(np.sign(self.reward_h))
         self._prev = (tick, dec, self.reward_h.copy(), self.orders.judged.copy())
         self.reward_h[:] = 0.0
         self.trial.picture.killed.update(int(x) for x in self.stack.dead_ids)

@@ -185,8 +185,6 @@ def check_args(args: argparse.Namespace) -> None:
         raise UserError(
             "--tactic: --learn DIR --layer tactics flies the tactics layer it trains (DIR/tactics.pt when it stops)"
         )
-    if tactics and args.r_h_scale is not None:
-        raise UserError("--r-h-scale: the drone layer's reward advice; --layer tactics learns from the assign orders")
     if args.tactic is None:
         args.tactic = "closest"
     if args.tactic_policy is not None or args.tactic == "learned":
@@ -224,7 +222,12 @@ def check_args(args: argparse.Namespace) -> None:
 
             if args.resume and not _is_tactics_run(Path(args.learn)):
                 raise UserError(f"--learn {args.learn} --resume --layer tactics: not a tactics-layer training")
-            learn_tactics_config(args.learn_config, {}, scenario="default", drone_policy=args.policy or "heuristic")
+            learn_tactics_config(
+                args.learn_config,
+                {"r_h_scale": args.r_h_scale},
+                scenario="default",
+                drone_policy=args.policy or "heuristic",
+            )
         else:
             learn_config(args.learn_config, {"r_h_scale": args.r_h_scale}, scenario="default", tactic=args.tactic)
     if tactics:
@@ -270,7 +273,7 @@ def make_station(args: argparse.Namespace, link, scenario, *, status: bool = Tru
 
         cfg = learn_tactics_config(
             args.learn_config,
-            {"checkpoint_every": args.checkpoint_every},
+            {"checkpoint_every": args.checkpoint_every, "r_h_scale": args.r_h_scale},
             scenario=scenario.name,
             drone_policy=args.policy,
         )

@@ -97,7 +97,7 @@ def cuas(*args, timeout=300):
     [
         (["--layer", "tactics"], "--layer: only with --learn DIR"),
         (["--learn", "{d}", "--layer", "tactics", "--tactic", "threat"], "flies the tactics layer it trains"),
-        (["--learn", "{d}", "--layer", "tactics", "--r-h-scale", "0.5"], "--r-h-scale: the drone layer's"),
+        (["--learn", "{d}", "--layer", "tactics", "--r-h-scale", "-1"], "r_h_scale: -1.0 is outside"),
         (["--learn", "{d}", "--layer", "tactics", "--learn-config", "{cfg}"], "the pseudo-human that advises"),
         (["--learn", "{d}", "--layer", "tactics", "--learn-config", "{bad}"], "drone_policy: the station decides"),
     ],
@@ -132,3 +132,48 @@ def test_a_scripted_operator_teaches_the_layer_over_mavlink_and_it_resumes(tmp_p
     assert r.returncode == 0 and "on decoy: success" in r.stdout, r.stderr
     r = cuas("run", "--scenario", "decoy", "--learn", str(d), "--resume", "--no-record", timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_operators_reward_reaches_the_sample_of_the_drone_it_names(tmp_path):
+    """``reward 1 +1`` at tick 20: drone 1's sample of the decision in play carries r_H = +0.25
+    beside the team's reward, the others' samples of that decision do not."""
+    script = "@2 assign 1 bearing 0 180\n@20 reward 1 +1\n@40 reward 3 -1\n"
+    tactics, _, _ = live(tmp_path, script, knobs={"advice": 0.0, "eps_start": 0.0, "eps_end": 0.0, "r_h_scale": 0.25})
+    assert tactics.hooks.rewarded == 2
+    learner = tactics.run.learner
+    r_h = learner.b_h.r[: len(learner.b_h)].astype(float)  # drone 1's samples (its assign stands all trial)
+    r_a = learner.b_a.r[: len(learner.b_a)].astype(float)
+
+    def near(x, values):
+        return bool(np.isclose(values, x, atol=1e-5).any())
+
+    # a decision's samples share the team's reward: drone 1's is 0.25 above one of them once, drone 3's 0.25 below
+    lifted = [x for x in r_h if not near(x, r_a)]
+    assert len(lifted) == 1 and near(lifted[0] - 0.25, r_a)
+    lowered = [x for x in r_a if near(x + 0.25, r_a) and not near(x, r_h)]
+    assert lowered  # drone 3's sample of the decision at tick 40: -0.25
+
+
+def test_the_pseudo_humans_grade_is_plus_where_the_drone_took_threats_track(tmp_path):
+    from policies.tactics_learning import TacticsConfig, TacticsRun
+
+    run = TacticsRun(TacticsConfig(scenario="default", reward_advice=1.0, r_h_scale=0.5), None)
+    h = run.hooks
+    link = InprocLink(run.scenario)
+    try:
+        tick = link.reset(5)
+    finally:
+        link.close()
+    h.begin(tick)
+    from tests.policies.test_tactics_net import _tracks
+
+    area = np.asarray(run.scenario.params.p_ra_m, dtype=float)
+    tracks = _tracks([area + [1500.0, 0.0], area + [-600.0, 0.0]], [[-5.0, 0.0], [0.0, 0.0]])
+    allies = np.array([area + [1400.0, 0.0], area + [-500.0, 0.0]])
+    ok = np.ones(2, dtype=bool)
+    expert = h.expert_tactic.assign(allies, ok, tracks)
+    h.expert_tactic.reset()
+    feats = np.zeros((2, 2, run.learner.b_a.x.shape[-1]), dtype=np.float32)
+    wrong = 1 - expert
+    h.choose(feats, ok, np.array([expert[0], wrong[1]]), allies, tracks)
+    assert h.reward_h.tolist() == [0.5, -0.5] and h.rewarded == 2
