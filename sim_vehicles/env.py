@@ -5,8 +5,10 @@
   speed ratio in [0, 1] and moving angle in [-pi, pi]. Reward: the ally's share r^i of the paper's
   reward. Effectors fire by rule within r_N (GPS spoofing and, on GCS-controlled targets,
   jamming), heading and EO point at the target, as in the drone layer of the ground station.
-- ``parallel_env(scenario="default", seed=None)``: a PettingZoo ``ParallelEnv`` with one agent per
-  ally (``ally_1`` ...), each assigned its closest living enemy.
+- ``parallel_env(scenario="default", seed=None, assign=None)``: a PettingZoo ``ParallelEnv`` with
+  one agent per ally (``ally_1`` ...), each assigned an enemy by its tactics layer: the closest
+  living one, or ``assign`` passed in from above (``policies.env_tactics.TruthTactic``: ``threat``
+  or the learned layer).
 
 Both read the world's truth (they live in ``sim_vehicles``, which knows nothing of the
 estimator); the ground station's policies observe tracks instead.
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -149,12 +152,24 @@ from pettingzoo import ParallelEnv  # noqa: E402
 
 
 class CuasParallelEnv(ParallelEnv):
-    """One agent per ally drone; each agent flies toward its closest living enemy."""
+    """One agent per ally drone; each agent flies toward the enemy its tactics layer gives it.
+
+    ``assign``: the tactics layer, passed in from above (this package cannot import the policies):
+    a callable ``world -> (N,) enemy index per ally, -1 none``, called once per tick, with an
+    optional ``reset()`` called at every reset (``policies.env_tactics.TruthTactic("threat" |
+    "learned" | "learned:PATH", params)``); default ``closest_targets``, the closest living enemy."""
 
     metadata = {"name": "cuas_parallel_v0", "render_modes": []}
 
-    def __init__(self, scenario: Scenario | str = "default", seed: int | None = None):
+    def __init__(
+        self,
+        scenario: Scenario | str = "default",
+        seed: int | None = None,
+        assign: Callable[[World], np.ndarray] | None = None,
+    ):
         self.scenario = _scenario(scenario)
+        self.assign = assign if assign is not None else closest_targets
+        self.targets = np.zeros(0, dtype=np.int64)
         self._seed = seed
         self.possible_agents = [f"ally_{i + 1}" for i in range(self.scenario.allies.count[1])]
         self.agents: list[str] = []
@@ -171,7 +186,8 @@ class CuasParallelEnv(ParallelEnv):
 
     def _obs(self) -> dict[str, np.ndarray]:
         w = self.world
-        obs = relative_obs(w, closest_targets(w))
+        self.targets = np.asarray(self.assign(w), dtype=np.int64).reshape(w.n_allies)  # this tick's assignment
+        obs = relative_obs(w, self.targets)
         return {agent: obs[int(agent.split("_")[1]) - 1] for agent in self.agents}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -179,6 +195,8 @@ class CuasParallelEnv(ParallelEnv):
             self._rng = np.random.default_rng(seed)
         self.world = World(self.scenario, seed=int(self._rng.integers(0, 2**63 - 1)))
         self.agents = [f"ally_{i + 1}" for i in range(self.world.n_allies)]
+        if hasattr(self.assign, "reset"):
+            self.assign.reset()
         return self._obs(), {agent: {} for agent in self.agents}
 
     def step(self, actions: dict[str, np.ndarray]):
@@ -188,7 +206,7 @@ class CuasParallelEnv(ParallelEnv):
             i = int(agent.split("_")[1]) - 1
             a = np.asarray(a, dtype=float).reshape(2)
             act.speed_ratio[i], act.move_angle_rad[i] = a[0], a[1]
-        rule_actions(w, closest_targets(w), act)
+        rule_actions(w, self.targets, act)
         res = w.step(act)
         agents = list(self.agents)
         rewards = {ag: float(res.ally_rewards[int(ag.split("_")[1]) - 1]) for ag in agents}
@@ -201,6 +219,8 @@ class CuasParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
 
-def parallel_env(scenario: Scenario | str = "default", seed: int | None = None) -> CuasParallelEnv:
-    """The PettingZoo parallel environment of a scenario."""
-    return CuasParallelEnv(scenario=scenario, seed=seed)
+def parallel_env(
+    scenario: Scenario | str = "default", seed: int | None = None, assign: Callable[[World], np.ndarray] | None = None
+) -> CuasParallelEnv:
+    """The PettingZoo parallel environment of a scenario (``assign``: its tactics layer, ``CuasParallelEnv``)."""
+    return CuasParallelEnv(scenario=scenario, seed=seed, assign=assign)
