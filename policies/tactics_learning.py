@@ -342,7 +342,7 @@ class _TacticsTraining(EpisodeHooks):
         if k and self.console:
             orders = self.stack.supervisor.orders
             rows, ordered = self._ordered(orders, ok, rows, tracks)
-            advised = advised & ~ordered | ordered
+            advised = advised | ordered
             sampled = np.where(orders.motion_on[:n], -1, rows)
         self._close(feats, done=False)
         self.pending = (feats, sampled.copy(), advised)
@@ -493,11 +493,12 @@ class TacticsRun:
     def trial_done(self, res, seed: int | None) -> dict[str, Any]:
         """The trial's metrics row (``res``: how trial ``seed`` ended); ``last.pt``, and the checkpoints when due (with a run directory)."""
         h, learner = self.hooks, self.learner
+        scenario = self.scenarios[self.flies()].name
         self.history.append(res.outcome == "success")
         self.trials_done += 1
         row = {
             "trial": self.trials_done,
-            "scenario": self.scenarios[(self.trials_done - 1) % len(self.scenarios)].name,
+            "scenario": scenario,
             "seed": seed,
             "outcome": res.outcome,
             "ticks": res.ticks,

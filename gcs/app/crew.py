@@ -39,10 +39,8 @@ class Crew:
         instead of ``policy``; ``expert``: its pseudo-human, who flies the drones that explore;
         ``learned_tactic``: the tactics layer of a live training (``LiveTactics.tactic``), named
         ``tactic`` in the records."""
-        if learned_tactic is None:
-            make_tactic(
-                tactic, scenario.params
-            )  # a bad --tactic or --tactic-policy: a UserError before the station exists
+        if learned_tactic is None:  # a bad --tactic or --tactic-policy: a UserError before the station exists
+            make_tactic(tactic, scenario.params)
         self.learned_tactic = learned_tactic
         self.expert = expert
         if learned is not None:

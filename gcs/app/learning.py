@@ -49,18 +49,26 @@ def learn_config(path: str | None, overrides: dict, *, scenario: str, tactic: st
     """The learner's configuration: the defaults of ``cuas train``, then ``--learn-config FILE``
     (any ``TrainConfig`` key but the station's), then the flags; the scenario and the tactic are
     the station's."""
+    data = _station_data(path, overrides, STATION_KEYS, scenario=scenario, tactic=tactic)
+    return config_from(data, path or "--learn")
+
+
+def _station_data(path: str | None, overrides: dict, station_keys: tuple[str, ...], **station) -> dict:
+    """A live learner's knobs as a mapping: ``--learn-config FILE`` (none of ``station_keys``),
+    then the flags given (``overrides``, None: not given), then what the station decides
+    (``station``, over MAVLink)."""
     data: dict = {}
     if path:
         loaded = load_yaml(path)
         if not isinstance(loaded, dict):
             raise UserError(f"{path}: expected a mapping at the top level")
-        bad = sorted(set(loaded) & set(STATION_KEYS))
+        bad = sorted(set(loaded) & set(station_keys))
         if bad:
             raise UserError(f"{path}: {', '.join(bad)}: the station decides (use the cuas gcs/run flags)")
         data.update(loaded)
     data.update({k: v for k, v in overrides.items() if v is not None})
-    data.update(scenario=scenario, tactic=tactic, link="mavlink")
-    return config_from(data, path or "--learn")
+    data.update(station, link="mavlink")
+    return data
 
 
 # what the station decides for a tactics-layer training
@@ -70,17 +78,7 @@ TACTICS_STATION_KEYS = ("scenario", "link", "observation", "trials", "drone_poli
 def learn_tactics_config(path: str | None, overrides: dict, *, scenario: str, drone_policy: str) -> TacticsConfig:
     """``--layer tactics``: the defaults of ``cuas train --layer tactics``, then ``--learn-config
     FILE`` (any ``TacticsConfig`` key but the station's), then the flags."""
-    data: dict = {}
-    if path:
-        loaded = load_yaml(path)
-        if not isinstance(loaded, dict):
-            raise UserError(f"{path}: expected a mapping at the top level")
-        bad = sorted(set(loaded) & set(TACTICS_STATION_KEYS))
-        if bad:
-            raise UserError(f"{path}: {', '.join(bad)}: the station decides (use the cuas gcs/run flags)")
-        data.update(loaded)
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    data.update(scenario=scenario, drone_policy=drone_policy, link="mavlink")
+    data = _station_data(path, overrides, TACTICS_STATION_KEYS, scenario=scenario, drone_policy=drone_policy)
     cfg = tactics_config(data, path or "--learn")
     if cfg.expert != "threat":
         raise UserError(
