@@ -1,4 +1,5 @@
-"""Helpers of the live reliability tests: ``cuas swarm`` as a real subprocess, and a trial recorder.
+"""Helpers of the live tests: ``cuas swarm`` as a real subprocess, a trial recorder, and a quiet
+station flown by an operator script (``scripted_station``, the live-training tests').
 
 ``SwarmProcess`` starts ``python -m gcs swarm --lockstep --json`` (loopback, bounded: stopped on
 exit), reads its ``ready`` line (the endpoints' ports), and stops it with SIGINT so that it prints
@@ -7,6 +8,7 @@ its ``exit`` line (the counters of ignored input).
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import select
@@ -18,8 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gcs import console as C
+from gcs.app.station import Station, StationConfig
 from policies.evaluate import load_drone_policy
 from policies.rollout import Observer, run_episode
+from policies.script_source import ScriptSource
 from policies.stack import DecisionStack
 
 
@@ -208,3 +213,12 @@ def _addr(h: str, v6: bool) -> str:
     # /proc prints IPv6 as four host-order 32-bit words
     words = b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4))
     return str(ipaddress.IPv6Address(words))
+
+
+def scripted_station(link, crew, script: str, *, record: str | None, max_ticks: int, **learners):
+    """A quiet ``Station`` on ``link`` flown by ``crew``, the operator script ``script`` (its text)
+    its only source, its output in a ``StringIO``; ``learners``: its ``learning=`` or ``tactics=``."""
+    config = StationConfig(record=record, tlog=False, plot=False, status=False, max_ticks=max_ticks)
+    out = io.StringIO()
+    sources = C.Sources([ScriptSource(script, "t.cuas")])
+    return Station(link, crew, config, sources=sources, out=out, status_out=out, **learners)

@@ -3,7 +3,6 @@ with its source, the trial store holds the same rows, and an export gives them b
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
@@ -11,16 +10,15 @@ import numpy as np
 import pytest
 import torch
 
-from gcs import console as C
 from gcs.app.learning import LiveLearning, learn_config
-from gcs.app.station import Crew, Station, StationConfig
+from gcs.app.station import Crew
 from gcs.store import TrialStore
 from policies.demonstrations import load_demonstrations
-from policies.script_source import ScriptSource
 from policies.training import prepare
 from policies.training_run import TrainingRun
 from sim_vehicles.inproc import InprocLink
 from sim_vehicles.scenario import load_scenario
+from tests.gcs._live import scripted_station
 
 R_H_SCALE = 0.25
 
@@ -37,17 +35,7 @@ def live_trial(tmp_path, script: str, *, max_ticks: int, seed: int = 3, **knobs)
     )
     learning = LiveLearning(cfg, tmp_path / "learn", scenario=sc)
     crew = Crew(link, sc, tactic="closest", learned=learning.policy, expert=learning.expert)
-    config = StationConfig(record=str(tmp_path / "rec"), tlog=False, plot=False, status=False, max_ticks=max_ticks)
-    out = io.StringIO()
-    station = Station(
-        link,
-        crew,
-        config,
-        sources=C.Sources([ScriptSource(script, "t.cuas")]),
-        out=out,
-        status_out=out,
-        learning=learning,
-    )
+    station = scripted_station(link, crew, script, record=str(tmp_path / "rec"), max_ticks=max_ticks, learning=learning)
     try:
         res = station.run_trial(seed)
     finally:

@@ -4,7 +4,6 @@ operator flies itself gives no sample, and the run directory is ``cuas train --l
 
 from __future__ import annotations
 
-import io
 import json
 import subprocess
 import sys
@@ -12,13 +11,12 @@ import sys
 import numpy as np
 import pytest
 
-from gcs import console as C
 from gcs.app.learning import LiveTactics, learn_tactics_config
-from gcs.app.station import Crew, Station, StationConfig
-from policies.script_source import ScriptSource
+from gcs.app.station import Crew
 from policies.tactics_net import load_tactics
 from sim_vehicles.inproc import InprocLink
 from sim_vehicles.scenario import load_scenario
+from tests.gcs._live import scripted_station
 
 # drone 1 after track 1 from the first tick on; drone 2 flown by the operator (no sample of the layer)
 SCRIPT = "@2 assign 1 bearing 0 180\n   takeover 2\n   vel 2 0 0\n"
@@ -30,17 +28,7 @@ def live(tmp_path, script: str, *, max_ticks: int = 60, knobs: dict | None = Non
     cfg = learn_tactics_config(None, knobs or {}, scenario="default", drone_policy="heuristic")
     tactics = LiveTactics(cfg, tmp_path / "tac", scenario=sc)
     crew = Crew(link, sc, tactic="learned (training)", learned_tactic=tactics.tactic)
-    config = StationConfig(record=None, tlog=False, plot=False, status=False, max_ticks=max_ticks)
-    out = io.StringIO()
-    station = Station(
-        link,
-        crew,
-        config,
-        sources=C.Sources([ScriptSource(script, "t.cuas")]),
-        out=out,
-        status_out=out,
-        tactics=tactics,
-    )
+    station = scripted_station(link, crew, script, record=None, max_ticks=max_ticks, tactics=tactics)
     samples: list[tuple[np.ndarray, np.ndarray]] = []
     choose = tactics.hooks.choose
 
