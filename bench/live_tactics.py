@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import socket
 import subprocess
 import sys
@@ -28,8 +27,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs.cli.bench import calibration  # noqa: E402  (the same figures as the other docs/results JSONs)
-from policies.experiment_store import code_version  # noqa: E402  (the sweep's own provenance)
+from bench import provenance  # noqa: E402  (the code, machine and command every results JSON records)
+from policies.experiment_outputs import rate as cell  # noqa: E402  (a binomial interval, as docs/RESULTS.md prints it)
 
 EVAL_SEED = 43  # evaluate's seeds: EVAL_SEED * 100000 + i (the live trials use seeds 0 .. TRIALS-1)
 SCRIPT = "policies/scripts/decoy-operator.cuas"
@@ -84,9 +83,6 @@ def live(run_dir: Path, trials: int) -> dict:
 
 
 def table(res: dict) -> str:
-    def cell(s):
-        return f"{100 * s['rate']:.0f} % ({s['k']}/{s['n']}) [{100 * s['lo']:.0f}, {100 * s['hi']:.0f}]"
-
     lines = ["| `decoy`, AI alone | success [95 %] | not defeated [95 %] |", "|---|---|---|"]
     for e in res["evaluations"]:
         lines.append(f"| {e['name']} | {cell(e['success'])} | {cell(e['not_defeated'])} |")
@@ -103,9 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.table:
         print(table(json.loads(Path(a.out).read_text())))
         return 0
-    code = code_version(
-        ("bench",)
-    )  # the code that runs: taken before the first job (the tree may change while it runs)
+    code = provenance.start(("bench",))
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="live-tactics-") as tmp:
         run_dir = Path(tmp) / "tac"
@@ -125,10 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         "live": trained,
         "evaluations": evals,
         "wall_s": round(time.perf_counter() - t0, 1),
-        "machine": {"cpu": platform.processor() or platform.machine(), **calibration()},
-        "code": {**code, "at_end": code_version(("bench",))},
-        "command": "python bench/live_tactics.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **provenance.finish(code, "live_tactics.py", argv, ("bench",)),
     }
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(res, indent=1) + "\n")

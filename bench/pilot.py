@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import platform
 import sys
 import tempfile
 import time
@@ -34,8 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs.cli.bench import calibration  # noqa: E402  (the same figures as the other docs/results JSONs)
-from policies.experiment_store import code_version  # noqa: E402  (the sweep's own provenance)
+from bench import provenance  # noqa: E402  (the code, machine and command every results JSON records)
 
 LEVERS = {
     "default (the paper's training distribution)": {},
@@ -139,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--final", type=int, default=200, help="held-out trials of the last checkpoint")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
-    code = code_version()  # the code that runs: taken before the first job (the tree may change while it runs)
+    code = provenance.start()
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="pilot-") as root, ProcessPoolExecutor(a.workers) as pool:
         runs = [
@@ -162,10 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         "levers": levers,
         "runs": runs,
         "wall_s": round(time.perf_counter() - t0, 1),
-        "machine": {"cpu": platform.processor() or platform.machine(), **calibration()},
-        "code": {**code, "at_end": code_version()},
-        "command": "python bench/pilot.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **provenance.finish(code, "pilot.py", argv),
     }
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(out, indent=1) + "\n")

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import tempfile
 import time
@@ -31,8 +30,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs.cli.bench import calibration  # noqa: E402  (the same figures as the other docs/results JSONs)
-from policies.experiment_store import code_version  # noqa: E402  (the sweep's own provenance)
+from bench import provenance  # noqa: E402  (the code, machine and command every results JSON records)
+from policies.experiment_outputs import rate as cell  # noqa: E402  (a binomial interval, as docs/RESULTS.md prints it)
 
 EVAL_SEED = 41  # evaluate's seeds: EVAL_SEED * 100000 + i; training trials use 2^31 + ...
 ARMS = {
@@ -138,9 +137,6 @@ def run(a) -> dict:
 
 
 def table(res: dict) -> str:
-    def cell(s):
-        return f"{100 * s['rate']:.0f} % ({s['k']}/{s['n']}) [{100 * s['lo']:.0f}, {100 * s['hi']:.0f}]"
-
     lines = ["| arm | scenario | success [95 % interval] |", "|---|---|---|"]
     for b in res["baselines"]:
         label = f"`{b['name']}`" if "+" in b["name"] else f"`{b['name']}` alone"
@@ -165,14 +161,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.table:
         print(table(json.loads(Path(a.out).read_text())))
         return 0
-    code = code_version(
-        ("bench",)
-    )  # the code that runs: taken before the first job (the tree may change while it runs)
+    code = provenance.start(("bench",))
     res = run(a)
-    res["machine"] = {"cpu": platform.processor() or platform.machine(), **calibration()}
-    res["code"] = {**code, "at_end": code_version(("bench",))}
-    res["command"] = "python bench/tactics_bench.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    res["utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    res.update(provenance.finish(code, "tactics_bench.py", argv, ("bench",)))
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(res, indent=1) + "\n")
     print(table(res))
